@@ -1,0 +1,38 @@
+# FaceLib build. `make` builds everything, `make test` runs every test, `make demo` runs the
+# main job on the built-in default face. Each target installs what it needs first.
+SHELL := /bin/bash
+PY      := .venv/bin/python
+BAKE    := .venv/bin/facelib-bake
+BUILD   := build
+PREFIX  ?= /usr/local
+export MESA_SHADER_CACHE_DISABLE := true
+
+.PHONY: all deps venv test test-python demo install clean
+all: venv runtime
+
+deps:
+	@./scripts/install-deps.sh
+
+# The venv is rebuilt when pyproject.toml changes.
+venv: .venv/.stamp
+.venv/.stamp: pyproject.toml
+	@test -x $(PY) || python3 -m venv .venv
+	@$(PY) -m pip install -q --upgrade pip >/dev/null
+	@$(PY) -m pip install -q -e '.[test]'
+	@touch $@
+
+# C runtime: targets runtime, test-runtime, install-runtime live in runtime/runtime.mk.
+include runtime/runtime.mk
+
+test-python: deps venv
+	$(PY) -m pytest -q -p no:cacheprovider tests/authoring
+
+test: deps all test-python test-runtime
+
+demo: deps all
+	./scripts/demo.sh
+
+install: install-runtime
+
+clean:
+	rm -rf $(BUILD)

@@ -1,0 +1,180 @@
+"""Loading a face mesh: any format trimesh reads, parts by material, one flat triangle list.
+
+Returns a `FaceMesh`, the one mesh type the whole authoring side works on. Vertices are
+*render vertices*: trimesh splits a position wherever its UVs differ (a UV seam), exactly
+as a glb stores it; `weld` maps each render vertex to its welded position within its part,
+which is what topology checks and the skin need. Loading a blend-shape target the same way
+gives the same vertex order, so `target.positions - neutral.positions` is the displacement.
+
+UV convention: `uv` is always OBJ/OpenGL (v up). glTF stores v down and trimesh flips it
+on import; `uv_convention="obj"` undoes that for files in the wild that ignore the spec
+(Lee Perry-Smith, see shared/data/lee-perry-smith/SOURCE.md).
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FaceLibError
+
+GLTF_SUFFIXES = {".glb", ".gltf"}
+
+
+@dataclass
+class FaceMesh:
+    positions: np.ndarray            # (N, 3) float64 render-vertex positions, model units
+    faces: np.ndarray                # (F, 3) int64 triangles (quads are split by trimesh)
+    uv: np.ndarray | None            # (N, 2) float64 TEXCOORD_0, OBJ convention (v up); None = no UVs
+    face_part: np.ndarray            # (F,) int32 index into `parts`
+    parts: list[str]                 # part (material) names, in load order
+    weld: np.ndarray                 # (N,) int64 welded-vertex id (same part + same position)
+    textures: dict[str, str] = field(default_factory=dict)   # part -> colour texture path, when the mesh names one
+    source: str = ""
+    uv_convention: str = "auto"
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.positions)
+
+    def vertex_part(self) -> np.ndarray:
+        """(N,) part index of each render vertex (from the faces that use it; -1 = unused)."""
+        vp = np.full(self.n_vertices, -1, dtype=np.int32)
+        vp[self.faces.ravel()] = np.repeat(self.face_part, 3)
+        return vp
+
+    def part_faces(self, names) -> np.ndarray:
+        """Indices of the faces whose part is in `names`."""
+        ids = [i for i, p in enumerate(self.parts) if p in set(names)]
+        return np.nonzero(np.isin(self.face_part, ids))[0]
+
+
+def _weld(positions: np.ndarray, vertex_part: np.ndarray) -> np.ndarray:
+    key = np.concatenate([positions, vertex_part[:, None].astype(np.float64)], axis=1)
+    _, inverse = np.unique(key, axis=0, return_inverse=True)
+    return inverse.reshape(-1).astype(np.int64)
+
+
+def load_mesh(path: str | os.PathLike, uv_convention: str = "auto") -> FaceMesh:
+    """Load `path` as one FaceMesh. Raises FaceLibError (exit 2) for unreadable input.
+
+    uv_convention: "auto" (the file's own: glTF files per spec), "gltf" or "obj" (the file's
+    TEXCOORD_0 already has v up, despite being glTF)."""
+    import trimesh
+
+    p = Path(path)
+    if not p.is_file():
+        raise FaceLibError(f"{p}: no such file", "input.missing")
+    if p.stat().st_size == 0:
+        raise FaceLibError(f"{p}: file is empty", "input.empty")
+    if uv_convention not in ("auto", "gltf", "obj"):
+        raise FaceLibError(f"unknown UV convention {uv_convention!r} (auto, gltf, obj)", "usage")
+    try:
+        import warnings
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            loaded = trimesh.load(str(p), process=False)
+    except Exception as e:  # trimesh raises many types for broken files
+        raise FaceLibError(f"{p}: cannot be read as a mesh ({type(e).__name__}: {e})", "input.unreadable") from e
+
+    if isinstance(loaded, trimesh.Trimesh):
+        geoms = [(getattr(getattr(loaded.visual, "material", None), "name", None) or p.stem, loaded, np.eye(4))]
+    elif isinstance(loaded, trimesh.Scene):
+        geoms = []
+        for node in loaded.graph.nodes_geometry:
+            transform, gname = loaded.graph[node]
+            g = loaded.geometry[gname]
+            if not isinstance(g, trimesh.Trimesh):
+                continue
+            mat = getattr(getattr(g, "visual", None), "material", None)
+            geoms.append((getattr(mat, "name", None) or gname, g, transform))
+    else:
+        raise FaceLibError(f"{p}: holds no triangle mesh (got {type(loaded).__name__})", "input.not_a_mesh")
+    geoms = [g for g in geoms if len(g[1].faces) > 0]
+    if not geoms:
+        raise FaceLibError(f"{p}: holds no faces", "input.not_a_mesh")
+
+    positions, faces, uvs, face_part, parts, textures = [], [], [], [], [], {}
+    has_uv = all(getattr(g.visual, "uv", None) is not None and len(g.visual.uv) == len(g.vertices) for _, g, _ in geoms)
+    offset = 0
+    for name, g, transform in geoms:
+        v = np.asarray(g.vertices, dtype=np.float64)
+        if not np.allclose(transform, np.eye(4)):
+            v = trimesh.transformations.transform_points(v, transform)
+        if name in parts:
+            name = f"{name}.{len(parts)}"
+        parts.append(name)
+        positions.append(v)
+        faces.append(np.asarray(g.faces, dtype=np.int64) + offset)
+        face_part.append(np.full(len(g.faces), len(parts) - 1, dtype=np.int32))
+        if has_uv:
+            uvs.append(np.asarray(g.visual.uv, dtype=np.float64))
+        img = getattr(getattr(g.visual, "material", None), "image", None)
+        tex = _texture_path(p, name)
+        if tex:
+            textures[name] = tex
+        elif img is not None:
+            textures[name] = ""  # embedded image, see package writer
+        offset += len(v)
+
+    uv = np.concatenate(uvs) if has_uv else None
+    is_gltf = p.suffix.lower() in GLTF_SUFFIXES
+    if uv is not None and is_gltf and uv_convention == "obj":
+        uv = uv.copy()
+        uv[:, 1] = 1.0 - uv[:, 1]   # trimesh applied the spec's flip; this file did not need it
+    mesh = FaceMesh(
+        positions=np.concatenate(positions), faces=np.concatenate(faces), uv=uv,
+        face_part=np.concatenate(face_part), parts=parts, weld=np.zeros(0, dtype=np.int64),
+        textures=textures, source=str(p), uv_convention=uv_convention,
+    )
+    mesh.weld = _weld(mesh.positions, mesh.vertex_part())
+    return mesh
+
+
+def _texture_path(mesh_path: Path, material: str) -> str | None:
+    """The map_Kd of `material` in the OBJ's .mtl files, if it names a file that exists."""
+    if mesh_path.suffix.lower() != ".obj":
+        return None
+    try:
+        text = mesh_path.read_text(errors="replace")
+    except OSError:
+        return None
+    for line in text.splitlines():
+        if line.startswith("mtllib"):
+            mtl = mesh_path.parent / line.split(None, 1)[1].strip()
+            if not mtl.is_file():
+                continue
+            current = None
+            for ml in mtl.read_text(errors="replace").splitlines():
+                ml = ml.strip()
+                if ml.startswith("newmtl"):
+                    current = ml.split(None, 1)[1].strip()
+                elif ml.startswith("map_Kd") and current == material:
+                    f = mtl.parent / ml.split()[-1]
+                    if f.is_file():
+                        return str(f)
+    return None
+
+
+def obj_positions(path: str | os.PathLike) -> np.ndarray:
+    """The `v` lines of an OBJ in file order, (P, 3): what OBJ vertex indices (e.g. a landmark
+    file's) refer to. Render vertices are found from these by position."""
+    rows = []
+    with open(path, "r", errors="replace") as fh:
+        for line in fh:
+            if line.startswith("v "):
+                rows.append(line.split()[1:4])
+    return np.asarray(rows, dtype=np.float64).reshape(-1, 3)
+
+
+def load_target(path: str | os.PathLike, neutral: FaceMesh) -> FaceMesh:
+    """Load a blend-shape target and check it has the neutral's topology."""
+    t = load_mesh(path, uv_convention=neutral.uv_convention)
+    if t.faces.shape != neutral.faces.shape or not np.array_equal(t.faces, neutral.faces):
+        raise FaceLibError(
+            f"{path}: topology differs from the neutral ({len(t.positions)} vertices / {len(t.faces)} faces "
+            f"vs {len(neutral.positions)} / {len(neutral.faces)}); bake it through texture space with --retopo-target",
+            "target.topology")
+    return t

@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# Installs the Debian packages the build and the tests need, when missing and running as root.
+# Idempotent: does nothing when every package is present.
+set -euo pipefail
+PKGS="build-essential pkg-config libosmesa6-dev libegl-dev libegl1-mesa-dev libgl1-mesa-dri libgles-dev
+libglfw3-dev libopenexr-dev openexr libcjson-dev libstb-dev libpng-dev xvfb xauth clang libclang-rt-14-dev"
+missing=""
+for p in $PKGS; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"
+done
+[ -z "$missing" ] && exit 0
+if [ "$(id -u)" != 0 ]; then
+  echo "install-deps: missing Debian packages:$missing" >&2
+  echo "install-deps: run as root, or: sudo apt-get install$missing" >&2
+  exit 1
+fi
+echo "install-deps: installing$missing" >&2
+export DEBIAN_FRONTEND=noninteractive
+apt-get update -qq
+apt-get install -y -qq --no-install-recommends $missing >/dev/null
