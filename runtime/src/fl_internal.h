@@ -1,0 +1,92 @@
+/* fl_internal.h: the package as loaded, shared by the loading files (R1) and the GL,
+ * stage and face files (R2). Every array is owned by the fl_package and freed by
+ * fl_package_free; pixel arrays may be NULL after fl_package_release_pixels. */
+#ifndef FL_INTERNAL_H
+#define FL_INTERNAL_H
+
+#include "facelib.h"
+
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+
+typedef struct fl_lod {
+    char *file;                 /* manifest path, relative to the package */
+    uint32_t vertex_count;
+    uint32_t index_count;       /* 3 × triangle count */
+    float *positions;           /* 3 per vertex, model units */
+    float *normals;             /* 3 per vertex, unit */
+    float *tangents;            /* 4 per vertex: xyz unit ⟂ N, w = ±1; B = w·(N × T) */
+    float *uv0;                 /* 2 per vertex, v up (converted from glTF's v_gltf = 1 − v) */
+    float *uv1;                 /* 2 per vertex, v up, or NULL when the glb has no TEXCOORD_1 */
+    float *deform_uv;           /* alias of uv0 or uv1 (geometry.deformation_uv); not freed */
+    float *deform;              /* 1 per vertex: 1 = deformed by maps, 0 = static (all 1 if absent) */
+    uint32_t *indices;          /* index_count, each < vertex_count */
+    float bounds[6];            /* POSITION min xyz, max xyz */
+} fl_lod;
+
+typedef struct fl_map {
+    char *name;                 /* weight name */
+    char *file;                 /* manifest path */
+    fl_map_source source;
+    char *arkit;                /* or NULL */
+    int facs_count;
+    char **facs;
+    int region[4];              /* x0, y0, x1, y1 inclusive, y = 0 top row; inside the map */
+    float max_displacement;
+    float *rgba;                /* W×H×4 float, row 0 top (EXR order); A·RGB = displacement; NULL once released */
+} fl_map;
+
+typedef struct fl_texture {
+    char *file;                 /* manifest path, NULL when the package has no such texture */
+    int w, h;
+    uint8_t *rgba;              /* w×h×4, row 0 top (PNG order); NULL once released or absent */
+} fl_texture;
+
+enum { FL_TEX_COLOR, FL_TEX_NORMAL, FL_TEX_WRINKLE_STRETCH, FL_TEX_WRINKLE_COMPRESS, FL_TEX_COUNT };
+
+typedef struct fl_expression {
+    char *name;
+    float *weights;             /* map_count weights, by map index (0 for maps it does not name) */
+} fl_expression;
+
+struct fl_package {
+    char *dir;                  /* package directory, as resolved by realpath */
+    /* manifest */
+    char *name, *units, *up, *forward, *generator;
+    int deformation_uv;         /* 0 = TEXCOORD_0, 1 = TEXCOORD_1 */
+    int map_w, map_h;           /* map_resolution */
+    bool map_half;              /* map_precision == "half" (pixels are float in memory either way) */
+    char *expressions_file, *muscles_file, *report_file; /* manifest paths; muscles NULL if absent */
+    /* contents */
+    int lod_count;
+    fl_lod lods[FL_MAX_LODS];
+    int map_count;
+    fl_map *maps;
+    fl_texture textures[FL_TEX_COUNT];
+    int expression_count;
+    fl_expression *expressions;
+};
+
+/* fl_error.c: record this thread's error; returns code so callers can `return fl_fail(...)` */
+fl_status fl_fail(fl_status code, const char *fmt, ...)
+#if defined(__GNUC__)
+    __attribute__((format(printf, 2, 3)))
+#endif
+    ;
+
+/* fl_package.c: the package-relative path rule and reading a whole file with a size limit */
+fl_status fl_resolve_path(const char *pkg_dir, const char *rel, char **out_abs);
+fl_status fl_read_file(const char *path, size_t max_bytes, uint8_t **out, size_t *out_len);
+
+/* fl_glb.c: parse one glb of the CONTRACTS.md subset into lod (fields except file) */
+fl_status fl_glb_parse(const uint8_t *data, size_t len, const char *what, fl_lod *lod);
+void fl_lod_clear(fl_lod *lod);
+
+/* fl_exr.c: read one deformation map; expects exactly w×h and half/float as said */
+fl_status fl_exr_read(const char *path, int w, int h, bool half, float **out_rgba);
+
+/* fl_image.c: decode a PNG (or anything stb_image reads) to RGBA8 */
+fl_status fl_image_read(const char *path, int *w, int *h, uint8_t **out_rgba);
+
+#endif /* FL_INTERNAL_H */
