@@ -1,0 +1,80 @@
+"""A thin wrapper around xatlas: charts and packing for meshes whose UVs cannot serve.
+
+Each entry of `groups` (e.g. one per material part) is added to xatlas as its own mesh, so
+no chart ever spans two parts, and all charts are packed into one atlas. The UVs come back
+in our convention (u right, v up, [0, 1]) with every chart's winding matching its 3D
+triangles (xatlas mirrors about half of them; we reflect those back), which is what
+`validate` asks of deformation UVs.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import FaceLibError
+
+
+def _signed_areas(uv: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    a, b, c = uv[faces[:, 0]], uv[faces[:, 1]], uv[faces[:, 2]]
+    return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1]))
+
+
+def _unmirror_charts(uv: np.ndarray, faces: np.ndarray, charts: list[np.ndarray]) -> None:
+    """xatlas lays out about half its charts mirrored (negative UV winding). Reflect each such
+    chart in u about its own bounding box, in place: same footprint, so packing stays valid,
+    and every UV triangle keeps the orientation of its 3D triangle."""
+    area = _signed_areas(uv, faces)
+    for cf in charts:
+        if len(cf) == 0 or area[cf].sum() >= 0:
+            continue
+        vids = np.unique(faces[cf])   # charts share no vertices: xatlas splits them at seams
+        lo, hi = uv[vids, 0].min(), uv[vids, 0].max()
+        uv[vids, 0] = lo + hi - uv[vids, 0]
+
+
+def xatlas_atlas(positions: np.ndarray, groups: list[np.ndarray], resolution: int = 1024,
+                 padding: int = 4) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Charts for each face group of one mesh, packed into one atlas.
+
+    positions (N, 3); groups: list of (F_i, 3) triangle index arrays into `positions`.
+    Returns, per group, (vmapping (M_i,) index into `positions`, faces (F_i, 3) into the
+    group's new vertices, uv (M_i, 2) float64 in [0, 1], v up)."""
+    import xatlas
+
+    positions = np.asarray(positions, dtype=np.float64)
+    if not np.isfinite(positions).all():
+        raise FaceLibError("cannot unwrap: the mesh has NaN/Inf coordinates", "mesh.nan_coordinates")
+    atlas = xatlas.Atlas()
+    used = []
+    for faces in groups:
+        faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+        ids, local = np.unique(faces, return_inverse=True)
+        used.append(ids)
+        atlas.add_mesh(positions[ids].astype(np.float32), local.reshape(-1, 3).astype(np.uint32))
+    pack = xatlas.PackOptions()
+    pack.resolution = int(resolution)
+    pack.padding = int(padding)
+    pack.bilinear = True        # leave room so bilinear sampling at a border stays in its chart
+    pack.bruteForce = False
+    try:
+        atlas.generate(xatlas.ChartOptions(), pack)
+    except Exception as e:  # xatlas reports bad input as RuntimeError
+        raise FaceLibError(f"xatlas could not unwrap the mesh: {e}", "uv.unwrap_failed") from e
+    if atlas.atlas_count != 1:
+        raise FaceLibError(f"xatlas packed the charts into {atlas.atlas_count} atlases at {resolution}²; "
+                           "use a larger resolution", "uv.unwrap_failed")
+    out = []
+    for i, ids in enumerate(used):
+        vmap, idx, uv = atlas[i]
+        idx = np.asarray(idx, dtype=np.int64).reshape(-1, 3)
+        uv = np.asarray(uv, dtype=np.float64)
+        _unmirror_charts(uv, idx, [np.asarray(atlas.get_mesh_chart(i, k).faces, dtype=np.int64)
+                                   for k in range(atlas.get_mesh_chart_count(i))])
+        out.append((ids[np.asarray(vmap, dtype=np.int64)], idx, uv))
+    return out
+
+
+def xatlas_charts(positions: np.ndarray, faces: np.ndarray, resolution: int = 1024,
+                  padding: int = 4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One mesh, one atlas: (vmapping (M,) into `positions`, faces (F, 3) into the new
+    vertices, uv (M, 2) float64 in [0, 1], v up, winding kept)."""
+    return xatlas_atlas(positions, [faces], resolution, padding)[0]
