@@ -128,16 +128,129 @@ void fl_package_release_pixels(fl_package *pkg);                /* free map and 
 size_t fl_package_cpu_bytes(const fl_package *pkg);             /* system memory the package holds now */
 
 /* ==== GL contexts (programs and tests) ================================================= */
-/* R2: fl_gl_context_create(FL_GL_OSMESA | FL_GL_EGL | FL_GL_GLFW, w, h), make_current, destroy, loader */
+/* Helpers that make a GL 3.3-core context for programs and tests. One context is current at
+ * a time (the library's GL entry-point table follows the last make_current). Headless
+ * contexts own an offscreen w×h RGBA8 + depth target; GLFW draws into its window. */
+typedef struct fl_gl_context fl_gl_context;
+enum { FL_GL_OSMESA = 1, FL_GL_EGL = 2, FL_GL_GLFW = 4 };  /* backends; OR them to allow several */
+fl_status fl_gl_context_create(int backends, int w, int h, fl_gl_context **out); /* tries GLFW, then EGL (GPU device, else Mesa surfaceless), then OSMesa, among those allowed; current on success */
+fl_status fl_gl_context_make_current(fl_gl_context *ctx);        /* make current and reload the GL entry points */
+void fl_gl_context_destroy(fl_gl_context *ctx);                  /* free the context (NULL is fine) */
+int fl_gl_context_backend(const fl_gl_context *ctx);             /* FL_GL_OSMESA / FL_GL_EGL / FL_GL_GLFW */
+const char *fl_gl_context_description(const fl_gl_context *ctx); /* "EGL surfaceless: llvmpipe (…), GL 4.5 (Core Profile) Mesa 22.3.6" */
+fl_status fl_gl_context_bind_target(fl_gl_context *ctx);         /* bind its offscreen target (window for GLFW) and viewport */
+fl_status fl_gl_context_read_rgba(fl_gl_context *ctx, uint8_t *rgba); /* w×h×4 bytes of the target, row 0 top */
+void fl_gl_context_swap(fl_gl_context *ctx);                     /* GLFW: present and poll events; others: nothing */
+int fl_gl_context_should_close(fl_gl_context *ctx);              /* GLFW: the window was closed */
 
 /* ==== Stages (CPU reference + GL pass each) =========================================== */
-/* R2: compose (expression map), interpolate (linear / hermite / catmull-rom), skin simulation, displacement */
+/* Each stage: a CPU reference on plain arrays and a GL pass on textures that match it
+ * (tests/runtime/test_stages.c). Maps are W×H RGBA floats, row 0 = the top texel row (EXR
+ * order, also GL texture row 0); texel (x, y) lies at u = (x+0.5)/W, v = 1 − (y+0.5)/H.
+ * GL passes take texture names (GLuint) of the current context and draw into `out_tex`
+ * (GL_RGBA32F or GL_RGBA16F, W×H); they leave framebuffer 0 bound. */
+
+/* 1. Expression map (eq. 7): E.rgb = Σ_i a_i · A_i · RGB_i over each map's region only;
+ *    E.a = 1 where an active map has A > 0, else 0 — so E is itself a deformation map. */
+void fl_compose_cpu(int w, int h, int n, const float *const *maps, const int *regions /* 4 per map */,
+                    const float *weights, float *out_rgba);                  /* maps with a_i = 0 are skipped */
+fl_status fl_compose_gl(unsigned maps_array /* GL_TEXTURE_2D_ARRAY, layer per map */, int w, int h, int n,
+                        const int *layers, const int *regions, const float *weights, unsigned out_tex);
+
+/* 2. Key-frame interpolation (eq. 8) between keys K1 (t1) and K2 (t2), with neighbours K0
+ *    (t0) and K3 (t3) for Catmull-Rom (pass t0 = t1 / t3 = t2 when there is none):
+ *    E = c0·K0 + c1·K1 + c2·K2 + c3·K3, s = (t − t1)/(t2 − t1) clamped to [0, 1]. */
+typedef enum fl_interp_mode { FL_INTERP_LINEAR = 1, FL_INTERP_HERMITE, FL_INTERP_CATMULL_ROM } fl_interp_mode;
+void fl_interp_coefficients(fl_interp_mode mode, const float key_times[4], float t, float c[4]); /* linear: s; hermite: 3s²−2s³; catmull-rom: Hermite, tangents (K2−K0)/(t2−t0), (K3−K1)/(t3−t1) */
+void fl_interp_cpu(size_t texels, const float *const keys[4], const float c[4], float *out_rgba); /* A = max of the keys' A */
+fl_status fl_interp_gl(int w, int h, const unsigned keys[4], const float c[4], unsigned out_tex);
+
+/* 3. Skin simulation (DESIGN.md §4.3), one Verlet sub-step of a texel mass-spring grid:
+ *    D' = D + (1−c)(D − D_prev) + e(E − D) + (Δt²/m)·F,  F_i = Σ_j k_j((D_j − D_i) − (E_j − E_i))
+ *    over 4 structural, 4 shear and 4 flexion (2 texels apart) springs joining texels of
+ *    the same chart (chart id > 0); texels outside every chart take E. Each move is clamped
+ *    to max_move (default: half a texel's spacing on the mesh). D = E is the rest state.
+ *    Documented (and tested) ranges: e in [0.02, 1], c in [0.02, 1], each k in [0, 100],
+ *    m in [0.1, 10], frame Δt in [1/240, 1/10] s. fl_sim_substeps picks n so that with
+ *    h = Δt/n: e + (h²/m)·λmax ≤ 1.5·(1 + γ), γ = 1 − c, λmax = 2·4·(k_s + k_h + k_f), which
+ *    makes every eigenmode of the held-expression error decay. */
+typedef struct fl_sim_params {
+    float elasticity;   /* e, pull toward the expression per sub-step (default 0.2) */
+    float damping;      /* c, velocity loss per sub-step (default 0.15) */
+    float k_struct, k_shear, k_flex; /* spring stiffnesses (defaults 20, 10, 5) */
+    float mass;         /* m (default 1) */
+    float max_move;     /* clamp per sub-step, model units (0 = half a texel spacing, set by the face) */
+    int min_substeps;   /* at least this many sub-steps per update (default 1) */
+} fl_sim_params;
+void fl_sim_default_params(fl_sim_params *p);                        /* the defaults above */
+int fl_sim_substeps(const fl_sim_params *p, float dt);                /* sub-steps for a frame of dt seconds */
+int fl_sim_chart_ids(int w, int h, const float *coverage, float *ids);/* label 4-connected texels with coverage > 0: ids 1..n (0 = outside); returns n */
+void fl_sim_step_cpu(int w, int h, const fl_sim_params *p, float h_dt, const float *chart_ids,
+                     const float *E, const float *D, const float *D_prev, float *D_next); /* RGBA arrays; D_next.a = E.a */
+fl_status fl_sim_step_gl(int w, int h, const fl_sim_params *p, float h_dt, unsigned chart_tex /* GL_R32F */,
+                         unsigned E_tex, unsigned D_tex, unsigned D_prev_tex, unsigned out_tex);
+
+/* 4. Displacement (§7): p' = p + TBN·bilinear(D)(deformation UV) (B = w·(N × T)); the normal
+ *    N is rotated as the displaced surface's tangent plane turns (finite differences of D one
+ *    texel either side, with dP/dtexel of the mesh). Static vertices (deform = 0) stay. */
+fl_status fl_displace_jacobian(const fl_mesh_view *mesh, int w, int h, float *dpdx, float *dpdy); /* 3 floats per vertex each: dP/d(texel x, texel y), area-weighted over the vertex's triangles */
+void fl_displace_cpu(const fl_mesh_view *mesh, const float *dpdx, const float *dpdy, int w, int h,
+                     const float *map_rgba, float *out_pos, float *out_nrm);   /* the CPU path's vertex buffer */
 
 /* ==== Face object ====================================================================== */
-/* R2: fl_face_create, fl_face_set_weights, fl_face_key, fl_face_update, fl_face_draw, fl_face_set_lod, fl_face_destroy */
+/* The face: a package on the GPU (or on the CPU reference path), animated and drawn into the
+ * GL context current at creation. The package must outlive the face; fl_face_create frees
+ * the package's map and texture pixels once uploaded unless the CPU backend needs them.
+ * Per update: key interpolation (or the set weights) → expression map → skin simulation →
+ * displacement at draw time. Weight vectors hold one weight per map, by map index. */
+typedef struct fl_face fl_face;
+typedef struct fl_face_options {
+    int cpu;                /* 1: every animation/simulation stage on its CPU reference, drawing through GL */
+    int half;               /* 1: expression and simulation targets RGBA16F (default RGBA32F) */
+    int simulate;           /* 1: skin simulation on (default 0: the map is E itself) */
+    fl_interp_mode interp;  /* key interpolation (default hermite) */
+    fl_sim_params sim;      /* zero = fl_sim_default_params */
+    int keep_pixels;        /* 1: keep the package's CPU pixel copies after upload */
+} fl_face_options;
+typedef struct fl_view {
+    float mvp[16];          /* column-major model-view-projection */
+    float eye[3];           /* camera position, model space */
+    float light[3];         /* unit vector toward the key light, model space */
+} fl_view;
+fl_status fl_face_create(fl_package *pkg, const fl_face_options *opt /* NULL = defaults */, fl_face **out); /* upload geometry and maps, build the passes */
+void fl_face_destroy(fl_face *face);                                 /* free GL objects and memory (NULL is fine) */
+int fl_face_weight_count(const fl_face *face);                       /* = map count */
+fl_status fl_face_parse_weights(const fl_face *face, const char *spec, float *weights); /* "jawOpen=1,eyeBlinkLeft=0.5" (map, ARKit or expression names; expressions add their weights × W) */
+fl_status fl_face_expression_weights(const fl_face *face, const char *name, float *weights); /* weights of a named expression */
+fl_status fl_face_set_weights(fl_face *face, const float *weights);  /* hold this expression from now on (drops keys) */
+fl_status fl_face_set_weight(fl_face *face, const char *name, float w); /* change one weight by name (FL_E_NAME if unknown) */
+fl_status fl_face_key(fl_face *face, float t, const float *weights); /* add a key expression at time t (seconds, increasing) */
+fl_status fl_face_update(fl_face *face, float dt);                   /* advance dt seconds: interpolate, compose, simulate */
+fl_status fl_face_draw(fl_face *face, const fl_view *view);          /* draw the displaced face into the bound framebuffer */
+fl_status fl_face_set_lod(fl_face *face, int lod);                   /* level of detail 0..count−1; all share the maps */
+void fl_face_view_default(const fl_face *face, int w, int h, float yaw_degrees, fl_view *out); /* frame lod0's bounds from the manifest's forward/up */
+fl_status fl_face_read_map(fl_face *face, float *rgba);              /* W×H×4 floats of the final map (row 0 top) */
+fl_status fl_face_displaced(fl_face *face, float *pos, float *nrm);  /* current LOD's displaced vertices (GL: transform feedback) */
 
 /* ==== Stats ============================================================================ */
-/* R2: fl_face_stats: average/min/max per stage (GL timer queries and CPU clocks), CPU and GPU bytes */
+/* Every stage is timed with CPU clocks and (GL passes) GL timer queries; the CPU time of a
+ * GL stage includes waiting for its result. Memory counts the bytes of every texture and
+ * buffer the face allocated, on the CPU and on the GPU. */
+typedef enum fl_stage { FL_STAGE_COMPOSE, FL_STAGE_INTERP, FL_STAGE_SIM, FL_STAGE_DISPLACE, FL_STAGE_DRAW, FL_STAGE_COUNT } fl_stage;
+typedef struct fl_stage_stats {
+    const char *name;       /* "compose", "interp", "sim", "displace", "draw" */
+    long count;             /* times run */
+    double cpu_avg_ms, cpu_min_ms, cpu_max_ms;
+    double gpu_avg_ms, gpu_min_ms, gpu_max_ms;   /* 0 when the stage ran on the CPU */
+} fl_stage_stats;
+typedef struct fl_stats {
+    fl_stage_stats stage[FL_STAGE_COUNT];
+    size_t cpu_bytes;       /* face's own arrays + the package's remaining pixel copies */
+    size_t gpu_bytes;       /* textures + buffers the face allocated */
+    int textures, buffers;  /* how many */
+} fl_stats;
+void fl_face_stats(const fl_face *face, fl_stats *out);              /* per-stage avg/min/max and memory */
+void fl_face_stats_reset(fl_face *face);                             /* forget the timings so far */
 
 #ifdef __cplusplus
 }
