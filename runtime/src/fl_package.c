@@ -1,0 +1,927 @@
+/* fl_package.c: fl_package_load. The manifest is checked against what
+ * schemas/package.schema.json says (required fields, types, enums, ranges, patterns,
+ * additionalProperties), every path against the package path rule, then the glb LODs,
+ * the EXR maps, the textures and expressions.json are read; a failure frees everything. */
+#define _DEFAULT_SOURCE /* realpath */
+#include "fl_internal.h"
+
+#include <cjson/cJSON.h>
+#include <ctype.h>
+#include <limits.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+
+/* ---- files and paths ------------------------------------------------------------------- */
+
+fl_status fl_read_file(const char *path, size_t max_bytes, uint8_t **out, size_t *out_len)
+{
+    *out = NULL;
+    *out_len = 0;
+    FILE *f = fopen(path, "rb");
+    if (f == NULL)
+        return fl_fail(FL_E_IO, "%s: cannot be opened", path);
+    struct stat sb;
+    if (fstat(fileno(f), &sb) != 0 || !S_ISREG(sb.st_mode)) {
+        fclose(f);
+        return fl_fail(FL_E_IO, "%s: not a regular file", path);
+    }
+    if ((uint64_t)sb.st_size > max_bytes) {
+        fclose(f);
+        return fl_fail(FL_E_FILE_TOO_LARGE, "%s: %lld bytes, limit %zu", path, (long long)sb.st_size, max_bytes);
+    }
+    size_t n = (size_t)sb.st_size;
+    uint8_t *buf = malloc(n + 1); /* +1: a NUL after JSON text */
+    if (buf == NULL) {
+        fclose(f);
+        return fl_fail(FL_E_NOMEM, "%s: %zu bytes", path, n);
+    }
+    size_t got = fread(buf, 1, n, f);
+    fclose(f);
+    if (got != n) {
+        free(buf);
+        return fl_fail(FL_E_IO, "%s: read %zu of %zu bytes", path, got, n);
+    }
+    buf[n] = 0;
+    *out = buf;
+    *out_len = n;
+    return FL_OK;
+}
+
+/* The schema's $defs/path: 1..255 of [A-Za-z0-9_./-], not absolute, no '..' segment
+ * (backslash and drive letters fall outside the character set). */
+static bool path_ok(const char *p)
+{
+    size_t n = strlen(p);
+    if (n < 1 || n > 255 || p[0] == '/')
+        return false;
+    for (size_t i = 0; i < n; i++)
+        if (!isalnum((unsigned char)p[i]) && !strchr("_./-", p[i]))
+            return false;
+    for (const char *s = p; *s;) {
+        const char *e = strchr(s, '/');
+        size_t len = e ? (size_t)(e - s) : strlen(s);
+        if (len == 2 && s[0] == '.' && s[1] == '.')
+            return false;
+        s += len + (e ? 1 : 0);
+    }
+    return true;
+}
+
+fl_status fl_resolve_path(const char *pkg_dir, const char *rel, char **out_abs)
+{
+    *out_abs = NULL;
+    if (!path_ok(rel))
+        return fl_fail(FL_E_PATH_INVALID, "%s/package.json: path '%s' must be relative, inside the package, "
+                       "without '..' or backslashes", pkg_dir, rel);
+    size_t n = strlen(pkg_dir) + strlen(rel) + 2;
+    char *joined = malloc(n);
+    if (joined == NULL)
+        return fl_fail(FL_E_NOMEM, "path");
+    snprintf(joined, n, "%s/%s", pkg_dir, rel);
+    char *real = realpath(joined, NULL);
+    if (real == NULL) {
+        fl_status st = fl_fail(FL_E_IO, "%s: missing (named in package.json)", joined);
+        free(joined);
+        return st;
+    }
+    size_t dl = strlen(pkg_dir);
+    if (strncmp(real, pkg_dir, dl) != 0 || real[dl] != '/') {
+        fl_status st = fl_fail(FL_E_PATH_ESCAPES, "%s: resolves to %s, outside the package", joined, real);
+        free(joined);
+        free(real);
+        return st;
+    }
+    free(joined);
+    *out_abs = real;
+    return FL_OK;
+}
+
+/* ---- a small checker for the schema's rules --------------------------------------------- */
+
+typedef struct chk {
+    const char *file; /* "…/package.json", for messages */
+} chk;
+
+static char *dup_str(const char *s)
+{
+    size_t n = strlen(s) + 1;
+    char *d = malloc(n);
+    if (d)
+        memcpy(d, s, n);
+    return d;
+}
+
+/* additionalProperties: false */
+static fl_status only_keys(const chk *c, const cJSON *obj, const char *where, const char *const *keys)
+{
+    for (const cJSON *m = obj->child; m; m = m->next) {
+        bool ok = false;
+        for (const char *const *k = keys; *k; k++)
+            ok = ok || strcmp(m->string, *k) == 0;
+        if (!ok)
+            return fl_fail(FL_E_MANIFEST_UNKNOWN, "%s: %s has '%s', which the schema does not allow", c->file, where,
+                           m->string);
+    }
+    return FL_OK;
+}
+
+/* Fetches obj[key] of JSON type `type` (cJSON_String, …); required -> MISSING if absent. */
+static fl_status member(const chk *c, const cJSON *obj, const char *where, const char *key, int type, bool required,
+                        const cJSON **out)
+{
+    const cJSON *v = cJSON_GetObjectItemCaseSensitive(obj, key);
+    *out = v;
+    if (v == NULL)
+        return required ? fl_fail(FL_E_MANIFEST_MISSING, "%s: %s needs '%s'", c->file, where, key) : FL_OK;
+    static const char *names[] = {[cJSON_String] = "a string", [cJSON_Number] = "a number",
+                                  [cJSON_Array] = "an array", [cJSON_Object] = "an object"};
+    if ((v->type & 0xFF) != type)
+        return fl_fail(FL_E_MANIFEST_TYPE, "%s: %s.%s must be %s", c->file, where, key, names[type]);
+    return FL_OK;
+}
+
+static bool is_integer(const cJSON *v) { return cJSON_IsNumber(v) && v->valuedouble == floor(v->valuedouble) && fabs(v->valuedouble) < 9e15; }
+
+static fl_status int_in(const chk *c, const cJSON *v, const char *what, double lo, double hi)
+{
+    if (!cJSON_IsNumber(v))
+        return fl_fail(FL_E_MANIFEST_TYPE, "%s: %s must be an integer", c->file, what);
+    if (!is_integer(v))
+        return fl_fail(FL_E_MANIFEST_TYPE, "%s: %s must be an integer, is %g", c->file, what, v->valuedouble);
+    if (v->valuedouble < lo || v->valuedouble > hi)
+        return fl_fail(FL_E_MANIFEST_VALUE, "%s: %s = %g, allowed %g..%g", c->file, what, v->valuedouble, lo, hi);
+    return FL_OK;
+}
+
+static fl_status enum_of(const chk *c, const cJSON *v, const char *what, const char *const *options, int *index)
+{
+    for (int i = 0; options[i]; i++)
+        if (strcmp(v->valuestring, options[i]) == 0) {
+            if (index)
+                *index = i;
+            return FL_OK;
+        }
+    return fl_fail(FL_E_MANIFEST_VALUE, "%s: %s = \"%s\" is not one the schema allows", c->file, what, v->valuestring);
+}
+
+/* Name patterns: ^[A-Za-z0-9_.-]{1,max}$, optionally first char alphanumeric. */
+static bool name_ok(const char *s, size_t max, bool alnum_first)
+{
+    size_t n = strlen(s);
+    if (n < 1 || n > max || (alnum_first && !isalnum((unsigned char)s[0])))
+        return false;
+    for (size_t i = 0; i < n; i++)
+        if (!isalnum((unsigned char)s[i]) && !strchr("_.-", s[i]))
+            return false;
+    return true;
+}
+
+static bool facs_ok(const char *s) /* ^AU[0-9]{1,2}[LR]?$ */
+{
+    if (strncmp(s, "AU", 2) != 0 || !isdigit((unsigned char)s[2]))
+        return false;
+    const char *p = s + 3;
+    if (isdigit((unsigned char)*p))
+        p++;
+    if (*p == 'L' || *p == 'R')
+        p++;
+    return *p == 0;
+}
+
+static fl_status path_member(const chk *c, const cJSON *obj, const char *where, const char *key, bool required,
+                             char **out)
+{
+    const cJSON *v;
+    fl_status st = member(c, obj, where, key, cJSON_String, required, &v);
+    if (st != FL_OK || v == NULL)
+        return st;
+    if (!path_ok(v->valuestring))
+        return fl_fail(FL_E_PATH_INVALID, "%s: %s.%s = '%s': paths are relative, inside the package, without '..' "
+                       "or backslashes", c->file, where, key, v->valuestring);
+    if ((*out = dup_str(v->valuestring)) == NULL)
+        return fl_fail(FL_E_NOMEM, "manifest");
+    return FL_OK;
+}
+
+static fl_status number_array(const chk *c, const cJSON *a, const char *what, int min_items, int max_items,
+                              bool integer, double lo)
+{
+    int n = cJSON_GetArraySize(a);
+    if (n < min_items || n > max_items)
+        return fl_fail(FL_E_MANIFEST_VALUE, "%s: %s has %d items, allowed %d..%d", c->file, what, n, min_items,
+                       max_items);
+    for (const cJSON *v = a->child; v; v = v->next) {
+        if (!cJSON_IsNumber(v) || (integer && !is_integer(v)))
+            return fl_fail(FL_E_MANIFEST_TYPE, "%s: %s items must be %s", c->file, what, integer ? "integers" : "numbers");
+        if (v->valuedouble < lo)
+            return fl_fail(FL_E_MANIFEST_VALUE, "%s: %s item %g is below %g", c->file, what, v->valuedouble, lo);
+    }
+    return FL_OK;
+}
+
+/* ---- manifest sections ------------------------------------------------------------------ */
+
+static fl_status parse_geometry(const chk *c, const cJSON *geo, fl_package *p)
+{
+    static const char *const keys[] = {"lods", "deformation_uv", "vertex_counts", "triangle_counts", "skin_parts",
+                                       "bounds", NULL};
+    static const char *const uvs[] = {"TEXCOORD_0", "TEXCOORD_1", NULL};
+    const cJSON *v;
+    fl_status st;
+    if ((st = only_keys(c, geo, "geometry", keys)) != FL_OK)
+        return st;
+    if ((st = member(c, geo, "geometry", "lods", cJSON_Array, true, &v)) != FL_OK)
+        return st;
+    int n = cJSON_GetArraySize(v);
+    if (n < 1 || n > FL_MAX_LODS)
+        return fl_fail(FL_E_MANIFEST_VALUE, "%s: geometry.lods has %d entries, allowed 1..%d", c->file, n, FL_MAX_LODS);
+    for (int i = 0; i < n; i++) {
+        const cJSON *e = cJSON_GetArrayItem(v, i);
+        if (!cJSON_IsString(e))
+            return fl_fail(FL_E_MANIFEST_TYPE, "%s: geometry.lods[%d] must be a string", c->file, i);
+        if (!path_ok(e->valuestring))
+            return fl_fail(FL_E_PATH_INVALID, "%s: geometry.lods[%d] = '%s': paths are relative, inside the "
+                           "package, without '..' or backslashes", c->file, i, e->valuestring);
+        if ((p->lods[i].file = dup_str(e->valuestring)) == NULL)
+            return fl_fail(FL_E_NOMEM, "manifest");
+        p->lod_count = i + 1;
+    }
+    if ((st = member(c, geo, "geometry", "deformation_uv", cJSON_String, true, &v)) != FL_OK ||
+        (st = enum_of(c, v, "geometry.deformation_uv", uvs, &p->deformation_uv)) != FL_OK)
+        return st;
+    static const char *const counts[] = {"vertex_counts", "triangle_counts"};
+    for (int k = 0; k < 2; k++) {
+        if ((st = member(c, geo, "geometry", counts[k], cJSON_Array, false, &v)) != FL_OK)
+            return st;
+        if (v && (st = number_array(c, v, counts[k], 0, INT_MAX, true, 1)) != FL_OK)
+            return st;
+    }
+    if ((st = member(c, geo, "geometry", "skin_parts", cJSON_Array, false, &v)) != FL_OK)
+        return st;
+    for (const cJSON *e = v ? v->child : NULL; e; e = e->next)
+        if (!cJSON_IsString(e))
+            return fl_fail(FL_E_MANIFEST_TYPE, "%s: geometry.skin_parts items must be strings", c->file);
+    if ((st = member(c, geo, "geometry", "bounds", cJSON_Array, false, &v)) != FL_OK)
+        return st;
+    if (v && (st = number_array(c, v, "geometry.bounds", 6, 6, false, -HUGE_VAL)) != FL_OK)
+        return st;
+    return FL_OK;
+}
+
+static fl_status parse_error_obj(const chk *c, const cJSON *e, const char *where)
+{
+    static const char *const keys[] = {"rms", "max", "rel_rms", "rel_max", "vertices", "uncovered", NULL};
+    fl_status st;
+    const cJSON *v;
+    if ((st = only_keys(c, e, where, keys)) != FL_OK)
+        return st;
+    for (int i = 0; i < 6; i++) {
+        if ((st = member(c, e, where, keys[i], cJSON_Number, i < 4, &v)) != FL_OK)
+            return st;
+        if (v && i >= 4 && !is_integer(v))
+            return fl_fail(FL_E_MANIFEST_TYPE, "%s: %s.%s must be an integer", c->file, where, keys[i]);
+        if (v && v->valuedouble < 0)
+            return fl_fail(FL_E_MANIFEST_VALUE, "%s: %s.%s must be >= 0", c->file, where, keys[i]);
+    }
+    return FL_OK;
+}
+
+static fl_status parse_map(const chk *c, const cJSON *m, int i, fl_package *p)
+{
+    static const char *const keys[] = {"name", "file", "source", "arkit", "facs", "region", "max_displacement",
+                                       "bake_error", "bake_error_bound", NULL};
+    static const char *const sources[] = {"muscle", "blendshape", "vdm", "expression", NULL};
+    char where[48];
+    snprintf(where, sizeof where, "maps[%d]", i);
+    fl_map *map = &p->maps[i];
+    const cJSON *v;
+    fl_status st;
+    if (!cJSON_IsObject(m))
+        return fl_fail(FL_E_MANIFEST_TYPE, "%s: %s must be an object", c->file, where);
+    if ((st = only_keys(c, m, where, keys)) != FL_OK)
+        return st;
+    if ((st = member(c, m, where, "name", cJSON_String, true, &v)) != FL_OK)
+        return st;
+    if (!name_ok(v->valuestring, 128, false))
+        return fl_fail(FL_E_MANIFEST_VALUE, "%s: %s.name '%s' must match [A-Za-z0-9_.-]{1,128}", c->file, where,
+                       v->valuestring);
+    for (int j = 0; j < i; j++)
+        if (strcmp(p->maps[j].name, v->valuestring) == 0)
+            return fl_fail(FL_E_MANIFEST_VALUE, "%s: map name '%s' appears twice", c->file, v->valuestring);
+    if ((map->name = dup_str(v->valuestring)) == NULL)
+        return fl_fail(FL_E_NOMEM, "manifest");
+    if ((st = path_member(c, m, where, "file", true, &map->file)) != FL_OK)
+        return st;
+    int src = 0;
+    if ((st = member(c, m, where, "source", cJSON_String, true, &v)) != FL_OK ||
+        (st = enum_of(c, v, "source", sources, &src)) != FL_OK)
+        return st;
+    map->source = (fl_map_source)(FL_SOURCE_MUSCLE + src);
+    if ((st = member(c, m, where, "arkit", cJSON_String, false, &v)) != FL_OK)
+        return st;
+    if (v && (map->arkit = dup_str(v->valuestring)) == NULL)
+        return fl_fail(FL_E_NOMEM, "manifest");
+    if ((st = member(c, m, where, "facs", cJSON_Array, false, &v)) != FL_OK)
+        return st;
+    if (v) {
+        int n = cJSON_GetArraySize(v);
+        if ((map->facs = calloc((size_t)n + 1, sizeof(char *))) == NULL)
+            return fl_fail(FL_E_NOMEM, "manifest");
+        for (const cJSON *e = v->child; e; e = e->next) {
+            if (!cJSON_IsString(e))
+                return fl_fail(FL_E_MANIFEST_TYPE, "%s: %s.facs items must be strings", c->file, where);
+            if (!facs_ok(e->valuestring))
+                return fl_fail(FL_E_MANIFEST_VALUE, "%s: %s.facs '%s' must look like AU12 or AU12L", c->file, where,
+                               e->valuestring);
+            if ((map->facs[map->facs_count++] = dup_str(e->valuestring)) == NULL)
+                return fl_fail(FL_E_NOMEM, "manifest");
+        }
+    }
+    if ((st = member(c, m, where, "region", cJSON_Array, true, &v)) != FL_OK ||
+        (st = number_array(c, v, "region", 4, 4, true, 0)) != FL_OK)
+        return st;
+    for (int k = 0; k < 4; k++)
+        map->region[k] = (int)fmin(cJSON_GetArrayItem(v, k)->valuedouble, (double)INT_MAX);
+    /* Beyond the schema, what the compose stage relies on: the region lies inside the map. */
+    if (map->region[0] > map->region[2] || map->region[1] > map->region[3] || map->region[2] >= p->map_w ||
+        map->region[3] >= p->map_h)
+        return fl_fail(FL_E_MAP_VALUE, "%s: %s.region [%d, %d, %d, %d] is not inside the %d x %d map", c->file,
+                       where, map->region[0], map->region[1], map->region[2], map->region[3], p->map_w, p->map_h);
+    if ((st = member(c, m, where, "max_displacement", cJSON_Number, true, &v)) != FL_OK)
+        return st;
+    if (v->valuedouble < 0)
+        return fl_fail(FL_E_MANIFEST_VALUE, "%s: %s.max_displacement must be >= 0", c->file, where);
+    map->max_displacement = (float)v->valuedouble;
+    char sub[96];
+    snprintf(sub, sizeof sub, "%s.bake_error", where);
+    if ((st = member(c, m, where, "bake_error", cJSON_Object, true, &v)) != FL_OK ||
+        (st = parse_error_obj(c, v, sub)) != FL_OK)
+        return st;
+    if ((st = member(c, m, where, "bake_error_bound", cJSON_Object, false, &v)) != FL_OK)
+        return st;
+    if (v) {
+        static const char *const bkeys[] = {"rel_rms", "rel_max", NULL};
+        const cJSON *b;
+        snprintf(sub, sizeof sub, "%s.bake_error_bound", where);
+        if ((st = only_keys(c, v, sub, bkeys)) != FL_OK ||
+            (st = member(c, v, sub, "rel_rms", cJSON_Number, false, &b)) != FL_OK ||
+            (st = member(c, v, sub, "rel_max", cJSON_Number, false, &b)) != FL_OK)
+            return st;
+    }
+    return FL_OK;
+}
+
+static fl_status parse_textures(const chk *c, const cJSON *t, fl_package *p)
+{
+    static const char *const keys[] = {"color", "normal", "wrinkle_stretch", "wrinkle_compress", NULL};
+    fl_status st = only_keys(c, t, "textures", keys);
+    for (int i = 0; st == FL_OK && i < FL_TEX_COUNT; i++)
+        st = path_member(c, t, "textures", keys[i], i == FL_TEX_COLOR, &p->textures[i].file);
+    return st;
+}
+
+static fl_status parse_parts(const chk *c, const cJSON *parts, const char *dir)
+{
+    static const char *const keys[] = {"name", "kind", "file", "matrix", NULL};
+    static const char *const kinds[] = {"eye", "teeth_upper", "teeth_lower", "tongue", "other", NULL};
+    int i = 0;
+    for (const cJSON *e = parts->child; e; e = e->next, i++) {
+        char where[32];
+        snprintf(where, sizeof where, "parts[%d]", i);
+        const cJSON *v;
+        char *file = NULL, *abs = NULL;
+        fl_status st;
+        if (!cJSON_IsObject(e))
+            return fl_fail(FL_E_MANIFEST_TYPE, "%s: %s must be an object", c->file, where);
+        if ((st = only_keys(c, e, where, keys)) != FL_OK ||
+            (st = member(c, e, where, "name", cJSON_String, true, &v)) != FL_OK ||
+            (st = member(c, e, where, "kind", cJSON_String, true, &v)) != FL_OK ||
+            (st = enum_of(c, v, "kind", kinds, NULL)) != FL_OK ||
+            (st = member(c, e, where, "matrix", cJSON_Array, true, &v)) != FL_OK ||
+            (st = number_array(c, v, "matrix", 16, 16, false, -HUGE_VAL)) != FL_OK ||
+            (st = path_member(c, e, where, "file", true, &file)) != FL_OK)
+            return st;
+        /* Parts are drawn by a later stage; the loader checks they exist inside the package. */
+        st = fl_resolve_path(dir, file, &abs);
+        free(file);
+        free(abs);
+        if (st != FL_OK)
+            return st;
+    }
+    return FL_OK;
+}
+
+static fl_status parse_manifest(const chk *c, const cJSON *root, fl_package *p)
+{
+    static const char *const keys[] = {"format", "version", "name", "units", "up", "forward", "generator",
+                                       "geometry", "map_resolution", "map_precision", "maps", "textures", "parts",
+                                       "expressions", "muscles", "report", NULL};
+    static const char *const required[] = {"format", "version", "name", "units", "up", "forward", "geometry",
+                                           "map_resolution", "map_precision", "maps", "textures", "expressions",
+                                           "report", NULL};
+    static const char *const units[] = {"mm", "cm", "m", "in", "unit", NULL};
+    static const char *const axes[] = {"+X", "-X", "+Y", "-Y", "+Z", "-Z", NULL};
+    static const char *const precisions[] = {"half", "float", NULL};
+    const cJSON *v;
+    fl_status st;
+    if (!cJSON_IsObject(root))
+        return fl_fail(FL_E_MANIFEST_TYPE, "%s: the manifest must be a JSON object", c->file);
+    for (int i = 0; required[i]; i++)
+        if (cJSON_GetObjectItemCaseSensitive(root, required[i]) == NULL)
+            return fl_fail(FL_E_MANIFEST_MISSING, "%s: required field '%s' is missing", c->file, required[i]);
+    if ((st = only_keys(c, root, "the manifest", keys)) != FL_OK)
+        return st;
+    if ((st = member(c, root, "manifest", "format", cJSON_String, true, &v)) != FL_OK)
+        return st;
+    if (strcmp(v->valuestring, "facelib-package") != 0)
+        return fl_fail(FL_E_MANIFEST_VALUE, "%s: format is \"%s\", expected \"facelib-package\"", c->file, v->valuestring);
+    if ((st = member(c, root, "manifest", "version", cJSON_Number, true, &v)) != FL_OK)
+        return st;
+    if (v->valuedouble != 1)
+        return fl_fail(FL_E_MANIFEST_VALUE, "%s: format version %g, this library reads version 1", c->file,
+                       v->valuedouble);
+    if ((st = member(c, root, "manifest", "name", cJSON_String, true, &v)) != FL_OK)
+        return st;
+    if (!name_ok(v->valuestring, 128, true))
+        return fl_fail(FL_E_MANIFEST_VALUE, "%s: name '%s' must match [A-Za-z0-9][A-Za-z0-9_.-]{0,127}", c->file,
+                       v->valuestring);
+    p->name = dup_str(v->valuestring);
+    if ((st = member(c, root, "manifest", "units", cJSON_String, true, &v)) != FL_OK ||
+        (st = enum_of(c, v, "units", units, NULL)) != FL_OK)
+        return st;
+    p->units = dup_str(v->valuestring);
+    if ((st = member(c, root, "manifest", "up", cJSON_String, true, &v)) != FL_OK ||
+        (st = enum_of(c, v, "up", axes, NULL)) != FL_OK)
+        return st;
+    p->up = dup_str(v->valuestring);
+    if ((st = member(c, root, "manifest", "forward", cJSON_String, true, &v)) != FL_OK ||
+        (st = enum_of(c, v, "forward", axes, NULL)) != FL_OK)
+        return st;
+    p->forward = dup_str(v->valuestring);
+    if ((st = member(c, root, "manifest", "generator", cJSON_String, false, &v)) != FL_OK)
+        return st;
+    if (v && strlen(v->valuestring) > 256)
+        return fl_fail(FL_E_MANIFEST_VALUE, "%s: generator is longer than 256 characters", c->file);
+    if (v)
+        p->generator = dup_str(v->valuestring);
+    if (!p->name || !p->units || !p->up || !p->forward || (v && !p->generator))
+        return fl_fail(FL_E_NOMEM, "manifest");
+
+    if ((st = member(c, root, "manifest", "geometry", cJSON_Object, true, &v)) != FL_OK ||
+        (st = parse_geometry(c, v, p)) != FL_OK)
+        return st;
+    if ((st = member(c, root, "manifest", "map_resolution", cJSON_Array, true, &v)) != FL_OK ||
+        (st = number_array(c, v, "map_resolution", 2, 2, true, -HUGE_VAL)) != FL_OK ||
+        (st = int_in(c, cJSON_GetArrayItem(v, 0), "map_resolution[0]", 4, FL_MAX_MAP_SIZE)) != FL_OK ||
+        (st = int_in(c, cJSON_GetArrayItem(v, 1), "map_resolution[1]", 4, FL_MAX_MAP_SIZE)) != FL_OK)
+        return st;
+    p->map_w = (int)cJSON_GetArrayItem(v, 0)->valuedouble;
+    p->map_h = (int)cJSON_GetArrayItem(v, 1)->valuedouble;
+    int prec = 0;
+    if ((st = member(c, root, "manifest", "map_precision", cJSON_String, true, &v)) != FL_OK ||
+        (st = enum_of(c, v, "map_precision", precisions, &prec)) != FL_OK)
+        return st;
+    p->map_half = prec == 0;
+
+    if ((st = member(c, root, "manifest", "maps", cJSON_Array, true, &v)) != FL_OK)
+        return st;
+    int n = cJSON_GetArraySize(v);
+    if (n > FL_MAX_MAPS)
+        return fl_fail(FL_E_MANIFEST_VALUE, "%s: %d maps, the schema allows %d", c->file, n, FL_MAX_MAPS);
+    if (n > 0 && (p->maps = calloc((size_t)n, sizeof(fl_map))) == NULL)
+        return fl_fail(FL_E_NOMEM, "maps");
+    for (int i = 0; i < n; i++) {
+        p->map_count = i + 1;
+        if ((st = parse_map(c, cJSON_GetArrayItem(v, i), i, p)) != FL_OK)
+            return st;
+    }
+    if ((st = member(c, root, "manifest", "textures", cJSON_Object, true, &v)) != FL_OK ||
+        (st = parse_textures(c, v, p)) != FL_OK)
+        return st;
+    if ((st = member(c, root, "manifest", "parts", cJSON_Array, false, &v)) != FL_OK ||
+        (v && (st = parse_parts(c, v, p->dir)) != FL_OK))
+        return st;
+    if ((st = path_member(c, root, "manifest", "expressions", true, &p->expressions_file)) != FL_OK ||
+        (st = path_member(c, root, "manifest", "muscles", false, &p->muscles_file)) != FL_OK ||
+        (st = path_member(c, root, "manifest", "report", true, &p->report_file)) != FL_OK)
+        return st;
+    return FL_OK;
+}
+
+/* Manifest counts, when given, must agree with the geometry actually read. */
+static fl_status check_counts(const chk *c, const cJSON *root, const fl_package *p)
+{
+    const cJSON *geo = cJSON_GetObjectItemCaseSensitive(root, "geometry");
+    static const char *const keys[] = {"vertex_counts", "triangle_counts"};
+    for (int k = 0; k < 2; k++) {
+        const cJSON *a = cJSON_GetObjectItemCaseSensitive(geo, keys[k]);
+        if (a == NULL)
+            continue;
+        if (cJSON_GetArraySize(a) != p->lod_count)
+            return fl_fail(FL_E_LOD_MISMATCH, "%s: geometry.%s has %d entries for %d LODs", c->file, keys[k],
+                           cJSON_GetArraySize(a), p->lod_count);
+        for (int i = 0; i < p->lod_count; i++) {
+            double want = cJSON_GetArrayItem(a, i)->valuedouble;
+            double got = k == 0 ? p->lods[i].vertex_count : p->lods[i].index_count / 3;
+            if (want != got)
+                return fl_fail(FL_E_LOD_MISMATCH, "%s: geometry.%s[%d] = %g, %s has %g", c->file, keys[k], i, want,
+                               p->lods[i].file, got);
+        }
+    }
+    return FL_OK;
+}
+
+/* ---- map names: "eyeBlinkLeft" and "eyeBlink_L" are the same weight --------------------- */
+
+static bool ends_with_ci(const char *s, size_t n, const char *suffix)
+{
+    size_t k = strlen(suffix);
+    if (n <= k)
+        return false;
+    for (size_t i = 0; i < k; i++)
+        if (tolower((unsigned char)s[n - k + i]) != suffix[i])
+            return false;
+    return true;
+}
+
+/* Canonical form: lower case, a side suffix "_L"/"Left" or "_R"/"Right" becomes "<l" / "<r". */
+static void canon_name(const char *s, char *out, size_t cap)
+{
+    size_t n = strlen(s);
+    char side = 0;
+    if (ends_with_ci(s, n, "_l") || ends_with_ci(s, n, "_r")) {
+        side = (char)tolower((unsigned char)s[n - 1]);
+        n -= 2;
+    } else if (ends_with_ci(s, n, "left")) {
+        side = 'l';
+        n -= 4;
+    } else if (ends_with_ci(s, n, "right")) {
+        side = 'r';
+        n -= 5;
+    }
+    size_t o = 0;
+    for (size_t i = 0; i < n && o + 3 < cap; i++)
+        out[o++] = (char)tolower((unsigned char)s[i]);
+    if (side && o + 3 < cap) {
+        out[o++] = '<';
+        out[o++] = side;
+    }
+    out[o] = 0;
+}
+
+int fl_package_find_map(const fl_package *p, const char *name)
+{
+    if (p == NULL || name == NULL)
+        return -1;
+    for (int i = 0; i < p->map_count; i++) /* exact names first */
+        if (strcmp(p->maps[i].name, name) == 0 || (p->maps[i].arkit && strcmp(p->maps[i].arkit, name) == 0))
+            return i;
+    char want[160], have[160];
+    canon_name(name, want, sizeof want);
+    for (int i = 0; i < p->map_count; i++) {
+        canon_name(p->maps[i].name, have, sizeof have);
+        if (strcmp(want, have) == 0)
+            return i;
+        if (p->maps[i].arkit) {
+            canon_name(p->maps[i].arkit, have, sizeof have);
+            if (strcmp(want, have) == 0)
+                return i;
+        }
+    }
+    return -1;
+}
+
+/* ---- expressions.json (schemas/expressions.schema.json) --------------------------------- */
+
+static fl_status parse_expressions(const char *file, const cJSON *root, fl_package *p)
+{
+    static const char *const keys[] = {"version", "expressions", NULL};
+    static const char *const ekeys[] = {"name", "kind", "weights", NULL};
+    static const char *const kinds[] = {"shape", "viseme", "emotion", "au", "other", NULL};
+    chk c = {file};
+    const cJSON *v;
+    fl_status st;
+    /* Errors in this file get FL_E_EXPRESSIONS, whatever rule they break. */
+#define EXPR_TRY(call) do { if ((st = (call)) != FL_OK) return fl_fail(FL_E_EXPRESSIONS, "%s", fl_last_error()); } while (0)
+    if (!cJSON_IsObject(root))
+        return fl_fail(FL_E_EXPRESSIONS, "%s: must be a JSON object", file);
+    EXPR_TRY(only_keys(&c, root, "expressions.json", keys));
+    EXPR_TRY(member(&c, root, "expressions.json", "version", cJSON_Number, true, &v));
+    if (v->valuedouble != 1)
+        return fl_fail(FL_E_EXPRESSIONS, "%s: version %g, expected 1", file, v->valuedouble);
+    EXPR_TRY(member(&c, root, "expressions.json", "expressions", cJSON_Array, true, &v));
+    int n = cJSON_GetArraySize(v);
+    if (n > FL_MAX_EXPRESSIONS)
+        return fl_fail(FL_E_EXPRESSIONS, "%s: %d expressions, limit %d", file, n, FL_MAX_EXPRESSIONS);
+    if (n > 0 && (p->expressions = calloc((size_t)n, sizeof(fl_expression))) == NULL)
+        return fl_fail(FL_E_NOMEM, "expressions");
+    int i = 0;
+    for (const cJSON *e = v->child; e; e = e->next, i++) {
+        char where[40];
+        snprintf(where, sizeof where, "expressions[%d]", i);
+        fl_expression *x = &p->expressions[i];
+        p->expression_count = i + 1;
+        const cJSON *f;
+        if (!cJSON_IsObject(e))
+            return fl_fail(FL_E_EXPRESSIONS, "%s: %s must be an object", file, where);
+        EXPR_TRY(only_keys(&c, e, where, ekeys));
+        EXPR_TRY(member(&c, e, where, "name", cJSON_String, true, &f));
+        if (!name_ok(f->valuestring, 128, false))
+            return fl_fail(FL_E_EXPRESSIONS, "%s: %s.name '%s' must match [A-Za-z0-9_.-]{1,128}", file, where,
+                           f->valuestring);
+        if ((x->name = dup_str(f->valuestring)) == NULL)
+            return fl_fail(FL_E_NOMEM, "expressions");
+        EXPR_TRY(member(&c, e, where, "kind", cJSON_String, false, &f));
+        if (f)
+            EXPR_TRY(enum_of(&c, f, "kind", kinds, NULL));
+        EXPR_TRY(member(&c, e, where, "weights", cJSON_Object, true, &f));
+        if ((x->weights = calloc((size_t)p->map_count + 1, sizeof(float))) == NULL)
+            return fl_fail(FL_E_NOMEM, "expressions");
+        for (const cJSON *w = f->child; w; w = w->next) {
+            if (!name_ok(w->string, 128, false))
+                return fl_fail(FL_E_EXPRESSIONS, "%s: %s weight name '%s' must match [A-Za-z0-9_.-]{1,128}",
+                               file, where, w->string);
+            if (!cJSON_IsNumber(w))
+                return fl_fail(FL_E_EXPRESSIONS, "%s: %s weight '%s' must be a number", file, x->name, w->string);
+            if (w->valuedouble < -4 || w->valuedouble > 4)
+                return fl_fail(FL_E_EXPRESSIONS, "%s: %s weight '%s' = %g, allowed -4..4", file, x->name,
+                               w->string, w->valuedouble);
+            int m = fl_package_find_map(p, w->string);
+            if (m < 0)
+                return fl_fail(FL_E_EXPRESSIONS, "%s: expression '%s' names '%s', which is not a map of the package",
+                               file, x->name, w->string);
+            x->weights[m] = (float)w->valuedouble;
+        }
+    }
+#undef EXPR_TRY
+    return FL_OK;
+}
+
+/* ---- loading ----------------------------------------------------------------------------- */
+
+static fl_status load_json(const char *path, cJSON **out)
+{
+    uint8_t *text = NULL;
+    size_t len = 0;
+    fl_status st = fl_read_file(path, FL_MAX_JSON_BYTES, &text, &len);
+    if (st != FL_OK)
+        return st;
+    const char *end = NULL;
+    *out = cJSON_ParseWithOpts((const char *)text, &end, true);
+    if (*out == NULL) {
+        size_t at = end ? (size_t)(end - (const char *)text) : 0;
+        st = fl_fail(FL_E_JSON_SYNTAX, "%s: not valid JSON (near byte %zu)", path, at);
+    }
+    free(text);
+    return st;
+}
+
+static fl_status load_lod(fl_package *p, int i)
+{
+    fl_lod *lod = &p->lods[i];
+    char *abs = NULL;
+    uint8_t *bytes = NULL;
+    size_t len = 0;
+    fl_status st = fl_resolve_path(p->dir, lod->file, &abs);
+    if (st == FL_OK)
+        st = fl_read_file(abs, FL_MAX_FILE_BYTES, &bytes, &len);
+    if (st == FL_OK)
+        st = fl_glb_parse(bytes, len, abs, lod);
+    if (st == FL_OK && p->deformation_uv == 1 && lod->uv1 == NULL)
+        st = fl_fail(FL_E_LOD_MISMATCH, "%s: has no TEXCOORD_1, but geometry.deformation_uv says TEXCOORD_1", abs);
+    if (st == FL_OK)
+        lod->deform_uv = p->deformation_uv == 1 ? lod->uv1 : lod->uv0;
+    free(bytes);
+    free(abs);
+    return st;
+}
+
+static fl_status load_contents(fl_package *p, const cJSON *manifest, const char *manifest_path)
+{
+    fl_status st = FL_OK;
+    char *abs = NULL;
+    chk c = {manifest_path};
+    for (int i = 0; st == FL_OK && i < p->lod_count; i++)
+        st = load_lod(p, i);
+    if (st == FL_OK)
+        st = check_counts(&c, manifest, p);
+    for (int i = 0; st == FL_OK && i < p->map_count; i++) {
+        if ((st = fl_resolve_path(p->dir, p->maps[i].file, &abs)) == FL_OK)
+            st = fl_exr_read(abs, p->map_w, p->map_h, p->map_half, &p->maps[i].rgba);
+        free(abs);
+        abs = NULL;
+    }
+    for (int i = 0; st == FL_OK && i < FL_TEX_COUNT; i++) {
+        fl_texture *t = &p->textures[i];
+        if (t->file == NULL)
+            continue;
+        if ((st = fl_resolve_path(p->dir, t->file, &abs)) == FL_OK)
+            st = fl_image_read(abs, &t->w, &t->h, &t->rgba);
+        free(abs);
+        abs = NULL;
+    }
+    const char *const others[] = {p->report_file, p->muscles_file};
+    for (int i = 0; st == FL_OK && i < 2; i++) { /* read by other tools; here they must exist inside */
+        if (others[i] && (st = fl_resolve_path(p->dir, others[i], &abs)) == FL_OK)
+            free(abs);
+        abs = NULL;
+    }
+    if (st == FL_OK && (st = fl_resolve_path(p->dir, p->expressions_file, &abs)) == FL_OK) {
+        cJSON *ex = NULL;
+        if ((st = load_json(abs, &ex)) == FL_OK)
+            st = parse_expressions(abs, ex, p);
+        cJSON_Delete(ex);
+        free(abs);
+    }
+    return st;
+}
+
+fl_status fl_package_load(const char *dir, fl_package **out)
+{
+    if (out == NULL)
+        return fl_fail(FL_E_ARGUMENT, "fl_package_load: out is NULL");
+    *out = NULL;
+    if (dir == NULL)
+        return fl_fail(FL_E_ARGUMENT, "fl_package_load: dir is NULL");
+    fl_package *p = calloc(1, sizeof *p);
+    if (p == NULL)
+        return fl_fail(FL_E_NOMEM, "package");
+    if ((p->dir = realpath(dir, NULL)) == NULL) {
+        free(p);
+        return fl_fail(FL_E_IO, "%s: no such package directory", dir);
+    }
+    size_t n = strlen(p->dir) + sizeof "/package.json";
+    char *mpath = malloc(n);
+    if (mpath == NULL) {
+        fl_package_free(p);
+        return fl_fail(FL_E_NOMEM, "package");
+    }
+    snprintf(mpath, n, "%s/package.json", p->dir);
+    cJSON *root = NULL;
+    fl_status st = load_json(mpath, &root);
+    if (st == FL_OK) {
+        chk c = {mpath};
+        st = parse_manifest(&c, root, p);
+    }
+    if (st == FL_OK)
+        st = load_contents(p, root, mpath);
+    cJSON_Delete(root);
+    free(mpath);
+    if (st != FL_OK) {
+        fl_package_free(p);
+        return st;
+    }
+    fl_clear_error();
+    *out = p;
+    return FL_OK;
+}
+
+void fl_package_free(fl_package *p)
+{
+    if (p == NULL)
+        return;
+    for (int i = 0; i < p->lod_count; i++) {
+        fl_lod_clear(&p->lods[i]);
+        free(p->lods[i].file);
+    }
+    for (int i = 0; i < p->map_count; i++) {
+        fl_map *m = &p->maps[i];
+        free(m->name); free(m->file); free(m->arkit); free(m->rgba);
+        for (int k = 0; k < m->facs_count; k++)
+            free(m->facs[k]);
+        free(m->facs);
+    }
+    free(p->maps);
+    for (int i = 0; i < FL_TEX_COUNT; i++) {
+        free(p->textures[i].file);
+        free(p->textures[i].rgba);
+    }
+    for (int i = 0; i < p->expression_count; i++) {
+        free(p->expressions[i].name);
+        free(p->expressions[i].weights);
+    }
+    free(p->expressions);
+    free(p->dir); free(p->name); free(p->units); free(p->up); free(p->forward); free(p->generator);
+    free(p->expressions_file); free(p->muscles_file); free(p->report_file);
+    free(p);
+}
+
+/* ---- accessors ----------------------------------------------------------------------------- */
+
+const char *fl_package_name(const fl_package *p) { return p ? p->name : NULL; }
+const char *fl_package_units(const fl_package *p) { return p ? p->units : NULL; }
+int fl_package_map_is_half(const fl_package *p) { return p && p->map_half; }
+int fl_package_map_count(const fl_package *p) { return p ? p->map_count : 0; }
+int fl_package_lod_count(const fl_package *p) { return p ? p->lod_count : 0; }
+int fl_package_expression_count(const fl_package *p) { return p ? p->expression_count : 0; }
+
+void fl_package_map_size(const fl_package *p, int *w, int *h)
+{
+    if (w)
+        *w = p ? p->map_w : 0;
+    if (h)
+        *h = p ? p->map_h : 0;
+}
+
+fl_status fl_package_map_info(const fl_package *p, int i, fl_map_info *out)
+{
+    if (p == NULL || out == NULL || i < 0 || i >= p->map_count)
+        return fl_fail(FL_E_ARGUMENT, "fl_package_map_info: no map %d", i);
+    const fl_map *m = &p->maps[i];
+    *out = (fl_map_info){.name = m->name, .arkit = m->arkit, .source = m->source, .facs_count = m->facs_count,
+                         .facs = (const char *const *)m->facs, .max_displacement = m->max_displacement};
+    memcpy(out->region, m->region, sizeof out->region);
+    return FL_OK;
+}
+
+const float *fl_package_map_pixels(const fl_package *p, int i)
+{
+    return p && i >= 0 && i < p->map_count ? p->maps[i].rgba : NULL;
+}
+
+fl_status fl_package_lod(const fl_package *p, int lod, fl_mesh_view *out)
+{
+    if (p == NULL || out == NULL || lod < 0 || lod >= p->lod_count)
+        return fl_fail(FL_E_ARGUMENT, "fl_package_lod: no LOD %d", lod);
+    const fl_lod *l = &p->lods[lod];
+    *out = (fl_mesh_view){l->vertex_count, l->index_count, l->positions, l->normals, l->tangents,
+                          l->uv0, l->uv1, l->deform_uv, l->deform, l->indices};
+    return FL_OK;
+}
+
+const char *fl_package_expression_name(const fl_package *p, int i)
+{
+    return p && i >= 0 && i < p->expression_count ? p->expressions[i].name : NULL;
+}
+
+int fl_package_find_expression(const fl_package *p, const char *name)
+{
+    for (int i = 0; p && name && i < p->expression_count; i++)
+        if (strcmp(p->expressions[i].name, name) == 0)
+            return i;
+    return -1;
+}
+
+const float *fl_package_expression_weights(const fl_package *p, int i)
+{
+    return p && i >= 0 && i < p->expression_count ? p->expressions[i].weights : NULL;
+}
+
+fl_status fl_package_texture(const fl_package *p, const char *which, int *w, int *h, const uint8_t **rgba)
+{
+    static const char *const names[FL_TEX_COUNT] = {"color", "normal", "wrinkle_stretch", "wrinkle_compress"};
+    if (p == NULL || which == NULL)
+        return fl_fail(FL_E_ARGUMENT, "fl_package_texture: NULL argument");
+    for (int i = 0; i < FL_TEX_COUNT; i++)
+        if (strcmp(which, names[i]) == 0) {
+            const fl_texture *t = &p->textures[i];
+            if (t->file == NULL)
+                return fl_fail(FL_E_NAME, "%s: the package has no %s texture", p->dir, which);
+            if (w)
+                *w = t->w;
+            if (h)
+                *h = t->h;
+            if (rgba)
+                *rgba = t->rgba;
+            return FL_OK;
+        }
+    return fl_fail(FL_E_NAME, "fl_package_texture: no texture kind '%s'", which);
+}
+
+void fl_package_release_pixels(fl_package *p)
+{
+    if (p == NULL)
+        return;
+    for (int i = 0; i < p->map_count; i++) {
+        free(p->maps[i].rgba);
+        p->maps[i].rgba = NULL;
+    }
+    for (int i = 0; i < FL_TEX_COUNT; i++) {
+        free(p->textures[i].rgba);
+        p->textures[i].rgba = NULL;
+    }
+}
+
+size_t fl_package_cpu_bytes(const fl_package *p)
+{
+    if (p == NULL)
+        return 0;
+    size_t b = sizeof *p;
+    for (int i = 0; i < p->lod_count; i++) {
+        const fl_lod *l = &p->lods[i];
+        b += (size_t)l->vertex_count * sizeof(float) * (3 + 3 + 4 + 2 + (l->uv1 ? 2 : 0) + 1);
+        b += (size_t)l->index_count * sizeof(uint32_t);
+    }
+    b += (size_t)p->map_count * sizeof(fl_map);
+    for (int i = 0; i < p->map_count; i++)
+        if (p->maps[i].rgba)
+            b += (size_t)p->map_w * (size_t)p->map_h * 4 * sizeof(float);
+    for (int i = 0; i < FL_TEX_COUNT; i++)
+        if (p->textures[i].rgba)
+            b += (size_t)p->textures[i].w * (size_t)p->textures[i].h * 4;
+    b += (size_t)p->expression_count * (sizeof(fl_expression) + ((size_t)p->map_count + 1) * sizeof(float));
+    return b;
+}
