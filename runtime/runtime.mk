@@ -1,8 +1,140 @@
 # Runtime build (libfacelib, programs, C tests). Included by the top-level Makefile.
-.PHONY: runtime test-runtime install-runtime
-runtime:
-	@true
-test-runtime:
-	@true
-install-runtime:
-	@true
+#   make runtime          build/lib/libfacelib.{a,so}, build/bin/* (one per runtime/tools/NAME.c),
+#                         and a check that facelib.h compiles as C++
+#   make test-runtime     every C test in tests/runtime/ (test_*.c), plus an ASan+UBSan (clang)
+#                         build of the loader tests; fails on any failure
+#   make install-runtime  PREFIX=…: include/facelib.h, lib/libfacelib.{a,so}, lib/pkgconfig/facelib.pc
+# Test packages (build/test-data/): synth/ from tests/runtime/make_test_package.py; demo.facepkg
+# and ict.facepkg from facelib-bake (ICT-FaceKit skipped with a message when ../shared/data is
+# missing, required when CI=1).
+.PHONY: runtime test-runtime install-runtime runtime-cxx-check runtime-test-data runtime-fuzz-smoke
+
+RT_BUILD    := $(BUILD)
+RT_CC       ?= $(CC)
+RT_CXX      ?= $(CXX)
+RT_SAN_CC   ?= clang
+RT_PKGS     := osmesa egl glfw3 libcjson
+RT_WARN     := -std=c11 -Wall -Wextra -Werror
+RT_CPPFLAGS := -Iruntime/include -Iruntime/src -I/usr/include/OpenEXR $(shell pkg-config --cflags $(RT_PKGS))
+RT_CFLAGS   := $(RT_WARN) -O2 -g -fPIC -fvisibility=default -MMD -MP
+RT_LIBS     := $(shell pkg-config --libs $(RT_PKGS)) -lOpenEXRCore-3_1 -lstb -lm
+RT_SAN      := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
+
+RT_SRC      := $(sort $(wildcard runtime/src/*.c))
+RT_SHADERS  := $(sort $(wildcard shaders/*.vert shaders/*.frag shaders/*.glsl))
+RT_GEN      := $(RT_BUILD)/gen/fl_shaders.c
+RT_OBJ      := $(patsubst runtime/src/%.c,$(RT_BUILD)/obj/%.o,$(RT_SRC)) \
+               $(if $(RT_SHADERS),$(RT_BUILD)/obj/fl_shaders.o)
+RT_LIB_A    := $(RT_BUILD)/lib/libfacelib.a
+RT_LIB_SO   := $(RT_BUILD)/lib/libfacelib.so
+RT_TOOLS    := $(patsubst runtime/tools/%.c,$(RT_BUILD)/bin/%,$(wildcard runtime/tools/*.c))
+RT_TESTS    := $(patsubst tests/runtime/%.c,$(RT_BUILD)/tests/%,$(wildcard tests/runtime/test_*.c))
+# The loader tests touch only loading code, so they also build with the sanitizers on just it.
+RT_LOADER_SRC   := $(addprefix runtime/src/,fl_error.c fl_package.c fl_glb.c fl_exr.c fl_image.c)
+RT_LOADER_TESTS := test_loader test_corrupt
+RT_SAN_TESTS    := $(addprefix $(RT_BUILD)/asan/,$(RT_LOADER_TESTS))
+RT_DATA     := $(RT_BUILD)/test-data
+RT_ICT      := ../shared/data/ict-facekit
+
+runtime: $(RT_LIB_A) $(RT_LIB_SO) $(RT_TOOLS) runtime-cxx-check
+
+$(RT_BUILD)/obj/%.o: runtime/src/%.c
+	@mkdir -p $(@D)
+	$(RT_CC) $(RT_CPPFLAGS) $(RT_CFLAGS) -c $< -o $@
+
+# GLSL sources become C strings (fl_shader_source) so the library needs no shader folder.
+$(RT_GEN): $(RT_SHADERS) runtime/src/embed_shaders.sh
+	@mkdir -p $(@D)
+	sh runtime/src/embed_shaders.sh $@ $(RT_SHADERS)
+$(RT_BUILD)/obj/fl_shaders.o: $(RT_GEN)
+	@mkdir -p $(@D)
+	$(RT_CC) $(RT_CPPFLAGS) $(RT_CFLAGS) -c $< -o $@
+
+$(RT_LIB_A): $(RT_OBJ)
+	@mkdir -p $(@D)
+	rm -f $@ && ar rcs $@ $^
+$(RT_LIB_SO): $(RT_OBJ)
+	@mkdir -p $(@D)
+	$(RT_CC) -shared -Wl,-soname,libfacelib.so -o $@ $^ $(RT_LIBS)
+
+$(RT_BUILD)/bin/%: runtime/tools/%.c $(RT_LIB_A)
+	@mkdir -p $(@D)
+	$(RT_CC) $(RT_CPPFLAGS) $(RT_WARN) -O2 -g $< -o $@ $(RT_LIB_A) $(RT_LIBS)
+
+runtime-cxx-check: runtime/include/facelib.h
+	@mkdir -p $(RT_BUILD)/obj
+	printf '#include "facelib.h"\nint main() { return fl_status_name(FL_OK) ? 0 : 1; }\n' > $(RT_BUILD)/obj/cxx_check.cpp
+	$(RT_CXX) -std=c++11 -Wall -Wextra -Werror -pedantic -Iruntime/include -fsyntax-only $(RT_BUILD)/obj/cxx_check.cpp
+
+# ---- tests ----------------------------------------------------------------------------------
+$(RT_BUILD)/tests/%: tests/runtime/%.c tests/runtime/fl_test.h $(RT_LIB_A)
+	@mkdir -p $(@D)
+	$(RT_CC) $(RT_CPPFLAGS) $(RT_WARN) -O1 -g $< -o $@ $(RT_LIB_A) $(RT_LIBS)
+
+$(RT_BUILD)/asan/%: tests/runtime/%.c tests/runtime/fl_test.h $(RT_LOADER_SRC) runtime/src/fl_internal.h runtime/include/facelib.h
+	@mkdir -p $(@D)
+	$(RT_SAN_CC) $(RT_CPPFLAGS) $(RT_WARN) -O1 -g $(RT_SAN) $< $(RT_LOADER_SRC) -o $@ \
+	    $(shell pkg-config --libs libcjson) -lOpenEXRCore-3_1 -lstb -lm
+
+$(RT_DATA)/synth/.stamp: tests/runtime/make_test_package.py
+	rm -rf $(RT_DATA)/synth
+	$(PY) tests/runtime/make_test_package.py $(RT_DATA)/synth
+	@touch $@
+
+# Real packages from the baker; each is rebuilt only when missing (`make clean` to refresh).
+$(RT_DATA)/demo.facepkg/package.json:
+	@mkdir -p $(RT_DATA)
+	rm -rf $(RT_DATA)/demo-src $(RT_DATA)/demo.facepkg
+	$(BAKE) demo-face --out $(RT_DATA)/demo-src
+	$(BAKE) bake $(RT_DATA)/demo-src --out $(RT_DATA)/demo.facepkg
+$(RT_DATA)/ict.facepkg/package.json:
+	@mkdir -p $(RT_DATA)
+	rm -rf $(RT_DATA)/ict.facepkg
+	$(BAKE) bake $(RT_ICT)/generic_neutral_mesh.obj --targets $(RT_ICT) --out $(RT_DATA)/ict.facepkg
+
+RT_REAL_DATA := $(RT_DATA)/demo.facepkg/package.json
+ifneq ($(wildcard $(RT_ICT)/generic_neutral_mesh.obj),)
+RT_REAL_DATA += $(RT_DATA)/ict.facepkg/package.json
+else ifneq ($(CI),)
+RT_REAL_DATA += rt-ict-missing
+endif
+.PHONY: rt-ict-missing
+rt-ict-missing:
+	@echo "error: $(RT_ICT) is missing (required in CI)" >&2; exit 1
+
+runtime-test-data: $(RT_DATA)/synth/.stamp $(RT_REAL_DATA)
+ifeq ($(wildcard $(RT_ICT)/generic_neutral_mesh.obj),)
+	@echo "note: $(RT_ICT) is missing; ICT-FaceKit runtime tests skip"
+endif
+
+# Each test gets FL_TEST_DATA; a test skips a package that is absent only outside CI.
+test-runtime: runtime runtime-test-data $(RT_TESTS) $(RT_SAN_TESTS) runtime-install-check
+	@fail=0; for t in $(RT_TESTS) $(RT_SAN_TESTS); do \
+	    echo "== $$t"; \
+	    if ! FL_TEST_DATA=$(RT_DATA) MESA_SHADER_CACHE_DISABLE=true \
+	         ASAN_OPTIONS=detect_leaks=1:abort_on_error=0 UBSAN_OPTIONS=print_stacktrace=1 $$t; then \
+	        echo "FAILED: $$t"; fail=1; fi; \
+	done; exit $$fail
+
+# A consumer found through pkg-config links against an installed copy.
+runtime-install-check: $(RT_LIB_A) $(RT_LIB_SO)
+	rm -rf $(RT_BUILD)/prefix
+	$(MAKE) --no-print-directory install-runtime PREFIX=$(CURDIR)/$(RT_BUILD)/prefix >/dev/null
+	printf '#include <facelib.h>\n#include <stdio.h>\nint main(void) { puts(fl_status_name(FL_E_EXR_SIZE)); return 0; }\n' \
+	    > $(RT_BUILD)/prefix/consumer.c
+	PKG_CONFIG_PATH=$(RT_BUILD)/prefix/lib/pkgconfig $(RT_CC) $(RT_WARN) $(RT_BUILD)/prefix/consumer.c \
+	    $$(PKG_CONFIG_PATH=$(RT_BUILD)/prefix/lib/pkgconfig pkg-config --cflags --libs facelib) -o $(RT_BUILD)/prefix/consumer
+	LD_LIBRARY_PATH=$(RT_BUILD)/prefix/lib $(RT_BUILD)/prefix/consumer | grep -qx FL_E_EXR_SIZE
+
+# ---- install ----------------------------------------------------------------------------------
+install-runtime: $(RT_LIB_A) $(RT_LIB_SO)
+	install -d $(DESTDIR)$(PREFIX)/include $(DESTDIR)$(PREFIX)/lib/pkgconfig
+	install -m 644 runtime/include/facelib.h $(DESTDIR)$(PREFIX)/include/
+	install -m 644 $(RT_LIB_A) $(DESTDIR)$(PREFIX)/lib/
+	install -m 755 $(RT_LIB_SO) $(DESTDIR)$(PREFIX)/lib/
+	printf '%s\n' 'prefix=$(PREFIX)' 'includedir=$${prefix}/include' 'libdir=$${prefix}/lib' '' \
+	    'Name: facelib' 'Description: FaceLib runtime: deformation-map facial animation' 'Version: 0.1.0' \
+	    'Requires.private: $(RT_PKGS)' 'Cflags: -I$${includedir}' 'Libs: -L$${libdir} -lfacelib' \
+	    'Libs.private: -lOpenEXRCore-3_1 -lstb -lm' > $(DESTDIR)$(PREFIX)/lib/pkgconfig/facelib.pc
+
+-include $(wildcard $(RT_BUILD)/obj/*.d)
