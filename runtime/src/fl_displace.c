@@ -1,0 +1,232 @@
+/* fl_displace.c: stage 4, displacement (DESIGN.md §4.4): each deforming vertex moves by
+ * TBN·D, D read bilinearly from the final map at its deformation UV; its normal turns with
+ * the displaced tangent plane. CPU reference (the CPU path's vertex buffer) and the GL
+ * pass (displace.vert: drawing, and transform feedback to read the vertices back). */
+#include "fl_gl.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* Texel coordinates of a deformation UV (v up): texel centres at integers, y = row. */
+static void uv_to_texel(const float *uv, int w, int h, float *px, float *py)
+{
+    *px = uv[0] * (float)w - 0.5f;
+    *py = (1.0f - uv[1]) * (float)h - 0.5f;
+}
+
+fl_status fl_displace_jacobian(const fl_mesh_view *m, int w, int h, float *dpdx, float *dpdy)
+{
+    if (!m || !dpdx || !dpdy || !m->deform_uv) return fl_fail(FL_E_ARGUMENT, "fl_displace_jacobian: NULL argument");
+    size_t nv = m->vertex_count;
+    float *wsum = calloc(nv, sizeof *wsum);
+    if (!wsum) return fl_fail(FL_E_NOMEM, "fl_displace_jacobian: out of memory");
+    memset(dpdx, 0, nv * 3 * sizeof(float));
+    memset(dpdy, 0, nv * 3 * sizeof(float));
+    for (uint32_t t = 0; t + 2 < m->index_count; t += 3) {
+        const uint32_t *f = m->indices + t;
+        float x[3], y[3];
+        for (int k = 0; k < 3; k++) uv_to_texel(m->deform_uv + 2 * f[k], w, h, &x[k], &y[k]);
+        float a1 = x[1] - x[0], b1 = y[1] - y[0], a2 = x[2] - x[0], b2 = y[2] - y[0];
+        float det = a1 * b2 - a2 * b1;   /* twice the signed texel area */
+        if (fabsf(det) < 1e-12f) continue;
+        /* [e1 e2] = J·[d1 d2]  →  J = [e1 e2]·[d1 d2]⁻¹, weighted by the texel area. */
+        float wt = fabsf(det);
+        for (int c = 0; c < 3; c++) {
+            float e1 = m->positions[3 * f[1] + c] - m->positions[3 * f[0] + c];
+            float e2 = m->positions[3 * f[2] + c] - m->positions[3 * f[0] + c];
+            float jx = (e1 * b2 - e2 * b1) / det, jy = (e2 * a1 - e1 * a2) / det;
+            for (int k = 0; k < 3; k++) {
+                dpdx[3 * f[k] + c] += wt * jx;
+                dpdy[3 * f[k] + c] += wt * jy;
+            }
+        }
+        for (int k = 0; k < 3; k++) wsum[f[k]] += wt;
+    }
+    for (size_t v = 0; v < nv; v++)
+        for (int c = 0; c < 3; c++)
+            if (wsum[v] > 0) dpdx[3 * v + c] /= wsum[v], dpdy[3 * v + c] /= wsum[v];
+    free(wsum);
+    return FL_OK;
+}
+
+/* The shader's arithmetic, in the same order (GLSL mix(a, b, t) = a·(1 − t) + b·t). */
+static void texel(const float *map, int w, int h, int x, int y, float out[3])
+{
+    x = x < 0 ? 0 : x >= w ? w - 1 : x;
+    y = y < 0 ? 0 : y >= h ? h - 1 : y;
+    const float *s = map + ((size_t)y * (size_t)w + (size_t)x) * 4;
+    out[0] = s[0], out[1] = s[1], out[2] = s[2];
+}
+
+static void bilinear(const float *map, int w, int h, float px, float py, float out[3])
+{
+    float fx = floorf(px), fy = floorf(py), tx = px - fx, ty = py - fy;
+    int ix = (int)fx, iy = (int)fy;
+    float t00[3], t10[3], t01[3], t11[3];
+    texel(map, w, h, ix, iy, t00);
+    texel(map, w, h, ix + 1, iy, t10);
+    texel(map, w, h, ix, iy + 1, t01);
+    texel(map, w, h, ix + 1, iy + 1, t11);
+    for (int c = 0; c < 3; c++) {
+        float a = t00[c] * (1.0f - tx) + t10[c] * tx;
+        float b = t01[c] * (1.0f - tx) + t11[c] * tx;
+        out[c] = a * (1.0f - ty) + b * ty;
+    }
+}
+
+static void cross3(const float *a, const float *b, float *o)
+{
+    o[0] = a[1] * b[2] - a[2] * b[1];
+    o[1] = a[2] * b[0] - a[0] * b[2];
+    o[2] = a[0] * b[1] - a[1] * b[0];
+}
+static float dot3(const float *a, const float *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+static void normalize3(float *a)
+{
+    float l = sqrtf(dot3(a, a));
+    if (l > 0) a[0] /= l, a[1] /= l, a[2] /= l;
+}
+
+void fl_displace_cpu(const fl_mesh_view *m, const float *dpdx, const float *dpdy, int w, int h,
+                     const float *map, float *out_pos, float *out_nrm)
+{
+    for (uint32_t v = 0; v < m->vertex_count; v++) {
+        const float *P = m->positions + 3 * v, *N = m->normals + 3 * v, *T4 = m->tangents + 4 * v;
+        float T[3] = {T4[0], T4[1], T4[2]}, B[3];
+        cross3(N, T, B);
+        for (int c = 0; c < 3; c++) B[c] *= T4[3];
+        float *po = out_pos + 3 * v, *no = out_nrm + 3 * v;
+        memcpy(po, P, 3 * sizeof(float));
+        memcpy(no, N, 3 * sizeof(float));
+        if (!(m->deform[v] > 0.5f)) continue;
+        float px, py, d[3];
+        uv_to_texel(m->deform_uv + 2 * v, w, h, &px, &py);
+        bilinear(map, w, h, px, py, d);
+        for (int c = 0; c < 3; c++) po[c] = P[c] + (T[c] * d[0] + B[c] * d[1] + N[c] * d[2]);
+        const float *jx = dpdx + 3 * v, *jy = dpdy + 3 * v;
+        float n0[3];
+        cross3(jx, jy, n0);
+        if (!(dot3(n0, n0) > 0.0f)) continue;
+        float xp[3], xm[3], yp[3], ym[3], tx[3], ty[3], n1[3];
+        bilinear(map, w, h, px + 1.0f, py, xp);
+        bilinear(map, w, h, px - 1.0f, py, xm);
+        bilinear(map, w, h, px, py + 1.0f, yp);
+        bilinear(map, w, h, px, py - 1.0f, ym);
+        for (int c = 0; c < 3; c++) {
+            float ddx[3] = {0.5f * (xp[0] - xm[0]), 0.5f * (xp[1] - xm[1]), 0.5f * (xp[2] - xm[2])};
+            float ddy[3] = {0.5f * (yp[0] - ym[0]), 0.5f * (yp[1] - ym[1]), 0.5f * (yp[2] - ym[2])};
+            tx[c] = jx[c] + (T[c] * ddx[0] + B[c] * ddx[1] + N[c] * ddx[2]);
+            ty[c] = jy[c] + (T[c] * ddy[0] + B[c] * ddy[1] + N[c] * ddy[2]);
+        }
+        cross3(tx, ty, n1);
+        if (!(dot3(n1, n1) > 0.0f)) continue;
+        normalize3(n0);
+        normalize3(n1);
+        /* Rotate N by the rotation taking n0 to n1 (Rodrigues, as in displace.vert). */
+        float r[3], vx[3], vn[3];
+        cross3(n0, n1, vx);
+        float c = dot3(n0, n1);
+        if (c < -0.999f) {
+            memcpy(r, n1, sizeof r);
+        } else {
+            cross3(vx, N, vn);
+            float k = dot3(vx, N) / (1.0f + c);
+            for (int i = 0; i < 3; i++) r[i] = N[i] * c + vn[i] + vx[i] * k;
+        }
+        normalize3(r);
+        memcpy(no, r, sizeof r);
+    }
+}
+
+/* ---- GL pass ---------------------------------------------------------------------------- */
+static fl_gl_cached_program draw_prog, shade_prog;
+static GLuint feedback_prog;
+static unsigned feedback_epoch;
+
+static void set_map(GLuint pr, GLuint map_tex, int w, int h)
+{
+    flgl.ActiveTexture(GL_TEXTURE1);
+    flgl.BindTexture(GL_TEXTURE_2D, map_tex);
+    flgl.Uniform1i(flgl.GetUniformLocation(pr, "u_map"), 1);
+    flgl.Uniform2i(flgl.GetUniformLocation(pr, "u_size"), w, h);
+}
+
+fl_status fl_displace_gl_draw(GLuint vao, uint32_t index_count, GLuint map_tex, int w, int h,
+                              const fl_view *view, GLuint color_tex, int cpu_displaced)
+{
+    fl_gl_cached_program *p = cpu_displaced ? &shade_prog : &draw_prog;
+    fl_status st = fl_gl_cached(p, cpu_displaced ? "shade" : "displace", cpu_displaced ? "shade.vert" : "displace.vert",
+                                "shade.frag");
+    if (st) return st;
+    GLuint pr = p->id;
+    flgl.UseProgram(pr);
+    if (!cpu_displaced) set_map(pr, map_tex, w, h);
+    flgl.ActiveTexture(GL_TEXTURE0);
+    flgl.BindTexture(GL_TEXTURE_2D, color_tex);
+    flgl.Uniform1i(flgl.GetUniformLocation(pr, "u_color"), 0);
+    flgl.UniformMatrix4fv(flgl.GetUniformLocation(pr, "u_mvp"), 1, GL_FALSE, view->mvp);
+    flgl.Uniform3f(flgl.GetUniformLocation(pr, "u_eye"), view->eye[0], view->eye[1], view->eye[2]);
+    flgl.Uniform3f(flgl.GetUniformLocation(pr, "u_light"), view->light[0], view->light[1], view->light[2]);
+    flgl.Enable(GL_DEPTH_TEST);
+    flgl.DepthFunc(GL_LESS);
+    flgl.BindVertexArray(vao);
+    flgl.DrawElements(GL_TRIANGLES, (GLsizei)index_count, GL_UNSIGNED_INT, 0);
+    flgl.BindVertexArray(0);
+    flgl.ActiveTexture(GL_TEXTURE1);
+    flgl.BindTexture(GL_TEXTURE_2D, 0);
+    flgl.ActiveTexture(GL_TEXTURE0);
+    flgl.BindTexture(GL_TEXTURE_2D, 0);
+    flgl.UseProgram(0);
+    return fl_gl_check("displace + shade draw");
+}
+
+fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_tex, int w, int h,
+                                  float *pos, float *nrm)
+{
+    if (!feedback_prog || feedback_epoch != fl_gl_epoch) {
+        static const char *const varyings[2] = {"v_pos", "v_nrm"};
+        feedback_prog = 0;
+        fl_status st = fl_gl_program("displace (feedback)", fl_shader_source("displace.vert"), NULL, varyings, 2,
+                                     &feedback_prog);
+        if (st) return st;
+        feedback_epoch = fl_gl_epoch;
+    }
+    size_t bytes = (size_t)vertex_count * 6 * sizeof(float);
+    GLuint buf = 0;
+    flgl.GenBuffers(1, &buf);
+    flgl.BindBuffer(GL_TRANSFORM_FEEDBACK_BUFFER, buf);
+    flgl.BufferData(GL_TRANSFORM_FEEDBACK_BUFFER, (GLsizeiptr)bytes, NULL, GL_STREAM_READ);
+    flgl.BindBufferBase(GL_TRANSFORM_FEEDBACK_BUFFER, 0, buf);
+    flgl.UseProgram(feedback_prog);
+    set_map(feedback_prog, map_tex, w, h);
+    static const float identity[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+    flgl.UniformMatrix4fv(flgl.GetUniformLocation(feedback_prog, "u_mvp"), 1, GL_FALSE, identity);
+    flgl.Enable(GL_RASTERIZER_DISCARD);
+    flgl.BindVertexArray(vao);
+    flgl.BeginTransformFeedback(GL_POINTS);
+    flgl.DrawArrays(GL_POINTS, 0, (GLsizei)vertex_count);
+    flgl.EndTransformFeedback();
+    flgl.BindVertexArray(0);
+    flgl.Disable(GL_RASTERIZER_DISCARD);
+    fl_status st = fl_gl_check("displace transform feedback");
+    float *tmp = st ? NULL : malloc(bytes);
+    if (!st && !tmp) st = fl_fail(FL_E_NOMEM, "fl_displace_gl_feedback: out of memory");
+    if (!st) {
+        flgl.GetBufferSubData(GL_TRANSFORM_FEEDBACK_BUFFER, 0, (GLsizeiptr)bytes, tmp);
+        for (uint32_t v = 0; v < vertex_count; v++) {
+            memcpy(pos + 3 * v, tmp + 6 * v, 3 * sizeof(float));
+            memcpy(nrm + 3 * v, tmp + 6 * v + 3, 3 * sizeof(float));
+        }
+        st = fl_gl_check("read transform feedback");
+    }
+    free(tmp);
+    flgl.BindBufferBase(GL_TRANSFORM_FEEDBACK_BUFFER, 0, 0);
+    flgl.BindBuffer(GL_TRANSFORM_FEEDBACK_BUFFER, 0);
+    flgl.DeleteBuffers(1, &buf);
+    flgl.ActiveTexture(GL_TEXTURE1);
+    flgl.BindTexture(GL_TEXTURE_2D, 0);
+    flgl.ActiveTexture(GL_TEXTURE0);
+    flgl.UseProgram(0);
+    return st;
+}

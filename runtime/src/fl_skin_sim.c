@@ -1,0 +1,151 @@
+/* fl_skin_sim.c: stage 3, the skin simulation (DESIGN.md §4.3): a mass-spring grid over the
+ * texels of each UV chart, integrated in the Verlet form whose rest state is D = E. CPU
+ * reference and GL pass (skin_sim.frag; ping-pong textures are the caller's: the face). */
+#include "fl_gl.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+void fl_sim_default_params(fl_sim_params *p)
+{
+    memset(p, 0, sizeof *p);
+    p->elasticity = 0.2f;
+    p->damping = 0.15f;
+    p->k_struct = 20.0f;
+    p->k_shear = 10.0f;
+    p->k_flex = 5.0f;
+    p->mass = 1.0f;
+    p->max_move = 0.0f;
+    p->min_substeps = 1;
+}
+
+int fl_sim_substeps(const fl_sim_params *p, float dt)
+{
+    /* Stability: a = e + (h²/m)·λ must stay ≤ 1.5·(1 + γ) for the largest eigenvalue λ of
+     * the stiffness-weighted spring Laplacian, λmax ≤ 2 × (sum over one texel's 12 springs). */
+    float gamma = 1.0f - p->damping;
+    float lmax = 2.0f * 4.0f * (p->k_struct + p->k_shear + p->k_flex);
+    float room = 1.5f * (1.0f + gamma) - p->elasticity;
+    int n = p->min_substeps > 0 ? p->min_substeps : 1;
+    if (lmax <= 0.0f || dt <= 0.0f) return n;
+    if (room <= 0.0f) room = 1e-3f;
+    float need = dt * sqrtf(lmax / (p->mass * room));   /* h ≤ sqrt(room·m/λmax) */
+    int m = (int)ceilf(need * 0.99999f);
+    if (m > n) n = m;
+    if (n > 4096) n = 4096;
+    return n;
+}
+
+int fl_sim_chart_ids(int w, int h, const float *coverage, float *ids)
+{
+    size_t n = (size_t)w * (size_t)h;
+    int *stack = malloc(n * sizeof *stack);
+    if (!stack) return -1;
+    for (size_t i = 0; i < n; i++) ids[i] = 0.0f;
+    int next = 0;
+    for (size_t s = 0; s < n; s++) {
+        if (coverage[s] <= 0.0f || ids[s] != 0.0f) continue;
+        /* Flood fill one chart (4-connected). Ids stay exact in float up to 2^24 charts. */
+        ids[s] = (float)++next;
+        size_t top = 0;
+        stack[top++] = (int)s;
+        while (top) {
+            int i = stack[--top], x = i % w, y = i / w;
+            const int nb[4][2] = {{x + 1, y}, {x - 1, y}, {x, y + 1}, {x, y - 1}};
+            for (int k = 0; k < 4; k++) {
+                int qx = nb[k][0], qy = nb[k][1];
+                if (qx < 0 || qy < 0 || qx >= w || qy >= h) continue;
+                size_t q = (size_t)qy * (size_t)w + (size_t)qx;
+                if (coverage[q] > 0.0f && ids[q] == 0.0f) {
+                    ids[q] = (float)next;
+                    stack[top++] = (int)q;
+                }
+            }
+        }
+    }
+    free(stack);
+    return next;
+}
+
+static const int OFF[12][2] = {{1, 0}, {-1, 0}, {0, 1}, {0, -1}, {1, 1}, {-1, 1}, {1, -1}, {-1, -1},
+                               {2, 0}, {-2, 0}, {0, 2}, {0, -2}};
+
+void fl_sim_step_cpu(int w, int h, const fl_sim_params *p, float h_dt, const float *chart,
+                     const float *E, const float *D, const float *Dp, float *Dn)
+{
+    const float gamma = 1.0f - p->damping, e = p->elasticity, h2m = h_dt * h_dt / p->mass;
+    const float k[3] = {p->k_struct, p->k_shear, p->k_flex};
+    const float max_move = p->max_move > 0.0f ? p->max_move : INFINITY;
+    for (int y = 0; y < h; y++) {
+        for (int x = 0; x < w; x++) {
+            size_t i = (size_t)y * (size_t)w + (size_t)x;
+            const float *Ei = E + 4 * i, *Di = D + 4 * i, *Dpi = Dp + 4 * i;
+            float *out = Dn + 4 * i;
+            float id = chart[i];
+            if (id <= 0.0f) {
+                memcpy(out, Ei, 4 * sizeof(float));
+                continue;
+            }
+            float F[3] = {0, 0, 0};
+            for (int j = 0; j < 12; j++) {
+                int qx = x + OFF[j][0], qy = y + OFF[j][1];
+                if (qx < 0 || qy < 0 || qx >= w || qy >= h) continue;
+                size_t q = (size_t)qy * (size_t)w + (size_t)qx;
+                if (chart[q] != id) continue;     /* never across a chart border */
+                for (int c = 0; c < 3; c++) F[c] += k[j / 4] * ((D[4 * q + c] - Di[c]) - (E[4 * q + c] - Ei[c]));
+            }
+            float move[3], len2 = 0.0f;
+            for (int c = 0; c < 3; c++) {
+                move[c] = gamma * (Di[c] - Dpi[c]);
+                move[c] += e * (Ei[c] - Di[c]);
+                move[c] += h2m * F[c];
+                len2 += move[c] * move[c];
+            }
+            float len = sqrtf(len2);
+            float scale = len > max_move ? max_move / len : 1.0f;
+            for (int c = 0; c < 3; c++) out[c] = Di[c] + move[c] * scale;
+            out[3] = Ei[3];
+        }
+    }
+}
+
+static fl_gl_cached_program prog;
+
+fl_status fl_sim_step_gl(int w, int h, const fl_sim_params *p, float h_dt, unsigned chart_tex,
+                         unsigned E_tex, unsigned D_tex, unsigned Dp_tex, unsigned out_tex)
+{
+    fl_status st = fl_gl_cached(&prog, "skin_sim", "quad.vert", "skin_sim.frag");
+    if (st) return st;
+    GLuint fbo = 0;
+    if ((st = fl_gl_fbo(out_tex, &fbo))) return st;
+    GLuint pr = prog.id;
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, fbo);
+    flgl.Viewport(0, 0, w, h);
+    flgl.Disable(GL_DEPTH_TEST);
+    flgl.Disable(GL_BLEND);
+    flgl.UseProgram(pr);
+    const GLuint tex[4] = {D_tex, Dp_tex, E_tex, chart_tex};
+    static const char *names[4] = {"u_D", "u_Dprev", "u_E", "u_chart"};
+    for (int i = 0; i < 4; i++) {
+        flgl.ActiveTexture(GL_TEXTURE0 + i);
+        flgl.BindTexture(GL_TEXTURE_2D, tex[i]);
+        flgl.Uniform1i(flgl.GetUniformLocation(pr, names[i]), i);
+    }
+    const float k[3] = {p->k_struct, p->k_shear, p->k_flex};
+    flgl.Uniform1fv(flgl.GetUniformLocation(pr, "u_k"), 3, k);
+    flgl.Uniform1f(flgl.GetUniformLocation(pr, "u_e"), p->elasticity);
+    flgl.Uniform1f(flgl.GetUniformLocation(pr, "u_gamma"), 1.0f - p->damping);
+    flgl.Uniform1f(flgl.GetUniformLocation(pr, "u_h2m"), h_dt * h_dt / p->mass);
+    flgl.Uniform1f(flgl.GetUniformLocation(pr, "u_max_move"), p->max_move > 0.0f ? p->max_move : 3.0e38f);
+    flgl.Uniform2i(flgl.GetUniformLocation(pr, "u_size"), w, h);
+    st = fl_gl_quad_draw();
+    for (int i = 3; i >= 0; i--) {
+        flgl.ActiveTexture(GL_TEXTURE0 + i);
+        flgl.BindTexture(GL_TEXTURE_2D, 0);
+    }
+    flgl.UseProgram(0);
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
+    flgl.DeleteFramebuffers(1, &fbo);
+    return st ? st : fl_gl_check("skin_sim");
+}
