@@ -1,0 +1,87 @@
+"""Anatomical sanity against an artist's rig: per AU, the cosine similarity between the muscle
+field(s) for that AU and the blend shape for it, over the positions the blend shape moves.
+
+Both fields are taken per welded position of the muscles' domain (skin plus the rigid parts
+the jaw carries). "Moves" = |d| >= 1% of the blend shape's largest displacement. The muscle
+contractions k are fitted to the blend shape by non-negative least squares first (one k per
+muscle, so for one muscle the cosine does not depend on k at all).
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import nnls
+
+MOVE_FRACTION = 0.01
+
+# (AU, muscles (with {s} = R/L side), ICT blend shape (with {s})), sides: "RL" or "M"
+ICT_PAIRS = [
+    ("AU1", ["frontalis_medial_{s}"], "browInnerUp_{s}", "RL"),
+    ("AU2", ["frontalis_lateral_{s}"], "browOuterUp_{s}", "RL"),
+    ("AU4", ["corrugator_{s}", "procerus"], "browDown_{s}", "RL"),
+    ("AU5", ["levator_palpebrae_{s}"], "eyeWide_{s}", "RL"),
+    ("AU6", ["orbicularis_oculi_orbital_{s}"], "cheekSquint_{s}", "RL"),
+    ("AU7", ["orbicularis_oculi_palpebral_lower_{s}"], "eyeSquint_{s}", "RL"),
+    ("AU9", ["levator_labii_superioris_alaeque_nasi_{s}"], "noseSneer_{s}", "RL"),
+    ("AU10", ["levator_labii_superioris_{s}"], "mouthUpperUp_{s}", "RL"),
+    ("AU10", ["levator_labii_superioris_R", "levator_labii_superioris_L"], "mouthShrugUpper", "M"),
+    ("AU12", ["zygomaticus_major_{s}"], "mouthSmile_{s}", "RL"),
+    ("AU14", ["buccinator_{s}"], "mouthDimple_{s}", "RL"),
+    ("AU15", ["depressor_anguli_oris_{s}"], "mouthFrown_{s}", "RL"),
+    ("AU16", ["depressor_labii_inferioris_{s}"], "mouthLowerDown_{s}", "RL"),
+    ("AU17", ["mentalis_R", "mentalis_L"], "mouthShrugLower", "M"),
+    ("AU18", ["orbicularis_oris_pucker", "incisivus_superior_R", "incisivus_superior_L", "incisivus_inferior_R",
+              "incisivus_inferior_L"], "mouthPucker", "M"),
+    ("AU20", ["risorius_{s}"], "mouthStretch_{s}", "RL"),
+    ("AU22", ["orbicularis_oris_funnel"], "mouthFunnel", "M"),
+    ("AU24", ["orbicularis_oris_press"], "mouthPress_{s}", "RL"),
+    ("AU26", ["jaw_drop"], "jawOpen", "M"),
+    ("AU27", ["jaw_stretch"], "jawOpen", "M"),
+    ("AU45", ["orbicularis_oculi_palpebral_upper_{s}"], "eyeBlink_{s}", "RL"),
+]
+REQUIRED = {"AU1", "AU2", "AU4", "AU12", "AU15", "AU26"}   # the issue's >= 0.7 rows
+
+
+def expand(pairs=ICT_PAIRS):
+    for au, muscles, shape, sides in pairs:
+        for s in (sides if sides == "RL" else [""]):
+            yield (au + s, [m.format(s=s) for m in muscles], shape.format(s=s))
+
+
+def similarity(fields: list[np.ndarray], target: np.ndarray) -> tuple[float, list[float], int]:
+    """(cosine, fitted k per field, number of positions compared)."""
+    mag = np.linalg.norm(target, axis=1)
+    moved = mag >= MOVE_FRACTION * mag.max()
+    b = target[moved].ravel()
+    A = np.stack([f[moved].ravel() for f in fields], axis=1)
+    k, _ = nnls(A, b)
+    fit = A @ k
+    denom = np.linalg.norm(fit) * np.linalg.norm(b)
+    return (float(fit @ b / denom) if denom > 0 else 0.0), k.tolist(), int(moved.sum())
+
+
+def mirror_error(rig: dict) -> dict[str, float]:
+    """For each R muscle: the largest distance between its placed points and its L twin's
+    mirrored through the frame's midplane (x -> -x), in IOD."""
+    from .frame import FaceFrame
+    fr = FaceFrame.from_json(rig["frame"])
+    by = {m["name"]: m for m in rig["muscles"]}
+    out = {}
+    for m in rig["muscles"]:
+        if m["side"] != "R":
+            continue
+        l = by.get(m["name"][:-2] + "_L")
+        a, b = _points(m["geometry"]), _points(l["geometry"])
+        qa, qb = fr.to_frame(a), fr.to_frame(b)
+        qb[:, 0] *= -1
+        out[m["name"]] = float(np.abs(qa - qb).max()) if len(a) else 0.0
+    return out
+
+
+def _points(g):
+    pts = []
+    for k, v in g.items():
+        if isinstance(v, list) and len(v) == 3 and all(isinstance(x, float) for x in v) and k not in ("direction", "gain"):
+            pts.append(v)
+        elif isinstance(v, list) and v and isinstance(v[0], list) and len(v[0]) == 3:
+            pts.extend(v)
+    return np.asarray(pts, dtype=np.float64).reshape(-1, 3)

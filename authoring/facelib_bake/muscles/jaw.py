@@ -1,0 +1,57 @@
+"""The jaw: the lower face rotates about a hinge axis through the jaw joints (parallel to the
+frame's x), with smooth falloff into the cheeks and neck, carrying the lower teeth rigidly
+(FACS-MUSCLES.md §4).
+
+Skin weight = (below the lip line: a smooth step over `lip_blend`) × (inside the jaw region:
+an ellipse in the face plane around the chin, 1 inside `inner`, cosine falloff to 0 at its
+edge). Rigid pieces of the teeth/gum/tongue parts (connected components) move whole when their
+centroid lies below the occlusal plane (through `teeth_plane.point`, tilted up toward the back).
+Angle > 0 opens the mouth; `slide` moves the jaw forward by that much at full activation.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .rotate import rotate
+
+
+def smoothstep(e0, e1, x):
+    t = np.clip((x - e0) / (e1 - e0), 0, 1)
+    return t * t * (3 - 2 * t)
+
+
+def skin_weight(P, g, frame):
+    x, y, z = frame.axes
+    line = np.asarray(g["lip_line"])
+    lx, ly = line @ x, line @ y
+    order = np.argsort(lx)
+    px, py = P @ x, P @ y
+    # beyond the mouth corners the line rises toward the jaw joints (the cheek stays put)
+    ylin = np.interp(px, lx[order], ly[order])
+    left, right = lx[order][0], lx[order][-1]
+    ylin = ylin + g["corner_rise"] * (np.maximum(left - px, 0) + np.maximum(px - right, 0))
+    w = smoothstep(0.0, g["lip_blend"], ylin - py)
+    cx, cy = g["region"]["centre"] @ x, g["region"]["centre"] @ y
+    ax, ay = g["region"]["semi_axes"]
+    rho = np.sqrt(((px - cx) / ax) ** 2 + ((py - cy) / ay) ** 2)
+    inner = g["region"]["inner"]
+    w *= np.where(rho < inner, 1.0, np.where(rho < 1, np.cos(np.pi / 2 * (rho - inner) / (1 - inner)), 0.0))
+    return w
+
+
+def rigid_weight(P, comp, is_rigid, g, frame):
+    n = np.asarray(g["teeth_plane"]["normal"])
+    pt = np.asarray(g["teeth_plane"]["point"])
+    w = np.zeros(len(P))
+    for c in np.unique(comp[is_rigid]):
+        s = (comp == c) & is_rigid
+        w[s] = float((P[s].mean(0) - pt) @ n < 0)
+    return w
+
+
+def field(P, N, g, frame, strength, comp=None, is_skin=None):
+    w = skin_weight(P, g, frame)
+    if is_skin is not None:
+        w = np.where(is_skin, w, rigid_weight(P, comp, ~is_skin, g, frame))
+    moved = rotate(P, g["hinge"], frame.axes[0], np.radians(g["angle_deg"]) * w)
+    return moved - P + (w * g["slide"])[:, None] * frame.axes[2]

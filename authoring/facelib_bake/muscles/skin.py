@@ -1,0 +1,127 @@
+"""The skin the muscles act on: welded positions of the skin parts, their normals, ray and
+closest-point queries for projecting template points onto the surface.
+
+Fields are computed once per welded position (FaceMesh.weld) so that seam-split copies of one
+position get the same displacement; `Skin.scatter` spreads them back to render vertices.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..errors import FaceLibError
+from ..mesh.load import FaceMesh
+
+# Rigid parts the jaw carries (the lower teeth, gums, tongue): matched by material name.
+JAW_PART = re.compile(r"teeth|tooth|gum|tongue", re.I)
+
+
+@dataclass
+class Skin:
+    mesh: FaceMesh
+    parts: list[str]          # names of the skin parts
+    jaw_parts: list[str]      # names of the rigid parts the jaw may carry
+    wid: np.ndarray           # (W,) welded ids handled (skin + jaw parts), sorted
+    rep: np.ndarray           # (W,) a render vertex for each
+    P: np.ndarray             # (W, 3) positions
+    N: np.ndarray             # (W, 3) unit normals (skin: area-weighted; jaw parts: same way)
+    is_skin: np.ndarray       # (W,) bool
+    comp: np.ndarray          # (W,) connected-component id within the welded mesh (rigid pieces)
+    F: np.ndarray             # (T, 3) skin triangles in local (0..W-1) indices
+
+    def scatter(self, d: np.ndarray) -> np.ndarray:
+        """(W, 3) per welded position -> (n_render, 3), zero for every other vertex."""
+        out = np.zeros((self.mesh.n_vertices, 3))
+        lookup = np.full(int(self.mesh.weld.max()) + 1, -1, dtype=np.int64)
+        lookup[self.wid] = np.arange(len(self.wid))
+        li = lookup[self.mesh.weld]
+        ok = li >= 0
+        out[ok] = d[li[ok]]
+        return out
+
+    @cached_property
+    def trimesh(self):
+        import trimesh
+        return trimesh.Trimesh(self.P, self.F, process=False)
+
+    def project(self, q: np.ndarray, toward: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+        """Surface point for template point q: the ray hit along -toward (from in front) nearest to
+        q, else the closest surface point; returns (point, outward unit normal there)."""
+        tm = self.trimesh
+        origin = q + toward * reach
+        locs, _, tri = tm.ray.intersects_location([origin], [-toward], multiple_hits=True)
+        if len(locs):
+            k = int(np.argmin(np.linalg.norm(locs - q, axis=1)))
+            if np.linalg.norm(locs[k] - q) < reach:
+                return locs[k], tm.face_normals[int(tri[k])]
+        pt, _, tri = tm.nearest.on_surface([q])
+        return pt[0], tm.face_normals[int(tri[0])]
+
+    def uv_of(self, pts: np.ndarray) -> np.ndarray:
+        """UV (OBJ convention) of surface points near `pts`, via the render triangles of the skin."""
+        tm = self.render_trimesh
+        pt, _, tri = tm.nearest.on_surface(np.atleast_2d(pts))
+        import trimesh
+        bary = trimesh.triangles.points_to_barycentric(tm.triangles[tri], pt)
+        f = self.render_faces[tri]
+        return np.einsum("ij,ijk->ik", bary, self.mesh.uv[f])
+
+    @cached_property
+    def render_faces(self) -> np.ndarray:
+        return self.mesh.faces[self.mesh.part_faces(self.parts)]
+
+    @cached_property
+    def render_trimesh(self):
+        import trimesh
+        return trimesh.Trimesh(self.mesh.positions, self.render_faces, process=False)
+
+
+def skin_parts_near(mesh: FaceMesh, points: np.ndarray) -> list[str]:
+    """The parts holding the render vertex nearest to each landmark (at least 3 landmarks each)."""
+    vp = mesh.vertex_part()
+    _, idx = cKDTree(mesh.positions).query(points)
+    counts = np.bincount(vp[idx][vp[idx] >= 0], minlength=len(mesh.parts))
+    names = [mesh.parts[i] for i in np.nonzero(counts >= min(3, len(points)))[0]]
+    if not names:
+        raise FaceLibError("no mesh part lies under the landmarks: are they in this mesh's units?", "muscles.landmarks_off_mesh")
+    return names
+
+
+def build_skin(mesh: FaceMesh, landmark_points: np.ndarray, skin_parts: list[str] | None = None) -> Skin:
+    parts = skin_parts or skin_parts_near(mesh, landmark_points)
+    jaw_parts = [p for p in mesh.parts if JAW_PART.search(p) and p not in parts]
+    vp = mesh.vertex_part()
+    names = np.array(mesh.parts + ["<unused>"], dtype=object)
+    vname = names[vp]
+    use = np.isin(vname, parts + jaw_parts)
+    wid, first = np.unique(mesh.weld[use], return_index=True)
+    rep = np.nonzero(use)[0][first]
+    lookup = np.full(int(mesh.weld.max()) + 1, -1, dtype=np.int64)
+    lookup[wid] = np.arange(len(wid))
+    P = mesh.positions[rep]
+    is_skin = np.isin(vname[rep], parts)
+    fw_all = lookup[mesh.weld[mesh.faces]]
+    fpart = names[mesh.face_part]
+    F_skin = fw_all[np.isin(fpart, parts)]
+    F_use = fw_all[np.isin(fpart, parts + jaw_parts)]
+    F_use = F_use[(F_use >= 0).all(1)]
+    N = _vertex_normals(P, F_use)
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    e = np.concatenate([F_use[:, [0, 1]], F_use[:, [1, 2]], F_use[:, [2, 0]]])
+    g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(len(P), len(P)))
+    _, comp = connected_components(g, directed=False)
+    return Skin(mesh, parts, jaw_parts, wid, rep, P, N, is_skin, comp, F_skin)
+
+
+def _vertex_normals(P: np.ndarray, F: np.ndarray) -> np.ndarray:
+    fn = np.cross(P[F[:, 1]] - P[F[:, 0]], P[F[:, 2]] - P[F[:, 0]])   # area-weighted
+    N = np.zeros_like(P)
+    for k in range(3):
+        np.add.at(N, F[:, k], fn)
+    ln = np.linalg.norm(N, axis=1, keepdims=True)
+    return np.divide(N, ln, out=np.zeros_like(N), where=ln > 0)
