@@ -68,11 +68,18 @@ static fl_status fl_exr_header(exr_context_t ctx, const char *path, int w, int h
     return FL_OK;
 }
 
+/* Each chunk decodes into planar scratch (one plane per channel) that we interleave: the
+ * core's own interleaving fast path for 4 half channels ignores our pointers' order (it
+ * wrote A,B,G,R into R,G,B,A in OpenEXR 3.1.5), planar output takes the generic path. */
 static fl_status fl_exr_pixels(exr_context_t ctx, const char *path, int w, int h, float *rgba)
 {
     int lines = 0;
-    if (exr_get_scanlines_per_chunk(ctx, 0, &lines) != EXR_ERR_SUCCESS || lines < 1)
+    if (exr_get_scanlines_per_chunk(ctx, 0, &lines) != EXR_ERR_SUCCESS || lines < 1 || lines > 4096)
         return fl_fail(FL_E_EXR_READ, "%s: bad scanlines per chunk", path);
+    size_t plane = (size_t)w * (size_t)lines;
+    float *scratch = malloc(plane * 4 * sizeof(float));
+    if (scratch == NULL)
+        return fl_fail(FL_E_NOMEM, "%s: decode scratch", path);
 
     exr_decode_pipeline_t dec = EXR_DECODE_PIPELINE_INITIALIZER;
     bool started = false;
@@ -88,30 +95,42 @@ static fl_status fl_exr_pixels(exr_context_t ctx, const char *path, int w, int h
             break;
         }
         started = true;
-        if (ci.start_y != y || ci.start_y + ci.height > h || ci.height < 1) {
+        if (ci.start_y != y || ci.height < 1 || ci.height > lines || ci.start_y + ci.height > h ||
+            dec.channel_count != 4) {
             st = fl_fail(FL_E_EXR_READ, "%s: chunk at line %d covers lines %d..%d", path, y,
                          ci.start_y, ci.start_y + ci.height - 1);
             break;
         }
-        for (int c = 0; c < dec.channel_count; c++) {
+        int comp_of[4];
+        for (int c = 0; c < 4; c++) {
             exr_coding_channel_info_t *cc = &dec.channels[c];
-            int comp = cc->channel_name[0] == 'R' ? 0 : cc->channel_name[0] == 'G' ? 1 :
-                       cc->channel_name[0] == 'B' ? 2 : 3;
-            cc->decode_to_ptr = (uint8_t *)(rgba + ((size_t)ci.start_y * (size_t)w * 4 + (size_t)comp));
-            cc->user_pixel_stride = 4 * (int32_t)sizeof(float);
-            cc->user_line_stride = w * 4 * (int32_t)sizeof(float);
+            char n = cc->channel_name[0];
+            comp_of[c] = n == 'R' ? 0 : n == 'G' ? 1 : n == 'B' ? 2 : 3;
+            cc->decode_to_ptr = (uint8_t *)(scratch + (size_t)c * plane);
+            cc->user_pixel_stride = (int32_t)sizeof(float);
+            cc->user_line_stride = w * (int32_t)sizeof(float);
             cc->user_bytes_per_element = sizeof(float);
             cc->user_data_type = EXR_PIXEL_FLOAT;
         }
         r = exr_decoding_choose_default_routines(ctx, 0, &dec);
         if (r == EXR_ERR_SUCCESS)
             r = exr_decoding_run(ctx, 0, &dec);
-        if (r != EXR_ERR_SUCCESS)
+        if (r != EXR_ERR_SUCCESS) {
             st = fl_fail(FL_E_EXR_READ, "%s: decoding lines %d..%d failed (%s) - truncated or corrupt?",
                          path, ci.start_y, ci.start_y + ci.height - 1, exr_get_error_code_as_string(r));
+            break;
+        }
+        float *dst = rgba + (size_t)ci.start_y * (size_t)w * 4;
+        size_t n = (size_t)w * (size_t)ci.height;
+        for (int c = 0; c < 4; c++) {
+            const float *src = scratch + (size_t)c * plane;
+            for (size_t i = 0; i < n; i++)
+                dst[4 * i + (size_t)comp_of[c]] = src[i];
+        }
     }
     if (started)
         exr_decoding_destroy(ctx, &dec);
+    free(scratch);
     return st;
 }
 

@@ -6,7 +6,7 @@
 OUT_DIR/synthetic.facepkg       float maps, 16x16, 2 maps, TEXCOORD_1 atlas, expressions
 OUT_DIR/synthetic-half.facepkg  the same with half maps and TEXCOORD_0 only
 OUT_DIR/extras/                 odd EXRs the corrupt tests copy in: 32x32 map, UINT channels,
-                                RGB only, mixed half/float
+                                RGB only, mixed half/float, a NaN texel
 Map values follow a formula the C test recomputes: texel (x, y), y = 0 top row, of map k:
 R = k + x/16, G = y/16, B = -0.25·k, A = 1 inside the region, 0 outside.
 """
@@ -144,6 +144,9 @@ def main(out: str) -> int:
     write_exr_channels(ex / "uint.exr", {c: z.astype(np.uint32) for c in "RGBA"})
     write_exr_channels(ex / "rgb.exr", {c: z for c in "RGB"})
     write_exr_channels(ex / "mixed.exr", {"R": z, "G": z, "B": z, "A": z.astype(np.float16)})
+    nan = map_values(0, RES, RES, [0, 0, RES - 1, RES - 1])
+    nan[3, 5, 1] = np.nan
+    write_exr(ex / "nan.exr", nan, "float")
     return 0
 
 

@@ -1,0 +1,467 @@
+/* test_corrupt.c: bad packages. Each case copies a good package into build/test-data/corrupt/,
+ * breaks one thing, and asserts fl_package_load returns that problem's own code, a message
+ * naming the file, and no package. Built twice by make test-runtime: plain and ASan+UBSan. */
+#define _DEFAULT_SOURCE /* symlink, realpath */
+#include "fl_test.h"
+
+#include "facelib.h"
+
+#include <cjson/cJSON.h>
+#include <stdint.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+static char base_pkg[1024], extras[1024], work[1024], half_pkg[1024];
+
+static void sh(const char *fmt, const char *a, const char *b)
+{
+    char cmd[4096];
+    snprintf(cmd, sizeof cmd, fmt, a, b);
+    if (system(cmd) != 0) {
+        fprintf(stderr, "command failed: %s\n", cmd);
+        exit(2);
+    }
+}
+
+/* A fresh copy of the base package for one case; returns its directory. */
+static const char *fresh(const char *name)
+{
+    static char dir[1200];
+    snprintf(dir, sizeof dir, "%s/%s", work, name);
+    sh("rm -rf '%s' && mkdir -p \"$(dirname '%s')\"", dir, dir);
+    sh("cp -R '%s' '%s'", base_pkg, dir);
+    return dir;
+}
+
+static char *path_in(const char *dir, const char *rel)
+{
+    static char p[1400];
+    snprintf(p, sizeof p, "%s/%s", dir, rel);
+    return p;
+}
+
+static uint8_t *slurp(const char *path, size_t *len)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f) { fprintf(stderr, "cannot open %s\n", path); exit(2); }
+    fseek(f, 0, SEEK_END);
+    long n = ftell(f);
+    fseek(f, 0, SEEK_SET);
+    uint8_t *b = malloc((size_t)n + 1);
+    if (!b || fread(b, 1, (size_t)n, f) != (size_t)n) { fprintf(stderr, "cannot read %s\n", path); exit(2); }
+    fclose(f);
+    b[n] = 0;
+    *len = (size_t)n;
+    return b;
+}
+
+static void spit(const char *path, const void *data, size_t len)
+{
+    FILE *f = fopen(path, "wb");
+    if (!f || fwrite(data, 1, len, f) != len) { fprintf(stderr, "cannot write %s\n", path); exit(2); }
+    fclose(f);
+}
+
+/* Loads `dir` expecting failure `want`; the message must name `file_hint`. */
+static void expect(const char *dir, fl_status want, const char *file_hint, const char *what)
+{
+    fl_package *p = (fl_package *)(uintptr_t)1;
+    fl_status st = fl_package_load(dir, &p);
+    CHECK_MSG(st == want, "%s: got %s, want %s (%s)", what, fl_status_name(st), fl_status_name(want),
+              fl_last_error());
+    CHECK_MSG(p == NULL, "%s: a failed load must leave no package", what);
+    CHECK_MSG(strstr(fl_last_error(), fl_status_name(want)) != NULL, "%s: message '%s'", what, fl_last_error());
+    if (file_hint)
+        CHECK_MSG(strstr(fl_last_error(), file_hint) != NULL, "%s: message '%s' does not name %s", what,
+                  fl_last_error(), file_hint);
+    if (st == FL_OK)
+        fl_package_free(p);
+}
+
+/* ---- manifest edits (cJSON on package.json) ---- */
+typedef void (*edit_fn)(cJSON *root);
+
+static void edit_manifest(const char *dir, edit_fn fn)
+{
+    size_t n;
+    char *path = path_in(dir, "package.json");
+    uint8_t *text = slurp(path, &n);
+    cJSON *root = cJSON_Parse((char *)text);
+    free(text);
+    if (!root) { fprintf(stderr, "base manifest does not parse\n"); exit(2); }
+    fn(root);
+    char *out = cJSON_Print(root);
+    spit(path, out, strlen(out));
+    cJSON_free(out);
+    cJSON_Delete(root);
+}
+
+static cJSON *map0(cJSON *root) { return cJSON_GetArrayItem(cJSON_GetObjectItem(root, "maps"), 0); }
+static const char *map0_file(void)
+{
+    static char f[512];
+    size_t n;
+    char *path = path_in(base_pkg, "package.json");
+    uint8_t *text = slurp(path, &n);
+    cJSON *root = cJSON_Parse((char *)text);
+    snprintf(f, sizeof f, "%s", cJSON_GetObjectItem(map0(root), "file")->valuestring);
+    cJSON_Delete(root);
+    free(text);
+    return f;
+}
+static void set_str(cJSON *obj, const char *key, const char *v) { cJSON_ReplaceItemInObject(obj, key, cJSON_CreateString(v)); }
+
+static void e_dotdot(cJSON *r) { set_str(map0(r), "file", "../escape/maps/x.exr"); }
+static void e_dotdot_mid(cJSON *r) { set_str(map0(r), "file", "maps/../../x.exr"); }
+static void e_absolute(cJSON *r) { set_str(map0(r), "file", "/etc/passwd"); }
+static void e_backslash(cJSON *r) { set_str(map0(r), "file", "maps\\x.exr"); }
+static void e_lod_dotdot(cJSON *r) { cJSON_ReplaceItemInArray(cJSON_GetObjectItem(cJSON_GetObjectItem(r, "geometry"), "lods"), 0, cJSON_CreateString("../lod0.glb")); }
+static void e_link(cJSON *r) { set_str(map0(r), "file", "maps/link.exr"); }
+static void e_no_res(cJSON *r) { cJSON_DeleteItemFromObject(r, "map_resolution"); }
+static void e_no_region(cJSON *r) { cJSON_DeleteItemFromObject(map0(r), "region"); }
+static void e_no_color(cJSON *r) { cJSON_DeleteItemFromObject(cJSON_GetObjectItem(r, "textures"), "color"); }
+static void e_no_lods(cJSON *r) { cJSON_DeleteItemFromObject(cJSON_GetObjectItem(r, "geometry"), "lods"); }
+static void e_version_str(cJSON *r) { set_str(r, "version", "1"); }
+static void e_res_frac(cJSON *r) { cJSON_ReplaceItemInArray(cJSON_GetObjectItem(r, "map_resolution"), 0, cJSON_CreateNumber(16.5)); }
+static void e_res_huge(cJSON *r) { cJSON_ReplaceItemInArray(cJSON_GetObjectItem(r, "map_resolution"), 0, cJSON_CreateNumber(100000)); }
+static void e_units(cJSON *r) { set_str(r, "units", "furlong"); }
+static void e_version2(cJSON *r) { cJSON_ReplaceItemInObject(r, "version", cJSON_CreateNumber(2)); }
+static void e_unknown(cJSON *r) { cJSON_AddTrueToObject(r, "surprise"); }
+static void e_source(cJSON *r) { set_str(map0(r), "source", "magic"); }
+static void e_facs(cJSON *r) { cJSON *a = cJSON_CreateArray(); cJSON_AddItemToArray(a, cJSON_CreateString("AU999")); cJSON_ReplaceItemInObject(map0(r), "facs", a); }
+static void e_region_out(cJSON *r)
+{
+    int w = (int)cJSON_GetArrayItem(cJSON_GetObjectItem(r, "map_resolution"), 0)->valuedouble;
+    cJSON_ReplaceItemInArray(cJSON_GetObjectItem(map0(r), "region"), 2, cJSON_CreateNumber(w));
+}
+static void e_dup_name(cJSON *r)
+{
+    cJSON *maps = cJSON_GetObjectItem(r, "maps");
+    cJSON_AddItemToArray(maps, cJSON_Duplicate(map0(r), 1));
+}
+static void e_counts(cJSON *r)
+{
+    cJSON *a = cJSON_CreateArray();
+    cJSON_AddItemToArray(a, cJSON_CreateNumber(3));
+    cJSON_ReplaceItemInObject(cJSON_GetObjectItem(r, "geometry"), "vertex_counts", a);
+}
+static void e_missing_map_file(cJSON *r) { set_str(map0(r), "file", "maps/not-there.exr"); }
+
+static void manifest_cases(void)
+{
+    static const struct { const char *name; edit_fn fn; fl_status want; } cases[] = {
+        {"dotdot", e_dotdot, FL_E_PATH_INVALID},         {"dotdot_mid", e_dotdot_mid, FL_E_PATH_INVALID},
+        {"absolute", e_absolute, FL_E_PATH_INVALID},     {"backslash", e_backslash, FL_E_PATH_INVALID},
+        {"lod_dotdot", e_lod_dotdot, FL_E_PATH_INVALID}, {"no_map_resolution", e_no_res, FL_E_MANIFEST_MISSING},
+        {"no_region", e_no_region, FL_E_MANIFEST_MISSING}, {"no_color", e_no_color, FL_E_MANIFEST_MISSING},
+        {"no_lods", e_no_lods, FL_E_MANIFEST_MISSING},   {"version_string", e_version_str, FL_E_MANIFEST_TYPE},
+        {"res_fraction", e_res_frac, FL_E_MANIFEST_TYPE}, {"res_huge", e_res_huge, FL_E_MANIFEST_VALUE},
+        {"units", e_units, FL_E_MANIFEST_VALUE},         {"version2", e_version2, FL_E_MANIFEST_VALUE},
+        {"source", e_source, FL_E_MANIFEST_VALUE},       {"facs", e_facs, FL_E_MANIFEST_VALUE},
+        {"dup_name", e_dup_name, FL_E_MANIFEST_VALUE},   {"unknown_field", e_unknown, FL_E_MANIFEST_UNKNOWN},
+        {"region_outside", e_region_out, FL_E_MAP_VALUE}, {"vertex_counts", e_counts, FL_E_LOD_MISMATCH},
+        {"missing_map_file", e_missing_map_file, FL_E_IO},
+    };
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        const char *dir = fresh(cases[i].name);
+        edit_manifest(dir, cases[i].fn);
+        expect(dir, cases[i].want, "package.json", cases[i].name);
+    }
+}
+
+static void manifest_not_json(void)
+{
+    const char *dir = fresh("not_json");
+    spit(path_in(dir, "package.json"), "{\"format\": \"facelib-package\", ", 30);
+    expect(dir, FL_E_JSON_SYNTAX, "package.json", "not_json");
+    dir = fresh("no_manifest");
+    unlink(path_in(dir, "package.json"));
+    expect(dir, FL_E_IO, "package.json", "no_manifest");
+}
+
+/* A link inside the package pointing out of it is refused even though the name is fine. */
+static void symlink_escape(void)
+{
+    const char *dir = fresh("symlink");
+    edit_manifest(dir, e_link);
+    char target[1400];
+    snprintf(target, sizeof target, "%s/size32.exr", extras);
+    CHECK(symlink(target, path_in(dir, "maps/link.exr")) == 0);
+    expect(dir, FL_E_PATH_ESCAPES, "link.exr", "symlink");
+}
+
+/* ---- EXR files ---- */
+static void exr_truncated(void)
+{
+    const char *m = map0_file();
+    size_t n;
+    const char *dir = fresh("exr_truncated");
+    uint8_t *b = slurp(path_in(dir, m), &n);
+    spit(path_in(dir, m), b, n - n / 3); /* header intact, pixel chunks cut */
+    expect(dir, FL_E_EXR_READ, m, "exr_truncated");
+    dir = fresh("exr_truncated_header");
+    spit(path_in(dir, m), b, 40);
+    expect(dir, FL_E_EXR_READ, m, "exr_truncated_header");
+    dir = fresh("exr_empty");
+    spit(path_in(dir, m), b, 0);
+    expect(dir, FL_E_EXR_READ, m, "exr_empty");
+    free(b);
+}
+
+/* Patches a box2i attribute ("dataWindow"/"displayWindow") of the header in place. */
+static int patch_box(uint8_t *b, size_t n, const char *attr, int32_t xmax, int32_t ymax)
+{
+    size_t al = strlen(attr) + 1;
+    for (size_t i = 0; i + al + 6 + 4 + 16 <= n; i++)
+        if (memcmp(b + i, attr, al) == 0 && memcmp(b + i + al, "box2i", 6) == 0) {
+            uint8_t *v = b + i + al + 6 + 4;
+            int32_t vals[4] = {0, 0, xmax, ymax};
+            memcpy(v, vals, 16);
+            return 1;
+        }
+    return 0;
+}
+
+static void exr_huge(void)
+{
+    const char *m = map0_file();
+    size_t n;
+    const char *dir = fresh("exr_huge");
+    uint8_t *b = slurp(path_in(dir, m), &n);
+    CHECK(patch_box(b, n, "dataWindow", 99999, 99999) && patch_box(b, n, "displayWindow", 99999, 99999));
+    spit(path_in(dir, m), b, n);
+    expect(dir, FL_E_EXR_TOO_LARGE, m, "exr_100000x100000");
+    free(b);
+}
+
+static void copy_extra(const char *dir, const char *extra, const char *m)
+{
+    char src[1400];
+    snprintf(src, sizeof src, "%s/%s", extras, extra);
+    sh("cp '%s' '%s'", src, path_in(dir, m));
+}
+
+static void exr_kinds(void)
+{
+    const char *m = map0_file();
+    static const struct { const char *extra; fl_status want; } cases[] = {
+        {"uint.exr", FL_E_EXR_PIXEL_TYPE}, {"mixed.exr", FL_E_EXR_PIXEL_TYPE}, {"rgb.exr", FL_E_EXR_CHANNELS},
+        {"size32.exr", FL_E_EXR_SIZE}, {"nan.exr", FL_E_MAP_VALUE},
+    };
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        const char *dir = fresh(cases[i].extra);
+        copy_extra(dir, cases[i].extra, m);
+        expect(dir, cases[i].want, m, cases[i].extra);
+    }
+    /* A half map where the manifest says float: its own precision mismatch. */
+    const char *dir = fresh("half_in_float");
+    char src[1400];
+    snprintf(src, sizeof src, "%s/maps/jawOpen.exr", half_pkg);
+    sh("cp '%s' '%s'", src, path_in(dir, m));
+    expect(dir, FL_E_EXR_PIXEL_TYPE, m, "half_in_float");
+    dir = fresh("exr_not_exr");
+    spit(path_in(dir, m), "P6 this is not an EXR file at all....", 36);
+    expect(dir, FL_E_EXR_READ, m, "exr_not_exr");
+}
+
+/* ---- glb ---- */
+static const char *lod0 = "geometry/lod0.glb";
+
+static uint32_t rd32(const uint8_t *p) { uint32_t v; memcpy(&v, p, 4); return v; }
+static void wr32(uint8_t *p, uint32_t v) { memcpy(p, &v, 4); }
+
+/* Rewrites the glb's JSON chunk through fn, keeping the BIN chunk. */
+static void edit_glb(const char *dir, edit_fn fn)
+{
+    size_t n;
+    uint8_t *b = slurp(path_in(dir, lod0), &n);
+    uint32_t jl = rd32(b + 12);
+    char *js = malloc(jl + 1);
+    memcpy(js, b + 20, jl);
+    js[jl] = 0;
+    cJSON *root = cJSON_Parse(js);
+    free(js);
+    fn(root);
+    char *out = cJSON_PrintUnformatted(root);
+    cJSON_Delete(root);
+    size_t ol = strlen(out), pl = (ol + 3) & ~(size_t)3;
+    const uint8_t *bin = b + 20 + jl;
+    size_t binl = n - 20 - jl;
+    size_t total = 20 + pl + binl;
+    uint8_t *g = malloc(total);
+    memcpy(g, b, 12);
+    wr32(g + 8, (uint32_t)total);
+    wr32(g + 12, (uint32_t)pl);
+    wr32(g + 16, 0x4E4F534Au);
+    memcpy(g + 20, out, ol);
+    memset(g + 20 + ol, ' ', pl - ol);
+    memcpy(g + 20 + pl, bin, binl);
+    spit(path_in(dir, lod0), g, total);
+    free(g);
+    free(b);
+    cJSON_free(out);
+}
+
+static cJSON *accessors(cJSON *r) { return cJSON_GetObjectItem(r, "accessors"); }
+static cJSON *prim(cJSON *r) { return cJSON_GetArrayItem(cJSON_GetObjectItem(cJSON_GetArrayItem(cJSON_GetObjectItem(r, "meshes"), 0), "primitives"), 0); }
+static cJSON *idx_acc(cJSON *r) { return cJSON_GetArrayItem(accessors(r), (int)cJSON_GetObjectItem(prim(r), "indices")->valuedouble); }
+static cJSON *pos_acc(cJSON *r) { return cJSON_GetArrayItem(accessors(r), (int)cJSON_GetObjectItem(cJSON_GetObjectItem(prim(r), "attributes"), "POSITION")->valuedouble); }
+static cJSON *view_of(cJSON *r, cJSON *acc) { return cJSON_GetArrayItem(cJSON_GetObjectItem(r, "bufferViews"), (int)cJSON_GetObjectItem(acc, "bufferView")->valuedouble); }
+
+static void g_view_long(cJSON *r) { cJSON_ReplaceItemInObject(view_of(r, pos_acc(r)), "byteLength", cJSON_CreateNumber(1e9)); }
+static void g_count_long(cJSON *r) { cJSON_ReplaceItemInObject(idx_acc(r), "count", cJSON_CreateNumber(cJSON_GetObjectItem(idx_acc(r), "count")->valuedouble + 3)); }
+static void g_acc_missing(cJSON *r) { cJSON_ReplaceItemInObject(prim(r), "indices", cJSON_CreateNumber(999)); }
+static void g_u16(cJSON *r) { cJSON_ReplaceItemInObject(idx_acc(r), "componentType", cJSON_CreateNumber(5123)); }
+static void g_pos_vec2(cJSON *r) { set_str(pos_acc(r), "type", "VEC2"); }
+static void g_stride(cJSON *r) { cJSON_AddNumberToObject(view_of(r, pos_acc(r)), "byteStride", 12); }
+static void g_sparse(cJSON *r) { cJSON_AddObjectToObject(pos_acc(r), "sparse"); }
+static void g_ext(cJSON *r) { cJSON *a = cJSON_AddArrayToObject(r, "extensionsUsed"); cJSON_AddItemToArray(a, cJSON_CreateString("KHR_draco_mesh_compression")); }
+static void g_lines(cJSON *r) { cJSON_ReplaceItemInObject(prim(r), "mode", cJSON_CreateNumber(1)); }
+static void g_uri(cJSON *r) { cJSON_AddStringToObject(cJSON_GetArrayItem(cJSON_GetObjectItem(r, "buffers"), 0), "uri", "data.bin"); }
+static void g_no_normal(cJSON *r) { cJSON_DeleteItemFromObject(cJSON_GetObjectItem(prim(r), "attributes"), "NORMAL"); }
+static void g_no_uv1(cJSON *r) { cJSON_DeleteItemFromObject(cJSON_GetObjectItem(prim(r), "attributes"), "TEXCOORD_1"); }
+static void g_two_buffers(cJSON *r) { cJSON_AddItemToArray(cJSON_GetObjectItem(r, "buffers"), cJSON_CreateObject()); }
+
+static void glb_json_cases(void)
+{
+    static const struct { const char *name; edit_fn fn; fl_status want; } cases[] = {
+        {"glb_view_past_buffer", g_view_long, FL_E_GLB_RANGE}, {"glb_count_past_view", g_count_long, FL_E_GLB_RANGE},
+        {"glb_missing_accessor", g_acc_missing, FL_E_GLB_RANGE}, {"glb_u16_indices", g_u16, FL_E_GLB_COMPONENT},
+        {"glb_position_vec2", g_pos_vec2, FL_E_GLB_COMPONENT}, {"glb_stride", g_stride, FL_E_GLB_UNSUPPORTED},
+        {"glb_sparse", g_sparse, FL_E_GLB_UNSUPPORTED},       {"glb_extension", g_ext, FL_E_GLB_UNSUPPORTED},
+        {"glb_lines", g_lines, FL_E_GLB_UNSUPPORTED},         {"glb_uri", g_uri, FL_E_GLB_UNSUPPORTED},
+        {"glb_two_buffers", g_two_buffers, FL_E_GLB_UNSUPPORTED}, {"glb_no_normal", g_no_normal, FL_E_GLB_JSON},
+        {"glb_no_uv1", g_no_uv1, FL_E_LOD_MISMATCH},
+    };
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        const char *dir = fresh(cases[i].name);
+        edit_glb(dir, cases[i].fn);
+        expect(dir, cases[i].want, lod0, cases[i].name);
+    }
+}
+
+/* The index accessor's bytes, found through the JSON chunk, get an index past the vertices. */
+static void glb_index_out_of_range(void)
+{
+    const char *dir = fresh("glb_index_out_of_range");
+    size_t n;
+    uint8_t *b = slurp(path_in(dir, lod0), &n);
+    uint32_t jl = rd32(b + 12);
+    char *js = malloc(jl + 1);
+    memcpy(js, b + 20, jl);
+    js[jl] = 0;
+    cJSON *r = cJSON_Parse(js);
+    cJSON *acc = idx_acc(r), *view = view_of(r, acc);
+    cJSON *vo = cJSON_GetObjectItem(view, "byteOffset"), *ao = cJSON_GetObjectItem(acc, "byteOffset");
+    size_t off = 20 + jl + 8 + (size_t)(vo ? vo->valuedouble : 0) + (size_t)(ao ? ao->valuedouble : 0);
+    uint32_t nv = (uint32_t)cJSON_GetObjectItem(pos_acc(r), "count")->valuedouble;
+    wr32(b + off + 4 * 4, nv); /* triangle 1, corner 1: one past the last vertex */
+    spit(path_in(dir, lod0), b, n);
+    cJSON_Delete(r);
+    free(js);
+    free(b);
+    expect(dir, FL_E_GLB_INDEX, lod0, "glb_index_out_of_range");
+}
+
+static void glb_bytes(void)
+{
+    size_t n;
+    const char *dir = fresh("glb_magic");
+    uint8_t *b = slurp(path_in(dir, lod0), &n);
+    uint8_t *c = malloc(n);
+    memcpy(c, b, n);
+    c[0] = 'X';
+    spit(path_in(dir, lod0), c, n);
+    expect(dir, FL_E_GLB_HEADER, lod0, "glb_magic");
+
+    dir = fresh("glb_truncated");
+    spit(path_in(dir, lod0), b, n - 100);
+    expect(dir, FL_E_GLB_HEADER, lod0, "glb_truncated");
+
+    dir = fresh("glb_chunk_overrun");
+    memcpy(c, b, n);
+    wr32(c + 12, rd32(b + 12) + 0x1000); /* JSON chunk claims more than the file holds */
+    spit(path_in(dir, lod0), c, n);
+    expect(dir, FL_E_GLB_CHUNK, lod0, "glb_chunk_overrun");
+
+    dir = fresh("glb_chunk_huge");
+    memcpy(c, b, n);
+    wr32(c + 12, 0xFFFFFFFCu);
+    spit(path_in(dir, lod0), c, n);
+    expect(dir, FL_E_GLB_CHUNK, lod0, "glb_chunk_huge");
+
+    dir = fresh("glb_bin_type");
+    memcpy(c, b, n);
+    wr32(c + 20 + rd32(b + 12) + 4, 0x12345678u);
+    spit(path_in(dir, lod0), c, n);
+    expect(dir, FL_E_GLB_CHUNK, lod0, "glb_bin_type");
+    free(c);
+    free(b);
+}
+
+/* ---- other files ---- */
+static void other_files(void)
+{
+    const char *dir = fresh("png_garbage");
+    spit(path_in(dir, "textures/color.png"), "\x89PNG\r\n\x1a\n garbage garbage", 24);
+    expect(dir, FL_E_IMAGE_READ, "color.png", "png_garbage");
+
+    dir = fresh("expressions_unknown_map");
+    const char *ex = "{\"version\": 1, \"expressions\": [{\"name\": \"x\", \"weights\": {\"noSuchMap\": 1}}]}";
+    spit(path_in(dir, "expressions.json"), ex, strlen(ex));
+    expect(dir, FL_E_EXPRESSIONS, "expressions.json", "expressions_unknown_map");
+
+    dir = fresh("expressions_range");
+    ex = "{\"version\": 1, \"expressions\": [{\"name\": \"x\", \"weights\": {\"jawOpen\": 9}}]}";
+    spit(path_in(dir, "expressions.json"), ex, strlen(ex));
+    expect(dir, FL_E_EXPRESSIONS, "expressions.json", "expressions_range");
+}
+
+int main(void)
+{
+    snprintf(base_pkg, sizeof base_pkg, "%s/synth/synthetic.facepkg", fl_test_data());
+    snprintf(half_pkg, sizeof half_pkg, "%s/synth/synthetic-half.facepkg", fl_test_data());
+    snprintf(extras, sizeof extras, "%s/synth/extras", fl_test_data());
+    snprintf(work, sizeof work, "%s/corrupt", fl_test_data());
+    struct stat sb;
+    if (stat(base_pkg, &sb) != 0) {
+        fprintf(stderr, "%s is missing: run make test-runtime (it makes the test packages)\n", base_pkg);
+        return 1;
+    }
+    char *real = realpath(extras, NULL);
+    snprintf(extras, sizeof extras, "%s", real);
+    free(real);
+    /* The synthetic base first; then the same on the baker's demo package, when there is one. */
+    {
+        fl_package *p = NULL;
+        CHECK_STATUS(fl_package_load(base_pkg, &p), FL_OK);
+        fl_package_free(p);
+    }
+    RUN(manifest_cases);
+    RUN(manifest_not_json);
+    RUN(symlink_escape);
+    RUN(exr_truncated);
+    RUN(exr_huge);
+    RUN(exr_kinds);
+    RUN(glb_json_cases);
+    RUN(glb_index_out_of_range);
+    RUN(glb_bytes);
+    RUN(other_files);
+    char demo[1024];
+    snprintf(demo, sizeof demo, "%s/demo.facepkg", fl_test_data());
+    if (stat(demo, &sb) == 0) {
+        snprintf(base_pkg, sizeof base_pkg, "%s", demo);
+        snprintf(work, sizeof work, "%s/corrupt-demo", fl_test_data());
+        RUN(manifest_cases);
+        RUN(exr_truncated);
+        RUN(exr_huge);
+        RUN(exr_kinds);
+        RUN(glb_index_out_of_range);
+        RUN(glb_bytes);
+    } else if (fl_test_ci()) {
+        CHECK_MSG(0, "%s is missing (required in CI)", demo);
+    } else {
+        SKIP("%s is missing: corrupt cases on the baker's package", demo);
+    }
+    return FL_TEST_REPORT();
+}

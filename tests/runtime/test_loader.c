@@ -1,0 +1,229 @@
+/* test_loader.c: good packages load with exactly the values written. The synthetic packages
+ * (tests/runtime/make_test_package.py) pin every convention down value by value; the baker's
+ * demo face and ICT-FaceKit must load and agree with what the runtime stages assume. */
+#define _DEFAULT_SOURCE
+#include "fl_test.h"
+
+#include "fl_internal.h"
+
+#include <sys/stat.h>
+
+static char synth[1024], synth_half[1024];
+
+/* make_test_package.py's formula for texel (x, y) of map k, y = 0 top row. */
+static void expected_texel(int k, int x, int y, const int region[4], float out[4])
+{
+    out[0] = (float)k + (float)x / 16.0f;
+    out[1] = (float)y / 16.0f;
+    out[2] = -0.25f * (float)k;
+    out[3] = x >= region[0] && x <= region[2] && y >= region[1] && y <= region[3] ? 1.0f : 0.0f;
+}
+
+static void check_synthetic(const char *dir, int half)
+{
+    fl_package *p = NULL;
+    CHECK_STATUS(fl_package_load(dir, &p), FL_OK);
+    if (p == NULL)
+        return;
+    CHECK(strcmp(fl_package_units(p), "cm") == 0);
+    CHECK_EQ_INT(fl_package_map_is_half(p), half);
+    int w, h;
+    fl_package_map_size(p, &w, &h);
+    CHECK_EQ_INT(w, 16);
+    CHECK_EQ_INT(h, 16);
+    CHECK_EQ_INT(fl_package_map_count(p), 2);
+    CHECK_EQ_INT(fl_package_lod_count(p), 1);
+
+    /* geometry: 6x6 grid; uv0 = 0.05 + 0.9·grid in v-up convention (the glb stores 1 − v) */
+    fl_mesh_view m;
+    CHECK_STATUS(fl_package_lod(p, 0, &m), FL_OK);
+    CHECK_EQ_INT(m.vertex_count, 36);
+    CHECK_EQ_INT(m.index_count, 25 * 2 * 3);
+    CHECK_NEAR(m.uv0[0], 0.05, 1e-6);
+    CHECK_NEAR(m.uv0[1], 0.05, 1e-6);         /* vertex 0 is the grid's bottom-left: v = 0.05, not 0.95 */
+    CHECK_NEAR(m.uv0[2 * 35 + 1], 0.95, 1e-6);
+    CHECK_NEAR(m.positions[3 * 7 + 0], 0.2, 1e-6);
+    CHECK_NEAR(m.positions[3 * 7 + 1], 0.2, 1e-6);
+    CHECK_NEAR(m.tangents[3], 1.0, 0);
+    CHECK_NEAR(m.normals[2], 1.0, 0);
+    CHECK_EQ_INT(m.indices[2], 7);
+    CHECK_NEAR(m.deform[0], 0.0, 0);          /* x = 0 column is static */
+    CHECK_NEAR(m.deform[1], 1.0, 0);
+    if (half) {
+        CHECK(m.uv1 == NULL);
+        CHECK(m.deform_uv == m.uv0);
+    } else {
+        CHECK(m.uv1 != NULL);
+        CHECK(m.deform_uv == m.uv1);
+        CHECK_NEAR(m.uv1[1], 0.1, 1e-6);
+    }
+    CHECK_NEAR(p->lods[0].bounds[3], 1.0, 1e-6);
+
+    /* maps: every texel, row 0 on top; values are exact in half too */
+    int bad = 0;
+    for (int k = 0; k < 2; k++) {
+        fl_map_info mi;
+        CHECK_STATUS(fl_package_map_info(p, k, &mi), FL_OK);
+        const float *px = fl_package_map_pixels(p, k);
+        CHECK(px != NULL);
+        for (int y = 0; px && y < h; y++)
+            for (int x = 0; x < w; x++) {
+                float e[4];
+                expected_texel(k, x, y, mi.region, e);
+                for (int c = 0; c < 4; c++)
+                    bad += px[(y * w + x) * 4 + c] != e[c];
+            }
+    }
+    CHECK_EQ_INT(bad, 0);
+    fl_map_info mi;
+    CHECK_STATUS(fl_package_map_info(p, 1, &mi), FL_OK);
+    CHECK(strcmp(mi.name, "eyeBlink_L") == 0 && strcmp(mi.arkit, "eyeBlinkLeft") == 0);
+    CHECK(mi.source == FL_SOURCE_BLENDSHAPE);
+    CHECK(mi.facs_count == 1 && strcmp(mi.facs[0], "AU45L") == 0);
+    CHECK_EQ_INT(mi.region[2], 7);
+    CHECK_NEAR(mi.max_displacement, 2.0, 0);
+
+    /* names: exact, ARKit, and the other side-suffix spelling */
+    CHECK_EQ_INT(fl_package_find_map(p, "eyeBlink_L"), 1);
+    CHECK_EQ_INT(fl_package_find_map(p, "eyeBlinkLeft"), 1);
+    CHECK_EQ_INT(fl_package_find_map(p, "EyeBlink_l"), 1);
+    CHECK_EQ_INT(fl_package_find_map(p, "eyeBlinkRight"), -1);
+    CHECK_EQ_INT(fl_package_find_map(p, "jawOpen"), 0);
+    CHECK_EQ_INT(fl_package_find_map(p, "jaw"), -1);
+
+    /* expressions: weights by map index, ARKit names resolved */
+    CHECK_EQ_INT(fl_package_expression_count(p), 2);
+    int wink = fl_package_find_expression(p, "wink");
+    CHECK_EQ_INT(wink, 1);
+    const float *wt = fl_package_expression_weights(p, wink);
+    CHECK(wt && wt[0] == 0.5f && wt[1] == 1.0f);
+    CHECK(fl_package_expression_weights(p, 0)[0] == 0.0f);
+
+    /* texture: 12x8 RGB PNG -> RGBA8, row 0 on top */
+    int tw, th;
+    const uint8_t *rgba;
+    CHECK_STATUS(fl_package_texture(p, "color", &tw, &th, &rgba), FL_OK);
+    CHECK_EQ_INT(tw, 12);
+    CHECK_EQ_INT(th, 8);
+    const uint8_t *t = rgba + (2 * 12 + 3) * 4;
+    CHECK(t[0] == 60 && t[1] == 60 && t[2] == 200 && t[3] == 255);
+    CHECK_STATUS(fl_package_texture(p, "normal", &tw, &th, &rgba), FL_E_NAME);
+
+    /* release: pixel memory goes, the rest stays */
+    size_t before = fl_package_cpu_bytes(p);
+    fl_package_release_pixels(p);
+    size_t after = fl_package_cpu_bytes(p);
+    CHECK_EQ_INT(before - after, 2 * 16 * 16 * 16 + 12 * 8 * 4);
+    CHECK(fl_package_map_pixels(p, 0) == NULL);
+    CHECK_STATUS(fl_package_lod(p, 0, &m), FL_OK);
+    CHECK(m.positions != NULL);
+    fl_package_free(p);
+}
+
+static void synthetic_float(void) { check_synthetic(synth, 0); }
+static void synthetic_half(void) { check_synthetic(synth_half, 1); }
+
+static void bad_arguments(void)
+{
+    fl_package *p = NULL;
+    CHECK_STATUS(fl_package_load(NULL, &p), FL_E_ARGUMENT);
+    CHECK_STATUS(fl_package_load(synth, NULL), FL_E_ARGUMENT);
+    CHECK_STATUS(fl_package_load("build/test-data/no-such.facepkg", &p), FL_E_IO);
+    CHECK(p == NULL);
+    fl_package_free(NULL);
+    fl_package_release_pixels(NULL);
+    CHECK_EQ_INT(fl_package_map_count(NULL), 0);
+    CHECK_EQ_INT(fl_package_find_map(NULL, "x"), -1);
+    CHECK(strcmp(fl_status_name((fl_status)9999), "FL_E_UNKNOWN") == 0);
+}
+
+/* A baker package: loads, and its maps honour what the runtime relies on — the region holds
+ * every texel with A > 0 or RGB != 0 (compose skips the rest), A in [0, 1], frames unit. */
+static void check_real(const char *name, int min_maps)
+{
+    char dir[1024];
+    snprintf(dir, sizeof dir, "%s/%s", fl_test_data(), name);
+    struct stat sb;
+    if (stat(dir, &sb) != 0) {
+        if (fl_test_ci())
+            CHECK_MSG(0, "%s is missing (required in CI)", dir);
+        else
+            SKIP("%s is missing", dir);
+        return;
+    }
+    fl_package *p = NULL;
+    CHECK_STATUS(fl_package_load(dir, &p), FL_OK);
+    if (!p)
+        return;
+    int w, h;
+    fl_package_map_size(p, &w, &h);
+    CHECK_MSG(fl_package_map_count(p) >= min_maps, "%s has %d maps", name, fl_package_map_count(p));
+    long outside = 0, bad_a = 0;
+    for (int k = 0; k < fl_package_map_count(p); k++) {
+        fl_map_info mi;
+        fl_package_map_info(p, k, &mi);
+        const float *px = fl_package_map_pixels(p, k);
+        for (int y = 0; y < h; y++)
+            for (int x = 0; x < w; x++) {
+                const float *t = px + ((size_t)y * (size_t)w + (size_t)x) * 4;
+                int in = x >= mi.region[0] && x <= mi.region[2] && y >= mi.region[1] && y <= mi.region[3];
+                if (!in && (t[3] != 0 || t[0] != 0 || t[1] != 0 || t[2] != 0))
+                    outside++;
+                if (t[3] < 0 || t[3] > 1)
+                    bad_a++;
+            }
+    }
+    CHECK_MSG(outside == 0, "%s: %ld texels outside their map's region are not zero", name, outside);
+    CHECK_MSG(bad_a == 0, "%s: %ld texels have A outside [0, 1]", name, bad_a);
+    for (int l = 0; l < fl_package_lod_count(p); l++) {
+        fl_mesh_view m;
+        CHECK_STATUS(fl_package_lod(p, l, &m), FL_OK);
+        long bad_frame = 0;
+        for (uint32_t i = 0; i < m.vertex_count; i++) {
+            const float *n = m.normals + 3 * i, *t = m.tangents + 4 * i;
+            double nn = n[0] * n[0] + n[1] * n[1] + n[2] * n[2], tt = t[0] * t[0] + t[1] * t[1] + t[2] * t[2];
+            double nt = n[0] * t[0] + n[1] * t[1] + n[2] * t[2];
+            bad_frame += fabs(nn - 1) > 1e-4 || fabs(tt - 1) > 1e-4 || fabs(nt) > 1e-3;
+        }
+        CHECK_MSG(bad_frame == 0, "%s LOD %d: %ld vertices without a unit orthogonal (N, T)", name, l, bad_frame);
+        if (l > 0) {
+            fl_mesh_view m0;
+            fl_package_lod(p, 0, &m0);
+            CHECK_MSG(m.vertex_count < m0.vertex_count, "%s: LOD %d is not coarser than LOD 0", name, l);
+        }
+    }
+    printf("%s: %d maps %dx%d %s, %d LODs (lod0 %u vertices), %d expressions, %.1f MB\n", name,
+           fl_package_map_count(p), w, h, fl_package_map_is_half(p) ? "half" : "float", fl_package_lod_count(p),
+           p->lods[0].vertex_count, fl_package_expression_count(p), fl_package_cpu_bytes(p) / 1e6);
+    fl_package_free(p);
+}
+
+static void demo_package(void) { check_real("demo.facepkg", 1); }
+
+static void ict_package(void)
+{
+    check_real("ict.facepkg", 50);
+    char dir[1024];
+    snprintf(dir, sizeof dir, "%s/ict.facepkg", fl_test_data());
+    fl_package *p = NULL;
+    if (fl_package_load(dir, &p) != FL_OK)
+        return;
+    /* ICT's own spellings and ARKit's both reach its maps. */
+    CHECK(fl_package_find_map(p, "jawOpen") >= 0);
+    CHECK(fl_package_find_map(p, "eyeBlink_L") >= 0);
+    CHECK_EQ_INT(fl_package_find_map(p, "eyeBlinkLeft"), fl_package_find_map(p, "eyeBlink_L"));
+    CHECK(fl_package_find_map(p, "mouthSmileRight") >= 0);
+    fl_package_free(p);
+}
+
+int main(void)
+{
+    snprintf(synth, sizeof synth, "%s/synth/synthetic.facepkg", fl_test_data());
+    snprintf(synth_half, sizeof synth_half, "%s/synth/synthetic-half.facepkg", fl_test_data());
+    RUN(synthetic_float);
+    RUN(synthetic_half);
+    RUN(bad_arguments);
+    RUN(demo_package);
+    RUN(ict_package);
+    return FL_TEST_REPORT();
+}
