@@ -1,0 +1,211 @@
+/* test_skin_sim.c: the skin simulation's CPU reference over the documented parameter range
+ * (facelib.h): a held expression settles exactly (max |D − E| → 0), a step change of
+ * expression overshoots where the parameters are underdamped and settles everywhere, never
+ * with NaN and never with growing energy. Springs never act across a chart border. */
+#include "fl_test.h"
+#include "facelib.h"
+
+enum { W = 14, H = 10 };
+#define TEX (W * H)
+
+static float chart[TEX];
+
+static void make_charts(void)
+{
+    float cov[TEX];
+    for (int y = 0; y < H; y++)
+        for (int x = 0; x < W; x++) cov[y * W + x] = x == 7 ? 0.0f : 1.0f;   /* two charts */
+    CHECK_EQ_INT(fl_sim_chart_ids(W, H, cov, chart), 2);
+}
+
+/* E: a smooth bump on chart 1 (x < 7) of height `amp`; 0 elsewhere; A = 1 in the charts. */
+static void bump(float *E, float amp)
+{
+    for (int y = 0; y < H; y++)
+        for (int x = 0; x < W; x++) {
+            float *e = E + 4 * (y * W + x);
+            float r2 = (float)((x - 3) * (x - 3) + (y - 5) * (y - 5));
+            float v = x < 7 ? amp * expf(-r2 / 6.0f) : 0.0f;
+            e[0] = 0.3f * v, e[1] = -0.2f * v, e[2] = v, e[3] = chart[y * W + x] > 0 ? 1.0f : 0.0f;
+        }
+}
+
+static double max_dev(const float *D, const float *E)
+{
+    double m = 0;
+    for (int i = 0; i < 4 * TEX; i++) {
+        if (i % 4 == 3) continue;
+        double d = fabs((double)D[i] - (double)E[i]);
+        if (d != d) return INFINITY;
+        if (d > m) m = d;
+    }
+    return m;
+}
+
+static double energy(const float *D, const float *E)
+{
+    double s = 0;
+    for (int i = 0; i < 4 * TEX; i++)
+        if (i % 4 != 3) s += ((double)D[i] - E[i]) * ((double)D[i] - E[i]);
+    return s;
+}
+
+static float D0[4 * TEX], D1[4 * TEX], D2[4 * TEX], E[4 * TEX];
+
+/* Run `steps` sub-steps from (D, Dprev) toward E; report settle step, overshoot, energy. */
+typedef struct run_result { int settled_at; double overshoot; int energy_grew; int nan; double peak; } run_result;
+
+static run_result run(const fl_sim_params *p, float h, int steps, double tol)
+{
+    run_result r = {-1, 0, 0, 0, 0};
+    float *D = D1, *Dp = D0, *Dn = D2;
+    double window_max = 0, prev_window_max = INFINITY;
+    const int window = 400;   /* longer than the slowest mode's beat on this grid */
+    int quiet = 0;
+    const int peak = 4 * (5 * W + 3) + 2;   /* N component at the bump's centre */
+    double x0 = (double)D[peak] - E[peak];
+    for (int s = 1; s <= steps; s++) {
+        fl_sim_step_cpu(W, H, p, h, chart, E, D, Dp, Dn);
+        float *t = Dp; Dp = D; D = Dn; Dn = t;
+        double dev = max_dev(D, E);
+        if (dev == INFINITY) { r.nan = 1; return r; }
+        if (dev > r.peak) r.peak = dev;
+        double x = (double)D[peak] - E[peak];
+        if (x0 != 0 && x * x0 < 0 && -x / x0 > r.overshoot) r.overshoot = -x / x0;
+        if (r.settled_at < 0 && dev <= tol) r.settled_at = s;
+        double en = energy(D, E);
+        if (en > window_max) window_max = en;
+        if (s % window == 0) {
+            /* Below 1e-14 the sum is float rounding noise, not energy. */
+            if (window_max > 1e-14 && window_max > prev_window_max * 1.001) r.energy_grew = 1;
+            prev_window_max = window_max;
+            window_max = 0;
+        }
+        quiet = dev <= tol ? quiet + 1 : 0;
+        if (quiet > 50 && s % window == 0) break;   /* settled and checked: stop early */
+    }
+    return r;
+}
+
+static const float grid_e[] = {0.02f, 0.3f, 1.0f};
+static const float grid_c[] = {0.02f, 0.3f, 1.0f};
+static const float grid_k[] = {0.0f, 10.0f, 100.0f};
+static const float grid_dt[] = {1.0f / 240, 1.0f / 60, 1.0f / 10};
+static const float grid_m[] = {0.1f, 1.0f, 10.0f};
+#define N_OF(a) ((int)(sizeof a / sizeof a[0]))
+
+static fl_sim_params params(float e, float c, float k, float m)
+{
+    fl_sim_params p;
+    fl_sim_default_params(&p);
+    p.elasticity = e, p.damping = c, p.mass = m;
+    p.k_struct = k, p.k_shear = 0.5f * k, p.k_flex = 0.25f * k;
+    p.max_move = 0.05f;   /* half a texel spacing of a 0.1-unit texel */
+    return p;
+}
+
+/* A held expression: start off E (both D and D_prev), settle to it within 2500 sub-steps. */
+static void test_held_settles(void)
+{
+    int worst = 0, cases = 0;
+    for (int a = 0; a < N_OF(grid_e); a++)
+    for (int b = 0; b < N_OF(grid_c); b++)
+    for (int k = 0; k < N_OF(grid_k); k++)
+    for (int d = 0; d < N_OF(grid_dt); d++)
+    for (int mi = 0; mi < N_OF(grid_m); mi += 2) {
+        fl_sim_params p = params(grid_e[a], grid_c[b], grid_k[k], grid_m[mi]);
+        float h = grid_dt[d] / (float)fl_sim_substeps(&p, grid_dt[d]);
+        bump(E, 1.0f);
+        for (int i = 0; i < 4 * TEX; i++) D0[i] = D1[i] = E[i] + (i % 4 == 3 ? 0.0f : 0.1f * (float)((i * 7) % 5 - 2) / 2);
+        run_result r = run(&p, h, 2500, 1e-5);
+        cases++;
+        CHECK_MSG(!r.nan && r.settled_at > 0, "e=%g c=%g k=%g dt=%g m=%g: settled_at %d max|D-E| %g",
+                  grid_e[a], grid_c[b], grid_k[k], grid_dt[d], grid_m[mi], r.settled_at, max_dev(D1, E));
+        if (r.settled_at > worst) worst = r.settled_at;
+    }
+    printf("  held expression: %d parameter sets settle to max|D-E| <= 1e-5 within %d sub-steps (bound 2500)\n",
+           cases, worst);
+    /* Exactly: with the defaults, D reaches E to float rounding. */
+    fl_sim_params p = params(0.2f, 0.15f, 20.0f, 1.0f);
+    bump(E, 1.0f);
+    for (int i = 0; i < 4 * TEX; i++) D0[i] = D1[i] = E[i] + (i % 4 == 3 ? 0.0f : 0.03f);
+    run_result r = run(&p, 1.0f / 60 / (float)fl_sim_substeps(&p, 1.0f / 60), 600, 1e-6);
+    printf("  defaults: max|D-E| <= 1e-6 after %d sub-steps\n", r.settled_at);
+    CHECK(r.settled_at > 0 && r.settled_at <= 600);
+}
+
+/* A step change: at rest on E0 = 0, the expression jumps to the bump. */
+static void test_step_change(void)
+{
+    int cases = 0, overshoots = 0, expected = 0;
+    double worst_peak = 0;
+    for (int a = 0; a < N_OF(grid_e); a++)
+    for (int b = 0; b < N_OF(grid_c); b++)
+    for (int k = 0; k < N_OF(grid_k); k++)
+    for (int d = 0; d < N_OF(grid_dt); d++)
+    for (int mi = 0; mi < N_OF(grid_m); mi++) {
+        float e = grid_e[a], c = grid_c[b];
+        fl_sim_params p = params(e, c, grid_k[k], grid_m[mi]);
+        float h = grid_dt[d] / (float)fl_sim_substeps(&p, grid_dt[d]);
+        bump(E, 0.0f);
+        memcpy(D0, E, sizeof E), memcpy(D1, E, sizeof E);
+        bump(E, 0.5f);
+        run_result r = run(&p, h, 2500, 1e-5);
+        cases++;
+        CHECK_MSG(!r.nan, "NaN: e=%g c=%g", e, c);
+        CHECK_MSG(!r.energy_grew && r.settled_at > 0, "e=%g c=%g k=%g dt=%g m=%g: grew %d settled %d",
+                  e, c, grid_k[k], grid_dt[d], grid_m[mi], r.energy_grew, r.settled_at);
+        CHECK_MSG(r.peak <= 0.5 * 1.0001, "e=%g c=%g: deviation %g above the step", e, c, r.peak);
+        if (r.peak > worst_peak) worst_peak = r.peak;
+        /* Underdamped (complex roots of the uniform mode): the centre must overshoot. */
+        float g = 1.0f - c;
+        if ((1 + g - e) * (1 + g - e) < 4 * g * 0.8f && grid_k[k] == 0.0f) {
+            expected++;
+            CHECK_MSG(r.overshoot > 0.01, "e=%g c=%g dt=%g m=%g: no overshoot", e, c, grid_dt[d], grid_m[mi]);
+        }
+        if (r.overshoot > 0.01) overshoots++;
+    }
+    printf("  step change: %d parameter sets settle without NaN or growing energy; %d overshoot "
+           "(%d required), largest |D-E| %.3g of a 0.5 step\n", cases, overshoots, expected, worst_peak);
+}
+
+/* Springs stay inside their chart: a bump on chart 1 never moves chart 2. */
+static void test_chart_border(void)
+{
+    fl_sim_params p = params(0.05f, 0.05f, 100.0f, 1.0f);
+    bump(E, 0.0f);
+    memcpy(D0, E, sizeof E), memcpy(D1, E, sizeof E);
+    for (int y = 0; y < H; y++) D1[4 * (y * W + 6) + 2] = 0.4f;   /* kick chart 1's border column */
+    memcpy(D0, D1, sizeof D1);
+    float *D = D1, *Dp = D0, *Dn = D2;
+    for (int s = 0; s < 50; s++) {
+        fl_sim_step_cpu(W, H, &p, 1.0f / 60 / (float)fl_sim_substeps(&p, 1.0f / 60), chart, E, D, Dp, Dn);
+        float *t = Dp; Dp = D; D = Dn; Dn = t;
+    }
+    double moved = 0;
+    for (int y = 0; y < H; y++)
+        for (int x = 8; x < W; x++) moved = fmax(moved, fabs(D[4 * (y * W + x) + 2]));
+    CHECK(moved == 0.0);
+    CHECK(fabs(D[4 * (5 * W + 4) + 2]) > 0.0);   /* while chart 1 itself feels the spring */
+}
+
+static void test_substeps(void)
+{
+    fl_sim_params p = params(1.0f, 0.02f, 100.0f, 0.1f);
+    int n = fl_sim_substeps(&p, 0.1f);
+    float h = 0.1f / (float)n, lmax = 2 * 4 * (100 + 50 + 25);
+    CHECK(1.0f + h * h / 0.1f * lmax <= 1.5f * (1 + 0.98f) * 1.0001f);
+    CHECK(n > 1);
+    p.min_substeps = 50;
+    CHECK(fl_sim_substeps(&p, 0.1f) >= 50);
+}
+
+int main(void)
+{
+    make_charts();
+    RUN(test_substeps);
+    RUN(test_held_settles);
+    RUN(test_step_change);
+    RUN(test_chart_border);
+    return FL_TEST_REPORT();
+}
