@@ -1,0 +1,358 @@
+"""The bake core: sources (per-vertex displacements) -> a complete, measured package.
+
+A source is `(name, disp (N, 3) model space per render vertex, meta)` (docs/CONTRACTS.md).
+Each one is taken into the vertex tangent frames, fitted into texels so that bilinear
+sampling at each vertex's deformation UV gives it back, quantised to the stored precision
+and then measured the way the runtime will read it: bilinear sample of A·RGB at the
+vertex's deformation UV, back to model space through its frame, against the true
+displacement, over every vertex the source moves.
+"""
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import FaceLibError
+from .findings import Findings
+from .frames import from_tangent, tangent_frames, to_tangent
+from .package.exr import DTYPES, write_map
+from .package.glb import write_glb
+from .package.schema import schema_errors
+from .package.write import PackageWriter
+from .raster import TexelFit, dilate, footprint_mask, rasterize, sample_bilinear
+from .uv.deform_atlas import deformation_uv
+
+MOVE_THRESHOLD = 1e-6       # |d| above this (model units) = the vertex moves (ICT midline noise ~1e-12)
+ERROR_BOUND = {"rel_rms": 0.01, "rel_max": 0.25}   # issue 2's bounds; check fails a map above them
+NEUTRAL_SKIN = (196, 152, 128)
+NAME_RE = re.compile(r"[^A-Za-z0-9_.-]")
+
+
+def clean_name(name: str) -> str:
+    n = NAME_RE.sub("_", str(name))[:128]
+    return n if n and n[0].isalnum() else ("m" + n)[:128]
+
+
+def _progress(enabled: bool):
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    return Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                    TimeElapsedColumn(), console=Console(stderr=True), disable=not enabled, transient=False)
+
+
+def measure(img_rgba: np.ndarray, duv_uv: np.ndarray, frames_v, disp: np.ndarray, moving: np.ndarray,
+            covered: np.ndarray) -> dict:
+    """Bake error of one stored map (H, W, 4) at the package vertices, in model units and
+    relative to the largest displacement, over the moving vertices."""
+    rgb = img_rgba[:, :, :3].astype(np.float64) * img_rgba[:, :, 3:4].astype(np.float64)
+    got_t = sample_bilinear(rgb, duv_uv)
+    got = from_tangent(got_t, frames_v)
+    got[~covered] = 0.0          # an uncovered vertex is not moved by the runtime
+    err = np.linalg.norm(got - disp, axis=1)
+    dmax = float(np.linalg.norm(disp, axis=1).max()) if len(disp) else 0.0
+    e = err[moving]
+    rms = float(np.sqrt(np.mean(e ** 2))) if len(e) else 0.0
+    mx = float(e.max()) if len(e) else 0.0
+    return {"rms": rms, "max": mx, "rel_rms": rms / dmax if dmax > 0 else 0.0,
+            "rel_max": mx / dmax if dmax > 0 else 0.0, "vertices": int(moving.sum()),
+            "uncovered": int((moving & ~covered).sum()), "max_vertex": int(np.flatnonzero(moving)[np.argmax(e)]) if len(e) else -1}
+
+
+def _region(rgba: np.ndarray) -> list[int] | None:
+    nz = (rgba[:, :, 3] > 0) | (np.abs(rgba[:, :, :3]).max(2) > 0)
+    if not nz.any():
+        return None
+    ys, xs = np.nonzero(nz)
+    return [int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max())]
+
+
+def _write_color(w: PackageWriter, mesh, skin_parts, notes: list[str]) -> str:
+    from PIL import Image
+
+    dst = w.path("textures/color.png")
+    tex = None
+    # the skin part with the most faces that names a texture file
+    for part in sorted(skin_parts, key=lambda p: -len(mesh.part_faces([p]))):
+        if mesh.textures.get(part):
+            tex = mesh.textures[part]
+            break
+    if tex is None:
+        tex = next((t for t in mesh.textures.values() if t), None)
+    if tex is not None:
+        try:
+            Image.open(tex).convert("RGB").save(dst)
+            notes.append(f"textures/color.png from {Path(tex).name}")
+            return "textures/color.png"
+        except OSError as e:
+            notes.append(f"the colour texture {tex} could not be read ({e}); a neutral skin grey is used")
+    else:
+        notes.append("the mesh names no colour texture; textures/color.png is a neutral skin grey (16×16)")
+    Image.new("RGB", (16, 16), NEUTRAL_SKIN).save(dst)
+    return "textures/color.png"
+
+
+def _validation_findings(mesh, map_size) -> tuple[Findings, str | None]:
+    try:
+        from .mesh.findings import validate_mesh
+    except ImportError:
+        return Findings(), "mesh validation (facelib_bake.mesh.findings) is not available in this build"
+    try:
+        return validate_mesh(mesh, map_size=map_size), None
+    except FaceLibError:
+        raise
+    except Exception as e:  # a checker bug must not lose the bake; say so in the report
+        return Findings(), f"mesh validation failed: {type(e).__name__}: {e}"
+
+
+def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name: str | None = None,
+                 units: str = "unit", skin_parts: list[str] | None = None, expressions: list | None = None,
+                 muscles: dict | None = None, lods: int = 1, force_atlas: bool = False, smooth: float = 1e-3,
+                 threshold: float = MOVE_THRESHOLD, progress: bool = False, frame_uv: str = "auto", extra_findings: Findings | None = None,
+                 validate: bool = True) -> dict:
+    """Bake `sources` on `mesh` into the package directory `out` (atomically). Returns the
+    summary (also what --json prints). Raises FaceLibError for input the user can fix."""
+    t_start = time.perf_counter()
+    timings = {}
+    size = (int(map_size), int(map_size)) if np.isscalar(map_size) else (int(map_size[0]), int(map_size[1]))
+    if not (4 <= size[0] <= 8192 and 4 <= size[1] <= 8192):
+        raise FaceLibError(f"map size {size} outside 4..8192", "usage")
+    if precision not in DTYPES:
+        raise FaceLibError(f"unknown precision {precision!r} (half, float)", "usage")
+    out = Path(out)
+    pkg_name = clean_name(name or out.name.removesuffix(".facepkg"))
+    N = mesh.n_vertices
+    if not np.isfinite(mesh.positions).all():
+        raise FaceLibError(f"{mesh.source}: the mesh has NaN/Inf coordinates", "mesh.nan_coordinates")
+    if not sources:
+        raise FaceLibError("nothing to bake: give blend-shape targets, muscles or vector displacement maps",
+                           "bake.no_sources")
+    names, disp, metas = [], [], []
+    for sname, d, meta in sources:
+        d = np.asarray(d, dtype=np.float64)
+        cn = clean_name(sname)
+        if d.shape != (N, 3):
+            raise FaceLibError(f"source {sname}: displacement shape {d.shape}, mesh has {N} vertices", "bake.source_shape")
+        if not np.isfinite(d).all():
+            raise FaceLibError(f"source {sname}: displacement holds NaN/Inf", "bake.source_nonfinite")
+        if cn in names:
+            raise FaceLibError(f"two sources are named {cn!r}", "bake.duplicate_name")
+        names.append(cn)
+        disp.append(d)
+        metas.append(dict(meta or {}))
+    D = np.stack(disp)                                   # (S, N, 3)
+    moving_any = (np.linalg.norm(D, axis=2) > threshold).any(0)
+    vpart = mesh.vertex_part()
+    if skin_parts is None:
+        skin_parts = [p for i, p in enumerate(mesh.parts) if moving_any[vpart == i].any()]
+    else:
+        unknown = [p for p in skin_parts if p not in mesh.parts]
+        if unknown:
+            raise FaceLibError(f"--skin-material {', '.join(unknown)}: no such material (have {', '.join(mesh.parts)})",
+                               "usage")
+    if not skin_parts:
+        raise FaceLibError("no source moves any vertex (all displacements below "
+                           f"{threshold:g} {units}); nothing to bake", "bake.nothing_moves")
+
+    findings = Findings(extra_findings or [])
+    notes: list[str] = []
+    if validate:
+        vf, note = _validation_findings(mesh, size[0])
+        findings.extend(vf)
+        if note:
+            notes.append(note)
+    timings["validate"] = time.perf_counter() - t_start
+
+    with _progress(progress) as bar:
+        t0 = time.perf_counter()
+        task = bar.add_task("frames + deformation UVs", total=2)
+        duv = deformation_uv(mesh, skin_parts, size, D, force_atlas=force_atlas)
+        bar.advance(task)
+        vm = duv.vmap
+        if duv.attribute == "TEXCOORD_1" and frame_uv != "texcoord0":
+            # The frame follows the deformation atlas: the artist's UVs failed as deformation
+            # UVs, and their mirrored halves and seams would flip T between vertices that
+            # share texels in the atlas (a texel conflict in tangent space, 80% error on jawOpen).
+            fr = tangent_frames(mesh.positions[vm], duv.faces, None, duv.uv, weld=mesh.weld[vm])
+            notes.append("tangent frames follow the deformation atlas (TEXCOORD_1): the artist's UVs cannot serve")
+        else:
+            frames = tangent_frames(mesh.positions, mesh.faces, None, mesh.uv, weld=mesh.weld)
+            fr = tuple(a[vm] for a in frames)
+        bar.advance(task)
+        timings["frames_uv"] = time.perf_counter() - t0
+        dv = duv.deform
+        t0 = time.perf_counter()
+        task = bar.add_task("texel fit (factorise)", total=1)
+        duv_uv_d = duv.uv[dv]
+        dfaces = duv.faces[np.all(dv[duv.faces], axis=1)]
+        _, tri_mask, _ = rasterize(duv.uv, dfaces, np.zeros((len(duv.uv), 1)), size)
+        domain = tri_mask | footprint_mask(duv_uv_d, size)
+        fit = TexelFit(duv_uv_d, size, domain, smooth=smooth)
+        bar.advance(task)
+        timings["factorise"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        with PackageWriter(out) as w:
+            task = bar.add_task("maps", total=len(names))
+            map_entries, report_maps = [], []
+            dt = DTYPES[precision]
+            for si, (mname, meta) in enumerate(zip(names, metas)):
+                d = D[si][vm]
+                moving = np.linalg.norm(d, axis=1) > threshold
+                if not moving.any():
+                    findings.add("bake.empty_map", "warning", f"source {mname} moves no vertex; no map written",
+                                 "drop the source, or check that the target differs from the neutral", count=1)
+                    bar.advance(task)
+                    continue
+                img = np.zeros((size[1], size[0], 4))
+                img[:, :, :3] = fit.solve(to_tangent(d[dv], tuple(a[dv] for a in fr)))
+                rgba = _finish_map(img, fit, duv_uv_d, moving[dv])
+                stored = rgba.astype(dt)
+                err = measure(stored, duv.uv, fr, d, moving, dv)
+                dmax = float(np.linalg.norm(d, axis=1).max())
+                region = _region(stored.astype(np.float32))
+                rel = f"maps/{mname}.exr"
+                write_map(w.path(rel), stored, precision)
+                entry = {"name": mname, "file": rel, "source": meta.get("source", "blendshape")}
+                if meta.get("arkit"):
+                    entry["arkit"] = meta["arkit"]
+                if meta.get("facs"):
+                    entry["facs"] = list(meta["facs"])
+                be = {k: err[k] for k in ("rms", "max", "rel_rms", "rel_max", "vertices", "uncovered")}
+                entry.update(region=region, max_displacement=dmax, bake_error=be,
+                             bake_error_bound=dict(ERROR_BOUND))
+                map_entries.append(entry)
+                report_maps.append({"name": mname, "bake_error": dict(be, units=units, worst_vertex=err["max_vertex"])})
+                if err["rel_rms"] > ERROR_BOUND["rel_rms"] or err["rel_max"] > ERROR_BOUND["rel_max"] or err["uncovered"]:
+                    findings.add("bake.error_above_bound", "error",
+                                 f"map {mname}: bake error rel RMS {err['rel_rms']:.4f}, rel max {err['rel_max']:.4f}, "
+                                 f"{err['uncovered']} moving vertices uncovered (bound {ERROR_BOUND})",
+                                 "raise --map-size, or give the deforming parts room in UV (an atlas opens slits)",
+                                 count=1, vertices=[int(vm[err['max_vertex']])] if err["max_vertex"] >= 0 else [])
+                bar.advance(task)
+            timings["maps"] = time.perf_counter() - t0
+            if not map_entries:
+                raise FaceLibError("no source moves any vertex; nothing to bake", "bake.nothing_moves")
+
+            t0 = time.perf_counter()
+            lod_files, vcounts, tcounts, lod_reports = _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D,
+                                                                      size, precision, threshold, report_maps)
+            timings["geometry"] = time.perf_counter() - t0
+            textures = {"color": _write_color(w, mesh, skin_parts, notes)}
+            exprs = [{"name": e["name"], "kind": "shape", "weights": {e["name"]: 1.0}} for e in map_entries]
+            for e in expressions or []:
+                exprs.append(e)
+            expr_doc = {"version": 1, "expressions": exprs}
+            pos = mesh.positions[vm]
+            manifest = {
+                "format": "facelib-package", "version": 1, "name": pkg_name, "units": units,
+                "up": "+Y", "forward": "+Z", "generator": "facelib-bake",
+                "geometry": {"lods": lod_files, "deformation_uv": duv.attribute, "vertex_counts": vcounts,
+                             "triangle_counts": tcounts, "skin_parts": list(skin_parts),
+                             "bounds": [float(x) for x in np.r_[pos.min(0), pos.max(0)]]},
+                "map_resolution": [size[0], size[1]], "map_precision": precision,
+                "maps": map_entries, "textures": textures,
+                "expressions": "expressions.json", "report": "report.json",
+            }
+            if muscles is not None:
+                manifest["muscles"] = "muscles.json"
+                w.write_json("muscles.json", muscles)
+            timings["total"] = time.perf_counter() - t_start
+            report = {"version": 1, "tool": "facelib-bake bake", "input": str(mesh.source), "units": units,
+                      "findings": findings.to_json(),
+                      "deformation_uv": {"attribute": duv.attribute, "reason": duv.reason},
+                      "maps": report_maps, "notes": notes, "lods": lod_reports,
+                      "timings_s": {k: round(v, 4) for k, v in timings.items()}}
+            for doc, schema in ((manifest, "package"), (expr_doc, "expressions"), (report, "report")):
+                errs = schema_errors(doc, schema)
+                if errs:
+                    raise FaceLibError(f"internal: {schema}.json would not match its schema: {errs[:3]}", "bake.internal")
+            w.write_json("expressions.json", expr_doc)
+            w.write_json("report.json", report)
+            w.write_json("package.json", manifest)
+    rels = [m["bake_error"] for m in map_entries]
+    return {"package": str(out), "name": pkg_name, "maps": len(map_entries), "deformation_uv": duv.attribute,
+            "reason": duv.reason, "units": units, "map_resolution": [size[0], size[1]],
+            "vertices": int(len(vm)), "lods": lod_files,
+            "median_rel_rms": float(np.median([r["rel_rms"] for r in rels])),
+            "median_rel_max": float(np.median([r["rel_max"] for r in rels])),
+            "worst_rel_rms": float(max(r["rel_rms"] for r in rels)),
+            "worst_rel_max": float(max(r["rel_max"] for r in rels)),
+            "uncovered": int(sum(r["uncovered"] for r in rels)),
+            "errors": len(findings.errors), "findings": findings.to_json(), "notes": notes,
+            "timings_s": {k: round(v, 3) for k, v in timings.items()}, "map_errors": {m["name"]: m["bake_error"] for m in map_entries},
+            "_findings": findings}
+
+
+def _finish_map(img: np.ndarray, fit: TexelFit, uv_d: np.ndarray, moving_d: np.ndarray) -> np.ndarray:
+    """Weight A = 1 where the field is defined for this map (texels the moving vertices read,
+    and fitted texels above noise), RGB zero elsewhere; then one ring of dilation so
+    neighbourhood stages (skin springs, wrinkle derivatives) see values past the border."""
+    rgb = img[:, :, :3]
+    mag = np.abs(rgb).max(2)
+    peak = float(mag.max()) if mag.size else 0.0
+    keep = fit.domain & (mag > 1e-4 * peak)
+    keep |= footprint_mask(uv_d[moving_d], fit.size)
+    rgb = np.where(keep[:, :, None], rgb, 0.0)
+    grown, gmask = dilate(rgb, keep, iterations=1)
+    ring = gmask & ~fit.domain            # only outside the fitted domain: inside, fitted values stand
+    out = np.zeros_like(img)
+    out[:, :, :3] = np.where(keep[:, :, None], rgb, 0.0)
+    out[ring, :3] = grown[ring]
+    out[:, :, 3] = (keep | ring).astype(np.float64)
+    return out
+
+
+def _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D, size, precision, threshold, report_maps):
+    """geometry/lod0.glb (the measured mesh) and, with lods > 1, the coarser levels."""
+    vm = duv.vmap
+    T, B, N, wsign = fr
+    uv0 = mesh.uv[vm] if mesh.uv is not None else duv.uv
+    attrs = {"POSITION": mesh.positions[vm], "NORMAL": N, "TANGENT": np.c_[T, wsign], "TEXCOORD_0": uv0}
+    if duv.attribute == "TEXCOORD_1":
+        attrs["TEXCOORD_1"] = duv.uv
+    if not duv.deform.all():
+        attrs["_DEFORM"] = duv.deform.astype(np.float64)
+    write_glb(w.path("geometry/lod0.glb"), attrs, duv.faces)
+    files, vcounts, tcounts = ["geometry/lod0.glb"], [int(len(vm))], [int(len(duv.faces))]
+    lod_reports = []
+    if lods and lods > 1:
+        try:
+            from .lods import make_lods
+        except ImportError as e:
+            raise FaceLibError(f"--lods needs facelib_bake.lods (not available in this build: {e})", "bake.no_lods") from e
+        levels = make_lods(mesh, duv, lods)
+        from .package.exr import read_map
+        maps = {m["name"]: read_map(w.dir / m["file"])[0] for m in map_entries}
+        for li, (lmesh, lduv) in enumerate(levels[1:] if len(levels) == lods else levels, start=1):
+            lf = tangent_frames(lmesh.positions, lmesh.faces, None, lmesh.uv, weld=lmesh.weld)
+            lvm = lduv.vmap
+            lfr = tuple(a[lvm] for a in lf)
+            la = {"POSITION": lmesh.positions[lvm], "NORMAL": lfr[2], "TANGENT": np.c_[lfr[0], lfr[3]],
+                  "TEXCOORD_0": (lmesh.uv[lvm] if lmesh.uv is not None else lduv.uv)}
+            if duv.attribute == "TEXCOORD_1":
+                la["TEXCOORD_1"] = lduv.uv
+            if not lduv.deform.all():
+                la["_DEFORM"] = lduv.deform.astype(np.float64)
+            rel = f"geometry/lod{li}.glb"
+            write_glb(w.path(rel), la, lduv.faces)
+            files.append(rel)
+            vcounts.append(int(len(lvm)))
+            tcounts.append(int(len(lduv.faces)))
+            lod_reports.append({"file": rel, "vertices": int(len(lvm)), "triangles": int(len(lduv.faces))})
+            # the LOD's own error needs its vertices' true displacement: nearest lod0 vertex
+            from scipy.spatial import cKDTree
+            tree = cKDTree(mesh.positions)
+            _, near = tree.query(lmesh.positions[lvm])
+            for rm, m in zip(report_maps, map_entries):
+                si = names.index(m["name"])
+                d = D[si][near]
+                moving = np.linalg.norm(d, axis=1) > threshold
+                e = measure(maps[m["name"]], lduv.uv, lfr, d, moving, lduv.deform)
+                rm.setdefault("lod_errors", []).append({"lod": li, **{k: e[k] for k in ("rms", "max", "rel_rms", "rel_max", "vertices", "uncovered")}})
+    return files, vcounts, tcounts, lod_reports

@@ -1,0 +1,257 @@
+"""`facelib-bake bake MESH --blendshapes DIR|FILE... --out NAME.facepkg`: write a package.
+
+Gathers the sources (OBJ/glb blend-shape targets, glTF morph targets, muscles, vector
+displacement maps, re-topologised targets), then hands them to `bake_package`
+(facelib_bake/bake.py), which fits, measures and writes the package atomically.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+import numpy as np
+
+from ..bake import bake_package  # noqa: F401  (re-exported: the core others plug into)
+from ..errors import EXIT_FINDINGS, EXIT_OK, FaceLibError
+
+MESH_SUFFIXES = {".obj", ".glb", ".gltf", ".ply", ".off", ".stl"}
+
+
+def _units(mesh_path: Path) -> str:
+    """The model's unit when the file says so: an OBJ comment naming a unit, or a model we
+    know (ICT-FaceKit is in centimetres); else 'unit'."""
+    if mesh_path.suffix.lower() != ".obj":
+        return "unit"
+    try:
+        with open(mesh_path, "r", errors="replace") as fh:
+            head = [next(fh, "") for _ in range(40)]
+    except OSError:
+        return "unit"
+    text = " ".join(line for line in head if line.startswith("#")).lower()
+    for word, unit in (("millimet", "mm"), ("centimet", "cm"), ("units: cm", "cm"), ("units: mm", "mm"),
+                       ("units: m", "m"), ("meters", "m"), ("ict facekit", "cm")):
+        if word in text:
+            return unit
+    return "unit"
+
+
+def _shape_files(items: tuple[str, ...], neutral: Path) -> list[Path]:
+    files = []
+    for it in items:
+        p = Path(it)
+        if p.is_dir():
+            found = sorted(q for q in p.iterdir() if q.suffix.lower() in MESH_SUFFIXES and q.resolve() != neutral.resolve())
+            if not found:
+                raise FaceLibError(f"{p}: no mesh files in this directory", "input.missing")
+            files.extend(found)
+        elif p.is_file():
+            files.append(p)
+        else:
+            raise FaceLibError(f"{p}: no such file or directory", "input.missing")
+    return files
+
+
+def _glb_morph_targets(path: Path, mesh) -> list:
+    """Read morph target POSITION deltas from a .glb (our own minimal reader of the JSON and BIN
+    chunks; accessors may be sparse or strided) and map them onto the mesh's render vertices."""
+    import struct
+
+    data = path.read_bytes()
+    if len(data) < 20 or struct.unpack_from("<I", data, 0)[0] != 0x46546C67:
+        raise FaceLibError(f"{path}: morph targets are read from .glb files only", "usage")
+    jlen = struct.unpack_from("<I", data, 12)[0]
+    doc = json.loads(data[20:20 + jlen])
+    binc = b""
+    pos = 20 + jlen
+    if pos + 8 <= len(data):
+        blen = struct.unpack_from("<I", data, pos)[0]
+        binc = data[pos + 8:pos + 8 + blen]
+    comp = {5126: ("<f4", 4), 5125: ("<u4", 4), 5123: ("<u2", 2), 5121: ("u1", 1)}
+    width = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
+
+    def read(ai):
+        acc = doc["accessors"][ai]
+        k = width[acc["type"]]
+        dt, sz = comp[acc["componentType"]]
+        out = np.zeros((acc["count"], k))
+        if "bufferView" in acc:
+            bv = doc["bufferViews"][acc["bufferView"]]
+            stride = bv.get("byteStride", k * sz)
+            start = bv.get("byteOffset", 0) + acc.get("byteOffset", 0)
+            raw = np.frombuffer(binc, dtype=np.uint8, count=stride * (acc["count"] - 1) + k * sz, offset=start)
+            rows = np.lib.stride_tricks.as_strided(raw, (acc["count"], k * sz), (stride, 1))
+            out = np.frombuffer(np.ascontiguousarray(rows).tobytes(), dtype=dt).reshape(acc["count"], k).astype(float)
+        if "sparse" in acc:
+            sp_ = acc["sparse"]
+            ib = doc["bufferViews"][sp_["indices"]["bufferView"]]
+            idt, _ = comp[sp_["indices"]["componentType"]]
+            idx = np.frombuffer(binc, dtype=idt, count=sp_["count"],
+                                offset=ib.get("byteOffset", 0) + sp_["indices"].get("byteOffset", 0))
+            vb = doc["bufferViews"][sp_["values"]["bufferView"]]
+            vals = np.frombuffer(binc, dtype=dt, count=sp_["count"] * k,
+                                 offset=vb.get("byteOffset", 0) + sp_["values"].get("byteOffset", 0)).reshape(-1, k)
+            out[idx.astype(np.int64)] = vals
+        return out
+
+    from scipy.spatial import cKDTree
+    sources = []
+    tree = cKDTree(mesh.positions)
+    for mi, m in enumerate(doc.get("meshes", [])):
+        names = (m.get("extras") or {}).get("targetNames") or []
+        for prim in m.get("primitives", []):
+            targets = prim.get("targets") or []
+            if not targets:
+                continue
+            base = read(prim["attributes"]["POSITION"])
+            dist, near = tree.query(base)
+            if dist.max() > 1e-5 * max(1.0, float(np.abs(mesh.positions).max())):
+                raise FaceLibError(f"{path}: morph target base mesh does not match the neutral's vertices", "target.topology")
+            for ti, t in enumerate(targets):
+                if "POSITION" not in t:
+                    continue
+                delta = read(t["POSITION"])
+                d = np.zeros((mesh.n_vertices, 3))
+                d[near] = delta
+                nm = names[ti] if ti < len(names) else f"morph{mi}_{ti}"
+                sources.append((nm, d, {"source": "blendshape", "arkit": nm}))
+    # one primitive per node, several primitives of one mesh: merge by name
+    merged = {}
+    for nm, d, meta in sources:
+        if nm in merged:
+            merged[nm][1][np.abs(d).sum(1) > 0] = d[np.abs(d).sum(1) > 0]
+        else:
+            merged[nm] = (nm, d, meta)
+    return list(merged.values())
+
+
+def _kv(items, what):
+    out = []
+    for it in items:
+        if "=" not in it:
+            raise FaceLibError(f"--{what} {it!r}: expected NAME=FILE", "usage")
+        k, v = it.split("=", 1)
+        if not Path(v).is_file():
+            raise FaceLibError(f"--{what} {it}: no such file {v}", "input.missing")
+        out.append((k, Path(v)))
+    return out
+
+
+@click.command("bake")
+@click.argument("mesh", type=click.Path(dir_okay=False))
+@click.option("--blendshapes", "-b", multiple=True, help="OBJ targets (files or a directory) or a glb with morph targets")
+@click.option("--out", "-o", required=True, type=click.Path(), help="NAME.facepkg directory to write")
+@click.option("--map-size", default=512, show_default=True, type=click.IntRange(4, 8192))
+@click.option("--precision", default="half", show_default=True, type=click.Choice(["half", "float"]))
+@click.option("--name", default=None, help="package name (default: from --out)")
+@click.option("--units", default=None, type=click.Choice(["mm", "cm", "m", "in", "unit"]),
+              help="model units (default: from the mesh if known, else 'unit')")
+@click.option("--uv-convention", default="auto", show_default=True, type=click.Choice(["auto", "gltf", "obj"]))
+@click.option("--skin-material", multiple=True, help="materials the maps deform (default: every part a target moves)")
+@click.option("--expressions", "expressions_file", type=click.Path(dir_okay=False), help="extra expressions (expressions.json format)")
+@click.option("--muscles", "muscles_file", type=click.Path(dir_okay=False), help="muscle rig JSON (facelib-bake muscles) to bake")
+@click.option("--lods", default=1, show_default=True, type=click.IntRange(1, 8), help="levels of detail to write")
+@click.option("--vdm", multiple=True, help="NAME=FILE.exr tangent-space vector displacement map")
+@click.option("--mask", multiple=True, help="NAME=FILE.png weight painted onto map NAME")
+@click.option("--retopo-target", multiple=True, help="NAME=FILE target with other topology but matching UVs")
+@click.option("--atlas", is_flag=True, help="always build a deformation atlas (TEXCOORD_1)")
+@click.option("--json", "as_json", is_flag=True, help="summary as JSON on stdout")
+@click.option("--quiet", "-q", is_flag=True, help="no progress bar")
+def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention, skin_material, expressions_file,
+        muscles_file, lods, vdm, mask, retopo_target, atlas, as_json, quiet):
+    """Bake MESH and its blend shapes into a FaceLib package (maps/*.exr, geometry/*.glb, JSON)."""
+    from ..mesh.load import load_mesh, load_target
+    from rich.console import Console
+
+    err = Console(stderr=True)
+    mesh_path = Path(mesh)
+    fm = load_mesh(mesh_path, uv_convention=uv_convention)
+    sources = []
+    files = _shape_files(blendshapes, mesh_path)
+    with err.status("loading blend shapes", spinner="dots") if not quiet else _null():
+        for f in files:
+            if f.suffix.lower() in (".glb", ".gltf"):
+                sources.extend(_glb_morph_targets(f, fm))
+                continue
+            t = load_target(f, fm)
+            sources.append((f.stem, t.positions - fm.positions, {"source": "blendshape", "arkit": f.stem}))
+    rig = None
+    if muscles_file:
+        try:
+            rig = json.loads(Path(muscles_file).read_text())
+        except (OSError, ValueError) as e:
+            raise FaceLibError(f"{muscles_file}: not a readable muscle rig ({e})", "input.unreadable") from e
+        try:
+            from ..muscles.fields import muscle_sources
+        except ImportError as e:
+            raise FaceLibError(f"--muscles needs facelib_bake.muscles.fields (not available: {e})", "bake.no_muscles") from e
+        sources.extend(muscle_sources(fm, rig))
+    frames_needed = vdm or retopo_target
+    if frames_needed:
+        try:
+            from .. import sources as extra
+        except ImportError as e:
+            raise FaceLibError(f"--vdm/--retopo-target need facelib_bake.sources (not available: {e})", "bake.no_sources_module") from e
+        if vdm:
+            from ..frames import tangent_frames
+            frames = tangent_frames(fm.positions, fm.faces, None, fm.uv, weld=fm.weld)
+            for k, p in _kv(vdm, "vdm"):
+                sources.append(extra.vdm_source(k, p, fm, frames))
+        for k, p in _kv(retopo_target, "retopo-target"):
+            sources.append(extra.retopo_source(k, p, fm))
+    if mask:
+        try:
+            from ..sources import mask_weight
+        except ImportError as e:
+            raise FaceLibError(f"--mask needs facelib_bake.sources (not available: {e})", "bake.no_sources_module") from e
+        by_name = {s[0]: i for i, s in enumerate(sources)}
+        for k, p in _kv(mask, "mask"):
+            if k not in by_name:
+                raise FaceLibError(f"--mask {k}: no source named {k} (have {', '.join(by_name)})", "usage")
+            i = by_name[k]
+            wgt = np.asarray(mask_weight(p, fm), dtype=np.float64).reshape(-1, 1)
+            n, d, meta = sources[i]
+            sources[i] = (n, d * wgt, meta)
+    exprs = None
+    if expressions_file:
+        from ..package.schema import schema_errors
+        try:
+            doc = json.loads(Path(expressions_file).read_text())
+        except (OSError, ValueError) as e:
+            raise FaceLibError(f"{expressions_file}: not readable JSON ({e})", "input.unreadable") from e
+        errs = schema_errors(doc, "expressions")
+        if errs:
+            raise FaceLibError(f"{expressions_file}: not an expressions file: {errs[0]}", "input.schema")
+        exprs = doc["expressions"]
+    summary = bake_package(fm, sources, out, map_size=map_size, precision=precision, name=name,
+                           units=units or _units(mesh_path), skin_parts=list(skin_material) or None,
+                           expressions=exprs, muscles=rig, lods=lods, force_atlas=atlas,
+                           progress=not quiet and not as_json)
+    findings = summary.pop("_findings")
+    if expressions_file and exprs:
+        known = {m for m in summary["map_errors"]}
+        for e in exprs:
+            bad = [k for k in e["weights"] if k not in known]
+            if bad:
+                err.print(f"[yellow]warning[/]: expression {e['name']} names unknown maps {bad}")
+    if as_json:
+        json.dump(summary, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        for f in findings:
+            if f.severity != "info":
+                err.print(f.human(), markup=False, highlight=False)
+        err.print(f"wrote {summary['package']}: {summary['maps']} maps at {map_size}², deformation UVs "
+                  f"{summary['deformation_uv']}; bake error median rel RMS {summary['median_rel_rms']:.4f}, "
+                  f"median rel max {summary['median_rel_max']:.4f}, worst rel max {summary['worst_rel_max']:.4f}, "
+                  f"{summary['uncovered']} moving vertices uncovered", markup=False, highlight=False)
+    return EXIT_FINDINGS if findings.errors else EXIT_OK
+
+
+class _null:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *a):
+        return False

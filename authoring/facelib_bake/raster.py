@@ -1,0 +1,246 @@
+"""Texture space: the UV rasteriser, dilation, the bilinear sampler and the texel fit.
+
+Convention (docs/CONTRACTS.md): texel (x, y) of a W×H map, y = 0 the top row, has its
+centre at u = (x+0.5)/W, v = 1 − (y+0.5)/H (v up). In "pixel coordinates"
+px = u·W − 0.5, py = (1 − v)·H − 0.5 texel centres sit on integers, which is where
+GL_LINEAR sampling with CLAMP_TO_EDGE interpolates between them.
+
+Plain rasterisation at texel centres does not reproduce the vertex values under bilinear
+sampling (a vertex reads a blend of four texels, some of them set by other triangles), so
+the baker fits the texels instead: least squares so that bilinear sampling at each
+vertex's UV gives its value, plus a membrane (graph Laplacian) term that fills texels no
+vertex pins smoothly. One sparse factorisation serves every map of a bake.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+
+def _to_px(uv: np.ndarray, size) -> np.ndarray:
+    W, H = size
+    return np.stack([uv[:, 0] * W - 0.5, (1.0 - uv[:, 1]) * H - 0.5], axis=1)
+
+
+def texel_uv(x, y, size) -> np.ndarray:
+    """UV (v up) of texel centres (x, y)."""
+    W, H = size
+    return np.stack([(np.asarray(x) + 0.5) / W, 1.0 - (np.asarray(y) + 0.5) / H], axis=-1)
+
+
+def _hits(uv: np.ndarray, faces: np.ndarray, size, eps: float = 1e-9):
+    """Yield batches (face ids, texel x, texel y, barycentrics (n, 3)) of every texel centre
+    inside (or on the edge of) a UV triangle."""
+    W, H = size
+    faces = np.asarray(faces, dtype=np.int64)
+    if len(faces) == 0:
+        return
+    P = _to_px(np.asarray(uv, dtype=np.float64), size)[faces]          # (F, 3, 2)
+    x0 = np.clip(np.ceil(P[:, :, 0].min(1) - eps), 0, W - 1).astype(np.int64)
+    x1 = np.clip(np.floor(P[:, :, 0].max(1) + eps), 0, W - 1).astype(np.int64)
+    y0 = np.clip(np.ceil(P[:, :, 1].min(1) - eps), 0, H - 1).astype(np.int64)
+    y1 = np.clip(np.floor(P[:, :, 1].max(1) + eps), 0, H - 1).astype(np.int64)
+    nx = np.maximum(x1 - x0 + 1, 0)
+    ny = np.maximum(y1 - y0 + 1, 0)
+    inside_img = (P[:, :, 0].max(1) >= -eps) & (P[:, :, 0].min(1) <= W - 1 + eps) & \
+                 (P[:, :, 1].max(1) >= -eps) & (P[:, :, 1].min(1) <= H - 1 + eps)
+    counts = np.where(inside_img, nx * ny, 0)
+    start, budget = 0, 4_000_000      # candidate texels per batch, to bound memory
+    while start < len(faces):
+        csum = np.cumsum(counts[start:])
+        stop = start + max(1, int(np.searchsorted(csum, budget, side="right")))
+        c = counts[start:stop]
+        f = np.repeat(np.arange(start, stop), c)
+        start = stop
+        if not len(f):
+            continue
+        k = np.arange(len(f)) - np.repeat(np.cumsum(c) - c, c)
+        tx = x0[f] + k % nx[f]
+        ty = y0[f] + k // nx[f]
+        a, b, cc = P[f, 0], P[f, 1], P[f, 2]
+        den = (b[:, 1] - cc[:, 1]) * (a[:, 0] - cc[:, 0]) + (cc[:, 0] - b[:, 0]) * (a[:, 1] - cc[:, 1])
+        okd = np.abs(den) > 1e-20
+        den = np.where(okd, den, 1.0)
+        l0 = ((b[:, 1] - cc[:, 1]) * (tx - cc[:, 0]) + (cc[:, 0] - b[:, 0]) * (ty - cc[:, 1])) / den
+        l1 = ((cc[:, 1] - a[:, 1]) * (tx - cc[:, 0]) + (a[:, 0] - cc[:, 0]) * (ty - cc[:, 1])) / den
+        l2 = 1.0 - l0 - l1
+        tol = -1e-7
+        hit = okd & (l0 >= tol) & (l1 >= tol) & (l2 >= tol)
+        yield f[hit], tx[hit], ty[hit], np.stack([l0[hit], l1[hit], l2[hit]], axis=1)
+
+
+def rasterize(uv: np.ndarray, faces: np.ndarray, values: np.ndarray, size=(512, 512)):
+    """Barycentric interpolation of per-vertex `values` over the UV triangles at texel centres.
+
+    Returns (img (H, W, C) float64, mask (H, W) bool, face_id (H, W) int, -1 = empty).
+    Where triangles overlap, the one with the larger index wins (deterministic)."""
+    W, H = size
+    values = np.asarray(values, dtype=np.float64)
+    if values.ndim == 1:
+        values = values[:, None]
+    img = np.zeros((H, W, values.shape[1]))
+    face_id = np.full((H, W), -1, dtype=np.int64)
+    faces = np.asarray(faces, dtype=np.int64)
+    for f, tx, ty, lam in _hits(uv, faces, size):
+        val = (lam[:, :, None] * values[faces[f]]).sum(1)
+        srt = np.argsort(f, kind="stable")       # ascending: later faces overwrite earlier ones
+        img[ty[srt], tx[srt]] = val[srt]
+        face_id[ty[srt], tx[srt]] = f[srt]
+    return img, face_id >= 0, face_id
+
+
+def coverage_count(uv: np.ndarray, faces: np.ndarray, size) -> np.ndarray:
+    """(H, W) int: how many UV triangles cover each texel centre (> 1 = overlap)."""
+    W, H = size
+    cnt = np.zeros(H * W, dtype=np.int64)
+    for f, tx, ty, lam in _hits(uv, faces, size):
+        inside = lam.min(1) > 1e-6      # a centre on a shared edge is no overlap
+        np.add.at(cnt, ty[inside] * W + tx[inside], 1)
+    return cnt.reshape(H, W)
+
+
+_NEIGH8 = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
+
+
+def dilate(img: np.ndarray, mask: np.ndarray, iterations: int = 2):
+    """Grow the defined region by `iterations` rings: each new texel takes the mean of its
+    defined 8-neighbours, so bilinear sampling just past a chart border reads real values.
+    Returns (img, mask) as new arrays."""
+    img = np.array(img, dtype=np.float64, copy=True)
+    squeeze = img.ndim == 2
+    if squeeze:
+        img = img[:, :, None]
+    mask = np.array(mask, dtype=bool, copy=True)
+    H, W = mask.shape
+    for _ in range(int(iterations)):
+        acc = np.zeros_like(img)
+        cnt = np.zeros((H, W))
+        for dy, dx in _NEIGH8:
+            src_m = np.zeros((H, W), bool)
+            src_v = np.zeros_like(img)
+            ys = slice(max(dy, 0), H + min(dy, 0))
+            yd = slice(max(-dy, 0), H + min(-dy, 0))
+            xs = slice(max(dx, 0), W + min(dx, 0))
+            xd = slice(max(-dx, 0), W + min(-dx, 0))
+            src_m[yd, xd] = mask[ys, xs]
+            src_v[yd, xd] = img[ys, xs]
+            acc += src_v * src_m[:, :, None]
+            cnt += src_m
+        new = (~mask) & (cnt > 0)
+        if not new.any():
+            break
+        img[new] = acc[new] / cnt[new][:, None]
+        mask |= new
+    return (img[:, :, 0] if squeeze else img), mask
+
+
+def bilinear_weights(uv: np.ndarray, size):
+    """GL_LINEAR + CLAMP_TO_EDGE footprint of each UV: (flat texel ids (N, 4), weights (N, 4)).
+    Flat id = y·W + x."""
+    W, H = size
+    p = _to_px(np.asarray(uv, dtype=np.float64), size)
+    x0 = np.floor(p[:, 0])
+    y0 = np.floor(p[:, 1])
+    fx = p[:, 0] - x0
+    fy = p[:, 1] - y0
+    x0 = x0.astype(np.int64)
+    y0 = y0.astype(np.int64)
+    xa, xb = np.clip(x0, 0, W - 1), np.clip(x0 + 1, 0, W - 1)
+    ya, yb = np.clip(y0, 0, H - 1), np.clip(y0 + 1, 0, H - 1)
+    ids = np.stack([ya * W + xa, ya * W + xb, yb * W + xa, yb * W + xb], axis=1)
+    w = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=1)
+    return ids, w
+
+
+def sample_bilinear(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Sample img (H, W, C) at uv (N, 2) as GL_LINEAR with CLAMP_TO_EDGE does -> (N, C)."""
+    img = np.asarray(img)
+    squeeze = img.ndim == 2
+    if squeeze:
+        img = img[:, :, None]
+    H, W, C = img.shape
+    ids, w = bilinear_weights(uv, (W, H))
+    flat = img.reshape(H * W, C).astype(np.float64)
+    out = (flat[ids] * w[:, :, None]).sum(1)
+    return out[:, 0] if squeeze else out
+
+
+def footprint_mask(uv: np.ndarray, size) -> np.ndarray:
+    """(H, W) bool: every texel some UV's bilinear footprint touches."""
+    W, H = size
+    ids, _ = bilinear_weights(uv, size)
+    m = np.zeros(H * W, bool)
+    m[ids.ravel()] = True
+    return m.reshape(H, W)
+
+
+class TexelFit:
+    """Least-squares texels over `domain` so that bilinear sampling at `uv` reproduces values.
+
+    minimise  Σ_i |Σ_k w_ik x_k − b_i|²  +  smooth · Σ_(j,k) neighbours |x_j − x_k|²  +  ridge·|x|²
+
+    Neighbours are 4-connected texel pairs inside the domain with the same `labels` value
+    (so the membrane does not pull across a UV chart border). The tiny ridge keeps texels
+    of a component no vertex reaches at zero. Factorised once; `solve` per map."""
+
+    def __init__(self, uv: np.ndarray, size, domain: np.ndarray, labels: np.ndarray | None = None,
+                 smooth: float = 1e-3, ridge: float = 1e-9, vertex_weight: np.ndarray | None = None):
+        W, H = size
+        self.size = (W, H)
+        self.domain = np.asarray(domain, bool)
+        dom_ids = np.flatnonzero(self.domain.ravel())
+        col = np.full(W * H, -1, dtype=np.int64)
+        col[dom_ids] = np.arange(len(dom_ids))
+        self.dom_ids = dom_ids
+        ids, w = bilinear_weights(uv, size)
+        c = col[ids]
+        if (c < 0).any():
+            raise ValueError("texel fit: some bilinear footprints leave the domain")
+        n = len(uv)
+        rw = np.ones(n) if vertex_weight is None else np.asarray(vertex_weight, float)
+        A = sp.csr_matrix(((w * np.sqrt(rw)[:, None]).ravel(), (np.repeat(np.arange(n), 4), c.ravel())),
+                          shape=(n, len(dom_ids)))
+        self.A = A
+        self.row_scale = np.sqrt(rw)
+        lab = None if labels is None else np.asarray(labels).ravel()
+        rows, cols = [], []
+        for off, okfun in ((1, lambda i: (i % W) < W - 1), (W, lambda i: i < (H - 1) * W)):
+            i = dom_ids[okfun(dom_ids)]
+            j = i + off
+            keep = self.domain.ravel()[j]
+            if lab is not None:
+                keep &= lab[i] == lab[j]
+            rows.append(col[i[keep]])
+            cols.append(col[j[keep]])
+        r = np.concatenate(rows)
+        q = np.concatenate(cols)
+        m = len(dom_ids)
+        Adj = sp.csr_matrix((np.ones(len(r)), (r, q)), shape=(m, m))
+        Adj = Adj + Adj.T
+        L = sp.diags(np.asarray(Adj.sum(1)).ravel()) - Adj
+        M = (A.T @ A) + smooth * L + ridge * sp.identity(m)
+        self._solve = spla.factorized(sp.csc_matrix(M))
+
+    def solve(self, values: np.ndarray) -> np.ndarray:
+        """values (N, C) at the fit's UVs -> img (H, W, C), zero outside the domain."""
+        W, H = self.size
+        values = np.asarray(values, dtype=np.float64)
+        squeeze = values.ndim == 1
+        if squeeze:
+            values = values[:, None]
+        rhs = self.A.T @ (values * self.row_scale[:, None])
+        out = np.zeros((H * W, values.shape[1]))
+        for ch in range(values.shape[1]):
+            out[self.dom_ids, ch] = self._solve(np.ascontiguousarray(rhs[:, ch]))
+        out = out.reshape(H, W, -1)
+        return out[:, :, 0] if squeeze else out
+
+
+def fit_texels(uv: np.ndarray, values: np.ndarray, size, domain: np.ndarray | None = None,
+               labels: np.ndarray | None = None, smooth: float = 1e-3) -> np.ndarray:
+    """One-shot TexelFit: texels whose bilinear samples at `uv` reproduce `values`.
+    Default domain: the vertices' bilinear footprints."""
+    if domain is None:
+        domain = footprint_mask(uv, size)
+    return TexelFit(uv, size, domain, labels=labels, smooth=smooth).solve(values)
