@@ -82,15 +82,20 @@ $(RT_DATA)/synth/.stamp: tests/runtime/make_test_package.py
 	@touch $@
 
 # Real packages from the baker; each is rebuilt only when missing (`make clean` to refresh).
+# Until the baker has the commands, outside CI the rule says so and the tests skip the package.
+RT_HAVE_BAKE = for c in $(1); do $(BAKE) $$c --help >/dev/null 2>&1 || { \
+    echo "note: 'facelib-bake $$c' is not available; runtime tests skip $(2)"; test -z "$(CI)" && exit 0; exit 1; }; done
 $(RT_DATA)/demo.facepkg/package.json:
 	@mkdir -p $(RT_DATA)
-	rm -rf $(RT_DATA)/demo-src $(RT_DATA)/demo.facepkg
-	$(BAKE) demo-face --out $(RT_DATA)/demo-src
-	$(BAKE) bake $(RT_DATA)/demo-src --out $(RT_DATA)/demo.facepkg
+	@$(call RT_HAVE_BAKE,demo-face bake,demo.facepkg); set -ex; \
+	rm -rf $(RT_DATA)/demo-src $(RT_DATA)/demo.facepkg; \
+	$(BAKE) demo-face --out $(RT_DATA)/demo-src; \
+	$(BAKE) bake $(RT_DATA)/demo-src/neutral.obj -b $(RT_DATA)/demo-src/targets -q --out $(RT_DATA)/demo.facepkg
 $(RT_DATA)/ict.facepkg/package.json:
 	@mkdir -p $(RT_DATA)
-	rm -rf $(RT_DATA)/ict.facepkg
-	$(BAKE) bake $(RT_ICT)/generic_neutral_mesh.obj --targets $(RT_ICT) --out $(RT_DATA)/ict.facepkg
+	@$(call RT_HAVE_BAKE,bake,ict.facepkg); set -ex; \
+	rm -rf $(RT_DATA)/ict.facepkg; \
+	$(BAKE) bake $(RT_ICT)/generic_neutral_mesh.obj -b $(RT_ICT) -q --out $(RT_DATA)/ict.facepkg
 
 RT_REAL_DATA := $(RT_DATA)/demo.facepkg/package.json
 ifneq ($(wildcard $(RT_ICT)/generic_neutral_mesh.obj),)

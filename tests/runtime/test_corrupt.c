@@ -11,6 +11,8 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+static int fl_test_half_base;
+static uint32_t rd32le(const uint8_t *p) { uint32_t v; memcpy(&v, p, 4); return v; }
 static char base_pkg[1024], extras[1024], work[1024], half_pkg[1024];
 
 static void sh(const char *fmt, const char *a, const char *b)
@@ -109,7 +111,8 @@ static const char *map0_file(void)
     free(text);
     return f;
 }
-static void set_str(cJSON *obj, const char *key, const char *v) { cJSON_ReplaceItemInObject(obj, key, cJSON_CreateString(v)); }
+static void set_item(cJSON *obj, const char *key, cJSON *v) { cJSON_DeleteItemFromObject(obj, key); cJSON_AddItemToObject(obj, key, v); }
+static void set_str(cJSON *obj, const char *key, const char *v) { set_item(obj, key, cJSON_CreateString(v)); }
 
 static void e_dotdot(cJSON *r) { set_str(map0(r), "file", "../escape/maps/x.exr"); }
 static void e_dotdot_mid(cJSON *r) { set_str(map0(r), "file", "maps/../../x.exr"); }
@@ -128,7 +131,7 @@ static void e_units(cJSON *r) { set_str(r, "units", "furlong"); }
 static void e_version2(cJSON *r) { cJSON_ReplaceItemInObject(r, "version", cJSON_CreateNumber(2)); }
 static void e_unknown(cJSON *r) { cJSON_AddTrueToObject(r, "surprise"); }
 static void e_source(cJSON *r) { set_str(map0(r), "source", "magic"); }
-static void e_facs(cJSON *r) { cJSON *a = cJSON_CreateArray(); cJSON_AddItemToArray(a, cJSON_CreateString("AU999")); cJSON_ReplaceItemInObject(map0(r), "facs", a); }
+static void e_facs(cJSON *r) { cJSON *a = cJSON_CreateArray(); cJSON_AddItemToArray(a, cJSON_CreateString("AU999")); set_item(map0(r), "facs", a); }
 static void e_region_out(cJSON *r)
 {
     int w = (int)cJSON_GetArrayItem(cJSON_GetObjectItem(r, "map_resolution"), 0)->valuedouble;
@@ -231,6 +234,63 @@ static void exr_huge(void)
     CHECK(patch_box(b, n, "dataWindow", 99999, 99999) && patch_box(b, n, "displayWindow", 99999, 99999));
     spit(path_in(dir, m), b, n);
     expect(dir, FL_E_EXR_TOO_LARGE, m, "exr_100000x100000");
+    free(b);
+}
+
+/* Patches the channel list: channel `name` gets pixel type `type` (0 uint, 1 half, 2 float)
+ * or, with rename, the name `rename`. */
+static int patch_chlist(uint8_t *b, size_t n, char name, int32_t type, char rename)
+{
+    static const char key[] = "channels\0chlist";
+    for (size_t i = 0; i + sizeof key + 4 < n; i++)
+        if (memcmp(b + i, key, sizeof key) == 0) {
+            size_t q = i + sizeof key + 4, end = q + (size_t)rd32le(b + i + sizeof key);
+            while (q < end && q < n && b[q]) {
+                size_t nl = strlen((char *)b + q);
+                if (nl == 1 && b[q] == (uint8_t)name) {
+                    if (rename)
+                        b[q] = (uint8_t)rename;
+                    else
+                        memcpy(b + q + 2, &type, 4);
+                    return 1;
+                }
+                q += nl + 1 + 16;
+            }
+        }
+    return 0;
+}
+
+static void exr_header_patches(void)
+{
+    const char *m = map0_file();
+    size_t n;
+    const char *dir = fresh("exr_alpha_uint");
+    uint8_t *b = slurp(path_in(dir, m), &n);
+    uint8_t *c = malloc(n);
+    memcpy(c, b, n);
+    CHECK(patch_chlist(c, n, 'A', 0, 0));
+    spit(path_in(dir, m), c, n);
+    expect(dir, FL_E_EXR_PIXEL_TYPE, m, "exr_alpha_uint");
+
+    dir = fresh("exr_green_other_type");
+    memcpy(c, b, n);
+    int32_t other = fl_test_half_base ? 2 : 1; /* float in a half package, half in a float one */
+    CHECK(patch_chlist(c, n, 'G', other, 0));
+    spit(path_in(dir, m), c, n);
+    expect(dir, FL_E_EXR_PIXEL_TYPE, m, "exr_green_other_type");
+
+    dir = fresh("exr_channel_renamed");
+    memcpy(c, b, n);
+    CHECK(patch_chlist(c, n, 'R', 0, 'Z'));
+    spit(path_in(dir, m), c, n);
+    expect(dir, FL_E_EXR_CHANNELS, m, "exr_channel_renamed");
+
+    dir = fresh("exr_smaller_than_manifest");
+    memcpy(c, b, n);
+    CHECK(patch_box(c, n, "dataWindow", 7, 7) && patch_box(c, n, "displayWindow", 7, 7));
+    spit(path_in(dir, m), c, n);
+    expect(dir, FL_E_EXR_SIZE, m, "exr_smaller_than_manifest");
+    free(c);
     free(b);
 }
 
@@ -443,6 +503,7 @@ int main(void)
     RUN(exr_truncated);
     RUN(exr_huge);
     RUN(exr_kinds);
+    RUN(exr_header_patches);
     RUN(glb_json_cases);
     RUN(glb_index_out_of_range);
     RUN(glb_bytes);
@@ -455,7 +516,11 @@ int main(void)
         RUN(manifest_cases);
         RUN(exr_truncated);
         RUN(exr_huge);
-        RUN(exr_kinds);
+        fl_package *p = NULL;
+        CHECK_STATUS(fl_package_load(base_pkg, &p), FL_OK);
+        fl_test_half_base = fl_package_map_is_half(p);
+        fl_package_free(p);
+        RUN(exr_header_patches);
         RUN(glb_index_out_of_range);
         RUN(glb_bytes);
     } else if (fl_test_ci()) {
