@@ -4,7 +4,7 @@ frame's x), with smooth falloff into the cheeks and neck, carrying the lower tee
 
 Skin weight = (below the lip line: a smooth step over `lip_blend`) × (inside the jaw region:
 an ellipse in the face plane around the chin, 1 inside `inner`, cosine falloff to 0 at its
-edge). Rigid pieces of the teeth/gum/tongue parts (connected components) move whole when their
+edge) × (in front of the hinge). Rigid pieces of the teeth/gum/tongue parts (connected components) move whole when their
 centroid lies below the occlusal plane (through `teeth_plane.point`, tilted up toward the back).
 Angle > 0 opens the mouth; `slide` moves the jaw forward by that much at full activation.
 """
@@ -36,6 +36,8 @@ def skin_weight(P, g, frame):
     rho = np.sqrt(((px - cx) / ax) ** 2 + ((py - cy) / ay) ** 2)
     inner = g["region"]["inner"]
     w *= np.where(rho < inner, 1.0, np.where(rho < 1, np.cos(np.pi / 2 * (rho - inner) / (1 - inner)), 0.0))
+    # nothing behind the hinge moves (the back of the neck)
+    w *= smoothstep(0.0, g["lip_blend"] * 4, (P - g["hinge"]) @ z)
     return w
 
 

@@ -71,3 +71,8 @@ def _check_on_mesh(lm, mesh, where):
     if far:
         raise FaceLibError(f"{where}: landmarks {far} lie off the mesh (more than 2% of its size from any vertex); "
                            "are they in this mesh's units and vertex order?", "landmarks.off_mesh")
+
+
+def find_landmarks(mesh: FaceMesh) -> dict[int, np.ndarray]:
+    from .auto_landmarks import landmarks_from_holes
+    return landmarks_from_holes(mesh)

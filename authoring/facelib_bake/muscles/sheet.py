@@ -4,12 +4,11 @@ The band runs from its fixed edge A (toward the hairline) to its insertion edge 
 B + length·û = A. With s = 1 - ((p - B)·û)/length (0 at A, 1 at B, > 1 below the brow) and w
 the distance across the band from its mid-line (half-width W):
 
-    Δp = k · f(s) · g(w) · û_t
+    Δp = k · f(s) · g(w) · û
     f = sin(π/2 · s) for 0 <= s <= 1, cos(π/2 · (s - 1)/taper) for 1 < s <= 1 + taper
     g = cos(π/2 · min(1, |w|/W))
 
-û_t is û in the skin's tangent plane (same length), so the skin slides over the skull rather
-than lifting off it. Only vertices facing forward and within `depth` behind B take part.
+û may lean forward (the brow rides up over the brow ridge). Only vertices facing forward and within `depth` behind B take part.
 """
 from __future__ import annotations
 
@@ -30,7 +29,4 @@ def field(P, N, g, frame, strength):
     w = q @ across
     amp = profile_along(s, g["taper"]) * np.cos(np.pi / 2 * np.minimum(1.0, np.abs(w) / g["half_width"]))
     amp *= ((q @ z) > -g["depth"]) & ((N @ z) > 0.0)
-    ut = u[None, :] - N * (N @ u)[:, None]
-    ln = np.linalg.norm(ut, axis=1, keepdims=True)
-    ut = np.divide(ut, ln, out=np.zeros_like(ut), where=ln > 1e-9)
-    return (strength * amp)[:, None] * ut
+    return (strength * amp)[:, None] * u
