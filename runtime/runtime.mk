@@ -113,7 +113,7 @@ ifeq ($(wildcard $(RT_ICT)/generic_neutral_mesh.obj),)
 endif
 
 # Each test gets FL_TEST_DATA; a test skips a package that is absent only outside CI.
-test-runtime: runtime runtime-test-data $(RT_TESTS) $(RT_SAN_TESTS) runtime-install-check
+test-runtime: runtime runtime-test-data $(RT_TESTS) $(RT_SAN_TESTS) runtime-install-check runtime-fuzz-smoke
 	@fail=0; for t in $(RT_TESTS) $(RT_SAN_TESTS); do \
 	    echo "== $$t"; \
 	    if ! FL_TEST_DATA=$(RT_DATA) MESA_SHADER_CACHE_DISABLE=true \
@@ -130,6 +130,27 @@ runtime-install-check: $(RT_LIB_A) $(RT_LIB_SO)
 	PKG_CONFIG_PATH=$(RT_BUILD)/prefix/lib/pkgconfig $(RT_CC) $(RT_WARN) $(RT_BUILD)/prefix/consumer.c \
 	    $$(PKG_CONFIG_PATH=$(RT_BUILD)/prefix/lib/pkgconfig pkg-config --cflags --libs facelib) -o $(RT_BUILD)/prefix/consumer
 	LD_LIBRARY_PATH=$(RT_BUILD)/prefix/lib $(RT_BUILD)/prefix/consumer | grep -qx FL_E_EXR_SIZE
+
+# ---- fuzzing (libFuzzer): a short smoke in test-runtime; run longer by hand, e.g.
+#   build/fuzz/fuzz_glb build/fuzz/corpus-glb -max_total_time=600
+RT_FUZZ       := $(RT_BUILD)/fuzz/fuzz_glb $(RT_BUILD)/fuzz/fuzz_manifest
+RT_FUZZ_TIME  ?= 5
+$(RT_BUILD)/fuzz/%: tests/runtime/fuzz/%.c $(RT_LOADER_SRC) runtime/src/fl_internal.h runtime/include/facelib.h
+	@mkdir -p $(@D)
+	$(RT_SAN_CC) $(RT_CPPFLAGS) $(RT_WARN) -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all \
+	    $< $(RT_LOADER_SRC) -o $@ $(shell pkg-config --libs libcjson) -lOpenEXRCore-3_1 -lstb -lm
+runtime-fuzz-smoke: $(RT_FUZZ) $(RT_DATA)/synth/.stamp
+	@mkdir -p $(RT_BUILD)/fuzz/corpus-glb $(RT_BUILD)/fuzz/corpus-manifest
+	cp $(RT_DATA)/synth/synthetic.facepkg/geometry/lod0.glb $(RT_BUILD)/fuzz/corpus-glb/synthetic.glb
+	cp $(RT_DATA)/synth/synthetic-half.facepkg/geometry/lod0.glb $(RT_BUILD)/fuzz/corpus-glb/synthetic-half.glb
+	cp $(RT_DATA)/synth/synthetic.facepkg/package.json $(RT_BUILD)/fuzz/corpus-manifest/synthetic.json
+	-cp $(RT_DATA)/demo.facepkg/package.json $(RT_BUILD)/fuzz/corpus-manifest/demo.json 2>/dev/null
+	$(RT_BUILD)/fuzz/fuzz_glb $(RT_BUILD)/fuzz/corpus-glb -max_total_time=$(RT_FUZZ_TIME) -max_len=16384 \
+	    -print_final_stats=1 -artifact_prefix=$(RT_BUILD)/fuzz/ 2>&1 | grep -E "stat::number_of_executed_units|ERROR|SUMMARY" ; \
+	    test $${PIPESTATUS[0]} -eq 0
+	$(RT_BUILD)/fuzz/fuzz_manifest $(RT_BUILD)/fuzz/corpus-manifest -max_total_time=$(RT_FUZZ_TIME) -max_len=16384 \
+	    -print_final_stats=1 -artifact_prefix=$(RT_BUILD)/fuzz/ 2>&1 | grep -E "stat::number_of_executed_units|ERROR|SUMMARY" ; \
+	    test $${PIPESTATUS[0]} -eq 0
 
 # ---- install ----------------------------------------------------------------------------------
 install-runtime: $(RT_LIB_A) $(RT_LIB_SO)

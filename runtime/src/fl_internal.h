@@ -78,6 +78,8 @@ fl_status fl_fail(fl_status code, const char *fmt, ...)
 /* fl_package.c: the package-relative path rule and reading a whole file with a size limit */
 fl_status fl_resolve_path(const char *pkg_dir, const char *rel, char **out_abs);
 fl_status fl_read_file(const char *path, size_t max_bytes, uint8_t **out, size_t *out_len);
+/* the manifest rules alone, on text in memory (fuzz target; nothing else is read) */
+fl_status fl_manifest_check(const char *text, size_t len, const char *label);
 
 /* fl_glb.c: parse one glb of the CONTRACTS.md subset into lod (fields except file) */
 fl_status fl_glb_parse(const uint8_t *data, size_t len, const char *what, fl_lod *lod);

@@ -739,6 +739,26 @@ static fl_status load_contents(fl_package *p, const cJSON *manifest, const char 
     return st;
 }
 
+fl_status fl_manifest_check(const char *text, size_t len, const char *label)
+{
+    fl_package *p = calloc(1, sizeof *p);
+    if (p == NULL)
+        return fl_fail(FL_E_NOMEM, "package");
+    fl_status st = FL_OK;
+    cJSON *root = cJSON_ParseWithLength(text, len);
+    if (root == NULL)
+        st = fl_fail(FL_E_JSON_SYNTAX, "%s: not valid JSON", label);
+    if (st == FL_OK && (p->dir = dup_str("/nonexistent-package")) == NULL)
+        st = fl_fail(FL_E_NOMEM, "package");
+    if (st == FL_OK) {
+        chk c = {label};
+        st = parse_manifest(&c, root, p);
+    }
+    cJSON_Delete(root);
+    fl_package_free(p);
+    return st;
+}
+
 fl_status fl_package_load(const char *dir, fl_package **out)
 {
     if (out == NULL)
