@@ -63,6 +63,10 @@ def conflict_pairs(mesh: FaceMesh, map_size: int, faces: np.ndarray):
     ratio = np.where(duv > 1e-12, length / np.maximum(duv, 1e-12), 0.0)
     stretch = np.bincount(e.ravel(), weights=np.repeat(ratio, 2), minlength=n) / np.maximum(cnt, 1)
     radius = np.maximum(EDGE_FACTOR * edge_len, FOOTPRINT_FACTOR * stretch * 2.0 / map_size)
+    # Beyond 5% of the part's size two vertices move differently whatever the UV stretch;
+    # the cap also keeps Dijkstra local where UVs are squeezed (a neck cap in a thin strip).
+    vp = mesh.positions[verts]
+    radius = np.minimum(radius, 0.05 * float(np.linalg.norm(vp.max(0) - vp.min(0))))
     limit = float(np.maximum(radius[pairs[:, 0]], radius[pairs[:, 1]]).max())
 
     a = np.searchsorted(ids, mesh.weld[pairs[:, 0]])
@@ -99,10 +103,11 @@ def check_texel_conflicts(mesh: FaceMesh, map_size: int) -> list[Finding]:
     gap = np.concatenate([f[2] for f in found])
     desc = ", ".join(f"{name}: {len(pr)}" for name, pr, _ in found)
     return [Finding("uv.texel_conflict", "warning",
-                    f"{len(pairs)} pairs of vertices share a bilinear footprint (2×2 texels) at {map_size}² "
-                    f"although they lie far apart on the surface ({desc}; median UV gap {np.median(gap):.2f} "
-                    "texels): eyelids or lips across a slit, stacked or tightly packed charts. The map cannot "
-                    "move them differently, so the bake error concentrates there",
+                    f"{len(pairs)} pairs of vertices ({len(np.unique(pairs))} vertices) share a bilinear "
+                    f"footprint (2×2 texels) at {map_size}² although they lie far apart on the surface ({desc}; "
+                    f"median UV gap {np.median(gap):.2f} texels): eyelids or lips across a slit, nostrils, "
+                    "charts squeezed to a few texels or packed too close. The map cannot move them "
+                    "differently, so the bake error concentrates there",
                     f"bake with a larger --map-size than {map_size}, open the slits or space the charts in the "
                     "UVs, or let the baker's TEXCOORD_1 atlas separate them",
                     count=len(pairs), vertices=pairs.ravel(), uv=mesh.uv[pairs].mean(axis=1),
