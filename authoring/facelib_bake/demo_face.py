@@ -34,7 +34,7 @@ from scipy.spatial import Delaunay, cKDTree
 EYE_X, EYE_Y = 3.15, 0.0          # eye centres at (+-EYE_X, EYE_Y): inter-ocular 6.3 cm
 EYE_A, EYE_B = 1.35, 0.52         # eye opening half-width, half-height
 MOUTH_Y = -7.55                   # mouth slit centre
-MOUTH_A, MOUTH_B = 2.45, 0.28     # mouth opening half-width, half-height
+MOUTH_A, MOUTH_B = 2.45, 0.30     # mouth opening half-width, half-height
 CENTER = np.array([0.0, 1.0, -1.6])   # ray origin inside the head
 HINGE = np.array([0.0, -2.2, -3.4])   # jaw hinge (temporomandibular joints, axis along X)
 
@@ -257,7 +257,7 @@ def build_face() -> DemoFace:
     rings = [
         _hole_ring(dom, -EYE_X, EYE_Y, EYE_A, EYE_B, 0.25),   # right eye (-X)
         _hole_ring(dom, +EYE_X, EYE_Y, EYE_A, EYE_B, 0.25),   # left eye (+X)
-        _hole_ring(dom, 0.0, MOUTH_Y, MOUTH_A, MOUTH_B, 0.55),
+        _hole_ring(dom, 0.0, MOUTH_Y, MOUTH_A, MOUTH_B, 0.15),
     ]
     fixed = np.vstack([left, right, bottom, top] + rings)
 
