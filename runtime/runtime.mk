@@ -85,17 +85,22 @@ $(RT_DATA)/synth/.stamp: tests/runtime/make_test_package.py
 # Until the baker has the commands, outside CI the rule says so and the tests skip the package.
 RT_HAVE_BAKE = for c in $(1); do $(BAKE) $$c --help >/dev/null 2>&1 || { \
     echo "note: 'facelib-bake $$c' is not available; runtime tests skip $(2)"; test -z "$(CI)" && exit 0; exit 1; }; done
+# Exit 1 (findings, e.g. a bake error above its bound) still writes the package: the loader
+# tests take it; the findings go to NAME-bake.log. Exit 2 (unusable input) fails the build.
+RT_BAKE = $(BAKE) bake $(1) -q --out $(RT_DATA)/$(2).facepkg > $(RT_DATA)/$(2)-bake.log 2>&1 || { rc=$$?; \
+    tail -3 $(RT_DATA)/$(2)-bake.log; test $$rc -eq 1 && test -f $(RT_DATA)/$(2).facepkg/package.json && \
+    echo "note: facelib-bake reported findings for $(2).facepkg (exit 1), see $(RT_DATA)/$(2)-bake.log"; }
 $(RT_DATA)/demo.facepkg/package.json:
 	@mkdir -p $(RT_DATA)
 	@$(call RT_HAVE_BAKE,demo-face bake,demo.facepkg); set -ex; \
 	rm -rf $(RT_DATA)/demo-src $(RT_DATA)/demo.facepkg; \
 	$(BAKE) demo-face --out $(RT_DATA)/demo-src; \
-	$(BAKE) bake $(RT_DATA)/demo-src/neutral.obj -b $(RT_DATA)/demo-src/targets -q --out $(RT_DATA)/demo.facepkg
+	$(call RT_BAKE,$(RT_DATA)/demo-src/neutral.obj -b $(RT_DATA)/demo-src/targets,demo)
 $(RT_DATA)/ict.facepkg/package.json:
 	@mkdir -p $(RT_DATA)
 	@$(call RT_HAVE_BAKE,bake,ict.facepkg); set -ex; \
 	rm -rf $(RT_DATA)/ict.facepkg; \
-	$(BAKE) bake $(RT_ICT)/generic_neutral_mesh.obj -b $(RT_ICT) -q --out $(RT_DATA)/ict.facepkg
+	$(call RT_BAKE,$(RT_ICT)/generic_neutral_mesh.obj -b $(RT_ICT),ict)
 
 RT_REAL_DATA := $(RT_DATA)/demo.facepkg/package.json
 ifneq ($(wildcard $(RT_ICT)/generic_neutral_mesh.obj),)
