@@ -12,6 +12,7 @@ layout(location = 5) in float a_deform; // 1 = the maps move this vertex
 layout(location = 6) in vec3 a_dpdx;    // dP/d(texel x), model units
 layout(location = 7) in vec3 a_dpdy;    // dP/d(texel y), y = row, downward in v
 uniform sampler2D u_map;
+uniform sampler2D u_chart;  // chart id per texel (R32F): differences stay inside the vertex's chart
 uniform ivec2 u_size;
 uniform mat4 u_mvp;
 out vec3 v_pos;     // model space, displaced
@@ -27,6 +28,17 @@ vec3 bilinear(vec2 p)
     vec3 a = mix(texel(i), texel(i + ivec2(1, 0)), t.x);
     vec3 b = mix(texel(i + ivec2(0, 1)), texel(i + ivec2(1, 1)), t.x);
     return mix(a, b, t.y);
+}
+float chart_at(vec2 p) { return texelFetch(u_chart, clamp(ivec2(floor(p + 0.5)), ivec2(0), u_size - 1), 0).r; }
+// d/dp of the map along `e` (one texel), central where both neighbours share the chart,
+// one-sided where only one does, 0 where neither (a chart one texel wide).
+vec3 difference(vec2 p, vec2 e, float id)
+{
+    bool fwd = chart_at(p + e) == id, bwd = chart_at(p - e) == id;
+    if (fwd && bwd) return 0.5 * (bilinear(p + e) - bilinear(p - e));
+    if (fwd) return bilinear(p + e) - bilinear(p);
+    if (bwd) return bilinear(p) - bilinear(p - e);
+    return vec3(0.0);
 }
 vec3 rotate_like(vec3 n, vec3 from, vec3 to)   // rotation taking unit `from` to unit `to`, applied to n
 {
@@ -46,8 +58,9 @@ void main()
         pos = a_pos + tbn * bilinear(p);
         vec3 n0 = cross(a_dpdx, a_dpdy);
         if (dot(n0, n0) > 0.0) {
-            vec3 ddx = 0.5 * (bilinear(p + vec2(1.0, 0.0)) - bilinear(p - vec2(1.0, 0.0)));
-            vec3 ddy = 0.5 * (bilinear(p + vec2(0.0, 1.0)) - bilinear(p - vec2(0.0, 1.0)));
+            float id = chart_at(p);
+            vec3 ddx = difference(p, vec2(1.0, 0.0), id);
+            vec3 ddy = difference(p, vec2(0.0, 1.0), id);
             vec3 n1 = cross(a_dpdx + tbn * ddx, a_dpdy + tbn * ddy);
             if (dot(n1, n1) > 0.0) nrm = normalize(rotate_like(N, normalize(n0), normalize(n1)));
         }

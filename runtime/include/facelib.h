@@ -142,6 +142,7 @@ fl_status fl_gl_context_bind_target(fl_gl_context *ctx);         /* bind its off
 fl_status fl_gl_context_read_rgba(fl_gl_context *ctx, uint8_t *rgba); /* w×h×4 bytes of the target, row 0 top */
 void fl_gl_context_swap(fl_gl_context *ctx);                     /* GLFW: present and poll events; others: nothing */
 int fl_gl_context_should_close(fl_gl_context *ctx);              /* GLFW: the window was closed */
+void fl_gl_clear(float r, float g, float b);                      /* clear colour (to r,g,b) and depth of the bound framebuffer */
 
 /* ==== Stages (CPU reference + GL pass each) =========================================== */
 /* Each stage: a CPU reference on plain arrays and a GL pass on textures that match it
@@ -195,7 +196,8 @@ fl_status fl_sim_step_gl(int w, int h, const fl_sim_params *p, float h_dt, unsig
  *    texel either side, with dP/dtexel of the mesh). Static vertices (deform = 0) stay. */
 fl_status fl_displace_jacobian(const fl_mesh_view *mesh, int w, int h, float *dpdx, float *dpdy); /* 3 floats per vertex each: dP/d(texel x, texel y), area-weighted over the vertex's triangles */
 void fl_displace_cpu(const fl_mesh_view *mesh, const float *dpdx, const float *dpdy, int w, int h,
-                     const float *map_rgba, float *out_pos, float *out_nrm);   /* the CPU path's vertex buffer */
+                     const float *map_rgba, const float *chart_ids /* W×H or NULL */,
+                     float *out_pos, float *out_nrm);   /* the CPU path's vertex buffer; differences never reach into another chart */
 
 /* ==== Face object ====================================================================== */
 /* The face: a package on the GPU (or on the CPU reference path), animated and drawn into the

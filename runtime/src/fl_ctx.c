@@ -128,3 +128,11 @@ int fl_gl_context_should_close(fl_gl_context *c)
 {
     return c && c->backend == FL_GL_GLFW ? fl_ctx_glfw_should_close(c) : 0;
 }
+
+void fl_gl_clear(float r, float g, float b)
+{
+    if (!flgl.loaded) return;
+    flgl.ClearColor(r, g, b, 1.0f);
+    flgl.ClearDepth(1.0);
+    flgl.Clear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
+}

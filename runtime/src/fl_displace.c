@@ -88,8 +88,36 @@ static void normalize3(float *a)
     if (l > 0) a[0] /= l, a[1] /= l, a[2] /= l;
 }
 
+static float chart_at(const float *chart, int w, int h, float px, float py)
+{
+    if (!chart) return 0.0f;
+    int x = (int)floorf(px + 0.5f), y = (int)floorf(py + 0.5f);
+    x = x < 0 ? 0 : x >= w ? w - 1 : x;
+    y = y < 0 ? 0 : y >= h ? h - 1 : y;
+    return chart[(size_t)y * (size_t)w + (size_t)x];
+}
+
+/* displace.vert's difference(): central inside the chart, one-sided at its border. */
+static void difference(const float *map, const float *chart, int w, int h, float px, float py, float ex, float ey,
+                       float id, float out[3])
+{
+    int fwd = chart_at(chart, w, h, px + ex, py + ey) == id, bwd = chart_at(chart, w, h, px - ex, py - ey) == id;
+    float a[3], b[3];
+    if (fwd && bwd) {
+        bilinear(map, w, h, px + ex, py + ey, a);
+        bilinear(map, w, h, px - ex, py - ey, b);
+        for (int c = 0; c < 3; c++) out[c] = 0.5f * (a[c] - b[c]);
+    } else if (fwd || bwd) {
+        bilinear(map, w, h, px + (fwd ? ex : 0.0f), py + (fwd ? ey : 0.0f), a);
+        bilinear(map, w, h, px - (bwd ? ex : 0.0f), py - (bwd ? ey : 0.0f), b);
+        for (int c = 0; c < 3; c++) out[c] = a[c] - b[c];
+    } else {
+        out[0] = out[1] = out[2] = 0.0f;
+    }
+}
+
 void fl_displace_cpu(const fl_mesh_view *m, const float *dpdx, const float *dpdy, int w, int h,
-                     const float *map, float *out_pos, float *out_nrm)
+                     const float *map, const float *chart, float *out_pos, float *out_nrm)
 {
     for (uint32_t v = 0; v < m->vertex_count; v++) {
         const float *P = m->positions + 3 * v, *N = m->normals + 3 * v, *T4 = m->tangents + 4 * v;
@@ -108,14 +136,11 @@ void fl_displace_cpu(const fl_mesh_view *m, const float *dpdx, const float *dpdy
         float n0[3];
         cross3(jx, jy, n0);
         if (!(dot3(n0, n0) > 0.0f)) continue;
-        float xp[3], xm[3], yp[3], ym[3], tx[3], ty[3], n1[3];
-        bilinear(map, w, h, px + 1.0f, py, xp);
-        bilinear(map, w, h, px - 1.0f, py, xm);
-        bilinear(map, w, h, px, py + 1.0f, yp);
-        bilinear(map, w, h, px, py - 1.0f, ym);
+        float ddx[3], ddy[3], tx[3], ty[3], n1[3];
+        float id = chart_at(chart, w, h, px, py);
+        difference(map, chart, w, h, px, py, 1.0f, 0.0f, id, ddx);
+        difference(map, chart, w, h, px, py, 0.0f, 1.0f, id, ddy);
         for (int c = 0; c < 3; c++) {
-            float ddx[3] = {0.5f * (xp[0] - xm[0]), 0.5f * (xp[1] - xm[1]), 0.5f * (xp[2] - xm[2])};
-            float ddy[3] = {0.5f * (yp[0] - ym[0]), 0.5f * (yp[1] - ym[1]), 0.5f * (yp[2] - ym[2])};
             tx[c] = jx[c] + (T[c] * ddx[0] + B[c] * ddx[1] + N[c] * ddx[2]);
             ty[c] = jy[c] + (T[c] * ddy[0] + B[c] * ddy[1] + N[c] * ddy[2]);
         }
@@ -144,15 +169,18 @@ static fl_gl_cached_program draw_prog, shade_prog;
 static GLuint feedback_prog;
 static unsigned feedback_epoch;
 
-static void set_map(GLuint pr, GLuint map_tex, int w, int h)
+static void set_map(GLuint pr, GLuint map_tex, GLuint chart_tex, int w, int h)
 {
+    flgl.ActiveTexture(GL_TEXTURE2);
+    flgl.BindTexture(GL_TEXTURE_2D, chart_tex);
+    flgl.Uniform1i(flgl.GetUniformLocation(pr, "u_chart"), 2);
     flgl.ActiveTexture(GL_TEXTURE1);
     flgl.BindTexture(GL_TEXTURE_2D, map_tex);
     flgl.Uniform1i(flgl.GetUniformLocation(pr, "u_map"), 1);
     flgl.Uniform2i(flgl.GetUniformLocation(pr, "u_size"), w, h);
 }
 
-fl_status fl_displace_gl_draw(GLuint vao, uint32_t index_count, GLuint map_tex, int w, int h,
+fl_status fl_displace_gl_draw(GLuint vao, uint32_t index_count, GLuint map_tex, GLuint chart_tex, int w, int h,
                               const fl_view *view, GLuint color_tex, int cpu_displaced)
 {
     fl_gl_cached_program *p = cpu_displaced ? &shade_prog : &draw_prog;
@@ -161,7 +189,7 @@ fl_status fl_displace_gl_draw(GLuint vao, uint32_t index_count, GLuint map_tex, 
     if (st) return st;
     GLuint pr = p->id;
     flgl.UseProgram(pr);
-    if (!cpu_displaced) set_map(pr, map_tex, w, h);
+    if (!cpu_displaced) set_map(pr, map_tex, chart_tex, w, h);
     flgl.ActiveTexture(GL_TEXTURE0);
     flgl.BindTexture(GL_TEXTURE_2D, color_tex);
     flgl.Uniform1i(flgl.GetUniformLocation(pr, "u_color"), 0);
@@ -173,6 +201,8 @@ fl_status fl_displace_gl_draw(GLuint vao, uint32_t index_count, GLuint map_tex, 
     flgl.BindVertexArray(vao);
     flgl.DrawElements(GL_TRIANGLES, (GLsizei)index_count, GL_UNSIGNED_INT, 0);
     flgl.BindVertexArray(0);
+    flgl.ActiveTexture(GL_TEXTURE2);
+    flgl.BindTexture(GL_TEXTURE_2D, 0);
     flgl.ActiveTexture(GL_TEXTURE1);
     flgl.BindTexture(GL_TEXTURE_2D, 0);
     flgl.ActiveTexture(GL_TEXTURE0);
@@ -181,7 +211,7 @@ fl_status fl_displace_gl_draw(GLuint vao, uint32_t index_count, GLuint map_tex, 
     return fl_gl_check("displace + shade draw");
 }
 
-fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_tex, int w, int h,
+fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_tex, GLuint chart_tex, int w, int h,
                                   float *pos, float *nrm)
 {
     if (!feedback_prog || feedback_epoch != fl_gl_epoch) {
@@ -199,7 +229,7 @@ fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_
     flgl.BufferData(GL_TRANSFORM_FEEDBACK_BUFFER, (GLsizeiptr)bytes, NULL, GL_STREAM_READ);
     flgl.BindBufferBase(GL_TRANSFORM_FEEDBACK_BUFFER, 0, buf);
     flgl.UseProgram(feedback_prog);
-    set_map(feedback_prog, map_tex, w, h);
+    set_map(feedback_prog, map_tex, chart_tex, w, h);
     static const float identity[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
     flgl.UniformMatrix4fv(flgl.GetUniformLocation(feedback_prog, "u_mvp"), 1, GL_FALSE, identity);
     flgl.Enable(GL_RASTERIZER_DISCARD);
@@ -224,6 +254,8 @@ fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_
     flgl.BindBufferBase(GL_TRANSFORM_FEEDBACK_BUFFER, 0, 0);
     flgl.BindBuffer(GL_TRANSFORM_FEEDBACK_BUFFER, 0);
     flgl.DeleteBuffers(1, &buf);
+    flgl.ActiveTexture(GL_TEXTURE2);
+    flgl.BindTexture(GL_TEXTURE_2D, 0);
     flgl.ActiveTexture(GL_TEXTURE1);
     flgl.BindTexture(GL_TEXTURE_2D, 0);
     flgl.ActiveTexture(GL_TEXTURE0);

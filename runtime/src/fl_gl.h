@@ -162,8 +162,28 @@ int fl_ctx_glfw_should_close(fl_gl_context *c);
 
 /* ---- GL passes the face uses beyond the public stage API -------------------------------- */
 /* Draw with displace.vert (or shade.vert when cpu_displaced: positions/normals already moved). */
-fl_status fl_displace_gl_draw(GLuint vao, uint32_t index_count, GLuint map_tex, int w, int h,
+fl_status fl_displace_gl_draw(GLuint vao, uint32_t index_count, GLuint map_tex, GLuint chart_tex, int w, int h,
                               const fl_view *view, GLuint color_tex, int cpu_displaced);
 /* Run displace.vert over every vertex and read back model-space positions and normals. */
-fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_tex, int w, int h,
+fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_tex, GLuint chart_tex, int w, int h,
                                   float *pos, float *nrm);
+
+/* ---- stage timing and memory accounting (fl_stats.c) ------------------------------------ */
+typedef struct fl_stage_acc {
+    long count, gpu_count;
+    double cpu_sum, cpu_min, cpu_max, gpu_sum, gpu_min, gpu_max;   /* ms */
+} fl_stage_acc;
+typedef struct fl_stats_acc {
+    fl_stage_acc stage[FL_STAGE_COUNT];
+    GLuint query[FL_STAGE_COUNT];   /* one GL_TIME_ELAPSED query per stage (0 = none yet) */
+    double started;                 /* CPU clock at fl_stats_begin, ms */
+    int running, running_gl;        /* stage being timed, whether it has a GL query open */
+    size_t gpu_bytes, cpu_bytes;
+    int textures, buffers;
+} fl_stats_acc;
+void fl_stats_init(fl_stats_acc *a);
+void fl_stats_begin(fl_stats_acc *a, fl_stage s, int gl);   /* gl: also a timer query */
+void fl_stats_end(fl_stats_acc *a);                        /* waits for the query result */
+void fl_stats_release(fl_stats_acc *a);                    /* delete the queries */
+void fl_stats_export(const fl_stats_acc *a, fl_stats *out);
+double fl_clock_ms(void);

@@ -1,0 +1,641 @@
+/* fl_face.c: the face object. Holds one package's maps, geometry and colour on the GPU (or
+ * the CPU reference path's arrays), runs the stages per update and draws the result:
+ *   keys --interp--> E  (or weights --compose--> E)  --skin sim--> D  --displace--> draw. */
+#include "fl_gl.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define FL_FACE_MAX_KEYS 64
+
+typedef struct face_lod {
+    GLuint vao, vbo, vbo_cpu, ibo;   /* vbo: every attribute; vbo_cpu: CPU-displaced pos + normal */
+    uint32_t nv, ni;
+    float *dpdx, *dpdy;              /* dP/dtexel per vertex (normals that follow the map) */
+} face_lod;
+
+struct fl_face {
+    fl_package *pkg;
+    fl_face_options opt;
+    int w, h, n, lod_count, lod;
+    GLenum target_fmt;
+    /* GL path */
+    GLuint maps_array, chart_tex, E_tex, sim_tex[3], key_tex[FL_FACE_MAX_KEYS];
+    int *layers, *regions;
+    /* CPU path */
+    const float **map_px;
+    float *chart, *E, *Dbuf[3], *key_px[FL_FACE_MAX_KEYS], *disp_pos, *disp_nrm;
+    int sim_cur;                     /* index of D in sim_tex / Dbuf; D_prev = cur+2, next = cur+1 (mod 3) */
+    int sim_live;                    /* D has been seeded from E */
+    GLuint color_tex;
+    face_lod lods[FL_MAX_LODS];
+    /* animation state */
+    float *weights, key_t[FL_FACE_MAX_KEYS], time;
+    int key_count, dirty, displaced_lod;   /* displaced_lod: CPU vertex buffer is current for this lod */
+    fl_stats_acc stats;
+};
+
+static fl_status new_texture(fl_face *f, GLenum fmt, int w, int h, GLenum pfmt, const void *data, int linear, GLuint *out)
+{
+    fl_status st = fl_gl_texture_2d(fmt, w, h, pfmt, GL_FLOAT, data, linear, out);
+    if (!st) f->stats.gpu_bytes += (size_t)w * (size_t)h * fl_gl_format_bytes(fmt), f->stats.textures++;
+    return st;
+}
+
+static float *new_floats(fl_face *f, size_t n)
+{
+    float *p = calloc(n, sizeof(float));
+    if (p) f->stats.cpu_bytes += n * sizeof(float);
+    return p;
+}
+
+static GLuint new_buffer(fl_face *f, GLenum target, size_t bytes, const void *data, GLenum usage)
+{
+    GLuint b = 0;
+    flgl.GenBuffers(1, &b);
+    flgl.BindBuffer(target, b);
+    flgl.BufferData(target, (GLsizeiptr)bytes, data, usage);
+    f->stats.gpu_bytes += bytes, f->stats.buffers++;
+    return b;
+}
+
+/* One VBO holds each attribute in its own block; the CPU path's pos+normal live apart. */
+static fl_status upload_lod(fl_face *f, int i)
+{
+    fl_mesh_view m;
+    fl_status st = fl_package_lod(f->pkg, i, &m);
+    if (st) return st;
+    face_lod *L = &f->lods[i];
+    L->nv = m.vertex_count, L->ni = m.index_count;
+    L->dpdx = new_floats(f, (size_t)m.vertex_count * 3);
+    L->dpdy = new_floats(f, (size_t)m.vertex_count * 3);
+    if (!L->dpdx || !L->dpdy) return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory (lod %d)", i);
+    if ((st = fl_displace_jacobian(&m, f->w, f->h, L->dpdx, L->dpdy))) return st;
+    struct { const float *data; int comps; } attr[8] = {
+        {m.positions, 3}, {m.normals, 3}, {m.tangents, 4}, {m.uv0, 2}, {m.deform_uv, 2}, {m.deform, 1},
+        {L->dpdx, 3}, {L->dpdy, 3}};
+    size_t total = 0;
+    for (int a = 0; a < 8; a++) total += (size_t)attr[a].comps * m.vertex_count * sizeof(float);
+    flgl.GenVertexArrays(1, &L->vao);
+    flgl.BindVertexArray(L->vao);
+    L->vbo = new_buffer(f, GL_ARRAY_BUFFER, total, NULL, GL_STATIC_DRAW);
+    size_t off = 0;
+    for (int a = 0; a < 8; a++) {
+        size_t bytes = (size_t)attr[a].comps * m.vertex_count * sizeof(float);
+        flgl.BufferSubData(GL_ARRAY_BUFFER, (GLintptr)off, (GLsizeiptr)bytes, attr[a].data);
+        flgl.VertexAttribPointer((GLuint)a, attr[a].comps, GL_FLOAT, GL_FALSE, 0, (const void *)off);
+        flgl.EnableVertexAttribArray((GLuint)a);
+        off += bytes;
+    }
+    if (f->opt.cpu) {   /* locations 0 and 1 come from the CPU-displaced buffer instead */
+        size_t bytes = (size_t)m.vertex_count * 3 * sizeof(float);
+        L->vbo_cpu = new_buffer(f, GL_ARRAY_BUFFER, 2 * bytes, NULL, GL_DYNAMIC_DRAW);
+        flgl.BufferSubData(GL_ARRAY_BUFFER, 0, (GLsizeiptr)bytes, m.positions);
+        flgl.BufferSubData(GL_ARRAY_BUFFER, (GLintptr)bytes, (GLsizeiptr)bytes, m.normals);
+        flgl.VertexAttribPointer(0, 3, GL_FLOAT, GL_FALSE, 0, (const void *)0);
+        flgl.VertexAttribPointer(1, 3, GL_FLOAT, GL_FALSE, 0, (const void *)bytes);
+    }
+    L->ibo = new_buffer(f, GL_ELEMENT_ARRAY_BUFFER, (size_t)m.index_count * 4, m.indices, GL_STATIC_DRAW);
+    flgl.BindVertexArray(0);
+    flgl.BindBuffer(GL_ARRAY_BUFFER, 0);
+    flgl.BindBuffer(GL_ELEMENT_ARRAY_BUFFER, 0);
+    return fl_gl_check("upload geometry");
+}
+
+/* Half a texel's spacing on the mesh: the median length of dP/dtexel over moving vertices. */
+static float half_texel_spacing(const fl_face *f)
+{
+    const face_lod *L = &f->lods[0];
+    float *len = malloc(sizeof(float) * (L->nv ? L->nv : 1));
+    size_t k = 0;
+    if (!len) return 0.05f;
+    for (uint32_t v = 0; v < L->nv; v++) {
+        float a = sqrtf(L->dpdx[3 * v] * L->dpdx[3 * v] + L->dpdx[3 * v + 1] * L->dpdx[3 * v + 1] + L->dpdx[3 * v + 2] * L->dpdx[3 * v + 2]);
+        float b = sqrtf(L->dpdy[3 * v] * L->dpdy[3 * v] + L->dpdy[3 * v + 1] * L->dpdy[3 * v + 1] + L->dpdy[3 * v + 2] * L->dpdy[3 * v + 2]);
+        if (a > 0 && b > 0) len[k++] = 0.5f * (a + b);
+    }
+    float r = 0.05f;
+    if (k) {   /* partial selection is enough; a sort keeps it short */
+        for (size_t i = 1; i < k; i++) {
+            float x = len[i];
+            size_t j = i;
+            while (j > 0 && len[j - 1] > x) len[j] = len[j - 1], j--;
+            len[j] = x;
+            if (i > 4096) break;   /* a sample of the first vertices is plenty */
+        }
+        size_t used = k > 4097 ? 4097 : k;
+        r = 0.5f * len[used / 2];
+    }
+    free(len);
+    return r;
+}
+
+static fl_status setup_maps(fl_face *f)
+{
+    size_t texels = (size_t)f->w * (size_t)f->h;
+    float *cov = calloc(texels, sizeof(float));
+    f->chart = new_floats(f, texels);
+    f->layers = calloc((size_t)f->n + 1, sizeof(int));
+    f->regions = calloc((size_t)f->n * 4 + 4, sizeof(int));
+    f->map_px = calloc((size_t)f->n + 1, sizeof(*f->map_px));
+    if (!cov || !f->chart || !f->layers || !f->regions || !f->map_px) {
+        free(cov);
+        return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory");
+    }
+    for (int i = 0; i < f->n; i++) {
+        fl_map_info info;
+        fl_status st = fl_package_map_info(f->pkg, i, &info);
+        if (st) { free(cov); return st; }
+        memcpy(f->regions + 4 * i, info.region, sizeof info.region);
+        f->layers[i] = i;
+        f->map_px[i] = fl_package_map_pixels(f->pkg, i);
+        if (!f->map_px[i]) { free(cov); return fl_fail(FL_E_ARGUMENT, "fl_face_create: map %s has no pixels (released?)", info.name); }
+        for (size_t t = 0; t < texels; t++)
+            if (f->map_px[i][4 * t + 3] > 0.0f) cov[t] = 1.0f;
+    }
+    /* Charts = connected texels that some map covers; springs stay inside one. */
+    fl_sim_chart_ids(f->w, f->h, cov, f->chart);
+    free(cov);
+    if (f->opt.cpu) {
+        f->E = new_floats(f, texels * 4);
+        for (int k = 0; k < 3; k++) f->Dbuf[k] = new_floats(f, texels * 4);
+        if (!f->E || !f->Dbuf[0] || !f->Dbuf[1] || !f->Dbuf[2]) return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory");
+        return FL_OK;
+    }
+    GLenum mfmt = fl_package_map_is_half(f->pkg) ? GL_RGBA16F : GL_RGBA32F;   /* lossless for the file's precision */
+    flgl.GenTextures(1, &f->maps_array);
+    flgl.BindTexture(GL_TEXTURE_2D_ARRAY, f->maps_array);
+    flgl.TexImage3D(GL_TEXTURE_2D_ARRAY, 0, (GLint)mfmt, f->w, f->h, f->n > 0 ? f->n : 1, 0, GL_RGBA, GL_FLOAT, NULL);
+    for (int i = 0; i < f->n; i++)
+        flgl.TexSubImage3D(GL_TEXTURE_2D_ARRAY, 0, 0, 0, i, f->w, f->h, 1, GL_RGBA, GL_FLOAT, f->map_px[i]);
+    flgl.TexParameteri(GL_TEXTURE_2D_ARRAY, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+    flgl.TexParameteri(GL_TEXTURE_2D_ARRAY, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+    flgl.BindTexture(GL_TEXTURE_2D_ARRAY, 0);
+    f->stats.gpu_bytes += texels * (size_t)(f->n > 0 ? f->n : 1) * fl_gl_format_bytes(mfmt), f->stats.textures++;
+    fl_status st = fl_gl_check("upload maps");
+    if (!st) st = fl_gl_texture_2d(GL_R32F, f->w, f->h, GL_RED, GL_FLOAT, f->chart, 0, &f->chart_tex);
+    if (!st) f->stats.gpu_bytes += texels * 4, f->stats.textures++;
+    if (!st) st = new_texture(f, f->target_fmt, f->w, f->h, GL_RGBA, NULL, 0, &f->E_tex);
+    for (int k = 0; k < 3 && !st; k++) st = new_texture(f, f->target_fmt, f->w, f->h, GL_RGBA, NULL, 0, &f->sim_tex[k]);
+    return st;
+}
+
+static fl_status upload_color(fl_face *f)
+{
+    int w = 0, h = 0;
+    const uint8_t *rgba = NULL;
+    static const uint8_t grey[4] = {200, 170, 150, 255};
+    if (fl_package_texture(f->pkg, "color", &w, &h, &rgba) || !rgba) w = h = 1, rgba = grey;
+    flgl.GenTextures(1, &f->color_tex);
+    flgl.BindTexture(GL_TEXTURE_2D, f->color_tex);
+    flgl.PixelStorei(GL_UNPACK_ALIGNMENT, 1);
+    flgl.TexImage2D(GL_TEXTURE_2D, 0, GL_RGBA8, w, h, 0, GL_RGBA, GL_UNSIGNED_BYTE, rgba);
+    flgl.GenerateMipmap(GL_TEXTURE_2D);
+    flgl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_LINEAR_MIPMAP_LINEAR);
+    flgl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+    flgl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+    flgl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
+    flgl.BindTexture(GL_TEXTURE_2D, 0);
+    f->stats.gpu_bytes += (size_t)w * (size_t)h * 4 * 4 / 3, f->stats.textures++;   /* with mip levels */
+    return fl_gl_check("upload colour texture");
+}
+
+fl_status fl_face_create(fl_package *pkg, const fl_face_options *opt, fl_face **out)
+{
+    if (!pkg || !out) return fl_fail(FL_E_ARGUMENT, "fl_face_create: NULL argument");
+    *out = NULL;
+    if (!flgl.loaded) return fl_fail(FL_E_CONTEXT, "fl_face_create: no GL context is current (fl_gl_context_create)");
+    fl_face *f = calloc(1, sizeof *f);
+    if (!f) return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory");
+    if (opt) f->opt = *opt;
+    if (!f->opt.interp) f->opt.interp = FL_INTERP_HERMITE;
+    if (f->opt.sim.mass <= 0.0f) {
+        float mm = f->opt.sim.max_move;
+        fl_sim_default_params(&f->opt.sim);
+        f->opt.sim.max_move = mm;
+    }
+    f->stats.running = -1;
+    f->pkg = pkg;
+    f->n = fl_package_map_count(pkg);
+    fl_package_map_size(pkg, &f->w, &f->h);
+    f->lod_count = fl_package_lod_count(pkg);
+    f->target_fmt = f->opt.half ? GL_RGBA16F : GL_RGBA32F;
+    f->displaced_lod = -1;
+    f->weights = new_floats(f, (size_t)f->n + 1);
+    fl_status st = f->weights ? FL_OK : fl_fail(FL_E_NOMEM, "fl_face_create: out of memory");
+    for (int i = 0; i < f->lod_count && !st; i++) st = upload_lod(f, i);
+    if (!st) st = setup_maps(f);
+    if (!st) st = upload_color(f);
+    if (st) {
+        fl_face_destroy(f);
+        return st;
+    }
+    if (f->opt.sim.max_move <= 0.0f) f->opt.sim.max_move = half_texel_spacing(f);
+    if (f->opt.cpu) {
+        f->disp_pos = new_floats(f, (size_t)f->lods[0].nv * 3);
+        f->disp_nrm = new_floats(f, (size_t)f->lods[0].nv * 3);
+        size_t most = 0;
+        for (int i = 0; i < f->lod_count; i++) most = f->lods[i].nv > most ? f->lods[i].nv : most;
+        free(f->disp_pos), free(f->disp_nrm);
+        f->disp_pos = new_floats(f, most * 3);
+        f->disp_nrm = new_floats(f, most * 3);
+    } else if (!f->opt.keep_pixels) {
+        /* The GPU holds maps and textures now; the library keeps no system-memory copy. */
+        fl_package_release_pixels(pkg);
+        free(f->map_px);
+        f->map_px = NULL;
+    }
+    f->dirty = 1;
+    *out = f;
+    return FL_OK;
+}
+
+void fl_face_destroy(fl_face *f)
+{
+    if (!f) return;
+    if (flgl.loaded) {
+        GLuint t[6] = {f->maps_array, f->chart_tex, f->E_tex, f->sim_tex[0], f->sim_tex[1], f->sim_tex[2]};
+        flgl.DeleteTextures(6, t);
+        flgl.DeleteTextures(1, &f->color_tex);
+        for (int k = 0; k < f->key_count; k++) flgl.DeleteTextures(1, &f->key_tex[k]);
+        for (int i = 0; i < f->lod_count; i++) {
+            face_lod *L = &f->lods[i];
+            GLuint b[3] = {L->vbo, L->vbo_cpu, L->ibo};
+            flgl.DeleteBuffers(3, b);
+            if (L->vao) flgl.DeleteVertexArrays(1, &L->vao);
+        }
+        fl_stats_release(&f->stats);
+    }
+    for (int i = 0; i < f->lod_count; i++) free(f->lods[i].dpdx), free(f->lods[i].dpdy);
+    for (int k = 0; k < f->key_count; k++) free(f->key_px[k]);
+    for (int k = 0; k < 3; k++) free(f->Dbuf[k]);
+    free(f->E), free(f->chart), free(f->disp_pos), free(f->disp_nrm);
+    free(f->layers), free(f->regions), free(f->map_px), free(f->weights);
+    free(f);
+}
+
+int fl_face_weight_count(const fl_face *f) { return f ? f->n : 0; }
+
+/* ---- names ------------------------------------------------------------------------------ */
+fl_status fl_face_expression_weights(const fl_face *f, const char *name, float *weights)
+{
+    if (!f || !name || !weights) return fl_fail(FL_E_ARGUMENT, "fl_face_expression_weights: NULL argument");
+    int e = fl_package_find_expression(f->pkg, name);
+    if (e < 0) return fl_fail(FL_E_NAME, "no expression named '%s' in package %s", name, fl_package_name(f->pkg));
+    memcpy(weights, fl_package_expression_weights(f->pkg, e), sizeof(float) * (size_t)f->n);
+    return FL_OK;
+}
+
+static fl_status add_named(const fl_face *f, const char *name, float w, float *weights)
+{
+    int m = fl_package_find_map(f->pkg, name);
+    if (m >= 0) {
+        weights[m] += w;
+        return FL_OK;
+    }
+    int e = fl_package_find_expression(f->pkg, name);
+    if (e < 0) return fl_fail(FL_E_NAME, "'%s' is neither a map nor an expression of package %s", name, fl_package_name(f->pkg));
+    const float *ew = fl_package_expression_weights(f->pkg, e);
+    for (int i = 0; i < f->n; i++) weights[i] += w * ew[i];
+    return FL_OK;
+}
+
+fl_status fl_face_parse_weights(const fl_face *f, const char *spec, float *weights)
+{
+    if (!f || !spec || !weights) return fl_fail(FL_E_ARGUMENT, "fl_face_parse_weights: NULL argument");
+    memset(weights, 0, sizeof(float) * (size_t)f->n);
+    const char *p = spec;
+    while (*p) {
+        const char *end = strchr(p, ',');
+        size_t len = end ? (size_t)(end - p) : strlen(p);
+        char item[300];
+        if (len >= sizeof item) return fl_fail(FL_E_ARGUMENT, "weights: item too long in '%s'", spec);
+        memcpy(item, p, len);
+        item[len] = '\0';
+        char *eq = strchr(item, '=');
+        float w = 1.0f;
+        if (eq) {
+            char *rest = NULL;
+            *eq = '\0';
+            w = strtof(eq + 1, &rest);
+            if (rest == eq + 1 || *rest || !isfinite(w)) return fl_fail(FL_E_ARGUMENT, "weights: '%s' is not a number", eq + 1);
+        }
+        if (item[0]) {
+            fl_status st = add_named(f, item, w, weights);
+            if (st) return st;
+        }
+        if (!end) break;
+        p = end + 1;
+    }
+    return FL_OK;
+}
+
+fl_status fl_face_set_weights(fl_face *f, const float *weights)
+{
+    if (!f || !weights) return fl_fail(FL_E_ARGUMENT, "fl_face_set_weights: NULL argument");
+    memcpy(f->weights, weights, sizeof(float) * (size_t)f->n);
+    for (int k = 0; k < f->key_count; k++) {
+        if (flgl.loaded && f->key_tex[k]) flgl.DeleteTextures(1, &f->key_tex[k]), f->stats.gpu_bytes -= (size_t)f->w * (size_t)f->h * fl_gl_format_bytes(f->target_fmt), f->stats.textures--;
+        if (f->key_px[k]) free(f->key_px[k]), f->stats.cpu_bytes -= (size_t)f->w * (size_t)f->h * 16;
+        f->key_tex[k] = 0, f->key_px[k] = NULL;
+    }
+    f->key_count = 0;
+    f->dirty = 1;
+    return FL_OK;
+}
+
+fl_status fl_face_set_weight(fl_face *f, const char *name, float w)
+{
+    if (!f || !name) return fl_fail(FL_E_ARGUMENT, "fl_face_set_weight: NULL argument");
+    int m = fl_package_find_map(f->pkg, name);
+    if (m < 0) return fl_fail(FL_E_NAME, "no map named '%s' in package %s", name, fl_package_name(f->pkg));
+    float *copy = malloc(sizeof(float) * ((size_t)f->n + 1));
+    if (!copy) return fl_fail(FL_E_NOMEM, "fl_face_set_weight: out of memory");
+    memcpy(copy, f->weights, sizeof(float) * (size_t)f->n);
+    copy[m] = w;
+    fl_status st = fl_face_set_weights(f, copy);
+    free(copy);
+    return st;
+}
+
+/* ---- stages ----------------------------------------------------------------------------- */
+static fl_status compose_into(fl_face *f, const float *weights, GLuint tex, float *px)
+{
+    fl_stats_begin(&f->stats, FL_STAGE_COMPOSE, !f->opt.cpu);
+    fl_status st = FL_OK;
+    if (f->opt.cpu) fl_compose_cpu(f->w, f->h, f->n, f->map_px, f->regions, weights, px);
+    else st = fl_compose_gl(f->maps_array, f->w, f->h, f->n, f->layers, f->regions, weights, tex);
+    fl_stats_end(&f->stats);
+    return st;
+}
+
+fl_status fl_face_key(fl_face *f, float t, const float *weights)
+{
+    if (!f || !weights) return fl_fail(FL_E_ARGUMENT, "fl_face_key: NULL argument");
+    if (f->key_count > 0 && !(t > f->key_t[f->key_count - 1]))
+        return fl_fail(FL_E_ARGUMENT, "fl_face_key: key times must increase (%g after %g)", t, f->key_t[f->key_count - 1]);
+    if (f->key_count == FL_FACE_MAX_KEYS)
+        return fl_fail(FL_E_ARGUMENT, "fl_face_key: more than %d pending keys", FL_FACE_MAX_KEYS);
+    int k = f->key_count;
+    fl_status st;
+    if (f->opt.cpu) {
+        f->key_px[k] = new_floats(f, (size_t)f->w * (size_t)f->h * 4);
+        if (!f->key_px[k]) return fl_fail(FL_E_NOMEM, "fl_face_key: out of memory");
+        st = compose_into(f, weights, 0, f->key_px[k]);
+    } else {
+        st = new_texture(f, f->target_fmt, f->w, f->h, GL_RGBA, NULL, 0, &f->key_tex[k]);
+        if (!st) st = compose_into(f, weights, f->key_tex[k], NULL);
+    }
+    if (st) return st;
+    f->key_t[k] = t;
+    f->key_count++;
+    return FL_OK;
+}
+
+static void drop_first_key(fl_face *f)
+{
+    if (f->key_tex[0]) flgl.DeleteTextures(1, &f->key_tex[0]), f->stats.gpu_bytes -= (size_t)f->w * (size_t)f->h * fl_gl_format_bytes(f->target_fmt), f->stats.textures--;
+    if (f->key_px[0]) free(f->key_px[0]), f->stats.cpu_bytes -= (size_t)f->w * (size_t)f->h * 16;
+    memmove(f->key_tex, f->key_tex + 1, sizeof(GLuint) * (size_t)(f->key_count - 1));
+    memmove(f->key_px, f->key_px + 1, sizeof(float *) * (size_t)(f->key_count - 1));
+    memmove(f->key_t, f->key_t + 1, sizeof(float) * (size_t)(f->key_count - 1));
+    f->key_count--;
+    f->key_tex[f->key_count] = 0, f->key_px[f->key_count] = NULL;
+}
+
+static fl_status interpolate(fl_face *f)
+{
+    /* Keys no longer needed (two behind the current interval) are dropped. */
+    while (f->key_count > 2 && f->key_t[2] <= f->time) drop_first_key(f);
+    int i1 = 0;
+    while (i1 + 1 < f->key_count && f->key_t[i1 + 1] <= f->time) i1++;
+    int i2 = i1 + 1 < f->key_count ? i1 + 1 : i1;
+    int i0 = i1 > 0 ? i1 - 1 : i1, i3 = i2 + 1 < f->key_count ? i2 + 1 : i2;
+    float kt[4] = {f->key_t[i0], f->key_t[i1], f->key_t[i2], f->key_t[i3]}, c[4];
+    fl_interp_coefficients(f->opt.interp, kt, f->time, c);
+    int idx[4] = {i0, i1, i2, i3};
+    fl_stats_begin(&f->stats, FL_STAGE_INTERP, !f->opt.cpu);
+    fl_status st = FL_OK;
+    if (f->opt.cpu) {
+        const float *keys[4];
+        for (int k = 0; k < 4; k++) keys[k] = f->key_px[idx[k]];
+        fl_interp_cpu((size_t)f->w * (size_t)f->h, keys, c, f->E);
+    } else {
+        unsigned keys[4];
+        for (int k = 0; k < 4; k++) keys[k] = f->key_tex[idx[k]];
+        st = fl_interp_gl(f->w, f->h, keys, c, f->E_tex);
+    }
+    fl_stats_end(&f->stats);
+    return st;
+}
+
+static fl_status copy_map(fl_face *f, GLuint from, GLuint to)
+{
+    const unsigned keys[4] = {from, from, from, from};
+    const float c[4] = {0, 1, 0, 0};
+    return fl_interp_gl(f->w, f->h, keys, c, to);
+}
+
+static fl_status simulate(fl_face *f, float dt)
+{
+    size_t bytes = (size_t)f->w * (size_t)f->h * 16;
+    fl_status st = FL_OK;
+    if (!f->sim_live) {   /* start at rest on the current expression */
+        for (int k = 0; k < 3 && !st; k++) {
+            if (f->opt.cpu) memcpy(f->Dbuf[k], f->E, bytes);
+            else st = copy_map(f, f->E_tex, f->sim_tex[k]);
+        }
+        f->sim_cur = 0;
+        f->sim_live = 1;
+    }
+    int n = fl_sim_substeps(&f->opt.sim, dt);
+    float h = dt > 0.0f ? dt / (float)n : 0.0f;
+    if (h <= 0.0f) return st;
+    fl_stats_begin(&f->stats, FL_STAGE_SIM, !f->opt.cpu);
+    for (int s = 0; s < n && !st; s++) {
+        int cur = f->sim_cur, next = (cur + 1) % 3, prev = (cur + 2) % 3;
+        if (f->opt.cpu)
+            fl_sim_step_cpu(f->w, f->h, &f->opt.sim, h, f->chart, f->E, f->Dbuf[cur], f->Dbuf[prev], f->Dbuf[next]);
+        else
+            st = fl_sim_step_gl(f->w, f->h, &f->opt.sim, h, f->chart_tex, f->E_tex, f->sim_tex[cur], f->sim_tex[prev],
+                                f->sim_tex[next]);
+        f->sim_cur = next;   /* old prev becomes the next target: three buffers rotate */
+    }
+    fl_stats_end(&f->stats);
+    return st;
+}
+
+static GLuint final_tex(const fl_face *f) { return f->opt.simulate && f->sim_live ? f->sim_tex[f->sim_cur] : f->E_tex; }
+static const float *final_px(const fl_face *f) { return f->opt.simulate && f->sim_live ? f->Dbuf[f->sim_cur] : f->E; }
+
+static fl_status displace_cpu(fl_face *f)
+{
+    fl_mesh_view m;
+    fl_status st = fl_package_lod(f->pkg, f->lod, &m);
+    if (st) return st;
+    face_lod *L = &f->lods[f->lod];
+    fl_stats_begin(&f->stats, FL_STAGE_DISPLACE, 0);
+    fl_displace_cpu(&m, L->dpdx, L->dpdy, f->w, f->h, final_px(f), f->chart, f->disp_pos, f->disp_nrm);
+    size_t bytes = (size_t)L->nv * 3 * sizeof(float);
+    flgl.BindBuffer(GL_ARRAY_BUFFER, L->vbo_cpu);
+    flgl.BufferSubData(GL_ARRAY_BUFFER, 0, (GLsizeiptr)bytes, f->disp_pos);
+    flgl.BufferSubData(GL_ARRAY_BUFFER, (GLintptr)bytes, (GLsizeiptr)bytes, f->disp_nrm);
+    flgl.BindBuffer(GL_ARRAY_BUFFER, 0);
+    fl_stats_end(&f->stats);
+    f->displaced_lod = f->lod;
+    return fl_gl_check("upload displaced vertices");
+}
+
+fl_status fl_face_update(fl_face *f, float dt)
+{
+    if (!f || !(dt >= 0.0f) || !isfinite(dt)) return fl_fail(FL_E_ARGUMENT, "fl_face_update: bad face or dt");
+    f->time += dt;
+    fl_status st = FL_OK;
+    if (f->key_count > 0) st = interpolate(f);
+    else if (f->dirty) st = compose_into(f, f->weights, f->E_tex, f->E);
+    f->dirty = 0;
+    if (!st && f->opt.simulate) st = simulate(f, dt);
+    if (!st && f->opt.cpu) st = displace_cpu(f);
+    return st;
+}
+
+fl_status fl_face_draw(fl_face *f, const fl_view *view)
+{
+    if (!f || !view) return fl_fail(FL_E_ARGUMENT, "fl_face_draw: NULL argument");
+    if (f->dirty && f->key_count == 0) {   /* weights set but never updated: compose now */
+        fl_status st = fl_face_update(f, 0.0f);
+        if (st) return st;
+    }
+    if (f->opt.cpu && f->displaced_lod != f->lod) {
+        fl_status st = displace_cpu(f);
+        if (st) return st;
+    }
+    face_lod *L = &f->lods[f->lod];
+    fl_stats_begin(&f->stats, FL_STAGE_DRAW, 1);
+    fl_status st = fl_displace_gl_draw(L->vao, L->ni, final_tex(f), f->chart_tex, f->w, f->h, view, f->color_tex, f->opt.cpu);
+    fl_stats_end(&f->stats);
+    return st;
+}
+
+fl_status fl_face_set_lod(fl_face *f, int lod)
+{
+    if (!f || lod < 0 || lod >= f->lod_count)
+        return fl_fail(FL_E_ARGUMENT, "fl_face_set_lod: level %d outside 0..%d", lod, f ? f->lod_count - 1 : -1);
+    f->lod = lod;
+    return FL_OK;
+}
+
+fl_status fl_face_read_map(fl_face *f, float *rgba)
+{
+    if (!f || !rgba) return fl_fail(FL_E_ARGUMENT, "fl_face_read_map: NULL argument");
+    if (f->dirty && f->key_count == 0) {
+        fl_status st = fl_face_update(f, 0.0f);
+        if (st) return st;
+    }
+    if (f->opt.cpu) {
+        memcpy(rgba, final_px(f), (size_t)f->w * (size_t)f->h * 16);
+        return FL_OK;
+    }
+    return fl_gl_read_rgba32f(final_tex(f), f->w, f->h, rgba);
+}
+
+fl_status fl_face_displaced(fl_face *f, float *pos, float *nrm)
+{
+    if (!f || !pos || !nrm) return fl_fail(FL_E_ARGUMENT, "fl_face_displaced: NULL argument");
+    if (f->dirty && f->key_count == 0) {
+        fl_status st = fl_face_update(f, 0.0f);
+        if (st) return st;
+    }
+    face_lod *L = &f->lods[f->lod];
+    if (f->opt.cpu) {
+        if (f->displaced_lod != f->lod) {
+            fl_status st = displace_cpu(f);
+            if (st) return st;
+        }
+        memcpy(pos, f->disp_pos, (size_t)L->nv * 12);
+        memcpy(nrm, f->disp_nrm, (size_t)L->nv * 12);
+        return FL_OK;
+    }
+    return fl_displace_gl_feedback(L->vao, L->nv, final_tex(f), f->chart_tex, f->w, f->h, pos, nrm);
+}
+
+void fl_face_stats(const fl_face *f, fl_stats *out)
+{
+    if (!out) return;
+    if (!f) {
+        memset(out, 0, sizeof *out);
+        return;
+    }
+    fl_stats_export(&f->stats, out);
+    out->cpu_bytes += fl_package_cpu_bytes(f->pkg);
+}
+
+void fl_face_stats_reset(fl_face *f)
+{
+    if (f) fl_stats_init(&f->stats);
+}
+
+/* ---- camera ----------------------------------------------------------------------------- */
+static void axis(const char *s, float v[3])
+{
+    v[0] = v[1] = v[2] = 0.0f;
+    if (!s || strlen(s) != 2) { v[2] = 1.0f; return; }
+    int i = s[1] == 'X' ? 0 : s[1] == 'Y' ? 1 : 2;
+    v[i] = s[0] == '-' ? -1.0f : 1.0f;
+}
+
+static void cross(const float a[3], const float b[3], float o[3])
+{
+    o[0] = a[1] * b[2] - a[2] * b[1], o[1] = a[2] * b[0] - a[0] * b[2], o[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+static void normalize(float v[3])
+{
+    float l = sqrtf(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+    if (l > 0) v[0] /= l, v[1] /= l, v[2] /= l;
+}
+
+void fl_face_view_default(const fl_face *f, int w, int h, float yaw_degrees, fl_view *out)
+{
+    memset(out, 0, sizeof *out);
+    const float *b = f->pkg->lods[0].bounds;
+    float c[3] = {0.5f * (b[0] + b[3]), 0.5f * (b[1] + b[4]), 0.5f * (b[2] + b[5])};
+    float ext[3] = {b[3] - b[0], b[4] - b[1], b[5] - b[2]};
+    float radius = 0.5f * sqrtf(ext[0] * ext[0] + ext[1] * ext[1] + ext[2] * ext[2]);
+    float fwd[3], up[3], right[3];
+    axis(f->pkg->forward, fwd);
+    axis(f->pkg->up, up);
+    cross(fwd, up, right);   /* the face's own left, seen from the front: camera's right is −this */
+    float yaw = yaw_degrees * 3.14159265f / 180.0f;
+    float dir[3];
+    for (int i = 0; i < 3; i++) dir[i] = fwd[i] * cosf(yaw) - right[i] * sinf(yaw);
+    float fov = 30.0f * 3.14159265f / 180.0f, aspect = (float)w / (float)(h > 0 ? h : 1);
+    float dist = radius / sinf(0.5f * fov) * 0.85f;
+    float eye[3];
+    for (int i = 0; i < 3; i++) eye[i] = c[i] + dir[i] * dist;
+    /* look-at (z toward the eye) */
+    float z[3] = {dir[0], dir[1], dir[2]}, x[3], y[3];
+    cross(up, z, x);
+    normalize(x);
+    cross(z, x, y);
+    float view[16] = {x[0], y[0], z[0], 0, x[1], y[1], z[1], 0, x[2], y[2], z[2], 0,
+                      -(x[0] * eye[0] + x[1] * eye[1] + x[2] * eye[2]),
+                      -(y[0] * eye[0] + y[1] * eye[1] + y[2] * eye[2]),
+                      -(z[0] * eye[0] + z[1] * eye[1] + z[2] * eye[2]), 1};
+    float near = dist - 2.0f * radius, far = dist + 2.0f * radius;
+    if (near < dist * 0.01f) near = dist * 0.01f;
+    float t = 1.0f / tanf(0.5f * fov);
+    float proj[16] = {t / aspect, 0, 0, 0, 0, t, 0, 0, 0, 0, (far + near) / (near - far), -1,
+                      0, 0, 2 * far * near / (near - far), 0};
+    for (int col = 0; col < 4; col++)
+        for (int row = 0; row < 4; row++) {
+            float s = 0;
+            for (int k = 0; k < 4; k++) s += proj[k * 4 + row] * view[col * 4 + k];
+            out->mvp[col * 4 + row] = s;
+        }
+    memcpy(out->eye, eye, sizeof eye);
+    /* key light: above and to the camera's left */
+    for (int i = 0; i < 3; i++) out->light[i] = dir[i] + 0.6f * up[i] - 0.5f * x[i];
+    normalize(out->light);
+}
