@@ -119,7 +119,15 @@ def landmarks_from_holes(mesh: FaceMesh) -> dict[int, np.ndarray]:
         lm[k] = V[ml[i]]
     for k, i in zip((67, 66, 65), d):
         lm[k] = V[ml[i]]
+    return complete_from_surface(mesh, lm, [mesh.parts[part]])
+
+
+def complete_from_surface(mesh: FaceMesh, lm: dict, skin_parts: list[str]) -> dict:
+    """Add nose tip (30), chin (8) and brows (17-26) to eye and mouth landmarks, from the surface."""
+    lm = dict(lm)
     fr = fit_frame(lm)
+    skin = build_skin(mesh, np.array(list(lm.values())), skin_parts=skin_parts)
+    V = skin.P[skin.is_skin]
     qv = fr.to_frame(V)
     y62, y66 = fr.to_frame(lm[62])[1], fr.to_frame(lm[66])[1]
     mid = np.abs(qv[:, 0]) < 0.08
@@ -131,7 +139,6 @@ def landmarks_from_holes(mesh: FaceMesh) -> dict[int, np.ndarray]:
     lm[30] = V[np.nonzero(nose)[0][np.argmax(qv[nose, 2])]]
     score = -0.8 * qv[chin, 1] + 0.6 * qv[chin, 2]
     lm[8] = V[np.nonzero(chin)[0][np.argmax(score)]]
-    skin = build_skin(mesh, np.array(list(lm.values())), skin_parts=[mesh.parts[part]])
     for side, (inner, outer, top) in {"R": (39, 36, (37, 38)), "L": (42, 45, (43, 44))}.items():
         qi, qo = fr.to_frame(lm[inner]), fr.to_frame(lm[outer])
         ytop = max(fr.to_frame(lm[t])[1] for t in top)
