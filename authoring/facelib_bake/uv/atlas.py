@@ -3,7 +3,8 @@
 Each entry of `groups` (e.g. one per material part) is added to xatlas as its own mesh, so
 no chart ever spans two parts, and all charts are packed into one atlas. The UVs come back
 in our convention (u right, v up, [0, 1]) with every chart's winding matching its 3D
-triangles (xatlas mirrors about half of them; we reflect those back), which is what
+triangles (xatlas's 90° chart rotation is a transpose, i.e. a mirror, so it is off; the
+few charts still mirrored are reflected back), which is what
 `validate` asks of deformation UVs.
 """
 from __future__ import annotations
@@ -18,17 +19,35 @@ def _signed_areas(uv: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1]))
 
 
-def _unmirror_charts(uv: np.ndarray, faces: np.ndarray, charts: list[np.ndarray]) -> None:
-    """xatlas lays out about half its charts mirrored (negative UV winding). Reflect each such
-    chart in u about its own bounding box, in place: same footprint, so packing stays valid,
-    and every UV triangle keeps the orientation of its 3D triangle."""
+def _unmirror_charts(uv: np.ndarray, faces: np.ndarray, charts: list[np.ndarray], resolution: int) -> None:
+    """A few xatlas charts come out mirrored (negative UV winding; its planar bases). Reflect
+    each in u about its own bounding box, in place, so every UV triangle keeps the
+    orientation of its 3D triangle; undo a reflection that would overlap another chart."""
+    from ..mesh.load import FaceMesh
+    from .overlap import overlapping_pairs
+
     area = _signed_areas(uv, faces)
-    for cf in charts:
+    flipped = []
+    for k, cf in enumerate(charts):
         if len(cf) == 0 or area[cf].sum() >= 0:
             continue
         vids = np.unique(faces[cf])   # charts share no vertices: xatlas splits them at seams
         lo, hi = uv[vids, 0].min(), uv[vids, 0].max()
         uv[vids, 0] = lo + hi - uv[vids, 0]
+        flipped.append((k, vids, lo, hi))
+    if not flipped:
+        return
+    probe = FaceMesh(positions=np.zeros((len(uv), 3)), faces=faces, uv=uv,
+                     face_part=np.zeros(len(faces), np.int32), parts=["atlas"], weld=np.arange(len(uv)))
+    pairs, _, _ = overlapping_pairs(probe, res=resolution)
+    if len(pairs):
+        chart_of = np.empty(len(faces), np.int64)
+        for k, cf in enumerate(charts):
+            chart_of[cf] = k
+        bad = set(chart_of[pairs.ravel()].tolist())
+        for k, vids, lo, hi in flipped:
+            if k in bad:
+                uv[vids, 0] = lo + hi - uv[vids, 0]
 
 
 def xatlas_atlas(positions: np.ndarray, groups: list[np.ndarray], resolution: int = 1024,
@@ -55,6 +74,10 @@ def xatlas_atlas(positions: np.ndarray, groups: list[np.ndarray], resolution: in
     pack.padding = int(padding)
     pack.bilinear = True        # leave room so bilinear sampling at a border stays in its chart
     pack.bruteForce = False
+    # xatlas "rotates" a chart by 90° by transposing it, which mirrors it; real rotations
+    # (to the chart's best-fit axis) keep its orientation.
+    pack.rotate_charts = False
+    pack.rotate_charts_to_axis = True
     try:
         atlas.generate(xatlas.ChartOptions(), pack)
     except Exception as e:  # xatlas reports bad input as RuntimeError
@@ -62,14 +85,20 @@ def xatlas_atlas(positions: np.ndarray, groups: list[np.ndarray], resolution: in
     if atlas.atlas_count != 1:
         raise FaceLibError(f"xatlas packed the charts into {atlas.atlas_count} atlases at {resolution}²; "
                            "use a larger resolution", "uv.unwrap_failed")
-    out = []
+    out, charts, off = [], [], 0
     for i, ids in enumerate(used):
         vmap, idx, uv = atlas[i]
         idx = np.asarray(idx, dtype=np.int64).reshape(-1, 3)
-        uv = np.asarray(uv, dtype=np.float64)
-        _unmirror_charts(uv, idx, [np.asarray(atlas.get_mesh_chart(i, k).faces, dtype=np.int64)
-                                   for k in range(atlas.get_mesh_chart_count(i))])
-        out.append((ids[np.asarray(vmap, dtype=np.int64)], idx, uv))
+        out.append((ids[np.asarray(vmap, dtype=np.int64)], idx, np.asarray(uv, dtype=np.float64)))
+        charts += [np.asarray(atlas.get_mesh_chart(i, k).faces, dtype=np.int64) + off
+                   for k in range(atlas.get_mesh_chart_count(i))]
+        off += len(idx)
+    # one atlas: un-mirror over all groups at once, so overlaps between groups are seen too
+    sizes = np.cumsum([0] + [len(o[2]) for o in out])
+    all_uv = np.concatenate([o[2] for o in out])
+    all_faces = np.concatenate([o[1] + sizes[i] for i, o in enumerate(out)])
+    _unmirror_charts(all_uv, all_faces, charts, resolution)
+    out = [(vm, idx, all_uv[sizes[i]:sizes[i + 1]]) for i, (vm, idx, _) in enumerate(out)]
     return out
 
 

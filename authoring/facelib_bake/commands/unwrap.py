@@ -1,0 +1,116 @@
+"""`facelib-bake unwrap MESH --out OUT`: new UVs (xatlas) for a mesh with none or bad ones.
+
+Each part (material) gets its own charts and all are packed into one atlas in the unit
+tile, so the result can serve as deformation UVs. Positions are welded within each part
+before unwrapping (old UV seams are forgotten). OUT is an OBJ (with `usemtl` per part and a
+.mtl beside it) or, by suffix, a glb; it is written to a temporary file and renamed into
+place, so a failed run leaves no half-written file.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import click
+import numpy as np
+
+from ..errors import FaceLibError
+
+SUFFIXES = (".obj", ".glb")
+
+
+def unwrap_mesh(mesh, resolution: int = 1024, padding: int = 4):
+    """Per part: (name, positions (M, 3), faces (F, 3), uv (M, 2) v up)."""
+    from ..uv.atlas import xatlas_atlas
+
+    w, first = np.unique(mesh.weld, return_index=True)
+    welded = mesh.positions[first]
+    groups, names = [], []
+    for p, name in enumerate(mesh.parts):
+        sel = mesh.face_part == p
+        if sel.any():
+            groups.append(np.searchsorted(w, mesh.weld[mesh.faces[sel]]))
+            names.append(name)
+    results = xatlas_atlas(welded, groups, resolution=resolution, padding=padding)
+    return [(name, welded[vmap], faces, uv) for name, (vmap, faces, uv) in zip(names, results)]
+
+
+def _write_obj(parts, out: Path, tmp: Path) -> None:
+    mtl = out.with_suffix(".mtl")
+    lines = [f"# facelib-bake unwrap: xatlas charts per part, one atlas", f"mtllib {mtl.name}"]
+    off = 0
+    for name, pos, faces, uv in parts:
+        lines += [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in pos]
+        lines += [f"vt {u:.9g} {v:.9g}" for u, v in uv]
+    for name, pos, faces, uv in parts:
+        lines.append(f"o {name}")
+        lines.append(f"usemtl {name}")
+        f = faces + off + 1
+        lines += [f"f {a}/{a} {b}/{b} {c}/{c}" for a, b, c in f]
+        off += len(pos)
+    tmp.write_text("\n".join(lines) + "\n")
+    mtl_tmp = mtl.with_name(mtl.name + ".tmp")
+    mtl_tmp.write_text("".join(f"newmtl {name}\nKd 0.8 0.8 0.8\n\n" for name, *_ in parts))
+    os.replace(mtl_tmp, mtl)
+
+
+def _write_glb(parts, tmp: Path) -> None:
+    import trimesh
+    from trimesh.visual.material import PBRMaterial
+    from trimesh.visual.texture import TextureVisuals
+
+    scene = trimesh.Scene()
+    for name, pos, faces, uv in parts:
+        # trimesh converts our v-up UVs to glTF's v-down on export
+        visual = TextureVisuals(uv=uv, material=PBRMaterial(name=name))
+        scene.add_geometry(trimesh.Trimesh(pos, faces, visual=visual, process=False), geom_name=name, node_name=name)
+    tmp.write_bytes(scene.export(file_type="glb"))
+
+
+def run_unwrap(mesh_path: str, out: str, resolution: int, padding: int, uv_convention: str) -> int:
+    from ..mesh.load import load_mesh
+
+    out_p = Path(out)
+    if out_p.suffix.lower() not in SUFFIXES:
+        raise FaceLibError(f"--out {out}: give a .obj or .glb file", "usage")
+    if not out_p.parent.is_dir():
+        raise FaceLibError(f"--out {out}: folder {out_p.parent} does not exist", "usage")
+    if not (64 <= resolution <= 16384) or not (0 <= padding <= 64):
+        raise FaceLibError("--resolution must be 64..16384 and --padding 0..64", "usage")
+    mesh = load_mesh(mesh_path, uv_convention=uv_convention)
+    if not np.isfinite(mesh.positions[mesh.faces]).all():
+        raise FaceLibError(f"{mesh_path}: NaN/Inf coordinates; fix them first (see `facelib-bake validate`)",
+                           "mesh.nan_coordinates")
+    parts = unwrap_mesh(mesh, resolution, padding)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{out_p.name}.", suffix=".tmp", dir=str(out_p.parent))
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        if out_p.suffix.lower() == ".glb":
+            _write_glb(parts, tmp)
+        else:
+            _write_obj(parts, out_p, tmp)
+        os.replace(tmp, out_p)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    n_v = sum(len(p[1]) for p in parts)
+    n_f = sum(len(p[2]) for p in parts)
+    print(f"unwrap: wrote {out_p} ({len(parts)} parts, {n_v} vertices, {n_f} triangles, "
+          f"atlas {resolution}² with {padding} texels padding)", file=sys.stderr)
+    return 0
+
+
+@click.command("unwrap")
+@click.argument("mesh", type=click.Path(dir_okay=False))
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="output mesh: .obj (with .mtl) or .glb")
+@click.option("--resolution", type=int, default=1024, show_default=True,
+              help="atlas resolution xatlas packs for (charts get padding at this size)")
+@click.option("--padding", type=int, default=4, show_default=True, help="texels between charts")
+@click.option("--uv-convention", type=click.Choice(["auto", "gltf", "obj"]), default="auto", show_default=True,
+              help="how the input stores v (only matters for reading it)")
+def cli(mesh, out, resolution, padding, uv_convention):
+    """Make new UVs for MESH with xatlas: charts per part, packed into one atlas; write OUT."""
+    return run_unwrap(mesh, out, resolution, padding, uv_convention)
