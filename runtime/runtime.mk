@@ -118,13 +118,21 @@ ifeq ($(wildcard $(RT_ICT)/generic_neutral_mesh.obj),)
 endif
 
 # Each test gets FL_TEST_DATA; a test skips a package that is absent only outside CI.
-test-runtime: runtime runtime-test-data $(RT_TESTS) $(RT_SAN_TESTS) runtime-install-check runtime-fuzz-smoke
+test-runtime: runtime runtime-test-data $(RT_TESTS) $(RT_SAN_TESTS) runtime-install-check runtime-fuzz-smoke \
+              runtime-schema-diff
 	@fail=0; for t in $(RT_TESTS) $(RT_SAN_TESTS); do \
 	    echo "== $$t"; \
 	    if ! FL_TEST_DATA=$(RT_DATA) MESA_SHADER_CACHE_DISABLE=true \
 	         ASAN_OPTIONS=detect_leaks=1:abort_on_error=0 UBSAN_OPTIONS=print_stacktrace=1 $$t; then \
 	        echo "FAILED: $$t"; fail=1; fi; \
 	done; exit $$fail
+
+# The C manifest rules against schemas/package.schema.json (python-jsonschema), ~4000 mutations.
+.PHONY: runtime-schema-diff
+runtime-schema-diff: $(RT_BUILD)/tests/manifest_check runtime-test-data
+	$(PY) tests/runtime/schema_diff.py $(RT_BUILD)/tests/manifest_check \
+	    $(RT_DATA)/synth/synthetic.facepkg/package.json $(wildcard $(RT_DATA)/demo.facepkg/package.json) \
+	    $(RT_BUILD)/schema-diff
 
 # A consumer found through pkg-config links against an installed copy.
 runtime-install-check: $(RT_LIB_A) $(RT_LIB_SO)

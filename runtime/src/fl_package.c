@@ -143,7 +143,7 @@ static fl_status member(const chk *c, const cJSON *obj, const char *where, const
     return FL_OK;
 }
 
-static bool is_integer(const cJSON *v) { return cJSON_IsNumber(v) && v->valuedouble == floor(v->valuedouble) && fabs(v->valuedouble) < 9e15; }
+static bool is_integer(const cJSON *v) { return cJSON_IsNumber(v) && isfinite(v->valuedouble) && v->valuedouble == floor(v->valuedouble); }
 
 static fl_status int_in(const chk *c, const cJSON *v, const char *what, double lo, double hi)
 {
