@@ -174,7 +174,9 @@ fl_status fl_interp_gl(int w, int h, const unsigned keys[4], const float c[4], u
  *    Documented (and tested) ranges: e in [0.02, 1], c in [0.02, 1], each k in [0, 100],
  *    m in [0.1, 10], frame Δt in [1/240, 1/10] s. fl_sim_substeps picks n so that with
  *    h = Δt/n: e + (h²/m)·λmax ≤ 1.5·(1 + γ), γ = 1 − c, λmax = 2·4·(k_s + k_h + k_f), which
- *    makes every eigenmode of the held-expression error decay. */
+ *    makes every eigenmode of the held-expression error decay. The clamp also rate-limits
+ *    large expression changes (max_move per sub-step): raise max_move or min_substeps for a
+ *    faster response. */
 typedef struct fl_sim_params {
     float elasticity;   /* e, pull toward the expression per sub-step (default 0.2) */
     float damping;      /* c, velocity loss per sub-step (default 0.15) */
@@ -191,13 +193,15 @@ void fl_sim_step_cpu(int w, int h, const fl_sim_params *p, float h_dt, const flo
 fl_status fl_sim_step_gl(int w, int h, const fl_sim_params *p, float h_dt, unsigned chart_tex /* GL_R32F */,
                          unsigned E_tex, unsigned D_tex, unsigned D_prev_tex, unsigned out_tex);
 
-/* 4. Displacement (§7): p' = p + TBN·bilinear(D)(deformation UV) (B = w·(N × T)); the normal
- *    N is rotated as the displaced surface's tangent plane turns (finite differences of D one
- *    texel either side, with dP/dtexel of the mesh). Static vertices (deform = 0) stay. */
-fl_status fl_displace_jacobian(const fl_mesh_view *mesh, int w, int h, float *dpdx, float *dpdy); /* 3 floats per vertex each: dP/d(texel x, texel y), area-weighted over the vertex's triangles */
-void fl_displace_cpu(const fl_mesh_view *mesh, const float *dpdx, const float *dpdy, int w, int h,
-                     const float *map_rgba, const float *chart_ids /* W×H or NULL */,
-                     float *out_pos, float *out_nrm);   /* the CPU path's vertex buffer; differences never reach into another chart */
+/* 4. Displacement (§7): p' = p + TBN·bilinear(D)(deformation UV) (B = w·(N × T)); static
+ *    vertices (deform = 0) stay. The normal follows the deformation: each vertex keeps two
+ *    neighbours from one of its triangles (edges e_a, e_b and their deformation UVs); D is
+ *    sampled at the neighbours' own UVs (never across a chart border, unlike a texel-offset
+ *    difference), and N turns by the rotation taking e_a × e_b to the displaced e'_a × e'_b. */
+fl_status fl_displace_neighbours(const fl_mesh_view *mesh, float *edges /* 6 per vertex: e_a, e_b */,
+                                 float *uvs /* 4 per vertex: uv_a, uv_b */);   /* from the largest deforming triangle at each vertex; zeros if none */
+void fl_displace_cpu(const fl_mesh_view *mesh, const float *edges, const float *uvs, int w, int h,
+                     const float *map_rgba, float *out_pos, float *out_nrm);   /* the CPU path's vertex buffer */
 
 /* ==== Face object ====================================================================== */
 /* The face: a package on the GPU (or on the CPU reference path), animated and drawn into the
@@ -228,6 +232,7 @@ fl_status fl_face_set_weights(fl_face *face, const float *weights);  /* hold thi
 fl_status fl_face_set_weight(fl_face *face, const char *name, float w); /* change one weight by name (FL_E_NAME if unknown) */
 fl_status fl_face_key(fl_face *face, float t, const float *weights); /* add a key expression at time t (seconds, increasing) */
 fl_status fl_face_update(fl_face *face, float dt);                   /* advance dt seconds: interpolate, compose, simulate */
+fl_status fl_face_reset_sim(fl_face *face);                         /* the skin comes to rest on the expression at the next update */
 fl_status fl_face_draw(fl_face *face, const fl_view *view);          /* draw the displaced face into the bound framebuffer */
 fl_status fl_face_set_lod(fl_face *face, int lod);                   /* level of detail 0..count−1; all share the maps */
 void fl_face_view_default(const fl_face *face, int w, int h, float yaw_degrees, fl_view *out); /* frame lod0's bounds from the manifest's forward/up */

@@ -15,38 +15,34 @@ static void uv_to_texel(const float *uv, int w, int h, float *px, float *py)
     *py = (1.0f - uv[1]) * (float)h - 0.5f;
 }
 
-fl_status fl_displace_jacobian(const fl_mesh_view *m, int w, int h, float *dpdx, float *dpdy)
+fl_status fl_displace_neighbours(const fl_mesh_view *m, float *edges, float *uvs)
 {
-    if (!m || !dpdx || !dpdy || !m->deform_uv) return fl_fail(FL_E_ARGUMENT, "fl_displace_jacobian: NULL argument");
+    if (!m || !edges || !uvs || !m->deform_uv) return fl_fail(FL_E_ARGUMENT, "fl_displace_neighbours: NULL argument");
     size_t nv = m->vertex_count;
-    float *wsum = calloc(nv, sizeof *wsum);
-    if (!wsum) return fl_fail(FL_E_NOMEM, "fl_displace_jacobian: out of memory");
-    memset(dpdx, 0, nv * 3 * sizeof(float));
-    memset(dpdy, 0, nv * 3 * sizeof(float));
+    float *best = calloc(nv, sizeof *best);
+    if (!best) return fl_fail(FL_E_NOMEM, "fl_displace_neighbours: out of memory");
+    memset(edges, 0, nv * 6 * sizeof(float));
+    memset(uvs, 0, nv * 4 * sizeof(float));
     for (uint32_t t = 0; t + 2 < m->index_count; t += 3) {
         const uint32_t *f = m->indices + t;
-        float x[3], y[3];
-        for (int k = 0; k < 3; k++) uv_to_texel(m->deform_uv + 2 * f[k], w, h, &x[k], &y[k]);
-        float a1 = x[1] - x[0], b1 = y[1] - y[0], a2 = x[2] - x[0], b2 = y[2] - y[0];
-        float det = a1 * b2 - a2 * b1;   /* twice the signed texel area */
-        if (fabsf(det) < 1e-12f) continue;
-        /* [e1 e2] = J·[d1 d2]  →  J = [e1 e2]·[d1 d2]⁻¹, weighted by the texel area. */
-        float wt = fabsf(det);
-        for (int c = 0; c < 3; c++) {
-            float e1 = m->positions[3 * f[1] + c] - m->positions[3 * f[0] + c];
-            float e2 = m->positions[3 * f[2] + c] - m->positions[3 * f[0] + c];
-            float jx = (e1 * b2 - e2 * b1) / det, jy = (e2 * a1 - e1 * a2) / det;
-            for (int k = 0; k < 3; k++) {
-                dpdx[3 * f[k] + c] += wt * jx;
-                dpdy[3 * f[k] + c] += wt * jy;
+        if (!(m->deform[f[0]] > 0.5f && m->deform[f[1]] > 0.5f && m->deform[f[2]] > 0.5f)) continue;
+        const float *p0 = m->positions + 3 * f[0], *p1 = m->positions + 3 * f[1], *p2 = m->positions + 3 * f[2];
+        float e1[3] = {p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]}, e2[3] = {p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]};
+        float c[3] = {e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]};
+        float area = c[0] * c[0] + c[1] * c[1] + c[2] * c[2];
+        for (int k = 0; k < 3; k++) {
+            uint32_t v = f[k], a = f[(k + 1) % 3], b = f[(k + 2) % 3];   /* keeps the winding: e_a × e_b ∥ face normal */
+            if (!(area > best[v])) continue;
+            best[v] = area;
+            for (int i = 0; i < 3; i++) {
+                edges[6 * v + i] = m->positions[3 * a + i] - m->positions[3 * v + i];
+                edges[6 * v + 3 + i] = m->positions[3 * b + i] - m->positions[3 * v + i];
             }
+            memcpy(uvs + 4 * v, m->deform_uv + 2 * a, 2 * sizeof(float));
+            memcpy(uvs + 4 * v + 2, m->deform_uv + 2 * b, 2 * sizeof(float));
         }
-        for (int k = 0; k < 3; k++) wsum[f[k]] += wt;
     }
-    for (size_t v = 0; v < nv; v++)
-        for (int c = 0; c < 3; c++)
-            if (wsum[v] > 0) dpdx[3 * v + c] /= wsum[v], dpdy[3 * v + c] /= wsum[v];
-    free(wsum);
+    free(best);
     return FL_OK;
 }
 
@@ -88,36 +84,15 @@ static void normalize3(float *a)
     if (l > 0) a[0] /= l, a[1] /= l, a[2] /= l;
 }
 
-static float chart_at(const float *chart, int w, int h, float px, float py)
+static void sample_map(const float *map, int w, int h, const float *uv, float out[3])
 {
-    if (!chart) return 0.0f;
-    int x = (int)floorf(px + 0.5f), y = (int)floorf(py + 0.5f);
-    x = x < 0 ? 0 : x >= w ? w - 1 : x;
-    y = y < 0 ? 0 : y >= h ? h - 1 : y;
-    return chart[(size_t)y * (size_t)w + (size_t)x];
+    float px, py;
+    uv_to_texel(uv, w, h, &px, &py);
+    bilinear(map, w, h, px, py, out);
 }
 
-/* displace.vert's difference(): central inside the chart, one-sided at its border. */
-static void difference(const float *map, const float *chart, int w, int h, float px, float py, float ex, float ey,
-                       float id, float out[3])
-{
-    int fwd = chart_at(chart, w, h, px + ex, py + ey) == id, bwd = chart_at(chart, w, h, px - ex, py - ey) == id;
-    float a[3], b[3];
-    if (fwd && bwd) {
-        bilinear(map, w, h, px + ex, py + ey, a);
-        bilinear(map, w, h, px - ex, py - ey, b);
-        for (int c = 0; c < 3; c++) out[c] = 0.5f * (a[c] - b[c]);
-    } else if (fwd || bwd) {
-        bilinear(map, w, h, px + (fwd ? ex : 0.0f), py + (fwd ? ey : 0.0f), a);
-        bilinear(map, w, h, px - (bwd ? ex : 0.0f), py - (bwd ? ey : 0.0f), b);
-        for (int c = 0; c < 3; c++) out[c] = a[c] - b[c];
-    } else {
-        out[0] = out[1] = out[2] = 0.0f;
-    }
-}
-
-void fl_displace_cpu(const fl_mesh_view *m, const float *dpdx, const float *dpdy, int w, int h,
-                     const float *map, const float *chart, float *out_pos, float *out_nrm)
+void fl_displace_cpu(const fl_mesh_view *m, const float *edges, const float *uvs, int w, int h,
+                     const float *map, float *out_pos, float *out_nrm)
 {
     for (uint32_t v = 0; v < m->vertex_count; v++) {
         const float *P = m->positions + 3 * v, *N = m->normals + 3 * v, *T4 = m->tangents + 4 * v;
@@ -128,23 +103,22 @@ void fl_displace_cpu(const fl_mesh_view *m, const float *dpdx, const float *dpdy
         memcpy(po, P, 3 * sizeof(float));
         memcpy(no, N, 3 * sizeof(float));
         if (!(m->deform[v] > 0.5f)) continue;
-        float px, py, d[3];
-        uv_to_texel(m->deform_uv + 2 * v, w, h, &px, &py);
-        bilinear(map, w, h, px, py, d);
+        float d[3];
+        sample_map(map, w, h, m->deform_uv + 2 * v, d);
         for (int c = 0; c < 3; c++) po[c] = P[c] + (T[c] * d[0] + B[c] * d[1] + N[c] * d[2]);
-        const float *jx = dpdx + 3 * v, *jy = dpdy + 3 * v;
+        const float *ea0 = edges + 6 * v, *eb0 = edges + 6 * v + 3;
         float n0[3];
-        cross3(jx, jy, n0);
+        cross3(ea0, eb0, n0);
         if (!(dot3(n0, n0) > 0.0f)) continue;
-        float ddx[3], ddy[3], tx[3], ty[3], n1[3];
-        float id = chart_at(chart, w, h, px, py);
-        difference(map, chart, w, h, px, py, 1.0f, 0.0f, id, ddx);
-        difference(map, chart, w, h, px, py, 0.0f, 1.0f, id, ddy);
+        float da[3], db[3], ea[3], eb[3], n1[3];
+        sample_map(map, w, h, uvs + 4 * v, da);
+        sample_map(map, w, h, uvs + 4 * v + 2, db);
+        for (int c = 0; c < 3; c++) da[c] -= d[c], db[c] -= d[c];
         for (int c = 0; c < 3; c++) {
-            tx[c] = jx[c] + (T[c] * ddx[0] + B[c] * ddx[1] + N[c] * ddx[2]);
-            ty[c] = jy[c] + (T[c] * ddy[0] + B[c] * ddy[1] + N[c] * ddy[2]);
+            ea[c] = ea0[c] + (T[c] * da[0] + B[c] * da[1] + N[c] * da[2]);
+            eb[c] = eb0[c] + (T[c] * db[0] + B[c] * db[1] + N[c] * db[2]);
         }
-        cross3(tx, ty, n1);
+        cross3(ea, eb, n1);
         if (!(dot3(n1, n1) > 0.0f)) continue;
         normalize3(n0);
         normalize3(n1);
@@ -169,18 +143,15 @@ static fl_gl_cached_program draw_prog, shade_prog;
 static GLuint feedback_prog;
 static unsigned feedback_epoch;
 
-static void set_map(GLuint pr, GLuint map_tex, GLuint chart_tex, int w, int h)
+static void set_map(GLuint pr, GLuint map_tex, int w, int h)
 {
-    flgl.ActiveTexture(GL_TEXTURE2);
-    flgl.BindTexture(GL_TEXTURE_2D, chart_tex);
-    flgl.Uniform1i(flgl.GetUniformLocation(pr, "u_chart"), 2);
     flgl.ActiveTexture(GL_TEXTURE1);
     flgl.BindTexture(GL_TEXTURE_2D, map_tex);
     flgl.Uniform1i(flgl.GetUniformLocation(pr, "u_map"), 1);
     flgl.Uniform2i(flgl.GetUniformLocation(pr, "u_size"), w, h);
 }
 
-fl_status fl_displace_gl_draw(GLuint vao, uint32_t index_count, GLuint map_tex, GLuint chart_tex, int w, int h,
+fl_status fl_displace_gl_draw(GLuint vao, uint32_t index_count, GLuint map_tex, int w, int h,
                               const fl_view *view, GLuint color_tex, int cpu_displaced)
 {
     fl_gl_cached_program *p = cpu_displaced ? &shade_prog : &draw_prog;
@@ -189,7 +160,7 @@ fl_status fl_displace_gl_draw(GLuint vao, uint32_t index_count, GLuint map_tex, 
     if (st) return st;
     GLuint pr = p->id;
     flgl.UseProgram(pr);
-    if (!cpu_displaced) set_map(pr, map_tex, chart_tex, w, h);
+    if (!cpu_displaced) set_map(pr, map_tex, w, h);
     flgl.ActiveTexture(GL_TEXTURE0);
     flgl.BindTexture(GL_TEXTURE_2D, color_tex);
     flgl.Uniform1i(flgl.GetUniformLocation(pr, "u_color"), 0);
@@ -201,8 +172,6 @@ fl_status fl_displace_gl_draw(GLuint vao, uint32_t index_count, GLuint map_tex, 
     flgl.BindVertexArray(vao);
     flgl.DrawElements(GL_TRIANGLES, (GLsizei)index_count, GL_UNSIGNED_INT, 0);
     flgl.BindVertexArray(0);
-    flgl.ActiveTexture(GL_TEXTURE2);
-    flgl.BindTexture(GL_TEXTURE_2D, 0);
     flgl.ActiveTexture(GL_TEXTURE1);
     flgl.BindTexture(GL_TEXTURE_2D, 0);
     flgl.ActiveTexture(GL_TEXTURE0);
@@ -211,7 +180,7 @@ fl_status fl_displace_gl_draw(GLuint vao, uint32_t index_count, GLuint map_tex, 
     return fl_gl_check("displace + shade draw");
 }
 
-fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_tex, GLuint chart_tex, int w, int h,
+fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_tex, int w, int h,
                                   float *pos, float *nrm)
 {
     if (!feedback_prog || feedback_epoch != fl_gl_epoch) {
@@ -222,6 +191,16 @@ fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_
         if (st) return st;
         feedback_epoch = fl_gl_epoch;
     }
+    /* Surfaceless EGL has no default framebuffer, and a draw needs a complete one even with
+     * the rasteriser off: a 1×1 target stands in. */
+    GLuint dummy_tex = 0, dummy_fbo = 0;
+    fl_status st = fl_gl_texture_2d(GL_RGBA8, 1, 1, GL_RGBA, GL_UNSIGNED_BYTE, NULL, 0, &dummy_tex);
+    if (!st) st = fl_gl_fbo(dummy_tex, &dummy_fbo);
+    if (st) {
+        if (dummy_tex) flgl.DeleteTextures(1, &dummy_tex);
+        return st;
+    }
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, dummy_fbo);
     size_t bytes = (size_t)vertex_count * 6 * sizeof(float);
     GLuint buf = 0;
     flgl.GenBuffers(1, &buf);
@@ -229,7 +208,7 @@ fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_
     flgl.BufferData(GL_TRANSFORM_FEEDBACK_BUFFER, (GLsizeiptr)bytes, NULL, GL_STREAM_READ);
     flgl.BindBufferBase(GL_TRANSFORM_FEEDBACK_BUFFER, 0, buf);
     flgl.UseProgram(feedback_prog);
-    set_map(feedback_prog, map_tex, chart_tex, w, h);
+    set_map(feedback_prog, map_tex, w, h);
     static const float identity[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
     flgl.UniformMatrix4fv(flgl.GetUniformLocation(feedback_prog, "u_mvp"), 1, GL_FALSE, identity);
     flgl.Enable(GL_RASTERIZER_DISCARD);
@@ -239,7 +218,7 @@ fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_
     flgl.EndTransformFeedback();
     flgl.BindVertexArray(0);
     flgl.Disable(GL_RASTERIZER_DISCARD);
-    fl_status st = fl_gl_check("displace transform feedback");
+    st = fl_gl_check("displace transform feedback");
     float *tmp = st ? NULL : malloc(bytes);
     if (!st && !tmp) st = fl_fail(FL_E_NOMEM, "fl_displace_gl_feedback: out of memory");
     if (!st) {
@@ -254,8 +233,9 @@ fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_
     flgl.BindBufferBase(GL_TRANSFORM_FEEDBACK_BUFFER, 0, 0);
     flgl.BindBuffer(GL_TRANSFORM_FEEDBACK_BUFFER, 0);
     flgl.DeleteBuffers(1, &buf);
-    flgl.ActiveTexture(GL_TEXTURE2);
-    flgl.BindTexture(GL_TEXTURE_2D, 0);
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
+    flgl.DeleteFramebuffers(1, &dummy_fbo);
+    flgl.DeleteTextures(1, &dummy_tex);
     flgl.ActiveTexture(GL_TEXTURE1);
     flgl.BindTexture(GL_TEXTURE_2D, 0);
     flgl.ActiveTexture(GL_TEXTURE0);

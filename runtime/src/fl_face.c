@@ -12,7 +12,7 @@
 typedef struct face_lod {
     GLuint vao, vbo, vbo_cpu, ibo;   /* vbo: every attribute; vbo_cpu: CPU-displaced pos + normal */
     uint32_t nv, ni;
-    float *dpdx, *dpdy;              /* dP/dtexel per vertex (normals that follow the map) */
+    float *edges, *nbuv;             /* two neighbours per vertex: edges (6) and deformation UVs (4) */
 } face_lod;
 
 struct fl_face {
@@ -68,26 +68,32 @@ static fl_status upload_lod(fl_face *f, int i)
     if (st) return st;
     face_lod *L = &f->lods[i];
     L->nv = m.vertex_count, L->ni = m.index_count;
-    L->dpdx = new_floats(f, (size_t)m.vertex_count * 3);
-    L->dpdy = new_floats(f, (size_t)m.vertex_count * 3);
-    if (!L->dpdx || !L->dpdy) return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory (lod %d)", i);
-    if ((st = fl_displace_jacobian(&m, f->w, f->h, L->dpdx, L->dpdy))) return st;
-    struct { const float *data; int comps; } attr[8] = {
+    L->edges = new_floats(f, (size_t)m.vertex_count * 6);
+    L->nbuv = new_floats(f, (size_t)m.vertex_count * 4);
+    if (!L->edges || !L->nbuv) return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory (lod %d)", i);
+    if ((st = fl_displace_neighbours(&m, L->edges, L->nbuv))) return st;
+    struct { const float *data; int comps; } attr[9] = {
         {m.positions, 3}, {m.normals, 3}, {m.tangents, 4}, {m.uv0, 2}, {m.deform_uv, 2}, {m.deform, 1},
-        {L->dpdx, 3}, {L->dpdy, 3}};
+        {NULL, 3}, {NULL, 3}, {L->nbuv, 4}};
+    float *ea = malloc((size_t)m.vertex_count * 12), *eb = malloc((size_t)m.vertex_count * 12);
+    if (!ea || !eb) { free(ea), free(eb); return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory (lod %d)", i); }
+    for (uint32_t v = 0; v < m.vertex_count; v++)
+        memcpy(ea + 3 * v, L->edges + 6 * v, 12), memcpy(eb + 3 * v, L->edges + 6 * v + 3, 12);
+    attr[6].data = ea, attr[7].data = eb;
     size_t total = 0;
-    for (int a = 0; a < 8; a++) total += (size_t)attr[a].comps * m.vertex_count * sizeof(float);
+    for (int a = 0; a < 9; a++) total += (size_t)attr[a].comps * m.vertex_count * sizeof(float);
     flgl.GenVertexArrays(1, &L->vao);
     flgl.BindVertexArray(L->vao);
     L->vbo = new_buffer(f, GL_ARRAY_BUFFER, total, NULL, GL_STATIC_DRAW);
     size_t off = 0;
-    for (int a = 0; a < 8; a++) {
+    for (int a = 0; a < 9; a++) {
         size_t bytes = (size_t)attr[a].comps * m.vertex_count * sizeof(float);
         flgl.BufferSubData(GL_ARRAY_BUFFER, (GLintptr)off, (GLsizeiptr)bytes, attr[a].data);
         flgl.VertexAttribPointer((GLuint)a, attr[a].comps, GL_FLOAT, GL_FALSE, 0, (const void *)off);
         flgl.EnableVertexAttribArray((GLuint)a);
         off += bytes;
     }
+    free(ea), free(eb);
     if (f->opt.cpu) {   /* locations 0 and 1 come from the CPU-displaced buffer instead */
         size_t bytes = (size_t)m.vertex_count * 3 * sizeof(float);
         L->vbo_cpu = new_buffer(f, GL_ARRAY_BUFFER, 2 * bytes, NULL, GL_DYNAMIC_DRAW);
@@ -103,32 +109,29 @@ static fl_status upload_lod(fl_face *f, int i)
     return fl_gl_check("upload geometry");
 }
 
-/* Half a texel's spacing on the mesh: the median length of dP/dtexel over moving vertices. */
+/* Half a texel's spacing on the mesh: the median of |edge| / |edge in texels| (lod 0). */
 static float half_texel_spacing(const fl_face *f)
 {
     const face_lod *L = &f->lods[0];
-    float *len = malloc(sizeof(float) * (L->nv ? L->nv : 1));
-    size_t k = 0;
-    if (!len) return 0.05f;
-    for (uint32_t v = 0; v < L->nv; v++) {
-        float a = sqrtf(L->dpdx[3 * v] * L->dpdx[3 * v] + L->dpdx[3 * v + 1] * L->dpdx[3 * v + 1] + L->dpdx[3 * v + 2] * L->dpdx[3 * v + 2]);
-        float b = sqrtf(L->dpdy[3 * v] * L->dpdy[3 * v] + L->dpdy[3 * v + 1] * L->dpdy[3 * v + 1] + L->dpdy[3 * v + 2] * L->dpdy[3 * v + 2]);
-        if (a > 0 && b > 0) len[k++] = 0.5f * (a + b);
+    fl_mesh_view m;
+    if (fl_package_lod(f->pkg, 0, &m) || !L->nv) return 0.05f;
+    enum { SAMPLES = 2048 };
+    float len[SAMPLES];
+    size_t k = 0, step = L->nv / SAMPLES + 1;
+    for (uint32_t v = 0; v < L->nv && k < SAMPLES; v += (uint32_t)step) {
+        const float *e = L->edges + 6 * v, *uv = L->nbuv + 4 * v, *u0 = m.deform_uv + 2 * v;
+        float du = (uv[0] - u0[0]) * (float)f->w, dv = (uv[1] - u0[1]) * (float)f->h;
+        float texels = sqrtf(du * du + dv * dv), model = sqrtf(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]);
+        if (texels > 1e-6f && model > 0.0f) len[k++] = model / texels;
     }
-    float r = 0.05f;
-    if (k) {   /* partial selection is enough; a sort keeps it short */
-        for (size_t i = 1; i < k; i++) {
-            float x = len[i];
-            size_t j = i;
-            while (j > 0 && len[j - 1] > x) len[j] = len[j - 1], j--;
-            len[j] = x;
-            if (i > 4096) break;   /* a sample of the first vertices is plenty */
-        }
-        size_t used = k > 4097 ? 4097 : k;
-        r = 0.5f * len[used / 2];
+    if (!k) return 0.05f;
+    for (size_t i = 1; i < k; i++) {   /* insertion sort of a small sample */
+        float x = len[i];
+        size_t j = i;
+        while (j > 0 && len[j - 1] > x) len[j] = len[j - 1], j--;
+        len[j] = x;
     }
-    free(len);
-    return r;
+    return 0.5f * len[k / 2];
 }
 
 static fl_status setup_maps(fl_face *f)
@@ -267,7 +270,7 @@ void fl_face_destroy(fl_face *f)
         }
         fl_stats_release(&f->stats);
     }
-    for (int i = 0; i < f->lod_count; i++) free(f->lods[i].dpdx), free(f->lods[i].dpdy);
+    for (int i = 0; i < f->lod_count; i++) free(f->lods[i].edges), free(f->lods[i].nbuv);
     for (int k = 0; k < f->key_count; k++) free(f->key_px[k]);
     for (int k = 0; k < 3; k++) free(f->Dbuf[k]);
     free(f->E), free(f->chart), free(f->disp_pos), free(f->disp_nrm);
@@ -476,7 +479,7 @@ static fl_status displace_cpu(fl_face *f)
     if (st) return st;
     face_lod *L = &f->lods[f->lod];
     fl_stats_begin(&f->stats, FL_STAGE_DISPLACE, 0);
-    fl_displace_cpu(&m, L->dpdx, L->dpdy, f->w, f->h, final_px(f), f->chart, f->disp_pos, f->disp_nrm);
+    fl_displace_cpu(&m, L->edges, L->nbuv, f->w, f->h, final_px(f), f->disp_pos, f->disp_nrm);
     size_t bytes = (size_t)L->nv * 3 * sizeof(float);
     flgl.BindBuffer(GL_ARRAY_BUFFER, L->vbo_cpu);
     flgl.BufferSubData(GL_ARRAY_BUFFER, 0, (GLsizeiptr)bytes, f->disp_pos);
@@ -500,6 +503,13 @@ fl_status fl_face_update(fl_face *f, float dt)
     return st;
 }
 
+fl_status fl_face_reset_sim(fl_face *f)
+{
+    if (!f) return fl_fail(FL_E_ARGUMENT, "fl_face_reset_sim: NULL face");
+    f->sim_live = 0;
+    return FL_OK;
+}
+
 fl_status fl_face_draw(fl_face *f, const fl_view *view)
 {
     if (!f || !view) return fl_fail(FL_E_ARGUMENT, "fl_face_draw: NULL argument");
@@ -513,7 +523,7 @@ fl_status fl_face_draw(fl_face *f, const fl_view *view)
     }
     face_lod *L = &f->lods[f->lod];
     fl_stats_begin(&f->stats, FL_STAGE_DRAW, 1);
-    fl_status st = fl_displace_gl_draw(L->vao, L->ni, final_tex(f), f->chart_tex, f->w, f->h, view, f->color_tex, f->opt.cpu);
+    fl_status st = fl_displace_gl_draw(L->vao, L->ni, final_tex(f), f->w, f->h, view, f->color_tex, f->opt.cpu);
     fl_stats_end(&f->stats);
     return st;
 }
@@ -557,7 +567,7 @@ fl_status fl_face_displaced(fl_face *f, float *pos, float *nrm)
         memcpy(nrm, f->disp_nrm, (size_t)L->nv * 12);
         return FL_OK;
     }
-    return fl_displace_gl_feedback(L->vao, L->nv, final_tex(f), f->chart_tex, f->w, f->h, pos, nrm);
+    return fl_displace_gl_feedback(L->vao, L->nv, final_tex(f), f->w, f->h, pos, nrm);
 }
 
 void fl_face_stats(const fl_face *f, fl_stats *out)

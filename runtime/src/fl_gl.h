@@ -162,10 +162,10 @@ int fl_ctx_glfw_should_close(fl_gl_context *c);
 
 /* ---- GL passes the face uses beyond the public stage API -------------------------------- */
 /* Draw with displace.vert (or shade.vert when cpu_displaced: positions/normals already moved). */
-fl_status fl_displace_gl_draw(GLuint vao, uint32_t index_count, GLuint map_tex, GLuint chart_tex, int w, int h,
+fl_status fl_displace_gl_draw(GLuint vao, uint32_t index_count, GLuint map_tex, int w, int h,
                               const fl_view *view, GLuint color_tex, int cpu_displaced);
 /* Run displace.vert over every vertex and read back model-space positions and normals. */
-fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_tex, GLuint chart_tex, int w, int h,
+fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_tex, int w, int h,
                                   float *pos, float *nrm);
 
 /* ---- stage timing and memory accounting (fl_stats.c) ------------------------------------ */

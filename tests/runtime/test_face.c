@@ -1,0 +1,272 @@
+/* test_face.c: the face object on real packages (the default face, ICT-FaceKit), under
+ * OSMesa and EGL: displaced vertices from the GL pass (transform feedback) and from the CPU
+ * path equal the baker's reconstruction of the same expression — Σ a_i·bilinear(A_i·RGB_i)
+ * at each vertex's deformation UV, back to model space through T, B = w·(N × T), N —
+ * recomputed here in double from the package's own data; plus names, keys, LODs, the
+ * simulation settling inside the face, pixel release and stats. */
+#include "fl_test.h"
+#include "facelib.h"
+
+/* The baker's measurement (DESIGN.md §3 "Baking"), independently of fl_displace.c. */
+static double bilinear_premul(const float *px, int w, int h, double u, double v, int c)
+{
+    double x = u * w - 0.5, y = (1.0 - v) * h - 0.5;
+    int x0 = (int)floor(x), y0 = (int)floor(y);
+    double tx = x - x0, ty = y - y0, s = 0;
+    for (int j = 0; j < 2; j++)
+        for (int i = 0; i < 2; i++) {
+            int xi = x0 + i < 0 ? 0 : x0 + i >= w ? w - 1 : x0 + i;
+            int yj = y0 + j < 0 ? 0 : y0 + j >= h ? h - 1 : y0 + j;
+            const float *t = px + 4 * ((size_t)yj * w + xi);
+            s += (i ? tx : 1 - tx) * (j ? ty : 1 - ty) * ((double)t[3] * t[c]);
+        }
+    return s;
+}
+
+static void reconstruct(const fl_package *pkg, const fl_mesh_view *m, const float *weights, double *out)
+{
+    int w, h, n = fl_package_map_count(pkg);
+    fl_package_map_size(pkg, &w, &h);
+    for (uint32_t v = 0; v < m->vertex_count; v++) {
+        const float *P = m->positions + 3 * v, *N = m->normals + 3 * v, *T = m->tangents + 4 * v;
+        double d[3] = {0, 0, 0};
+        if (m->deform[v] > 0.5f)
+            for (int i = 0; i < n; i++)
+                if (weights[i] != 0.0f)
+                    for (int c = 0; c < 3; c++)
+                        d[c] += weights[i] * bilinear_premul(fl_package_map_pixels(pkg, i), w, h, m->deform_uv[2 * v],
+                                                             m->deform_uv[2 * v + 1], c);
+        double B[3] = {T[3] * ((double)N[1] * T[2] - (double)N[2] * T[1]), T[3] * ((double)N[2] * T[0] - (double)N[0] * T[2]),
+                       T[3] * ((double)N[0] * T[1] - (double)N[1] * T[0])};
+        for (int c = 0; c < 3; c++) out[3 * v + c] = P[c] + T[c] * d[0] + B[c] * d[1] + N[c] * d[2];
+    }
+}
+
+static fl_package *load(const char *name)
+{
+    char dir[1024];
+    snprintf(dir, sizeof dir, "%s/%s", fl_test_data(), name);
+    fl_package *pkg = NULL;
+    fl_status st = fl_package_load(dir, &pkg);
+    if (st) {
+        if (fl_test_ci()) CHECK_STATUS(st, FL_OK);
+        else SKIP("%s: %s", dir, fl_last_error());
+        return NULL;
+    }
+    return pkg;
+}
+
+/* A smile and an open jaw, by whatever names the package has (ARKit or _L/_R). */
+static const char *SPEC = "jawOpen=0.8,mouthSmileLeft=0.6,mouthSmile_R=0.6,eyeBlinkLeft=0.5";
+
+static void check_displaced(const char *name)
+{
+    fl_package *pkg = load(name);
+    if (!pkg) return;
+    fl_mesh_view m;
+    CHECK_STATUS(fl_package_lod(pkg, 0, &m), FL_OK);
+    size_t nv = m.vertex_count;
+    double *ref = malloc(nv * 3 * sizeof(double));
+    float *pc = malloc(nv * 12), *nc = malloc(nv * 12), *pg = malloc(nv * 12), *ng = malloc(nv * 12);
+    fl_face_options cpu = {0}, gl = {0};
+    cpu.cpu = 1;
+    gl.keep_pixels = 1;   /* the reference below reads the maps */
+    fl_face *fc = NULL, *fg = NULL;
+    CHECK_STATUS(fl_face_create(pkg, &cpu, &fc), FL_OK);
+    CHECK_STATUS(fl_face_create(pkg, &gl, &fg), FL_OK);
+    if (!fc || !fg) goto out;
+    int n = fl_face_weight_count(fg);
+    float *wts = calloc((size_t)n, sizeof(float));
+    CHECK_STATUS(fl_face_parse_weights(fg, SPEC, wts), FL_OK);
+    double wsum = 0;
+    for (int i = 0; i < n; i++) wsum += fabs(wts[i]);
+    CHECK(wsum > 1.0);   /* the names resolved to maps */
+    reconstruct(pkg, &m, wts, ref);
+    CHECK_STATUS(fl_face_set_weights(fc, wts), FL_OK);
+    CHECK_STATUS(fl_face_set_weights(fg, wts), FL_OK);
+    CHECK_STATUS(fl_face_update(fc, 0), FL_OK);
+    CHECK_STATUS(fl_face_update(fg, 0), FL_OK);
+    CHECK_STATUS(fl_face_displaced(fc, pc, nc), FL_OK);
+    CHECK_STATUS(fl_face_displaced(fg, pg, ng), FL_OK);
+    double maxd = 0, ec = 0, eg = 0, en = 0, moved = 0;
+    for (size_t v = 0; v < nv; v++) {
+        double dd = 0;
+        for (int c = 0; c < 3; c++) {
+            double d = ref[3 * v + c] - m.positions[3 * v + c];
+            dd += d * d;
+            ec = fmax(ec, fabs(pc[3 * v + c] - ref[3 * v + c]));
+            eg = fmax(eg, fabs(pg[3 * v + c] - ref[3 * v + c]));
+            en = fmax(en, fabs(nc[3 * v + c] - ng[3 * v + c]));
+        }
+        maxd = fmax(maxd, sqrt(dd));
+        moved += sqrt(dd) > 1e-3;
+    }
+    double extent = 0;
+    for (int c = 0; c < 3; c++) extent = fmax(extent, fabs(m.positions[c]));
+    /* float precision: relative to the largest displacement, and in ulps of the coordinates */
+    printf("  %s: %zu vertices (%.0f moved, max |d| %.4g): CPU path vs baker %.3g, GL vs baker %.3g "
+           "(rel %.2g / %.2g), normals CPU vs GL %.3g\n", name, nv, moved, maxd, ec, eg, ec / maxd, eg / maxd, en);
+    CHECK(moved > 10);
+    CHECK(ec <= 2e-6 * maxd + 1e-6);
+    CHECK(eg <= 2e-6 * maxd + 1e-6);
+    CHECK(en <= 1e-3);
+    free(wts);
+out:
+    fl_face_destroy(fc);
+    fl_face_destroy(fg);
+    free(ref), free(pc), free(nc), free(pg), free(ng);
+    fl_package_free(pkg);
+}
+
+static void test_displaced_demo(void) { check_displaced("demo.facepkg"); }
+static void test_displaced_ict(void) { check_displaced("ict.facepkg"); }
+
+/* Names, keys, LODs, simulation, release of pixels, stats — on the default face. */
+static void test_face_object(void)
+{
+    fl_package *pkg = load("demo.facepkg");
+    if (!pkg) return;
+    size_t before = fl_package_cpu_bytes(pkg);
+    fl_face_options opt = {0};
+    opt.interp = FL_INTERP_LINEAR;
+    opt.simulate = 0;
+    fl_face *f = NULL;
+    CHECK_STATUS(fl_face_create(pkg, &opt, &f), FL_OK);
+    if (!f) { fl_package_free(pkg); return; }
+    CHECK(fl_package_map_pixels(pkg, 0) == NULL);           /* uploaded, then freed */
+    CHECK(fl_package_cpu_bytes(pkg) < before);
+    int n = fl_face_weight_count(f), w, h;
+    fl_package_map_size(pkg, &w, &h);
+    float *a = calloc((size_t)n, 4), *b = calloc((size_t)n, 4), *zero = calloc((size_t)n, 4);
+    float *m1 = malloc((size_t)w * h * 16), *m2 = malloc((size_t)w * h * 16);
+    /* eyeBlinkLeft (ARKit) and eyeBlink_L name the same map */
+    CHECK_STATUS(fl_face_parse_weights(f, "eyeBlinkLeft=0.7", a), FL_OK);
+    CHECK_STATUS(fl_face_parse_weights(f, "eyeBlink_L=0.7", b), FL_OK);
+    CHECK(memcmp(a, b, (size_t)n * 4) == 0);
+    CHECK_STATUS(fl_face_parse_weights(f, "noSuchShape=1", a), FL_E_NAME);
+    CHECK_STATUS(fl_face_parse_weights(f, "jawOpen=abc", a), FL_E_ARGUMENT);
+    CHECK_STATUS(fl_face_set_weight(f, "noSuchShape", 1), FL_E_NAME);
+    /* keys: halfway between neutral and jawOpen (linear) = 0.5·jawOpen composed directly */
+    CHECK_STATUS(fl_face_parse_weights(f, "jawOpen=1", a), FL_OK);
+    CHECK_STATUS(fl_face_key(f, 0.0f, zero), FL_OK);
+    CHECK_STATUS(fl_face_key(f, 1.0f, a), FL_OK);
+    CHECK_STATUS(fl_face_key(f, 0.5f, a), FL_E_ARGUMENT);   /* times must increase */
+    CHECK_STATUS(fl_face_update(f, 0.5f), FL_OK);
+    CHECK_STATUS(fl_face_read_map(f, m1), FL_OK);
+    CHECK_STATUS(fl_face_parse_weights(f, "jawOpen=0.5", b), FL_OK);
+    CHECK_STATUS(fl_face_set_weights(f, b), FL_OK);
+    CHECK_STATUS(fl_face_update(f, 0.0f), FL_OK);
+    CHECK_STATUS(fl_face_read_map(f, m2), FL_OK);
+    double e = 0, mx = 0;
+    for (size_t i = 0; i < (size_t)w * h * 4; i++)
+        if (i % 4 != 3) e = fmax(e, fabs(m1[i] - m2[i])), mx = fmax(mx, fabs(m2[i]));
+    CHECK(mx > 0.1);
+    CHECK(e <= 1e-6 * mx);
+    /* LODs share the maps */
+    int lods = fl_package_lod_count(pkg);
+    CHECK_STATUS(fl_face_set_lod(f, lods), FL_E_ARGUMENT);
+    if (lods > 1) {
+        fl_mesh_view lv;
+        fl_package_lod(pkg, lods - 1, &lv);
+        float *p = malloc((size_t)lv.vertex_count * 12), *q = malloc((size_t)lv.vertex_count * 12);
+        CHECK_STATUS(fl_face_set_lod(f, lods - 1), FL_OK);
+        CHECK_STATUS(fl_face_displaced(f, p, q), FL_OK);
+        free(p), free(q);
+        CHECK_STATUS(fl_face_set_lod(f, 0), FL_OK);
+    } else {
+        printf("  (package has one LOD)\n");
+    }
+    fl_stats st;
+    fl_face_stats(f, &st);
+    CHECK(st.stage[FL_STAGE_COMPOSE].count >= 3 && st.stage[FL_STAGE_INTERP].count >= 1);
+    CHECK(st.stage[FL_STAGE_COMPOSE].gpu_avg_ms > 0 && st.stage[FL_STAGE_COMPOSE].cpu_max_ms >= st.stage[FL_STAGE_COMPOSE].cpu_min_ms);
+    CHECK(st.gpu_bytes > (size_t)w * h * 16 * 4 && st.textures >= 6 && st.buffers >= 2);
+    printf("  stats: compose %ld runs, gpu %.3f ms avg; %zu GPU bytes in %d textures + %d buffers, %zu CPU bytes\n",
+           st.stage[FL_STAGE_COMPOSE].count, st.stage[FL_STAGE_COMPOSE].gpu_avg_ms, st.gpu_bytes, st.textures,
+           st.buffers, st.cpu_bytes);
+    fl_face_destroy(f);
+    free(a), free(b), free(zero), free(m1), free(m2);
+    fl_package_free(pkg);
+}
+
+/* The simulation inside the face (GL and CPU path agree) and settles to the held E. */
+static void test_face_sim(void)
+{
+    fl_package *pkg = load("demo.facepkg");
+    if (!pkg) return;
+    int w, h;
+    fl_package_map_size(pkg, &w, &h);
+    size_t nf = (size_t)w * h * 4;
+    float *mg = malloc(nf * 4), *mc = malloc(nf * 4), *E = malloc(nf * 4);
+    fl_face *fg = NULL, *fc = NULL;
+    fl_face_options og = {0}, oc = {0};
+    og.simulate = oc.simulate = 1, og.keep_pixels = 1, oc.cpu = 1;
+    CHECK_STATUS(fl_face_create(pkg, &og, &fg), FL_OK);
+    CHECK_STATUS(fl_face_create(pkg, &oc, &fc), FL_OK);
+    if (fg && fc) {
+        int n = fl_face_weight_count(fg);
+        float *zero = calloc((size_t)n, 4), *wt = calloc((size_t)n, 4);
+        CHECK_STATUS(fl_face_parse_weights(fg, "jawOpen=1", wt), FL_OK);
+        fl_face *faces[2] = {fg, fc};
+        for (int k = 0; k < 2; k++) {
+            fl_face_set_weights(faces[k], zero);
+            fl_face_update(faces[k], 0.0f);
+            fl_face_set_weights(faces[k], wt);
+            for (int s = 0; s < 3; s++) CHECK_STATUS(fl_face_update(faces[k], 1.0f / 60), FL_OK);
+        }
+        CHECK_STATUS(fl_face_read_map(fg, mg), FL_OK);
+        CHECK_STATUS(fl_face_read_map(fc, mc), FL_OK);
+        double e = 0, mx = 0;
+        for (size_t i = 0; i < nf; i++) e = fmax(e, fabs(mg[i] - mc[i])), mx = fmax(mx, fabs(mc[i]));
+        printf("  face sim after 3 frames: GL vs CPU rel err %.3g\n", e / mx);
+        CHECK(e <= 1e-3 * mx);
+        /* hold it: D → E. A small step, so that the half-texel clamp does not rate-limit it. */
+        CHECK_STATUS(fl_face_reset_sim(fg), FL_OK);   /* at rest on jawOpen = 1 */
+        CHECK_STATUS(fl_face_update(fg, 0.0f), FL_OK);
+        for (int i = 0; i < n; i++) wt[i] *= 0.98f;
+        fl_face_set_weights(fg, wt);
+        for (int s = 0; s < 150; s++) fl_face_update(fg, 1.0f / 60);
+        CHECK_STATUS(fl_face_read_map(fg, mg), FL_OK);
+        fl_face_options o2 = {0};
+        o2.keep_pixels = 1;
+        fl_face *fe = NULL;
+        CHECK_STATUS(fl_face_create(pkg, &o2, &fe), FL_OK);
+        fl_face_set_weights(fe, wt);
+        fl_face_read_map(fe, E);
+        double d = 0;
+        for (size_t i = 0; i < nf; i++) d = fmax(d, fabs(mg[i] - E[i]));
+        printf("  face sim, 2%% step held 2.5 s: max |D - E| = %.3g (max |E| %.3g)\n", d, mx);
+        CHECK(d <= 1e-5 * mx);
+        fl_face_destroy(fe);
+        free(zero), free(wt);
+    }
+    fl_face_destroy(fg);
+    fl_face_destroy(fc);
+    free(mg), free(mc), free(E);
+    fl_package_free(pkg);
+}
+
+int main(void)
+{
+    const int backends[2] = {FL_GL_OSMESA, FL_GL_EGL};
+    for (int b = 0; b < 2; b++) {
+        fl_gl_context *ctx = NULL;
+        fl_status st = fl_gl_context_create(backends[b], 32, 32, &ctx);
+        CHECK_STATUS(st, FL_OK);
+        if (st) continue;
+        printf("# %s\n", fl_gl_context_description(ctx));
+        RUN(test_displaced_demo);
+        RUN(test_displaced_ict);
+        RUN(test_face_object);
+        RUN(test_face_sim);
+        fl_gl_context_destroy(ctx);
+    }
+    /* No context current: a clear error, not a crash. */
+    fl_package *pkg = load("demo.facepkg");
+    if (pkg) {
+        fl_face *f = NULL;
+        CHECK_STATUS(fl_face_create(pkg, NULL, &f), FL_E_CONTEXT);
+        fl_package_free(pkg);
+    }
+    return FL_TEST_REPORT();
+}
