@@ -100,6 +100,14 @@ static void test_compose_synthetic(void)
     CHECK(cpu[4 * (5 * W + 10) + 3] == 1.0f);
     CHECK_NEAR(cpu[4 * (9 * W + 20)], maps[0][4 * (9 * W + 20)], 0);
     CHECK(cpu[4 * (9 * W + 21) + 3] == 0.0f);
+    /* An expression map is itself a deformation map: composing it alone at weight 1 gives it back. */
+    float *E = malloc(sizeof(float) * W * H * 4), *again = malloc(sizeof(float) * W * H * 4);
+    fl_compose_cpu(W, H, N, (const float *const *)maps, regions, weights, E);
+    const float *layer[1] = {E};
+    int full[4] = {0, 0, W - 1, H - 1};
+    fl_compose_cpu(W, H, 1, layer, full, &wt, again);
+    CHECK(memcmp(E, again, sizeof(float) * W * H * 4) == 0);
+    free(E), free(again);
     free(cpu);
     for (int i = 0; i < N; i++) free(maps[i]);
 }
@@ -218,6 +226,59 @@ static void test_compose_ict(void)
     snprintf(what, sizeof what, "ICT %d maps %dx%d", n, w, h);
     compare_compose(what, w, h, n, maps, regions, weights,
                     fl_package_map_is_half(pkg) ? GL_RGBA16F : GL_RGBA32F);
+    /* Interpolation and simulation on real expression maps: four keys from random weights. */
+    size_t texels = (size_t)w * h;
+    float *keys[4], *cpu = malloc(texels * 16), *gl = malloc(texels * 16);
+    GLuint kt[4];
+    for (int k = 0; k < 4; k++) {
+        for (int i = 0; i < n; i++) weights[i] = frand(0, 1) < 0.3f ? frand(0, 1) : 0.0f;
+        keys[k] = malloc(texels * 16);
+        fl_compose_cpu(w, h, n, maps, regions, weights, keys[k]);
+        kt[k] = tex_rgba(GL_RGBA32F, w, h, keys[k]);
+    }
+    GLuint out = tex_rgba(GL_RGBA32F, w, h, NULL);
+    const float times[4] = {0.0f, 0.4f, 0.9f, 1.5f};
+    const fl_interp_mode modes[3] = {FL_INTERP_LINEAR, FL_INTERP_HERMITE, FL_INTERP_CATMULL_ROM};
+    double worst = 0;
+    for (int m = 0; m < 3; m++) {
+        float c[4];
+        fl_interp_coefficients(modes[m], times, 0.63f, c);
+        fl_interp_cpu(texels, (const float *const *)keys, c, cpu);
+        CHECK_STATUS(fl_interp_gl(w, h, kt, c, out), FL_OK);
+        CHECK_STATUS(fl_gl_read_rgba32f(out, w, h, gl), FL_OK);
+        worst = fmax(worst, rel_err(gl, cpu, texels * 4, 0));
+    }
+    printf("  interp %-29s RGBA32F target: rel err %.3g\n", what, worst);
+    CHECK(worst <= 1e-3);
+    /* skin sim: D starts on key 0, E = key 1; charts from every map's coverage */
+    float *cov = calloc(texels, 4), *ids = malloc(texels * 4);
+    for (int i = 0; i < n; i++)
+        for (size_t t = 0; t < texels; t++) if (maps[i][4 * t + 3] > 0) cov[t] = 1;
+    int charts = fl_sim_chart_ids(w, h, cov, ids);
+    CHECK(charts > 0);
+    fl_sim_params p;
+    fl_sim_default_params(&p);
+    p.max_move = 0.02f;
+    GLuint tc = 0;
+    CHECK_STATUS(fl_gl_texture_2d(GL_R32F, w, h, GL_RED, GL_FLOAT, ids, 0, &tc), FL_OK);
+    float *D = malloc(texels * 16), *Dp = malloc(texels * 16), *Dn = malloc(texels * 16);
+    memcpy(D, keys[0], texels * 16), memcpy(Dp, keys[0], texels * 16);
+    GLuint tD = tex_rgba(GL_RGBA32F, w, h, D), tP = tex_rgba(GL_RGBA32F, w, h, D), tN = out;
+    for (int st = 0; st < 4; st++) {
+        fl_sim_step_cpu(w, h, &p, 1.0f / 60, ids, keys[1], D, Dp, Dn);
+        float *t = Dp; Dp = D; D = Dn; Dn = t;
+        CHECK_STATUS(fl_sim_step_gl(w, h, &p, 1.0f / 60, tc, kt[1], tD, tP, tN), FL_OK);
+        GLuint g = tP; tP = tD; tD = tN; tN = g;
+    }
+    CHECK_STATUS(fl_gl_read_rgba32f(tD, w, h, gl), FL_OK);
+    double e = rel_err(gl, D, texels * 4, 0);
+    printf("  skin_sim %-27s RGBA32F target: rel err %.3g (%d charts, 4 sub-steps)\n", what, e, charts);
+    CHECK(e <= 1e-3);
+    GLuint del[4] = {tc, tD, tP, tN};
+    flgl.DeleteTextures(4, del);
+    flgl.DeleteTextures(4, kt);
+    for (int k = 0; k < 4; k++) free(keys[k]);
+    free(cpu), free(gl), free(cov), free(ids), free(D), free(Dp), free(Dn);
     free(maps), free(regions), free(weights);
     fl_package_free(pkg);
 }
