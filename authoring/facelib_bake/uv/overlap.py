@@ -167,10 +167,14 @@ def overlapping_pairs(mesh: FaceMesh, res: int = OVERLAP_RES, chunk: int = 2_000
     # edge functions e = A·x + B·y + C per face and edge, signed so that inside is positive
     sgn = np.sign(area[ok])[:, None]
     a_, b_ = fuv, np.roll(fuv, -1, axis=1)
-    A = (-(b_[:, :, 1] - a_[:, :, 1]) * sgn).astype(np.float32)
-    B = ((b_[:, :, 0] - a_[:, :, 0]) * sgn).astype(np.float32)
-    # relative to each face's first sample, so float32 keeps its precision on any tile
+    # normalised by the edge length, e is the signed distance in texels; relative to each
+    # face's first sample, so float32 keeps its precision on any tile
+    A = -(b_[:, :, 1] - a_[:, :, 1]) * sgn
+    B = (b_[:, :, 0] - a_[:, :, 0]) * sgn
+    L = np.maximum(np.hypot(A, B), 1e-30)
+    A, B = A / L, B / L
     C = (-(A * (a_[:, :, 0] - x0[:, None]) + B * (a_[:, :, 1] - y0[:, None]))).astype(np.float32)
+    A, B = A.astype(np.float32), B.astype(np.float32)
     keys, owners = [], []
     starts = np.concatenate([[0], np.cumsum(n)])
     i = 0
@@ -187,7 +191,7 @@ def overlapping_pairs(mesh: FaceMesh, res: int = OVERLAP_RES, chunk: int = 2_000
         inside = np.ones(len(f), dtype=bool)
         for e in range(3):
             # strictly inside: a sample on a shared edge counts for neither triangle
-            inside &= A[f, e] * cx + B[f, e] * cy + C[f, e] > 1e-6
+            inside &= A[f, e] * cx + B[f, e] * cy + C[f, e] > 1e-3
         keys.append(px[inside] * (1 << 32) + py[inside])
         owners.append(ok[f[inside]])
         i = j
