@@ -24,6 +24,22 @@ def _font(size):
     return ImageFont.load_default(size=size)
 
 
+def _arrow(d, a0, a1, col, width, size, min_len=0.0):
+    """Line a0 -> a1 with an arrowhead at a1 (stretched to min_len pixels when shorter)."""
+    v = np.asarray(a1, float) - np.asarray(a0, float)
+    n = np.linalg.norm(v)
+    if n < 1e-6:
+        return
+    if n < min_len:
+        v, n = v / n * min_len, min_len
+    a1 = a0 + v
+    d.line([tuple(a0), tuple(a1)], fill=col, width=width)
+    h = min(size * 0.012, 0.5 * n)
+    u = v / n
+    nrm = np.array([-u[1], u[0]]) * h * 0.5
+    d.polygon([tuple(a1 + u * h * 0.3), tuple(a1 - u * h + nrm), tuple(a1 - u * h - nrm)], fill=col)
+
+
 def draw_placement(skin: Skin, rig: dict, fields: dict[str, np.ndarray], out_path, size: int = 2048) -> None:
     mesh = skin.mesh
     if mesh.uv is None:
@@ -46,14 +62,17 @@ def draw_placement(skin: Skin, rig: dict, fields: dict[str, np.ndarray], out_pat
         P = px(uv[faces.ravel()]).reshape(-1, 3, 2)
         for tri in P:
             d.polygon([tuple(x) for x in tri], outline=(200, 200, 200))
-    over = Image.new("RGBA", img.size, (0, 0, 0, 0))
-    d = ImageDraw.Draw(over)
+    # PIL replaces (does not blend) RGBA pixels it draws: fills, outlines and arrows each get a layer
+    layers = [Image.new("RGBA", img.size, (0, 0, 0, 0)) for _ in range(3)]
+    fill_d, line_d, d = (ImageDraw.Draw(x) for x in layers)
     font = _font(max(10, size // 120))
 
     lookup = np.full(int(mesh.weld.max()) + 1, -1, dtype=np.int64)
     lookup[skin.wid] = np.arange(len(skin.wid))
     fl = lookup[mesh.weld[faces]]                       # skin render triangles -> local welded ids
     frame_iod = rig["frame"]["iod"]
+    fr_axes = np.array([rig["frame"]["x"], rig["frame"]["y"], rig["frame"]["z"]])
+    by_name = {m["name"]: m for m in rig["muscles"]}
     names = list(fields)
     labels, boxes = [], []
     for j, name in enumerate(names):
@@ -68,33 +87,63 @@ def draw_placement(skin: Skin, rig: dict, fields: dict[str, np.ndarray], out_pat
             boxes.append([*zp.min(0), *zp.max(0)])
         r, g, b = (int(255 * c) for c in colorsys.hsv_to_rgb((j * 0.618034) % 1.0, 0.85, 0.8))
         for t in np.nonzero(tri)[0]:
-            d.polygon([tuple(x) for x in px(uv[faces[t]])], fill=(r, g, b, 28))
+            fill_d.polygon([tuple(x) for x in px(uv[faces[t]])], fill=(r, g, b, 40))
         # zone outline: edges used by exactly one zone triangle
         e = np.sort(np.concatenate([faces[tri][:, [0, 1]], faces[tri][:, [1, 2]], faces[tri][:, [2, 0]]]), axis=1)
         ue, cnt = np.unique(e, axis=0, return_counts=True)
         for a, c in ue[cnt == 1]:
-            d.line([tuple(px(uv[a])[0]), tuple(px(uv[c])[0])], fill=(r, g, b, 255), width=max(1, size // 700))
-        # direction: arrow from the peak along the displacement, drawn through the surface's UVs
-        i = int(np.argmax(mag))
-        p0 = skin.P[i]
-        step = f[i] / mag[i] * 0.15 * frame_iod
-        u0, u1 = skin.uv_of(np.stack([p0, p0 + step]))
-        a0, a1 = px(u0)[0], px(u1)[0]
-        v = a1 - a0
-        if np.linalg.norm(v) > 1:
-            v = v / np.linalg.norm(v) * size * 0.04
-            a1 = a0 + v
-            d.line([tuple(a0), tuple(a1)], fill=(r, g, b, 255), width=max(2, size // 400))
-            nrm = np.array([-v[1], v[0]]) * 0.35
-            d.polygon([tuple(a1 + v * 0.4), tuple(a1 + nrm), tuple(a1 - nrm)], fill=(r, g, b, 255))
-        d.ellipse([tuple(a0 - size / 300), tuple(a0 + size / 300)], fill=(r, g, b, 255))
-        labels.append((a0, name, (r, g, b)))
-    img = Image.alpha_composite(img.convert("RGBA"), over)
+            line_d.line([tuple(px(uv[a])[0]), tuple(px(uv[c])[0])], fill=(r, g, b, 255), width=max(1, size // 700))
+        # direction, drawn through the surface's UVs: the muscle line (linear), the band's pull
+        # (sheet), the ring and its contraction (sphincter), the motion of the peak (lid, jaw)
+        col = (r, g, b, 255)
+        m = by_name[name]
+        geo = m["geometry"]
+        lw = max(2, size // 500)
+        if m["type"] == "linear":
+            a0, a1 = (px(x)[0] for x in skin.uv_of(np.array([geo["insertion"], geo["attachment"]])))
+            _arrow(d, a0, a1, col, lw, size)
+            away = a0 - a1
+        elif m["type"] == "sheet":
+            ins = np.asarray(geo["insertion"])
+            a0, a1 = (px(x)[0] for x in skin.uv_of(np.array([ins, ins + np.asarray(geo["direction"]) * geo["length"] * 0.6])))
+            _arrow(d, a0, a1, col, lw, size)
+            away = a0 - a1
+        elif m["type"] == "sphincter":
+            c = np.asarray(geo["centre"]); lx, ly = geo["semi_axes"]
+            t = np.linspace(0, 2 * np.pi, 49)
+            ring = c + 0.8 * (np.outer(lx * np.cos(t), fr_axes[0]) + np.outer(ly * np.sin(t), fr_axes[1]))
+            ring_px = px(skin.uv_of(ring))
+            d.line([tuple(x) for x in ring_px], fill=col, width=lw)
+            gx, gy, gz = geo["gain"]
+            for k, gain in ((0, gx), (12, gy), (24, gx), (36, gy)):
+                if gain > 0:
+                    tip = c + 0.8 * (1 - 0.5 * gain) * (ring[k] - c)
+                    _arrow(d, ring_px[k], px(skin.uv_of(tip[None]))[0], col, lw, size)
+            a0 = px(skin.uv_of(c[None]))[0]
+            if gz > 0:   # forward: a circled dot, "out of the picture"
+                rr = size / 120
+                d.ellipse([tuple(a0 - rr), tuple(a0 + rr)], outline=col, width=lw)
+            a0 = ring_px[12]
+            away = ring_px[12] - a0 + (ring_px[12] - px(skin.uv_of(c[None]))[0])
+        else:
+            i = int(np.argmax(mag))
+            p0 = skin.P[i]
+            a0, a1 = (px(x)[0] for x in skin.uv_of(np.stack([p0, p0 + f[i] / mag[i] * 0.2 * frame_iod])))
+            _arrow(d, a0, a1, col, lw, size, min_len=size * 0.03)
+            away = a0 - a1
+        d.ellipse([tuple(a0 - size / 300), tuple(a0 + size / 300)], fill=col)
+        labels.append((a0, away, name, (r, g, b)))
+    img = img.convert("RGBA")
+    for layer in layers:
+        img = Image.alpha_composite(img, layer)
     d = ImageDraw.Draw(img)
     placed = []
-    for a0, name, col in labels:          # nudge labels down until they do not overlap
-        x, y = a0 + np.array([size / 250, -size / 120])
+    for a0, away, name, col in labels:     # behind the arrow's tail, nudged until labels do not overlap
         w, h = d.textbbox((0, 0), name, font=font)[2:]
+        n = np.linalg.norm(away)
+        u = away / n if n > 1e-6 else np.array([0.0, -1.0])
+        c = a0 + u * (0.5 * abs(u[0]) * w + 0.5 * abs(u[1]) * h + size / 200)
+        x, y = c[0] - w / 2, c[1] - h / 2
         for _ in range(40):
             box = (x, y, x + w, y + h)
             if not any(not (box[2] < b[0] or box[0] > b[2] or box[3] < b[1] or box[1] > b[3]) for b in placed):
@@ -102,7 +151,7 @@ def draw_placement(skin: Skin, rig: dict, fields: dict[str, np.ndarray], out_pat
             y += h * 0.9
         placed.append(box)
         boxes.append(list(box))
-        d.rectangle(box, fill=(255, 255, 255, 200))
+        d.rectangle(box, fill=(255, 255, 255, 170))
         d.text((x, y), name, fill=col + (255,), font=font)
     # crop to the zones, so the face fills the picture
     if boxes:
