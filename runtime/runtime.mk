@@ -76,7 +76,7 @@ $(RT_BUILD)/asan/%: tests/runtime/%.c tests/runtime/fl_test.h $(RT_LOADER_SRC) r
 	$(RT_SAN_CC) $(RT_CPPFLAGS) $(RT_WARN) -O1 -g $(RT_SAN) $< $(RT_LOADER_SRC) -o $@ \
 	    $(shell pkg-config --libs libcjson) -lOpenEXRCore-3_1 -lstb -lm
 
-$(RT_DATA)/synth/.stamp: tests/runtime/make_test_package.py
+$(RT_DATA)/synth/.stamp: tests/runtime/make_test_package.py | venv
 	rm -rf $(RT_DATA)/synth
 	$(PY) tests/runtime/make_test_package.py $(RT_DATA)/synth
 	@touch $@
@@ -90,13 +90,13 @@ RT_HAVE_BAKE = for c in $(1); do $(BAKE) $$c --help >/dev/null 2>&1 || { \
 RT_BAKE = $(BAKE) bake $(1) -q --out $(RT_DATA)/$(2).facepkg > $(RT_DATA)/$(2)-bake.log 2>&1 || { rc=$$?; \
     tail -3 $(RT_DATA)/$(2)-bake.log; test $$rc -eq 1 && test -f $(RT_DATA)/$(2).facepkg/package.json && \
     echo "note: facelib-bake reported findings for $(2).facepkg (exit 1), see $(RT_DATA)/$(2)-bake.log"; }
-$(RT_DATA)/demo.facepkg/package.json:
+$(RT_DATA)/demo.facepkg/package.json: | venv
 	@mkdir -p $(RT_DATA)
 	@$(call RT_HAVE_BAKE,demo-face bake,demo.facepkg); set -ex; \
 	rm -rf $(RT_DATA)/demo-src $(RT_DATA)/demo.facepkg; \
 	$(BAKE) demo-face --out $(RT_DATA)/demo-src; \
 	$(call RT_BAKE,$(RT_DATA)/demo-src/neutral.obj -b $(RT_DATA)/demo-src/targets,demo)
-$(RT_DATA)/ict.facepkg/package.json:
+$(RT_DATA)/ict.facepkg/package.json: | venv
 	@mkdir -p $(RT_DATA)
 	@$(call RT_HAVE_BAKE,bake,ict.facepkg); set -ex; \
 	rm -rf $(RT_DATA)/ict.facepkg; \
