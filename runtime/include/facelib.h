@@ -56,6 +56,7 @@ typedef enum fl_status {
     FL_E_EXR_PIXEL_TYPE = 44,   /* channels not all half / all float as map_precision says */
     FL_E_EXR_LAYOUT = 45,       /* tiled/deep/multi-part, or dataWindow != displayWindow */
     FL_E_MAP_VALUE = 46,        /* NaN/Inf texel, or region outside the map */
+    FL_E_MAPS_TOO_LARGE = 47,   /* all maps together would need more than FL_MAX_MAP_BYTES */
     /* PNG textures */
     FL_E_IMAGE_READ = 50,       /* a texture cannot be decoded */
     FL_E_IMAGE_TOO_LARGE = 51,  /* a texture is above FL_MAX_TEXTURE_SIZE */
@@ -81,6 +82,7 @@ void fl_clear_error(void);                 /* reset this thread's last error */
 #define FL_MAX_MAPS         1024                    /* schema's maps maxItems */
 #define FL_MAX_LODS         8                       /* schema's lods maxItems */
 #define FL_MAX_EXPRESSIONS  4096
+#define FL_MAX_MAP_BYTES    ((size_t)4 << 30)       /* all maps' float RGBA pixels together, 4 GiB */
 
 /* ==== Package loading ================================================================== */
 typedef struct fl_package fl_package;

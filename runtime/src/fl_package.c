@@ -708,6 +708,12 @@ static fl_status load_contents(fl_package *p, const cJSON *manifest, const char 
         st = load_lod(p, i);
     if (st == FL_OK)
         st = check_counts(&c, manifest, p);
+    /* The sum before any map is read: a manifest cannot make us allocate without bound. */
+    uint64_t map_bytes = (uint64_t)p->map_count * (uint64_t)p->map_w * (uint64_t)p->map_h * 4u * sizeof(float);
+    if (st == FL_OK && map_bytes > FL_MAX_MAP_BYTES)
+        st = fl_fail(FL_E_MAPS_TOO_LARGE, "%s: %d maps of %d x %d need %.1f GiB as float RGBA, limit %.1f GiB",
+                     manifest_path, p->map_count, p->map_w, p->map_h, (double)map_bytes / (1 << 30),
+                     (double)FL_MAX_MAP_BYTES / (1 << 30));
     for (int i = 0; st == FL_OK && i < p->map_count; i++) {
         if ((st = fl_resolve_path(p->dir, p->maps[i].file, &abs)) == FL_OK)
             st = fl_exr_read(abs, p->map_w, p->map_h, p->map_half, &p->maps[i].rgba);

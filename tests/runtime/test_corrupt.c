@@ -148,6 +148,24 @@ static void e_counts(cJSON *r)
     cJSON_AddItemToArray(a, cJSON_CreateNumber(3));
     cJSON_ReplaceItemInObject(cJSON_GetObjectItem(r, "geometry"), "vertex_counts", a);
 }
+/* 17 maps of 8192² (all naming one file): over FL_MAX_MAP_BYTES before anything is read */
+static void e_maps_too_large(cJSON *r)
+{
+    cJSON *res = cJSON_CreateArray();
+    cJSON_AddItemToArray(res, cJSON_CreateNumber(8192));
+    cJSON_AddItemToArray(res, cJSON_CreateNumber(8192));
+    set_item(r, "map_resolution", res);
+    cJSON *maps = cJSON_GetObjectItem(r, "maps");
+    while (cJSON_GetArraySize(maps) > 1)
+        cJSON_DeleteItemFromArray(maps, 1);
+    for (int i = 0; i < 16; i++) {
+        cJSON *m = cJSON_Duplicate(map0(r), 1);
+        char name[16];
+        snprintf(name, sizeof name, "big%d", i);
+        set_str(m, "name", name);
+        cJSON_AddItemToArray(maps, m);
+    }
+}
 static void e_missing_map_file(cJSON *r) { set_str(map0(r), "file", "maps/not-there.exr"); }
 
 static void manifest_cases(void)
@@ -163,7 +181,7 @@ static void manifest_cases(void)
         {"source", e_source, FL_E_MANIFEST_VALUE},       {"facs", e_facs, FL_E_MANIFEST_VALUE},
         {"dup_name", e_dup_name, FL_E_MANIFEST_VALUE},   {"unknown_field", e_unknown, FL_E_MANIFEST_UNKNOWN},
         {"region_outside", e_region_out, FL_E_MAP_VALUE}, {"vertex_counts", e_counts, FL_E_LOD_MISMATCH},
-        {"missing_map_file", e_missing_map_file, FL_E_IO},
+        {"missing_map_file", e_missing_map_file, FL_E_IO},    {"maps_too_large", e_maps_too_large, FL_E_MAPS_TOO_LARGE},
     };
     for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
         const char *dir = fresh(cases[i].name);
