@@ -82,7 +82,7 @@ void fl_clear_error(void);                 /* reset this thread's last error */
 #define FL_MAX_MAPS         1024                    /* schema's maps maxItems */
 #define FL_MAX_LODS         8                       /* schema's lods maxItems */
 #define FL_MAX_EXPRESSIONS  4096
-#define FL_MAX_MAP_BYTES    ((size_t)4 << 30)       /* all maps' float RGBA pixels together, 4 GiB */
+#define FL_MAX_MAP_BYTES    (UINT64_C(4) << 30)     /* all maps' float RGBA pixels together, 4 GiB */
 
 /* ==== Package loading ================================================================== */
 typedef struct fl_package fl_package;
