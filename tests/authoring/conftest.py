@@ -32,3 +32,25 @@ def ict_dir() -> Path:
 @pytest.fixture(scope="session")
 def lps_dir() -> Path:
     return _need(LPS)
+
+
+# --- the default face and a package baked from it (generated once per session) ---------
+@pytest.fixture(scope="session")
+def demo_face_dir(tmp_path_factory) -> Path:
+    """`facelib-bake demo-face` output: neutral.obj, color.png, targets/NAME.obj."""
+    from facelib_bake.cli import main
+
+    out = tmp_path_factory.mktemp("demo_face")
+    assert main(["demo-face", "--out", str(out)]) == 0
+    return out
+
+
+@pytest.fixture(scope="session")
+def demo_package(demo_face_dir, tmp_path_factory) -> Path:
+    """The default face baked at 256² (read-only for tests: copy it before changing it)."""
+    from facelib_bake.cli import main
+
+    pkg = tmp_path_factory.mktemp("demo_pkg") / "demo.facepkg"
+    assert main(["bake", str(demo_face_dir / "neutral.obj"), "--blendshapes", str(demo_face_dir / "targets"),
+                 "--out", str(pkg), "--map-size", "256", "--units", "cm", "-q"]) == 0
+    return pkg

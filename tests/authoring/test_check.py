@@ -16,14 +16,8 @@ from facelib_bake.package.schema import schema_errors
 
 
 @pytest.fixture(scope="session")
-def baked(tmp_path_factory):
-    root = tmp_path_factory.mktemp("check_pkg")
-    face = root / "face"
-    assert main(["demo-face", "--out", str(face), "--color-size", "128"]) == 0
-    pkg = root / "demo.facepkg"
-    assert main(["bake", str(face / "neutral.obj"), "--blendshapes", str(face / "targets"),
-                 "--out", str(pkg), "--map-size", "256", "--units", "cm", "-q"]) == 0
-    return pkg
+def baked(demo_package):
+    return demo_package     # conftest.py: the default face baked at 256²
 
 
 @pytest.fixture

@@ -12,10 +12,8 @@ from facelib_bake.mesh.load import load_mesh, load_target
 
 
 @pytest.fixture(scope="session")
-def demo_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demo_face")
-    assert main(["demo-face", "--out", str(out)]) == 0
-    return out
+def demo_dir(demo_face_dir):
+    return demo_face_dir    # conftest.py: generated through the CLI once per session
 
 
 @pytest.fixture(scope="session")
@@ -214,3 +212,10 @@ def test_color_map(demo_dir, neutral):
     cheek = colour_at((np.abs(p[:, 0] - 4.5) < 0.6) & (np.abs(p[:, 1] + 5.0) < 0.6) & (p[:, 2] > 2))
     assert lip[0] - lip[1] > cheek[0] - cheek[1] + 20     # lips redder than the cheek
     assert 150 < cheek.mean() < 230                       # skin, not black or white
+
+
+def test_cli_refuses_an_unwritable_out(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    assert main(["demo-face", "--out", str(blocker / "face")]) == 2
+    assert "cannot write" in capsys.readouterr().err
