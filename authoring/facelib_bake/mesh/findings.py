@@ -45,7 +45,7 @@ def _checks() -> list[Check]:
         Check("orientation", True, lambda m, ctx: o.check_orientation(m, ctx.is_gltf)),
         Check("overlap", True, lambda m, ctx: o.check_overlap(m)),
         Check("seams", True, lambda m, ctx: s.check_seams_in_face(m, ctx.region(m))),
-        Check("texel_density", True, lambda m, ctx: d.check_texel_conflicts(m, ctx.map_size)
+        Check("texel_density", True, lambda m, ctx: d.check_texel_conflicts(m, ctx.map_size, ctx.region(m))
               if ctx.map_size else []),
     ]
 

@@ -83,31 +83,49 @@ def conflict_pairs(mesh: FaceMesh, map_size: int, faces: np.ndarray):
     return pairs[far], geo[far]
 
 
-def check_texel_conflicts(mesh: FaceMesh, map_size: int) -> list[Finding]:
-    """One finding for the whole mesh; the skin part (where it matters most) listed first."""
+def check_texel_conflicts(mesh: FaceMesh, map_size: int, region=None) -> list[Finding]:
+    """One finding for the whole mesh; the skin part listed first, and within it the pairs
+    at the eye and mouth openings (lids and lips move the most, so they matter most)."""
     from ..mesh.face_region import skin_part
-    skin = skin_part(mesh)
+    skin = region.skin_part if region is not None else skin_part(mesh)
     order = [skin] + [p for p in range(len(mesh.parts)) if p != skin]
-    found = []
+    openings = []
+    if region is not None:
+        openings = [("eye openings", np.concatenate(region.eyes))] if region.eyes else []
+        if region.mouth is not None:
+            openings.append(("mouth opening", region.mouth))
+    found, notes = [], []
     for p in order:
         faces = np.nonzero(mesh.face_part == p)[0]
         if not len(faces):
             continue
         pairs, _ = conflict_pairs(mesh, map_size, faces)
-        if len(pairs):
-            gap = np.abs(mesh.uv[pairs[:, 0]] - mesh.uv[pairs[:, 1]]).max(axis=1) * map_size
-            found.append((mesh.parts[p], pairs[np.argsort(gap, kind="stable")], gap))
+        if not len(pairs):
+            continue
+        gap = np.abs(mesh.uv[pairs[:, 0]] - mesh.uv[pairs[:, 1]]).max(axis=1) * map_size
+        near = np.zeros(len(pairs), bool)
+        if p == skin and openings:
+            counts = []
+            for name, loop in openings:
+                d = np.linalg.norm(mesh.positions[pairs.ravel()][:, None] - mesh.positions[loop][None], axis=2)
+                at = (d.min(axis=1).reshape(-1, 2) < 0.1 * region.eye_distance).all(axis=1)
+                counts.append(f"{int((at & ~near).sum())} at the {name}")
+                near |= at
+            notes.append(f"{mesh.parts[p]}: {len(pairs)} ({', '.join(counts)}, {int((~near).sum())} elsewhere)")
+        else:
+            notes.append(f"{mesh.parts[p]}: {len(pairs)}")
+        k = np.lexsort((gap, ~near))
+        found.append((mesh.parts[p], pairs[k], gap[k]))
     if not found:
         return []
     pairs = np.concatenate([f[1] for f in found])
     gap = np.concatenate([f[2] for f in found])
-    desc = ", ".join(f"{name}: {len(pr)}" for name, pr, _ in found)
     return [Finding("uv.texel_conflict", "warning",
                     f"{len(pairs)} pairs of vertices ({len(np.unique(pairs))} vertices) share a bilinear "
-                    f"footprint (2×2 texels) at {map_size}² although they lie far apart on the surface ({desc}; "
-                    f"median UV gap {np.median(gap):.2f} texels): eyelids or lips across a slit, nostrils, "
-                    "charts squeezed to a few texels or packed too close. The map cannot move them "
-                    "differently, so the bake error concentrates there",
+                    f"footprint (2×2 texels) at {map_size}² although they lie far apart on the surface "
+                    f"[{'; '.join(notes)}; median UV gap {np.median(gap):.2f} texels]: eyelids or lips across "
+                    "a slit, nostrils, charts squeezed to a few texels or packed too close. The map cannot "
+                    "move them differently, so the bake error concentrates there",
                     f"bake with a larger --map-size than {map_size}, open the slits or space the charts in the "
                     "UVs, or let the baker's TEXCOORD_1 atlas separate them",
                     count=len(pairs), vertices=pairs.ravel(), uv=mesh.uv[pairs].mean(axis=1),
