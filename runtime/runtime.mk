@@ -102,12 +102,31 @@ $(RT_DATA)/ict.facepkg/package.json: | venv
 	rm -rf $(RT_DATA)/ict.facepkg; \
 	$(call RT_BAKE,$(RT_ICT)/generic_neutral_mesh.obj -b $(RT_ICT),ict)
 
+# Lee Perry-Smith: a glb with no blend shapes; the muscles (placed from the landmark file in
+# tests/data) are what the baker bakes. Its UVs ignore the glTF convention (SOURCE.md).
+RT_LPS      := ../shared/data/lee-perry-smith
+$(RT_DATA)/lps.facepkg/package.json: | venv
+	@mkdir -p $(RT_DATA)
+	@$(call RT_HAVE_BAKE,muscles bake,lps.facepkg); set -ex; \
+	rm -rf $(RT_DATA)/lps.facepkg; \
+	$(BAKE) muscles $(RT_LPS)/LeePerrySmith.glb --landmarks tests/data/lee-perry-smith.landmarks.json \
+	    --uv-convention obj --out $(RT_DATA)/lps-muscles.json > $(RT_DATA)/lps-muscles.log 2>&1; \
+	$(call RT_BAKE,$(RT_LPS)/LeePerrySmith.glb --uv-convention obj --muscles $(RT_DATA)/lps-muscles.json,lps)
+
 RT_REAL_DATA := $(RT_DATA)/demo.facepkg/package.json
 ifneq ($(wildcard $(RT_ICT)/generic_neutral_mesh.obj),)
 RT_REAL_DATA += $(RT_DATA)/ict.facepkg/package.json
 else ifneq ($(CI),)
 RT_REAL_DATA += rt-ict-missing
 endif
+ifneq ($(wildcard $(RT_LPS)/LeePerrySmith.glb),)
+RT_REAL_DATA += $(RT_DATA)/lps.facepkg/package.json
+else ifneq ($(CI),)
+RT_REAL_DATA += rt-lps-missing
+endif
+.PHONY: rt-lps-missing
+rt-lps-missing:
+	@echo "error: $(RT_LPS) is missing (required in CI)" >&2; exit 1
 .PHONY: rt-ict-missing
 rt-ict-missing:
 	@echo "error: $(RT_ICT) is missing (required in CI)" >&2; exit 1
@@ -115,6 +134,9 @@ rt-ict-missing:
 runtime-test-data: $(RT_DATA)/synth/.stamp $(RT_REAL_DATA)
 ifeq ($(wildcard $(RT_ICT)/generic_neutral_mesh.obj),)
 	@echo "note: $(RT_ICT) is missing; ICT-FaceKit runtime tests skip"
+endif
+ifeq ($(wildcard $(RT_LPS)/LeePerrySmith.glb),)
+	@echo "note: $(RT_LPS) is missing; Lee Perry-Smith runtime tests skip"
 endif
 
 # Each test gets FL_TEST_DATA; a test skips a package that is absent only outside CI.

@@ -216,6 +216,24 @@ static void ict_package(void)
     fl_package_free(p);
 }
 
+/* Lee Perry-Smith: muscle maps only, the rig shipped beside them. */
+static void lps_package(void)
+{
+    check_real("lps.facepkg", 20);
+    char dir[1024];
+    snprintf(dir, sizeof dir, "%s/lps.facepkg", fl_test_data());
+    fl_package *p = NULL;
+    if (fl_package_load(dir, &p) != FL_OK)
+        return;
+    fl_map_info mi;
+    int muscles = 0;
+    for (int i = 0; i < fl_package_map_count(p); i++)
+        muscles += fl_package_map_info(p, i, &mi) == FL_OK && mi.source == FL_SOURCE_MUSCLE;
+    CHECK_MSG(muscles >= 20, "%d muscle maps", muscles);
+    CHECK(p->muscles_file != NULL);
+    fl_package_free(p);
+}
+
 int main(void)
 {
     snprintf(synth, sizeof synth, "%s/synth/synthetic.facepkg", fl_test_data());
@@ -225,5 +243,6 @@ int main(void)
     RUN(bad_arguments);
     RUN(demo_package);
     RUN(ict_package);
+    RUN(lps_package);
     return FL_TEST_REPORT();
 }
