@@ -22,11 +22,13 @@ from ..package.schema import schema_errors
 @click.option("--landmarks", "landmarks", type=click.Path(dir_okay=False),
               help="JSON: the 68 iBUG landmarks as vertex indices (0-based OBJ `v` order) or [x, y, z] positions (null = not given)")
 @click.option("--picture", type=click.Path(dir_okay=False), help="also draw the placement in texture space (PNG)")
+@click.option("--color", type=click.Path(dir_okay=False, exists=True),
+              help="colour map to draw the picture over (default: the mesh's own, else its UV layout)")
 @click.option("--template", type=click.Path(dir_okay=False), help="muscle template (default: the built-in FACS template)")
 @click.option("--uv-convention", type=click.Choice(["auto", "gltf", "obj"]), default="auto", show_default=True,
               help="'obj' for glTF files whose UVs already have v up (see validate)")
 @click.option("--json", "as_json", is_flag=True, help="machine-readable summary on stdout")
-def cli(mesh, out, landmarks, picture, template, uv_convention, as_json):
+def cli(mesh, out, landmarks, picture, color, template, uv_convention, as_json):
     """Find landmarks, fit the FACS muscle template, write the placed rig (and a picture)."""
     from ..mesh.load import load_mesh
     from ..muscles.fields import muscle_fields, rig_skin
@@ -48,7 +50,7 @@ def cli(mesh, out, landmarks, picture, template, uv_convention, as_json):
     fields = muscle_fields(skin, rig)      # raises for a muscle whose zone covers no vertex
     if picture:
         from ..muscles.picture import draw_placement
-        draw_placement(skin, rig, fields, picture)
+        draw_placement(skin, rig, fields, picture, color=color)
     out = Path(out)
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     tmp.write_text(json.dumps(rig, indent=1))

@@ -40,7 +40,10 @@ def _arrow(d, a0, a1, col, width, size, min_len=0.0):
     d.polygon([tuple(a1 + u * h * 0.3), tuple(a1 - u * h + nrm), tuple(a1 - u * h - nrm)], fill=col)
 
 
-def draw_placement(skin: Skin, rig: dict, fields: dict[str, np.ndarray], out_path, size: int = 2048) -> None:
+def draw_placement(skin: Skin, rig: dict, fields: dict[str, np.ndarray], out_path, face_px: int = 1400,
+                   color=None) -> None:
+    """Draw to out_path (PNG). The canvas is scaled so the face (the landmarks' UV extent) spans
+    about face_px pixels; line widths and text follow face_px, so every face reads alike."""
     mesh = skin.mesh
     if mesh.uv is None:
         raise FaceLibError("the mesh has no UVs: cannot draw the placement in texture space (run `facelib-bake unwrap`)",
@@ -48,13 +51,21 @@ def draw_placement(skin: Skin, rig: dict, fields: dict[str, np.ndarray], out_pat
     faces = skin.render_faces
     uv = mesh.uv
     tile = np.floor(np.median(uv[faces.ravel()], axis=0))
+    fr_z = np.asarray(rig["frame"]["z"])
+    lm_uv = skin.uv_of(np.array(list(rig["landmarks"]["points"].values())), fr_z, 0.3 * rig["frame"]["iod"])
+    span = float(np.max(lm_uv.max(0) - lm_uv.min(0)))
+    size = int(np.clip(face_px / max(span * 1.6, 1e-3), 1024, 8192))
+    ref = face_px * 1.6            # the visual scale: what 'size' was for a face filling the tile
     def px(u):   # UV (OBJ convention) -> pixel, on the skin's tile
         u = np.atleast_2d(u) - tile
         return np.stack([u[:, 0] * size, (1.0 - u[:, 1]) * size], axis=1)
 
-    tex = next((mesh.textures.get(p) for p in skin.parts if mesh.textures.get(p)), None)
+    tex = color or next((mesh.textures.get(p) for p in skin.parts if mesh.textures.get(p)), None)
     if tex:
-        img = Image.open(tex).convert("RGB").resize((size, size))
+        try:
+            img = Image.open(tex).convert("RGB").resize((size, size))
+        except OSError as e:
+            raise FaceLibError(f"{tex}: cannot read the colour map ({e})", "input.unreadable") from e
         img = Image.blend(img, Image.new("RGB", img.size, (255, 255, 255)), 0.35)
     else:
         img = Image.new("RGB", (size, size), (250, 250, 250))
@@ -65,7 +76,7 @@ def draw_placement(skin: Skin, rig: dict, fields: dict[str, np.ndarray], out_pat
     # PIL replaces (does not blend) RGBA pixels it draws: fills, outlines and arrows each get a layer
     layers = [Image.new("RGBA", img.size, (0, 0, 0, 0)) for _ in range(3)]
     fill_d, line_d, d = (ImageDraw.Draw(x) for x in layers)
-    font = _font(max(10, size // 120))
+    font = _font(max(10, int(ref // 120)))
 
     lookup = np.full(int(mesh.weld.max()) + 1, -1, dtype=np.int64)
     lookup[skin.wid] = np.arange(len(skin.wid))
@@ -73,8 +84,11 @@ def draw_placement(skin: Skin, rig: dict, fields: dict[str, np.ndarray], out_pat
     frame_iod = rig["frame"]["iod"]
     fr_axes = np.array([rig["frame"]["x"], rig["frame"]["y"], rig["frame"]["z"]])
     by_name = {m["name"]: m for m in rig["muscles"]}
+
+    def uv_of(points):   # skin UV under points, looking at the face from the front
+        return skin.uv_of(points, fr_axes[2], 0.3 * frame_iod)
     names = list(fields)
-    labels, boxes = [], []
+    labels, boxes, zone_px = [], [], []
     for j, name in enumerate(names):
         f = fields[name]
         mag = np.linalg.norm(f, axis=1)
@@ -83,8 +97,7 @@ def draw_placement(skin: Skin, rig: dict, fields: dict[str, np.ndarray], out_pat
         inzone = mag >= ZONE_FRACTION * mag.max()
         tri = inzone[fl].all(axis=1)
         if tri.any():
-            zp = px(uv[faces[tri].ravel()])
-            boxes.append([*zp.min(0), *zp.max(0)])
+            zone_px.append(px(uv[np.unique(faces[tri])]))
         r, g, b = (int(255 * c) for c in colorsys.hsv_to_rgb((j * 0.618034) % 1.0, 0.85, 0.8))
         for t in np.nonzero(tri)[0]:
             fill_d.polygon([tuple(x) for x in px(uv[faces[t]])], fill=(r, g, b, 40))
@@ -92,46 +105,48 @@ def draw_placement(skin: Skin, rig: dict, fields: dict[str, np.ndarray], out_pat
         e = np.sort(np.concatenate([faces[tri][:, [0, 1]], faces[tri][:, [1, 2]], faces[tri][:, [2, 0]]]), axis=1)
         ue, cnt = np.unique(e, axis=0, return_counts=True)
         for a, c in ue[cnt == 1]:
-            line_d.line([tuple(px(uv[a])[0]), tuple(px(uv[c])[0])], fill=(r, g, b, 255), width=max(1, size // 700))
+            line_d.line([tuple(px(uv[a])[0]), tuple(px(uv[c])[0])], fill=(r, g, b, 255), width=max(1, int(ref // 700)))
         # direction, drawn through the surface's UVs: the muscle line (linear), the band's pull
         # (sheet), the ring and its contraction (sphincter), the motion of the peak (lid, jaw)
         col = (r, g, b, 255)
         m = by_name[name]
         geo = m["geometry"]
-        lw = max(2, size // 500)
+        lw = max(2, int(ref // 500))
         if m["type"] == "linear":
-            a0, a1 = (px(x)[0] for x in skin.uv_of(np.array([geo["insertion"], geo["attachment"]])))
-            _arrow(d, a0, a1, col, lw, size)
+            a0, a1 = (px(x)[0] for x in uv_of(np.array([geo["insertion"], geo["attachment"]])))
+            _arrow(d, a0, a1, col, lw, ref)
             away = a0 - a1
         elif m["type"] == "sheet":
             ins = np.asarray(geo["insertion"])
-            a0, a1 = (px(x)[0] for x in skin.uv_of(np.array([ins, ins + np.asarray(geo["direction"]) * geo["length"] * 0.6])))
-            _arrow(d, a0, a1, col, lw, size)
+            a0, a1 = (px(x)[0] for x in uv_of(np.array([ins, ins + np.asarray(geo["direction"]) * geo["length"] * 0.6])))
+            _arrow(d, a0, a1, col, lw, ref)
             away = a0 - a1
         elif m["type"] == "sphincter":
             c = np.asarray(geo["centre"]); lx, ly = geo["semi_axes"]
             t = np.linspace(0, 2 * np.pi, 49)
             ring = c + 0.8 * (np.outer(lx * np.cos(t), fr_axes[0]) + np.outer(ly * np.sin(t), fr_axes[1]))
-            ring_px = px(skin.uv_of(ring))
+            ring_px = px(uv_of(ring))
             d.line([tuple(x) for x in ring_px], fill=col, width=lw)
             gx, gy, gz = geo["gain"]
             for k, gain in ((0, gx), (12, gy), (24, gx), (36, gy)):
                 if gain > 0:
                     tip = c + 0.8 * (1 - 0.5 * gain) * (ring[k] - c)
-                    _arrow(d, ring_px[k], px(skin.uv_of(tip[None]))[0], col, lw, size)
-            a0 = px(skin.uv_of(c[None]))[0]
+                    _arrow(d, ring_px[k], px(uv_of(tip[None]))[0], col, lw, ref)
+            a0 = px(uv_of(c[None]))[0]
             if gz > 0:   # forward: a circled dot, "out of the picture"
-                rr = size / 120
+                rr = ref / 120
                 d.ellipse([tuple(a0 - rr), tuple(a0 + rr)], outline=col, width=lw)
             a0 = ring_px[12]
-            away = ring_px[12] - a0 + (ring_px[12] - px(skin.uv_of(c[None]))[0])
+            away = ring_px[12] - a0 + (ring_px[12] - px(uv_of(c[None]))[0])
         else:
             i = int(np.argmax(mag))
             p0 = skin.P[i]
-            a0, a1 = (px(x)[0] for x in skin.uv_of(np.stack([p0, p0 + f[i] / mag[i] * 0.2 * frame_iod])))
-            _arrow(d, a0, a1, col, lw, size, min_len=size * 0.03)
+            a0, a1 = (px(x)[0] for x in uv_of(np.stack([p0, p0 + f[i] / mag[i] * 0.2 * frame_iod])))
+            _arrow(d, a0, a1, col, lw, ref, min_len=ref * 0.03)
             away = a0 - a1
-        d.ellipse([tuple(a0 - size / 300), tuple(a0 + size / 300)], fill=col)
+        d.ellipse([tuple(a0 - ref / 300), tuple(a0 + ref / 300)], fill=col)
+        tail = a0 - away
+        boxes.append([*np.minimum(a0, tail), *np.maximum(a0, tail)])
         labels.append((a0, away, name, (r, g, b)))
     img = img.convert("RGBA")
     for layer in layers:
@@ -142,7 +157,7 @@ def draw_placement(skin: Skin, rig: dict, fields: dict[str, np.ndarray], out_pat
         w, h = d.textbbox((0, 0), name, font=font)[2:]
         n = np.linalg.norm(away)
         u = away / n if n > 1e-6 else np.array([0.0, -1.0])
-        c = a0 + u * (0.5 * abs(u[0]) * w + 0.5 * abs(u[1]) * h + size / 200)
+        c = a0 + u * (0.5 * abs(u[0]) * w + 0.5 * abs(u[1]) * h + ref / 200)
         x, y = c[0] - w / 2, c[1] - h / 2
         for _ in range(40):
             box = (x, y, x + w, y + h)
@@ -153,10 +168,14 @@ def draw_placement(skin: Skin, rig: dict, fields: dict[str, np.ndarray], out_pat
         boxes.append(list(box))
         d.rectangle(box, fill=(255, 255, 255, 170))
         d.text((x, y), name, fill=col + (255,), font=font)
-    # crop to the zones, so the face fills the picture
+    # crop to the bulk of the zones and the labels, so the face fills the picture (stray UV
+    # islands, e.g. the inside of the lids, may fall outside)
+    if zone_px:   # the middle of the zones
+        zp = np.concatenate(zone_px)
+        boxes.append([*np.percentile(zp, 10, axis=0), *np.percentile(zp, 90, axis=0)])
     if boxes:
         bb = np.array(boxes)
-        m = size * 0.03
+        m = ref * 0.05
         x0, y0 = max(0, bb[:, 0].min() - m), max(0, bb[:, 1].min() - m)
         x1, y1 = min(size, bb[:, 2].max() + m), min(size, bb[:, 3].max() + m)
         img = img.crop((int(x0), int(y0), int(x1), int(y1)))

@@ -61,11 +61,23 @@ class Skin:
         pt, _, tri = tm.nearest.on_surface([q])
         return pt[0], tm.face_normals[int(tri[0])]
 
-    def uv_of(self, pts: np.ndarray) -> np.ndarray:
-        """UV (OBJ convention) of surface points near `pts`, via the render triangles of the skin."""
-        tm = self.render_trimesh
-        pt, _, tri = tm.nearest.on_surface(np.atleast_2d(pts))
+    def uv_of(self, pts: np.ndarray, toward: np.ndarray | None = None, reach: float = 0.0) -> np.ndarray:
+        """UV (OBJ convention) of the skin under points `pts`: the render triangle hit by a ray
+        along -toward that is seen first from the front within `reach` of each point (so a mouth
+        corner maps to the lips, not to the mouth's inside), else the closest render triangle."""
         import trimesh
+        tm = self.render_trimesh
+        pts = np.atleast_2d(np.asarray(pts, dtype=np.float64))
+        pt, _, tri = tm.nearest.on_surface(pts)
+        if toward is not None and reach > 0:
+            origins = pts + toward * reach
+            locs, ray, hit = tm.ray.intersects_location(origins, np.tile(-toward, (len(pts), 1)), multiple_hits=True)
+            for i in range(len(pts)):
+                k = np.nonzero(ray == i)[0]
+                k = k[np.linalg.norm(locs[k] - pts[i], axis=1) < reach]
+                if len(k):   # the first surface seen from the front
+                    j = k[np.argmin(np.linalg.norm(locs[k] - origins[i], axis=1))]
+                    pt[i], tri[i] = locs[j], hit[j]
         bary = trimesh.triangles.points_to_barycentric(tm.triangles[tri], pt)
         f = self.render_faces[tri]
         return np.einsum("ij,ijk->ik", bary, self.mesh.uv[f])
