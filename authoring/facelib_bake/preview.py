@@ -39,6 +39,14 @@ def sequential(x: np.ndarray, vmax: float, defined: np.ndarray) -> np.ndarray:
     return col
 
 
+def robust_max(d: np.ndarray) -> float:
+    """The colour scale of a tile: the 99.5th percentile of |component| over the texels that
+    move, so a few fitted texels in an eyelid slit (which no vertex samples alone) do not
+    wash out the rest; the largest value is printed on the tile as well."""
+    a = np.abs(d[np.abs(d).max(axis=-1) > 0])
+    return float(np.percentile(a, 99.5)) if a.size else 0.0
+
+
 def _shrink(img: np.ndarray, size: int) -> np.ndarray:
     """Area-average (H, W, C) float down to (size, size, C) (box filter, Pillow per channel)."""
     from PIL import Image
@@ -95,7 +103,7 @@ def render_tile(t: Tile, panel: int):
         return img
     small = _shrink(np.concatenate([t.d, t.fourth[..., None], t.defined[..., None].astype(np.float64)], axis=2), panel)
     dd, four, defined = small[..., :3], small[..., 3], small[..., 4] > 0.5
-    vmax = float(np.abs(t.d).max())
+    vmax = robust_max(t.d)
     panels = [diverging(dd[..., k], vmax, defined) for k in range(3)]
     fmax = float(t.fourth.max())
     panels.append(sequential(four, fmax if fmax > 0 else 1.0, defined))
@@ -106,7 +114,7 @@ def render_tile(t: Tile, panel: int):
         tw = int(d.textlength(lab, font=f2)) + 6
         d.rectangle([x, y, x + tw, y + 13], fill=(0, 0, 0))
         d.text((x + 3, y + 1), lab, fill=FG, font=f2)
-    d.text((3, head + 2 * panel + gap + 2), f"colour scale ±{vmax:.3g} per component", fill=DIM, font=f2)
+    d.text((3, head + 2 * panel + gap + 2), f"colour ±{vmax:.3g} (99.5th pct of |component|)", fill=DIM, font=f2)
     return img
 
 
@@ -194,9 +202,11 @@ def package_tiles(root: Path, manifest: dict, expressions: dict | None, read_map
         d = rgba[..., :3] * rgba[..., 3:4]
         defined = (rgba[..., 3] > 0) | (np.abs(rgba[..., :3]).max(axis=2) > 0)
         mx = float(np.linalg.norm(d, axis=2).max())
+        md = e.get("max_displacement")
         src = e.get("source", "")
         arkit = e.get("arkit")
-        sub = f"{src}{' ' + arkit if arkit and arkit != name else ''} · max |d| {mx:.3g} {units}"
+        shown = md if isinstance(md, (int, float)) else mx
+        sub = f"max |d| {shown:.3g} {units} (texels {mx:.3g}) · {src}{' ' + arkit if arkit and arkit != name else ''}"
         maps.append(Tile(name, sub, d, rgba[..., 3], "A (weight)", defined))
     exprs = []
     crop = _active_box(loaded)
