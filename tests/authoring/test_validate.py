@@ -331,3 +331,33 @@ def test_cli_usage_errors(tmp_path, capsys, clean):
     assert run_cli(["validate", str(tmp_path / "missing.obj")], capsys)[0] == 2
     assert run_cli(["validate", str(clean), "--map-size", "0"], capsys)[0] == 2
     assert run_cli(["validate", str(clean), "--uv-convention", "sideways"], capsys)[0] == 2
+
+
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.data())
+def test_validate_never_raises_on_triangle_soup(data):
+    """Random little soups (repeated indices, NaN, Inf, UVs off the tile, several parts):
+    validate always answers with findings, never an exception."""
+    from facelib_bake.mesh.load import FaceMesh, _weld
+    n = data.draw(st.integers(1, 10))
+    nf = data.draw(st.integers(1, 12))
+    coord = st.one_of(st.sampled_from([0.0, 1.0, 2.0, float("nan"), float("inf")]), st.floats(-3, 3))
+    pos = np.array(data.draw(st.lists(st.tuples(coord, coord, coord), min_size=n, max_size=n)), float)
+    faces = np.array(data.draw(st.lists(st.tuples(*[st.integers(0, n - 1)] * 3), min_size=nf, max_size=nf)))
+    uv = None
+    if data.draw(st.booleans()):
+        uvc = st.one_of(st.sampled_from([0.0, 0.5, 1.0, 1.5]), st.floats(-1, 2))
+        uv = np.array(data.draw(st.lists(st.tuples(uvc, uvc), min_size=n, max_size=n)), float)
+    nparts = data.draw(st.integers(1, 3))
+    fp = np.array(data.draw(st.lists(st.integers(0, nparts - 1), min_size=nf, max_size=nf)), np.int32)
+    m = FaceMesh(positions=pos, faces=faces, uv=uv, face_part=fp, parts=[f"p{i}" for i in range(nparts)],
+                 weld=np.zeros(0, np.int64))
+    m.weld = _weld(m.positions, m.vertex_part())
+    f = validate_mesh(m, map_size=data.draw(st.sampled_from([None, 4, 64])))
+    for x in f:
+        assert x.severity in ("error", "warning", "info") and x.count >= 0
+    if not np.isfinite(pos[faces]).all():
+        assert "mesh.nan_coordinates" in f.codes()

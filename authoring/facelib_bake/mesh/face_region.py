@@ -122,6 +122,9 @@ def find_face_region(mesh: FaceMesh) -> FaceRegion:
         region.mouth_y = float(nose[1] - 0.55 * e)
         region.how = "nose"
     region.eye_distance = e
+    if not e > 0:          # a flat or degenerate "face": no region to speak of
+        region.vertex_mask = np.zeros(mesh.n_vertices, bool)
+        return region
     x, y, z = P[:, 0], P[:, 1], P[:, 2]
     y_lo, y_hi = region.mouth_y - 0.9 * e, region.centre[1] + 0.9 * e
     cy, hy = 0.5 * (y_lo + y_hi), 0.5 * (y_hi - y_lo)
