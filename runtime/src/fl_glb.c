@@ -325,7 +325,9 @@ fl_status fl_glb_parse(const uint8_t *data, size_t len, const char *what, fl_lod
     if (root == NULL)
         return fl_fail(FL_E_GLB_JSON, "%s: JSON chunk does not parse", what);
     glb g = {.what = what, .bin = chunk[1], .bin_len = clen[1]};
-    fl_status st = parse_json(&g, root, lod);
+    const char *dup = fl_json_duplicate_key(root);
+    fl_status st = dup ? fl_fail(FL_E_GLB_JSON, "%s: key \"%s\" appears twice in one object", what, dup)
+                       : parse_json(&g, root, lod);
     cJSON_Delete(root);
     if (st != FL_OK)
         fl_lod_clear(lod);

@@ -99,6 +99,46 @@ fl_status fl_resolve_path(const char *pkg_dir, const char *rel, char **out_abs)
     return FL_OK;
 }
 
+/* ---- JSON duplicate keys ---------------------------------------------------------------- */
+
+static int cmp_str_ptr(const void *a, const void *b)
+{
+    return strcmp(*(const char *const *)a, *(const char *const *)b);
+}
+
+const char *fl_json_duplicate_key(const cJSON *node)
+{
+    if (node == NULL)
+        return NULL;
+    if (cJSON_IsObject(node)) {
+        size_t n = 0;
+        for (const cJSON *c = node->child; c; c = c->next)
+            n++;
+        if (n > 1) { /* sort the keys: O(n log n) even for a hostile object of a million keys */
+            const char **keys = malloc(n * sizeof *keys);
+            if (keys == NULL)
+                return "(out of memory)";
+            size_t i = 0;
+            for (const cJSON *c = node->child; c; c = c->next)
+                keys[i++] = c->string ? c->string : "";
+            qsort(keys, n, sizeof *keys, cmp_str_ptr);
+            const char *dup = NULL;
+            for (i = 1; i < n && !dup; i++)
+                if (strcmp(keys[i - 1], keys[i]) == 0)
+                    dup = keys[i];
+            free(keys);
+            if (dup)
+                return dup;
+        }
+    }
+    for (const cJSON *c = node->child; c; c = c->next) { /* cJSON caps nesting at 1000 */
+        const char *dup = fl_json_duplicate_key(c);
+        if (dup)
+            return dup;
+    }
+    return NULL;
+}
+
 /* ---- a small checker for the schema's rules --------------------------------------------- */
 
 typedef struct chk {
@@ -414,6 +454,15 @@ static fl_status parse_parts(const chk *c, const cJSON *parts, const char *dir)
     return FL_OK;
 }
 
+/* JSON Schema's maxLength counts characters (code points), not bytes. */
+static size_t utf8_length(const char *s)
+{
+    size_t n = 0;
+    for (; *s; s++)
+        n += ((unsigned char)*s & 0xC0) != 0x80;
+    return n;
+}
+
 static fl_status parse_manifest(const chk *c, const cJSON *root, fl_package *p)
 {
     static const char *const keys[] = {"format", "version", "name", "units", "up", "forward", "generator",
@@ -463,7 +512,7 @@ static fl_status parse_manifest(const chk *c, const cJSON *root, fl_package *p)
     p->forward = dup_str(v->valuestring);
     if ((st = member(c, root, "manifest", "generator", cJSON_String, false, &v)) != FL_OK)
         return st;
-    if (v && strlen(v->valuestring) > 256)
+    if (v && utf8_length(v->valuestring) > 256)
         return fl_fail(FL_E_MANIFEST_VALUE, "%s: generator is longer than 256 characters", c->file);
     if (v)
         p->generator = dup_str(v->valuestring);
@@ -671,9 +720,14 @@ static fl_status load_json(const char *path, cJSON **out)
         return st;
     const char *end = NULL;
     *out = cJSON_ParseWithOpts((const char *)text, &end, true);
+    const char *dup = NULL;
     if (*out == NULL) {
         size_t at = end ? (size_t)(end - (const char *)text) : 0;
         st = fl_fail(FL_E_JSON_SYNTAX, "%s: not valid JSON (near byte %zu)", path, at);
+    } else if ((dup = fl_json_duplicate_key(*out)) != NULL) {
+        st = fl_fail(FL_E_JSON_SYNTAX, "%s: key \"%s\" appears twice in one object", path, dup);
+        cJSON_Delete(*out);
+        *out = NULL;
     }
     free(text);
     return st;
@@ -752,8 +806,11 @@ fl_status fl_manifest_check(const char *text, size_t len, const char *label)
         return fl_fail(FL_E_NOMEM, "package");
     fl_status st = FL_OK;
     cJSON *root = cJSON_ParseWithLength(text, len);
+    const char *dup = NULL;
     if (root == NULL)
         st = fl_fail(FL_E_JSON_SYNTAX, "%s: not valid JSON", label);
+    else if ((dup = fl_json_duplicate_key(root)) != NULL)
+        st = fl_fail(FL_E_JSON_SYNTAX, "%s: key \"%s\" appears twice in one object", label, dup);
     if (st == FL_OK && (p->dir = dup_str("/nonexistent-package")) == NULL)
         st = fl_fail(FL_E_NOMEM, "package");
     if (st == FL_OK) {

@@ -195,6 +195,21 @@ static void manifest_not_json(void)
     const char *dir = fresh("not_json");
     spit(path_in(dir, "package.json"), "{\"format\": \"facelib-package\", ", 30);
     expect(dir, FL_E_JSON_SYNTAX, "package.json", "not_json");
+    /* {"units": "furlong", …, "units": "cm"}: which copy wins depends on the reader */
+    dir = fresh("duplicate_key");
+    size_t n;
+    uint8_t *text = slurp(path_in(dir, "package.json"), &n);
+    const char *brace = strchr((char *)text, '{');
+    char *dup = malloc(n + 64);
+    size_t head = (size_t)(brace - (char *)text) + 1;
+    memcpy(dup, text, head);
+    int k = snprintf(dup + head, 64, "\"units\": \"furlong\",");
+    memcpy(dup + head + (size_t)k, text + head, n - head);
+    spit(path_in(dir, "package.json"), dup, n + (size_t)k);
+    free(dup);
+    free(text);
+    expect(dir, FL_E_JSON_SYNTAX, "package.json", "duplicate_key");
+
     dir = fresh("no_manifest");
     unlink(path_in(dir, "package.json"));
     expect(dir, FL_E_IO, "package.json", "no_manifest");
@@ -400,6 +415,8 @@ static void g_no_normal(cJSON *r) { cJSON_DeleteItemFromObject(cJSON_GetObjectIt
 static void g_no_uv1(cJSON *r) { cJSON_DeleteItemFromObject(cJSON_GetObjectItem(prim(r), "attributes"), "TEXCOORD_1"); }
 static void g_two_buffers(cJSON *r) { cJSON_AddItemToArray(cJSON_GetObjectItem(r, "buffers"), cJSON_CreateObject()); }
 
+static void g_dup_key(cJSON *r) { cJSON_AddNumberToObject(r, "accessors", 0); }
+
 static void glb_json_cases(void)
 {
     static const struct { const char *name; edit_fn fn; fl_status want; } cases[] = {
@@ -409,7 +426,7 @@ static void glb_json_cases(void)
         {"glb_sparse", g_sparse, FL_E_GLB_UNSUPPORTED},       {"glb_extension", g_ext, FL_E_GLB_UNSUPPORTED},
         {"glb_lines", g_lines, FL_E_GLB_UNSUPPORTED},         {"glb_uri", g_uri, FL_E_GLB_UNSUPPORTED},
         {"glb_two_buffers", g_two_buffers, FL_E_GLB_UNSUPPORTED}, {"glb_no_normal", g_no_normal, FL_E_GLB_JSON},
-        {"glb_no_uv1", g_no_uv1, FL_E_LOD_MISMATCH},
+        {"glb_no_uv1", g_no_uv1, FL_E_LOD_MISMATCH},          {"glb_duplicate_key", g_dup_key, FL_E_GLB_JSON},
     };
     for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
         const char *dir = fresh(cases[i].name);
