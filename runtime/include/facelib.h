@@ -76,7 +76,7 @@ void fl_clear_error(void);                 /* reset this thread's last error */
 #define FL_MAX_FILE_BYTES   (1024u * 1024u * 1024u) /* any single package file, 1 GiB */
 #define FL_MAX_JSON_BYTES   (16u * 1024u * 1024u)   /* package.json, expressions.json, glb JSON chunk */
 #define FL_MAX_MAP_SIZE     8192                    /* EXR width/height (schema's map_resolution max) */
-#define FL_MAX_TEXTURE_SIZE 16384                   /* PNG width/height */
+#define FL_MAX_TEXTURE_SIZE 8192                    /* PNG width/height (stb_image refuses > 1 GiB) */
 #define FL_MAX_VERTICES     (16u * 1024u * 1024u)   /* per LOD */
 #define FL_MAX_INDICES      (3u * 32u * 1024u * 1024u) /* per LOD (32 M triangles) */
 #define FL_MAX_MAPS         1024                    /* schema's maps maxItems */

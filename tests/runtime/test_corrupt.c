@@ -245,18 +245,23 @@ static void exr_truncated(void)
 }
 
 /* Patches a box2i attribute ("dataWindow"/"displayWindow") of the header in place. */
-static int patch_box(uint8_t *b, size_t n, const char *attr, int32_t xmax, int32_t ymax)
+static int patch_box_at(uint8_t *b, size_t n, const char *attr, int32_t x0, int32_t y0, int32_t xmax, int32_t ymax)
 {
     size_t al = strlen(attr) + 1;
     for (size_t i = 0; i + al + 6 + 4 + 16 <= n; i++)
         if (memcmp(b + i, attr, al) == 0 && memcmp(b + i + al, "box2i", 6) == 0) {
-            uint8_t *v = b + i + al + 6 + 4;
-            int32_t vals[4] = {0, 0, xmax, ymax};
-            memcpy(v, vals, 16);
+            int32_t vals[4] = {x0, y0, xmax, ymax};
+            memcpy(b + i + al + 6 + 4, vals, 16);
             return 1;
         }
     return 0;
 }
+
+static int patch_box(uint8_t *b, size_t n, const char *attr, int32_t xmax, int32_t ymax)
+{
+    return patch_box_at(b, n, attr, 0, 0, xmax, ymax);
+}
+
 
 static void exr_huge(void)
 {
@@ -323,6 +328,27 @@ static void exr_header_patches(void)
     CHECK(patch_box(c, n, "dataWindow", 7, 7) && patch_box(c, n, "displayWindow", 7, 7));
     spit(path_in(dir, m), c, n);
     expect(dir, FL_E_EXR_SIZE, m, "exr_smaller_than_manifest");
+    /* the same size, moved: dataWindow must start at (0, 0) and equal displayWindow */
+    int w = 0, h = 0;
+    {
+        fl_package *p = NULL;
+        char *base = strdup(base_pkg);
+        if (fl_package_load(base, &p) == FL_OK)
+            fl_package_map_size(p, &w, &h);
+        fl_package_free(p);
+        free(base);
+    }
+    dir = fresh("exr_window_moved");
+    memcpy(c, b, n);
+    CHECK(patch_box_at(c, n, "dataWindow", 1, 1, w, h) && patch_box_at(c, n, "displayWindow", 1, 1, w, h));
+    spit(path_in(dir, m), c, n);
+    expect(dir, FL_E_EXR_LAYOUT, m, "exr_window_moved");
+
+    dir = fresh("exr_display_differs");
+    memcpy(c, b, n);
+    CHECK(patch_box(c, n, "displayWindow", w, h));
+    spit(path_in(dir, m), c, n);
+    expect(dir, FL_E_EXR_LAYOUT, m, "exr_display_differs");
     free(c);
     free(b);
 }
@@ -500,6 +526,13 @@ static void other_files(void)
     const char *dir = fresh("png_garbage");
     spit(path_in(dir, "textures/color.png"), "\x89PNG\r\n\x1a\n garbage garbage", 24);
     expect(dir, FL_E_IMAGE_READ, "color.png", "png_garbage");
+
+    /* a PNG header claiming 10000 x 10000: refused from the header, nothing decoded */
+    dir = fresh("png_huge");
+    static const uint8_t png[] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n', 0, 0, 0, 13, 'I', 'H', 'D', 'R',
+                                  0, 0, 0x27, 0x10, 0, 0, 0x27, 0x10, 8, 2, 0, 0, 0, 0, 0, 0, 0};
+    spit(path_in(dir, "textures/color.png"), png, sizeof png);
+    expect(dir, FL_E_IMAGE_TOO_LARGE, "color.png", "png_huge");
 
     dir = fresh("expressions_unknown_map");
     const char *ex = "{\"version\": 1, \"expressions\": [{\"name\": \"x\", \"weights\": {\"noSuchMap\": 1}}]}";
