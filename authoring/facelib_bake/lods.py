@@ -1,0 +1,522 @@
+"""Levels of detail: quadric edge collapse (pymeshlab) that keeps every level on the same maps.
+
+Every level samples the one set of deformation maps baked on level 0, so what must survive
+decimation is the deformation UV: each part is decimated on its own with the deformation UV
+as the wedge texture coordinate (the texture-aware quadric keeps UV seams and charts), and
+the artist's TEXCOORD_0 is carried over afterwards by looking each new vertex up in level
+0's deformation-UV triangles (same part) and interpolating barycentrically. The same lookup
+gives each level's *true* displacement for any source (interpolated from level 0), which is
+what the per-level bake error is measured against.
+
+Part borders (vertices a part shares, by position, with another part: the face/back-of-head
+seam, lash roots) are locked, so the levels do not open cracks between parts; the lock is a
+selection (vertices of unselected faces cannot collapse), so the ring around a border stays
+at full resolution and the target count is corrected for it. Open borders inside a part
+(eye and mouth holes) are kept by the quadric's boundary term.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .errors import FaceLibError
+from .mesh.load import FaceMesh
+
+RATIO = 0.25          # each level ~ a quarter of the previous one's triangles (the paper's dataset)
+RETRIES = 3
+BORDER_FACES = 3
+MIN_PART_FACES = 8    # parts smaller than this are copied unchanged into every level
+
+
+@dataclass
+class Lod:
+    """One level: its mesh (TEXCOORD_0 in `mesh.uv`), its deformation UVs, and where each of
+    its vertices sits on level 0 (a level-0 face and barycentric weights).
+
+    Unpacks as `(mesh, deform_uv)`; when make_lods was given a DeformUV (uv/deform_atlas.py)
+    the second item is a DeformUV over this level's vertices (vmap = identity)."""
+    mesh: FaceMesh
+    deform_uv: np.ndarray          # (N, 2), v up
+    source_face: np.ndarray        # (N,) level-0 face index
+    source_bary: np.ndarray        # (N, 3) barycentric weights in that face
+    notes: list = field(default_factory=list)   # what this level could not do, for the report
+    duv: object = None             # DeformUV of this level, when the input was one
+    faces0: np.ndarray | None = None   # level 0's triangles (over level-0 vertices)
+    vmap0: np.ndarray | None = None    # level-0 vertex -> input mesh render vertex
+    positions0: np.ndarray | None = None
+    _near: tuple | None = None
+
+    def __iter__(self):
+        return iter((self.mesh, self.duv if self.duv is not None else self.deform_uv))
+
+    def carry(self, values0: np.ndarray, faces0: np.ndarray | None = None) -> np.ndarray:
+        """Per-vertex values of level 0 (N0, C) -> this level's vertices, interpolated."""
+        v = np.asarray(values0, dtype=np.float64)
+        faces0 = self.faces0 if faces0 is None else faces0
+        corner = v[np.asarray(faces0)[self.source_face]]            # (N, 3, C) or (N, 3)
+        if corner.ndim == 2:
+            return (corner * self.source_bary).sum(1)
+        return (corner * self.source_bary[:, :, None]).sum(1)
+
+    def truth(self, disp: np.ndarray) -> np.ndarray:
+        """A source's displacement on the input mesh's render vertices (N_mesh, 3) -> its true
+        displacement at this level's vertices: interpolated at the level-0 surface point
+        nearest in 3D (not the point the UV names, so a vertex whose UV drifted shows up as
+        bake error). What the level's bake error is measured against."""
+        d = np.asarray(disp, dtype=np.float64)
+        d = d if self.vmap0 is None else d[self.vmap0]
+        if self._near is None:
+            self._near = _closest_on(self.positions0, self.faces0, self.mesh.positions)
+        f, b = self._near
+        return (d[self.faces0[f]] * b[:, :, None]).sum(1)
+
+
+def make_lods(mesh: FaceMesh, deform_uv, n: int, ratio: float = RATIO) -> list[Lod]:
+    """Level 0 (the input itself) and n-1 decimated levels, each ~`ratio` of the previous.
+
+    deform_uv: (N, 2) per render vertex, or a DeformUV (its own vertex list `vmap` into the
+    mesh's render vertices, its faces in the mesh's face order); every level then comes with
+    a DeformUV over its own vertices and level 0 is the mesh re-indexed by `vmap`."""
+    n = int(n)
+    if n < 1:
+        raise FaceLibError(f"--lods must be at least 1 (got {n})", "usage")
+    src = None
+    if hasattr(deform_uv, "vmap"):
+        src = deform_uv
+        vm = np.asarray(src.vmap, dtype=np.int64)
+        mesh = replace(mesh, positions=mesh.positions[vm], faces=np.asarray(src.faces, dtype=np.int64),
+                       uv=None if mesh.uv is None else mesh.uv[vm], weld=mesh.weld[vm])
+        deform_uv = np.asarray(src.uv, dtype=np.float64)
+    deform_uv = np.asarray(deform_uv, dtype=np.float64)
+    if deform_uv.shape != (mesh.n_vertices, 2) or not np.isfinite(deform_uv).all():
+        raise FaceLibError("LODs need finite deformation UVs, one per render vertex", "lod.no_uv")
+    dec_uv = deform_uv
+    if src is not None and mesh.uv is not None and not np.all(src.deform):
+        # An atlas puts every static vertex on one empty texel: decimate those faces with their
+        # artist UVs instead (moved clear of the atlas), so the static/moving border is an
+        # ordinary UV seam and not a chart of zero area that the collapse folds into.
+        static = ~np.asarray(src.deform, bool)
+        dec_uv = deform_uv.copy()
+        dec_uv[static] = mesh.uv[static] + [np.ceil(np.abs(mesh.uv).max()) + np.ceil(np.abs(deform_uv).max()) + 2.0, 0.0]
+    lods = _make_levels(mesh, dec_uv, n, ratio)
+    for lod in lods:
+        lod.faces0 = mesh.faces
+        lod.positions0 = mesh.positions
+        if dec_uv is not deform_uv:
+            lod.deform_uv = lod.carry(deform_uv)
+        if src is not None:
+            lod.vmap0 = vm
+            deform = np.asarray(src.deform, dtype=np.float64)
+            lod.duv = replace(src, vmap=np.arange(lod.mesh.n_vertices), faces=lod.mesh.faces, uv=lod.deform_uv,
+                              deform=lod.carry(deform) > 0.5)
+    return lods
+
+
+def _make_levels(mesh: FaceMesh, deform_uv: np.ndarray, n: int, ratio: float) -> list[Lod]:
+    lods = [Lod(mesh, deform_uv, *_identity_source(mesh))]
+    for level in range(1, n):
+        prev = lods[-1]
+        groups, vkey, locked = _groups(prev.mesh)
+        pieces, notes = [], []
+        for parts in groups:
+            fids = np.nonzero(np.isin(prev.mesh.face_part, parts))[0]
+            target = int(round(np.isin(mesh.face_part, parts).sum() * ratio ** level))
+            if len(fids) < MIN_PART_FACES or target < 4 or target >= len(fids):
+                pieces.append(_locate_piece(mesh, deform_uv, _copy_group(prev.mesh, prev.deform_uv, fids)))
+                continue
+            # the collapse can fold a UV triangle over; ask for a little less until none is new
+            for attempt in range(RETRIES + 1):
+                pc = _locate_piece(mesh, deform_uv, _decimate_group(
+                    prev.mesh, prev.deform_uv, fids, parts, vkey, locked, target))
+                if pc["new_flips"] == 0:
+                    break
+                target = int(target * 1.15) + 1
+            if pc["new_flips"]:
+                names = ", ".join(mesh.parts[p] for p in parts)
+                notes.append(f"level {level}: {names} kept at level {level - 1}'s {len(fids)} triangles "
+                             f"(decimating it folded {pc['new_flips']} UV triangles)")
+                pc = _locate_piece(mesh, deform_uv, _copy_group(prev.mesh, prev.deform_uv, fids))
+            pieces.append(pc)
+        lods.append(_assemble(mesh, pieces))
+        lods[-1].notes = notes
+    return lods
+
+
+def _identity_source(mesh: FaceMesh):
+    """Level 0's own lookup: each vertex at a corner of a face that uses it."""
+    face = np.zeros(mesh.n_vertices, dtype=np.int64)
+    bary = np.zeros((mesh.n_vertices, 3))
+    for k in (2, 1, 0):
+        face[mesh.faces[:, k]] = np.arange(len(mesh.faces))
+    for k in range(3):
+        hit = mesh.faces[face, k] == np.arange(mesh.n_vertices)
+        bary[hit & (bary.sum(1) == 0), k] = 1.0
+    return face, bary
+
+
+def _groups(mesh: FaceMesh):
+    """Which parts are decimated together, how vertices are welded, which are locked.
+
+    Parts that continue each other across a shared border *edge* (ICT's face and back of
+    head) form one group, welded along that border, so the border collapses consistently on
+    both sides. Parts that only touch at points (lash roots, eye occlusion strips) are
+    decimated apart, and the touching vertices are locked so they stay attached.
+    Returns (list of part-index lists, (N,) vertex key within a group, (N,) locked)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    nv = mesh.n_vertices
+    scale = float(np.ptp(mesh.positions, axis=0).max()) or 1.0
+    pairs = cKDTree(mesh.positions).query_pairs(1e-7 * scale, output_type="ndarray")
+    adj = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(nv, nv)) if len(pairs) else \
+        coo_matrix((nv, nv))
+    _, gid = connected_components(adj, directed=False)          # one id per 3D position
+    vp = mesh.vertex_part()
+    # boundary edges of each part, in position ids
+    edge_parts: dict[tuple, set] = {}
+    for pi in range(len(mesh.parts)):
+        F = gid[mesh.faces[mesh.face_part == pi]]
+        e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+        u, c = np.unique(e, axis=0, return_counts=True)
+        for a, b in u[c == 1]:
+            edge_parts.setdefault((int(a), int(b)), set()).add(pi)
+    P = len(mesh.parts)
+    link = np.zeros((P, P))
+    on_shared = np.zeros(int(gid.max()) + 1, bool)
+    for (a, b), ps in edge_parts.items():
+        if len(ps) > 1:
+            ps = sorted(ps)
+            for x in ps[1:]:
+                link[ps[0], x] = 1
+            on_shared[[a, b]] = True
+    _, part_group = connected_components(link, directed=False)
+    groups = [[p for p in range(P) if part_group[p] == g and (mesh.face_part == p).any()]
+              for g in range(int(part_group.max()) + 1)]
+    groups = [g for g in groups if g]
+    # weld across parts only along shared border edges; elsewhere the part's own weld
+    vkey = np.where(on_shared[gid], gid, int(gid.max()) + 1 + mesh.weld)
+    # positions used by more than one group: locked
+    vgroup = np.where(vp >= 0, part_group[np.maximum(vp, 0)], -1)
+    first = np.full(int(gid.max()) + 1, -1)
+    first[gid[vp >= 0]] = vgroup[vp >= 0]
+    multi = np.zeros(int(gid.max()) + 1, bool)
+    multi[gid[(vp >= 0) & (vgroup != first[gid])]] = True
+    return groups, vkey, multi[gid]
+
+
+def _copy_group(mesh, deform_uv, fids):
+    used, inv = np.unique(mesh.faces[fids].ravel(), return_inverse=True)
+    return dict(positions=mesh.positions[used], vid=np.unique(mesh.weld[used], return_inverse=True)[1],
+                faces=inv.reshape(-1, 3), duv=deform_uv[used], face_part=mesh.face_part[fids],
+                vpart=mesh.vertex_part()[used])
+
+
+def _decimate_group(mesh, deform_uv, fids, parts, vkey, locked, target_total):
+    import pymeshlab
+
+    F = mesh.faces[fids]
+    welded, inv = np.unique(vkey[F.ravel()], return_inverse=True)
+    Fw = inv.reshape(-1, 3)
+    V = np.zeros((len(welded), 3))
+    V[inv] = mesh.positions[F.ravel()]
+    lock = np.zeros(len(welded), bool)
+    lock[inv[locked[F.ravel()]]] = True
+    wedge = deform_uv[F.ravel()]
+    local_part = np.searchsorted(parts, mesh.face_part[fids])
+    n_locked_faces = int(lock[Fw].any(1).sum())
+    # the texture-aware collapse never moves an open-border vertex: below ~3 triangles per
+    # border vertex it could only reach the count with slivers, so stop there
+    e = np.sort(np.concatenate([Fw[:, [0, 1]], Fw[:, [1, 2]], Fw[:, [2, 0]]]), axis=1)
+    eu, ec = np.unique(e, axis=0, return_counts=True)
+    n_border = len(np.unique(eu[ec == 1]))
+    target = max(4, int(target_total), BORDER_FACES * n_border) - n_locked_faces
+    with tempfile.TemporaryDirectory(prefix="facelib-lod-") as td:
+        # pymeshlab's texture-aware collapse wants wedge UVs bound to a texture, which only its
+        # importers set up: hand the group over as an OBJ, one material per part (its Kd
+        # colour names the part and comes back as face colour); vertex colour marks locks.
+        path = os.path.join(td, "group.obj")
+        _write_obj(path, V, Fw, wedge, lock, local_part, len(parts))
+        ms = pymeshlab.MeshSet()
+        ms.load_new_mesh(path)
+        if ms.current_mesh().vertex_number() != len(V):
+            raise FaceLibError("LOD: pymeshlab changed the vertex list on import", "lod.decimate")
+        ms.compute_selection_by_condition_per_vertex(condselect="r < 128")
+        ms.compute_selection_transfer_vertex_to_face(inclusive=True)
+        try:
+            ms.meshing_decimation_quadric_edge_collapse_with_texture(
+                targetfacenum=target, preserveboundary=True,
+                preservenormal=True, planarquadric=False, optimalplacement=True,
+                selected=True)
+        except pymeshlab.PyMeshLabException as e:
+            names = ", ".join(mesh.parts[p] for p in parts)
+            raise FaceLibError(f"LOD: decimating {names} failed: {e}", "lod.decimate") from e
+        out = ms.current_mesh()
+        out.compact()
+        Vo = out.vertex_matrix().astype(np.float64)
+        Fo = out.face_matrix().astype(np.int64)
+        Wo = out.wedge_tex_coord_matrix().astype(np.float64).reshape(-1, 3, 2)
+        fc = np.floor(out.face_color_matrix()[:, :2] * 255.0 / 16.0).astype(int)
+        fpart = np.asarray(parts)[np.clip(fc[:, 0] + 16 * fc[:, 1], 0, len(parts) - 1)]
+    keep = (Fo[:, 0] != Fo[:, 1]) & (Fo[:, 1] != Fo[:, 2]) & (Fo[:, 0] != Fo[:, 2])
+    Fo, Wo, fpart = Fo[keep], Wo[keep], fpart[keep]
+    # render vertices: one per (vertex, part, deformation UV), as load_mesh makes them
+    cpart = np.repeat(fpart, 3)
+    key = np.column_stack([Fo.ravel(), cpart, np.round(Wo.reshape(-1, 2) * 2 ** 24)])
+    uniq, first, rinv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    rinv = rinv.reshape(-1)
+    vid = uniq[:, 0].astype(np.int64)
+    weld = np.unique(uniq[:, :2], axis=0, return_inverse=True)[1].reshape(-1)
+    return dict(positions=Vo[vid], vid=weld, faces=rinv.reshape(-1, 3), duv=Wo.reshape(-1, 2)[first],
+                face_part=fpart.astype(np.int32), vpart=uniq[:, 1].astype(np.int32))
+
+
+def _write_obj(path, V, F, wedge_uv, lock, local_part, n_parts):
+    d = os.path.dirname(path)
+    from PIL import Image
+    Image.new("RGB", (4, 4)).save(os.path.join(d, "deform.png"))
+    with open(os.path.join(d, "group.mtl"), "w") as fh:
+        for k in range(n_parts):
+            r, g = (k % 16) * 16 + 8, (k // 16) * 16 + 8        # 16 levels per channel: survives 8-bit rounding
+            fh.write(f"newmtl p{k}\nKd {r / 255.0:.6f} {g / 255.0:.6f} 0\nmap_Kd deform.png\n")
+    c = lock.astype(np.float64)
+    with open(path, "w") as fh:
+        fh.write("mtllib group.mtl\n")
+        np.savetxt(fh, np.column_stack([V, c, c, c]), fmt="v %.17g %.17g %.17g %g %g %g")
+        np.savetxt(fh, wedge_uv, fmt="vt %.17g %.17g")
+        t = np.arange(len(wedge_uv)).reshape(-1, 3) + 1
+        for k in range(n_parts):
+            sel = local_part == k
+            fh.write(f"usemtl p{k}\n")
+            np.savetxt(fh, np.stack([F[sel] + 1, t[sel]], axis=2).reshape(-1, 6), fmt="f %d/%d %d/%d %d/%d")
+
+
+def _locate_piece(mesh0: FaceMesh, duv0: np.ndarray, pc: dict) -> dict:
+    """Find each vertex of a decimated piece on level 0 (within its part), take both UV sets
+    from there (the collapse's own wedge UVs can leave a chart at its border: optimal
+    placement trades UV for position error), and count UV triangles folded the other way
+    than the level-0 surface under them."""
+    n = len(pc["positions"])
+    f = np.zeros(n, dtype=np.int64)
+    b = np.zeros((n, 3))
+    for pi in np.unique(pc["vpart"]):
+        sel = pc["vpart"] == pi
+        fids0 = np.nonzero(mesh0.face_part == pi)[0]
+        fi, bi = locate(pc["duv"][sel], pc["positions"][sel], duv0, mesh0.positions, mesh0.faces[fids0])
+        f[sel] = fids0[fi]
+        b[sel] = bi
+    pc = dict(pc, source_face=f, source_bary=b)
+    corner = duv0[mesh0.faces[f]]
+    pc["duv"] = (corner * b[:, :, None]).sum(1)
+    s_new = _uv_area(pc["duv"], pc["faces"])
+    # orientation of level 0 under each face: the level-0 face its first corner sits on
+    s_old = _uv_area(duv0, mesh0.faces[f[pc["faces"][:, 0]]], direct=True)
+    # static faces sit on one texel (zero UV area) in an atlas: only faces over real UV area count
+    want = np.sign(s_old)
+    bad = (np.sign(s_new) != want) & (want != 0)
+    if bad.any():
+        pc["faces"] = _flip_folds(pc["faces"], pc["duv"], pc["positions"], want, bad)
+        s_new = _uv_area(pc["duv"], pc["faces"])
+        bad = (np.sign(s_new) != want) & (want != 0)
+    pc["new_flips"] = int(bad.sum())
+    return pc
+
+
+def _flip_folds(faces, uv, pos, want, bad, rounds: int = 3):
+    """Unfold UV triangles the collapse turned over by flipping an edge to a neighbour: the
+    folds are slivers next to a well-shaped triangle, and the other diagonal of the pair is
+    usually right-way round in UV and in 3D."""
+    faces = faces.copy()
+    for _ in range(rounds):
+        todo = np.nonzero(bad)[0]
+        if not len(todo):
+            break
+        edge_face = {}
+        for fi, (a, b, c) in enumerate(faces):
+            edge_face[(a, b)] = fi
+            edge_face[(b, c)] = fi
+            edge_face[(c, a)] = fi
+        edges = set(edge_face)
+        for fi in todo:
+            f = faces[fi]
+            for k in range(3):
+                a, b, c = f[k], f[(k + 1) % 3], f[(k + 2) % 3]
+                g = edge_face.get((b, a))
+                if g is None or g == fi or bad[g] and g < fi:
+                    continue
+                d = [x for x in faces[g] if x != a and x != b]
+                if len(d) != 1 or (c, d[0]) in edges or (d[0], c) in edges:
+                    continue
+                d = d[0]
+                n1, n2 = np.array([c, a, d]), np.array([d, b, c])
+                s1, s2 = _uv_area(uv, n1[None])[0], _uv_area(uv, n2[None])[0]
+                w = want[fi] if want[fi] != 0 else want[g]
+                if np.sign(s1) != w or np.sign(s2) != w:
+                    continue
+                n_old = np.cross(pos[b] - pos[a], pos[c] - pos[a]) + np.cross(pos[a] - pos[b], pos[d] - pos[b])
+                if any(np.dot(np.cross(pos[q[1]] - pos[q[0]], pos[q[2]] - pos[q[0]]), n_old) <= 0 for q in (n1, n2)):
+                    continue
+                faces[fi], faces[g] = n1, n2
+                bad[fi] = bad[g] = False
+                for e in ((a, b), (b, a)):
+                    edges.discard(e)
+                edges.update({(c, a), (a, d), (d, c), (d, b), (b, c), (c, d)})
+                edge_face.update({(c, a): fi, (a, d): fi, (d, c): fi, (d, b): g, (b, c): g, (c, d): g})
+                break
+    return faces
+
+
+def _uv_area(uv, faces, direct=False):
+    q = uv[faces]
+    return (q[:, 1, 0] - q[:, 0, 0]) * (q[:, 2, 1] - q[:, 0, 1]) - (q[:, 1, 1] - q[:, 0, 1]) * (q[:, 2, 0] - q[:, 0, 0])
+
+
+def _assemble(mesh: FaceMesh, pieces) -> Lod:
+    positions, faces, duv, face_part, weld, src_f, src_b = [], [], [], [], [], [], []
+    v_off = w_off = 0
+    for pc in pieces:
+        src_f.append(pc["source_face"])
+        src_b.append(pc["source_bary"])
+        positions.append(pc["positions"])
+        faces.append(pc["faces"] + v_off)
+        duv.append(pc["duv"])
+        face_part.append(pc["face_part"])
+        weld.append(pc["vid"] + w_off)
+        v_off += len(pc["positions"])
+        w_off += int(pc["vid"].max()) + 1 if len(pc["vid"]) else 0
+    lod = Lod(None, np.concatenate(duv), np.concatenate(src_f), np.concatenate(src_b))
+    uv = None if mesh.uv is None else lod.carry(mesh.uv, mesh.faces)
+    lod.mesh = replace(mesh, positions=np.concatenate(positions), faces=np.concatenate(faces), uv=uv,
+                       face_part=np.concatenate(face_part).astype(np.int32), weld=np.concatenate(weld))
+    return lod
+
+
+def locate(q_uv, q_xyz, uv0, xyz0, faces0, k: int = 8):
+    """Where points (deformation UV + position) sit on level-0 triangles `faces0`.
+
+    The deformation UV decides (it is one-to-one where the maps deform); the 3D distance
+    breaks ties where UVs overlap or collapse (static parts). Candidates: the k nearest
+    triangles by UV centroid and by 3D centroid. Returns (index into faces0, bary (M, 3))."""
+    faces0 = np.asarray(faces0, dtype=np.int64)
+    T2 = uv0[faces0]
+    T3 = xyz0[faces0]
+    k = min(k, len(faces0))
+    _, c_uv = cKDTree(T2.mean(1)).query(q_uv, k=k)
+    _, c_3d = cKDTree(T3.mean(1)).query(q_xyz, k=k)
+    cand = np.concatenate([np.asarray(c_uv).reshape(len(q_uv), -1), np.asarray(c_3d).reshape(len(q_uv), -1)], 1)
+    M, C = cand.shape
+    bary = _closest_bary_2d(np.repeat(q_uv, C, axis=0), T2[cand.ravel()]).reshape(M, C, 3)
+    p_uv = (bary[..., None] * T2[cand]).sum(2)
+    p_3d = (bary[..., None] * T3[cand]).sum(2)
+    e_uv = np.linalg.norm(p_uv - q_uv[:, None], axis=2)
+    e_3d = np.linalg.norm(p_3d - q_xyz[:, None], axis=2)
+    scale3 = float(np.ptp(xyz0, axis=0).max()) or 1.0
+    cost = e_3d / scale3 + 1e4 * e_uv
+    best = np.argmin(cost, axis=1)
+    rows = np.arange(M)
+    return cand[rows, best], bary[rows, best]
+
+
+def _closest_on(V, F, points, k: int = 8):
+    """(face, bary) of the point of mesh (V, F) nearest to each of `points` (3D); candidates
+    are the k faces with the nearest centroids."""
+    import trimesh
+
+    F = np.asarray(F, dtype=np.int64)
+    k = min(k, len(F))
+    _, cand = cKDTree(V[F].mean(1)).query(points, k=k)
+    cand = np.asarray(cand).reshape(len(points), -1)
+    tri = V[F[cand.ravel()]]
+    q = np.repeat(points, cand.shape[1], axis=0)
+    c = trimesh.triangles.closest_point(tri, q)
+    dist = np.linalg.norm(c - q, axis=1).reshape(cand.shape)
+    best = np.argmin(dist, axis=1)
+    rows = np.arange(len(points))
+    pick = rows * cand.shape[1] + best
+    bary = trimesh.triangles.points_to_barycentric(tri[pick], c[pick])
+    return cand[rows, best], np.clip(bary, 0.0, 1.0)
+
+
+def _closest_bary_2d(p, tri):
+    """Barycentric weights of the point of each 2D triangle closest to p (inside: exact)."""
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    v0, v1, v2 = b - a, c - a, p - a
+    d00 = (v0 * v0).sum(1)
+    d01 = (v0 * v1).sum(1)
+    d11 = (v1 * v1).sum(1)
+    d20 = (v2 * v0).sum(1)
+    d21 = (v2 * v1).sum(1)
+    den = d00 * d11 - d01 * d01
+    ok = np.abs(den) > 1e-30
+    den = np.where(ok, den, 1.0)
+    l1 = (d11 * d20 - d01 * d21) / den
+    l2 = (d00 * d21 - d01 * d20) / den
+    out = np.stack([1 - l1 - l2, l1, l2], axis=1)
+    outside = ~ok | (out < -1e-12).any(1)
+    if outside.any():
+        # nearest point on the three edges
+        best_d = np.full(outside.sum(), np.inf)
+        best = np.zeros((outside.sum(), 3))
+        P = p[outside]
+        for i, j in ((0, 1), (1, 2), (2, 0)):
+            A, B = tri[outside, i], tri[outside, j]
+            AB = B - A
+            L = (AB * AB).sum(1)
+            t = np.clip(((P - A) * AB).sum(1) / np.where(L > 0, L, 1.0), 0.0, 1.0)
+            d = np.linalg.norm(A + t[:, None] * AB - P, axis=1)
+            better = d < best_d
+            w = np.zeros((len(P), 3))
+            w[:, i] = 1 - t
+            w[:, j] = t
+            best[better] = w[better]
+            best_d[better] = d[better]
+        out[outside] = best
+    return out
+
+
+def carried_frames(lod: Lod, frames0):
+    """Level-0 tangent frames interpolated to this level's vertices and made orthonormal
+    again, (T, B, N, w). The maps hold displacements in level 0's frames; a coarse level's
+    own geometric frames turn away from them where the surface was simplified (on ICT's skin
+    a third of the bake error of level 1 comes from that), so a level's glb should carry
+    these frames, which also shade like level 0's smooth normals."""
+    T0, B0, N0 = (np.asarray(a, dtype=np.float64) for a in frames0[:3])
+    N = lod.carry(N0)
+    N /= np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-12)
+    T = lod.carry(T0)
+    T -= (T * N).sum(1, keepdims=True) * N
+    bad = np.linalg.norm(T, axis=1) < 1e-9
+    if bad.any():
+        from .frames import _fallback_tangent
+        T[bad] = _fallback_tangent(N[bad])
+    T /= np.maximum(np.linalg.norm(T, axis=1, keepdims=True), 1e-12)
+    w = np.where((np.cross(N, T) * lod.carry(B0)).sum(1) < 0.0, -1.0, 1.0)
+    B = w[:, None] * np.cross(N, T)
+    return T, B, N, w
+
+
+def level_error(lod: Lod, lod0: FaceMesh, disp0: np.ndarray, map_rgba: np.ndarray, frames,
+                moving_eps: float = 1e-6) -> dict:
+    """Bake error of one map on one level: bilinear sample of A·RGB at the level's deformation
+    UVs, back to model space through `frames` (the ones the level's glb stores: the runtime
+    uses exactly those), against the level's true displacement (`Lod.truth`). Over the
+    vertices that move; relative to the source's largest displacement."""
+    from .frames import from_tangent
+    from .raster import sample_bilinear
+
+    truth = lod.truth(disp0)
+    rgba = np.asarray(map_rgba, dtype=np.float64)
+    pre = rgba[..., :3] * rgba[..., 3:4]
+    got = from_tangent(sample_bilinear(pre, lod.deform_uv), frames)
+    mag = np.linalg.norm(truth, axis=1)
+    peak = float(np.linalg.norm(disp0, axis=1).max()) if len(disp0) else 0.0
+    moving = mag > moving_eps
+    if not moving.any() or peak == 0.0:
+        return {"rms": 0.0, "max": 0.0, "rel_rms": 0.0, "rel_max": 0.0, "vertices": 0}
+    err = np.linalg.norm(got - truth, axis=1)[moving]
+    rms = float(np.sqrt((err ** 2).mean()))
+    mx = float(err.max())
+    return {"rms": rms, "max": mx, "rel_rms": rms / peak, "rel_max": mx / peak, "vertices": int(moving.sum())}
