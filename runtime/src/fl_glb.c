@@ -81,6 +81,11 @@ static fl_status accessor(const glb *g, const cJSON *index_item, const char *att
         (st = get_uint(g, acc, "count", -1, INT64_C(1) << 40, &n)) != FL_OK ||
         (st = get_uint(g, acc, "byteOffset", 0, INT64_C(1) << 40, &acc_off)) != FL_OK)
         return st;
+    /* The count limit before the byte ranges: a huge mesh is "too large", not "corrupt". */
+    uint64_t limit = ctype == GL_UNSIGNED_INT ? FL_MAX_INDICES : FL_MAX_VERTICES;
+    if ((uint64_t)n > limit)
+        return fl_fail(FL_E_GLB_TOO_LARGE, "%s: %s has %lld entries, limit %llu", g->what, attr, (long long)n,
+                       (unsigned long long)limit);
     const cJSON *t = cJSON_GetObjectItemCaseSensitive(acc, "type");
     if (ct != ctype || !cJSON_IsString(t) || strcmp(t->valuestring, type) != 0)
         return fl_fail(FL_E_GLB_COMPONENT, "%s: %s is %s of componentType %lld, expected %s of %d", g->what,

@@ -441,6 +441,7 @@ static void g_no_normal(cJSON *r) { cJSON_DeleteItemFromObject(cJSON_GetObjectIt
 static void g_no_uv1(cJSON *r) { cJSON_DeleteItemFromObject(cJSON_GetObjectItem(prim(r), "attributes"), "TEXCOORD_1"); }
 static void g_two_buffers(cJSON *r) { cJSON_AddItemToArray(cJSON_GetObjectItem(r, "buffers"), cJSON_CreateObject()); }
 
+static void g_huge_count(cJSON *r) { cJSON_ReplaceItemInObject(pos_acc(r), "count", cJSON_CreateNumber(20e6)); }
 static void g_dup_key(cJSON *r) { cJSON_AddNumberToObject(r, "accessors", 0); }
 
 static void glb_json_cases(void)
@@ -453,6 +454,7 @@ static void glb_json_cases(void)
         {"glb_lines", g_lines, FL_E_GLB_UNSUPPORTED},         {"glb_uri", g_uri, FL_E_GLB_UNSUPPORTED},
         {"glb_two_buffers", g_two_buffers, FL_E_GLB_UNSUPPORTED}, {"glb_no_normal", g_no_normal, FL_E_GLB_JSON},
         {"glb_no_uv1", g_no_uv1, FL_E_LOD_MISMATCH},          {"glb_duplicate_key", g_dup_key, FL_E_GLB_JSON},
+        {"glb_20M_vertices", g_huge_count, FL_E_GLB_TOO_LARGE},
     };
     for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
         const char *dir = fresh(cases[i].name);
@@ -521,6 +523,23 @@ static void glb_bytes(void)
 }
 
 /* ---- other files ---- */
+/* Files above FL_MAX_FILE_BYTES are refused from their size (sparse files: no disk used). */
+static void huge_files(void)
+{
+    const char *dir = fresh("glb_over_1GiB");
+    CHECK(truncate(path_in(dir, lod0), (off_t)FL_MAX_FILE_BYTES + 1) == 0);
+    expect(dir, FL_E_FILE_TOO_LARGE, lod0, "glb_over_1GiB");
+    const char *m = map0_file();
+    dir = fresh("exr_over_1GiB");
+    CHECK(truncate(path_in(dir, m), (off_t)FL_MAX_FILE_BYTES + 1) == 0);
+    expect(dir, FL_E_FILE_TOO_LARGE, m, "exr_over_1GiB");
+    dir = fresh("manifest_over_16MiB");
+    CHECK(truncate(path_in(dir, "package.json"), (off_t)FL_MAX_JSON_BYTES + 1) == 0);
+    expect(dir, FL_E_FILE_TOO_LARGE, "package.json", "manifest_over_16MiB");
+    /* sparse, but a tool that copies build/ would not know: remove them */
+    sh("cd '%s' && rm -rf glb_over_1GiB exr_over_1GiB manifest_over_16MiB%s", work, "");
+}
+
 static void other_files(void)
 {
     const char *dir = fresh("png_garbage");
@@ -576,6 +595,7 @@ int main(void)
     RUN(glb_index_out_of_range);
     RUN(glb_bytes);
     RUN(other_files);
+    RUN(huge_files);
     char demo[1024];
     snprintf(demo, sizeof demo, "%s/demo.facepkg", fl_test_data());
     if (stat(demo, &sb) == 0) {
