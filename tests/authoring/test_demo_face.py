@@ -219,3 +219,25 @@ def test_cli_refuses_an_unwritable_out(tmp_path, capsys):
     blocker.write_text("not a directory")
     assert main(["demo-face", "--out", str(blocker / "face")]) == 2
     assert "cannot write" in capsys.readouterr().err
+
+
+def test_validates_clean_at_512(neutral):
+    from facelib_bake.mesh.findings import validate_mesh
+
+    f = validate_mesh(neutral, map_size=512)
+    assert not f.errors, [x.code for x in f.errors]
+    assert not [x for x in f if x.severity == "warning"], [x.code for x in f]
+    assert "face.openings" in f.codes()
+
+
+def test_bakes_accurately(demo_package):
+    import json
+
+    # (the 256² fixture packs an atlas for the mouth corners; at 512² the face's own chart
+    # serves, see test_validates_clean_at_512)
+    m = json.loads((demo_package / "package.json").read_text())
+    assert m["units"] == "cm"
+    assert sorted(e["name"] for e in m["maps"]) == sorted(SHAPES)
+    for e in m["maps"]:
+        assert e["bake_error"]["uncovered"] == 0
+        assert e["bake_error"]["rel_max"] < 0.05, e["name"]
