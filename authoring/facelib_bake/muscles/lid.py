@@ -31,7 +31,7 @@ def lid_weight(P, N, g, frame):
     w = np.where(d < g["radius"], np.cos(np.pi / 2 * d / g["radius"]), 0.0)
     span = c1 - c0
     t = ((P - c0) @ span) / (span @ span)
-    w *= np.where((t > 0) & (t < 1), np.sin(np.pi * np.clip(t, 0, 1)), 0.0)
+    w *= np.where((t > 0) & (t < 1), np.sqrt(np.sin(np.pi * np.clip(t, 0, 1))), 0.0)
     mid_y = g["opening_mid"] @ y     # height of the eye opening's centre
     above = (P @ y) > mid_y
     w *= above if g["upper"] else ~above
