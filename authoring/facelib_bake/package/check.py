@@ -118,6 +118,13 @@ class _Checker:
             if p is not None:
                 self.check_map(p, e, res, prec)
             self.check_bake_error(e)
+        # the package's own JSON files are checked even when the manifest does not name them
+        for rel, schema in (("expressions.json", "expressions"), ("report.json", "report"), ("muscles.json", "muscles")):
+            if rel not in referenced and (self.root / rel).is_file():
+                self.json_file(rel, schema, f"{schema} file")
+                referenced.add(rel)
+                self.add("pkg.unreferenced", "warning", f"{rel} is in the package but package.json does not name it",
+                         f"add \"{schema}\": \"{rel}\" to package.json, or remove the file", file=rel)
         self.check_unreferenced(referenced)
         return self.f
 
