@@ -8,6 +8,7 @@
 #include <string.h>
 
 #define FL_FACE_MAX_KEYS 64
+#define FL_SIM_MAX_FRAME 0.1f   /* the documented frame Δt range ends at 1/10 s */
 
 typedef struct face_lod {
     GLuint vao, vbo, vbo_cpu, ibo;   /* vbo: every attribute; vbo_cpu: CPU-displaced pos + normal */
@@ -452,6 +453,8 @@ static fl_status simulate(fl_face *f, float dt)
         f->sim_cur = 0;
         f->sim_live = 1;
     }
+    /* A jump in time (a paused application, a seek) is simulated as one long frame at most. */
+    if (dt > FL_SIM_MAX_FRAME) dt = FL_SIM_MAX_FRAME;
     int n = fl_sim_substeps(&f->opt.sim, dt);
     float h = dt > 0.0f ? dt / (float)n : 0.0f;
     if (h <= 0.0f) return st;

@@ -49,15 +49,22 @@ void fl_stats_end(fl_stats_acc *a)
 {
     if (a->running < 0) return;
     fl_stage_acc *s = &a->stage[a->running];
+    double gpu_ms = -1.0;
     if (a->running_gl) {
         flgl.EndQuery(GL_TIME_ELAPSED);
         GLuint64 ns = 0;
         flgl.GetQueryObjectui64v(a->query[a->running], GL_QUERY_RESULT, &ns);   /* waits for the GPU */
+        gpu_ms = (double)ns * 1e-6;
+    }
+    double wall = fl_clock_ms() - a->started;
+    /* We wait for the result inside the stage, so GPU time cannot exceed the wall time; a
+     * larger figure is a driver artefact (llvmpipe's first query reports ~2e12 ns). */
+    if (gpu_ms >= 0.0 && gpu_ms <= wall * 1.05 + 0.05) {
         s->gpu_count++;
-        add((double)ns * 1e-6, s->gpu_count, &s->gpu_sum, &s->gpu_min, &s->gpu_max);
+        add(gpu_ms, s->gpu_count, &s->gpu_sum, &s->gpu_min, &s->gpu_max);
     }
     s->count++;
-    add(fl_clock_ms() - a->started, s->count, &s->cpu_sum, &s->cpu_min, &s->cpu_max);
+    add(wall, s->count, &s->cpu_sum, &s->cpu_min, &s->cpu_max);
     a->running = -1;
 }
 

@@ -1,0 +1,110 @@
+/* facelib-bench: per-stage timing (average/min/max) and memory of a package on OSMesa, for
+ * the GL passes and for the CPU references, and the ratio GL / CPU per stage.
+ *
+ *   facelib-bench PACKAGE [--frames N] [--size WxH] [--backend osmesa|egl] [--half]
+ *
+ * Each run animates N frames of changing weights (compose + skin simulation + draw), then N
+ * frames between key expressions (interpolation + simulation + draw), once with every stage
+ * in GL and once on the CPU reference path (drawing through GL). Absolute times only mean
+ * something on a GPU; on llvmpipe compare ratios measured in one run. */
+#include "facelib.h"
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+static int run(fl_package *pkg, fl_gl_context *ctx, int cpu, int half, int frames, int w, int h, fl_stats *out)
+{
+    fl_face_options opt = {0};
+    opt.cpu = cpu, opt.half = half, opt.simulate = 1, opt.keep_pixels = 1;
+    fl_face *face = NULL;
+    fl_status st = fl_face_create(pkg, &opt, &face);
+    if (st) { fprintf(stderr, "facelib-bench: %s: %s\n", fl_status_name(st), fl_last_error()); return 1; }
+    int n = fl_face_weight_count(face);
+    float *wt = calloc((size_t)n + 1, sizeof(float));
+    fl_view view;
+    fl_face_view_default(face, w, h, 0.0f, &view);
+    for (int f = -1; f < frames && !st; f++) {   /* changing weights: compose every frame */
+        if (f == 0) fl_face_stats_reset(face);  /* frame −1 warms up (shader compiles, first uploads) */
+        for (int i = 0; i < n; i++) wt[i] = 0.5f + 0.5f * (float)((i * 7 + f * 3 + 33) % 11) / 10.0f * (i % 3 == 0);
+        st = fl_face_set_weights(face, wt);
+        if (!st) st = fl_face_update(face, 1.0f / 60);
+        if (!st) st = fl_gl_context_bind_target(ctx);
+        fl_gl_clear(0, 0, 0);
+        if (!st) st = fl_face_draw(face, &view);
+    }
+    for (int k = 0; k < 4 && !st; k++) {   /* key expressions a quarter second apart */
+        for (int i = 0; i < n; i++) wt[i] = (float)((i + k) % 4 == 0);
+        st = fl_face_key(face, 0.25f * (float)k + 1000.0f, wt);
+    }
+    fl_face_update(face, 1000.0f - 1.0f / 60 * (float)frames);   /* jump to the first key */
+    for (int f = 0; f < frames && !st; f++) {
+        st = fl_face_update(face, 0.75f / (float)frames);
+        if (!st) st = fl_gl_context_bind_target(ctx);
+        fl_gl_clear(0, 0, 0);
+        if (!st) st = fl_face_draw(face, &view);
+    }
+    if (st) fprintf(stderr, "facelib-bench: %s: %s\n", fl_status_name(st), fl_last_error());
+    fl_face_stats(face, out);
+    free(wt);
+    fl_face_destroy(face);
+    return st ? 1 : 0;
+}
+
+int main(int argc, char **argv)
+{
+    const char *pkg_dir = NULL;
+    int frames = 20, w = 256, h = 256, half = 0, backend = FL_GL_OSMESA;
+    for (int i = 1; i < argc; i++) {
+        if (!strcmp(argv[i], "--frames") && i + 1 < argc) frames = atoi(argv[++i]);
+        else if (!strcmp(argv[i], "--size") && i + 1 < argc) { if (sscanf(argv[++i], "%dx%d", &w, &h) != 2) w = h = 0; }
+        else if (!strcmp(argv[i], "--backend") && i + 1 < argc) backend = !strcmp(argv[++i], "egl") ? FL_GL_EGL : FL_GL_OSMESA;
+        else if (!strcmp(argv[i], "--half")) half = 1;
+        else if (argv[i][0] != '-' && !pkg_dir) pkg_dir = argv[i];
+        else { pkg_dir = NULL; break; }
+    }
+    if (!pkg_dir || frames < 1 || w < 1 || h < 1 || w > 8192 || h > 8192) {
+        fprintf(stderr, "usage: facelib-bench PACKAGE [--frames N] [--size WxH] [--backend osmesa|egl] [--half]\n");
+        return 2;
+    }
+    fl_package *pkg = NULL;
+    fl_status st = fl_package_load(pkg_dir, &pkg);
+    if (st) { fprintf(stderr, "facelib-bench: %s: %s\n", fl_status_name(st), fl_last_error()); return 2; }
+    fl_gl_context *ctx = NULL;
+    if ((st = fl_gl_context_create(backend, w, h, &ctx))) {
+        fprintf(stderr, "facelib-bench: %s: %s\n", fl_status_name(st), fl_last_error());
+        fl_package_free(pkg);
+        return 1;
+    }
+    fl_stats g, c;
+    int rc = run(pkg, ctx, 0, half, frames, w, h, &g) || run(pkg, ctx, 1, half, frames, w, h, &c);
+    if (!rc) {
+        int mw, mh;
+        fl_package_map_size(pkg, &mw, &mh);
+        fl_mesh_view m;
+        fl_package_lod(pkg, 0, &m);
+        printf("package %s: %u vertices, %u triangles, %d maps of %dx%d (%s), %s target, %dx%d viewport, %d+%d frames\n",
+               fl_package_name(pkg), m.vertex_count, m.index_count / 3, fl_package_map_count(pkg), mw, mh,
+               fl_package_map_is_half(pkg) ? "half" : "float", half ? "RGBA16F" : "RGBA32F", w, h, frames, frames);
+        printf("context %s\n", fl_gl_context_description(ctx));
+        printf("%-9s %6s | %-26s | %-22s | %-26s | %s\n", "stage", "runs", "GL wall ms avg/min/max", "GL timer ms avg/min/max",
+               "CPU ref ms avg/min/max", "GL/CPU");
+        for (int s = 0; s < FL_STAGE_COUNT; s++) {
+            const fl_stage_stats *a = &g.stage[s], *b = &c.stage[s];
+            if (!a->count && !b->count) continue;
+            char ratio[32] = "-";
+            if (a->count && b->count && b->cpu_avg_ms > 0) snprintf(ratio, sizeof ratio, "%.2f", a->cpu_avg_ms / b->cpu_avg_ms);
+            printf("%-9s %6ld | %8.3f %8.3f %8.3f | %6.3f %6.3f %8.3f | %8.3f %8.3f %8.3f | %s\n", a->name,
+                   a->count ? a->count : b->count, a->cpu_avg_ms, a->cpu_min_ms, a->cpu_max_ms, a->gpu_avg_ms,
+                   a->gpu_min_ms, a->gpu_max_ms, b->cpu_avg_ms, b->cpu_min_ms, b->cpu_max_ms, ratio);
+        }
+        printf("(draw on the CPU path = drawing the uploaded displaced vertices; displace on GL happens inside draw)\n");
+        printf("memory, GL face:  GPU %.2f MB in %d textures + %d buffers, CPU %.2f MB\n", g.gpu_bytes / 1048576.0,
+               g.textures, g.buffers, g.cpu_bytes / 1048576.0);
+        printf("memory, CPU path: GPU %.2f MB in %d textures + %d buffers, CPU %.2f MB\n", c.gpu_bytes / 1048576.0,
+               c.textures, c.buffers, c.cpu_bytes / 1048576.0);
+    }
+    fl_gl_context_destroy(ctx);
+    fl_package_free(pkg);
+    return rc;
+}
