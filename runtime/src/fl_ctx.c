@@ -54,8 +54,10 @@ fl_status fl_gl_context_create(int backends, int w, int h, fl_gl_context **out)
             *out = c;
             return FL_OK;
         }
+        /* keep each backend's reason, without its "FL_E_…: " prefix (fl_fail adds one) */
+        const char *msg = fl_last_error(), *colon = strstr(msg, ": ");
         size_t n = strlen(why);
-        snprintf(why + n, sizeof why - n, "%s%s", n ? "; " : "", fl_last_error());
+        snprintf(why + n, sizeof why - n, "%s%s", n ? "; " : "", colon ? colon + 2 : msg);
         fl_gl_context_destroy(c);
     }
     return fl_fail(st, "%s", why);
