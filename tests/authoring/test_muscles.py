@@ -250,3 +250,25 @@ def test_no_holes_no_landmarks_says_what_is_missing(tmp_path, capsys):
     p = tmp_path / "ball.obj"
     trimesh.creation.icosphere(subdivisions=2).export(p)
     _fails(["muscles", str(p)], tmp_path, capsys, "36-47", "--landmarks")
+
+
+def test_landmark_file_missing_points_names_them(demo_face, demo_rig, tmp_path, capsys):
+    mesh, rig = demo_rig
+    pts = [rig["landmarks"]["points"].get(str(i)) for i in range(68)]
+    pts[30] = None
+    pts[45] = None
+    f = tmp_path / "lm.json"
+    f.write_text(json.dumps({"landmarks": pts}))
+    _fails(["muscles", str(demo_face / "neutral.obj"), "--landmarks", str(f)], tmp_path, capsys, "[30, 45]", "--landmarks")
+
+
+def test_rig_from_another_mesh_is_refused(demo_rig, ict_dir):
+    _, rig = demo_rig
+    ict = load_mesh(ict_dir / "generic_neutral_mesh.obj")
+    with pytest.raises(FaceLibError) as e:
+        muscle_sources(ict, rig)
+    assert e.value.code == "muscles.rig_mismatch"
+    bad = dict(rig, muscles=[dict(rig["muscles"][0], type="spring")])
+    with pytest.raises(FaceLibError) as e:
+        muscle_sources(ict, bad)
+    assert e.value.code == "muscles.rig_schema"

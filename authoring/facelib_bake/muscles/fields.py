@@ -28,11 +28,20 @@ def _geometry(m: dict) -> dict:
 
 
 def rig_skin(mesh: FaceMesh, rig: dict) -> Skin:
+    from ..package.schema import schema_errors
+    errs = schema_errors(rig, "muscles")
+    if errs:
+        raise FaceLibError("the muscle rig fails schemas/muscles.schema.json: " + "; ".join(errs[:3]), "muscles.rig_schema")
     missing = [p for p in rig["skin_parts"] if p not in mesh.parts]
     if missing:
         raise FaceLibError(f"the muscle rig names skin parts {missing} this mesh does not have (placed on another mesh?)",
                            "muscles.rig_mismatch")
     pts = np.array(list(rig["landmarks"]["points"].values()), dtype=np.float64)
+    from scipy.spatial import cKDTree
+    diag = float(np.linalg.norm(mesh.positions.max(0) - mesh.positions.min(0)))
+    if cKDTree(mesh.positions).query(pts)[0].max() > 0.02 * diag:
+        raise FaceLibError("the muscle rig's landmarks lie off this mesh: it was placed on another mesh "
+                           "(run `facelib-bake muscles` on this one)", "muscles.rig_mismatch")
     return build_skin(mesh, pts, skin_parts=rig["skin_parts"])
 
 
