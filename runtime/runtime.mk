@@ -168,7 +168,7 @@ runtime-install-check: $(RT_LIB_A) $(RT_LIB_SO)
 
 # ---- fuzzing (libFuzzer): a short smoke in test-runtime; run longer by hand, e.g.
 #   build/fuzz/fuzz_glb build/fuzz/corpus-glb -max_total_time=600
-RT_FUZZ       := $(RT_BUILD)/fuzz/fuzz_glb $(RT_BUILD)/fuzz/fuzz_manifest
+RT_FUZZ       := $(RT_BUILD)/fuzz/fuzz_glb $(RT_BUILD)/fuzz/fuzz_manifest $(RT_BUILD)/fuzz/fuzz_exr
 RT_FUZZ_TIME  ?= 5
 $(RT_BUILD)/fuzz/%: tests/runtime/fuzz/%.c $(RT_LOADER_SRC) runtime/src/fl_internal.h runtime/include/facelib.h
 	@mkdir -p $(@D)
@@ -184,6 +184,12 @@ runtime-fuzz-smoke: $(RT_FUZZ) $(RT_DATA)/synth/.stamp
 	    -print_final_stats=1 -artifact_prefix=$(RT_BUILD)/fuzz/ 2>&1 | grep -E "stat::number_of_executed_units|ERROR|SUMMARY" ; \
 	    test $${PIPESTATUS[0]} -eq 0
 	$(RT_BUILD)/fuzz/fuzz_manifest $(RT_BUILD)/fuzz/corpus-manifest -max_total_time=$(RT_FUZZ_TIME) -max_len=16384 \
+	    -print_final_stats=1 -artifact_prefix=$(RT_BUILD)/fuzz/ 2>&1 | grep -E "stat::number_of_executed_units|ERROR|SUMMARY" ; \
+	    test $${PIPESTATUS[0]} -eq 0
+	@mkdir -p $(RT_BUILD)/fuzz/corpus-exr
+	cp $(RT_DATA)/synth/synthetic.facepkg/maps/jawOpen.exr $(RT_BUILD)/fuzz/corpus-exr/float.exr
+	cp $(RT_DATA)/synth/synthetic-half.facepkg/maps/jawOpen.exr $(RT_BUILD)/fuzz/corpus-exr/half.exr
+	$(RT_BUILD)/fuzz/fuzz_exr $(RT_BUILD)/fuzz/corpus-exr -max_total_time=$(RT_FUZZ_TIME) -max_len=16384 \
 	    -print_final_stats=1 -artifact_prefix=$(RT_BUILD)/fuzz/ 2>&1 | grep -E "stat::number_of_executed_units|ERROR|SUMMARY" ; \
 	    test $${PIPESTATUS[0]} -eq 0
 

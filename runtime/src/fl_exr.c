@@ -8,7 +8,6 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/stat.h>
 
 /* The core prints to stderr by default; our message carries the problem instead. */
 static void fl_exr_quiet(exr_const_context_t ctxt, exr_result_t code, const char *msg)
@@ -134,18 +133,40 @@ static fl_status fl_exr_pixels(exr_context_t ctx, const char *path, int w, int h
     return st;
 }
 
-fl_status fl_exr_read(const char *path, int w, int h, bool half, float **out_rgba)
+/* The file is read whole (a map is small; the size limit applies first) and decoded from
+ * memory, so the fuzz target runs exactly the path a package load runs. */
+typedef struct exr_mem {
+    const uint8_t *data;
+    size_t len;
+} exr_mem;
+
+static int64_t exr_mem_read(exr_const_context_t ctxt, void *user, void *buffer, uint64_t sz, uint64_t offset,
+                            exr_stream_error_func_ptr_t error_cb)
+{
+    (void)ctxt; (void)error_cb;
+    const exr_mem *m = user;
+    if (offset >= m->len)
+        return 0;
+    uint64_t n = m->len - offset < sz ? m->len - offset : sz;
+    memcpy(buffer, m->data + offset, (size_t)n);
+    return (int64_t)n;
+}
+
+static int64_t exr_mem_size(exr_const_context_t ctxt, void *user)
+{
+    (void)ctxt;
+    return (int64_t)((const exr_mem *)user)->len;
+}
+
+fl_status fl_exr_decode(const uint8_t *data, size_t len, const char *path, int w, int h, bool half, float **out_rgba)
 {
     *out_rgba = NULL;
-    struct stat sb;
-    if (stat(path, &sb) != 0)
-        return fl_fail(FL_E_IO, "%s: cannot be read", path);
-    if ((uint64_t)sb.st_size > FL_MAX_FILE_BYTES)
-        return fl_fail(FL_E_FILE_TOO_LARGE, "%s: %lld bytes, limit %u", path, (long long)sb.st_size,
-                       FL_MAX_FILE_BYTES);
-
+    exr_mem mem = {data, len};
     exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
     init.error_handler_fn = fl_exr_quiet;
+    init.user_data = &mem;
+    init.read_fn = exr_mem_read;
+    init.size_fn = exr_mem_size;
     init.flags = EXR_CONTEXT_FLAG_SILENT_HEADER_PARSE | EXR_CONTEXT_FLAG_DISABLE_CHUNK_RECONSTRUCTION;
     exr_context_t ctx = NULL;
     exr_result_t r = exr_start_read(&ctx, path, &init);
@@ -179,4 +200,16 @@ fl_status fl_exr_read(const char *path, int w, int h, bool half, float **out_rgb
     }
     *out_rgba = rgba;
     return FL_OK;
+}
+
+fl_status fl_exr_read(const char *path, int w, int h, bool half, float **out_rgba)
+{
+    *out_rgba = NULL;
+    uint8_t *data = NULL;
+    size_t len = 0;
+    fl_status st = fl_read_file(path, FL_MAX_FILE_BYTES, &data, &len);
+    if (st == FL_OK)
+        st = fl_exr_decode(data, len, path, w, h, half, out_rgba);
+    free(data);
+    return st;
 }

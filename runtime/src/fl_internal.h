@@ -91,6 +91,8 @@ void fl_lod_clear(fl_lod *lod);
 
 /* fl_exr.c: read one deformation map; expects exactly w×h and half/float as said */
 fl_status fl_exr_read(const char *path, int w, int h, bool half, float **out_rgba);
+/* the same on the file's bytes in memory (path names it in messages; fuzz target) */
+fl_status fl_exr_decode(const uint8_t *data, size_t len, const char *path, int w, int h, bool half, float **out_rgba);
 
 /* fl_image.c: decode a PNG (or anything stb_image reads) to RGBA8 */
 fl_status fl_image_read(const char *path, int *w, int *h, uint8_t **out_rgba);
