@@ -422,3 +422,40 @@ def test_family_of_every_code_is_known():
                  "map.region", "glb.count", "bake.error_bound", "tex.unreadable", "expr.unknown_map"):
         assert family(code) in FAMILIES
     assert family("pkg.schema") == "schema" and family("pkg.path_escape") == "files"
+
+
+# --- malformed manifests: findings, never a traceback -------------------------------------
+MUTATIONS = {
+    "maps_not_a_list": lambda m: m.update(maps="x"),
+    "map_items_not_objects": lambda m: m.update(maps=[1, None]),
+    "map_without_file": lambda m: m["maps"][0].pop("file"),
+    "map_name_a_list": lambda m: m["maps"][0].update(name=["a"]),
+    "geometry_a_list": lambda m: m.update(geometry=[]),
+    "resolution_a_string": lambda m: m.update(map_resolution="512"),
+    "region_floats": lambda m: m["maps"][0].update(region=[0.5, 0, 3, 3]),
+    "bake_error_strings": lambda m: m["maps"][0]["bake_error"].update(rel_max="x", uncovered="2"),
+    "textures_a_list": lambda m: m.update(textures=["a"]),
+    "counts_strings": lambda m: m["geometry"].update(vertex_counts=["a"]),
+    "bounds_strings": lambda m: m["geometry"].update(bounds=["a"] * 6),
+    "manifest_a_list": None,
+}
+
+
+@pytest.mark.parametrize("name", sorted(MUTATIONS))
+def test_malformed_manifest(capsys, pkg, name):
+    m = manifest(pkg)
+    if MUTATIONS[name] is None:
+        m = [1, 2]
+    else:
+        MUTATIONS[name](m)
+    save_manifest(pkg, m)
+    rc, doc = run_check(capsys, pkg)
+    assert rc == 1 and "pkg.schema" in error_codes(doc)
+
+
+def test_malformed_expressions_and_report(capsys, pkg):
+    (pkg / "expressions.json").write_text(json.dumps({"version": 1, "expressions": [{"name": "x", "weights": [1]}, 7]}))
+    (pkg / "report.json").write_text(json.dumps({"version": 1, "findings": "none", "maps": [{"name": ["x"]}, 3]}))
+    rc, doc = run_check(capsys, pkg)
+    assert rc == 1 and error_codes(doc) == {"pkg.schema"}
+    assert {f["where"]["file"] for f in doc["findings"] if f["code"] == "pkg.schema"} == {"expressions.json", "report.json"}

@@ -47,7 +47,10 @@ class _Checker:
         self.f.add(code, severity, message, fix, count=count, file=file, **kw)
 
     def path(self, rel, what: str) -> Path | None:
-        """A referenced file, or None after reporting why it cannot be used."""
+        """A referenced file, or None after reporting why it cannot be used (a value that is
+        not a string at all is the schema's finding, not a path's)."""
+        if not isinstance(rel, str):
+            return None
         p, escape, missing = resolve_inside(self.root, rel)
         if escape:
             self.add("pkg.path_escape", "error", f"{what} {rel!r}: {escape}",
@@ -131,7 +134,8 @@ class _Checker:
     def check_names(self, maps):
         seen: dict[str, int] = {}
         for e in maps:
-            seen[e.get("name")] = seen.get(e.get("name"), 0) + 1
+            if isinstance(e.get("name"), str):
+                seen[e["name"]] = seen.get(e["name"], 0) + 1
         dup = [n for n, k in seen.items() if k > 1]
         if dup:
             self.add("pkg.duplicate_name", "error", f"map names used more than once: {', '.join(map(str, dup))}",
@@ -174,7 +178,7 @@ class _Checker:
             self.add("exr.window", "error",
                      f"map {name}: data window {x.size} at {x.data_origin} differs from the display window {x.display} at (0, 0)",
                      "write the whole map: data window = display window = (0,0)-(W-1,H-1)", file=rel)
-        if isinstance(res, list) and len(res) == 2 and tuple(x.size) != tuple(res):
+        if isinstance(res, list) and len(res) == 2 and all(isinstance(v, int) for v in res) and tuple(x.size) != tuple(res):
             self.add("exr.size", "error", f"map {name}: {x.size[0]}x{x.size[1]} texels, the manifest says {res[0]}x{res[1]}",
                      "re-bake: every map of a package has the manifest's map_resolution", file=rel)
         names = sorted(x.channels)
@@ -263,11 +267,11 @@ class _Checker:
                      count=be["uncovered"])
 
     def check_report(self, doc, maps, rel):
-        got = {r.get("name"): r.get("bake_error", {}) for r in doc.get("maps", []) if isinstance(r, dict)}
+        got = {r["name"]: r.get("bake_error") for r in doc.get("maps", []) if isinstance(r, dict) and isinstance(r.get("name"), str)}
         for e in maps:
-            r = got.get(e.get("name"))
+            r = got.get(e["name"]) if isinstance(e.get("name"), str) else None
             be = e.get("bake_error") if isinstance(e.get("bake_error"), dict) else {}
-            if r is None:
+            if not isinstance(r, dict):
                 continue
             diff = [k for k in ("rms", "max", "rel_rms", "rel_max") if isinstance(r.get(k), (int, float))
                     and isinstance(be.get(k), (int, float)) and abs(r[k] - be[k]) > 1e-9 + 1e-6 * abs(be[k])]
@@ -277,9 +281,10 @@ class _Checker:
                          "re-bake: both are written by the same bake", file=rel)
 
     def check_expressions(self, doc, maps, rel):
-        names = {e.get("name") for e in maps}
-        unknown = sorted({w for ex in doc.get("expressions", []) if isinstance(ex, dict)
-                          for w in (ex.get("weights") or {}) if w not in names})
+        names = {e["name"] for e in maps if isinstance(e.get("name"), str)}
+        exprs = doc.get("expressions") if isinstance(doc.get("expressions"), list) else []
+        unknown = sorted({w for ex in exprs if isinstance(ex, dict) and isinstance(ex.get("weights"), dict)
+                          for w in ex["weights"] if w not in names})
         if unknown:
             self.add("expr.unknown_map", "error", f"{rel}: expressions weight maps the package does not have: {', '.join(unknown[:8])}",
                      "weights are map names from package.json; remove or rename these", file=rel, count=len(unknown))
@@ -305,7 +310,7 @@ class _Checker:
         n, nt = len(attrs.get("POSITION", [])), len(tris)
         for key, have, what in (("vertex_counts", n, "vertices"), ("triangle_counts", nt, "triangles")):
             want = geo.get(key)
-            if isinstance(want, list):
+            if isinstance(want, list) and all(isinstance(v, int) for v in want):
                 if lod >= len(want):
                     self.add("glb.count", "error", f"geometry.{key} has {len(want)} entries for {len(geo.get('lods', []))} levels",
                              "one count per level of detail", file=MANIFEST)
@@ -339,7 +344,8 @@ class _Checker:
                 self.add("glb.deform_flag", "error", f"level of detail {lod}: _DEFORM holds values other than 0 and 1",
                          "_DEFORM is 1 (the maps deform the vertex) or 0 (static)", file=rel)
         bounds = geo.get("bounds")
-        if lod == 0 and isinstance(bounds, list) and len(bounds) == 6 and n and np.isfinite(attrs["POSITION"]).all():
+        if (lod == 0 and isinstance(bounds, list) and len(bounds) == 6 and n and np.isfinite(attrs["POSITION"]).all()
+                and all(isinstance(b, (int, float)) and not isinstance(b, bool) for b in bounds)):
             have_b = np.r_[attrs["POSITION"].min(0), attrs["POSITION"].max(0)]
             span = max(float(np.ptp(attrs["POSITION"], axis=0).max()), 1e-9)
             if np.abs(have_b - np.asarray(bounds, float)).max() > 1e-4 * span + 1e-6:
