@@ -77,3 +77,18 @@ def test_unwrap_bad_usage(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.obj", "e.obj", "nan.obj"]
     err = capsys.readouterr().err
     assert "Traceback" not in err
+
+
+def test_unwrap_face_chart_is_one_seamless_chart(tmp_path):
+    from facelib_bake.mesh.face_region import find_face_region
+    from facelib_bake.uv.overlap import uv_charts
+    pos, faces, _ = face_grid(24, 24.0)
+    src = write_obj(tmp_path / "f.obj", pos, faces)
+    out = tmp_path / "f_uv.obj"
+    assert main(["unwrap", str(src), "--out", str(out), "--face-chart", "--resolution", "512"]) == 0
+    res = load_mesh(out)
+    f = validate_mesh(res, map_size=256)
+    assert not (f.codes() & (BAD_UV | {"uv.seam_in_face"})), [x.human() for x in f]
+    region = find_face_region(res)
+    in_face = region.vertex_mask[res.faces].all(axis=1)
+    assert in_face.sum() > 100 and len(np.unique(uv_charts(res)[in_face])) == 1

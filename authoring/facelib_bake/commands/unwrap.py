@@ -21,20 +21,88 @@ from ..errors import FaceLibError
 SUFFIXES = (".obj", ".glb")
 
 
-def unwrap_mesh(mesh, resolution: int = 1024, padding: int = 4):
-    """Per part: (name, positions (M, 3), faces (F, 3), uv (M, 2) v up)."""
-    from ..uv.atlas import xatlas_atlas
+def _uv_density(pos, faces, uv) -> tuple[float, float]:
+    p, t = pos[faces], uv[faces]
+    a3 = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum()
+    a2 = 0.5 * np.abs((t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1])
+                      - (t[:, 2, 0] - t[:, 0, 0]) * (t[:, 1, 1] - t[:, 0, 1])).sum()
+    return float(a2), float(a3)
+
+
+def unwrap_mesh(mesh, resolution: int = 1024, padding: int = 4, face_chart: bool = False):
+    """Per part: (name, positions (M, 3), faces (F, 3), uv (M, 2) v up). With `face_chart`,
+    the skin's face region becomes one seamless LSCM chart and xatlas charts the rest
+    (falling back to xatlas alone when that chart folds or overlaps itself)."""
+    from ..uv.atlas import xatlas_atlas, xatlas_pack
 
     w, first = np.unique(mesh.weld, return_index=True)
     welded = mesh.positions[first]
-    groups, names = [], []
+    groups, names, part_ids = [], [], []
     for p, name in enumerate(mesh.parts):
         sel = mesh.face_part == p
         if sel.any():
             groups.append(np.searchsorted(w, mesh.weld[mesh.faces[sel]]))
             names.append(name)
-    results = xatlas_atlas(welded, groups, resolution=resolution, padding=padding)
-    return [(name, welded[vmap], faces, uv) for name, (vmap, faces, uv) in zip(names, results)]
+            part_ids.append(p)
+
+    chart = None
+    if face_chart:
+        from ..mesh.face_region import find_face_region
+        from ..uv.face_chart import face_chart_faces, lscm_chart
+        region = find_face_region(mesh)
+        if region.skin_part in part_ids and region.vertex_mask.any():
+            k = part_ids.index(region.skin_part)
+            in_region = np.zeros(len(w), bool)
+            in_region[np.searchsorted(w, mesh.weld[region.vertex_mask])] = True
+            for _ in range(2):   # grow by two rings, so the chart's border lies outside the region
+                in_region[groups[k][in_region[groups[k]].any(axis=1)].ravel()] = True
+            fc = face_chart_faces(groups[k], in_region)
+            if len(fc):
+                got = lscm_chart(welded, groups[k][fc])
+                if got is not None:
+                    kept, cids, cfaces, cuv = got
+                    chart = (k, fc[kept], (cids, cfaces, cuv))
+    if chart is None:
+        results = xatlas_atlas(welded, groups, resolution=resolution, padding=padding)
+        return [(name, welded[vmap], faces, uv) for name, (vmap, faces, uv) in zip(names, results)]
+
+    k, fc, (cids, cfaces, cuv) = chart
+    rest = [g if i != k else np.delete(g, fc, axis=0) for i, g in enumerate(groups)]
+    live = [i for i, g in enumerate(rest) if len(g)]
+    stage1 = dict(zip(live, xatlas_atlas(welded, [rest[i] for i in live], resolution=resolution, padding=padding)))
+    # give the face chart the texel density xatlas chose for the rest
+    a2 = a3 = 0.0
+    for vmap, faces, uv in stage1.values():
+        x2, x3 = _uv_density(welded[vmap], faces, uv)
+        a2, a3 = a2 + x2, a3 + x3
+    c2, c3 = _uv_density(welded[cids], cfaces, cuv)
+    scale = np.sqrt((a2 / a3) / (c2 / c3)) if a2 > 0 and c2 > 0 else 1.0 / max(float(cuv.max()), 1e-12)
+    meshes = []
+    for i in range(len(groups)):
+        vmaps, faces, uvs, off = [], [], [], 0
+        if i in stage1:
+            vmap, f, uv = stage1[i]
+            vmaps.append(vmap); faces.append(f); uvs.append(uv); off = len(vmap)
+        if i == k:
+            vmaps.append(cids); faces.append(cfaces + off); uvs.append(cuv * scale)
+        meshes.append((np.concatenate(vmaps), np.concatenate(faces), np.concatenate(uvs)))
+    packed = xatlas_pack([(welded[vm], f, uv) for vm, f, uv in meshes], resolution=resolution, padding=padding)
+    out = [(names[i], welded[meshes[i][0][vm2]], f2, uv2) for i, (vm2, f2, uv2) in enumerate(packed)]
+    if _self_overlaps(out, resolution):
+        # a conformal map's free border can cross itself: then xatlas alone
+        return unwrap_mesh(mesh, resolution, padding, face_chart=False)
+    return out
+
+
+def _self_overlaps(parts, resolution: int) -> bool:
+    from ..mesh.load import FaceMesh
+    from ..uv.overlap import overlapping_pairs
+    sizes = np.cumsum([0] + [len(p[1]) for p in parts])
+    probe = FaceMesh(positions=np.concatenate([p[1] for p in parts]),
+                     faces=np.concatenate([p[2] + sizes[i] for i, p in enumerate(parts)]),
+                     uv=np.concatenate([p[3] for p in parts]), face_part=np.zeros(int(sum(len(p[2]) for p in parts)), np.int32),
+                     parts=["all"], weld=np.arange(int(sizes[-1])))
+    return len(overlapping_pairs(probe, res=resolution)[0]) > 0
 
 
 def _write_obj(parts, out: Path, tmp: Path) -> None:
@@ -69,7 +137,8 @@ def _write_glb(parts, tmp: Path) -> None:
     tmp.write_bytes(scene.export(file_type="glb"))
 
 
-def run_unwrap(mesh_path: str, out: str, resolution: int, padding: int, uv_convention: str) -> int:
+def run_unwrap(mesh_path: str, out: str, resolution: int, padding: int, uv_convention: str,
+               face_chart: bool = False) -> int:
     from ..mesh.load import load_mesh
 
     out_p = Path(out)
@@ -83,7 +152,7 @@ def run_unwrap(mesh_path: str, out: str, resolution: int, padding: int, uv_conve
     if not np.isfinite(mesh.positions[mesh.faces]).all():
         raise FaceLibError(f"{mesh_path}: NaN/Inf coordinates; fix them first (see `facelib-bake validate`)",
                            "mesh.nan_coordinates")
-    parts = unwrap_mesh(mesh, resolution, padding)
+    parts = unwrap_mesh(mesh, resolution, padding, face_chart=face_chart)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{out_p.name}.", suffix=".tmp", dir=str(out_p.parent))
     os.close(fd)
     tmp = Path(tmp_name)
@@ -111,6 +180,9 @@ def run_unwrap(mesh_path: str, out: str, resolution: int, padding: int, uv_conve
 @click.option("--padding", type=int, default=4, show_default=True, help="texels between charts")
 @click.option("--uv-convention", type=click.Choice(["auto", "gltf", "obj"]), default="auto", show_default=True,
               help="how the input stores v (only matters for reading it)")
-def cli(mesh, out, resolution, padding, uv_convention):
+@click.option("--face-chart/--no-face-chart", default=False, show_default=True,
+              help="flatten the face region as one seamless chart (libigl LSCM) and let xatlas chart the "
+                   "rest; best on faces with open eyes and mouth, falls back to xatlas alone when it folds")
+def cli(mesh, out, resolution, padding, uv_convention, face_chart):
     """Make new UVs for MESH with xatlas: charts per part, packed into one atlas; write OUT."""
-    return run_unwrap(mesh, out, resolution, padding, uv_convention)
+    return run_unwrap(mesh, out, resolution, padding, uv_convention, face_chart)

@@ -107,3 +107,42 @@ def xatlas_charts(positions: np.ndarray, faces: np.ndarray, resolution: int = 10
     """One mesh, one atlas: (vmapping (M,) into `positions`, faces (F, 3) into the new
     vertices, uv (M, 2) float64 in [0, 1], v up, winding kept)."""
     return xatlas_atlas(positions, [faces], resolution, padding)[0]
+
+
+def xatlas_pack(meshes: list[tuple[np.ndarray, np.ndarray, np.ndarray]], resolution: int = 1024,
+                padding: int = 4) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Pack ready-made charts into one atlas, keeping each chart's shape (xatlas with the
+    input UVs as its charts). meshes: per group (positions (M, 3), faces (F, 3), uv (M, 2)),
+    each UV island one chart. Returns per group (vmapping into that group's vertices,
+    faces, uv in [0, 1], v up)."""
+    import xatlas
+
+    atlas = xatlas.Atlas()
+    for pos, faces, uv in meshes:
+        atlas.add_mesh(np.asarray(pos, np.float32), np.asarray(faces, np.uint32).reshape(-1, 3), None,
+                       np.asarray(uv, np.float32))
+    chart = xatlas.ChartOptions()
+    chart.use_input_mesh_uvs = True
+    pack = xatlas.PackOptions()
+    pack.resolution, pack.padding = int(resolution), int(padding)
+    pack.bilinear, pack.rotate_charts, pack.rotate_charts_to_axis = True, False, False
+    try:
+        atlas.generate(chart, pack)
+    except Exception as e:
+        raise FaceLibError(f"xatlas could not pack the charts: {e}", "uv.unwrap_failed") from e
+    if atlas.atlas_count != 1:
+        raise FaceLibError(f"xatlas packed the charts into {atlas.atlas_count} atlases at {resolution}²; "
+                           "use a larger resolution", "uv.unwrap_failed")
+    out, charts, off = [], [], 0
+    for i in range(len(meshes)):
+        vmap, idx, uv = atlas[i]
+        idx = np.asarray(idx, dtype=np.int64).reshape(-1, 3)
+        out.append((np.asarray(vmap, dtype=np.int64), idx, np.asarray(uv, dtype=np.float64)))
+        charts += [np.asarray(atlas.get_mesh_chart(i, k).faces, dtype=np.int64) + off
+                   for k in range(atlas.get_mesh_chart_count(i))]
+        off += len(idx)
+    sizes = np.cumsum([0] + [len(o[2]) for o in out])
+    all_uv = np.concatenate([o[2] for o in out])
+    all_faces = np.concatenate([o[1] + sizes[i] for i, o in enumerate(out)])
+    _unmirror_charts(all_uv, all_faces, charts, resolution)
+    return [(vm, idx, all_uv[sizes[i]:sizes[i + 1]]) for i, (vm, idx, _) in enumerate(out)]
