@@ -19,7 +19,7 @@ static int run(fl_package *pkg, fl_gl_context *ctx, int cpu, int half, int frame
     opt.cpu = cpu, opt.half = half, opt.simulate = 1, opt.keep_pixels = 1;
     fl_face *face = NULL;
     fl_status st = fl_face_create(pkg, &opt, &face);
-    if (st) { fprintf(stderr, "facelib-bench: %s: %s\n", fl_status_name(st), fl_last_error()); return 1; }
+    if (st) { fprintf(stderr, "facelib-bench: %s\n", fl_last_error()); return 1; }
     int n = fl_face_weight_count(face);
     float *wt = calloc((size_t)n + 1, sizeof(float));
     fl_view view;
@@ -44,7 +44,7 @@ static int run(fl_package *pkg, fl_gl_context *ctx, int cpu, int half, int frame
         fl_gl_clear(0, 0, 0);
         if (!st) st = fl_face_draw(face, &view);
     }
-    if (st) fprintf(stderr, "facelib-bench: %s: %s\n", fl_status_name(st), fl_last_error());
+    if (st) fprintf(stderr, "facelib-bench: %s\n", fl_last_error());
     fl_face_stats(face, out);
     free(wt);
     fl_face_destroy(face);
@@ -69,10 +69,10 @@ int main(int argc, char **argv)
     }
     fl_package *pkg = NULL;
     fl_status st = fl_package_load(pkg_dir, &pkg);
-    if (st) { fprintf(stderr, "facelib-bench: %s: %s\n", fl_status_name(st), fl_last_error()); return 2; }
+    if (st) { fprintf(stderr, "facelib-bench: %s\n", fl_last_error()); return 2; }
     fl_gl_context *ctx = NULL;
     if ((st = fl_gl_context_create(backend, w, h, &ctx))) {
-        fprintf(stderr, "facelib-bench: %s: %s\n", fl_status_name(st), fl_last_error());
+        fprintf(stderr, "facelib-bench: %s\n", fl_last_error());
         fl_package_free(pkg);
         return 1;
     }

@@ -16,6 +16,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 static int usage(const char *msg)
 {
@@ -26,9 +27,27 @@ static int usage(const char *msg)
     return 2;
 }
 
+/* Write beside the destination and rename into place: never a half-written file. */
+static int tmp_name(char *buf, size_t n, const char *path) { return snprintf(buf, n, "%s.tmp%ld", path, (long)getpid()) >= (int)n; }
+static int write_atomic_png(const char *path, int w, int h, const uint8_t *rgba)
+{
+    char tmp[4200];
+    if (tmp_name(tmp, sizeof tmp, path) || !stbi_write_png(tmp, w, h, 4, rgba, w * 4)) return -1;
+    if (rename(tmp, path)) { remove(tmp); return -1; }
+    return 0;
+}
+static int write_atomic_exr(const char *path, int w, int h, const float *rgba)
+{
+    char tmp[4200];
+    if (tmp_name(tmp, sizeof tmp, path) || fl_tool_write_exr(tmp, w, h, rgba)) return -1;
+    if (rename(tmp, path)) { remove(tmp); return -1; }
+    return 0;
+}
+
 static int fail(fl_status st, int code)
 {
-    fprintf(stderr, "facelib-render: %s: %s\n", fl_status_name(st), fl_last_error());
+    const char *msg = fl_last_error();
+    fprintf(stderr, "facelib-render: %s\n", msg[0] ? msg : fl_status_name(st));
     return code;
 }
 
@@ -104,13 +123,13 @@ int main(int argc, char **argv)
     if ((st = fl_face_draw(face, &view))) { code = fail(st, 1); goto done; }
     rgba = malloc((size_t)w * (size_t)h * 4);
     if (!rgba || (st = fl_gl_context_read_rgba(ctx, rgba))) { code = fail(rgba ? st : FL_E_NOMEM, 1); goto done; }
-    if (!stbi_write_png(out, w, h, 4, rgba, w * 4)) { fprintf(stderr, "facelib-render: cannot write %s\n", out); code = 1; goto done; }
+    if (write_atomic_png(out, w, h, rgba)) { fprintf(stderr, "facelib-render: cannot write %s\n", out); code = 1; goto done; }
     if (dump) {
         int mw, mh;
         fl_package_map_size(pkg, &mw, &mh);
         map = malloc((size_t)mw * (size_t)mh * 16);
         if (!map || (st = fl_face_read_map(face, map))) { code = fail(map ? st : FL_E_NOMEM, 1); goto done; }
-        if (fl_tool_write_exr(dump, mw, mh, map)) { fprintf(stderr, "facelib-render: cannot write %s\n", dump); code = 1; goto done; }
+        if (write_atomic_exr(dump, mw, mh, map)) { fprintf(stderr, "facelib-render: cannot write %s\n", dump); code = 1; goto done; }
     }
     printf("%s: %s, %s backend, %dx%d -> %s%s%s\n", fl_package_name(pkg), fl_gl_context_description(ctx), backend, w, h,
            out, dump ? ", map -> " : "", dump ? dump : "");
