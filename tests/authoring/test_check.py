@@ -79,7 +79,10 @@ def test_clean_package_passes(capsys, baked, tmp_path):
 
 
 def test_not_a_package_is_exit_2(tmp_path, capsys):
-    assert main(["check", str(tmp_path / "nothing")]) == 2
+    junit = tmp_path / "j.xml"
+    assert main(["check", str(tmp_path / "nothing"), "--junit", str(junit)]) == 2
+    err = ET.parse(junit).getroot().find("./testsuite/testcase/error")
+    assert err is not None and err.get("type") == "input.missing"
     (tmp_path / "empty.facepkg").mkdir()
     assert main(["check", str(tmp_path / "empty.facepkg")]) == 2
     (tmp_path / "file").write_text("x")

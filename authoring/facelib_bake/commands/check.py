@@ -50,6 +50,20 @@ def write_junit(path: str, package: str, findings, seconds: float) -> None:
         raise FaceLibError(f"--junit {path}: cannot write ({e.strerror or e})", "output.unwritable") from e
 
 
+def write_junit_error(path: str, package: str, err: FaceLibError) -> None:
+    suite = ET.Element("testsuite", name="facelib-bake check", tests="1", failures="0", errors="1", skipped="0")
+    case = ET.SubElement(suite, "testcase", classname=f"check.{Path(package).name}", name="package")
+    ET.SubElement(case, "error", type=err.code, message=str(err))
+    root = ET.Element("testsuites")
+    root.append(suite)
+    tree = ET.ElementTree(root)
+    ET.indent(tree)
+    try:
+        tree.write(path, encoding="utf-8", xml_declaration=True)
+    except OSError:
+        pass   # the original error is what the user needs to see
+
+
 @click.command("check")
 @click.argument("package", type=click.Path())
 @click.option("--json", "as_json", is_flag=True, help="write the findings as JSON to stdout")
@@ -62,7 +76,12 @@ def cli(package, as_json, junit):
     from ..package.check import check_package
 
     t0 = time.perf_counter()
-    findings = check_package(package)
+    try:
+        findings = check_package(package)
+    except FaceLibError as e:
+        if junit:   # CI still gets a report that says why nothing was checked
+            write_junit_error(junit, package, e)
+        raise
     dt = time.perf_counter() - t0
     findings.print_human(f"check {Path(package).name}", sys.stderr)
     if junit:
