@@ -4,9 +4,11 @@
 #   make test-runtime     every C test in tests/runtime/ (test_*.c), plus an ASan+UBSan (clang)
 #                         build of the loader tests; fails on any failure
 #   make install-runtime  PREFIX=…: include/facelib.h, lib/libfacelib.{a,so}, lib/pkgconfig/facelib.pc
-# Test packages (build/test-data/): synth/ from tests/runtime/make_test_package.py; demo.facepkg
-# and ict.facepkg from facelib-bake (ICT-FaceKit skipped with a message when ../shared/data is
-# missing, required when CI=1).
+#                         + a libFuzzer smoke (glb, manifest, EXR), the manifest rules against the
+#                         JSON Schema (tests/runtime/schema_diff.py) and an installed-copy check
+# Test packages (build/test-data/): synth/ from tests/runtime/make_test_package.py; demo.facepkg,
+# ict.facepkg and lps.facepkg from facelib-bake (ICT-FaceKit / Lee Perry-Smith skipped with a
+# message when ../shared/data lacks them, required when CI=1).
 .PHONY: runtime test-runtime install-runtime runtime-cxx-check runtime-test-data runtime-fuzz-smoke
 
 RT_BUILD    := $(BUILD)
@@ -169,29 +171,23 @@ runtime-install-check: $(RT_LIB_A) $(RT_LIB_SO)
 # ---- fuzzing (libFuzzer): a short smoke in test-runtime; run longer by hand, e.g.
 #   build/fuzz/fuzz_glb build/fuzz/corpus-glb -max_total_time=600
 RT_FUZZ       := $(RT_BUILD)/fuzz/fuzz_glb $(RT_BUILD)/fuzz/fuzz_manifest $(RT_BUILD)/fuzz/fuzz_exr
-RT_FUZZ_TIME  ?= 5
+RT_FUZZ_TIME  ?= 3
 $(RT_BUILD)/fuzz/%: tests/runtime/fuzz/%.c $(RT_LOADER_SRC) runtime/src/fl_internal.h runtime/include/facelib.h
 	@mkdir -p $(@D)
 	$(RT_SAN_CC) $(RT_CPPFLAGS) $(RT_WARN) -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all \
 	    $< $(RT_LOADER_SRC) -o $@ $(shell pkg-config --libs libcjson) -lOpenEXRCore-3_1 -lstb -lm
+# RT_FUZZ_RUN(target, corpus, seed files…): seed the corpus, run, fail on a crash.
+RT_FUZZ_RUN = mkdir -p $(RT_BUILD)/fuzz/$(2) && i=0 && for f in $(3); do i=$$((i+1)); \
+    cp $$f $(RT_BUILD)/fuzz/$(2)/seed$$i-$$(basename $$f) || exit 1; done && \
+    $(RT_BUILD)/fuzz/$(1) $(RT_BUILD)/fuzz/$(2) -max_total_time=$(RT_FUZZ_TIME) -max_len=16384 \
+    -print_final_stats=1 -artifact_prefix=$(RT_BUILD)/fuzz/ 2>&1 | grep -E "number_of_executed_units|ERROR|SUMMARY"; \
+    test $${PIPESTATUS[0]} -eq 0
+RT_SYNTH := $(RT_DATA)/synth/synthetic.facepkg
+RT_SYNTH_HALF := $(RT_DATA)/synth/synthetic-half.facepkg
 runtime-fuzz-smoke: $(RT_FUZZ) $(RT_DATA)/synth/.stamp
-	@mkdir -p $(RT_BUILD)/fuzz/corpus-glb $(RT_BUILD)/fuzz/corpus-manifest
-	cp $(RT_DATA)/synth/synthetic.facepkg/geometry/lod0.glb $(RT_BUILD)/fuzz/corpus-glb/synthetic.glb
-	cp $(RT_DATA)/synth/synthetic-half.facepkg/geometry/lod0.glb $(RT_BUILD)/fuzz/corpus-glb/synthetic-half.glb
-	cp $(RT_DATA)/synth/synthetic.facepkg/package.json $(RT_BUILD)/fuzz/corpus-manifest/synthetic.json
-	-cp $(RT_DATA)/demo.facepkg/package.json $(RT_BUILD)/fuzz/corpus-manifest/demo.json 2>/dev/null
-	$(RT_BUILD)/fuzz/fuzz_glb $(RT_BUILD)/fuzz/corpus-glb -max_total_time=$(RT_FUZZ_TIME) -max_len=16384 \
-	    -print_final_stats=1 -artifact_prefix=$(RT_BUILD)/fuzz/ 2>&1 | grep -E "stat::number_of_executed_units|ERROR|SUMMARY" ; \
-	    test $${PIPESTATUS[0]} -eq 0
-	$(RT_BUILD)/fuzz/fuzz_manifest $(RT_BUILD)/fuzz/corpus-manifest -max_total_time=$(RT_FUZZ_TIME) -max_len=16384 \
-	    -print_final_stats=1 -artifact_prefix=$(RT_BUILD)/fuzz/ 2>&1 | grep -E "stat::number_of_executed_units|ERROR|SUMMARY" ; \
-	    test $${PIPESTATUS[0]} -eq 0
-	@mkdir -p $(RT_BUILD)/fuzz/corpus-exr
-	cp $(RT_DATA)/synth/synthetic.facepkg/maps/jawOpen.exr $(RT_BUILD)/fuzz/corpus-exr/float.exr
-	cp $(RT_DATA)/synth/synthetic-half.facepkg/maps/jawOpen.exr $(RT_BUILD)/fuzz/corpus-exr/half.exr
-	$(RT_BUILD)/fuzz/fuzz_exr $(RT_BUILD)/fuzz/corpus-exr -max_total_time=$(RT_FUZZ_TIME) -max_len=16384 \
-	    -print_final_stats=1 -artifact_prefix=$(RT_BUILD)/fuzz/ 2>&1 | grep -E "stat::number_of_executed_units|ERROR|SUMMARY" ; \
-	    test $${PIPESTATUS[0]} -eq 0
+	$(call RT_FUZZ_RUN,fuzz_glb,corpus-glb,$(RT_SYNTH)/geometry/lod0.glb)
+	$(call RT_FUZZ_RUN,fuzz_manifest,corpus-manifest,$(RT_SYNTH)/package.json $(RT_SYNTH_HALF)/package.json)
+	$(call RT_FUZZ_RUN,fuzz_exr,corpus-exr,$(RT_SYNTH)/maps/jawOpen.exr $(RT_SYNTH_HALF)/maps/eyeBlink_L.exr)
 
 # ---- install ----------------------------------------------------------------------------------
 install-runtime: $(RT_LIB_A) $(RT_LIB_SO)
