@@ -88,6 +88,12 @@ fl_status fl_resolve_path(const char *pkg_dir, const char *rel, char **out_abs)
         return st;
     }
     size_t dl = strlen(pkg_dir);
+    if (strcmp(real, pkg_dir) == 0) {
+        fl_status st = fl_fail(FL_E_IO, "%s: names the package directory itself, not a file", joined);
+        free(joined);
+        free(real);
+        return st;
+    }
     if (strncmp(real, pkg_dir, dl) != 0 || real[dl] != '/') {
         fl_status st = fl_fail(FL_E_PATH_ESCAPES, "%s: resolves to %s, outside the package", joined, real);
         free(joined);
@@ -702,6 +708,11 @@ static fl_status parse_expressions(const char *file, const cJSON *root, fl_packa
             if (m < 0)
                 return fl_fail(FL_E_EXPRESSIONS, "%s: expression '%s' names '%s', which is not a map of the package",
                                file, x->name, w->string);
+            /* "eyeBlink_L" and "eyeBlinkLeft" in one expression: which would win is arbitrary */
+            for (const cJSON *o = f->child; o != w; o = o->next)
+                if (fl_package_find_map(p, o->string) == m)
+                    return fl_fail(FL_E_EXPRESSIONS, "%s: expression '%s' names map '%s' twice ('%s', '%s')", file,
+                                   x->name, p->maps[m].name, o->string, w->string);
             x->weights[m] = (float)w->valuedouble;
         }
     }

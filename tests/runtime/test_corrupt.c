@@ -166,6 +166,7 @@ static void e_maps_too_large(cJSON *r)
         cJSON_AddItemToArray(maps, m);
     }
 }
+static void e_dot_file(cJSON *r) { set_str(map0(r), "file", "."); }
 static void e_missing_map_file(cJSON *r) { set_str(map0(r), "file", "maps/not-there.exr"); }
 
 static void manifest_cases(void)
@@ -557,6 +558,15 @@ static void other_files(void)
     const char *ex = "{\"version\": 1, \"expressions\": [{\"name\": \"x\", \"weights\": {\"noSuchMap\": 1}}]}";
     spit(path_in(dir, "expressions.json"), ex, strlen(ex));
     expect(dir, FL_E_EXPRESSIONS, "expressions.json", "expressions_unknown_map");
+
+    dir = fresh("expressions_same_map_twice");
+    ex = "{\"version\": 1, \"expressions\": [{\"name\": \"x\", \"weights\": {\"eyeBlink_L\": 1, \"eyeBlinkLeft\": 0.5}}]}";
+    spit(path_in(dir, "expressions.json"), ex, strlen(ex));
+    expect(dir, FL_E_EXPRESSIONS, "expressions.json", "expressions_same_map_twice");
+
+    dir = fresh("path_is_package_dir");
+    edit_manifest(dir, e_dot_file);
+    expect(dir, FL_E_IO, "package", "path_is_package_dir");
 
     dir = fresh("expressions_range");
     ex = "{\"version\": 1, \"expressions\": [{\"name\": \"x\", \"weights\": {\"jawOpen\": 9}}]}";
