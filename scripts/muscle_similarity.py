@@ -43,8 +43,9 @@ def main():
         rows.append({"au": au, "muscles": muscles, "shape": shape, "cosine": round(cos, 3), "k": [round(x, 3) for x in k],
                      "positions": n, "required": au.rstrip("RL") in compare.REQUIRED})
     mirror = compare.mirror_error(rig)
+    fmirror = compare.field_mirror_error(skin, rig, fields)
     if a.json:
-        print(json.dumps({"rows": rows, "mirror_error_iod": mirror}, indent=1))
+        print(json.dumps({"rows": rows, "mirror_error_iod": mirror, "field_mirror_rel_rms": fmirror}, indent=1))
     else:
         print(f"{'AU':7} {'cosine':>6} {'k':>14}  {'positions':>9}  blend shape <- muscles")
         for r in rows:
@@ -54,6 +55,8 @@ def main():
         print("* = must be >= 0.7 (issue 3)")
         worst = max(mirror, key=mirror.get)
         print(f"left/right mirror error of the placed rig: max {mirror[worst]:.4f} IOD ({worst})")
+        worst = max(fmirror, key=fmirror.get)
+        print(f"left/right mirror error of the fields: max {fmirror[worst]:.4f} of the peak, RMS over the zone ({worst})")
     bad = [r for r in rows if r["required"] and r["cosine"] < 0.7]
     return 1 if bad else 0
 

@@ -94,3 +94,30 @@ def test_bake_default_face_with_muscles(tmp_path):
         assert e["source"] == "muscle" and e["facs"] == m["facs"] and e["arkit"] == m["arkit"] and e["arkit"]
         assert e["max_displacement"] > 0 and (pkg / e["file"]).is_file()
     assert manifest.get("muscles") and (pkg / manifest["muscles"]).is_file()
+
+
+FIELD_MIRROR_TOL = 0.05   # RMS over the zone, relative to the muscle's peak displacement
+
+
+def test_ict_fields_mirror(ict):
+    _, _, rig, skin, fields = ict
+    err = compare.field_mirror_error(skin, rig, fields)
+    worst = max(err, key=err.get)
+    assert err[worst] < FIELD_MIRROR_TOL, (worst, err[worst])
+
+
+def test_ict_jaw_carries_lower_teeth_only(ict):
+    ict_dir, mesh, rig, skin, fields = ict
+    d = fields["jaw_drop"]
+    b = (load_mesh(ict_dir / "jawOpen.obj").positions - mesh.positions)[skin.rep]
+    teeth = ~skin.is_skin
+    moved_ours = np.linalg.norm(d[teeth], axis=1) > 1e-9
+    moved_ict = np.linalg.norm(b[teeth], axis=1) > 1e-3
+    assert moved_ours.any() and (moved_ours == moved_ict).mean() > 0.95
+    # every tooth (a small rigid piece) moves whole or not at all, exactly as ICT's jawOpen moves it
+    for c in np.unique(skin.comp[teeth]):
+        s = skin.comp == c
+        if s.sum() < 500:
+            ours = np.linalg.norm(d[s], axis=1) > 1e-9
+            assert ours.all() or not ours.any()
+            assert ours.all() == (np.linalg.norm(b[s], axis=1) > 1e-3).all()

@@ -85,3 +85,25 @@ def _points(g):
         elif isinstance(v, list) and v and isinstance(v[0], list) and len(v[0]) == 3:
             pts.extend(v)
     return np.asarray(pts, dtype=np.float64).reshape(-1, 3)
+
+
+def field_mirror_error(skin, rig: dict, fields: dict) -> dict[str, float]:
+    """For each R muscle: RMS over its zone of |d_R(p) - M·d_L(M·p)| / max|d_R|, where M mirrors
+    x in the face frame and M·p is snapped to the nearest skin position (a symmetric mesh
+    like ICT-FaceKit has an exact mirror vertex for each)."""
+    from scipy.spatial import cKDTree
+    from .frame import FaceFrame
+    fr = FaceFrame.from_json(rig["frame"])
+    q = fr.to_frame(skin.P)
+    qm = q * np.array([-1.0, 1.0, 1.0])
+    _, j = cKDTree(q).query(qm)
+    out = {}
+    for m in rig["muscles"]:
+        if m["side"] != "R":
+            continue
+        dr, dl = fields[m["name"]], fields[m["name"][:-2] + "_L"]
+        fl = (dl[j] @ fr.axes.T) * np.array([-1.0, 1.0, 1.0]) @ fr.axes    # L field, mirrored
+        zone = np.linalg.norm(dr, axis=1) > 0
+        peak = np.linalg.norm(dr, axis=1).max()
+        out[m["name"]] = float(np.sqrt((np.linalg.norm(dr[zone] - fl[zone], axis=1) ** 2).mean()) / peak)
+    return out

@@ -5,7 +5,8 @@ frame's x), with smooth falloff into the cheeks and neck, carrying the lower tee
 Skin weight = (below the lip line: a smooth step over `lip_blend`) × (inside the jaw region:
 an ellipse in the face plane around the chin, 1 inside `inner`, cosine falloff to 0 at its
 edge) × (in front of the hinge). Rigid pieces of the teeth/gum/tongue parts (connected components) move whole when their
-centroid lies below the occlusal plane (through `teeth_plane.point`, tilted up toward the back).
+centroid lies below the occlusal plane (through `teeth_plane.point`, tilted up toward the back);
+a large piece that straddles the plane (gums and tongue modelled as one mesh) is cut at it.
 Angle > 0 opens the mouth; `slide` moves the jaw forward by that much at full activation.
 """
 from __future__ import annotations
@@ -13,6 +14,9 @@ from __future__ import annotations
 import numpy as np
 
 from .rotate import rotate
+
+
+LARGE_PIECE = 500   # vertices: above this a rigid part's piece is gums/tongue, not a tooth
 
 
 def smoothstep(e0, e1, x):
@@ -44,10 +48,16 @@ def skin_weight(P, g, frame):
 def rigid_weight(P, comp, is_rigid, g, frame):
     n = np.asarray(g["teeth_plane"]["normal"])
     pt = np.asarray(g["teeth_plane"]["point"])
+    below = (P - pt) @ n < 0
     w = np.zeros(len(P))
     for c in np.unique(comp[is_rigid]):
         s = (comp == c) & is_rigid
-        w[s] = float((P[s].mean(0) - pt) @ n < 0)
+        # a small piece (a tooth) moves whole, by the side its centroid is on; a large piece
+        # (gums and tongue modelled as one mesh) is cut at the plane
+        if s.sum() > LARGE_PIECE:
+            w[s] = below[s]
+        else:
+            w[s] = float((P[s].mean(0) - pt) @ n < 0)
     return w
 
 
