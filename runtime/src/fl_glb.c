@@ -202,10 +202,22 @@ static fl_status parse_json(const glb *gin, const cJSON *root, fl_lod *lod)
     if (!cJSON_IsArray(g.accessors) || !cJSON_IsArray(g.views))
         return fl_fail(FL_E_GLB_JSON, "%s: accessors and bufferViews must be arrays", g.what);
 
+    /* Nodes place the mesh; a transform would move it away from the positions we use. */
+    static const char *const node_keys[] = {"mesh", "name", NULL};
+    static const char *const mesh_keys[] = {"primitives", "name", NULL};
+    const cJSON *nodes = cJSON_GetObjectItemCaseSensitive(root, "nodes");
+    for (const cJSON *nd = cJSON_IsArray(nodes) ? nodes->child : NULL; nd; nd = nd->next)
+        if (!cJSON_IsObject(nd) || (st = only_members(&g, nd, "a node", node_keys)) != FL_OK)
+            return cJSON_IsObject(nd) ? st : fl_fail(FL_E_GLB_JSON, "%s: a node is not an object", g.what);
     const cJSON *meshes = cJSON_GetObjectItemCaseSensitive(root, "meshes");
     if (!cJSON_IsArray(meshes) || cJSON_GetArraySize(meshes) != 1)
         return fl_fail(FL_E_GLB_UNSUPPORTED, "%s: expected exactly one mesh", g.what);
-    const cJSON *prims = cJSON_GetObjectItemCaseSensitive(cJSON_GetArrayItem(meshes, 0), "primitives");
+    const cJSON *mesh0 = cJSON_GetArrayItem(meshes, 0);
+    if (!cJSON_IsObject(mesh0))
+        return fl_fail(FL_E_GLB_JSON, "%s: the mesh is not an object", g.what);
+    if ((st = only_members(&g, mesh0, "the mesh", mesh_keys)) != FL_OK)
+        return st;
+    const cJSON *prims = cJSON_GetObjectItemCaseSensitive(mesh0, "primitives");
     if (!cJSON_IsArray(prims) || cJSON_GetArraySize(prims) != 1)
         return fl_fail(FL_E_GLB_UNSUPPORTED, "%s: expected exactly one primitive", g.what);
     const cJSON *prim = cJSON_GetArrayItem(prims, 0);
@@ -272,6 +284,21 @@ static fl_status parse_json(const glb *gin, const cJSON *root, fl_lod *lod)
             return fl_fail(FL_E_GLB_JSON, "%s: POSITION min/max must be numbers", g.what);
         lod->bounds[k] = (float)a->valuedouble;
         lod->bounds[3 + k] = (float)b->valuedouble;
+    }
+
+    /* The declared box must be the data's (glTF requires it; the manifest's bounds and the
+     * programs' cameras come from it). */
+    for (int k = 0; k < 3; k++) {
+        float lo = INFINITY, hi = -INFINITY;
+        for (uint32_t i = 0; i < nv; i++) {
+            float v = lod->positions[3 * i + (uint32_t)k];
+            lo = v < lo ? v : lo;
+            hi = v > hi ? v : hi;
+        }
+        float tol = 1e-5f * fmaxf(1.0f, fmaxf(fabsf(lo), fabsf(hi)));
+        if (fabsf(lo - lod->bounds[k]) > tol || fabsf(hi - lod->bounds[3 + k]) > tol)
+            return fl_fail(FL_E_GLB_JSON, "%s: POSITION min/max [%g, %g] on axis %d, the data spans [%g, %g]", g.what,
+                           lod->bounds[k], lod->bounds[3 + k], k, lo, hi);
     }
 
     uint32_t ni = 0;

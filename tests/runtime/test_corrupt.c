@@ -443,6 +443,15 @@ static void g_no_uv1(cJSON *r) { cJSON_DeleteItemFromObject(cJSON_GetObjectItem(
 static void g_two_buffers(cJSON *r) { cJSON_AddItemToArray(cJSON_GetObjectItem(r, "buffers"), cJSON_CreateObject()); }
 
 static void g_huge_count(cJSON *r) { cJSON_ReplaceItemInObject(pos_acc(r), "count", cJSON_CreateNumber(20e6)); }
+static void g_node_scale(cJSON *r)
+{
+    cJSON *sc = cJSON_CreateArray();
+    for (int i = 0; i < 3; i++)
+        cJSON_AddItemToArray(sc, cJSON_CreateNumber(2));
+    cJSON_AddItemToObject(cJSON_GetArrayItem(cJSON_GetObjectItem(r, "nodes"), 0), "scale", sc);
+}
+static void g_bad_max(cJSON *r) { cJSON_ReplaceItemInArray(cJSON_GetObjectItem(pos_acc(r), "max"), 1, cJSON_CreateNumber(1e3)); }
+static void g_morph(cJSON *r) { cJSON_AddArrayToObject(prim(r), "targets"); }
 static void g_dup_key(cJSON *r) { cJSON_AddNumberToObject(r, "accessors", 0); }
 
 static void glb_json_cases(void)
@@ -455,7 +464,8 @@ static void glb_json_cases(void)
         {"glb_lines", g_lines, FL_E_GLB_UNSUPPORTED},         {"glb_uri", g_uri, FL_E_GLB_UNSUPPORTED},
         {"glb_two_buffers", g_two_buffers, FL_E_GLB_UNSUPPORTED}, {"glb_no_normal", g_no_normal, FL_E_GLB_JSON},
         {"glb_no_uv1", g_no_uv1, FL_E_LOD_MISMATCH},          {"glb_duplicate_key", g_dup_key, FL_E_GLB_JSON},
-        {"glb_20M_vertices", g_huge_count, FL_E_GLB_TOO_LARGE},
+        {"glb_20M_vertices", g_huge_count, FL_E_GLB_TOO_LARGE}, {"glb_node_scale", g_node_scale, FL_E_GLB_UNSUPPORTED},
+        {"glb_bad_max", g_bad_max, FL_E_GLB_JSON},            {"glb_morph_targets", g_morph, FL_E_GLB_UNSUPPORTED},
     };
     for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
         const char *dir = fresh(cases[i].name);
