@@ -158,7 +158,7 @@ runtime-schema-diff: $(RT_BUILD)/tests/manifest_check runtime-test-data
 	    $(RT_DATA)/synth/synthetic.facepkg/package.json $(wildcard $(RT_DATA)/demo.facepkg/package.json) \
 	    $(RT_BUILD)/schema-diff
 
-# A consumer found through pkg-config links against an installed copy.
+# A consumer found through pkg-config links against an installed copy (shared and static).
 runtime-install-check: $(RT_LIB_A) $(RT_LIB_SO)
 	rm -rf $(RT_BUILD)/prefix
 	$(MAKE) --no-print-directory install-runtime PREFIX=$(CURDIR)/$(RT_BUILD)/prefix >/dev/null
@@ -167,6 +167,10 @@ runtime-install-check: $(RT_LIB_A) $(RT_LIB_SO)
 	PKG_CONFIG_PATH=$(RT_BUILD)/prefix/lib/pkgconfig $(RT_CC) $(RT_WARN) $(RT_BUILD)/prefix/consumer.c \
 	    $$(PKG_CONFIG_PATH=$(RT_BUILD)/prefix/lib/pkgconfig pkg-config --cflags --libs facelib) -o $(RT_BUILD)/prefix/consumer
 	LD_LIBRARY_PATH=$(RT_BUILD)/prefix/lib $(RT_BUILD)/prefix/consumer | grep -qx FL_E_EXR_SIZE
+	PKG_CONFIG_PATH=$(RT_BUILD)/prefix/lib/pkgconfig $(RT_CC) $(RT_WARN) -static-libgcc $(RT_BUILD)/prefix/consumer.c \
+	    -o $(RT_BUILD)/prefix/consumer-static $$(PKG_CONFIG_PATH=$(RT_BUILD)/prefix/lib/pkgconfig pkg-config --cflags facelib) \
+	    $(RT_BUILD)/prefix/lib/libfacelib.a $$(PKG_CONFIG_PATH=$(RT_BUILD)/prefix/lib/pkgconfig pkg-config --static --libs facelib | sed 's/-lfacelib//')
+	$(RT_BUILD)/prefix/consumer-static | grep -qx FL_E_EXR_SIZE
 
 # ---- fuzzing (libFuzzer): a short smoke in test-runtime; run longer by hand, e.g.
 #   build/fuzz/fuzz_glb build/fuzz/corpus-glb -max_total_time=600
