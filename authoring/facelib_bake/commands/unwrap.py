@@ -31,7 +31,7 @@ def _uv_density(pos, faces, uv) -> tuple[float, float]:
 
 def unwrap_mesh(mesh, resolution: int = 1024, padding: int = 4, face_chart: bool = False):
     """Per part: (name, positions (M, 3), faces (F, 3), uv (M, 2) v up). With `face_chart`,
-    the skin's face region becomes one seamless LSCM chart and xatlas charts the rest
+    the skin's face region becomes one seamless chart (Tutte embedding) and xatlas charts the rest
     (falling back to xatlas alone when that chart folds or overlaps itself)."""
     from ..uv.atlas import xatlas_atlas, xatlas_pack
 
@@ -48,7 +48,7 @@ def unwrap_mesh(mesh, resolution: int = 1024, padding: int = 4, face_chart: bool
     chart = None
     if face_chart:
         from ..mesh.face_region import find_face_region
-        from ..uv.face_chart import face_chart_faces, lscm_chart
+        from ..uv.face_chart import face_chart_faces, flatten_chart
         region = find_face_region(mesh)
         if region.skin_part in part_ids and region.vertex_mask.any():
             k = part_ids.index(region.skin_part)
@@ -58,7 +58,7 @@ def unwrap_mesh(mesh, resolution: int = 1024, padding: int = 4, face_chart: bool
                 in_region[groups[k][in_region[groups[k]].any(axis=1)].ravel()] = True
             fc = face_chart_faces(groups[k], in_region)
             if len(fc):
-                got = lscm_chart(welded, groups[k][fc])
+                got = flatten_chart(welded, groups[k][fc])
                 if got is not None:
                     kept, cids, cfaces, cuv = got
                     chart = (k, fc[kept], (cids, cfaces, cuv))
@@ -181,8 +181,8 @@ def run_unwrap(mesh_path: str, out: str, resolution: int, padding: int, uv_conve
 @click.option("--uv-convention", type=click.Choice(["auto", "gltf", "obj"]), default="auto", show_default=True,
               help="how the input stores v (only matters for reading it)")
 @click.option("--face-chart/--no-face-chart", default=False, show_default=True,
-              help="flatten the face region as one seamless chart (libigl LSCM) and let xatlas chart the "
-                   "rest; best on faces with open eyes and mouth, falls back to xatlas alone when it folds")
+              help="flatten the face region as one seamless chart (Tutte embedding, eye/mouth slits opened) "
+                   "and let xatlas chart the rest; falls back to xatlas alone if that overlaps")
 def cli(mesh, out, resolution, padding, uv_convention, face_chart):
     """Make new UVs for MESH with xatlas: charts per part, packed into one atlas; write OUT."""
     return run_unwrap(mesh, out, resolution, padding, uv_convention, face_chart)

@@ -2,9 +2,11 @@
 
 xatlas cuts a head into many charts by curvature, and some seams land across the face,
 where the skin simulation would tear. The face region (mesh/face_region.py) is a disk,
-possibly with eye and mouth holes, so least-squares conformal maps (libigl `lscm`) flatten
-it in one piece; the rest of the mesh is left to xatlas. If the flattening folds any
-triangle, the caller falls back to xatlas alone.
+possibly with eye and mouth holes, so it can be flattened in one piece: a Tutte embedding
+(border on a circle, each vertex the mean of its neighbours, holes filled by fans so the
+eyelid and lip slits open into round holes in UV; libigl finds the boundary loops). It
+cannot fold, unlike a conformal map's free border (libigl `lscm` overlapped itself on
+ICT-FaceKit). The rest of the mesh is left to xatlas.
 """
 from __future__ import annotations
 
@@ -45,23 +47,64 @@ def face_chart_faces(faces: np.ndarray, in_region: np.ndarray) -> np.ndarray:
     return np.nonzero(chart)[0]
 
 
-def _lscm(positions: np.ndarray, faces: np.ndarray):
+def _tutte(positions: np.ndarray, faces: np.ndarray):
+    """Tutte embedding: the outer boundary on a circle (by arc length), every other vertex
+    the average of its neighbours. Inner holes (eyes, mouth) are filled with a fan around an
+    extra vertex first, so they open up in UV as round holes instead of collapsing into
+    slits: with positive weights and a convex border no triangle can fold."""
     import igl
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.linalg import spsolve
     ids, local = np.unique(faces, return_inverse=True)
     local = local.reshape(-1, 3).astype(np.int64)
-    V = np.ascontiguousarray(positions[ids], dtype=np.float64)
+    V = np.asarray(positions[ids], dtype=np.float64)
     try:
-        loops = igl.boundary_loop_all(local)
-        if not loops:
-            return None
-        outer = max(loops, key=len)
-        a = outer[0]
-        b = outer[int(np.argmax(np.linalg.norm(V[outer] - V[a], axis=1)))]
-        uv = igl.lscm(V, local, np.array([a, b], dtype=np.int64), np.array([[0.0, 0.0], [1.0, 0.0]]))[0]
+        loops = [np.asarray(L, dtype=np.int64) for L in igl.boundary_loop_all(local)]
     except Exception:   # libigl refuses non-manifold input
         return None
-    uv = np.asarray(uv, dtype=np.float64)
-    if uv.shape != (len(ids), 2) or not np.isfinite(uv).all():
+    if not loops:
+        return None
+    perim = [np.linalg.norm(V[L] - V[np.roll(L, -1)], axis=1).sum() for L in loops]
+    outer = loops[int(np.argmax(perim))]
+    n = len(ids)
+    fans = [local]
+    for k, L in enumerate(l for i, l in enumerate(loops) if i != int(np.argmax(perim))):
+        c = n + k
+        fans.append(np.stack([L, np.full(len(L), c), np.roll(L, -1)], axis=1))
+    allf = np.concatenate(fans)
+    m = n + len(loops) - 1
+    # fan centres at their loop's centroid, so the fill triangles have real angles
+    VV = np.concatenate([V] + [V[f[:, 0]].mean(axis=0, keepdims=True) for f in fans[1:]])
+    # Floater's mean-value weights: w_ij = (tan(a/2) + tan(b/2)) / |p_j - p_i| from the two
+    # angles at i beside edge ij; always positive, so the embedding stays fold-free while
+    # following the surface's shape far better than uniform (Tutte) weights
+    rows, cols, vals = [], [], []
+    for k in range(3):
+        i, j, l = allf[:, k], allf[:, (k + 1) % 3], allf[:, (k + 2) % 3]
+        a, b = VV[j] - VV[i], VV[l] - VV[i]
+        la, lb = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1)
+        cos = np.clip(np.einsum("ij,ij->i", a, b) / np.maximum(la * lb, 1e-30), -1, 1)
+        t = np.tan(0.5 * np.arccos(cos))
+        rows += [i, i]
+        cols += [j, l]
+        vals += [t / np.maximum(la, 1e-30), t / np.maximum(lb, 1e-30)]
+    W = csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(m, m))
+    deg = np.asarray(W.sum(axis=1)).ravel()
+    seg = np.linalg.norm(V[outer] - V[np.roll(outer, -1)], axis=1)
+    t = 2 * np.pi * np.concatenate([[0.0], np.cumsum(seg)[:-1]]) / max(seg.sum(), 1e-30)
+    fixed = np.zeros(m, bool)
+    fixed[outer] = True
+    uv = np.zeros((m, 2))
+    uv[outer] = np.stack([np.cos(t), np.sin(t)], axis=1)
+    free = np.nonzero(~fixed)[0]
+    if len(free):
+        from scipy.sparse import diags
+        Lap = (diags(deg) - W).tocsr()
+        rhs = -Lap[free][:, np.nonzero(fixed)[0]] @ uv[fixed]
+        sol = spsolve(Lap[free][:, free].tocsc(), rhs)
+        uv[free] = np.asarray(sol).reshape(-1, 2)
+    uv = uv[:n]
+    if not np.isfinite(uv).all():
         return None
     p, q, r = uv[local[:, 0]], uv[local[:, 1]], uv[local[:, 2]]
     area = 0.5 * ((q[:, 0] - p[:, 0]) * (r[:, 1] - p[:, 1]) - (r[:, 0] - p[:, 0]) * (q[:, 1] - p[:, 1]))
@@ -71,14 +114,14 @@ def _lscm(positions: np.ndarray, faces: np.ndarray):
     return ids, local, uv, area
 
 
-def lscm_chart(positions: np.ndarray, faces: np.ndarray, tries: int = 4):
-    """Conformal flattening of `faces` as one chart, oriented like the 3D triangles.
+def flatten_chart(positions: np.ndarray, faces: np.ndarray, tries: int = 4):
+    """Flattening of `faces` as one chart (Tutte embedding), oriented like the 3D triangles.
     Returns (kept (K,) indices into `faces`, vertex ids (M,), local faces (K, 3), uv (M, 2)),
     or None. Triangles that fold (a surface doubling back, e.g. an eyeball inside its
     socket) are cut out with their neighbours and left to xatlas; a few tries at most."""
     kept = np.arange(len(faces))
     for _ in range(tries):
-        got = _lscm(positions, faces[kept])
+        got = _tutte(positions, faces[kept])
         if got is None:
             return None
         ids, local, uv, area = got
