@@ -82,7 +82,7 @@ def test_unwrap_bad_usage(tmp_path, capsys):
 def test_unwrap_face_chart_is_one_seamless_chart(tmp_path):
     from facelib_bake.mesh.face_region import find_face_region
     from facelib_bake.uv.overlap import uv_charts
-    pos, faces, _ = face_grid(24, 24.0)
+    pos, faces, _ = face_grid(32, 24.0)
     src = write_obj(tmp_path / "f.obj", pos, faces)
     out = tmp_path / "f_uv.obj"
     assert main(["unwrap", str(src), "--out", str(out), "--face-chart", "--resolution", "512"]) == 0
