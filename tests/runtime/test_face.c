@@ -221,12 +221,13 @@ static void test_face_sim(void)
         printf("  face sim after 3 frames: GL vs CPU rel err %.3g\n", e / mx);
         CHECK(e <= 1e-3 * mx);
         /* hold it: D → E. A small step, so that the half-texel clamp does not rate-limit it. */
-        CHECK_STATUS(fl_face_reset_sim(fg), FL_OK);   /* at rest on jawOpen = 1 */
-        CHECK_STATUS(fl_face_update(fg, 0.0f), FL_OK);
+        /* (on the CPU path: the same code as GL, just checked above, and faster on llvmpipe) */
+        CHECK_STATUS(fl_face_reset_sim(fc), FL_OK);   /* at rest on jawOpen = 1 */
+        CHECK_STATUS(fl_face_update(fc, 0.0f), FL_OK);
         for (int i = 0; i < n; i++) wt[i] *= 0.98f;
-        fl_face_set_weights(fg, wt);
-        for (int s = 0; s < 150; s++) fl_face_update(fg, 1.0f / 60);
-        CHECK_STATUS(fl_face_read_map(fg, mg), FL_OK);
+        fl_face_set_weights(fc, wt);
+        for (int s = 0; s < 150; s++) fl_face_update(fc, 1.0f / 60);
+        CHECK_STATUS(fl_face_read_map(fc, mg), FL_OK);
         fl_face_options o2 = {0};
         o2.keep_pixels = 1;
         fl_face *fe = NULL;
@@ -257,8 +258,10 @@ int main(void)
         printf("# %s\n", fl_gl_context_description(ctx));
         RUN(test_displaced_demo);
         RUN(test_displaced_ict);
-        RUN(test_face_object);
-        RUN(test_face_sim);
+        if (b == 0) {   /* the face logic once; the GL passes run under both backends above */
+            RUN(test_face_object);
+            RUN(test_face_sim);
+        }
         fl_gl_context_destroy(ctx);
     }
     /* No context current: a clear error, not a crash. */
