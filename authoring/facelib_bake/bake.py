@@ -329,10 +329,12 @@ def _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D, size, precisi
         levels = make_lods(mesh, duv, lods)
         from .package.exr import read_map
         maps = {m["name"]: read_map(w.dir / m["file"])[0] for m in map_entries}
-        for li, (lmesh, lduv) in enumerate(levels[1:] if len(levels) == lods else levels, start=1):
-            lf = tangent_frames(lmesh.positions, lmesh.faces, None, lmesh.uv, weld=lmesh.weld)
+        from .lods import carried_frames
+        for li, lod in enumerate(levels[1:] if len(levels) == lods else levels, start=1):
+            lmesh, lduv = lod
+            # level 0's frames carried over: the maps hold displacements in them (lods.py)
             lvm = lduv.vmap
-            lfr = tuple(a[lvm] for a in lf)
+            lfr = tuple(a[lvm] for a in carried_frames(lod, fr))
             la = {"POSITION": lmesh.positions[lvm], "NORMAL": lfr[2], "TANGENT": np.c_[lfr[0], lfr[3]],
                   "TEXCOORD_0": (lmesh.uv[lvm] if lmesh.uv is not None else lduv.uv)}
             if duv.attribute == "TEXCOORD_1":
@@ -345,13 +347,11 @@ def _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D, size, precisi
             vcounts.append(int(len(lvm)))
             tcounts.append(int(len(lduv.faces)))
             lod_reports.append({"file": rel, "vertices": int(len(lvm)), "triangles": int(len(lduv.faces))})
-            # the LOD's own error needs its vertices' true displacement: nearest lod0 vertex
-            from scipy.spatial import cKDTree
-            tree = cKDTree(mesh.positions)
-            _, near = tree.query(lmesh.positions[lvm])
+            # the LOD's own error needs its vertices' true displacement: level 0's field at the
+            # nearest level-0 surface point (Lod.truth)
             for rm, m in zip(report_maps, map_entries):
                 si = names.index(m["name"])
-                d = D[si][near]
+                d = lod.truth(D[si])[lvm]
                 moving = np.linalg.norm(d, axis=1) > threshold
                 e = measure(maps[m["name"]], lduv.uv, lfr, d, moving, lduv.deform)
                 rm.setdefault("lod_errors", []).append({"lod": li, **{k: e[k] for k in ("rms", "max", "rel_rms", "rel_max", "vertices", "uncovered")}})
