@@ -361,3 +361,15 @@ def test_validate_never_raises_on_triangle_soup(data):
         assert x.severity in ("error", "warning", "info") and x.count >= 0
     if not np.isfinite(pos[faces]).all():
         assert "mesh.nan_coordinates" in f.codes()
+
+
+def test_uv_nan(tmp_path):
+    pos, faces, uv = face_grid()
+    uv = uv.copy()
+    uv[7] = np.nan
+    f = findings_of(write_obj(tmp_path / "nanuv.obj", pos, faces, uv))
+    (m,) = by_code(f, "uv.nan_coordinates")
+    assert m.severity == "error" and m.vertices == [7]
+    assert set(m.faces) == set(np.nonzero((faces == 7).any(axis=1))[0].tolist())
+    # the other UV checks still run on the remaining faces, and find nothing wrong there
+    assert not {"uv.overlap", "uv.flipped", "uv.zero_area"} & f.codes()
