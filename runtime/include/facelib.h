@@ -207,8 +207,11 @@ void fl_displace_cpu(const fl_mesh_view *mesh, const float *edges, const float *
 
 /* ==== Face object ====================================================================== */
 /* The face: a package on the GPU (or on the CPU reference path), animated and drawn into the
- * GL context current at creation. The package must outlive the face; fl_face_create frees
- * the package's map and texture pixels once uploaded unless the CPU backend needs them.
+ * GL context current at creation (the library keeps one GL entry-point table: one context
+ * at a time, one thread). The package must outlive the face; fl_face_create frees the
+ * package's map and texture pixels once uploaded unless the CPU backend needs them or
+ * keep_pixels is set (a second face of the same package needs them: keep_pixels on the
+ * first). fl_face_update leaves the bound framebuffer and viewport as it found them.
  * Per update: key interpolation (or the set weights) → expression map → skin simulation →
  * displacement at draw time. Weight vectors hold one weight per map, by map index. */
 typedef struct fl_face fl_face;

@@ -472,6 +472,7 @@ static fl_status simulate(fl_face *f, float dt)
     return st;
 }
 
+static fl_status update(fl_face *f, float dt);
 static GLuint final_tex(const fl_face *f) { return f->opt.simulate && f->sim_live ? f->sim_tex[f->sim_cur] : f->E_tex; }
 static const float *final_px(const fl_face *f) { return f->opt.simulate && f->sim_live ? f->Dbuf[f->sim_cur] : f->E; }
 
@@ -496,6 +497,19 @@ static fl_status displace_cpu(fl_face *f)
 fl_status fl_face_update(fl_face *f, float dt)
 {
     if (!f || !(dt >= 0.0f) || !isfinite(dt)) return fl_fail(FL_E_ARGUMENT, "fl_face_update: bad face or dt");
+    /* The texture-space passes draw into their own targets; the application's framebuffer
+     * and viewport come back as they were. */
+    GLint fbo = 0, vp[4] = {0, 0, 0, 0};
+    flgl.GetIntegerv(GL_DRAW_FRAMEBUFFER_BINDING, &fbo);
+    flgl.GetIntegerv(GL_VIEWPORT, vp);
+    fl_status st = update(f, dt);
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, (GLuint)fbo);
+    flgl.Viewport(vp[0], vp[1], vp[2], vp[3]);
+    return st;
+}
+
+static fl_status update(fl_face *f, float dt)
+{
     f->time += dt;
     fl_status st = FL_OK;
     if (f->key_count > 0) st = interpolate(f);
