@@ -153,13 +153,16 @@ def _kv(items, what):
 @click.option("--muscles", "muscles_file", type=click.Path(dir_okay=False), help="muscle rig JSON (facelib-bake muscles) to bake")
 @click.option("--lods", default=1, show_default=True, type=click.IntRange(1, 8), help="levels of detail to write")
 @click.option("--vdm", multiple=True, help="NAME=FILE.exr tangent-space vector displacement map")
+@click.option("--vdm-axes", default="T,B,N", show_default=True,
+              help="what the VDM's R,G,B mean in the tangent frame, e.g. T,-B,N (Y down), or a preset: "
+                   "blender, mudbox, flip-y (see facelib_bake/sources.py)")
 @click.option("--mask", multiple=True, help="NAME=FILE.png weight painted onto map NAME")
 @click.option("--retopo-target", multiple=True, help="NAME=FILE target with other topology but matching UVs")
 @click.option("--atlas", is_flag=True, help="always build a deformation atlas (TEXCOORD_1)")
 @click.option("--json", "as_json", is_flag=True, help="summary as JSON on stdout")
 @click.option("--quiet", "-q", is_flag=True, help="no progress bar")
 def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention, skin_material, expressions_file,
-        muscles_file, lods, vdm, mask, retopo_target, atlas, as_json, quiet):
+        muscles_file, lods, vdm, vdm_axes, mask, retopo_target, atlas, as_json, quiet):
     """Bake MESH and its blend shapes into a FaceLib package (maps/*.exr, geometry/*.glb, JSON)."""
     from ..mesh.load import load_mesh, load_target
     from rich.console import Console
@@ -197,7 +200,7 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
             from ..frames import tangent_frames
             frames = tangent_frames(fm.positions, fm.faces, None, fm.uv, weld=fm.weld)
             for k, p in _kv(vdm, "vdm"):
-                sources.append(extra.vdm_source(k, p, fm, frames))
+                sources.append(extra.vdm_source(k, p, fm, frames, axes=vdm_axes))
         for k, p in _kv(retopo_target, "retopo-target"):
             sources.append(extra.retopo_source(k, p, fm))
     if mask:
