@@ -135,6 +135,12 @@ def test_auto_landmarks_on_default_face(demo_rig):
     assert q[30][2] > q[62][2]                                     # the nose tip sticks out
     assert q[19][1] > q[37][1]                                     # brows above the eyes
     assert schema_errors(rig, "muscles") == []
+    # against the generator's own geometry (demo_face: eye and mouth openings, cm)
+    from facelib_bake import demo_face as df
+    assert np.allclose([pts[36][0], pts[39][0]], [-df.EYE_X - df.EYE_A, -df.EYE_X + df.EYE_A], atol=0.15)
+    assert np.allclose([pts[42][0], pts[45][0]], [df.EYE_X - df.EYE_A, df.EYE_X + df.EYE_A], atol=0.15)
+    assert np.allclose([pts[60][0], pts[64][0]], [-df.MOUTH_A, df.MOUTH_A], atol=0.15)
+    assert abs(0.5 * (pts[62][1] + pts[66][1]) - df.MOUTH_Y) < 0.15
 
 
 def test_each_vertex_displaced_once(demo_rig):

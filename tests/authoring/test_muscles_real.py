@@ -45,6 +45,20 @@ def test_ict_required_aus_match_blend_shapes(ict):
     assert not low, low
 
 
+def test_surface_landmarks_on_ict(ict):
+    # nose tip and chin found from the surface, given ICT's eye and mouth landmarks, land on
+    # ICT's own (the brows are placed at ICT-measured heights, so ICT cannot validate those)
+    from facelib_bake.muscles.auto_landmarks import complete_from_surface
+    from facelib_bake.muscles.frame import FaceFrame
+    ict_dir, mesh, rig, _, _ = ict
+    lm = {int(k): np.array(v) for k, v in rig["landmarks"]["points"].items()}
+    base = {k: v for k, v in lm.items() if 36 <= k <= 47 or 60 <= k <= 67 or k in (48, 54)}
+    got = complete_from_surface(mesh, base, rig["skin_parts"])
+    iod = FaceFrame.from_json(rig["frame"]).iod
+    for k in (30, 8):
+        assert np.linalg.norm(got[k] - lm[k]) < 0.05 * iod, k
+
+
 def test_similarity_can_fail():
     # the measure is not trivially high: a field pointing the other way scores -1, an unrelated one ~0
     rng = np.random.default_rng(0)

@@ -122,6 +122,30 @@ def landmarks_from_holes(mesh: FaceMesh) -> dict[int, np.ndarray]:
     return complete_from_surface(mesh, lm, [mesh.parts[part]])
 
 
+def _chin(V, q, n, mid, y66):
+    """Menton (8): walking down the midline profile from 0.3 IOD below the lip line (past the lower
+    lip's underside), the first point whose normal faces mostly down (else the most downward one)
+    before the profile turns to face forward again (the neck)."""
+    best, best_ny, seen_under = None, 0.0, False
+    for y in np.arange(y66 - 0.3, y66 - 1.3, -0.05):   # from below the lower lip
+        s = mid & (np.abs(q[:, 1] - y) < 0.025) & (n[:, 2] > -0.3)
+        if not s.any():
+            continue
+        i = np.nonzero(s)[0][np.argmax(q[s, 2])]       # the profile: front-most point at this height
+        if n[i, 1] < -0.5:
+            seen_under = True
+        elif seen_under and n[i, 2] > 0.85:
+            break                                      # the neck
+        if n[i, 1] < best_ny:
+            best, best_ny = i, n[i, 1]
+        if n[i, 1] < -0.85:
+            break
+    if best is None:
+        raise FaceLibError(f"no chin found below the mouth (no downward-facing midline surface): {HOW_TO}",
+                           "muscles.landmarks_missing")
+    return V[best]
+
+
 def complete_from_surface(mesh: FaceMesh, lm: dict, skin_parts: list[str]) -> dict:
     """Add nose tip (30), chin (8) and brows (17-26) to eye and mouth landmarks, from the surface."""
     lm = dict(lm)
@@ -132,13 +156,10 @@ def complete_from_surface(mesh: FaceMesh, lm: dict, skin_parts: list[str]) -> di
     y62, y66 = fr.to_frame(lm[62])[1], fr.to_frame(lm[66])[1]
     mid = np.abs(qv[:, 0]) < 0.08
     nose = mid & (qv[:, 1] < -0.15) & (qv[:, 1] > y62 + 0.15)
-    chin = mid & (qv[:, 1] < y66 - 0.2) & (qv[:, 1] > y66 - 1.2) & (qv[:, 2] > -1.0)
-    if not nose.any() or not chin.any():
-        raise FaceLibError(f"no midline surface between the eyes and mouth, or below the mouth: {HOW_TO}",
-                           "muscles.landmarks_missing")
+    if not nose.any():
+        raise FaceLibError(f"no midline surface between the eyes and the mouth: {HOW_TO}", "muscles.landmarks_missing")
     lm[30] = V[np.nonzero(nose)[0][np.argmax(qv[nose, 2])]]
-    score = -0.8 * qv[chin, 1] + 0.6 * qv[chin, 2]
-    lm[8] = V[np.nonzero(chin)[0][np.argmax(score)]]
+    lm[8] = _chin(V, qv, skin.N[skin.is_skin] @ fr.axes.T, mid, y66)
     for side, (inner, outer, top) in {"R": (39, 36, (37, 38)), "L": (42, 45, (43, 44))}.items():
         qi, qo = fr.to_frame(lm[inner]), fr.to_frame(lm[outer])
         ytop = max(fr.to_frame(lm[t])[1] for t in top)
