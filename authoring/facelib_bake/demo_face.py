@@ -92,6 +92,23 @@ def _relief(x, y, z):
     return front * (nose + brow + socket + lids + cheek + muzzle + lips + philtrum + sulcus + chin)
 
 
+EAR_Y, EAR_Z = -1.2, -2.6        # ear centre on each side of the head
+
+
+def _ears(y, z, ax):
+    """Sideways (+-X) relief of the ears: a shell with a raised rim (helix) around a hollow
+    (concha), on the sides of the head only (smooth relief, no holes: it is a mannequin's ear)."""
+    side = _smoothstep(4.5, 6.5, ax)
+    u, v = (z - EAR_Z) / 1.7, (y - EAR_Y) / 2.9           # ear-local, the ear is taller than wide
+    r = np.sqrt(u * u + v * v)
+    shell = 1.0 - _smoothstep(0.75, 1.05, r)
+    rim = np.exp(-0.5 * ((r - 0.82) / 0.12) ** 2)
+    hollow = np.exp(-0.5 * (((u + 0.1) / 0.45) ** 2 + ((v + 0.05) / 0.5) ** 2))
+    lobe = np.exp(-0.5 * ((u / 0.5) ** 2 + ((v + 0.95) / 0.3) ** 2))
+    back = _smoothstep(-1.2, 0.6, -u)                     # the ear stands out more at its back
+    return side * (0.9 * shell * (0.5 + 0.5 * back) + 0.35 * rim - 0.45 * hollow * shell + 0.25 * lobe)
+
+
 def head_point(lon, lat):
     """Surface point (..., 3) for direction (lon, lat) from CENTER, features included."""
     lon = np.asarray(lon, dtype=np.float64)
@@ -99,18 +116,19 @@ def head_point(lon, lat):
     lon, lat = np.broadcast_arrays(lon, lat)
     d = np.stack([np.cos(lat) * np.sin(lon), np.sin(lat), np.cos(lat) * np.cos(lon)], axis=-1)
     # first crossing from inside to outside along the ray: march, then bisect
-    steps = np.linspace(0.0, 30.0, 76)
+    steps = np.linspace(4.0, 26.0, 45)           # every ray leaves the head between 5 and 22 cm
     vals = _shape_field(CENTER + d[..., None, :] * steps[:, None])
     first = np.argmax(vals > 0, axis=-1)
     lo = steps[np.maximum(first - 1, 0)]
     hi = steps[first]
-    for _ in range(30):
+    for _ in range(22):
         mid = 0.5 * (lo + hi)
         out = _shape_field(CENTER + d * mid[..., None]) > 0
         hi = np.where(out, mid, hi)
         lo = np.where(out, lo, mid)
     p = CENTER + d * (0.5 * (lo + hi))[..., None]
     p[..., 2] += _relief(p[..., 0], p[..., 1], p[..., 2])
+    p[..., 0] += np.sign(p[..., 0]) * _ears(p[..., 1], p[..., 2], np.abs(p[..., 0]))
     return p
 
 
@@ -264,11 +282,13 @@ def build_face() -> DemoFace:
     # --- interior lattice, fine over the face ------------------------------------------
     smax = np.pi * dom.rho.max()
     coarse = _hex_lattice(-smax, smax, t_min, t_max, H_COARSE)
-    fine = _hex_lattice(-12.0, 12.0, t_min, t_max, H_FINE)
+    fine = _hex_lattice(-smax, smax, t_min, t_max, H_FINE)
     coarse = coarse[_in_chart(dom, coarse, t_min, t_max)]
     fine = fine[_in_chart(dom, fine, t_min, t_max)]
-    fine = fine[_fine_region(dom.point(fine[:, 0], fine[:, 1]))]
-    coarse = coarse[~_fine_region(dom.point(coarse[:, 0], coarse[:, 1]))]
+    # which lattice is where, decided on the coarse points (surface evaluations are the cost)
+    coarse_fine = _fine_region(dom.point(coarse[:, 0], coarse[:, 1]))
+    fine = fine[coarse_fine[cKDTree(coarse).query(fine)[1]]]
+    coarse = coarse[~coarse_fine]
     if len(fine):
         coarse = coarse[cKDTree(fine).query(coarse)[0] > 0.65 * H_COARSE]
     interior = np.vstack([fine, coarse])
@@ -369,7 +389,9 @@ def _signed_area(t):
 
 
 def _fine_region(p):
-    return (p[..., 2] > 1.0) & (p[..., 1] > -13.0) & (p[..., 1] < 5.5) & (np.abs(p[..., 0]) < 6.8)
+    face = (p[..., 2] > 1.0) & (p[..., 1] > -13.0) & (p[..., 1] < 5.5) & (np.abs(p[..., 0]) < 6.8)
+    ears = (np.abs(p[..., 1] - EAR_Y) < 3.5) & (np.abs(p[..., 2] - EAR_Z) < 2.2) & (np.abs(p[..., 0]) > 5.0)
+    return face | ears
 
 
 def _in_chart(dom, st, t_min, t_max, strict=False):
