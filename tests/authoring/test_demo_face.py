@@ -241,3 +241,23 @@ def test_bakes_accurately(demo_package):
     for e in m["maps"]:
         assert e["bake_error"]["uncovered"] == 0
         assert e["bake_error"]["rel_max"] < 0.05, e["name"]
+
+
+def test_front_view_shows_the_openings(neutral):
+    """Rendered from the front (tests/authoring/face_render.py), the eye and mouth holes
+    let the background through and the forehead is lit skin."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).parent))
+    from face_render import render
+
+    size, extent, centre = 200, 30.0, np.zeros(3)
+    img = np.asarray(render(neutral.positions, neutral.faces, size=size, extent=extent, center=centre)).astype(int)
+
+    def px(x, y):
+        return img[int(size / 2 - y * size / extent), int(x * size / extent + size / 2)]
+    background = img[2, 2]
+    for x, y in ((EYE_X, EYE_Y), (-EYE_X, EYE_Y), (0.0, MOUTH_Y)):
+        assert np.abs(px(x, y) - background).max() < 10, (x, y)
+    forehead = px(0.0, 5.0)
+    assert forehead.mean() > 120 and forehead[0] > forehead[2]
