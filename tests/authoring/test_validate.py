@@ -373,3 +373,16 @@ def test_uv_nan(tmp_path):
     assert set(m.faces) == set(np.nonzero((faces == 7).any(axis=1))[0].tolist())
     # the other UV checks still run on the remaining faces, and find nothing wrong there
     assert not {"uv.overlap", "uv.flipped", "uv.zero_area"} & f.codes()
+
+
+def test_mouth_is_not_the_neck_opening(tmp_path):
+    pos, faces, uv = face_grid(32, 24.0)
+    c = pos[faces].mean(axis=1)
+    neck = (c[:, 0] / 6.0) ** 2 + ((c[:, 1] + 10.0) / 0.9) ** 2 < 1.0     # wider than the mouth, lower
+    path = write_obj(tmp_path / "neck.obj", pos, faces[~neck], uv)
+    from facelib_bake.mesh.face_region import find_face_region
+    mesh = load_mesh(path)
+    region = find_face_region(mesh)
+    assert region.mouth is not None
+    assert abs(mesh.positions[region.mouth][:, 1].mean() + 4.0) < 0.7
+    assert len(region.other_holes) == 1

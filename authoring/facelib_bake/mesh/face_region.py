@@ -101,8 +101,16 @@ def find_face_region(mesh: FaceMesh) -> FaceRegion:
     eye_y = np.mean([P[L][:, 1].mean() for L in region.eyes]) if region.eyes else None
     mouths = [i for i in range(len(holes)) if straddle[i] and i not in used
               and (eye_y is None or centres[i][1] < eye_y)]
+    if mouths and eye_y is not None:
+        # the mouth sits about 1.2 eye distances under the eyes (0.5..2 allowed): not the
+        # neck opening further down, not the nostrils just under the eyes
+        e = best[0]
+        mouths = [i for i in mouths if eye_y - 2.0 * e < centres[i][1] < eye_y - 0.5 * e]
+        pick = (lambda i: abs(centres[i][1] - (eye_y - 1.2 * e))) if mouths else None
+    else:
+        pick = lambda i: -np.ptp(P[holes[i]][:, 0])     # no eyes to measure from: the widest
     if mouths:
-        m = max(mouths, key=lambda i: np.ptp(P[holes[i]][:, 0]))
+        m = min(mouths, key=pick)
         region.mouth = holes[m]
         used.add(m)
     region.other_holes += [holes[i] for i in range(len(holes)) if i not in used]
