@@ -48,7 +48,28 @@ class Lod:
     faces0: np.ndarray | None = None   # level 0's triangles (over level-0 vertices)
     vmap0: np.ndarray | None = None    # level-0 vertex -> input mesh render vertex
     positions0: np.ndarray | None = None
+    deform0: np.ndarray | None = None   # level-0 deform flags (DeformUV input)
     _near: tuple | None = None
+
+    def _nearest(self):
+        """Nearest level-0 surface point of each vertex; with a DeformUV, static vertices look
+        among static faces and deforming ones among deforming faces (the two meet along a
+        border where the field is below the bake's threshold, and stay on their own side)."""
+        if self.duv is None:
+            return _closest_on(self.positions0, self.faces0, self.mesh.positions)
+        f = np.zeros(self.mesh.n_vertices, dtype=np.int64)
+        b = np.zeros((self.mesh.n_vertices, 3))
+        dv0 = self.deform0[self.faces0].all(1)
+        for cls in (True, False):
+            q = np.asarray(self.duv.deform, bool) == cls
+            fi = np.nonzero(dv0 == cls)[0]
+            if not q.any():
+                continue
+            if not len(fi):
+                fi = np.arange(len(self.faces0))
+            ff, bb = _closest_on(self.positions0, self.faces0[fi], self.mesh.positions[q])
+            f[q], b[q] = fi[ff], bb
+        return f, b
 
     def __iter__(self):
         return iter((self.mesh, self.duv if self.duv is not None else self.deform_uv))
@@ -70,7 +91,7 @@ class Lod:
         d = np.asarray(disp, dtype=np.float64)
         d = d if self.vmap0 is None else d[self.vmap0]
         if self._near is None:
-            self._near = _closest_on(self.positions0, self.faces0, self.mesh.positions)
+            self._near = self._nearest()
         f, b = self._near
         return (d[self.faces0[f]] * b[:, :, None]).sum(1)
 
@@ -111,6 +132,7 @@ def make_lods(mesh: FaceMesh, deform_uv, n: int, ratio: float = RATIO) -> list[L
         if src is not None:
             lod.vmap0 = vm
             deform = np.asarray(src.deform, dtype=np.float64)
+            lod.deform0 = np.asarray(src.deform, bool)
             lod.duv = replace(src, vmap=np.arange(lod.mesh.n_vertices), faces=lod.mesh.faces, uv=lod.deform_uv,
                               deform=lod.carry(deform) > 0.5)
     return lods

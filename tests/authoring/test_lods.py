@@ -151,3 +151,29 @@ def test_bad_requests(skin):
         make_lods(mesh, duv[:10], 2)
     assert e.value.code == "lod.no_uv"
     assert len(make_lods(mesh, duv, 1)) == 1
+
+
+def test_bake_writes_levels_that_check(demo_face_dir, tmp_path):
+    """`facelib-bake bake --lods 3` on the default face (deformation atlas, TEXCOORD_1): three
+    glb levels, each ~1/4 of the previous, every map's error measured on every level."""
+    import json
+
+    from facelib_bake.cli import main
+
+    pkg = tmp_path / "lods.facepkg"
+    assert main(["bake", str(demo_face_dir / "neutral.obj"), "-b", str(demo_face_dir / "targets"), "--out", str(pkg),
+                 "--map-size", "128", "--lods", "3", "-q"]) == 0
+    doc = json.loads((pkg / "package.json").read_text())
+    assert doc["geometry"]["lods"] == [f"geometry/lod{i}.glb" for i in range(3)]
+    report = json.loads((pkg / "report.json").read_text())
+    counts = doc["geometry"]["triangle_counts"]
+    assert counts[1:] == [r["triangles"] for r in report["lods"]] and len(counts) == 3
+    for a, b in zip(counts, counts[1:]):
+        assert 0.2 <= b / a <= 0.33, counts
+    for m in report["maps"]:
+        errs = {e["lod"]: e for e in m["lod_errors"]}
+        assert sorted(errs) == [1, 2]
+        for e in errs.values():
+            assert e["uncovered"] == 0
+            assert e["rel_rms"] < 0.03 and e["rel_max"] < 0.2, (m["name"], e)
+    assert main(["check", str(pkg)]) == 0

@@ -263,3 +263,47 @@ def test_retopo_rejects_other_uvs(face, subdivided_smile, tmp_path):
     with pytest.raises(FaceLibError) as e:
         retopo_source("x", tmp_path / "nouv.obj", mesh)
     assert e.value.code == "target.no_uv"
+
+
+def test_bake_cli_other_sources(demo_face_dir, tmp_path):
+    """`facelib-bake bake --vdm --mask --retopo-target` on the default face: a VDM exported
+    from the smile, the symmetric smile masked to its left half, the smile re-meshed by
+    subdivision; each comes out as the map of what it describes."""
+    import json
+
+    import trimesh
+    from PIL import Image
+
+    from facelib_bake.cli import main
+    from facelib_bake.package.exr import read_map
+
+    mesh = load_mesh(demo_face_dir / "neutral.obj")
+    tg = {n: load_target(demo_face_dir / "targets" / f"{n}.obj", mesh).positions - mesh.positions
+          for n in ("mouthSmile_L", "mouthSmile_R")}
+    fr = tangent_frames(mesh.positions, mesh.faces, None, mesh.uv, weld=mesh.weld)
+    _write_exr(tmp_path / "both.exr", _bake(mesh, mesh.uv, to_tangent(tg["mouthSmile_L"] + tg["mouthSmile_R"], fr)))
+    # the subject's left (+X) is u > 0.5 on this face's UVs
+    assert np.corrcoef(mesh.uv[:, 0], mesh.positions[:, 0])[0, 1] > 0.5
+    u = (np.arange(256) + 0.5) / 256
+    Image.fromarray(np.tile(np.round(np.clip((u - 0.5) / 0.02 + 0.5, 0, 1) * 255).astype(np.uint8), (16, 1)),
+                    "L").save(tmp_path / "left.png")
+    V, F, attr = trimesh.remesh.subdivide(mesh.positions + tg["mouthSmile_L"], mesh.faces,
+                                          vertex_attributes={"uv": mesh.uv})
+    _write_obj(tmp_path / "smile_sub.obj", V, F, attr["uv"], material=mesh.parts[0])
+    pkg = tmp_path / "x.facepkg"
+    assert main(["bake", str(demo_face_dir / "neutral.obj"), "-b", str(demo_face_dir / "targets" / "mouthSmile_L.obj"),
+                 "--vdm", f"bothVdm={tmp_path / 'both.exr'}", "--mask", f"bothVdm={tmp_path / 'left.png'}",
+                 "--retopo-target", f"smileRetopo={tmp_path / 'smile_sub.obj'}",
+                 "--out", str(pkg), "--map-size", "128", "-q"]) == 0
+    doc = json.loads((pkg / "package.json").read_text())
+    maps = {m["name"]: m for m in doc["maps"]}
+    assert maps["bothVdm"]["source"] == "vdm" and maps["smileRetopo"]["source"] == "blendshape"
+    img = {n: read_map(pkg / maps[n]["file"])[0] for n in ("mouthSmile_L", "bothVdm", "smileRetopo")}
+    pre = {n: a[:, :, :3] * a[:, :, 3:4] for n, a in img.items()}
+    peak = np.abs(pre["mouthSmile_L"]).max()
+    # the re-meshed smile bakes into the smile's own map (half precision)
+    assert np.abs(pre["smileRetopo"] - pre["mouthSmile_L"]).max() < 2e-3 * peak
+    # the masked symmetric VDM peaks like the one-sided smile (unmasked it would too, so the
+    # left/right split itself is tested on vertices in test_mask_splits_a_symmetric_shape)
+    assert abs(maps["bothVdm"]["max_displacement"] - maps["mouthSmile_L"]["max_displacement"]) < 0.02 * peak
+    assert main(["check", str(pkg)]) == 0
