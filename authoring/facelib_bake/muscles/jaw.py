@@ -2,7 +2,8 @@
 frame's x), with smooth falloff into the cheeks and neck, carrying the lower teeth rigidly
 (FACS-MUSCLES.md §4).
 
-Skin weight = (below the lip line: a smooth step over `lip_blend`) × (inside the jaw region:
+Skin weight = (below the lip line: a smooth step over `lip_blend`, made sharp between the mouth
+corners where the lips' normals tell the lower lip (facing up) from the upper) × (inside the jaw region:
 an ellipse in the face plane around the chin, 1 inside `inner`, cosine falloff to 0 at its
 edge) × (in front of the hinge). Rigid pieces of the teeth/gum/tongue parts (connected components) move whole when their
 centroid lies below the occlusal plane (through `teeth_plane.point`, tilted up toward the back);
@@ -24,7 +25,7 @@ def smoothstep(e0, e1, x):
     return t * t * (3 - 2 * t)
 
 
-def skin_weight(P, g, frame):
+def skin_weight(P, g, frame, N=None):
     x, y, z = frame.axes
     line = np.asarray(g["lip_line"])
     lx, ly = line @ x, line @ y
@@ -35,6 +36,17 @@ def skin_weight(P, g, frame):
     left, right = lx[order][0], lx[order][-1]
     ylin = ylin + g["corner_rise"] * (np.maximum(left - px, 0) + np.maximum(px - right, 0))
     w = smoothstep(0.0, g["lip_blend"], ylin - py)
+    if N is not None:
+        # at the lips the step is sharp: the lower lip's surface faces up, the upper lip's down, so
+        # within the blend band (between the corners) the normal says which jaw a vertex is on
+        band = (np.abs(ylin - py) < g["lip_blend"]) & (px > left) & (px < right)
+        ny = N @ y
+        w = np.where(band & (ny > 0.2), 1.0, np.where(band & (ny < -0.2), 0.0, w))
+    # round the opening: near the corners the lower lip follows the jaw only some way below the
+    # line (the corners themselves stay closed), fading in over 4 blend widths
+    t = np.clip(np.minimum(px - left, right - px) / (right - left), 0.0, 0.5)
+    taper = smoothstep(0.0, 0.3, t)
+    w *= taper + (1.0 - taper) * smoothstep(0.0, 4 * g["lip_blend"], ylin - py)
     cx, cy = g["region"]["centre"] @ x, g["region"]["centre"] @ y
     ax, ay = g["region"]["semi_axes"]
     rho = np.sqrt(((px - cx) / ax) ** 2 + ((py - cy) / ay) ** 2)
@@ -62,7 +74,7 @@ def rigid_weight(P, comp, is_rigid, g, frame):
 
 
 def field(P, N, g, frame, strength, comp=None, is_skin=None):
-    w = skin_weight(P, g, frame)
+    w = skin_weight(P, g, frame, N)
     if is_skin is not None:
         w = np.where(is_skin, w, rigid_weight(P, comp, ~is_skin, g, frame))
     moved = rotate(P, g["hinge"], frame.axes[0], np.radians(g["angle_deg"]) * w)
