@@ -247,6 +247,37 @@ static void test_face_sim(void)
     fl_package_free(pkg);
 }
 
+/* RGBA16F targets (opt.half): the same expression map as the float CPU path within half precision. */
+static void test_half_targets(void)
+{
+    fl_package *pkg = load("demo.facepkg");
+    if (!pkg) return;
+    int w, h;
+    fl_package_map_size(pkg, &w, &h);
+    size_t nf = (size_t)w * h * 4;
+    float *a = malloc(nf * 4), *b = malloc(nf * 4);
+    fl_face_options oh = {0}, oc = {0};
+    oh.half = 1, oh.keep_pixels = 1, oc.cpu = 1;
+    fl_face *fh = NULL, *fc = NULL;
+    CHECK_STATUS(fl_face_create(pkg, &oh, &fh), FL_OK);
+    CHECK_STATUS(fl_face_create(pkg, &oc, &fc), FL_OK);
+    if (fh && fc) {
+        float *wt = calloc((size_t)fl_face_weight_count(fh), 4);
+        CHECK_STATUS(fl_face_parse_weights(fh, SPEC, wt), FL_OK);
+        fl_face_set_weights(fh, wt), fl_face_set_weights(fc, wt);
+        CHECK_STATUS(fl_face_read_map(fh, a), FL_OK);
+        CHECK_STATUS(fl_face_read_map(fc, b), FL_OK);
+        double e = 0, mx = 0;
+        for (size_t i = 0; i < nf; i++) e = fmax(e, fabs(a[i] - b[i])), mx = fmax(mx, fabs(b[i]));
+        printf("  RGBA16F expression map vs float CPU reference: rel err %.3g (one half-float store: <= 2^-10 relative when the driver truncates)\n", e / mx);
+        CHECK(e <= 2e-3 * mx);
+        free(wt);
+    }
+    fl_face_destroy(fh), fl_face_destroy(fc);
+    free(a), free(b);
+    fl_package_free(pkg);
+}
+
 int main(void)
 {
     const int backends[2] = {FL_GL_OSMESA, FL_GL_EGL};
@@ -261,6 +292,7 @@ int main(void)
         if (b == 0) {   /* the face logic once; the GL passes run under both backends above */
             RUN(test_face_object);
             RUN(test_face_sim);
+            RUN(test_half_targets);
         }
         fl_gl_context_destroy(ctx);
     }
