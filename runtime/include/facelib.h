@@ -176,7 +176,9 @@ fl_status fl_interp_gl(int w, int h, const unsigned keys[4], const float c[4], u
  *    Documented (and tested) ranges: e in [0.02, 1], c in [0.02, 1], each k in [0, 100],
  *    m in [0.1, 10], frame Δt in [1/240, 1/10] s. fl_sim_substeps picks n so that with
  *    h = Δt/n: e + (h²/m)·λmax ≤ 1.5·(1 + γ), γ = 1 − c, λmax = 2·4·(k_s + k_h + k_f), which
- *    makes every eigenmode of the held-expression error decay. The clamp also rate-limits
+ *    makes every eigenmode of the held-expression error decay (tests/runtime/test_skin_sim.c:
+ *    a held expression settles to max |D − E| ≤ 1e-5 within 2500 sub-steps over the whole
+ *    range — under 1000 measured — and within 44 with the defaults). The clamp also rate-limits
  *    large expression changes (max_move per sub-step): raise max_move or min_substeps for a
  *    faster response. */
 typedef struct fl_sim_params {
