@@ -65,8 +65,13 @@ static void spit(const char *path, const void *data, size_t len)
 }
 
 /* Loads `dir` expecting failure `want`; the message must name `file_hint`. */
+static int cases_run, codes_seen[128];
+
 static void expect(const char *dir, fl_status want, const char *file_hint, const char *what)
 {
+    cases_run++;
+    if ((int)want >= 0 && (int)want < 128)
+        codes_seen[want] = 1;
     fl_package *p = (fl_package *)(uintptr_t)1;
     fl_status st = fl_package_load(dir, &p);
     CHECK_MSG(st == want, "%s: got %s, want %s (%s)", what, fl_status_name(st), fl_status_name(want),
@@ -636,5 +641,9 @@ int main(void)
     } else {
         SKIP("%s is missing: corrupt cases on the baker's package", demo);
     }
+    int codes = 0;
+    for (int i = 0; i < 128; i++)
+        codes += codes_seen[i];
+    printf("%d corrupt packages loaded, %d distinct error codes asserted\n", cases_run, codes);
     return FL_TEST_REPORT();
 }
