@@ -45,7 +45,7 @@ def test_files_and_size(demo_dir, neutral):
     # head top to chin about 20-24 cm: the chin is the lowest point in front of the neck
     front = neutral.positions[neutral.positions[:, 2] > 4.0]
     assert 20.0 <= hi[1] - front[:, 1].min() <= 24.5
-    assert 13.0 <= hi[0] - lo[0] <= 17.0          # head width
+    assert 13.0 <= hi[0] - lo[0] <= 18.0          # head width, ears included
     assert neutral.positions[:, 2].argmax() in np.nonzero(np.abs(neutral.positions[:, 0]) < 0.5)[0]   # nose tip on the midline
 
 
