@@ -37,11 +37,12 @@ def skin_weight(P, g, frame, N=None):
     ylin = ylin + g["corner_rise"] * (np.maximum(left - px, 0) + np.maximum(px - right, 0))
     w = smoothstep(0.0, g["lip_blend"], ylin - py)
     if N is not None:
-        # at the lips the step is sharp: the lower lip's surface faces up, the upper lip's down, so
-        # within the blend band (between the corners) the normal says which jaw a vertex is on
+        # where the lips touch the step is sharp: the lower lip's contact surface faces up, the
+        # upper lip's down, so within the blend band (between the corners) such a vertex's normal
+        # says which jaw it is on; forward-facing rims of an open mouth keep the smooth step
         band = (np.abs(ylin - py) < g["lip_blend"]) & (px > left) & (px < right)
         ny = N @ y
-        w = np.where(band & (ny > 0.2), 1.0, np.where(band & (ny < -0.2), 0.0, w))
+        w = np.where(band & (ny > 0.5), 1.0, np.where(band & (ny < -0.5), 0.0, w))
     # round the opening: near the corners the lower lip follows the jaw only some way below the
     # line (the corners themselves stay closed), fading in over 4 blend widths
     t = np.clip(np.minimum(px - left, right - px) / (right - left), 0.0, 0.5)
