@@ -278,3 +278,12 @@ def test_rig_from_another_mesh_is_refused(demo_rig, ict_dir):
     with pytest.raises(FaceLibError) as e:
         muscle_sources(ict, bad)
     assert e.value.code == "muscles.rig_schema"
+
+
+def test_cli_json_summary(demo_face, tmp_path, capsys):
+    out = tmp_path / "m.json"
+    capsys.readouterr()
+    assert main(["muscles", str(demo_face / "neutral.obj"), "--out", str(out), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["muscles"] == len(load_template()["muscles"]) and s["landmark_count"] >= 34
+    assert all(n > 0 for n in s["moved_vertices"].values())
