@@ -334,8 +334,17 @@ def _locate_piece(mesh0: FaceMesh, duv0: np.ndarray, pc: dict) -> dict:
     corner = duv0[mesh0.faces[f]]
     pc["duv"] = (corner * b[:, :, None]).sum(1)
     s_new = _uv_area(pc["duv"], pc["faces"])
-    # orientation of level 0 under each face: the level-0 face its first corner sits on
-    s_old = _uv_area(duv0, mesh0.faces[f[pc["faces"][:, 0]]], direct=True)
+    # orientation of level 0 under each face: the level-0 face under its centroid (inside the
+    # face, so overlapping mirrored sheets that share a rim, like ICT's irises, do not mix)
+    fpart = pc["face_part"]
+    under = np.zeros(len(pc["faces"]), dtype=np.int64)
+    for pi in np.unique(fpart):
+        sel = fpart == pi
+        fids0 = np.nonzero(mesh0.face_part == pi)[0]
+        cf = pc["faces"][sel]
+        fi, _ = locate(pc["duv"][cf].mean(1), pc["positions"][cf].mean(1), duv0, mesh0.positions, mesh0.faces[fids0])
+        under[sel] = fids0[fi]
+    s_old = _uv_area(duv0, mesh0.faces[under])
     # static faces sit on one texel (zero UV area) in an atlas: only faces over real UV area count
     want = np.sign(s_old)
     bad = (np.sign(s_new) != want) & (want != 0)
@@ -391,7 +400,7 @@ def _flip_folds(faces, uv, pos, want, bad, rounds: int = 3):
     return faces
 
 
-def _uv_area(uv, faces, direct=False):
+def _uv_area(uv, faces):
     q = uv[faces]
     return (q[:, 1, 0] - q[:, 0, 0]) * (q[:, 2, 1] - q[:, 0, 1]) - (q[:, 1, 1] - q[:, 0, 1]) * (q[:, 2, 0] - q[:, 0, 0])
 
