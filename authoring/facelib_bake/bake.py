@@ -19,7 +19,7 @@ import numpy as np
 
 from .errors import FaceLibError
 from .findings import Findings
-from .frames import from_tangent, tangent_frames, to_tangent
+from .frames import from_tangent, smooth_frames, smooth_normals, tangent_frames, to_tangent, vertex_normals
 from .package.exr import DTYPES, write_map
 from .package.glb import write_glb
 from .package.schema import schema_errors
@@ -113,7 +113,7 @@ def _validation_findings(mesh, map_size) -> tuple[Findings, str | None]:
 def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name: str | None = None,
                  units: str = "unit", skin_parts: list[str] | None = None, expressions: list | None = None,
                  muscles: dict | None = None, lods: int = 1, force_atlas: bool = False, smooth: float = 1e-3,
-                 threshold: float = MOVE_THRESHOLD, progress: bool = False, frame_uv: str = "auto", extra_findings: Findings | None = None,
+                 threshold: float = MOVE_THRESHOLD, progress: bool = False, frame_uv: str = "auto", smooth_frame_iters: int = 20, smooth_normal_iters: int = 2, extra_findings: Findings | None = None,
                  validate: bool = True) -> dict:
     """Bake `sources` on `mesh` into the package directory `out` (atomically). Returns the
     summary (also what --json prints). Raises FaceLibError for input the user can fix."""
@@ -178,7 +178,12 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             # The frame follows the deformation atlas: the artist's UVs failed as deformation
             # UVs, and their mirrored halves and seams would flip T between vertices that
             # share texels in the atlas (a texel conflict in tangent space, 80% error on jawOpen).
-            fr = tangent_frames(mesh.positions[vm], duv.faces, None, duv.uv, weld=mesh.weld[vm])
+            nrm = vertex_normals(mesh.positions[vm], duv.faces, mesh.weld[vm])
+            if smooth_normal_iters:
+                nrm = smooth_normals(nrm, duv.faces, mesh.weld[vm], smooth_normal_iters)
+            fr = tangent_frames(mesh.positions[vm], duv.faces, nrm, duv.uv, weld=mesh.weld[vm])
+            if smooth_frame_iters:
+                fr = smooth_frames(fr, duv.faces, mesh.weld[vm], smooth_frame_iters)
             notes.append("tangent frames follow the deformation atlas (TEXCOORD_1): the artist's UVs cannot serve")
         else:
             frames = tangent_frames(mesh.positions, mesh.faces, None, mesh.uv, weld=mesh.weld)

@@ -91,6 +91,74 @@ def tangent_frames(positions: np.ndarray, faces: np.ndarray, normals: np.ndarray
     return T, B, N, w
 
 
+def _welded_adjacency(faces, ids, m):
+    import scipy.sparse as sp
+
+    f = ids[np.asarray(faces, dtype=np.int64)]
+    r = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0]])
+    c = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2]])
+    A = sp.csr_matrix((np.ones(len(r)), (r, c)), shape=(m, m))
+    A.data[:] = 1.0
+    return A + sp.identity(m, format="csr")
+
+
+def smooth_normals(normals: np.ndarray, faces: np.ndarray, weld: np.ndarray | None = None, iterations: int = 2):
+    """Vertex normals averaged with their neighbours' `iterations` times (over welded
+    vertices). Inside a crease crowded into a few texels (a mouth corner, where the lip's
+    inner surface folds back within half a millimetre) the plain normals turn by 180°
+    between vertices that share texels, which no tangent-space map can represent."""
+    n = len(normals)
+    ids = np.arange(n) if weld is None else np.asarray(weld)
+    m = int(ids.max()) + 1 if n else 0
+    A = _welded_adjacency(faces, ids, m)
+    Nw = np.zeros((m, 3))
+    np.add.at(Nw, ids, normals)
+    for _ in range(int(iterations)):
+        Nw = A @ _normalize(Nw)[0]
+    out, ok = _normalize(Nw[ids])
+    out[~ok] = normals[~ok]
+    return out
+
+
+def smooth_frames(frames, faces: np.ndarray, weld: np.ndarray | None = None, iterations: int = 20):
+    """Smooth the tangent field over the surface, keeping N: each pass replaces T by the mean
+    of itself and its neighbours' T (over welded vertices, so UV seams do not cut it),
+    projected into the tangent plane. Maps store displacement in this frame and are
+    interpolated across texels, so T must turn slowly from vertex to vertex; tangents from
+    folded or flipped UV triangles (eyelid slits) otherwise flip between neighbours that
+    share texels. w (handedness) is kept; B = w·(N × T) is recomputed."""
+    import scipy.sparse as sp
+
+    T, _, N, w = frames
+    n = len(T)
+    ids = np.arange(n) if weld is None else np.asarray(weld)
+    m = int(ids.max()) + 1 if n else 0
+    f = ids[np.asarray(faces, dtype=np.int64)]
+    r = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0]])
+    c = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2]])
+    A = sp.csr_matrix((np.ones(len(r)), (r, c)), shape=(m, m))
+    A.data[:] = 1.0
+    A = A + sp.identity(m, format="csr")
+    # welded copies share one field value; their N agree (welded normals)
+    cnt = np.bincount(ids, minlength=m).astype(float)
+    Nw = np.zeros((m, 3))
+    np.add.at(Nw, ids, N)
+    Nw = _normalize(Nw)[0]
+    Tw = np.zeros((m, 3))
+    np.add.at(Tw, ids, T * w[:, None])      # w-signed: mirrored copies agree on the surface direction
+    Tw /= np.maximum(cnt, 1)[:, None]
+    for _ in range(int(iterations)):
+        Tw = A @ Tw
+        Tw -= (Tw * Nw).sum(1, keepdims=True) * Nw
+        Tw, ok = _normalize(Tw)
+        Tw[~ok] = _fallback_tangent(Nw[~ok])
+    Tn = Tw[ids] * w[:, None]
+    Tn -= (Tn * N).sum(1, keepdims=True) * N
+    Tn, ok = _normalize(Tn)
+    Tn[~ok] = _fallback_tangent(N[~ok])
+    return Tn, w[:, None] * np.cross(N, Tn), N, w
+
+
 def to_tangent(d: np.ndarray, frames) -> np.ndarray:
     """Model-space vectors (N, 3) -> (d·T, d·B, d·N)."""
     T, B, N = frames[0], frames[1], frames[2]

@@ -86,7 +86,7 @@ def artist_uv_problems(mesh, faces_idx: np.ndarray, size, disp: np.ndarray | Non
 
 
 def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None = None,
-                   force_atlas: bool = False, padding: int = 4) -> DeformUV:
+                   force_atlas: bool = False, padding: int = 2, layout: str = "artist") -> DeformUV:
     """Pick or build the deformation UVs for the faces of `deform_parts`.
 
     disp: (S, N, 3) displacements of the shapes to bake (for the texel-conflict check)."""
@@ -99,26 +99,43 @@ def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None 
                         "the artist's UVs (TEXCOORD_0) are valid deformation UVs over the deforming parts")
     if force_atlas:
         problems = ["an atlas was asked for"]
-    from .atlas import xatlas_atlas
-
-    groups, group_faces, scales = _atlas_groups(mesh, deform_parts, disp)
-    # xatlas gives every group the same texels per unit of 3D length; scaling a group's
-    # copy of the positions gives it proportionally more texels (the layout is scale-free)
-    pos_parts, face_parts, origin, off = [], [], [], 0
-    for fi, sc in zip(group_faces, scales):
-        ids, local = np.unique(mesh.faces[fi], return_inverse=True)
-        p = mesh.positions[ids]
-        c = p.mean(0)
-        pos_parts.append(c + (p - c) * sc)
-        face_parts.append(local.reshape(-1, 3) + off)
-        origin.append(ids)
-        off += len(ids)
-    origin = np.concatenate(origin) if origin else np.zeros(0, np.int64)
-    packed = xatlas_atlas(np.concatenate(pos_parts), face_parts, resolution=max(size), padding=padding)
+    groups, group_faces, _ = _atlas_groups(mesh, deform_parts, disp)
+    # the largest deforming part keeps the artist's layout when it is valid on its own tile
+    # (artists give lips and lids room); every other part gets new xatlas charts. Crowded
+    # patches of either (eye corners, a bump on the gums) are cut out as charts of their own
+    # so the per-chart density scale can enlarge them.
+    big = int(np.argmax([len(fi) for fi in group_faces])) if group_faces else -1
+    keep_big = layout != "xatlas" and big >= 0 and own_layout_ok(mesh, group_faces[big], size)
+    sub_faces, sub_names, kept, n_patches = [], [], [], 0
+    for i, (name, fi) in enumerate(zip(groups, group_faces)):
+        k = keep_big and i == big
+        f = mesh.faces[fi]
+        if k:
+            area = np.abs(_uv_area(mesh.uv, f))
+        else:
+            area = 0.5 * np.linalg.norm(np.cross(mesh.positions[f[:, 1]] - mesh.positions[f[:, 0]],
+                                                 mesh.positions[f[:, 2]] - mesh.positions[f[:, 0]]), axis=1)
+        subs = [s_ for s_ in _dense_patches(mesh, fi, area) if len(s_)]
+        n_patches += len(subs) - 1
+        sub_faces += subs
+        sub_names += [name] * len(subs)
+        kept += [k] * len(subs)
+    group_faces = sub_faces
+    gen = [i for i, k in enumerate(kept) if not k]
+    charts = [None] * len(group_faces)
+    for i, c in zip(gen, _density_charts(mesh, [group_faces[i] for i in gen], disp)):
+        charts[i] = c
+    for i in (i for i, k in enumerate(kept) if k):
+        f = mesh.faces[group_faces[i]]
+        ids, local = np.unique(f, return_inverse=True)
+        uv = mesh.uv[ids] - np.floor(mesh.uv[f].reshape(-1, 2).min(0))
+        local = local.reshape(-1, 3)
+        charts[i] = (ids, local, uv * _density_scale(uv, local))
+    packed = _pack_uv_charts(charts, size, padding)
     vmap_parts, uv_parts, new_faces = [], [], mesh.faces.copy()
     offset = 0
     for fi, (vm, idx, uv) in zip(group_faces, packed):
-        vmap_parts.append(origin[vm])
+        vmap_parts.append(vm)
         uv_parts.append(uv)
         new_faces[fi] = idx + offset
         offset += len(vm)
@@ -133,13 +150,194 @@ def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None 
     vmap = np.concatenate(vmap_parts + [static_v]).astype(np.int64)
     uv_all = np.concatenate([deform_uv, np.tile(empty_texel_uv(deform_uv, size), (len(static_v), 1))])
     deform = np.r_[np.ones(offset, bool), np.zeros(len(static_v), bool)]
-    up = [f"{n} x{sc:.1f}" for n, sc in zip(groups, scales) if sc > 1.01]
     reason = ("the artist's UVs cannot serve: " + "; ".join(problems) +
               f". The moving faces of the deforming parts ({', '.join(deform_parts)}) are packed into a TEXCOORD_1 atlas "
-              f"(xatlas, one group per part, {len(groups)} groups, padding {padding} texels"
-              + (", groups with finer moving detail given more texels: " + ", ".join(up) if up else "")
-              + "); the other faces are static (_DEFORM = 0); TEXCOORD_0 is kept for colour and normal maps")
+              f"(xatlas packing, padding {padding} texels; the artist's layout kept for "
+              + (groups[big] if keep_big else "no part") + ", new xatlas charts for the others; "
+              f"{n_patches} crowded patches (eye corners, lid slits) cut out as charts of their own; every chart "
+              "scaled to a common vertex density); the other faces are static (_DEFORM = 0); TEXCOORD_0 is kept "
+              "for colour and normal maps")
     return DeformUV("TEXCOORD_1", vmap, new_faces, uv_all, deform, reason, problems)
+
+
+def own_layout_ok(mesh, fi: np.ndarray, size) -> bool:
+    """Can these faces keep the artist's UV layout inside the atlas: UVs present, one tile,
+    no zero-area and no overlapping UV triangles among them?"""
+    if mesh.uv is None or not len(fi):
+        return False
+    f = mesh.faces[fi]
+    uv = mesh.uv
+    tile = np.floor(uv[f].reshape(-1, 2).min(0))
+    local = uv - tile
+    vids = np.unique(f)
+    if (local[vids] < 0).any() or (local[vids] > 1).any():
+        return False
+    area = _uv_area(local, f)
+    if (np.abs(area) < 1e-10).any():
+        return False
+    cnt = coverage_count(local, f, size)
+    return int((cnt > 1).sum()) <= 0.001 * max(1, int((cnt > 0).sum()))
+
+
+def _edge_density(uv, pos, f) -> float:
+    """Median UV length per unit of 3D length over the edges of triangles f."""
+    e3 = np.linalg.norm(pos[f[:, [1, 2, 0]]] - pos[f], axis=2).ravel()
+    eu = np.linalg.norm(uv[f[:, [1, 2, 0]]] - uv[f], axis=2).ravel()
+    ok = e3 > 1e-12
+    return float(np.median(eu[ok] / e3[ok])) if ok.any() else 1.0
+
+
+def _group_charts(mesh, group_faces, scales, kept, size, padding):
+    """Per group, (vmap into render vertices, faces over them, chart UVs) at a common texel
+    density: the largest kept-layout group (the face) sets it, every group gets it times its
+    detail scale. Kept groups use the artist's UVs (moved to the origin tile), the others new
+    xatlas charts."""
+    from .atlas import xatlas_atlas
+
+    out = [None] * len(group_faces)
+    gen = [i for i, k in enumerate(kept) if not k]
+    if gen:
+        pos_parts, face_parts, origin, off = [], [], [], 0
+        for i in gen:
+            ids, local = np.unique(mesh.faces[group_faces[i]], return_inverse=True)
+            pos_parts.append(mesh.positions[ids])
+            face_parts.append(local.reshape(-1, 3) + off)
+            origin.append(ids)
+            off += len(ids)
+        origin = np.concatenate(origin)
+        res = xatlas_atlas(np.concatenate(pos_parts), face_parts, resolution=max(size), padding=padding)
+        for i, (vm, idx, uv) in zip(gen, res):
+            out[i] = (origin[vm], idx, uv)
+    for i, k in enumerate(kept):
+        if k:
+            f = mesh.faces[group_faces[i]]
+            ids, local = np.unique(f, return_inverse=True)
+            uv = mesh.uv[ids] - np.floor(mesh.uv[f].reshape(-1, 2).min(0))
+            out[i] = (ids, local.reshape(-1, 3), uv)
+    dens = [_edge_density(uv, mesh.positions[vm], idx) for vm, idx, uv in out]
+    areas = [float(np.abs(_uv_area(mesh.positions[vm][:, :2] * 0 + uv, idx)).sum()) for vm, idx, uv in out]
+    ref_i = max((i for i, k in enumerate(kept) if k), key=lambda i: areas[i] / dens[i] ** 2, default=None)
+    if ref_i is None:
+        ref_i = int(np.argmax([a / d ** 2 for a, d in zip(areas, dens)]))
+    ref = dens[ref_i] / scales[ref_i]
+    return [(vm, idx, uv * (ref * sc / d)) for (vm, idx, uv), sc, d in zip(out, scales, dens)]
+
+
+def _dense_patches(mesh, fi: np.ndarray, area: np.ndarray, ratio: float = 0.1, grow: int = 2) -> list[np.ndarray]:
+    """Split faces `fi` into the main set and the patches where vertices crowd (triangles
+    whose `area`, UV or 3D, is under `ratio` of the median: eye corners, lid slits, grown
+    by `grow` rings): each patch is charted and scaled on its own.
+    Returns [main faces, patch faces...] as indices into mesh.faces."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    f = mesh.faces[fi]
+    dense = area < ratio * float(np.median(area))
+    if not dense.any():
+        return [fi]
+    nv = mesh.n_vertices
+    # face-vertex incidence, to grow rings and to find connected patches
+    inc = sp.csr_matrix((np.ones(f.size), (np.repeat(np.arange(len(f)), 3), f.ravel())), shape=(len(f), nv))
+    for _ in range(grow):
+        touched = np.asarray(inc[dense].sum(0)).ravel() > 0
+        dense = dense | touched[f].any(1)
+    sub = inc[dense]
+    adj = sub @ sub.T
+    n, lab = connected_components(adj, directed=False)
+    idx = np.flatnonzero(dense)
+    main = fi[~dense]
+    patches = [fi[idx[lab == k]] for k in range(n)]
+    return [main] + patches
+
+
+def _density_scale(uv, faces) -> float:
+    """UV scale that gives these triangles a common vertex density: their small triangles
+    (10th percentile of UV area, at least a quarter of the median so one sliver cannot
+    blow a chart up) become one unit of area."""
+    area = np.abs(_uv_area(uv, faces))
+    need = max(float(np.percentile(area, 10)), 0.25 * float(np.median(area)), 1e-18)
+    return (1.0 / need) ** 0.5
+
+
+def _density_charts(mesh, group_faces, disp, min_rel: float = 0.02):
+    """New xatlas charts for every group, each chart then scaled so that its triangles get
+    about the same UV area per vertex everywhere: a bilinear map has one degree of freedom
+    per texel, so texels must follow the mesh's vertex density (dense eyelids, lip corners
+    and nostrils), not its 3D area. Charts that only move a little (below `min_rel` of the
+    shape's largest displacement in every shape) get half the density."""
+    import xatlas
+
+    atlas = xatlas.Atlas()
+    ids_all = []
+    for fi in group_faces:
+        ids, local = np.unique(mesh.faces[fi], return_inverse=True)
+        ids_all.append(ids)
+        atlas.add_mesh(mesh.positions[ids].astype(np.float32), local.reshape(-1, 3).astype(np.uint32))
+    pack = xatlas.PackOptions()
+    pack.resolution = 1024
+    atlas.generate(xatlas.ChartOptions(), pack)
+    if disp is not None:
+        mag = np.linalg.norm(disp, axis=2)
+        strong = (mag > min_rel * mag.max(1, keepdims=True)).any(0)
+    else:
+        strong = np.ones(mesh.n_vertices, bool)
+    out = []
+    for gi, ids in enumerate(ids_all):
+        vm, idx, uv = atlas[gi]
+        vm = ids[np.asarray(vm, dtype=np.int64)]
+        idx = np.asarray(idx, dtype=np.int64).reshape(-1, 3)
+        uv = np.asarray(uv, dtype=np.float64).copy()
+        for k in range(atlas.get_mesh_chart_count(gi)):
+            cf = np.asarray(atlas.get_mesh_chart(gi, k).faces, dtype=np.int64)
+            if not len(cf):
+                continue
+            cv = np.unique(idx[cf])
+            sc = _density_scale(uv, idx[cf])
+            if not strong[vm[cv]].any():
+                sc *= 0.5
+            c = uv[cv].mean(0)
+            uv[cv] = c + (uv[cv] - c) * sc
+        out.append((vm, idx, uv))
+    return out
+
+
+def _pack_uv_charts(charts, size, padding, brute_force: bool = True):
+    """Pack every group's charts (UV connectivity) into one atlas with xatlas, keeping their
+    relative scale; returns per group (vmap, faces, uv in [0, 1], v up)."""
+    import xatlas
+
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    atlas = xatlas.Atlas()
+    x_at = 0.0
+    for vm, idx, uv in charts:
+        # xatlas merges UV-coincident vertices of a UV mesh: lay the charts out side by side
+        # first, so charts that were scaled in place cannot touch and fuse
+        uv = uv.copy()
+        n = len(uv)
+        inc = sp.csr_matrix((np.ones(idx.size), (np.repeat(np.arange(len(idx)), 3), idx.ravel())), shape=(len(idx), n))
+        _, lab = connected_components(inc.T @ inc, directed=False)
+        for k in np.unique(lab[np.unique(idx)]):
+            vk = np.flatnonzero(lab == k)
+            lo, hi = uv[vk].min(0), uv[vk].max(0)
+            uv[vk] += np.array([x_at - lo[0], -lo[1]])
+            x_at += (hi[0] - lo[0]) * 1.05 + 1e-3 * max(1.0, hi[1] - lo[1])
+        atlas.add_uv_mesh(np.ascontiguousarray(uv, dtype=np.float32), np.ascontiguousarray(idx, dtype=np.uint32))
+    pack = xatlas.PackOptions()
+    pack.resolution = int(max(size))
+    pack.padding = int(padding)
+    pack.bilinear = True
+    pack.bruteForce = brute_force   # slower, packs ~6% tighter
+    atlas.generate(xatlas.ChartOptions(), pack)
+    if atlas.atlas_count != 1:
+        raise RuntimeError(f"xatlas packed into {atlas.atlas_count} atlases")
+    out = []
+    for i, (vm, idx, uv) in enumerate(charts):
+        ovm, oidx, ouv = atlas[i]
+        out.append((vm[np.asarray(ovm, dtype=np.int64)], np.asarray(oidx, dtype=np.int64).reshape(-1, 3),
+                    np.asarray(ouv, dtype=np.float64)))
+    return out
 
 
 def _atlas_groups(mesh, deform_parts, disp, threshold: float = 1e-6, max_scale: float = 6.0):
