@@ -15,6 +15,9 @@ static void fl_exr_quiet(exr_const_context_t ctxt, exr_result_t code, const char
     (void)ctxt; (void)code; (void)msg;
 }
 
+/* The core's own allocation failures are ours too: out of memory is not a corrupt file. */
+static fl_status exr_code(exr_result_t r) { return r == EXR_ERR_OUT_OF_MEMORY ? FL_E_NOMEM : FL_E_EXR_READ; }
+
 static fl_status fl_exr_header(exr_context_t ctx, const char *path, int w, int h, bool half)
 {
     int parts = 0;
@@ -89,7 +92,7 @@ static fl_status fl_exr_pixels(exr_context_t ctx, const char *path, int w, int h
         if (r == EXR_ERR_SUCCESS)
             r = started ? exr_decoding_update(ctx, 0, &ci, &dec) : exr_decoding_initialize(ctx, 0, &ci, &dec);
         if (r != EXR_ERR_SUCCESS) {
-            st = fl_fail(FL_E_EXR_READ, "%s: scanlines from %d unreadable (%s) - truncated or corrupt?",
+            st = fl_fail(exr_code(r), "%s: scanlines from %d unreadable (%s) - truncated or corrupt?",
                          path, y, exr_get_error_code_as_string(r));
             break;
         }
@@ -115,7 +118,7 @@ static fl_status fl_exr_pixels(exr_context_t ctx, const char *path, int w, int h
         if (r == EXR_ERR_SUCCESS)
             r = exr_decoding_run(ctx, 0, &dec);
         if (r != EXR_ERR_SUCCESS) {
-            st = fl_fail(FL_E_EXR_READ, "%s: decoding lines %d..%d failed (%s) - truncated or corrupt?",
+            st = fl_fail(exr_code(r), "%s: decoding lines %d..%d failed (%s) - truncated or corrupt?",
                          path, ci.start_y, ci.start_y + ci.height - 1, exr_get_error_code_as_string(r));
             break;
         }
@@ -172,7 +175,7 @@ fl_status fl_exr_decode(const uint8_t *data, size_t len, const char *path, int w
     exr_result_t r = exr_start_read(&ctx, path, &init);
     if (r != EXR_ERR_SUCCESS) {
         exr_finish(&ctx);
-        return fl_fail(FL_E_EXR_READ, "%s: not a readable EXR header (%s)", path,
+        return fl_fail(exr_code(r), "%s: not a readable EXR header (%s)", path,
                        exr_get_error_code_as_string(r));
     }
     fl_status st = fl_exr_header(ctx, path, w, h, half);

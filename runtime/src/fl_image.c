@@ -30,8 +30,11 @@ fl_status fl_image_read(const char *path, int *w, int *h, uint8_t **out_rgba)
     }
     uint8_t *px = stbi_load_from_memory(bytes, (int)len, &iw, &ih, &comp, 4);
     free(bytes);
-    if (px == NULL)
-        return fl_fail(FL_E_IMAGE_READ, "%s: decoding failed (%s)", path, stbi_failure_reason());
+    if (px == NULL) { /* stb says "outofmem" when its own allocation fails: not a bad file */
+        const char *why = stbi_failure_reason();
+        return fl_fail(why && strcmp(why, "outofmem") == 0 ? FL_E_NOMEM : FL_E_IMAGE_READ,
+                       "%s: decoding failed (%s)", path, why ? why : "?");
+    }
     /* Hand back memory from our own malloc so fl_package_free needs one rule. */
     size_t n = (size_t)iw * (size_t)ih * 4;
     uint8_t *own = malloc(n);

@@ -234,6 +234,74 @@ static void lps_package(void)
     fl_package_free(p);
 }
 
+/* Out of memory at every stage of a load gives FL_E_NOMEM, never a crash: a child process
+ * loads the demo package under address-space limits from just above its own size upward.
+ * (Not under ASan, whose shadow memory needs the address space.) */
+#if defined(__SANITIZE_ADDRESS__)
+#define FL_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define FL_ASAN 1
+#endif
+#endif
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#ifndef FL_ASAN
+static long vm_size_kb(void)
+{
+    FILE *f = fopen("/proc/self/status", "r");
+    char line[256];
+    long kb = -1;
+    while (f && fgets(line, sizeof line, f))
+        if (sscanf(line, "VmSize: %ld kB", &kb) == 1)
+            break;
+    if (f)
+        fclose(f);
+    return kb;
+}
+#endif
+
+static void out_of_memory(void)
+{
+#ifdef FL_ASAN
+    SKIP("out-of-memory limits under AddressSanitizer");
+#else
+    char dir[1024];
+    snprintf(dir, sizeof dir, "%s/demo.facepkg", fl_test_data());
+    struct stat sb;
+    if (stat(dir, &sb) != 0) {
+        SKIP("%s is missing", dir);
+        return;
+    }
+    int nomem = 0, ok = 0;
+    for (int mb = 1; mb <= 40; mb++) {
+        fflush(stdout);
+        pid_t pid = fork();
+        if (pid == 0) {
+            struct rlimit rl;
+            rl.rlim_cur = rl.rlim_max = (rlim_t)(vm_size_kb() + 1024L * mb) * 1024;
+            setrlimit(RLIMIT_AS, &rl);
+            fl_package *p = NULL;
+            fl_status st = fl_package_load(dir, &p);
+            fl_package_free(p);
+            if (st != FL_OK && st != FL_E_NOMEM)
+                fprintf(stderr, "limit +%d MB: %s\n", mb, fl_last_error());
+            _exit(st == FL_OK ? 0 : st == FL_E_NOMEM ? 1 : 2);
+        }
+        int ws = 0;
+        waitpid(pid, &ws, 0);
+        CHECK_MSG(WIFEXITED(ws) && WEXITSTATUS(ws) < 2, "limit +%d MB: %s %d", mb,
+                  WIFEXITED(ws) ? "exit" : "signal", WIFEXITED(ws) ? WEXITSTATUS(ws) : WTERMSIG(ws));
+        nomem += WIFEXITED(ws) && WEXITSTATUS(ws) == 1;
+        ok += WIFEXITED(ws) && WEXITSTATUS(ws) == 0;
+    }
+    printf("out of memory: %d limits gave FL_E_NOMEM, %d loaded\n", nomem, ok);
+    CHECK(nomem > 0 && ok > 0);
+#endif
+}
+
 int main(void)
 {
     snprintf(synth, sizeof synth, "%s/synth/synthetic.facepkg", fl_test_data());
@@ -244,5 +312,6 @@ int main(void)
     RUN(demo_package);
     RUN(ict_package);
     RUN(lps_package);
+    RUN(out_of_memory);
     return FL_TEST_REPORT();
 }
