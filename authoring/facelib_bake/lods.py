@@ -1,18 +1,33 @@
 """Levels of detail: quadric edge collapse (pymeshlab) that keeps every level on the same maps.
 
 Every level samples the one set of deformation maps baked on level 0, so what must survive
-decimation is the deformation UV: each part is decimated on its own with the deformation UV
-as the wedge texture coordinate (the texture-aware quadric keeps UV seams and charts), and
-the artist's TEXCOORD_0 is carried over afterwards by looking each new vertex up in level
-0's deformation-UV triangles (same part) and interpolating barycentrically. The same lookup
-gives each level's *true* displacement for any source (interpolated from level 0), which is
-what the per-level bake error is measured against.
+decimation is the deformation UV. Parts are decimated with the deformation UV as the wedge
+texture coordinate (pymeshlab's texture-aware quadric keeps UV seams and charts and never
+moves an open-border vertex, so eye and mouth holes and chart borders stay exact); then every
+new vertex is looked up on level 0 (its part's triangles, by deformation UV, 3D distance
+breaking ties where UVs overlap) and BOTH UV sets are interpolated there: the deformation UV
+(the collapse's own can leave a chart) and the artist's TEXCOORD_0. Each level is made from
+the one before.
 
-Part borders (vertices a part shares, by position, with another part: the face/back-of-head
-seam, lash roots) are locked, so the levels do not open cracks between parts; the lock is a
-selection (vertices of unselected faces cannot collapse), so the ring around a border stays
-at full resolution and the target count is corrected for it. Open borders inside a part
-(eye and mouth holes) are kept by the quadric's boundary term.
+Parts are kept apart: each triangle keeps its part (a material per part goes through the
+decimator and comes back as face colour). Parts that continue each other across a shared
+border *edge* (ICT's face and back of head) are decimated as one welded piece, so their border
+collapses the same on both sides and no crack opens; parts that only touch at points (lash
+roots, eye occlusion strips) are decimated apart with the touching vertices locked (a
+selection: vertices of unselected faces cannot collapse). In an atlas (DeformUV) the static
+faces all sit on one empty texel; they are decimated with their artist UVs instead, so the
+moving/static border is an ordinary seam.
+
+A collapse can fold a UV triangle over. Folds are unfolded by flipping the edge to a
+neighbour where that is right-way round in UV and in 3D; what remains is retried with ~15%
+more triangles, and a piece that still folds is kept at the previous level (said in
+`Lod.notes`): no level has a UV problem that level 0 does not.
+
+Per level, `Lod.truth` gives a source's true displacement at the level's vertices (level 0's
+field at the nearest level-0 surface point) and `carried_frames` level 0's tangent frames
+interpolated there: the maps hold displacements in those frames, and a coarse level's own
+geometric frames would turn the displacement (on ICT's skin that doubles the level's error).
+`level_error` measures one map on one level as the runtime reads it.
 """
 from __future__ import annotations
 
@@ -27,8 +42,8 @@ from .errors import FaceLibError
 from .mesh.load import FaceMesh
 
 RATIO = 0.25          # each level ~ a quarter of the previous one's triangles (the paper's dataset)
-RETRIES = 3
-BORDER_FACES = 3
+RETRIES = 3           # decimation attempts with ~15% more triangles while UV triangles fold
+BORDER_FACES = 3      # at least this many triangles per locked open-border vertex (else slivers)
 MIN_PART_FACES = 8    # parts smaller than this are copied unchanged into every level
 
 
