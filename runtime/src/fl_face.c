@@ -237,18 +237,29 @@ fl_status fl_face_create(fl_package *pkg, const fl_face_options *opt, fl_face **
     }
     if (f->opt.sim.max_move <= 0.0f) f->opt.sim.max_move = half_texel_spacing(f);
     if (f->opt.cpu) {
-        f->disp_pos = new_floats(f, (size_t)f->lods[0].nv * 3);
-        f->disp_nrm = new_floats(f, (size_t)f->lods[0].nv * 3);
-        size_t most = 0;
+        size_t most = 0;   /* one vertex buffer for whichever LOD is drawn */
         for (int i = 0; i < f->lod_count; i++) most = f->lods[i].nv > most ? f->lods[i].nv : most;
-        free(f->disp_pos), free(f->disp_nrm);
         f->disp_pos = new_floats(f, most * 3);
         f->disp_nrm = new_floats(f, most * 3);
-    } else if (!f->opt.keep_pixels) {
-        /* The GPU holds maps and textures now; the library keeps no system-memory copy. */
-        fl_package_release_pixels(pkg);
-        free(f->map_px);
-        f->map_px = NULL;
+        if (!f->disp_pos || !f->disp_nrm) {
+            fl_face_destroy(f);
+            return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory (vertex buffer)");
+        }
+    } else {
+        /* The GPU holds the chart ids and the neighbour attributes; only the CPU path reads them. */
+        size_t texels = (size_t)f->w * (size_t)f->h;
+        free(f->chart), f->chart = NULL, f->stats.cpu_bytes -= texels * sizeof(float);
+        for (int i = 0; i < f->lod_count; i++) {
+            face_lod *L = &f->lods[i];
+            free(L->edges), free(L->nbuv), L->edges = L->nbuv = NULL;
+            f->stats.cpu_bytes -= (size_t)L->nv * 10 * sizeof(float);
+        }
+        if (!f->opt.keep_pixels) {
+            /* The GPU holds maps and textures now; the library keeps no system-memory copy. */
+            fl_package_release_pixels(pkg);
+            free(f->map_px);
+            f->map_px = NULL;
+        }
     }
     f->dirty = 1;
     *out = f;
