@@ -138,6 +138,9 @@ class _Domain:
     lat: np.ndarray       # samples of lat
     t: np.ndarray         # arc length at those samples
     rho: np.ndarray       # circumference / 2 pi at those samples
+    r0: float             # s = lon * r0: one scale for every height, so lattice columns stay
+                          # meridians (a height-dependent scale shears triangles where the
+                          # head narrows into the neck)
 
     def lat_of(self, t):
         return np.interp(t, self.t, self.lat)
@@ -149,7 +152,7 @@ class _Domain:
         return np.interp(lat, self.lat, self.t)
 
     def to_angles(self, s, t):
-        return s / self.rho_of(t), self.lat_of(t)
+        return s / self.r0, self.lat_of(t)
 
     def point(self, s, t):
         lon, lat = self.to_angles(s, t)
@@ -163,7 +166,8 @@ def _make_domain() -> _Domain:
     dlat = np.linalg.norm(np.diff(P, axis=0), axis=-1).mean(axis=1)
     t = np.concatenate([[0.0], np.cumsum(dlat)])
     rho = np.linalg.norm(np.diff(P, axis=1), axis=-1).sum(axis=1) / (2 * np.pi)
-    return _Domain(lat=lat, t=t, rho=rho)
+    r0 = float(np.interp(0.0, lat, rho))          # the face's own scale at eye level
+    return _Domain(lat=lat, t=t, rho=rho, r0=r0)
 
 
 def _hex_lattice(x0, x1, y0, y1, h, phase=0.0):
@@ -209,7 +213,7 @@ def _hole_ring(dom: _Domain, cx, cy, a, b, corner_sharp=0.0):
     # almond: squeeze the y extent near the corners
     yy = np.sin(th) * (1.0 - corner_sharp * np.cos(th) ** 2)
     xy = np.stack([cx + a * np.cos(th), cy + b * yy], axis=1)
-    s0 = np.full(len(th), cx * dom.rho_of(dom.t_of(0.0)) / 8.0)
+    s0 = np.full(len(th), cx * dom.r0 / 8.0)
     t0 = np.full(len(th), dom.t_of(np.arctan2(cy - CENTER[1], 8.0)))
     s, t = _solve_domain(dom, xy, s0, t0)
     # resample by 3D arc length of the ring
@@ -251,11 +255,11 @@ def build_face() -> DemoFace:
     # --- chart outline: both seam edges share their t samples, so they weld ------------
     n_side = int(np.ceil((t_max - t_min) / H_COARSE))
     ts = np.linspace(t_min, t_max, n_side + 1)
-    left = np.stack([-np.pi * dom.rho_of(ts), ts], axis=1)
-    right = np.stack([np.pi * dom.rho_of(ts), ts], axis=1)
+    left = np.stack([np.full_like(ts, -np.pi * dom.r0), ts], axis=1)
+    right = np.stack([np.full_like(ts, np.pi * dom.r0), ts], axis=1)
 
     def row(t, spacing_fn):
-        half = np.pi * float(dom.rho_of(t))
+        half = np.pi * dom.r0
         xs = np.linspace(-half, half, 2000)
         p = dom.point(xs, np.full_like(xs, t))
         h = spacing_fn(p)
@@ -280,7 +284,7 @@ def build_face() -> DemoFace:
     fixed = np.vstack([left, right, bottom, top] + rings)
 
     # --- interior lattice, fine over the face ------------------------------------------
-    smax = np.pi * dom.rho.max()
+    smax = np.pi * dom.r0
     coarse = _hex_lattice(-smax, smax, t_min, t_max, H_COARSE)
     fine = _hex_lattice(-smax, smax, t_min, t_max, H_FINE)
     coarse = coarse[_in_chart(dom, coarse, t_min, t_max)]
@@ -322,7 +326,7 @@ def build_face() -> DemoFace:
     top_ids = np.concatenate([[n_side], np.arange(top_start, top_start + len(top))])
     # the top-left corner (left[n_side]) then the top row in order of s
     ring_s = np.concatenate([[left[n_side, 0]], top[:, 0]])
-    ring_lon = ring_s / rho_top
+    ring_lon = ring_s / dom.r0
     k_cap = rho_top / (np.pi / 2 - LAT_MAX)
     r_cap = k_cap * (np.pi / 2 - LAT_MAX)
 
@@ -396,7 +400,7 @@ def _fine_region(p):
 
 def _in_chart(dom, st, t_min, t_max, strict=False):
     m = 1e-9 if strict else 0.3 * H_COARSE
-    return (st[:, 1] > t_min + m) & (st[:, 1] < t_max - m) & (np.abs(st[:, 0]) < np.pi * dom.rho_of(st[:, 1]) - m)
+    return (st[:, 1] > t_min + m) & (st[:, 1] < t_max - m) & (np.abs(st[:, 0]) < np.pi * dom.r0 - m)
 
 
 # --- blend shapes: displacement fields on welded positions -----------------------------
