@@ -351,7 +351,8 @@ def _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D, size, precisi
             files.append(rel)
             vcounts.append(int(len(lvm)))
             tcounts.append(int(len(lduv.faces)))
-            lod_reports.append({"file": rel, "vertices": int(len(lvm)), "triangles": int(len(lduv.faces))})
+            lod_reports.append({"file": rel, "vertices": int(len(lvm)), "triangles": int(len(lduv.faces)),
+                                "notes": list(getattr(lod, "notes", []))})
             # the LOD's own error needs its vertices' true displacement: level 0's field at the
             # nearest level-0 surface point (Lod.truth)
             for rm, m in zip(report_maps, map_entries):
