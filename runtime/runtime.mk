@@ -32,7 +32,7 @@ RT_LIB_SO   := $(RT_BUILD)/lib/libfacelib.so
 RT_TOOLS    := $(patsubst runtime/tools/%.c,$(RT_BUILD)/bin/%,$(wildcard runtime/tools/*.c))
 RT_TESTS    := $(patsubst tests/runtime/%.c,$(RT_BUILD)/tests/%,$(wildcard tests/runtime/test_*.c))
 # The loader tests touch only loading code, so they also build with the sanitizers on just it.
-RT_LOADER_SRC   := $(addprefix runtime/src/,fl_error.c fl_package.c fl_glb.c fl_exr.c fl_image.c)
+RT_LOADER_SRC   := $(addprefix runtime/src/,fl_error.c fl_package.c fl_manifest.c fl_glb.c fl_exr.c fl_image.c)
 RT_LOADER_TESTS := test_loader test_corrupt
 RT_SAN_TESTS    := $(addprefix $(RT_BUILD)/asan/,$(RT_LOADER_TESTS))
 RT_DATA     := $(RT_BUILD)/test-data

@@ -75,12 +75,19 @@ fl_status fl_fail(fl_status code, const char *fmt, ...)
 #endif
     ;
 
-/* fl_package.c: the package-relative path rule and reading a whole file with a size limit */
+/* fl_package.c: a path resolved inside the package (realpath) and a whole file read with a
+ * size limit */
 fl_status fl_resolve_path(const char *pkg_dir, const char *rel, char **out_abs);
 fl_status fl_read_file(const char *path, size_t max_bytes, uint8_t **out, size_t *out_len);
+
+/* fl_manifest.c: the schemas' rules on parsed JSON (label names the file in messages) */
+struct cJSON;
+bool fl_path_ok(const char *rel);   /* $defs/path: relative, no '..', no backslash, [A-Za-z0-9_./-] */
+fl_status fl_manifest_parse(const struct cJSON *root, const char *label, fl_package *p);
+fl_status fl_manifest_counts(const struct cJSON *root, const char *label, const fl_package *p); /* after the LODs */
+fl_status fl_expressions_parse(const struct cJSON *root, const char *label, fl_package *p);     /* after the maps */
 /* the first key that appears twice in one object anywhere under node, or NULL: readers
  * disagree on which copy wins (cJSON the first, Python the last), so such JSON is refused */
-struct cJSON;
 const char *fl_json_duplicate_key(const struct cJSON *node);
 /* the manifest rules alone, on text in memory (fuzz target; nothing else is read) */
 fl_status fl_manifest_check(const char *text, size_t len, const char *label);
