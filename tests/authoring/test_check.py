@@ -462,3 +462,91 @@ def test_malformed_expressions_and_report(capsys, pkg):
     rc, doc = run_check(capsys, pkg)
     assert rc == 1 and error_codes(doc) == {"pkg.schema"}
     assert {f["where"]["file"] for f in doc["findings"] if f["code"] == "pkg.schema"} == {"expressions.json", "report.json"}
+
+
+# --- the remaining codes -------------------------------------------------------------------
+
+def test_duplicate_map_name(capsys, pkg):
+    m = manifest(pkg)
+    m["maps"][1]["name"] = m["maps"][0]["name"]
+    save_manifest(pkg, m)
+    rc, doc = run_check(capsys, pkg)
+    # the renamed map's own expression now names a map that is gone
+    assert rc == 1 and error_codes(doc) == {"pkg.duplicate_name", "expr.unknown_map"}
+
+
+def test_unreadable_texture(capsys, pkg):
+    m = manifest(pkg)
+    (pkg / m["textures"]["color"]).write_bytes(b"\x89PNG\r\n\x1a\n garbage")
+    rc, doc = run_check(capsys, pkg)
+    assert rc == 1 and error_codes(doc) == {"tex.unreadable"}
+
+
+def test_stray_map_file_is_a_warning(capsys, pkg):
+    _, _, path = first_map(pkg)
+    shutil.copy(path, pkg / "maps" / "leftover.exr")
+    rc, doc = run_check(capsys, pkg)
+    assert rc == 0 and "pkg.unreferenced" in {f["code"] for f in doc["findings"]}
+
+
+def test_report_disagrees_with_manifest(capsys, pkg):
+    m = manifest(pkg)
+    rep = json.loads((pkg / m["report"]).read_text())
+    rep["maps"][0]["bake_error"]["rms"] *= 3
+    (pkg / m["report"]).write_text(json.dumps(rep))
+    rc, doc = run_check(capsys, pkg)
+    assert rc == 0 and "bake.report_mismatch" in {f["code"] for f in doc["findings"]}
+
+
+def test_glb_nan_and_uv_range(capsys, pkg):
+    m = manifest(pkg)
+    duv = m["geometry"]["deformation_uv"]
+
+    def spoil(a, t):
+        a = {k: v.copy() for k, v in a.items()}
+        a[duv][:4] = 1.5
+        return a, t
+    _rewrite_glb(pkg, spoil)
+    rc, doc = run_check(capsys, pkg)
+    assert rc == 1 and error_codes(doc) == {"glb.uv_range"}
+
+    path = pkg / m["geometry"]["lods"][0]
+    # write_glb refuses NaN (as it should); patch the float in the BIN chunk directly
+    data = bytearray(path.read_bytes())
+    doc_json = json.loads(data[20:20 + int.from_bytes(data[12:16], "little")])
+    acc = doc_json["accessors"][doc_json["meshes"][0]["primitives"][0]["attributes"]["POSITION"]]
+    view = doc_json["bufferViews"][acc["bufferView"]]
+    bin_start = 20 + int.from_bytes(data[12:16], "little") + 8
+    off = bin_start + view.get("byteOffset", 0) + acc.get("byteOffset", 0) + 3 * 12
+    data[off:off + 4] = np.array([np.nan], "<f4").tobytes()
+    path.write_bytes(bytes(data))
+    rc, doc = run_check(capsys, pkg)
+    assert rc == 1 and "glb.nan" in error_codes(doc)
+
+
+def test_exr_data_window(capsys, pkg):
+    import OpenEXR
+    _, e, path = first_map(pkg)
+    p = read_planes(path)
+    h, w = p["R"].shape
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
+              "dataWindow": (np.array([0, 0], np.int32), np.array([w - 1, h - 1], np.int32)),
+              "displayWindow": (np.array([0, 0], np.int32), np.array([w, h], np.int32))}
+    OpenEXR.File(header, p).write(str(path))
+    rc, doc = run_check(capsys, pkg)
+    assert rc == 1 and "exr.window" in error_codes(doc)
+
+
+def test_exr_tiled(capsys, pkg):
+    import OpenEXR
+    _, e, path = first_map(pkg)
+    p = read_planes(path)
+    try:
+        tiles = OpenEXR.TileDescription()
+        tiles.xSize, tiles.ySize, tiles.mode = 32, 32, OpenEXR.ONE_LEVEL
+        header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.tiledimage, "tiles": tiles}
+        OpenEXR.File(header, p).write(str(path))
+    except Exception as ex:   # the binding may not write tiles
+        pytest.skip(f"OpenEXR binding cannot write a tiled file here: {ex}")
+    rc, doc = run_check(capsys, pkg)
+    assert rc == 1 and error_codes(doc) == {"exr.layout"}
