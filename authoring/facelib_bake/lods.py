@@ -531,15 +531,22 @@ def carried_frames(lod: Lod, frames0):
     these frames, which also shade like level 0's smooth normals."""
     T0, B0, N0 = (np.asarray(a, dtype=np.float64) for a in frames0[:3])
     N = lod.carry(N0)
-    N /= np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-12)
     T = lod.carry(T0)
+    Bc = lod.carry(B0)
+    # where the corners' frames disagree (a crease, a fold of the gums) their blend means
+    # nothing: take the frame of the corner the vertex is closest to
+    split = np.linalg.norm(N, axis=1) < 0.9
+    if split.any():
+        corner = np.asarray(lod.faces0)[lod.source_face[split], np.argmax(lod.source_bary[split], axis=1)]
+        N[split], T[split], Bc[split] = N0[corner], T0[corner], B0[corner]
+    N /= np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-12)
     T -= (T * N).sum(1, keepdims=True) * N
     bad = np.linalg.norm(T, axis=1) < 1e-9
     if bad.any():
         from .frames import _fallback_tangent
         T[bad] = _fallback_tangent(N[bad])
     T /= np.maximum(np.linalg.norm(T, axis=1, keepdims=True), 1e-12)
-    w = np.where((np.cross(N, T) * lod.carry(B0)).sum(1) < 0.0, -1.0, 1.0)
+    w = np.where((np.cross(N, T) * Bc).sum(1) < 0.0, -1.0, 1.0)
     B = w[:, None] * np.cross(N, T)
     return T, B, N, w
 
