@@ -265,7 +265,8 @@ def test_exr_nan_inf(capsys, pkg, value):
     rc, doc = run_check(capsys, pkg)
     assert rc == 1 and error_codes(doc) == {"exr.nan"}
     f = [f for f in doc["findings"] if f["code"] == "exr.nan"][0]
-    assert f["count"] == 1
+    assert f["count"] == 1 and len(f["where"]["uv"]) == 1
+    assert schema_errors(doc, "report") == []          # --json output follows the report schema
 
 
 def test_exr_truncated(capsys, pkg):
