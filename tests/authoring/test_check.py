@@ -551,3 +551,20 @@ def test_exr_tiled(capsys, pkg):
         pytest.skip(f"OpenEXR binding cannot write a tiled file here: {ex}")
     rc, doc = run_check(capsys, pkg)
     assert rc == 1 and error_codes(doc) == {"exr.layout"}
+
+
+def test_every_level_of_detail_is_checked(capsys, pkg):
+    m = manifest(pkg)
+    g = m["geometry"]
+    shutil.copy(pkg / g["lods"][0], pkg / "geometry" / "lod1.glb")
+    g["lods"].append("geometry/lod1.glb")
+    g["vertex_counts"].append(g["vertex_counts"][0])
+    g["triangle_counts"].append(g["triangle_counts"][0])
+    save_manifest(pkg, m)
+    rc, doc = run_check(capsys, pkg)
+    assert rc == 0, doc["findings"]
+    g["vertex_counts"][1] -= 100
+    save_manifest(pkg, m)
+    rc, doc = run_check(capsys, pkg)
+    assert rc == 1 and error_codes(doc) == {"glb.count"}
+    assert [f["where"]["file"] for f in doc["findings"] if f["code"] == "glb.count"] == ["geometry/lod1.glb"]
