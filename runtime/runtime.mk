@@ -84,6 +84,7 @@ $(RT_DATA)/synth/.stamp: tests/runtime/make_test_package.py | venv
 	@touch $@
 
 # Real packages from the baker; each is rebuilt only when missing (`make clean` to refresh).
+# demo.facepkg has 3 LODs (fl_face_set_lod is tested on it).
 # Until the baker has the commands, outside CI the rule says so and the tests skip the package.
 RT_HAVE_BAKE = for c in $(1); do $(BAKE) $$c --help >/dev/null 2>&1 || { \
     echo "note: 'facelib-bake $$c' is not available; runtime tests skip $(2)"; test -z "$(CI)" && exit 0; exit 1; }; done
@@ -97,7 +98,7 @@ $(RT_DATA)/demo.facepkg/package.json: | venv
 	@$(call RT_HAVE_BAKE,demo-face bake,demo.facepkg); set -ex; \
 	rm -rf $(RT_DATA)/demo-src $(RT_DATA)/demo.facepkg; \
 	$(BAKE) demo-face --out $(RT_DATA)/demo-src; \
-	$(call RT_BAKE,$(RT_DATA)/demo-src/neutral.obj -b $(RT_DATA)/demo-src/targets,demo)
+	$(call RT_BAKE,$(RT_DATA)/demo-src/neutral.obj -b $(RT_DATA)/demo-src/targets --lods 3,demo)
 $(RT_DATA)/ict.facepkg/package.json: | venv
 	@mkdir -p $(RT_DATA)
 	@$(call RT_HAVE_BAKE,bake,ict.facepkg); set -ex; \
