@@ -152,12 +152,14 @@ test-runtime: runtime runtime-test-data $(RT_TESTS) $(RT_SAN_TESTS) runtime-inst
 	        echo "FAILED: $$t"; fail=1; fi; \
 	done; exit $$fail
 
-# The C manifest rules against schemas/package.schema.json (python-jsonschema), ~4000 mutations.
+# The C rules against schemas/package.schema.json and expressions.schema.json (python-jsonschema).
 .PHONY: runtime-schema-diff
-runtime-schema-diff: $(RT_BUILD)/tests/manifest_check runtime-test-data
-	$(PY) tests/runtime/schema_diff.py $(RT_BUILD)/tests/manifest_check \
+runtime-schema-diff: $(RT_BUILD)/tests/manifest_check $(RT_BUILD)/tests/expressions_check runtime-test-data
+	$(PY) tests/runtime/schema_diff.py manifest $(RT_BUILD)/tests/manifest_check \
 	    $(RT_DATA)/synth/synthetic.facepkg/package.json $(wildcard $(RT_DATA)/demo.facepkg/package.json) \
-	    $(RT_BUILD)/schema-diff
+	    $(RT_BUILD)/schema-diff/manifest
+	$(PY) tests/runtime/schema_diff.py expressions $(RT_BUILD)/tests/expressions_check $(RT_DATA)/synth/synthetic.facepkg \
+	    $(RT_DATA)/synth/synthetic.facepkg/expressions.json $(RT_BUILD)/schema-diff/expressions
 
 # A consumer found through pkg-config links against an installed copy (shared and static).
 runtime-install-check: $(RT_LIB_A) $(RT_LIB_SO)

@@ -14,7 +14,7 @@ int main(int argc, char **argv)
         fl_status st = fl_read_file(argv[i], FL_MAX_JSON_BYTES, &text, &len);
         if (st == FL_OK)
             st = fl_manifest_check((const char *)text, len, argv[i]);
-        printf("%s %s\n", argv[i], fl_status_name(st));
+        printf("%s %s %s\n", argv[i], fl_status_name(st), st == FL_OK ? "" : fl_last_error());
         free(text);
     }
     return 0;
