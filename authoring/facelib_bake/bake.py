@@ -30,6 +30,7 @@ from .uv.deform_atlas import deformation_uv
 MOVE_THRESHOLD = 1e-6       # |d| above this (model units) = the vertex moves (ICT midline noise ~1e-12)
 ERROR_BOUND = {"rel_rms": 0.01, "rel_max": 0.25}   # issue 2's bounds; check fails a map above them
 NEUTRAL_SKIN = (196, 152, 128)
+MAP_BATCH = 8               # maps solved together (right-hand sides of one factorisation)
 NAME_RE = re.compile(r"[^A-Za-z0-9_.-]")
 
 
@@ -206,6 +207,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             task = bar.add_task("maps", total=len(names))
             map_entries, report_maps = [], []
             dt = DTYPES[precision]
+            solved: dict[int, np.ndarray] = {}
+            fr_d = tuple(a[dv] for a in fr)
             for si, (mname, meta) in enumerate(zip(names, metas)):
                 d = D[si][vm]
                 moving = np.linalg.norm(d, axis=1) > threshold
@@ -214,8 +217,15 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                                  "drop the source, or check that the target differs from the neutral", count=1)
                     bar.advance(task)
                     continue
+                if si not in solved:
+                    # one triangular solve for several maps at once (3 columns each)
+                    batch = list(range(si, min(si + MAP_BATCH, len(names))))
+                    cols = np.concatenate([to_tangent(D[b][vm][dv], fr_d) for b in batch], axis=1)
+                    sol = fit.solve(cols)
+                    solved.clear()
+                    solved.update({b: sol[:, :, 3 * j:3 * j + 3] for j, b in enumerate(batch)})
                 img = np.zeros((size[1], size[0], 4))
-                img[:, :, :3] = fit.solve(to_tangent(d[dv], tuple(a[dv] for a in fr)))
+                img[:, :, :3] = solved.pop(si)
                 rgba = _finish_map(img, fit, duv_uv_d, moving[dv])
                 stored = rgba.astype(dt)
                 err = measure(stored, duv.uv, fr, d, moving, dv)

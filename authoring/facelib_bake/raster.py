@@ -107,30 +107,24 @@ def dilate(img: np.ndarray, mask: np.ndarray, iterations: int = 2):
     """Grow the defined region by `iterations` rings: each new texel takes the mean of its
     defined 8-neighbours, so bilinear sampling just past a chart border reads real values.
     Returns (img, mask) as new arrays."""
+    from scipy.ndimage import correlate
+
     img = np.array(img, dtype=np.float64, copy=True)
     squeeze = img.ndim == 2
     if squeeze:
         img = img[:, :, None]
     mask = np.array(mask, dtype=bool, copy=True)
-    H, W = mask.shape
+    k = np.ones((3, 3))
+    k[1, 1] = 0.0
     for _ in range(int(iterations)):
-        acc = np.zeros_like(img)
-        cnt = np.zeros((H, W))
-        for dy, dx in _NEIGH8:
-            src_m = np.zeros((H, W), bool)
-            src_v = np.zeros_like(img)
-            ys = slice(max(dy, 0), H + min(dy, 0))
-            yd = slice(max(-dy, 0), H + min(-dy, 0))
-            xs = slice(max(dx, 0), W + min(dx, 0))
-            xd = slice(max(-dx, 0), W + min(-dx, 0))
-            src_m[yd, xd] = mask[ys, xs]
-            src_v[yd, xd] = img[ys, xs]
-            acc += src_v * src_m[:, :, None]
-            cnt += src_m
-        new = (~mask) & (cnt > 0)
+        m = mask.astype(np.float64)
+        cnt = correlate(m, k, mode="constant")
+        new = (~mask) & (cnt > 0.5)
         if not new.any():
             break
-        img[new] = acc[new] / cnt[new][:, None]
+        for c in range(img.shape[2]):
+            acc = correlate(img[:, :, c] * m, k, mode="constant")
+            img[new, c] = acc[new] / cnt[new]
         mask |= new
     return (img[:, :, 0] if squeeze else img), mask
 
@@ -220,7 +214,7 @@ class TexelFit:
         Adj = Adj + Adj.T
         L = sp.diags(np.asarray(Adj.sum(1)).ravel()) - Adj
         M = (A.T @ A) + smooth * L + ridge * sp.identity(m)
-        self._solve = spla.factorized(sp.csc_matrix(M))
+        self._lu = spla.splu(sp.csc_matrix(M))
 
     def solve(self, values: np.ndarray) -> np.ndarray:
         """values (N, C) at the fit's UVs -> img (H, W, C), zero outside the domain."""
@@ -229,10 +223,9 @@ class TexelFit:
         squeeze = values.ndim == 1
         if squeeze:
             values = values[:, None]
-        rhs = self.A.T @ (values * self.row_scale[:, None])
+        rhs = np.asarray(self.A.T @ (values * self.row_scale[:, None]))
         out = np.zeros((H * W, values.shape[1]))
-        for ch in range(values.shape[1]):
-            out[self.dom_ids, ch] = self._solve(np.ascontiguousarray(rhs[:, ch]))
+        out[self.dom_ids] = self._lu.solve(np.asfortranarray(rhs)).reshape(len(self.dom_ids), -1)
         out = out.reshape(H, W, -1)
         return out[:, :, 0] if squeeze else out
 

@@ -53,6 +53,98 @@ def _shape_files(items: tuple[str, ...], neutral: Path) -> list[Path]:
     return files
 
 
+class _ObjTargets:
+    """Fast path for OBJ targets that repeat the neutral's every non-`v` line (same faces,
+    same UVs, same materials: ICT-FaceKit's 57 shapes): only their `v` lines are parsed.
+    Which OBJ vertex each render vertex is comes from loading, once, a copy of the neutral
+    whose `v` lines hold their own index (positions cannot tell it: ICT has 468 coincident
+    vertices, lash roots on skin, that targets move apart). Anything else goes through the
+    full loader (load_target)."""
+
+    def __init__(self, neutral_path: Path, mesh):
+        import shutil
+        import tempfile
+
+        from ..mesh.load import load_mesh
+
+        self.ok = False
+        if neutral_path.suffix.lower() != ".obj":
+            return
+        try:
+            text = neutral_path.read_bytes()
+        except OSError:
+            return
+        self.key = self._rest_hash(text)
+        P = self._v(text)
+        if len(P) == 0:
+            return
+        lines, k = [], 0
+        for ln in text.splitlines():
+            if ln.startswith(b"v "):
+                lines.append(b"v %d 0 0" % k)
+                k += 1
+            else:
+                lines.append(ln)
+        with tempfile.TemporaryDirectory(prefix="facelib-objmap-") as tmp:
+            for ln in text.splitlines():
+                if ln.startswith(b"mtllib"):
+                    mtl = neutral_path.parent / ln.split(None, 1)[1].strip().decode(errors="replace")
+                    if mtl.is_file():
+                        shutil.copy(mtl, Path(tmp) / mtl.name)
+            idx_path = Path(tmp) / neutral_path.name
+            idx_path.write_bytes(b"\n".join(lines) + b"\n")
+            try:
+                im = load_mesh(idx_path)
+            except FaceLibError:
+                return
+        if im.faces.shape != mesh.faces.shape or not np.array_equal(im.faces, mesh.faces):
+            return
+        index = np.rint(im.positions[:, 0]).astype(np.int64)
+        if index.min() < 0 or index.max() >= len(P) or not np.array_equal(P[index], mesh.positions):
+            return
+        self.index, self.n_obj, self.neutral, self.ok = index, len(P), mesh.positions, True
+
+    @staticmethod
+    def _split(text: bytes):
+        lines = text.splitlines()
+        v = [ln for ln in lines if ln.startswith(b"v ")]
+        rest = [ln for ln in lines if not ln.startswith(b"v ") and not ln.startswith(b"#") and ln.strip()]
+        return v, hash(b"\n".join(rest))
+
+    @staticmethod
+    def _v(text_or_lines) -> np.ndarray:
+        v = text_or_lines if isinstance(text_or_lines, list) else _ObjTargets._split(text_or_lines)[0]
+        if not v:
+            return np.zeros((0, 3))
+        vals = np.array(b" ".join(ln[2:] for ln in v).split(), dtype=np.float64)
+        if len(vals) != 3 * len(v):     # extra columns (vertex colours): parse line by line
+            vals = np.array([ln.split()[1:4] for ln in v], dtype=np.float64).ravel()
+        return vals.reshape(-1, 3)
+
+    @staticmethod
+    def _rest_hash(text: bytes) -> int:
+        return _ObjTargets._split(text)[1]
+
+    def displacement(self, path: Path) -> np.ndarray | None:
+        """target − neutral per render vertex, or None when the fast path does not apply."""
+        if not self.ok or path.suffix.lower() != ".obj":
+            return None
+        try:
+            text = path.read_bytes()
+        except OSError:
+            return None
+        v, key = self._split(text)
+        if key != self.key:
+            return None
+        try:
+            P = self._v(v)
+        except ValueError:
+            return None
+        if len(P) != self.n_obj or not np.isfinite(P).all():
+            return None
+        return P[self.index] - self.neutral
+
+
 def _glb_morph_targets(path: Path, mesh) -> list:
     """Read morph target POSITION deltas from a .glb (our own minimal reader of the JSON and BIN
     chunks; accessors may be sparse or strided) and map them onto the mesh's render vertices."""
@@ -172,10 +264,15 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
     fm = load_mesh(mesh_path, uv_convention=uv_convention)
     sources = []
     files = _shape_files(blendshapes, mesh_path)
+    fast = _ObjTargets(mesh_path, fm) if any(f.suffix.lower() == ".obj" for f in files) else None
     with err.status("loading blend shapes", spinner="dots") if not quiet else _null():
         for f in files:
             if f.suffix.lower() in (".glb", ".gltf"):
                 sources.extend(_glb_morph_targets(f, fm))
+                continue
+            d = fast.displacement(f) if fast is not None else None
+            if d is not None:
+                sources.append((f.stem, d, {"source": "blendshape", "arkit": f.stem}))
                 continue
             t = load_target(f, fm)
             sources.append((f.stem, t.positions - fm.positions, {"source": "blendshape", "arkit": f.stem}))

@@ -123,7 +123,7 @@ def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None 
     group_faces = sub_faces
     gen = [i for i, k in enumerate(kept) if not k]
     charts = [None] * len(group_faces)
-    for i, c in zip(gen, _density_charts(mesh, [group_faces[i] for i in gen], disp)):
+    for i, c in zip(gen, _density_charts(mesh, [group_faces[i] for i in gen], disp) if gen else []):
         charts[i] = c
     for i in (i for i, k in enumerate(kept) if k):
         f = mesh.faces[group_faces[i]]
