@@ -179,16 +179,6 @@ def _hex_lattice(x0, x1, y0, y1, h, phase=0.0):
     return np.concatenate(pts)
 
 
-def _resample_closed(poly, h):
-    """Points along closed polyline `poly` (M, k) at spacing <= h."""
-    seg = np.linalg.norm(np.diff(np.vstack([poly, poly[:1]]), axis=0), axis=1)
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
-    n = max(8, int(np.ceil(cum[-1] / h)))
-    want = np.linspace(0.0, cum[-1], n, endpoint=False)
-    closed = np.vstack([poly, poly[:1]])
-    return np.stack([np.interp(want, cum, closed[:, k]) for k in range(poly.shape[1])], axis=1)
-
-
 def _solve_domain(dom: _Domain, target_xy, s0, t0, iters=12):
     """(s, t) whose surface point has (x, y) = target_xy (front of the face), Newton."""
     s = np.array(s0, dtype=np.float64)
@@ -359,6 +349,7 @@ def build_face() -> DemoFace:
     sv_ = (0.985 - gap) / ((t_max - t_min) + 2 * r_cap)
     uv_head = np.stack([(warp(pts[:, 0]) + warp(smax)) * su + 0.0075, (pts[:, 1] - t_min) * sv_ + 0.0075], axis=1)
     cap_off = np.array([0.5, (t_max - t_min) * sv_ + 0.0075 + gap + r_cap * sv_])
+    # the cap's u scale matches the head chart's v scale (su * 1.6 ~ sv_), so its texels are square
     uv_cap = cap_pts * np.array([su * 1.6, sv_]) + cap_off
     uv = np.vstack([uv_head, uv_cap])
     if uv[:, 1].max() > 0.995 or uv[:, 0].max() > 0.995:
