@@ -48,6 +48,7 @@ typedef enum fl_status {
     FL_E_GLB_INDEX = 36,        /* a triangle index is >= the vertex count */
     FL_E_GLB_TOO_LARGE = 37,    /* vertex or index count above FL_MAX_VERTICES / FL_MAX_INDICES */
     FL_E_LOD_MISMATCH = 38,     /* geometry contradicts the manifest (counts, TEXCOORD_1 missing) */
+    FL_E_GLB_VALUE = 39,        /* attribute values break the contract (NaN, non-unit N/T, T not ⟂ N, w != ±1) */
     /* EXR deformation maps */
     FL_E_EXR_READ = 40,         /* truncated or corrupt EXR (header or pixel data) */
     FL_E_EXR_TOO_LARGE = 41,    /* the EXR claims a size above FL_MAX_MAP_SIZE */

@@ -149,7 +149,7 @@ static fl_status float_attr(const glb *g, const cJSON *attrs, const char *name, 
     for (size_t i = 0; i < k; i++)
         if (!isfinite(f[i])) {
             free(f);
-            return fl_fail(FL_E_GLB_JSON, "%s: %s value %zu is not finite", g->what, name, i);
+            return fl_fail(FL_E_GLB_VALUE, "%s: %s value %zu is not finite", g->what, name, i);
         }
     if (flip_v)
         for (size_t i = 1; i < k; i += 2)
@@ -269,10 +269,18 @@ static fl_status parse_json(const glb *gin, const cJSON *root, fl_lod *lod)
         for (uint32_t i = 0; i < nv; i++)
             lod->deform[i] = 1.0f;
     }
+    /* The frame the maps are baked in (CONTRACTS.md): N and T unit, T ⟂ N, w = ±1. The
+     * runtime never recomputes it, so a broken one would silently bend every displacement. */
+    const float tol = 1e-3f;
     for (uint32_t i = 0; i < nv; i++) {
-        float w = lod->tangents[4 * i + 3];
-        if (w != 1.0f && w != -1.0f)
-            return fl_fail(FL_E_GLB_JSON, "%s: TANGENT.w of vertex %u is %g, must be +1 or -1", g.what, i, w);
+        const float *n = lod->normals + 3 * i, *t = lod->tangents + 4 * i;
+        float nn = n[0] * n[0] + n[1] * n[1] + n[2] * n[2], tt = t[0] * t[0] + t[1] * t[1] + t[2] * t[2];
+        float nt = n[0] * t[0] + n[1] * t[1] + n[2] * t[2];
+        if (fabsf(nn - 1) > tol || fabsf(tt - 1) > tol || fabsf(nt) > tol)
+            return fl_fail(FL_E_GLB_VALUE, "%s: vertex %u has |N| = %g, |T| = %g, N.T = %g (unit and orthogonal wanted)",
+                           g.what, i, sqrtf(nn), sqrtf(tt), nt);
+        if (t[3] != 1.0f && t[3] != -1.0f)
+            return fl_fail(FL_E_GLB_VALUE, "%s: TANGENT.w of vertex %u is %g, must be +1 or -1", g.what, i, t[3]);
     }
     const cJSON *mn = cJSON_GetObjectItemCaseSensitive(pos_acc, "min"),
                 *mx = cJSON_GetObjectItemCaseSensitive(pos_acc, "max");
@@ -297,7 +305,7 @@ static fl_status parse_json(const glb *gin, const cJSON *root, fl_lod *lod)
         }
         float tol = 1e-5f * fmaxf(1.0f, fmaxf(fabsf(lo), fabsf(hi)));
         if (fabsf(lo - lod->bounds[k]) > tol || fabsf(hi - lod->bounds[3 + k]) > tol)
-            return fl_fail(FL_E_GLB_JSON, "%s: POSITION min/max [%g, %g] on axis %d, the data spans [%g, %g]", g.what,
+            return fl_fail(FL_E_GLB_VALUE, "%s: POSITION min/max [%g, %g] on axis %d, the data spans [%g, %g]", g.what,
                            lod->bounds[k], lod->bounds[3 + k], k, lo, hi);
     }
 

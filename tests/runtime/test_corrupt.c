@@ -470,7 +470,7 @@ static void glb_json_cases(void)
         {"glb_two_buffers", g_two_buffers, FL_E_GLB_UNSUPPORTED}, {"glb_no_normal", g_no_normal, FL_E_GLB_JSON},
         {"glb_no_uv1", g_no_uv1, FL_E_LOD_MISMATCH},          {"glb_duplicate_key", g_dup_key, FL_E_GLB_JSON},
         {"glb_20M_vertices", g_huge_count, FL_E_GLB_TOO_LARGE}, {"glb_node_scale", g_node_scale, FL_E_GLB_UNSUPPORTED},
-        {"glb_bad_max", g_bad_max, FL_E_GLB_JSON},            {"glb_morph_targets", g_morph, FL_E_GLB_UNSUPPORTED},
+        {"glb_bad_max", g_bad_max, FL_E_GLB_VALUE},            {"glb_morph_targets", g_morph, FL_E_GLB_UNSUPPORTED},
     };
     for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
         const char *dir = fresh(cases[i].name);
@@ -500,6 +500,41 @@ static void glb_index_out_of_range(void)
     free(js);
     free(b);
     expect(dir, FL_E_GLB_INDEX, lod0, "glb_index_out_of_range");
+}
+
+/* Writes one float into attribute `attr` (component `comp` of vertex 1) inside the BIN chunk. */
+static void patch_attr(const char *dir, const char *attr, int comps, int comp, float value)
+{
+    size_t n;
+    uint8_t *b = slurp(path_in(dir, lod0), &n);
+    uint32_t jl = rd32(b + 12);
+    char *js = malloc(jl + 1);
+    memcpy(js, b + 20, jl);
+    js[jl] = 0;
+    cJSON *r = cJSON_Parse(js);
+    cJSON *acc = cJSON_GetArrayItem(accessors(r), (int)cJSON_GetObjectItem(cJSON_GetObjectItem(prim(r), "attributes"), attr)->valuedouble);
+    cJSON *view = view_of(r, acc);
+    cJSON *vo = cJSON_GetObjectItem(view, "byteOffset"), *ao = cJSON_GetObjectItem(acc, "byteOffset");
+    size_t off = 20 + jl + 8 + (size_t)(vo ? vo->valuedouble : 0) + (size_t)(ao ? ao->valuedouble : 0);
+    memcpy(b + off + (size_t)(comps + comp) * 4, &value, 4);
+    spit(path_in(dir, lod0), b, n);
+    cJSON_Delete(r);
+    free(js);
+    free(b);
+}
+
+static void glb_values(void)
+{
+    static const struct { const char *name, *attr; int comps, comp; float v; } cases[] = {
+        {"glb_normal_long", "NORMAL", 3, 0, 2.0f},     {"glb_tangent_long", "TANGENT", 4, 1, 3.0f},
+        {"glb_tangent_w", "TANGENT", 4, 3, 0.5f},      {"glb_position_nan", "POSITION", 3, 2, NAN},
+        {"glb_uv_inf", "TEXCOORD_0", 2, 0, INFINITY},
+    };
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        const char *dir = fresh(cases[i].name);
+        patch_attr(dir, cases[i].attr, cases[i].comps, cases[i].comp, cases[i].v);
+        expect(dir, FL_E_GLB_VALUE, lod0, cases[i].name);
+    }
 }
 
 static void glb_bytes(void)
@@ -618,6 +653,7 @@ int main(void)
     RUN(exr_header_patches);
     RUN(glb_json_cases);
     RUN(glb_index_out_of_range);
+    RUN(glb_values);
     RUN(glb_bytes);
     RUN(other_files);
     RUN(huge_files);
@@ -635,6 +671,7 @@ int main(void)
         fl_package_free(p);
         RUN(exr_header_patches);
         RUN(glb_index_out_of_range);
+        RUN(glb_values);
         RUN(glb_bytes);
     } else if (fl_test_ci()) {
         CHECK_MSG(0, "%s is missing (required in CI)", demo);
