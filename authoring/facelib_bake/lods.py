@@ -360,15 +360,46 @@ def _locate_piece(mesh0: FaceMesh, duv0: np.ndarray, pc: dict) -> dict:
         fi, _ = locate(pc["duv"][cf].mean(1), pc["positions"][cf].mean(1), duv0, mesh0.positions, mesh0.faces[fids0])
         under[sel] = fids0[fi]
     s_old = _uv_area(duv0, mesh0.faces[under])
-    # static faces sit on one texel (zero UV area) in an atlas: only faces over real UV area count
+    # static faces sit on one texel (zero UV area) in an atlas: only faces over real UV area
+    # count; so do only faces over a level-0 region of one orientation (where level 0 is
+    # already mirrored or degenerate, as in Lee Perry-Smith's neck cap, validate reports it
+    # on level 0 too)
     want = np.sign(s_old)
-    bad = (np.sign(s_new) != want) & (want != 0)
+    s_corner = np.sign(_uv_area(duv0, mesh0.faces[f[pc["faces"]].ravel()])).reshape(-1, 3)
+    want[(s_corner != want[:, None]).any(1)] = 0
+    # a sliver (UV area under a hundredth of the typical one) folded the other way is a zero-area
+    # triangle in effect: its vertices still read the right texels, it covers none
+    real = np.abs(s_new) > 1e-2 * (np.median(np.abs(s_new[want != 0])) if (want != 0).any() else 0.0)
+    bad = (np.sign(s_new) != want) & (want != 0) & real
     if bad.any():
         pc["faces"] = _flip_folds(pc["faces"], pc["duv"], pc["positions"], want, bad)
         s_new = _uv_area(pc["duv"], pc["faces"])
-        bad = (np.sign(s_new) != want) & (want != 0)
-    pc["new_flips"] = int(bad.sum())
+        bad = (np.sign(s_new) != want) & (want != 0) & real
+    # and validate's own rule (uv.flipped: against the net orientation of the UV chart): no
+    # more such faces than level 0 has in these parts
+    parts = np.unique(pc["face_part"])
+    f0 = mesh0.faces[np.isin(mesh0.face_part, parts)]
+    pc["new_flips"] = int(bad.sum()) + max(0, _against_chart(pc["duv"], pc["faces"]) - _against_chart(duv0, f0))
     return pc
+
+
+def _against_chart(uv, faces) -> int:
+    """Faces wound against their UV chart (faces joined through shared vertices), as
+    `validate` counts uv.flipped (uv/overlap.py)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from .uv.overlap import ZERO_AREA
+
+    if not len(faces):
+        return 0
+    n = int(faces.max()) + 1
+    g = coo_matrix((np.ones(2 * len(faces), dtype=np.int8),
+                    (np.r_[faces[:, 0], faces[:, 1]], np.r_[faces[:, 1], faces[:, 2]])), shape=(n, n))
+    chart = connected_components(g, directed=False)[1][faces[:, 0]]
+    area = 0.5 * _uv_area(uv, faces)
+    sign = np.sign(np.bincount(chart, weights=area))[chart]
+    return int(((np.abs(area) >= ZERO_AREA) & (np.sign(area) != sign) & (sign != 0)).sum())
 
 
 def _flip_folds(faces, uv, pos, want, bad, rounds: int = 3):
