@@ -1,0 +1,186 @@
+"""`facelib-bake bake` on the default face: the package, its files, exit codes, atomicity."""
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from facelib_bake.cli import main
+from facelib_bake.frames import from_tangent
+from facelib_bake.package.exr import read_map, write_map
+from facelib_bake.package.glb import read_glb, write_glb
+from facelib_bake.package.schema import schema_errors
+from facelib_bake.raster import sample_bilinear
+
+
+@pytest.fixture(scope="session")
+def demo_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "face"
+    assert main(["demo-face", "--out", str(out)]) == 0
+    return out
+
+
+@pytest.fixture(scope="session")
+def demo_pkg(demo_dir, tmp_path_factory):
+    pkg = tmp_path_factory.mktemp("pkg") / "demo.facepkg"
+    rc = main(["bake", str(demo_dir / "neutral.obj"), "-b", str(demo_dir / "targets"), "--out", str(pkg),
+               "--map-size", "128", "-q"])
+    assert rc == 0
+    return pkg
+
+
+def tree_digest(root: Path) -> dict:
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_package_layout_and_schemas(demo_pkg, demo_dir):
+    man = json.loads((demo_pkg / "package.json").read_text())
+    assert schema_errors(man, "package") == []
+    assert schema_errors(json.loads((demo_pkg / "report.json").read_text()), "report") == []
+    assert schema_errors(json.loads((demo_pkg / "expressions.json").read_text()), "expressions") == []
+    names = {p.stem for p in (demo_dir / "targets").glob("*.obj")}
+    assert {m["name"] for m in man["maps"]} == names
+    assert man["map_resolution"] == [128, 128] and man["map_precision"] == "half"
+    for m in man["maps"]:
+        assert (demo_pkg / m["file"]).is_file()
+        x0, y0, x1, y1 = m["region"]
+        assert 0 <= x0 <= x1 < 128 and 0 <= y0 <= y1 < 128
+        assert m["bake_error"]["uncovered"] == 0 and m["bake_error"]["vertices"] > 0
+        assert m["bake_error"]["rel_max"] <= m["bake_error_bound"]["rel_max"]
+    assert (demo_pkg / "textures/color.png").is_file()
+    exprs = json.loads((demo_pkg / "expressions.json").read_text())["expressions"]
+    assert {e["name"] for e in exprs} >= names
+
+
+def test_maps_reproduce_the_targets(demo_pkg, demo_dir):
+    """Independent re-measurement from the files alone: glb frames + EXR texels + target OBJs."""
+    from facelib_bake.mesh.load import load_mesh, load_target
+
+    man = json.loads((demo_pkg / "package.json").read_text())
+    attrs, idx, _ = read_glb(demo_pkg / man["geometry"]["lods"][0])
+    duv = attrs[man["geometry"]["deformation_uv"]]
+    N = attrs["NORMAL"]
+    T = attrs["TANGENT"][:, :3]
+    w = attrs["TANGENT"][:, 3]
+    B = w[:, None] * np.cross(N, T)
+    neutral = load_mesh(demo_dir / "neutral.obj")
+    from scipy.spatial import cKDTree
+    _, near = cKDTree(neutral.positions).query(attrs["POSITION"])
+    for m in man["maps"]:
+        rgba, prec = read_map(demo_pkg / m["file"])
+        assert prec == "half" and rgba.shape == (128, 128, 4)
+        d = load_target(demo_dir / "targets" / f"{m['name']}.obj", neutral).positions - neutral.positions
+        d = d[near]
+        got = from_tangent(sample_bilinear(rgba[:, :, :3] * rgba[:, :, 3:4], duv), (T, B, N))
+        moving = np.linalg.norm(d, axis=1) > 1e-6
+        err = np.linalg.norm(got - d, axis=1)[moving]
+        dmax = np.linalg.norm(d, axis=1).max()
+        assert err.max() / dmax == pytest.approx(m["bake_error"]["rel_max"], rel=0.05, abs=2e-3)
+
+
+def test_glb_attributes_follow_the_contract(demo_pkg):
+    attrs, idx, doc = read_glb(demo_pkg / "geometry/lod0.glb")
+    n = len(attrs["POSITION"])
+    assert np.allclose(np.linalg.norm(attrs["NORMAL"], axis=1), 1, atol=1e-5)
+    T = attrs["TANGENT"]
+    assert np.allclose(np.linalg.norm(T[:, :3], axis=1), 1, atol=1e-5)
+    assert np.abs((T[:, :3] * attrs["NORMAL"]).sum(1)).max() < 1e-4
+    assert set(np.unique(T[:, 3])) <= {-1.0, 1.0}
+    assert idx.max() < n and doc["accessors"][doc["meshes"][0]["primitives"][0]["indices"]]["componentType"] == 5125
+    for view in doc["bufferViews"]:
+        assert view["byteOffset"] % 4 == 0 and "byteStride" not in view
+
+
+def test_glb_round_trip_and_v_flip(tmp_path):
+    rng = np.random.default_rng(0)
+    pos = rng.normal(size=(5, 3))
+    uv = rng.uniform(size=(5, 2))
+    attrs = {"POSITION": pos, "NORMAL": np.tile([0, 0, 1.0], (5, 1)), "TANGENT": np.tile([1, 0, 0, 1.0], (5, 1)),
+             "TEXCOORD_0": uv, "TEXCOORD_1": uv[::-1], "_DEFORM": np.array([1, 1, 0, 1, 0.0])}
+    write_glb(tmp_path / "a.glb", attrs, np.array([[0, 1, 2], [2, 3, 4]]))
+    back, idx, doc = read_glb(tmp_path / "a.glb")
+    for k, v in attrs.items():
+        assert np.allclose(back[k].reshape(v.shape), v, atol=1e-6), k
+    # the file holds glTF's convention: v_gltf = 1 - v
+    raw = (tmp_path / "a.glb").read_bytes()
+    acc = doc["accessors"][doc["meshes"][0]["primitives"][0]["attributes"]["TEXCOORD_0"]]
+    view = doc["bufferViews"][acc["bufferView"]]
+    jlen = int.from_bytes(raw[12:16], "little")
+    stored = np.frombuffer(raw, "<f4", count=10, offset=20 + jlen + 8 + view["byteOffset"]).reshape(5, 2)
+    assert np.allclose(stored[:, 1], 1 - uv[:, 1], atol=1e-6) and np.allclose(stored[:, 0], uv[:, 0], atol=1e-6)
+    assert doc["accessors"][0]["min"] == pytest.approx(list(pos.min(0)), rel=1e-6)
+
+
+def test_glb_reader_rejects_garbage(tmp_path):
+    from facelib_bake.errors import FaceLibError
+
+    p = tmp_path / "bad.glb"
+    p.write_bytes(b"glTF\x02\x00\x00\x00" + b"\x00" * 30)
+    with pytest.raises(FaceLibError) as e:
+        read_glb(p)
+    assert e.value.code == "glb.invalid"
+
+
+def test_exr_round_trip_float_and_half(tmp_path):
+    rgba = np.random.default_rng(2).normal(size=(6, 5, 4)).astype(np.float32)
+    for prec in ("half", "float"):
+        write_map(tmp_path / f"{prec}.exr", rgba, prec)
+        back, p = read_map(tmp_path / f"{prec}.exr")
+        assert p == prec and back.shape == (6, 5, 4)
+        assert np.allclose(back, rgba, atol=2e-3 if prec == "half" else 0)
+
+
+def test_json_summary_and_float_precision(demo_dir, tmp_path, capsys):
+    out = tmp_path / "f.facepkg"
+    rc = main(["bake", str(demo_dir / "neutral.obj"), "-b", str(demo_dir / "targets" / "jawOpen.obj"),
+               "--out", str(out), "--map-size", "64", "--precision", "float", "--json", "--name", "jaw-only"])
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["maps"] == 1 and summary["uncovered"] == 0
+    man = json.loads((out / "package.json").read_text())
+    assert man["name"] == "jaw-only" and man["map_precision"] == "float"
+    assert read_map(out / "maps/jawOpen.exr")[1] == "float"
+
+
+def test_exit_codes(demo_dir, tmp_path):
+    neutral = str(demo_dir / "neutral.obj")
+    assert main(["bake", str(tmp_path / "missing.obj"), "-b", str(demo_dir / "targets"), "--out", str(tmp_path / "x.facepkg")]) == 2
+    assert main(["bake", neutral, "--out", str(tmp_path / "x.facepkg")]) == 2          # nothing to bake
+    assert main(["bake", neutral, "-b", str(demo_dir / "targets"), "--out", str(tmp_path / "x.facepkg"),
+                 "--map-size", "3"]) == 2                                                  # bad option value
+    assert main(["bake", neutral, "-b", str(demo_dir / "targets"), "--out", str(tmp_path / "x.facepkg"),
+                 "--skin-material", "no_such_material"]) == 2
+    bad = tmp_path / "bad.obj"
+    bad.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")                             # other topology
+    assert main(["bake", neutral, "-b", str(bad), "--out", str(tmp_path / "x.facepkg")]) == 2
+    assert not (tmp_path / "x.facepkg").exists()
+    assert not list(tmp_path.glob(".x.facepkg.*"))                                       # no temp left
+
+
+def test_failed_bake_leaves_existing_package_byte_identical(demo_pkg, demo_dir, tmp_path, monkeypatch):
+    import shutil
+
+    import facelib_bake.bake as bake_mod
+
+    pkg = tmp_path / "keep.facepkg"
+    shutil.copytree(demo_pkg, pkg)
+    before = tree_digest(pkg)
+
+    def boom(*a, **k):
+        raise RuntimeError("disk full (simulated)")
+
+    # fail late: after the maps are written into the temporary directory
+    monkeypatch.setattr(bake_mod, "_write_color", boom)
+    with pytest.raises(RuntimeError):
+        main(["bake", str(demo_dir / "neutral.obj"), "-b", str(demo_dir / "targets"), "--out", str(pkg),
+              "--map-size", "64", "-q"])
+    assert tree_digest(pkg) == before
+    assert [p.name for p in tmp_path.iterdir()] == ["keep.facepkg"]
+    # and a successful bake replaces it completely
+    monkeypatch.undo()
+    assert main(["bake", str(demo_dir / "neutral.obj"), "-b", str(demo_dir / "targets" / "jawOpen.obj"),
+                 "--out", str(pkg), "--map-size", "64", "-q"]) == 0
+    assert sorted(p.name for p in (pkg / "maps").iterdir()) == ["jawOpen.exr"]
+    assert [p.name for p in tmp_path.iterdir()] == ["keep.facepkg"]

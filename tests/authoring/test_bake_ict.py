@@ -1,0 +1,45 @@
+"""The measurement of issue 2 on ICT-FaceKit: all 57 shapes at 512², every moving vertex.
+
+Bounds: every shape relative RMS ≤ 1% and relative max ≤ 25%, the median shape's relative
+max ≤ 5%, no moving vertex uncovered. One bake per session (about half a minute here)."""
+import json
+
+import numpy as np
+import pytest
+
+from facelib_bake.cli import main
+from facelib_bake.package.schema import schema_errors
+
+
+@pytest.fixture(scope="session")
+def ict_pkg(ict_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("ict") / "ict.facepkg"
+    rc = main(["bake", str(ict_dir / "generic_neutral_mesh.obj"), "-b", str(ict_dir), "--out", str(out), "-q"])
+    assert rc == 0
+    return out
+
+
+def test_ict_bake_error_bounds(ict_pkg):
+    man = json.loads((ict_pkg / "package.json").read_text())
+    errs = {m["name"]: m["bake_error"] for m in man["maps"]}
+    assert len(errs) == 57
+    worst_rms = max(errs, key=lambda n: errs[n]["rel_rms"])
+    worst_max = max(errs, key=lambda n: errs[n]["rel_max"])
+    assert errs[worst_rms]["rel_rms"] <= 0.01, (worst_rms, errs[worst_rms])
+    assert errs[worst_max]["rel_max"] <= 0.25, (worst_max, errs[worst_max])
+    assert np.median([e["rel_max"] for e in errs.values()]) <= 0.05
+    assert sum(e["uncovered"] for e in errs.values()) == 0
+    # jawOpen moves about 18,000 of the mesh's vertices (more render vertices: seams)
+    assert errs["jawOpen"]["vertices"] > 18000
+
+
+def test_ict_package_is_well_formed(ict_pkg):
+    man = json.loads((ict_pkg / "package.json").read_text())
+    assert schema_errors(man, "package") == []
+    assert man["units"] == "cm"
+    assert man["geometry"]["deformation_uv"] == "TEXCOORD_1"       # UDIM tiles, overlapping eyeballs
+    rep = json.loads((ict_pkg / "report.json").read_text())
+    assert schema_errors(rep, "report") == []
+    assert "tiles" in rep["deformation_uv"]["reason"] and "TEXCOORD_1" in rep["deformation_uv"]["reason"]
+    jaw = next(m for m in man["maps"] if m["name"] == "jawOpen")
+    assert jaw["max_displacement"] == pytest.approx(4.20, abs=0.01)   # SOURCE.md: jawOpen max 4.20 cm
