@@ -444,6 +444,15 @@ def _brow_inner_up(p):
     return d
 
 
+def _lid_profile(ex):
+    """Height of the eye opening's upper edge above its centre line, per column ex."""
+    return EYE_B * np.sqrt(np.clip(1 - ex ** 2, 0, 1)) * (1 - 0.25 * np.clip(ex, -1, 1) ** 2)
+
+
+_LID_EX = np.linspace(-2.0, 2.0, 801)
+_LID_BLUR = np.convolve(_lid_profile(_LID_EX), (lambda k: k / k.sum())(np.exp(-0.5 * (np.linspace(-1, 1, 201) / 0.22) ** 2)), "same")
+
+
 def _blink(side):
     def fn(p):
         x, y, z = p[:, 0], p[:, 1], p[:, 2]
@@ -451,15 +460,15 @@ def _blink(side):
         ex = (x - cx) / EYE_A
         front = _smoothstep(1.0, 4.0, z)
         # upper edge of the (almond) opening above the centre, per column
-        edge = EYE_B * np.sqrt(np.clip(1 - ex ** 2, 0, 1)) * (1 - 0.25 * np.clip(ex, -1, 1) ** 2)
+        edge = _lid_profile(ex)
         above = y - (EYE_Y + edge)                # distance above the upper lid margin
         w = 1.0 - _smoothstep(0.0, 2.2, np.maximum(above, 0.0))
         w *= (y > EYE_Y - 0.05) * front
         w *= 1.0 - _smoothstep(1.05, 1.6, np.abs(ex))
         # the lid margin (the hole's upper edge) comes down to just above the lower lid; the
-        # skin above it follows a smoother column profile that fades past the eye corners
-        # instead of the margin's square-root one, so the lid does not shear at the corners
-        smooth = EYE_B * 0.95 * np.exp(-(ex / 0.78) ** 4)
+        # skin above it follows the margin's profile blurred sideways (it fades past the eye
+        # corners instead of ending in the margin's square-root), so the lid does not shear
+        smooth = np.interp(ex, _LID_EX, _LID_BLUR)
         beta = _smoothstep(0.0, 0.45, np.maximum(above, 0.0))
         amp = edge * (1 - beta) + smooth * beta
         d = np.zeros_like(p)
