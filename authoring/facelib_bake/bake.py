@@ -9,9 +9,7 @@ displacement, over every vertex the source moves.
 """
 from __future__ import annotations
 
-import json
 import re
-import shutil
 import time
 from pathlib import Path
 
@@ -226,7 +224,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                     solved.update({b: sol[:, :, 3 * j:3 * j + 3] for j, b in enumerate(batch)})
                 img = np.zeros((size[1], size[0], 4))
                 img[:, :, :3] = solved.pop(si)
-                rgba = _finish_map(img, fit, duv_uv_d, moving[dv])
+                mag_d = np.linalg.norm(d[dv], axis=1)
+                rgba = _finish_map(img, fit, duv_uv_d, mag_d > max(threshold, 1e-4 * mag_d.max()))
                 stored = rgba.astype(dt)
                 err = measure(stored, duv.uv, fr, d, moving, dv)
                 dmax = float(np.linalg.norm(d, axis=1).max())
@@ -306,7 +305,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
 
 def _finish_map(img: np.ndarray, fit: TexelFit, uv_d: np.ndarray, moving_d: np.ndarray) -> np.ndarray:
     """Weight A = 1 where the field is defined for this map (texels the moving vertices read,
-    and fitted texels above noise), RGB zero elsewhere; then one ring of dilation so
+    and fitted texels above noise; a vertex moving less than 1e-4 of the largest displacement
+    counts as still), RGB zero elsewhere; then one ring of dilation so
     neighbourhood stages (skin springs, wrinkle derivatives) see values past the border."""
     rgb = img[:, :, :3]
     mag = np.abs(rgb).max(2)

@@ -13,7 +13,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from ..bake import bake_package  # noqa: F401  (re-exported: the core others plug into)
+from ..bake import bake_package  # the core others plug into (re-exported here)
 from ..errors import EXIT_FINDINGS, EXIT_OK, FaceLibError
 
 MESH_SUFFIXES = {".obj", ".glb", ".gltf", ".ply", ".off", ".stl"}
@@ -230,6 +230,27 @@ def _kv(items, what):
     return out
 
 
+def load_blendshapes(items, mesh_path: Path, fm) -> list:
+    """`--blendshapes` (OBJ/glb files, directories of them but the neutral) as bake sources:
+    (name, target − neutral per render vertex, meta). Also what `validate --blendshapes` reads."""
+    from ..mesh.load import load_target
+
+    sources = []
+    files = _shape_files(tuple(items), mesh_path)
+    fast = _ObjTargets(mesh_path, fm) if any(f.suffix.lower() == ".obj" for f in files) else None
+    for f in files:
+        if f.suffix.lower() in (".glb", ".gltf"):
+            sources.extend(_glb_morph_targets(f, fm))
+            continue
+        d = fast.displacement(f) if fast is not None else None
+        if d is not None:
+            sources.append((f.stem, d, {"source": "blendshape", "arkit": f.stem}))
+            continue
+        t = load_target(f, fm)
+        sources.append((f.stem, t.positions - fm.positions, {"source": "blendshape", "arkit": f.stem}))
+    return sources
+
+
 @click.command("bake")
 @click.argument("mesh", type=click.Path(dir_okay=False))
 @click.option("--blendshapes", "-b", multiple=True, help="OBJ targets (files or a directory) or a glb with morph targets")
@@ -256,26 +277,14 @@ def _kv(items, what):
 def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention, skin_material, expressions_file,
         muscles_file, lods, vdm, vdm_axes, mask, retopo_target, atlas, as_json, quiet):
     """Bake MESH and its blend shapes into a FaceLib package (maps/*.exr, geometry/*.glb, JSON)."""
-    from ..mesh.load import load_mesh, load_target
+    from ..mesh.load import load_mesh
     from rich.console import Console
 
     err = Console(stderr=True)
     mesh_path = Path(mesh)
     fm = load_mesh(mesh_path, uv_convention=uv_convention)
-    sources = []
-    files = _shape_files(blendshapes, mesh_path)
-    fast = _ObjTargets(mesh_path, fm) if any(f.suffix.lower() == ".obj" for f in files) else None
     with err.status("loading blend shapes", spinner="dots") if not quiet else _null():
-        for f in files:
-            if f.suffix.lower() in (".glb", ".gltf"):
-                sources.extend(_glb_morph_targets(f, fm))
-                continue
-            d = fast.displacement(f) if fast is not None else None
-            if d is not None:
-                sources.append((f.stem, d, {"source": "blendshape", "arkit": f.stem}))
-                continue
-            t = load_target(f, fm)
-            sources.append((f.stem, t.positions - fm.positions, {"source": "blendshape", "arkit": f.stem}))
+        sources = load_blendshapes(blendshapes, mesh_path, fm)
     rig = None
     if muscles_file:
         try:
@@ -324,10 +333,13 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
         if errs:
             raise FaceLibError(f"{expressions_file}: not an expressions file: {errs[0]}", "input.schema")
         exprs = doc["expressions"]
-    summary = bake_package(fm, sources, out, map_size=map_size, precision=precision, name=name,
-                           units=units or _units(mesh_path), skin_parts=list(skin_material) or None,
-                           expressions=exprs, muscles=rig, lods=lods, force_atlas=atlas,
-                           progress=not quiet and not as_json)
+    try:
+        summary = bake_package(fm, sources, out, map_size=map_size, precision=precision, name=name,
+                               units=units or _units(mesh_path), skin_parts=list(skin_material) or None,
+                               expressions=exprs, muscles=rig, lods=lods, force_atlas=atlas,
+                               progress=not quiet and not as_json)
+    except OSError as e:   # disk full, permissions: the writer has removed its temporary directory
+        raise FaceLibError(f"{out}: cannot write the package ({e})", "output.unwritable") from e
     findings = summary.pop("_findings")
     if expressions_file and exprs:
         known = {m for m in summary["map_errors"]}
