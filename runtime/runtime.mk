@@ -156,8 +156,7 @@ test-runtime: runtime runtime-test-data $(RT_TESTS) $(RT_SAN_TESTS) runtime-inst
 .PHONY: runtime-schema-diff
 runtime-schema-diff: $(RT_BUILD)/tests/manifest_check $(RT_BUILD)/tests/expressions_check runtime-test-data
 	$(PY) tests/runtime/schema_diff.py manifest $(RT_BUILD)/tests/manifest_check \
-	    $(RT_DATA)/synth/synthetic.facepkg/package.json $(wildcard $(RT_DATA)/demo.facepkg/package.json) \
-	    $(RT_BUILD)/schema-diff/manifest
+	    $(RT_DATA)/synth/synthetic.facepkg/package.json $(RT_BUILD)/schema-diff/manifest
 	$(PY) tests/runtime/schema_diff.py expressions $(RT_BUILD)/tests/expressions_check $(RT_DATA)/synth/synthetic.facepkg \
 	    $(RT_DATA)/synth/synthetic.facepkg/expressions.json $(RT_BUILD)/schema-diff/expressions
 

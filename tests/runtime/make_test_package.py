@@ -112,7 +112,9 @@ def write_package(root: Path, name: str, precision: str, with_uv1: bool) -> None
         write_exr(pkg / f"maps/{mname}.exr", map_values(k, RES, RES, region), precision)
         maps.append({"name": mname, "file": f"maps/{mname}.exr", "source": src, "arkit": arkit, "facs": facs,
                      "region": region, "max_displacement": float(k + 1.0),
-                     "bake_error": {"rms": 0.0, "max": 0.0, "rel_rms": 0.0, "rel_max": 0.0, "vertices": nv}})
+                     "bake_error": {"rms": 0.0, "max": 0.0, "rel_rms": 0.0, "rel_max": 0.0, "vertices": nv,
+                                    "uncovered": 0},
+                     "bake_error_bound": {"rel_rms": 0.01, "rel_max": 0.25}})
     rgb = np.zeros((8, 12, 3), np.uint8)
     rgb[..., 0] = np.arange(12)[None, :] * 20
     rgb[..., 1] = np.arange(8)[:, None] * 30
@@ -126,7 +128,8 @@ def write_package(root: Path, name: str, precision: str, with_uv1: bool) -> None
                 "forward": "+Z", "generator": "tests/runtime/make_test_package.py",
                 "geometry": {"lods": ["geometry/lod0.glb"],
                              "deformation_uv": "TEXCOORD_1" if with_uv1 else "TEXCOORD_0",
-                             "vertex_counts": [nv], "triangle_counts": [nt]},
+                             "vertex_counts": [nv], "triangle_counts": [nt], "skin_parts": ["skin"],
+                             "bounds": [0.0, 0.0, -0.1, 1.0, 1.0, 0.1]},
                 "map_resolution": [RES, RES], "map_precision": precision, "maps": maps,
                 "textures": {"color": "textures/color.png"},
                 "expressions": "expressions.json", "report": "report.json"}
