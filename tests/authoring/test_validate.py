@@ -386,3 +386,81 @@ def test_mouth_is_not_the_neck_opening(tmp_path):
     assert region.mouth is not None
     assert abs(mesh.positions[region.mouth][:, 1].mean() + 4.0) < 0.7
     assert len(region.other_holes) == 1
+
+
+# --- texel conflicts measured on blend-shape motion (validate --blendshapes) -------------
+def _slit(tmp_path):
+    """Two strips half a texel apart in UV at 64² (the test_texel_conflict slit); returns the
+    file, the mesh and which vertices belong to the top strip."""
+    pos, faces, uv = grid(6, 2.0)
+    path = write_obj(tmp_path / "slit.obj", np.concatenate([pos, pos + [0, -0.01, 2.0]]),
+                     np.concatenate([faces, faces + len(pos)]),
+                     np.concatenate([uv * [0.8, 0.3] + [0.1, 0.5 + 0.5 / 64], uv * [0.8, 0.3] + [0.1, 0.2]]))
+    mesh = load_mesh(path)
+    return path, mesh, mesh.positions[:, 2] < 1.0
+
+
+def test_texel_conflict_on_motion(tmp_path):
+    path, mesh, top = _slit(tmp_path)
+    lift = np.zeros((mesh.n_vertices, 3))
+    lift[top, 1] = 0.5                                 # a blink: only the upper lid moves
+    both = np.tile([0.0, 0.3, 0.0], (mesh.n_vertices, 1))   # both lids move alike
+    f = validate_mesh(mesh, map_size=64, displacements={"blink": lift, "raise": both})
+    (m,) = by_code(f, "uv.texel_conflict")
+    assert m.count >= 7 and "blink" in m.message and "proxy" not in m.message
+    pairs = np.array(m.vertices).reshape(-1, 2)
+    assert (top[pairs[:, 0]] != top[pairs[:, 1]]).all()          # every pair straddles the slit
+    # the same far-apart pairs moving alike are no conflict, whatever the geometry says
+    f = validate_mesh(mesh, map_size=64, displacements={"raise": both})
+    assert "uv.texel_conflict" not in f.codes()
+    # without motion the geometric proxy reports them, and says it is a proxy
+    (m,) = by_code(validate_mesh(mesh, map_size=64), "uv.texel_conflict")
+    assert "proxy" in m.message and "--blendshapes" in m.message
+
+
+def test_texel_conflict_motion_ranks_and_thresholds(tmp_path):
+    # a dense grid (one texel per edge at 32²: neighbours share footprints); a shape that
+    # tears it along one line makes the pairs across that line conflict, worst first
+    pos, faces, uv = grid(32)
+    mesh = load_mesh(write_obj(tmp_path / "dense.obj", pos, faces, uv))
+    smooth = np.zeros((mesh.n_vertices, 3))
+    smooth[:, 2] = mesh.positions[:, 0] / 10.0            # a smooth ramp: neighbours move alike
+    assert "uv.texel_conflict" not in validate_mesh(mesh, map_size=32, displacements={"ramp": smooth}).codes()
+    d = np.zeros((mesh.n_vertices, 3))
+    x = mesh.positions[:, 0]
+    d[:, 2] = np.where(x > 0.1, 1.0, 0.0) + np.where(x > 5.1, 0.05, 0.0)   # a 100% step and a 5% one
+    (m,) = by_code(validate_mesh(mesh, map_size=32, displacements={"tear": d}), "uv.texel_conflict")
+    pairs = np.array(m.vertices).reshape(-1, 2)
+    across = (x[pairs] > 0.1).sum(axis=1) == 1
+    assert across.all()                                  # the 5% step is below the threshold
+    assert "95% in tear" in m.message                     # 1.0 of the shape's largest 1.05
+    # ranking: a bigger step elsewhere comes first
+    d2 = np.zeros_like(d)
+    d2[:, 2] = np.where(x > -5.1, 0.5, 0.0)
+    (m,) = by_code(validate_mesh(mesh, map_size=32, displacements={"tear": d * 0.5, "big": d2 * 4}),
+                   "uv.texel_conflict")
+    first = np.array(m.vertices[:2])
+    assert ((x[first] > -5.1).sum() == 1) and m.message.index("in big") < m.message.index("Shapes that")
+
+
+def test_cli_validate_blendshapes(tmp_path, capsys):
+    path, mesh, top = _slit(tmp_path)
+    pos = mesh.positions.copy()
+    obj = path.read_text().splitlines()
+    vlines = [i for i, ln in enumerate(obj) if ln.startswith("v ")]
+    shapes = tmp_path / "shapes"
+    shapes.mkdir()
+    moved = pos + np.where(top[:, None], [0, 0.5, 0], [0, 0, 0])
+    out = list(obj)
+    for i, p in zip(vlines, moved):      # the OBJ's v order is the render order here (no seams)
+        out[i] = "v %.9g %.9g %.9g" % tuple(p)
+    (shapes / "blink.obj").write_text("\n".join(out) + "\n")
+    rc = main(["validate", str(path), "--map-size", "64", "--blendshapes", str(shapes), "--json"])
+    doc = json.loads(capsys.readouterr().out)
+    assert rc == 0 and schema_errors(doc, "report") == []
+    (tc,) = [x for x in doc["findings"] if x["code"] == "uv.texel_conflict"]
+    assert "blink" in tc["message"] and tc["count"] >= 7
+    assert main(["validate", str(path), "--blendshapes", str(shapes)]) == 2          # needs --map-size
+    assert main(["validate", str(path), "--map-size", "64", "-b", str(tmp_path / "none")]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "--map-size" in err

@@ -31,7 +31,8 @@ def check_truncated_obj(path: Path) -> None:
                            "input.truncated")
 
 
-def run_validate(mesh_path: str, map_size: int | None, as_json: bool, uv_convention: str) -> int:
+def run_validate(mesh_path: str, map_size: int | None, as_json: bool, uv_convention: str,
+                 blendshapes: tuple[str, ...] = ()) -> int:
     from ..mesh.findings import validate_mesh
     from ..mesh.load import load_mesh
 
@@ -40,7 +41,13 @@ def run_validate(mesh_path: str, map_size: int | None, as_json: bool, uv_convent
     path = Path(mesh_path)
     mesh = load_mesh(path, uv_convention=uv_convention)
     check_truncated_obj(path)
-    findings = validate_mesh(mesh, map_size=map_size)
+    displacements = None
+    if blendshapes:
+        if map_size is None:
+            raise FaceLibError("--blendshapes measures texel conflicts: give --map-size too", "usage")
+        from .bake import load_blendshapes     # the baker's own target loading: same files, same errors
+        displacements = {name: d for name, d, _ in load_blendshapes(blendshapes, path, mesh)}
+    findings = validate_mesh(mesh, map_size=map_size, displacements=displacements)
     findings.print_human(f"validate {path.name}", sys.stderr)
     if as_json:
         findings.dump_json({"version": 1, "tool": "facelib-bake validate", "input": str(path)})
@@ -51,10 +58,13 @@ def run_validate(mesh_path: str, map_size: int | None, as_json: bool, uv_convent
 @click.argument("mesh", type=click.Path(dir_okay=False))
 @click.option("--map-size", type=int, default=None,
               help="check texel density for deformation maps of this size (uv.texel_conflict)")
+@click.option("--blendshapes", "-b", multiple=True,
+              help="targets as for bake (OBJ files, a directory of them but MESH, a glb with morph targets): "
+                   "texel conflicts are then measured on their motion")
 @click.option("--json", "as_json", is_flag=True, help="write the findings as JSON to stdout")
 @click.option("--uv-convention", type=click.Choice(["auto", "gltf", "obj"]), default="auto", show_default=True,
               help="how the file stores v: auto = per its format; obj = v up even in a glTF file")
-def cli(mesh, map_size, as_json, uv_convention):
+def cli(mesh, map_size, blendshapes, as_json, uv_convention):
     """Check MESH (any format trimesh reads) for problems that break a bake: UVs, topology,
     eye/mouth openings, texel density. Exit 0 = no errors, 1 = errors, 2 = unreadable."""
-    return run_validate(mesh, map_size, as_json, uv_convention)
+    return run_validate(mesh, map_size, as_json, uv_convention, blendshapes)

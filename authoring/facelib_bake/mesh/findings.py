@@ -45,14 +45,16 @@ def _checks() -> list[Check]:
         Check("orientation", True, lambda m, ctx: o.check_orientation(m, ctx.is_gltf)),
         Check("overlap", True, lambda m, ctx: o.check_overlap(m)),
         Check("seams", True, lambda m, ctx: s.check_seams_in_face(m, ctx.region(m))),
-        Check("texel_density", True, lambda m, ctx: d.check_texel_conflicts(m, ctx.map_size, ctx.region(m))
+        Check("texel_density", True, lambda m, ctx: d.check_texel_conflicts(m, ctx.map_size, ctx.region(m),
+                                                                              ctx.displacements)
               if ctx.map_size else []),
     ]
 
 
 class _Context:
-    def __init__(self, mesh: FaceMesh, map_size: int | None):
+    def __init__(self, mesh: FaceMesh, map_size: int | None, displacements=None):
         self.map_size = map_size
+        self.displacements = displacements
         self.is_gltf = str(mesh.source).lower().endswith(tuple(GLTF_SUFFIXES))
         self._region = None
 
@@ -75,11 +77,14 @@ def _drop_bad_faces(mesh: FaceMesh) -> FaceMesh:
     return replace(mesh, faces=mesh.faces[keep], face_part=mesh.face_part[keep])
 
 
-def validate_mesh(mesh: FaceMesh, map_size: int | None = None) -> Findings:
+def validate_mesh(mesh: FaceMesh, map_size: int | None = None,
+                  displacements: dict[str, np.ndarray] | None = None) -> Findings:
     """Every check of the registry on `mesh`; `map_size` adds the texel-density check for
-    deformation maps of that size (uv.texel_conflict)."""
+    deformation maps of that size (uv.texel_conflict). `displacements` {shape name: (N, 3)
+    target − neutral per render vertex} lets that check measure which vertices move
+    differently instead of guessing it from the geometry."""
     out = Findings()
-    ctx = _Context(mesh, map_size)
+    ctx = _Context(mesh, map_size, displacements)
     checks = _checks()
     # NaN positions/UVs are reported on the mesh as loaded; every other check runs on the
     # faces that remain without them.
