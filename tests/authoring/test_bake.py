@@ -184,3 +184,60 @@ def test_failed_bake_leaves_existing_package_byte_identical(demo_pkg, demo_dir, 
                  "--out", str(pkg), "--map-size", "64", "-q"]) == 0
     assert sorted(p.name for p in (pkg / "maps").iterdir()) == ["jawOpen.exr"]
     assert [p.name for p in tmp_path.iterdir()] == ["keep.facepkg"]
+
+
+def _glb_with_morph_target(path: Path, n: int = 12):
+    """A bumpy n×n grid with UVs and one morph target (a bulge), written by hand: the
+    baker's own writer does not do morph targets."""
+    import struct
+
+    y, x = np.mgrid[0:n, 0:n] / (n - 1.0)
+    pos = np.c_[x.ravel(), y.ravel(), 0.05 * np.sin(3 * x.ravel())].astype("<f4")
+    uv = np.c_[x.ravel(), 1 - y.ravel()].astype("<f4")        # glTF v down
+    f = []
+    for j in range(n - 1):
+        for i in range(n - 1):
+            a = j * n + i
+            f += [(a, a + 1, a + n + 1), (a, a + n + 1, a + n)]
+    idx = np.array(f, "<u4").ravel()
+    r2 = (x.ravel() - 0.5) ** 2 + (y.ravel() - 0.5) ** 2
+    delta = np.c_[np.zeros(n * n), np.zeros(n * n), 0.2 * np.exp(-r2 / 0.05)].astype("<f4")
+    blobs = [pos.tobytes(), uv.tobytes(), delta.tobytes(), idx.tobytes()]
+    views, off = [], 0
+    for b in blobs:
+        views.append({"buffer": 0, "byteOffset": off, "byteLength": len(b)})
+        off += len(b)
+    acc = [{"bufferView": 0, "componentType": 5126, "count": n * n, "type": "VEC3",
+            "min": pos.min(0).tolist(), "max": pos.max(0).tolist()},
+           {"bufferView": 1, "componentType": 5126, "count": n * n, "type": "VEC2"},
+           {"bufferView": 2, "componentType": 5126, "count": n * n, "type": "VEC3",
+            "min": delta.min(0).tolist(), "max": delta.max(0).tolist()},
+           {"bufferView": 3, "componentType": 5125, "count": len(idx), "type": "SCALAR"}]
+    doc = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
+           "materials": [{"name": "skin", "pbrMetallicRoughness": {}}],
+           "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "TEXCOORD_0": 1}, "indices": 3, "material": 0,
+                                       "targets": [{"POSITION": 2}]}], "weights": [0.0],
+                       "extras": {"targetNames": ["bulge"]}}],
+           "accessors": acc, "bufferViews": views, "buffers": [{"byteLength": off}]}
+    js = json.dumps(doc).encode()
+    js += b" " * ((4 - len(js) % 4) % 4)
+    binc = b"".join(blobs)
+    with open(path, "wb") as fh:
+        fh.write(struct.pack("<III", 0x46546C67, 2, 28 + len(js) + len(binc)))
+        fh.write(struct.pack("<II", len(js), 0x4E4F534A) + js)
+        fh.write(struct.pack("<II", len(binc), 0x004E4942) + binc)
+    return pos, delta
+
+
+def test_gltf_morph_targets_as_blend_shapes(tmp_path):
+    glb = tmp_path / "grid.glb"
+    pos, delta = _glb_with_morph_target(glb)
+    out = tmp_path / "m.facepkg"
+    assert main(["bake", str(glb), "-b", str(glb), "--out", str(out), "--map-size", "64", "-q"]) == 0
+    man = json.loads((out / "package.json").read_text())
+    (m,) = man["maps"]
+    assert m["name"] == "bulge" and m["source"] == "blendshape"
+    assert m["max_displacement"] == pytest.approx(float(np.linalg.norm(delta, axis=1).max()), rel=1e-5)
+    assert m["bake_error"]["rel_max"] < 0.05 and m["bake_error"]["uncovered"] == 0
+    # one UV chart in [0, 1], nothing overlapping: TEXCOORD_0 serves as deformation UV
+    assert man["geometry"]["deformation_uv"] == "TEXCOORD_0"
