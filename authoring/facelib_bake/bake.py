@@ -96,13 +96,13 @@ def _write_color(w: PackageWriter, mesh, skin_parts, notes: list[str]) -> str:
     return "textures/color.png"
 
 
-def _validation_findings(mesh, map_size) -> tuple[Findings, str | None]:
+def _validation_findings(mesh, map_size, displacements=None) -> tuple[Findings, str | None]:
     try:
         from .mesh.findings import validate_mesh
     except ImportError:
         return Findings(), "mesh validation (facelib_bake.mesh.findings) is not available in this build"
     try:
-        return validate_mesh(mesh, map_size=map_size), None
+        return validate_mesh(mesh, map_size=map_size, displacements=displacements), None
     except FaceLibError:
         raise
     except Exception as e:  # a checker bug must not lose the bake; say so in the report
@@ -161,7 +161,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
     findings = Findings(extra_findings or [])
     notes: list[str] = []
     if validate:
-        vf, note = _validation_findings(mesh, size[0])
+        vf, note = _validation_findings(mesh, size[0], dict(zip(names, disp)))   # texel conflicts on real motion
         findings.extend(vf)
         if note:
             notes.append(note)
