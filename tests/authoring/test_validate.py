@@ -464,3 +464,15 @@ def test_cli_validate_blendshapes(tmp_path, capsys):
     assert main(["validate", str(path), "--map-size", "64", "-b", str(tmp_path / "none")]) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err and "--map-size" in err
+
+
+def test_bake_report_measures_texel_conflicts_on_motion(tmp_path):
+    """The bake hands its sources to validate: report.json's conflicts name the shape, no proxy."""
+    from facelib_bake.bake import bake_package
+    path, mesh, top = _slit(tmp_path)
+    lift = np.zeros((mesh.n_vertices, 3))
+    lift[top, 1] = 0.5
+    bake_package(mesh, [("blink", lift, {"source": "blendshape"})], tmp_path / "slit.facepkg", map_size=64)
+    rep = json.loads((tmp_path / "slit.facepkg" / "report.json").read_text())
+    (tc,) = [f for f in rep["findings"] if f["code"] == "uv.texel_conflict"]
+    assert "proxy" not in tc["message"] and "% in blink" in tc["message"] and tc["count"] >= 7
