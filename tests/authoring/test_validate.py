@@ -416,6 +416,11 @@ def test_texel_conflict_on_motion(tmp_path):
     # without motion the geometric proxy reports them, and says it is a proxy
     (m,) = by_code(validate_mesh(mesh, map_size=64), "uv.texel_conflict")
     assert "proxy" in m.message and "--blendshapes" in m.message
+    (m,) = by_code(validate_mesh(mesh, map_size=64, displacements={"still": 0 * lift}), "uv.texel_conflict")
+    assert "proxy" in m.message and "move no vertex" in m.message
+    from facelib_bake.errors import FaceLibError
+    with pytest.raises(FaceLibError, match="shape short"):
+        validate_mesh(mesh, map_size=64, displacements={"short": lift[:-1]})
 
 
 def test_texel_conflict_motion_ranks_and_thresholds(tmp_path):

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import FaceLibError
 from ..findings import Finding
 from ..mesh.load import FaceMesh
 
@@ -142,13 +143,18 @@ def check_texel_conflicts(mesh: FaceMesh, map_size: int, region=None, displaceme
     skin = region.skin_part if region is not None else skin_part(mesh)
     order = [skin] + [p for p in range(len(mesh.parts)) if p != skin]
     names, disp = [], None
+    proxy_why = "give --blendshapes to measure it on the shapes' motion"
     if displacements:
         names = list(displacements)
+        for n in names:
+            d = np.asarray(displacements[n])
+            if d.shape != (mesh.n_vertices, 3) or not np.isfinite(d).all():
+                raise FaceLibError(f"shape {n}: displacements of shape {d.shape} (or NaN/Inf) for a mesh of "
+                                   f"{mesh.n_vertices} vertices", "target.topology")
         disp = np.stack([np.asarray(displacements[n], np.float64) for n in names])
-        if disp.shape[1:] != (mesh.n_vertices, 3) or not np.isfinite(disp).all() \
-                or np.linalg.norm(disp, axis=2).max() <= MOVE_EPS:
-            disp = None                  # nothing usable moves: the proxy decides
-    found = []                           # (part, pairs, score, shape, label)
+        if np.linalg.norm(disp, axis=2).max() <= MOVE_EPS:
+            disp, proxy_why = None, f"the {len(names)} shapes given move no vertex"
+    found = []                           # (part, pairs, score, shape, label, opening names)
     for p in order:
         faces = np.nonzero(mesh.face_part == p)[0]
         if not len(faces):
@@ -213,7 +219,7 @@ def check_texel_conflicts(mesh: FaceMesh, map_size: int, region=None, displaceme
         message = (f"{head} although they lie far apart on the surface [{'; '.join(notes)}; median UV gap "
                    f"{np.median(gap):.2f} texels]: eyelids or lips across a slit, nostrils, charts squeezed to a "
                    "few texels or packed too close. Far apart on the surface is only a proxy for moving "
-                   "differently (give --blendshapes to measure it on the shapes' motion). The map cannot move "
+                   f"differently ({proxy_why}). The map cannot move "
                    "them differently, so the bake error concentrates there")
     pairs = pairs[k]
     parts_listed = list(dict.fromkeys(mesh.parts[q] for q in part[k]))
