@@ -3,7 +3,8 @@
 //   D' = D + (1-c)(D - Dprev) + e(E - D) + (dt^2/m) F,  F_i = sum_j k_j((D_j - D_i) - (E_j - E_i))
 // Springs (4 structural, 4 shear, 4 flexion two texels apart) join texels of the same chart
 // only (chart id > 0, from the maps' coverage). Texels outside every chart follow E.
-// The move per sub-step is clamped to u_max_move (half a texel spacing).
+// The move per sub-step is clamped to u_max_move (half a texel spacing), a safety net: the
+// runtime cuts frames finely enough that it stays idle. u_e, u_gamma are per this sub-step.
 uniform sampler2D u_D, u_Dprev, u_E, u_chart;
 uniform ivec2 u_size;
 uniform float u_e, u_gamma, u_h2m, u_max_move;

@@ -170,28 +170,36 @@ void fl_interp_cpu(size_t texels, const float *const keys[4], const float c[4], 
 fl_status fl_interp_gl(int w, int h, const unsigned keys[4], const float c[4], unsigned out_tex);
 
 /* 3. Skin simulation (DESIGN.md §4.3), one Verlet sub-step of a texel mass-spring grid:
- *    D' = D + (1−c)(D − D_prev) + e(E − D) + (Δt²/m)·F,  F_i = Σ_j k_j((D_j − D_i) − (E_j − E_i))
+ *    D' = D + γ_h(D − D_prev) + e_h(E − D) + (h²/m)·F,  F_i = Σ_j k_j((D_j − D_i) − (E_j − E_i))
  *    over 4 structural, 4 shear and 4 flexion (2 texels apart) springs joining texels of
- *    the same chart (chart id > 0); texels outside every chart take E. Each move is clamped
- *    to max_move (default: half a texel's spacing on the mesh). D = E is the rest state.
+ *    the same chart (chart id > 0); texels outside every chart take E. D = E is the rest state.
+ *    e and c are per reference sub-step of 1/rate s; a sub-step of h = r/rate (r ≤ 1) uses
+ *    e_h = e·r² (the pull is a spring, like F) and γ_h = (1 − c)^r, so the motion in time
+ *    does not depend on how finely a frame is cut (r = 1: DESIGN.md's formula exactly).
+ *    Each move is clamped to max_move (default: half a texel's spacing on the mesh), a
+ *    safety net only: fl_sim_substeps_for cuts a frame finely enough that the expected move
+ *    stays under it (up to max_substeps), fl_sim_substeps for stability and h ≤ 1/rate.
  *    Documented (and tested) ranges: e in [0.02, 1], c in [0.02, 1], each k in [0, 100],
  *    m in [0.1, 10], frame Δt in [1/240, 1/10] s. fl_sim_substeps picks n so that with
- *    h = Δt/n: e + (h²/m)·λmax ≤ 1.5·(1 + γ), γ = 1 − c, λmax = 2·4·(k_s + k_h + k_f), which
+ *    h = Δt/n: e_h + (h²/m)·λmax ≤ 1.5·(1 + γ_h), λmax = 2·4·(k_s + k_h + k_f), which
  *    makes every eigenmode of the held-expression error decay (tests/runtime/test_skin_sim.c:
  *    a held expression settles to max |D − E| ≤ 1e-5 within 2500 sub-steps over the whole
- *    range — under 1000 measured — and within 44 with the defaults). The clamp also rate-limits
- *    large expression changes (max_move per sub-step): raise max_move or min_substeps for a
- *    faster response. */
+ *    range). With the defaults a step of expression settles to 1% of its size within
+ *    12 frames at 60 fps (test_face.c: jawOpen 0 → 1 on the default face, CPU and GL). */
 typedef struct fl_sim_params {
-    float elasticity;   /* e, pull toward the expression per sub-step (default 0.2) */
-    float damping;      /* c, velocity loss per sub-step (default 0.15) */
+    float elasticity;   /* e, pull toward the expression per reference sub-step (default 0.2) */
+    float damping;      /* c, velocity loss per reference sub-step (default 0.3) */
     float k_struct, k_shear, k_flex; /* spring stiffnesses (defaults 20, 10, 5) */
     float mass;         /* m (default 1) */
     float max_move;     /* clamp per sub-step, model units (0 = half a texel spacing, set by the face) */
     int min_substeps;   /* at least this many sub-steps per update (default 1) */
+    float rate;         /* reference sub-steps per second (default 240; 0 = e, c per sub-step as given) */
+    int max_substeps;   /* cap on the sub-steps fl_sim_substeps_for adds for the clamp (default 32) */
 } fl_sim_params;
 void fl_sim_default_params(fl_sim_params *p);                        /* the defaults above */
-int fl_sim_substeps(const fl_sim_params *p, float dt);                /* sub-steps for a frame of dt seconds */
+int fl_sim_substeps(const fl_sim_params *p, float dt);                /* sub-steps for a frame of dt seconds: stability, h ≤ 1/rate */
+int fl_sim_substeps_for(const fl_sim_params *p, float dt, float expected); /* ≥ fl_sim_substeps, and enough that an error of `expected` (model units) moves ≤ 0.9·max_move per sub-step, up to max_substeps */
+float fl_sim_decay(const fl_sim_params *p, float dt);                /* factor by which an error's envelope (uniform mode) shrinks in dt seconds */
 int fl_sim_chart_ids(int w, int h, const float *coverage, float *ids);/* label 4-connected texels with coverage > 0: ids 1..n (0 = outside); returns n */
 void fl_sim_step_cpu(int w, int h, const fl_sim_params *p, float h_dt, const float *chart_ids,
                      const float *E, const float *D, const float *D_prev, float *D_next); /* RGBA arrays; D_next.a = E.a */

@@ -4,6 +4,7 @@
 #include "fl_gl.h"
 
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -29,6 +30,11 @@ struct fl_face {
     float *chart, *E, *Dbuf[3], *key_px[FL_FACE_MAX_KEYS], *disp_pos, *disp_nrm;
     int sim_cur;                     /* index of D in sim_tex / Dbuf; D_prev = cur+2, next = cur+1 (mod 3) */
     int sim_live;                    /* D has been seeded from E */
+    /* Expected largest |E − D| (model units), from the weights alone so that the GL and CPU
+     * paths cut each frame into the same sub-steps: grows by Σ|Δw_i|·map_max_i, decays by
+     * the uniform mode's envelope (fl_sim_decay). */
+    float sim_expect, *sim_w, *map_max, *key_w[FL_FACE_MAX_KEYS], interp_c[4];
+    int interp_idx[4], sim_substeps;   /* sub-steps of the last simulated frame */
     GLuint color_tex;
     face_lod lods[FL_MAX_LODS];
     /* animation state */
@@ -143,7 +149,9 @@ static fl_status setup_maps(fl_face *f)
     f->layers = calloc((size_t)f->n + 1, sizeof(int));
     f->regions = calloc((size_t)f->n * 4 + 4, sizeof(int));
     f->map_px = calloc((size_t)f->n + 1, sizeof(*f->map_px));
-    if (!cov || !f->chart || !f->layers || !f->regions || !f->map_px) {
+    f->map_max = calloc((size_t)f->n + 1, sizeof(float));
+    f->sim_w = calloc((size_t)f->n + 1, sizeof(float));
+    if (!cov || !f->chart || !f->layers || !f->regions || !f->map_px || !f->map_max || !f->sim_w) {
         free(cov);
         return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory");
     }
@@ -155,8 +163,14 @@ static fl_status setup_maps(fl_face *f)
         f->layers[i] = i;
         f->map_px[i] = fl_package_map_pixels(f->pkg, i);
         if (!f->map_px[i]) { free(cov); return fl_fail(FL_E_ARGUMENT, "fl_face_create: map %s has no pixels (released?)", info.name); }
-        for (size_t t = 0; t < texels; t++)
-            if (f->map_px[i][4 * t + 3] > 0.0f) cov[t] = 1.0f;
+        float most = 0.0f;
+        for (size_t t = 0; t < texels; t++) {
+            const float *q = f->map_px[i] + 4 * t;
+            if (q[3] > 0.0f) cov[t] = 1.0f;
+            float len = q[3] * sqrtf(q[0] * q[0] + q[1] * q[1] + q[2] * q[2]);
+            if (len > most) most = len;
+        }
+        f->map_max[i] = most;
     }
     /* Charts = connected texels that some map covers; springs stay inside one. */
     fl_sim_chart_ids(f->w, f->h, cov, f->chart);
@@ -283,7 +297,8 @@ void fl_face_destroy(fl_face *f)
         fl_stats_release(&f->stats);
     }
     for (int i = 0; i < f->lod_count; i++) free(f->lods[i].edges), free(f->lods[i].nbuv);
-    for (int k = 0; k < f->key_count; k++) free(f->key_px[k]);
+    for (int k = 0; k < f->key_count; k++) free(f->key_px[k]), free(f->key_w[k]);
+    free(f->map_max), free(f->sim_w);
     for (int k = 0; k < 3; k++) free(f->Dbuf[k]);
     free(f->E), free(f->chart), free(f->disp_pos), free(f->disp_nrm);
     free(f->layers), free(f->regions), free(f->map_px), free(f->weights);
@@ -353,7 +368,8 @@ fl_status fl_face_set_weights(fl_face *f, const float *weights)
     for (int k = 0; k < f->key_count; k++) {
         if (flgl.loaded && f->key_tex[k]) flgl.DeleteTextures(1, &f->key_tex[k]), f->stats.gpu_bytes -= (size_t)f->w * (size_t)f->h * fl_gl_format_bytes(f->target_fmt), f->stats.textures--;
         if (f->key_px[k]) free(f->key_px[k]), f->stats.cpu_bytes -= (size_t)f->w * (size_t)f->h * 16;
-        f->key_tex[k] = 0, f->key_px[k] = NULL;
+        free(f->key_w[k]);
+        f->key_tex[k] = 0, f->key_px[k] = NULL, f->key_w[k] = NULL;
     }
     f->key_count = 0;
     f->dirty = 1;
@@ -394,6 +410,9 @@ fl_status fl_face_key(fl_face *f, float t, const float *weights)
         return fl_fail(FL_E_ARGUMENT, "fl_face_key: more than %d pending keys", FL_FACE_MAX_KEYS);
     int k = f->key_count;
     fl_status st;
+    f->key_w[k] = malloc(sizeof(float) * ((size_t)f->n + 1));
+    if (!f->key_w[k]) return fl_fail(FL_E_NOMEM, "fl_face_key: out of memory");
+    memcpy(f->key_w[k], weights, sizeof(float) * (size_t)f->n);
     if (f->opt.cpu) {
         f->key_px[k] = new_floats(f, (size_t)f->w * (size_t)f->h * 4);
         if (!f->key_px[k]) return fl_fail(FL_E_NOMEM, "fl_face_key: out of memory");
@@ -402,7 +421,10 @@ fl_status fl_face_key(fl_face *f, float t, const float *weights)
         st = new_texture(f, f->target_fmt, f->w, f->h, GL_RGBA, NULL, 0, &f->key_tex[k]);
         if (!st) st = compose_into(f, weights, f->key_tex[k], NULL);
     }
-    if (st) return st;
+    if (st) {
+        free(f->key_w[k]), f->key_w[k] = NULL;
+        return st;
+    }
     f->key_t[k] = t;
     f->key_count++;
     return FL_OK;
@@ -413,10 +435,12 @@ static void drop_first_key(fl_face *f)
     if (f->key_tex[0]) flgl.DeleteTextures(1, &f->key_tex[0]), f->stats.gpu_bytes -= (size_t)f->w * (size_t)f->h * fl_gl_format_bytes(f->target_fmt), f->stats.textures--;
     if (f->key_px[0]) free(f->key_px[0]), f->stats.cpu_bytes -= (size_t)f->w * (size_t)f->h * 16;
     memmove(f->key_tex, f->key_tex + 1, sizeof(GLuint) * (size_t)(f->key_count - 1));
+    free(f->key_w[0]);
     memmove(f->key_px, f->key_px + 1, sizeof(float *) * (size_t)(f->key_count - 1));
+    memmove(f->key_w, f->key_w + 1, sizeof(float *) * (size_t)(f->key_count - 1));
     memmove(f->key_t, f->key_t + 1, sizeof(float) * (size_t)(f->key_count - 1));
     f->key_count--;
-    f->key_tex[f->key_count] = 0, f->key_px[f->key_count] = NULL;
+    f->key_tex[f->key_count] = 0, f->key_px[f->key_count] = NULL, f->key_w[f->key_count] = NULL;
 }
 
 static fl_status interpolate(fl_face *f)
@@ -430,6 +454,7 @@ static fl_status interpolate(fl_face *f)
     float kt[4] = {f->key_t[i0], f->key_t[i1], f->key_t[i2], f->key_t[i3]}, c[4];
     fl_interp_coefficients(f->opt.interp, kt, f->time, c);
     int idx[4] = {i0, i1, i2, i3};
+    memcpy(f->interp_c, c, sizeof c), memcpy(f->interp_idx, idx, sizeof idx);
     fl_stats_begin(&f->stats, FL_STAGE_INTERP, !f->opt.cpu);
     fl_status st = FL_OK;
     if (f->opt.cpu) {
@@ -452,11 +477,28 @@ static fl_status copy_map(fl_face *f, GLuint from, GLuint to)
     return fl_interp_gl(f->w, f->h, keys, c, to);
 }
 
+/* The weights E is made of now: the held ones, or the key blend's. */
+static float current_weight(const fl_face *f, int i)
+{
+    if (f->key_count == 0) return f->weights[i];
+    float w = 0.0f;
+    for (int k = 0; k < 4; k++) w += f->interp_c[k] * f->key_w[f->interp_idx[k]][i];
+    return w;
+}
+
 static fl_status simulate(fl_face *f, float dt)
 {
     size_t bytes = (size_t)f->w * (size_t)f->h * 16;
     fl_status st = FL_OK;
+    float grow = 0.0f;
+    for (int i = 0; i < f->n; i++) {
+        float w = current_weight(f, i);
+        grow += fabsf(w - f->sim_w[i]) * f->map_max[i];
+        f->sim_w[i] = w;
+    }
+    f->sim_expect += grow;
     if (!f->sim_live) {   /* start at rest on the current expression */
+        f->sim_expect = 0.0f;
         for (int k = 0; k < 3 && !st; k++) {
             if (f->opt.cpu) memcpy(f->Dbuf[k], f->E, bytes);
             else st = copy_map(f, f->E_tex, f->sim_tex[k]);
@@ -466,9 +508,11 @@ static fl_status simulate(fl_face *f, float dt)
     }
     /* A jump in time (a paused application, a seek) is simulated as one long frame at most. */
     if (dt > FL_SIM_MAX_FRAME) dt = FL_SIM_MAX_FRAME;
-    int n = fl_sim_substeps(&f->opt.sim, dt);
+    int n = fl_sim_substeps_for(&f->opt.sim, dt, f->sim_expect);
     float h = dt > 0.0f ? dt / (float)n : 0.0f;
     if (h <= 0.0f) return st;
+    f->sim_expect *= fl_sim_decay(&f->opt.sim, dt);
+    f->sim_substeps = n;
     fl_stats_begin(&f->stats, FL_STAGE_SIM, !f->opt.cpu);
     for (int s = 0; s < n && !st; s++) {
         int cur = f->sim_cur, next = (cur + 1) % 3, prev = (cur + 2) % 3;

@@ -11,30 +11,70 @@ void fl_sim_default_params(fl_sim_params *p)
 {
     memset(p, 0, sizeof *p);
     p->elasticity = 0.2f;
-    p->damping = 0.15f;
+    p->damping = 0.3f;
     p->k_struct = 20.0f;
     p->k_shear = 10.0f;
     p->k_flex = 5.0f;
     p->mass = 1.0f;
     p->max_move = 0.0f;
     p->min_substeps = 1;
+    p->rate = 240.0f;
+    p->max_substeps = 32;
+}
+
+/* e and c are given per reference sub-step of 1/rate s. A shorter sub-step h (r = h·rate < 1)
+ * keeps the same motion in time: the pull is a spring (∝ h², like the grid's springs) and the
+ * velocity loss compounds, γ_h = (1 − c)^r; at r = 1 this is DESIGN.md's formula. */
+static void per_substep(const fl_sim_params *p, float h, float *e_h, float *gamma_h)
+{
+    float r = p->rate > 0.0f ? h * p->rate : 1.0f;
+    if (r > 1.0f) r = 1.0f;   /* longer sub-steps than the reference act as the reference one */
+    *e_h = p->elasticity * r * r;
+    *gamma_h = r == 1.0f ? 1.0f - p->damping : powf(1.0f - p->damping, r);
+}
+
+static int stable(const fl_sim_params *p, float dt, int n)
+{
+    /* a = e_h + (h²/m)·λ ≤ 1.5·(1 + γ_h) for the largest eigenvalue λ of the stiffness-weighted
+     * spring Laplacian, λmax ≤ 2 × (sum over one texel's 12 springs). */
+    float h = dt / (float)n, e_h, g_h;
+    per_substep(p, h, &e_h, &g_h);
+    float lmax = 2.0f * 4.0f * (p->k_struct + p->k_shear + p->k_flex);
+    return e_h + h * h / p->mass * lmax <= 1.5f * (1.0f + g_h);
 }
 
 int fl_sim_substeps(const fl_sim_params *p, float dt)
 {
-    /* Stability: a = e + (h²/m)·λ must stay ≤ 1.5·(1 + γ) for the largest eigenvalue λ of
-     * the stiffness-weighted spring Laplacian, λmax ≤ 2 × (sum over one texel's 12 springs). */
-    float gamma = 1.0f - p->damping;
-    float lmax = 2.0f * 4.0f * (p->k_struct + p->k_shear + p->k_flex);
-    float room = 1.5f * (1.0f + gamma) - p->elasticity;
     int n = p->min_substeps > 0 ? p->min_substeps : 1;
-    if (lmax <= 0.0f || dt <= 0.0f) return n;
-    if (room <= 0.0f) room = 1e-3f;
-    float need = dt * sqrtf(lmax / (p->mass * room));   /* h ≤ sqrt(room·m/λmax) */
-    int m = (int)ceilf(need * 0.99999f);
-    if (m > n) n = m;
-    if (n > 4096) n = 4096;
+    if (!(dt > 0.0f)) return n;
+    if (p->rate > 0.0f) {   /* no sub-step longer than the reference one */
+        float r = ceilf(dt * p->rate * 0.99999f);
+        if (r > (float)n) n = r > 4096.0f ? 4096 : (int)r;
+    }
+    while (n < 4096 && !stable(p, dt, n)) n++;
     return n;
+}
+
+int fl_sim_substeps_for(const fl_sim_params *p, float dt, float expected)
+{
+    int n = fl_sim_substeps(p, dt);
+    if (!(expected > 0.0f) || !(p->max_move > 0.0f) || !(p->rate > 0.0f) || !(dt > 0.0f)) return n;
+    /* A held error X of the uniform mode moves at most sqrt(e_h)·X per sub-step (its energy only
+     * decays), e_h = e·(h·rate)²: so sqrt(e)·(dt·rate/n)·X ≤ 0.9·max_move keeps the clamp idle. */
+    float need = sqrtf(p->elasticity) * dt * p->rate * expected / (0.9f * p->max_move);
+    int cap = p->max_substeps > 0 ? p->max_substeps : 4096;
+    int m = need < (float)cap ? (int)ceilf(need) : cap;
+    return m > n ? m : n;
+}
+
+float fl_sim_decay(const fl_sim_params *p, float dt)
+{
+    /* Per reference sub-step the uniform mode obeys x' = (1 + γ − e)·x − γ·x_prev; its slower
+     * root's modulus bounds how fast an error's envelope shrinks. */
+    double g = 1.0 - p->damping, b = 1.0 + g - p->elasticity, disc = b * b - 4.0 * g;
+    double rho = disc < 0.0 ? sqrt(g) : (fabs(b) + sqrt(disc)) / 2.0;
+    double steps = p->rate > 0.0f ? (double)dt * p->rate : 1.0;
+    return (float)pow(rho < 1.0 ? rho : 1.0, steps);
 }
 
 int fl_sim_chart_ids(int w, int h, const float *coverage, float *ids)
@@ -74,7 +114,9 @@ static const int OFF[12][2] = {{1, 0}, {-1, 0}, {0, 1}, {0, -1}, {1, 1}, {-1, 1}
 void fl_sim_step_cpu(int w, int h, const fl_sim_params *p, float h_dt, const float *chart,
                      const float *E, const float *D, const float *Dp, float *Dn)
 {
-    const float gamma = 1.0f - p->damping, e = p->elasticity, h2m = h_dt * h_dt / p->mass;
+    float gamma, e;
+    per_substep(p, h_dt, &e, &gamma);
+    const float h2m = h_dt * h_dt / p->mass;
     const float k[3] = {p->k_struct, p->k_shear, p->k_flex};
     const float max_move = p->max_move > 0.0f ? p->max_move : INFINITY;
     for (int y = 0; y < h; y++) {
@@ -134,8 +176,10 @@ fl_status fl_sim_step_gl(int w, int h, const fl_sim_params *p, float h_dt, unsig
     }
     const float k[3] = {p->k_struct, p->k_shear, p->k_flex};
     flgl.Uniform1fv(flgl.GetUniformLocation(pr, "u_k"), 3, k);
-    flgl.Uniform1f(flgl.GetUniformLocation(pr, "u_e"), p->elasticity);
-    flgl.Uniform1f(flgl.GetUniformLocation(pr, "u_gamma"), 1.0f - p->damping);
+    float e_h, g_h;
+    per_substep(p, h_dt, &e_h, &g_h);
+    flgl.Uniform1f(flgl.GetUniformLocation(pr, "u_e"), e_h);
+    flgl.Uniform1f(flgl.GetUniformLocation(pr, "u_gamma"), g_h);
     flgl.Uniform1f(flgl.GetUniformLocation(pr, "u_h2m"), h_dt * h_dt / p->mass);
     flgl.Uniform1f(flgl.GetUniformLocation(pr, "u_max_move"), p->max_move > 0.0f ? p->max_move : 3.0e38f);
     flgl.Uniform2i(flgl.GetUniformLocation(pr, "u_size"), w, h);

@@ -247,6 +247,72 @@ static void test_face_sim(void)
     fl_package_free(pkg);
 }
 
+/* A step of expression: jawOpen 0 → 1 at rest, at 60 fps, on the CPU path and in GL. The skin
+ * must reach max |D − E| < 1% of max |E| within STEP_FRAMES frames (facelib.h's statement). */
+enum { STEP_FRAMES = 12 };
+static void test_face_step(void)
+{
+    fl_package *pkg = load("demo.facepkg");
+    if (!pkg) return;
+    int w, h;
+    fl_package_map_size(pkg, &w, &h);
+    size_t nf = (size_t)w * h * 4;
+    float *D = malloc(nf * 4), *E = malloc(nf * 4), *Dc = malloc(nf * 4);
+    for (int cpu = 1; cpu >= 0; cpu--) {
+        fl_face_options o = {0};
+        o.simulate = 1, o.keep_pixels = 1, o.cpu = cpu;
+        fl_face *f = NULL;
+        CHECK_STATUS(fl_face_create(pkg, &o, &f), FL_OK);
+        if (!f) continue;
+        int n = fl_face_weight_count(f);
+        float *zero = calloc((size_t)n, 4), *wt = calloc((size_t)n, 4);
+        CHECK_STATUS(fl_face_parse_weights(f, "jawOpen=1", wt), FL_OK);
+        fl_face_set_weights(f, zero);
+        CHECK_STATUS(fl_face_update(f, 0.0f), FL_OK);   /* at rest on the neutral */
+        fl_face_set_weights(f, wt);
+        int settled = -1;
+        double mx = 0, dev = 0, peak = 0;
+        char trace[512] = "";
+        for (int fr = 1; fr <= STEP_FRAMES && settled < 0; fr++) {
+            CHECK_STATUS(fl_face_update(f, 1.0f / 60), FL_OK);
+            CHECK_STATUS(fl_face_read_map(f, D), FL_OK);
+            if (fr == 1) {   /* E itself: the same face with the simulation off */
+                fl_face_options oe = {0};
+                oe.keep_pixels = 1, oe.cpu = 1;
+                fl_face *fe = NULL;
+                CHECK_STATUS(fl_face_create(pkg, &oe, &fe), FL_OK);
+                if (fe) fl_face_set_weights(fe, wt), fl_face_read_map(fe, E);
+                fl_face_destroy(fe);
+                for (size_t i = 0; i < nf; i++)
+                    if (i % 4 != 3) mx = fmax(mx, fabs(E[i]));
+            }
+            dev = 0;
+            for (size_t i = 0; i < nf; i++)
+                if (i % 4 != 3) dev = fmax(dev, fabs((double)D[i] - E[i]));
+            CHECK_MSG(dev == dev, "NaN in the simulated map");
+            peak = fmax(peak, dev);
+            if (fr == 2 && cpu) memcpy(Dc, D, nf * 4);
+            if (fr == 2 && !cpu) {   /* finely cut frames (the clamp's sub-steps): GL == CPU */
+                double e = 0;
+                for (size_t i = 0; i < nf; i++) e = fmax(e, fabs((double)D[i] - Dc[i]));
+                printf("  GL vs CPU after 2 frames of the step: rel err %.3g\n", e / mx);
+                CHECK(e <= 1e-4 * mx);
+            }
+            size_t len = strlen(trace);
+            snprintf(trace + len, sizeof trace - len, " %.3f", dev / mx);
+            if (dev < 0.01 * mx) settled = fr;
+        }
+        printf("  %s: jawOpen 0->1 at 60 fps, max|D-E|/max|E| per frame:%s; below 1%% at frame %d (bound %d), max|E| %.3g\n",
+               cpu ? "CPU" : "GL", trace, settled, STEP_FRAMES, mx);
+        CHECK_MSG(settled > 0, "%s: max|D-E| %.3g of max|E| after %d frames", cpu ? "CPU" : "GL", dev / mx, STEP_FRAMES);
+        CHECK(peak <= 1.0001 * mx);   /* no overshoot beyond the step itself */
+        free(zero), free(wt);
+        fl_face_destroy(f);
+    }
+    free(D), free(E), free(Dc);
+    fl_package_free(pkg);
+}
+
 /* RGBA16F targets (opt.half): the same expression map as the float CPU path within half precision. */
 static void test_half_targets(void)
 {
@@ -292,6 +358,7 @@ int main(void)
         if (b == 0) {   /* the face logic once; the GL passes run under both backends above */
             RUN(test_face_object);
             RUN(test_face_sim);
+            RUN(test_face_step);
             RUN(test_half_targets);
         }
         fl_gl_context_destroy(ctx);

@@ -55,7 +55,7 @@ static float D0[4 * TEX], D1[4 * TEX], D2[4 * TEX], E[4 * TEX];
 /* Run `steps` sub-steps from (D, Dprev) toward E; report settle step, overshoot, energy. */
 typedef struct run_result { int settled_at; double overshoot; int energy_grew; int nan; double peak; } run_result;
 
-static run_result run(const fl_sim_params *p, float h, int steps, double tol)
+static run_result run_floor(const fl_sim_params *p, float h, int steps, double tol, double floor)
 {
     run_result r = {-1, 0, 0, 0, 0};
     float *D = D1, *Dp = D0, *Dn = D2;
@@ -77,7 +77,7 @@ static run_result run(const fl_sim_params *p, float h, int steps, double tol)
         if (en > window_max) window_max = en;
         if (s % window == 0) {
             /* Below 1e-14 the sum is float rounding noise, not energy. */
-            if (window_max > 1e-14 && window_max > prev_window_max * 1.001) r.energy_grew = 1;
+            if (window_max > floor && window_max > prev_window_max * 1.001) r.energy_grew = 1;
             prev_window_max = window_max;
             window_max = 0;
         }
@@ -86,6 +86,8 @@ static run_result run(const fl_sim_params *p, float h, int steps, double tol)
     }
     return r;
 }
+
+static run_result run(const fl_sim_params *p, float h, int steps, double tol) { return run_floor(p, h, steps, tol, 1e-14); }
 
 static const float grid_e[] = {0.02f, 0.3f, 1.0f};
 static const float grid_c[] = {0.02f, 0.3f, 1.0f};
@@ -134,8 +136,9 @@ static void test_held_settles(void)
     CHECK(r.settled_at > 0 && r.settled_at <= 600);
 }
 
-/* A step change: at rest on E0 = 0, the expression jumps to the bump. */
-static void test_step_change(void)
+/* A step change: at rest on E0 = 0, the expression jumps to the bump. cut > 1 cuts every
+ * frame into cut times more sub-steps (h·rate = 1/cut), as fl_sim_substeps_for does. */
+static void step_change(int cut)
 {
     int cases = 0, overshoots = 0, expected = 0;
     double worst_peak = 0;
@@ -143,14 +146,19 @@ static void test_step_change(void)
     for (int b = 0; b < N_OF(grid_c); b++)
     for (int k = 0; k < N_OF(grid_k); k++)
     for (int d = 0; d < N_OF(grid_dt); d++)
-    for (int mi = 0; mi < N_OF(grid_m); mi++) {
+    for (int mi = 0; mi < N_OF(grid_m); mi += cut > 1 ? 2 : 1) {
         float e = grid_e[a], c = grid_c[b];
         fl_sim_params p = params(e, c, grid_k[k], grid_m[mi]);
+        p.min_substeps = cut * fl_sim_substeps(&p, grid_dt[d]);
         float h = grid_dt[d] / (float)fl_sim_substeps(&p, grid_dt[d]);
         bump(E, 0.0f);
         memcpy(D0, E, sizeof E), memcpy(D1, E, sizeof E);
         bump(E, 0.5f);
-        run_result r = run(&p, h, 2500, 1e-5);
+        /* A sub-step's pull e_h·x below half a float ulp of D (3e-8 at 0.5) no longer moves D:
+         * with sub-steps finer than the reference the error stops at 3e-8/e_h, e_h = e/cut².
+         * (The face cuts finely only while a large change is expected, then D settles at r = 1.) */
+        double stuck = cut > 1 ? 3e-8 * cut * cut / e : 0.0;
+        run_result r = run_floor(&p, h, 2500 * cut, fmax(1e-5, 2 * stuck), fmax(1e-14, 3.0 * TEX * stuck * stuck));
         cases++;
         CHECK_MSG(!r.nan, "NaN: e=%g c=%g", e, c);
         CHECK_MSG(!r.energy_grew && r.settled_at > 0, "e=%g c=%g k=%g dt=%g m=%g: grew %d settled %d",
@@ -159,14 +167,85 @@ static void test_step_change(void)
         if (r.peak > worst_peak) worst_peak = r.peak;
         /* Underdamped (complex roots of the uniform mode): the centre must overshoot. */
         float g = 1.0f - c;
-        if ((1 + g - e) * (1 + g - e) < 4 * g * 0.8f && grid_k[k] == 0.0f) {
+        if ((1 + g - e) * (1 + g - e) < 4 * g * 0.8f && grid_k[k] == 0.0f && cut == 1) {
             expected++;
             CHECK_MSG(r.overshoot > 0.01, "e=%g c=%g dt=%g m=%g: no overshoot", e, c, grid_dt[d], grid_m[mi]);
         }
         if (r.overshoot > 0.01) overshoots++;
     }
-    printf("  step change: %d parameter sets settle without NaN or growing energy; %d overshoot "
-           "(%d required), largest |D-E| %.3g of a 0.5 step\n", cases, overshoots, expected, worst_peak);
+    printf("  step change, sub-steps of 1/%d reference: %d parameter sets settle without NaN or growing energy; %d overshoot "
+           "(%d required), largest |D-E| %.3g of a 0.5 step\n", cut, cases, overshoots, expected, worst_peak);
+}
+
+static void test_step_change(void) { step_change(1); }
+static void test_step_change_fine(void) { step_change(3); }
+
+/* fl_sim_substeps_for cuts frames so finely that the clamp never acts: the same step of
+ * expression with and without the clamp gives bit-identical maps, and with the clamp alone
+ * (the parameter-only sub-step count) the response is visibly slower. */
+static void test_clamp_idle(void)
+{
+    for (int d = 0; d < N_OF(grid_dt); d++)
+    for (int a = 0; a < N_OF(grid_e); a++)
+    for (int b = 0; b < N_OF(grid_c); b++) {
+        fl_sim_params p = params(grid_e[a], grid_c[b], 10.0f, 1.0f), q;
+        p.max_move = 0.01f, p.max_substeps = 4096;
+        q = p, q.max_move = 0.0f;   /* 0: no clamp */
+        int n = fl_sim_substeps_for(&p, grid_dt[d], 0.5f);
+        float h = grid_dt[d] / (float)n;
+        double diff = 0;
+        float A0[4 * TEX], A1[4 * TEX], B0[4 * TEX], B1[4 * TEX], N[4 * TEX];
+        bump(E, 0.0f);
+        memcpy(A0, E, sizeof E), memcpy(A1, E, sizeof E), memcpy(B0, E, sizeof E), memcpy(B1, E, sizeof E);
+        bump(E, 0.5f);
+        int frames = (int)lroundf(0.5f / grid_dt[d]);   /* half a second */
+        for (int s = 0; s < frames * n; s++) {
+            fl_sim_step_cpu(W, H, &p, h, chart, E, A1, A0, N), memcpy(A0, A1, sizeof N), memcpy(A1, N, sizeof N);
+            fl_sim_step_cpu(W, H, &q, h, chart, E, B1, B0, N), memcpy(B0, B1, sizeof N), memcpy(B1, N, sizeof N);
+            for (int i = 0; i < 4 * TEX; i++) diff = fmax(diff, fabs((double)A1[i] - B1[i]));
+        }
+        CHECK_MSG(diff == 0.0, "e=%g c=%g dt=%g: %d sub-steps, clamped differs by %g",
+                  grid_e[a], grid_c[b], grid_dt[d], n, diff);
+    }
+    /* The defaults at 60 fps: the parameter-only count lets the clamp bind on a 0.5 step. */
+    fl_sim_params p = params(0.2f, 0.3f, 20.0f, 1.0f);
+    p.max_move = 0.01f, p.max_substeps = 4096;
+    int n0 = fl_sim_substeps(&p, 1.0f / 60), n1 = fl_sim_substeps_for(&p, 1.0f / 60, 0.5f);
+    printf("  0.5 step under a 0.01 clamp at 60 fps: %d sub-steps keep it idle (%d for stability and 1/rate)\n", n1, n0);
+    CHECK(n1 > n0);
+    p.max_substeps = 8;
+    CHECK(fl_sim_substeps_for(&p, 1.0f / 60, 0.5f) == 8);   /* the cap */
+    CHECK(fl_sim_substeps_for(&p, 1.0f / 60, 0.0f) == n0);  /* nothing expected: nothing added */
+}
+
+/* The reference sub-step: e and c act per 1/rate s, so cutting finer keeps the motion in
+ * time. The envelope factor matches the slow root of the uniform mode. */
+static void test_rate(void)
+{
+    fl_sim_params p = params(0.2f, 0.3f, 20.0f, 1.0f);
+    CHECK(fl_sim_substeps(&p, 1.0f / 60) >= 4);          /* h ≤ 1/240 s */
+    p.rate = 0.0f;
+    CHECK(fl_sim_substeps(&p, 1.0f / 60) == 1);          /* per sub-step as given: stability alone */
+    p.rate = 240.0f;
+    /* Uniform field (no spring acts): a held error decays like the scalar recurrence, at
+     * r = 1 and at r = 1/4 to the same time within the cut's discretisation. */
+    double x[2];
+    for (int cut = 1; cut <= 4; cut *= 4) {
+        fl_sim_params q = p;
+        q.min_substeps = 4 * cut;
+        float h = (1.0f / 60) / (float)fl_sim_substeps(&q, 1.0f / 60);
+        for (int i = 0; i < 4 * TEX; i++) E[i] = i % 4 == 3 ? 1.0f : 0.0f, D0[i] = D1[i] = i % 4 == 3 ? 1.0f : 0.1f;
+        float *D = D1, *Dp = D0, *Dn = D2;
+        for (int s = 0; s < 20 * 4 * cut; s++) {   /* 20 frames */
+            fl_sim_step_cpu(W, H, &q, h, chart, E, D, Dp, Dn);
+            float *t = Dp; Dp = D; D = Dn; Dn = t;
+        }
+        x[cut == 1 ? 0 : 1] = max_dev(D, E);
+    }
+    double env = 0.1 * fl_sim_decay(&p, 20.0f / 60);
+    printf("  uniform error 0.1 after 20 frames: %.3g (r = 1), %.3g (r = 1/4); envelope bound %.3g\n", x[0], x[1], env);
+    CHECK(x[0] <= 2.0 * env && x[1] <= 2.0 * env);
+    CHECK(x[0] < 0.1 && x[1] < 0.1);
 }
 
 /* Springs stay inside their chart: a bump on chart 1 never moves chart 2. */
@@ -206,6 +285,9 @@ int main(void)
     RUN(test_substeps);
     RUN(test_held_settles);
     RUN(test_step_change);
+    RUN(test_step_change_fine);
+    RUN(test_clamp_idle);
+    RUN(test_rate);
     RUN(test_chart_border);
     return FL_TEST_REPORT();
 }
