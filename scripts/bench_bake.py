@@ -3,7 +3,8 @@
 
     .venv/bin/python scripts/bench_bake.py [--sizes 256 512 1024] [--data ../shared/data/ict-facekit]
 
-For each map size: wall time of the bake (loading excluded, timed once), then per shape
+For each map size: wall and CPU time of the bake (loading excluded, timed once; the CPU
+time is the figure to compare on a shared machine), then per shape
 the relative RMS and max error over the vertices it moves, and the summary line the
 issue's bounds are about (every shape rel RMS <= 1 %, rel max <= 25 %, median rel max
 <= 5 %, no moving vertex uncovered).
@@ -52,10 +53,10 @@ def main() -> int:
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench-bake-") as tmp:
         for size in args.sizes:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             s = bake_package(mesh, sources, Path(tmp) / f"ict{size}.facepkg", map_size=size, units="cm",
                              progress=False)
-            wall = time.perf_counter() - t0
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
             errs = s["map_errors"]
             if args.per_shape or size == 512:
                 print(f"\n{size}²  per shape: rel RMS, rel max (over moving vertices), moving vertices")
@@ -67,11 +68,11 @@ def main() -> int:
             med_max = statistics.median(e["rel_max"] for e in errs.values())
             ok = (errs[worst_rms]["rel_rms"] <= 0.01 and errs[worst_max]["rel_max"] <= 0.25 and med_max <= 0.05
                   and s["uncovered"] == 0)
-            rows.append((size, wall, s["timings_s"], med_rms, med_max, worst_rms, errs[worst_rms]["rel_rms"],
+            rows.append((size, wall, cpu, s["timings_s"], med_rms, med_max, worst_rms, errs[worst_rms]["rel_rms"],
                          worst_max, errs[worst_max]["rel_max"], s["uncovered"], ok))
-    print("\nsize   bake s  (maps s)  median relRMS  median relMax  worst relRMS           worst relMax           uncovered  bounds")
-    for size, wall, t, mr, mm, wr, wrv, wm, wmv, unc, ok in rows:
-        print(f"{size:5d} {wall:7.1f} ({t.get('maps', 0):6.1f})  {mr * 100:10.3f} %  {mm * 100:10.2f} %  "
+    print("\nsize  wall s   CPU s  (maps s)  median relRMS  median relMax  worst relRMS           worst relMax           uncovered  bounds")
+    for size, wall, cpu, t, mr, mm, wr, wrv, wm, wmv, unc, ok in rows:
+        print(f"{size:5d} {wall:7.1f} {cpu:7.1f} ({t.get('maps', 0):6.1f})  {mr * 100:10.3f} %  {mm * 100:10.2f} %  "
               f"{wrv * 100:6.3f} % {wr:14s} {wmv * 100:6.2f} % {wm:14s} {unc:6d}    {'met' if ok else 'NOT met'}")
     return 0
 
