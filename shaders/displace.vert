@@ -12,6 +12,10 @@ layout(location = 5) in float a_deform; // 1 = the maps move this vertex
 layout(location = 6) in vec3 a_edge_a;  // neighbour a − this vertex, model space
 layout(location = 7) in vec3 a_edge_b;  // neighbour b − this vertex
 layout(location = 8) in vec4 a_nb_uv;   // deformation UVs of a (xy) and b (zw)
+layout(location = 9) in vec4 a_tan_a;   // the neighbours' own frames: a displacement is often
+layout(location = 10) in vec3 a_nrm_a;  // longer than an edge, so a few degrees between frames
+layout(location = 11) in vec4 a_tan_b;  // would tilt the displaced edge
+layout(location = 12) in vec3 a_nrm_b;
 uniform sampler2D u_map;
 uniform ivec2 u_size;
 uniform mat4 u_mvp;
@@ -37,6 +41,7 @@ vec3 rotate_like(vec3 n, vec3 from, vec3 to)   // rotation taking unit `from` to
     if (c < -0.999) return to;
     return n * c + cross(v, n) + v * (dot(v, n) / (1.0 + c));
 }
+vec3 frame_apply(vec4 t, vec3 n, vec3 d) { return mat3(t.xyz, t.w * cross(n, t.xyz), n) * d; }
 void main()
 {
     vec3 T = a_tan.xyz, N = a_nrm;
@@ -48,9 +53,8 @@ void main()
         pos = a_pos + tbn * d;
         vec3 n0 = cross(a_edge_a, a_edge_b);
         if (dot(n0, n0) > 0.0) {
-            // neighbours moved in this vertex's frame (frames vary slowly across one triangle)
-            vec3 ea = a_edge_a + tbn * (sample_map(a_nb_uv.xy) - d);
-            vec3 eb = a_edge_b + tbn * (sample_map(a_nb_uv.zw) - d);
+            vec3 ea = a_edge_a + (frame_apply(a_tan_a, a_nrm_a, sample_map(a_nb_uv.xy)) - tbn * d);
+            vec3 eb = a_edge_b + (frame_apply(a_tan_b, a_nrm_b, sample_map(a_nb_uv.zw)) - tbn * d);
             vec3 n1 = cross(ea, eb);
             if (dot(n1, n1) > 0.0) nrm = normalize(rotate_like(N, normalize(n0), normalize(n1)));
         }

@@ -210,10 +210,13 @@ fl_status fl_sim_step_gl(int w, int h, const fl_sim_params *p, float h_dt, unsig
  *    vertices (deform = 0) stay. The normal follows the deformation: each vertex keeps two
  *    neighbours from one of its triangles (edges e_a, e_b and their deformation UVs); D is
  *    sampled at the neighbours' own UVs (never across a chart border, unlike a texel-offset
- *    difference), and N turns by the rotation taking e_a × e_b to the displaced e'_a × e'_b. */
+ *    difference) and moves each neighbour in its own frame (a displacement is often larger
+ *    than an edge: a few degrees between frames would tilt the edge), and N turns by the
+ *    rotation taking e_a × e_b to the displaced e'_a × e'_b. */
 fl_status fl_displace_neighbours(const fl_mesh_view *mesh, float *edges /* 6 per vertex: e_a, e_b */,
-                                 float *uvs /* 4 per vertex: uv_a, uv_b */);   /* from the largest deforming triangle at each vertex; zeros if none */
-void fl_displace_cpu(const fl_mesh_view *mesh, const float *edges, const float *uvs, int w, int h,
+                                 float *uvs /* 4 per vertex: uv_a, uv_b */,
+                                 float *frames /* 14 per vertex: T_a (xyzw), N_a, T_b (xyzw), N_b */);   /* from the largest deforming triangle at each vertex; zeros if none */
+void fl_displace_cpu(const fl_mesh_view *mesh, const float *edges, const float *uvs, const float *frames, int w, int h,
                      const float *map_rgba, float *out_pos, float *out_nrm);   /* the CPU path's vertex buffer */
 
 /* ==== Face object ====================================================================== */

@@ -15,14 +15,15 @@ static void uv_to_texel(const float *uv, int w, int h, float *px, float *py)
     *py = (1.0f - uv[1]) * (float)h - 0.5f;
 }
 
-fl_status fl_displace_neighbours(const fl_mesh_view *m, float *edges, float *uvs)
+fl_status fl_displace_neighbours(const fl_mesh_view *m, float *edges, float *uvs, float *frames)
 {
-    if (!m || !edges || !uvs || !m->deform_uv) return fl_fail(FL_E_ARGUMENT, "fl_displace_neighbours: NULL argument");
+    if (!m || !edges || !uvs || !frames || !m->deform_uv) return fl_fail(FL_E_ARGUMENT, "fl_displace_neighbours: NULL argument");
     size_t nv = m->vertex_count;
     float *best = calloc(nv, sizeof *best);
     if (!best) return fl_fail(FL_E_NOMEM, "fl_displace_neighbours: out of memory");
     memset(edges, 0, nv * 6 * sizeof(float));
     memset(uvs, 0, nv * 4 * sizeof(float));
+    memset(frames, 0, nv * 14 * sizeof(float));
     for (uint32_t t = 0; t + 2 < m->index_count; t += 3) {
         const uint32_t *f = m->indices + t;
         if (!(m->deform[f[0]] > 0.5f && m->deform[f[1]] > 0.5f && m->deform[f[2]] > 0.5f)) continue;
@@ -40,6 +41,10 @@ fl_status fl_displace_neighbours(const fl_mesh_view *m, float *edges, float *uvs
             }
             memcpy(uvs + 4 * v, m->deform_uv + 2 * a, 2 * sizeof(float));
             memcpy(uvs + 4 * v + 2, m->deform_uv + 2 * b, 2 * sizeof(float));
+            memcpy(frames + 14 * v, m->tangents + 4 * a, 4 * sizeof(float));
+            memcpy(frames + 14 * v + 4, m->normals + 3 * a, 3 * sizeof(float));
+            memcpy(frames + 14 * v + 7, m->tangents + 4 * b, 4 * sizeof(float));
+            memcpy(frames + 14 * v + 11, m->normals + 3 * b, 3 * sizeof(float));
         }
     }
     free(best);
@@ -91,7 +96,15 @@ static void sample_map(const float *map, int w, int h, const float *uv, float ou
     bilinear(map, w, h, px, py, out);
 }
 
-void fl_displace_cpu(const fl_mesh_view *m, const float *edges, const float *uvs, int w, int h,
+/* TBN·d for a frame given as T (xyzw, w = handedness) and N. */
+static void frame_apply(const float *T4, const float *N, const float *d, float *out)
+{
+    float B[3];
+    cross3(N, T4, B);
+    for (int c = 0; c < 3; c++) out[c] = T4[c] * d[0] + T4[3] * B[c] * d[1] + N[c] * d[2];
+}
+
+void fl_displace_cpu(const fl_mesh_view *m, const float *edges, const float *uvs, const float *frames, int w, int h,
                      const float *map, float *out_pos, float *out_nrm)
 {
     for (uint32_t v = 0; v < m->vertex_count; v++) {
@@ -110,13 +123,16 @@ void fl_displace_cpu(const fl_mesh_view *m, const float *edges, const float *uvs
         float n0[3];
         cross3(ea0, eb0, n0);
         if (!(dot3(n0, n0) > 0.0f)) continue;
-        float da[3], db[3], ea[3], eb[3], n1[3];
+        float da[3], db[3], ma[3], mb[3], ea[3], eb[3], n1[3];
+        const float *fr = frames + 14 * v;
         sample_map(map, w, h, uvs + 4 * v, da);
         sample_map(map, w, h, uvs + 4 * v + 2, db);
-        for (int c = 0; c < 3; c++) da[c] -= d[c], db[c] -= d[c];
+        frame_apply(fr, fr + 4, da, ma);       /* each neighbour moves in its own frame */
+        frame_apply(fr + 7, fr + 11, db, mb);
         for (int c = 0; c < 3; c++) {
-            ea[c] = ea0[c] + (T[c] * da[0] + B[c] * da[1] + N[c] * da[2]);
-            eb[c] = eb0[c] + (T[c] * db[0] + B[c] * db[1] + N[c] * db[2]);
+            float mv = T[c] * d[0] + B[c] * d[1] + N[c] * d[2];
+            ea[c] = ea0[c] + (ma[c] - mv);
+            eb[c] = eb0[c] + (mb[c] - mv);
         }
         cross3(ea, eb, n1);
         if (!(dot3(n1, n1) > 0.0f)) continue;

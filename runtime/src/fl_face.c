@@ -14,7 +14,7 @@
 typedef struct face_lod {
     GLuint vao, vbo, vbo_cpu, ibo;   /* vbo: every attribute; vbo_cpu: CPU-displaced pos + normal */
     uint32_t nv, ni;
-    float *edges, *nbuv;             /* two neighbours per vertex: edges (6) and deformation UVs (4) */
+    float *edges, *nbuv, *nbframe;   /* two neighbours per vertex: edges (6), deformation UVs (4), frames (14) */
 } face_lod;
 
 struct fl_face {
@@ -77,8 +77,9 @@ static fl_status upload_lod(fl_face *f, int i)
     L->nv = m.vertex_count, L->ni = m.index_count;
     L->edges = new_floats(f, (size_t)m.vertex_count * 6);
     L->nbuv = new_floats(f, (size_t)m.vertex_count * 4);
-    if (!L->edges || !L->nbuv) return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory (lod %d)", i);
-    if ((st = fl_displace_neighbours(&m, L->edges, L->nbuv))) return st;
+    L->nbframe = new_floats(f, (size_t)m.vertex_count * 14);
+    if (!L->edges || !L->nbuv || !L->nbframe) return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory (lod %d)", i);
+    if ((st = fl_displace_neighbours(&m, L->edges, L->nbuv, L->nbframe))) return st;
     struct { const float *data; int comps; } attr[9] = {
         {m.positions, 3}, {m.normals, 3}, {m.tangents, 4}, {m.uv0, 2}, {m.deform_uv, 2}, {m.deform, 1},
         {NULL, 3}, {NULL, 3}, {L->nbuv, 4}};
@@ -89,6 +90,7 @@ static fl_status upload_lod(fl_face *f, int i)
     attr[6].data = ea, attr[7].data = eb;
     size_t total = 0;
     for (int a = 0; a < 9; a++) total += (size_t)attr[a].comps * m.vertex_count * sizeof(float);
+    total += (size_t)m.vertex_count * 14 * sizeof(float);   /* locations 9–12: the neighbours' frames */
     flgl.GenVertexArrays(1, &L->vao);
     flgl.BindVertexArray(L->vao);
     L->vbo = new_buffer(f, GL_ARRAY_BUFFER, total, NULL, GL_STATIC_DRAW);
@@ -99,6 +101,13 @@ static fl_status upload_lod(fl_face *f, int i)
         flgl.VertexAttribPointer((GLuint)a, attr[a].comps, GL_FLOAT, GL_FALSE, 0, (const void *)off);
         flgl.EnableVertexAttribArray((GLuint)a);
         off += bytes;
+    }
+    flgl.BufferSubData(GL_ARRAY_BUFFER, (GLintptr)off, (GLsizeiptr)(m.vertex_count * 14 * sizeof(float)), L->nbframe);
+    static const int comps[4] = {4, 3, 4, 3}, at[4] = {0, 4, 7, 11};
+    for (int a = 0; a < 4; a++) {
+        flgl.VertexAttribPointer((GLuint)(9 + a), comps[a], GL_FLOAT, GL_FALSE, 14 * sizeof(float),
+                                 (const void *)(off + (size_t)at[a] * sizeof(float)));
+        flgl.EnableVertexAttribArray((GLuint)(9 + a));
     }
     free(ea), free(eb);
     if (f->opt.cpu) {   /* locations 0 and 1 come from the CPU-displaced buffer instead */
@@ -265,8 +274,8 @@ fl_status fl_face_create(fl_package *pkg, const fl_face_options *opt, fl_face **
         free(f->chart), f->chart = NULL, f->stats.cpu_bytes -= texels * sizeof(float);
         for (int i = 0; i < f->lod_count; i++) {
             face_lod *L = &f->lods[i];
-            free(L->edges), free(L->nbuv), L->edges = L->nbuv = NULL;
-            f->stats.cpu_bytes -= (size_t)L->nv * 10 * sizeof(float);
+            free(L->edges), free(L->nbuv), free(L->nbframe), L->edges = L->nbuv = L->nbframe = NULL;
+            f->stats.cpu_bytes -= (size_t)L->nv * 24 * sizeof(float);
         }
         if (!f->opt.keep_pixels) {
             /* The GPU holds maps and textures now; the library keeps no system-memory copy. */
@@ -296,7 +305,7 @@ void fl_face_destroy(fl_face *f)
         }
         fl_stats_release(&f->stats);
     }
-    for (int i = 0; i < f->lod_count; i++) free(f->lods[i].edges), free(f->lods[i].nbuv);
+    for (int i = 0; i < f->lod_count; i++) free(f->lods[i].edges), free(f->lods[i].nbuv), free(f->lods[i].nbframe);
     for (int k = 0; k < f->key_count; k++) free(f->key_px[k]), free(f->key_w[k]);
     free(f->map_max), free(f->sim_w);
     for (int k = 0; k < 3; k++) free(f->Dbuf[k]);
@@ -538,7 +547,7 @@ static fl_status displace_cpu(fl_face *f)
     if (st) return st;
     face_lod *L = &f->lods[f->lod];
     fl_stats_begin(&f->stats, FL_STAGE_DISPLACE, 0);
-    fl_displace_cpu(&m, L->edges, L->nbuv, f->w, f->h, final_px(f), f->disp_pos, f->disp_nrm);
+    fl_displace_cpu(&m, L->edges, L->nbuv, L->nbframe, f->w, f->h, final_px(f), f->disp_pos, f->disp_nrm);
     size_t bytes = (size_t)L->nv * 3 * sizeof(float);
     flgl.BindBuffer(GL_ARRAY_BUFFER, L->vbo_cpu);
     flgl.BufferSubData(GL_ARRAY_BUFFER, 0, (GLsizeiptr)bytes, f->disp_pos);
