@@ -28,6 +28,7 @@ from .uv.deform_atlas import deformation_uv
 MOVE_THRESHOLD = 1e-6       # |d| above this (model units) = the vertex moves (ICT midline noise ~1e-12)
 ERROR_BOUND = {"rel_rms": 0.01, "rel_max": 0.25}   # issue 2's bounds; check fails a map above them
 NEUTRAL_SKIN = (196, 152, 128)
+OVERSHOOT = 3.5            # largest texel |RGB| allowed, x the largest vertex displacement (check warns past 4x)
 MAP_BATCH = 8               # maps solved together (right-hand sides of one factorisation)
 NAME_RE = re.compile(r"[^A-Za-z0-9_.-]")
 
@@ -225,7 +226,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                 img = np.zeros((size[1], size[0], 4))
                 img[:, :, :3] = solved.pop(si)
                 mag_d = np.linalg.norm(d[dv], axis=1)
-                rgba = _finish_map(img, fit, duv_uv_d, mag_d > max(threshold, 1e-4 * mag_d.max()))
+                rgba = _finish_map(img, fit, duv_uv_d, mag_d > max(threshold, 1e-4 * mag_d.max()), mag_d.max())
                 stored = rgba.astype(dt)
                 err = measure(stored, duv.uv, fr, d, moving, dv)
                 dmax = float(np.linalg.norm(d, axis=1).max())
@@ -303,12 +304,17 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             "_findings": findings}
 
 
-def _finish_map(img: np.ndarray, fit: TexelFit, uv_d: np.ndarray, moving_d: np.ndarray) -> np.ndarray:
+def _finish_map(img: np.ndarray, fit: TexelFit, uv_d: np.ndarray, moving_d: np.ndarray, dmax: float) -> np.ndarray:
     """Weight A = 1 where the field is defined for this map (texels the moving vertices read,
     and fitted texels above noise; a vertex moving less than 1e-4 of the largest displacement
     counts as still), RGB zero elsewhere; then one ring of dilation so
     neighbourhood stages (skin springs, wrinkle derivatives) see values past the border."""
-    rgb = img[:, :, :3]
+    rgb = img[:, :, :3].copy()
+    # where neighbours that move differently share texels, least squares can push a texel far
+    # past any vertex's displacement (17 cm on ICT jawOpen's 4.2): cap texels at OVERSHOOT x dmax
+    norm = np.linalg.norm(rgb, axis=2)
+    over = norm > OVERSHOOT * dmax
+    rgb[over] *= (OVERSHOOT * dmax / norm[over])[:, None]
     mag = np.abs(rgb).max(2)
     peak = float(mag.max()) if mag.size else 0.0
     keep = fit.domain & (mag > 1e-4 * peak)
