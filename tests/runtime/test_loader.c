@@ -302,6 +302,45 @@ static void out_of_memory(void)
 #endif
 }
 
+/* fl_last_error is per thread: two threads failing differently each read their own. */
+#include <pthread.h>
+
+typedef struct { const char *dir; fl_status want; int ok; } load_job;
+
+static void *load_thread(void *arg)
+{
+    load_job *j = arg;
+    j->ok = 1;
+    for (int i = 0; i < 20; i++) {
+        fl_package *p = NULL;
+        fl_status st = fl_package_load(j->dir, &p);
+        const char *msg = fl_last_error();
+        j->ok &= st == j->want && (j->want == FL_OK ? msg[0] == 0 : strstr(msg, fl_status_name(j->want)) != NULL);
+        fl_package_free(p);
+    }
+    return NULL;
+}
+
+static void errors_per_thread(void)
+{
+    load_job a = {"build/test-data/no-such.facepkg", FL_E_IO, 0};
+    load_job b = {synth_half, FL_OK, 0};
+    char bad[1200];
+    snprintf(bad, sizeof bad, "%s/corrupt/glb_index_out_of_range", fl_test_data());
+    load_job c = {bad, FL_E_GLB_INDEX, 0};
+    struct stat sb;
+    if (stat(bad, &sb) != 0)
+        c.dir = a.dir, c.want = a.want; /* test_corrupt makes it; alone, two kinds still differ */
+    pthread_t ta, tb, tc;
+    pthread_create(&ta, NULL, load_thread, &a);
+    pthread_create(&tb, NULL, load_thread, &b);
+    pthread_create(&tc, NULL, load_thread, &c);
+    pthread_join(ta, NULL);
+    pthread_join(tb, NULL);
+    pthread_join(tc, NULL);
+    CHECK(a.ok && b.ok && c.ok);
+}
+
 int main(void)
 {
     snprintf(synth, sizeof synth, "%s/synth/synthetic.facepkg", fl_test_data());
@@ -313,5 +352,6 @@ int main(void)
     RUN(ict_package);
     RUN(lps_package);
     RUN(out_of_memory);
+    RUN(errors_per_thread);
     return FL_TEST_REPORT();
 }
