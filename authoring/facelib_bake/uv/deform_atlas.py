@@ -3,12 +3,23 @@
 The artist's UVs serve only when, over the deforming triangles, they lie in one tile,
 no two triangles overlap, none has zero UV area and no two vertices that move differently
 share a bilinear footprint (DESIGN.md §2). Real meshes fail this (ICT-FaceKit: UDIM tiles,
-eyeballs on the face tile, mirrored teeth, eyelid slits one texel wide), so the deforming
-parts are then charted and packed by xatlas into a dedicated atlas (TEXCOORD_1), one part
-per group so no chart spans two materials, with padding so bilinear footprints of
-different charts never meet. xatlas splits vertices at its chart seams, so the result is
-a new vertex list `vmap` into the mesh's render vertices; every per-vertex array of the
-package (positions, frames, TEXCOORD_0, displacements) is the mesh's indexed by `vmap`.
+eyeballs on the face tile, mirrored teeth, eyelid slits one texel wide), so the faces that
+move are then packed into a dedicated atlas (TEXCOORD_1):
+
+- the largest deforming part keeps the artist's layout when it is valid on its own tile
+  (artists give lips and lids room); the other parts get new xatlas charts, one part per
+  group so no chart spans two materials;
+- crowded patches (triangles under a tenth of the median area, grown by two rings: eye
+  corners, lid slits, a bump on the gums) are cut out as charts of their own;
+- every chart is scaled to a common vertex density (a bilinear map has one degree of
+  freedom per texel, so texels must follow the vertices, not the 3D area), the charts are
+  laid apart (xatlas fuses UV-coincident vertices of a UV mesh) and xatlas packs them with
+  a 2-texel padding, so bilinear footprints of different charts never meet.
+
+Chart seams split vertices, so the result is a new vertex list `vmap` into the mesh's
+render vertices; every per-vertex array of the package (positions, frames, TEXCOORD_0,
+displacements) is the mesh's indexed by `vmap`. Faces no shape moves are static
+(`deform` False, sampled at an empty texel, `_DEFORM = 0` in the glb).
 """
 from __future__ import annotations
 
@@ -99,7 +110,7 @@ def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None 
                         "the artist's UVs (TEXCOORD_0) are valid deformation UVs over the deforming parts")
     if force_atlas:
         problems = ["an atlas was asked for"]
-    groups, group_faces, _ = _atlas_groups(mesh, deform_parts, disp)
+    groups, group_faces = _atlas_groups(mesh, deform_parts, disp)
     # the largest deforming part keeps the artist's layout when it is valid on its own tile
     # (artists give lips and lids room); every other part gets new xatlas charts. Crowded
     # patches of either (eye corners, a bump on the gums) are cut out as charts of their own
@@ -177,50 +188,6 @@ def own_layout_ok(mesh, fi: np.ndarray, size) -> bool:
         return False
     cnt = coverage_count(local, f, size)
     return int((cnt > 1).sum()) <= 0.001 * max(1, int((cnt > 0).sum()))
-
-
-def _edge_density(uv, pos, f) -> float:
-    """Median UV length per unit of 3D length over the edges of triangles f."""
-    e3 = np.linalg.norm(pos[f[:, [1, 2, 0]]] - pos[f], axis=2).ravel()
-    eu = np.linalg.norm(uv[f[:, [1, 2, 0]]] - uv[f], axis=2).ravel()
-    ok = e3 > 1e-12
-    return float(np.median(eu[ok] / e3[ok])) if ok.any() else 1.0
-
-
-def _group_charts(mesh, group_faces, scales, kept, size, padding):
-    """Per group, (vmap into render vertices, faces over them, chart UVs) at a common texel
-    density: the largest kept-layout group (the face) sets it, every group gets it times its
-    detail scale. Kept groups use the artist's UVs (moved to the origin tile), the others new
-    xatlas charts."""
-    from .atlas import xatlas_atlas
-
-    out = [None] * len(group_faces)
-    gen = [i for i, k in enumerate(kept) if not k]
-    if gen:
-        pos_parts, face_parts, origin, off = [], [], [], 0
-        for i in gen:
-            ids, local = np.unique(mesh.faces[group_faces[i]], return_inverse=True)
-            pos_parts.append(mesh.positions[ids])
-            face_parts.append(local.reshape(-1, 3) + off)
-            origin.append(ids)
-            off += len(ids)
-        origin = np.concatenate(origin)
-        res = xatlas_atlas(np.concatenate(pos_parts), face_parts, resolution=max(size), padding=padding)
-        for i, (vm, idx, uv) in zip(gen, res):
-            out[i] = (origin[vm], idx, uv)
-    for i, k in enumerate(kept):
-        if k:
-            f = mesh.faces[group_faces[i]]
-            ids, local = np.unique(f, return_inverse=True)
-            uv = mesh.uv[ids] - np.floor(mesh.uv[f].reshape(-1, 2).min(0))
-            out[i] = (ids, local.reshape(-1, 3), uv)
-    dens = [_edge_density(uv, mesh.positions[vm], idx) for vm, idx, uv in out]
-    areas = [float(np.abs(_uv_area(mesh.positions[vm][:, :2] * 0 + uv, idx)).sum()) for vm, idx, uv in out]
-    ref_i = max((i for i, k in enumerate(kept) if k), key=lambda i: areas[i] / dens[i] ** 2, default=None)
-    if ref_i is None:
-        ref_i = int(np.argmax([a / d ** 2 for a, d in zip(areas, dens)]))
-    ref = dens[ref_i] / scales[ref_i]
-    return [(vm, idx, uv * (ref * sc / d)) for (vm, idx, uv), sc, d in zip(out, scales, dens)]
 
 
 def _dense_patches(mesh, fi: np.ndarray, area: np.ndarray, ratio: float = 0.1, grow: int = 2) -> list[np.ndarray]:
@@ -340,37 +307,19 @@ def _pack_uv_charts(charts, size, padding, brute_force: bool = True):
     return out
 
 
-def _atlas_groups(mesh, deform_parts, disp, threshold: float = 1e-6, max_scale: float = 6.0):
-    """Face groups for the atlas: per deforming part, the faces that touch a moving vertex
-    (static faces need no texels). Each group gets a scale so its fine moving detail (the
-    10th-percentile edge among faces that move noticeably) is as many texels long as the
-    main part's: an iris's pupil ring is 20× finer than the cheeks."""
-    if disp is not None:
-        mag = np.linalg.norm(disp, axis=2)                          # (S, N)
-        moving = (mag > threshold).any(0)
-        strong = (mag > 1e-2 * mag.max(1, keepdims=True)).any(0)   # visibly moving in some shape
-    else:
-        moving = strong = np.ones(mesh.n_vertices, bool)
-    names, faces, fine = [], [], []
+def _atlas_groups(mesh, deform_parts, disp, threshold: float = 1e-6):
+    """Face groups for the atlas: per deforming part, the faces that touch a vertex some
+    shape moves (static faces need no texels)."""
+    moving = (np.linalg.norm(disp, axis=2) > threshold).any(0) if disp is not None else None
+    names, faces = [], []
     for name in deform_parts:
         fi = mesh.part_faces([name])
-        fi = fi[moving[mesh.faces[fi]].any(1)] if disp is not None else fi
-        if not len(fi):
-            continue
-        f = mesh.faces[fi]
-        fs = f[strong[f].any(1)]
-        fs = fs if len(fs) else f
-        e = np.linalg.norm(mesh.positions[fs[:, [1, 2, 0]]] - mesh.positions[fs], axis=2).ravel()
-        names.append(name)
-        faces.append(fi)
-        fine.append(max(float(np.percentile(e, 10)), 1e-12))
-    if not faces:
-        return names, faces, []
-    areas = [float(np.linalg.norm(np.cross(*(mesh.positions[mesh.faces[fi][:, k]] - mesh.positions[mesh.faces[fi][:, 0]]
-                                              for k in (1, 2))), axis=1).sum()) for fi in faces]
-    ref = fine[int(np.argmax(areas))]
-    scales = [float(np.clip(ref / f, 1.0, max_scale)) for f in fine]
-    return names, faces, scales
+        if moving is not None:
+            fi = fi[moving[mesh.faces[fi]].any(1)]
+        if len(fi):
+            names.append(name)
+            faces.append(fi)
+    return names, faces
 
 
 def empty_texel_uv(uv: np.ndarray, size) -> np.ndarray:
