@@ -7,6 +7,7 @@
 #include "fl_internal.h"
 
 #include <sys/stat.h>
+#include <time.h>
 
 static char synth[1024], synth_half[1024];
 
@@ -152,7 +153,11 @@ static void check_real(const char *name, int min_maps)
         return;
     }
     fl_package *p = NULL;
+    struct timespec t0, t1;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
     CHECK_STATUS(fl_package_load(dir, &p), FL_OK);
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    double load_ms = (double)(t1.tv_sec - t0.tv_sec) * 1e3 + (double)(t1.tv_nsec - t0.tv_nsec) / 1e6;
     if (!p)
         return;
     int w, h;
@@ -192,9 +197,12 @@ static void check_real(const char *name, int min_maps)
             CHECK_MSG(m.vertex_count < m0.vertex_count, "%s: LOD %d is not coarser than LOD 0", name, l);
         }
     }
-    printf("%s: %d maps %dx%d %s, %d LODs (lod0 %u vertices), %d expressions, %.1f MB\n", name,
-           fl_package_map_count(p), w, h, fl_package_map_is_half(p) ? "half" : "float", fl_package_lod_count(p),
-           p->lods[0].vertex_count, fl_package_expression_count(p), fl_package_cpu_bytes(p) / 1e6);
+    size_t held = fl_package_cpu_bytes(p);
+    fl_package_release_pixels(p);
+    printf("%s: %d maps %dx%d %s, %d LODs (lod0 %u vertices), %d expressions; loaded in %.0f ms, "
+           "%.1f MB in memory, %.1f MB after fl_package_release_pixels\n", name, fl_package_map_count(p), w, h,
+           fl_package_map_is_half(p) ? "half" : "float", fl_package_lod_count(p), p->lods[0].vertex_count,
+           fl_package_expression_count(p), load_ms, held / 1e6, fl_package_cpu_bytes(p) / 1e6);
     fl_package_free(p);
 }
 
