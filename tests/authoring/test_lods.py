@@ -20,17 +20,10 @@ SKIN = ["M_Face", "M_BackHead"]
 MAP = 512
 
 
-def _sub(mesh, names):
-    f = mesh.part_faces(names)
-    used, inv = np.unique(mesh.faces[f], return_inverse=True)
-    return replace(mesh, positions=mesh.positions[used], faces=inv.reshape(-1, 3), uv=mesh.uv[used],
-                   face_part=mesh.face_part[f], weld=np.unique(mesh.weld[used], return_inverse=True)[1]), used
-
-
 @pytest.fixture(scope="session")
 def skin(ict_dir):
     full = load_mesh(ict_dir / "generic_neutral_mesh.obj")
-    mesh, used = _sub(full, SKIN)
+    mesh, used = full.submesh(SKIN)
     smile = load_target(ict_dir / "mouthSmile_L.obj", full).positions[used] - mesh.positions
     duv = mesh.uv * [0.5, 1.0]
     return mesh, duv, smile

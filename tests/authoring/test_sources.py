@@ -17,17 +17,10 @@ SIZE = (256, 256)
 MOVE = 1e-6
 
 
-def _sub(mesh, names):
-    f = mesh.part_faces(names)
-    used, inv = np.unique(mesh.faces[f], return_inverse=True)
-    return replace(mesh, positions=mesh.positions[used], faces=inv.reshape(-1, 3), uv=mesh.uv[used],
-                   face_part=mesh.face_part[f], weld=np.unique(mesh.weld[used], return_inverse=True)[1]), used
-
-
 @pytest.fixture(scope="session")
 def face(ict_dir):
     full = load_mesh(ict_dir / "generic_neutral_mesh.obj")
-    mesh, used = _sub(full, ["M_Face"])
+    mesh, used = full.submesh(["M_Face"])
     shapes = {n: load_target(ict_dir / f"{n}.obj", full).positions[used] - mesh.positions
               for n in ("mouthSmile_L", "mouthSmile_R")}
     frames = tangent_frames(mesh.positions, mesh.faces, None, mesh.uv, weld=mesh.weld)

@@ -13,7 +13,7 @@ on import; `uv_convention="obj"` undoes that for files in the wild that ignore t
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +49,16 @@ class FaceMesh:
         """Indices of the faces whose part is in `names`."""
         ids = [i for i, p in enumerate(self.parts) if p in set(names)]
         return np.nonzero(np.isin(self.face_part, ids))[0]
+
+    def submesh(self, names) -> tuple["FaceMesh", np.ndarray]:
+        """The parts `names` alone, and the indices of its vertices in this mesh (so a target's
+        positions[used] give the submesh's target)."""
+        f = self.part_faces(names)
+        used, inv = np.unique(self.faces[f], return_inverse=True)
+        sub = replace(self, positions=self.positions[used], faces=inv.reshape(-1, 3),
+                      uv=None if self.uv is None else self.uv[used], face_part=self.face_part[f],
+                      weld=np.unique(self.weld[used], return_inverse=True)[1])
+        return sub, used
 
 
 def _weld(positions: np.ndarray, vertex_part: np.ndarray) -> np.ndarray:

@@ -82,24 +82,7 @@ def xatlas_atlas(positions: np.ndarray, groups: list[np.ndarray], resolution: in
         atlas.generate(xatlas.ChartOptions(), pack)
     except Exception as e:  # xatlas reports bad input as RuntimeError
         raise FaceLibError(f"xatlas could not unwrap the mesh: {e}", "uv.unwrap_failed") from e
-    if atlas.atlas_count != 1:
-        raise FaceLibError(f"xatlas packed the charts into {atlas.atlas_count} atlases at {resolution}²; "
-                           "use a larger resolution", "uv.unwrap_failed")
-    out, charts, off = [], [], 0
-    for i, ids in enumerate(used):
-        vmap, idx, uv = atlas[i]
-        idx = np.asarray(idx, dtype=np.int64).reshape(-1, 3)
-        out.append((ids[np.asarray(vmap, dtype=np.int64)], idx, np.asarray(uv, dtype=np.float64)))
-        charts += [np.asarray(atlas.get_mesh_chart(i, k).faces, dtype=np.int64) + off
-                   for k in range(atlas.get_mesh_chart_count(i))]
-        off += len(idx)
-    # one atlas: un-mirror over all groups at once, so overlaps between groups are seen too
-    sizes = np.cumsum([0] + [len(o[2]) for o in out])
-    all_uv = np.concatenate([o[2] for o in out])
-    all_faces = np.concatenate([o[1] + sizes[i] for i, o in enumerate(out)])
-    _unmirror_charts(all_uv, all_faces, charts, resolution)
-    out = [(vm, idx, all_uv[sizes[i]:sizes[i + 1]]) for i, (vm, idx, _) in enumerate(out)]
-    return out
+    return _collect(atlas, used, resolution)
 
 
 def xatlas_charts(positions: np.ndarray, faces: np.ndarray, resolution: int = 1024,
@@ -130,14 +113,22 @@ def xatlas_pack(meshes: list[tuple[np.ndarray, np.ndarray, np.ndarray]], resolut
         atlas.generate(chart, pack)
     except Exception as e:
         raise FaceLibError(f"xatlas could not pack the charts: {e}", "uv.unwrap_failed") from e
+    return _collect(atlas, [None] * len(meshes), resolution)
+
+
+def _collect(atlas, used, resolution):
+    """Per mesh of a generated xatlas.Atlas: (vmapping — through used[i] when given —, faces,
+    uv), with mirrored charts un-mirrored over the whole atlas at once, so overlaps between
+    groups are seen too."""
     if atlas.atlas_count != 1:
         raise FaceLibError(f"xatlas packed the charts into {atlas.atlas_count} atlases at {resolution}²; "
                            "use a larger resolution", "uv.unwrap_failed")
     out, charts, off = [], [], 0
-    for i in range(len(meshes)):
+    for i, ids in enumerate(used):
         vmap, idx, uv = atlas[i]
+        vmap = np.asarray(vmap, dtype=np.int64)
         idx = np.asarray(idx, dtype=np.int64).reshape(-1, 3)
-        out.append((np.asarray(vmap, dtype=np.int64), idx, np.asarray(uv, dtype=np.float64)))
+        out.append((vmap if ids is None else ids[vmap], idx, np.asarray(uv, dtype=np.float64)))
         charts += [np.asarray(atlas.get_mesh_chart(i, k).faces, dtype=np.int64) + off
                    for k in range(atlas.get_mesh_chart_count(i))]
         off += len(idx)
