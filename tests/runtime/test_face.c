@@ -59,6 +59,44 @@ static fl_package *load(const char *name)
 /* A smile and an open jaw, by whatever names the package has (ARKit or _L/_R). */
 static const char *SPEC = "jawOpen=0.8,mouthSmileLeft=0.6,mouthSmile_R=0.6,eyeBlinkLeft=0.5";
 
+/* Where the normal should go: N turned by the rotation that takes the area-weighted normal of
+ * the vertex's triangles on the neutral to that on the reconstructed (displaced) mesh. The
+ * same estimate on both meshes, so the package's seams and split vertices cancel out. */
+static void expected_normals(const fl_mesh_view *m, const double *ref, double *out)
+{
+    size_t nv = m->vertex_count;
+    double *a0 = calloc(nv * 3, sizeof(double)), *a1 = calloc(nv * 3, sizeof(double));
+    for (uint32_t t = 0; t + 2 < m->index_count; t += 3) {
+        const uint32_t *f = m->indices + t;
+        double c0[3], c1[3], e[4][3];
+        for (int c = 0; c < 3; c++) {
+            e[0][c] = (double)m->positions[3 * f[1] + c] - m->positions[3 * f[0] + c];
+            e[1][c] = (double)m->positions[3 * f[2] + c] - m->positions[3 * f[0] + c];
+            e[2][c] = ref[3 * f[1] + c] - ref[3 * f[0] + c];
+            e[3][c] = ref[3 * f[2] + c] - ref[3 * f[0] + c];
+        }
+        for (int c = 0; c < 3; c++) {
+            int i = (c + 1) % 3, j = (c + 2) % 3;
+            c0[c] = e[0][i] * e[1][j] - e[0][j] * e[1][i];
+            c1[c] = e[2][i] * e[3][j] - e[2][j] * e[3][i];
+        }
+        for (int k = 0; k < 3; k++)
+            for (int c = 0; c < 3; c++) a0[3 * f[k] + c] += c0[c], a1[3 * f[k] + c] += c1[c];
+    }
+    for (size_t v = 0; v < nv; v++) {
+        double *n0 = a0 + 3 * v, *n1 = a1 + 3 * v, N[3], l0 = 0, l1 = 0;
+        for (int c = 0; c < 3; c++) N[c] = m->normals[3 * v + c], l0 += n0[c] * n0[c], l1 += n1[c] * n1[c];
+        if (!(l0 > 0) || !(l1 > 0)) { memcpy(out + 3 * v, N, sizeof N); continue; }
+        for (int c = 0; c < 3; c++) n0[c] /= sqrt(l0), n1[c] /= sqrt(l1);
+        double x[3] = {n0[1] * n1[2] - n0[2] * n1[1], n0[2] * n1[0] - n0[0] * n1[2], n0[0] * n1[1] - n0[1] * n1[0]};
+        double cs = n0[0] * n1[0] + n0[1] * n1[1] + n0[2] * n1[2], xn = x[0] * N[0] + x[1] * N[1] + x[2] * N[2];
+        double xN[3] = {x[1] * N[2] - x[2] * N[1], x[2] * N[0] - x[0] * N[2], x[0] * N[1] - x[1] * N[0]}, l = 0;
+        for (int c = 0; c < 3; c++) out[3 * v + c] = N[c] * cs + xN[c] + x[c] * (cs > -0.999 ? xn / (1 + cs) : 0), l += out[3 * v + c] * out[3 * v + c];
+        for (int c = 0; c < 3; c++) out[3 * v + c] /= sqrt(l);
+    }
+    free(a0), free(a1);
+}
+
 static void check_displaced(const char *name)
 {
     fl_package *pkg = load(name);
@@ -106,6 +144,25 @@ static void check_displaced(const char *name)
     /* float precision: relative to the largest displacement, and in ulps of the coordinates */
     printf("  %s: %zu vertices (%.0f moved, max |d| %.4g): CPU path vs baker %.3g, GL vs baker %.3g "
            "(rel %.2g / %.2g), normals CPU vs GL %.3g\n", name, nv, moved, maxd, ec, eg, ec / maxd, eg / maxd, en);
+    /* The normals follow the displaced surface (not only CPU == GL). */
+    double *want = malloc(nv * 3 * sizeof(double)), se = 0, worst = 0;
+    size_t counted = 0, off10 = 0;
+    expected_normals(&m, ref, want);
+    for (size_t v = 0; v < nv; v++) {
+        double dd = 0, dot = 0;
+        for (int c = 0; c < 3; c++) dd += pow(ref[3 * v + c] - m.positions[3 * v + c], 2), dot += want[3 * v + c] * ng[3 * v + c];
+        if (!(m.deform[v] > 0.5f) || sqrt(dd) <= 1e-3) continue;
+        double ang = acos(fmax(-1.0, fmin(1.0, dot))) * 57.29577951308232;   /* degrees */
+        se += ang * ang, worst = fmax(worst, ang), counted++, off10 += ang > 10.0;
+    }
+    printf("  %s: displaced normals vs the reconstructed surface's: rms %.2f deg, max %.1f deg, %zu of %zu over 10 deg\n",
+           name, sqrt(se / (double)counted), worst, off10, counted);
+    /* One triangle per vertex vs the ring's average of the same surface: on ICT-FaceKit's
+     * short edges the bake's per-vertex error (report.json) tilts single triangles more. */
+    int dense = strstr(name, "ict") != NULL;
+    CHECK(sqrt(se / (double)counted) <= (dense ? 8.0 : 3.0));
+    CHECK(off10 <= counted / (dense ? 30 : 100));
+    free(want);
     CHECK(moved > 10);
     CHECK(ec <= 2e-6 * maxd + 1e-6);
     CHECK(eg <= 2e-6 * maxd + 1e-6);
