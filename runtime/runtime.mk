@@ -35,6 +35,10 @@ RT_TESTS    := $(patsubst tests/runtime/%.c,$(RT_BUILD)/tests/%,$(wildcard tests
 RT_LOADER_SRC   := $(addprefix runtime/src/,fl_error.c fl_package.c fl_manifest.c fl_glb.c fl_exr.c fl_image.c)
 RT_LOADER_TESTS := test_loader test_corrupt
 RT_SAN_TESTS    := $(addprefix $(RT_BUILD)/asan/,$(RT_LOADER_TESTS))
+# The GL tests with the sanitizers on the whole library (Mesa's own leak suppressed, see the file).
+RT_GL_SAN_TESTS := $(addprefix $(RT_BUILD)/asan-gl/,test_stages test_face)
+RT_GL_SAN_ENV   := LSAN_OPTIONS=suppressions=$(CURDIR)/tests/runtime/lsan-mesa.supp \
+                   $(if $(wildcard /usr/lib/*/dri/swrast_dri.so),LD_PRELOAD=$(firstword $(wildcard /usr/lib/*/dri/swrast_dri.so)))
 RT_DATA     := $(RT_BUILD)/test-data
 RT_ICT      := ../shared/data/ict-facekit
 
@@ -72,6 +76,11 @@ runtime-cxx-check: runtime/include/facelib.h
 $(RT_BUILD)/tests/%: tests/runtime/%.c tests/runtime/fl_test.h $(RT_LIB_A)
 	@mkdir -p $(@D)
 	$(RT_CC) $(RT_CPPFLAGS) $(RT_WARN) -O1 -g $< -o $@ $(RT_LIB_A) $(RT_LIBS)
+
+$(RT_BUILD)/asan-gl/%: tests/runtime/%.c tests/runtime/fl_test.h $(RT_SRC) $(RT_GEN) runtime/src/fl_internal.h \
+                       runtime/src/fl_gl.h runtime/include/facelib.h
+	@mkdir -p $(@D)
+	$(RT_SAN_CC) $(RT_CPPFLAGS) $(RT_WARN) -O1 -g $(RT_SAN) $< $(RT_SRC) $(RT_GEN) -o $@ $(RT_LIBS)
 
 $(RT_BUILD)/asan/%: tests/runtime/%.c tests/runtime/fl_test.h $(RT_LOADER_SRC) runtime/src/fl_internal.h runtime/include/facelib.h
 	@mkdir -p $(@D)
@@ -143,11 +152,12 @@ ifeq ($(wildcard $(RT_LPS)/LeePerrySmith.glb),)
 endif
 
 # Each test gets FL_TEST_DATA; a test skips a package that is absent only outside CI.
-test-runtime: runtime runtime-test-data $(RT_TESTS) $(RT_SAN_TESTS) runtime-install-check runtime-fuzz-smoke \
-              runtime-schema-diff
-	@fail=0; for t in $(RT_TESTS) $(RT_SAN_TESTS); do \
+test-runtime: runtime runtime-test-data $(RT_TESTS) $(RT_SAN_TESTS) $(RT_GL_SAN_TESTS) runtime-install-check \
+              runtime-fuzz-smoke runtime-schema-diff
+	@fail=0; for t in $(RT_TESTS) $(RT_SAN_TESTS) $(RT_GL_SAN_TESTS); do \
 	    echo "== $$t"; \
-	    if ! FL_TEST_DATA=$(RT_DATA) MESA_SHADER_CACHE_DISABLE=true \
+	    case $$t in */asan-gl/*) env="$(RT_GL_SAN_ENV)";; *) env=;; esac; \
+	    if ! env $$env FL_TEST_DATA=$(RT_DATA) MESA_SHADER_CACHE_DISABLE=true \
 	         ASAN_OPTIONS=detect_leaks=1:abort_on_error=0 UBSAN_OPTIONS=print_stacktrace=1 $$t; then \
 	        echo "FAILED: $$t"; fail=1; fi; \
 	done; exit $$fail
