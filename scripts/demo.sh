@@ -6,10 +6,11 @@ OUT=${OUT:-build/demo}
 BAKE=.venv/bin/facelib-bake
 rm -rf "$OUT"; mkdir -p "$OUT"
 $BAKE demo-face --out "$OUT/face"
-$BAKE validate "$OUT/face/neutral.obj" --map-size 512 || true
+$BAKE validate "$OUT/face/neutral.obj" --map-size 512 --blendshapes "$OUT/face/targets"
 $BAKE muscles "$OUT/face/neutral.obj" --out "$OUT/face/muscles.json" --picture "$OUT/muscles.png"
 $BAKE bake "$OUT/face/neutral.obj" --blendshapes "$OUT/face/targets" --muscles "$OUT/face/muscles.json" --out "$OUT/demo.facepkg"
 $BAKE check "$OUT/demo.facepkg"
+$BAKE preview "$OUT/demo.facepkg" --out "$OUT/maps.png"
 echo "demo: package at $OUT/demo.facepkg"
 # A few frames through libfacelib (OSMesa): neutral, jaw open, smile, and the jaw opening
 # under the skin simulation (frames 4 and 12 of the step change).
