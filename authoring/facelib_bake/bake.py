@@ -17,7 +17,7 @@ import numpy as np
 
 from .errors import FaceLibError
 from .findings import Findings
-from .frames import from_tangent, smooth_frames, smooth_normals, tangent_frames, to_tangent, vertex_normals
+from .frames import fold_weld, from_tangent, smooth_frames, smooth_normals, tangent_frames, to_tangent, vertex_normals
 from .package.exr import DTYPES, write_map
 from .package.glb import write_glb
 from .package.schema import schema_errors
@@ -178,12 +178,16 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             # The frame follows the deformation atlas: the artist's UVs failed as deformation
             # UVs, and their mirrored halves and seams would flip T between vertices that
             # share texels in the atlas (a texel conflict in tangent space, 80% error on jawOpen).
-            nrm = vertex_normals(mesh.positions[vm], duv.faces, mesh.weld[vm])
+            fw = fold_weld(mesh.positions[vm], duv.faces, mesh.weld[vm])   # chart cuts along folds keep two frames
+            nrm = vertex_normals(mesh.positions[vm], duv.faces, fw)
             if smooth_normal_iters:
-                nrm = smooth_normals(nrm, duv.faces, mesh.weld[vm], smooth_normal_iters)
-            fr = tangent_frames(mesh.positions[vm], duv.faces, nrm, duv.uv, weld=mesh.weld[vm])
+                nrm = smooth_normals(nrm, duv.faces, fw, smooth_normal_iters)
+            fr = tangent_frames(mesh.positions[vm], duv.faces, nrm, duv.uv, weld=fw)
             if smooth_frame_iters:
-                fr = smooth_frames(fr, duv.faces, mesh.weld[vm], smooth_frame_iters)
+                fr = smooth_frames(fr, duv.faces, fw, smooth_frame_iters)
+            n_fold = int(len(np.unique(fw)) - len(np.unique(mesh.weld[vm])))
+            if n_fold:
+                notes.append(f"{n_fold} vertices lie on a chart cut along a fold (> 90°): each side keeps its own frame")
             notes.append("tangent frames follow the deformation atlas (TEXCOORD_1): the artist's UVs cannot serve")
         else:
             frames = tangent_frames(mesh.positions, mesh.faces, None, mesh.uv, weld=mesh.weld)

@@ -37,6 +37,35 @@ def vertex_normals(positions: np.ndarray, faces: np.ndarray, weld: np.ndarray | 
     return n
 
 
+def fold_weld(positions: np.ndarray, faces: np.ndarray, weld: np.ndarray, min_dot: float = 0.0) -> np.ndarray:
+    """`weld` with the copies of a vertex split where a chart cut runs along a fold: copies
+    whose own one-ring normals point apart (dot < `min_dot`, a crease past 90°) get their
+    own id. The closed mouth's inner lip folds back by ~140° within half a millimetre; an
+    atlas chart ends there, and a welded normal that mixes both sides flips the fold-line
+    vertices' frames against their neighbours a fraction of a texel away (LPS mouth
+    corner: texels 6x the largest displacement, 56% error). Each side keeps its own frame
+    (a hard edge in NORMAL); copies on one smooth side stay welded."""
+    weld = np.asarray(weld, dtype=np.int64)
+    own = vertex_normals(positions, faces)           # per copy, from its own chart's faces
+    p = positions[faces]
+    fn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    area = np.zeros(len(positions))
+    for k in range(3):
+        np.add.at(area, faces[:, k], np.linalg.norm(fn, axis=1))
+    # reference per welded vertex: the copy with the largest one-ring area
+    order = np.lexsort((-area, weld))
+    first = np.r_[True, weld[order][1:] != weld[order][:-1]]
+    ref = np.empty(int(weld.max()) + 1 if len(weld) else 0, dtype=np.int64)
+    ref[weld[order][first]] = order[first]
+    apart = np.einsum("ij,ij->i", own, own[ref[weld]]) < min_dot
+    out = weld.copy()
+    if apart.any():
+        # one new id per welded vertex for its copies on the far side of the fold
+        far, inv = np.unique(weld[apart], return_inverse=True)
+        out[apart] = int(weld.max()) + 1 + inv
+    return out
+
+
 def _fallback_tangent(n: np.ndarray) -> np.ndarray:
     """A deterministic unit tangent ⟂ n: the world axis least aligned with n, projected."""
     axis = np.argmin(np.abs(n), axis=1)
