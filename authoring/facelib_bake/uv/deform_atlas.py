@@ -270,13 +270,17 @@ def _density_charts(mesh, group_faces, disp, min_rel: float = 0.02):
 
 def _pack_uv_charts(charts, size, padding, brute_force: bool = True):
     """Pack every group's charts (UV connectivity) into one atlas with xatlas, keeping their
-    relative scale; returns per group (vmap, faces, uv in [0, 1], v up)."""
+    relative scale; returns per group (vmap, faces, uv in [0, 1], v up).
+
+    All groups go to xatlas as ONE UV mesh: with one mesh per group, xatlas's threads hand
+    the charts to the packer in a varying order and the layout (and so the bake error:
+    ICT jawForward 11%–34% rel max) changed from run to run; one mesh packs identically."""
     import xatlas
 
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
 
-    atlas = xatlas.Atlas()
+    uvs, idxs, voff, foff = [], [], [0], [0]
     x_at = 0.0
     for vm, idx, uv in charts:
         # xatlas merges UV-coincident vertices of a UV mesh: lay the charts out side by side
@@ -290,7 +294,13 @@ def _pack_uv_charts(charts, size, padding, brute_force: bool = True):
             lo, hi = uv[vk].min(0), uv[vk].max(0)
             uv[vk] += np.array([x_at - lo[0], -lo[1]])
             x_at += (hi[0] - lo[0]) * 1.05 + 1e-3 * max(1.0, hi[1] - lo[1])
-        atlas.add_uv_mesh(np.ascontiguousarray(uv, dtype=np.float32), np.ascontiguousarray(idx, dtype=np.uint32))
+        uvs.append(uv)
+        idxs.append(idx + voff[-1])
+        voff.append(voff[-1] + n)
+        foff.append(foff[-1] + len(idx))
+    atlas = xatlas.Atlas()
+    atlas.add_uv_mesh(np.ascontiguousarray(np.concatenate(uvs), dtype=np.float32),
+                      np.ascontiguousarray(np.concatenate(idxs), dtype=np.uint32))
     pack = xatlas.PackOptions()
     pack.resolution = int(max(size))
     pack.padding = int(padding)
@@ -299,11 +309,16 @@ def _pack_uv_charts(charts, size, padding, brute_force: bool = True):
     atlas.generate(xatlas.ChartOptions(), pack)
     if atlas.atlas_count != 1:
         raise RuntimeError(f"xatlas packed into {atlas.atlas_count} atlases")
+    ovm, oidx, ouv = atlas[0]
+    ovm = np.asarray(ovm, dtype=np.int64)
+    oidx = np.asarray(oidx, dtype=np.int64).reshape(-1, 3)
+    ouv = np.asarray(ouv, dtype=np.float64)
+    if len(oidx) != foff[-1]:
+        raise RuntimeError(f"xatlas returned {len(oidx)} faces for {foff[-1]}")
     out = []
-    for i, (vm, idx, uv) in enumerate(charts):
-        ovm, oidx, ouv = atlas[i]
-        out.append((vm[np.asarray(ovm, dtype=np.int64)], np.asarray(oidx, dtype=np.int64).reshape(-1, 3),
-                    np.asarray(ouv, dtype=np.float64)))
+    for i, (vm, idx, uv) in enumerate(charts):   # faces come back in input order: split by range
+        used, local = np.unique(oidx[foff[i]:foff[i + 1]], return_inverse=True)
+        out.append((vm[ovm[used] - voff[i]], local.reshape(-1, 3), ouv[used]))
     return out
 
 
