@@ -161,6 +161,18 @@ fl_status fl_gl_quad_draw(void)
     return fl_gl_check("full-screen pass");
 }
 
+fl_status fl_gl_pass_end(int units, GLuint fbo, fl_status st, const char *pass)
+{
+    for (int i = units - 1; i >= 0; i--) {
+        flgl.ActiveTexture(GL_TEXTURE0 + (GLenum)i);
+        flgl.BindTexture(GL_TEXTURE_2D, 0);
+    }
+    flgl.UseProgram(0);
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
+    flgl.DeleteFramebuffers(1, &fbo);
+    return st ? st : fl_gl_check(pass);
+}
+
 void fl_gl_quad_release(void)
 {
     if (quad_vao && flgl.loaded) flgl.DeleteVertexArrays(1, &quad_vao);

@@ -133,6 +133,9 @@ fl_status fl_gl_cached(fl_gl_cached_program *p, const char *name, const char *ve
 /* One full-screen triangle pair, shared by the texture-space passes. */
 fl_status fl_gl_quad_draw(void);
 void fl_gl_quad_release(void);
+/* End a texture-space pass: unbind 2D texture units 0..units-1, the program and the FBO,
+ * delete the FBO; returns st if it failed, else the GL error state named after the pass. */
+fl_status fl_gl_pass_end(int units, GLuint fbo, fl_status st, const char *pass);
 /* Embedded shader sources (generated from shaders/ at build time): NULL if unknown. */
 const char *fl_shader_source(const char *file);
 

@@ -84,12 +84,5 @@ fl_status fl_interp_gl(int w, int h, const unsigned keys[4], const float c[4], u
     }
     flgl.Uniform1fv(flgl.GetUniformLocation(prog.id, "u_c"), 4, c);
     st = fl_gl_quad_draw();
-    for (int i = 3; i >= 0; i--) {
-        flgl.ActiveTexture(GL_TEXTURE0 + i);
-        flgl.BindTexture(GL_TEXTURE_2D, 0);
-    }
-    flgl.UseProgram(0);
-    flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
-    flgl.DeleteFramebuffers(1, &fbo);
-    return st ? st : fl_gl_check("interp");
+    return fl_gl_pass_end(4, fbo, st, "interp");
 }

@@ -184,12 +184,5 @@ fl_status fl_sim_step_gl(int w, int h, const fl_sim_params *p, float h_dt, unsig
     flgl.Uniform1f(flgl.GetUniformLocation(pr, "u_max_move"), p->max_move > 0.0f ? p->max_move : 3.0e38f);
     flgl.Uniform2i(flgl.GetUniformLocation(pr, "u_size"), w, h);
     st = fl_gl_quad_draw();
-    for (int i = 3; i >= 0; i--) {
-        flgl.ActiveTexture(GL_TEXTURE0 + i);
-        flgl.BindTexture(GL_TEXTURE_2D, 0);
-    }
-    flgl.UseProgram(0);
-    flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
-    flgl.DeleteFramebuffers(1, &fbo);
-    return st ? st : fl_gl_check("skin_sim");
+    return fl_gl_pass_end(4, fbo, st, "skin_sim");
 }
