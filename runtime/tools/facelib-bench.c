@@ -99,8 +99,12 @@ int main(int argc, char **argv)
                    a->gpu_min_ms, a->gpu_max_ms, b->cpu_avg_ms, b->cpu_min_ms, b->cpu_max_ms, ratio);
         }
         printf("(draw on the CPU path = drawing the uploaded displaced vertices; displace on GL happens inside draw)\n");
-        printf("memory, GL face:  GPU %.2f MB in %d textures + %d buffers, CPU %.2f MB\n", g.gpu_bytes / 1048576.0,
-               g.textures, g.buffers, g.cpu_bytes / 1048576.0);
+        /* The bench keeps the package's pixels for its CPU-reference run; an application's GL
+         * face frees them after upload, so they are shown apart. */
+        double kept = fl_package_cpu_bytes(pkg) / 1048576.0;
+        printf("memory, GL face:  GPU %.2f MB in %d textures + %d buffers, CPU %.2f MB of its own "
+               "(+ %.2f MB package pixels kept for the CPU run)\n", g.gpu_bytes / 1048576.0,
+               g.textures, g.buffers, g.cpu_bytes / 1048576.0 - kept, kept);
         printf("memory, CPU path: GPU %.2f MB in %d textures + %d buffers, CPU %.2f MB\n", c.gpu_bytes / 1048576.0,
                c.textures, c.buffers, c.cpu_bytes / 1048576.0);
     }
