@@ -291,17 +291,10 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
             rig = json.loads(Path(muscles_file).read_text())
         except (OSError, ValueError) as e:
             raise FaceLibError(f"{muscles_file}: not a readable muscle rig ({e})", "input.unreadable") from e
-        try:
-            from ..muscles.fields import muscle_sources
-        except ImportError as e:
-            raise FaceLibError(f"--muscles needs facelib_bake.muscles.fields (not available: {e})", "bake.no_muscles") from e
+        from ..muscles.fields import muscle_sources
         sources.extend(muscle_sources(fm, rig))
-    frames_needed = vdm or retopo_target
-    if frames_needed:
-        try:
-            from .. import sources as extra
-        except ImportError as e:
-            raise FaceLibError(f"--vdm/--retopo-target need facelib_bake.sources (not available: {e})", "bake.no_sources_module") from e
+    if vdm or retopo_target:
+        from .. import sources as extra
         if vdm:
             from ..frames import tangent_frames
             frames = tangent_frames(fm.positions, fm.faces, None, fm.uv, weld=fm.weld)
@@ -310,10 +303,7 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
         for k, p in _kv(retopo_target, "retopo-target"):
             sources.append(extra.retopo_source(k, p, fm))
     if mask:
-        try:
-            from ..sources import mask_weight
-        except ImportError as e:
-            raise FaceLibError(f"--mask needs facelib_bake.sources (not available: {e})", "bake.no_sources_module") from e
+        from ..sources import mask_weight
         by_name = {s[0]: i for i, s in enumerate(sources)}
         for k, p in _kv(mask, "mask"):
             if k not in by_name:
