@@ -98,10 +98,7 @@ def _write_color(w: PackageWriter, mesh, skin_parts, notes: list[str]) -> str:
 
 
 def _validation_findings(mesh, map_size, displacements=None) -> tuple[Findings, str | None]:
-    try:
-        from .mesh.findings import validate_mesh
-    except ImportError:
-        return Findings(), "mesh validation (facelib_bake.mesh.findings) is not available in this build"
+    from .mesh.findings import validate_mesh
     try:
         return validate_mesh(mesh, map_size=map_size, displacements=displacements), None
     except FaceLibError:
@@ -347,14 +344,10 @@ def _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D, size, precisi
     files, vcounts, tcounts = ["geometry/lod0.glb"], [int(len(vm))], [int(len(duv.faces))]
     lod_reports = []
     if lods and lods > 1:
-        try:
-            from .lods import make_lods
-        except ImportError as e:
-            raise FaceLibError(f"--lods needs facelib_bake.lods (not available in this build: {e})", "bake.no_lods") from e
+        from .lods import carried_frames, make_lods
         levels = make_lods(mesh, duv, lods)
         from .package.exr import read_map
         maps = {m["name"]: read_map(w.dir / m["file"])[0] for m in map_entries}
-        from .lods import carried_frames
         for li, lod in enumerate(levels[1:] if len(levels) == lods else levels, start=1):
             lmesh, lduv = lod
             # level 0's frames carried over: the maps hold displacements in them (lods.py)
