@@ -15,6 +15,7 @@ import numpy as np
 
 from ..bake import bake_package  # the core others plug into (re-exported here)
 from ..errors import EXIT_FINDINGS, EXIT_OK, FaceLibError
+from ..package.schema import read_json
 
 MESH_SUFFIXES = {".obj", ".glb", ".gltf", ".ply", ".off", ".stl"}
 
@@ -287,10 +288,7 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
         sources = load_blendshapes(blendshapes, mesh_path, fm)
     rig = None
     if muscles_file:
-        try:
-            rig = json.loads(Path(muscles_file).read_text())
-        except (OSError, ValueError) as e:
-            raise FaceLibError(f"{muscles_file}: not a readable muscle rig ({e})", "input.unreadable") from e
+        rig = read_json(muscles_file, "muscle rig", "input.unreadable")
         from ..muscles.fields import muscle_sources
         sources.extend(muscle_sources(fm, rig))
     if vdm or retopo_target:
@@ -315,10 +313,7 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
     exprs = None
     if expressions_file:
         from ..package.schema import schema_errors
-        try:
-            doc = json.loads(Path(expressions_file).read_text())
-        except (OSError, ValueError) as e:
-            raise FaceLibError(f"{expressions_file}: not readable JSON ({e})", "input.unreadable") from e
+        doc = read_json(expressions_file, "expressions file", "input.unreadable")
         errs = schema_errors(doc, "expressions")
         if errs:
             raise FaceLibError(f"{expressions_file}: not an expressions file: {errs[0]}", "input.schema")

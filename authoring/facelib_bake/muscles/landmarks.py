@@ -14,7 +14,6 @@ at ICT-measured heights, projected onto the surface).
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -22,16 +21,14 @@ from scipy.spatial import cKDTree
 
 from ..errors import FaceLibError
 from ..mesh.load import FaceMesh, obj_positions
+from ..package.schema import read_json
 
 N_LANDMARKS = 68
 
 
 def read_landmarks(path, mesh: FaceMesh) -> dict[int, np.ndarray]:
     path = Path(path)
-    try:
-        doc = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise FaceLibError(f"{path}: cannot read the landmarks file ({e})", "landmarks.unreadable") from e
+    doc = read_json(path, "landmarks file", "landmarks.unreadable")
     if isinstance(doc, dict):
         doc = doc.get("landmarks", doc.get("idx_to_landmark_verts"))
     if not isinstance(doc, list):

@@ -2,11 +2,10 @@
 every L muscle the mirror of an R one, linear rf > rs, weights matching landmarks)."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from ..errors import FaceLibError
-from ..package.schema import schema_errors
+from ..package.schema import read_json, schema_errors
 
 DEFAULT_TEMPLATE = Path(__file__).resolve().parents[1] / "templates" / "facs.json"
 
@@ -46,12 +45,7 @@ def landmarks_used(muscle: dict) -> set[int]:
 
 def load_template(path=None) -> dict:
     path = Path(path) if path else DEFAULT_TEMPLATE
-    try:
-        doc = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError) as e:
-        raise FaceLibError(f"{path}: cannot read the muscle template ({e})", "template.unreadable") from e
-    except json.JSONDecodeError as e:
-        raise FaceLibError(f"{path}: not JSON ({e})", "template.unreadable") from e
+    doc = read_json(path, "muscle template", "template.unreadable")
     errs = schema_errors(doc, "muscle-template")
     if errs:
         raise FaceLibError(f"{path}: fails schemas/muscle-template.schema.json: " + "; ".join(errs[:5])

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import jsonschema
 
+from ..errors import FaceLibError
+
 SCHEMA_DIR = Path(__file__).resolve().parents[3] / "schemas"
 
 
@@ -26,3 +28,13 @@ def schema_errors(doc, name: str) -> list[str]:
         ptr = "/" + "/".join(str(p) for p in e.absolute_path)
         out.append(f"{ptr}: {e.message}")
     return out
+
+
+def read_json(path, what: str, code: str):
+    """A user-supplied JSON file (`what` says what it should be), or FaceLibError(code)
+    naming the file and the problem."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise FaceLibError(f"{path}: cannot read the {what} ({e})", code) from e
