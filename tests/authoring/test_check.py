@@ -136,9 +136,6 @@ def test_expressions_schema_and_unknown_map(capsys, pkg):
 
 
 def test_muscles_json_is_validated_when_present(capsys, pkg):
-    from facelib_bake.package.schema import SCHEMA_DIR
-    if not (SCHEMA_DIR / "muscles.schema.json").is_file():
-        pytest.skip("schemas/muscles.schema.json not written yet")
     m = manifest(pkg)
     m["muscles"] = "muscles.json"
     save_manifest(pkg, m)
@@ -149,9 +146,6 @@ def test_muscles_json_is_validated_when_present(capsys, pkg):
 
 
 def test_unnamed_muscles_json_is_still_validated(capsys, pkg):
-    from facelib_bake.package.schema import SCHEMA_DIR
-    if not (SCHEMA_DIR / "muscles.schema.json").is_file():
-        pytest.skip("schemas/muscles.schema.json not written yet")
     (pkg / "muscles.json").write_text(json.dumps({"muscles": 3}))
     rc, doc = run_check(capsys, pkg)
     assert rc == 1 and error_codes(doc) == {"pkg.schema"}
@@ -160,9 +154,6 @@ def test_unnamed_muscles_json_is_still_validated(capsys, pkg):
 
 def test_real_muscles_json_passes(capsys, pkg, demo_face_dir, tmp_path):
     """The rig `facelib-bake muscles` writes for the default face validates in a package."""
-    from facelib_bake.package.schema import SCHEMA_DIR
-    if not (SCHEMA_DIR / "muscles.schema.json").is_file():
-        pytest.skip("schemas/muscles.schema.json not written yet")
     rig = tmp_path / "muscles.json"
     assert main(["muscles", str(demo_face_dir / "neutral.obj"), "--out", str(rig)]) == 0
     shutil.copy(rig, pkg / "muscles.json")

@@ -83,7 +83,7 @@ def main(mode, binary, *args):
     out = Path(out)
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir(parents=True)
-    validator = jsonschema.Draft202012Validator(json.loads((REPO / "schemas" / schema_file).read_text()))
+    validator = jsonschema.Draft202012Validator(json.loads((REPO / "authoring" / "facelib_bake" / "schemas" / schema_file).read_text()))
     cases = []
     for b, base_path in enumerate(bases):
         base = json.loads(Path(base_path).read_text())

@@ -2,12 +2,13 @@
 every L muscle the mirror of an R one, linear rf > rs, weights matching landmarks)."""
 from __future__ import annotations
 
+from importlib import resources
 from pathlib import Path
 
 from ..errors import FaceLibError
 from ..package.schema import read_json, schema_errors
 
-DEFAULT_TEMPLATE = Path(__file__).resolve().parents[1] / "templates" / "facs.json"
+DEFAULT_TEMPLATE = resources.files("facelib_bake") / "templates" / "facs.json"
 
 # The 68-landmark mirror map (FACS-MUSCLES.md): subject right <-> left.
 MIRROR = {}

@@ -23,7 +23,7 @@ import numpy as np
 from ..errors import FaceLibError
 from ..findings import Findings
 from .read import MANIFEST, open_package, read_exr_raw, read_json, resolve_inside
-from .schema import SCHEMA_DIR, schema_errors
+from .schema import schema_errors
 
 FAMILIES = ("schema", "files", "exr", "regions", "glb", "bake_error", "textures", "expressions")
 _PREFIX = {"pkg.json": "schema", "pkg.schema": "schema", "pkg": "files", "exr": "exr", "map": "regions",
@@ -71,8 +71,13 @@ class _Checker:
         if why:
             self.add("pkg.json", "error", f"{rel}: {why}", "re-bake the package (the file is damaged)", file=rel)
             return None
-        if schema and (SCHEMA_DIR / f"{schema}.schema.json").is_file():
-            errs = schema_errors(doc, schema)
+        if schema:
+            try:
+                errs = schema_errors(doc, schema)
+            except Exception as e:      # fail closed: a check that cannot run is an error finding
+                self.add("pkg.schema_missing", "error", f"{rel}: cannot check against {schema}.schema.json ({e})",
+                         "reinstall facelib-bake: its schemas ship inside the Python package", file=rel)
+                return doc
             if errs:
                 shown = "; ".join(errs[:3]) + (f"; … ({len(errs) - 3} more)" if len(errs) > 3 else "")
                 self.add("pkg.schema", "error", f"{rel} breaks schemas/{schema}.schema.json: {shown}",

@@ -1,21 +1,35 @@
-"""The JSON Schemas of schemas/ (the contract, shared with the C runtime) and validation against them."""
+"""The JSON Schemas (the contract, shared with the C runtime) and validation against them.
+
+They ship inside this package (facelib_bake/schemas/, read through importlib.resources) so an
+installed CLI has them; the repository's top-level schemas/ is a link to the same folder."""
 from __future__ import annotations
 
 import json
 from functools import lru_cache
+from importlib import resources
 from pathlib import Path
 
 import jsonschema
 
 from ..errors import FaceLibError
 
-SCHEMA_DIR = Path(__file__).resolve().parents[3] / "schemas"
+SCHEMA_DIR = resources.files("facelib_bake") / "schemas"
+
+
+class SchemaMissing(FaceLibError):
+    """A schema the package should ship is not there (a broken install): callers that gate
+    turn this into an error finding (code pkg.schema_missing), never a silent pass."""
 
 
 @lru_cache(maxsize=None)
 def load_schema(name: str) -> dict:
     """schemas/NAME.schema.json, checked as a 2020-12 schema."""
-    schema = json.loads((SCHEMA_DIR / f"{name}.schema.json").read_text())
+    res = SCHEMA_DIR / f"{name}.schema.json"
+    try:
+        schema = json.loads(res.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise SchemaMissing(f"schema {name}.schema.json cannot be read from the installed "
+                            f"facelib_bake package ({e}); reinstall facelib-bake", "pkg.schema_missing") from e
     jsonschema.Draft202012Validator.check_schema(schema)
     return schema
 
