@@ -15,7 +15,7 @@ deps:
 
 # The venv is rebuilt when pyproject.toml changes.
 venv: .venv/.stamp
-.venv/.stamp: pyproject.toml
+.venv/.stamp: pyproject.toml | deps
 	@test -x $(PY) || python3 -m venv .venv
 	@$(PY) -m pip install -q --upgrade pip >/dev/null
 	@$(PY) -m pip install -q -e '.[test]'

@@ -17,9 +17,16 @@ RT_CXX      ?= $(CXX)
 RT_SAN_CC   ?= clang
 RT_PKGS     := osmesa egl glfw3 libcjson
 RT_WARN     := -std=c11 -Wall -Wextra -Werror
-RT_CPPFLAGS := -Iruntime/include -Iruntime/src -I/usr/include/OpenEXR $(shell pkg-config --cflags $(RT_PKGS))
+# The pkg-config flags are read lazily (`=`, not `:=`): only when a recipe runs, which is after
+# the `deps` prerequisite has installed the packages, never while the Makefile is parsed (a
+# fresh machine would otherwise build its first run with empty flags). RT_PC caches each answer.
+RT_PC        = $(or $(RT_PC_$(1)),$(eval RT_PC_$(1) := $$(shell pkg-config $(2) $$(RT_PKGS)))$(RT_PC_$(1)))
+RT_CPPFLAGS  = -Iruntime/include -Iruntime/src -I/usr/include/OpenEXR $(call RT_PC,cflags,--cflags)
 RT_CFLAGS   := $(RT_WARN) -O2 -g -fPIC -fvisibility=default -MMD -MP
-RT_LIBS     := $(shell pkg-config --libs $(RT_PKGS)) -lOpenEXRCore-3_1 -lstb -lm
+RT_LIBS      = $(call RT_PC,libs,--libs) -lOpenEXRCore-3_1 -lstb -lm
+# Every build product depends on the flags it was built with: $(RT_FLAGS) is rewritten (and so
+# everything below rebuilt) only when the compilers or the flags change.
+RT_FLAGS    := $(RT_BUILD)/flags.txt
 RT_SAN      := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
 
 RT_SRC      := $(sort $(wildcard runtime/src/*.c))
@@ -44,26 +51,33 @@ RT_ICT      := ../shared/data/ict-facekit
 
 runtime: $(RT_LIB_A) $(RT_LIB_SO) $(RT_TOOLS) runtime-cxx-check
 
-$(RT_BUILD)/obj/%.o: runtime/src/%.c
+.PHONY: rt-flags-force
+$(RT_FLAGS): rt-flags-force | deps
+	@mkdir -p $(@D)
+	@printf '%s\n' "CC=$(RT_CC) $$($(RT_CC) -dumpfullversion 2>/dev/null)" "CXX=$(RT_CXX)" "SAN_CC=$(RT_SAN_CC)" \
+	    "CPPFLAGS=$(RT_CPPFLAGS)" "CFLAGS=$(RT_CFLAGS)" "LIBS=$(RT_LIBS)" > $@.tmp
+	@if cmp -s $@.tmp $@; then rm -f $@.tmp; else mv $@.tmp $@; echo "build flags changed: rebuilding (see $@)"; fi
+
+$(RT_BUILD)/obj/%.o: runtime/src/%.c $(RT_FLAGS)
 	@mkdir -p $(@D)
 	$(RT_CC) $(RT_CPPFLAGS) $(RT_CFLAGS) -c $< -o $@
 
 # GLSL sources become C strings (fl_shader_source) so the library needs no shader folder.
-$(RT_GEN): $(RT_SHADERS) runtime/src/embed_shaders.sh
+$(RT_GEN): $(RT_SHADERS) runtime/src/embed_shaders.sh $(RT_FLAGS)
 	@mkdir -p $(@D)
 	sh runtime/src/embed_shaders.sh $@ $(RT_SHADERS)
-$(RT_BUILD)/obj/fl_shaders.o: $(RT_GEN)
+$(RT_BUILD)/obj/fl_shaders.o: $(RT_GEN) $(RT_FLAGS)
 	@mkdir -p $(@D)
 	$(RT_CC) $(RT_CPPFLAGS) $(RT_CFLAGS) -c $< -o $@
 
 $(RT_LIB_A): $(RT_OBJ)
 	@mkdir -p $(@D)
-	rm -f $@ && ar rcs $@ $^
-$(RT_LIB_SO): $(RT_OBJ)
+	rm -f $@ && ar rcs $@ $(RT_OBJ)
+$(RT_LIB_SO): $(RT_OBJ) $(RT_FLAGS)
 	@mkdir -p $(@D)
-	$(RT_CC) -shared -Wl,-soname,libfacelib.so -o $@ $^ $(RT_LIBS)
+	$(RT_CC) -shared -Wl,-soname,libfacelib.so -Wl,--no-undefined -o $@ $(RT_OBJ) $(RT_LIBS)
 
-$(RT_BUILD)/bin/%: runtime/tools/%.c $(RT_LIB_A)
+$(RT_BUILD)/bin/%: runtime/tools/%.c $(RT_LIB_A) $(RT_FLAGS)
 	@mkdir -p $(@D)
 	$(RT_CC) $(RT_CPPFLAGS) $(RT_WARN) -O2 -g $< -o $@ $(RT_LIB_A) $(RT_LIBS)
 
@@ -73,16 +87,16 @@ runtime-cxx-check: runtime/include/facelib.h
 	$(RT_CXX) -std=c++11 -Wall -Wextra -Werror -pedantic -Iruntime/include -fsyntax-only $(RT_BUILD)/obj/cxx_check.cpp
 
 # ---- tests ----------------------------------------------------------------------------------
-$(RT_BUILD)/tests/%: tests/runtime/%.c tests/runtime/fl_test.h $(RT_LIB_A)
+$(RT_BUILD)/tests/%: tests/runtime/%.c tests/runtime/fl_test.h $(RT_LIB_A) $(RT_FLAGS)
 	@mkdir -p $(@D)
 	$(RT_CC) $(RT_CPPFLAGS) $(RT_WARN) -O1 -g $< -o $@ $(RT_LIB_A) $(RT_LIBS)
 
 $(RT_BUILD)/asan-gl/%: tests/runtime/%.c tests/runtime/fl_test.h $(RT_SRC) $(RT_GEN) runtime/src/fl_internal.h \
-                       runtime/src/fl_gl.h runtime/include/facelib.h
+                       runtime/src/fl_gl.h runtime/include/facelib.h $(RT_FLAGS)
 	@mkdir -p $(@D)
 	$(RT_SAN_CC) $(RT_CPPFLAGS) $(RT_WARN) -O1 -g $(RT_SAN) $< $(RT_SRC) $(RT_GEN) -o $@ $(RT_LIBS)
 
-$(RT_BUILD)/asan/%: tests/runtime/%.c tests/runtime/fl_test.h $(RT_LOADER_SRC) runtime/src/fl_internal.h runtime/include/facelib.h
+$(RT_BUILD)/asan/%: tests/runtime/%.c tests/runtime/fl_test.h $(RT_LOADER_SRC) runtime/src/fl_internal.h runtime/include/facelib.h $(RT_FLAGS)
 	@mkdir -p $(@D)
 	$(RT_SAN_CC) $(RT_CPPFLAGS) $(RT_WARN) -O1 -g $(RT_SAN) $< $(RT_LOADER_SRC) -o $@ \
 	    $(shell pkg-config --libs libcjson) -lOpenEXRCore-3_1 -lstb -lm
@@ -188,7 +202,7 @@ runtime-install-check: $(RT_LIB_A) $(RT_LIB_SO)
 #   build/fuzz/fuzz_glb build/fuzz/corpus-glb -max_total_time=600
 RT_FUZZ       := $(RT_BUILD)/fuzz/fuzz_glb $(RT_BUILD)/fuzz/fuzz_manifest $(RT_BUILD)/fuzz/fuzz_exr
 RT_FUZZ_TIME  ?= 3
-$(RT_BUILD)/fuzz/%: tests/runtime/fuzz/%.c $(RT_LOADER_SRC) runtime/src/fl_internal.h runtime/include/facelib.h
+$(RT_BUILD)/fuzz/%: tests/runtime/fuzz/%.c $(RT_LOADER_SRC) runtime/src/fl_internal.h runtime/include/facelib.h $(RT_FLAGS)
 	@mkdir -p $(@D)
 	$(RT_SAN_CC) $(RT_CPPFLAGS) $(RT_WARN) -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all \
 	    $< $(RT_LOADER_SRC) -o $@ $(shell pkg-config --libs libcjson) -lOpenEXRCore-3_1 -lstb -lm
