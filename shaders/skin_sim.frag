@@ -1,5 +1,5 @@
 #version 330 core
-// skin_sim.frag: one Verlet sub-step of the texel mass-spring grid (DESIGN.md §4.3):
+// skin_sim.frag: one Verlet sub-step of the texel mass-spring grid (docs/DESIGN.md §4.3):
 //   D' = D + (1-c)(D - Dprev) + e(E - D) + (dt^2/m) F,  F_i = sum_j k_j((D_j - D_i) - (E_j - E_i))
 // Springs (4 structural, 4 shear, 4 flexion two texels apart) join texels of the same chart
 // only (chart id > 0, from the maps' coverage). Texels outside every chart follow E.

@@ -4,7 +4,7 @@ Each tile shows the tangent-space displacement A·RGB as three panels, d_T (R), 
 d_N (B), on one diverging scale symmetric about 0 (blue negative, light grey zero, red
 positive, the tile's own ±max), and a fourth panel: the weight A for a map, |E| for an
 expression. Texels that no map defines are dark. Expressions are composed exactly as the
-runtime's first stage does (DESIGN.md §4, eq. 7): E = Σ a_i · A_i · D_i over their weights.
+runtime's first stage does (docs/DESIGN.md §4.1, eq. 7): E = Σ a_i · A_i · D_i over their weights.
 """
 from __future__ import annotations
 

@@ -7,7 +7,7 @@ render vertex, meta)` (docs/CONTRACTS.md), or for a mask the weight per vertex.
 Vector displacement maps (VDM). ZBrush, Mudbox and Blender export the displacement of a
 sculpt as an RGB float image over the mesh's UVs (TEXCOORD_0, one tile, u right, v up, row
 0 of the file the top row, as in our maps). The tangent convention assumed by default,
-`axes="T,B,N"`, is ours (DESIGN.md §2): R along the tangent T (direction of growing u), G
+`axes="T,B,N"`, is ours (docs/DESIGN.md §2.5): R along the tangent T (direction of growing u), G
 along the bitangent B = w·(N × T) (growing v), B along the normal N, in model units, zero
 meaning rest. That is Blender's "Tangent" vector displacement bake and Mudbox's "Relative
 Tangent" export. Exports that differ name their mapping with `axes`: a sign flips an axis

@@ -1,8 +1,8 @@
 /* facelib.h: the whole public API of libfacelib, one line per function.
  *
- * libfacelib loads a FaceLib package (DESIGN.md §2), composes expression maps, interpolates
- * key frames, simulates the skin and displaces the face (DESIGN.md §4), on the CPU and in the
- * OpenGL 3.3-core context the application made current.
+ * libfacelib loads a FaceLib package (docs/DESIGN.md §2), composes expression maps,
+ * interpolates key frames, simulates the skin and displaces the face (docs/DESIGN.md §4), on
+ * the CPU and in the OpenGL 3.3-core context the application made current.
  *
  * Conventions: every call that can fail returns an fl_status (FL_OK = 0); on failure
  * fl_last_error() gives a message naming the file and the problem (per thread). Objects are
@@ -154,14 +154,16 @@ void fl_gl_clear(float r, float g, float b);                      /* clear colou
  * GL passes take texture names (GLuint) of the current context and draw into `out_tex`
  * (GL_RGBA32F or GL_RGBA16F, W×H); they leave framebuffer 0 bound. */
 
-/* 1. Expression map (eq. 7): E.rgb = Σ_i a_i · A_i · RGB_i over each map's region only;
+/* 1. Expression map (eq. 7; docs/DESIGN.md §4.1):
+ *    E.rgb = Σ_i a_i · A_i · RGB_i over each map's region only;
  *    E.a = 1 where an active map has A > 0, else 0 — so E is itself a deformation map. */
 void fl_compose_cpu(int w, int h, int n, const float *const *maps, const int *regions /* 4 per map */,
                     const float *weights, float *out_rgba);                  /* maps with a_i = 0 are skipped */
 fl_status fl_compose_gl(unsigned maps_array /* GL_TEXTURE_2D_ARRAY, layer per map */, int w, int h, int n,
                         const int *layers, const int *regions, const float *weights, unsigned out_tex);
 
-/* 2. Key-frame interpolation (eq. 8) between keys K1 (t1) and K2 (t2), with neighbours K0
+/* 2. Key-frame interpolation (eq. 8; docs/DESIGN.md §4.2) between keys K1 (t1) and K2 (t2),
+ *    with neighbours K0
  *    (t0) and K3 (t3) for Catmull-Rom (pass t0 = t1 / t3 = t2 when there is none):
  *    E = c0·K0 + c1·K1 + c2·K2 + c3·K3, s = (t − t1)/(t2 − t1) clamped to [0, 1]. */
 typedef enum fl_interp_mode { FL_INTERP_LINEAR = 1, FL_INTERP_HERMITE, FL_INTERP_CATMULL_ROM } fl_interp_mode;
@@ -169,13 +171,13 @@ void fl_interp_coefficients(fl_interp_mode mode, const float key_times[4], float
 void fl_interp_cpu(size_t texels, const float *const keys[4], const float c[4], float *out_rgba); /* A = max of the keys' A */
 fl_status fl_interp_gl(int w, int h, const unsigned keys[4], const float c[4], unsigned out_tex);
 
-/* 3. Skin simulation (DESIGN.md §4.3), one Verlet sub-step of a texel mass-spring grid:
+/* 3. Skin simulation (docs/DESIGN.md §4.3), one Verlet sub-step of a texel mass-spring grid:
  *    D' = D + γ_h(D − D_prev) + e_h(E − D) + (h²/m)·F,  F_i = Σ_j k_j((D_j − D_i) − (E_j − E_i))
  *    over 4 structural, 4 shear and 4 flexion (2 texels apart) springs joining texels of
  *    the same chart (chart id > 0); texels outside every chart take E. D = E is the rest state.
  *    e and c are per reference sub-step of 1/rate s; a sub-step of h = r/rate (r ≤ 1) uses
  *    e_h = e·r² (the pull is a spring, like F) and γ_h = (1 − c)^r, so the motion in time
- *    does not depend on how finely a frame is cut (r = 1: DESIGN.md's formula exactly).
+ *    does not depend on how finely a frame is cut (r = 1: §4.3's formula exactly).
  *    Each move is clamped to max_move (default: half a texel's spacing on the mesh), a
  *    safety net only: fl_sim_substeps_for cuts a frame finely enough that the expected move
  *    stays under it (up to max_substeps), fl_sim_substeps for stability and h ≤ 1/rate.
@@ -206,7 +208,8 @@ void fl_sim_step_cpu(int w, int h, const fl_sim_params *p, float h_dt, const flo
 fl_status fl_sim_step_gl(int w, int h, const fl_sim_params *p, float h_dt, unsigned chart_tex /* GL_R32F */,
                          unsigned E_tex, unsigned D_tex, unsigned D_prev_tex, unsigned out_tex);
 
-/* 4. Displacement (§7): p' = p + TBN·bilinear(D)(deformation UV) (B = w·(N × T)); static
+/* 4. Displacement (paper §7; docs/DESIGN.md §4.4):
+ *    p' = p + TBN·bilinear(D)(deformation UV) (B = w·(N × T)); static
  *    vertices (deform = 0) stay. The normal follows the deformation: each vertex keeps two
  *    neighbours from one of its triangles (edges e_a, e_b and their deformation UVs); D is
  *    sampled at the neighbours' own UVs (never across a chart border, unlike a texel-offset

@@ -1,4 +1,4 @@
-/* fl_compose.c: stage 1, the expression map E = Σ a_i·A_i·D_i (DESIGN.md §4.1, eq. 7),
+/* fl_compose.c: stage 1, the expression map E = Σ a_i·A_i·D_i (docs/DESIGN.md §4.1, eq. 7),
  * as a CPU reference and as a GL pass over a texture array of the package's maps. */
 #include "fl_gl.h"
 

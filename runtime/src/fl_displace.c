@@ -1,4 +1,4 @@
-/* fl_displace.c: stage 4, displacement (DESIGN.md §4.4): each deforming vertex moves by
+/* fl_displace.c: stage 4, displacement (docs/DESIGN.md §4.4): each deforming vertex moves by
  * TBN·D, D read bilinearly from the final map at its deformation UV; its normal turns with
  * the displaced tangent plane. CPU reference (the CPU path's vertex buffer) and the GL
  * pass (displace.vert: drawing, and transform feedback to read the vertices back). */

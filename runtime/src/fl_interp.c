@@ -1,4 +1,4 @@
-/* fl_interp.c: stage 2, key-frame interpolation between expression maps (DESIGN.md §4.2,
+/* fl_interp.c: stage 2, key-frame interpolation between expression maps (docs/DESIGN.md §4.2,
  * eq. 8): every mode is a weighted sum of four keys, so one CPU loop and one GL pass serve
  * linear, Hermite (smoothstep) and Catmull-Rom alike. */
 #include "fl_gl.h"

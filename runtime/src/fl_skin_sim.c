@@ -1,4 +1,4 @@
-/* fl_skin_sim.c: stage 3, the skin simulation (DESIGN.md §4.3): a mass-spring grid over the
+/* fl_skin_sim.c: stage 3, the skin simulation (docs/DESIGN.md §4.3): a mass-spring grid over the
  * texels of each UV chart, integrated in the Verlet form whose rest state is D = E. CPU
  * reference and GL pass (skin_sim.frag; ping-pong textures are the caller's: the face). */
 #include "fl_gl.h"
@@ -24,7 +24,7 @@ void fl_sim_default_params(fl_sim_params *p)
 
 /* e and c are given per reference sub-step of 1/rate s. A shorter sub-step h (r = h·rate < 1)
  * keeps the same motion in time: the pull is a spring (∝ h², like the grid's springs) and the
- * velocity loss compounds, γ_h = (1 − c)^r; at r = 1 this is DESIGN.md's formula. */
+ * velocity loss compounds, γ_h = (1 − c)^r; at r = 1 this is docs/DESIGN.md §4.3's formula. */
 static void per_substep(const fl_sim_params *p, float h, float *e_h, float *gamma_h)
 {
     float r = p->rate > 0.0f ? h * p->rate : 1.0f;

@@ -7,7 +7,7 @@
 #include "fl_test.h"
 #include "facelib.h"
 
-/* The baker's measurement (DESIGN.md §3 "Baking"), independently of fl_displace.c. */
+/* The baker's measurement (docs/DESIGN.md §3.7), independently of fl_displace.c. */
 static double bilinear_premul(const float *px, int w, int h, double u, double v, int c)
 {
     double x = u * w - 0.5, y = (1.0 - v) * h - 0.5;

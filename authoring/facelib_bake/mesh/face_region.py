@@ -5,7 +5,7 @@ welded skin triangles). On ICT-FaceKit the skin part (M_Face) ends at the eye an
 openings, which other parts (the sockets in M_BackHead) close from behind: the loops of
 M_Face alone are exactly the openings. A closed head (Lee Perry-Smith) has none, and then
 the face region is estimated from the nose tip (the most forward point, +Z forward, +Y up,
-as DESIGN.md §2 fixes the axes).
+as docs/DESIGN.md §2.3 fixes the axes).
 
 The face region is an elliptic cylinder along +Z in the face's own proportions, measured
 in eye distances `e` (from the eye openings, or estimated as 0.42 × the head's width at

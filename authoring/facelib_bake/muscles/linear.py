@@ -1,4 +1,4 @@
-"""Waters' linear muscle, paper eq. 4-5 as DESIGN.md §3 reads them.
+"""Waters' linear muscle, paper eq. 4-5 as docs/DESIGN.md §3.2 reads them.
 
 For a vertex p with v = p - v1 (v1 the bony attachment, v2 the skin insertion), D = |v| and
 alpha the angle between v and v2 - v1, inside the zone (alpha < Omega, D < Rf):

@@ -1,4 +1,4 @@
-"""The package gate behind `facelib-bake check`: every rule of DESIGN.md §2 and
+"""The package gate behind `facelib-bake check`: every rule of docs/DESIGN.md §2 and
 docs/CONTRACTS.md that can be verified from the package alone.
 
 Each finding's code names its family (the JUnit test case it lands in):

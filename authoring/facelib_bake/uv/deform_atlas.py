@@ -2,7 +2,7 @@
 
 The artist's UVs serve only when, over the deforming triangles, they lie in one tile,
 no two triangles overlap, none has zero UV area and no two vertices that move differently
-share a bilinear footprint (DESIGN.md §2). Real meshes fail this (ICT-FaceKit: UDIM tiles,
+share a bilinear footprint (docs/DESIGN.md §2.7, §3.3). Real meshes fail this (ICT-FaceKit: UDIM tiles,
 eyeballs on the face tile, mirrored teeth, eyelid slits one texel wide), so the faces that
 move are then packed into a dedicated atlas (TEXCOORD_1):
 
