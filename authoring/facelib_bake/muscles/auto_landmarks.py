@@ -11,7 +11,7 @@
 4. From the surface, in the refitted frame: nose tip (30) = the most forward point on the
    midline between eyes and mouth; chin (8) = the midline point furthest down-and-forward
    below the mouth; brows (17-26) = surface points above the eye corners at the heights the
-   ICT-FaceKit landmarks have (FACS-MUSCLES.md frame units), projected onto the skin.
+   ICT-FaceKit landmarks have (docs/FACS-MUSCLES.md: frame units), projected onto the skin.
 """
 from __future__ import annotations
 

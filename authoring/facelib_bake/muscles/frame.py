@@ -1,4 +1,4 @@
-"""The face frame every template geometry is written in (FACS-MUSCLES.md, "Frame").
+"""The face frame every template geometry is written in (docs/FACS-MUSCLES.md, "Frame").
 
 Origin between the eyes (midpoint of the centroids of landmarks 36-41 and 42-47), unit = the
 inter-ocular distance (IOD) between those centroids; x toward the subject's left, y up (from

@@ -1,6 +1,6 @@
 """The jaw: the lower face rotates about a hinge axis through the jaw joints (parallel to the
 frame's x), with smooth falloff into the cheeks and neck, carrying the lower teeth rigidly
-(FACS-MUSCLES.md §4).
+(docs/FACS-MUSCLES.md §4).
 
 Skin weight = (below the lip line: a smooth step over `lip_blend`, made sharp between the mouth
 corners where the lips' normals tell the lower lip (facing up) from the upper) × (inside the jaw region:

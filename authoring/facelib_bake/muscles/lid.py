@@ -1,5 +1,5 @@
 """Eyelid muscles (levator palpebrae, orbicularis oculi palpebral part): the lid rotates about
-the eyeball centre around an axis parallel to the frame's x (FACS-MUSCLES.md §3, "Lid").
+the eyeball centre around an axis parallel to the frame's x (docs/FACS-MUSCLES.md §3, "Lid").
 
 Weight w = cos(π/2 · d/R) with d the distance to the lid-margin polyline (corner, two margin
 points, corner) and R the lid's radius, times sin(π·t) along the margin (t = 0 and 1 at the

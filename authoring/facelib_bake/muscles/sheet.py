@@ -1,4 +1,4 @@
-"""Sheet muscle (frontalis): a band pulling its skin along one direction (FACS-MUSCLES.md §3).
+"""Sheet muscle (frontalis): a band pulling its skin along one direction (docs/FACS-MUSCLES.md §3).
 
 The band runs from its fixed edge A (toward the hairline) to its insertion edge B (the brow),
 B + length·û = A. With s = 1 - ((p - B)·û)/length (0 at A, 1 at B, > 1 below the brow) and w

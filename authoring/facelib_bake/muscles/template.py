@@ -10,7 +10,7 @@ from ..package.schema import read_json, schema_errors
 
 DEFAULT_TEMPLATE = resources.files("facelib_bake") / "templates" / "facs.json"
 
-# The 68-landmark mirror map (FACS-MUSCLES.md): subject right <-> left.
+# The 68-landmark mirror map (docs/FACS-MUSCLES.md): subject right <-> left.
 MIRROR = {}
 for _a, _b in [(0, 16), (1, 15), (2, 14), (3, 13), (4, 12), (5, 11), (6, 10), (7, 9), (17, 26), (18, 25), (19, 24),
                (20, 23), (21, 22), (31, 35), (32, 34), (36, 45), (37, 44), (38, 43), (39, 42), (40, 47), (41, 46),
