@@ -15,6 +15,6 @@ if [ "$(id -u)" != 0 ]; then
   exit 1
 fi
 echo "install-deps: installing$missing" >&2
-export DEBIAN_FRONTEND=noninteractive
+export DEBIAN_FRONTEND=noninteractive DEBCONF_NOWARNINGS=yes
 apt-get update -qq
 apt-get install -y -qq --no-install-recommends $missing >/dev/null
