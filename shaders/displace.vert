@@ -22,6 +22,11 @@ uniform mat4 u_mvp;
 out vec3 v_pos;     // model space, displaced
 out vec3 v_nrm;
 out vec2 v_uv;
+out vec2 v_duv;     // deformation UV: the texture space of the render passes
+#ifdef FL_TEXSPACE  // texture-space passes (fl_pass.h): rasterise at the deformation UV
+layout(location = 13) in float a_chart;
+flat out float v_chart;
+#endif
 
 vec3 texel(ivec2 i) { return texelFetch(u_map, clamp(i, ivec2(0), u_size - 1), 0).rgb; }
 vec3 sample_map(vec2 uv)   // texel (x, y), row 0 on top, sits at u = (x+.5)/W, v = 1 − (y+.5)/H
@@ -62,5 +67,11 @@ void main()
     v_pos = pos;
     v_nrm = nrm;
     v_uv = a_uv0;
+    v_duv = a_duv;
+#ifdef FL_TEXSPACE
+    v_chart = a_chart;
+    gl_Position = vec4(a_duv * 2.0 - 1.0, 0.0, 1.0);
+#else
     gl_Position = u_mvp * vec4(pos, 1.0);
+#endif
 }

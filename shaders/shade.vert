@@ -3,14 +3,26 @@
 layout(location = 0) in vec3 a_pos;
 layout(location = 1) in vec3 a_nrm;
 layout(location = 3) in vec2 a_uv0;
+layout(location = 4) in vec2 a_duv;
 uniform mat4 u_mvp;
 out vec3 v_pos;
 out vec3 v_nrm;
 out vec2 v_uv;
+out vec2 v_duv;     // deformation UV: the texture space of the render passes
+#ifdef FL_TEXSPACE  // texture-space passes (fl_pass.h): rasterise at the deformation UV
+layout(location = 13) in float a_chart;
+flat out float v_chart;
+#endif
 void main()
 {
     v_pos = a_pos;
     v_nrm = a_nrm;
     v_uv = a_uv0;
+    v_duv = a_duv;
+#ifdef FL_TEXSPACE
+    v_chart = a_chart;
+    gl_Position = vec4(a_duv * 2.0 - 1.0, 0.0, 1.0);
+#else
     gl_Position = u_mvp * vec4(a_pos, 1.0);
+#endif
 }

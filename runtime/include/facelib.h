@@ -258,16 +258,40 @@ fl_status fl_face_reset_sim(fl_face *face);                         /* the skin 
 fl_status fl_face_draw(fl_face *face, const fl_view *view);          /* draw the displaced face into the bound framebuffer */
 fl_status fl_face_set_lod(fl_face *face, int lod);                   /* level of detail 0..count−1; all share the maps */
 void fl_face_view_default(const fl_face *face, int w, int h, float yaw_degrees, fl_view *out); /* frame lod0's bounds from the manifest's forward/up */
+void fl_view_orbit(const fl_package *pkg, int w, int h, float yaw_degrees, float pitch_degrees, float distance /* × the framing distance; 0 = 1 */,
+                   const float *light /* key light in the camera's frame (x right, y up, z toward the camera), NULL = upper left */,
+                   fl_view *out);                                     /* fl_face_view_default = (yaw, 0, 1, NULL) */
 fl_status fl_face_read_map(fl_face *face, float *rgba);              /* W×H×4 floats of the final map (row 0 top) */
 fl_status fl_face_displaced(fl_face *face, float *pos, float *nrm);  /* current LOD's displaced vertices (GL: transform feedback) */
+
+/* ==== Rendering (DESIGN.md §4 stages 5–7) ============================================== */
+/* fl_face_draw runs render passes, each skippable: variance shadow map from the key light,
+ * irradiance in texture space, its blur by the skin's diffusion profile (subsurface
+ * scattering), then the composition (two-lobe skin specular, key/fill/rim + ambient, filmic
+ * tone mapping, sRGB) into the bound framebuffer. Lights follow fl_view.light (the key);
+ * fill and rim are placed from the camera. */
+typedef enum fl_debug_view { FL_DEBUG_NONE = 0, FL_DEBUG_WRINKLES, FL_DEBUG_IRRADIANCE, FL_DEBUG_SHADOW, FL_DEBUG_NORMALS } fl_debug_view;
+typedef struct fl_render_options {
+    int quality;            /* 0 colour + normals, 1 + normal map and wrinkles, 2 + shadows, 3 + subsurface scattering */
+    fl_debug_view debug;    /* draw one intermediate instead of the picture */
+    int shadow_size;        /* shadow map texels per side (default 1024) */
+    int texture_size;       /* irradiance and scatter texels per side (default: map size, 256..1024) */
+    float exposure;         /* scene-linear multiplier before tone mapping (default 1) */
+    unsigned skip;          /* passes to skip whatever the quality: bits (1u << FL_STAGE_SHADOW) etc. */
+} fl_render_options;
+void fl_render_default_options(fl_render_options *o);                /* quality 3, the defaults above */
+fl_status fl_face_set_render(fl_face *face, const fl_render_options *o); /* from the next draw on (FL_E_ARGUMENT if out of range) */
 
 /* ==== Stats ============================================================================ */
 /* Every stage is timed with CPU clocks and (GL passes) GL timer queries; the CPU time of a
  * GL stage includes waiting for its result. Memory counts the bytes of every texture and
  * buffer the face allocated, on the CPU and on the GPU. */
-typedef enum fl_stage { FL_STAGE_COMPOSE, FL_STAGE_INTERP, FL_STAGE_SIM, FL_STAGE_DISPLACE, FL_STAGE_DRAW, FL_STAGE_COUNT } fl_stage;
+typedef enum fl_stage { FL_STAGE_COMPOSE, FL_STAGE_INTERP, FL_STAGE_SIM, FL_STAGE_DISPLACE,
+                        FL_STAGE_DRAW,        /* the final composition into the bound framebuffer */
+                        FL_STAGE_SHADOW, FL_STAGE_IRRADIANCE, FL_STAGE_BLUR, FL_STAGE_WRINKLES,   /* render passes */
+                        FL_STAGE_COUNT } fl_stage;
 typedef struct fl_stage_stats {
-    const char *name;       /* "compose", "interp", "sim", "displace", "draw" */
+    const char *name;       /* "compose", "interp", "sim", "displace", "draw", "shadow", "irradiance", "blur", "wrinkles" */
     long count;             /* times run */
     double cpu_avg_ms, cpu_min_ms, cpu_max_ms;
     double gpu_avg_ms, gpu_min_ms, gpu_max_ms;   /* 0 when the stage ran on the CPU */

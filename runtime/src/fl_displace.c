@@ -155,7 +155,6 @@ void fl_displace_cpu(const fl_mesh_view *m, const float *edges, const float *uvs
 }
 
 /* ---- GL pass ---------------------------------------------------------------------------- */
-static fl_gl_cached_program draw_prog, shade_prog;
 static GLuint feedback_prog;
 static unsigned feedback_epoch;
 
@@ -165,35 +164,6 @@ static void set_map(GLuint pr, GLuint map_tex, int w, int h)
     flgl.BindTexture(GL_TEXTURE_2D, map_tex);
     flgl.Uniform1i(flgl.GetUniformLocation(pr, "u_map"), 1);
     flgl.Uniform2i(flgl.GetUniformLocation(pr, "u_size"), w, h);
-}
-
-fl_status fl_displace_gl_draw(GLuint vao, uint32_t index_count, GLuint map_tex, int w, int h,
-                              const fl_view *view, GLuint color_tex, int cpu_displaced)
-{
-    fl_gl_cached_program *p = cpu_displaced ? &shade_prog : &draw_prog;
-    fl_status st = fl_gl_cached(p, cpu_displaced ? "shade" : "displace", cpu_displaced ? "shade.vert" : "displace.vert",
-                                "shade.frag");
-    if (st) return st;
-    GLuint pr = p->id;
-    flgl.UseProgram(pr);
-    if (!cpu_displaced) set_map(pr, map_tex, w, h);
-    flgl.ActiveTexture(GL_TEXTURE0);
-    flgl.BindTexture(GL_TEXTURE_2D, color_tex);
-    flgl.Uniform1i(flgl.GetUniformLocation(pr, "u_color"), 0);
-    flgl.UniformMatrix4fv(flgl.GetUniformLocation(pr, "u_mvp"), 1, GL_FALSE, view->mvp);
-    flgl.Uniform3f(flgl.GetUniformLocation(pr, "u_eye"), view->eye[0], view->eye[1], view->eye[2]);
-    flgl.Uniform3f(flgl.GetUniformLocation(pr, "u_light"), view->light[0], view->light[1], view->light[2]);
-    flgl.Enable(GL_DEPTH_TEST);
-    flgl.DepthFunc(GL_LESS);
-    flgl.BindVertexArray(vao);
-    flgl.DrawElements(GL_TRIANGLES, (GLsizei)index_count, GL_UNSIGNED_INT, 0);
-    flgl.BindVertexArray(0);
-    flgl.ActiveTexture(GL_TEXTURE1);
-    flgl.BindTexture(GL_TEXTURE_2D, 0);
-    flgl.ActiveTexture(GL_TEXTURE0);
-    flgl.BindTexture(GL_TEXTURE_2D, 0);
-    flgl.UseProgram(0);
-    return fl_gl_check("displace + shade draw");
 }
 
 fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_tex, int w, int h,

@@ -1,7 +1,7 @@
 /* fl_face.c: the face object. Holds one package's maps, geometry and colour on the GPU (or
  * the CPU reference path's arrays), runs the stages per update and draws the result:
  *   keys --interp--> E  (or weights --compose--> E)  --skin sim--> D  --displace--> draw. */
-#include "fl_gl.h"
+#include "fl_pass.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -41,6 +41,7 @@ struct fl_face {
     float *weights, key_t[FL_FACE_MAX_KEYS], time;
     int key_count, dirty, displaced_lod;   /* displaced_lod: CPU vertex buffer is current for this lod */
     fl_stats_acc stats;
+    fl_render *render;               /* the render passes (fl_pass.h) */
 };
 
 static fl_status new_texture(fl_face *f, GLenum fmt, int w, int h, GLenum pfmt, const void *data, int linear, GLuint *out)
@@ -254,6 +255,7 @@ fl_status fl_face_create(fl_package *pkg, const fl_face_options *opt, fl_face **
     for (int i = 0; i < f->lod_count && !st; i++) st = upload_lod(f, i);
     if (!st) st = setup_maps(f);
     if (!st) st = upload_color(f);
+    if (!st) st = fl_render_create(pkg, f->color_tex, &f->render);
     if (st) {
         fl_face_destroy(f);
         return st;
@@ -303,6 +305,7 @@ void fl_face_destroy(fl_face *f)
             flgl.DeleteBuffers(3, b);
             if (L->vao) flgl.DeleteVertexArrays(1, &L->vao);
         }
+        fl_render_destroy(f->render);
         fl_stats_release(&f->stats);
     }
     for (int i = 0; i < f->lod_count; i++) free(f->lods[i].edges), free(f->lods[i].nbuv), free(f->lods[i].nbframe);
@@ -603,10 +606,16 @@ fl_status fl_face_draw(fl_face *f, const fl_view *view)
         if (st) return st;
     }
     face_lod *L = &f->lods[f->lod];
-    fl_stats_begin(&f->stats, FL_STAGE_DRAW, 1);
-    fl_status st = fl_displace_gl_draw(L->vao, L->ni, final_tex(f), f->w, f->h, view, f->color_tex, f->opt.cpu);
-    fl_stats_end(&f->stats);
-    return st;
+    fl_frame fr = {0};
+    fr.view = view, fr.vao = L->vao, fr.index_count = L->ni, fr.vertex_count = L->nv, fr.lod = f->lod;
+    fr.map_tex = final_tex(f), fr.cpu_displaced = f->opt.cpu;
+    return fl_render_draw(f->render, &fr, &f->stats);   /* each pass times itself */
+}
+
+fl_status fl_face_set_render(fl_face *f, const fl_render_options *o)
+{
+    if (!f) return fl_fail(FL_E_ARGUMENT, "fl_face_set_render: NULL face");
+    return fl_render_set_options(f->render, o);
 }
 
 fl_status fl_face_set_lod(fl_face *f, int lod)
@@ -659,6 +668,8 @@ void fl_face_stats(const fl_face *f, fl_stats *out)
         return;
     }
     fl_stats_export(&f->stats, out);
+    int t = 0;
+    out->gpu_bytes += fl_render_gpu_bytes(f->render, &t), out->textures += t;
     out->cpu_bytes += fl_package_cpu_bytes(f->pkg);
 }
 
@@ -667,66 +678,7 @@ void fl_face_stats_reset(fl_face *f)
     if (f) fl_stats_init(&f->stats);
 }
 
-/* ---- camera ----------------------------------------------------------------------------- */
-static void axis(const char *s, float v[3])
-{
-    v[0] = v[1] = v[2] = 0.0f;
-    if (!s || strlen(s) != 2) { v[2] = 1.0f; return; }
-    int i = s[1] == 'X' ? 0 : s[1] == 'Y' ? 1 : 2;
-    v[i] = s[0] == '-' ? -1.0f : 1.0f;
-}
-
-static void cross(const float a[3], const float b[3], float o[3])
-{
-    o[0] = a[1] * b[2] - a[2] * b[1], o[1] = a[2] * b[0] - a[0] * b[2], o[2] = a[0] * b[1] - a[1] * b[0];
-}
-
-static void normalize(float v[3])
-{
-    float l = sqrtf(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
-    if (l > 0) v[0] /= l, v[1] /= l, v[2] /= l;
-}
-
 void fl_face_view_default(const fl_face *f, int w, int h, float yaw_degrees, fl_view *out)
 {
-    memset(out, 0, sizeof *out);
-    const float *b = f->pkg->lods[0].bounds;
-    float c[3] = {0.5f * (b[0] + b[3]), 0.5f * (b[1] + b[4]), 0.5f * (b[2] + b[5])};
-    float ext[3] = {b[3] - b[0], b[4] - b[1], b[5] - b[2]};
-    float radius = 0.5f * sqrtf(ext[0] * ext[0] + ext[1] * ext[1] + ext[2] * ext[2]);
-    float fwd[3], up[3], right[3];
-    axis(f->pkg->forward, fwd);
-    axis(f->pkg->up, up);
-    cross(fwd, up, right);   /* the face's own left, seen from the front: camera's right is −this */
-    float yaw = yaw_degrees * 3.14159265f / 180.0f;
-    float dir[3];
-    for (int i = 0; i < 3; i++) dir[i] = fwd[i] * cosf(yaw) - right[i] * sinf(yaw);
-    float fov = 30.0f * 3.14159265f / 180.0f, aspect = (float)w / (float)(h > 0 ? h : 1);
-    float dist = radius / sinf(0.5f * fov) * 0.85f;
-    float eye[3];
-    for (int i = 0; i < 3; i++) eye[i] = c[i] + dir[i] * dist;
-    /* look-at (z toward the eye) */
-    float z[3] = {dir[0], dir[1], dir[2]}, x[3], y[3];
-    cross(up, z, x);
-    normalize(x);
-    cross(z, x, y);
-    float view[16] = {x[0], y[0], z[0], 0, x[1], y[1], z[1], 0, x[2], y[2], z[2], 0,
-                      -(x[0] * eye[0] + x[1] * eye[1] + x[2] * eye[2]),
-                      -(y[0] * eye[0] + y[1] * eye[1] + y[2] * eye[2]),
-                      -(z[0] * eye[0] + z[1] * eye[1] + z[2] * eye[2]), 1};
-    float near = dist - 2.0f * radius, far = dist + 2.0f * radius;
-    if (near < dist * 0.01f) near = dist * 0.01f;
-    float t = 1.0f / tanf(0.5f * fov);
-    float proj[16] = {t / aspect, 0, 0, 0, 0, t, 0, 0, 0, 0, (far + near) / (near - far), -1,
-                      0, 0, 2 * far * near / (near - far), 0};
-    for (int col = 0; col < 4; col++)
-        for (int row = 0; row < 4; row++) {
-            float s = 0;
-            for (int k = 0; k < 4; k++) s += proj[k * 4 + row] * view[col * 4 + k];
-            out->mvp[col * 4 + row] = s;
-        }
-    memcpy(out->eye, eye, sizeof eye);
-    /* key light: above and to the camera's left */
-    for (int i = 0; i < 3; i++) out->light[i] = dir[i] + 0.6f * up[i] - 0.5f * x[i];
-    normalize(out->light);
+    fl_view_orbit(f->pkg, w, h, yaw_degrees, 0.0f, 1.0f, NULL, out);
 }

@@ -93,6 +93,8 @@ size_t fl_gl_format_bytes(GLenum ifmt)
     case GL_RGBA32F: return 16;
     case GL_RGBA16F: return 8;
     case GL_R32F: return 4;
+    case GL_RG32F: return 8;
+    case GL_RG16F: return 4;
     case GL_RGBA8: case GL_SRGB8_ALPHA8: return 4;
     case GL_DEPTH_COMPONENT24: case GL_DEPTH_COMPONENT32F: return 4;
     default: return 4;
@@ -181,10 +183,5 @@ void fl_gl_quad_release(void)
 
 fl_status fl_gl_cached(fl_gl_cached_program *p, const char *name, const char *vert_file, const char *frag_file)
 {
-    if (p->id && p->epoch == fl_gl_epoch) return FL_OK;
-    p->id = 0;
-    fl_status st = fl_gl_program(name, fl_shader_source(vert_file), frag_file ? fl_shader_source(frag_file) : NULL,
-                                 NULL, 0, &p->id);
-    if (!st) p->epoch = fl_gl_epoch;
-    return st;
+    return fl_gl_cached_variant(p, name, vert_file, frag_file, NULL);   /* fl_shader.c: #include expanded */
 }

@@ -129,6 +129,12 @@ fl_status fl_gl_read_rgba32f(GLuint tex, int w, int h, float *out);
 extern unsigned fl_gl_epoch;
 typedef struct fl_gl_cached_program { GLuint id; unsigned epoch; } fl_gl_cached_program;
 fl_status fl_gl_cached(fl_gl_cached_program *p, const char *name, const char *vert_file, const char *frag_file);
+/* fl_shader.c: a shader file with its `#include "NAME.glsl"` lines expanded (each file once)
+ * and `defines` ("A\nB 2": one #define per line) inserted after #version; *out is malloc'ed. */
+fl_status fl_shader_build(const char *file, const char *defines, char **out);
+/* fl_gl_cached for a variant of the shaders (defines as above; NULL = none). */
+fl_status fl_gl_cached_variant(fl_gl_cached_program *p, const char *name, const char *vert_file, const char *frag_file,
+                               const char *defines);
 
 /* One full-screen triangle pair, shared by the texture-space passes. */
 fl_status fl_gl_quad_draw(void);
@@ -164,9 +170,6 @@ void fl_ctx_glfw_swap(fl_gl_context *c);
 int fl_ctx_glfw_should_close(fl_gl_context *c);
 
 /* ---- GL passes the face uses beyond the public stage API -------------------------------- */
-/* Draw with displace.vert (or shade.vert when cpu_displaced: positions/normals already moved). */
-fl_status fl_displace_gl_draw(GLuint vao, uint32_t index_count, GLuint map_tex, int w, int h,
-                              const fl_view *view, GLuint color_tex, int cpu_displaced);
 /* Run displace.vert over every vertex and read back model-space positions and normals. */
 fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_tex, int w, int h,
                                   float *pos, float *nrm);

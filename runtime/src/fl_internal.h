@@ -53,6 +53,7 @@ typedef struct fl_expression {
 struct fl_package {
     char *dir;                  /* package directory, as resolved by realpath */
     /* manifest */
+    float mm_per_unit;          /* manifest scale.mm_per_unit (0 = not recorded: from units) */
     char *name, *units, *up, *forward, *generator;
     int deformation_uv;         /* 0 = TEXCOORD_0, 1 = TEXCOORD_1 */
     int map_w, map_h;           /* map_resolution */

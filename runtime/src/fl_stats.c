@@ -6,7 +6,8 @@
 #include <string.h>
 #include <time.h>
 
-static const char *const stage_names[FL_STAGE_COUNT] = {"compose", "interp", "sim", "displace", "draw"};
+static const char *const stage_names[FL_STAGE_COUNT] = {"compose", "interp", "sim", "displace", "draw",
+                                                            "shadow", "irradiance", "blur", "wrinkles"};
 
 double fl_clock_ms(void)
 {

@@ -1,9 +1,14 @@
-/* facelib-render: one frame of a package's displaced face with simple shading.
+/* facelib-render: one frame of a package's displaced face, rendered by the skin passes.
  *
  *   facelib-render PACKAGE (--weights NAME=W[,NAME=W…] | --expression NAME) [--sim-steps N]
  *                  [--size WxH] [--backend osmesa|egl|cpu] [--yaw DEG] [--lod N] [--half]
- *                  --out frame.png [--dump-map final.exr]
+ *                  [--quality 0..3] [--camera YAW,PITCH,DIST] [--light X,Y,Z]
+ *                  [--debug wrinkles|irradiance|shadow|normals] --out frame.png [--dump-map final.exr]
  *
+ * --quality: 0 colour + normals, 1 + normal map and wrinkles, 2 + shadows, 3 + subsurface
+ * scattering (default). --camera: degrees around and above the face, DIST × the distance
+ * that frames it (default 0,0,1; --yaw DEG = --camera DEG,0,1). --light: the key light's
+ * direction in the camera's frame (x right, y up, z toward the camera; default -0.5,0.6,1).
  * --backend cpu runs every animation and simulation stage on its CPU reference and only
  * draws through GL (OSMesa). --sim-steps N starts the skin at rest on the neutral face,
  * switches to the expression and simulates N frames of 1/60 s (0 = no simulation).
@@ -23,7 +28,8 @@ static int usage(const char *msg)
     if (msg) fprintf(stderr, "facelib-render: %s\n", msg);
     fprintf(stderr, "usage: facelib-render PACKAGE (--weights NAME=W[,NAME=W...] | --expression NAME)\n"
                     "       [--sim-steps N] [--size WxH] [--backend osmesa|egl|cpu] [--yaw DEG] [--lod N]\n"
-                    "       [--half] --out frame.png [--dump-map final.exr]\n");
+                    "       [--half] [--quality 0..3] [--camera YAW,PITCH,DIST] [--light X,Y,Z]\n"
+                    "       [--debug wrinkles|irradiance|shadow|normals] --out frame.png [--dump-map final.exr]\n");
     return 2;
 }
 
@@ -55,7 +61,9 @@ int main(int argc, char **argv)
 {
     const char *pkg_dir = NULL, *weights = NULL, *expression = NULL, *out = NULL, *dump = NULL, *backend = "osmesa";
     int w = 512, h = 512, sim_steps = 0, lod = 0, half = 0;
-    float yaw = 0.0f;
+    float yaw = 0.0f, pitch = 0.0f, dist = 1.0f, light[3] = {-0.5f, 0.6f, 1.0f};
+    fl_render_options ro;
+    fl_render_default_options(&ro);
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
         const char *v = i + 1 < argc ? argv[i + 1] : NULL;
@@ -70,7 +78,23 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--sim-steps")) { char *e; sim_steps = (int)strtol(v, &e, 10); if (*e || sim_steps < 0 || sim_steps > 100000) return usage("--sim-steps needs 0..100000"); i++; }
         else if (!strcmp(a, "--lod")) { char *e; lod = (int)strtol(v, &e, 10); if (*e || lod < 0) return usage("--lod needs a level"); i++; }
         else if (!strcmp(a, "--yaw")) { char *e; yaw = strtof(v, &e); if (*e) return usage("--yaw needs degrees"); i++; }
-        else if (!strcmp(a, "--size")) {
+        else if (!strcmp(a, "--quality")) { char *e; ro.quality = (int)strtol(v, &e, 10); if (*e || ro.quality < 0 || ro.quality > 3) return usage("--quality needs 0..3"); i++; }
+        else if (!strcmp(a, "--camera")) {
+            if (sscanf(v, "%f,%f,%f", &yaw, &pitch, &dist) != 3 || !(dist > 0.0f) || pitch < -89.0f || pitch > 89.0f)
+                return usage("--camera needs YAW,PITCH,DIST (degrees, degrees in -89..89, DIST > 0)");
+            i++;
+        } else if (!strcmp(a, "--light")) {
+            if (sscanf(v, "%f,%f,%f", &light[0], &light[1], &light[2]) != 3 ||
+                light[0] * light[0] + light[1] * light[1] + light[2] * light[2] < 1e-12f)
+                return usage("--light needs X,Y,Z, not all zero");
+            i++;
+        } else if (!strcmp(a, "--debug")) {
+            static const char *const views[] = {"none", "wrinkles", "irradiance", "shadow", "normals"};
+            int k = 0;
+            while (k < 5 && strcmp(v, views[k])) k++;
+            if (k == 5) return usage("--debug needs wrinkles, irradiance, shadow or normals");
+            ro.debug = (fl_debug_view)k, i++;
+        } else if (!strcmp(a, "--size")) {
             if (sscanf(v, "%dx%d", &w, &h) != 2 || w < 1 || h < 1 || w > 8192 || h > 8192) return usage("--size needs WxH, 1..8192");
             i++;
         } else if (a[0] == '-') return usage("unknown option");
@@ -97,7 +121,7 @@ int main(int argc, char **argv)
     int code = 0;
     float *wts = NULL, *map = NULL;
     uint8_t *rgba = NULL;
-    if ((st = fl_face_create(pkg, &opt, &face))) { code = fail(st, 1); goto done; }
+    if ((st = fl_face_create(pkg, &opt, &face)) || (st = fl_face_set_render(face, &ro))) { code = fail(st, 1); goto done; }
     int n = fl_face_weight_count(face);
     wts = calloc((size_t)n + 1, sizeof(float));
     if (!wts) { code = fail(FL_E_NOMEM, 1); goto done; }
@@ -116,7 +140,7 @@ int main(int argc, char **argv)
     for (int s = 1; s < sim_steps && !st; s++) st = fl_face_update(face, 1.0f / 60.0f);
     if (st) { code = fail(st, 1); goto done; }
     fl_view view;
-    fl_face_view_default(face, w, h, yaw, &view);
+    fl_view_orbit(pkg, w, h, yaw, pitch, dist, light, &view);
     if ((st = fl_gl_context_bind_target(ctx))) { code = fail(st, 1); goto done; }
     /* clear to a neutral backdrop; the face draws with depth testing */
     fl_gl_clear(0.18f, 0.19f, 0.21f);

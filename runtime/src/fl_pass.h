@@ -1,0 +1,149 @@
+/* fl_pass.h: the render passes that draw a face (DESIGN.md §4 stages 5–7), private to
+ * libfacelib.
+ *
+ * fl_face_draw runs a fixed list of passes in order (fl_render.c). Each pass is one .c file
+ * (+ its shaders/NAME.{vert,frag,glsl}) that exports one `const fl_pass_ops`, owns its
+ * programs, textures and framebuffers (made once in init, kept between frames, remade in
+ * resize when a size changes) and publishes what later passes read through fl_frame. A
+ * pass runs when it is enabled, the face's quality is at least its min_quality and the
+ * caller did not skip its stage; each run is timed by fl_stats under its stage. A pass that
+ * is skipped leaves its outputs 0 in fl_frame, and readers fall back (no shadow = lit, no
+ * scatter = direct diffuse).
+ *
+ * Shading functions shared between passes live in shaders/NAME.glsl and are pulled in with
+ * `#include "NAME.glsl"` (fl_shader.c); fl_pass_program builds variants with #defines.
+ * To add a pass: write fl_pass_NAME.c with `const fl_pass_ops fl_pass_NAME = {...}`,
+ * declare it below and put it in the list in fl_render.c. */
+#ifndef FL_PASS_H
+#define FL_PASS_H
+
+#include "fl_gl.h"
+
+/* The material a composition draw uses (issue 11 adds one per part: eyes, teeth, mouth). */
+typedef struct fl_material {
+    float albedo_tint[3];       /* multiplies the colour texture (1, 1, 1 for skin) */
+    float roughness[2];         /* Beckmann m of the two specular lobes (skin: 0.30, 0.55) */
+    float lobe_mix;             /* weight of the second lobe (skin: 0.15) */
+    float specular;             /* specular intensity ρs (skin: 0.18, Kelemen/Szirmay-Kalos) */
+    float f0;                   /* Fresnel reflectance at normal incidence (skin: 0.028) */
+    int scatter;                /* 1: diffuse from the blurred irradiance when the scatter pass ran */
+} fl_material;
+extern const fl_material fl_material_skin;
+
+/* Everything a frame's passes share: the face's inputs, then each pass's outputs. */
+typedef struct fl_frame {
+    /* set once, at fl_render_create (the package's pixels are still there during init) */
+    const fl_package *pkg;
+    float mm_per_unit;          /* from the manifest's units (1 = 'unit': see fl_render_mm_per_unit) */
+    float bounds[6];            /* lod 0, model units, grown by the largest displacement */
+    int map_w, map_h;
+    GLuint color_tex;           /* the face's colour texture (sRGB values in RGBA8) */
+    /* set per draw by the face */
+    const fl_view *view;
+    const fl_render_options *opt;
+    GLuint vao, map_tex;        /* current LOD; map_tex = the final deformation map */
+    uint32_t index_count, vertex_count;
+    int lod, cpu_displaced;     /* cpu_displaced: positions/normals in the VAO are already moved */
+    GLint target_fbo, viewport[4];   /* the application's framebuffer and viewport */
+    const fl_material *material;     /* per composition draw (default fl_material_skin) */
+    /* outputs of earlier passes (0 when that pass did not run this frame) */
+    GLuint shadow_tex;          /* RG32F moments (depth, depth²) from the key light, blurred */
+    float light_vp[16];         /* model → light clip space (column-major) */
+    GLuint irradiance_tex;      /* texture space (deformation UV): RGB irradiance × shadow × √albedo, A coverage */
+    GLuint stretch_tex;         /* texture space: mm per texel along u, v; B chart id; A coverage */
+    GLuint scatter_tex;         /* texture space: irradiance blurred by the skin profile, premultiplied by A */
+    int tex_w, tex_h;           /* size of the texture-space targets */
+    /* the shading normal's inputs (skin_surface.glsl, issue 9 wt-9s): their passes fill them */
+    GLuint normal_tex;          /* tangent-space normal map on TEXCOORD_0 (OpenGL +Y), 0 = none */
+    GLuint wrinkle_compress_tex, wrinkle_stretch_tex;   /* wrinkle normal maps (deformation UV) */
+    GLuint wrinkle_s_tex;       /* R32F compression s per deformation-map texel, this frame */
+    float wrinkle_gain;
+    unsigned surface_flags;     /* which of the above are present (skin_surface.glsl decides) */
+} fl_frame;
+
+typedef struct fl_pass fl_pass;
+typedef struct fl_pass_ops {
+    const char *name;           /* "shadow", "irradiance", … (logs, errors) */
+    fl_stage stage;             /* the fl_stats slot its run is timed under */
+    int min_quality;            /* runs when opt->quality >= this */
+    size_t state_size;          /* bytes of private state, zeroed, at p->state */
+    fl_status (*init)(fl_pass *p, fl_frame *fr);     /* programs, textures, FBOs: once */
+    fl_status (*resize)(fl_pass *p, fl_frame *fr);   /* a target size in opt changed (may be NULL) */
+    fl_status (*run)(fl_pass *p, fl_frame *fr);      /* draw; publish outputs into fr */
+    void (*release)(fl_pass *p);                     /* free GL objects (GL context current) */
+} fl_pass_ops;
+
+struct fl_pass {
+    const fl_pass_ops *ops;
+    void *state;
+    int enabled;                /* 0: never runs (e.g. the package lacks what it needs) */
+    size_t gpu_bytes;           /* what it allocated: fl_pass_texture counts it */
+    int textures;
+};
+
+/* Helpers for passes. */
+/* A texture the pass owns (counted in p->gpu_bytes); linear filtering, clamp to edge. */
+fl_status fl_pass_texture(fl_pass *p, GLenum ifmt, int w, int h, int linear, GLuint *out);
+void fl_pass_texture_free(fl_pass *p, GLenum ifmt, int w, int h, GLuint *tex);
+/* An FBO on colour textures (n ≤ 4) and an optional depth renderbuffer of w×h. */
+fl_status fl_pass_fbo(const GLuint *color, int n, int w, int h, GLuint *depth_rb, GLuint *out);
+/* Draw the displaced face with `prog` (built from displace.vert or, cpu_displaced, shade.vert
+ * through fl_pass_face_program) and uniform u_mvp; binds the map on unit 15. */
+fl_status fl_pass_draw_face(const fl_frame *fr, GLuint prog, const float mvp[16]);
+/* The face program of a pass: displace.vert / shade.vert (per fr->cpu_displaced) + frag,
+ * with defines (e.g. "FL_TEXSPACE": gl_Position at the deformation UV). Two cache slots. */
+fl_status fl_pass_face_program(const fl_frame *fr, fl_gl_cached_program slot[2], const char *name, const char *frag,
+                               const char *defines, GLuint *out);
+/* Bind tex on `unit` to sampler `name` of prog (no-op for an unknown uniform). */
+void fl_pass_bind(GLuint prog, const char *name, int unit, GLuint tex);
+
+/* lights.glsl's uniforms (key = fr->view->light, fill and rim placed from the camera). */
+void fl_pass_lights(GLuint prog, const fl_frame *fr);
+/* skin_surface.glsl's uniforms from fr (u_normal_map, u_wrinkle_*, u_surface_flags), units from `unit` on (4). */
+void fl_pass_surface_uniforms(GLuint prog, const fl_frame *fr, int unit);
+#define FL_SURFACE_UNITS 4
+/* shadow.glsl's uniforms: the moments on `unit`, or u_shadow_on = 0 when no shadow ran. */
+void fl_pass_shadow_uniforms(GLuint prog, const fl_frame *fr, int unit);
+#define FL_VSM_MIN_VARIANCE 1e-6f   /* light depth is in [0, 1] over the face's bounds */
+#define FL_VSM_BLEED 0.3f           /* light-bleeding reduction: p_max below this is shadow */
+void fl_pass_up(const fl_frame *fr, float up[3]);   /* the package's up axis */
+void fl_pass_unbind(int units);      /* unbind 2D texture units 0..units-1 and the program */
+
+/* The passes, in the order fl_render.c runs them. */
+extern const fl_pass_ops fl_pass_shadow;      /* fl_pass_shadow.c: variance shadow map (quality ≥ 2) */
+extern const fl_pass_ops fl_pass_irradiance;  /* fl_pass_irradiance.c: texture-space irradiance + stretch (≥ 3) */
+extern const fl_pass_ops fl_pass_scatter;     /* fl_pass_scatter.c: six-Gaussian skin-profile blur (≥ 3) */
+extern const fl_pass_ops fl_pass_final;       /* fl_pass_final.c: composition into the application's target (always) */
+
+/* The composition of one draw with material m (issue 11: one call per part). */
+fl_status fl_pass_final_draw(fl_pass *p, const fl_frame *fr, const fl_material *m);
+
+/* fl_render.c: the list. */
+typedef struct fl_render fl_render;
+fl_status fl_render_create(const fl_package *pkg, GLuint color_tex, fl_render **out);
+void fl_render_destroy(fl_render *r);
+fl_status fl_render_set_options(fl_render *r, const fl_render_options *o);
+/* Run the passes for one draw; fr's per-draw fields are set by the caller. */
+fl_status fl_render_draw(fl_render *r, fl_frame *fr, fl_stats_acc *stats);
+size_t fl_render_gpu_bytes(const fl_render *r, int *textures);
+float fl_render_mm_per_unit(const fl_package *pkg);   /* manifest units → mm (mm_per_unit if recorded, 'unit' = 1) */
+
+/* CPU references (tests/runtime/test_passes.c compares the GL passes with them). */
+/* Chebyshev upper bound with light-bleeding reduction: P(depth ≤ t) from moments (m1, m2). */
+float fl_vsm_visibility(float m1, float m2, float t, float min_variance, float bleed);
+/* The shadow pass's light projection (orthographic along `light`, the bounds' sphere to the unit cube). */
+void fl_shadow_light_matrix(const float bounds[6], const float light[3], const float up_hint[3], float out[16]);
+/* The skin profile (d'Eon & Luebke): 6 Gaussians, variances in mm² and RGB weights. */
+extern const float fl_skin_variance[6], fl_skin_weight[6][3];
+/* One separable Gaussian blur of variance `var` mm² over a w×h RGBA image in place of what
+ * fl_pass_scatter does per step: taps bilinear along u then v, spaced by the stretch (mm per
+ * texel, RG), weighted by coverage (A) and equal chart id (stretch B). */
+void fl_scatter_blur_cpu(int w, int h, const float *stretch, float var, const float *in, float *tmp, float *out);
+/* The whole profile: out = Σ_i w_i · G(v_i) * in, each G by successive blurs. */
+void fl_scatter_cpu(int w, int h, const float *stretch, const float *in, float *out);
+/* The GL side of fl_scatter_cpu on size×size RGBA32F textures (p: an fl_pass_scatter pass). */
+fl_status fl_scatter_gl(fl_pass *p, GLuint irradiance, GLuint stretch, int size, GLuint *out);
+/* Chart id per vertex (1..n): connected components of the triangles, split at UV seams. */
+fl_status fl_chart_ids(uint32_t nv, const uint32_t *idx, uint32_t ni, float *ids);
+
+#endif /* FL_PASS_H */

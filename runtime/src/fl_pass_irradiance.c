@@ -1,0 +1,128 @@
+/* fl_pass_irradiance.c: the face's irradiance in texture space (the deformation UV: one
+ * layout without overlaps), the input of the skin-profile blur (fl_pass_scatter.c), and
+ * the stretch map that makes that blur millimetres on the surface. Each vertex carries its
+ * chart (the connected piece of the mesh it belongs to, split at UV seams) in attribute 13,
+ * so the blur never mixes two charts that lie side by side in the atlas. */
+#include "fl_pass.h"
+
+#include <stdlib.h>
+
+typedef struct irr_state {
+    int size;
+    GLuint irr, stretch, fbo;
+    GLuint chart_vbo[FL_MAX_LODS];
+    fl_gl_cached_program prog[2];
+} irr_state;
+
+static uint32_t find(uint32_t *parent, uint32_t v)
+{
+    while (parent[v] != v) parent[v] = parent[parent[v]], v = parent[v];
+    return v;
+}
+
+/* Chart id per vertex: connected components of the triangles (1..n). */
+fl_status fl_chart_ids(uint32_t nv, const uint32_t *idx, uint32_t ni, float *ids)
+{
+    uint32_t *parent = malloc((size_t)nv * sizeof *parent), *label = calloc((size_t)nv, sizeof *label);
+    if (!parent || !label) { free(parent), free(label); return fl_fail(FL_E_NOMEM, "irradiance pass: out of memory (charts)"); }
+    for (uint32_t v = 0; v < nv; v++) parent[v] = v;
+    for (uint32_t t = 0; t + 2 < ni; t += 3)
+        for (int k = 1; k < 3; k++) {
+            uint32_t a = find(parent, idx[t]), b = find(parent, idx[t + k]);
+            if (a != b) parent[a < b ? b : a] = a < b ? a : b;
+        }
+    uint32_t n = 0;
+    for (uint32_t v = 0; v < nv; v++) {
+        uint32_t r = find(parent, v);
+        if (!label[r]) label[r] = ++n;
+        ids[v] = (float)label[r];
+    }
+    free(parent), free(label);
+    return FL_OK;
+}
+
+static fl_status add_charts(fl_pass *p, const fl_frame *fr)
+{
+    irr_state *s = p->state;
+    fl_mesh_view m;
+    fl_status st = fl_package_lod(fr->pkg, fr->lod, &m);
+    if (st) return st;
+    float *ids = malloc((size_t)m.vertex_count * sizeof(float) + 4);
+    if (!ids) return fl_fail(FL_E_NOMEM, "irradiance pass: out of memory (charts)");
+    st = fl_chart_ids(m.vertex_count, m.indices, m.index_count, ids);
+    if (!st) {
+        flgl.BindVertexArray(fr->vao);
+        flgl.GenBuffers(1, &s->chart_vbo[fr->lod]);
+        flgl.BindBuffer(GL_ARRAY_BUFFER, s->chart_vbo[fr->lod]);
+        flgl.BufferData(GL_ARRAY_BUFFER, (GLsizeiptr)(m.vertex_count * sizeof(float)), ids, GL_STATIC_DRAW);
+        flgl.VertexAttribPointer(13, 1, GL_FLOAT, GL_FALSE, 0, (const void *)0);
+        flgl.EnableVertexAttribArray(13);
+        flgl.BindVertexArray(0);
+        flgl.BindBuffer(GL_ARRAY_BUFFER, 0);
+        p->gpu_bytes += m.vertex_count * sizeof(float);
+        st = fl_gl_check("irradiance pass: chart ids");
+    }
+    free(ids);
+    return st;
+}
+
+static void release_targets(fl_pass *p)
+{
+    irr_state *s = p->state;
+    if (s->fbo) flgl.DeleteFramebuffers(1, &s->fbo), s->fbo = 0;
+    fl_pass_texture_free(p, GL_RGBA32F, s->size, s->size, &s->irr);
+    fl_pass_texture_free(p, GL_RGBA32F, s->size, s->size, &s->stretch);
+}
+
+static void release(fl_pass *p)
+{
+    irr_state *s = p->state;
+    release_targets(p);
+    for (int i = 0; i < FL_MAX_LODS; i++)
+        if (s->chart_vbo[i]) flgl.DeleteBuffers(1, &s->chart_vbo[i]), s->chart_vbo[i] = 0;
+}
+
+static fl_status build(fl_pass *p, const fl_frame *fr)
+{
+    irr_state *s = p->state;
+    release_targets(p);
+    s->size = fr->opt->texture_size;
+    fl_status st = fl_pass_texture(p, GL_RGBA32F, s->size, s->size, 1, &s->irr);
+    if (!st) st = fl_pass_texture(p, GL_RGBA32F, s->size, s->size, 0, &s->stretch);
+    GLuint t[2] = {s->irr, s->stretch};
+    if (!st) st = fl_pass_fbo(t, 2, s->size, s->size, NULL, &s->fbo);
+    return st;
+}
+
+static fl_status irr_run(fl_pass *p, fl_frame *fr)
+{
+    irr_state *s = p->state;
+    fl_status st = FL_OK;
+    if (!s->irr || s->size != fr->opt->texture_size) st = build(p, fr);
+    if (!st && !s->chart_vbo[fr->lod]) st = add_charts(p, fr);
+    GLuint prog = 0;
+    if (!st) st = fl_pass_face_program(fr, s->prog, "irradiance", "irradiance.frag", "FL_TEXSPACE", &prog);
+    if (st) return st;
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo);
+    flgl.Viewport(0, 0, s->size, s->size);
+    flgl.ClearColor(0.0f, 0.0f, 0.0f, 0.0f);
+    flgl.Clear(GL_COLOR_BUFFER_BIT);
+    flgl.Disable(GL_DEPTH_TEST);
+    flgl.UseProgram(prog);
+    fl_pass_bind(prog, "u_color", 0, fr->color_tex);
+    fl_pass_shadow_uniforms(prog, fr, 1);
+    fl_pass_lights(prog, fr);
+    fl_pass_surface_uniforms(prog, fr, 2);
+    flgl.Uniform1f(flgl.GetUniformLocation(prog, "u_mm_per_unit"), fr->mm_per_unit);
+    static const float identity[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+    st = fl_pass_draw_face(fr, prog, identity);
+    fl_pass_unbind(2 + FL_SURFACE_UNITS);
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
+    if (!st) fr->irradiance_tex = s->irr, fr->stretch_tex = s->stretch, fr->tex_w = fr->tex_h = s->size;
+    return st ? st : fl_gl_check("irradiance pass");
+}
+
+const fl_pass_ops fl_pass_irradiance = {
+    .name = "irradiance", .stage = FL_STAGE_IRRADIANCE, .min_quality = 3, .state_size = sizeof(irr_state),
+    .run = irr_run, .release = release,
+};
