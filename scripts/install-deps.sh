@@ -16,5 +16,15 @@ if [ "$(id -u)" != 0 ]; then
 fi
 echo "install-deps: installing$missing" >&2
 export DEBIAN_FRONTEND=noninteractive DEBCONF_NOWARNINGS=yes
-apt-get update -qq
-apt-get install -y -qq --no-install-recommends $missing >/dev/null
+# Another apt (unattended upgrades, a second build) may hold the lock: wait for it, then retry.
+apt() {
+  local err; err=$(mktemp)
+  for try in $(seq 1 60); do
+    if apt-get -o DPkg::Lock::Timeout=600 "$@" 2>"$err"; then rm -f "$err"; return 0; fi
+    if ! grep -qi "lock" "$err"; then cat "$err" >&2; rm -f "$err"; return 1; fi
+    echo "install-deps: apt is busy (another apt-get holds its lock), retrying in 5 s" >&2; sleep 5
+  done
+  cat "$err" >&2; rm -f "$err"; return 1
+}
+apt update -qq
+apt install -y -qq --no-install-recommends $missing >/dev/null
