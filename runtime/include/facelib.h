@@ -264,7 +264,7 @@ void fl_view_orbit(const fl_package *pkg, int w, int h, float yaw_degrees, float
 fl_status fl_face_read_map(fl_face *face, float *rgba);              /* W×H×4 floats of the final map (row 0 top) */
 fl_status fl_face_displaced(fl_face *face, float *pos, float *nrm);  /* current LOD's displaced vertices (GL: transform feedback) */
 
-/* ==== Rendering (DESIGN.md §4 stages 5–7) ============================================== */
+/* ==== Rendering (docs/DESIGN.md §4.5–4.9) ============================================== */
 /* fl_face_draw runs render passes, each skippable: variance shadow map from the key light,
  * irradiance in texture space, its blur by the skin's diffusion profile (subsurface
  * scattering), then the composition (two-lobe skin specular, key/fill/rim + ambient, filmic

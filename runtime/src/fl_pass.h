@@ -1,4 +1,4 @@
-/* fl_pass.h: the render passes that draw a face (DESIGN.md §4 stages 5–7), private to
+/* fl_pass.h: the render passes that draw a face (docs/DESIGN.md §4.5–4.9), private to
  * libfacelib.
  *
  * fl_face_draw runs a fixed list of passes in order (fl_render.c). Each pass is one .c file
