@@ -11,13 +11,41 @@ in vec3 v_pos;
 in vec3 v_nrm;
 in vec2 v_uv;
 in vec2 v_duv;
+flat in float v_chart;         // FL_CHARTS: this point's chart (fl_pass_irradiance.c)
 uniform sampler2D u_color;
-uniform sampler2D u_scatter;   // premultiplied by coverage (A); texture space = deformation UV
+uniform sampler2D u_scatter;   // texture space = deformation UV, rasterised at v_duv (FL_TEXSPACE)
+uniform sampler2D u_stretch;   // B = chart id, A = coverage of each texel
 uniform int u_scatter_on, u_debug;
 uniform vec3 u_tint;
 uniform vec2 u_rough;
 uniform float u_lobe_mix, u_rho_s, u_f0, u_exposure;
 out vec4 o_color;
+// The blurred irradiance at uv, bilinear over the texels of this point's own chart only: a
+// texel of another chart packed beside it, or off the surface, is left out and the weights
+// renormalised, so chart borders show no line. A = 0: no texel of the chart is near.
+vec4 fl_scatter_at(vec2 uv)
+{
+    ivec2 size = textureSize(u_scatter, 0);
+    vec2 p = uv * vec2(size) - 0.5;
+    ivec2 i0 = ivec2(floor(p));
+    vec2 t = p - floor(p);
+    vec3 sum = vec3(0.0);
+    float wsum = 0.0;
+    for (int r = 0; r < 2; r++) {   // 2×2 bilinear, then the 4×4 around it if none is usable
+        int lo = r == 0 ? 0 : -1, hi = r == 0 ? 1 : 2;
+        for (int j = lo; j <= hi; j++)
+            for (int i = lo; i <= hi; i++) {
+                ivec2 q = clamp(i0 + ivec2(i, j), ivec2(0), size - 1);
+                vec4 s = texelFetch(u_stretch, q, 0);
+                if (s.a < 0.5 || s.b != v_chart) continue;
+                float w = r == 0 ? (i == 1 ? t.x : 1.0 - t.x) * (j == 1 ? t.y : 1.0 - t.y) + 1e-4 : 1.0;
+                sum += w * texelFetch(u_scatter, q, 0).rgb;
+                wsum += w;
+            }
+        if (wsum > 0.0) return vec4(sum / wsum, 1.0);
+    }
+    return vec4(0.0);
+}
 void main()
 {
     vec3 v = normalize(u_eye - v_pos);
@@ -28,16 +56,15 @@ void main()
     vec3 albedo = fl_from_srgb(texture(u_color, vec2(v_uv.x, 1.0 - v_uv.y)).rgb) * u_tint;
     float vis = fl_shadow(v_pos);
     vec3 diffuse = albedo * fl_irradiance(n, vis);
-    vec4 sc = u_scatter_on != 0 ? texture(u_scatter, v_duv) : vec4(0.0);   // rasterised at v_duv (FL_TEXSPACE)
-    if (sc.a > 0.01)   // the scatter texture covers this point: E·√a blurred, times √a
-        diffuse = mix(diffuse, sc.rgb / sc.a * sqrt(albedo), smoothstep(0.01, 0.5, sc.a));
+    vec4 sc = u_scatter_on != 0 ? fl_scatter_at(v_duv) : vec4(0.0);
+    if (sc.a > 0.0) diffuse = sc.rgb * sqrt(albedo);   // E·√a blurred, times √a
     vec3 spec = vec3(0.0);
     for (int i = 0; i < 3; i++)
         spec += u_light_rgb[i] * (i == 0 ? vis : 1.0) *
                 fl_skin_specular(n, u_light_dir[i], v, u_rough, u_lobe_mix, u_rho_s, u_f0);
     vec3 c = fl_to_srgb(fl_filmic((diffuse + spec) * u_exposure));
     if (u_debug == 1) c = fl_wrinkle_debug(v_duv);
-    else if (u_debug == 2) c = fl_to_srgb(fl_filmic(sc.a > 0.01 ? sc.rgb / sc.a : fl_irradiance(n, vis)));
+    else if (u_debug == 2) c = fl_to_srgb(fl_filmic(sc.a > 0.0 ? sc.rgb : fl_irradiance(n, vis)));
     else if (u_debug == 3) c = vec3(vis);
     else if (u_debug == 4) c = n * 0.5 + 0.5;
     o_color = vec4(c, 1.0);

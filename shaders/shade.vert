@@ -9,7 +9,7 @@ out vec3 v_pos;
 out vec3 v_nrm;
 out vec2 v_uv;
 out vec2 v_duv;     // deformation UV: the texture space of the render passes
-#ifdef FL_TEXSPACE  // texture-space passes (fl_pass.h): rasterise at the deformation UV
+#if defined(FL_TEXSPACE) || defined(FL_CHARTS)   // render passes (fl_pass.h): the vertex's chart
 layout(location = 13) in float a_chart;
 flat out float v_chart;
 #endif
@@ -19,8 +19,10 @@ void main()
     v_nrm = a_nrm;
     v_uv = a_uv0;
     v_duv = a_duv;
-#ifdef FL_TEXSPACE
+#if defined(FL_TEXSPACE) || defined(FL_CHARTS)
     v_chart = a_chart;
+#endif
+#ifdef FL_TEXSPACE   // texture-space passes: rasterise at the deformation UV
     gl_Position = vec4(a_duv * 2.0 - 1.0, 0.0, 1.0);
 #else
     gl_Position = u_mvp * vec4(a_pos, 1.0);

@@ -109,6 +109,7 @@ def _validation_findings(mesh, map_size, displacements=None) -> tuple[Findings, 
 
 def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name: str | None = None,
                  units: str = "unit", skin_parts: list[str] | None = None, expressions: list | None = None,
+                 scale: dict | None = None,
                  muscles: dict | None = None, lods: int = 1, force_atlas: bool = False, smooth: float = 1e-3,
                  threshold: float = MOVE_THRESHOLD, progress: bool = False, frame_uv: str = "auto", smooth_frame_iters: int = 20, smooth_normal_iters: int = 2, extra_findings: Findings | None = None,
                  validate: bool = True) -> dict:
@@ -275,6 +276,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                 "maps": map_entries, "textures": textures,
                 "expressions": "expressions.json", "report": "report.json",
             }
+            if scale is not None:   # {'mm_per_unit', 'source'}: estimated for 'unit' meshes (scale.py)
+                manifest["scale"] = {"mm_per_unit": float(scale["mm_per_unit"]), "source": str(scale["source"])}
             if muscles is not None:
                 manifest["muscles"] = "muscles.json"
                 w.write_json("muscles.json", muscles)
@@ -293,7 +296,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             w.write_json("package.json", manifest)
     rels = [m["bake_error"] for m in map_entries]
     return {"package": str(out), "name": pkg_name, "maps": len(map_entries), "deformation_uv": duv.attribute,
-            "reason": duv.reason, "units": units, "map_resolution": [size[0], size[1]],
+            "reason": duv.reason, "units": units, "scale": scale, "map_resolution": [size[0], size[1]],
             "vertices": int(len(vm)), "lods": lod_files,
             "median_rel_rms": float(np.median([r["rel_rms"] for r in rels])),
             "median_rel_max": float(np.median([r["rel_max"] for r in rels])),

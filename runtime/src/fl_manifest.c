@@ -396,15 +396,32 @@ static size_t utf8_length(const char *s)
     return n;
 }
 
+/* "scale": millimetres per unit where the units do not say (estimated at bake). */
+static fl_status parse_scale(const chk *c, const cJSON *sc, fl_package *p)
+{
+    static const char *const keys[] = {"mm_per_unit", "source", NULL};
+    const cJSON *v;
+    fl_status st;
+    if ((st = only_keys(c, sc, "scale", keys)) != FL_OK) return st;
+    if ((st = member(c, sc, "scale", "source", cJSON_String, true, &v)) != FL_OK) return st;
+    if (utf8_length(v->valuestring) > 256)
+        return fl_fail(FL_E_MANIFEST_VALUE, "%s: scale.source is longer than 256 characters", c->file);
+    if ((st = member(c, sc, "scale", "mm_per_unit", cJSON_Number, true, &v)) != FL_OK) return st;
+    if (!(v->valuedouble > 0.0) || !isfinite(v->valuedouble))
+        return fl_fail(FL_E_MANIFEST_VALUE, "%s: scale.mm_per_unit must be > 0", c->file);
+    p->mm_per_unit = (float)v->valuedouble;
+    return FL_OK;
+}
+
 static fl_status parse_manifest(const chk *c, const cJSON *root, fl_package *p)
 {
     static const char *const keys[] = {"format", "version", "name", "units", "up", "forward", "generator",
                                        "geometry", "map_resolution", "map_precision", "maps", "textures", "parts",
-                                       "expressions", "muscles", "report", NULL};
+                                       "expressions", "muscles", "report", "scale", NULL};
     static const char *const required[] = {"format", "version", "name", "units", "up", "forward", "geometry",
                                            "map_resolution", "map_precision", "maps", "textures", "expressions",
                                            "report", NULL};
-    static const char *const units[] = {"mm", "cm", "m", "in", "unit", NULL};
+    static const char *const units[] = {"mm", "cm", "dm", "m", "in", "unit", NULL};
     static const char *const axes[] = {"+X", "-X", "+Y", "-Y", "+Z", "-Z", NULL};
     static const char *const precisions[] = {"half", "float", NULL};
     const cJSON *v;
@@ -451,6 +468,9 @@ static fl_status parse_manifest(const chk *c, const cJSON *root, fl_package *p)
         p->generator = dup_str(v->valuestring);
     if (!p->name || !p->units || !p->up || !p->forward || (v && !p->generator))
         return fl_fail(FL_E_NOMEM, "manifest");
+    if ((st = member(c, root, "manifest", "scale", cJSON_Object, false, &v)) != FL_OK ||
+        (v && (st = parse_scale(c, v, p)) != FL_OK))
+        return st;
 
     if ((st = member(c, root, "manifest", "geometry", cJSON_Object, true, &v)) != FL_OK ||
         (st = parse_geometry(c, v, p)) != FL_OK)

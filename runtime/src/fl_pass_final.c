@@ -10,13 +10,14 @@ fl_status fl_pass_final_draw(fl_pass *p, const fl_frame *fr, const fl_material *
 {
     final_state *s = p->state;
     GLuint prog = 0;
-    fl_status st = fl_pass_face_program(fr, s->prog, "final", "final.frag", NULL, &prog);
+    fl_status st = fl_pass_face_program(fr, s->prog, "final", "final.frag", "FL_CHARTS", &prog);
     if (st) return st;
     flgl.BindFramebuffer(GL_FRAMEBUFFER, (GLuint)fr->target_fbo);
     flgl.Viewport(fr->viewport[0], fr->viewport[1], fr->viewport[2], fr->viewport[3]);
     flgl.UseProgram(prog);
     fl_pass_bind(prog, "u_color", 0, fr->color_tex);
     fl_pass_bind(prog, "u_scatter", 1, fr->scatter_tex);
+    fl_pass_bind(prog, "u_stretch", 7, fr->stretch_tex);
     fl_pass_shadow_uniforms(prog, fr, 2);
     fl_pass_lights(prog, fr);
     int scatter = m->scatter && fr->scatter_tex;
@@ -32,7 +33,7 @@ fl_status fl_pass_final_draw(fl_pass *p, const fl_frame *fr, const fl_material *
     flgl.Enable(GL_DEPTH_TEST);
     flgl.DepthFunc(GL_LESS);
     st = fl_pass_draw_face(fr, prog, fr->view->mvp);
-    fl_pass_unbind(3 + FL_SURFACE_UNITS);
+    fl_pass_unbind(3 + FL_SURFACE_UNITS + 1);   /* 0..7 */
     return st ? st : fl_gl_check("final composition");
 }
 

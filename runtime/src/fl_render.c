@@ -236,7 +236,7 @@ static void norm3(float v[3])
 
 void fl_pass_up(const fl_frame *fr, float up[3])
 {
-    const char *s = fr->pkg->up;
+    const char *s = fr->pkg ? fr->pkg->up : "+Y";
     up[0] = up[1] = up[2] = 0.0f;
     int i = s && strlen(s) == 2 ? (s[1] == 'X' ? 0 : s[1] == 'Y' ? 1 : 2) : 1;
     up[i] = s && s[0] == '-' ? -1.0f : 1.0f;

@@ -126,6 +126,7 @@ def write_package(root: Path, name: str, precision: str, with_uv1: bool) -> None
     (pkg / "report.json").write_text(json.dumps({"version": 1}))
     manifest = {"format": "facelib-package", "version": 1, "name": name, "units": "cm", "up": "+Y",
                 "forward": "+Z", "generator": "tests/runtime/make_test_package.py",
+                "scale": {"mm_per_unit": 10.0, "source": "synthetic: the units say it"},
                 "geometry": {"lods": ["geometry/lod0.glb"],
                              "deformation_uv": "TEXCOORD_1" if with_uv1 else "TEXCOORD_0",
                              "vertex_counts": [nv], "triangle_counts": [nt], "skin_parts": ["skin"],

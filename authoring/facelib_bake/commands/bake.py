@@ -259,8 +259,9 @@ def load_blendshapes(items, mesh_path: Path, fm) -> list:
 @click.option("--map-size", default=512, show_default=True, type=click.IntRange(4, 8192))
 @click.option("--precision", default="half", show_default=True, type=click.Choice(["half", "float"]))
 @click.option("--name", default=None, help="package name (default: from --out)")
-@click.option("--units", default=None, type=click.Choice(["mm", "cm", "m", "in", "unit"]),
-              help="model units (default: from the mesh if known, else 'unit')")
+@click.option("--units", default=None, type=click.Choice(["mm", "cm", "dm", "m", "in", "unit"]),
+              help="model units (default: from the mesh if known, else 'unit': then the scale in mm is "
+                   "estimated from the inter-ocular distance, 63 mm, and recorded in the manifest; dm: MakeHuman)")
 @click.option("--uv-convention", default="auto", show_default=True, type=click.Choice(["auto", "gltf", "obj"]))
 @click.option("--skin-material", multiple=True, help="materials the maps deform (default: every part a target moves)")
 @click.option("--expressions", "expressions_file", type=click.Path(dir_okay=False), help="extra expressions (expressions.json format)")
@@ -318,9 +319,19 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
         if errs:
             raise FaceLibError(f"{expressions_file}: not an expressions file: {errs[0]}", "input.schema")
         exprs = doc["expressions"]
+    units = units or _units(mesh_path)
+    scale = None
+    if units == "unit":
+        from ..scale import estimate_scale
+        scale = estimate_scale(fm, rig)
+        if not as_json:
+            err.print(f"units: 'unit'; scale {scale['source']}: {scale['mm_per_unit']:.4g} mm per unit (manifest "
+                      f"scale; give --units to set it)" if scale else
+                      "units: 'unit' and no eye distance found: the runtime takes 1 unit = 1 mm (give --units)",
+                      markup=False, highlight=False)
     try:
         summary = bake_package(fm, sources, out, map_size=map_size, precision=precision, name=name,
-                               units=units or _units(mesh_path), skin_parts=list(skin_material) or None,
+                               units=units, scale=scale, skin_parts=list(skin_material) or None,
                                expressions=exprs, muscles=rig, lods=lods, force_atlas=atlas,
                                progress=not quiet and not as_json)
     except OSError as e:   # disk full, permissions: the writer has removed its temporary directory
