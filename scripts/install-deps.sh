@@ -3,7 +3,8 @@
 # Idempotent: does nothing when every package is present.
 set -euo pipefail
 PKGS="build-essential pkg-config libosmesa6-dev libegl-dev libegl1-mesa-dev libgl1-mesa-dri libgles-dev
-libglfw3-dev libopenexr-dev openexr libcjson-dev libstb-dev libpng-dev xvfb xauth clang libclang-rt-14-dev python3-venv"
+libglfw3-dev libopenexr-dev openexr libcjson-dev libstb-dev libpng-dev xvfb xauth clang libclang-rt-14-dev python3-venv
+espeak-ng libespeak-ng-dev ffmpeg"
 missing=""
 for p in $PKGS; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"

@@ -112,7 +112,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                  scale: dict | None = None,
                  muscles: dict | None = None, lods: int = 1, force_atlas: bool = False, smooth: float = 1e-3,
                  threshold: float = MOVE_THRESHOLD, progress: bool = False, frame_uv: str = "auto", smooth_frame_iters: int = 20, smooth_normal_iters: int = 2, extra_findings: Findings | None = None,
-                 validate: bool = True) -> dict:
+                 validate: bool = True, visemes: dict | None = None) -> dict:
     """Bake `sources` on `mesh` into the package directory `out` (atomically). Returns the
     summary (also what --json prints). Raises FaceLibError for input the user can fix."""
     t_start = time.perf_counter()
@@ -262,6 +262,14 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             timings["geometry"] = time.perf_counter() - t0
             textures = {"color": _write_color(w, mesh, skin_parts, notes)}
             exprs = [{"name": e["name"], "kind": "shape", "weights": {e["name"]: 1.0}} for e in map_entries]
+            # The viseme library in this package's maps (ARKit names, FACS fallback); the
+            # caller's own expressions of the same name win.
+            from .speech.visemes import library_for
+            own = {e["name"] for e in expressions or []}
+            vis, lost = library_for(map_entries, visemes)
+            exprs += [e for e in vis if e["name"] not in own]
+            if lost:
+                notes.append(f"viseme library: no map for {', '.join(lost)} (those terms are left out)")
             for e in expressions or []:
                 exprs.append(e)
             expr_doc = {"version": 1, "expressions": exprs}

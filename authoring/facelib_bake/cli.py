@@ -23,6 +23,8 @@ COMMANDS = {
     "muscles": "muscles",
     "preview": "preview",
     "demo-face": "demo_face",
+    "track": "track",
+    "speak": "speak",
 }
 
 

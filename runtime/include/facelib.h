@@ -65,8 +65,9 @@ typedef enum fl_status {
     FL_E_GL = 100,              /* a GL call failed (shader compile/link, incomplete FBO, …) */
     FL_E_CONTEXT = 101,         /* a GL context could not be created or made current */
     FL_E_UNSUPPORTED = 102,     /* the context lacks something required (version, extension) */
-    FL_E_NAME = 103             /* a weight/expression name is not in the package */
-    /* R2: add further GL / stage / face codes here, >= 104 */
+    FL_E_NAME = 103,            /* a weight/expression name is not in the package */
+    FL_E_TRACK = 104            /* a track file breaks schemas/track.schema.json (the message gives the JSON pointer) */
+    /* R2: add further GL / stage / face codes here, >= 105 */
 } fl_status;
 
 const char *fl_status_name(fl_status s);   /* "FL_E_EXR_SIZE" etc.; "FL_E_UNKNOWN" for unknown codes */
@@ -119,7 +120,7 @@ int fl_package_map_is_half(const fl_package *pkg);              /* 1 when map_pr
 int fl_package_map_count(const fl_package *pkg);                /* number of deformation maps */
 fl_status fl_package_map_info(const fl_package *pkg, int i, fl_map_info *out);   /* manifest entry of map i */
 const float *fl_package_map_pixels(const fl_package *pkg, int i);/* W×H RGBA float, row 0 top; NULL once released */
-int fl_package_find_map(const fl_package *pkg, const char *name);/* index by name or ARKit name (eyeBlinkLeft = eyeBlink_L); -1 */
+int fl_package_find_map(const fl_package *pkg, const char *name);/* index by map or ARKit name, one rule (docs/CONTRACTS.md): exact name, blend shape (eyeBlinkLeft = eyeBlink_L), then a muscle's arkit field; -1 */
 int fl_package_lod_count(const fl_package *pkg);                /* levels of detail, finest first */
 fl_status fl_package_lod(const fl_package *pkg, int lod, fl_mesh_view *out);     /* arrays of one LOD */
 int fl_package_expression_count(const fl_package *pkg);         /* entries of expressions.json (0 if none) */
@@ -281,6 +282,28 @@ typedef struct fl_render_options {
 } fl_render_options;
 void fl_render_default_options(fl_render_options *o);                /* quality 3, the defaults above */
 fl_status fl_face_set_render(fl_face *face, const fl_render_options *o); /* from the next draw on (FL_E_ARGUMENT if out of range) */
+
+/* ==== Animation tracks (schemas/track.schema.json) ====================================== */
+/* A track is keys in layered channels that add (speech, emotion, blinks, gaze, head pose).
+ * Loading resolves every weight name against the package once (map, ARKit or expression
+ * name, the rule of fl_package_find_map); names the package lacks are skipped and listed.
+ * fl_face_play composes an expression map only when a key enters a channel's window (at
+ * most four keys per channel are held) and otherwise only interpolates the held key maps
+ * (each channel with its own mode) and adds the channels: no per-frame composition while
+ * keys hold (DESIGN.md §4.1–4.2). fl_track_weights is the same in weight space: the maps
+ * are linear in the weights, so E(t) = Σ_i fl_track_weights(t)_i · A_i·D_i (the test). */
+typedef struct fl_track fl_track;
+fl_status fl_track_load(const char *path, const fl_package *pkg, fl_track **out); /* read, check and resolve a track.json */
+fl_status fl_track_parse(const char *json, size_t len, const char *label, const fl_package *pkg, fl_track **out); /* the same on text in memory */
+void fl_track_free(fl_track *track);                                 /* NULL is fine */
+float fl_track_duration(const fl_track *track);                      /* seconds ("duration") */
+int fl_track_key_count(const fl_track *track);                       /* keys of every channel together */
+int fl_track_unresolved_count(const fl_track *track);                /* distinct names the package lacks (skipped) */
+const char *fl_track_unresolved_name(const fl_track *track, int i);  /* one of them */
+void fl_track_weights(const fl_track *track, float t, float *weights);/* Σ over channels of the interpolated key weights at t (map_count floats) */
+void fl_track_pose(const fl_track *track, float t, float pose[3], float gaze[2]); /* head yaw, pitch, roll and gaze yaw, pitch (degrees) at t */
+fl_status fl_face_play(fl_face *face, const fl_track *track, float t); /* show the track at time t (s): key maps, interpolation, skin sim over t − previous t */
+void fl_view_pose(const fl_package *pkg, const float pose[3], fl_view *view); /* turn the head (yaw, pitch, roll in degrees) about its neck pivot */
 
 /* ==== Stats ============================================================================ */
 /* Every stage is timed with CPU clocks and (GL passes) GL timer queries; the CPU time of a

@@ -42,6 +42,7 @@ struct fl_face {
     int key_count, dirty, displaced_lod;   /* displaced_lod: CPU vertex buffer is current for this lod */
     fl_stats_acc stats;
     fl_render *render;               /* the render passes (fl_pass.h) */
+    struct fl_player *player;        /* track playback state (fl_track.c), NULL until fl_face_play */
 };
 
 static fl_status new_texture(fl_face *f, GLenum fmt, int w, int h, GLenum pfmt, const void *data, int linear, GLuint *out)
@@ -314,6 +315,7 @@ void fl_face_destroy(fl_face *f)
     for (int k = 0; k < 3; k++) free(f->Dbuf[k]);
     free(f->E), free(f->chart), free(f->disp_pos), free(f->disp_nrm);
     free(f->layers), free(f->regions), free(f->map_px), free(f->weights);
+    fl_player_free(f->player);
     free(f);
 }
 
@@ -582,6 +584,27 @@ static fl_status update(fl_face *f, float dt)
     if (f->key_count > 0) st = interpolate(f);
     else if (f->dirty) st = compose_into(f, f->weights, f->E_tex, f->E);
     f->dirty = 0;
+    if (!st && f->opt.simulate) st = simulate(f, dt);
+    if (!st && f->opt.cpu) st = displace_cpu(f);
+    return st;
+}
+
+/* ---- track playback (fl_track.c writes E itself, from key maps it composes here) -------- */
+fl_face_private fl_face_internals(fl_face *f)
+{
+    fl_face_private p = {f->pkg, f->w, f->h, f->n, f->opt.cpu, f->target_fmt, f->E_tex, f->E, &f->stats, &f->player};
+    return p;
+}
+
+fl_status fl_face_compose_key(fl_face *f, const float *weights, unsigned tex, float *px)
+{
+    return compose_into(f, weights, tex, px);
+}
+
+fl_status fl_face_advance_played(fl_face *f, float dt, const float *weights_now)
+{
+    fl_status st = fl_face_set_weights(f, weights_now);   /* drops keys; the weights drive the sim's sub-steps */
+    f->dirty = 0;                                         /* E is already written */
     if (!st && f->opt.simulate) st = simulate(f, dt);
     if (!st && f->opt.cpu) st = displace_cpu(f);
     return st;

@@ -105,4 +105,20 @@ fl_status fl_exr_decode(const uint8_t *data, size_t len, const char *path, int w
 /* fl_image.c: decode a PNG (or anything stb_image reads) to RGBA8 */
 fl_status fl_image_read(const char *path, int *w, int *h, uint8_t **out_rgba);
 
+/* fl_face.c <-> fl_track.c: what track playback needs of a face (E is written by the player) */
+struct fl_stats_acc;
+struct fl_player;
+typedef struct fl_face_private {
+    fl_package *pkg;
+    int w, h, n, cpu;
+    unsigned target_fmt, E_tex;   /* GL path: expression map target and its format */
+    float *E;                     /* CPU path: expression map */
+    struct fl_stats_acc *stats;
+    struct fl_player **player;
+} fl_face_private;
+fl_face_private fl_face_internals(fl_face *face);
+fl_status fl_face_compose_key(fl_face *face, const float *weights, unsigned tex, float *px); /* one key's expression map */
+fl_status fl_face_advance_played(fl_face *face, float dt, const float *weights_now);        /* sim + CPU displacement after E was written */
+void fl_player_free(struct fl_player *player);
+
 #endif /* FL_INTERNAL_H */

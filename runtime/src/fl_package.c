@@ -119,25 +119,50 @@ static void canon_name(const char *s, char *out, size_t cap)
     out[o] = 0;
 }
 
+/* `list` ('+'-separated ARKit names) holds a name whose canonical form is `want`. */
+static bool arkit_lists(const char *list, const char *want)
+{
+    char part[160], have[160];
+    while (list && *list) {
+        const char *end = strchr(list, '+');
+        size_t n = end ? (size_t)(end - list) : strlen(list);
+        if (n > 0 && n < sizeof part) {
+            memcpy(part, list, n);
+            part[n] = 0;
+            canon_name(part, have, sizeof have);
+            if (strcmp(want, have) == 0)
+                return true;
+        }
+        list = end ? end + 1 : NULL;
+    }
+    return false;
+}
+
+/* The one name rule, shared with Python (authoring/facelib_bake/names.py): exact map name;
+ * a blend shape (any non-muscle map) by canonical name; any map by canonical name; a blend
+ * shape's, then a muscle's `arkit` field. So in a package with both, eyeBlinkLeft drives
+ * the blend shape eyeBlink_L, not the muscle whose arkit field names it. */
 int fl_package_find_map(const fl_package *p, const char *name)
 {
     if (p == NULL || name == NULL)
         return -1;
-    for (int i = 0; i < p->map_count; i++) /* exact names first */
-        if (strcmp(p->maps[i].name, name) == 0 || (p->maps[i].arkit && strcmp(p->maps[i].arkit, name) == 0))
+    for (int i = 0; i < p->map_count; i++)
+        if (strcmp(p->maps[i].name, name) == 0)
             return i;
     char want[160], have[160];
     canon_name(name, want, sizeof want);
-    for (int i = 0; i < p->map_count; i++) {
-        canon_name(p->maps[i].name, have, sizeof have);
-        if (strcmp(want, have) == 0)
-            return i;
-        if (p->maps[i].arkit) {
-            canon_name(p->maps[i].arkit, have, sizeof have);
+    for (int muscles_too = 0; muscles_too < 2; muscles_too++)
+        for (int i = 0; i < p->map_count; i++) {
+            if (!muscles_too && p->maps[i].source == FL_SOURCE_MUSCLE)
+                continue;
+            canon_name(p->maps[i].name, have, sizeof have);
             if (strcmp(want, have) == 0)
                 return i;
         }
-    }
+    for (int muscles = 0; muscles < 2; muscles++)
+        for (int i = 0; i < p->map_count; i++)
+            if ((p->maps[i].source == FL_SOURCE_MUSCLE) == muscles && arkit_lists(p->maps[i].arkit, want))
+                return i;
     return -1;
 }
 

@@ -265,6 +265,8 @@ def load_blendshapes(items, mesh_path: Path, fm) -> list:
 @click.option("--uv-convention", default="auto", show_default=True, type=click.Choice(["auto", "gltf", "obj"]))
 @click.option("--skin-material", multiple=True, help="materials the maps deform (default: every part a target moves)")
 @click.option("--expressions", "expressions_file", type=click.Path(dir_okay=False), help="extra expressions (expressions.json format)")
+@click.option("--visemes", "visemes_file", type=click.Path(dir_okay=False),
+              help="viseme library (templates/visemes.json format) to write into expressions.json instead of the default")
 @click.option("--muscles", "muscles_file", type=click.Path(dir_okay=False), help="muscle rig JSON (facelib-bake muscles) to bake")
 @click.option("--lods", default=1, show_default=True, type=click.IntRange(1, 8), help="levels of detail to write")
 @click.option("--vdm", multiple=True, help="NAME=FILE.exr tangent-space vector displacement map")
@@ -277,7 +279,7 @@ def load_blendshapes(items, mesh_path: Path, fm) -> list:
 @click.option("--json", "as_json", is_flag=True, help="summary as JSON on stdout")
 @click.option("--quiet", "-q", is_flag=True, help="no progress bar")
 def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention, skin_material, expressions_file,
-        muscles_file, lods, vdm, vdm_axes, mask, retopo_target, atlas, as_json, quiet):
+        visemes_file, muscles_file, lods, vdm, vdm_axes, mask, retopo_target, atlas, as_json, quiet):
     """Bake MESH and its blend shapes into a FaceLib package (maps/*.exr, geometry/*.glb, JSON)."""
     from ..mesh.load import load_mesh
     from rich.console import Console
@@ -329,11 +331,15 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
                       f"scale; give --units to set it)" if scale else
                       "units: 'unit' and no eye distance found: the runtime takes 1 unit = 1 mm (give --units)",
                       markup=False, highlight=False)
+    visemes = None
+    if visemes_file:
+        from ..speech.visemes import load_library
+        visemes = load_library(visemes_file)
     try:
         summary = bake_package(fm, sources, out, map_size=map_size, precision=precision, name=name,
                                units=units, scale=scale, skin_parts=list(skin_material) or None,
                                expressions=exprs, muscles=rig, lods=lods, force_atlas=atlas,
-                               progress=not quiet and not as_json)
+                               progress=not quiet and not as_json, visemes=visemes)
     except OSError as e:   # disk full, permissions: the writer has removed its temporary directory
         raise FaceLibError(f"{out}: cannot write the package ({e})", "output.unwritable") from e
     findings = summary.pop("_findings")
