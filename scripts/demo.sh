@@ -1,26 +1,42 @@
 #!/usr/bin/env bash
-# The main job on the built-in default face: generate it, place muscles, bake, check, preview, render.
+# The main job on the built-in default face: generate it, place muscles, bake (blend shapes and
+# muscles, with the viseme library), check, speak a sentence and render the talking head to
+# out/demo.mp4 with its sound. Prints where everything is and how long each step took.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-build/demo}
+VIDEO=${VIDEO:-out/demo.mp4}
+TEXT=${TEXT:-"Hello! I am FaceLib's default face. Bob, please bring me a blue balloon from the market."}
+SIZE=${SIZE:-480x480}
+SIM=${SIM---simulate}   # the skin simulation on (SIM= to leave it off)
 BAKE=.venv/bin/facelib-bake
-rm -rf "$OUT"; mkdir -p "$OUT"
-$BAKE demo-face --out "$OUT/face"
-$BAKE validate "$OUT/face/neutral.obj" --map-size 512 --blendshapes "$OUT/face/targets"
-$BAKE muscles "$OUT/face/neutral.obj" --out "$OUT/face/muscles.json" --picture "$OUT/muscles.png"
-$BAKE bake "$OUT/face/neutral.obj" --blendshapes "$OUT/face/targets" --muscles "$OUT/face/muscles.json" --out "$OUT/demo.facepkg"
-$BAKE check "$OUT/demo.facepkg"
-$BAKE preview "$OUT/demo.facepkg" --out "$OUT/maps.png"
-echo "demo: package at $OUT/demo.facepkg"
-# A few frames through libfacelib (OSMesa): neutral, jaw open, smile, and the jaw opening
-# under the skin simulation (frames 4 and 12 of the step change).
 RENDER=build/bin/facelib-render
-if [ -x "$RENDER" ]; then
-  for shot in neutral:jawOpen=0:0 jawOpen:jawOpen=1:0 smile:mouthSmile_L=1,mouthSmile_R=1:0 \
-              jaw-sim4:jawOpen=1:4 jaw-sim12:jawOpen=1:12; do
-    IFS=: read -r name weights steps <<< "$shot"
-    MESA_SHADER_CACHE_DISABLE=true "$RENDER" "$OUT/demo.facepkg" --weights "$weights" --sim-steps "$steps" \
-      --size 384x384 --backend osmesa --out "$OUT/frame-$name.png"
-  done
-  echo "demo: frames at $OUT/frame-*.png"
-fi
+export MESA_SHADER_CACHE_DISABLE=true
+rm -rf "$OUT"; mkdir -p "$OUT" "$(dirname "$VIDEO")"
+TIMES=()
+step() {   # step NAME COMMAND...: run it, remember how long it took
+  local name=$1; shift
+  local t0; t0=$(date +%s%N)
+  "$@"
+  local ms=$(( ($(date +%s%N) - t0) / 1000000 ))
+  TIMES+=("$(printf '%-8s %4d.%d s' "$name" $((ms / 1000)) $((ms % 1000 / 100)))")
+}
+T0=$(date +%s%N)
+step face     $BAKE demo-face --out "$OUT/face"
+step validate $BAKE validate "$OUT/face/neutral.obj" --map-size 512 --blendshapes "$OUT/face/targets"
+step muscles  $BAKE muscles "$OUT/face/neutral.obj" --out "$OUT/face/muscles.json" --picture "$OUT/muscles.png"
+step bake     $BAKE bake "$OUT/face/neutral.obj" --blendshapes "$OUT/face/targets" --muscles "$OUT/face/muscles.json" \
+                    --out "$OUT/demo.facepkg" -q
+step check    $BAKE check "$OUT/demo.facepkg"
+step preview  $BAKE preview "$OUT/demo.facepkg" --out "$OUT/maps.png"
+step speak    $BAKE speak "$OUT/demo.facepkg" "$TEXT" --out "$OUT/talk.json" --wav "$OUT/speech.wav" \
+                    --phonemes "$OUT/phonemes.json"
+step render   "$RENDER" "$OUT/demo.facepkg" --track "$OUT/talk.json" --fps 30 --size "$SIZE" $SIM \
+                    --audio "$OUT/speech.wav" --out "$VIDEO"
+echo
+echo "demo: package      $OUT/demo.facepkg (maps: $OUT/maps.png, muscles: $OUT/muscles.png)"
+echo "demo: speech       $OUT/talk.json + $OUT/speech.wav (\"$TEXT\")"
+echo "demo: talking head $VIDEO ($(ffprobe -v error -show_entries format=duration -of csv=p=0 "$VIDEO") s, H.264 + AAC)"
+printf 'demo: %s\n' "${TIMES[@]}"
+ms=$(( ($(date +%s%N) - T0) / 1000000 ))
+printf 'demo: total    %4d.%d s\n' $((ms / 1000)) $((ms % 1000 / 100))

@@ -54,3 +54,31 @@ def demo_package(demo_face_dir, tmp_path_factory) -> Path:
     assert main(["bake", str(demo_face_dir / "neutral.obj"), "--blendshapes", str(demo_face_dir / "targets"),
                  "--out", str(pkg), "--map-size", "256", "--units", "cm", "-q"]) == 0
     return pkg
+
+
+@pytest.fixture(scope="session")
+def demo_muscle_package(demo_face_dir, tmp_path_factory) -> Path:
+    """The default face with its blend shapes AND its placed muscles, baked at 128² (a
+    mixed package, as `make demo` bakes it; read-only for tests)."""
+    from facelib_bake.cli import main
+
+    root = tmp_path_factory.mktemp("demo_mixed")
+    rig = root / "muscles.json"
+    assert main(["muscles", str(demo_face_dir / "neutral.obj"), "--out", str(rig)]) == 0
+    pkg = root / "demo.facepkg"
+    assert main(["bake", str(demo_face_dir / "neutral.obj"), "--blendshapes", str(demo_face_dir / "targets"),
+                 "--muscles", str(rig), "--out", str(pkg), "--map-size", "128", "--units", "cm", "-q"]) in (0, 1)
+    assert (pkg / "package.json").exists()
+    return pkg
+
+
+@pytest.fixture(scope="session")
+def ict_pkg(ict_dir, tmp_path_factory):
+    """ICT-FaceKit's 57 shapes baked at 512² (one bake per session, shared by test_bake_ict
+    and the talking-head tests)."""
+    from facelib_bake.cli import main
+
+    out = tmp_path_factory.mktemp("ict") / "ict.facepkg"
+    rc = main(["bake", str(ict_dir / "generic_neutral_mesh.obj"), "-b", str(ict_dir), "--out", str(out), "-q"])
+    assert rc == 0
+    return out

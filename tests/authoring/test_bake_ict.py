@@ -11,14 +11,6 @@ from facelib_bake.cli import main
 from facelib_bake.package.schema import schema_errors
 
 
-@pytest.fixture(scope="session")
-def ict_pkg(ict_dir, tmp_path_factory):
-    out = tmp_path_factory.mktemp("ict") / "ict.facepkg"
-    rc = main(["bake", str(ict_dir / "generic_neutral_mesh.obj"), "-b", str(ict_dir), "--out", str(out), "-q"])
-    assert rc == 0
-    return out
-
-
 def test_ict_bake_error_bounds(ict_pkg):
     man = json.loads((ict_pkg / "package.json").read_text())
     errs = {m["name"]: m["bake_error"] for m in man["maps"]}

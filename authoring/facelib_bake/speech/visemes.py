@@ -34,7 +34,7 @@ PHONEME_VISEME = {
     "a": "aa", "A:": "aa", "A": "aa", "aI": "aa", "aU": "aa", "a#": "aa", "V": "aa", "A@": "aa", "aI@": "aa", "aU@": "aa",
     "E": "E", "e": "E", "eI": "E", "e@": "E", "@": "E", "@2": "E", "@5": "E", "&": "E",
     "i:": "ih", "I": "ih", "i": "ih", "I2": "ih", "I#": "ih", "i@": "ih", "i@3": "ih",
-    "O:": "oh", "O": "oh", "oU": "oh", "OI": "oh", "0": "oh", "O@": "oh", "o@": "oh", "o": "oh",
+    "O:": "oh", "O": "oh", "oU": "oh", "OI": "oh", "0": "aa", "O@": "oh", "o@": "oh", "o": "oh",
     "u:": "ou", "U": "ou", "u": "ou", "U@": "ou", "u:@": "ou",
 }
 

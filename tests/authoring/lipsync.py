@@ -1,0 +1,107 @@
+"""Lip-sync measured on the runtime's displaced geometry.
+
+`facelib-render PACKAGE --track T --probe-vertices … --probe-out F.csv` plays the track
+through libfacelib (fl_face_play, GL or CPU path) and writes the displaced LOD-0 positions
+of the probed vertices per frame. The lips are the inner-lip midpoints (iBUG 62 upper,
+66 lower) and the mouth corners (48, 54), each the package vertex nearest the landmark.
+Run as a script for the figures: python tests/authoring/lipsync.py PACKAGE LANDMARKS.json TEXT
+"""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+RENDER = ROOT / "build/bin/facelib-render"
+LIPS = (62, 66, 48, 54)
+BILABIAL = {"p", "b", "m"}
+OPEN_VOWELS = {"a", "A:", "aI", "aU", "0", "V", "A@", "aI@", "aU@"}
+ROUNDED = {"u:", "U", "oU", "O:", "O", "OI", "U@", "u"}
+
+
+def package_vertices(pkg: Path, points: dict[int, np.ndarray]) -> dict[int, int]:
+    """LOD-0 vertex nearest each landmark position (at rest the package has the mesh's positions)."""
+    from facelib_bake.package.glb import read_glb
+
+    attrs, _, _ = read_glb(pkg / "geometry/lod0.glb")
+    pos = attrs["POSITION"]
+    return {k: int(np.argmin(np.linalg.norm(pos - np.asarray(p, float), axis=1))) for k, p in points.items()}
+
+
+def rest_positions(pkg: Path, verts: dict[int, int]) -> dict[int, np.ndarray]:
+    from facelib_bake.package.glb import read_glb
+
+    attrs, _, _ = read_glb(pkg / "geometry/lod0.glb")
+    return {k: attrs["POSITION"][v] for k, v in verts.items()}
+
+
+def probe(pkg: Path, track: Path, verts: dict[int, int], out_csv: Path, fps: float = 30.0, backend: str = "osmesa"):
+    """(times (F,), {landmark: (F, 3) displaced positions})."""
+    order = list(verts)
+    cmd = [str(RENDER), str(pkg), "--track", str(track), "--fps", str(fps), "--backend", backend, "--size", "64x64",
+           "--probe-vertices", ",".join(str(verts[k]) for k in order), "--probe-out", str(out_csv)]
+    env = dict(os.environ, MESA_SHADER_CACHE_DISABLE="true")
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    assert r.returncode == 0, f"{' '.join(cmd)}\n{r.stderr}"
+    rows = list(csv.reader(out_csv.open()))[1:]
+    data = np.array([[float(x) for x in row] for row in rows])
+    return data[:, 1], {k: data[:, 2 + 3 * i:5 + 3 * i] for i, k in enumerate(order)}
+
+
+def measure(times, pos, rest, phonemes, fps: float = 30.0) -> dict:
+    """Per phoneme class: lip gap (|62 − 66|) and mouth width (|48 − 54|) at the frame nearest
+    each phoneme's midpoint, against the rest face."""
+    gap = np.linalg.norm(pos[62] - pos[66], axis=1)
+    width = np.linalg.norm(pos[48] - pos[54], axis=1)
+    gap0 = float(np.linalg.norm(rest[62] - rest[66]))
+    width0 = float(np.linalg.norm(rest[48] - rest[54]))
+    span = float(gap.max() - gap0)
+    out = {"rest_gap": gap0, "max_gap": float(gap.max()), "rest_width": width0, "bilabial": [], "open": [], "rounded": []}
+    for p in phonemes:
+        mid = p["start"] + 0.5 * p["duration"]
+        f = int(round(mid * fps))
+        if f >= len(times):
+            continue
+        lo, hi = max(0, f - 1), min(len(times), f + 2)
+        row = {"symbol": p["symbol"], "t": round(mid, 3), "frame": f, "gap": float(gap[f]),
+               "gap_rel": float((gap[f] - gap0) / span) if span > 0 else 0.0,
+               "min_gap_rel_pm1": float((gap[lo:hi].min() - gap0) / span) if span > 0 else 0.0,
+               "width_rel": float(width[f] / width0)}
+        if p["symbol"] in BILABIAL:
+            out["bilabial"].append(row)
+        elif p["symbol"] in OPEN_VOWELS:
+            out["open"].append(row)
+        elif p["symbol"] in ROUNDED:
+            out["rounded"].append(row)
+    return out
+
+
+def speak(pkg: Path, text: str, workdir: Path, **opts) -> tuple[Path, Path, list[dict]]:
+    from facelib_bake.cli import main
+
+    track, wav, ph = workdir / "track.json", workdir / "speech.wav", workdir / "phonemes.json"
+    args = ["speak", str(pkg), text, "--out", str(track), "--wav", str(wav), "--phonemes", str(ph)]
+    for k, v in opts.items():
+        args += [f"--{k}", str(v)]
+    assert main(args) == 0
+    return track, wav, json.loads(ph.read_text())["phonemes"]
+
+
+if __name__ == "__main__":
+    import tempfile
+
+    sys.path.insert(0, str(ROOT / "authoring"))
+    pkg, lm_file, text = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3]
+    lm = json.loads(lm_file.read_text())
+    pts = lm["landmarks"]["points"] if "landmarks" in lm else lm
+    with tempfile.TemporaryDirectory() as d:
+        track, _, phon = speak(pkg, text, Path(d))
+        verts = package_vertices(pkg, {k: np.asarray(pts[str(k)]) for k in LIPS})
+        t, pos = probe(pkg, track, verts, Path(d) / "probe.csv")
+        print(json.dumps(measure(t, pos, rest_positions(pkg, verts), phon), indent=1))

@@ -1,0 +1,104 @@
+"""Speech from text: espeak-ng's phoneme events, the viseme library the bake writes, and
+coarticulation (dominance model, anticipation, bilabials held closed, jaw/lips apart)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from facelib_bake.speech.coarticulation import Segment, blend, speech_channels
+from facelib_bake.speech.phonemes import synthesize
+from facelib_bake.speech.visemes import VISEMES, phoneme_viseme
+
+TEXT = "Mom, Bob and Pam bought a blue boat."
+
+
+def test_phonemes_have_times_and_audio():
+    s = synthesize(TEXT)
+    syms = [p.symbol for p in s.phonemes]
+    assert syms.count("m") >= 2 and syms.count("b") >= 3 and "p" in syms
+    starts = [p.start for p in s.phonemes]
+    assert starts == sorted(starts) and all(p.duration >= 0 for p in s.phonemes)
+    assert s.rate == 22050 and 1.0 < s.duration < 5.0
+    assert abs(s.phonemes[-1].start + s.phonemes[-1].duration - s.duration) < 0.01
+    assert any(p.stress == 2 for p in s.phonemes)               # stress from espeak_TextToPhonemes
+    assert np.abs(s.samples).max() > 1000                       # real sound
+    again = synthesize(TEXT)
+    assert [(p.symbol, p.start) for p in again.phonemes] == [(p.symbol, p.start) for p in s.phonemes]
+
+
+def test_phoneme_viseme_table():
+    assert {phoneme_viseme(x) for x in "pbm"} == {"PP"}
+    assert phoneme_viseme("f") == phoneme_viseme("v") == "FF"
+    assert phoneme_viseme("u:") == "ou" and phoneme_viseme("oU") == "oh" and phoneme_viseme("A:") == "aa"
+    assert phoneme_viseme("_:") == "sil"
+
+
+def _vectors():
+    v = {x: {"jaw": {"jawOpen": 0.0}, "lips": {}} for x in VISEMES}
+    v["aa"]["jaw"] = {"jawOpen": 0.6}
+    v["PP"]["lips"] = {"press": 0.5}
+    v["ou"]["lips"] = {"pucker": 0.8}
+    return v
+
+
+def test_coarticulation_anticipates_and_closes():
+    segs = [Segment("aa", 0.0, 0.2, 2), Segment("PP", 0.2, 0.26), Segment("aa", 0.26, 0.45, 2)]
+    jaw, lips = speech_channels(segs, 0.45, _vectors())
+    jk = {k["t"]: k["weights"].get("jawOpen", 0.0) for k in jaw["keys"]}
+    lk = {k["t"]: k["weights"].get("press", 0.0) for k in lips["keys"]}
+    # closed, exactly, over the whole /p/
+    for t in (0.2, 0.23, 0.26):
+        assert jk[t] == 0.0 and lk[t] == pytest.approx(0.5)
+    # anticipation: at the centre of the vowel before, the press has begun and the jaw is less open
+    w = blend(segs, np.array([0.1, 0.16]), "lips")[:, 1]
+    assert 0 < w[0] < w[1] < 1
+    assert jk[0.1] < 0.6 * 1.1
+    assert jaw["interpolation"] == lips["interpolation"] == "hermite"
+
+
+def test_rounding_spreads_to_neighbours():
+    segs = [Segment("SS", 0.0, 0.1), Segment("ou", 0.1, 0.3, 2), Segment("nn", 0.3, 0.4)]
+    w = blend(segs, np.array([0.05, 0.35]), "lips")
+    assert (w[:, 1] > 0.3).all()              # the rounded vowel dominates the /s/ and /n/ around it
+
+
+def test_bake_writes_viseme_library(demo_muscle_package):
+    exprs = {e["name"]: e for e in json.loads((demo_muscle_package / "expressions.json").read_text())["expressions"]}
+    maps = {m["name"] for m in json.loads((demo_muscle_package / "package.json").read_text())["maps"]}
+    for v in VISEMES:
+        for suffix in ("", ".jaw", ".lips"):
+            e = exprs[f"viseme_{v}{suffix}"]
+            assert e["kind"] == "viseme" and set(e["weights"]) <= maps
+    assert exprs["viseme_aa.jaw"]["weights"] == {"jawOpen": pytest.approx(0.62)}
+    assert "orbicularis_oris_press" in exprs["viseme_PP.lips"]["weights"]     # mouthPress -> the muscle
+    assert exprs["viseme_ou.lips"]["weights"].get("orbicularis_oris_funnel", 0) > 0
+
+
+def test_speak_is_reproducible(demo_muscle_package, tmp_path):
+    from facelib_bake.cli import main
+
+    docs = []
+    for i, seed in enumerate((3, 3, 4)):
+        out = tmp_path / f"t{i}.json"
+        assert main(["speak", str(demo_muscle_package), "Hello there.", "--out", str(out), "--seed", str(seed)]) == 0
+        docs.append(json.loads(out.read_text()))
+    assert docs[0] == docs[1]
+    kinds = {c["name"]: c["kind"] for c in docs[0]["channels"]}
+    assert kinds == {"jaw": "speech", "lips": "speech", "ambient": "emotion", "brows": "emotion",
+                     "blinks": "blinks", "head": "head"}
+    by = lambda d: {c["name"]: c for c in d["channels"]}
+    assert by(docs[0])["jaw"] == by(docs[2])["jaw"] and by(docs[0])["head"] != by(docs[2])["head"]
+
+
+def test_speak_errors(demo_muscle_package, tmp_path):
+    from facelib_bake.cli import main
+
+    out = tmp_path / "t.json"
+    assert main(["speak", str(demo_muscle_package), "  ", "--out", str(out)]) == 2
+    assert main(["speak", str(demo_muscle_package), "hi", "--out", str(out), "--voice", "xx-nope"]) == 2
+    bad = tmp_path / "v.json"
+    bad.write_text(json.dumps({"visemes": {"aa": {"jaw": {}, "lips": {}}}}))
+    assert main(["speak", str(demo_muscle_package), "hi", "--out", str(out), "--visemes", str(bad)]) == 2
+    assert not out.exists()
