@@ -290,7 +290,7 @@ fl_status fl_face_set_render(fl_face *face, const fl_render_options *o); /* from
  * fl_face_play composes an expression map only when a key enters a channel's window (at
  * most four keys per channel are held) and otherwise only interpolates the held key maps
  * (each channel with its own mode) and adds the channels: no per-frame composition while
- * keys hold (DESIGN.md §4.1–4.2). fl_track_weights is the same in weight space: the maps
+ * keys hold (docs/DESIGN.md §4.1, §4.2). fl_track_weights is the same in weight space: the maps
  * are linear in the weights, so E(t) = Σ_i fl_track_weights(t)_i · A_i·D_i (the test). */
 typedef struct fl_track fl_track;
 fl_status fl_track_load(const char *path, const fl_package *pkg, fl_track **out); /* read, check and resolve a track.json */

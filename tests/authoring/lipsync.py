@@ -69,7 +69,7 @@ def measure(times, pos, rest, phonemes, fps: float = 30.0) -> dict:
         if f >= len(times):
             continue
         lo, hi = max(0, f - 1), min(len(times), f + 2)
-        row = {"symbol": p["symbol"], "t": round(mid, 3), "frame": f, "gap": float(gap[f]),
+        row = {"symbol": p["symbol"], "stress": p.get("stress", 0), "t": round(mid, 3), "frame": f, "gap": float(gap[f]),
                "gap_rel": float((gap[f] - gap0) / span) if span > 0 else 0.0,
                "min_gap_rel_pm1": float((gap[lo:hi].min() - gap0) / span) if span > 0 else 0.0,
                "width_rel": float(width[f] / width0)}

@@ -26,6 +26,7 @@ def test_phonemes_have_times_and_audio():
     assert np.abs(s.samples).max() > 1000                       # real sound
     again = synthesize(TEXT)
     assert [(p.symbol, p.start) for p in again.phonemes] == [(p.symbol, p.start) for p in s.phonemes]
+    assert np.array_equal(again.samples, s.samples)
 
 
 def test_phoneme_viseme_table():
@@ -72,7 +73,7 @@ def test_bake_writes_viseme_library(demo_muscle_package):
             e = exprs[f"viseme_{v}{suffix}"]
             assert e["kind"] == "viseme" and set(e["weights"]) <= maps
     assert exprs["viseme_aa.jaw"]["weights"] == {"jawOpen": pytest.approx(0.62)}
-    assert "orbicularis_oris_press" in exprs["viseme_PP.lips"]["weights"]     # mouthPress -> the muscle
+    assert exprs["viseme_PP.lips"]["weights"].get("orbicularis_oris_tighten", 0) > 0   # mouthPress -> the muscle
     assert exprs["viseme_ou.lips"]["weights"].get("orbicularis_oris_funnel", 0) > 0
 
 

@@ -192,11 +192,13 @@ static void test_set_weights_cost(void)
     int n = fl_face_weight_count(face);
     float *w = calloc((size_t)n + 1, sizeof(float));
     const int calls = 20000, updates = 60;
+    int bad = 0;
     double t0 = now_ms();
     for (int i = 0; i < calls; i++) {
         w[i % n] = (float)(i % 7) / 7.0f;
-        CHECK(fl_face_set_weights(face, w) == FL_OK);
+        bad += fl_face_set_weights(face, w) != FL_OK;
     }
+    CHECK_EQ_INT(bad, 0);
     double set_us = (now_ms() - t0) * 1e3 / calls;
     fl_face_stats_reset(face);
     t0 = now_ms();
@@ -208,9 +210,10 @@ static void test_set_weights_cost(void)
     double upd_ms = (now_ms() - t0) / updates;
     fl_stats st;
     fl_face_stats(face, &st);
-    printf("# fl_face_set_weights (%d maps): %.3f us per call; set + update (compose %d×%d): %.2f ms per frame "
-           "(compose GPU %.2f ms avg)\n", n, set_us, fl_package_map_count(pkg), n, upd_ms,
-           st.stage[FL_STAGE_COMPOSE].gpu_avg_ms);
+    int mw, mh;
+    fl_package_map_size(pkg, &mw, &mh);
+    printf("# fl_face_set_weights (%d maps): %.3f us per call; set + fl_face_update (one composition at %dx%d): "
+           "%.2f ms per frame (compose GPU %.2f ms avg)\n", n, set_us, mw, mh, upd_ms, st.stage[FL_STAGE_COMPOSE].gpu_avg_ms);
     CHECK(st.stage[FL_STAGE_COMPOSE].count == updates);
     free(w);
     fl_face_destroy(face);

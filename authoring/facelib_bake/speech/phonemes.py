@@ -102,11 +102,39 @@ def _library():
 
 
 def synthesize(text: str, voice: str = "en-us", rate_wpm: int = 160, pitch: int = 50) -> Speech:
-    """Speak `text`: phonemes (mnemonic, start, duration, stress) and the audio."""
+    """Speak `text`: phonemes (mnemonic, start, duration, stress) and the audio.
+
+    espeak-ng keeps state from one utterance to the next (the same text a second time in one
+    process comes out a few samples longer), and it cannot be re-initialised after
+    espeak_Terminate, so each utterance runs in a fresh process: the same text, voice and
+    rate always give the same phonemes and samples."""
     if not text.strip():
         raise FaceLibError("nothing to say: the text is empty", "speech.empty")
     if not 80 <= rate_wpm <= 450:
         raise FaceLibError(f"--rate {rate_wpm}: espeak-ng speaks 80..450 words per minute", "speech.rate")
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn")) as ex:
+        kind, *rest = ex.submit(_synthesize_in_child, text, voice, rate_wpm, pitch).result()
+    if kind == "error":
+        raise FaceLibError(rest[0], rest[1])
+    events, raw, sr, stressed = rest
+    samples = np.frombuffer(raw, dtype=np.int16).copy()
+    phonemes = _phonemes(events, 1000.0 * len(samples) / sr)
+    _apply_stress(phonemes, stressed)
+    return Speech(phonemes, samples, sr)
+
+
+def _synthesize_in_child(text, voice, rate_wpm, pitch):
+    try:
+        return ("ok",) + _synthesize_here(text, voice, rate_wpm, pitch)
+    except FaceLibError as e:
+        return ("error", str(e), e.code)
+
+
+def _synthesize_here(text: str, voice: str, rate_wpm: int, pitch: int):
+    """(phoneme events, int16 sample bytes, sample rate, stressed sequence) from this process's espeak-ng."""
     with _lock:
         lib = _library()
         if lib.espeak_SetVoiceByName(voice.encode()) != 0:
@@ -142,10 +170,7 @@ def synthesize(text: str, voice: str = "en-us", rate_wpm: int = 160, pitch: int 
         sr = lib._facelib_rate
         stressed = _stressed_sequence(lib, data)
     samples = np.concatenate(chunks) if chunks else np.zeros(0, np.int16)
-    total_ms = 1000.0 * len(samples) / sr
-    phonemes = _phonemes(events, total_ms)
-    _apply_stress(phonemes, stressed)
-    return Speech(phonemes, samples, sr)
+    return events, samples.astype(np.int16).tobytes(), sr, stressed
 
 
 def _stressed_sequence(lib, data: bytes) -> list[tuple[str, int]]:
