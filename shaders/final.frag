@@ -50,13 +50,14 @@ void main()
 {
     vec3 v = normalize(u_eye - v_pos);
     vec3 ng = normalize(v_nrm);
-    if (dot(ng, v) < 0.0) ng = -ng;   // back faces of open meshes
+    bool back = dot(ng, v) < 0.0;     // the inside of an open mesh (eyelid slits, mouth):
+    if (back) ng = -ng;               // lit as seen; its texture-space irradiance is the outside's
     vec3 n = fl_surface_normal(ng, vec3(0.0), 1.0, v_uv, vec3(0.0), 1.0, v_duv);   // wt-9s: pass v_tan0, v_tan
     if (dot(n, v) < 0.0) n = normalize(n - 1.01 * dot(n, v) * v);
     vec3 albedo = fl_from_srgb(texture(u_color, vec2(v_uv.x, 1.0 - v_uv.y)).rgb) * u_tint;
     float vis = fl_shadow(v_pos);
     vec3 diffuse = albedo * fl_irradiance(n, vis);
-    vec4 sc = u_scatter_on != 0 ? fl_scatter_at(v_duv) : vec4(0.0);
+    vec4 sc = u_scatter_on != 0 && !back ? fl_scatter_at(v_duv) : vec4(0.0);
     if (sc.a > 0.0) diffuse = sc.rgb * sqrt(albedo);   // E·√a blurred, times √a
     vec3 spec = vec3(0.0);
     for (int i = 0; i < 3; i++)

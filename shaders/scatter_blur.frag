@@ -22,9 +22,10 @@ void main()
     float mm = u_dir.x == 1 ? st.r : st.g;
     float sigma = clamp(sqrt(u_var) / max(mm, 1e-6), 1e-3, 64.0);
     int stride = int(ceil(3.0 * sigma / float(FL_SCATTER_TAPS)));
+    int taps = min(FL_SCATTER_TAPS, int(ceil(3.5 * sigma / float(stride))));   // out to 3.5 σ
     vec3 sum = vec3(0.0);
     float wsum = 0.0;
-    for (int k = -FL_SCATTER_TAPS; k <= FL_SCATTER_TAPS; k++) {
+    for (int k = -taps; k <= taps; k++) {
         ivec2 q = p + k * stride * u_dir;
         if (q.x < 0 || q.y < 0 || q.x >= size.x || q.y >= size.y) continue;
         vec4 sq = texelFetch(u_stretch, q, 0);

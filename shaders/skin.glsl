@@ -18,7 +18,8 @@ float fl_skin_specular(vec3 n, vec3 l, vec3 v, vec2 m, float lobe_mix, float rho
     float ndoth = dot(n, hn);
     if (ndoth <= 0.0) return 0.0;
     float d = mix(fl_beckmann(ndoth, m.x), fl_beckmann(ndoth, m.y), lobe_mix);
-    return max(ndotl * rho_s * d * fl_fresnel(dot(hn, v), f0) / dot(h, h), 0.0);
+    // × π: the diffuse terms here are albedo · E (no 1/π), so the BRDF is scaled to match
+    return max(FL_PI * ndotl * rho_s * d * fl_fresnel(dot(hn, v), f0) / dot(h, h), 0.0);
 }
 // Filmic tone mapping (Narkowicz's fit of ACES), then the sRGB transfer function.
 vec3 fl_filmic(vec3 x) { return clamp(x * (2.51 * x + 0.03) / (x * (2.43 * x + 0.59) + 0.14), 0.0, 1.0); }

@@ -27,8 +27,10 @@ static void blur_dir(int w, int h, const float *stretch, float var, int dx, int 
             float sigma = sqrtf(var) / (mm > 1e-6f ? mm : 1e-6f);
             sigma = sigma < 1e-3f ? 1e-3f : sigma > 64.0f ? 64.0f : sigma;
             int stride = (int)ceilf(3.0f * sigma / (float)FL_SCATTER_TAPS);
+            int taps = (int)ceilf(3.5f * sigma / (float)stride);   /* out to 3.5 σ */
+            if (taps > FL_SCATTER_TAPS) taps = FL_SCATTER_TAPS;
             float sum[3] = {0, 0, 0}, wsum = 0.0f;
-            for (int k = -FL_SCATTER_TAPS; k <= FL_SCATTER_TAPS; k++) {
+            for (int k = -taps; k <= taps; k++) {
                 int qx = x + k * stride * dx, qy = y + k * stride * dy;
                 if (qx < 0 || qy < 0 || qx >= w || qy >= h) continue;
                 const float *sq = stretch + 4 * ((size_t)qy * w + qx);

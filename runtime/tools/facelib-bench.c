@@ -5,8 +5,11 @@
  *
  * Each run animates N frames of changing weights (compose + skin simulation + draw), then N
  * frames between key expressions (interpolation + simulation + draw), once with every stage
- * in GL and once on the CPU reference path (drawing through GL). Absolute times only mean
- * something on a GPU; on llvmpipe compare ratios measured in one run. */
+ * in GL and once on the CPU reference path (drawing through GL). Then the rendering passes
+ * (shadow, irradiance, blur, composition) at each quality level 0–3, stages as rows and
+ * levels as columns (the paper's table 1), with the GPU memory each level's targets hold
+ * (--render-frames N frames each, 0 = skip). Absolute times only mean something on a GPU;
+ * on llvmpipe compare ratios measured in one run. */
 #include "facelib.h"
 
 #include <stdio.h>
@@ -51,20 +54,81 @@ static int run(fl_package *pkg, fl_gl_context *ctx, int cpu, int half, int frame
     return st ? 1 : 0;
 }
 
+/* Rendering passes per quality level: one face, the level switched between runs. */
+static int render_levels(fl_package *pkg, fl_gl_context *ctx, int frames, int w, int h)
+{
+    static const fl_stage rows[] = {FL_STAGE_WRINKLES, FL_STAGE_SHADOW, FL_STAGE_IRRADIANCE, FL_STAGE_BLUR, FL_STAGE_DRAW};
+    enum { ROWS = sizeof rows / sizeof rows[0] };
+    double ms[ROWS][4] = {{0}}, total[4] = {0}, mb[4] = {0};
+    int seen[ROWS] = {0};
+    fl_face_options opt = {0};
+    opt.keep_pixels = 1;
+    fl_face *face = NULL;
+    fl_status st = fl_face_create(pkg, &opt, &face);
+    int n = face ? fl_face_weight_count(face) : 0;
+    float *wt = calloc((size_t)n + 1, sizeof(float));
+    fl_view view;
+    if (!st) fl_face_view_default(face, w, h, 0.0f, &view);
+    fl_stats base;
+    fl_face_stats(face, &base);
+    for (int q = 0; q < 4 && !st; q++) {
+        fl_render_options ro;
+        fl_render_default_options(&ro);
+        ro.quality = q;
+        st = fl_face_set_render(face, &ro);
+        for (int f = -1; f < frames && !st; f++) {   /* frame −1: shader compiles, targets made */
+            if (f == 0) fl_face_stats_reset(face);
+            for (int i = 0; i < n; i++) wt[i] = 0.5f + 0.5f * (float)((i * 7 + f * 3 + 33) % 11) / 10.0f * (i % 3 == 0);
+            st = fl_face_set_weights(face, wt);
+            if (!st) st = fl_face_update(face, 1.0f / 60);
+            if (!st) st = fl_gl_context_bind_target(ctx);
+            fl_gl_clear(0, 0, 0);
+            if (!st) st = fl_face_draw(face, &view);
+        }
+        fl_stats s;
+        fl_face_stats(face, &s);
+        for (int r = 0; r < ROWS; r++) {
+            const fl_stage_stats *a = &s.stage[rows[r]];
+            double t = a->gpu_avg_ms > 0 ? a->gpu_avg_ms : a->cpu_avg_ms;
+            ms[r][q] = a->count ? t : -1.0;
+            if (a->count) seen[r] = 1, total[q] += t;
+        }
+        mb[q] = (double)(s.gpu_bytes - base.gpu_bytes) / 1048576.0;   /* targets made so far (kept between levels) */
+    }
+    if (st) fprintf(stderr, "facelib-bench: %s\n", fl_last_error());
+    else {
+        printf("\nrendering passes, ms per frame (GL timer, else wall), %d frames per level, %dx%d viewport:\n", frames, w, h);
+        printf("%-12s %10s %10s %10s %10s\n", "stage", "quality 0", "quality 1", "quality 2", "quality 3");
+        for (int r = 0; r < ROWS; r++) {
+            if (!seen[r]) continue;
+            printf("%-12s", rows[r] == FL_STAGE_DRAW ? "composition" : base.stage[rows[r]].name);
+            for (int q = 0; q < 4; q++) ms[r][q] < 0 ? printf(" %10s", "-") : printf(" %10.2f", ms[r][q]);
+            printf("\n");
+        }
+        printf("%-12s %10.2f %10.2f %10.2f %10.2f\n", "total", total[0], total[1], total[2], total[3]);
+        printf("%-12s %10.2f %10.2f %10.2f %10.2f   (GPU MB the passes' targets add, cumulative)\n", "pass memory",
+               mb[0], mb[1], mb[2], mb[3]);
+    }
+    free(wt);
+    fl_face_destroy(face);
+    return st ? 1 : 0;
+}
+
 int main(int argc, char **argv)
 {
     const char *pkg_dir = NULL;
-    int frames = 20, w = 256, h = 256, half = 0, backend = FL_GL_OSMESA;
+    int frames = 20, w = 256, h = 256, half = 0, backend = FL_GL_OSMESA, render_frames = 3;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--frames") && i + 1 < argc) frames = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--size") && i + 1 < argc) { if (sscanf(argv[++i], "%dx%d", &w, &h) != 2) w = h = 0; }
         else if (!strcmp(argv[i], "--backend") && i + 1 < argc) backend = !strcmp(argv[++i], "egl") ? FL_GL_EGL : FL_GL_OSMESA;
         else if (!strcmp(argv[i], "--half")) half = 1;
+        else if (!strcmp(argv[i], "--render-frames") && i + 1 < argc) render_frames = atoi(argv[++i]);
         else if (argv[i][0] != '-' && !pkg_dir) pkg_dir = argv[i];
         else { pkg_dir = NULL; break; }
     }
-    if (!pkg_dir || frames < 1 || w < 1 || h < 1 || w > 8192 || h > 8192) {
-        fprintf(stderr, "usage: facelib-bench PACKAGE [--frames N] [--size WxH] [--backend osmesa|egl] [--half]\n");
+    if (!pkg_dir || frames < 1 || render_frames < 0 || w < 1 || h < 1 || w > 8192 || h > 8192) {
+        fprintf(stderr, "usage: facelib-bench PACKAGE [--frames N] [--size WxH] [--backend osmesa|egl] [--half] [--render-frames N]\n");
         return 2;
     }
     fl_package *pkg = NULL;
@@ -107,6 +171,7 @@ int main(int argc, char **argv)
                g.textures, g.buffers, g.cpu_bytes / 1048576.0 - kept, kept);
         printf("memory, CPU path: GPU %.2f MB in %d textures + %d buffers, CPU %.2f MB\n", c.gpu_bytes / 1048576.0,
                c.textures, c.buffers, c.cpu_bytes / 1048576.0);
+        if (render_frames > 0) rc = render_levels(pkg, ctx, render_frames, w, h);
     }
     fl_gl_context_destroy(ctx);
     fl_package_free(pkg);

@@ -1,0 +1,117 @@
+/* test_golden.c: small fixed-size renders of the default face (build/test-data/demo.facepkg)
+ * at every quality level, with an expression and two debug views, against the PNGs in
+ * tests/runtime/golden/ by PSNR (≥ 40 dB over RGB: llvmpipe is deterministic, so a real
+ * change in a pass shows as a drop far below that).
+ *
+ * After an intended change in the picture, regenerate them and look at them:
+ *   make build/tests/test_golden && FL_GOLDEN_UPDATE=1 build/tests/test_golden
+ * (then `git diff --stat tests/runtime/golden` and view the PNGs before committing). */
+#include "fl_test.h"
+#include "facelib.h"
+
+#include <stb/stb_image.h>
+#include <stb/stb_image_write.h>
+
+#define GOLDEN_DIR "tests/runtime/golden"
+#define GOLDEN_PSNR 40.0
+enum { W = 128, H = 128 };
+
+typedef struct golden_case {
+    const char *name, *weights;
+    int quality;
+    fl_debug_view debug;
+} golden_case;
+
+static const golden_case cases[] = {
+    {"demo-q0", "", 0, FL_DEBUG_NONE},
+    {"demo-q1", "", 1, FL_DEBUG_NONE},
+    {"demo-q2", "", 2, FL_DEBUG_NONE},
+    {"demo-q3", "", 3, FL_DEBUG_NONE},
+    {"demo-q3-jawOpen", "jawOpen=0.8", 3, FL_DEBUG_NONE},
+    {"demo-shadow", "jawOpen=0.8", 3, FL_DEBUG_SHADOW},
+    {"demo-irradiance", "", 3, FL_DEBUG_IRRADIANCE},
+};
+
+static double psnr(const uint8_t *a, const uint8_t *b, int n)
+{
+    double se = 0;
+    for (int i = 0; i < n; i++)
+        if (i % 4 != 3) se += (double)(a[i] - b[i]) * (a[i] - b[i]);
+    double mse = se / (n / 4 * 3);
+    return mse == 0 ? 1e9 : 10.0 * log10(255.0 * 255.0 / mse);
+}
+
+static void test_golden(void)
+{
+    char dir[1024];
+    snprintf(dir, sizeof dir, "%s/demo.facepkg", fl_test_data());
+    fl_package *pkg = NULL;
+    if (fl_package_load(dir, &pkg) != FL_OK) {
+        if (fl_test_ci()) CHECK_MSG(0, "%s: %s", dir, fl_last_error());
+        else SKIP("%s: %s", dir, fl_last_error());
+        return;
+    }
+    int update = getenv("FL_GOLDEN_UPDATE") && atoi(getenv("FL_GOLDEN_UPDATE"));
+    fl_gl_context *ctx = NULL;
+    CHECK_STATUS(fl_gl_context_create(FL_GL_OSMESA, W, H, &ctx), FL_OK);
+    fl_face *face = NULL;
+    CHECK_STATUS(fl_face_create(pkg, NULL, &face), FL_OK);
+    if (!ctx || !face) goto done;
+    int n = fl_face_weight_count(face);
+    float *w = calloc((size_t)n + 1, sizeof(float));
+    uint8_t *px = malloc(W * H * 4), *kept[4] = {0};
+    for (size_t c = 0; c < sizeof cases / sizeof cases[0]; c++) {
+        const golden_case *g = &cases[c];
+        memset(w, 0, sizeof(float) * (size_t)n);
+        CHECK_STATUS(fl_face_parse_weights(face, g->weights, w), FL_OK);
+        CHECK_STATUS(fl_face_set_weights(face, w), FL_OK);
+        fl_render_options ro;
+        fl_render_default_options(&ro);
+        ro.quality = g->quality, ro.debug = g->debug, ro.shadow_size = 256, ro.texture_size = 256;
+        CHECK_STATUS(fl_face_set_render(face, &ro), FL_OK);
+        CHECK_STATUS(fl_face_update(face, 0.0f), FL_OK);
+        fl_view view;
+        fl_face_view_default(face, W, H, 15.0f, &view);
+        CHECK_STATUS(fl_gl_context_bind_target(ctx), FL_OK);
+        fl_gl_clear(0.18f, 0.19f, 0.21f);
+        CHECK_STATUS(fl_face_draw(face, &view), FL_OK);
+        CHECK_STATUS(fl_gl_context_read_rgba(ctx, px), FL_OK);
+        if (c < 4 && (kept[c] = malloc(W * H * 4))) memcpy(kept[c], px, W * H * 4);
+        char path[1200];
+        snprintf(path, sizeof path, GOLDEN_DIR "/%s.png", g->name);
+        if (update) {
+            CHECK_MSG(stbi_write_png(path, W, H, 4, px, W * 4), "cannot write %s", path);
+            printf("  wrote %s\n", path);
+            continue;
+        }
+        int gw = 0, gh = 0, gn = 0;
+        uint8_t *ref = stbi_load(path, &gw, &gh, &gn, 4);
+        CHECK_MSG(ref && gw == W && gh == H, "%s missing or not %dx%d: regenerate (see the top of this file)", path, W, H);
+        if (ref && gw == W && gh == H) {
+            double p = psnr(px, ref, W * H * 4);
+            if (p >= 1e9) printf("  %-18s identical\n", g->name);
+            else printf("  %-18s PSNR %.1f dB\n", g->name, p);
+            CHECK_MSG(p >= GOLDEN_PSNR, "%s: PSNR %.1f dB < %.0f", g->name, p, GOLDEN_PSNR);
+        }
+        stbi_image_free(ref);
+    }
+    /* each level's pass changes the picture (level 1 adds the normal map and wrinkles, which
+     * the default face has none of yet) */
+    if (kept[0] && kept[2] && kept[3]) {
+        double p20 = psnr(kept[2], kept[0], W * H * 4), p32 = psnr(kept[3], kept[2], W * H * 4);
+        printf("  quality 2 vs 0 (shadows): %.1f dB; 3 vs 2 (scattering): %.1f dB\n", p20, p32);
+        CHECK(p20 < 45.0 && p32 < 50.0);
+    }
+    for (int k = 0; k < 4; k++) free(kept[k]);
+    free(w), free(px);
+done:
+    fl_face_destroy(face);
+    fl_gl_context_destroy(ctx);
+    fl_package_free(pkg);
+}
+
+int main(void)
+{
+    RUN(test_golden);
+    return FL_TEST_REPORT();
+}
