@@ -15,21 +15,23 @@ flat in float v_chart;         // FL_CHARTS: this point's chart (fl_pass_irradia
 uniform sampler2D u_color;
 uniform sampler2D u_scatter;   // texture space = deformation UV, rasterised at v_duv (FL_TEXSPACE)
 uniform sampler2D u_stretch;   // B = chart id, A = coverage of each texel
+uniform sampler2D u_irradiance;   // the scatter's input (texture space, unblurred)
 uniform int u_scatter_on, u_debug;
 uniform vec3 u_tint;
 uniform vec2 u_rough;
 uniform float u_lobe_mix, u_rho_s, u_f0, u_exposure;
 out vec4 o_color;
-// The blurred irradiance at uv, bilinear over the texels of this point's own chart only: a
-// texel of another chart packed beside it, or off the surface, is left out and the weights
-// renormalised, so chart borders show no line. A = 0: no texel of the chart is near.
-vec4 fl_scatter_at(vec2 uv)
+// The blurred irradiance at uv (xyz of the result) and the unblurred one there (*e), read
+// bilinearly over the texels of this point's own chart only: a texel of another chart packed
+// beside it, or off the surface, is left out and the weights renormalised, so chart borders
+// show no line. w = 0: no texel of the chart is near.
+vec4 fl_scatter_at(vec2 uv, out vec3 e)
 {
     ivec2 size = textureSize(u_scatter, 0);
     vec2 p = uv * vec2(size) - 0.5;
     ivec2 i0 = ivec2(floor(p));
     vec2 t = p - floor(p);
-    vec3 sum = vec3(0.0);
+    vec3 sum = vec3(0.0), esum = vec3(0.0);
     float wsum = 0.0;
     for (int r = 0; r < 2; r++) {   // 2×2 bilinear, then the 4×4 around it if none is usable
         int lo = r == 0 ? 0 : -1, hi = r == 0 ? 1 : 2;
@@ -40,10 +42,12 @@ vec4 fl_scatter_at(vec2 uv)
                 if (s.a < 0.5 || s.b != v_chart) continue;
                 float w = r == 0 ? (i == 1 ? t.x : 1.0 - t.x) * (j == 1 ? t.y : 1.0 - t.y) + 1e-4 : 1.0;
                 sum += w * texelFetch(u_scatter, q, 0).rgb;
+                esum += w * texelFetch(u_irradiance, q, 0).rgb;
                 wsum += w;
             }
-        if (wsum > 0.0) return vec4(sum / wsum, 1.0);
+        if (wsum > 0.0) { e = esum / wsum; return vec4(sum / wsum, 1.0); }
     }
+    e = vec3(0.0);
     return vec4(0.0);
 }
 void main()
@@ -57,8 +61,14 @@ void main()
     vec3 albedo = fl_from_srgb(texture(u_color, vec2(v_uv.x, 1.0 - v_uv.y)).rgb) * u_tint;
     float vis = fl_shadow(v_pos);
     vec3 diffuse = albedo * fl_irradiance(n, vis);
-    vec4 sc = u_scatter_on != 0 && !back ? fl_scatter_at(v_duv) : vec4(0.0);
-    if (sc.a > 0.0) diffuse = sc.rgb * sqrt(albedo);   // E·√a blurred, times √a
+    vec3 e_tex;
+    vec4 sc = u_scatter_on != 0 && !back ? fl_scatter_at(v_duv, e_tex) : vec4(0.0);
+    if (sc.a > 0.0) {   // E·√a blurred, times √a; where the texels nearby are another surface
+        // (a fold or a lid thinner than a texel) the direct light stands in
+        vec3 e_here = fl_irradiance(n, vis) * sqrt(albedo);
+        float off = length(e_tex - e_here) / (length(e_here) + 0.05);
+        diffuse = mix(diffuse, sc.rgb * sqrt(albedo), 1.0 - smoothstep(0.25, 0.6, off));
+    }
     vec3 spec = vec3(0.0);
     for (int i = 0; i < 3; i++)
         spec += u_light_rgb[i] * (i == 0 ? vis : 1.0) *

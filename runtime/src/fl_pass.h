@@ -22,9 +22,9 @@
 /* The material a composition draw uses (issue 11 adds one per part: eyes, teeth, mouth). */
 typedef struct fl_material {
     float albedo_tint[3];       /* multiplies the colour texture (1, 1, 1 for skin) */
-    float roughness[2];         /* Beckmann m of the two specular lobes (skin: 0.30, 0.55) */
-    float lobe_mix;             /* weight of the second lobe (skin: 0.15) */
-    float specular;             /* specular intensity ρs (skin: 0.18, Kelemen/Szirmay-Kalos) */
+    float roughness[2];         /* Beckmann m of the two specular lobes (skin: 0.25, 0.50) */
+    float lobe_mix;             /* weight of the second lobe (skin: 0.25) */
+    float specular;             /* specular intensity ρs (skin: 0.25, Kelemen/Szirmay-Kalos) */
     float f0;                   /* Fresnel reflectance at normal incidence (skin: 0.028) */
     int scatter;                /* 1: diffuse from the blurred irradiance when the scatter pass ran */
 } fl_material;

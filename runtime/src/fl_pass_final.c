@@ -18,6 +18,7 @@ fl_status fl_pass_final_draw(fl_pass *p, const fl_frame *fr, const fl_material *
     fl_pass_bind(prog, "u_color", 0, fr->color_tex);
     fl_pass_bind(prog, "u_scatter", 1, fr->scatter_tex);
     fl_pass_bind(prog, "u_stretch", 7, fr->stretch_tex);
+    fl_pass_bind(prog, "u_irradiance", 8, fr->irradiance_tex);
     fl_pass_shadow_uniforms(prog, fr, 2);
     fl_pass_lights(prog, fr);
     int scatter = m->scatter && fr->scatter_tex;
@@ -33,7 +34,7 @@ fl_status fl_pass_final_draw(fl_pass *p, const fl_frame *fr, const fl_material *
     flgl.Enable(GL_DEPTH_TEST);
     flgl.DepthFunc(GL_LESS);
     st = fl_pass_draw_face(fr, prog, fr->view->mvp);
-    fl_pass_unbind(3 + FL_SURFACE_UNITS + 1);   /* 0..7 */
+    fl_pass_unbind(3 + FL_SURFACE_UNITS + 2);   /* 0..8 */
     return st ? st : fl_gl_check("final composition");
 }
 

@@ -18,7 +18,7 @@ struct fl_render {
     int inited;
 };
 
-const fl_material fl_material_skin = {{1.0f, 1.0f, 1.0f}, {0.30f, 0.55f}, 0.15f, 0.18f, 0.028f, 1};
+const fl_material fl_material_skin = {{1.0f, 1.0f, 1.0f}, {0.25f, 0.50f}, 0.25f, 0.25f, 0.028f, 1};
 
 void fl_render_default_options(fl_render_options *o)
 {
@@ -259,7 +259,7 @@ void fl_pass_lights(GLuint prog, const fl_frame *fr)
     }
     norm3(fill), norm3(rim);
     const float dir[9] = {key[0], key[1], key[2], fill[0], fill[1], fill[2], rim[0], rim[1], rim[2]};
-    const float rgb[9] = {1.9f, 1.8f, 1.65f, 0.35f, 0.4f, 0.48f, 0.9f, 0.9f, 1.0f};
+    const float rgb[9] = {1.35f, 1.28f, 1.18f, 0.28f, 0.32f, 0.38f, 0.8f, 0.8f, 0.9f};
     for (int i = 0; i < 3; i++) {
         char name[32];
         snprintf(name, sizeof name, "u_light_dir[%d]", i);
