@@ -163,6 +163,23 @@ void fl_compose_cpu(int w, int h, int n, const float *const *maps, const int *re
 fl_status fl_compose_gl(unsigned maps_array /* GL_TEXTURE_2D_ARRAY, layer per map */, int w, int h, int n,
                         const int *layers, const int *regions, const float *weights, unsigned out_tex);
 
+/* 1b. The same on the CPU in time proportional to the texels that move (issue 7): each map
+ *    keeps only its 8×8 tiles holding a texel with A ≠ 0 inside its region, as RGBA half
+ *    floats (exact for half packages). fl_compose_sparse writes every tile some map touches
+ *    and leaves the others as they are: give it a zeroed out_rgba once. Same arithmetic and
+ *    order as fl_compose_cpu, so the results match it (tests/runtime/test_fast_paths.c). */
+typedef struct fl_threads fl_threads;   /* worker pool for the CPU stages (NULL = the calling thread) */
+fl_status fl_threads_create(int n /* 0 = all cores */, fl_threads **out);
+void fl_threads_destroy(fl_threads *t);                              /* NULL is fine */
+int fl_threads_count(const fl_threads *t);                           /* threads that work, the caller included (1 for NULL) */
+typedef struct fl_sparse_maps fl_sparse_maps;
+fl_status fl_sparse_maps_build(int w, int h, int n, const float *const *maps, const int *regions /* 4 per map */,
+                               fl_sparse_maps **out);
+void fl_sparse_maps_free(fl_sparse_maps *s);
+size_t fl_sparse_maps_bytes(const fl_sparse_maps *s);               /* system memory it holds */
+void fl_sparse_maps_counts(const fl_sparse_maps *s, size_t *map_tiles, size_t *tiles); /* stored map tiles; output tiles touched */
+void fl_compose_sparse(const fl_sparse_maps *s, const float *weights, fl_threads *threads, float *out_rgba);
+
 /* 2. Key-frame interpolation (eq. 8; docs/DESIGN.md §4.2) between keys K1 (t1) and K2 (t2),
  *    with neighbours K0
  *    (t0) and K3 (t3) for Catmull-Rom (pass t0 = t1 / t3 = t2 when there is none):
@@ -176,12 +193,14 @@ fl_status fl_interp_gl(int w, int h, const unsigned keys[4], const float c[4], u
  *    D' = D + γ_h(D − D_prev) + e_h(E − D) + (h²/m)·F,  F_i = Σ_j k_j((D_j − D_i) − (E_j − E_i))
  *    over 4 structural, 4 shear and 4 flexion (2 texels apart) springs joining texels of
  *    the same chart (chart id > 0); texels outside every chart take E. D = E is the rest state.
- *    e and c are per reference sub-step of 1/rate s; a sub-step of h = r/rate (r ≤ 1) uses
+ *    e and c are per reference sub-step of 1/rate s; a sub-step of h = r/rate uses
  *    e_h = e·r² (the pull is a spring, like F) and γ_h = (1 − c)^r, so the motion in time
- *    does not depend on how finely a frame is cut (r = 1: §4.3's formula exactly).
- *    Each move is clamped to max_move (default: half a texel's spacing on the mesh), a
- *    safety net only: fl_sim_substeps_for cuts a frame finely enough that the expected move
- *    stays under it (up to max_substeps), fl_sim_substeps for stability and h ≤ 1/rate.
+ *    hardly depends on how finely a frame is cut (r = 1: §4.3's formula exactly).
+ *    Sub-steps are for stability only (issue 7): fl_sim_substeps gives 2 at 60 Hz with the
+ *    defaults (r = 2: the same envelope in time, the uniform mode 15% faster). Each move is
+ *    clamped to max_move, a safety net only (the face's default: twice the largest |E|
+ *    weights in [0, 1] make); fl_sim_substeps_for, kept for callers that want a tight clamp
+ *    idle, cuts a frame finely enough that the expected move stays under it.
  *    Documented (and tested) ranges: e in [0.02, 1], c in [0.02, 1], each k in [0, 100],
  *    m in [0.1, 10], frame Δt in [1/240, 1/10] s. fl_sim_substeps picks n so that with
  *    h = Δt/n: e_h + (h²/m)·λmax ≤ 1.5·(1 + γ_h), λmax = 2·4·(k_s + k_h + k_f), which
@@ -194,13 +213,13 @@ typedef struct fl_sim_params {
     float damping;      /* c, velocity loss per reference sub-step (default 0.3) */
     float k_struct, k_shear, k_flex; /* spring stiffnesses (defaults 20, 10, 5) */
     float mass;         /* m (default 1) */
-    float max_move;     /* clamp per sub-step, model units (0 = half a texel spacing, set by the face) */
+    float max_move;     /* clamp per sub-step, model units (0 = the face's safety bound: 2 × Σ max |map|) */
     int min_substeps;   /* at least this many sub-steps per update (default 1) */
     float rate;         /* reference sub-steps per second (default 240; 0 = e, c per sub-step as given) */
     int max_substeps;   /* cap on the sub-steps fl_sim_substeps_for adds for the clamp (default 32) */
 } fl_sim_params;
 void fl_sim_default_params(fl_sim_params *p);                        /* the defaults above */
-int fl_sim_substeps(const fl_sim_params *p, float dt);                /* sub-steps for a frame of dt seconds: stability, h ≤ 1/rate */
+int fl_sim_substeps(const fl_sim_params *p, float dt);                /* sub-steps for a frame of dt seconds: stability only */
 int fl_sim_substeps_for(const fl_sim_params *p, float dt, float expected); /* ≥ fl_sim_substeps, and enough that an error of `expected` (model units) moves ≤ 0.9·max_move per sub-step, up to max_substeps */
 float fl_sim_decay(const fl_sim_params *p, float dt);                /* factor by which an error's envelope (uniform mode) shrinks in dt seconds */
 int fl_sim_chart_ids(int w, int h, const float *coverage, float *ids);/* label 4-connected texels with coverage > 0: ids 1..n (0 = outside); returns n */
@@ -208,6 +227,22 @@ void fl_sim_step_cpu(int w, int h, const fl_sim_params *p, float h_dt, const flo
                      const float *E, const float *D, const float *D_prev, float *D_next); /* RGBA arrays; D_next.a = E.a */
 fl_status fl_sim_step_gl(int w, int h, const fl_sim_params *p, float h_dt, unsigned chart_tex /* GL_R32F */,
                          unsigned E_tex, unsigned D_tex, unsigned D_prev_tex, unsigned out_tex);
+
+/* 3b. The same sub-step on the CPU at real-time cost (issue 7): only 8×8 tiles holding chart
+ *    texels, threaded, the same operations per texel as fl_sim_step_cpu (same bits where a
+ *    tile is stepped), and tiles at rest asleep: after a sub-step a tile whose texels have
+ *    |D − E| ≤ tol and moved ≤ tol, with its 8 neighbouring tiles at rest too, is set to
+ *    D = D_prev = D_next = E and skipped until a neighbour wakes or E changes under it
+ *    (call fl_sim_grid_wake after E changed). Buffers start equal (seeded with E); texels of
+ *    tiles without chart texels are never written (E is 0 there: no map covers them). */
+typedef struct fl_sim_grid fl_sim_grid;
+fl_status fl_sim_grid_create(int w, int h, const float *chart_ids, fl_sim_grid **out); /* every tile awake */
+void fl_sim_grid_free(fl_sim_grid *g);
+void fl_sim_grid_wake(fl_sim_grid *g, const float *E, const float *D); /* sleeping tiles where E ≠ D wake (all if E or D is NULL) */
+int fl_sim_grid_step(fl_sim_grid *g, const fl_sim_params *p, float h_dt, float tol, const float *E, float *D,
+                     float *D_prev, float *D_next, fl_threads *threads);   /* one sub-step; returns the tiles stepped */
+int fl_sim_grid_tiles(const fl_sim_grid *g);                          /* tiles holding chart texels */
+int fl_sim_grid_awake(const fl_sim_grid *g);                          /* of them, awake now */
 
 /* 4. Displacement (paper §7; docs/DESIGN.md §4.4):
  *    p' = p + TBN·bilinear(D)(deformation UV) (B = w·(N × T)); static
@@ -227,8 +262,8 @@ void fl_displace_cpu(const fl_mesh_view *mesh, const float *edges, const float *
 /* The face: a package on the GPU (or on the CPU reference path), animated and drawn into the
  * GL context current at creation (the library keeps one GL entry-point table: one context
  * at a time, one thread). The package must outlive the face; fl_face_create frees the
- * package's map and texture pixels once uploaded unless the CPU backend needs them or
- * keep_pixels is set (a second face of the same package needs them: keep_pixels on the
+ * package's map and texture pixels once uploaded (the CPU path keeps its own sparse copy of
+ * the maps) unless keep_pixels is set (a second face of the same package needs them: keep_pixels on the
  * first). fl_face_update leaves the bound framebuffer and viewport as it found them.
  * Per update: key interpolation (or the set weights) → expression map → skin simulation →
  * displacement at draw time. Weight vectors hold one weight per map, by map index. */
@@ -240,6 +275,7 @@ typedef struct fl_face_options {
     fl_interp_mode interp;  /* key interpolation (default hermite) */
     fl_sim_params sim;      /* zero = fl_sim_default_params */
     int keep_pixels;        /* 1: keep the package's CPU pixel copies after upload */
+    int threads;            /* CPU path: worker threads for compose, interp, sim, displace (0 = all cores) */
 } fl_face_options;
 typedef struct fl_view {
     float mvp[16];          /* column-major model-view-projection */
@@ -318,6 +354,7 @@ typedef struct fl_stage_stats {
     long count;             /* times run */
     double cpu_avg_ms, cpu_min_ms, cpu_max_ms;
     double gpu_avg_ms, gpu_min_ms, gpu_max_ms;   /* 0 when the stage ran on the CPU */
+    double proc_avg_ms;     /* process CPU time (all threads) per run: the work, where cpu_* (wall) waits for a busy machine */
 } fl_stage_stats;
 typedef struct fl_stats {
     fl_stage_stats stage[FL_STAGE_COUNT];

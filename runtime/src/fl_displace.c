@@ -3,6 +3,7 @@
  * the displaced tangent plane. CPU reference (the CPU path's vertex buffer) and the GL
  * pass (displace.vert: drawing, and transform feedback to read the vertices back). */
 #include "fl_gl.h"
+#include "fl_threads.h"
 
 #include <math.h>
 #include <stdlib.h>
@@ -104,10 +105,10 @@ static void frame_apply(const float *T4, const float *N, const float *d, float *
     for (int c = 0; c < 3; c++) out[c] = T4[c] * d[0] + T4[3] * B[c] * d[1] + N[c] * d[2];
 }
 
-void fl_displace_cpu(const fl_mesh_view *m, const float *edges, const float *uvs, const float *frames, int w, int h,
-                     const float *map, float *out_pos, float *out_nrm)
+static void displace_range(const fl_mesh_view *m, const float *edges, const float *uvs, const float *frames, int w,
+                           int h, const float *map, float *out_pos, float *out_nrm, uint32_t v0, uint32_t v1)
 {
-    for (uint32_t v = 0; v < m->vertex_count; v++) {
+    for (uint32_t v = v0; v < v1; v++) {
         const float *P = m->positions + 3 * v, *N = m->normals + 3 * v, *T4 = m->tangents + 4 * v;
         float T[3] = {T4[0], T4[1], T4[2]}, B[3];
         cross3(N, T, B);
@@ -152,6 +153,37 @@ void fl_displace_cpu(const fl_mesh_view *m, const float *edges, const float *uvs
         normalize3(r);
         memcpy(no, r, sizeof r);
     }
+}
+
+void fl_displace_cpu(const fl_mesh_view *m, const float *edges, const float *uvs, const float *frames, int w, int h,
+                     const float *map, float *out_pos, float *out_nrm)
+{
+    displace_range(m, edges, uvs, frames, w, h, map, out_pos, out_nrm, 0, m->vertex_count);
+}
+
+typedef struct displace_job {
+    const fl_mesh_view *m;
+    const float *edges, *uvs, *frames, *map;
+    int w, h;
+    float *pos, *nrm;
+} displace_job;
+
+enum { DISPLACE_CHUNK = 1024 };   /* vertices per task */
+
+static void displace_chunks(void *ctx, int c0, int c1)
+{
+    const displace_job *j = ctx;
+    uint32_t v0 = (uint32_t)c0 * DISPLACE_CHUNK, v1 = (uint32_t)c1 * DISPLACE_CHUNK;
+    if (v1 > j->m->vertex_count) v1 = j->m->vertex_count;
+    displace_range(j->m, j->edges, j->uvs, j->frames, j->w, j->h, j->map, j->pos, j->nrm, v0, v1);
+}
+
+void fl_displace_cpu_threads(const fl_mesh_view *m, const float *edges, const float *uvs, const float *frames, int w,
+                             int h, const float *map, float *out_pos, float *out_nrm, fl_threads *t)
+{
+    displace_job j = {m, edges, uvs, frames, map, w, h, out_pos, out_nrm};
+    int chunks = (int)((m->vertex_count + DISPLACE_CHUNK - 1) / DISPLACE_CHUNK);
+    fl_threads_run(t, chunks, 2, displace_chunks, &j);
 }
 
 /* ---- GL pass ---------------------------------------------------------------------------- */

@@ -2,6 +2,7 @@
  * the CPU reference path's arrays), runs the stages per update and draws the result:
  *   keys --interp--> E  (or weights --compose--> E)  --skin sim--> D  --displace--> draw. */
 #include "fl_pass.h"
+#include "fl_threads.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -30,11 +31,16 @@ struct fl_face {
     float *chart, *E, *Dbuf[3], *key_px[FL_FACE_MAX_KEYS], *disp_pos, *disp_nrm;
     int sim_cur;                     /* index of D in sim_tex / Dbuf; D_prev = cur+2, next = cur+1 (mod 3) */
     int sim_live;                    /* D has been seeded from E */
-    /* Expected largest |E − D| (model units), from the weights alone so that the GL and CPU
-     * paths cut each frame into the same sub-steps: grows by Σ|Δw_i|·map_max_i, decays by
-     * the uniform mode's envelope (fl_sim_decay). */
-    float sim_expect, *sim_w, *map_max, *key_w[FL_FACE_MAX_KEYS], interp_c[4];
+    /* map_max: largest A·|RGB| of each map (sets the sim's safety clamp) */
+    float *map_max, *key_w[FL_FACE_MAX_KEYS], interp_c[4];
+    float interp_t1;                 /* time of key K1 at the last interpolation */
     int interp_idx[4], sim_substeps;   /* sub-steps of the last simulated frame */
+    /* CPU path at real-time cost (issue 7): sparse half-float maps, tiled sleeping sim, threads */
+    fl_threads *pool;
+    fl_sparse_maps *sparse;
+    fl_sim_grid *grid;
+    float sim_tol;                   /* a tile at rest within this (model units) sleeps */
+    int E_changed;                   /* E differs from the last simulated frame's */
     GLuint color_tex;
     face_lod lods[FL_MAX_LODS];
     /* animation state */
@@ -161,8 +167,7 @@ static fl_status setup_maps(fl_face *f)
     f->regions = calloc((size_t)f->n * 4 + 4, sizeof(int));
     f->map_px = calloc((size_t)f->n + 1, sizeof(*f->map_px));
     f->map_max = calloc((size_t)f->n + 1, sizeof(float));
-    f->sim_w = calloc((size_t)f->n + 1, sizeof(float));
-    if (!cov || !f->chart || !f->layers || !f->regions || !f->map_px || !f->map_max || !f->sim_w) {
+    if (!cov || !f->chart || !f->layers || !f->regions || !f->map_px || !f->map_max) {
         free(cov);
         return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory");
     }
@@ -187,6 +192,10 @@ static fl_status setup_maps(fl_face *f)
     fl_sim_chart_ids(f->w, f->h, cov, f->chart);
     free(cov);
     if (f->opt.cpu) {
+        fl_status st = fl_sparse_maps_build(f->w, f->h, f->n, f->map_px, f->regions, &f->sparse);
+        if (!st) st = fl_sim_grid_create(f->w, f->h, f->chart, &f->grid);
+        if (st) return st;
+        f->stats.cpu_bytes += fl_sparse_maps_bytes(f->sparse) + texels * sizeof(uint16_t);   /* + the grid's masks */
         f->E = new_floats(f, texels * 4);
         for (int k = 0; k < 3; k++) f->Dbuf[k] = new_floats(f, texels * 4);
         if (!f->E || !f->Dbuf[0] || !f->Dbuf[1] || !f->Dbuf[2]) return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory");
@@ -261,8 +270,25 @@ fl_status fl_face_create(fl_package *pkg, const fl_face_options *opt, fl_face **
         fl_face_destroy(f);
         return st;
     }
-    if (f->opt.sim.max_move <= 0.0f) f->opt.sim.max_move = half_texel_spacing(f);
+    /* The sub-steps keep every mode stable (fl_sim_substeps), so the clamp is a safety net
+     * against non-finite or absurd input only: twice the largest |E| weights in [0, 1] make.
+     * (It used to be half a texel, kept idle by up to 32 extra sub-steps a frame: issue 7.) */
+    f->sim_tol = 1e-4f * half_texel_spacing(f);
+    if (f->opt.sim.max_move <= 0.0f) {
+        double most = 0.0;
+        for (int i = 0; i < f->n; i++) most += f->map_max[i];
+        f->opt.sim.max_move = most > 0.0 ? (float)(2.0 * most) : 2.0f * half_texel_spacing(f);
+    }
     if (f->opt.cpu) {
+        if ((st = fl_threads_create(f->opt.threads > 0 ? f->opt.threads : 0, &f->pool))) {
+            fl_face_destroy(f);
+            return st;
+        }
+        if (!f->opt.keep_pixels) {   /* the sparse copy is all the CPU path reads from now on */
+            fl_package_release_pixels(pkg);
+            free(f->map_px);
+            f->map_px = NULL;
+        }
         size_t most = 0;   /* one vertex buffer for whichever LOD is drawn */
         for (int i = 0; i < f->lod_count; i++) most = f->lods[i].nv > most ? f->lods[i].nv : most;
         f->disp_pos = new_floats(f, most * 3);
@@ -311,7 +337,8 @@ void fl_face_destroy(fl_face *f)
     }
     for (int i = 0; i < f->lod_count; i++) free(f->lods[i].edges), free(f->lods[i].nbuv), free(f->lods[i].nbframe);
     for (int k = 0; k < f->key_count; k++) free(f->key_px[k]), free(f->key_w[k]);
-    free(f->map_max), free(f->sim_w);
+    free(f->map_max);
+    fl_threads_destroy(f->pool), fl_sparse_maps_free(f->sparse), fl_sim_grid_free(f->grid);
     for (int k = 0; k < 3; k++) free(f->Dbuf[k]);
     free(f->E), free(f->chart), free(f->disp_pos), free(f->disp_nrm);
     free(f->layers), free(f->regions), free(f->map_px), free(f->weights);
@@ -409,7 +436,7 @@ static fl_status compose_into(fl_face *f, const float *weights, GLuint tex, floa
 {
     fl_stats_begin(&f->stats, FL_STAGE_COMPOSE, !f->opt.cpu);
     fl_status st = FL_OK;
-    if (f->opt.cpu) fl_compose_cpu(f->w, f->h, f->n, f->map_px, f->regions, weights, px);
+    if (f->opt.cpu) fl_compose_sparse(f->sparse, weights, f->pool, px);   /* = fl_compose_cpu, tiles only */
     else st = fl_compose_gl(f->maps_array, f->w, f->h, f->n, f->layers, f->regions, weights, tex);
     fl_stats_end(&f->stats);
     return st;
@@ -468,13 +495,17 @@ static fl_status interpolate(fl_face *f)
     float kt[4] = {f->key_t[i0], f->key_t[i1], f->key_t[i2], f->key_t[i3]}, c[4];
     fl_interp_coefficients(f->opt.interp, kt, f->time, c);
     int idx[4] = {i0, i1, i2, i3};
+    /* A held key (s clamped at 1) gives the same E again: the sleeping skin need not look. */
+    if (memcmp(f->interp_c, c, sizeof c) || memcmp(f->interp_idx, idx, sizeof idx) || f->key_t[i1] != f->interp_t1)
+        f->E_changed = 1;
+    f->interp_t1 = f->key_t[i1];
     memcpy(f->interp_c, c, sizeof c), memcpy(f->interp_idx, idx, sizeof idx);
     fl_stats_begin(&f->stats, FL_STAGE_INTERP, !f->opt.cpu);
     fl_status st = FL_OK;
     if (f->opt.cpu) {
         const float *keys[4];
         for (int k = 0; k < 4; k++) keys[k] = f->key_px[idx[k]];
-        fl_interp_cpu((size_t)f->w * (size_t)f->h, keys, c, f->E);
+        fl_interp_sparse(f->sparse, keys, c, f->pool, f->E);   /* = fl_interp_cpu on the tiles maps touch */
     } else {
         unsigned keys[4];
         for (int k = 0; k < 4; k++) keys[k] = f->key_tex[idx[k]];
@@ -491,47 +522,34 @@ static fl_status copy_map(fl_face *f, GLuint from, GLuint to)
     return fl_interp_gl(f->w, f->h, keys, c, to);
 }
 
-/* The weights E is made of now: the held ones, or the key blend's. */
-static float current_weight(const fl_face *f, int i)
-{
-    if (f->key_count == 0) return f->weights[i];
-    float w = 0.0f;
-    for (int k = 0; k < 4; k++) w += f->interp_c[k] * f->key_w[f->interp_idx[k]][i];
-    return w;
-}
-
 static fl_status simulate(fl_face *f, float dt)
 {
     size_t bytes = (size_t)f->w * (size_t)f->h * 16;
     fl_status st = FL_OK;
-    float grow = 0.0f;
-    for (int i = 0; i < f->n; i++) {
-        float w = current_weight(f, i);
-        grow += fabsf(w - f->sim_w[i]) * f->map_max[i];
-        f->sim_w[i] = w;
-    }
-    f->sim_expect += grow;
     if (!f->sim_live) {   /* start at rest on the current expression */
-        f->sim_expect = 0.0f;
         for (int k = 0; k < 3 && !st; k++) {
             if (f->opt.cpu) memcpy(f->Dbuf[k], f->E, bytes);
             else st = copy_map(f, f->E_tex, f->sim_tex[k]);
         }
+        if (f->grid) fl_sim_grid_wake(f->grid, NULL, NULL);
         f->sim_cur = 0;
         f->sim_live = 1;
+    } else if (f->E_changed && f->grid) {
+        fl_sim_grid_wake(f->grid, f->E, f->Dbuf[f->sim_cur]);   /* sleeping tiles hold D = E: wake where E moved */
     }
+    f->E_changed = 0;
     /* A jump in time (a paused application, a seek) is simulated as one long frame at most. */
     if (dt > FL_SIM_MAX_FRAME) dt = FL_SIM_MAX_FRAME;
-    int n = fl_sim_substeps_for(&f->opt.sim, dt, f->sim_expect);
+    /* Sub-steps for stability and the reference rate only (4 at 60 Hz with the defaults). */
+    int n = fl_sim_substeps(&f->opt.sim, dt);
     float h = dt > 0.0f ? dt / (float)n : 0.0f;
     if (h <= 0.0f) return st;
-    f->sim_expect *= fl_sim_decay(&f->opt.sim, dt);
     f->sim_substeps = n;
     fl_stats_begin(&f->stats, FL_STAGE_SIM, !f->opt.cpu);
     for (int s = 0; s < n && !st; s++) {
         int cur = f->sim_cur, next = (cur + 1) % 3, prev = (cur + 2) % 3;
         if (f->opt.cpu)
-            fl_sim_step_cpu(f->w, f->h, &f->opt.sim, h, f->chart, f->E, f->Dbuf[cur], f->Dbuf[prev], f->Dbuf[next]);
+            fl_sim_grid_step(f->grid, &f->opt.sim, h, f->sim_tol, f->E, f->Dbuf[cur], f->Dbuf[prev], f->Dbuf[next], f->pool);
         else
             st = fl_sim_step_gl(f->w, f->h, &f->opt.sim, h, f->chart_tex, f->E_tex, f->sim_tex[cur], f->sim_tex[prev],
                                 f->sim_tex[next]);
@@ -552,7 +570,7 @@ static fl_status displace_cpu(fl_face *f)
     if (st) return st;
     face_lod *L = &f->lods[f->lod];
     fl_stats_begin(&f->stats, FL_STAGE_DISPLACE, 0);
-    fl_displace_cpu(&m, L->edges, L->nbuv, L->nbframe, f->w, f->h, final_px(f), f->disp_pos, f->disp_nrm);
+    fl_displace_cpu_threads(&m, L->edges, L->nbuv, L->nbframe, f->w, f->h, final_px(f), f->disp_pos, f->disp_nrm, f->pool);
     size_t bytes = (size_t)L->nv * 3 * sizeof(float);
     flgl.BindBuffer(GL_ARRAY_BUFFER, L->vbo_cpu);
     flgl.BufferSubData(GL_ARRAY_BUFFER, 0, (GLsizeiptr)bytes, f->disp_pos);
@@ -582,7 +600,7 @@ static fl_status update(fl_face *f, float dt)
     f->time += dt;
     fl_status st = FL_OK;
     if (f->key_count > 0) st = interpolate(f);
-    else if (f->dirty) st = compose_into(f, f->weights, f->E_tex, f->E);
+    else if (f->dirty) st = compose_into(f, f->weights, f->E_tex, f->E), f->E_changed = 1;
     f->dirty = 0;
     if (!st && f->opt.simulate) st = simulate(f, dt);
     if (!st && f->opt.cpu) st = displace_cpu(f);

@@ -178,11 +178,13 @@ fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_
 typedef struct fl_stage_acc {
     long count, gpu_count;
     double cpu_sum, cpu_min, cpu_max, gpu_sum, gpu_min, gpu_max;   /* ms */
+    double proc_sum;                /* process CPU time, ms (issue 7: honest on a shared machine) */
 } fl_stage_acc;
 typedef struct fl_stats_acc {
     fl_stage_acc stage[FL_STAGE_COUNT];
     GLuint query[FL_STAGE_COUNT];   /* one GL_TIME_ELAPSED query per stage (0 = none yet) */
     double started;                 /* CPU clock at fl_stats_begin, ms */
+    double started_proc;            /* process CPU time then, ms */
     int running, running_gl;        /* stage being timed, whether it has a GL query open */
     size_t gpu_bytes, cpu_bytes;
     int textures, buffers;

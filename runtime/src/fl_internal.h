@@ -120,5 +120,7 @@ fl_face_private fl_face_internals(fl_face *face);
 fl_status fl_face_compose_key(fl_face *face, const float *weights, unsigned tex, float *px); /* one key's expression map */
 fl_status fl_face_advance_played(fl_face *face, float dt, const float *weights_now);        /* sim + CPU displacement after E was written */
 void fl_player_free(struct fl_player *player);
+/* fl_skin_sim.c: e_h and γ_h of a sub-step of h seconds (shared by the tiled CPU step) */
+void fl_sim_substep_coefficients(const fl_sim_params *p, float h, float *e_h, float *gamma_h);
 
 #endif /* FL_INTERNAL_H */

@@ -25,10 +25,11 @@ void fl_sim_default_params(fl_sim_params *p)
 /* e and c are given per reference sub-step of 1/rate s. A shorter sub-step h (r = h·rate < 1)
  * keeps the same motion in time: the pull is a spring (∝ h², like the grid's springs) and the
  * velocity loss compounds, γ_h = (1 − c)^r; at r = 1 this is docs/DESIGN.md §4.3's formula. */
-static void per_substep(const fl_sim_params *p, float h, float *e_h, float *gamma_h)
+void fl_sim_substep_coefficients(const fl_sim_params *p, float h, float *e_h, float *gamma_h)
 {
+    /* Any r: a sub-step longer than the reference one is the same spring and the same
+     * velocity loss over its time; fl_sim_substeps keeps it stable (issue 7). */
     float r = p->rate > 0.0f ? h * p->rate : 1.0f;
-    if (r > 1.0f) r = 1.0f;   /* longer sub-steps than the reference act as the reference one */
     *e_h = p->elasticity * r * r;
     *gamma_h = r == 1.0f ? 1.0f - p->damping : powf(1.0f - p->damping, r);
 }
@@ -38,7 +39,7 @@ static int stable(const fl_sim_params *p, float dt, int n)
     /* a = e_h + (h²/m)·λ ≤ 1.5·(1 + γ_h) for the largest eigenvalue λ of the stiffness-weighted
      * spring Laplacian, λmax ≤ 2 × (sum over one texel's 12 springs). */
     float h = dt / (float)n, e_h, g_h;
-    per_substep(p, h, &e_h, &g_h);
+    fl_sim_substep_coefficients(p, h, &e_h, &g_h);
     float lmax = 2.0f * 4.0f * (p->k_struct + p->k_shear + p->k_flex);
     return e_h + h * h / p->mass * lmax <= 1.5f * (1.0f + g_h);
 }
@@ -47,10 +48,9 @@ int fl_sim_substeps(const fl_sim_params *p, float dt)
 {
     int n = p->min_substeps > 0 ? p->min_substeps : 1;
     if (!(dt > 0.0f)) return n;
-    if (p->rate > 0.0f) {   /* no sub-step longer than the reference one */
-        float r = ceilf(dt * p->rate * 0.99999f);
-        if (r > (float)n) n = r > 4096.0f ? 4096 : (int)r;
-    }
+    /* For stability only (issue 7): at 60 Hz with the defaults 2 sub-steps (r = 2), where
+     * h ≤ 1/rate took 4. The error's envelope per second is the same, (1 − c)^(rate·t/2);
+     * the uniform mode's frequency comes out 15% higher (126 rad/s against 110). */
     while (n < 4096 && !stable(p, dt, n)) n++;
     return n;
 }
@@ -115,7 +115,7 @@ void fl_sim_step_cpu(int w, int h, const fl_sim_params *p, float h_dt, const flo
                      const float *E, const float *D, const float *Dp, float *Dn)
 {
     float gamma, e;
-    per_substep(p, h_dt, &e, &gamma);
+    fl_sim_substep_coefficients(p, h_dt, &e, &gamma);
     const float h2m = h_dt * h_dt / p->mass;
     const float k[3] = {p->k_struct, p->k_shear, p->k_flex};
     const float max_move = p->max_move > 0.0f ? p->max_move : INFINITY;
@@ -177,7 +177,7 @@ fl_status fl_sim_step_gl(int w, int h, const fl_sim_params *p, float h_dt, unsig
     const float k[3] = {p->k_struct, p->k_shear, p->k_flex};
     flgl.Uniform1fv(flgl.GetUniformLocation(pr, "u_k"), 3, k);
     float e_h, g_h;
-    per_substep(p, h_dt, &e_h, &g_h);
+    fl_sim_substep_coefficients(p, h_dt, &e_h, &g_h);
     flgl.Uniform1f(flgl.GetUniformLocation(pr, "u_e"), e_h);
     flgl.Uniform1f(flgl.GetUniformLocation(pr, "u_gamma"), g_h);
     flgl.Uniform1f(flgl.GetUniformLocation(pr, "u_h2m"), h_dt * h_dt / p->mass);

@@ -16,6 +16,14 @@ double fl_clock_ms(void)
     return (double)ts.tv_sec * 1e3 + (double)ts.tv_nsec * 1e-6;
 }
 
+/* CPU time of every thread of the process (the library's workers and the GL driver's) */
+static double proc_ms(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    return (double)ts.tv_sec * 1e3 + (double)ts.tv_nsec * 1e-6;
+}
+
 void fl_stats_init(fl_stats_acc *a)
 {
     size_t g = a->gpu_bytes, c = a->cpu_bytes;
@@ -37,6 +45,7 @@ void fl_stats_begin(fl_stats_acc *a, fl_stage s, int gl)
         flgl.BeginQuery(GL_TIME_ELAPSED, a->query[s]);
     }
     a->started = fl_clock_ms();
+    a->started_proc = proc_ms();
 }
 
 static void add(double v, long n, double *sum, double *mn, double *mx)
@@ -58,6 +67,7 @@ void fl_stats_end(fl_stats_acc *a)
         gpu_ms = (double)ns * 1e-6;
     }
     double wall = fl_clock_ms() - a->started;
+    s->proc_sum += proc_ms() - a->started_proc;
     /* We wait for the result inside the stage, so GPU time cannot exceed the wall time; a
      * larger figure is a driver artefact (llvmpipe's first query reports ~2e12 ns). */
     if (gpu_ms >= 0.0 && gpu_ms <= wall * 1.05 + 0.05) {
@@ -87,6 +97,7 @@ void fl_stats_export(const fl_stats_acc *a, fl_stats *out)
         if (s->count) {
             o->cpu_avg_ms = s->cpu_sum / (double)s->count;
             o->cpu_min_ms = s->cpu_min, o->cpu_max_ms = s->cpu_max;
+            o->proc_avg_ms = s->proc_sum / (double)s->count;
         }
         if (s->gpu_count) {
             o->gpu_avg_ms = s->gpu_sum / (double)s->gpu_count;

@@ -107,7 +107,7 @@ static void check_displaced(const char *name)
     double *ref = malloc(nv * 3 * sizeof(double));
     float *pc = malloc(nv * 12), *nc = malloc(nv * 12), *pg = malloc(nv * 12), *ng = malloc(nv * 12);
     fl_face_options cpu = {0}, gl = {0};
-    cpu.cpu = 1;
+    cpu.cpu = 1, cpu.keep_pixels = 1;   /* the CPU path keeps a sparse copy and frees the package's pixels otherwise */
     gl.keep_pixels = 1;   /* the reference below reads the maps */
     fl_face *fc = NULL, *fg = NULL;
     CHECK_STATUS(fl_face_create(pkg, &cpu, &fc), FL_OK);
@@ -257,7 +257,7 @@ static void test_face_sim(void)
     float *mg = malloc(nf * 4), *mc = malloc(nf * 4), *E = malloc(nf * 4);
     fl_face *fg = NULL, *fc = NULL;
     fl_face_options og = {0}, oc = {0};
-    og.simulate = oc.simulate = 1, og.keep_pixels = 1, oc.cpu = 1;
+    og.simulate = oc.simulate = 1, og.keep_pixels = oc.keep_pixels = 1, oc.cpu = 1;
     CHECK_STATUS(fl_face_create(pkg, &og, &fg), FL_OK);
     CHECK_STATUS(fl_face_create(pkg, &oc, &fc), FL_OK);
     if (fg && fc) {

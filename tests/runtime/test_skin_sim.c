@@ -211,7 +211,7 @@ static void test_clamp_idle(void)
     fl_sim_params p = params(0.2f, 0.3f, 20.0f, 1.0f);
     p.max_move = 0.01f, p.max_substeps = 4096;
     int n0 = fl_sim_substeps(&p, 1.0f / 60), n1 = fl_sim_substeps_for(&p, 1.0f / 60, 0.5f);
-    printf("  0.5 step under a 0.01 clamp at 60 fps: %d sub-steps keep it idle (%d for stability and 1/rate)\n", n1, n0);
+    printf("  0.5 step under a 0.01 clamp at 60 fps: %d sub-steps keep it idle (%d for stability alone)\n", n1, n0);
     CHECK(n1 > n0);
     p.max_substeps = 8;
     CHECK(fl_sim_substeps_for(&p, 1.0f / 60, 0.5f) == 8);   /* the cap */
@@ -223,13 +223,14 @@ static void test_clamp_idle(void)
 static void test_rate(void)
 {
     fl_sim_params p = params(0.2f, 0.3f, 20.0f, 1.0f);
-    CHECK(fl_sim_substeps(&p, 1.0f / 60) >= 4);          /* h ≤ 1/240 s */
+    CHECK(fl_sim_substeps(&p, 1.0f / 60) == 2);          /* stability only (issue 7): r = 2, not h ≤ 1/240 s */
     p.rate = 0.0f;
     CHECK(fl_sim_substeps(&p, 1.0f / 60) == 1);          /* per sub-step as given: stability alone */
     p.rate = 240.0f;
     /* Uniform field (no spring acts): a held error decays like the scalar recurrence, at
      * r = 1 and at r = 1/4 to the same time within the cut's discretisation. */
     double x[2];
+    double x2 = 0;   /* and at r = 2: what fl_sim_substeps picks at 60 Hz */
     for (int cut = 1; cut <= 4; cut *= 4) {
         fl_sim_params q = p;
         q.min_substeps = 4 * cut;
@@ -242,9 +243,20 @@ static void test_rate(void)
         }
         x[cut == 1 ? 0 : 1] = max_dev(D, E);
     }
+    {
+        float h = (1.0f / 60) / (float)fl_sim_substeps(&p, 1.0f / 60);
+        for (int i = 0; i < 4 * TEX; i++) E[i] = i % 4 == 3 ? 1.0f : 0.0f, D0[i] = D1[i] = i % 4 == 3 ? 1.0f : 0.1f;
+        float *D = D1, *Dp = D0, *Dn = D2;
+        for (int s = 0; s < 20 * fl_sim_substeps(&p, 1.0f / 60); s++) {
+            fl_sim_step_cpu(W, H, &p, h, chart, E, D, Dp, Dn);
+            float *t = Dp; Dp = D; D = Dn; Dn = t;
+        }
+        x2 = max_dev(D, E);
+    }
     double env = 0.1 * fl_sim_decay(&p, 20.0f / 60);
-    printf("  uniform error 0.1 after 20 frames: %.3g (r = 1), %.3g (r = 1/4); envelope bound %.3g\n", x[0], x[1], env);
-    CHECK(x[0] <= 2.0 * env && x[1] <= 2.0 * env);
+    printf("  uniform error 0.1 after 20 frames: %.3g (r = 1), %.3g (r = 1/4), %.3g (r = 2); envelope bound %.3g\n", x[0],
+           x[1], x2, env);
+    CHECK(x[0] <= 2.0 * env && x[1] <= 2.0 * env && x2 <= 2.0 * env);
     CHECK(x[0] < 0.1 && x[1] < 0.1);
 }
 

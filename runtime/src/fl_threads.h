@@ -1,0 +1,20 @@
+/* fl_threads.h: the worker pool behind fl_threads (facelib.h), private to libfacelib.
+ * fl_threads_run splits items [0, n) into chunks of `grain` that the caller and the workers
+ * take in turn; every item is computed the same way whichever thread takes it, so a stage
+ * gives the same bits on any thread count. */
+#ifndef FL_THREADS_H
+#define FL_THREADS_H
+
+#include "facelib.h"
+
+typedef void (*fl_task_fn)(void *ctx, int begin, int end);   /* items [begin, end) */
+void fl_threads_run(fl_threads *t, int n, int grain, fl_task_fn fn, void *ctx); /* NULL t: on the caller */
+
+/* The CPU stages' threaded variants (same bits as the plain references on any thread count). */
+/* fl_interp_cpu on the output tiles of s (every key is zero elsewhere: composed from s) */
+void fl_interp_sparse(const fl_sparse_maps *s, const float *const keys[4], const float c[4], fl_threads *t, float *out_rgba);
+/* fl_displace_cpu over vertex ranges */
+void fl_displace_cpu_threads(const fl_mesh_view *mesh, const float *edges, const float *uvs, const float *frames, int w,
+                             int h, const float *map_rgba, float *out_pos, float *out_nrm, fl_threads *t);
+
+#endif /* FL_THREADS_H */

@@ -1,0 +1,257 @@
+/* bench_scenarios.h: facelib-bench --json (issue 7; scripts/bench_levels.py runs it per level).
+ * Three scenarios timed apart on the CPU path (and the GL path unless --cpu-only):
+ *   live: a 60 Hz ARKit-style stream, every weight changes every frame (compose each frame);
+ *   held: key expressions a quarter second apart (interpolation each frame: the paper's case);
+ *   rest: one expression held after it settled (the skin asleep);
+ * each with its frame time (wall and process CPU), frames per second and per-stage ms, and
+ * beside them the per-vertex peer on the same vertices: a plain C blend loop over the maps'
+ * own per-vertex shapes (each map displaced alone), whose shapes it writes as
+ * FILE.shapes.f32 for the numpy/BLAS peer. Included by facelib-bench.c only. */
+#ifndef FL_BENCH_SCENARIOS_H
+#define FL_BENCH_SCENARIOS_H
+
+#include "facelib.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+static double now_ms(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec * 1e3 + (double)ts.tv_nsec * 1e-6;
+}
+
+static double proc_ms(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    return (double)ts.tv_sec * 1e3 + (double)ts.tv_nsec * 1e-6;
+}
+
+static double peak_rss_mb(void)
+{
+    FILE *f = fopen("/proc/self/status", "r");
+    char line[256];
+    double kb = 0;
+    while (f && fgets(line, sizeof line, f))
+        if (!strncmp(line, "VmHWM:", 6)) kb = atof(line + 6);
+    if (f) fclose(f);
+    return kb / 1024.0;
+}
+
+/* the live stream's weights at frame f: every weight moves every frame */
+static void live_weights(int n, int f, float *wt)
+{
+    for (int i = 0; i < n; i++) wt[i] = 0.5f + 0.45f * sinf(0.21f * (float)f + 1.7f * (float)i);
+}
+
+/* ---- --json: scenarios apart, and the per-vertex peer ------------------------------------ */
+typedef struct scenario_result { fl_stats st; double frame_ms, frame_min_ms, frame_proc_ms; int frames; } scenario_result;
+
+static fl_status frame(fl_face *face, fl_gl_context *ctx, const fl_view *view, float dt)
+{
+    fl_status st = fl_face_update(face, dt);
+    if (!st) st = fl_gl_context_bind_target(ctx);
+    fl_gl_clear(0, 0, 0);
+    if (!st) st = fl_face_draw(face, view);
+    return st;
+}
+
+/* scenario 0 live, 1 held keys, 2 rest */
+static fl_status scenario(fl_face *face, fl_gl_context *ctx, const fl_view *view, int which, int frames,
+                          scenario_result *r)
+{
+    int n = fl_face_weight_count(face);
+    float *wt = calloc((size_t)n + 1, sizeof(float));
+    fl_status st = FL_OK;
+    memset(r, 0, sizeof *r);
+    if (which == 1) {   /* keys a quarter second apart, one key ahead of the frames */
+        int keys = (int)ceilf((float)(frames + 2) / 60.0f / 0.25f) + 3;
+        if (keys > 60) keys = 60;
+        for (int k = 0; k < keys && !st; k++) {
+            for (int i = 0; i < n; i++) wt[i] = (float)((i + k) % 4 == 0) * (0.6f + 0.4f * (float)(k % 2));
+            st = fl_face_key(face, 0.25f * (float)k + 1000.0f, wt);
+        }
+        if (!st) st = fl_face_update(face, 1000.0f);   /* (advances the face's clock to the first key) */
+    } else if (which == 2) {   /* settle on one expression (2 s, untimed) */
+        live_weights(n, 7, wt);
+        st = fl_face_set_weights(face, wt);
+        for (int f = 0; f < 120 && !st; f++) st = frame(face, ctx, view, 1.0f / 60);
+    }
+    for (int f = -2; f < frames && !st; f++) {
+        if (f == 0) fl_face_stats_reset(face);   /* two warm-up frames */
+        if (which == 0) {
+            live_weights(n, f, wt);
+            st = fl_face_set_weights(face, wt);
+        }
+        double t0 = now_ms(), p0 = proc_ms();
+        if (!st) st = frame(face, ctx, view, 1.0f / 60);
+        double ms = now_ms() - t0;
+        if (f >= 0) {
+            r->frame_ms += ms / frames;
+            r->frame_proc_ms += (proc_ms() - p0) / frames;
+            if (f == 0 || ms < r->frame_min_ms) r->frame_min_ms = ms;
+        }
+    }
+    r->frames = frames;
+    fl_face_stats(face, &r->st);
+    free(wt);
+    return st;
+}
+
+/* per-vertex shapes of the maps on this LOD: each map displaced alone at weight 1 */
+static fl_status vertex_shapes(fl_package *pkg, fl_gl_context *ctx, int lod, float **out, float **rest, uint32_t *nv)
+{
+    fl_face_options opt = {0};
+    opt.cpu = 1, opt.keep_pixels = 1;
+    fl_face *face = NULL;
+    fl_status st = fl_face_create(pkg, &opt, &face);
+    if (st) return st;
+    fl_face_set_lod(face, lod);
+    fl_mesh_view m;
+    fl_package_lod(pkg, lod, &m);
+    int n = fl_face_weight_count(face);
+    size_t V3 = (size_t)m.vertex_count * 3;
+    float *sh = malloc(sizeof(float) * V3 * (size_t)(n > 0 ? n : 1)), *nrm = malloc(sizeof(float) * V3);
+    float *wt = calloc((size_t)n + 1, sizeof(float));
+    *rest = malloc(sizeof(float) * V3);
+    for (int i = 0; i < n && !st; i++) {
+        memset(wt, 0, sizeof(float) * (size_t)n);
+        wt[i] = 1.0f;
+        st = fl_face_set_weights(face, wt);
+        if (!st) st = fl_face_displaced(face, sh + V3 * (size_t)i, nrm);
+        for (size_t k = 0; k < V3 && !st; k++) sh[V3 * (size_t)i + k] -= m.positions[k];
+    }
+    memcpy(*rest, m.positions, sizeof(float) * V3);
+    (void)ctx;
+    free(nrm), free(wt);
+    fl_face_destroy(face);
+    *out = sh, *nv = m.vertex_count;
+    return st;
+}
+
+/* the plain C blend loop a user would write: p = rest + Σ w_i·shape_i (zero weights skipped) */
+static double peer_c(const float *shapes, const float *rest, int n, uint32_t nv, int frames, float *out, double *proc)
+{
+    size_t V3 = (size_t)nv * 3;
+    float *wt = calloc((size_t)n + 1, sizeof(float));
+    double best = 1e30, sum = 0, psum = 0;
+    for (int f = -2; f < frames; f++) {
+        live_weights(n, f, wt);
+        double t0 = now_ms(), p0 = proc_ms();
+        memcpy(out, rest, sizeof(float) * V3);
+        for (int i = 0; i < n; i++) {
+            float a = wt[i];
+            if (a == 0.0f) continue;
+            const float *s = shapes + V3 * (size_t)i;
+            for (size_t k = 0; k < V3; k++) out[k] += a * s[k];
+        }
+        double ms = now_ms() - t0, pms = proc_ms() - p0;
+        if (f >= 0) sum += ms, psum += pms, best = ms < best ? ms : best;
+    }
+    free(wt);
+    (void)best;
+    *proc = psum / frames;
+    return sum / frames;
+}
+
+static void json_stats(FILE *o, const scenario_result *r)
+{
+    fprintf(o, "{\"frames\": %d, \"frame_ms\": %.4f, \"frame_min_ms\": %.4f, \"frame_proc_ms\": %.4f, \"fps\": %.2f, "
+            "\"fps_min_frame\": %.2f, \"stages\": {", r->frames, r->frame_ms, r->frame_min_ms, r->frame_proc_ms,
+            r->frame_ms > 0 ? 1000.0 / r->frame_ms : 0.0, r->frame_min_ms > 0 ? 1000.0 / r->frame_min_ms : 0.0);
+    int first = 1;
+    for (int s = 0; s < FL_STAGE_COUNT; s++) {
+        const fl_stage_stats *a = &r->st.stage[s];
+        if (!a->name) continue;
+        /* ms per frame: a stage that ran k times in N frames costs k/N of its average */
+        double per_frame = r->frames ? a->cpu_avg_ms * (double)a->count / (double)r->frames : 0.0;
+        double proc_frame = r->frames ? a->proc_avg_ms * (double)a->count / (double)r->frames : 0.0;
+        fprintf(o, "%s\"%s\": {\"runs\": %ld, \"ms_per_frame\": %.4f, \"proc_ms_per_frame\": %.4f, \"avg_ms\": %.4f, "
+                "\"min_ms\": %.4f, \"max_ms\": %.4f, \"gpu_avg_ms\": %.4f}", first ? "" : ", ", a->name, a->count,
+                per_frame, proc_frame, a->cpu_avg_ms, a->cpu_min_ms, a->cpu_max_ms, a->gpu_avg_ms);
+        first = 0;
+    }
+    fprintf(o, "}, \"cpu_mb\": %.3f, \"gpu_mb\": %.3f}", r->st.cpu_bytes / 1048576.0, r->st.gpu_bytes / 1048576.0);
+}
+
+static int run_json(fl_package *pkg, fl_gl_context *ctx, const char *path, int frames, int w, int h, int half, int threads,
+                    int lod, int cpu_only)
+{
+    FILE *o = fopen(path, "w");
+    if (!o) { fprintf(stderr, "facelib-bench: cannot write %s\n", path); return 1; }
+    int mw, mh, lods = fl_package_lod_count(pkg);
+    if (lod < 0) lod += lods;
+    if (lod < 0 || lod >= lods) lod = 0;
+    fl_package_map_size(pkg, &mw, &mh);
+    fl_mesh_view m;
+    fl_package_lod(pkg, lod, &m);
+    fl_threads *probe = NULL;
+    fl_threads_create(threads, &probe);
+    int nthreads = fl_threads_count(probe);
+    fl_threads_destroy(probe);
+    fprintf(o, "{\"package\": \"%s\", \"lod\": %d, \"vertices\": %u, \"triangles\": %u, \"maps\": %d, \"map_size\": [%d, %d], "
+            "\"viewport\": [%d, %d], \"threads\": %d, \"context\": \"%s\", \"paths\": {", fl_package_name(pkg), lod,
+            m.vertex_count, m.index_count / 3, fl_package_map_count(pkg), mw, mh, w, h, nthreads,
+            fl_gl_context_description(ctx));
+    static const char *names[3] = {"live", "held", "rest"};
+    int rc = 0;
+    for (int cpu = 1; cpu >= (cpu_only ? 1 : 0) && !rc; cpu--) {
+        fprintf(o, "%s\"%s\": {", cpu ? "" : ", ", cpu ? "cpu" : "gl");
+        for (int sc = 0; sc < 3 && !rc; sc++) {
+            fl_face_options opt = {0};
+            opt.cpu = cpu, opt.half = half, opt.simulate = 1, opt.keep_pixels = 1, opt.threads = threads;
+            fl_face *face = NULL;
+            fl_status st = fl_face_create(pkg, &opt, &face);
+            if (!st) st = fl_face_set_lod(face, lod);
+            fl_view view;
+            scenario_result r;
+            if (!st) {
+                fl_face_view_default(face, w, h, 0.0f, &view);
+                st = scenario(face, ctx, &view, sc, frames, &r);
+            }
+            if (st) {
+                fprintf(stderr, "facelib-bench: %s\n", fl_last_error());
+                rc = 1;
+            } else {
+                fprintf(o, "%s\"%s\": ", sc ? ", " : "", names[sc]);
+                json_stats(o, &r);
+                fprintf(stderr, "%s %-4s: %.3f ms per frame (%.1f fps), process CPU %.3f ms\n", cpu ? "cpu" : "gl ",
+                        names[sc], r.frame_ms, 1000.0 / r.frame_ms, r.frame_proc_ms);
+            }
+            fl_face_destroy(face);
+        }
+        fprintf(o, "}");
+    }
+    /* the peer on the same vertices */
+    float *shapes = NULL, *rest = NULL;
+    uint32_t nv = 0;
+    if (!rc && !vertex_shapes(pkg, ctx, lod, &shapes, &rest, &nv)) {
+        int n = fl_package_map_count(pkg);
+        float *outp = malloc(sizeof(float) * nv * 3);
+        double c_proc = 0, c_ms = peer_c(shapes, rest, n, nv, frames < 50 ? 50 : frames, outp, &c_proc);
+        fprintf(o, "}, \"peer\": {\"c_loop_ms\": %.4f, \"c_loop_proc_ms\": %.4f, \"shapes\": %d, \"vertices\": %u, "
+                "\"shapes_file\": \"%s.shapes.f32\"}", c_ms, c_proc, n, nv, path);
+        fprintf(stderr, "peer: plain C blend loop %.3f ms (%d shapes x %u vertices)\n", c_ms, n, nv);
+        char sp[4096];
+        snprintf(sp, sizeof sp, "%s.shapes.f32", path);
+        FILE *s = fopen(sp, "wb");
+        if (s) {
+            fwrite(shapes, sizeof(float), (size_t)n * nv * 3, s);
+            fclose(s);
+        }
+        free(outp);
+    } else {
+        fprintf(o, "}, \"peer\": null");
+    }
+    free(shapes), free(rest);
+    fprintf(o, ", \"peak_rss_mb\": %.2f, \"package_cpu_mb\": %.3f}\n", peak_rss_mb(), fl_package_cpu_bytes(pkg) / 1048576.0);
+    fclose(o);
+    return rc;
+}
+
+#endif /* FL_BENCH_SCENARIOS_H */

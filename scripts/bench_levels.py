@@ -1,0 +1,171 @@
+#!/usr/bin/env python3
+"""Benchmark (not a test): the paper's table 1 on ICT-FaceKit at four levels, beside the
+per-vertex peer measured in the same run on the same vertices.
+
+    .venv/bin/python scripts/bench_levels.py [--frames 60] [--threads 0] [--size 512x512] [--levels low medium high ultra]
+
+Bakes (once, cached in build/levels/, scripts/levels_bake.py) Low (coarsest of 3 LODs, 128²),
+Medium (256²), High (512²) and Ultra (ICT split 1→9, ~470k triangles, 1024²); then per level
+runs build/bin/facelib-bench --json on the CPU path (drawing through OSMesa/llvmpipe) in
+three scenarios — live (60 Hz stream, every weight changes every frame), held (key
+expressions, interpolation only: the paper's case) and rest (a held expression, the skin
+asleep) — and the per-vertex peer: facelib-bench's plain C blend loop and numpy/BLAS
+(weights @ shapes) over the maps' own per-vertex shapes. Also at each level: polygons, map
+size, ms per stage, frames per second, CPU/GPU memory, bake error (report.json, LOD 0).
+Writes build/levels/levels.json and build/levels/levels.png (time per stage against
+polygons). On a shared machine compare ratios within one run; run it twice.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "scripts"))
+from levels_bake import LEVELS, bake_level  # noqa: E402
+
+STAGES = ["compose", "interp", "sim", "displace", "draw"]
+
+
+def numpy_peer(shapes_file: Path, n: int, nv: int, frames: int) -> float:
+    """ms per frame of rest + weights @ shapes (one BLAS matrix-vector product)."""
+    S = np.fromfile(shapes_file, dtype=np.float32).reshape(n, nv * 3)
+    rest = np.zeros(nv * 3, np.float32)
+    out = np.empty_like(rest)
+    times = []
+    for f in range(frames + 2):
+        w = (0.5 + 0.45 * np.sin(0.21 * f + 1.7 * np.arange(n))).astype(np.float32)
+        t0 = time.perf_counter()
+        np.add(rest, w @ S, out=out)
+        times.append(time.perf_counter() - t0)
+    return float(np.mean(times[2:]) * 1e3)
+
+
+def bake_error(pkg: Path) -> dict:
+    rep = json.loads((pkg / "report.json").read_text())
+    rel = [m["bake_error"]["rel_rms"] for m in rep["maps"] if m.get("bake_error")]
+    mx = [m["bake_error"]["rel_max"] for m in rep["maps"] if m.get("bake_error")]
+    return {"median_rel_rms": float(np.median(rel)), "worst_rel_rms": float(np.max(rel)),
+            "median_rel_max": float(np.median(mx)), "of": "LOD 0 vertices (report.json)"}
+
+
+def plot(rows: list, path: Path) -> None:
+    """Log-log: ms per frame of each stage (live scenario, CPU path) and of the peers,
+    against triangles. Drawn with Pillow (no plotting library in the venv)."""
+    from PIL import Image, ImageDraw
+
+    W, H, L, R, T, B = 900, 560, 80, 190, 40, 60
+    img = Image.new("RGB", (W, H), "white")
+    d = ImageDraw.Draw(img)
+    xs = [r["triangles"] for r in rows]
+    series = {s: [r["live"]["stages"].get(s, {}).get("ms_per_frame", 0) for r in rows] for s in STAGES}
+    series["interp (held)"] = [r["held"]["stages"].get("interp", {}).get("ms_per_frame", 0) for r in rows]
+    series["peer C loop"] = [r["peer_c_ms"] for r in rows]
+    series["peer numpy"] = [r["peer_numpy_ms"] for r in rows]
+    vals = [v for s in series.values() for v in s if v > 0]
+    lo, hi = np.log10(min(vals)) - 0.2, np.log10(max(vals)) + 0.2
+    xlo, xhi = np.log10(min(xs)) - 0.1, np.log10(max(xs)) + 0.1
+    X = lambda x: L + (np.log10(x) - xlo) / (xhi - xlo) * (W - L - R)
+    Y = lambda y: H - B - (np.log10(y) - lo) / (hi - lo) * (H - T - B)
+    d.rectangle([L, T, W - R, H - B], outline="black")
+    for e in range(int(np.floor(lo)), int(np.ceil(hi)) + 1):
+        for m in (1, 2, 5):
+            v = m * 10.0 ** e
+            if lo <= np.log10(v) <= hi:
+                d.line([L, Y(v), W - R, Y(v)], fill=(225, 225, 225))
+                d.text((L - 50, Y(v) - 6), f"{v:g}", fill="black")
+    for r, x in zip(rows, xs):
+        d.line([X(x), T, X(x), H - B], fill=(235, 235, 235))
+        d.text((X(x) - 30, H - B + 6), f"{r['level']} {x // 1000}k", fill="black")
+        d.text((X(x) - 30, H - B + 20), f"{r['map_size']}²", fill="black")
+    d.text((L, 12), "ICT-FaceKit, CPU path, live 60 Hz stream: ms per frame per stage vs triangles (log-log)", fill="black")
+    d.text((L + 250, H - 22), "triangles (level, map size)", fill="black")
+    colours = [(200, 30, 30), (30, 120, 200), (20, 150, 60), (150, 60, 180), (120, 120, 120), (30, 200, 200),
+               (0, 0, 0), (230, 140, 0)]
+    for k, (name, ys) in enumerate(series.items()):
+        c = colours[k % len(colours)]
+        pts = [(X(x), Y(y)) for x, y in zip(xs, ys) if y > 0]
+        if len(pts) > 1:
+            d.line(pts, fill=c, width=3 if name.startswith("peer") else 2)
+        for p in pts:
+            d.ellipse([p[0] - 3, p[1] - 3, p[0] + 3, p[1] + 3], fill=c)
+        d.line([W - R + 15, T + 20 + 18 * k, W - R + 40, T + 20 + 18 * k], fill=c, width=3)
+        d.text((W - R + 45, T + 14 + 18 * k), name, fill="black")
+    img.save(path)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=str(REPO / "build" / "levels"))
+    ap.add_argument("--data", default=str(REPO.parent / "shared" / "data" / "ict-facekit"))
+    ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--threads", type=int, default=0, help="CPU stages' threads (0 = all cores)")
+    ap.add_argument("--size", default="512x512", help="viewport of the headless frame")
+    ap.add_argument("--levels", nargs="+", default=list(LEVELS), choices=list(LEVELS))
+    ap.add_argument("--bench", default=str(REPO / "build" / "bin" / "facelib-bench"))
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    data = Path(args.data)
+    if not (data / "generic_neutral_mesh.obj").is_file():
+        print(f"no ICT-FaceKit at {data}", file=sys.stderr)
+        return 2
+    if not Path(args.bench).is_file():
+        print(f"{args.bench} is missing: run `make runtime` first", file=sys.stderr)
+        return 2
+    cache: dict = {}
+    rows = []
+    for name in args.levels:
+        pkg = bake_level(name, out, data, cache)
+        size, _, lod, _ = LEVELS[name]
+        js = out / f"{name}.bench.json"
+        cmd = [args.bench, str(pkg), "--json", str(js), "--cpu-only", "--frames", str(args.frames), "--size", args.size,
+               "--lod", str(lod), "--threads", str(args.threads)]
+        print("$", " ".join(cmd), file=sys.stderr)
+        subprocess.run(cmd, check=True)
+        b = json.loads(js.read_text())
+        cpu = b["paths"]["cpu"]
+        peer = b["peer"]
+        np_ms = numpy_peer(Path(peer["shapes_file"]), peer["shapes"], peer["vertices"], max(args.frames, 50))
+        Path(peer["shapes_file"]).unlink()
+        row = {"level": name, "triangles": b["triangles"], "vertices": b["vertices"], "map_size": size,
+               "maps": b["maps"], "threads": b["threads"], "viewport": b["viewport"], "context": b["context"],
+               "live": cpu["live"], "held": cpu["held"], "rest": cpu["rest"], "peer_c_ms": peer["c_loop_ms"],
+               "peer_numpy_ms": np_ms, "peak_rss_mb": b["peak_rss_mb"], "bake_error": bake_error(pkg)}
+        bj = out / f"ict-{name}.bake.json"
+        if bj.is_file():
+            row["bake_s"] = json.loads(bj.read_text())["bake_wall_s"]
+        rows.append(row)
+    (out / "levels.json").write_text(json.dumps(rows, indent=1))
+    plot(rows, out / "levels.png")
+    ms = lambda r, sc, s: r[sc]["stages"].get(s, {}).get("ms_per_frame", 0.0)
+    print(f"\nICT-FaceKit levels, CPU path ({rows[0]['threads']} threads), draw: {rows[0]['context']}, "
+          f"viewport {args.size}, {args.frames} frames per scenario; ms per frame")
+    print(f"{'level':7s} {'tris':>7s} {'map':>5s} | {'live: compose':>13s} {'sim':>7s} {'displace':>8s} {'draw':>7s} "
+          f"{'frame':>7s} {'fps':>6s} | {'held: interp':>12s} {'sim':>7s} {'frame':>7s} | {'rest: sim':>9s} | "
+          f"{'peer C':>7s} {'numpy':>7s} | {'live/peer':>9s} {'held/peer':>9s} | {'CPU MB':>7s} {'GPU MB':>7s} "
+          f"{'RSS MB':>7s} | {'bake relRMS':>11s}")
+    for r in rows:
+        peer = min(r["peer_c_ms"], r["peer_numpy_ms"])
+        live = ms(r, "live", "compose") + ms(r, "live", "sim") + ms(r, "live", "displace")
+        held = ms(r, "held", "interp") + ms(r, "held", "sim") + ms(r, "held", "displace")
+        print(f"{r['level']:7s} {r['triangles']:7d} {r['map_size']:5d} | {ms(r, 'live', 'compose'):13.3f} "
+              f"{ms(r, 'live', 'sim'):7.3f} {ms(r, 'live', 'displace'):8.3f} {ms(r, 'live', 'draw'):7.2f} "
+              f"{r['live']['frame_ms']:7.2f} {r['live']['fps']:6.1f} | {ms(r, 'held', 'interp'):12.3f} "
+              f"{ms(r, 'held', 'sim'):7.3f} {r['held']['frame_ms']:7.2f} | {ms(r, 'rest', 'sim'):9.3f} | "
+              f"{r['peer_c_ms']:7.3f} {r['peer_numpy_ms']:7.3f} | {live / peer:9.1f} {held / peer:9.1f} | "
+              f"{r['live']['cpu_mb']:7.1f} {r['live']['gpu_mb']:7.1f} {r['peak_rss_mb']:7.1f} | "
+              f"{r['bake_error']['median_rel_rms'] * 100:10.2f}%")
+    print("(live/peer, held/peer: compose+sim+displace and interp+sim+displace over the faster peer; "
+          f"JSON {out / 'levels.json'}, plot {out / 'levels.png'})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

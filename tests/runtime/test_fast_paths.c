@@ -1,0 +1,282 @@
+/* test_fast_paths.c: the CPU path at real-time cost (issue 7) gives the references' results.
+ *  - sparse compose (half-float tiles) == fl_compose_cpu on real packages' maps, and
+ *    the sparse interpolation == fl_interp_cpu;
+ *  - the tiled skin-sim step == fl_sim_step_cpu while awake; at rest tiles sleep (no work),
+ *    a change of E wakes only the tiles around it, and the result stays with the reference;
+ *  - every stage gives the same bits on 1 and 2 threads (compose, interp, sim, displace,
+ *    through the face object).
+ * No GL needed except for the face-level check. Speed is the benchmark's business. */
+#include "fl_test.h"
+#include "facelib.h"
+#include "fl_threads.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+static fl_package *load(const char *name)
+{
+    char dir[1024];
+    snprintf(dir, sizeof dir, "%s/%s", fl_test_data(), name);
+    fl_package *pkg = NULL;
+    fl_status st = fl_package_load(dir, &pkg);
+    if (st) {
+        if (fl_test_ci()) CHECK_STATUS(st, FL_OK);
+        else SKIP("%s: %s", dir, fl_last_error());
+        return NULL;
+    }
+    return pkg;
+}
+
+static double max_abs_diff(const float *a, const float *b, size_t n, size_t *bits_differ)
+{
+    double m = 0;
+    size_t d = 0;
+    for (size_t i = 0; i < n; i++) {
+        double e = fabs((double)a[i] - (double)b[i]);
+        if (!(e == e)) e = INFINITY;
+        if (e > m) m = e;
+        d += memcmp(a + i, b + i, sizeof(float)) != 0;
+    }
+    if (bits_differ) *bits_differ = d;
+    return m;
+}
+
+static double max_abs(const float *a, size_t n)
+{
+    double m = 0;
+    for (size_t i = 0; i < n; i++) m = fmax(m, fabs(a[i]));
+    return m;
+}
+
+/* weights: a few off, some negative, some above 1 */
+static void weights_for(int n, int seed, float *w)
+{
+    int any = 0;
+    for (int i = 0; i < n; i++) {
+        int r = (i * 37 + seed * 11 + 7) % 17;
+        w[i] = r < 5 ? 0.0f : (float)(r - 8) / 6.0f;
+        any |= w[i] != 0.0f;
+    }
+    if (!any && n > 0) w[seed % n] = 0.75f;
+}
+
+static void test_sparse_compose(const char *name)
+{
+    fl_package *pkg = load(name);
+    if (!pkg) return;
+    int w, h, n = fl_package_map_count(pkg);
+    fl_package_map_size(pkg, &w, &h);
+    size_t nf = (size_t)w * h * 4;
+    const float **maps = calloc((size_t)n + 1, sizeof *maps);
+    int *reg = calloc((size_t)n * 4 + 4, sizeof(int));
+    for (int i = 0; i < n; i++) {
+        fl_map_info info;
+        fl_package_map_info(pkg, i, &info);
+        memcpy(reg + 4 * i, info.region, sizeof info.region);
+        maps[i] = fl_package_map_pixels(pkg, i);
+    }
+    fl_sparse_maps *s = NULL;
+    fl_threads *two = NULL;
+    CHECK_STATUS(fl_sparse_maps_build(w, h, n, maps, reg, &s), FL_OK);
+    CHECK_STATUS(fl_threads_create(2, &two), FL_OK);
+    float *dense = malloc(nf * 4), *sp1 = calloc(nf, 4), *sp2 = calloc(nf, 4), *wt = calloc((size_t)n + 1, 4);
+    size_t map_tiles = 0, tiles = 0;
+    fl_sparse_maps_counts(s, &map_tiles, &tiles);
+    size_t all = (size_t)((w + 7) / 8) * ((h + 7) / 8);
+    printf("  %s: %d maps %dx%d: %zu map tiles stored (%.1f%% of dense), %zu of %zu output tiles, %.2f MB\n", name, n, w,
+           h, map_tiles, 100.0 * map_tiles / ((double)all * n), tiles, all, fl_sparse_maps_bytes(s) / 1048576.0);
+    CHECK(map_tiles > 0 && tiles <= all);
+    for (int seed = 0; seed < 3 && s; seed++) {
+        weights_for(n, seed, wt);
+        fl_compose_cpu(w, h, n, maps, reg, wt, dense);
+        fl_compose_sparse(s, wt, NULL, sp1);   /* over the previous result: every touched tile is rewritten */
+        fl_compose_sparse(s, wt, two, sp2);
+        size_t differ = 0, differ2 = 0;
+        double e = max_abs_diff(dense, sp1, nf, &differ), mx = max_abs(dense, nf);
+        max_abs_diff(sp1, sp2, nf, &differ2);
+        printf("  %s weights %d: sparse vs dense max |diff| %.3g (max |E| %.3g), %zu floats differ; 2 threads: %zu differ\n",
+               name, seed, e, mx, differ, differ2);
+        CHECK(mx > 0);
+        CHECK(e <= 1e-6 * mx);   /* same operations in the same order: bit-equal on our compilers */
+        CHECK_EQ_INT(differ2, 0);
+    }
+    /* interpolation over the touched tiles == fl_interp_cpu (keys composed sparsely) */
+    float *keys[4];
+    for (int k = 0; k < 4; k++) {
+        keys[k] = calloc(nf, 4);
+        weights_for(n, 5 + k, wt);
+        fl_compose_sparse(s, wt, NULL, keys[k]);
+    }
+    const float c[4] = {-0.0625f, 0.5625f, 0.5625f, -0.0625f};
+    float *i1 = calloc(nf, 4), *i2 = calloc(nf, 4);
+    fl_interp_cpu((size_t)w * h, (const float *const *)keys, c, dense);
+    fl_interp_sparse(s, (const float *const *)keys, c, NULL, i1);
+    fl_interp_sparse(s, (const float *const *)keys, c, two, i2);
+    size_t d1 = 0, d2 = 0;
+    max_abs_diff(dense, i1, nf, &d1);
+    max_abs_diff(i1, i2, nf, &d2);
+    printf("  %s interp: sparse vs dense %zu floats differ, 2 threads %zu\n", name, d1, d2);
+    CHECK_EQ_INT(d1, 0);
+    CHECK_EQ_INT(d2, 0);
+    for (int k = 0; k < 4; k++) free(keys[k]);
+    free(i1), free(i2);
+    fl_threads_destroy(two);
+    fl_sparse_maps_free(s);
+    free(dense), free(sp1), free(sp2), free(wt), free(maps), free(reg);
+    fl_package_free(pkg);
+}
+
+/* The skin on one package's charts: grid step vs the reference; sleep and wake. */
+static void test_sim_grid(const char *name)
+{
+    fl_package *pkg = load(name);
+    if (!pkg) return;
+    int w, h, n = fl_package_map_count(pkg);
+    fl_package_map_size(pkg, &w, &h);
+    size_t texels = (size_t)w * h, nf = texels * 4;
+    float *cov = calloc(texels, 4), *chart = calloc(texels, 4), *wt = calloc((size_t)n + 1, 4);
+    const float **maps = calloc((size_t)n + 1, sizeof *maps);
+    int *reg = calloc((size_t)n * 4 + 4, sizeof(int));
+    for (int i = 0; i < n; i++) {
+        fl_map_info info;
+        fl_package_map_info(pkg, i, &info);
+        memcpy(reg + 4 * i, info.region, sizeof info.region);
+        maps[i] = fl_package_map_pixels(pkg, i);
+        for (size_t t = 0; t < texels; t++) if (maps[i][4 * t + 3] > 0) cov[t] = 1;
+    }
+    fl_sim_chart_ids(w, h, cov, chart);
+    fl_sim_params p;
+    fl_sim_default_params(&p);
+    float *E = calloc(nf, 4), *R[3], *G[3], *G2[3], *Z[3];
+    for (int k = 0; k < 3; k++) R[k] = calloc(nf, 4), G[k] = calloc(nf, 4), G2[k] = calloc(nf, 4), Z[k] = calloc(nf, 4);
+    fl_sim_grid *g = NULL, *g2 = NULL, *gz = NULL;
+    fl_threads *two = NULL;
+    CHECK_STATUS(fl_sim_grid_create(w, h, chart, &g), FL_OK);
+    CHECK_STATUS(fl_sim_grid_create(w, h, chart, &g2), FL_OK);
+    CHECK_STATUS(fl_sim_grid_create(w, h, chart, &gz), FL_OK);
+    CHECK_STATUS(fl_threads_create(2, &two), FL_OK);
+    if (!g || !g2 || !gz) goto out;
+    /* at rest on 0, then a step to an expression: the skin lags, then settles */
+    weights_for(n, 1, wt);
+    fl_compose_cpu(w, h, n, maps, reg, wt, E);
+    double mx = max_abs(E, nf), tol = 1e-5 * mx;   /* well above float rounding of |E| */
+    float hdt = 1.0f / 240.0f;
+    int cur = 0, stepped_first = 0, stepped_last = -1, worst_bits = 0;
+    size_t exact_bits = 0;
+    double worst_ref = 0;
+    for (int s = 0; s < 400; s++) {
+        int next = (cur + 1) % 3, prev = (cur + 2) % 3;
+        fl_sim_step_cpu(w, h, &p, hdt, chart, E, R[cur], R[prev], R[next]);
+        int a = fl_sim_grid_step(g, &p, hdt, (float)tol, E, G[cur], G[prev], G[next], NULL);
+        int b = fl_sim_grid_step(g2, &p, hdt, (float)tol, E, G2[cur], G2[prev], G2[next], two);
+        fl_sim_grid_step(gz, &p, hdt, 0.0f, E, Z[cur], Z[prev], Z[next], two);   /* sleeps only exactly at rest */
+        CHECK_EQ_INT(a, b);
+        size_t d = 0, dz = 0;
+        max_abs_diff(G[next], G2[next], nf, &d);
+        if (d) worst_bits = 1;
+        max_abs_diff(Z[next], R[next], nf, &dz);   /* the same bits as the reference */
+        exact_bits += dz;
+        worst_ref = fmax(worst_ref, max_abs_diff(G[next], R[next], nf, NULL));
+        if (s == 0) stepped_first = a;
+        stepped_last = a;
+        cur = next;
+    }
+    CHECK_MSG(exact_bits == 0, "tiled step (tol 0) vs fl_sim_step_cpu: %zu floats differed over 400 sub-steps", exact_bits);
+    CHECK_MSG(!worst_bits, "1 and 2 threads differ");
+    int tiles = fl_sim_grid_tiles(g);
+    printf("  %s sim: %d chart tiles; stepped %d at the first sub-step, %d after 400 (asleep %d); "
+           "max |grid - reference| %.3g (max |E| %.3g)\n", name, tiles, stepped_first, stepped_last,
+           tiles - fl_sim_grid_awake(g), worst_ref, mx);
+    CHECK_EQ_INT(stepped_first, tiles);
+    CHECK_EQ_INT(stepped_last, 0);   /* all at rest: a held expression costs nothing */
+    CHECK(worst_ref <= 1e-4 * mx);
+    /* one map changes: only tiles near it wake */
+    int one = -1;
+    for (int i = 0; i < n && one < 0; i++) if (wt[i] != 0.0f && reg[4 * i + 2] - reg[4 * i] < w / 3) one = i;
+    if (one >= 0) {
+        wt[one] *= 0.5f;
+        fl_compose_cpu(w, h, n, maps, reg, wt, E);
+        fl_sim_grid_wake(g, E, G[cur]);
+        int awake = fl_sim_grid_awake(g), next = (cur + 1) % 3, prev = (cur + 2) % 3;
+        int a = fl_sim_grid_step(g, &p, hdt, (float)tol, E, G[cur], G[prev], G[next], NULL);
+        printf("  %s sim: map %d changed: %d tiles woke, %d stepped (of %d)\n", name, one, awake, a, tiles);
+        CHECK(awake > 0 && a >= awake && a < tiles);
+    }
+out:
+    fl_threads_destroy(two);
+    fl_sim_grid_free(g), fl_sim_grid_free(g2), fl_sim_grid_free(gz);
+    for (int k = 0; k < 3; k++) free(R[k]), free(G[k]), free(G2[k]), free(Z[k]);
+    free(E), free(cov), free(chart), free(wt), free(maps), free(reg);
+    fl_package_free(pkg);
+}
+
+/* Through the face: the CPU path on 1 and 2 threads gives the same map and vertices. */
+static void test_face_threads(void)
+{
+    fl_package *pkg = load("demo.facepkg");
+    if (!pkg) return;
+    fl_gl_context *ctx = NULL;
+    if (fl_gl_context_create(FL_GL_OSMESA | FL_GL_EGL, 16, 16, &ctx)) {
+        SKIP("no GL context: %s", fl_last_error());
+        fl_package_free(pkg);
+        return;
+    }
+    int w, h;
+    fl_package_map_size(pkg, &w, &h);
+    size_t nf = (size_t)w * h * 4;
+    fl_mesh_view m;
+    fl_package_lod(pkg, 0, &m);
+    fl_face_options o1 = {0}, o2 = {0};
+    o1.cpu = o2.cpu = 1, o1.simulate = o2.simulate = 1, o1.keep_pixels = o2.keep_pixels = 1;
+    o1.threads = 1, o2.threads = 2;
+    fl_face *f1 = NULL, *f2 = NULL;
+    CHECK_STATUS(fl_face_create(pkg, &o1, &f1), FL_OK);
+    CHECK_STATUS(fl_face_create(pkg, &o2, &f2), FL_OK);
+    if (f1 && f2) {
+        int n = fl_face_weight_count(f1);
+        float *wt = calloc((size_t)n, 4), *a = malloc(nf * 4), *b = malloc(nf * 4);
+        float *p1 = malloc(m.vertex_count * 12), *n1 = malloc(m.vertex_count * 12);
+        float *p2 = malloc(m.vertex_count * 12), *n2 = malloc(m.vertex_count * 12);
+        for (int fr = 0; fr < 8; fr++) {   /* live weights */
+            for (int i = 0; i < n; i++) wt[i] = 0.5f + 0.5f * sinf(0.7f * (float)fr + (float)i);
+            fl_face_set_weights(f1, wt), fl_face_set_weights(f2, wt);
+            CHECK_STATUS(fl_face_update(f1, 1.0f / 60), FL_OK);
+            CHECK_STATUS(fl_face_update(f2, 1.0f / 60), FL_OK);
+        }
+        for (int k = 0; k < 2; k++) {   /* keys */
+            for (int i = 0; i < n; i++) wt[i] = (float)((i + k) % 3 == 0);
+            fl_face_key(f1, 1.0f + 0.2f * (float)k, wt), fl_face_key(f2, 1.0f + 0.2f * (float)k, wt);
+        }
+        for (int fr = 0; fr < 6; fr++) fl_face_update(f1, 1.0f / 30), fl_face_update(f2, 1.0f / 30);
+        CHECK_STATUS(fl_face_read_map(f1, a), FL_OK);
+        CHECK_STATUS(fl_face_read_map(f2, b), FL_OK);
+        CHECK_STATUS(fl_face_displaced(f1, p1, n1), FL_OK);
+        CHECK_STATUS(fl_face_displaced(f2, p2, n2), FL_OK);
+        size_t dm = 0, dp = 0, dn = 0;
+        max_abs_diff(a, b, nf, &dm);
+        max_abs_diff(p1, p2, (size_t)m.vertex_count * 3, &dp);
+        max_abs_diff(n1, n2, (size_t)m.vertex_count * 3, &dn);
+        printf("  face, 1 vs 2 threads: %zu map floats, %zu positions, %zu normals differ (max |map| %.3g)\n", dm, dp, dn,
+               max_abs(a, nf));
+        CHECK(max_abs(a, nf) > 0);
+        CHECK_EQ_INT(dm, 0);
+        CHECK_EQ_INT(dp, 0);
+        CHECK_EQ_INT(dn, 0);
+        free(wt), free(a), free(b), free(p1), free(n1), free(p2), free(n2);
+    }
+    fl_face_destroy(f1), fl_face_destroy(f2);
+    fl_gl_context_destroy(ctx);
+    fl_package_free(pkg);
+}
+
+int main(void)
+{
+    const char *pkgs[3] = {"synth/synthetic-half.facepkg", "demo.facepkg", "ict.facepkg"};
+    for (int i = 0; i < 3; i++) {
+        test_sparse_compose(pkgs[i]);
+        if (i < 2) test_sim_grid(pkgs[i]);   /* 400 reference sub-steps on ICT's 512² would cost ~30 s: demo's atlas suffices */
+    }
+    RUN(test_face_threads);
+    return FL_TEST_REPORT();
+}
