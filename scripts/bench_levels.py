@@ -30,21 +30,23 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "scripts"))
 from levels_bake import LEVELS, bake_level  # noqa: E402
 
-STAGES = ["compose", "interp", "sim", "displace", "draw"]
+STAGES = ["compose", "interp", "sim", "displace", "draw"]   # then the render passes, as facelib-bench reports them
+KEY = "proc_ms_per_frame"   # process CPU time (--clock wall: the wall clock)
 
 
-def numpy_peer(shapes_file: Path, n: int, nv: int, frames: int) -> float:
-    """ms per frame of rest + weights @ shapes (one BLAS matrix-vector product)."""
+def numpy_peer(shapes_file: Path, n: int, nv: int, frames: int) -> tuple[float, float]:
+    """ms per frame (wall, process CPU) of rest + weights @ shapes (one BLAS matrix-vector product)."""
     S = np.fromfile(shapes_file, dtype=np.float32).reshape(n, nv * 3)
     rest = np.zeros(nv * 3, np.float32)
     out = np.empty_like(rest)
-    times = []
+    times, cpu = [], []
     for f in range(frames + 2):
         w = (0.5 + 0.45 * np.sin(0.21 * f + 1.7 * np.arange(n))).astype(np.float32)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         np.add(rest, w @ S, out=out)
         times.append(time.perf_counter() - t0)
-    return float(np.mean(times[2:]) * 1e3)
+        cpu.append(time.process_time() - c0)
+    return float(np.mean(times[2:]) * 1e3), float(np.mean(cpu[2:]) * 1e3)
 
 
 def bake_error(pkg: Path) -> dict:
@@ -64,10 +66,11 @@ def plot(rows: list, path: Path) -> None:
     img = Image.new("RGB", (W, H), "white")
     d = ImageDraw.Draw(img)
     xs = [r["triangles"] for r in rows]
-    series = {s: [r["live"]["stages"].get(s, {}).get("ms_per_frame", 0) for r in rows] for s in STAGES}
-    series["interp (held)"] = [r["held"]["stages"].get("interp", {}).get("ms_per_frame", 0) for r in rows]
-    series["peer C loop"] = [r["peer_c_ms"] for r in rows]
-    series["peer numpy"] = [r["peer_numpy_ms"] for r in rows]
+    series = {s: [r["live"]["stages"].get(s, {}).get(KEY, 0) for r in rows] for s in STAGES if s != "interp"}
+    series["interp (held)"] = [r["held"]["stages"].get("interp", {}).get(KEY, 0) for r in rows]
+    series["render passes"] = [sum(v.get(KEY, 0) for k, v in r["live"]["stages"].items() if k not in STAGES) for r in rows]
+    series["peer C loop"] = [r["peer_c_proc_ms" if KEY.startswith("proc") else "peer_c_ms"] for r in rows]
+    series["peer numpy"] = [r["peer_numpy_proc_ms" if KEY.startswith("proc") else "peer_numpy_ms"] for r in rows]
     vals = [v for s in series.values() for v in s if v > 0]
     lo, hi = np.log10(min(vals)) - 0.2, np.log10(max(vals)) + 0.2
     xlo, xhi = np.log10(min(xs)) - 0.1, np.log10(max(xs)) + 0.1
@@ -84,7 +87,8 @@ def plot(rows: list, path: Path) -> None:
         d.line([X(x), T, X(x), H - B], fill=(235, 235, 235))
         d.text((X(x) - 30, H - B + 6), f"{r['level']} {x // 1000}k", fill="black")
         d.text((X(x) - 30, H - B + 20), f"{r['map_size']}²", fill="black")
-    d.text((L, 12), "ICT-FaceKit, CPU path, live 60 Hz stream: ms per frame per stage vs triangles (log-log)", fill="black")
+    d.text((L, 12), f"ICT-FaceKit, CPU path, live 60 Hz stream: ms per frame per stage vs triangles (log-log, "
+                    f"{'process CPU time' if KEY.startswith('proc') else 'wall clock'})", fill="black")
     d.text((L + 250, H - 22), "triangles (level, map size)", fill="black")
     colours = [(200, 30, 30), (30, 120, 200), (20, 150, 60), (150, 60, 180), (120, 120, 120), (30, 200, 200),
                (0, 0, 0), (230, 140, 0)]
@@ -109,7 +113,11 @@ def main() -> int:
     ap.add_argument("--size", default="512x512", help="viewport of the headless frame")
     ap.add_argument("--levels", nargs="+", default=list(LEVELS), choices=list(LEVELS))
     ap.add_argument("--bench", default=str(REPO / "build" / "bin" / "facelib-bench"))
+    ap.add_argument("--clock", choices=["proc", "wall"], default="proc",
+                    help="figures in the table and plot: process CPU time (default: the work, on a shared machine) or wall")
     args = ap.parse_args()
+    global KEY
+    KEY = "proc_ms_per_frame" if args.clock == "proc" else "ms_per_frame"
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     data = Path(args.data)
@@ -132,37 +140,44 @@ def main() -> int:
         b = json.loads(js.read_text())
         cpu = b["paths"]["cpu"]
         peer = b["peer"]
-        np_ms = numpy_peer(Path(peer["shapes_file"]), peer["shapes"], peer["vertices"], max(args.frames, 50))
+        np_ms, np_proc = numpy_peer(Path(peer["shapes_file"]), peer["shapes"], peer["vertices"], max(args.frames, 50))
         Path(peer["shapes_file"]).unlink()
         row = {"level": name, "triangles": b["triangles"], "vertices": b["vertices"], "map_size": size,
                "maps": b["maps"], "threads": b["threads"], "viewport": b["viewport"], "context": b["context"],
                "live": cpu["live"], "held": cpu["held"], "rest": cpu["rest"], "peer_c_ms": peer["c_loop_ms"],
-               "peer_numpy_ms": np_ms, "peak_rss_mb": b["peak_rss_mb"], "bake_error": bake_error(pkg)}
+               "peer_c_proc_ms": peer["c_loop_proc_ms"],
+               "peer_numpy_ms": np_ms, "peer_numpy_proc_ms": np_proc, "peak_rss_mb": b["peak_rss_mb"], "bake_error": bake_error(pkg)}
         bj = out / f"ict-{name}.bake.json"
         if bj.is_file():
             row["bake_s"] = json.loads(bj.read_text())["bake_wall_s"]
         rows.append(row)
     (out / "levels.json").write_text(json.dumps(rows, indent=1))
     plot(rows, out / "levels.png")
-    ms = lambda r, sc, s: r[sc]["stages"].get(s, {}).get("ms_per_frame", 0.0)
+    ms = lambda r, sc, s: r[sc]["stages"].get(s, {}).get(KEY, 0.0)
+    passes = lambda r, sc: sum(v.get(KEY, 0) for k, v in r[sc]["stages"].items() if k not in STAGES)
+    frame = lambda r, sc: r[sc]["frame_proc_ms" if KEY.startswith("proc") else "frame_ms"]
+    pc = "peer_c_proc_ms" if KEY.startswith("proc") else "peer_c_ms"
+    pn = "peer_numpy_proc_ms" if KEY.startswith("proc") else "peer_numpy_ms"
     print(f"\nICT-FaceKit levels, CPU path ({rows[0]['threads']} threads), draw: {rows[0]['context']}, "
-          f"viewport {args.size}, {args.frames} frames per scenario; ms per frame")
-    print(f"{'level':7s} {'tris':>7s} {'map':>5s} | {'live: compose':>13s} {'sim':>7s} {'displace':>8s} {'draw':>7s} "
-          f"{'frame':>7s} {'fps':>6s} | {'held: interp':>12s} {'sim':>7s} {'frame':>7s} | {'rest: sim':>9s} | "
-          f"{'peer C':>7s} {'numpy':>7s} | {'live/peer':>9s} {'held/peer':>9s} | {'CPU MB':>7s} {'GPU MB':>7s} "
-          f"{'RSS MB':>7s} | {'bake relRMS':>11s}")
+          f"viewport {args.size}, {args.frames} frames per scenario; ms per frame of "
+          f"{'process CPU time' if KEY.startswith('proc') else 'wall clock'}")
+    print(f"{'level':7s} {'tris':>7s} {'map':>5s} | {'live: compose':>13s} {'sim':>6s} {'displ':>6s} {'draw':>6s} "
+          f"{'passes':>6s} {'frame':>7s} {'fps':>5s} | {'held: interp':>12s} {'sim':>6s} | {'rest: sim':>9s} | "
+          f"{'peer C':>6s} {'numpy':>6s} | {'live/peer':>9s} {'held/peer':>9s} | {'CPU MB':>6s} {'GPU MB':>6s} "
+          f"{'RSS MB':>6s} | {'bake relRMS':>11s}")
     for r in rows:
-        peer = min(r["peer_c_ms"], r["peer_numpy_ms"])
+        peer = min(r[pc], r[pn])
         live = ms(r, "live", "compose") + ms(r, "live", "sim") + ms(r, "live", "displace")
         held = ms(r, "held", "interp") + ms(r, "held", "sim") + ms(r, "held", "displace")
         print(f"{r['level']:7s} {r['triangles']:7d} {r['map_size']:5d} | {ms(r, 'live', 'compose'):13.3f} "
-              f"{ms(r, 'live', 'sim'):7.3f} {ms(r, 'live', 'displace'):8.3f} {ms(r, 'live', 'draw'):7.2f} "
-              f"{r['live']['frame_ms']:7.2f} {r['live']['fps']:6.1f} | {ms(r, 'held', 'interp'):12.3f} "
-              f"{ms(r, 'held', 'sim'):7.3f} {r['held']['frame_ms']:7.2f} | {ms(r, 'rest', 'sim'):9.3f} | "
-              f"{r['peer_c_ms']:7.3f} {r['peer_numpy_ms']:7.3f} | {live / peer:9.1f} {held / peer:9.1f} | "
-              f"{r['live']['cpu_mb']:7.1f} {r['live']['gpu_mb']:7.1f} {r['peak_rss_mb']:7.1f} | "
+              f"{ms(r, 'live', 'sim'):6.3f} {ms(r, 'live', 'displace'):6.3f} {ms(r, 'live', 'draw'):6.2f} "
+              f"{passes(r, 'live'):6.2f} {frame(r, 'live'):7.2f} {1000.0 / frame(r, 'live'):5.1f} | "
+              f"{ms(r, 'held', 'interp'):12.3f} {ms(r, 'held', 'sim'):6.3f} | {ms(r, 'rest', 'sim'):9.3f} | "
+              f"{r[pc]:6.3f} {r[pn]:6.3f} | {live / peer:9.1f} {held / peer:9.1f} | "
+              f"{r['live']['cpu_mb']:6.1f} {r['live']['gpu_mb']:6.1f} {r['peak_rss_mb']:6.1f} | "
               f"{r['bake_error']['median_rel_rms'] * 100:10.2f}%")
-    print("(live/peer, held/peer: compose+sim+displace and interp+sim+displace over the faster peer; "
+    print("(live/peer, held/peer: compose+sim+displace and interp+sim+displace over the faster peer; process_time "
+          "has a coarse tick on some systems; CPU MB includes the package pixels the bench keeps; "
           f"JSON {out / 'levels.json'}, plot {out / 'levels.png'})")
     return 0
 

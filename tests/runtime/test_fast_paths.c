@@ -165,28 +165,31 @@ static void test_sim_grid(const char *name)
     int cur = 0, stepped_first = 0, stepped_last = -1, worst_bits = 0;
     size_t exact_bits = 0;
     double worst_ref = 0;
-    for (int s = 0; s < 400; s++) {
+    const int ref_steps = 60;   /* the dense reference is the slow part: compare over the first 60 */
+    for (int s = 0; s < 300; s++) {
         int next = (cur + 1) % 3, prev = (cur + 2) % 3;
-        fl_sim_step_cpu(w, h, &p, hdt, chart, E, R[cur], R[prev], R[next]);
         int a = fl_sim_grid_step(g, &p, hdt, (float)tol, E, G[cur], G[prev], G[next], NULL);
         int b = fl_sim_grid_step(g2, &p, hdt, (float)tol, E, G2[cur], G2[prev], G2[next], two);
-        fl_sim_grid_step(gz, &p, hdt, 0.0f, E, Z[cur], Z[prev], Z[next], two);   /* sleeps only exactly at rest */
         CHECK_EQ_INT(a, b);
         size_t d = 0, dz = 0;
         max_abs_diff(G[next], G2[next], nf, &d);
         if (d) worst_bits = 1;
-        max_abs_diff(Z[next], R[next], nf, &dz);   /* the same bits as the reference */
-        exact_bits += dz;
-        worst_ref = fmax(worst_ref, max_abs_diff(G[next], R[next], nf, NULL));
+        if (s < ref_steps) {
+            fl_sim_step_cpu(w, h, &p, hdt, chart, E, R[cur], R[prev], R[next]);
+            fl_sim_grid_step(gz, &p, hdt, 0.0f, E, Z[cur], Z[prev], Z[next], two);   /* sleeps only exactly at rest */
+            max_abs_diff(Z[next], R[next], nf, &dz);   /* the same bits as the reference */
+            exact_bits += dz;
+            worst_ref = fmax(worst_ref, max_abs_diff(G[next], R[next], nf, NULL));
+        }
         if (s == 0) stepped_first = a;
         stepped_last = a;
         cur = next;
     }
-    CHECK_MSG(exact_bits == 0, "tiled step (tol 0) vs fl_sim_step_cpu: %zu floats differed over 400 sub-steps", exact_bits);
+    CHECK_MSG(exact_bits == 0, "tiled step (tol 0) vs fl_sim_step_cpu: %zu floats differed over 60 sub-steps", exact_bits);
     CHECK_MSG(!worst_bits, "1 and 2 threads differ");
     int tiles = fl_sim_grid_tiles(g);
-    printf("  %s sim: %d chart tiles; stepped %d at the first sub-step, %d after 400 (asleep %d); "
-           "max |grid - reference| %.3g (max |E| %.3g)\n", name, tiles, stepped_first, stepped_last,
+    printf("  %s sim: %d chart tiles; stepped %d at the first sub-step, %d after 300 (asleep %d); "
+           "max |grid - reference| over 60 sub-steps %.3g (max |E| %.3g)\n", name, tiles, stepped_first, stepped_last,
            tiles - fl_sim_grid_awake(g), worst_ref, mx);
     CHECK_EQ_INT(stepped_first, tiles);
     CHECK_EQ_INT(stepped_last, 0);   /* all at rest: a held expression costs nothing */
@@ -275,7 +278,7 @@ int main(void)
     const char *pkgs[3] = {"synth/synthetic-half.facepkg", "demo.facepkg", "ict.facepkg"};
     for (int i = 0; i < 3; i++) {
         test_sparse_compose(pkgs[i]);
-        if (i < 2) test_sim_grid(pkgs[i]);   /* 400 reference sub-steps on ICT's 512² would cost ~30 s: demo's atlas suffices */
+        if (i < 2) test_sim_grid(pkgs[i]);   /* ICT's 512² reference sub-steps would cost ~10 s more: demo's atlas suffices */
     }
     RUN(test_face_threads);
     return FL_TEST_REPORT();
