@@ -623,6 +623,7 @@ fl_status fl_face_advance_played(fl_face *f, float dt, const float *weights_now)
 {
     fl_status st = fl_face_set_weights(f, weights_now);   /* drops keys; the weights drive the sim's sub-steps */
     f->dirty = 0;                                         /* E is already written */
+    f->E_changed = 1;                                     /* sleeping skin tiles look where it moved */
     if (!st && f->opt.simulate) st = simulate(f, dt);
     if (!st && f->opt.cpu) st = displace_cpu(f);
     return st;
