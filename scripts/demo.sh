@@ -7,8 +7,11 @@ cd "$(dirname "$0")/.."
 OUT=${OUT:-build/demo}
 VIDEO=${VIDEO:-out/demo.mp4}
 TEXT=${TEXT:-"Hello! I am FaceLib's default face. Bob, please bring me a blue balloon from the market."}
-SIZE=${SIZE:-480x480}
-SIM=${SIM---simulate}   # the skin simulation on (SIM= to leave it off)
+SIZE=${SIZE:-384x384}
+# The best skin shading (quality 3: normal map and wrinkles, shadows, subsurface scattering) at
+# texture/shadow sizes that keep a few minutes on 2 CPU cores (llvmpipe); RENDER_OPTS to change.
+RENDER_OPTS=${RENDER_OPTS:---quality 3 --texture-size 256 --shadow-size 512}
+SIM=${SIM-}   # SIM=--simulate turns the skin simulation on (several times slower on a CPU rasteriser)
 BAKE=.venv/bin/facelib-bake
 RENDER=build/bin/facelib-render
 export MESA_SHADER_CACHE_DISABLE=true
@@ -31,7 +34,7 @@ step check    $BAKE check "$OUT/demo.facepkg"
 step preview  $BAKE preview "$OUT/demo.facepkg" --out "$OUT/maps.png"
 step speak    $BAKE speak "$OUT/demo.facepkg" "$TEXT" --out "$OUT/talk.json" --wav "$OUT/speech.wav" \
                     --phonemes "$OUT/phonemes.json"
-step render   "$RENDER" "$OUT/demo.facepkg" --track "$OUT/talk.json" --fps 30 --size "$SIZE" $SIM \
+step render   "$RENDER" "$OUT/demo.facepkg" --track "$OUT/talk.json" --fps 30 --size "$SIZE" $RENDER_OPTS $SIM \
                     --audio "$OUT/speech.wav" --out "$VIDEO"
 echo
 echo "demo: package      $OUT/demo.facepkg (maps: $OUT/maps.png, muscles: $OUT/muscles.png)"

@@ -569,7 +569,7 @@ void fl_view_pose(const fl_package *pkg, const float pose[3], fl_view *view)
     left[0] = up[1] * fwd[2] - up[2] * fwd[1], left[1] = up[2] * fwd[0] - up[0] * fwd[2], left[2] = up[0] * fwd[1] - up[1] * fwd[0];
     float ry[9], rx[9], rz[9], t[9], R[9];
     rotation(up, pose[0], ry);
-    rotation(left, -pose[1], rx);   /* positive pitch nods the chin down */
+    rotation(left, pose[1], rx);    /* positive pitch tips the face down (a nod) */
     rotation(fwd, pose[2], rz);
     mul3(ry, rx, t);
     mul3(t, rz, R);

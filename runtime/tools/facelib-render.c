@@ -12,7 +12,9 @@
  *
  *   facelib-render PACKAGE --track track.json [--fps 30] --out talk.mp4 | --out frames/
  *                  [--audio speech.wav] [--simulate] [--frames A:B] [--probe-vertices I,J,… --probe-out F.csv]
- *                  (and --size, --backend, --lod, --half, --quality, --camera, --light)
+ *                  (and --size, --backend, --lod, --half, --quality, --camera, --light; --texture-size N:
+ *                  irradiance and scatter texels per side, 256..1024, default the map size; --shadow-size N:
+ *                  shadow map texels per side, default 1024)
  *
  * --backend cpu runs every animation and simulation stage on its CPU reference and only
  * draws through GL (OSMesa). With --track every frame i is the track at t = i/fps (never
@@ -263,6 +265,14 @@ static int render_track(const char *pkg_dir, const track_job *job, const char *o
         if (rename(tmp, out)) { fprintf(stderr, "facelib-render: cannot write %s (%s)\n", out, strerror(errno)); code = 1; goto done; }
         tmp[0] = 0;
     }
+    {   /* where a frame's time went */
+        fl_stats fs;
+        fl_face_stats(face, &fs);
+        fprintf(stderr, "per frame (ms, CPU clock incl. waiting for the GPU):");
+        for (int k = 0; k < FL_STAGE_COUNT; k++)
+            if (fs.stage[k].count) fprintf(stderr, " %s %.1f×%.2f", fs.stage[k].name, fs.stage[k].cpu_avg_ms, (double)fs.stage[k].count / (last - first));
+        fprintf(stderr, "\n");
+    }
     printf("%s: %d frames at %g fps (t = %.3f .. %.3f s) of %s, %s, %s backend, quality %d, %dx%d -> %s%s%s\n",
            fl_package_name(pkg), last - first, (double)job->fps, first / (double)job->fps, (last - 1) / (double)job->fps,
            job->track, fl_gl_context_description(ctx), backend, ro->quality, w, h, draw ? out : job->probe_out, job->audio ? " with " : "",
@@ -310,6 +320,8 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--sim-steps")) { char *e; sim_steps = (int)strtol(v, &e, 10); if (*e || sim_steps < 0 || sim_steps > 100000) return usage("--sim-steps needs 0..100000"); i++; }
         else if (!strcmp(a, "--lod")) { char *e; lod = (int)strtol(v, &e, 10); if (*e || lod < 0) return usage("--lod needs a level"); i++; }
         else if (!strcmp(a, "--yaw")) { char *e; yaw = strtof(v, &e); if (*e) return usage("--yaw needs degrees"); i++; }
+        else if (!strcmp(a, "--shadow-size")) { char *e; ro.shadow_size = (int)strtol(v, &e, 10); if (*e || ro.shadow_size < 64 || ro.shadow_size > 4096) return usage("--shadow-size needs 64..4096"); i++; }
+        else if (!strcmp(a, "--texture-size")) { char *e; ro.texture_size = (int)strtol(v, &e, 10); if (*e || ro.texture_size < 256 || ro.texture_size > 1024) return usage("--texture-size needs 256..1024"); i++; }
         else if (!strcmp(a, "--quality")) { char *e; ro.quality = (int)strtol(v, &e, 10); if (*e || ro.quality < 0 || ro.quality > 3) return usage("--quality needs 0..3"); i++; }
         else if (!strcmp(a, "--camera")) {
             if (sscanf(v, "%f,%f,%f", &yaw, &pitch, &dist) != 3 || !(dist > 0.0f) || pitch < -89.0f || pitch > 89.0f)

@@ -56,7 +56,8 @@ def probe(pkg: Path, track: Path, verts: dict[int, int], out_csv: Path, fps: flo
 
 def measure(times, pos, rest, phonemes, fps: float = 30.0) -> dict:
     """Per phoneme class: lip gap (|62 − 66|) and mouth width (|48 − 54|) at the frame nearest
-    each phoneme's midpoint, against the rest face."""
+    each phoneme's midpoint, against the rest face (gap_rel: 0 = rest, 1 = the widest
+    opening of the utterance); peak_rel: the widest gap of the frames inside the phoneme."""
     gap = np.linalg.norm(pos[62] - pos[66], axis=1)
     width = np.linalg.norm(pos[48] - pos[54], axis=1)
     gap0 = float(np.linalg.norm(rest[62] - rest[66]))
@@ -69,9 +70,12 @@ def measure(times, pos, rest, phonemes, fps: float = 30.0) -> dict:
         if f >= len(times):
             continue
         lo, hi = max(0, f - 1), min(len(times), f + 2)
+        inside = (times >= p["start"] - 0.5 / fps) & (times <= p["start"] + p["duration"] + 0.5 / fps)
+        peak = float(gap[inside].max()) if inside.any() else float(gap[f])
         row = {"symbol": p["symbol"], "stress": p.get("stress", 0), "t": round(mid, 3), "frame": f, "gap": float(gap[f]),
                "gap_rel": float((gap[f] - gap0) / span) if span > 0 else 0.0,
                "min_gap_rel_pm1": float((gap[lo:hi].min() - gap0) / span) if span > 0 else 0.0,
+               "peak_rel": float((peak - gap0) / span) if span > 0 else 0.0,
                "width_rel": float(width[f] / width0)}
         if p["symbol"] in BILABIAL:
             out["bilabial"].append(row)

@@ -74,7 +74,9 @@ def test_bake_writes_viseme_library(demo_muscle_package):
             assert e["kind"] == "viseme" and set(e["weights"]) <= maps
     assert exprs["viseme_aa.jaw"]["weights"] == {"jawOpen": pytest.approx(0.62)}
     assert exprs["viseme_PP.lips"]["weights"].get("orbicularis_oris_tighten", 0) > 0   # mouthPress -> the muscle
-    assert exprs["viseme_ou.lips"]["weights"].get("orbicularis_oris_funnel", 0) > 0
+    ou = exprs["viseme_ou.lips"]["weights"]
+    assert ou.get("orbicularis_oris_funnel", 0) > 0
+    assert ou.get("incisivus_superior_R") == ou.get("incisivus_superior_L") > 0     # mouthPucker: both sides
 
 
 def test_speak_is_reproducible(demo_muscle_package, tmp_path):

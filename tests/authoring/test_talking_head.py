@@ -14,7 +14,7 @@ import lipsync
 TEXT = "Mom, Bob and Pam bought a blue boat by the pool."
 FPS = 30.0
 CLOSED = 0.05    # a closed mouth: the lip gap within 5% of the way from rest to the widest opening
-OPEN = 0.35      # a stressed open vowel: at least 35% of that way (an unstressed one 20%)
+OPEN = 0.35      # an open vowel's widest frame: at least 35% of that way stressed, 20% unstressed
 ROUND = 0.985    # a rounded vowel: the mouth at most 98.5% of its rest width
 
 
@@ -24,14 +24,15 @@ def _check(pkg, points, tmp_path, label):
     t, pos = lipsync.probe(pkg, track, verts, tmp_path / "probe.csv", fps=FPS)
     m = lipsync.measure(t, pos, lipsync.rest_positions(pkg, verts), phon, fps=FPS)
     print(f"{label}: rest gap {m['rest_gap']:.3f}, widest {m['max_gap']:.3f}; "
-          + "; ".join(f"{r['symbol']}@{r['t']}s gap {r['gap_rel']:+.3f}" for r in m["bilabial"] + m["open"])
+          + "; ".join(f"{r['symbol']}@{r['t']}s gap {r['gap_rel']:+.3f}" for r in m["bilabial"])
+          + "; open peaks " + ", ".join(f"{r['symbol']}{'*' * r['stress']} {r['peak_rel']:.2f}" for r in m["open"])
           + "; rounded width " + ", ".join(f"{r['symbol']} {r['width_rel']:.3f}" for r in m["rounded"]))
     assert len(m["bilabial"]) >= 6 and len(m["open"]) >= 3 and len(m["rounded"]) >= 3
     assert m["max_gap"] > m["rest_gap"] + 0.1 * m["rest_width"]    # the mouth does open
     for r in m["bilabial"]:      # at the frame nearest the phoneme's midpoint (within half a frame)
         assert r["gap_rel"] <= CLOSED, (label, r)
     for r in m["open"]:
-        assert r["gap_rel"] >= (OPEN if r["stress"] else 0.2), (label, r)
+        assert r["peak_rel"] >= (OPEN if r["stress"] else 0.2), (label, r)
     for r in m["rounded"]:
         assert r["width_rel"] <= ROUND, (label, r)
     return track

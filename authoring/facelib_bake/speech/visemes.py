@@ -3,8 +3,9 @@ library a package speaks with.
 
 The library (templates/visemes.json, or `--visemes FILE.json` in the same format) gives each
 viseme in ARKit terms, split into the jaw's part and the lips' part (JALI). `library_for`
-turns it into map weights of one package with the shared name rule (names.py); a name no map
-resolves falls back to its FACS action units (every map listing the unit, on the same side).
+turns it into map weights of one package with the shared name rule (names.py; a sideless
+term that lands on one side's muscle also drives its mirror); a name no map resolves falls
+back to its FACS action units (every map listing the unit, on the same side).
 The bake writes the result into expressions.json as `viseme_XX` (whole), `viseme_XX.jaw` and
 `viseme_XX.lips`, so any package with ARKit shapes or FACS muscles can speak.
 """
@@ -87,6 +88,18 @@ def _side(name: str) -> str:
     return c[-2:] if c[-2:] in ("<l", "<r") else ""
 
 
+def _mirror(maps: list[dict], m: dict, name: str) -> list[dict]:
+    """A sideless ARKit term (mouthPucker) that resolved to one side's muscle (mentalis_R)
+    also drives its mirror (mentalis_L) when that lists the same term: visemes stay symmetric."""
+    if m.get("source") != "muscle" or _side(name) or not _side(m["name"]):
+        return []
+    base, side = m["name"][:-2], m["name"][-1]
+    other = base + ("_L" if side in "Rr" else "_R")
+    want = canonical(name)
+    return [o for o in maps if o["name"] == other
+            and any(canonical(a) == want for a in (o.get("arkit") or "").split("+") if a)]
+
+
 def resolve_terms(terms: dict, maps: list[dict], facs_of: dict) -> tuple[dict, list[str]]:
     """{map name: weight} for ARKit/map-name terms; FACS fallback; names nothing resolves."""
     out: dict[str, float] = {}
@@ -94,7 +107,8 @@ def resolve_terms(terms: dict, maps: list[dict], facs_of: dict) -> tuple[dict, l
     for name, w in terms.items():
         i = resolve_map(maps, name)
         if i >= 0:
-            out[maps[i]["name"]] = out.get(maps[i]["name"], 0.0) + w
+            for m in [maps[i]] + _mirror(maps, maps[i], name):
+                out[m["name"]] = out.get(m["name"], 0.0) + w
             continue
         side = _side(name)
         hits = [m for au in facs_of.get(name, []) for m in maps if au in (m.get("facs") or [])]
