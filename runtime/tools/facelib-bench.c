@@ -21,6 +21,24 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* Frames of changing weights (compose every frame) and a draw each; frame −1 warms up
+ * (shader compiles, first uploads, targets made) and the stats restart after it. */
+static fl_status changing_weights(fl_face *face, fl_gl_context *ctx, const fl_view *view, float *wt, int frames)
+{
+    int n = fl_face_weight_count(face);
+    fl_status st = FL_OK;
+    for (int f = -1; f < frames && !st; f++) {
+        if (f == 0) fl_face_stats_reset(face);
+        for (int i = 0; i < n; i++) wt[i] = 0.5f + 0.5f * (float)((i * 7 + f * 3 + 33) % 11) / 10.0f * (i % 3 == 0);
+        st = fl_face_set_weights(face, wt);
+        if (!st) st = fl_face_update(face, 1.0f / 60);
+        if (!st) st = fl_gl_context_bind_target(ctx);
+        fl_gl_clear(0, 0, 0);
+        if (!st) st = fl_face_draw(face, view);
+    }
+    return st;
+}
+
 static int run(fl_package *pkg, fl_gl_context *ctx, int cpu, int half, int frames, int w, int h, fl_stats *out)
 {
     fl_face_options opt = {0};
@@ -32,15 +50,7 @@ static int run(fl_package *pkg, fl_gl_context *ctx, int cpu, int half, int frame
     float *wt = calloc((size_t)n + 1, sizeof(float));
     fl_view view;
     fl_face_view_default(face, w, h, 0.0f, &view);
-    for (int f = -1; f < frames && !st; f++) {   /* changing weights: compose every frame */
-        if (f == 0) fl_face_stats_reset(face);  /* frame −1 warms up (shader compiles, first uploads) */
-        for (int i = 0; i < n; i++) wt[i] = 0.5f + 0.5f * (float)((i * 7 + f * 3 + 33) % 11) / 10.0f * (i % 3 == 0);
-        st = fl_face_set_weights(face, wt);
-        if (!st) st = fl_face_update(face, 1.0f / 60);
-        if (!st) st = fl_gl_context_bind_target(ctx);
-        fl_gl_clear(0, 0, 0);
-        if (!st) st = fl_face_draw(face, &view);
-    }
+    st = changing_weights(face, ctx, &view, wt, frames);
     for (int k = 0; k < 4 && !st; k++) {   /* key expressions a quarter second apart */
         for (int i = 0; i < n; i++) wt[i] = (float)((i + k) % 4 == 0);
         st = fl_face_key(face, 0.25f * (float)k + 1000.0f, wt);
@@ -81,15 +91,7 @@ static int render_levels(fl_package *pkg, fl_gl_context *ctx, int frames, int w,
         fl_render_default_options(&ro);
         ro.quality = q;
         st = fl_face_set_render(face, &ro);
-        for (int f = -1; f < frames && !st; f++) {   /* frame −1: shader compiles, targets made */
-            if (f == 0) fl_face_stats_reset(face);
-            for (int i = 0; i < n; i++) wt[i] = 0.5f + 0.5f * (float)((i * 7 + f * 3 + 33) % 11) / 10.0f * (i % 3 == 0);
-            st = fl_face_set_weights(face, wt);
-            if (!st) st = fl_face_update(face, 1.0f / 60);
-            if (!st) st = fl_gl_context_bind_target(ctx);
-            fl_gl_clear(0, 0, 0);
-            if (!st) st = fl_face_draw(face, &view);
-        }
+        if (!st) st = changing_weights(face, ctx, &view, wt, frames);
         fl_stats s;
         fl_face_stats(face, &s);
         for (int r = 0; r < ROWS; r++) {
