@@ -112,6 +112,8 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=0, help="CPU stages' threads (0 = all cores)")
     ap.add_argument("--size", default="512x512", help="viewport of the headless frame")
     ap.add_argument("--levels", nargs="+", default=list(LEVELS), choices=list(LEVELS))
+    ap.add_argument("--quality", type=int, default=0, choices=[0, 1, 2, 3],
+                    help="render quality of the drawn frame (0: colour + normals, the frame the issue measured; 3: all passes)")
     ap.add_argument("--bench", default=str(REPO / "build" / "bin" / "facelib-bench"))
     ap.add_argument("--clock", choices=["proc", "wall"], default="proc",
                     help="figures in the table and plot: process CPU time (default: the work, on a shared machine) or wall")
@@ -134,7 +136,7 @@ def main() -> int:
         size, _, lod, _ = LEVELS[name]
         js = out / f"{name}.bench.json"
         cmd = [args.bench, str(pkg), "--json", str(js), "--cpu-only", "--frames", str(args.frames), "--size", args.size,
-               "--lod", str(lod), "--threads", str(args.threads)]
+               "--lod", str(lod), "--threads", str(args.threads), "--quality", str(args.quality)]
         print("$", " ".join(cmd), file=sys.stderr)
         subprocess.run(cmd, check=True)
         b = json.loads(js.read_text())
@@ -143,7 +145,7 @@ def main() -> int:
         np_ms, np_proc = numpy_peer(Path(peer["shapes_file"]), peer["shapes"], peer["vertices"], max(args.frames, 50))
         Path(peer["shapes_file"]).unlink()
         row = {"level": name, "triangles": b["triangles"], "vertices": b["vertices"], "map_size": size,
-               "maps": b["maps"], "threads": b["threads"], "viewport": b["viewport"], "context": b["context"],
+               "maps": b["maps"], "threads": b["threads"], "quality": b["quality"], "viewport": b["viewport"], "context": b["context"],
                "live": cpu["live"], "held": cpu["held"], "rest": cpu["rest"], "peer_c_ms": peer["c_loop_ms"],
                "peer_c_proc_ms": peer["c_loop_proc_ms"],
                "peer_numpy_ms": np_ms, "peer_numpy_proc_ms": np_proc, "peak_rss_mb": b["peak_rss_mb"], "bake_error": bake_error(pkg)}
@@ -159,7 +161,7 @@ def main() -> int:
     pc = "peer_c_proc_ms" if KEY.startswith("proc") else "peer_c_ms"
     pn = "peer_numpy_proc_ms" if KEY.startswith("proc") else "peer_numpy_ms"
     print(f"\nICT-FaceKit levels, CPU path ({rows[0]['threads']} threads), draw: {rows[0]['context']}, "
-          f"viewport {args.size}, {args.frames} frames per scenario; ms per frame of "
+          f"viewport {args.size}, render quality {args.quality}, {args.frames} frames per scenario; ms per frame of "
           f"{'process CPU time' if KEY.startswith('proc') else 'wall clock'}")
     print(f"{'level':7s} {'tris':>7s} {'map':>5s} | {'live: compose':>13s} {'sim':>6s} {'displ':>6s} {'draw':>6s} "
           f"{'passes':>6s} {'frame':>7s} {'fps':>5s} | {'held: interp':>12s} {'sim':>6s} | {'rest: sim':>9s} | "

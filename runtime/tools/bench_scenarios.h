@@ -80,7 +80,7 @@ static fl_status scenario(fl_face *face, fl_gl_context *ctx, const fl_view *view
     } else if (which == 2) {   /* settle on one expression (2 s, untimed) */
         live_weights(n, 7, wt);
         st = fl_face_set_weights(face, wt);
-        for (int f = 0; f < 120 && !st; f++) st = frame(face, ctx, view, 1.0f / 60);
+        for (int f = 0; f < 60 && !st; f++) st = fl_face_update(face, 1.0f / 60);   /* 1 s, not drawn */
     }
     for (int f = -2; f < frames && !st; f++) {
         if (f == 0) fl_face_stats_reset(face);   /* two warm-up frames */
@@ -180,7 +180,7 @@ static void json_stats(FILE *o, const scenario_result *r)
 }
 
 static int run_json(fl_package *pkg, fl_gl_context *ctx, const char *path, int frames, int w, int h, int half, int threads,
-                    int lod, int cpu_only)
+                    int lod, int cpu_only, int quality)
 {
     FILE *o = fopen(path, "w");
     if (!o) { fprintf(stderr, "facelib-bench: cannot write %s\n", path); return 1; }
@@ -195,8 +195,8 @@ static int run_json(fl_package *pkg, fl_gl_context *ctx, const char *path, int f
     int nthreads = fl_threads_count(probe);
     fl_threads_destroy(probe);
     fprintf(o, "{\"package\": \"%s\", \"lod\": %d, \"vertices\": %u, \"triangles\": %u, \"maps\": %d, \"map_size\": [%d, %d], "
-            "\"viewport\": [%d, %d], \"threads\": %d, \"context\": \"%s\", \"paths\": {", fl_package_name(pkg), lod,
-            m.vertex_count, m.index_count / 3, fl_package_map_count(pkg), mw, mh, w, h, nthreads,
+            "\"viewport\": [%d, %d], \"threads\": %d, \"quality\": %d, \"context\": \"%s\", \"paths\": {", fl_package_name(pkg), lod,
+            m.vertex_count, m.index_count / 3, fl_package_map_count(pkg), mw, mh, w, h, nthreads, quality,
             fl_gl_context_description(ctx));
     static const char *names[3] = {"live", "held", "rest"};
     int rc = 0;
@@ -208,6 +208,12 @@ static int run_json(fl_package *pkg, fl_gl_context *ctx, const char *path, int f
             fl_face *face = NULL;
             fl_status st = fl_face_create(pkg, &opt, &face);
             if (!st) st = fl_face_set_lod(face, lod);
+            if (!st && quality >= 0) {
+                fl_render_options ro;
+                fl_render_default_options(&ro);
+                ro.quality = quality;
+                st = fl_face_set_render(face, &ro);
+            }
             fl_view view;
             scenario_result r;
             if (!st) {
