@@ -30,8 +30,8 @@ def main() -> int:
     args = ap.parse_args()
 
     from facelib_bake.bake import bake_package
-    from facelib_bake.commands.bake import _ObjTargets, _shape_files
-    from facelib_bake.mesh.load import load_mesh, load_target
+    sys.path.insert(0, str(REPO / "scripts"))
+    from levels_bake import load_ict
 
     data = Path(args.data)
     neutral_path = data / "generic_neutral_mesh.obj"
@@ -39,14 +39,7 @@ def main() -> int:
         print(f"no ICT-FaceKit at {data}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
-    mesh = load_mesh(neutral_path)
-    fast = _ObjTargets(neutral_path, mesh)
-    sources = []
-    for f in _shape_files((str(data),), neutral_path):
-        d = fast.displacement(f)
-        if d is None:
-            d = load_target(f, mesh).positions - mesh.positions
-        sources.append((f.stem, d, {"source": "blendshape", "arkit": f.stem}))
+    mesh, sources = load_ict(data)
     t_load = time.perf_counter() - t0
     print(f"ICT-FaceKit: {mesh.n_vertices} render vertices, {len(mesh.faces)} triangles, "
           f"{len(sources)} shapes loaded in {t_load:.1f} s")

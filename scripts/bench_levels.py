@@ -71,10 +71,12 @@ def plot(rows: list, path: Path) -> None:
     series["render passes"] = [sum(v.get(KEY, 0) for k, v in r["live"]["stages"].items() if k not in STAGES) for r in rows]
     series["peer C loop"] = [r["peer_c_proc_ms" if KEY.startswith("proc") else "peer_c_ms"] for r in rows]
     series["peer numpy"] = [r["peer_numpy_proc_ms" if KEY.startswith("proc") else "peer_numpy_ms"] for r in rows]
+    series = {k: v for k, v in series.items() if any(x > 0 for x in v)}
     vals = [v for s in series.values() for v in s if v > 0]
     lo, hi = np.log10(min(vals)) - 0.2, np.log10(max(vals)) + 0.2
-    xlo, xhi = np.log10(min(xs)) - 0.1, np.log10(max(xs)) + 0.1
-    X = lambda x: L + (np.log10(x) - xlo) / (xhi - xlo) * (W - L - R)
+    # one column per level, in the order run (Medium and High share ICT's mesh: 52k triangles)
+    order = {id(r): i for i, r in enumerate(rows)}
+    X = lambda i: L + (i + 0.5) / len(rows) * (W - L - R)
     Y = lambda y: H - B - (np.log10(y) - lo) / (hi - lo) * (H - T - B)
     d.rectangle([L, T, W - R, H - B], outline="black")
     for e in range(int(np.floor(lo)), int(np.ceil(hi)) + 1):
@@ -83,18 +85,18 @@ def plot(rows: list, path: Path) -> None:
             if lo <= np.log10(v) <= hi:
                 d.line([L, Y(v), W - R, Y(v)], fill=(225, 225, 225))
                 d.text((L - 50, Y(v) - 6), f"{v:g}", fill="black")
-    for r, x in zip(rows, xs):
-        d.line([X(x), T, X(x), H - B], fill=(235, 235, 235))
-        d.text((X(x) - 30, H - B + 6), f"{r['level']} {x // 1000}k", fill="black")
-        d.text((X(x) - 30, H - B + 20), f"{r['map_size']}²", fill="black")
-    d.text((L, 12), f"ICT-FaceKit, CPU path, live 60 Hz stream: ms per frame per stage vs triangles (log-log, "
+    for i, r in enumerate(rows):
+        d.line([X(i), T, X(i), H - B], fill=(235, 235, 235))
+        d.text((X(i) - 30, H - B + 6), f"{r['level']} {r['triangles'] // 1000}k tris", fill="black")
+        d.text((X(i) - 30, H - B + 20), f"map {r['map_size']}^2", fill="black")
+    d.text((L, 12), f"ICT-FaceKit, CPU path, live 60 Hz stream: ms per frame per stage by level (log scale, "
                     f"{'process CPU time' if KEY.startswith('proc') else 'wall clock'})", fill="black")
-    d.text((L + 250, H - 22), "triangles (level, map size)", fill="black")
+    d.text((L + 250, H - 22), "level: triangles drawn, map size", fill="black")
     colours = [(200, 30, 30), (30, 120, 200), (20, 150, 60), (150, 60, 180), (120, 120, 120), (30, 200, 200),
                (0, 0, 0), (230, 140, 0)]
     for k, (name, ys) in enumerate(series.items()):
         c = colours[k % len(colours)]
-        pts = [(X(x), Y(y)) for x, y in zip(xs, ys) if y > 0]
+        pts = [(X(i), Y(y)) for i, y in enumerate(ys) if y > 0]
         if len(pts) > 1:
             d.line(pts, fill=c, width=3 if name.startswith("peer") else 2)
         for p in pts:
@@ -131,10 +133,14 @@ def main() -> int:
         return 2
     cache: dict = {}
     rows = []
-    for name in args.levels:
+    runs = [(n, LEVELS[n][2]) for n in args.levels]
+    if "low" in args.levels:   # Low's 128² maps under its finest LOD: the same texture-space work, 6x the triangles
+        runs.insert(args.levels.index("low") + 1, ("low", 0))
+    for name, lod in runs:
         pkg = bake_level(name, out, data, cache)
-        size, _, lod, _ = LEVELS[name]
-        js = out / f"{name}.bench.json"
+        size = LEVELS[name][0]
+        label = name if lod == LEVELS[name][2] else f"{name}@lod{lod}"
+        js = out / f"{label}.bench.json"
         cmd = [args.bench, str(pkg), "--json", str(js), "--cpu-only", "--frames", str(args.frames), "--size", args.size,
                "--lod", str(lod), "--threads", str(args.threads), "--quality", str(args.quality)]
         print("$", " ".join(cmd), file=sys.stderr)
@@ -144,11 +150,12 @@ def main() -> int:
         peer = b["peer"]
         np_ms, np_proc = numpy_peer(Path(peer["shapes_file"]), peer["shapes"], peer["vertices"], max(args.frames, 50))
         Path(peer["shapes_file"]).unlink()
-        row = {"level": name, "triangles": b["triangles"], "vertices": b["vertices"], "map_size": size,
+        row = {"level": label, "triangles": b["triangles"], "vertices": b["vertices"], "map_size": size,
                "maps": b["maps"], "threads": b["threads"], "quality": b["quality"], "viewport": b["viewport"], "context": b["context"],
                "live": cpu["live"], "held": cpu["held"], "rest": cpu["rest"], "peer_c_ms": peer["c_loop_ms"],
                "peer_c_proc_ms": peer["c_loop_proc_ms"],
-               "peer_numpy_ms": np_ms, "peer_numpy_proc_ms": np_proc, "peak_rss_mb": b["peak_rss_mb"], "bake_error": bake_error(pkg)}
+               "peer_numpy_ms": np_ms, "peer_numpy_proc_ms": np_proc, "peak_rss_mb": b["peak_rss_mb"], "package_pixels_mb": b["package_cpu_mb"],
+               "bake_error": bake_error(pkg)}
         bj = out / f"ict-{name}.bake.json"
         if bj.is_file():
             row["bake_s"] = json.loads(bj.read_text())["bake_wall_s"]
@@ -163,7 +170,7 @@ def main() -> int:
     print(f"\nICT-FaceKit levels, CPU path ({rows[0]['threads']} threads), draw: {rows[0]['context']}, "
           f"viewport {args.size}, render quality {args.quality}, {args.frames} frames per scenario; ms per frame of "
           f"{'process CPU time' if KEY.startswith('proc') else 'wall clock'}")
-    print(f"{'level':7s} {'tris':>7s} {'map':>5s} | {'live: compose':>13s} {'sim':>6s} {'displ':>6s} {'draw':>6s} "
+    print(f"{'level':9s} {'tris':>7s} {'map':>5s} | {'live: compose':>13s} {'sim':>6s} {'displ':>6s} {'draw':>6s} "
           f"{'passes':>6s} {'frame':>7s} {'fps':>5s} | {'held: interp':>12s} {'sim':>6s} | {'rest: sim':>9s} | "
           f"{'peer C':>6s} {'numpy':>6s} | {'live/peer':>9s} {'held/peer':>9s} | {'CPU MB':>6s} {'GPU MB':>6s} "
           f"{'RSS MB':>6s} | {'bake relRMS':>11s}")
@@ -171,15 +178,15 @@ def main() -> int:
         peer = min(r[pc], r[pn])
         live = ms(r, "live", "compose") + ms(r, "live", "sim") + ms(r, "live", "displace")
         held = ms(r, "held", "interp") + ms(r, "held", "sim") + ms(r, "held", "displace")
-        print(f"{r['level']:7s} {r['triangles']:7d} {r['map_size']:5d} | {ms(r, 'live', 'compose'):13.3f} "
+        print(f"{r['level']:9s} {r['triangles']:7d} {r['map_size']:5d} | {ms(r, 'live', 'compose'):13.3f} "
               f"{ms(r, 'live', 'sim'):6.3f} {ms(r, 'live', 'displace'):6.3f} {ms(r, 'live', 'draw'):6.2f} "
               f"{passes(r, 'live'):6.2f} {frame(r, 'live'):7.2f} {1000.0 / frame(r, 'live'):5.1f} | "
               f"{ms(r, 'held', 'interp'):12.3f} {ms(r, 'held', 'sim'):6.3f} | {ms(r, 'rest', 'sim'):9.3f} | "
               f"{r[pc]:6.3f} {r[pn]:6.3f} | {live / peer:9.1f} {held / peer:9.1f} | "
-              f"{r['live']['cpu_mb']:6.1f} {r['live']['gpu_mb']:6.1f} {r['peak_rss_mb']:6.1f} | "
+              f"{r['live']['cpu_mb'] - r['package_pixels_mb']:6.1f} {r['live']['gpu_mb']:6.1f} {r['peak_rss_mb']:6.1f} | "
               f"{r['bake_error']['median_rel_rms'] * 100:10.2f}%")
     print("(live/peer, held/peer: compose+sim+displace and interp+sim+displace over the faster peer; process_time "
-          "has a coarse tick on some systems; CPU MB includes the package pixels the bench keeps; "
+          "has a coarse tick on some systems; CPU MB: the face's own (the package pixels the bench keeps for its peer left out); RSS: the whole bench process; "
           f"JSON {out / 'levels.json'}, plot {out / 'levels.png'})")
     return 0
 

@@ -28,6 +28,20 @@ static fl_package *load(const char *name)
     return pkg;
 }
 
+/* the package's map pixels and regions, by map index (freed by the caller) */
+static void package_maps(const fl_package *pkg, const float ***maps, int **reg)
+{
+    int n = fl_package_map_count(pkg);
+    *maps = calloc((size_t)n + 1, sizeof **maps);
+    *reg = calloc((size_t)n * 4 + 4, sizeof(int));
+    for (int i = 0; i < n; i++) {
+        fl_map_info info;
+        fl_package_map_info(pkg, i, &info);
+        memcpy(*reg + 4 * i, info.region, sizeof info.region);
+        (*maps)[i] = fl_package_map_pixels(pkg, i);
+    }
+}
+
 static double max_abs_diff(const float *a, const float *b, size_t n, size_t *bits_differ)
 {
     double m = 0;
@@ -68,14 +82,9 @@ static void test_sparse_compose(const char *name)
     int w, h, n = fl_package_map_count(pkg);
     fl_package_map_size(pkg, &w, &h);
     size_t nf = (size_t)w * h * 4;
-    const float **maps = calloc((size_t)n + 1, sizeof *maps);
-    int *reg = calloc((size_t)n * 4 + 4, sizeof(int));
-    for (int i = 0; i < n; i++) {
-        fl_map_info info;
-        fl_package_map_info(pkg, i, &info);
-        memcpy(reg + 4 * i, info.region, sizeof info.region);
-        maps[i] = fl_package_map_pixels(pkg, i);
-    }
+    const float **maps;
+    int *reg;
+    package_maps(pkg, &maps, &reg);
     fl_sparse_maps *s = NULL;
     fl_threads *two = NULL;
     CHECK_STATUS(fl_sparse_maps_build(w, h, n, maps, reg, &s), FL_OK);
@@ -136,15 +145,11 @@ static void test_sim_grid(const char *name)
     fl_package_map_size(pkg, &w, &h);
     size_t texels = (size_t)w * h, nf = texels * 4;
     float *cov = calloc(texels, 4), *chart = calloc(texels, 4), *wt = calloc((size_t)n + 1, 4);
-    const float **maps = calloc((size_t)n + 1, sizeof *maps);
-    int *reg = calloc((size_t)n * 4 + 4, sizeof(int));
-    for (int i = 0; i < n; i++) {
-        fl_map_info info;
-        fl_package_map_info(pkg, i, &info);
-        memcpy(reg + 4 * i, info.region, sizeof info.region);
-        maps[i] = fl_package_map_pixels(pkg, i);
+    const float **maps;
+    int *reg;
+    package_maps(pkg, &maps, &reg);
+    for (int i = 0; i < n; i++)
         for (size_t t = 0; t < texels; t++) if (maps[i][4 * t + 3] > 0) cov[t] = 1;
-    }
     fl_sim_chart_ids(w, h, cov, chart);
     fl_sim_params p;
     fl_sim_default_params(&p);
