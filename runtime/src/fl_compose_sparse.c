@@ -180,6 +180,17 @@ __attribute__((target("avx,f16c"))) static void add_tile_f16c(float *acc, const 
         _mm256_storeu_ps(acc, _mm256_add_ps(_mm256_loadu_ps(acc), _mm256_mul_ps(va, _mm256_mul_ps(A, v))));
     }
 }
+
+/* Four texels per 512-bit step: the same operations again. */
+__attribute__((target("avx512f"))) static void add_tile_avx512(float *acc, const uint16_t *b, float a)
+{
+    __m512 va = _mm512_set1_ps(a);
+    for (int j = 0; j < TT; j += 4, b += 16, acc += 16) {
+        __m512 v = _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)b));
+        __m512 A = _mm512_permute_ps(v, 0xff);
+        _mm512_storeu_ps(acc, _mm512_add_ps(_mm512_loadu_ps(acc), _mm512_mul_ps(va, _mm512_mul_ps(A, v))));
+    }
+}
 #endif
 
 typedef void (*add_tile_fn)(float *, const uint16_t *, float);
@@ -190,8 +201,9 @@ static add_tile_fn pick_kernel(void)
     static int have = -1;
     if (have < 0) {
         __builtin_cpu_init();
-        have = __builtin_cpu_supports("avx") && __builtin_cpu_supports("f16c");
+        have = __builtin_cpu_supports("avx512f") ? 2 : __builtin_cpu_supports("avx") && __builtin_cpu_supports("f16c");
     }
+    if (have == 2) return add_tile_avx512;
     if (have) return add_tile_f16c;
 #endif
     return add_tile_c;
