@@ -9,6 +9,7 @@
  * scattering (default). --camera: degrees around and above the face, DIST × the distance
  * that frames it (default 0,0,1; --yaw DEG = --camera DEG,0,1). --light: the key light's
  * direction in the camera's frame (x right, y up, z toward the camera; default -0.5,0.6,1).
+ * --skip shadow,irradiance,blur: leave those passes out whatever the quality.
  *
  *   facelib-render PACKAGE --track track.json [--fps 30] --out talk.mp4 | --out frames/
  *                  [--audio speech.wav] [--simulate] [--frames A:B] [--probe-vertices I,J,… --probe-out F.csv]
@@ -46,7 +47,8 @@ static int usage(const char *msg)
     fprintf(stderr, "usage: facelib-render PACKAGE (--weights NAME=W[,NAME=W...] | --expression NAME)\n"
                     "       [--sim-steps N] [--size WxH] [--backend osmesa|egl|cpu] [--yaw DEG] [--lod N]\n"
                     "       [--half] [--quality 0..3] [--camera YAW,PITCH,DIST] [--light X,Y,Z]\n"
-                    "       [--debug wrinkles|irradiance|shadow|normals] --out frame.png [--dump-map final.exr]\n"
+                    "       [--debug wrinkles|irradiance|shadow|normals] [--skip shadow,irradiance,blur,wrinkles]\n"
+                    "       --out frame.png [--dump-map final.exr]\n"
                     "   or: facelib-render PACKAGE --track track.json [--fps 30] --out talk.mp4|frames/ [--audio speech.wav]\n"
                     "       [--simulate] [--frames A:B] [--probe-vertices I,J,... --probe-out probe.csv] [--size WxH] [--backend ...]\n"
                     "       [--quality 0..3] [--camera YAW,PITCH,DIST] [--light X,Y,Z]\n");
@@ -322,7 +324,19 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--yaw")) { char *e; yaw = strtof(v, &e); if (*e) return usage("--yaw needs degrees"); i++; }
         else if (!strcmp(a, "--shadow-size")) { char *e; ro.shadow_size = (int)strtol(v, &e, 10); if (*e || ro.shadow_size < 64 || ro.shadow_size > 4096) return usage("--shadow-size needs 64..4096"); i++; }
         else if (!strcmp(a, "--texture-size")) { char *e; ro.texture_size = (int)strtol(v, &e, 10); if (*e || ro.texture_size < 256 || ro.texture_size > 1024) return usage("--texture-size needs 256..1024"); i++; }
-        else if (!strcmp(a, "--quality")) { char *e; ro.quality = (int)strtol(v, &e, 10); if (*e || ro.quality < 0 || ro.quality > 3) return usage("--quality needs 0..3"); i++; }
+        else if (!strcmp(a, "--skip")) {
+            static const char *const names[] = {"shadow", "irradiance", "blur", "wrinkles"};
+            static const fl_stage stages[] = {FL_STAGE_SHADOW, FL_STAGE_IRRADIANCE, FL_STAGE_BLUR, FL_STAGE_WRINKLES};
+            for (const char *q = v; *q;) {
+                size_t len = strcspn(q, ",");
+                int k = 0;
+                while (k < 4 && (strlen(names[k]) != len || strncmp(q, names[k], len))) k++;
+                if (k == 4) return usage("--skip takes shadow, irradiance, blur, wrinkles (comma-separated)");
+                ro.skip |= 1u << stages[k];
+                q += len + (q[len] == ',');
+            }
+            i++;
+        }         else if (!strcmp(a, "--quality")) { char *e; ro.quality = (int)strtol(v, &e, 10); if (*e || ro.quality < 0 || ro.quality > 3) return usage("--quality needs 0..3"); i++; }
         else if (!strcmp(a, "--camera")) {
             if (sscanf(v, "%f,%f,%f", &yaw, &pitch, &dist) != 3 || !(dist > 0.0f) || pitch < -89.0f || pitch > 89.0f)
                 return usage("--camera needs YAW,PITCH,DIST (degrees, degrees in -89..89, DIST > 0)");

@@ -38,6 +38,14 @@ static void test_exit_codes(void)
     CHECK_EQ_INT(run(a), 2);
     snprintf(a, sizeof a, "%s --weights jawOpen=1 --size 32x32 --out /nonexistent/dir/r.png", pkg);
     CHECK_EQ_INT(run(a), 1);
+    static const char *const bad_render[] = {"--quality 4", "--debug bogus", "--camera 0,95,1", "--light 0,0,0", "--skip bogus"};
+    for (int i = 0; i < 5; i++) {   /* the render options: usage errors */
+        snprintf(a, sizeof a, "%s --weights jawOpen=1 %s --size 8x8 --out build/tests/r.png", pkg, bad_render[i]);
+        CHECK_EQ_INT(run(a), 2);
+    }
+    snprintf(a, sizeof a, "%s --weights jawOpen=1 --quality 0 --camera 30,10,1.2 --light 1,1,1 --debug normals "
+             "--skip shadow --size 8x8 --out build/tests/r.png", pkg);
+    CHECK_EQ_INT(run(a), 0);
 }
 
 static double diff(const unsigned char *a, const unsigned char *b, int n, int *differing)
