@@ -29,12 +29,21 @@ fl_status fl_image_read(const char *path, int *w, int *h, uint8_t **out_rgba)
         return fl_fail(FL_E_IMAGE_TOO_LARGE, "%s: %d x %d, limit %d", path, iw, ih, FL_MAX_TEXTURE_SIZE);
     }
     uint8_t *px = stbi_load_from_memory(bytes, (int)len, &iw, &ih, &comp, 4);
-    free(bytes);
-    if (px == NULL) { /* stb says "outofmem" when its own allocation fails: not a bad file */
+    if (px == NULL) {
+        /* stb says "outofmem" when its own allocation fails, but not always: its zlib returns
+         * NULL on a failed malloc without a reason, leaving the last format probe's ("no SOI").
+         * So a decode failure is FL_E_NOMEM when what the decode needs (file, inflated rows,
+         * RGBA out) cannot be had now; otherwise the file is bad. */
         const char *why = stbi_failure_reason();
-        return fl_fail(why && strcmp(why, "outofmem") == 0 ? FL_E_NOMEM : FL_E_IMAGE_READ,
-                       "%s: decoding failed (%s)", path, why ? why : "?");
+        size_t need = len + (size_t)iw * (size_t)ih * 9u;
+        void *probe = (why && strcmp(why, "outofmem") == 0) ? NULL : malloc(need);
+        int nomem = probe == NULL;
+        free(probe);
+        free(bytes);
+        return fl_fail(nomem ? FL_E_NOMEM : FL_E_IMAGE_READ, "%s: decoding failed (%s)", path,
+                       nomem ? "out of memory" : (why ? why : "?"));
     }
+    free(bytes);
     /* Hand back memory from our own malloc so fl_package_free needs one rule. */
     size_t n = (size_t)iw * (size_t)ih * 4;
     uint8_t *own = malloc(n);
