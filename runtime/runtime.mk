@@ -129,7 +129,8 @@ $(RT_DATA)/ict.facepkg/package.json: | venv
 	$(call RT_BAKE,$(RT_ICT)/generic_neutral_mesh.obj -b $(RT_ICT),ict)
 
 # Lee Perry-Smith: a glb with no blend shapes; the muscles (placed from the landmark file in
-# tests/data) are what the baker bakes. Its UVs ignore the glTF convention (SOURCE.md).
+# tests/data) are what the baker bakes. Its UVs ignore the glTF convention (SOURCE.md). The
+# glb embeds no images: its colour and normal maps are the jpgs beside it.
 RT_LPS      := ../shared/data/lee-perry-smith
 $(RT_DATA)/lps.facepkg/package.json: | venv
 	@mkdir -p $(RT_DATA)
@@ -137,9 +138,16 @@ $(RT_DATA)/lps.facepkg/package.json: | venv
 	rm -rf $(RT_DATA)/lps.facepkg; \
 	$(BAKE) muscles $(RT_LPS)/LeePerrySmith.glb --landmarks tests/data/lee-perry-smith.landmarks.json \
 	    --uv-convention obj --out $(RT_DATA)/lps-muscles.json > $(RT_DATA)/lps-muscles.log 2>&1; \
-	$(call RT_BAKE,$(RT_LPS)/LeePerrySmith.glb --uv-convention obj --muscles $(RT_DATA)/lps-muscles.json,lps)
+	$(call RT_BAKE,$(RT_LPS)/LeePerrySmith.glb --uv-convention obj --muscles $(RT_DATA)/lps-muscles.json \
+	    --color-map $(RT_LPS)/color.jpg --normal-map $(RT_LPS)/normal.jpg,lps)
 
-RT_REAL_DATA := $(RT_DATA)/demo.facepkg/package.json
+# Two packages of one normal-mapped model, on its own UVs and on an atlas (test_surface.c).
+$(RT_DATA)/nm/.stamp: tests/runtime/make_normal_map_packages.py tests/authoring/meshkit.py | venv
+	rm -rf $(RT_DATA)/nm
+	$(PY) tests/runtime/make_normal_map_packages.py $(RT_DATA)/nm > $(RT_DATA)/nm.log 2>&1 || { tail -5 $(RT_DATA)/nm.log; exit 1; }
+	@touch $@
+
+RT_REAL_DATA := $(RT_DATA)/demo.facepkg/package.json $(RT_DATA)/nm/.stamp
 ifneq ($(wildcard $(RT_ICT)/generic_neutral_mesh.obj),)
 RT_REAL_DATA += $(RT_DATA)/ict.facepkg/package.json
 else ifneq ($(CI),)

@@ -11,6 +11,8 @@ in vec3 v_pos;
 in vec3 v_nrm;
 in vec2 v_uv;
 in vec2 v_duv;
+in vec4 v_tan;
+in vec4 v_tan0;
 flat in float v_chart;         // FL_CHARTS: this point's chart (fl_pass_irradiance.c)
 uniform sampler2D u_color;
 uniform sampler2D u_scatter;   // texture space = deformation UV, rasterised at v_duv (FL_TEXSPACE)
@@ -56,7 +58,7 @@ void main()
     vec3 ng = normalize(v_nrm);
     bool back = dot(ng, v) < 0.0;     // the inside of an open mesh (eyelid slits, mouth):
     if (back) ng = -ng;               // lit as seen; its texture-space irradiance is the outside's
-    vec3 n = fl_surface_normal(ng, vec3(0.0), 1.0, v_uv, vec3(0.0), 1.0, v_duv);   // wt-9s: pass v_tan0, v_tan
+    vec3 n = fl_surface_normal(ng, v_tan0.xyz, v_tan0.w, v_uv, v_tan.xyz, v_tan.w, v_duv);
     if (dot(n, v) < 0.0) n = normalize(n - 1.01 * dot(n, v) * v);
     vec3 albedo = fl_from_srgb(texture(u_color, vec2(v_uv.x, 1.0 - v_uv.y)).rgb) * u_tint;
     float vis = fl_shadow(v_pos);

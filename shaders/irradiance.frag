@@ -12,6 +12,8 @@ in vec3 v_pos;
 in vec3 v_nrm;
 in vec2 v_uv;
 in vec2 v_duv;
+in vec4 v_tan;
+in vec4 v_tan0;
 flat in float v_chart;
 uniform sampler2D u_color;
 uniform float u_mm_per_unit;
@@ -19,7 +21,7 @@ layout(location = 0) out vec4 o_irradiance;
 layout(location = 1) out vec4 o_stretch;
 void main()
 {
-    vec3 n = fl_surface_normal(normalize(v_nrm), vec3(0.0), 1.0, v_uv, vec3(0.0), 1.0, v_duv);   // wt-9s: v_tan0, v_tan
+    vec3 n = fl_surface_normal(normalize(v_nrm), v_tan0.xyz, v_tan0.w, v_uv, v_tan.xyz, v_tan.w, v_duv);
     vec3 albedo = fl_from_srgb(texture(u_color, vec2(v_uv.x, 1.0 - v_uv.y)).rgb);
     o_irradiance = vec4(fl_irradiance(n, fl_shadow(v_pos)) * sqrt(albedo), 1.0);
     o_stretch = vec4(length(dFdx(v_pos)) * u_mm_per_unit, length(dFdy(v_pos)) * u_mm_per_unit, v_chart, 1.0);

@@ -1,13 +1,47 @@
-// skin_surface.glsl: the shading normal, the hook the normal-map and wrinkle work fills in
-// (issue 9, wt-9s): fl_surface_normal gets the interpolated displaced normal n, the
-// TEXCOORD_0 tangent frame (t0, w0) and UV, the TANGENT frame (t, w) and the deformation UV;
-// returns the normal-mapped, wrinkle-blended normal. Called by final.frag and
-// irradiance.frag. Until it lands: the geometric normal. Uniforms it needs are bound by
-// fl_pass_surface_uniforms (fl_render.c); u_quality lets it skip the maps below quality 1.
+// skin_surface.glsl: the shading normal (fl_pass_surface.c binds its inputs through
+// fl_pass_surface_uniforms). fl_surface_normal gets the interpolated displaced normal n, the
+// TEXCOORD_0 frame (t0, w0: _TANGENT0 in atlas packages) and UV, the TANGENT frame (t, w) and
+// the deformation UV; it applies the model's tangent-space normal map (OpenGL +Y, on
+// TEXCOORD_0), then blends the wrinkle maps (deformation UV, TANGENT frame) by the compression
+// s of the final map (fl_wrinkle.c): s > 0 the compressed map, s < 0 the stretched one, by
+// clamp(gain·s, −1, 1). Tangents are made ⟂ to the displaced n here (Gram-Schmidt), so the
+// frames follow the deformation with the normal. Called by final.frag and irradiance.frag.
 uniform int u_quality;
+uniform sampler2D u_normal_map, u_wrinkle_compress, u_wrinkle_stretch, u_wrinkle_s;
+uniform float u_wrinkle_gain;
+uniform int u_surface_flags;   // 1 normal map, 2 compressed wrinkles, 4 stretched wrinkles, 8 s computed
+
+vec2 fl_tex_st(vec2 uv) { return vec2(uv.x, 1.0 - uv.y); }   // v up → texture t (row 0 on top)
+// the tangent-space normal ts in the frame (t made ⟂ n, B = w·(n × T), n)
+vec3 fl_in_frame(vec3 n, vec3 t, float w, vec3 ts)
+{
+    vec3 T = t - n * dot(n, t);
+    float l = length(T);
+    if (l < 1e-6) return n;
+    T /= l;
+    return normalize(T * ts.x + w * cross(n, T) * ts.y + n * ts.z);
+}
+float fl_wrinkle_factor(vec2 duv)
+{
+    if ((u_surface_flags & 8) == 0) return 0.0;
+    return clamp(u_wrinkle_gain * texture(u_wrinkle_s, fl_tex_st(duv)).r, -1.0, 1.0);
+}
 vec3 fl_surface_normal(vec3 n, vec3 t0, float w0, vec2 uv0, vec3 t, float w, vec2 duv)
 {
-    return normalize(n);
+    n = normalize(n);
+    if ((u_surface_flags & 1) != 0) n = fl_in_frame(n, t0, w0, texture(u_normal_map, fl_tex_st(uv0)).xyz * 2.0 - 1.0);
+    if ((u_surface_flags & 6) != 0) {
+        float s = fl_wrinkle_factor(duv);
+        vec3 m = vec3(0.0, 0.0, 1.0);
+        if (s > 0.0 && (u_surface_flags & 2) != 0) m = mix(m, texture(u_wrinkle_compress, fl_tex_st(duv)).xyz * 2.0 - 1.0, s);
+        if (s < 0.0 && (u_surface_flags & 4) != 0) m = mix(m, texture(u_wrinkle_stretch, fl_tex_st(duv)).xyz * 2.0 - 1.0, -s);
+        n = fl_in_frame(n, t, w, normalize(m));
+    }
+    return n;
 }
-// The wrinkle debug view (paper fig. 15: compression s as colour); grey until wrinkles land.
-vec3 fl_wrinkle_debug(vec2 duv) { return vec3(0.5); }
+// The wrinkle debug view (paper fig. 15): red compressed (s > 0), blue stretched, grey 0.
+vec3 fl_wrinkle_debug(vec2 duv)
+{
+    float s = fl_wrinkle_factor(duv);
+    return s > 0.0 ? mix(vec3(0.5), vec3(1.0, 0.1, 0.05), s) : mix(vec3(0.5), vec3(0.05, 0.2, 1.0), -s);
+}

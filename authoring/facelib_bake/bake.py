@@ -23,11 +23,11 @@ from .package.glb import write_glb
 from .package.schema import schema_errors
 from .package.write import PackageWriter
 from .raster import TexelFit, dilate, footprint_mask, rasterize, sample_bilinear
+from .textures import write_textures
 from .uv.deform_atlas import deformation_uv
 
 MOVE_THRESHOLD = 1e-6       # |d| above this (model units) = the vertex moves (ICT midline noise ~1e-12)
 ERROR_BOUND = {"rel_rms": 0.01, "rel_max": 0.25}   # issue 2's bounds; check fails a map above them
-NEUTRAL_SKIN = (196, 152, 128)
 OVERSHOOT = 3.5            # largest texel |RGB| allowed, x the largest vertex displacement (check warns past 4x)
 MAP_BATCH = 8               # maps solved together (right-hand sides of one factorisation)
 NAME_RE = re.compile(r"[^A-Za-z0-9_.-]")
@@ -72,31 +72,6 @@ def _region(rgba: np.ndarray) -> list[int] | None:
     return [int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max())]
 
 
-def _write_color(w: PackageWriter, mesh, skin_parts, notes: list[str]) -> str:
-    from PIL import Image
-
-    dst = w.path("textures/color.png")
-    tex = None
-    # the skin part with the most faces that names a texture file
-    for part in sorted(skin_parts, key=lambda p: -len(mesh.part_faces([p]))):
-        if mesh.textures.get(part):
-            tex = mesh.textures[part]
-            break
-    if tex is None:
-        tex = next((t for t in mesh.textures.values() if t), None)
-    if tex is not None:
-        try:
-            Image.open(tex).convert("RGB").save(dst)
-            notes.append(f"textures/color.png from {Path(tex).name}")
-            return "textures/color.png"
-        except OSError as e:
-            notes.append(f"the colour texture {tex} could not be read ({e}); a neutral skin grey is used")
-    else:
-        notes.append("the mesh names no colour texture; textures/color.png is a neutral skin grey (16×16)")
-    Image.new("RGB", (16, 16), NEUTRAL_SKIN).save(dst)
-    return "textures/color.png"
-
-
 def _validation_findings(mesh, map_size, displacements=None) -> tuple[Findings, str | None]:
     from .mesh.findings import validate_mesh
     try:
@@ -112,7 +87,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                  scale: dict | None = None,
                  muscles: dict | None = None, lods: int = 1, force_atlas: bool = False, smooth: float = 1e-3,
                  threshold: float = MOVE_THRESHOLD, progress: bool = False, frame_uv: str = "auto", smooth_frame_iters: int = 20, smooth_normal_iters: int = 2, extra_findings: Findings | None = None,
-                 validate: bool = True, visemes: dict | None = None) -> dict:
+                 validate: bool = True, visemes: dict | None = None, texture_maps: dict | None = None,
+                 wrinkles: str = "auto") -> dict:
     """Bake `sources` on `mesh` into the package directory `out` (atomically). Returns the
     summary (also what --json prints). Raises FaceLibError for input the user can fix."""
     t_start = time.perf_counter()
@@ -209,6 +185,13 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             map_entries, report_maps = [], []
             dt = DTYPES[precision]
             solved: dict[int, np.ndarray] = {}
+            synth = None
+            if wrinkles == "auto":
+                from .wrinkles import WrinkleSynth, mm_per_unit, texel_spacing
+                mpu, note = mm_per_unit(units, float(np.ptp(mesh.positions[vm], axis=0).max()))
+                if note:
+                    notes.append(note)
+                synth = WrinkleSynth(texel_spacing(mesh.positions[vm], duv.faces, duv.uv, size), mpu)
             fr_d = tuple(a[dv] for a in fr)
             for si, (mname, meta) in enumerate(zip(names, metas)):
                 d = D[si][vm]
@@ -235,6 +218,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                 region = _region(stored.astype(np.float32))
                 rel = f"maps/{mname}.exr"
                 write_map(w.path(rel), stored, precision)
+                if synth is not None:
+                    synth.add(stored)
                 entry = {"name": mname, "file": rel, "source": meta.get("source", "blendshape")}
                 if meta.get("arkit"):
                     entry["arkit"] = meta["arkit"]
@@ -260,7 +245,9 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             lod_files, vcounts, tcounts, lod_reports = _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D,
                                                                       size, precision, threshold, report_maps)
             timings["geometry"] = time.perf_counter() - t0
-            textures = {"color": _write_color(w, mesh, skin_parts, notes)}
+            textures = write_textures(w, mesh, skin_parts, notes, **(texture_maps or {}))
+            if synth is not None:
+                textures.update(_write_wrinkles(w, synth, notes))
             exprs = [{"name": e["name"], "kind": "shape", "weights": {e["name"]: 1.0}} for e in map_entries]
             # The viseme library in this package's maps (ARKit names, FACS fallback); the
             # caller's own expressions of the same name win.
@@ -341,14 +328,53 @@ def _finish_map(img: np.ndarray, fit: TexelFit, uv_d: np.ndarray, moving_d: np.n
     return out
 
 
+def _write_wrinkles(w, synth, notes: list[str]) -> dict:
+    """textures/wrinkle_{compress,stretch}.png synthesised from the maps (wrinkles.py)."""
+    from PIL import Image
+
+    comp, stre, summary = synth.finish()
+    Image.fromarray(comp).save(w.path("textures/wrinkle_compress.png"))
+    Image.fromarray(stre).save(w.path("textures/wrinkle_stretch.png"))
+    notes.append(f"wrinkle maps synthesised from the deformation maps (--wrinkles auto): "
+                 f"{summary['compressed_regions']} compressed and {summary['stretched_regions']} stretched regions, "
+                 f"grooves {summary['spacing_mm']} mm apart and {summary['depth_mm']} mm deep, "
+                 f"{summary['resolution'][0]}x{summary['resolution'][1]} on the deformation UV")
+    return {"wrinkle_compress": "textures/wrinkle_compress.png", "wrinkle_stretch": "textures/wrinkle_stretch.png"}
+
+
+def _orthogonal_to(T, N):
+    """T made unit and ⟂ N (Gram-Schmidt; the fallback tangent where T ∥ N)."""
+    from .frames import _fallback_tangent
+    T = T - (T * N).sum(1, keepdims=True) * N
+    ln = np.linalg.norm(T, axis=1)
+    bad = ln < 1e-9
+    T[bad] = _fallback_tangent(N[bad])
+    ln[bad] = 1.0
+    return T / ln[:, None]
+
+
+def uv0_frames(mesh, vm, N):
+    """The TEXCOORD_0 frame (T0, B0, N, w0) of the package vertices `vm` in an atlas package:
+    the same T and handedness a TEXCOORD_0 package of this mesh has in TANGENT (tangent_frames
+    over the artist's UVs, on the mesh's own vertices), made ⟂ this package's NORMAL `N`.
+    Normal maps painted on TEXCOORD_0 are read in it, so they shade the same in both kinds."""
+    T, _, _, w = tangent_frames(mesh.positions, mesh.faces, None, mesh.uv, weld=mesh.weld)
+    T0 = _orthogonal_to(T[vm], N)
+    return T0, w[vm, None] * np.cross(N, T0), N, w[vm]
+
+
 def _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D, size, precision, threshold, report_maps):
     """geometry/lod0.glb (the measured mesh) and, with lods > 1, the coarser levels."""
     vm = duv.vmap
     T, B, N, wsign = fr
     uv0 = mesh.uv[vm] if mesh.uv is not None else duv.uv
     attrs = {"POSITION": mesh.positions[vm], "NORMAL": N, "TANGENT": np.c_[T, wsign], "TEXCOORD_0": uv0}
+    fr0 = None
     if duv.attribute == "TEXCOORD_1":
         attrs["TEXCOORD_1"] = duv.uv
+        if mesh.uv is not None:
+            fr0 = uv0_frames(mesh, vm, N)
+            attrs["_TANGENT0"] = np.c_[fr0[0], fr0[3]]
     if not duv.deform.all():
         attrs["_DEFORM"] = duv.deform.astype(np.float64)
     write_glb(w.path("geometry/lod0.glb"), attrs, duv.faces)
@@ -368,6 +394,9 @@ def _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D, size, precisi
                   "TEXCOORD_0": (lmesh.uv[lvm] if lmesh.uv is not None else lduv.uv)}
             if duv.attribute == "TEXCOORD_1":
                 la["TEXCOORD_1"] = lduv.uv
+                if fr0 is not None:
+                    l0 = carried_frames(lod, (fr0[0], fr0[1], N, fr0[3]))
+                    la["_TANGENT0"] = np.c_[_orthogonal_to(l0[0][lvm], lfr[2]), l0[3][lvm]]
             if not lduv.deform.all():
                 la["_DEFORM"] = lduv.deform.astype(np.float64)
             rel = f"geometry/lod{li}.glb"

@@ -109,6 +109,8 @@ typedef struct fl_mesh_view {       /* one level of detail, arrays owned by the 
     const float *deform_uv;                      /* uv0 or uv1, as geometry.deformation_uv says */
     const float *deform;                         /* 1 float per vertex, 1 = the maps move it */
     const uint32_t *indices;
+    const float *tangents_uv0;                   /* 4 per vertex: the TEXCOORD_0 frame normal maps use (_TANGENT0
+                                                    in atlas packages, else = tangents) */
 } fl_mesh_view;
 
 fl_status fl_package_load(const char *dir, fl_package **out);   /* read and check a whole package directory */
@@ -244,19 +246,30 @@ int fl_sim_grid_step(fl_sim_grid *g, const fl_sim_params *p, float h_dt, float t
 int fl_sim_grid_tiles(const fl_sim_grid *g);                          /* tiles holding chart texels */
 int fl_sim_grid_awake(const fl_sim_grid *g);                          /* of them, awake now */
 
-/* 4. Displacement (paper §7; docs/DESIGN.md §4.4):
- *    p' = p + TBN·bilinear(D)(deformation UV) (B = w·(N × T)); static
- *    vertices (deform = 0) stay. The normal follows the deformation: each vertex keeps two
- *    neighbours from one of its triangles (edges e_a, e_b and their deformation UVs); D is
- *    sampled at the neighbours' own UVs (never across a chart border, unlike a texel-offset
- *    difference) and moves each neighbour in its own frame (a displacement is often larger
- *    than an edge: a few degrees between frames would tilt the edge), and N turns by the
- *    rotation taking e_a × e_b to the displaced e'_a × e'_b. */
-fl_status fl_displace_neighbours(const fl_mesh_view *mesh, float *edges /* 6 per vertex: e_a, e_b */,
-                                 float *uvs /* 4 per vertex: uv_a, uv_b */,
-                                 float *frames /* 14 per vertex: T_a (xyzw), N_a, T_b (xyzw), N_b */);   /* from the largest deforming triangle at each vertex; zeros if none */
-void fl_displace_cpu(const fl_mesh_view *mesh, const float *edges, const float *uvs, const float *frames, int w, int h,
+/* 4. Displacement (paper §7; docs/DESIGN.md §4.4): p' = p + TBN·bilinear(D)(deformation UV) (B = w·(N × T)); static
+ *    vertices (deform = 0) stay. The normal follows the displaced surface: N turns by the
+ *    rotation taking the area-weighted normal of the vertex's ring of triangles at rest to
+ *    that of the same triangles displaced (each corner moved by D at its own UV in its own
+ *    frame, so never across a chart border or a slit). Copies of a vertex split at UV seams
+ *    (same position, normals within 25°) share one ring, so seams shade as one surface;
+ *    copies on a fold (a hard edge in NORMAL) keep their own. */
+typedef struct fl_displace_rings {
+    uint32_t vertex_count, entry_count;
+    uint32_t *first, *count;        /* per vertex: its ring's entries [first, first + count) */
+    uint32_t *tri;                  /* 3 per entry: a ring triangle's corners, the vertex's own copy first, winding kept */
+} fl_displace_rings;
+fl_status fl_displace_rings_build(const fl_mesh_view *mesh, fl_displace_rings *out);
+void fl_displace_rings_free(fl_displace_rings *r);
+void fl_displace_cpu(const fl_mesh_view *mesh, const fl_displace_rings *rings, int w, int h,
                      const float *map_rgba, float *out_pos, float *out_nrm);   /* the CPU path's vertex buffer */
+
+/* 5. Wrinkles (paper §7; docs/DESIGN.md §4): the skin's compression per texel of the final map (RGBA, row 0 top),
+ *    s = −(∂D_T/∂u + ∂D_B/∂v)/2 per unit surface length (inv_spacing = texels per model
+ *    unit), a strain: s > 0 compressed, s < 0 stretched. Differences stay inside each texel's
+ *    chart (ids as fl_sim_chart_ids; one-sided at a border, 0 outside every chart). */
+void fl_wrinkle_cpu(int w, int h, const float *chart_ids, const float *D_rgba, float inv_spacing, float *s_out);
+fl_status fl_wrinkle_gl(int w, int h, unsigned chart_tex /* GL_R32F */, unsigned D_tex, float inv_spacing,
+                        unsigned s_tex /* GL_R32F, w×h */);
 
 /* ==== Face object ====================================================================== */
 /* The face: a package on the GPU (or on the CPU reference path), animated and drawn into the

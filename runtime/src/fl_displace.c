@@ -1,7 +1,8 @@
 /* fl_displace.c: stage 4, displacement (docs/DESIGN.md §4.4): each deforming vertex moves by
  * TBN·D, D read bilinearly from the final map at its deformation UV; its normal turns with
- * the displaced tangent plane. CPU reference (the CPU path's vertex buffer) and the GL
- * pass (displace.vert: drawing, and transform feedback to read the vertices back). */
+ * the displaced surface (the ring of triangles, facelib.h). CPU reference (the CPU path's
+ * vertex buffer) and the GL pass (displace.vert: drawing, and transform feedback to read the
+ * vertices back). */
 #include "fl_gl.h"
 #include "fl_threads.h"
 
@@ -16,40 +17,78 @@ static void uv_to_texel(const float *uv, int w, int h, float *px, float *py)
     *py = (1.0f - uv[1]) * (float)h - 0.5f;
 }
 
-fl_status fl_displace_neighbours(const fl_mesh_view *m, float *edges, float *uvs, float *frames)
+/* Vertices at one position whose normals agree (UV-seam copies) form one group: sort by
+ * position, then split each run by normal. */
+static const float *g_sort_pos;
+static int by_position(const void *a, const void *b)
 {
-    if (!m || !edges || !uvs || !frames || !m->deform_uv) return fl_fail(FL_E_ARGUMENT, "fl_displace_neighbours: NULL argument");
-    size_t nv = m->vertex_count;
-    float *best = calloc(nv, sizeof *best);
-    if (!best) return fl_fail(FL_E_NOMEM, "fl_displace_neighbours: out of memory");
-    memset(edges, 0, nv * 6 * sizeof(float));
-    memset(uvs, 0, nv * 4 * sizeof(float));
-    memset(frames, 0, nv * 14 * sizeof(float));
-    for (uint32_t t = 0; t + 2 < m->index_count; t += 3) {
-        const uint32_t *f = m->indices + t;
-        if (!(m->deform[f[0]] > 0.5f && m->deform[f[1]] > 0.5f && m->deform[f[2]] > 0.5f)) continue;
-        const float *p0 = m->positions + 3 * f[0], *p1 = m->positions + 3 * f[1], *p2 = m->positions + 3 * f[2];
-        float e1[3] = {p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]}, e2[3] = {p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]};
-        float c[3] = {e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]};
-        float area = c[0] * c[0] + c[1] * c[1] + c[2] * c[2];
-        for (int k = 0; k < 3; k++) {
-            uint32_t v = f[k], a = f[(k + 1) % 3], b = f[(k + 2) % 3];   /* keeps the winding: e_a × e_b ∥ face normal */
-            if (!(area > best[v])) continue;
-            best[v] = area;
-            for (int i = 0; i < 3; i++) {
-                edges[6 * v + i] = m->positions[3 * a + i] - m->positions[3 * v + i];
-                edges[6 * v + 3 + i] = m->positions[3 * b + i] - m->positions[3 * v + i];
+    const float *p = g_sort_pos + 3 * *(const uint32_t *)a, *q = g_sort_pos + 3 * *(const uint32_t *)b;
+    for (int c = 0; c < 3; c++)
+        if (p[c] != q[c]) return p[c] < q[c] ? -1 : 1;
+    return *(const uint32_t *)a < *(const uint32_t *)b ? -1 : 1;
+}
+
+#define FL_RING_WELD_DOT 0.9f   /* copies whose normals are within ~25° share a ring */
+
+fl_status fl_displace_rings_build(const fl_mesh_view *m, fl_displace_rings *out)
+{
+    if (!m || !out) return fl_fail(FL_E_ARGUMENT, "fl_displace_rings_build: NULL argument");
+    memset(out, 0, sizeof *out);
+    size_t nv = m->vertex_count, nt = m->index_count / 3;
+    uint32_t *order = malloc(nv * sizeof *order), *group = malloc(nv * sizeof *group);
+    uint32_t *gcount = NULL, *gfirst = NULL, *gfill = NULL;
+    fl_status st = FL_OK;
+    if (!order || !group) goto nomem;
+    for (uint32_t v = 0; v < nv; v++) order[v] = v;
+    g_sort_pos = m->positions;
+    qsort(order, nv, sizeof *order, by_position);
+    uint32_t groups = 0;
+    for (size_t i = 0; i < nv;) {
+        size_t j = i + 1;
+        while (j < nv && !memcmp(m->positions + 3 * order[i], m->positions + 3 * order[j], 3 * sizeof(float))) j++;
+        for (size_t k = i; k < j; k++) {       /* a run of copies: join the first earlier copy that agrees */
+            const float *n = m->normals + 3 * order[k];
+            group[order[k]] = UINT32_MAX;
+            for (size_t q = i; q < k; q++) {
+                const float *o = m->normals + 3 * order[q];
+                if (n[0] * o[0] + n[1] * o[1] + n[2] * o[2] > FL_RING_WELD_DOT) { group[order[k]] = group[order[q]]; break; }
             }
-            memcpy(uvs + 4 * v, m->deform_uv + 2 * a, 2 * sizeof(float));
-            memcpy(uvs + 4 * v + 2, m->deform_uv + 2 * b, 2 * sizeof(float));
-            memcpy(frames + 14 * v, m->tangents + 4 * a, 4 * sizeof(float));
-            memcpy(frames + 14 * v + 4, m->normals + 3 * a, 3 * sizeof(float));
-            memcpy(frames + 14 * v + 7, m->tangents + 4 * b, 4 * sizeof(float));
-            memcpy(frames + 14 * v + 11, m->normals + 3 * b, 3 * sizeof(float));
+            if (group[order[k]] == UINT32_MAX) group[order[k]] = groups++;
         }
+        i = j;
     }
-    free(best);
-    return FL_OK;
+    gcount = calloc(groups + 1, sizeof *gcount), gfirst = calloc(groups + 1, sizeof *gfirst);
+    gfill = calloc(groups + 1, sizeof *gfill);
+    out->first = malloc(nv * sizeof *out->first), out->count = malloc(nv * sizeof *out->count);
+    if (!gcount || !gfirst || !gfill || !out->first || !out->count) goto nomem;
+    for (size_t t = 0; t < nt; t++)
+        for (int k = 0; k < 3; k++) gcount[group[m->indices[3 * t + k]]]++;
+    size_t total = 0;
+    for (uint32_t g = 0; g < groups; g++) gfirst[g] = (uint32_t)total, total += gcount[g];
+    out->tri = malloc((total ? total : 1) * 3 * sizeof *out->tri);
+    if (!out->tri) goto nomem;
+    for (size_t t = 0; t < nt; t++)
+        for (int k = 0; k < 3; k++) {
+            const uint32_t *f = m->indices + 3 * t;
+            uint32_t g = group[f[k]], e = gfirst[g] + gfill[g]++;
+            out->tri[3 * e] = f[k], out->tri[3 * e + 1] = f[(k + 1) % 3], out->tri[3 * e + 2] = f[(k + 2) % 3];
+        }
+    for (uint32_t v = 0; v < nv; v++) out->first[v] = gfirst[group[v]], out->count[v] = gcount[group[v]];
+    out->vertex_count = (uint32_t)nv, out->entry_count = (uint32_t)total;
+    goto done;
+nomem:
+    fl_displace_rings_free(out);
+    st = fl_fail(FL_E_NOMEM, "fl_displace_rings_build: out of memory (%zu vertices)", nv);
+done:
+    free(order), free(group), free(gcount), free(gfirst), free(gfill);
+    return st;
+}
+
+void fl_displace_rings_free(fl_displace_rings *r)
+{
+    if (!r) return;
+    free(r->first), free(r->count), free(r->tri);
+    memset(r, 0, sizeof *r);
 }
 
 /* The shader's arithmetic, in the same order (GLSL mix(a, b, t) = a·(1 − t) + b·t). */
@@ -97,110 +136,177 @@ static void sample_map(const float *map, int w, int h, const float *uv, float ou
     bilinear(map, w, h, px, py, out);
 }
 
-/* TBN·d for a frame given as T (xyzw, w = handedness) and N. */
-static void frame_apply(const float *T4, const float *N, const float *d, float *out)
+/* p + TBN·D(uv) for a deforming vertex, p for a static one (displace.vert: displaced()). */
+static void displaced(const fl_mesh_view *m, int w, int h, const float *map, uint32_t v, float *po)
 {
-    float B[3];
-    cross3(N, T4, B);
-    for (int c = 0; c < 3; c++) out[c] = T4[c] * d[0] + T4[3] * B[c] * d[1] + N[c] * d[2];
+    const float *P = m->positions + 3 * v, *N = m->normals + 3 * v, *T = m->tangents + 4 * v;
+    memcpy(po, P, 3 * sizeof(float));
+    if (!(m->deform[v] > 0.5f)) return;
+    float B[3], d[3];
+    cross3(N, T, B);
+    sample_map(map, w, h, m->deform_uv + 2 * v, d);
+    for (int c = 0; c < 3; c++) po[c] = P[c] + (T[c] * d[0] + T[3] * B[c] * d[1] + N[c] * d[2]);
 }
 
-static void displace_range(const fl_mesh_view *m, const float *edges, const float *uvs, const float *frames, int w,
-                           int h, const float *map, float *out_pos, float *out_nrm, uint32_t v0, uint32_t v1)
+/* Σ over the ring of (p_a − p_c) × (p_b − p_c): twice the area-weighted normal. */
+static void ring_normal(const fl_displace_rings *r, uint32_t v, const float *pos, float *n)
 {
-    for (uint32_t v = v0; v < v1; v++) {
-        const float *P = m->positions + 3 * v, *N = m->normals + 3 * v, *T4 = m->tangents + 4 * v;
-        float T[3] = {T4[0], T4[1], T4[2]}, B[3];
-        cross3(N, T, B);
-        for (int c = 0; c < 3; c++) B[c] *= T4[3];
-        float *po = out_pos + 3 * v, *no = out_nrm + 3 * v;
-        memcpy(po, P, 3 * sizeof(float));
-        memcpy(no, N, 3 * sizeof(float));
-        if (!(m->deform[v] > 0.5f)) continue;
-        float d[3];
-        sample_map(map, w, h, m->deform_uv + 2 * v, d);
-        for (int c = 0; c < 3; c++) po[c] = P[c] + (T[c] * d[0] + B[c] * d[1] + N[c] * d[2]);
-        const float *ea0 = edges + 6 * v, *eb0 = edges + 6 * v + 3;
-        float n0[3];
-        cross3(ea0, eb0, n0);
-        if (!(dot3(n0, n0) > 0.0f)) continue;
-        float da[3], db[3], ma[3], mb[3], ea[3], eb[3], n1[3];
-        const float *fr = frames + 14 * v;
-        sample_map(map, w, h, uvs + 4 * v, da);
-        sample_map(map, w, h, uvs + 4 * v + 2, db);
-        frame_apply(fr, fr + 4, da, ma);       /* each neighbour moves in its own frame */
-        frame_apply(fr + 7, fr + 11, db, mb);
-        for (int c = 0; c < 3; c++) {
-            float mv = T[c] * d[0] + B[c] * d[1] + N[c] * d[2];
-            ea[c] = ea0[c] + (ma[c] - mv);
-            eb[c] = eb0[c] + (mb[c] - mv);
-        }
-        cross3(ea, eb, n1);
-        if (!(dot3(n1, n1) > 0.0f)) continue;
-        normalize3(n0);
-        normalize3(n1);
-        /* Rotate N by the rotation taking n0 to n1 (Rodrigues, as in displace.vert). */
-        float r[3], vx[3], vn[3];
-        cross3(n0, n1, vx);
-        float c = dot3(n0, n1);
-        if (c < -0.999f) {
-            memcpy(r, n1, sizeof r);
-        } else {
-            cross3(vx, N, vn);
-            float k = dot3(vx, N) / (1.0f + c);
-            for (int i = 0; i < 3; i++) r[i] = N[i] * c + vn[i] + vx[i] * k;
-        }
-        normalize3(r);
-        memcpy(no, r, sizeof r);
+    n[0] = n[1] = n[2] = 0.0f;
+    for (uint32_t e = r->first[v]; e < r->first[v] + r->count[v]; e++) {
+        const float *pc = pos + 3 * r->tri[3 * e], *pa = pos + 3 * r->tri[3 * e + 1], *pb = pos + 3 * r->tri[3 * e + 2];
+        float ea[3] = {pa[0] - pc[0], pa[1] - pc[1], pa[2] - pc[2]}, eb[3] = {pb[0] - pc[0], pb[1] - pc[1], pb[2] - pc[2]}, x[3];
+        cross3(ea, eb, x);
+        n[0] += x[0], n[1] += x[1], n[2] += x[2];
     }
 }
 
-void fl_displace_cpu(const fl_mesh_view *m, const float *edges, const float *uvs, const float *frames, int w, int h,
-                     const float *map, float *out_pos, float *out_nrm)
+/* Normals of vertices [v0, v1) from the displaced positions of all vertices. */
+static void normals_range(const fl_mesh_view *m, const fl_displace_rings *r, const float *pos, float *out_nrm,
+                          uint32_t v0, uint32_t v1)
 {
-    displace_range(m, edges, uvs, frames, w, h, map, out_pos, out_nrm, 0, m->vertex_count);
+    for (uint32_t v = v0; v < v1; v++) {
+        const float *N = m->normals + 3 * v;
+        float *no = out_nrm + 3 * v, n0[3], n1[3];
+        memcpy(no, N, 3 * sizeof(float));
+        if (!(m->deform[v] > 0.5f)) continue;
+        ring_normal(r, v, m->positions, n0);
+        ring_normal(r, v, pos, n1);
+        if (!(dot3(n0, n0) > 0.0f) || !(dot3(n1, n1) > 0.0f)) continue;
+        normalize3(n0);
+        normalize3(n1);
+        /* Rotate N by the rotation taking n0 to n1 (Rodrigues, as in displace.vert). */
+        float rr[3], vx[3], vn[3];
+        cross3(n0, n1, vx);
+        float c = dot3(n0, n1);
+        if (c < -0.999f) {
+            memcpy(rr, n1, sizeof rr);
+        } else {
+            cross3(vx, N, vn);
+            float k = dot3(vx, N) / (1.0f + c);
+            for (int i = 0; i < 3; i++) rr[i] = N[i] * c + vn[i] + vx[i] * k;
+        }
+        normalize3(rr);
+        memcpy(no, rr, sizeof rr);
+    }
 }
 
+void fl_displace_cpu(const fl_mesh_view *m, const fl_displace_rings *r, int w, int h, const float *map,
+                     float *out_pos, float *out_nrm)
+{
+    for (uint32_t v = 0; v < m->vertex_count; v++) displaced(m, w, h, map, v, out_pos + 3 * v);
+    normals_range(m, r, out_pos, out_nrm, 0, m->vertex_count);
+}
+
+/* Threaded: positions over vertex chunks, then (every position known) normals over chunks. */
 typedef struct displace_job {
     const fl_mesh_view *m;
-    const float *edges, *uvs, *frames, *map;
+    const fl_displace_rings *r;
+    const float *map;
     int w, h;
     float *pos, *nrm;
 } displace_job;
 
 enum { DISPLACE_CHUNK = 1024 };   /* vertices per task */
 
-static void displace_chunks(void *ctx, int c0, int c1)
+static void chunk_range(const displace_job *j, int c0, int c1, uint32_t *v0, uint32_t *v1)
 {
-    const displace_job *j = ctx;
-    uint32_t v0 = (uint32_t)c0 * DISPLACE_CHUNK, v1 = (uint32_t)c1 * DISPLACE_CHUNK;
-    if (v1 > j->m->vertex_count) v1 = j->m->vertex_count;
-    displace_range(j->m, j->edges, j->uvs, j->frames, j->w, j->h, j->map, j->pos, j->nrm, v0, v1);
+    *v0 = (uint32_t)c0 * DISPLACE_CHUNK, *v1 = (uint32_t)c1 * DISPLACE_CHUNK;
+    if (*v1 > j->m->vertex_count) *v1 = j->m->vertex_count;
 }
 
-void fl_displace_cpu_threads(const fl_mesh_view *m, const float *edges, const float *uvs, const float *frames, int w,
-                             int h, const float *map, float *out_pos, float *out_nrm, fl_threads *t)
+static void position_chunks(void *ctx, int c0, int c1)
 {
-    displace_job j = {m, edges, uvs, frames, map, w, h, out_pos, out_nrm};
+    const displace_job *j = ctx;
+    uint32_t v0, v1;
+    chunk_range(j, c0, c1, &v0, &v1);
+    for (uint32_t v = v0; v < v1; v++) displaced(j->m, j->w, j->h, j->map, v, j->pos + 3 * v);
+}
+
+static void normal_chunks(void *ctx, int c0, int c1)
+{
+    const displace_job *j = ctx;
+    uint32_t v0, v1;
+    chunk_range(j, c0, c1, &v0, &v1);
+    normals_range(j->m, j->r, j->pos, j->nrm, v0, v1);
+}
+
+void fl_displace_cpu_threads(const fl_mesh_view *m, const fl_displace_rings *r, int w, int h, const float *map,
+                             float *out_pos, float *out_nrm, fl_threads *t)
+{
+    displace_job j = {m, r, map, w, h, out_pos, out_nrm};
     int chunks = (int)((m->vertex_count + DISPLACE_CHUNK - 1) / DISPLACE_CHUNK);
-    fl_threads_run(t, chunks, 2, displace_chunks, &j);
+    fl_threads_run(t, chunks, 2, position_chunks, &j);
+    fl_threads_run(t, chunks, 2, normal_chunks, &j);
 }
 
 /* ---- GL pass ---------------------------------------------------------------------------- */
+#define TABLE_W 1024   /* rows of 1024 texels: GL 3.3 promises 1024² textures */
+
+static fl_status table_texture(const float *rgba, size_t texels, GLuint *out, size_t *bytes)
+{
+    size_t rows = (texels + TABLE_W - 1) / TABLE_W;
+    GLint most = 0;
+    flgl.GetIntegerv(GL_MAX_TEXTURE_SIZE, &most);
+    if (rows == 0) rows = 1;
+    if ((GLint)rows > most) return fl_fail(FL_E_UNSUPPORTED, "displacement tables: %zu rows of %d texels, the GL allows %d", rows, TABLE_W, most);
+    float *pad = calloc(rows * TABLE_W * 4, sizeof(float));
+    if (!pad) return fl_fail(FL_E_NOMEM, "displacement tables: out of memory");
+    memcpy(pad, rgba, texels * 4 * sizeof(float));
+    fl_status st = fl_gl_texture_2d(GL_RGBA32F, TABLE_W, (int)rows, GL_RGBA, GL_FLOAT, pad, 0, out);
+    free(pad);
+    *bytes += rows * TABLE_W * 16;
+    return st;
+}
+
+fl_status fl_displace_gl_tables(const fl_mesh_view *m, const fl_displace_rings *r, GLuint *verts_tex, GLuint *ring_tex,
+                                size_t *gpu_bytes)
+{
+    size_t nv = m->vertex_count, ne = r->entry_count;
+    float *vt = calloc(nv * 16 + 4, sizeof(float)), *rt = calloc(ne * 4 + 4, sizeof(float));
+    if (!vt || !rt) { free(vt), free(rt); return fl_fail(FL_E_NOMEM, "displacement tables: out of memory"); }
+    for (size_t v = 0; v < nv; v++) {
+        float *o = vt + 16 * v;
+        memcpy(o, m->positions + 3 * v, 12), o[3] = m->deform[v];
+        memcpy(o + 4, m->deform_uv + 2 * v, 8);
+        memcpy(o + 8, m->tangents + 4 * v, 16);
+        memcpy(o + 12, m->normals + 3 * v, 12);
+    }
+    for (size_t e = 0; e < ne; e++)
+        for (int k = 0; k < 3; k++) rt[4 * e + k] = (float)r->tri[3 * e + k];
+    fl_status st = table_texture(vt, nv * 4, verts_tex, gpu_bytes);
+    if (!st) st = table_texture(rt, ne ? ne : 1, ring_tex, gpu_bytes);
+    free(vt), free(rt);
+    return st;
+}
+
 static GLuint feedback_prog;
 static unsigned feedback_epoch;
 
-static void set_map(GLuint pr, GLuint map_tex, int w, int h)
+static void set_map(GLuint pr, const fl_displace_gl *g)
 {
     flgl.ActiveTexture(GL_TEXTURE1);
-    flgl.BindTexture(GL_TEXTURE_2D, map_tex);
+    flgl.BindTexture(GL_TEXTURE_2D, g->map_tex);
     flgl.Uniform1i(flgl.GetUniformLocation(pr, "u_map"), 1);
-    flgl.Uniform2i(flgl.GetUniformLocation(pr, "u_size"), w, h);
+    flgl.Uniform2i(flgl.GetUniformLocation(pr, "u_size"), g->w, g->h);
+    flgl.ActiveTexture(GL_TEXTURE2);
+    flgl.BindTexture(GL_TEXTURE_2D, g->verts_tex);
+    flgl.Uniform1i(flgl.GetUniformLocation(pr, "u_verts"), 2);
+    flgl.ActiveTexture(GL_TEXTURE3);
+    flgl.BindTexture(GL_TEXTURE_2D, g->ring_tex);
+    flgl.Uniform1i(flgl.GetUniformLocation(pr, "u_ring"), 3);
 }
 
-fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_tex, int w, int h,
-                                  float *pos, float *nrm)
+static void unbind_units(int n)
 {
+    for (int u = n - 1; u >= 0; u--) {
+        flgl.ActiveTexture((GLenum)(GL_TEXTURE0 + u));
+        flgl.BindTexture(GL_TEXTURE_2D, 0);
+    }
+}
+
+fl_status fl_displace_gl_feedback(const fl_displace_gl *g, float *pos, float *nrm)
+{
+    uint32_t vertex_count = g->vertex_count;
     if (!feedback_prog || feedback_epoch != fl_gl_epoch) {
         static const char *const varyings[2] = {"v_pos", "v_nrm"};
         feedback_prog = 0;
@@ -226,11 +332,11 @@ fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_
     flgl.BufferData(GL_TRANSFORM_FEEDBACK_BUFFER, (GLsizeiptr)bytes, NULL, GL_STREAM_READ);
     flgl.BindBufferBase(GL_TRANSFORM_FEEDBACK_BUFFER, 0, buf);
     flgl.UseProgram(feedback_prog);
-    set_map(feedback_prog, map_tex, w, h);
+    set_map(feedback_prog, g);
     static const float identity[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
     flgl.UniformMatrix4fv(flgl.GetUniformLocation(feedback_prog, "u_mvp"), 1, GL_FALSE, identity);
     flgl.Enable(GL_RASTERIZER_DISCARD);
-    flgl.BindVertexArray(vao);
+    flgl.BindVertexArray(g->vao);
     flgl.BeginTransformFeedback(GL_POINTS);
     flgl.DrawArrays(GL_POINTS, 0, (GLsizei)vertex_count);
     flgl.EndTransformFeedback();
@@ -254,9 +360,7 @@ fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_
     flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
     flgl.DeleteFramebuffers(1, &dummy_fbo);
     flgl.DeleteTextures(1, &dummy_tex);
-    flgl.ActiveTexture(GL_TEXTURE1);
-    flgl.BindTexture(GL_TEXTURE_2D, 0);
-    flgl.ActiveTexture(GL_TEXTURE0);
+    unbind_units(4);
     flgl.UseProgram(0);
     return st;
 }

@@ -14,8 +14,9 @@
 
 typedef struct face_lod {
     GLuint vao, vbo, vbo_cpu, ibo;   /* vbo: every attribute; vbo_cpu: CPU-displaced pos + normal */
+    GLuint verts_tex, ring_tex;      /* displace.vert's vertex table and rings */
     uint32_t nv, ni;
-    float *edges, *nbuv, *nbframe;   /* two neighbours per vertex: edges (6), deformation UVs (4), frames (14) */
+    fl_displace_rings rings;         /* each vertex's ring of triangles (the displaced normal) */
 } face_lod;
 
 struct fl_face {
@@ -49,6 +50,7 @@ struct fl_face {
     fl_stats_acc stats;
     fl_render *render;               /* the render passes (fl_pass.h) */
     struct fl_player *player;        /* track playback state (fl_track.c), NULL until fl_face_play */
+    float texel_spacing;             /* model units per map texel (the wrinkle factor's scale) */
 };
 
 static fl_status new_texture(fl_face *f, GLenum fmt, int w, int h, GLenum pfmt, const void *data, int linear, GLuint *out)
@@ -83,41 +85,31 @@ static fl_status upload_lod(fl_face *f, int i)
     if (st) return st;
     face_lod *L = &f->lods[i];
     L->nv = m.vertex_count, L->ni = m.index_count;
-    L->edges = new_floats(f, (size_t)m.vertex_count * 6);
-    L->nbuv = new_floats(f, (size_t)m.vertex_count * 4);
-    L->nbframe = new_floats(f, (size_t)m.vertex_count * 14);
-    if (!L->edges || !L->nbuv || !L->nbframe) return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory (lod %d)", i);
-    if ((st = fl_displace_neighbours(&m, L->edges, L->nbuv, L->nbframe))) return st;
-    struct { const float *data; int comps; } attr[9] = {
+    if ((st = fl_displace_rings_build(&m, &L->rings))) return st;
+    f->stats.cpu_bytes += ((size_t)L->nv * 2 + (size_t)L->rings.entry_count * 3) * sizeof(uint32_t);
+    float *ring = malloc((size_t)m.vertex_count * 8);
+    if (!ring) return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory (lod %d)", i);
+    for (uint32_t v = 0; v < m.vertex_count; v++) ring[2 * v] = (float)L->rings.first[v], ring[2 * v + 1] = (float)L->rings.count[v];
+    struct { const float *data; int comps; } attr[8] = {   /* locations 0–7 (displace.vert) */
         {m.positions, 3}, {m.normals, 3}, {m.tangents, 4}, {m.uv0, 2}, {m.deform_uv, 2}, {m.deform, 1},
-        {NULL, 3}, {NULL, 3}, {L->nbuv, 4}};
-    float *ea = malloc((size_t)m.vertex_count * 12), *eb = malloc((size_t)m.vertex_count * 12);
-    if (!ea || !eb) { free(ea), free(eb); return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory (lod %d)", i); }
-    for (uint32_t v = 0; v < m.vertex_count; v++)
-        memcpy(ea + 3 * v, L->edges + 6 * v, 12), memcpy(eb + 3 * v, L->edges + 6 * v + 3, 12);
-    attr[6].data = ea, attr[7].data = eb;
+        {ring, 2}, {m.tangents_uv0, 4}};
     size_t total = 0;
-    for (int a = 0; a < 9; a++) total += (size_t)attr[a].comps * m.vertex_count * sizeof(float);
-    total += (size_t)m.vertex_count * 14 * sizeof(float);   /* locations 9–12: the neighbours' frames */
+    for (int a = 0; a < 8; a++) total += (size_t)attr[a].comps * m.vertex_count * sizeof(float);
     flgl.GenVertexArrays(1, &L->vao);
     flgl.BindVertexArray(L->vao);
     L->vbo = new_buffer(f, GL_ARRAY_BUFFER, total, NULL, GL_STATIC_DRAW);
     size_t off = 0;
-    for (int a = 0; a < 9; a++) {
+    for (int a = 0; a < 8; a++) {
         size_t bytes = (size_t)attr[a].comps * m.vertex_count * sizeof(float);
         flgl.BufferSubData(GL_ARRAY_BUFFER, (GLintptr)off, (GLsizeiptr)bytes, attr[a].data);
         flgl.VertexAttribPointer((GLuint)a, attr[a].comps, GL_FLOAT, GL_FALSE, 0, (const void *)off);
         flgl.EnableVertexAttribArray((GLuint)a);
         off += bytes;
     }
-    flgl.BufferSubData(GL_ARRAY_BUFFER, (GLintptr)off, (GLsizeiptr)(m.vertex_count * 14 * sizeof(float)), L->nbframe);
-    static const int comps[4] = {4, 3, 4, 3}, at[4] = {0, 4, 7, 11};
-    for (int a = 0; a < 4; a++) {
-        flgl.VertexAttribPointer((GLuint)(9 + a), comps[a], GL_FLOAT, GL_FALSE, 14 * sizeof(float),
-                                 (const void *)(off + (size_t)at[a] * sizeof(float)));
-        flgl.EnableVertexAttribArray((GLuint)(9 + a));
-    }
-    free(ea), free(eb);
+    free(ring);
+    if (!f->opt.cpu && (st = fl_displace_gl_tables(&m, &L->rings, &L->verts_tex, &L->ring_tex, &f->stats.gpu_bytes)))
+        return st;
+    if (!f->opt.cpu) f->stats.textures += 2;
     if (f->opt.cpu) {   /* locations 0 and 1 come from the CPU-displaced buffer instead */
         size_t bytes = (size_t)m.vertex_count * 3 * sizeof(float);
         L->vbo_cpu = new_buffer(f, GL_ARRAY_BUFFER, 2 * bytes, NULL, GL_DYNAMIC_DRAW);
@@ -143,7 +135,10 @@ static float half_texel_spacing(const fl_face *f)
     float len[SAMPLES];
     size_t k = 0, step = L->nv / SAMPLES + 1;
     for (uint32_t v = 0; v < L->nv && k < SAMPLES; v += (uint32_t)step) {
-        const float *e = L->edges + 6 * v, *uv = L->nbuv + 4 * v, *u0 = m.deform_uv + 2 * v;
+        if (!L->rings.count[v]) continue;
+        const uint32_t *t = L->rings.tri + 3 * L->rings.first[v];   /* one edge of the vertex's ring */
+        const float *pa = m.positions + 3 * t[1], *pc = m.positions + 3 * t[0];
+        const float e[3] = {pa[0] - pc[0], pa[1] - pc[1], pa[2] - pc[2]}, *uv = m.deform_uv + 2 * t[1], *u0 = m.deform_uv + 2 * t[0];
         float du = (uv[0] - u0[0]) * (float)f->w, dv = (uv[1] - u0[1]) * (float)f->h;
         float texels = sqrtf(du * du + dv * dv), model = sqrtf(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]);
         if (texels > 1e-6f && model > 0.0f) len[k++] = model / texels;
@@ -273,6 +268,7 @@ fl_status fl_face_create(fl_package *pkg, const fl_face_options *opt, fl_face **
     /* The sub-steps keep every mode stable (fl_sim_substeps), so the clamp is a safety net
      * against non-finite or absurd input only: twice the largest |E| weights in [0, 1] make.
      * (It used to be half a texel, kept idle by up to 32 extra sub-steps a frame: issue 7.) */
+    f->texel_spacing = 2.0f * half_texel_spacing(f);
     f->sim_tol = 1e-4f * half_texel_spacing(f);
     if (f->opt.sim.max_move <= 0.0f) {
         double most = 0.0;
@@ -303,8 +299,8 @@ fl_status fl_face_create(fl_package *pkg, const fl_face_options *opt, fl_face **
         free(f->chart), f->chart = NULL, f->stats.cpu_bytes -= texels * sizeof(float);
         for (int i = 0; i < f->lod_count; i++) {
             face_lod *L = &f->lods[i];
-            free(L->edges), free(L->nbuv), free(L->nbframe), L->edges = L->nbuv = L->nbframe = NULL;
-            f->stats.cpu_bytes -= (size_t)L->nv * 24 * sizeof(float);
+            f->stats.cpu_bytes -= ((size_t)L->nv * 2 + (size_t)L->rings.entry_count * 3) * sizeof(uint32_t);
+            fl_displace_rings_free(&L->rings);
         }
         if (!f->opt.keep_pixels) {
             /* The GPU holds maps and textures now; the library keeps no system-memory copy. */
@@ -328,14 +324,15 @@ void fl_face_destroy(fl_face *f)
         for (int k = 0; k < f->key_count; k++) flgl.DeleteTextures(1, &f->key_tex[k]);
         for (int i = 0; i < f->lod_count; i++) {
             face_lod *L = &f->lods[i];
-            GLuint b[3] = {L->vbo, L->vbo_cpu, L->ibo};
+            GLuint b[3] = {L->vbo, L->vbo_cpu, L->ibo}, t[2] = {L->verts_tex, L->ring_tex};
             flgl.DeleteBuffers(3, b);
+            flgl.DeleteTextures(2, t);
             if (L->vao) flgl.DeleteVertexArrays(1, &L->vao);
         }
         fl_render_destroy(f->render);
         fl_stats_release(&f->stats);
     }
-    for (int i = 0; i < f->lod_count; i++) free(f->lods[i].edges), free(f->lods[i].nbuv), free(f->lods[i].nbframe);
+    for (int i = 0; i < f->lod_count; i++) fl_displace_rings_free(&f->lods[i].rings);
     for (int k = 0; k < f->key_count; k++) free(f->key_px[k]), free(f->key_w[k]);
     free(f->map_max);
     fl_threads_destroy(f->pool), fl_sparse_maps_free(f->sparse), fl_sim_grid_free(f->grid);
@@ -570,7 +567,7 @@ static fl_status displace_cpu(fl_face *f)
     if (st) return st;
     face_lod *L = &f->lods[f->lod];
     fl_stats_begin(&f->stats, FL_STAGE_DISPLACE, 0);
-    fl_displace_cpu_threads(&m, L->edges, L->nbuv, L->nbframe, f->w, f->h, final_px(f), f->disp_pos, f->disp_nrm, f->pool);
+    fl_displace_cpu_threads(&m, &L->rings, f->w, f->h, final_px(f), f->disp_pos, f->disp_nrm, f->pool);
     size_t bytes = (size_t)L->nv * 3 * sizeof(float);
     flgl.BindBuffer(GL_ARRAY_BUFFER, L->vbo_cpu);
     flgl.BufferSubData(GL_ARRAY_BUFFER, 0, (GLsizeiptr)bytes, f->disp_pos);
@@ -651,6 +648,9 @@ fl_status fl_face_draw(fl_face *f, const fl_view *view)
     fl_frame fr = {0};
     fr.view = view, fr.vao = L->vao, fr.index_count = L->ni, fr.vertex_count = L->nv, fr.lod = f->lod;
     fr.map_tex = final_tex(f), fr.cpu_displaced = f->opt.cpu;
+    fr.verts_tex = L->verts_tex, fr.ring_tex = L->ring_tex, fr.chart_tex = f->chart_tex;
+    fr.map_px = f->opt.cpu ? final_px(f) : NULL, fr.chart_px = f->opt.cpu ? f->chart : NULL;
+    fr.texel_spacing = f->texel_spacing;
     return fl_render_draw(f->render, &fr, &f->stats);   /* each pass times itself */
 }
 
@@ -699,7 +699,8 @@ fl_status fl_face_displaced(fl_face *f, float *pos, float *nrm)
         memcpy(nrm, f->disp_nrm, (size_t)L->nv * 12);
         return FL_OK;
     }
-    return fl_displace_gl_feedback(L->vao, L->nv, final_tex(f), f->w, f->h, pos, nrm);
+    return fl_displace_gl_feedback(&(fl_displace_gl){L->vao, final_tex(f), L->verts_tex, L->ring_tex, L->nv, L->ni, f->w, f->h},
+                                   pos, nrm);
 }
 
 void fl_face_stats(const fl_face *f, fl_stats *out)

@@ -38,6 +38,7 @@
     X(void, ActiveTexture, (GLenum unit))                                                \
     X(void, TexImage2D, (GLenum target, GLint level, GLint ifmt, GLsizei w, GLsizei h, GLint border, GLenum f, GLenum t, const void *p)) \
     X(void, TexImage3D, (GLenum target, GLint level, GLint ifmt, GLsizei w, GLsizei h, GLsizei d, GLint border, GLenum f, GLenum t, const void *p)) \
+    X(void, TexSubImage2D, (GLenum target, GLint level, GLint x, GLint y, GLsizei w, GLsizei h, GLenum f, GLenum t, const void *p)) \
     X(void, TexSubImage3D, (GLenum target, GLint level, GLint x, GLint y, GLint z, GLsizei w, GLsizei h, GLsizei d, GLenum f, GLenum t, const void *p)) \
     X(void, TexParameteri, (GLenum target, GLenum pname, GLint param))                   \
     X(void, GenerateMipmap, (GLenum target))                                             \
@@ -170,9 +171,17 @@ void fl_ctx_glfw_swap(fl_gl_context *c);
 int fl_ctx_glfw_should_close(fl_gl_context *c);
 
 /* ---- GL passes the face uses beyond the public stage API -------------------------------- */
+typedef struct fl_displace_gl {
+    GLuint vao, map_tex, verts_tex, ring_tex;   /* final map; vertex table and rings (fl_displace_gl_tables) */
+    uint32_t vertex_count, index_count;
+    int w, h;                                   /* map size */
+} fl_displace_gl;
+/* displace.vert's vertex table (P, deform, duv, T, N: 4 texels a vertex) and ring entries
+ * (corners c, a, b) as RGBA32F textures 1024 texels wide. */
+fl_status fl_displace_gl_tables(const fl_mesh_view *m, const fl_displace_rings *r, GLuint *verts_tex, GLuint *ring_tex,
+                                size_t *gpu_bytes);
 /* Run displace.vert over every vertex and read back model-space positions and normals. */
-fl_status fl_displace_gl_feedback(GLuint vao, uint32_t vertex_count, GLuint map_tex, int w, int h,
-                                  float *pos, float *nrm);
+fl_status fl_displace_gl_feedback(const fl_displace_gl *g, float *pos, float *nrm);
 
 /* ---- stage timing and memory accounting (fl_stats.c) ------------------------------------ */
 typedef struct fl_stage_acc {

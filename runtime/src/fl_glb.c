@@ -161,7 +161,7 @@ static fl_status float_attr(const glb *g, const cJSON *attrs, const char *name, 
 void fl_lod_clear(fl_lod *lod)
 {
     free(lod->positions); free(lod->normals); free(lod->tangents); free(lod->uv0); free(lod->uv1);
-    free(lod->deform); free(lod->indices);
+    free(lod->deform); free(lod->indices); free(lod->tangents0);
     char *file = lod->file;
     memset(lod, 0, sizeof *lod);
     lod->file = file;
@@ -172,7 +172,7 @@ static fl_status parse_json(const glb *gin, const cJSON *root, fl_lod *lod)
     static const char *const top_keys[] = {"asset", "scene", "scenes", "nodes", "meshes", "accessors",
                                            "bufferViews", "buffers", "materials", NULL};
     static const char *const attr_keys[] = {"POSITION", "NORMAL", "TANGENT", "TEXCOORD_0", "TEXCOORD_1",
-                                            "_DEFORM", NULL};
+                                            "_DEFORM", "_TANGENT0", NULL};
     static const char *const prim_keys[] = {"attributes", "indices", "mode", "material", NULL};
     glb g = *gin;
     fl_status st;
@@ -260,6 +260,10 @@ static fl_status parse_json(const glb *gin, const cJSON *root, fl_lod *lod)
     if (cJSON_GetObjectItemCaseSensitive(attrs, "TEXCOORD_1") &&
         (st = float_attr(&g, attrs, "TEXCOORD_1", "VEC2", 2, nv, true, &lod->uv1, NULL)) != FL_OK)
         return st;
+    /* _TANGENT0: the TEXCOORD_0 frame where TANGENT follows the atlas (normal maps use it) */
+    if (cJSON_GetObjectItemCaseSensitive(attrs, "_TANGENT0") &&
+        (st = float_attr(&g, attrs, "_TANGENT0", "VEC4", 4, nv, false, &lod->tangents0, NULL)) != FL_OK)
+        return st;
     if (cJSON_GetObjectItemCaseSensitive(attrs, "_DEFORM")) {
         if ((st = float_attr(&g, attrs, "_DEFORM", "SCALAR", 1, nv, false, &lod->deform, NULL)) != FL_OK)
             return st;
@@ -281,6 +285,13 @@ static fl_status parse_json(const glb *gin, const cJSON *root, fl_lod *lod)
                            g.what, i, sqrtf(nn), sqrtf(tt), nt);
         if (t[3] != 1.0f && t[3] != -1.0f)
             return fl_fail(FL_E_GLB_VALUE, "%s: TANGENT.w of vertex %u is %g, must be +1 or -1", g.what, i, t[3]);
+        const float *t0 = lod->tangents0 ? lod->tangents0 + 4 * i : NULL;
+        if (t0) {
+            float t0t0 = t0[0] * t0[0] + t0[1] * t0[1] + t0[2] * t0[2], nt0 = n[0] * t0[0] + n[1] * t0[1] + n[2] * t0[2];
+            if (fabsf(t0t0 - 1) > tol || fabsf(nt0) > tol || (t0[3] != 1.0f && t0[3] != -1.0f))
+                return fl_fail(FL_E_GLB_VALUE, "%s: _TANGENT0 of vertex %u: |T| = %g, N.T = %g, w = %g (unit, ⟂ N, w = ±1 wanted)",
+                               g.what, i, sqrtf(t0t0), nt0, t0[3]);
+        }
     }
     const cJSON *mn = cJSON_GetObjectItemCaseSensitive(pos_acc, "min"),
                 *mx = cJSON_GetObjectItemCaseSensitive(pos_acc, "max");

@@ -44,6 +44,10 @@ typedef struct fl_frame {
     GLuint vao, map_tex;        /* current LOD; map_tex = the final deformation map */
     uint32_t index_count, vertex_count;
     int lod, cpu_displaced;     /* cpu_displaced: positions/normals in the VAO are already moved */
+    GLuint verts_tex, ring_tex; /* displace.vert's vertex table and rings (fl_displace_gl_tables) */
+    GLuint chart_tex;           /* R32F chart id per map texel (the skin springs' charts) */
+    const float *map_px, *chart_px;   /* CPU path: the final map (RGBA) and the chart ids; else NULL */
+    float texel_spacing;        /* model units per map texel (median over lod 0's edges) */
     GLint target_fbo, viewport[4];   /* the application's framebuffer and viewport */
     const fl_material *material;     /* per composition draw (default fl_material_skin) */
     /* outputs of earlier passes (0 when that pass did not run this frame) */
@@ -110,6 +114,7 @@ void fl_pass_up(const fl_frame *fr, float up[3]);   /* the package's up axis */
 void fl_pass_unbind(int units);      /* unbind 2D texture units 0..units-1 and the program */
 
 /* The passes, in the order fl_render.c runs them. */
+extern const fl_pass_ops fl_pass_surface;     /* fl_pass_surface.c: normal map + wrinkle factor s (quality ≥ 1) */
 extern const fl_pass_ops fl_pass_shadow;      /* fl_pass_shadow.c: variance shadow map (quality ≥ 2) */
 extern const fl_pass_ops fl_pass_irradiance;  /* fl_pass_irradiance.c: texture-space irradiance + stretch (≥ 3) */
 extern const fl_pass_ops fl_pass_scatter;     /* fl_pass_scatter.c: six-Gaussian skin-profile blur (≥ 3) */

@@ -8,7 +8,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-static const fl_pass_ops *const pass_list[] = {&fl_pass_shadow, &fl_pass_irradiance, &fl_pass_scatter, &fl_pass_final};
+static const fl_pass_ops *const pass_list[] = {&fl_pass_surface, &fl_pass_shadow, &fl_pass_irradiance, &fl_pass_scatter, &fl_pass_final};
 enum { PASS_COUNT = sizeof pass_list / sizeof pass_list[0] };
 
 struct fl_render {
@@ -115,6 +115,8 @@ fl_status fl_render_draw(fl_render *r, fl_frame *fr, fl_stats_acc *stats)
     fl_frame f = r->base;
     f.view = fr->view, f.vao = fr->vao, f.map_tex = fr->map_tex, f.index_count = fr->index_count;
     f.vertex_count = fr->vertex_count, f.lod = fr->lod, f.cpu_displaced = fr->cpu_displaced;
+    f.verts_tex = fr->verts_tex, f.ring_tex = fr->ring_tex, f.chart_tex = fr->chart_tex;
+    f.map_px = fr->map_px, f.chart_px = fr->chart_px, f.texel_spacing = fr->texel_spacing;
     f.material = fr->material ? fr->material : &fl_material_skin;
     f.opt = &r->opt;
     flgl.GetIntegerv(GL_DRAW_FRAMEBUFFER_BINDING, &f.target_fbo);
@@ -215,14 +217,18 @@ fl_status fl_pass_draw_face(const fl_frame *fr, GLuint prog, const float mvp[16]
     flgl.UseProgram(prog);
     if (!fr->cpu_displaced) {
         fl_pass_bind(prog, "u_map", 15, fr->map_tex);
+        fl_pass_bind(prog, "u_verts", 14, fr->verts_tex);
+        fl_pass_bind(prog, "u_ring", 13, fr->ring_tex);
         flgl.Uniform2i(flgl.GetUniformLocation(prog, "u_size"), fr->map_w, fr->map_h);
     }
     flgl.UniformMatrix4fv(flgl.GetUniformLocation(prog, "u_mvp"), 1, GL_FALSE, mvp);
     flgl.BindVertexArray(fr->vao);
     flgl.DrawElements(GL_TRIANGLES, (GLsizei)fr->index_count, GL_UNSIGNED_INT, 0);
     flgl.BindVertexArray(0);
-    flgl.ActiveTexture(GL_TEXTURE15);
-    flgl.BindTexture(GL_TEXTURE_2D, 0);
+    for (GLenum u = GL_TEXTURE13; u <= GL_TEXTURE15; u++) {
+        flgl.ActiveTexture(u);
+        flgl.BindTexture(GL_TEXTURE_2D, 0);
+    }
     flgl.ActiveTexture(GL_TEXTURE0);
     return fl_gl_check("draw face");
 }

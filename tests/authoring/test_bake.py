@@ -172,7 +172,7 @@ def test_failed_bake_leaves_existing_package_byte_identical(demo_pkg, demo_dir, 
         raise RuntimeError("disk full (simulated)")
 
     # fail late: after the maps are written into the temporary directory
-    monkeypatch.setattr(bake_mod, "_write_color", boom)
+    monkeypatch.setattr(bake_mod, "write_textures", boom)
     with pytest.raises(RuntimeError):
         main(["bake", str(demo_dir / "neutral.obj"), "-b", str(demo_dir / "targets"), "--out", str(pkg),
               "--map-size", "64", "-q"])

@@ -61,11 +61,36 @@ static const char *SPEC = "jawOpen=0.8,mouthSmileLeft=0.6,mouthSmile_R=0.6,eyeBl
 
 /* Where the normal should go: N turned by the rotation that takes the area-weighted normal of
  * the vertex's triangles on the neutral to that on the reconstructed (displaced) mesh. The
- * same estimate on both meshes, so the package's seams and split vertices cancel out. */
-static void expected_normals(const fl_mesh_view *m, const double *ref, double *out)
+ * same estimate on both meshes, so the package's seams and split vertices cancel out; copies
+ * of one point whose normals agree (a UV seam, not a fold) pool their triangles: both
+ * copies lie on one surface and must shade alike. */
+static const float *g_pos;
+static int cmp_pos(const void *a, const void *b)
+{
+    const float *p = g_pos + 3 * *(const uint32_t *)a, *q = g_pos + 3 * *(const uint32_t *)b;
+    for (int c = 0; c < 3; c++)
+        if (p[c] != q[c]) return p[c] < q[c] ? -1 : 1;
+    return 0;
+}
+static void expected_normals(const fl_mesh_view *m, const double *ref, int pool_copies, double *out)
 {
     size_t nv = m->vertex_count;
     double *a0 = calloc(nv * 3, sizeof(double)), *a1 = calloc(nv * 3, sizeof(double));
+    uint32_t *ord = malloc(nv * sizeof *ord), *rep = malloc(nv * sizeof *rep);
+    for (uint32_t v = 0; v < nv; v++) ord[v] = v;
+    g_pos = m->positions;
+    qsort(ord, nv, sizeof *ord, cmp_pos);
+    for (size_t i = 0, j; i < nv; i = j) {
+        for (j = i + 1; j < nv && cmp_pos(ord + i, ord + j) == 0; j++) {}
+        for (size_t k = i; k < j; k++) {
+            const float *n = m->normals + 3 * ord[k];
+            rep[ord[k]] = ord[k];
+            for (size_t q = i; q < k; q++) {
+                const float *o = m->normals + 3 * ord[q];
+                if (pool_copies && n[0] * o[0] + n[1] * o[1] + n[2] * o[2] > 0.9f) { rep[ord[k]] = rep[ord[q]]; break; }
+            }
+        }
+    }
     for (uint32_t t = 0; t + 2 < m->index_count; t += 3) {
         const uint32_t *f = m->indices + t;
         double c0[3], c1[3], e[4][3];
@@ -81,8 +106,11 @@ static void expected_normals(const fl_mesh_view *m, const double *ref, double *o
             c1[c] = e[2][i] * e[3][j] - e[2][j] * e[3][i];
         }
         for (int k = 0; k < 3; k++)
-            for (int c = 0; c < 3; c++) a0[3 * f[k] + c] += c0[c], a1[3 * f[k] + c] += c1[c];
+            for (int c = 0; c < 3; c++) a0[3 * rep[f[k]] + c] += c0[c], a1[3 * rep[f[k]] + c] += c1[c];
     }
+    for (size_t v = 0; v < nv; v++)
+        if (rep[v] != v) memcpy(a0 + 3 * v, a0 + 3 * rep[v], 3 * sizeof(double)), memcpy(a1 + 3 * v, a1 + 3 * rep[v], 3 * sizeof(double));
+    free(ord), free(rep);
     for (size_t v = 0; v < nv; v++) {
         double *n0 = a0 + 3 * v, *n1 = a1 + 3 * v, N[3], l0 = 0, l1 = 0;
         for (int c = 0; c < 3; c++) N[c] = m->normals[3 * v + c], l0 += n0[c] * n0[c], l1 += n1[c] * n1[c];
@@ -144,24 +172,32 @@ static void check_displaced(const char *name)
     /* float precision: relative to the largest displacement, and in ulps of the coordinates */
     printf("  %s: %zu vertices (%.0f moved, max |d| %.4g): CPU path vs baker %.3g, GL vs baker %.3g "
            "(rel %.2g / %.2g), normals CPU vs GL %.3g\n", name, nv, moved, maxd, ec, eg, ec / maxd, eg / maxd, en);
-    /* The normals follow the displaced surface (not only CPU == GL). */
-    double *want = malloc(nv * 3 * sizeof(double)), se = 0, worst = 0;
-    size_t counted = 0, off10 = 0;
-    expected_normals(&m, ref, want);
-    for (size_t v = 0; v < nv; v++) {
-        double dd = 0, dot = 0;
-        for (int c = 0; c < 3; c++) dd += pow(ref[3 * v + c] - m.positions[3 * v + c], 2), dot += want[3 * v + c] * ng[3 * v + c];
-        if (!(m.deform[v] > 0.5f) || sqrt(dd) <= 1e-3) continue;
-        double ang = acos(fmax(-1.0, fmin(1.0, dot))) * 57.29577951308232;   /* degrees */
-        se += ang * ang, worst = fmax(worst, ang), counted++, off10 += ang > 10.0;
+    /* The normals follow the displaced surface (not only CPU == GL), at every vertex. Also
+     * printed: the same against each copy's own half ring at UV seams (the estimate before
+     * copies were pooled), which differs where the two sides of a seam are displaced
+     * differently (a crease in the displaced mesh). */
+    double *want = malloc(nv * 3 * sizeof(double)), rms[2] = {0, 0}, worst[2] = {0, 0};
+    size_t off10[2] = {0, 0}, counted = 0, worst_v = 0;
+    for (int pass = 0; pass < 2; pass++) {
+        double se = 0;
+        counted = 0;
+        expected_normals(&m, ref, pass == 0, want);
+        for (size_t v = 0; v < nv; v++) {
+            double dd = 0, dot = 0;
+            for (int c = 0; c < 3; c++) dd += pow(ref[3 * v + c] - m.positions[3 * v + c], 2), dot += want[3 * v + c] * ng[3 * v + c];
+            if (!(m.deform[v] > 0.5f) || sqrt(dd) <= 1e-3) continue;
+            double ang = acos(fmax(-1.0, fmin(1.0, dot))) * 57.29577951308232;   /* degrees */
+            if (ang > worst[pass]) worst[pass] = ang, worst_v = pass == 0 ? v : worst_v;
+            se += ang * ang, counted++, off10[pass] += ang > 10.0;
+        }
+        rms[pass] = sqrt(se / (double)counted);
     }
-    printf("  %s: displaced normals vs the reconstructed surface's: rms %.2f deg, max %.1f deg, %zu of %zu over 10 deg\n",
-           name, sqrt(se / (double)counted), worst, off10, counted);
-    /* One triangle per vertex vs the ring's average of the same surface: on ICT-FaceKit's
-     * short edges the bake's per-vertex error (report.json) tilts single triangles more. */
-    int dense = strstr(name, "ict") != NULL;
-    CHECK(sqrt(se / (double)counted) <= (dense ? 8.0 : 3.0));
-    CHECK(off10 <= counted / (dense ? 30 : 100));
+    printf("  %s: displaced normals vs the displaced surface's: rms %.2f deg, max %.2f deg (vertex %zu), %zu of %zu over 10 deg\n"
+           "  %s: (vs each seam copy's own half ring: rms %.2f deg, max %.1f deg, %zu over 10 deg)\n",
+           name, rms[0], worst[0], worst_v, off10[0], counted, name, rms[1], worst[1], off10[1]);
+    CHECK(rms[0] <= 0.2);
+    CHECK(worst[0] <= 2.0);     /* every vertex, the slits included */
+    CHECK(off10[0] == 0);
     free(want);
     CHECK(moved > 10);
     CHECK(ec <= 2e-6 * maxd + 1e-6);

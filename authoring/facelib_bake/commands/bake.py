@@ -276,10 +276,19 @@ def load_blendshapes(items, mesh_path: Path, fm) -> list:
 @click.option("--mask", multiple=True, help="NAME=FILE.png weight painted onto map NAME")
 @click.option("--retopo-target", multiple=True, help="NAME=FILE target with other topology but matching UVs")
 @click.option("--atlas", is_flag=True, help="always build a deformation atlas (TEXCOORD_1)")
+@click.option("--color-map", type=click.Path(dir_okay=False), help="colour texture on TEXCOORD_0 (default: the glb's "
+              "embedded baseColorTexture or the .mtl's map_Kd)")
+@click.option("--normal-map", type=click.Path(dir_okay=False), help="tangent-space normal map on TEXCOORD_0 (default: "
+              "the glb's embedded normalTexture or the .mtl's norm/map_Bump)")
+@click.option("--normal-map-y", default="up", show_default=True, type=click.Choice(["up", "down"]),
+              help="green of the normal map: up = OpenGL (+Y), down = DirectX (flipped while copying)")
+@click.option("--wrinkles", default="auto", show_default=True, type=click.Choice(["auto", "none"]),
+              help="auto: synthesise wrinkle normal maps (compressed/stretched) from the deformation maps")
 @click.option("--json", "as_json", is_flag=True, help="summary as JSON on stdout")
 @click.option("--quiet", "-q", is_flag=True, help="no progress bar")
 def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention, skin_material, expressions_file,
-        visemes_file, muscles_file, lods, vdm, vdm_axes, mask, retopo_target, atlas, as_json, quiet):
+        visemes_file, muscles_file, lods, vdm, vdm_axes, mask, retopo_target, atlas, color_map, normal_map, normal_map_y,
+        wrinkles, as_json, quiet):
     """Bake MESH and its blend shapes into a FaceLib package (maps/*.exr, geometry/*.glb, JSON)."""
     from ..mesh.load import load_mesh
     from rich.console import Console
@@ -339,7 +348,9 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
         summary = bake_package(fm, sources, out, map_size=map_size, precision=precision, name=name,
                                units=units, scale=scale, skin_parts=list(skin_material) or None,
                                expressions=exprs, muscles=rig, lods=lods, force_atlas=atlas,
-                               progress=not quiet and not as_json, visemes=visemes)
+                               progress=not quiet and not as_json, visemes=visemes,
+                               texture_maps={"color": color_map, "normal": normal_map, "normal_y": normal_map_y},
+                               wrinkles=wrinkles)
     except OSError as e:   # disk full, permissions: the writer has removed its temporary directory
         raise FaceLibError(f"{out}: cannot write the package ({e})", "output.unwritable") from e
     findings = summary.pop("_findings")

@@ -1,0 +1,163 @@
+"""Wrinkle maps synthesised from a model's own deformation maps (`bake --wrinkles auto`).
+
+The runtime blends a *compressed* normal map where the final map squeezes the skin (s > 0)
+and a *stretched* one where it stretches it (s < 0; fl_wrinkle.c, DESIGN.md §4.5). A model
+that comes without them gets them from its maps: per map, the strain of its displacement
+field in the deformation chart (∂D_T/∂u, ∂D_B/∂v, the shear terms, per unit surface length)
+gives, per texel, how much and in which direction the skin is squeezed. Each connected
+region a map compresses gets straight wrinkle grooves perpendicular to its main compression
+direction (the compression-weighted mean of the direction tensor), spaced and as deep as
+facial wrinkles are (WRINKLE_SPACING_MM, WRINKLE_DEPTH_MM, in the model's units); the
+stretched map gets faint lines along each stretched region's stretch direction. Both are
+tangent-space normal maps (OpenGL +Y) in the deformation UV and its TANGENT frame.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+WRINKLE_SPACING_MM = 7.0     # forehead furrows / crow's feet: ~5-10 mm apart
+WRINKLE_DEPTH_MM = 0.35      # a few tenths of a millimetre deep at full contraction
+STRETCH_DEPTH = 0.25         # the stretched map's lines, × the wrinkle depth
+MIN_STRAIN = 0.02            # 2% compression: where a region starts
+MIN_TEXELS = 12              # smaller regions get no wrinkles (noise)
+MM_PER_UNIT = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}
+HEAD_EXTENT_MM = 250.0       # 'unit' models: the bounding box's largest side taken as a head and neck
+
+
+def mm_per_unit(units: str, bounds_extent: float) -> tuple[float, str | None]:
+    """Millimetres per model unit, and a note when it had to be guessed."""
+    if units in MM_PER_UNIT:
+        return MM_PER_UNIT[units], None
+    mpu = HEAD_EXTENT_MM / max(bounds_extent, 1e-12)
+    return mpu, (f"units are '{units}': wrinkle spacing assumes the model's largest extent "
+                 f"({bounds_extent:.3g}) is {HEAD_EXTENT_MM:.0f} mm")
+
+
+def texel_spacing(positions: np.ndarray, faces: np.ndarray, uv: np.ndarray, size) -> float:
+    """Median model length of one texel: |edge| / |edge in texels| over the mesh's edges."""
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    d3 = np.linalg.norm(positions[e[:, 0]] - positions[e[:, 1]], axis=1)
+    duv = (uv[e[:, 0]] - uv[e[:, 1]]) * np.asarray(size, float)
+    dt = np.linalg.norm(duv, axis=1)
+    ok = (dt > 1e-6) & (d3 > 0)
+    return float(np.median(d3[ok] / dt[ok])) if ok.any() else 1.0
+
+
+def _diff(a: np.ndarray, mask: np.ndarray, axis: int) -> np.ndarray:
+    """Central difference along axis (texels) inside mask; one-sided at its border; 0 alone."""
+    p = np.roll(a, -1, axis)
+    m = np.roll(a, 1, axis)
+    mp = np.roll(mask, -1, axis)
+    mm = np.roll(mask, 1, axis)
+    n = a.shape[axis]
+    idx = np.arange(n)
+    edge_p = (idx == n - 1)
+    edge_m = (idx == 0)
+    shape = [1, 1]
+    shape[axis] = n
+    mp = mp & ~edge_p.reshape(shape)
+    mm = mm & ~edge_m.reshape(shape)
+    out = np.where(mp & mm, (p - m) * 0.5, np.where(mp, p - a, np.where(mm, a - m, 0.0)))
+    return np.where(mask, out, 0.0)
+
+
+def strain(rgba: np.ndarray, spacing: float) -> np.ndarray:
+    """(H, W, 2, 2) symmetric strain of a map's tangential displacement in (u, v), per unit
+    length; the wrinkle factor of the runtime is s = −trace/2."""
+    d = rgba[:, :, :3] * rgba[:, :, 3:4]
+    mask = rgba[:, :, 3] > 0
+    dTdu = _diff(d[:, :, 0], mask, 1) / spacing
+    dBdu = _diff(d[:, :, 1], mask, 1) / spacing
+    dTdv = -_diff(d[:, :, 0], mask, 0) / spacing     # v grows upwards, rows downwards
+    dBdv = -_diff(d[:, :, 1], mask, 0) / spacing
+    e = np.empty(d.shape[:2] + (2, 2))
+    e[..., 0, 0] = dTdu
+    e[..., 1, 1] = dBdv
+    e[..., 0, 1] = e[..., 1, 0] = 0.5 * (dTdv + dBdu)
+    return e
+
+
+def _regions(weight: np.ndarray, direction: np.ndarray):
+    """Connected regions where weight > 0: (mask, unit main direction in (u, v), mean weight)."""
+    from scipy import ndimage
+
+    lab, n = ndimage.label(weight > 0)
+    out = []
+    for r in range(1, n + 1):
+        m = lab == r
+        if m.sum() < MIN_TEXELS:
+            continue
+        w = weight[m]
+        d = direction[m]
+        tensor = np.einsum("i,ij,ik->jk", w, d, d)        # sign-free mean of the directions
+        vals, vecs = np.linalg.eigh(tensor)
+        out.append((m, vecs[:, -1], float(w.mean())))
+    return out
+
+
+def _grooves(shape, regions, scale: int, spacing_tex: float, depth: float, sharp: float, blur_tex: float) -> np.ndarray:
+    """Height field (shape = map × scale): per region (a mask at map resolution), grooves
+    whose height varies along its direction (so the lines run across it), faded in over a
+    soft copy of the region's mask; each region is worked on its own bounding box."""
+    from scipy import ndimage
+
+    height = np.zeros(shape)
+    total = np.zeros(shape)
+    pad = int(np.ceil(3 * blur_tex / scale)) + 1
+    for m, d, strength in regions:
+        ys, xs = np.nonzero(m)
+        y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, m.shape[0])
+        x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, m.shape[1])
+        sub = np.kron(m[y0:y1, x0:x1], np.ones((scale, scale))).astype(np.float64)
+        soft = ndimage.gaussian_filter(sub, blur_tex)
+        soft = np.clip(soft / max(float(soft.max()), 1e-12), 0.0, 1.0)
+        yy, xx = np.mgrid[y0 * scale:y1 * scale, x0 * scale:x1 * scale].astype(np.float64)
+        t = (xx * d[0] - yy * d[1]) / spacing_tex            # texel coordinates with v up
+        groove = -np.maximum(np.cos(2 * np.pi * t), 0.0) ** sharp   # narrow furrows, flat between
+        sl = (slice(y0 * scale, y1 * scale), slice(x0 * scale, x1 * scale))
+        height[sl] += soft * groove
+        total[sl] += soft
+    return depth * height / np.maximum(total, 1.0)
+
+
+def _normal_map(height: np.ndarray, texel_model: float) -> np.ndarray:
+    """RGB8 tangent-space normal map (T = +u, B = +v, OpenGL +Y) of a height field in model
+    units sampled every `texel_model` model units."""
+    dhdu = np.gradient(height, axis=1) / texel_model
+    dhdv = -np.gradient(height, axis=0) / texel_model
+    n = np.stack([-dhdu, -dhdv, np.ones_like(height)], axis=2)
+    n /= np.linalg.norm(n, axis=2, keepdims=True)
+    return np.clip(np.round((n * 0.5 + 0.5) * 255.0), 0, 255).astype(np.uint8)
+
+
+class WrinkleSynth:
+    """Collects each stored map's compressed and stretched regions (add), then draws the two
+    wrinkle normal maps (finish) at a resolution where a wrinkle spans at least 8 texels."""
+
+    def __init__(self, spacing: float, mm_unit: float):
+        self.spacing, self.mm_unit = spacing, mm_unit
+        self.comp, self.stre, self.shape = [], [], None
+
+    def add(self, rgba: np.ndarray) -> None:
+        self.shape = rgba.shape[:2]
+        e = strain(rgba.astype(np.float64), self.spacing)
+        vals, vecs = np.linalg.eigh(e)                  # ascending: [..., 0] the most compressive
+        comp = np.where(-vals[..., 0] > MIN_STRAIN, -vals[..., 0], 0.0)
+        stre = np.where(vals[..., 1] > MIN_STRAIN, vals[..., 1], 0.0)
+        self.comp += _regions(comp, vecs[..., :, 0])
+        self.stre += _regions(stre, vecs[..., :, 1])
+
+    def finish(self):
+        """-> (compressed RGB8, stretched RGB8, summary for the report)."""
+        h, w = self.shape
+        spacing_model = WRINKLE_SPACING_MM / self.mm_unit
+        scale = int(np.clip(np.ceil(8.0 * self.spacing / spacing_model), 1, 4))   # wrinkle-map texels per map texel
+        texel_model = self.spacing / scale
+        sp_tex = spacing_model / texel_model
+        depth = WRINKLE_DEPTH_MM / self.mm_unit
+        hc = _grooves((h * scale, w * scale), self.comp, scale, sp_tex, depth, 3.0, 1.5 * scale)
+        hs = _grooves((h * scale, w * scale), self.stre, scale, sp_tex / 3.0, depth * STRETCH_DEPTH, 1.0, 1.5 * scale)
+        summary = {"compressed_regions": len(self.comp), "stretched_regions": len(self.stre),
+                   "spacing_mm": WRINKLE_SPACING_MM, "depth_mm": WRINKLE_DEPTH_MM,
+                   "resolution": [w * scale, h * scale], "texel_spacing": self.spacing}
+        return _normal_map(hc, texel_model), _normal_map(hs, texel_model), summary
