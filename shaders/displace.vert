@@ -81,7 +81,7 @@ void main()
     v_duv = a_duv;
     v_tan = a_tan;
     v_tan0 = a_tan0;
-#ifdef FL_TEXSPACE
+#if defined(FL_TEXSPACE) || defined(FL_CHARTS)
     v_chart = a_chart;
 #endif
 #ifdef FL_TEXSPACE   // texture-space passes: rasterise at the deformation UV
