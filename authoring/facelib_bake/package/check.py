@@ -326,18 +326,22 @@ class _Checker:
             if not np.isfinite(a).all():
                 self.add("glb.nan", "error", f"level of detail {lod}: {name} holds NaN or Inf",
                          "re-bake; every attribute must be finite", file=rel, count=int((~np.isfinite(a)).any(axis=-1).sum()) if a.ndim > 1 else int((~np.isfinite(a)).sum()))
-        for tkey in ("TANGENT", "_TANGENT0"):   # _TANGENT0: the TEXCOORD_0 frame of atlas packages
-            if not ("NORMAL" in attrs and tkey in attrs and np.isfinite(attrs["NORMAL"]).all() and np.isfinite(attrs[tkey]).all()):
-                continue
-            nrm, tan = attrs["NORMAL"], attrs[tkey]
-            if tan.ndim != 2 or tan.shape[1] != 4:
-                self.add("glb.frame", "error", f"level of detail {lod}: {tkey} is not VEC4", "re-bake", file=rel)
-                continue
-            bad = ((np.abs(np.linalg.norm(nrm, axis=1) - 1) > FRAME_TOL) | (np.abs(np.linalg.norm(tan[:, :3], axis=1) - 1) > FRAME_TOL)
-                   | (np.abs(np.einsum("ij,ij->i", nrm, tan[:, :3])) > FRAME_TOL) | (np.abs(np.abs(tan[:, 3]) - 1) > FRAME_TOL))
+        keys = [k for k in ("TANGENT", "_TANGENT0") if k in attrs]   # _TANGENT0: the TEXCOORD_0 frame of atlas packages
+        if "NORMAL" in attrs and keys and all(np.isfinite(attrs[k]).all() for k in ["NORMAL", *keys]):
+            nrm, bad, which = attrs["NORMAL"], np.zeros(len(attrs["NORMAL"]), bool), []
+            for tkey in keys:
+                tan = attrs[tkey]
+                if tan.ndim != 2 or tan.shape[1] != 4:
+                    self.add("glb.frame", "error", f"level of detail {lod}: {tkey} is not VEC4", "re-bake", file=rel)
+                    continue
+                b_k = ((np.abs(np.linalg.norm(nrm, axis=1) - 1) > FRAME_TOL) | (np.abs(np.linalg.norm(tan[:, :3], axis=1) - 1) > FRAME_TOL)
+                       | (np.abs(np.einsum("ij,ij->i", nrm, tan[:, :3])) > FRAME_TOL) | (np.abs(np.abs(tan[:, 3]) - 1) > FRAME_TOL))
+                if b_k.any():
+                    which.append(tkey)
+                bad |= b_k
             if bad.any():
                 self.add("glb.frame", "error",
-                         f"level of detail {lod}: {int(bad.sum())} vertices have a {tkey} frame that is not unit N, unit T ⟂ N, w = ±1",
+                         f"level of detail {lod}: {int(bad.sum())} vertices have a tangent frame ({', '.join(which)}) that is not unit N, unit T ⟂ N, w = ±1",
                          "re-bake: the baker computes the frame, the runtime never recomputes it", file=rel,
                          count=int(bad.sum()), vertices=np.flatnonzero(bad))
         if isinstance(duv, str) and duv in attrs:
