@@ -201,7 +201,8 @@ static add_tile_fn pick_kernel(void)
     static int have = -1;
     if (have < 0) {
         __builtin_cpu_init();
-        have = __builtin_cpu_supports("avx512f") ? 2 : __builtin_cpu_supports("avx") && __builtin_cpu_supports("f16c");
+        /* every AVX2 CPU has F16C (clang's builtin does not name "f16c") */
+        have = __builtin_cpu_supports("avx512f") ? 2 : __builtin_cpu_supports("avx2") ? 1 : 0;
     }
     if (have == 2) return add_tile_avx512;
     if (have) return add_tile_f16c;
