@@ -6,7 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-build/demo}
 VIDEO=${VIDEO:-out/demo.mp4}
-TEXT=${TEXT:-"Hello! I am FaceLib's default face. Bob, please bring me a blue balloon from the market."}
+TEXT=${TEXT:-"Hello! I am FaceLib. Bob, please bring me a blue balloon."}
 SIZE=${SIZE:-384x384}
 # The best skin shading (quality 3: normal map and wrinkles, shadows, subsurface scattering) at
 # texture/shadow sizes that keep a few minutes on 2 CPU cores (llvmpipe); RENDER_OPTS to change.
