@@ -155,6 +155,7 @@ def main() -> int:
                "live": cpu["live"], "held": cpu["held"], "rest": cpu["rest"], "peer_c_ms": peer["c_loop_ms"],
                "peer_c_proc_ms": peer["c_loop_proc_ms"],
                "peer_numpy_ms": np_ms, "peer_numpy_proc_ms": np_proc, "peak_rss_mb": b["peak_rss_mb"], "package_pixels_mb": b["package_cpu_mb"],
+               "kernels": b.get("kernels"),
                "bake_error": bake_error(pkg)}
         bj = out / f"ict-{name}.bake.json"
         if bj.is_file():
@@ -185,6 +186,15 @@ def main() -> int:
               f"{r[pc]:6.3f} {r[pn]:6.3f} | {live / peer:9.1f} {held / peer:9.1f} | "
               f"{r['live']['cpu_mb'] - r['package_pixels_mb']:6.1f} {r['live']['gpu_mb']:6.1f} {r['peak_rss_mb']:6.1f} | "
               f"{r['bake_error']['median_rel_rms'] * 100:10.2f}%")
+    print("\nkernels against their dense references (thread CPU time, 1 thread, per call):")
+    for r in rows:
+        k = r.get("kernels")
+        if k:
+            print(f"{r['level']:9s} {r['map_size']:5d}: compose dense {k['compose_dense_ms']:8.3f} sparse {k['compose_sparse_ms']:7.3f} "
+                  f"({k['compose_dense_ms'] / k['compose_sparse_ms']:4.1f}x, {k['map_tiles'] / k['map_tiles_dense'] * 100:.0f}% of "
+                  f"tiles, {k['sparse_mb']:.1f} MB); sim sub-step dense {k['sim_substep_dense_ms']:8.3f} tiles "
+                  f"{k['sim_substep_tiles_ms']:7.3f} ({k['sim_substep_dense_ms'] / k['sim_substep_tiles_ms']:4.1f}x), "
+                  f"{k['substeps_60hz']} sub-steps at 60 Hz")
     print("(live/peer, held/peer: compose+sim+displace and interp+sim+displace over the faster peer; process_time "
           "has a coarse tick on some systems; CPU MB: the face's own (the package pixels the bench keeps for its peer left out); RSS: the whole bench process; "
           f"JSON {out / 'levels.json'}, plot {out / 'levels.png'})")

@@ -179,6 +179,71 @@ static void json_stats(FILE *o, const scenario_result *r)
     fprintf(o, "}, \"cpu_mb\": %.3f, \"gpu_mb\": %.3f}", r->st.cpu_bytes / 1048576.0, r->st.gpu_bytes / 1048576.0);
 }
 
+/* The stage kernels against their dense references, one thread, this thread's CPU time:
+ * fl_compose_cpu vs fl_compose_sparse (live weights), fl_sim_step_cpu vs fl_sim_grid_step
+ * (every tile awake), per call. */
+static double thread_ms(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+    return (double)ts.tv_sec * 1e3 + (double)ts.tv_nsec * 1e-6;
+}
+
+static void kernels(FILE *o, fl_package *pkg, int reps)
+{
+    int w, h, n = fl_package_map_count(pkg);
+    fl_package_map_size(pkg, &w, &h);
+    size_t texels = (size_t)w * (size_t)h;
+    const float **maps = calloc((size_t)n + 1, sizeof *maps);
+    int *reg = calloc((size_t)n * 4 + 4, sizeof(int));
+    float *cov = calloc(texels, sizeof(float)), *chart = calloc(texels, sizeof(float)), *wt = calloc((size_t)n + 1, sizeof(float));
+    float *E = calloc(texels * 4, sizeof(float)), *D[3];
+    for (int k = 0; k < 3; k++) D[k] = calloc(texels * 4, sizeof(float));
+    for (int i = 0; i < n; i++) {
+        fl_map_info info;
+        fl_package_map_info(pkg, i, &info);
+        memcpy(reg + 4 * i, info.region, sizeof info.region);
+        maps[i] = fl_package_map_pixels(pkg, i);
+        for (size_t t = 0; maps[i] && t < texels; t++) if (maps[i][4 * t + 3] > 0.0f) cov[t] = 1.0f;
+    }
+    fl_sim_chart_ids(w, h, cov, chart);
+    fl_sparse_maps *s = NULL;
+    fl_sim_grid *g = NULL;
+    fl_sim_params p;
+    fl_sim_default_params(&p);
+    float hdt = 1.0f / 60 / (float)fl_sim_substeps(&p, 1.0f / 60);
+    double t[4] = {0};
+    if (!fl_sparse_maps_build(w, h, n, maps, reg, &s) && !fl_sim_grid_create(w, h, chart, &g)) {
+        for (int r = 0; r < reps; r++) {
+            live_weights(n, r, wt);
+            double t0 = thread_ms();
+            fl_compose_cpu(w, h, n, maps, reg, wt, E);
+            double t1 = thread_ms();
+            fl_compose_sparse(s, wt, NULL, E);
+            double t2 = thread_ms();
+            fl_sim_step_cpu(w, h, &p, hdt, chart, E, D[r % 3], D[(r + 2) % 3], D[(r + 1) % 3]);
+            double t3 = thread_ms();
+            fl_sim_grid_wake(g, NULL, NULL);
+            fl_sim_grid_step(g, &p, hdt, 0.0f, E, D[r % 3], D[(r + 2) % 3], D[(r + 1) % 3], NULL);
+            double t4 = thread_ms();
+            t[0] += (t1 - t0) / reps, t[1] += (t2 - t1) / reps, t[2] += (t3 - t2) / reps, t[3] += (t4 - t3) / reps;
+        }
+        size_t mt = 0, ot = 0;
+        fl_sparse_maps_counts(s, &mt, &ot);
+        fprintf(o, ", \"kernels\": {\"compose_dense_ms\": %.4f, \"compose_sparse_ms\": %.4f, \"sim_substep_dense_ms\": %.4f, "
+                "\"sim_substep_tiles_ms\": %.4f, \"substeps_60hz\": %d, \"map_tiles\": %zu, \"map_tiles_dense\": %zu, "
+                "\"sparse_mb\": %.3f, \"sim_tiles\": %d, \"clock\": \"thread CPU time, 1 thread\"}", t[0], t[1], t[2], t[3],
+                fl_sim_substeps(&p, 1.0f / 60), mt, (size_t)((w + 7) / 8) * (size_t)((h + 7) / 8) * (size_t)n,
+                fl_sparse_maps_bytes(s) / 1048576.0, fl_sim_grid_tiles(g));
+        fprintf(stderr, "kernels: compose dense %.3f ms, sparse %.3f ms; sim sub-step dense %.3f ms, tiles %.3f ms\n", t[0], t[1],
+                t[2], t[3]);
+    }
+    fl_sparse_maps_free(s);
+    fl_sim_grid_free(g);
+    for (int k = 0; k < 3; k++) free(D[k]);
+    free(maps), free(reg), free(cov), free(chart), free(wt), free(E);
+}
+
 static int run_json(fl_package *pkg, fl_gl_context *ctx, const char *path, int frames, int w, int h, int half, int threads,
                     int lod, int cpu_only, int quality)
 {
@@ -255,6 +320,7 @@ static int run_json(fl_package *pkg, fl_gl_context *ctx, const char *path, int f
         fprintf(o, "}, \"peer\": null");
     }
     free(shapes), free(rest);
+    if (!rc) kernels(o, pkg, 5);
     fprintf(o, ", \"peak_rss_mb\": %.2f, \"package_cpu_mb\": %.3f}\n", peak_rss_mb(), fl_package_cpu_bytes(pkg) / 1048576.0);
     fclose(o);
     return rc;
