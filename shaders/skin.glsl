@@ -21,8 +21,13 @@ float fl_skin_specular(vec3 n, vec3 l, vec3 v, vec2 m, float lobe_mix, float rho
     // × π: the diffuse terms here are albedo · E (no 1/π), so the BRDF is scaled to match
     return max(FL_PI * ndotl * rho_s * d * fl_fresnel(dot(hn, v), f0) / dot(h, h), 0.0);
 }
-// Filmic tone mapping (Narkowicz's fit of ACES), then the sRGB transfer function.
-vec3 fl_filmic(vec3 x) { return clamp(x * (2.51 * x + 0.03) / (x * (2.43 * x + 0.59) + 0.14), 0.0, 1.0); }
+// Filmic tone mapping (Narkowicz's fit of the ACES curve, with its 0.6 pre-exposure so that
+// scene white lands where ACES puts it), then the sRGB transfer function.
+vec3 fl_filmic(vec3 x)
+{
+    x *= 0.6;
+    return clamp(x * (2.51 * x + 0.03) / (x * (2.43 * x + 0.59) + 0.14), 0.0, 1.0);
+}
 vec3 fl_to_srgb(vec3 c)
 {
     return mix(c * 12.92, 1.055 * pow(c, vec3(1.0 / 2.4)) - 0.055, step(vec3(0.0031308), c));

@@ -265,7 +265,7 @@ void fl_pass_lights(GLuint prog, const fl_frame *fr)
     }
     norm3(fill), norm3(rim);
     const float dir[9] = {key[0], key[1], key[2], fill[0], fill[1], fill[2], rim[0], rim[1], rim[2]};
-    const float rgb[9] = {1.35f, 1.28f, 1.18f, 0.28f, 0.32f, 0.38f, 0.8f, 0.8f, 0.9f};
+    const float rgb[9] = {1.6f, 1.52f, 1.4f, 0.32f, 0.36f, 0.44f, 0.9f, 0.9f, 1.0f};
     for (int i = 0; i < 3; i++) {
         char name[32];
         snprintf(name, sizeof name, "u_light_dir[%d]", i);
@@ -273,8 +273,8 @@ void fl_pass_lights(GLuint prog, const fl_frame *fr)
         snprintf(name, sizeof name, "u_light_rgb[%d]", i);
         flgl.Uniform3f(flgl.GetUniformLocation(prog, name), rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]);
     }
-    flgl.Uniform3f(flgl.GetUniformLocation(prog, "u_sky"), 0.16f, 0.17f, 0.19f);
-    flgl.Uniform3f(flgl.GetUniformLocation(prog, "u_ground"), 0.06f, 0.05f, 0.045f);
+    flgl.Uniform3f(flgl.GetUniformLocation(prog, "u_sky"), 0.18f, 0.19f, 0.22f);
+    flgl.Uniform3f(flgl.GetUniformLocation(prog, "u_ground"), 0.07f, 0.06f, 0.05f);
     flgl.Uniform3f(flgl.GetUniformLocation(prog, "u_up"), up[0], up[1], up[2]);
     flgl.Uniform3f(flgl.GetUniformLocation(prog, "u_eye"), v->eye[0], v->eye[1], v->eye[2]);
 }
