@@ -32,8 +32,23 @@ def channel(name: str, kind: str, keys: list[dict], interpolation: str = "hermit
     return {"name": name, "kind": kind, "interpolation": interpolation, "keys": keys}
 
 
+def _non_finite(node, ptr=""):
+    """The pointer of the first NaN/Infinity (Python's json reads them; JSON and cJSON do not)."""
+    if isinstance(node, float) and not math.isfinite(node):
+        return ptr or "/"
+    items = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
+    for k, v in items:
+        bad = _non_finite(v, f"{ptr}/{k}")
+        if bad:
+            return bad
+    return None
+
+
 def check_track(doc, where: str = "track") -> None:
     """FaceLibError naming the JSON pointer of the first problem."""
+    bad = _non_finite(doc)
+    if bad:
+        raise FaceLibError(f"{where}: {bad}: NaN or Infinity is not a JSON number", "track.schema")
     errs = schema_errors(doc, "track")
     if errs:
         raise FaceLibError(f"{where}: {errs[0]}", "track.schema")
