@@ -1,7 +1,7 @@
 """Wrinkle maps synthesised from a model's own deformation maps (`bake --wrinkles auto`).
 
 The runtime blends a *compressed* normal map where the final map squeezes the skin (s > 0)
-and a *stretched* one where it stretches it (s < 0; fl_wrinkle.c, docs/DESIGN.md §4). A model
+and a *stretched* one where it stretches it (s < 0; fl_wrinkle.c, docs/DESIGN.md §4.10). A model
 that comes without them gets them from its maps: per map, the strain of its displacement
 field in the deformation chart (∂D_T/∂u, ∂D_B/∂v, the shear terms, per unit surface length)
 gives, per texel, how much and in which direction the skin is squeezed. Each connected

@@ -263,7 +263,7 @@ void fl_displace_rings_free(fl_displace_rings *r);
 void fl_displace_cpu(const fl_mesh_view *mesh, const fl_displace_rings *rings, int w, int h,
                      const float *map_rgba, float *out_pos, float *out_nrm);   /* the CPU path's vertex buffer */
 
-/* 5. Wrinkles (paper §7; docs/DESIGN.md §4): the skin's compression per texel of the final map (RGBA, row 0 top),
+/* 5. Wrinkles (paper §7; docs/DESIGN.md §4.10): the skin's compression per texel of the final map (RGBA, row 0 top),
  *    s = −(∂D_T/∂u + ∂D_B/∂v)/2 per unit surface length (inv_spacing = texels per model
  *    unit), a strain: s > 0 compressed, s < 0 stretched. Differences stay inside each texel's
  *    chart (ids as fl_sim_chart_ids; one-sided at a border, 0 outside every chart). */

@@ -1,4 +1,4 @@
-/* fl_wrinkle.c: stage 5, wrinkles (paper §7, docs/DESIGN.md §4): the compression of the skin
+/* fl_wrinkle.c: stage 5, wrinkles (paper §7, docs/DESIGN.md §4.10): the compression of the skin
  * per texel of the final displacement map, s = −(∂D_T/∂u + ∂D_B/∂v)/2 with the derivatives
  * per unit length on the surface (texel spacing in model units), so s is a strain: 0.1 =
  * the skin there is 10% shorter. s > 0 blends in the compressed wrinkle map, s < 0 the
