@@ -22,12 +22,16 @@ from .package.exr import DTYPES, write_map
 from .package.glb import write_glb
 from .package.schema import schema_errors
 from .package.write import PackageWriter
-from .raster import TexelFit, dilate, footprint_mask, rasterize, sample_bilinear
+from .raster import TexelFit, dilate, fit_domain, footprint_mask, sample_bilinear
 from .textures import write_textures
 from .uv.deform_atlas import deformation_uv
 
 MOVE_THRESHOLD = 1e-6       # |d| above this (model units) = the vertex moves (ICT midline noise ~1e-12)
 ERROR_BOUND = {"rel_rms": 0.01, "rel_max": 0.25}   # issue 2's bounds; check fails a map above them
+# between vertices (triangle centroids against the linear interpolation of the corners), issue 10
+CENTROID_BOUND = {"rel_rms": 0.025, "rel_max": 1.0}
+BETWEEN = 0.2               # weight of a centroid row in the texel fit, against a vertex row's 1 (raster.TexelFit)
+INTERIOR = 1.0              # weight of a free texel's pull to the linear interpolation
 OVERSHOOT = 3.5            # largest texel |RGB| allowed, x the largest vertex displacement (check warns past 4x)
 MAP_BATCH = 8               # maps solved together (right-hand sides of one factorisation)
 NAME_RE = re.compile(r"[^A-Za-z0-9_.-]")
@@ -64,6 +68,24 @@ def measure(img_rgba: np.ndarray, duv_uv: np.ndarray, frames_v, disp: np.ndarray
             "uncovered": int((moving & ~covered).sum()), "max_vertex": int(np.flatnonzero(moving)[np.argmax(e)]) if len(e) else -1}
 
 
+def measure_between(img_rgba: np.ndarray, duv_uv: np.ndarray, faces: np.ndarray, frames_v, disp: np.ndarray,
+                    moving: np.ndarray) -> dict:
+    """The map between vertices: at the UV centroid of every triangle with a moving corner,
+    the bilinear sample of A·RGB against the mean of its corners' own tangent-space
+    displacements (what linear interpolation between the vertices gives), relative to the
+    shape's largest displacement. The runtime's LODs, wrinkle derivatives and skin springs
+    read the map there."""
+    f = faces[moving[faces].any(1)]
+    dmax = float(np.linalg.norm(disp, axis=1).max()) if len(disp) else 0.0
+    if not len(f) or dmax <= 0:
+        return {"rms": 0.0, "max": 0.0, "rel_rms": 0.0, "rel_max": 0.0, "triangles": 0}
+    rgb = img_rgba[:, :, :3].astype(np.float64) * img_rgba[:, :, 3:4].astype(np.float64)
+    want = to_tangent(disp, frames_v)[f].mean(1)
+    e = np.linalg.norm(sample_bilinear(rgb, duv_uv[f].mean(1)) - want, axis=1)
+    rms, mx = float(np.sqrt(np.mean(e ** 2))), float(e.max())
+    return {"rms": rms, "max": mx, "rel_rms": rms / dmax, "rel_max": mx / dmax, "triangles": int(len(f))}
+
+
 def _region(rgba: np.ndarray) -> list[int] | None:
     nz = (rgba[:, :, 3] > 0) | (np.abs(rgba[:, :, :3]).max(2) > 0)
     if not nz.any():
@@ -86,6 +108,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                  units: str = "unit", skin_parts: list[str] | None = None, expressions: list | None = None,
                  scale: dict | None = None,
                  muscles: dict | None = None, lods: int = 1, force_atlas: bool = False, smooth: float = 1e-3,
+                 between: float = BETWEEN,
                  threshold: float = MOVE_THRESHOLD, progress: bool = False, frame_uv: str = "auto", smooth_frame_iters: int = 20, smooth_normal_iters: int = 2, extra_findings: Findings | None = None,
                  validate: bool = True, visemes: dict | None = None, texture_maps: dict | None = None,
                  wrinkles: str = "auto") -> dict:
@@ -173,9 +196,10 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
         task = bar.add_task("texel fit (factorise)", total=1)
         duv_uv_d = duv.uv[dv]
         dfaces = duv.faces[np.all(dv[duv.faces], axis=1)]
-        _, tri_mask, _ = rasterize(duv.uv, dfaces, np.zeros((len(duv.uv), 1)), size)
-        domain = tri_mask | footprint_mask(duv_uv_d, size)
-        fit = TexelFit(duv_uv_d, size, domain, smooth=smooth)
+        fit_faces = (np.cumsum(dv) - 1)[dfaces]          # over the deforming vertices the fit sees
+        domain = fit_domain(duv_uv_d, fit_faces, size)
+        fit = TexelFit(duv_uv_d, size, domain, smooth=smooth, faces=fit_faces, between=between,
+                       interior=INTERIOR if between > 0 else 0.0)
         bar.advance(task)
         timings["factorise"] = time.perf_counter() - t0
 
@@ -214,6 +238,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                 rgba = _finish_map(img, fit, duv_uv_d, mag_d > max(threshold, 1e-4 * mag_d.max()), mag_d.max())
                 stored = rgba.astype(dt)
                 err = measure(stored, duv.uv, fr, d, moving, dv)
+                cen = measure_between(stored, duv.uv, dfaces, fr, d, moving)
                 dmax = float(np.linalg.norm(d, axis=1).max())
                 region = _region(stored.astype(np.float32))
                 rel = f"maps/{mname}.exr"
@@ -229,7 +254,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                 entry.update(region=region, max_displacement=dmax, bake_error=be,
                              bake_error_bound=dict(ERROR_BOUND))
                 map_entries.append(entry)
-                report_maps.append({"name": mname, "bake_error": dict(be, units=units, worst_vertex=err["max_vertex"])})
+                report_maps.append({"name": mname, "bake_error": dict(be, units=units, worst_vertex=err["max_vertex"]),
+                                    "centroid_error": dict(cen, units=units), "centroid_error_bound": dict(CENTROID_BOUND)})
                 if err["rel_rms"] > ERROR_BOUND["rel_rms"] or err["rel_max"] > ERROR_BOUND["rel_max"] or err["uncovered"]:
                     findings.add("bake.error_above_bound", "error",
                                  f"map {mname}: bake error rel RMS {err['rel_rms']:.4f}, rel max {err['rel_max']:.4f}, "
@@ -300,6 +326,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             "uncovered": int(sum(r["uncovered"] for r in rels)),
             "errors": len(findings.errors), "findings": findings.to_json(), "notes": notes,
             "timings_s": {k: round(v, 3) for k, v in timings.items()}, "map_errors": {m["name"]: m["bake_error"] for m in map_entries},
+            "centroid_errors": {r["name"]: r["centroid_error"] for r in report_maps},
             "_findings": findings}
 
 
@@ -363,6 +390,12 @@ def uv0_frames(mesh, vm, N):
     return T0, w[vm, None] * np.cross(N, T0), N, w[vm]
 
 
+def lod_bound(level: int) -> dict:
+    """Level `level`'s per-map bound: level 0's doubled per level (issue 10's targets for the
+    median map's rel max: 5% at level 0, 10% at 1, 20% at 2)."""
+    return {k: v * 2.0 ** level for k, v in ERROR_BOUND.items()}
+
+
 def _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D, size, precision, threshold, report_maps):
     """geometry/lod0.glb (the measured mesh) and, with lods > 1, the coarser levels."""
     vm = duv.vmap
@@ -407,11 +440,16 @@ def _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D, size, precisi
             lod_reports.append({"file": rel, "vertices": int(len(lvm)), "triangles": int(len(lduv.faces)),
                                 "notes": list(getattr(lod, "notes", []))})
             # the LOD's own error needs its vertices' true displacement: level 0's field at the
-            # nearest level-0 surface point (Lod.truth)
+            # level-0 surface point each stands for (Lod.truth); relative to level 0's largest
+            # displacement, gated like level 0's (check) against lod_bound(li)
             for rm, m in zip(report_maps, map_entries):
                 si = names.index(m["name"])
                 d = lod.truth(D[si])[lvm]
                 moving = np.linalg.norm(d, axis=1) > threshold
                 e = measure(maps[m["name"]], lduv.uv, lfr, d, moving, lduv.deform)
-                rm.setdefault("lod_errors", []).append({"lod": li, **{k: e[k] for k in ("rms", "max", "rel_rms", "rel_max", "vertices", "uncovered")}})
+                dmax = m["max_displacement"]
+                be = {k: e[k] for k in ("rms", "max", "vertices", "uncovered")}
+                be.update(rel_rms=e["rms"] / dmax if dmax > 0 else 0.0, rel_max=e["max"] / dmax if dmax > 0 else 0.0)
+                rm.setdefault("lod_errors", []).append({"lod": li, **be})
+                m.setdefault("lod_errors", []).append({"lod": li, "error": be, "bound": lod_bound(li)})
     return files, vcounts, tcounts, lod_reports

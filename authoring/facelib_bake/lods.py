@@ -24,7 +24,7 @@ more triangles, and a piece that still folds is kept at the previous level (said
 `Lod.notes`): no level has a UV problem that level 0 does not.
 
 Per level, `Lod.truth` gives a source's true displacement at the level's vertices (level 0's
-field at the nearest level-0 surface point) and `carried_frames` level 0's tangent frames
+field at the nearest level-0 surface point on the vertex's own chart and side of every slit) and `carried_frames` level 0's tangent frames
 interpolated there: the maps hold displacements in those frames, and a coarse level's own
 geometric frames would turn the displacement (on ICT's skin that doubles the level's error).
 `level_error` measures one map on one level as the runtime reads it.
@@ -45,6 +45,7 @@ RATIO = 0.25          # each level ~ a quarter of the previous one's triangles (
 RETRIES = 3           # decimation attempts with ~15% more triangles while UV triangles fold
 BORDER_FACES = 3      # at least this many triangles per locked open-border vertex (else slivers)
 MIN_PART_FACES = 8    # parts smaller than this are copied unchanged into every level
+RINGS = 3             # a level's truth is looked for this many triangle rings around the point its UV names
 
 
 @dataclass
@@ -63,27 +64,25 @@ class Lod:
     faces0: np.ndarray | None = None   # level 0's triangles (over level-0 vertices)
     vmap0: np.ndarray | None = None    # level-0 vertex -> input mesh render vertex
     positions0: np.ndarray | None = None
-    deform0: np.ndarray | None = None   # level-0 deform flags (DeformUV input)
     _near: tuple | None = None
 
     def _nearest(self):
-        """Nearest level-0 surface point of each vertex; with a DeformUV, static vertices look
-        among static faces and deforming ones among deforming faces (the two meet along a
-        border where the field is below the bake's threshold, and stay on their own side)."""
-        if self.duv is None:
-            return _closest_on(self.positions0, self.faces0, self.mesh.positions)
-        f = np.zeros(self.mesh.n_vertices, dtype=np.int64)
-        b = np.zeros((self.mesh.n_vertices, 3))
-        dv0 = self.deform0[self.faces0].all(1)
-        for cls in (True, False):
-            q = np.asarray(self.duv.deform, bool) == cls
-            fi = np.nonzero(dv0 == cls)[0]
-            if not q.any():
-                continue
-            if not len(fi):
-                fi = np.arange(len(self.faces0))
-            ff, bb = _closest_on(self.positions0, self.faces0[fi], self.mesh.positions[q])
-            f[q], b[q] = fi[ff], bb
+        """The level-0 surface point each vertex stands for: the nearest in 3D among the
+        level-0 triangles within RINGS rings of the one its deformation UV names. Rings run
+        over render vertices, so they stay on that chart and on that side of every slit (the
+        lips and lids meet only at their corners): the nearest point over the whole mesh is,
+        near a slit, often the other lip, whose motion is not this vertex's."""
+        import scipy.sparse as sp
+
+        F0 = np.asarray(self.faces0, dtype=np.int64)
+        n, nf = self.mesh.n_vertices, len(F0)
+        inc = sp.csr_matrix((np.ones(F0.size, bool), (np.repeat(np.arange(nf), 3), F0.ravel())),
+                            shape=(nf, len(self.positions0)))
+        near = sp.csr_matrix((np.ones(n, bool), (np.arange(n), self.source_face)), shape=(n, nf))
+        for _ in range(RINGS):
+            near = (near @ inc) @ inc.T
+        rows, cand = near.nonzero()
+        f, b = _closest_among(self.positions0, F0, self.mesh.positions, rows, cand)
         return f, b
 
     def __iter__(self):
@@ -100,9 +99,10 @@ class Lod:
 
     def truth(self, disp: np.ndarray) -> np.ndarray:
         """A source's displacement on the input mesh's render vertices (N_mesh, 3) -> its true
-        displacement at this level's vertices: interpolated at the level-0 surface point
-        nearest in 3D (not the point the UV names, so a vertex whose UV drifted shows up as
-        bake error). What the level's bake error is measured against."""
+        displacement at this level's vertices: interpolated at the level-0 surface point it
+        stands for (`_nearest`: nearest in 3D on its own chart and side of the slits, not
+        the point the UV names, so a vertex whose UV drifted shows up as bake error). What
+        the level's bake error is measured against."""
         d = np.asarray(disp, dtype=np.float64)
         d = d if self.vmap0 is None else d[self.vmap0]
         if self._near is None:
@@ -147,7 +147,6 @@ def make_lods(mesh: FaceMesh, deform_uv, n: int, ratio: float = RATIO) -> list[L
         if src is not None:
             lod.vmap0 = vm
             deform = np.asarray(src.deform, dtype=np.float64)
-            lod.deform0 = np.asarray(src.deform, bool)
             lod.duv = replace(src, vmap=np.arange(lod.mesh.n_vertices), faces=lod.mesh.faces, uv=lod.deform_uv,
                               deform=lod.carry(deform) > 0.5)
     return lods
@@ -263,6 +262,16 @@ def _decimate_group(mesh, deform_uv, fids, parts, vkey, locked, target_total):
     lock = np.zeros(len(welded), bool)
     lock[inv[locked[F.ravel()]]] = True
     wedge = deform_uv[F.ravel()]
+    # a UV layout mirrored inside one chart (Lee Perry-Smith's halves meet on the midline,
+    # wound opposite ways) folds where its orientation turns: a collapse across that line
+    # makes a triangle with corners on both halves, which folds in UV. The vertices where
+    # the orientation turns are locked, so every triangle stays on one half.
+    sa = np.sign(_wedge_area(wedge.reshape(-1, 3, 2)))
+    pos_v = np.zeros(len(welded), bool)
+    neg_v = np.zeros(len(welded), bool)
+    pos_v[Fw[sa > 0].ravel()] = True
+    neg_v[Fw[sa < 0].ravel()] = True
+    lock |= pos_v & neg_v
     local_part = np.searchsorted(parts, mesh.face_part[fids])
     n_locked_faces = int(lock[Fw].any(1).sum())
     # the texture-aware collapse never moves an open-border vertex: below ~3 triangles per
@@ -446,6 +455,12 @@ def _flip_folds(faces, uv, pos, want, bad, rounds: int = 3):
     return faces
 
 
+def _wedge_area(tri):
+    """Twice the signed area of UV triangles given as (F, 3, 2) corners."""
+    return (tri[:, 1, 0] - tri[:, 0, 0]) * (tri[:, 2, 1] - tri[:, 0, 1]) - \
+        (tri[:, 1, 1] - tri[:, 0, 1]) * (tri[:, 2, 0] - tri[:, 0, 0])
+
+
 def _uv_area(uv, faces):
     q = uv[faces]
     return (q[:, 1, 0] - q[:, 0, 0]) * (q[:, 2, 1] - q[:, 0, 1]) - (q[:, 1, 1] - q[:, 0, 1]) * (q[:, 2, 0] - q[:, 0, 0])
@@ -497,24 +512,21 @@ def locate(q_uv, q_xyz, uv0, xyz0, faces0, k: int = 8):
     return cand[rows, best], bary[rows, best]
 
 
-def _closest_on(V, F, points, k: int = 8):
-    """(face, bary) of the point of mesh (V, F) nearest to each of `points` (3D); candidates
-    are the k faces with the nearest centroids."""
+def _closest_among(V, F, points, rows, cand):
+    """For each point, the nearest point of the triangles F[cand[rows == i]] given for it
+    as (rows, cand) pairs: (face, bary) per point."""
     import trimesh
 
-    F = np.asarray(F, dtype=np.int64)
-    k = min(k, len(F))
-    _, cand = cKDTree(V[F].mean(1)).query(points, k=k)
-    cand = np.asarray(cand).reshape(len(points), -1)
-    tri = V[F[cand.ravel()]]
-    q = np.repeat(points, cand.shape[1], axis=0)
-    c = trimesh.triangles.closest_point(tri, q)
-    dist = np.linalg.norm(c - q, axis=1).reshape(cand.shape)
-    best = np.argmin(dist, axis=1)
-    rows = np.arange(len(points))
-    pick = rows * cand.shape[1] + best
-    bary = trimesh.triangles.points_to_barycentric(tri[pick], c[pick])
-    return cand[rows, best], np.clip(bary, 0.0, 1.0)
+    tri = V[F[cand]]
+    c = trimesh.triangles.closest_point(tri, points[rows])
+    dist = np.linalg.norm(c - points[rows], axis=1)
+    order = np.lexsort((dist, rows))
+    first = order[np.r_[True, rows[order][1:] != rows[order][:-1]]]
+    face = np.zeros(len(points), dtype=np.int64)
+    bary = np.zeros((len(points), 3))
+    face[rows[first]] = cand[first]
+    bary[rows[first]] = np.clip(trimesh.triangles.points_to_barycentric(tri[first], c[first]), 0.0, 1.0)
+    return face, bary
 
 
 def _closest_bary_2d(p, tri):

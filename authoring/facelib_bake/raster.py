@@ -173,13 +173,24 @@ class TexelFit:
     """Least-squares texels over `domain` so that bilinear sampling at `uv` reproduces values.
 
     minimise  Σ_i |Σ_k w_ik x_k − b_i|²  +  smooth · Σ_(j,k) neighbours |x_j − x_k|²  +  ridge·|x|²
+              + between² · Σ_f |bilinear(x, c_f) − mean_f(b)|²  +  interior · Σ_t |x_t − lin_t(b)|²
 
     Neighbours are 4-connected texel pairs inside the domain with the same `labels` value
     (so the membrane does not pull across a UV chart border). The tiny ridge keeps texels
-    of a component no vertex reaches at zero. Factorised once; `solve` per map."""
+    of a component no vertex reaches at zero. With `faces` (triangles over `uv`) the map is
+    also held to the linear interpolation of the vertex values between them, where the
+    runtime reads it too (LODs, wrinkle derivatives, skin springs): at each triangle's UV
+    centroid (weight `between`, against the vertex rows' 1: the bilinear footprint of a
+    centroid shares texels with its corners', so this is what stops neighbouring vertices
+    that share texels from fitting by overshoot), and at texel centres inside a triangle
+    that no vertex footprint touches (weight `interior`: those texels are free, so the
+    linear interpolation costs no vertex accuracy; without it a membrane between point
+    constraints sags like a tent, 45% off at an iris fan's centroid). The domain must then
+    hold the centroids' footprints (`fit_domain`). Factorised once; `solve` per map."""
 
     def __init__(self, uv: np.ndarray, size, domain: np.ndarray, labels: np.ndarray | None = None,
-                 smooth: float = 1e-3, ridge: float = 1e-9, vertex_weight: np.ndarray | None = None):
+                 smooth: float = 1e-3, ridge: float = 1e-9, vertex_weight: np.ndarray | None = None,
+                 faces: np.ndarray | None = None, between: float = 0.0, interior: float = 0.0):
         W, H = size
         self.size = (W, H)
         self.domain = np.asarray(domain, bool)
@@ -214,6 +225,28 @@ class TexelFit:
         Adj = Adj + Adj.T
         L = sp.diags(np.asarray(Adj.sum(1)).ravel()) - Adj
         M = (A.T @ A) + smooth * L + ridge * sp.identity(m)
+        # rhs = G · values: the vertex rows, plus the between-vertex rows' linear targets
+        G = A.T @ sp.diags(self.row_scale)
+        if faces is not None and (between > 0 or interior > 0):
+            faces = np.asarray(faces, dtype=np.int64)
+            nf = len(faces)
+            third = sp.csr_matrix((np.full(faces.size, 1.0 / 3.0), (np.repeat(np.arange(nf), 3), faces.ravel())),
+                                  shape=(nf, n))
+            if between > 0:
+                cids, cw = bilinear_weights(uv[faces].mean(1), size)
+                cc = col[cids]
+                if (cc < 0).any():
+                    raise ValueError("texel fit: some triangle centroids' footprints leave the domain (fit_domain)")
+                Ac = sp.csr_matrix((cw.ravel(), (np.repeat(np.arange(nf), 4), cc.ravel())), shape=(nf, m))
+                M = M + between ** 2 * (Ac.T @ Ac)
+                G = G + between ** 2 * (Ac.T @ third)
+            if interior > 0:
+                free = self.domain.ravel() & ~footprint_mask(uv, size).ravel()
+                R = _interior_rows(uv, faces, size, free, col)
+                sel = np.asarray(R.sum(1)).ravel() > 0
+                M = M + interior * sp.diags(sel.astype(np.float64))
+                G = G + interior * R
+        self._G = sp.csr_matrix(G)
         self._lu = spla.splu(sp.csc_matrix(M))
 
     def solve(self, values: np.ndarray) -> np.ndarray:
@@ -223,11 +256,43 @@ class TexelFit:
         squeeze = values.ndim == 1
         if squeeze:
             values = values[:, None]
-        rhs = np.asarray(self.A.T @ (values * self.row_scale[:, None]))
+        rhs = np.asarray(self._G @ values)
         out = np.zeros((H * W, values.shape[1]))
         out[self.dom_ids] = self._lu.solve(np.asfortranarray(rhs)).reshape(len(self.dom_ids), -1)
         out = out.reshape(H, W, -1)
         return out[:, :, 0] if squeeze else out
+
+
+def _interior_rows(uv, faces, size, free: np.ndarray, col: np.ndarray) -> sp.csr_matrix:
+    """(domain texels, vertices) barycentric interpolation at the centres of the `free`
+    texels that a triangle covers (one triangle per texel, the last, as rasterize)."""
+    W, H = size
+    tl, fl, bl = [], [], []
+    for f, tx, ty, lam in _hits(uv, faces, size):
+        t = ty * W + tx
+        ok = free[t]
+        tl.append(t[ok])
+        fl.append(f[ok])
+        bl.append(lam[ok])
+    m = int((col >= 0).sum())
+    if not tl or not sum(len(t) for t in tl):
+        return sp.csr_matrix((m, len(uv)))
+    t, f, b = np.concatenate(tl), np.concatenate(fl), np.concatenate(bl)
+    _, last = np.unique(t[::-1], return_index=True)
+    k = len(t) - 1 - last
+    t, f, b = t[k], f[k], b[k]
+    return sp.csr_matrix((b.ravel(), (np.repeat(col[t], 3), faces[f].ravel())), shape=(m, len(uv)))
+
+
+def fit_domain(uv: np.ndarray, faces: np.ndarray, size) -> np.ndarray:
+    """(H, W) bool: the texels a fit over these triangles can use: texel centres inside a UV
+    triangle, and the bilinear footprints of the vertices and of the triangles' centroids."""
+    faces = np.asarray(faces, dtype=np.int64)
+    _, tri, _ = rasterize(uv, faces, np.zeros((len(uv), 1)), size)
+    dom = tri | footprint_mask(uv, size)
+    if len(faces):
+        dom |= footprint_mask(np.asarray(uv)[faces].mean(1), size)
+    return dom
 
 
 def fit_texels(uv: np.ndarray, values: np.ndarray, size, domain: np.ndarray | None = None,

@@ -262,10 +262,46 @@ static fl_status parse_error_obj(const chk *c, const cJSON *e, const char *where
     return FL_OK;
 }
 
+/* maps[i].lod_errors: the map's bake error on each coarser level; read to be checked, not kept
+ * (the runtime does not need it: `facelib-bake check` gates it). */
+static fl_status parse_lod_errors(const chk *c, const cJSON *m, const char *where, const fl_package *p)
+{
+    static const char *const keys[] = {"lod", "error", "bound", NULL};
+    static const char *const bkeys[] = {"rel_rms", "rel_max", NULL};
+    const cJSON *a, *v;
+    fl_status st;
+    char sub[96];
+    if ((st = member(c, m, where, "lod_errors", cJSON_Array, false, &a)) != FL_OK || a == NULL)
+        return st;
+    int k = 0;
+    for (const cJSON *e = a->child; e; e = e->next, k++) {
+        snprintf(sub, sizeof sub, "%s.lod_errors[%d]", where, k);
+        if (!cJSON_IsObject(e))
+            return fl_fail(FL_E_MANIFEST_TYPE, "%s: %s must be an object", c->file, sub);
+        if ((st = only_keys(c, e, sub, keys)) != FL_OK ||
+            (st = member(c, e, sub, "lod", cJSON_Number, true, &v)) != FL_OK)
+            return st;
+        if (!is_integer(v) || v->valuedouble < 1 || v->valuedouble >= p->lod_count)
+            return fl_fail(FL_E_MANIFEST_VALUE, "%s: %s.lod must be an integer in 1..%d (geometry.lods)", c->file, sub,
+                           p->lod_count - 1);
+        if ((st = member(c, e, sub, "error", cJSON_Object, true, &v)) != FL_OK)
+            return st;
+        char esub[112];
+        snprintf(esub, sizeof esub, "%s.error", sub);
+        if ((st = parse_error_obj(c, v, esub)) != FL_OK ||
+            (st = member(c, e, sub, "bound", cJSON_Object, false, &v)) != FL_OK)
+            return st;
+        snprintf(esub, sizeof esub, "%s.bound", sub);
+        if (v && (st = only_keys(c, v, esub, bkeys)) != FL_OK)
+            return st;
+    }
+    return FL_OK;
+}
+
 static fl_status parse_map(const chk *c, const cJSON *m, int i, fl_package *p)
 {
     static const char *const keys[] = {"name", "file", "source", "arkit", "facs", "region", "max_displacement",
-                                       "bake_error", "bake_error_bound", NULL};
+                                       "bake_error", "bake_error_bound", "lod_errors", NULL};
     static const char *const sources[] = {"muscle", "blendshape", "vdm", "expression", NULL};
     char where[48];
     snprintf(where, sizeof where, "maps[%d]", i);
@@ -344,7 +380,7 @@ static fl_status parse_map(const chk *c, const cJSON *m, int i, fl_package *p)
             (st = member(c, v, sub, "rel_max", cJSON_Number, false, &b)) != FL_OK)
             return st;
     }
-    return FL_OK;
+    return parse_lod_errors(c, m, where, p);
 }
 
 static fl_status parse_textures(const chk *c, const cJSON *t, fl_package *p)

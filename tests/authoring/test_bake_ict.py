@@ -1,7 +1,8 @@
 """The measurement of issue 2 on ICT-FaceKit: all 57 shapes at 512², every moving vertex.
 
 Bounds: every shape relative RMS ≤ 1% and relative max ≤ 25%, the median shape's relative
-max ≤ 5%, no moving vertex uncovered. One bake per session (about half a minute here)."""
+max ≤ 5%, no moving vertex uncovered; between vertices (issue 10) every shape's centroid
+error ≤ 2.5% RMS and ≤ 100% max. One bake per session (about half a minute here)."""
 import json
 
 import numpy as np
@@ -23,6 +24,19 @@ def test_ict_bake_error_bounds(ict_pkg):
     assert sum(e["uncovered"] for e in errs.values()) == 0
     # jawOpen moves about 18,000 of the mesh's vertices (more render vertices: seams)
     assert errs["jawOpen"]["vertices"] > 18000
+
+
+def test_ict_maps_are_smooth_between_vertices(ict_pkg):
+    """Issue 10: at every triangle centroid the map stays within 2.5% RMS and 100% max of the
+    shape's largest displacement of the linear interpolation of its corners, every shape."""
+    rep = json.loads((ict_pkg / "report.json").read_text())
+    cen = {m["name"]: m["centroid_error"] for m in rep["maps"]}
+    assert len(cen) == 57
+    worst_rms = max(cen, key=lambda n: cen[n]["rel_rms"])
+    worst_max = max(cen, key=lambda n: cen[n]["rel_max"])
+    assert cen[worst_rms]["rel_rms"] <= 0.025, (worst_rms, cen[worst_rms])
+    assert cen[worst_max]["rel_max"] <= 1.0, (worst_max, cen[worst_max])
+    assert cen["jawOpen"]["triangles"] > 20000
 
 
 def test_ict_package_is_well_formed(ict_pkg):

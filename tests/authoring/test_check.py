@@ -412,9 +412,57 @@ def test_bake_uncovered_vertices(capsys, pkg):
     assert rc == 1 and error_codes(doc) == {"bake.uncovered"}
 
 
+def _with_level_one(pkg):
+    """The package with a second level (a copy of level 0) and every map's error on it."""
+    m = manifest(pkg)
+    g = m["geometry"]
+    shutil.copy(pkg / g["lods"][0], pkg / "geometry" / "lod1.glb")
+    g["lods"].append("geometry/lod1.glb")
+    g["vertex_counts"].append(g["vertex_counts"][0])
+    g["triangle_counts"].append(g["triangle_counts"][0])
+    for e in m["maps"]:
+        e["lod_errors"] = [{"lod": 1, "error": dict(e["bake_error"]), "bound": {"rel_rms": 0.02, "rel_max": 0.5}}]
+    return m
+
+
+def test_lod_error_is_gated_like_level_0(capsys, pkg):
+    original = manifest(pkg)
+    m = _with_level_one(pkg)
+    save_manifest(pkg, m)
+    rc, doc = run_check(capsys, pkg)
+    assert rc == 0, doc["findings"]
+    m["maps"][0]["lod_errors"][0]["error"]["rel_max"] = 0.6
+    m["maps"][1]["lod_errors"][0]["error"]["uncovered"] = 2
+    save_manifest(pkg, m)
+    rc, doc = run_check(capsys, pkg)
+    assert rc == 1 and error_codes(doc) == {"bake.lod_error_bound", "bake.lod_uncovered"}
+    msg = next(f["message"] for f in doc["findings"] if f["code"] == "bake.lod_error_bound")
+    assert "level of detail 1" in msg and "rel_max 0.6 > 0.5" in msg
+    # a level the package does not have
+    save_manifest(pkg, original)
+    m = _with_level_one(pkg)
+    m["maps"][0]["lod_errors"][0]["lod"] = 2
+    save_manifest(pkg, m)
+    rc, doc = run_check(capsys, pkg)
+    assert rc == 1 and error_codes(doc) == {"bake.lod_error_bound"}
+
+
+def test_centroid_error_above_bound_warns(capsys, pkg):
+    rep = json.loads((pkg / "report.json").read_text())
+    r = rep["maps"][0]
+    assert r["centroid_error"]["triangles"] > 0 and r["centroid_error_bound"] == {"rel_rms": 0.025, "rel_max": 1.0}
+    r["centroid_error"]["rel_rms"] = 0.05
+    (pkg / "report.json").write_text(json.dumps(rep))
+    rc, doc = run_check(capsys, pkg)
+    assert rc == 0
+    warn = [f for f in doc["findings"] if f["code"] == "bake.between_vertices"]
+    assert len(warn) == 1 and r["name"] in warn[0]["message"] and warn[0]["severity"] == "warning"
+
+
 def test_family_of_every_code_is_known():
     for code in ("pkg.schema", "pkg.json", "pkg.missing_file", "pkg.path_escape", "exr.size", "exr.nan",
-                 "map.region", "glb.count", "bake.error_bound", "tex.unreadable", "expr.unknown_map"):
+                 "map.region", "glb.count", "bake.error_bound", "tex.unreadable", "expr.unknown_map",
+                 "bake.lod_error_bound", "bake.lod_uncovered", "bake.between_vertices"):
         assert family(code) in FAMILIES
     assert family("pkg.schema") == "schema" and family("pkg.path_escape") == "files"
 

@@ -14,19 +14,22 @@ from facelib_bake.frames import tangent_frames, to_tangent
 from facelib_bake.lods import carried_frames, level_error, make_lods
 from facelib_bake.mesh.findings import validate_mesh
 from facelib_bake.mesh.load import load_mesh, load_target
-from facelib_bake.raster import fit_texels, footprint_mask, rasterize
+from facelib_bake.bake import BETWEEN, INTERIOR
+from facelib_bake.raster import TexelFit, fit_domain
 
 SKIN = ["M_Face", "M_BackHead"]
 MAP = 512
+# the skin's motion of every kind: the jaw, the mouth corner, the lids, the brows, the cheek
+SHAPES = ["mouthSmile_L", "jawOpen", "eyeBlink_L", "browInnerUp_R", "cheekPuff_L"]
 
 
 @pytest.fixture(scope="session")
 def skin(ict_dir):
     full = load_mesh(ict_dir / "generic_neutral_mesh.obj")
     mesh, used = full.submesh(SKIN)
-    smile = load_target(ict_dir / "mouthSmile_L.obj", full).positions[used] - mesh.positions
+    shapes = {n: load_target(ict_dir / f"{n}.obj", full).positions[used] - mesh.positions for n in SHAPES}
     duv = mesh.uv * [0.5, 1.0]
-    return mesh, duv, smile
+    return mesh, duv, shapes
 
 
 @pytest.fixture(scope="session")
@@ -104,35 +107,65 @@ def test_each_level_validates(skin, levels):
         assert {c for c, _ in _uv_errors(replace(lod.mesh, uv=lod.deform_uv))} <= base_def
 
 
-def test_per_level_bake_error_bounded(skin, levels):
-    """Bake mouthSmile_L on level 0 (texel fit over the UV triangles, as the baker does),
-    read it back on every level through the frames its glb would store, against the
-    level's true displacement at the nearest level-0 surface point."""
-    mesh, duv, smile = skin
+@pytest.fixture(scope="session")
+def level_errors(skin, levels):
+    """Five shapes baked on level 0 (texel fit over the UV triangles, held linear between the
+    vertices, as the baker does), read back on every level through the frames its glb
+    would store (and through the level's own frames), against the level's true
+    displacement at the level-0 surface point each vertex stands for.
+    Returns {shape: [(carried-frame error, own-frame error) per level]}."""
+    mesh, duv, shapes = skin
     size = (MAP, MAP)
     fr0 = tangent_frames(mesh.positions, mesh.faces, None, mesh.uv, weld=mesh.weld)
-    domain = rasterize(duv, mesh.faces, np.zeros((len(duv), 1)), size)[1] | footprint_mask(duv, size)
-    img = fit_texels(duv, to_tangent(smile, fr0), size, domain=domain)
-    rgba = np.concatenate([img, np.ones(img.shape[:2] + (1,))], axis=2)
-    errs, own = [], []
-    for lod in levels:
-        m = lod.mesh
-        e = level_error(lod, mesh, smile, rgba, carried_frames(lod, fr0))
-        errs.append(e)
-        own.append(level_error(lod, mesh, smile, rgba, tangent_frames(m.positions, m.faces, None, m.uv, weld=m.weld)))
-        print(f"level {len(errs) - 1}: {len(m.faces)} triangles, rel RMS {e['rel_rms']:.4f}, rel max {e['rel_max']:.4f}"
-              f" (own frames: {own[-1]['rel_rms']:.4f}, {own[-1]['rel_max']:.4f})")
-        assert e["vertices"] > 100
-    assert errs[0]["rel_rms"] < 0.01 and errs[0]["rel_max"] < 0.3
-    assert errs[1]["rel_rms"] < 0.025 and errs[1]["rel_max"] < 0.6
-    assert errs[2]["rel_rms"] < 0.05 and errs[2]["rel_max"] < 0.8
-    # level 0's frames carried over beat the coarse levels' own
-    for e, o in zip(errs[1:], own[1:]):
-        assert e["rel_rms"] < o["rel_rms"]
-    # the truth is the level-0 field: never larger than its maximum
-    peak = np.linalg.norm(smile, axis=1).max()
-    for lod in levels[1:]:
-        assert np.linalg.norm(lod.truth(smile), axis=1).max() <= peak * (1 + 1e-9)
+    fit = TexelFit(duv, size, fit_domain(duv, mesh.faces, size), faces=mesh.faces, between=BETWEEN, interior=INTERIOR)
+    imgs = fit.solve(np.concatenate([to_tangent(d, fr0) for d in shapes.values()], axis=1))
+    out = {}
+    for k, (name, disp) in enumerate(shapes.items()):
+        rgba = np.concatenate([imgs[:, :, 3 * k:3 * k + 3], np.ones(size + (1,))], axis=2)
+        out[name] = []
+        for li, lod in enumerate(levels):
+            m = lod.mesh
+            e = level_error(lod, mesh, disp, rgba, carried_frames(lod, fr0))
+            o = level_error(lod, mesh, disp, rgba, tangent_frames(m.positions, m.faces, None, m.uv, weld=m.weld))
+            print(f"{name} level {li}: {len(m.faces)} triangles, rel RMS {e['rel_rms']:.4f}, rel max {e['rel_max']:.4f}"
+                  f" (own frames: {o['rel_rms']:.4f}, {o['rel_max']:.4f})")
+            out[name].append((e, o))
+    return out
+
+
+def _median_rel_max(level_errors):
+    return np.median([[lv[0]["rel_max"] for lv in errs] for errs in level_errors.values()], axis=0)
+
+
+def test_per_level_bake_error_bounded(skin, levels, level_errors):
+    """Every shape within the baker's per-map bound of its level (level 0's doubled per level,
+    what `check` gates), the median shape's rel max within what is measured today (level 1
+    ~18%, level 2 ~27% on this u/2 layout), level 0's frames carried over better than a
+    coarse level's own, and the truth never above the level-0 field's largest displacement."""
+    from facelib_bake.bake import lod_bound
+
+    mesh, _, shapes = skin
+    for name, errs in level_errors.items():
+        for li, (e, o) in enumerate(errs):
+            assert e["vertices"] > 100
+            bound = lod_bound(li)
+            assert e["rel_rms"] <= bound["rel_rms"] and e["rel_max"] <= bound["rel_max"], (name, li, e)
+            if li:
+                assert e["rel_rms"] < o["rel_rms"], (name, li)
+    med = _median_rel_max(level_errors)
+    print("median rel max per level", np.round(med, 4))
+    assert med[0] <= 0.08 and med[1] <= 0.22 and med[2] <= 0.32, med
+    for disp in shapes.values():
+        peak = np.linalg.norm(disp, axis=1).max()
+        for lod in levels[1:]:
+            assert np.linalg.norm(lod.truth(disp), axis=1).max() <= peak * (1 + 1e-9)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 10's LOD targets are not met yet: median rel max ~18% at level 1, "
+                                       "~27% at level 2 (targets 10%, 20%)")
+def test_per_level_median_meets_issue_10_targets(level_errors):
+    med = _median_rel_max(level_errors)
+    assert med[1] <= 0.10 and med[2] <= 0.20, med
 
 
 def test_bad_requests(skin):
@@ -169,4 +202,34 @@ def test_bake_writes_levels_that_check(demo_face_dir, tmp_path):
         for e in errs.values():
             assert e["uncovered"] == 0
             assert e["rel_rms"] < 0.03 and e["rel_max"] < 0.2, (m["name"], e)
+    # package.json holds the same errors with their bounds (level 0's doubled per level): check gates them
+    for m, r in zip(doc["maps"], report["maps"]):
+        assert [le["lod"] for le in m["lod_errors"]] == [1, 2]
+        for le, re in zip(m["lod_errors"], r["lod_errors"]):
+            assert le["error"]["rel_max"] == re["rel_max"] and le["error"]["rel_rms"] == re["rel_rms"]
+            assert le["bound"] == {"rel_rms": 0.01 * 2 ** le["lod"], "rel_max": 0.25 * 2 ** le["lod"]}
+    for li in (1, 2):
+        med = np.median([next(e for e in m["lod_errors"] if e["lod"] == li)["rel_max"] for m in report["maps"]])
+        assert med <= 0.05 * 2 ** li, (li, med)
     assert main(["check", str(pkg)]) == 0
+
+
+def test_truth_stays_on_its_side_of_a_slit():
+    """Two lips 0.1 apart, moving apart: a coarse vertex of the upper lip that the collapse
+    left in the slit, nearer the lower lip, still takes the upper lip's motion (the nearest
+    point over the whole mesh would be the lower lip's)."""
+    from types import SimpleNamespace
+
+    from facelib_bake.lods import Lod
+
+    xs = np.linspace(0.0, 1.0, 6)
+    upper = np.c_[np.repeat(xs, 2), np.tile([0.05, 0.5], 6), np.zeros(12)]
+    lower = upper * [1, -1, 1]
+    pos0 = np.r_[upper, lower]
+    strip = [(2 * i, 2 * i + 2, 2 * i + 1) for i in range(5)] + [(2 * i + 1, 2 * i + 2, 2 * i + 3) for i in range(5)]
+    faces0 = np.r_[strip, np.array(strip) + 12]
+    disp = np.r_[np.tile([0, 1.0, 0], (12, 1)), np.tile([0, -1.0, 0], (12, 1))]
+    q = np.array([[0.5, -0.02, 0.0]])                    # in the slit, nearer the lower lip
+    lod = Lod(SimpleNamespace(positions=q, n_vertices=1), np.zeros((1, 2)), np.array([4]), np.full((1, 3), 1 / 3),
+              faces0=faces0, positions0=pos0)
+    assert np.allclose(lod.truth(disp), [[0, 1.0, 0]])

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from facelib_bake.raster import (TexelFit, bilinear_weights, dilate, fit_texels, footprint_mask, rasterize,
+from facelib_bake.raster import (TexelFit, bilinear_weights, dilate, fit_domain, fit_texels, footprint_mask, rasterize,
                                  sample_bilinear, texel_uv)
 
 
@@ -111,3 +111,28 @@ def test_fit_refuses_a_domain_that_misses_footprints():
     uv = np.array([[0.5, 0.5]])
     with pytest.raises(ValueError):
         TexelFit(uv, (8, 8), np.zeros((8, 8), bool))
+
+
+def test_fit_between_vertices_follows_the_linear_interpolation():
+    """An iris-like fan (centre still, rim moving, triangles many texels wide): vertex rows
+    alone leave the texels between them to the membrane, which sags like a tent; centroid
+    rows and the free texels' pull to the linear interpolation keep the map linear between
+    the vertices without losing them."""
+    k = 12
+    ang = np.linspace(0, 2 * np.pi, k, endpoint=False)
+    uv = np.r_[[[0.5, 0.5]], 0.5 + 0.4 * np.c_[np.cos(ang), np.sin(ang)]]
+    f = np.array([(0, 1 + i, 1 + (i + 1) % k) for i in range(k)])
+    val = np.r_[0.0, np.ones(k)][:, None]
+    size = (32, 32)
+    centroid = uv[f].mean(1)
+    want = val[f].mean(1)
+    plain = TexelFit(uv, size, fit_domain(uv, f, size)).solve(val)
+    fit = TexelFit(uv, size, fit_domain(uv, f, size), faces=f, between=0.2, interior=1.0)
+    both = fit.solve(val)
+    e_plain = np.abs(sample_bilinear(plain, centroid) - want).max()
+    e_both = np.abs(sample_bilinear(both, centroid) - want).max()
+    assert e_plain > 0.1 and e_both < 0.02, (e_plain, e_both)
+    assert np.abs(sample_bilinear(both, uv) - val).max() < 0.02
+    # the fit refuses a domain that misses the centroids' footprints
+    with pytest.raises(ValueError):
+        TexelFit(uv, size, footprint_mask(uv, size), faces=f, between=0.2)

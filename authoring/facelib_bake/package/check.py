@@ -10,7 +10,7 @@ Each finding's code names its family (the JUnit test case it lands in):
 | exr         | exr.unreadable, exr.layout, exr.window, exr.size, exr.channels, exr.type, exr.nan, exr.alpha_range |
 | regions     | map.region, map.region_loose, map.empty, map.max_displacement |
 | glb         | glb.invalid, glb.attribute, glb.deformation_uv, glb.count, glb.nan, glb.frame, glb.uv_range, glb.bounds, glb.deform_flag |
-| bake_error  | bake.error_bound, bake.uncovered, bake.no_bound, bake.report_mismatch |
+| bake_error  | bake.error_bound, bake.uncovered, bake.no_bound, bake.report_mismatch, bake.between_vertices, bake.lod_error_bound, bake.lod_uncovered |
 | textures    | tex.unreadable |
 | expressions | expr.unknown_map |
 """
@@ -270,6 +270,27 @@ class _Checker:
             self.add("bake.uncovered", "error", f"map {name}: {be['uncovered']} moving vertices are reached by no texel",
                      "re-bake with a deformation atlas (--atlas) so every moving vertex is covered", file=MANIFEST,
                      count=be["uncovered"])
+        n_lods = len(self.manifest.get("geometry", {}).get("lods", []) or []) if isinstance(
+            self.manifest.get("geometry"), dict) else 0
+        for le in e.get("lod_errors", []) if isinstance(e.get("lod_errors"), list) else []:
+            if not isinstance(le, dict) or not isinstance(le.get("error"), dict):
+                continue   # schema
+            lod, err, lb = le.get("lod"), le["error"], le.get("bound")
+            if isinstance(lod, int) and lod >= n_lods:
+                self.add("bake.lod_error_bound", "error", f"map {name}: lod_errors names level {lod}, the package has "
+                         f"{n_lods} levels", "re-bake: the errors are measured on the levels written", file=MANIFEST)
+                continue
+            if isinstance(lb, dict):
+                over = [f"{k} {err[k]:.4g} > {lb[k]:.4g}" for k in ("rel_rms", "rel_max")
+                        if isinstance(err.get(k), (int, float)) and isinstance(lb.get(k), (int, float)) and err[k] > lb[k]]
+                if over:
+                    self.add("bake.lod_error_bound", "error",
+                             f"map {name}: bake error on level of detail {lod} above its bound ({'; '.join(over)})",
+                             "bake fewer --lods, or raise --map-size", file=MANIFEST)
+            if isinstance(err.get("uncovered"), int) and err["uncovered"] > 0:
+                self.add("bake.lod_uncovered", "error", f"map {name}: {err['uncovered']} moving vertices of level of "
+                         f"detail {lod} are reached by no texel", "re-bake the levels", file=MANIFEST,
+                         count=err["uncovered"])
 
     def check_report(self, doc, maps, rel):
         got = {r["name"]: r.get("bake_error") for r in doc.get("maps", []) if isinstance(r, dict) and isinstance(r.get("name"), str)}
@@ -284,6 +305,16 @@ class _Checker:
                 self.add("bake.report_mismatch", "warning",
                          f"map {e.get('name')}: report.json and package.json disagree on {', '.join(diff)}",
                          "re-bake: both are written by the same bake", file=rel)
+        for r in doc.get("maps", []) if isinstance(doc.get("maps"), list) else []:
+            ce, cb = (r.get(k) if isinstance(r, dict) else None for k in ("centroid_error", "centroid_error_bound"))
+            if isinstance(ce, dict) and isinstance(cb, dict):
+                over = [f"{k} {ce[k]:.4g} > {cb[k]:.4g}" for k in ("rel_rms", "rel_max")
+                        if isinstance(ce.get(k), (int, float)) and isinstance(cb.get(k), (int, float)) and ce[k] > cb[k]]
+                if over:
+                    self.add("bake.between_vertices", "warning",
+                             f"map {r.get('name')}: between vertices (triangle centroids) the map is off the linear "
+                             f"interpolation of its vertices ({'; '.join(over)}); LODs, wrinkles and skin springs read it there",
+                             "raise --map-size, or give the crowded parts room in the deformation atlas", file=rel)
 
     def check_expressions(self, doc, maps, rel):
         names = {e["name"] for e in maps if isinstance(e.get("name"), str)}

@@ -12,7 +12,9 @@ move are then packed into a dedicated atlas (TEXCOORD_1):
 - crowded patches (triangles under a tenth of the median area, grown by two rings: eye
   corners, lid slits, a bump on the gums) are cut out as charts of their own;
 - every chart is scaled to a common vertex density (a bilinear map has one degree of
-  freedom per texel, so texels must follow the vertices, not the 3D area), the charts are
+  freedom per texel, so texels must follow the vertices, not the 3D area), times a motion
+  factor: how much and how differently its vertices' neighbours move (`motion_activity`),
+  so lid and lip slits get room and the still scalp and the rigidly moving teeth little; the charts are
   laid apart (xatlas fuses UV-coincident vertices of a UV mesh) and xatlas packs them with
   a 2-texel padding, so bilinear footprints of different charts never meet.
 
@@ -28,6 +30,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..raster import bilinear_weights, coverage_count
+
+MOTION_RANGE = (0.15, 4.0)     # a chart's texel area, x its vertex-density share, follows its motion within this
 
 
 @dataclass
@@ -134,14 +138,16 @@ def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None 
     group_faces = sub_faces
     gen = [i for i, k in enumerate(kept) if not k]
     charts = [None] * len(group_faces)
-    for i, c in zip(gen, _density_charts(mesh, [group_faces[i] for i in gen], disp) if gen else []):
+    act = motion_activity(mesh, disp)
+    ref = float(np.median(act[np.unique(mesh.faces[np.concatenate(group_faces)])])) if act is not None else 0.0
+    for i, c in zip(gen, _density_charts(mesh, [group_faces[i] for i in gen], disp, act, ref) if gen else []):
         charts[i] = c
     for i in (i for i, k in enumerate(kept) if k):
         f = mesh.faces[group_faces[i]]
         ids, local = np.unique(f, return_inverse=True)
         uv = mesh.uv[ids] - np.floor(mesh.uv[f].reshape(-1, 2).min(0))
         local = local.reshape(-1, 3)
-        charts[i] = (ids, local, uv * _density_scale(uv, local))
+        charts[i] = (ids, local, uv * _density_scale(uv, local) * _motion_factor(ids, act, ref) ** 0.5)
     packed = _pack_uv_charts(charts, size, padding)
     vmap_parts, uv_parts, new_faces = [], [], mesh.faces.copy()
     offset = 0
@@ -217,6 +223,43 @@ def _dense_patches(mesh, fi: np.ndarray, area: np.ndarray, ratio: float = 0.1, g
     return [main] + patches
 
 
+def motion_activity(mesh, disp: np.ndarray | None) -> np.ndarray | None:
+    """(N,) how much and how differently each render vertex's neighbours move: over its
+    edges and over the shapes, |d_s(a) - d_s(b)| plus |d_s| times the angle between the two
+    normals (the maps hold tangent-space displacements, so a rigid motion over a curved part,
+    teeth moved by the jaw, still varies in the map), relative to the shape's largest
+    displacement. A still vertex scores 0, an eyelid on a lid slit about 1."""
+    if disp is None:
+        return None
+    from ..frames import vertex_normals
+    f = mesh.faces
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    nrm = vertex_normals(mesh.positions, f, mesh.weld)
+    ang = np.arccos(np.clip((nrm[e[:, 0]] * nrm[e[:, 1]]).sum(1), -1.0, 1.0))
+    act = np.zeros(len(e))
+    for d in disp:
+        mag = np.linalg.norm(d, axis=1)
+        peak = float(mag.max())
+        if peak <= 1e-12:
+            continue
+        a = (np.linalg.norm(d[e[:, 0]] - d[e[:, 1]], axis=1) + 0.5 * (mag[e[:, 0]] + mag[e[:, 1]]) * ang) / peak
+        np.maximum(act, a, out=act)
+    out = np.zeros(mesh.n_vertices)
+    np.maximum.at(out, e[:, 0], act)
+    np.maximum.at(out, e[:, 1], act)
+    return out
+
+
+def _motion_factor(ids: np.ndarray, activity: np.ndarray | None, ref: float) -> float:
+    """Area factor of a chart over render vertices `ids`: texels follow how much and how
+    differently its vertices move (its 90th percentile activity against the atlas's median),
+    between MOTION_RANGE: lid and lip slits get room, the still scalp little."""
+    if activity is None or ref <= 0:
+        return 1.0
+    a = float(np.percentile(activity[ids], 90)) if len(ids) else 0.0
+    return float(np.clip(a / ref, *MOTION_RANGE))
+
+
 def _density_scale(uv, faces) -> float:
     """UV scale that gives these triangles a common vertex density: their small triangles
     (10th percentile of UV area, at least a quarter of the median so one sliver cannot
@@ -226,12 +269,13 @@ def _density_scale(uv, faces) -> float:
     return (1.0 / need) ** 0.5
 
 
-def _density_charts(mesh, group_faces, disp, min_rel: float = 0.02):
+def _density_charts(mesh, group_faces, disp, activity=None, ref: float = 0.0, min_rel: float = 0.02):
     """New xatlas charts for every group, each chart then scaled so that its triangles get
     about the same UV area per vertex everywhere: a bilinear map has one degree of freedom
     per texel, so texels must follow the mesh's vertex density (dense eyelids, lip corners
-    and nostrils), not its 3D area. Charts that only move a little (below `min_rel` of the
-    shape's largest displacement in every shape) get half the density."""
+    and nostrils), not its 3D area. With `activity` (motion_activity) each chart's area is
+    then scaled by its motion factor; without it, charts that only move a little (below
+    `min_rel` of the shape's largest displacement in every shape) get half the density."""
     import xatlas
 
     atlas = xatlas.Atlas()
@@ -260,7 +304,9 @@ def _density_charts(mesh, group_faces, disp, min_rel: float = 0.02):
                 continue
             cv = np.unique(idx[cf])
             sc = _density_scale(uv, idx[cf])
-            if not strong[vm[cv]].any():
+            if activity is not None:
+                sc *= _motion_factor(vm[cv], activity, ref) ** 0.5
+            elif not strong[vm[cv]].any():
                 sc *= 0.5
             c = uv[cv].mean(0)
             uv[cv] = c + (uv[cv] - c) * sc
