@@ -39,7 +39,7 @@ RT_LIB_SO   := $(RT_BUILD)/lib/libfacelib.so
 RT_TOOLS    := $(patsubst runtime/tools/%.c,$(RT_BUILD)/bin/%,$(wildcard runtime/tools/*.c))
 RT_TESTS    := $(patsubst tests/runtime/%.c,$(RT_BUILD)/tests/%,$(wildcard tests/runtime/test_*.c))
 # The loader tests touch only loading code, so they also build with the sanitizers on just it.
-RT_LOADER_SRC   := $(addprefix runtime/src/,fl_error.c fl_package.c fl_manifest.c fl_glb.c fl_exr.c fl_image.c)
+RT_LOADER_SRC   := $(addprefix runtime/src/,fl_error.c fl_package.c fl_manifest.c fl_glb.c fl_exr.c fl_image.c fl_part_load.c)
 RT_LOADER_TESTS := test_loader test_corrupt
 RT_SAN_TESTS    := $(addprefix $(RT_BUILD)/asan/,$(RT_LOADER_TESTS))
 # The GL tests with the sanitizers on the whole library (Mesa's own leak suppressed, see the file).
@@ -175,7 +175,7 @@ endif
 
 # Each test gets FL_TEST_DATA; a test skips a package that is absent only outside CI.
 test-runtime: runtime runtime-test-data $(RT_TESTS) $(RT_SAN_TESTS) $(RT_GL_SAN_TESTS) runtime-install-check \
-              runtime-fuzz-smoke runtime-schema-diff
+              runtime-fuzz-smoke runtime-schema-diff runtime-view-smoke
 	@fail=0; for t in $(RT_TESTS) $(RT_SAN_TESTS) $(RT_GL_SAN_TESTS); do \
 	    echo "== $$t"; \
 	    case $$t in */asan-gl/*) env="$(RT_GL_SAN_ENV)";; *) env=;; esac; \
@@ -239,3 +239,20 @@ install-runtime: $(RT_LIB_A) $(RT_LIB_SO)
 	    'Libs.private: -lOpenEXRCore-3_1 -lstb -lm' > $(DESTDIR)$(PREFIX)/lib/pkgconfig/facelib.pc
 
 -include $(wildcard $(RT_BUILD)/obj/*.d)
+
+# facelib-view opens a GLFW window under xvfb-run, renders scripted frames (an expression, the
+# jaw, a gaze, an orbit step), saves a screenshot and exits; the PNG must show a face (not
+# one flat colour). Skips without xvfb-run outside CI.
+.PHONY: runtime-view-smoke
+runtime-view-smoke: runtime runtime-test-data
+	@if ! command -v xvfb-run >/dev/null; then \
+	    if [ -n "$(CI)" ]; then echo "error: xvfb-run missing (scripts/install-deps.sh installs xvfb)" >&2; exit 1; fi; \
+	    echo "note: xvfb-run missing; facelib-view smoke test skipped"; exit 0; fi; \
+	rm -f $(RT_BUILD)/view-smoke.png; \
+	MESA_SHADER_CACHE_DISABLE=true timeout 300 xvfb-run -a $(RT_BUILD)/bin/facelib-view $(RT_DATA)/demo.facepkg \
+	    --size 160x160 --quality 0 --frames 4 --keys 1,j,gaze:20:10 --screenshot $(RT_BUILD)/view-smoke.png \
+	    > $(RT_BUILD)/view-smoke.log 2>&1 || { cat $(RT_BUILD)/view-smoke.log; exit 1; }; \
+	$(PY) -c "import sys; from PIL import Image; im = Image.open(sys.argv[1]).convert('RGB'); \
+	lo, hi = zip(*im.getextrema()); assert im.size == (160, 160) and max(hi) - min(lo) > 100, im.getextrema(); \
+	print('facelib-view smoke: 4 frames under xvfb-run, screenshot', im.size, 'colour range', im.getextrema())" \
+	    $(RT_BUILD)/view-smoke.png

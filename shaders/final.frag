@@ -22,6 +22,7 @@ uniform int u_scatter_on, u_debug;
 uniform vec3 u_tint;
 uniform vec2 u_rough;
 uniform float u_lobe_mix, u_rho_s, u_f0, u_exposure;
+uniform vec4 u_albedo_override;   // issue 11: a model's own part (eye, teeth, …): its colour instead of the texture
 out vec4 o_color;
 // The blurred irradiance at uv (xyz of the result) and the unblurred one there (*e), read
 // bilinearly over the texels of this point's own chart only: a texel of another chart packed
@@ -60,7 +61,8 @@ void main()
     if (back) ng = -ng;               // lit as seen; its texture-space irradiance is the outside's
     vec3 n = fl_surface_normal(ng, v_tan0.xyz, v_tan0.w, v_uv, v_tan.xyz, v_tan.w, v_duv);
     if (dot(n, v) < 0.0) n = normalize(n - 1.01 * dot(n, v) * v);
-    vec3 albedo = fl_from_srgb(texture(u_color, vec2(v_uv.x, 1.0 - v_uv.y)).rgb) * u_tint;
+    vec3 albedo = fl_from_srgb(mix(texture(u_color, vec2(v_uv.x, 1.0 - v_uv.y)).rgb, u_albedo_override.rgb,
+                                   u_albedo_override.a)) * u_tint;
     float vis = fl_shadow(v_pos);
     vec3 diffuse = albedo * fl_irradiance(n, vis);
     vec3 e_tex;

@@ -111,7 +111,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                  between: float = BETWEEN,
                  threshold: float = MOVE_THRESHOLD, progress: bool = False, frame_uv: str = "auto", smooth_frame_iters: int = 20, smooth_normal_iters: int = 2, extra_findings: Findings | None = None,
                  validate: bool = True, visemes: dict | None = None, texture_maps: dict | None = None,
-                 wrinkles: str = "auto") -> dict:
+                 wrinkles: str = "auto", parts: str = "auto", parts_override: dict | None = None,
+                 landmarks: dict | None = None, face_region=None) -> dict:
     """Bake `sources` on `mesh` into the package directory `out` (atomically). Returns the
     summary (also what --json prints). Raises FaceLibError for input the user can fix."""
     t_start = time.perf_counter()
@@ -268,10 +269,14 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                 raise FaceLibError("no source moves any vertex; nothing to bake", "bake.nothing_moves")
 
             t0 = time.perf_counter()
+            from .parts.write import bake_parts
+            pr = bake_parts(w, mesh, skin_parts, names, D, metas, landmarks, face_region, mode=parts,
+                            override=parts_override)
             lod_files, vcounts, tcounts, lod_reports = _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D,
-                                                                      size, precision, threshold, report_maps)
+                                                                      size, precision, threshold, report_maps,
+                                                                      material=pr["materials"][1] if pr["materials"] else None)
             timings["geometry"] = time.perf_counter() - t0
-            textures = write_textures(w, mesh, skin_parts, notes, **(texture_maps or {}))
+            textures = write_textures(w, mesh, skin_parts, notes, landmarks=landmarks, **(texture_maps or {}))
             if synth is not None:
                 textures.update(_write_wrinkles(w, synth, notes))
             exprs = [{"name": e["name"], "kind": "shape", "weights": {e["name"]: 1.0}} for e in map_entries]
@@ -299,6 +304,12 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             }
             if scale is not None:   # {'mm_per_unit', 'source'}: estimated for 'unit' meshes (scale.py)
                 manifest["scale"] = {"mm_per_unit": float(scale["mm_per_unit"]), "source": str(scale["source"])}
+            if pr["parts"]:
+                manifest["parts"] = pr["parts"]
+            if pr["jaw"] is not None:
+                manifest["jaw"] = pr["jaw"]
+            if pr["materials"]:
+                manifest["geometry"]["materials"] = pr["materials"][0]
             if muscles is not None:
                 manifest["muscles"] = "muscles.json"
                 w.write_json("muscles.json", muscles)
@@ -306,7 +317,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             report = {"version": 1, "tool": "facelib-bake bake", "input": str(mesh.source), "units": units,
                       "findings": findings.to_json(),
                       "deformation_uv": {"attribute": duv.attribute, "reason": duv.reason},
-                      "maps": report_maps, "notes": notes, "lods": lod_reports,
+                      "maps": report_maps, "notes": notes, "lods": lod_reports, "parts": pr["report"],
                       "timings_s": {k: round(v, 4) for k, v in timings.items()}}
             for doc, schema in ((manifest, "package"), (expr_doc, "expressions"), (report, "report")):
                 errs = schema_errors(doc, schema)
@@ -396,8 +407,11 @@ def lod_bound(level: int) -> dict:
     return {k: v * 2.0 ** level for k, v in ERROR_BOUND.items()}
 
 
-def _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D, size, precision, threshold, report_maps):
-    """geometry/lod0.glb (the measured mesh) and, with lods > 1, the coarser levels."""
+def _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D, size, precision, threshold, report_maps,
+                    material=None):
+    """geometry/lod0.glb (the measured mesh) and, with lods > 1, the coarser levels. `material`:
+    (N,) index into geometry.materials per mesh vertex, written to lod0 as _MATERIAL (coarser
+    levels draw as skin)."""
     vm = duv.vmap
     T, B, N, wsign = fr
     uv0 = mesh.uv[vm] if mesh.uv is not None else duv.uv
@@ -410,6 +424,8 @@ def _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D, size, precisi
             attrs["_TANGENT0"] = np.c_[fr0[0], fr0[3]]
     if not duv.deform.all():
         attrs["_DEFORM"] = duv.deform.astype(np.float64)
+    if material is not None:
+        attrs["_MATERIAL"] = np.asarray(material, dtype=np.float64)[vm]
     write_glb(w.path("geometry/lod0.glb"), attrs, duv.faces)
     files, vcounts, tcounts = ["geometry/lod0.glb"], [int(len(vm))], [int(len(duv.faces))]
     lod_reports = []

@@ -25,6 +25,7 @@ COMMANDS = {
     "demo-face": "demo_face",
     "track": "track",
     "speak": "speak",
+    "open": "open",
 }
 
 

@@ -103,7 +103,8 @@ def check_normal_map(rgb: np.ndarray, where: str) -> None:
                            "texture.not_tangent_normal")
 
 
-def write_textures(w, mesh, skin_parts, notes: list[str], color=None, normal=None, normal_y: str = "up") -> dict:
+def write_textures(w, mesh, skin_parts, notes: list[str], color=None, normal=None, normal_y: str = "up",
+                   landmarks: dict | None = None) -> dict:
     """Write textures/color.png (always) and textures/normal.png (when the model has one);
     returns the manifest's `textures` object."""
     from PIL import Image
@@ -119,9 +120,13 @@ def write_textures(w, mesh, skin_parts, notes: list[str], color=None, normal=Non
     if im is not None:
         im.save(dst)
         notes.append("textures/color.png from " + _describe(col_src, color, "baseColorTexture"))
-    else:
-        notes.append("the mesh names no colour texture; textures/color.png is a neutral skin grey (16×16)")
-        Image.new("RGB", (16, 16), NEUTRAL_SKIN).save(dst)
+    else:   # issue 11: a plausible skin (lips, cheeks, brows from the landmarks), not flat pink
+        from .albedo import default_albedo
+        from .parts.materials import kind_of
+        skin = [p for p in mesh.parts if kind_of(p) == "skin"] or list(skin_parts)
+        Image.fromarray(default_albedo(mesh, skin, landmarks or {}, size=1024)).save(dst)
+        notes.append("the mesh names no colour texture; textures/color.png is the default skin albedo (1024², "
+                     + ("lips, cheeks and brows from the landmarks)" if landmarks else "no landmarks: tone only)"))
     textures["color"] = "textures/color.png"
 
     nrm_src = normal or embedded.get("normal") or mtl.get("normal")

@@ -3,6 +3,7 @@
  *   keys --interp--> E  (or weights --compose--> E)  --skin sim--> D  --displace--> draw. */
 #include "fl_pass.h"
 #include "fl_threads.h"
+#include "fl_parts.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -17,6 +18,8 @@ typedef struct face_lod {
     GLuint verts_tex, ring_tex;      /* displace.vert's vertex table and rings */
     uint32_t nv, ni;
     fl_displace_rings rings;         /* each vertex's ring of triangles (the displaced normal) */
+    fl_draw_range *ranges;           /* a model's own parts: triangles grouped by material (NULL = all skin) */
+    int range_count;
 } face_lod;
 
 struct fl_face {
@@ -51,6 +54,7 @@ struct fl_face {
     fl_render *render;               /* the render passes (fl_pass.h) */
     struct fl_player *player;        /* track playback state (fl_track.c), NULL until fl_face_play */
     float texel_spacing;             /* model units per map texel (the wrinkle factor's scale) */
+    fl_face_parts parts;             /* eyes, teeth, tongue, cavity (fl_parts.c) */
 };
 
 static fl_status new_texture(fl_face *f, GLenum fmt, int w, int h, GLenum pfmt, const void *data, int linear, GLuint *out)
@@ -75,6 +79,34 @@ static GLuint new_buffer(fl_face *f, GLenum target, size_t bytes, const void *da
     flgl.BufferData(target, (GLsizeiptr)bytes, data, usage);
     f->stats.gpu_bytes += bytes, f->stats.buffers++;
     return b;
+}
+
+/* A model's own parts (geometry.materials, lod's _MATERIAL): the triangles sorted by their
+ * first vertex's material into one index range each, drawn with that part's material. */
+static uint32_t *material_ranges(const fl_package *pkg, const fl_mesh_view *m, fl_draw_range **ranges, int *count)
+{
+    uint32_t nt = m->index_count / 3, per[FL_MAX_MATERIALS] = {0}, at[FL_MAX_MATERIALS];
+    uint32_t *out = malloc((size_t)m->index_count * 4 + 4);
+    *ranges = calloc(FL_MAX_MATERIALS, sizeof **ranges);
+    if (!out || !*ranges) { free(out), free(*ranges), *ranges = NULL; return NULL; }
+    for (uint32_t t = 0; t < nt; t++) per[(int)m->material[m->indices[3 * t]]]++;
+    int n = 0;
+    for (int k = 0, first = 0; k < FL_MAX_MATERIALS; k++) {
+        at[k] = (uint32_t)first / 3;   /* in triangles */
+        if (!per[k]) continue;
+        fl_draw_range *r = &(*ranges)[n++];
+        float colour[3];
+        fl_part_material kind = fl_package_material(pkg, k, NULL, NULL, colour);
+        r->first = (uint32_t)first, r->count = 3 * per[k], r->hidden = kind == FL_MAT_HIDDEN;
+        fl_part_composition_material(kind, colour, &r->material);
+        first += (int)(3 * per[k]);
+    }
+    for (uint32_t t = 0; t < nt; t++) {
+        int k = (int)m->material[m->indices[3 * t]];
+        memcpy(out + 3 * at[k], m->indices + 3 * t, 12), at[k]++;
+    }
+    *count = n;
+    return out;
 }
 
 /* One VBO holds each attribute in its own block; the CPU path's pos+normal live apart. */
@@ -118,7 +150,10 @@ static fl_status upload_lod(fl_face *f, int i)
         flgl.VertexAttribPointer(0, 3, GL_FLOAT, GL_FALSE, 0, (const void *)0);
         flgl.VertexAttribPointer(1, 3, GL_FLOAT, GL_FALSE, 0, (const void *)bytes);
     }
-    L->ibo = new_buffer(f, GL_ELEMENT_ARRAY_BUFFER, (size_t)m.index_count * 4, m.indices, GL_STATIC_DRAW);
+    uint32_t *sorted = m.material ? material_ranges(f->pkg, &m, &L->ranges, &L->range_count) : NULL;
+    if (m.material && !sorted) return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory (lod %d materials)", i);
+    L->ibo = new_buffer(f, GL_ELEMENT_ARRAY_BUFFER, (size_t)m.index_count * 4, sorted ? sorted : m.indices, GL_STATIC_DRAW);
+    free(sorted);
     flgl.BindVertexArray(0);
     flgl.BindBuffer(GL_ARRAY_BUFFER, 0);
     flgl.BindBuffer(GL_ELEMENT_ARRAY_BUFFER, 0);
@@ -261,6 +296,7 @@ fl_status fl_face_create(fl_package *pkg, const fl_face_options *opt, fl_face **
     if (!st) st = setup_maps(f);
     if (!st) st = upload_color(f);
     if (!st) st = fl_render_create(pkg, f->color_tex, &f->render);
+    if (!st) fl_face_parts_init(&f->parts, pkg);
     if (st) {
         fl_face_destroy(f);
         return st;
@@ -332,7 +368,7 @@ void fl_face_destroy(fl_face *f)
         fl_render_destroy(f->render);
         fl_stats_release(&f->stats);
     }
-    for (int i = 0; i < f->lod_count; i++) fl_displace_rings_free(&f->lods[i].rings);
+    for (int i = 0; i < f->lod_count; i++) fl_displace_rings_free(&f->lods[i].rings), free(f->lods[i].ranges);
     for (int k = 0; k < f->key_count; k++) free(f->key_px[k]), free(f->key_w[k]);
     free(f->map_max);
     fl_threads_destroy(f->pool), fl_sparse_maps_free(f->sparse), fl_sim_grid_free(f->grid);
@@ -557,6 +593,7 @@ static fl_status simulate(fl_face *f, float dt)
 }
 
 static fl_status update(fl_face *f, float dt);
+static float jaw_weight(const fl_face *f);
 static GLuint final_tex(const fl_face *f) { return f->opt.simulate && f->sim_live ? f->sim_tex[f->sim_cur] : f->E_tex; }
 static const float *final_px(const fl_face *f) { return f->opt.simulate && f->sim_live ? f->Dbuf[f->sim_cur] : f->E; }
 
@@ -651,6 +688,10 @@ fl_status fl_face_draw(fl_face *f, const fl_view *view)
     fr.verts_tex = L->verts_tex, fr.ring_tex = L->ring_tex, fr.chart_tex = f->chart_tex;
     fr.map_px = f->opt.cpu ? final_px(f) : NULL, fr.chart_px = f->opt.cpu ? f->chart : NULL;
     fr.texel_spacing = f->texel_spacing;
+    float mats[16 * FL_MAX_PARTS];
+    fr.part_count = fl_face_parts_matrices(&f->parts, jaw_weight(f), mats);
+    fr.part_matrices = mats;
+    fr.ranges = L->ranges, fr.range_count = L->range_count;
     return fl_render_draw(f->render, &fr, &f->stats);   /* each pass times itself */
 }
 
@@ -658,6 +699,35 @@ fl_status fl_face_set_render(fl_face *f, const fl_render_options *o)
 {
     if (!f) return fl_fail(FL_E_ARGUMENT, "fl_face_set_render: NULL face");
     return fl_render_set_options(f->render, o);
+}
+
+/* ---- parts: forwarded to fl_parts.c -------------------------------------------------------- */
+static float jaw_weight(const fl_face *f)
+{
+    fl_jaw jaw;
+    fl_package_jaw(f->pkg, &jaw);
+    return jaw.has ? current_weight(f, jaw.map) : 0.0f;
+}
+
+fl_status fl_face_set_gaze(fl_face *f, int eye, float yaw, float pitch)
+{
+    return f ? fl_face_parts_gaze(&f->parts, eye, yaw, pitch) : fl_fail(FL_E_ARGUMENT, "fl_face_set_gaze: NULL face");
+}
+
+fl_status fl_face_look_at(fl_face *f, const float p[3])
+{
+    return f && p ? fl_face_parts_look_at(&f->parts, p) : fl_fail(FL_E_ARGUMENT, "fl_face_look_at: NULL argument");
+}
+
+fl_status fl_face_part_matrix(fl_face *f, int part, float out[16])
+{
+    if (!f || !out) return fl_fail(FL_E_ARGUMENT, "fl_face_part_matrix: NULL argument");
+    return fl_face_parts_matrix(&f->parts, part, jaw_weight(f), out);
+}
+
+void fl_face_set_parts(fl_face *f, int on)
+{
+    if (f) f->parts.off = !on;
 }
 
 fl_status fl_face_set_lod(fl_face *f, int lod)

@@ -75,6 +75,7 @@
     X(void, Uniform2f, (GLint loc, GLfloat a, GLfloat b))                                \
     X(void, Uniform2i, (GLint loc, GLint a, GLint b))                                    \
     X(void, Uniform3f, (GLint loc, GLfloat a, GLfloat b, GLfloat c))                     \
+    X(void, Uniform4f, (GLint loc, GLfloat a, GLfloat b, GLfloat c, GLfloat d))          \
     X(void, Uniform4iv, (GLint loc, GLsizei n, const GLint *v))                          \
     X(void, UniformMatrix4fv, (GLint loc, GLsizei n, GLboolean tr, const GLfloat *m))    \
     X(void, GenVertexArrays, (GLsizei n, GLuint *a))                                     \

@@ -161,7 +161,7 @@ static fl_status float_attr(const glb *g, const cJSON *attrs, const char *name, 
 void fl_lod_clear(fl_lod *lod)
 {
     free(lod->positions); free(lod->normals); free(lod->tangents); free(lod->uv0); free(lod->uv1);
-    free(lod->deform); free(lod->indices); free(lod->tangents0);
+    free(lod->deform); free(lod->indices); free(lod->tangents0); free(lod->material);
     char *file = lod->file;
     memset(lod, 0, sizeof *lod);
     lod->file = file;
@@ -172,7 +172,7 @@ static fl_status parse_json(const glb *gin, const cJSON *root, fl_lod *lod)
     static const char *const top_keys[] = {"asset", "scene", "scenes", "nodes", "meshes", "accessors",
                                            "bufferViews", "buffers", "materials", NULL};
     static const char *const attr_keys[] = {"POSITION", "NORMAL", "TANGENT", "TEXCOORD_0", "TEXCOORD_1",
-                                            "_DEFORM", "_TANGENT0", NULL};
+                                            "_DEFORM", "_TANGENT0", "_MATERIAL", NULL};
     static const char *const prim_keys[] = {"attributes", "indices", "mode", "material", NULL};
     glb g = *gin;
     fl_status st;
@@ -273,6 +273,13 @@ static fl_status parse_json(const glb *gin, const cJSON *root, fl_lod *lod)
         for (uint32_t i = 0; i < nv; i++)
             lod->deform[i] = 1.0f;
     }
+    if (cJSON_GetObjectItemCaseSensitive(attrs, "_MATERIAL") &&
+        (st = float_attr(&g, attrs, "_MATERIAL", "SCALAR", 1, nv, false, &lod->material, NULL)) != FL_OK)
+        return st;
+    for (uint32_t i = 0; lod->material && i < nv; i++)
+        if (!(lod->material[i] >= 0 && lod->material[i] < FL_MAX_MATERIALS) || lod->material[i] != floorf(lod->material[i]))
+            return fl_fail(FL_E_GLB_VALUE, "%s: _MATERIAL of vertex %u is %g, must be an integer 0..%d", g.what, i,
+                           lod->material[i], FL_MAX_MATERIALS - 1);
     /* The frame the maps are baked in (CONTRACTS.md): N and T unit, T ⟂ N, w = ±1. The
      * runtime never recomputes it, so a broken one would silently bend every displacement. */
     const float tol = 1e-3f;

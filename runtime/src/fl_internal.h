@@ -22,6 +22,7 @@ typedef struct fl_lod {
     float *uv1;                 /* 2 per vertex, v up, or NULL when the glb has no TEXCOORD_1 */
     float *deform_uv;           /* alias of uv0 or uv1 (geometry.deformation_uv); not freed */
     float *deform;              /* 1 per vertex: 1 = deformed by maps, 0 = static (all 1 if absent) */
+    float *material;            /* 1 per vertex: index into geometry.materials, or NULL (_MATERIAL absent) */
     uint32_t *indices;          /* index_count, each < vertex_count */
     float bounds[6];            /* POSITION min xyz, max xyz */
 } fl_lod;
@@ -51,6 +52,23 @@ typedef struct fl_expression {
     float *weights;             /* map_count weights, by map index (0 for maps it does not name) */
 } fl_expression;
 
+typedef struct fl_part {      /* manifest parts[i] with its geometry and texture */
+    char *name, *file, *texture_file;
+    fl_part_kind kind;
+    fl_part_material material;
+    fl_part_follows follows;
+    float matrix[16];           /* column-major, part space -> model space */
+    fl_lod mesh;                /* the part's glb (same subset as the face's) */
+    fl_texture texture;         /* rgba NULL when the part names none (or released) */
+} fl_part;
+
+typedef struct fl_model_material {  /* geometry.materials[i]: what _MATERIAL = i is */
+    fl_part_material material;
+    int side;                   /* eyes: 0 right, 1 left, -1 none */
+    float centre[3];            /* eyes: centre of rotation */
+    float colour[3];            /* sRGB albedo (the colour texture does not hold these parts) */
+} fl_model_material;
+
 struct fl_package {
     char *dir;                  /* package directory, as resolved by realpath */
     /* manifest */
@@ -68,6 +86,11 @@ struct fl_package {
     fl_texture textures[FL_TEX_COUNT];
     int expression_count;
     fl_expression *expressions;
+    int part_count;
+    fl_part *parts;
+    fl_jaw jaw;                 /* has = 0 when the manifest has no jaw */
+    int material_count;
+    fl_model_material *materials;
 };
 
 /* fl_error.c: record this thread's error; returns code so callers can `return fl_fail(...)` */
@@ -102,6 +125,10 @@ void fl_lod_clear(fl_lod *lod);
 fl_status fl_exr_read(const char *path, int w, int h, bool half, float **out_rgba);
 /* the same on the file's bytes in memory (path names it in messages; fuzz target) */
 fl_status fl_exr_decode(const uint8_t *data, size_t len, const char *path, int w, int h, bool half, float **out_rgba);
+
+/* fl_part_load.c: read every part's glb and texture (after the manifest); free them */
+fl_status fl_parts_load(fl_package *p);
+void fl_parts_free(fl_package *p);
 
 /* fl_image.c: decode a PNG (or anything stb_image reads) to RGBA8 */
 fl_status fl_image_read(const char *path, int *w, int *h, uint8_t **out_rgba);

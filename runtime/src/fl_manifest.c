@@ -197,10 +197,12 @@ static fl_status number_array(const chk *c, const cJSON *a, const char *what, in
 
 /* ---- manifest sections ------------------------------------------------------------------ */
 
+static fl_status parse_materials(const chk *c, const cJSON *mats, fl_package *p);
+
 static fl_status parse_geometry(const chk *c, const cJSON *geo, fl_package *p)
 {
     static const char *const keys[] = {"lods", "deformation_uv", "vertex_counts", "triangle_counts", "skin_parts",
-                                       "bounds", NULL};
+                                       "bounds", "materials", NULL};
     static const char *const uvs[] = {"TEXCOORD_0", "TEXCOORD_1", NULL};
     const cJSON *v;
     fl_status st;
@@ -240,6 +242,9 @@ static fl_status parse_geometry(const chk *c, const cJSON *geo, fl_package *p)
     if ((st = member(c, geo, "geometry", "bounds", cJSON_Array, false, &v)) != FL_OK)
         return st;
     if (v && (st = number_array(c, v, "geometry.bounds", 6, 6, false, -HUGE_VAL)) != FL_OK)
+        return st;
+    if ((st = member(c, geo, "geometry", "materials", cJSON_Array, false, &v)) != FL_OK ||
+        (v && (st = parse_materials(c, v, p)) != FL_OK))
         return st;
     return FL_OK;
 }
@@ -392,33 +397,171 @@ static fl_status parse_textures(const chk *c, const cJSON *t, fl_package *p)
     return st;
 }
 
-static fl_status parse_parts(const chk *c, const cJSON *parts, const char *dir)
+static const char *const material_names[] = {"skin", "eye", "teeth", "gums", "tongue", "mouth", "lashes", "hidden", NULL};
+
+/* parts[i]: the entry's fields into p->parts[i]; its files must exist inside the package
+ * (fl_part_load.c reads them). */
+static fl_status parse_parts(const chk *c, const cJSON *parts, fl_package *p)
 {
-    static const char *const keys[] = {"name", "kind", "file", "matrix", NULL};
-    static const char *const kinds[] = {"eye", "teeth_upper", "teeth_lower", "tongue", "other", NULL};
+    static const char *const keys[] = {"name", "kind", "file", "matrix", "material", "texture", "follows", NULL};
+    static const char *const kinds[] = {"eye", "teeth_upper", "teeth_lower", "gums_upper", "gums_lower", "tongue",
+                                        "mouth", "mouth_lower", "other", NULL};
+    static const char *const follows[] = {"skull", "jaw", "gaze", NULL};
+    /* the material and motion a kind has when the entry does not say */
+    static const fl_part_material kind_material[] = {FL_MAT_EYE, FL_MAT_TEETH, FL_MAT_TEETH, FL_MAT_GUMS, FL_MAT_GUMS,
+                                                FL_MAT_TONGUE, FL_MAT_MOUTH, FL_MAT_MOUTH, FL_MAT_SKIN};
+    static const fl_part_follows kind_follows[] = {FL_FOLLOW_GAZE, FL_FOLLOW_SKULL, FL_FOLLOW_JAW, FL_FOLLOW_SKULL,
+                                                   FL_FOLLOW_JAW, FL_FOLLOW_JAW, FL_FOLLOW_SKULL, FL_FOLLOW_JAW,
+                                                   FL_FOLLOW_SKULL};
+    int n = cJSON_GetArraySize(parts);
+    if (n > FL_MAX_PARTS)
+        return fl_fail(FL_E_MANIFEST_VALUE, "%s: %d parts, this library draws at most %d", c->file, n, FL_MAX_PARTS);
+    if (n > 0 && (p->parts = calloc((size_t)n, sizeof(fl_part))) == NULL)
+        return fl_fail(FL_E_NOMEM, "parts");
     int i = 0;
     for (const cJSON *e = parts->child; e; e = e->next, i++) {
         char where[32];
         snprintf(where, sizeof where, "parts[%d]", i);
+        fl_part *q = &p->parts[i];
+        p->part_count = i + 1;
         const cJSON *v;
-        char *file = NULL, *abs = NULL;
+        char *abs = NULL;
         fl_status st;
+        int kind = 0, idx = 0;
         if (!cJSON_IsObject(e))
             return fl_fail(FL_E_MANIFEST_TYPE, "%s: %s must be an object", c->file, where);
         if ((st = only_keys(c, e, where, keys)) != FL_OK ||
-            (st = member(c, e, where, "name", cJSON_String, true, &v)) != FL_OK ||
-            (st = member(c, e, where, "kind", cJSON_String, true, &v)) != FL_OK ||
-            (st = enum_of(c, v, "kind", kinds, NULL)) != FL_OK ||
+            (st = member(c, e, where, "name", cJSON_String, true, &v)) != FL_OK)
+            return st;
+        if ((q->name = dup_str(v->valuestring)) == NULL)
+            return fl_fail(FL_E_NOMEM, "parts");
+        if ((st = member(c, e, where, "kind", cJSON_String, true, &v)) != FL_OK ||
+            (st = enum_of(c, v, "kind", kinds, &kind)) != FL_OK ||
             (st = member(c, e, where, "matrix", cJSON_Array, true, &v)) != FL_OK ||
-            (st = number_array(c, v, "matrix", 16, 16, false, -HUGE_VAL)) != FL_OK ||
-            (st = path_member(c, e, where, "file", true, &file)) != FL_OK)
+            (st = number_array(c, v, "matrix", 16, 16, false, -HUGE_VAL)) != FL_OK)
             return st;
-        /* Parts are drawn by a later stage; the loader checks they exist inside the package. */
-        st = fl_resolve_path(dir, file, &abs);
-        free(file);
-        free(abs);
-        if (st != FL_OK)
+        q->kind = (fl_part_kind)(kind + 1);
+        for (int k = 0; k < 16; k++)
+            q->matrix[k] = (float)cJSON_GetArrayItem(v, k)->valuedouble;
+        q->material = kind_material[kind];
+        q->follows = kind_follows[kind];
+        if ((st = member(c, e, where, "material", cJSON_String, false, &v)) != FL_OK ||
+            (v && (st = enum_of(c, v, "material", material_names, &idx)) != FL_OK))
             return st;
+        if (v)
+            q->material = (fl_part_material)idx;
+        if ((st = member(c, e, where, "follows", cJSON_String, false, &v)) != FL_OK ||
+            (v && (st = enum_of(c, v, "follows", follows, &idx)) != FL_OK))
+            return st;
+        if (v)
+            q->follows = (fl_part_follows)idx;
+        if ((st = path_member(c, e, where, "file", true, &q->file)) != FL_OK ||
+            (st = path_member(c, e, where, "texture", false, &q->texture_file)) != FL_OK)
+            return st;
+        const char *files[2] = {q->file, q->texture_file};
+        for (int k = 0; k < 2; k++) {
+            if (!files[k])
+                continue;
+            if ((st = fl_resolve_path(p->dir, files[k], &abs)) != FL_OK)
+                return st;
+            free(abs);
+            abs = NULL;
+        }
+    }
+    return FL_OK;
+}
+
+static fl_status vec3_of(const chk *c, const cJSON *obj, const char *where, const char *key, bool required, float out[3])
+{
+    const cJSON *v;
+    fl_status st;
+    if ((st = member(c, obj, where, key, cJSON_Array, required, &v)) != FL_OK || !v)
+        return st;
+    char what[64];
+    snprintf(what, sizeof what, "%s.%s", where, key);
+    if ((st = number_array(c, v, what, 3, 3, false, -HUGE_VAL)) != FL_OK)
+        return st;
+    for (int k = 0; k < 3; k++)
+        out[k] = (float)cJSON_GetArrayItem(v, k)->valuedouble;
+    return FL_OK;
+}
+
+/* jaw: after the maps (it names one) */
+static fl_status parse_jaw(const chk *c, const cJSON *jaw, fl_package *p)
+{
+    static const char *const keys[] = {"map", "pivot", "axis", "angle_deg", "fit_rel_rms", NULL};
+    const cJSON *v;
+    fl_status st;
+    if ((st = only_keys(c, jaw, "jaw", keys)) != FL_OK ||
+        (st = member(c, jaw, "jaw", "map", cJSON_String, true, &v)) != FL_OK)
+        return st;
+    p->jaw.map = -1;
+    for (int i = 0; i < p->map_count; i++)
+        if (strcmp(p->maps[i].name, v->valuestring) == 0)
+            p->jaw.map = i;
+    if (p->jaw.map < 0)
+        return fl_fail(FL_E_MANIFEST_VALUE, "%s: jaw.map '%s' is not one of the package's maps", c->file, v->valuestring);
+    if ((st = vec3_of(c, jaw, "jaw", "pivot", true, p->jaw.pivot)) != FL_OK ||
+        (st = vec3_of(c, jaw, "jaw", "axis", true, p->jaw.axis)) != FL_OK ||
+        (st = member(c, jaw, "jaw", "angle_deg", cJSON_Number, true, &v)) != FL_OK)
+        return st;
+    if (!(v->valuedouble >= -90 && v->valuedouble <= 90))
+        return fl_fail(FL_E_MANIFEST_VALUE, "%s: jaw.angle_deg = %g, allowed -90..90", c->file, v->valuedouble);
+    p->jaw.angle_deg = (float)v->valuedouble;
+    if ((st = member(c, jaw, "jaw", "fit_rel_rms", cJSON_Number, false, &v)) != FL_OK)
+        return st;
+    if (v && v->valuedouble < 0)
+        return fl_fail(FL_E_MANIFEST_VALUE, "%s: jaw.fit_rel_rms must be >= 0", c->file);
+    float *a = p->jaw.axis, len = sqrtf(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
+    if (!(len > 1e-6f))
+        return fl_fail(FL_E_MANIFEST_VALUE, "%s: jaw.axis has no length", c->file);
+    for (int k = 0; k < 3; k++)
+        a[k] /= len;
+    p->jaw.has = 1;
+    return FL_OK;
+}
+
+/* geometry.materials: what each _MATERIAL value of lod0 is */
+static fl_status parse_materials(const chk *c, const cJSON *mats, fl_package *p)
+{
+    static const char *const keys[] = {"part", "material", "side", "centre", "radius", "colour", NULL};
+    static const char *const sides[] = {"right", "left", NULL};
+    int n = cJSON_GetArraySize(mats);
+    if (n > FL_MAX_MATERIALS)
+        return fl_fail(FL_E_MANIFEST_VALUE, "%s: geometry.materials has %d entries, the schema allows %d", c->file, n,
+                       FL_MAX_MATERIALS);
+    if (n > 0 && (p->materials = calloc((size_t)n, sizeof(fl_model_material))) == NULL)
+        return fl_fail(FL_E_NOMEM, "materials");
+    p->material_count = n;
+    int i = 0;
+    for (const cJSON *e = mats->child; e; e = e->next, i++) {
+        char where[48];
+        snprintf(where, sizeof where, "geometry.materials[%d]", i);
+        const cJSON *v;
+        fl_status st;
+        int idx = 0;
+        fl_model_material *m = &p->materials[i];
+        m->side = -1;
+        m->colour[0] = m->colour[1] = m->colour[2] = 0.5f;
+        if (!cJSON_IsObject(e))
+            return fl_fail(FL_E_MANIFEST_TYPE, "%s: %s must be an object", c->file, where);
+        if ((st = only_keys(c, e, where, keys)) != FL_OK ||
+            (st = member(c, e, where, "part", cJSON_String, true, &v)) != FL_OK ||
+            (st = member(c, e, where, "material", cJSON_String, true, &v)) != FL_OK ||
+            (st = enum_of(c, v, "material", material_names, &idx)) != FL_OK)
+            return st;
+        m->material = (fl_part_material)idx;
+        if ((st = member(c, e, where, "side", cJSON_String, false, &v)) != FL_OK ||
+            (v && (st = enum_of(c, v, "side", sides, &m->side)) != FL_OK) ||
+            (st = vec3_of(c, e, where, "centre", false, m->centre)) != FL_OK ||
+            (st = vec3_of(c, e, where, "colour", false, m->colour)) != FL_OK ||
+            (st = member(c, e, where, "radius", cJSON_Number, false, &v)) != FL_OK)
+            return st;
+        if (v && v->valuedouble < 0)
+            return fl_fail(FL_E_MANIFEST_VALUE, "%s: %s.radius must be >= 0", c->file, where);
+        for (int k = 0; k < 3; k++)
+            if (!(m->colour[k] >= 0.0f && m->colour[k] <= 1.0f))
+                return fl_fail(FL_E_MANIFEST_VALUE, "%s: %s.colour must be 3 numbers in 0..1 (sRGB)", c->file, where);
     }
     return FL_OK;
 }
@@ -453,7 +596,7 @@ static fl_status parse_manifest(const chk *c, const cJSON *root, fl_package *p)
 {
     static const char *const keys[] = {"format", "version", "name", "units", "up", "forward", "generator",
                                        "geometry", "map_resolution", "map_precision", "maps", "textures", "parts",
-                                       "expressions", "muscles", "report", "scale", NULL};
+                                       "jaw", "expressions", "muscles", "report", "scale", NULL};
     static const char *const required[] = {"format", "version", "name", "units", "up", "forward", "geometry",
                                            "map_resolution", "map_precision", "maps", "textures", "expressions",
                                            "report", NULL};
@@ -540,7 +683,10 @@ static fl_status parse_manifest(const chk *c, const cJSON *root, fl_package *p)
         (st = parse_textures(c, v, p)) != FL_OK)
         return st;
     if ((st = member(c, root, "manifest", "parts", cJSON_Array, false, &v)) != FL_OK ||
-        (v && (st = parse_parts(c, v, p->dir)) != FL_OK))
+        (v && (st = parse_parts(c, v, p)) != FL_OK))
+        return st;
+    if ((st = member(c, root, "manifest", "jaw", cJSON_Object, false, &v)) != FL_OK ||
+        (v && (st = parse_jaw(c, v, p)) != FL_OK))
         return st;
     if ((st = path_member(c, root, "manifest", "expressions", true, &p->expressions_file)) != FL_OK ||
         (st = path_member(c, root, "manifest", "muscles", false, &p->muscles_file)) != FL_OK ||

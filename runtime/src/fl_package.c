@@ -239,6 +239,8 @@ static fl_status load_contents(fl_package *p, const cJSON *manifest, const char 
         free(abs);
         abs = NULL;
     }
+    if (st == FL_OK)
+        st = fl_parts_load(p);
     const char *const others[] = {p->report_file, p->muscles_file};
     for (int i = 0; st == FL_OK && i < 2; i++) { /* read by other tools; here they must exist inside */
         if (others[i] && (st = fl_resolve_path(p->dir, others[i], &abs)) == FL_OK)
@@ -318,6 +320,7 @@ void fl_package_free(fl_package *p)
         free(p->expressions[i].weights);
     }
     free(p->expressions);
+    fl_parts_free(p);
     free(p->dir); free(p->name); free(p->units); free(p->up); free(p->forward); free(p->generator);
     free(p->expressions_file); free(p->muscles_file); free(p->report_file);
     free(p);
@@ -363,7 +366,7 @@ fl_status fl_package_lod(const fl_package *p, int lod, fl_mesh_view *out)
     const fl_lod *l = &p->lods[lod];
     *out = (fl_mesh_view){l->vertex_count, l->index_count, l->positions, l->normals, l->tangents,
                           l->uv0, l->uv1, l->deform_uv, l->deform, l->indices,
-                          l->tangents0 ? l->tangents0 : l->tangents};
+                          l->tangents0 ? l->tangents0 : l->tangents, l->material};
     return FL_OK;
 }
 

@@ -27,7 +27,12 @@ typedef struct fl_material {
     float specular;             /* specular intensity ρs (skin: 0.25, Kelemen/Szirmay-Kalos) */
     float f0;                   /* Fresnel reflectance at normal incidence (skin: 0.028) */
     int scatter;                /* 1: diffuse from the blurred irradiance when the scatter pass ran */
+    float albedo_override[4];   /* issue 11: rgb (sRGB) replaces the colour texture by a; a = 0 for skin */
 } fl_material;
+/* One index range of the face drawn with one material (issue 11: a model's own parts). */
+typedef struct fl_draw_range { uint32_t first, count; fl_material material; int hidden; } fl_draw_range;
+/* The composition material of a model's own part (geometry.materials[i]; sRGB colour). */
+void fl_part_composition_material(fl_part_material kind, const float colour[3], fl_material *out);
 extern const fl_material fl_material_skin;
 
 /* Everything a frame's passes share: the face's inputs, then each pass's outputs. */
@@ -50,6 +55,11 @@ typedef struct fl_frame {
     float texel_spacing;        /* model units per map texel (median over lod 0's edges) */
     GLint target_fbo, viewport[4];   /* the application's framebuffer and viewport */
     const fl_material *material;     /* per composition draw (default fl_material_skin) */
+    const float *part_matrices;      /* issue 11: each part's current matrix (16 floats), NULL = parts off */
+    int part_count;
+    const fl_draw_range *ranges;     /* issue 11: the composition draws these (NULL: all indices, fr->material) */
+    int range_count;
+    uint32_t first_index;            /* fl_pass_draw_face draws index_count indices from here */
     /* outputs of earlier passes (0 when that pass did not run this frame) */
     GLuint shadow_tex;          /* RG32F moments (depth, depth²) from the key light, blurred */
     float light_vp[16];         /* model → light clip space (column-major) */
@@ -119,6 +129,7 @@ extern const fl_pass_ops fl_pass_shadow;      /* fl_pass_shadow.c: variance shad
 extern const fl_pass_ops fl_pass_irradiance;  /* fl_pass_irradiance.c: texture-space irradiance + stretch (≥ 3) */
 extern const fl_pass_ops fl_pass_scatter;     /* fl_pass_scatter.c: six-Gaussian skin-profile blur (≥ 3) */
 extern const fl_pass_ops fl_pass_final;       /* fl_pass_final.c: composition into the application's target (always) */
+extern const fl_pass_ops fl_pass_parts;       /* fl_pass_parts.c: eyes, teeth, tongue, mouth cavity (always, when the package has parts) */
 
 /* The composition of one draw with material m (issue 11: one call per part). */
 fl_status fl_pass_final_draw(fl_pass *p, const fl_frame *fr, const fl_material *m);

@@ -31,6 +31,8 @@ fl_status fl_pass_final_draw(fl_pass *p, const fl_frame *fr, const fl_material *
     flgl.Uniform1f(flgl.GetUniformLocation(prog, "u_rho_s"), m->specular);
     flgl.Uniform1f(flgl.GetUniformLocation(prog, "u_f0"), m->f0);
     flgl.Uniform1f(flgl.GetUniformLocation(prog, "u_exposure"), fr->opt->exposure);
+    flgl.Uniform4f(flgl.GetUniformLocation(prog, "u_albedo_override"), m->albedo_override[0], m->albedo_override[1],
+                   m->albedo_override[2], m->albedo_override[3]);
     flgl.Enable(GL_DEPTH_TEST);
     flgl.DepthFunc(GL_LESS);
     st = fl_pass_draw_face(fr, prog, fr->view->mvp);
@@ -38,7 +40,38 @@ fl_status fl_pass_final_draw(fl_pass *p, const fl_frame *fr, const fl_material *
     return st ? st : fl_gl_check("final composition");
 }
 
-static fl_status final_run(fl_pass *p, fl_frame *fr) { return fl_pass_final_draw(p, fr, fr->material); }
+static fl_status final_run(fl_pass *p, fl_frame *fr)
+{
+    if (!fr->ranges) return fl_pass_final_draw(p, fr, fr->material);
+    /* a model's own parts (issue 11): one draw per material range */
+    fl_frame sub = *fr;
+    fl_status st = FL_OK;
+    for (int i = 0; i < fr->range_count && !st; i++) {
+        if (fr->ranges[i].hidden || !fr->ranges[i].count) continue;
+        sub.first_index = fr->ranges[i].first, sub.index_count = fr->ranges[i].count;
+        st = fl_pass_final_draw(p, &sub, &fr->ranges[i].material);
+    }
+    return st;
+}
+
+/* Eyes glossy and wet, teeth enamel, gums and tongue wet tissue, the mouth's inside dark and
+ * matte, lashes dark hair; none of them takes the skin's subsurface blur. */
+void fl_part_composition_material(fl_part_material kind, const float colour[3], fl_material *m)
+{
+    *m = fl_material_skin;
+    if (kind == FL_MAT_SKIN) return;
+    m->scatter = 0;
+    m->albedo_override[0] = colour[0], m->albedo_override[1] = colour[1], m->albedo_override[2] = colour[2];
+    m->albedo_override[3] = 1.0f;
+    static const struct { float r0, r1, mix, spec, f0; } k[FL_MAT_COUNT] = {
+        [FL_MAT_EYE] = {0.08f, 0.25f, 0.3f, 0.9f, 0.025f},   [FL_MAT_TEETH] = {0.25f, 0.5f, 0.3f, 0.35f, 0.04f},
+        [FL_MAT_GUMS] = {0.2f, 0.45f, 0.2f, 0.35f, 0.028f},  [FL_MAT_TONGUE] = {0.2f, 0.45f, 0.2f, 0.35f, 0.028f},
+        [FL_MAT_MOUTH] = {0.5f, 0.7f, 0.1f, 0.02f, 0.02f},   [FL_MAT_LASHES] = {0.35f, 0.6f, 0.2f, 0.1f, 0.046f},
+        [FL_MAT_HIDDEN] = {0.3f, 0.5f, 0.1f, 0.0f, 0.02f}};
+    if ((int)kind > 0 && kind < FL_MAT_COUNT)
+        m->roughness[0] = k[kind].r0, m->roughness[1] = k[kind].r1, m->lobe_mix = k[kind].mix,
+        m->specular = k[kind].spec, m->f0 = k[kind].f0;
+}
 
 const fl_pass_ops fl_pass_final = {
     .name = "final", .stage = FL_STAGE_DRAW, .min_quality = 0, .state_size = sizeof(final_state),

@@ -8,7 +8,8 @@
 #include <stdlib.h>
 #include <string.h>
 
-static const fl_pass_ops *const pass_list[] = {&fl_pass_surface, &fl_pass_shadow, &fl_pass_irradiance, &fl_pass_scatter, &fl_pass_final};
+static const fl_pass_ops *const pass_list[] = {&fl_pass_surface, &fl_pass_shadow, &fl_pass_irradiance, &fl_pass_scatter, &fl_pass_final,
+                                               &fl_pass_parts};
 enum { PASS_COUNT = sizeof pass_list / sizeof pass_list[0] };
 
 struct fl_render {
@@ -18,7 +19,7 @@ struct fl_render {
     int inited;
 };
 
-const fl_material fl_material_skin = {{1.0f, 1.0f, 1.0f}, {0.25f, 0.50f}, 0.25f, 0.25f, 0.028f, 1};
+const fl_material fl_material_skin = {{1.0f, 1.0f, 1.0f}, {0.25f, 0.50f}, 0.25f, 0.25f, 0.028f, 1, {0, 0, 0, 0}};
 
 void fl_render_default_options(fl_render_options *o)
 {
@@ -118,6 +119,8 @@ fl_status fl_render_draw(fl_render *r, fl_frame *fr, fl_stats_acc *stats)
     f.verts_tex = fr->verts_tex, f.ring_tex = fr->ring_tex, f.chart_tex = fr->chart_tex;
     f.map_px = fr->map_px, f.chart_px = fr->chart_px, f.texel_spacing = fr->texel_spacing;
     f.material = fr->material ? fr->material : &fl_material_skin;
+    f.part_matrices = fr->part_matrices, f.part_count = fr->part_count;
+    f.ranges = fr->ranges, f.range_count = fr->range_count, f.first_index = 0;
     f.opt = &r->opt;
     flgl.GetIntegerv(GL_DRAW_FRAMEBUFFER_BINDING, &f.target_fbo);
     flgl.GetIntegerv(GL_VIEWPORT, f.viewport);
@@ -223,7 +226,8 @@ fl_status fl_pass_draw_face(const fl_frame *fr, GLuint prog, const float mvp[16]
     }
     flgl.UniformMatrix4fv(flgl.GetUniformLocation(prog, "u_mvp"), 1, GL_FALSE, mvp);
     flgl.BindVertexArray(fr->vao);
-    flgl.DrawElements(GL_TRIANGLES, (GLsizei)fr->index_count, GL_UNSIGNED_INT, 0);
+    flgl.DrawElements(GL_TRIANGLES, (GLsizei)fr->index_count, GL_UNSIGNED_INT,
+                      (const void *)((size_t)fr->first_index * sizeof(uint32_t)));
     flgl.BindVertexArray(0);
     for (GLenum u = GL_TEXTURE13; u <= GL_TEXTURE15; u++) {
         flgl.ActiveTexture(u);

@@ -7,7 +7,7 @@
 #include <time.h>
 
 static const char *const stage_names[FL_STAGE_COUNT] = {"compose", "interp", "sim", "displace", "draw",
-                                                            "shadow", "irradiance", "blur", "wrinkles"};
+                                                            "shadow", "irradiance", "blur", "wrinkles", "parts"};
 
 double fl_clock_ms(void)
 {

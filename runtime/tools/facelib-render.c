@@ -4,6 +4,11 @@
  *                  [--size WxH] [--backend osmesa|egl|cpu] [--yaw DEG] [--lod N] [--half]
  *                  [--quality 0..3] [--camera YAW,PITCH,DIST] [--light X,Y,Z]
  *                  [--debug wrinkles|irradiance|shadow|normals] --out frame.png [--dump-map final.exr]
+ *                  [--gaze YAW,PITCH] [--parts on|off] [--zoom Z [--focus X,Y,Z]]
+ *
+ * --gaze turns both eyes (degrees; yaw > 0 toward the subject's left, pitch > 0 up);
+ * --parts off leaves out the eyes, teeth, tongue and mouth cavity; --zoom magnifies the
+ * picture Z times about the model-space point --focus (default: the picture's centre).
  *
  * --quality: 0 colour + normals, 1 + normal map and wrinkles, 2 + shadows, 3 + subsurface
  * scattering (default). --camera: degrees around and above the face, DIST × the distance
@@ -49,6 +54,7 @@ static int usage(const char *msg)
                     "       [--half] [--quality 0..3] [--camera YAW,PITCH,DIST] [--light X,Y,Z]\n"
                     "       [--debug wrinkles|irradiance|shadow|normals] [--skip shadow,irradiance,blur,wrinkles]\n"
                     "       --out frame.png [--dump-map final.exr]\n"
+                    "       [--gaze YAW,PITCH] [--parts on|off] [--zoom Z [--focus X,Y,Z]]\n"
                     "   or: facelib-render PACKAGE --track track.json [--fps 30] --out talk.mp4|frames/ [--audio speech.wav]\n"
                     "       [--simulate] [--frames A:B] [--probe-vertices I,J,... --probe-out probe.csv] [--size WxH] [--backend ...]\n"
                     "       [--quality 0..3] [--camera YAW,PITCH,DIST] [--light X,Y,Z]\n");
@@ -231,6 +237,7 @@ static int render_track(const char *pkg_dir, const track_job *job, const char *o
             fl_view view = view0;
             fl_track_pose(track, t, pose, gaze);
             fl_view_pose(pkg, pose, &view);
+            fl_face_set_gaze(face, -1, fmaxf(-60.0f, fminf(60.0f, gaze[0])), fmaxf(-60.0f, fminf(60.0f, gaze[1])));   /* the eyes (issue 11) */
             if ((st = fl_gl_context_bind_target(ctx))) { code = fail(st, 1); goto done; }
             fl_gl_clear(0.18f, 0.19f, 0.21f);
             if ((st = fl_face_draw(face, &view)) || (st = fl_gl_context_read_rgba(ctx, rgba))) { code = fail(st, 1); goto done; }
@@ -298,6 +305,8 @@ int main(int argc, char **argv)
     const char *pkg_dir = NULL, *weights = NULL, *expression = NULL, *out = NULL, *dump = NULL, *backend = "osmesa";
     int w = 512, h = 512, sim_steps = 0, lod = 0, half = 0;
     float yaw = 0.0f, pitch = 0.0f, dist = 1.0f, light[3] = {-0.5f, 0.6f, 1.0f};
+    float gaze[2] = {0.0f, 0.0f}, zoom = 1.0f, focus[3] = {0, 0, 0};
+    int parts = 1, has_focus = 0;
     fl_render_options ro;
     fl_render_default_options(&ro);
     track_job job = {.fps = 30.0f, .last = -1};
@@ -336,7 +345,12 @@ int main(int argc, char **argv)
                 q += len + (q[len] == ',');
             }
             i++;
-        }         else if (!strcmp(a, "--quality")) { char *e; ro.quality = (int)strtol(v, &e, 10); if (*e || ro.quality < 0 || ro.quality > 3) return usage("--quality needs 0..3"); i++; }
+        }
+        else if (!strcmp(a, "--gaze")) { if (sscanf(v, "%f,%f", &gaze[0], &gaze[1]) != 2) return usage("--gaze needs YAW,PITCH in degrees"); i++; }
+        else if (!strcmp(a, "--parts")) { if (strcmp(v, "on") && strcmp(v, "off")) return usage("--parts needs on or off"); parts = !strcmp(v, "on"); i++; }
+        else if (!strcmp(a, "--zoom")) { char *e; zoom = strtof(v, &e); if (*e || !(zoom >= 1.0f && zoom <= 100.0f)) return usage("--zoom needs 1..100"); i++; }
+        else if (!strcmp(a, "--focus")) { if (sscanf(v, "%f,%f,%f", &focus[0], &focus[1], &focus[2]) != 3) return usage("--focus needs X,Y,Z"); has_focus = 1; i++; }
+        else if (!strcmp(a, "--quality")) { char *e; ro.quality = (int)strtol(v, &e, 10); if (*e || ro.quality < 0 || ro.quality > 3) return usage("--quality needs 0..3"); i++; }
         else if (!strcmp(a, "--camera")) {
             if (sscanf(v, "%f,%f,%f", &yaw, &pitch, &dist) != 3 || !(dist > 0.0f) || pitch < -89.0f || pitch > 89.0f)
                 return usage("--camera needs YAW,PITCH,DIST (degrees, degrees in -89..89, DIST > 0)");
@@ -400,11 +414,23 @@ int main(int argc, char **argv)
     }
     if (!st) st = fl_face_set_weights(face, wts);
     if (!st) st = fl_face_set_lod(face, lod);
+    if (!st) st = fl_face_set_gaze(face, -1, gaze[0], gaze[1]);
+    fl_face_set_parts(face, parts);
     if (!st) st = fl_face_update(face, sim_steps > 0 ? 1.0f / 60.0f : 0.0f);
     for (int s = 1; s < sim_steps && !st; s++) st = fl_face_update(face, 1.0f / 60.0f);
     if (st) { code = fail(st, 1); goto done; }
     fl_view view;
     fl_view_orbit(pkg, w, h, yaw, pitch, dist, light, &view);
+    if (zoom > 1.0f || has_focus) {   /* magnify about the focus in normalised device coordinates */
+        float c[4];
+        for (int r = 0; r < 4; r++)
+            c[r] = view.mvp[r] * focus[0] + view.mvp[4 + r] * focus[1] + view.mvp[8 + r] * focus[2] + view.mvp[12 + r];
+        float cx = has_focus ? c[0] / c[3] : 0.0f, cy = has_focus ? c[1] / c[3] : 0.0f;
+        for (int col = 0; col < 4; col++) {
+            float *m = view.mvp + 4 * col;
+            m[0] = zoom * (m[0] - cx * m[3]), m[1] = zoom * (m[1] - cy * m[3]);
+        }
+    }
     if ((st = fl_gl_context_bind_target(ctx))) { code = fail(st, 1); goto done; }
     /* clear to a neutral backdrop; the face draws with depth testing */
     fl_gl_clear(0.18f, 0.19f, 0.21f);

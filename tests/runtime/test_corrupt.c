@@ -153,9 +153,20 @@ static void e_counts(cJSON *r)
     cJSON_AddItemToArray(a, cJSON_CreateNumber(3));
     cJSON_ReplaceItemInObject(cJSON_GetObjectItem(r, "geometry"), "vertex_counts", a);
 }
+/* issue 11: the jaw must name one of the maps; a part's glb must exist inside the package */
+static void e_jaw_map(cJSON *r)
+{
+    set_item(r, "jaw", cJSON_Parse("{\"map\": \"noSuchMap\", \"pivot\": [0, 0, 0], \"axis\": [1, 0, 0], \"angle_deg\": 10}"));
+}
+static void e_part_file(cJSON *r)
+{
+    set_item(r, "parts", cJSON_Parse("[{\"name\": \"eye_left\", \"kind\": \"eye\", \"file\": \"parts/missing.glb\", "
+                                     "\"matrix\": [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1]}]"));
+}
 /* 17 maps of 8192² (all naming one file): over FL_MAX_MAP_BYTES before anything is read */
 static void e_maps_too_large(cJSON *r)
 {
+    cJSON_DeleteItemFromObject(r, "jaw");   /* it names a map this case removes */
     cJSON *res = cJSON_CreateArray();
     cJSON_AddItemToArray(res, cJSON_CreateNumber(8192));
     cJSON_AddItemToArray(res, cJSON_CreateNumber(8192));
@@ -188,6 +199,7 @@ static void manifest_cases(void)
         {"dup_name", e_dup_name, FL_E_MANIFEST_VALUE},   {"unknown_field", e_unknown, FL_E_MANIFEST_UNKNOWN},
         {"region_outside", e_region_out, FL_E_MAP_VALUE}, {"vertex_counts", e_counts, FL_E_LOD_MISMATCH},
         {"missing_map_file", e_missing_map_file, FL_E_IO},    {"maps_too_large", e_maps_too_large, FL_E_MAPS_TOO_LARGE},
+        {"jaw_map", e_jaw_map, FL_E_MANIFEST_VALUE},          {"part_file", e_part_file, FL_E_IO},
     };
     for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
         const char *dir = fresh(cases[i].name);

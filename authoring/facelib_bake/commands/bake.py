@@ -276,6 +276,11 @@ def load_blendshapes(items, mesh_path: Path, fm) -> list:
 @click.option("--mask", multiple=True, help="NAME=FILE.png weight painted onto map NAME")
 @click.option("--retopo-target", multiple=True, help="NAME=FILE target with other topology but matching UVs")
 @click.option("--atlas", is_flag=True, help="always build a deformation atlas (TEXCOORD_1)")
+@click.option("--parts", "parts_file", type=click.Path(dir_okay=False),
+              help="JSON overriding the placement of the library's parts ({\"parts\": [{\"name\": \"eye_left\", \"matrix\": [16]}]})")
+@click.option("--no-parts", is_flag=True, help="do not add the library's eyes, teeth, tongue and mouth cavity")
+@click.option("--landmarks", "landmarks_file", type=click.Path(dir_okay=False),
+              help="68 iBUG landmarks for placing the parts (default: the muscle rig's, else found from the openings)")
 @click.option("--color-map", type=click.Path(dir_okay=False), help="colour texture on TEXCOORD_0 (default: the glb's "
               "embedded baseColorTexture or the .mtl's map_Kd)")
 @click.option("--normal-map", type=click.Path(dir_okay=False), help="tangent-space normal map on TEXCOORD_0 (default: "
@@ -288,7 +293,7 @@ def load_blendshapes(items, mesh_path: Path, fm) -> list:
 @click.option("--quiet", "-q", is_flag=True, help="no progress bar")
 def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention, skin_material, expressions_file,
         visemes_file, muscles_file, lods, vdm, vdm_axes, mask, retopo_target, atlas, color_map, normal_map, normal_map_y,
-        wrinkles, as_json, quiet):
+        wrinkles, parts_file, no_parts, landmarks_file, as_json, quiet):
     """Bake MESH and its blend shapes into a FaceLib package (maps/*.exr, geometry/*.glb, JSON)."""
     from ..mesh.load import load_mesh
     from rich.console import Console
@@ -344,13 +349,18 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
     if visemes_file:
         from ..speech.visemes import load_library
         visemes = load_library(visemes_file)
+    from ..parts.write import read_override
+    override = read_override(parts_file) if parts_file else None
+    landmarks, region = _part_landmarks(fm, rig, landmarks_file) if not no_parts else ({}, None)
     try:
         summary = bake_package(fm, sources, out, map_size=map_size, precision=precision, name=name,
                                units=units, scale=scale, skin_parts=list(skin_material) or None,
                                expressions=exprs, muscles=rig, lods=lods, force_atlas=atlas,
                                progress=not quiet and not as_json, visemes=visemes,
                                texture_maps={"color": color_map, "normal": normal_map, "normal_y": normal_map_y},
-                               wrinkles=wrinkles)
+                               wrinkles=wrinkles,
+                               parts="off" if no_parts else "auto", parts_override=override, landmarks=landmarks,
+                               face_region=region)
     except OSError as e:   # disk full, permissions: the writer has removed its temporary directory
         raise FaceLibError(f"{out}: cannot write the package ({e})", "output.unwritable") from e
     findings = summary.pop("_findings")
@@ -372,6 +382,22 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
                   f"median rel max {summary['median_rel_max']:.4f}, worst rel max {summary['worst_rel_max']:.4f}, "
                   f"{summary['uncovered']} moving vertices uncovered", markup=False, highlight=False)
     return EXIT_FINDINGS if findings.errors else EXIT_OK
+
+
+def _part_landmarks(fm, rig, landmarks_file):
+    """Landmarks and openings the parts are placed by: a file, the rig's, or found from the holes."""
+    from ..mesh.face_region import find_face_region
+    region = find_face_region(fm)
+    if landmarks_file:
+        from ..muscles.landmarks import read_landmarks
+        return read_landmarks(landmarks_file, fm), region
+    if rig is not None and rig.get("landmarks", {}).get("points"):
+        return {int(k): np.asarray(v, float) for k, v in rig["landmarks"]["points"].items()}, region
+    try:
+        from ..muscles.landmarks import find_landmarks
+        return find_landmarks(fm), region
+    except FaceLibError:
+        return {}, region
 
 
 class _null:

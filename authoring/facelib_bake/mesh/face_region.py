@@ -158,7 +158,8 @@ def check_holes(mesh: FaceMesh, region: FaceRegion) -> list[Finding]:
                            f"the skin ({skin}) has no mouth opening (a boundary loop across the midline "
                            "below the eyes): the lips cannot part, a jaw-open shape stretches the skin "
                            "across the mouth, and `muscles` cannot find the mouth landmarks",
-                           "cut the mouth open between the lips, or give `facelib-bake muscles` a landmark file",
+                           "cut the mouth open between the lips (`facelib-bake open MESH --landmarks FILE --out "
+                           "OUT.obj` does it along the lip line), or give `facelib-bake muscles` a landmark file",
                            count=1, part=skin))
     found = ([f"eyes ({len(region.eyes[0])} and {len(region.eyes[1])} vertices, {region.eye_distance:.3g} units apart)"]
              if region.eyes else []) + ([f"mouth ({len(region.mouth)} vertices)"] if region.mouth is not None else [])

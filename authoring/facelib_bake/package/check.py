@@ -6,7 +6,7 @@ Each finding's code names its family (the JUnit test case it lands in):
 | family      | codes |
 |---|---|
 | schema      | pkg.json, pkg.schema |
-| files       | pkg.missing_file, pkg.path_escape, pkg.duplicate_name, pkg.unreferenced |
+| files       | pkg.missing_file, pkg.path_escape, pkg.duplicate_name, pkg.unreferenced, pkg.jaw_map |
 | exr         | exr.unreadable, exr.layout, exr.window, exr.size, exr.channels, exr.type, exr.nan, exr.alpha_range |
 | regions     | map.region, map.region_loose, map.empty, map.max_displacement |
 | glb         | glb.invalid, glb.attribute, glb.deformation_uv, glb.count, glb.nan, glb.frame, glb.uv_range, glb.bounds, glb.deform_flag |
@@ -108,9 +108,15 @@ class _Checker:
             if p is not None:
                 self.check_texture(p, rel)
         for part in m.get("parts", []) if isinstance(m.get("parts"), list) else []:
-            if isinstance(part, dict) and "file" in part:
-                referenced.add(part["file"])
-                self.path(part["file"], f"part {part.get('name', '?')}")
+            for key in ("file", "texture"):
+                if isinstance(part, dict) and isinstance(part.get(key), str):
+                    referenced.add(part[key])
+                    self.path(part[key], f"part {part.get('name', '?')} {key}")
+        jaw = m.get("jaw")
+        names = {e.get("name") for e in maps if isinstance(e.get("name"), str)}
+        if isinstance(jaw, dict) and isinstance(jaw.get("map"), str) and jaw["map"] not in names:
+            self.add("pkg.jaw_map", "error", f"jaw.map {jaw['map']!r} is not one of the package's maps",
+                     "re-bake, or name the jaw map in the --parts file's \"jaw\"", file=MANIFEST)
         geo = m.get("geometry") if isinstance(m.get("geometry"), dict) else {}
         lods = geo.get("lods") if isinstance(geo.get("lods"), list) else []
         for i, rel in enumerate(lods):

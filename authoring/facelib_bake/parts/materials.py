@@ -1,0 +1,113 @@
+"""A model's own parts by material name (ICT-FaceKit: sclera, iris, teeth, gums+tongue, lashes, …).
+
+Each part (usemtl material / glTF material) gets one FaceLib material kind from its name;
+the face glb then carries `_MATERIAL` (the index into `geometry.materials`) per vertex so
+the runtime shades each with its own material instead of skin everywhere. Eyes found this
+way also get a centre (least-squares sphere through the part's vertices) and a side, so the
+runtime can turn them with the gaze.
+"""
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+# first match wins; names are matched lower-case
+RULES = [
+    (r"occlusion|eyeblend|eye_blend|lacrimal|tear", "hidden"),   # shadow / wetness helper strips
+    (r"lash|brow", "hidden"),     # hair cards: drawn opaque they read as thick black rings
+    (r"iris|pupil|cornea|sclera|eyeball|^eye(s)?$|[^a-z]eye(ball)?[^a-z]?$", "eye"),
+    (r"teeth|tooth", "teeth"),
+    (r"gum", "gums"),
+    (r"tongue", "tongue"),
+    (r"mouth|cavity|socket", "mouth"),
+]
+KINDS = ("skin", "eye", "teeth", "gums", "tongue", "mouth", "lashes", "hidden")
+# sRGB albedo by kind; an iris (by name) is brown, a sclera white
+COLOUR = {"skin": (0.80, 0.60, 0.50), "eye": (0.92, 0.90, 0.86), "teeth": (0.93, 0.90, 0.80),
+          "gums": (0.80, 0.42, 0.44), "tongue": (0.78, 0.38, 0.40), "mouth": (0.16, 0.05, 0.05),
+          "lashes": (0.10, 0.07, 0.06), "hidden": (0.0, 0.0, 0.0)}
+IRIS = (0.30, 0.20, 0.11)
+
+
+def kind_of(part: str) -> str:
+    p = part.lower()
+    for pat, kind in RULES:
+        if re.search(pat, p):
+            return kind
+    return "skin"
+
+
+def fit_sphere(P: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares sphere |p − c|² = r² (linear in c and r² − |c|²)."""
+    A = np.c_[2 * P, np.ones(len(P))]
+    b = np.sum(P * P, axis=1)
+    x, *_ = np.linalg.lstsq(A, b, rcond=None)
+    c = x[:3]
+    return c, float(np.sqrt(max(x[3] + c @ c, 0.0)))
+
+
+def model_materials(mesh) -> tuple[list[dict], np.ndarray] | None:
+    """-> (materials entries, (N,) material index per render vertex), or None when every part
+    is skin (nothing to tell apart: the manifest stays as before)."""
+    kinds = [kind_of(p) for p in mesh.parts]
+    if all(k == "skin" for k in kinds):
+        return None
+    vp = mesh.vertex_part()
+    entries = []
+    mid_x = float(np.median(mesh.positions[:, 0]))
+    eye_parts = [i for i, k in enumerate(kinds) if k == "eye"]
+    for i, (p, k) in enumerate(zip(mesh.parts, kinds)):
+        e = {"part": p, "material": k, "colour": list(IRIS if k == "eye" and "iris" in p.lower() else COLOUR[k])}
+        if k == "eye":
+            e["side"] = _side(p, mesh.positions[vp == i], mid_x)
+        entries.append(e)
+    # one centre per side: the sphere through that side's sclera (the iris and cornea bulge in
+    # front of it), or through all its eye parts when none is named sclera
+    for side in ("left", "right"):
+        ids = [i for i in eye_parts if entries[i]["side"] == side]
+        fit = [i for i in ids if "sclera" in mesh.parts[i].lower()] or ids
+        if ids:
+            c, r = fit_sphere(mesh.positions[np.isin(vp, fit)])
+            for i in ids:
+                entries[i]["centre"] = [float(x) for x in c]
+                entries[i]["radius"] = r
+    per_vertex = np.maximum(vp, 0).astype(np.float64)
+    _cornea(mesh, entries, vp, per_vertex)
+    return entries, per_vertex
+
+
+def _cornea(mesh, entries, vp, per_vertex):
+    """A sclera mesh that also covers the iris (ICT-FaceKit: the cornea is part of it) would
+    hide the iris drawn opaque: its vertices in front of the iris disc (closer to the eye's
+    axis than the iris's radius) become a hidden 'cornea' entry."""
+    for side in ("left", "right"):
+        sclera = [i for i, e in enumerate(entries) if e.get("side") == side and "sclera" in e["part"].lower()]
+        iris = [i for i, e in enumerate(entries) if e.get("side") == side and "iris" in e["part"].lower()]
+        if not sclera or not iris or "centre" not in entries[sclera[0]]:
+            continue
+        c = np.asarray(entries[sclera[0]]["centre"])
+        Pi = mesh.positions[np.isin(vp, iris)] - c
+        axis = Pi.mean(0) / np.linalg.norm(Pi.mean(0))
+        perp = lambda Q: np.linalg.norm(Q - np.outer(Q @ axis, axis), axis=1)
+        r_iris = float(np.quantile(perp(Pi), 0.98))      # the iris disc's radius about the axis
+        sel = np.isin(vp, sclera)
+        Ps = mesh.positions - c
+        front = sel & (Ps @ axis > 0) & (perp(Ps) < r_iris)
+        if front.any():
+            entries.append({"part": f"{entries[sclera[0]]['part']} (cornea)", "material": "hidden",
+                            "colour": [0.0, 0.0, 0.0]})
+            per_vertex[front] = len(entries) - 1
+
+
+def _side(name: str, P: np.ndarray, mid_x: float) -> str:
+    n = name.lower()
+    if re.search(r"left|_l$|\.l$", n):
+        return "left"
+    if re.search(r"right|_r$|\.r$", n):
+        return "right"
+    return "left" if len(P) and P[:, 0].mean() > mid_x else "right"   # the subject's left is +X
+
+
+def own_kinds(entries: list[dict] | None) -> set[str]:
+    return {e["material"] for e in entries or []}

@@ -1,0 +1,207 @@
+"""Placing the library's parts on a face at bake time, from its openings and landmarks.
+
+- Eyes: each eye opening (the skin's eye boundary loop, else the iBUG eye landmarks 36-41 /
+  42-47 on a sealed scan) gives a centre (middle of its corners across, mean height) and a
+  width w. The eyeball's radius is 0.51·w, enough that its silhouette fills the opening to
+  the corners, and its centre is pushed back until every skin vertex in front of it and
+  within its silhouette lies at least 2% of the radius outside the ball: the lids never
+  cut into it at rest.
+- Teeth, gums, tongue, cavity: from the mouth corners (48, 54) and the inner lip midpoints
+  (62, 66). The arch (unit = its width at the molars) is 1.05 × the mouth width, the incisal
+  edges sit on the lip line, the incisors' front 0.12 mouth widths behind the inner lips.
+  Every part must lie inside the head: a vertex is outside when it is on the outer side of
+  the skin's nearest triangle; the mouth parts shrink about the incisors (and the
+  cavity about its rim) by 5% steps until none is (at most 8 steps; the report says).
+- Jaw: the jaw map (jawOpen, or a map carrying AU26/AU27) is fitted with a rigid rotation
+  over the vertices it moves by more than half its largest displacement (Kabsch, trimmed to
+  the 60% it explains best, three times: the falloff into the cheeks is not rigid), giving the
+  axis, the angle at full activation and the pivot (least squares of (I − R)·c = t). The
+  parts marked `follows: jaw` turn with it at runtime by weight × angle about that pivot.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import FaceLibError
+from .geometry import FOLLOWS, MATERIAL
+
+EYE_RADIUS = 0.51          # x opening width
+LID_CLEARANCE = 0.02       # x eyeball radius, skin to ball at rest
+ARCH_WIDTH = 1.05          # x mouth width
+TEETH_BEHIND_LIPS = 0.12   # x mouth width
+SHRINK_STEPS = 8
+EYES = {"eye_right": range(36, 42), "eye_left": range(42, 48)}   # iBUG: 36-41 the subject's right eye
+
+
+def _matrix(R: np.ndarray, s, t) -> list[float]:
+    """Column-major 4x4 of x -> R·diag(s)·x + t."""
+    M = np.eye(4)
+    M[:3, :3] = R @ np.diag(np.broadcast_to(np.asarray(s, float), (3,)))
+    M[:3, 3] = t
+    return [float(x) for x in M.T.ravel()]
+
+
+def matrix_apply(m: list[float], P: np.ndarray) -> np.ndarray:
+    M = np.asarray(m, float).reshape(4, 4).T
+    return P @ M[:3, :3].T + M[:3, 3]
+
+
+class Skin:
+    """The skin surface for inside/outside tests: nearest triangle's side (outward normals)."""
+
+    def __init__(self, mesh, skin_parts):
+        import trimesh
+        f = mesh.part_faces(skin_parts)
+        self.mesh = trimesh.Trimesh(mesh.positions, mesh.faces[f], process=False)
+        # a closed scan or an open face: orient outward by the signed volume of the whole
+        if self.mesh.volume < 0:
+            self.mesh.invert()
+
+    def outside(self, P: np.ndarray) -> np.ndarray:
+        """(n,) signed distance, > 0 on the outer side of the nearest skin triangle."""
+        import trimesh
+        q, d, tri = trimesh.proximity.closest_point(self.mesh, P)
+        s = np.sign(np.sum((P - q) * self.mesh.face_normals[tri], axis=1))
+        return s * d
+
+
+def place_eye(opening: np.ndarray, skin_P: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """-> (centre, radius, width) of an eyeball for an opening given by its points."""
+    lo, hi = opening.min(0), opening.max(0)
+    w = float(hi[0] - lo[0])
+    if not w > 0:
+        raise FaceLibError("an eye opening has no width; give landmarks 36-47 or cut the eye holes", "parts.eye_opening")
+    r = EYE_RADIUS * w
+    c = np.array([0.5 * (lo[0] + hi[0]), float(opening[:, 1].mean()), float(opening[:, 2].mean())])
+    rho2 = (skin_P[:, 0] - c[0]) ** 2 + (skin_P[:, 1] - c[1]) ** 2
+    near = (rho2 < r * r) & (skin_P[:, 2] > c[2] - r) & (np.abs(skin_P[:, 2] - c[2]) < 2 * r)
+    if near.any():
+        lim = skin_P[near, 2] - np.sqrt(np.maximum(r * r * (1 + LID_CLEARANCE) ** 2 - rho2[near], 0.0))
+        c[2] = min(c[2], float(lim.min()))
+    return c, r, w
+
+
+def eye_gap(centre: np.ndarray, radius: float, skin_P: np.ndarray) -> float:
+    """Smallest distance from a skin vertex to the eyeball surface, negative = inside the ball."""
+    return float((np.linalg.norm(skin_P - centre, axis=1) - radius).min())
+
+
+def fit_rotation(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, float]:
+    """Rigid fit Q ≈ R·P + t (Kabsch) -> (R, axis, angle rad, pivot, rms residual)."""
+    pc, qc = P.mean(0), Q.mean(0)
+    H = (P - pc).T @ (Q - qc)
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(Vt.T @ U.T))
+    R = Vt.T @ np.diag([1, 1, d]) @ U.T
+    t = qc - R @ pc
+    angle = float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+    axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    axis = axis / np.linalg.norm(axis) if np.linalg.norm(axis) > 1e-12 else np.array([1.0, 0, 0])
+    # pivot: (I − R) c = t has a line of solutions (along the axis); take the one nearest pc
+    A = np.eye(3) - R
+    c, *_ = np.linalg.lstsq(np.r_[A, 1e-3 * np.outer(axis, axis)], np.r_[t, 1e-3 * axis * (axis @ pc)], rcond=None)
+    rms = float(np.sqrt(np.mean(np.sum((P @ R.T + t - Q) ** 2, axis=1))))
+    return R, axis, angle, c, rms
+
+
+def jaw_from_sources(mesh, names, D, metas) -> dict | None:
+    """The jaw's rotation at full activation, fitted to the jaw map's displacement."""
+    def is_jaw(i):
+        m = metas[i]
+        return (m.get("arkit") == "jawOpen" or names[i] == "jawOpen"
+                or bool({"AU26", "AU27"} & set(m.get("facs", []))))
+    cands = [i for i in range(len(names)) if is_jaw(i)]
+    if not cands:
+        return None
+    # a blend shape first (the artist's own jaw), then the largest
+    i = max(cands, key=lambda i: (metas[i].get("source") == "blendshape", names[i] == "jawOpen",
+                                  float(np.linalg.norm(D[i], axis=1).max())))
+    d = D[i]
+    mag = np.linalg.norm(d, axis=1)
+    sel = mag > 0.5 * mag.max()
+    if sel.sum() < 4:
+        return None
+    # trimmed fit: the jaw's falloff into cheeks and neck is not rigid; keep the 60% of the
+    # vertices the rotation explains best, three times over
+    idx = np.flatnonzero(sel)
+    for _ in range(3):
+        P = mesh.positions[idx]
+        R, axis, angle, pivot, rms = fit_rotation(P, P + d[idx])
+        res = np.linalg.norm(P @ R.T + (pivot - R @ pivot) - (P + d[idx]), axis=1)
+        if len(idx) < 40:
+            break
+        idx = idx[res <= np.quantile(res, 0.6)]
+    P = mesh.positions[idx]
+    R, axis, angle, pivot, rms = fit_rotation(P, P + d[idx])
+    # opening the mouth turns the chin down and back: about +X seen from the +X side
+    if axis[0] < 0:
+        axis, angle = -axis, -angle
+    return {"map": names[i], "pivot": [float(x) for x in pivot], "axis": [float(x) for x in axis],
+            "angle_deg": float(np.degrees(angle)), "fit_rel_rms": rms / float(mag.max())}
+
+
+def place_mouth_parts(lm: dict, skin: Skin) -> tuple[list[dict], list[str]]:
+    """Teeth, gums, tongue and cavity from the mouth landmarks; -> (parts, notes)."""
+    from .geometry import GENERATORS
+    need = [48, 54, 62, 66]
+    if any(k not in lm for k in need):
+        return [], [f"no mouth parts: landmarks {[k for k in need if k not in lm]} missing"]
+    rc, lc, up, lo = (np.asarray(lm[k], float) for k in need)
+    W = float(np.linalg.norm(lc - rc))
+    lip_y = 0.5 * (up[1] + lo[1])
+    lip_z = min(up[2], lo[2])
+    front = np.array([0.5 * (rc[0] + lc[0]), lip_y, lip_z - TEETH_BEHIND_LIPS * W])
+    notes, out = [], []
+    # groups share one scale (a tooth row and its gums must stay together): kind -> offset
+    # from the incisors' front in arch units; the group shrinks about that front
+    groups = [
+        {"teeth_upper": (0, 0.004, 0), "gums_upper": (0, 0.004, 0)},
+        {"teeth_lower": (0, -0.004, -0.02), "gums_lower": (0, -0.004, -0.02)},
+        {"tongue": (0, -0.12, -0.03)},
+        {"mouth": (0, 0.0, 0.03)},
+        {"mouth_lower": (0, 0.0, 0.03)},
+    ]
+    for g in groups:
+        P0 = {k: GENERATORS[k]().positions for k in g}
+        s = ARCH_WIDTH * W
+        steps = 0
+        while True:
+            ms = {k: _matrix(np.eye(3), s, front + np.asarray(off) * s) for k, off in g.items()}
+            worst = max(float(skin.outside(matrix_apply(ms[k], P0[k])).max()) for k in g)
+            if worst <= 0 or steps == SHRINK_STEPS:
+                break
+            s *= 0.95
+            steps += 1
+        if steps:
+            notes.append(f"{'+'.join(g)}: shrunk {steps}× by 5% to stay inside the head"
+                         + (f" (still {worst:.3g} outside)" if worst > 0 else ""))
+        out += [{"name": k, "kind": k, "matrix": ms[k]} for k in g]
+    return out, notes
+
+
+def place_parts(mesh, skin_parts, lm: dict, region, have: set[str]) -> tuple[list[dict], list[str]]:
+    """Every generated part the model lacks (`have`: materials of its own parts), placed."""
+    skin = Skin(mesh, skin_parts)
+    skin_P = skin.mesh.vertices
+    parts, notes = [], []
+    if "eye" not in have:
+        loops = list(region.eyes) if region is not None and region.eyes else []
+        for i, (name, ids) in enumerate(EYES.items()):
+            if loops:   # region.eyes is (subject's right, left)
+                opening = mesh.positions[loops[i]]
+            elif all(k in lm for k in ids):
+                opening = np.array([lm[k] for k in ids], float)
+            else:
+                notes.append(f"no {name}: no eye opening and no landmarks {list(ids)}")
+                continue
+            c, r, w = place_eye(opening, skin_P)
+            parts.append({"name": name, "kind": "eye", "matrix": _matrix(np.eye(3), r, c),
+                          "opening": {"centre": [float(x) for x in opening.mean(0)], "width": w}})
+    if "teeth" not in have:
+        mp, n = place_mouth_parts(lm, skin)
+        parts += mp
+        notes += n
+    for p in parts:
+        p["material"] = MATERIAL[p["kind"]]
+        p["follows"] = FOLLOWS[p["kind"]]
+    return parts, notes

@@ -1,0 +1,184 @@
+"""The library's parts (issue 11): generated geometry, placement on the default face (and on
+Lee Perry-Smith from its landmarks), the jaw fit, the model's own parts by material (ICT),
+and the --parts override. Placement tolerances are stated against the opening's size."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from facelib_bake.errors import FaceLibError
+from facelib_bake.mesh.face_region import find_face_region
+from facelib_bake.mesh.load import load_mesh
+from facelib_bake.parts import geometry as G
+from facelib_bake.parts.materials import kind_of, model_materials
+from facelib_bake.parts.place import EYES, Skin, eye_gap, fit_rotation, jaw_from_sources, matrix_apply, place_parts
+
+EYE_CENTRE_TOL = 0.10      # eyeball centre to the opening's centre, x the opening's width (across and up)
+
+
+def test_eye_is_a_unit_ball_with_a_cornea_and_a_dark_pupil_in_front():
+    e = G.eye()
+    r = np.linalg.norm(e.positions, axis=1)
+    assert abs(np.median(r) - 1.0) < 1e-9
+    front = e.positions[:, 2] > np.cos(G.IRIS_ANGLE) + 0.01
+    assert r[front].min() > 1.0 and 1.05 < r.max() < 1.2          # the cornea bulges out in front only
+    assert np.all(np.sum(e.normals * e.positions, axis=1) > 0)    # outward normals
+    tex = G.eye_texture(256).astype(float)
+    centre, sclera = tex[128, 128], tex[128, 250]
+    assert centre.max() < 20 and sclera.min() > 180               # black pupil, white sclera
+    # the vertex at the front pole samples the pupil
+    apex = np.argmax(e.positions[:, 2])
+    assert np.hypot(*(e.uv[apex] - 0.5)) < 0.01
+
+
+@pytest.fixture(scope="module")
+def demo(demo_face_dir):
+    from facelib_bake.muscles.landmarks import find_landmarks
+    mesh = load_mesh(demo_face_dir / "neutral.obj")
+    region = find_face_region(mesh)
+    lm = find_landmarks(mesh)
+    parts, notes = place_parts(mesh, mesh.parts, lm, region, set())
+    return mesh, region, lm, {p["name"]: p for p in parts}, notes
+
+
+def test_eyes_sit_centred_in_the_openings_without_touching_the_lids(demo):
+    mesh, region, _, parts, _ = demo
+    skin = mesh.positions[np.unique(mesh.faces[mesh.part_faces([mesh.parts[region.skin_part]])])]
+    for name, loop in zip(EYES, region.eyes):          # region.eyes: (subject's right, left)
+        P = mesh.positions[loop]
+        M = np.asarray(parts[name]["matrix"]).reshape(4, 4).T
+        c, r = M[:3, 3], M[0, 0]
+        width = np.ptp(P[:, 0])
+        mid = np.array([0.5 * (P[:, 0].min() + P[:, 0].max()), P[:, 1].mean()])
+        off = np.abs(c[:2] - mid) / width
+        print(f"{name}: centre off by {off[0]:.4f}, {off[1]:.4f} widths; radius {r:.3f} for width {width:.3f}")
+        assert off.max() < EYE_CENTRE_TOL
+        gap = eye_gap(c, r, skin)                      # every skin vertex, not only the lid margin
+        print(f"{name}: nearest skin vertex {gap:.4f} outside the ball ({gap / r:.3%} of r)")
+        assert gap >= 0.0
+        assert gap < 0.15 * r                          # the nearest lid touches it almost
+        # and it fills the opening seen from the front: every margin vertex inside its silhouette
+        rho = np.hypot(P[:, 0] - c[0], P[:, 1] - c[1])
+        assert rho.max() <= 1.001 * r
+
+
+def test_teeth_are_behind_the_lips_and_inside_the_head(demo):
+    mesh, region, lm, parts, notes = demo
+    skin = Skin(mesh, [mesh.parts[region.skin_part]])
+    lip_z = min(lm[62][2], lm[66][2])
+    for kind in ("teeth_upper", "teeth_lower", "gums_upper", "gums_lower", "tongue", "mouth", "mouth_lower"):
+        Q = matrix_apply(parts[kind]["matrix"], G.GENERATORS[kind]().positions)
+        out = skin.outside(Q)
+        print(f"{kind}: front {Q[:, 2].max() - lip_z:+.3f} cm from the inner lips, worst {out.max():+.3f} cm outside the skin")
+        assert Q[:, 2].max() < lip_z, kind
+        assert out.max() <= 0.0, kind
+    # the incisors' edges meet on the lip line, within 10% of the mouth's width
+    W = np.linalg.norm(lm[54] - lm[48])
+    up = matrix_apply(parts["teeth_upper"]["matrix"], G.teeth(False).positions)
+    assert abs(up[:, 1].min() - 0.5 * (lm[62][1] + lm[66][1])) < 0.1 * W
+    assert not [n for n in notes if "still" in n], notes
+
+
+def test_jaw_rotation_is_recovered_from_the_default_faces_jaw_map(demo_face_dir):
+    from facelib_bake.demo_face import HINGE
+    mesh = load_mesh(demo_face_dir / "neutral.obj")
+    tgt = load_mesh(demo_face_dir / "targets" / "jawOpen.obj")
+    d = tgt.positions - mesh.positions
+    jaw = jaw_from_sources(mesh, ["jawOpen"], [d], [{"arkit": "jawOpen", "source": "blendshape"}])
+    print(jaw)
+    assert abs(jaw["angle_deg"] - 12.0) < 0.3                    # demo_face._jaw_open: 12° about the hinge
+    assert abs(jaw["axis"][0]) > 0.999
+    off = np.asarray(jaw["pivot"]) - HINGE
+    assert np.hypot(off[1], off[2]) < 0.2                        # cm, across the axis
+    assert jaw["fit_rel_rms"] < 0.01
+
+
+def test_fit_rotation_recovers_a_known_rigid_motion():
+    rng = np.random.default_rng(1)
+    P = rng.normal(size=(50, 3))
+    a = np.radians(17.0)
+    R = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    c = np.array([0.3, -2.0, 1.0])
+    Q = (P - c) @ R.T + c
+    _, axis, angle, pivot, rms = fit_rotation(P, Q)
+    assert abs(np.degrees(angle) - 17.0) < 1e-6 and rms < 1e-9
+    assert np.linalg.norm(np.cross(pivot - c, axis)) < 1e-6
+
+
+def test_model_parts_by_material_name():
+    assert [kind_of(n) for n in ("M_Face", "M_BackHead", "M_GumsTongue", "M_Teeth", "M_ScleraLeft", "M_IrisRight",
+                                 "M_LacrimalFluid", "M_EyeBlend", "M_EyeOcclusion", "M_EyeLashes")] == \
+        ["skin", "skin", "gums", "teeth", "eye", "eye", "hidden", "hidden", "hidden", "hidden"]
+
+
+def test_ict_eyes_get_centres_and_sides(ict_dir):
+    mesh = load_mesh(ict_dir / "generic_neutral_mesh.obj")
+    entries, per_vertex = model_materials(mesh)
+    eyes = {e["part"]: e for e in entries if e["material"] == "eye"}
+    assert eyes["M_ScleraLeft"]["side"] == "left" and eyes["M_IrisRight"]["side"] == "right"
+    cl, cr = np.asarray(eyes["M_ScleraLeft"]["centre"]), np.asarray(eyes["M_ScleraRight"]["centre"])
+    print("ICT eyeball centres", cl, cr, "apart", np.linalg.norm(cl - cr))
+    vp = mesh.vertex_part()
+    for name, c in (("M_ScleraLeft", cl), ("M_ScleraRight", cr)):
+        P = mesh.positions[vp == mesh.parts.index(name)]
+        box = 0.5 * (P.min(0) + P.max(0))
+        assert np.linalg.norm(c - box) < 0.05 and eyes[name]["radius"] == pytest.approx(0.5 * np.ptp(P[:, 1]), rel=0.05)
+    assert cl[0] > 0 > cr[0] and eyes["M_IrisLeft"]["centre"] == eyes["M_ScleraLeft"]["centre"]
+    assert per_vertex.max() < len(entries)
+    # the sclera's front (ICT's cornea, densely meshed) is hidden so the iris shows; its back stays
+    cornea = [i for i, e in enumerate(entries) if e["part"].endswith("(cornea)")]
+    assert len(cornea) == 2
+    vp = mesh.vertex_part()
+    for i in cornea:
+        n_c = int((per_vertex == i).sum())
+        n_s = int((vp == mesh.parts.index(entries[i]["part"].split(" ")[0])).sum())
+        assert 0 < n_c < 0.7 * n_s, (n_c, n_s)
+
+
+def test_parts_override_wins_and_typos_fail(demo_face_dir, tmp_path):
+    from facelib_bake.cli import main
+    moved = [1.2, 0, 0, 0, 0, 1.2, 0, 0, 0, 0, 1.2, 0, 3.0, 0.5, 5.0, 1]
+    ov = tmp_path / "parts.json"
+    ov.write_text(json.dumps({"parts": [{"name": "eye_left", "matrix": moved}, {"name": "tongue", "drop": True}]}))
+    pkg = tmp_path / "o.facepkg"
+    args = ["bake", str(demo_face_dir / "neutral.obj"), "-b", str(demo_face_dir / "targets" / "jawOpen.obj"),
+            "--out", str(pkg), "--map-size", "64", "-q", "--units", "cm"]
+    assert main(args + ["--parts", str(ov)]) in (0, 1)
+    man = json.loads((pkg / "package.json").read_text())
+    by = {p["name"]: p for p in man["parts"]}
+    assert by["eye_left"]["matrix"] == moved
+    assert "tongue" not in by and "eye_right" in by
+    assert man["jaw"]["map"] == "jawOpen" and man["parts"][0]["file"].startswith("parts/")
+    assert main(["check", str(pkg)]) == 0
+    ov.write_text(json.dumps({"parts": [{"name": "eye_middle", "matrix": moved}]}))
+    bad = args[:args.index("--out")] + ["--out", str(tmp_path / "bad.facepkg")] + args[args.index("--out") + 2:]
+    assert main(bad + ["--parts", str(ov)]) == 2                  # parts.override: no such part
+    assert not (tmp_path / "bad.facepkg").exists()
+
+
+def test_open_cuts_lee_perry_smiths_sealed_mouth(lps_dir, tmp_path):
+    from facelib_bake.cli import main
+    from facelib_bake.muscles.landmarks import read_landmarks
+    from pathlib import Path
+    src = load_mesh(lps_dir / "LeePerrySmith.glb", uv_convention="obj")
+    assert find_face_region(src).mouth is None                 # sealed: validate says face.no_mouth_hole
+    lm_file = Path(__file__).parents[1] / "data" / "lee-perry-smith.landmarks.json"
+    out = tmp_path / "lps_open.obj"
+    assert main(["open", str(lps_dir / "LeePerrySmith.glb"), "--uv-convention", "obj", "--landmarks", str(lm_file),
+                 "--texture", str(lps_dir / "color.jpg"), "--out", str(out)]) == 0
+    m = load_mesh(out)
+    region = find_face_region(m)
+    assert region.mouth is not None                            # the cut is a real boundary loop now
+    lm = read_landmarks(lm_file, m)
+    P = m.positions[region.mouth]
+    W = np.linalg.norm(lm[64] - lm[60])
+    # the opening runs corner to corner along the lip line
+    assert abs(P[:, 0].min() - lm[60][0]) < 0.1 * W and abs(P[:, 0].max() - lm[64][0]) < 0.1 * W
+    assert np.ptp(P[:, 1]) < 0.5 * W
+    # nothing else moved: every source position is still there
+    n = len(src.positions)
+    assert len(m.positions) > n and len(m.faces) == len(src.faces)
+    moved = np.linalg.norm(m.positions[:n] - src.positions, axis=1)
+    assert (moved > 1e-6).sum() < 60 and moved.max() < 0.02 * W
