@@ -706,7 +706,11 @@ static float jaw_weight(const fl_face *f)
 {
     fl_jaw jaw;
     fl_package_jaw(f->pkg, &jaw);
-    return jaw.has ? current_weight(f, jaw.map) : 0.0f;
+    if (!jaw.has) return 0.0f;
+    if (f->key_count == 0) return f->weights[jaw.map];   /* held weights (tracks set them too) */
+    float w = 0.0f;                                       /* the key blend's, as interpolated last */
+    for (int k = 0; k < 4; k++) w += f->interp_c[k] * f->key_w[f->interp_idx[k]][jaw.map];
+    return w;
 }
 
 fl_status fl_face_set_gaze(fl_face *f, int eye, float yaw, float pitch)
