@@ -56,11 +56,19 @@ class Skin:
         # a closed scan or an open face: orient outward by the signed volume of the whole
         if self.mesh.volume < 0:
             self.mesh.invert()
+        # a closed head (a scan: Lee Perry-Smith) is watertight once its UV-seam copies are
+        # merged: then inside is ray parity, which folds and inner surfaces cannot fool
+        closed = self.mesh.copy()
+        closed.merge_vertices()
+        self.closed = closed if closed.is_watertight else None
 
     def outside(self, P: np.ndarray) -> np.ndarray:
-        """(n,) signed distance, > 0 on the outer side of the nearest skin triangle."""
+        """(n,) signed distance to the skin, > 0 outside (ray parity on a closed head, else the
+        outer side of the nearest skin triangle)."""
         import trimesh
         q, d, tri = trimesh.proximity.closest_point(self.mesh, P)
+        if self.closed is not None:
+            return np.where(self.closed.contains(P), -d, d)
         s = np.sign(np.sum((P - q) * self.mesh.face_normals[tri], axis=1))
         return s * d
 
@@ -113,8 +121,10 @@ def jaw_from_sources(mesh, names, D, metas) -> dict | None:
     cands = [i for i in range(len(names)) if is_jaw(i)]
     if not cands:
         return None
-    # a blend shape first (the artist's own jaw), then the largest
+    # a blend shape first (the artist's own jaw), then the jaw drop (AU26) over the stretch
+    # (AU27, the mouth forced wide open), then the largest
     i = max(cands, key=lambda i: (metas[i].get("source") == "blendshape", names[i] == "jawOpen",
+                                  "AU26" in metas[i].get("facs", []),
                                   float(np.linalg.norm(D[i], axis=1).max())))
     d = D[i]
     mag = np.linalg.norm(d, axis=1)
