@@ -47,10 +47,11 @@ def expand(pairs=ICT_PAIRS):
             yield (au + s, [m.format(s=s) for m in muscles], shape.format(s=s))
 
 
-def similarity(fields: list[np.ndarray], target: np.ndarray) -> tuple[float, list[float], int]:
+def similarity(fields: list[np.ndarray], target: np.ndarray, move_fraction: float = MOVE_FRACTION,
+               ) -> tuple[float, list[float], int]:
     """(cosine, fitted k per field, number of positions compared)."""
     mag = np.linalg.norm(target, axis=1)
-    moved = mag >= MOVE_FRACTION * mag.max()
+    moved = mag >= move_fraction * mag.max()
     b = target[moved].ravel()
     A = np.stack([f[moved].ravel() for f in fields], axis=1)
     k, _ = nnls(A, b)
@@ -107,3 +108,31 @@ def field_mirror_error(skin, rig: dict, fields: dict) -> dict[str, float]:
         peak = np.linalg.norm(dr, axis=1).max()
         out[m["name"]] = float(np.sqrt((np.linalg.norm(dr[zone] - fl[zone], axis=1) ** 2).mean()) / peak)
     return out
+
+
+MOVED_FRACTION = 0.10   # issue 10: compare where the shape really moves (> 10% of its largest displacement)
+
+
+def render_similarity(rows, fields: dict, truth: dict, move_fraction: float = MOVED_FRACTION) -> list[dict]:
+    """Per (AU, muscles, shape) row: cosine over the render vertices (every part) that the
+    shape moves more than move_fraction of its largest displacement. fields: muscle name ->
+    (N, 3) per render vertex; truth: shape -> (N, 3)."""
+    out = []
+    for au, muscles, shape in rows:
+        if shape not in truth:
+            continue
+        cos, k, n = similarity([fields[m] for m in muscles], truth[shape], move_fraction)
+        out.append({"au": au, "muscles": muscles, "shape": shape, "cosine": round(cos, 3), "positions": n})
+    return out
+
+
+def lid_gap(upper: np.ndarray, lower: np.ndarray, d: np.ndarray, positions: np.ndarray) -> float:
+    """The largest distance (model units) from the upper lid margin (a polyline, corner to
+    corner), displaced at full weight, to the lower margin displaced likewise: 0 = a closed
+    blink. Margin points are snapped to the nearest of `positions` (render vertices), whose
+    displacement is d (N, 3)."""
+    from scipy.spatial import cKDTree
+    from .lid import _polyline_distance
+    tree = cKDTree(positions)
+    ui, li = tree.query(upper[1:-1])[1], tree.query(lower)[1]
+    return float(_polyline_distance(positions[ui] + d[ui], positions[li] + d[li]).max())

@@ -15,10 +15,23 @@ from .template import landmarks_used, points_of
 RIG_FORMAT = "facelib-muscles"
 
 
+# eye line to inner-lip centroid on ICT-FaceKit, in IOD: points with "unit": "face_height" scale
+# their offsets by this face's height instead of its eye spacing (FACS-MUSCLES.md numbers are in
+# ICT's IOD), so a wide-set or narrow face keeps its jaw joint where its depth says
+ICT_FACE_HEIGHT_IOD = 1.078
+
+
+def face_height_scale(lm: dict, frame: FaceFrame) -> float:
+    """This face's eye-to-mouth height over ICT-FaceKit's, both in IOD."""
+    mouth = [lm[i] for i in range(60, 68) if i in lm] or [lm[i] for i in range(48, 68) if i in lm]
+    return float(-frame.to_frame(np.mean(mouth, axis=0))[1]) / ICT_FACE_HEIGHT_IOD
+
+
 def _point(p: dict, side: str, lm: dict, frame: FaceFrame, skin: Skin) -> np.ndarray:
     w = np.asarray(p.get("weights", [1.0] * len(p["at"])), dtype=np.float64)
     base = (w[:, None] * np.array([lm[i] for i in p["at"]])).sum(0) / w.sum()
-    q = base + frame.side_offset(p["offset"], side)
+    scale = face_height_scale(lm, frame) if p.get("unit") == "face_height" else 1.0
+    q = base + scale * frame.side_offset(p["offset"], side)
     if p["surface"] == "free":
         return q
     pt, n = skin.project(q, frame.axes[2], 0.5 * frame.iod)
@@ -50,11 +63,15 @@ def place_muscle(m: dict, lm: dict, frame: FaceFrame, skin: Skin) -> dict:
         geo = {"centre": pts["centre"], "semi_axes": [a * iod for a in g["semi_axes"]], "inner": g["inner"],
                "gain": g["gain"], "depth": g["depth"] * iod}
     elif t == "lid":
-        margin = np.array([lm[i] for i in g["margin"]])
+        from .openings import lid_margins
         mid = _eye_centre(g["margin"], lm)
-        upper = bool(margin[1:-1].mean(0) @ frame.axes[1] > mid @ frame.axes[1])
-        geo = {"pivot": pts["pivot"], "margin": margin, "radius": g["radius"] * iod, "angle_deg": g["angle_deg"],
-               "opening_mid": mid, "upper": upper}
+        coarse = np.array([lm[i] for i in g["margin"]])
+        upper = bool(coarse[1:-1].mean(0) @ frame.axes[1] > mid @ frame.axes[1])
+        margin, opposite, _ = lid_margins(skin, g["margin"], lm, frame)
+        geo = {"pivot": pts["pivot"], "margin": margin, "opposite": opposite, "radius": g["radius"] * iod,
+               "angle_deg": g["angle_deg"], "opening_mid": mid, "upper": upper}
+        if "close" in g:
+            geo["close"] = g["close"]
     elif t == "jaw":
         tilt = np.radians(g["teeth_plane"]["tilt_deg"])
         geo = {"hinge": pts["hinge"], "angle_deg": g["angle_deg"], "slide": g["slide"] * iod,

@@ -32,15 +32,21 @@ class Skin:
     is_skin: np.ndarray       # (W,) bool
     comp: np.ndarray          # (W,) connected-component id within the welded mesh (rigid pieces)
     F: np.ndarray             # (T, 3) skin triangles in local (0..W-1) indices
+    follower_parts: list[str] = ()        # small parts glued to the skin (lashes, tear line): they follow it
+    follow_v: np.ndarray | None = None    # (K,) their render vertices
+    follow_w: np.ndarray | None = None    # (K,) the nearest skin position of each (index into wid)
 
     def scatter(self, d: np.ndarray) -> np.ndarray:
-        """(W, 3) per welded position -> (n_render, 3), zero for every other vertex."""
+        """(W, 3) per welded position -> (n_render, 3); follower vertices take the displacement
+        of their nearest skin position, every other vertex zero."""
         out = np.zeros((self.mesh.n_vertices, 3))
         lookup = np.full(int(self.mesh.weld.max()) + 1, -1, dtype=np.int64)
         lookup[self.wid] = np.arange(len(self.wid))
         li = lookup[self.mesh.weld]
         ok = li >= 0
         out[ok] = d[li[ok]]
+        if self.follow_v is not None and len(self.follow_v):
+            out[self.follow_v] = d[self.follow_w]
         return out
 
     @cached_property
@@ -103,9 +109,48 @@ def skin_parts_near(mesh: FaceMesh, points: np.ndarray) -> list[str]:
     return names
 
 
+def _part_areas(mesh: FaceMesh) -> np.ndarray:
+    P, F = mesh.positions, mesh.faces
+    a = 0.5 * np.linalg.norm(np.cross(P[F[:, 1]] - P[F[:, 0]], P[F[:, 2]] - P[F[:, 0]]), axis=1)
+    return np.bincount(mesh.face_part, weights=a, minlength=len(mesh.parts))
+
+
+def touching_parts(mesh: FaceMesh, parts: list[str], exclude: list[str]) -> list[str]:
+    """Parts (not in `parts` or `exclude`) that share at least TOUCH_MIN positions with `parts`:
+    the skin continued in another material (the inside of the lids and lips, the back of the
+    head) or small pieces glued to it (lashes, tear line)."""
+    vp = mesh.vertex_part()
+    used = vp >= 0
+    _, key = np.unique(mesh.positions[used], axis=0, return_inverse=True)
+    key, vpu = key.ravel(), vp[used]
+    ids = [mesh.parts.index(p) for p in parts]
+    skin_keys = np.zeros(key.max() + 1, dtype=bool)
+    skin_keys[key[np.isin(vpu, ids)]] = True
+    out = []
+    for i, name in enumerate(mesh.parts):
+        if name in parts or name in exclude:
+            continue
+        if np.unique(key[(vpu == i) & skin_keys[key]]).size >= TOUCH_MIN:
+            out.append(name)
+    return out
+
+
+TOUCH_MIN = 8           # shared positions that make a part part of the skin
+SKIN_AREA_FRACTION = 0.25  # a touching part this large (vs the skin near the landmarks) is skin; smaller ones follow
+
+
 def build_skin(mesh: FaceMesh, landmark_points: np.ndarray, skin_parts: list[str] | None = None) -> Skin:
-    parts = skin_parts or skin_parts_near(mesh, landmark_points)
-    jaw_parts = [p for p in mesh.parts if JAW_PART.search(p) and p not in parts]
+    jaw_all = [p for p in mesh.parts if JAW_PART.search(p)]
+    near = skin_parts_near(mesh, landmark_points)
+    if skin_parts:
+        parts = list(skin_parts)
+    else:
+        parts = list(near)
+        area = _part_areas(mesh)
+        base = sum(area[mesh.parts.index(p)] for p in parts)
+        parts += [p for p in touching_parts(mesh, parts, jaw_all) if area[mesh.parts.index(p)] >= SKIN_AREA_FRACTION * base]
+    jaw_parts = [p for p in jaw_all if p not in parts]
+    followers = touching_parts(mesh, parts, jaw_parts)
     vp = mesh.vertex_part()
     names = np.array(mesh.parts + ["<unused>"], dtype=object)
     vname = names[vp]
@@ -121,13 +166,26 @@ def build_skin(mesh: FaceMesh, landmark_points: np.ndarray, skin_parts: list[str
     F_skin = fw_all[np.isin(fpart, parts)]
     F_use = fw_all[np.isin(fpart, parts + jaw_parts)]
     F_use = F_use[(F_use >= 0).all(1)]
-    N = _vertex_normals(P, F_use)
+    # normals per position, not per part: where the skin continues in another material (the
+    # inside of the lids, the mouth) both copies of a seam position must move alike, or the
+    # seam opens; there the face's own parts (under the landmarks) give the normal
+    _, pk = np.unique(P, axis=0, return_inverse=True)
+    pk = pk.ravel()
+    Pk = P[np.unique(pk, return_index=True)[1]]
+    primary = fpart[(fw_all >= 0).all(1)]
+    primary = np.isin(primary[np.isin(primary, parts + jaw_parts)], near)
+    Nk_all = _vertex_normals(Pk, pk[F_use])
+    Nk_face = _vertex_normals(Pk, pk[F_use[primary]])
+    has = np.linalg.norm(Nk_face, axis=1) > 0
+    N = np.where(has[:, None], Nk_face, Nk_all)[pk]
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     e = np.concatenate([F_use[:, [0, 1]], F_use[:, [1, 2]], F_use[:, [2, 0]]])
     g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(len(P), len(P)))
     _, comp = connected_components(g, directed=False)
-    return Skin(mesh, parts, jaw_parts, wid, rep, P, N, is_skin, comp, F_skin)
+    follow_v = np.nonzero(np.isin(vname, followers))[0]
+    follow_w = np.nonzero(is_skin)[0][cKDTree(P[is_skin]).query(mesh.positions[follow_v])[1]] if len(follow_v) else follow_v
+    return Skin(mesh, parts, jaw_parts, wid, rep, P, N, is_skin, comp, F_skin, followers, follow_v, follow_w)
 
 
 def _vertex_normals(P: np.ndarray, F: np.ndarray) -> np.ndarray:
