@@ -34,7 +34,7 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         results = holds.evaluate(Path(a.ict), a.variants, a.seed, package_size=a.package, workdir=Path(tmp))
     if a.json:
-        print(json.dumps(results, indent=1))
+        print(json.dumps([{k: v for k, v in r.items() if k != "rigid_positions"} for r in results], indent=1))
     else:
         print(holds.table(results))
     return 0 if all(r["ok"] for r in results) else 1

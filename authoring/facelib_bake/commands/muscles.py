@@ -16,6 +16,20 @@ from ..errors import FaceLibError
 from ..package.schema import schema_errors
 
 
+PART_ROLES = ("skin", "jaw")
+
+
+def parse_parts(items) -> dict[str, list[str]]:
+    out: dict[str, list[str]] = {}
+    for item in items:
+        role, sep, names = item.partition("=")
+        if not sep or role not in PART_ROLES or not names.strip(","):
+            raise FaceLibError(f"--parts {item!r}: write ROLE=NAME[,NAME] with ROLE one of {', '.join(PART_ROLES)}",
+                               "usage")
+        out.setdefault(role, []).extend(n for n in names.split(",") if n)
+    return out
+
+
 @click.command("muscles")
 @click.argument("mesh", type=click.Path(dir_okay=False))
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="where to write the placed rig (muscles.json)")
@@ -27,8 +41,11 @@ from ..package.schema import schema_errors
 @click.option("--template", type=click.Path(dir_okay=False), help="muscle template (default: the built-in FACS template)")
 @click.option("--uv-convention", type=click.Choice(["auto", "gltf", "obj"]), default="auto", show_default=True,
               help="'obj' for glTF files whose UVs already have v up (see validate)")
+@click.option("--parts", "parts", multiple=True, metavar="ROLE=NAME[,NAME]",
+              help="name the mesh's parts by role when their names do not say it: skin=... (the parts the "
+                   "muscles move), jaw=... (teeth, gums, tongue: carried rigidly by the jaw); repeatable")
 @click.option("--json", "as_json", is_flag=True, help="machine-readable summary on stdout")
-def cli(mesh, out, landmarks, picture, color, template, uv_convention, as_json):
+def cli(mesh, out, landmarks, picture, color, template, uv_convention, parts, as_json):
     """Find landmarks, fit the FACS muscle template, write the placed rig (and a picture)."""
     from ..mesh.load import load_mesh
     from ..muscles.fields import muscle_fields, rig_skin
@@ -42,7 +59,7 @@ def cli(mesh, out, landmarks, picture, color, template, uv_convention, as_json):
         lm, source = read_landmarks(landmarks, m), f"file {Path(landmarks).name}"
     else:
         lm, source = find_landmarks(m), "automatic (eye and mouth holes)"
-    rig = place(m, tpl, lm, source)
+    rig = place(m, tpl, lm, source, parts=parse_parts(parts))
     errs = schema_errors(rig, "muscles")
     if errs:   # a bug, not the user's fault; still never write a bad file
         raise FaceLibError("placed rig fails schemas/muscles.schema.json: " + "; ".join(errs[:3]), "muscles.internal")
@@ -56,7 +73,8 @@ def cli(mesh, out, landmarks, picture, color, template, uv_convention, as_json):
     tmp.write_text(json.dumps(rig, indent=1))
     tmp.replace(out)
     summary = {"out": str(out), "muscles": len(rig["muscles"]), "landmarks": source, "landmark_count": len(lm),
-               "iod": rig["frame"]["iod"], "skin_parts": rig["skin_parts"], "picture": picture,
+               "iod": rig["frame"]["iod"], "skin_parts": rig["skin_parts"], "jaw_parts": rig["jaw_parts"],
+               "jaw_pieces_found": int(skin.is_rigid.sum()) if not rig["jaw_parts"] else 0, "picture": picture,
                "moved_vertices": {n: int((abs(f).sum(1) > 0).sum()) for n, f in fields.items()}}
     if as_json:
         click.echo(json.dumps(summary, indent=1))

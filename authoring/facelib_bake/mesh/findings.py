@@ -17,7 +17,7 @@ from typing import Callable
 import numpy as np
 
 from ..findings import Finding, Findings
-from .load import GLTF_SUFFIXES, FaceMesh
+from .load import GLTF_SUFFIXES, FaceMesh, check_obj_materials
 
 
 @dataclass
@@ -34,6 +34,7 @@ def _checks() -> list[Check]:
     from ..uv import density as d
     from . import face_region as r
     return [
+        Check("materials", False, lambda m, ctx: check_obj_materials(m)),
         Check("nan", False, lambda m, ctx: t.check_nan(m)),
         Check("degenerate", False, lambda m, ctx: t.check_degenerate(m)),
         Check("duplicate", False, lambda m, ctx: t.check_duplicate(m)),

@@ -105,6 +105,8 @@ def load_mesh(path: str | os.PathLike, uv_convention: str = "auto") -> FaceMesh:
     geoms = [g for g in geoms if len(g[1].faces) > 0]
     if not geoms:
         raise FaceLibError(f"{p}: holds no faces", "input.not_a_mesh")
+    if p.suffix.lower() == ".obj":
+        geoms = _names_from_usemtl(p, geoms)
 
     positions, faces, uvs, face_part, parts, textures = [], [], [], [], [], {}
     has_uv = all(getattr(g.visual, "uv", None) is not None and len(g.visual.uv) == len(g.vertices) for _, g, _ in geoms)
@@ -141,6 +143,84 @@ def load_mesh(path: str | os.PathLike, uv_convention: str = "auto") -> FaceMesh:
     )
     mesh.weld = _weld(mesh.positions, mesh.vertex_part())
     return mesh
+
+
+def obj_mtl_files(path: Path) -> tuple[list[str], list[str]]:
+    """(.mtl files the OBJ's mtllib lines name, those of them that do not exist beside it)."""
+    named, missing = [], []
+    with open(path, "r", errors="replace") as fh:
+        for line in fh:
+            if line.startswith("mtllib"):
+                for name in line.split()[1:]:
+                    named.append(name)
+                    if not (path.parent / name).is_file():
+                        missing.append(name)
+    return named, missing
+
+
+def obj_usemtl_groups(path: Path) -> list[tuple[str, int, np.ndarray]]:
+    """Per `usemtl` name, in file order: (name, triangles once fans are split, [min xyz, max xyz]
+    of the vertices its faces use)."""
+    V = obj_positions(path)
+    tris: dict[str, int] = {}
+    used: dict[str, list[int]] = {}
+    cur = None
+    with open(path, "r", errors="replace") as fh:
+        for line in fh:
+            if line.startswith("usemtl"):
+                cur = line.split(None, 1)[1].strip() if len(line.split()) > 1 else None
+            elif line.startswith("f ") and cur is not None:
+                ids = [int(t.split("/")[0]) for t in line.split()[1:]]
+                tris[cur] = tris.get(cur, 0) + max(len(ids) - 2, 0)
+                used.setdefault(cur, []).extend(i - 1 if i > 0 else len(V) + i for i in ids)
+    out = []
+    for name, n in tris.items():
+        P = V[np.unique(np.asarray(used[name]))]
+        out.append((name, n, np.concatenate([P.min(0), P.max(0)])))
+    return out
+
+
+def check_obj_materials(mesh: FaceMesh) -> list:
+    """validate: an OBJ whose mtllib names a missing .mtl (its parts are then named from the
+    `usemtl` lines; colour textures are lost)."""
+    from ..findings import Finding
+    path = Path(mesh.source)
+    if path.suffix.lower() != ".obj" or not path.is_file():
+        return []
+    _, missing = obj_mtl_files(path)
+    if not missing:
+        return []
+    return [Finding("mesh.mtl_missing", "warning",
+                    f"the material library {', '.join(missing)} named by the OBJ is not beside it: part names come "
+                    f"from its usemtl lines ({', '.join(mesh.parts[:6])}{' ...' if len(mesh.parts) > 6 else ''}), "
+                    "colour textures are not found",
+                    f"copy {missing[0]} next to {path.name} (or remove the mtllib line if the OBJ has no materials)",
+                    file=missing[0])]
+
+
+def _names_from_usemtl(path: Path, geoms):
+    """trimesh names an OBJ's groups material_0, material_1, ... when their .mtl is missing;
+    the `usemtl` lines still say what each group is (M_Teeth, M_GumsTongue ...). Each group
+    is matched by its triangle count and bounding box, exactly (a part always keeps both)."""
+    names = [g[0] for g in geoms]
+    try:
+        groups = obj_usemtl_groups(path)
+    except (OSError, ValueError):
+        return geoms
+    if not groups or set(names) <= {g[0] for g in groups}:
+        return geoms
+    free = list(groups)
+    out = []
+    for name, g, tf in geoms:
+        box = np.concatenate([np.asarray(g.vertices).min(0), np.asarray(g.vertices).max(0)])
+        cand = [k for k in free if k[1] == len(g.faces)]
+        if cand:
+            best = min(cand, key=lambda k: float(np.abs(k[2] - box).max()))
+            if np.abs(best[2] - box).max() <= 1e-6 * max(1.0, float(np.abs(box).max())):
+                free.remove(best)
+                name = best[0]
+        out.append((name, g, tf))
+    return out
 
 
 def _texture_path(mesh_path: Path, material: str) -> str | None:

@@ -32,7 +32,7 @@ def rig_skin(mesh: FaceMesh, rig: dict) -> Skin:
     errs = schema_errors(rig, "muscles")
     if errs:
         raise FaceLibError("the muscle rig fails schemas/muscles.schema.json: " + "; ".join(errs[:3]), "muscles.rig_schema")
-    missing = [p for p in rig["skin_parts"] if p not in mesh.parts]
+    missing = [p for p in rig["skin_parts"] + rig["jaw_parts"] if p not in mesh.parts]
     if missing:
         raise FaceLibError(f"the muscle rig names skin parts {missing} this mesh does not have (placed on another mesh?)",
                            "muscles.rig_mismatch")
@@ -42,7 +42,10 @@ def rig_skin(mesh: FaceMesh, rig: dict) -> Skin:
     if cKDTree(mesh.positions).query(pts)[0].max() > 0.02 * diag:
         raise FaceLibError("the muscle rig's landmarks lie off this mesh: it was placed on another mesh "
                            "(run `facelib-bake muscles` on this one)", "muscles.rig_mismatch")
-    return build_skin(mesh, pts, skin_parts=rig["skin_parts"])
+    from .place import mouth_centre
+    lm = {int(k): np.asarray(v, dtype=np.float64) for k, v in rig["landmarks"]["points"].items()}
+    return build_skin(mesh, pts, skin_parts=rig["skin_parts"], jaw_parts=rig["jaw_parts"] or None,
+                      frame=FaceFrame.from_json(rig["frame"]), mouth=mouth_centre(lm))
 
 
 def muscle_fields(skin: Skin, rig: dict) -> dict[str, np.ndarray]:
@@ -52,7 +55,7 @@ def muscle_fields(skin: Skin, rig: dict) -> dict[str, np.ndarray]:
     for m in rig["muscles"]:
         g = _geometry(m)
         if m["type"] == "jaw":
-            d = jaw.field(skin.P, skin.N, g, frame, None, comp=skin.comp, is_skin=skin.is_skin)
+            d = jaw.field(skin.P, skin.N, g, frame, None, comp=skin.comp, is_skin=skin.is_skin, is_rigid=skin.is_rigid)
         else:
             d = FIELDS[m["type"]](skin.P, skin.N, g, frame, m.get("strength")) * skin.is_skin[:, None]
         if not np.isfinite(d).all():

@@ -34,8 +34,9 @@ BOUNDS = {"AU1": 0.7, "AU2": 0.7, "AU4": 0.7, "AU12": 0.7, "AU15": 0.7, "AU26": 
 LID_GAP_MM = 0.5
 
 
-def _write_variant(ict: Path, v: Variant | None, out: Path) -> Path:
-    """The ICT neutral OBJ with its `v` lines warped (faces, UVs, materials unchanged)."""
+def write_variant(ict: Path, v: Variant | None, out: Path, with_mtl: bool = False) -> Path:
+    """The ICT neutral OBJ with its `v` lines warped (faces, UVs, usemtl lines unchanged), in
+    `out`; without its .mtl unless with_mtl (the part names then come from usemtl)."""
     src = ict / "generic_neutral_mesh.obj"
     out.mkdir(parents=True, exist_ok=True)
     dst = out / src.name
@@ -54,8 +55,9 @@ def _write_variant(ict: Path, v: Variant | None, out: Path) -> Path:
                     k += 1
                 lines.append(line)
         dst.write_text("".join(lines))
-    for mtl in ict.glob("*.mtl"):
-        shutil.copy(mtl, out / mtl.name)
+    if with_mtl:
+        for mtl in ict.glob("*.mtl"):
+            shutil.copy(mtl, out / mtl.name)
     return dst
 
 
@@ -104,18 +106,22 @@ def lid_gaps(skin, lm, disp: dict, positions) -> dict[str, float]:
     return out
 
 
-def measure_face(name: str, obj: Path, ict: Path, describe: str = "", package_size: int = 0, workdir: Path | None = None):
+def measure_face(name: str, obj: Path, ict: Path, describe: str = "", package_size: int = 0, workdir: Path | None = None,
+                 rows: list | None = None):
+    """One face (an OBJ in ICT's vertex order): cosines per row (default: every ICT pair), lid
+    gaps, and with package_size the same from a package baked into workdir."""
     from ..cli import main as cli
     mesh = load_mesh(obj)
     lm = read_landmarks(ict / "vertex_indices.json", mesh)
     rig = place(mesh, load_template(), lm, "vertex_indices.json")
     skin = rig_skin(mesh, rig)
     fields = {n: skin.scatter(d) for n, d in muscle_fields(skin, rig).items()}
-    rows = list(compare.expand())
+    rows = rows or list(compare.expand())
     truth = _truth(ict, mesh, {s for _, _, s in rows})
     res = {"face": name, "describe": describe, "iod_mm": rig["frame"]["iod"] * CM,
            "fields": compare.render_similarity(rows, fields, truth),
-           "lid_gap_mm": lid_gaps(skin, lm, fields, mesh.positions)}
+           "lid_gap_mm": lid_gaps(skin, lm, fields, mesh.positions),
+           "rigid_positions": skin.P[skin.is_rigid]}
     if package_size:
         rig_path = workdir / f"{name}.muscles.json"
         rig_path.write_text(json.dumps(rig))
@@ -149,32 +155,38 @@ def failures(res: dict) -> list[str]:
     return bad
 
 
-def evaluate(ict: Path, n_variants: int, seed: int = 10, package_size: int = 0, workdir: Path = Path(".")) -> list[dict]:
+def evaluate(ict: Path, n_variants: int, seed: int = 10, package_size: int = 0, workdir: Path = Path("."),
+             package_faces: set[str] | None = None) -> list[dict]:
+    """ICT-FaceKit's neutral (copied without its .mtl) and n variants; package_size > 0 also
+    bakes and reads back the faces named in package_faces (default: all)."""
     faces = [("ict", None)] + [(v.name, v) for v in random_variants(n_variants, seed)]
     out = []
     for name, v in faces:
-        obj = _write_variant(ict, v, workdir / name)
-        out.append(measure_face(name, obj, ict, v.describe() if v else "ICT-FaceKit generic neutral",
-                                package_size, workdir))
+        obj = write_variant(ict, v, workdir / name)
+        size = package_size if package_faces is None or name in package_faces else 0
+        out.append(measure_face(name, obj, ict, v.describe() if v else "ICT-FaceKit generic neutral (OBJ without its .mtl)",
+                                size, workdir))
     return out
 
 
 def table(results: list[dict]) -> str:
-    keys = ["fields"] + (["package"] if "package" in results[0] else [])
     rows = [r["au"] + " " + r["shape"] for r in results[0]["fields"]]
-    head = f"{'AU shape':26}" + "".join(f"{res['face'][:9]:>10}" for res in results)
     lines = []
-    for key in keys:
-        lines.append(f"cosine over vertices moved > 10% ({key})")
-        lines.append(head)
+    for key in ("fields", "package"):
+        have = [res for res in results if key in res]
+        if not have:
+            continue
+        size = f", maps read back at {have[0]['package_size']}²" if key == "package" else ""
+        lines.append(f"cosine over vertices moved > 10% ({key}{size})")
+        lines.append(f"{'AU shape':26}" + "".join(f"{res['face'][:9]:>10}" for res in have))
         for i, label in enumerate(rows):
             au = label.split()[0].rstrip("RL")
             mark = "*" if au in BOUNDS else " "
-            lines.append(f"{label:25}{mark}" + "".join(f"{res[key][i]['cosine']:10.3f}" for res in results))
+            lines.append(f"{label:25}{mark}" + "".join(f"{res[key][i]['cosine']:10.3f}" for res in have))
     for key in ("lid_gap_mm", "package_lid_gap_mm"):
-        if key in results[0]:
-            for m in results[0][key]:
-                lines.append(f"{key + ' ' + m:46}" + "".join(f"{res[key][m]:8.2f}" for res in results))
+        have = [res for res in results if key in res]
+        for m in (have[0][key] if have else []):
+            lines.append(f"{key + ' ' + m[-8:]:28}" + "".join(f"{res[key][m]:10.2f}" for res in have))
     for res in results:
         lines.append(f"{res['describe']} (IOD {res['iod_mm']:.1f} mm): " + ("ok" if res["ok"] else "; ".join(res["failures"])))
     lines.append("* = bounded (AU1/2/4/12/15/5/45 >= 0.7, AU26/27 jaw >= 0.85), lid gap <= 0.5 mm")

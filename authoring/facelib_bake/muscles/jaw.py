@@ -74,9 +74,10 @@ def rigid_weight(P, comp, is_rigid, g, frame):
     return w
 
 
-def field(P, N, g, frame, strength, comp=None, is_skin=None):
+def field(P, N, g, frame, strength, comp=None, is_skin=None, is_rigid=None):
     w = skin_weight(P, g, frame, N)
     if is_skin is not None:
-        w = np.where(is_skin, w, rigid_weight(P, comp, ~is_skin, g, frame))
+        rigid = ~is_skin if is_rigid is None else is_rigid
+        w = np.where(is_skin, w, np.where(rigid, rigid_weight(P, comp, rigid, g, frame), 0.0))
     moved = rotate(P, g["hinge"], frame.axes[0], np.radians(g["angle_deg"]) * w)
     return moved - P + (w * g["slide"])[:, None] * frame.axes[2]

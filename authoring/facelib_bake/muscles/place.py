@@ -9,7 +9,7 @@ import numpy as np
 from ..errors import FaceLibError
 from ..mesh.load import FaceMesh
 from .frame import FaceFrame, fit_frame
-from .skin import Skin, build_skin
+from .skin import Skin, build_skin, check_part_names
 from .template import landmarks_used, points_of
 
 RIG_FORMAT = "facelib-muscles"
@@ -103,8 +103,15 @@ def _jsonable(v):
     return v
 
 
-def place(mesh: FaceMesh, template: dict, landmarks: dict[int, np.ndarray], landmark_source: str) -> dict:
-    """The placed rig for `mesh` (a dict valid against schemas/muscles.schema.json)."""
+def mouth_centre(landmarks: dict) -> np.ndarray:
+    pts = [landmarks[i] for i in range(60, 68) if i in landmarks] or [landmarks[i] for i in range(48, 68) if i in landmarks]
+    return np.mean(pts, axis=0)
+
+
+def place(mesh: FaceMesh, template: dict, landmarks: dict[int, np.ndarray], landmark_source: str,
+          parts: dict[str, list[str]] | None = None) -> dict:
+    """The placed rig for `mesh` (a dict valid against schemas/muscles.schema.json). parts:
+    {"skin": [...], "jaw": [...]} named by the user (--parts), else found (skin.build_skin)."""
     need = set()
     for m in template["muscles"]:
         need |= landmarks_used(m)
@@ -114,7 +121,11 @@ def place(mesh: FaceMesh, template: dict, landmarks: dict[int, np.ndarray], land
             f"the template needs landmarks {missing} that {landmark_source} does not give; supply all 68 iBUG points "
             "with --landmarks FILE (a JSON list of 68 vertex indices or [x, y, z] positions)", "muscles.landmarks_missing")
     frame = fit_frame(landmarks)
-    skin = build_skin(mesh, np.array(list(landmarks.values())))
+    parts = parts or {}
+    for role, names in parts.items():
+        check_part_names(mesh, names, f"--parts {role}=")
+    skin = build_skin(mesh, np.array(list(landmarks.values())), skin_parts=parts.get("skin"),
+                      jaw_parts=parts.get("jaw"), frame=frame, mouth=mouth_centre(landmarks))
     muscles = [place_muscle(m, landmarks, frame, skin) for m in template["muscles"]]
     return {"format": RIG_FORMAT, "version": 1, "template": template["name"], "mesh": mesh.source,
             "frame": frame.to_json(), "skin_parts": skin.parts, "jaw_parts": skin.jaw_parts,

@@ -33,6 +33,7 @@ class Skin:
     comp: np.ndarray          # (W,) connected-component id within the welded mesh (rigid pieces)
     F: np.ndarray             # (T, 3) skin triangles in local (0..W-1) indices
     follower_parts: list[str] = ()        # small parts glued to the skin (lashes, tear line): they follow it
+    is_rigid: np.ndarray | None = None    # (W,) bool: carried whole by the jaw (teeth, gums, tongue)
     follow_v: np.ndarray | None = None    # (K,) their render vertices
     follow_w: np.ndarray | None = None    # (K,) the nearest skin position of each (index into wid)
 
@@ -139,8 +140,20 @@ TOUCH_MIN = 8           # shared positions that make a part part of the skin
 SKIN_AREA_FRACTION = 0.25  # a touching part this large (vs the skin near the landmarks) is skin; smaller ones follow
 
 
-def build_skin(mesh: FaceMesh, landmark_points: np.ndarray, skin_parts: list[str] | None = None) -> Skin:
-    jaw_all = [p for p in mesh.parts if JAW_PART.search(p)]
+def check_part_names(mesh: FaceMesh, names, what: str) -> None:
+    bad = [n for n in names if n not in mesh.parts]
+    if bad:
+        raise FaceLibError(f"{what} names parts {bad} this mesh does not have; its parts are {mesh.parts}",
+                           "muscles.unknown_part")
+
+
+def build_skin(mesh: FaceMesh, landmark_points: np.ndarray, skin_parts: list[str] | None = None,
+               jaw_parts: list[str] | None = None, frame=None, mouth: np.ndarray | None = None) -> Skin:
+    """The skin under the landmarks. skin_parts / jaw_parts: named by the user (or a rig);
+    otherwise the parts under the landmarks plus the large parts they continue into, and the
+    parts named like teeth, gums or tongue; a mesh with none of those has its teeth and tongue
+    found as pieces behind the lips (needs the face `frame` and the `mouth` centre)."""
+    jaw_all = list(jaw_parts) if jaw_parts else [p for p in mesh.parts if JAW_PART.search(p)]
     near = skin_parts_near(mesh, landmark_points)
     if skin_parts:
         parts = list(skin_parts)
@@ -183,9 +196,49 @@ def build_skin(mesh: FaceMesh, landmark_points: np.ndarray, skin_parts: list[str
     e = np.concatenate([F_use[:, [0, 1]], F_use[:, [1, 2]], F_use[:, [2, 0]]])
     g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(len(P), len(P)))
     _, comp = connected_components(g, directed=False)
+    is_rigid = ~is_skin
+    if not jaw_all and frame is not None and mouth is not None:
+        inner, loose = pieces_behind_lips(P, pk, F_use, mouth, frame)
+        is_skin &= ~(inner | loose)
+        is_rigid = inner
+        F_skin = F_skin[is_skin[F_skin].all(1)]
     follow_v = np.nonzero(np.isin(vname, followers))[0]
     follow_w = np.nonzero(is_skin)[0][cKDTree(P[is_skin]).query(mesh.positions[follow_v])[1]] if len(follow_v) else follow_v
-    return Skin(mesh, parts, jaw_parts, wid, rep, P, N, is_skin, comp, F_skin, followers, follow_v, follow_w)
+    return Skin(mesh, parts, jaw_parts, wid, rep, P, N, is_skin, comp, F_skin, follower_parts=followers,
+                follow_v=follow_v, follow_w=follow_w, is_rigid=is_rigid)
+
+
+LOOSE_PIECE = 0.35  # pieces below this fraction of the skin's size are not skin (eyeballs, teeth, gums and tongue)
+
+
+def pieces_behind_lips(P, pk, F, mouth, frame) -> tuple[np.ndarray, np.ndarray]:
+    """For a mesh that does not name its teeth: ((W,) True on the teeth and tongue, (W,) True on
+    other loose pieces). Loose pieces are connected pieces (by position) much smaller than the
+    largest (the skin); teeth and tongue are those whose centre lies behind the lips, within the
+    mouth's width and height, no larger than a mouth. Loose pieces elsewhere (eyeballs) stay put."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    n = int(pk.max()) + 1
+    e = np.concatenate([pk[F[:, [0, 1]]], pk[F[:, [1, 2]]], pk[F[:, [2, 0]]]])
+    _, cp = connected_components(coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)), directed=False)
+    cw = cp[pk]
+    sizes = np.bincount(cw)
+    main = int(np.argmax(sizes))
+    q = frame.to_frame(P)
+    mouth = frame.to_frame(mouth)
+    inner = np.zeros(len(P), dtype=bool)
+    loose = np.zeros(len(P), dtype=bool)
+    for c in np.nonzero(sizes < LOOSE_PIECE * sizes[main])[0]:
+        s = cw == c
+        if not s.any():
+            continue
+        lo, hi = q[s].min(0), q[s].max(0)
+        cen = 0.5 * (lo + hi) - mouth
+        if abs(cen[0]) < 0.6 and -0.7 < cen[1] < 0.4 and -1.5 < cen[2] < 0.0 and (hi - lo).max() < 2.0:
+            inner |= s
+        else:
+            loose |= s
+    return inner, loose
 
 
 def _vertex_normals(P: np.ndarray, F: np.ndarray) -> np.ndarray:
