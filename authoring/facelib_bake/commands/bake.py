@@ -21,21 +21,8 @@ MESH_SUFFIXES = {".obj", ".glb", ".gltf", ".ply", ".off", ".stl"}
 
 
 def _units(mesh_path: Path) -> str:
-    """The model's unit when the file says so: an OBJ comment naming a unit, or a model we
-    know (ICT-FaceKit is in centimetres); else 'unit'."""
-    if mesh_path.suffix.lower() != ".obj":
-        return "unit"
-    try:
-        with open(mesh_path, "r", errors="replace") as fh:
-            head = [next(fh, "") for _ in range(40)]
-    except OSError:
-        return "unit"
-    text = " ".join(line for line in head if line.startswith("#")).lower()
-    for word, unit in (("millimet", "mm"), ("centimet", "cm"), ("units: cm", "cm"), ("units: mm", "mm"),
-                       ("units: m", "m"), ("meters", "m"), ("ict facekit", "cm")):
-        if word in text:
-            return unit
-    return "unit"
+    from ..mesh.load import declared_units
+    return declared_units(mesh_path)
 
 
 def _shape_files(items: tuple[str, ...], neutral: Path) -> list[Path]:

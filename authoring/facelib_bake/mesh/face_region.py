@@ -36,6 +36,7 @@ class FaceRegion:
     eye_distance: float = 0.0
     mouth_y: float = 0.0
     how: str = ""                           # "openings" or "nose"
+    why: str = ""                           # no face found: the openings seen and why they are not one
     vertex_mask: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))   # (N,) render vertices in the region
 
 
@@ -64,10 +65,27 @@ def boundary_loops(mesh: FaceMesh, faces: np.ndarray) -> list[np.ndarray]:
     return [np.array([rep[int(ids[i])] for i in L], dtype=np.int64) for L in loops if len(L) >= 3]
 
 
-def find_face_region(mesh: FaceMesh) -> FaceRegion:
-    sp = skin_part(mesh)
+def _plausible_pair(a: np.ndarray, b: np.ndarray, top: float) -> bool:
+    """Two loops that could be a face's eyes by themselves (face_openings.py's pair rules)."""
+    d = float(np.linalg.norm(a.mean(0) - b.mean(0)))
+    pa = float(np.linalg.norm(a - np.roll(a, 1, axis=0), axis=1).sum())
+    pb = float(np.linalg.norm(b - np.roll(b, 1, axis=0), axis=1).sum())
+    return (d > 0 and 1 / 1.7 < pa / pb < 1.7 and all(0.2 * d < np.ptp(v[:, 0]) < 0.8 * d for v in (a, b))
+            and top - 0.5 * (a.mean(0)[1] + b.mean(0)[1]) < 4.0 * d)
+
+
+def find_face_region(mesh: FaceMesh, units: str | None = None) -> FaceRegion:
+    """The face region; the openings are searched on every part (face_openings.py: a whole
+    character, helper geometry beside it), the file's declared units used when it has them."""
+    from .face_openings import find_face_openings
+    from .load import declared_units
+    if units is None and mesh.source:
+        units = declared_units(mesh.source)
+    found = find_face_openings(mesh, None if units == "unit" else units)
+    sp = found.eyes[0].part if found.eyes else skin_part(mesh)
     faces = np.nonzero(mesh.face_part == sp)[0]
     region = FaceRegion(skin_part=sp)
+    region.why = found.why
     P = mesh.positions
     skin_v = np.unique(mesh.faces[faces])
     lo, hi = P[skin_v].min(0), P[skin_v].max(0)
@@ -87,11 +105,22 @@ def find_face_region(mesh: FaceMesh) -> FaceRegion:
     centres = [P[L].mean(0) for L in holes]
     straddle = [P[L][:, 0].min() < mid_x < P[L][:, 0].max() for L in holes]
     best = None
+    if found.eyes:
+        key = {frozenset(L.tolist()): i for i, L in enumerate(holes)}
+        ids = [key.get(frozenset(o.loop.tolist())) for o in found.eyes + [found.mouth]]
+        if None not in ids:
+            region.eyes, region.mouth = [holes[ids[0]], holes[ids[1]]], holes[ids[2]]
+            region.other_holes += [h for i, h in enumerate(holes) if i not in ids]
+            holes, best = [], None
     for i in range(len(holes)):
         for j in range(len(holes)):
             if straddle[i] or straddle[j] or centres[i][0] >= mid_x or centres[j][0] <= mid_x:
                 continue
             dx = centres[j][0] - centres[i][0]
+            # no face was found: an eye pair is still only one of a face's size (a pair of
+            # holes half a body apart is not)
+            if not _plausible_pair(P[holes[i]], P[holes[j]], float(P[:, 1].max())):
+                continue
             if abs(centres[j][1] - centres[i][1]) < 0.5 * dx and (best is None or dx > best[0]):
                 best = (dx, i, j)
     used = set()
@@ -151,7 +180,7 @@ def check_holes(mesh: FaceMesh, region: FaceRegion) -> list[Finding]:
                            "midline): the eyelids cannot part from the eyeballs, and `muscles` cannot find "
                            "the eye landmarks from the mesh (paper §4.1)",
                            "cut the eye openings (delete the faces over the eyes), or give `facelib-bake "
-                           "muscles` a landmark file",
+                           "muscles` a landmark file" + (f" (face search: {region.why})" if region.why else ""),
                            count=1, part=skin))
     if region.mouth is None:
         out.append(Finding("face.no_mouth_hole", "warning",

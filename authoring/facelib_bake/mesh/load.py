@@ -145,6 +145,25 @@ def load_mesh(path: str | os.PathLike, uv_convention: str = "auto") -> FaceMesh:
     return mesh
 
 
+def declared_units(mesh_path: str | os.PathLike) -> str:
+    """The model's unit when the file says so: an OBJ comment naming a unit, or a model we
+    know (ICT-FaceKit is in centimetres); else 'unit'."""
+    mesh_path = Path(mesh_path)
+    if mesh_path.suffix.lower() != ".obj":
+        return "unit"
+    try:
+        with open(mesh_path, "r", errors="replace") as fh:
+            head = [next(fh, "") for _ in range(40)]
+    except OSError:
+        return "unit"
+    text = " ".join(line for line in head if line.startswith("#")).lower()
+    for word, unit in (("millimet", "mm"), ("centimet", "cm"), ("units: cm", "cm"), ("units: mm", "mm"),
+                       ("units: m", "m"), ("meters", "m"), ("ict facekit", "cm")):
+        if word in text:
+            return unit
+    return "unit"
+
+
 def obj_mtl_files(path: Path) -> tuple[list[str], list[str]]:
     """(.mtl files the OBJ's mtllib lines name, those of them that do not exist beside it)."""
     named, missing = [], []

@@ -1,8 +1,8 @@
 """Landmarks found on a face with eye and mouth holes (no landmark file needed).
 
-1. The face part (most triangles) is welded and its boundary loops found (igl); the outer
-   border (the largest loop) is dropped and the three longest remaining loops are the holes.
-   The two of most similar length are the eyes, the third the mouth.
+1. The eye and mouth openings are searched on every part (mesh/face_openings.py: a head or a
+   whole character, helper geometry beside it, sizes and spacing plausible for a face, near
+   the top of the mesh); nothing plausible is an error that names what was found.
 2. A first frame from the holes' centroids; "out of the face" is the mean vertex normal there,
    which also tells the subject's right eye from the left.
 3. From the loops, in that frame: eye corners (extreme x) and the lid points at 1/3 and 2/3
@@ -30,18 +30,13 @@ BROW = {17: (1.517, 0.252), 18: (1.179, 0.324), 19: (0.744, 0.332), 20: (0.219, 
 BROW_L = {17: 26, 18: 25, 19: 24, 20: 23, 21: 22}
 
 
-def _face_loops(mesh: FaceMesh):
-    import igl
-    fp = np.bincount(mesh.face_part, minlength=len(mesh.parts))
-    part = int(np.argmax(fp))
+def _part_triangles(mesh: FaceMesh, part: int):
+    """Positions (welded within the part) and triangles of one part."""
     F = mesh.weld[mesh.faces[mesh.face_part == part]]
     ids, Fl = np.unique(F, return_inverse=True)
-    Fl = Fl.reshape(-1, 3)
     rep = np.zeros(int(mesh.weld.max()) + 1, dtype=np.int64)
     rep[mesh.weld] = np.arange(len(mesh.weld))
-    V = mesh.positions[rep[ids]]
-    loops = [np.asarray(l, dtype=np.int64) for l in igl.boundary_loop_all(Fl.astype(np.int64))]
-    return part, V, Fl, loops
+    return mesh.positions[rep[ids]], Fl.reshape(-1, 3)
 
 
 def _chain_points(q, lo_corner, hi_corner, upper, fracs):
@@ -57,21 +52,17 @@ def _chain_points(q, lo_corner, hi_corner, upper, fracs):
     return [int(idx[np.argmin(np.abs(t[idx] - f))]) for f in fracs]
 
 
-def landmarks_from_holes(mesh: FaceMesh) -> dict[int, np.ndarray]:
-    part, V, F, loops = _face_loops(mesh)
-    diag = np.linalg.norm(V.max(0) - V.min(0))
-    ext = [np.linalg.norm(V[l].max(0) - V[l].min(0)) for l in loops]
-    holes = [l for l, e in sorted(zip(loops, ext), key=lambda x: -x[1]) if e < 0.5 * diag]
-    if len(holes) > 3:
-        holes = holes[1:]          # the largest is the face's outer border (neck cut, mask edge)
-    if len(holes) < 3:
-        raise FaceLibError(f"cannot find landmarks automatically: the face needs two eye holes and a mouth hole, "
-                           f"found {len(holes)} hole(s); the template needs eyes (36-47), mouth (48, 54, 60-67), "
-                           f"nose tip (30), chin (8) and brows (17-26): {HOW_TO}", "muscles.landmarks_missing")
-    per = [float(np.linalg.norm(V[l] - V[np.roll(l, 1)], axis=1).sum()) for l in holes[:3]]
-    pairs = [(0, 1, 2), (0, 2, 1), (1, 2, 0)]
-    a, b, mo = min(pairs, key=lambda p: abs(per[p[0]] - per[p[1]]) / (per[p[0]] + per[p[1]]))
-    ea, eb, mc = (V[holes[i]].mean(0) for i in (a, b, mo))
+def landmarks_from_holes(mesh: FaceMesh, units: str | None = None) -> dict[int, np.ndarray]:
+    from ..mesh.face_openings import FaceNotFound, require_face
+    try:
+        face = require_face(mesh, units)
+    except FaceNotFound as e:
+        raise FaceLibError(f"cannot find landmarks automatically: {e}; {HOW_TO}", "muscles.landmarks_missing") from e
+    part = face.eyes[0].part
+    V, F = _part_triangles(mesh, part)
+    loops = [mesh.positions[o.loop] for o in (face.eyes[0], face.eyes[1], face.mouth)]
+    a, b, mo = 0, 1, 2
+    ea, eb, mc = (L.mean(0) for L in loops)
     # outward: mean vertex normal near the eyes and mouth
     fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
     cen = V[F].mean(1)
@@ -89,36 +80,36 @@ def landmarks_from_holes(mesh: FaceMesh) -> dict[int, np.ndarray]:
     fr = FaceFrame(0.5 * (ea + eb), np.stack([x, y, np.cross(x, y)]), float(np.linalg.norm(eb - ea)))
     lm = {}
 
-    def eye(loop, corner_lo, corner_hi, up, down):
-        q = fr.to_frame(V[loop])
+    def eye(pts, corner_lo, corner_hi, up, down):
+        q = fr.to_frame(pts)
         lo, hi = int(np.argmin(q[:, 0])), int(np.argmax(q[:, 0]))
         u = _chain_points(q, lo, hi, True, [1 / 3, 2 / 3])
         d = _chain_points(q, lo, hi, False, [1 / 3, 2 / 3])
         if u is None or d is None:
             raise FaceLibError(f"an eye hole has no upper or lower lid edge: {HOW_TO}", "muscles.landmarks_missing")
-        lm[corner_lo], lm[corner_hi] = V[loop[lo]], V[loop[hi]]
+        lm[corner_lo], lm[corner_hi] = pts[lo], pts[hi]
         for k, i in zip(up, u):
-            lm[k] = V[loop[i]]
+            lm[k] = pts[i]
         for k, i in zip(down, d):
-            lm[k] = V[loop[i]]
+            lm[k] = pts[i]
 
     # subject's right eye (smaller x): 36 lateral = lo, 39 medial = hi; 37/38 upper, 41/40 lower from 36
-    eye(holes[a], 36, 39, (37, 38), (41, 40))
+    eye(loops[a], 36, 39, (37, 38), (41, 40))
     # left eye: 42 medial = lo, 45 lateral = hi; 43/44 upper, 47/46 lower from 42
-    eye(holes[b], 42, 45, (43, 44), (47, 46))
-    q = fr.to_frame(V[holes[mo]])
+    eye(loops[b], 42, 45, (43, 44), (47, 46))
+    q = fr.to_frame(loops[mo])
     lo, hi = int(np.argmin(q[:, 0])), int(np.argmax(q[:, 0]))
     u = _chain_points(q, lo, hi, True, [0.25, 0.5, 0.75])
     d = _chain_points(q, lo, hi, False, [0.25, 0.5, 0.75])
     if u is None or d is None:
         raise FaceLibError(f"the mouth hole has no upper or lower lip edge: {HOW_TO}", "muscles.landmarks_missing")
-    ml = holes[mo]
-    lm[60], lm[64] = V[ml[lo]], V[ml[hi]]
+    ml = loops[mo]
+    lm[60], lm[64] = ml[lo], ml[hi]
     lm[48], lm[54] = lm[60], lm[64]
     for k, i in zip((61, 62, 63), u):
-        lm[k] = V[ml[i]]
+        lm[k] = ml[i]
     for k, i in zip((67, 66, 65), d):
-        lm[k] = V[ml[i]]
+        lm[k] = ml[i]
     return complete_from_surface(mesh, lm, [mesh.parts[part]])
 
 

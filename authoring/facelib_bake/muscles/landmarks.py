@@ -70,6 +70,11 @@ def _check_on_mesh(lm, mesh, where):
                            "are they in this mesh's units and vertex order?", "landmarks.off_mesh")
 
 
-def find_landmarks(mesh: FaceMesh) -> dict[int, np.ndarray]:
+def find_landmarks(mesh: FaceMesh, units: str | None = None) -> dict[int, np.ndarray]:
+    """Landmarks from the face's openings; units (mm, cm, m, in; default: what the file
+    declares) make the search require a human face's size."""
+    from ..mesh.load import declared_units
     from .auto_landmarks import landmarks_from_holes
-    return landmarks_from_holes(mesh)
+    if units is None and mesh.source:
+        units = declared_units(mesh.source)
+    return landmarks_from_holes(mesh, None if units == "unit" else units)

@@ -92,7 +92,7 @@ def field(P, N, g, frame, strength):
         radial -= np.outer(radial @ x, x)
         ln = np.linalg.norm(radial, axis=1, keepdims=True)
         radial = np.divide(radial, ln, out=np.zeros_like(radial), where=ln > 0)
-        return moved + (k * drho)[:, None] * radial + (k * dx)[:, None] * x - P
+        return (moved + (k * drho)[:, None] * radial + (k * dx)[:, None] * x - P) * (k > 0)[:, None]
     w *= np.sqrt(np.sin(np.pi * np.clip(t, 0, 1)))
     moved = rotate(P, pivot, frame.axes[0], np.radians(g["angle_deg"]) * w)
-    return moved - P
+    return (moved - P) * (w > 0)[:, None]     # exactly 0 outside the lid (no rounding noise)
