@@ -57,7 +57,9 @@ def landmarks_from_holes(mesh: FaceMesh, units: str | None = None) -> dict[int, 
     try:
         face = require_face(mesh, units)
     except FaceNotFound as e:
-        raise FaceLibError(f"cannot find landmarks automatically: {e}; {HOW_TO}", "muscles.landmarks_missing") from e
+        raise FaceLibError(f"cannot find landmarks automatically: {e}; the template needs eyes (36-47), mouth "
+                           f"(48, 54, 60-67), nose tip (30), chin (8) and brows (17-26): {HOW_TO}",
+                           "muscles.landmarks_missing") from e
     part = face.eyes[0].part
     V, F = _part_triangles(mesh, part)
     loops = [mesh.positions[o.loop] for o in (face.eyes[0], face.eyes[1], face.mouth)]
