@@ -15,7 +15,8 @@ mouth opening that
   z > 0);
 - when the model's units are known, are a human face's size: d = 40-90 mm (mean ≈ 63 mm).
 
-Of the plausible triples the most typical wins (mouth 1.1 d under the eyes, eyes 0.45 d wide).
+Of the plausible triples the most typical wins (mouth 1.1 d under the eyes, eyes 0.45 d wide,
+all three in one part: ICT's eye-occlusion liners have eye-like loops just inside the lids).
 When none is plausible, `FaceNotFound` names the openings that were found and why the best of
 them failed, so the user can tell a missing face from a face the search did not expect.
 """
@@ -158,6 +159,7 @@ def find_face_openings(mesh: FaceMesh, units: str | None = None) -> FaceOpenings
                 if nz <= 0:
                     reject("openings facing backward"); continue
                 score = abs(h - 1.1) + abs(0.5 * (r.width + l.width) / d - 0.45) + aside
+                score += 1.0 * (len({r.part, l.part, m.part}) > 1)   # the skin's own openings, not a liner's
                 if best is None or score < best[0]:
                     best = (score, r, l, m)
     if best is not None:

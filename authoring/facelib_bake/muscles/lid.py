@@ -8,11 +8,9 @@ to the margin, the weight is w = cos(π/2 · d/R) (R the lid's radius). Only ver
 lid's side of the opening's mid-line at their t, and in front of the pivot, move, whatever way
 they face (the margin and the lid's inside face the eyeball).
 
-- A lid with `close` (the blink) turns each vertex about the pivot by w · close · (φ_o(t) − φ_m(t))
-  and moves it radially by w · close · (ρ_o(t) − ρ_m(t)) and sideways by w · close · (x_o(t) − x_m(t)),
-  with (φ, ρ, x) the polar angle, distance and position along the pivot axis of the margin (m)
-  and the opposite margin (o) at the same t:
-  at close = 1 the margin lands on the opposite margin on any face, whatever its eye shape.
+- A lid with `close` (the blink) moves each vertex by w · close · (o(t) − m(t)), the chord from
+  the margin (m) to the opposite margin (o) at the same t: at close = 1 the margin lands on the
+  opposite margin on any face, whatever its eye shape.
 - Otherwise it turns by a fixed angle_deg · w · sqrt(sin(π·t)) (the canthi stay put); angle > 0
   turns the lid's front downward (closing the upper lid, opening the lower).
 """
@@ -77,22 +75,16 @@ def field(P, N, g, frame, strength):
     w, t = lid_weight(P, N, g, frame)
     pivot = np.asarray(g["pivot"])
     if "close" in g:
+        # the margin's chord to the opposite margin at each t, fading with the distance from the
+        # margin: at close = 1 the margin lands exactly on the opposite one. (A map is linear in
+        # its weight, so only this full-weight field matters: a rotation about the eyeball gives
+        # the same margin motion but folds the skin between the margin and the brow.)
         margin, opp = np.asarray(g["margin"]), np.asarray(g["opposite"])
         c0, c1 = margin[0], margin[-1]
-        fm, rm = _polar(margin, pivot, frame)
-        fo, ro = _polar(opp, pivot, frame)
         tt = np.clip(t, 0, 1)
-        dphi = np.interp(tt, *_profile(margin, c0, c1, fm)) - np.interp(tt, *_profile(opp, c0, c1, fo))
-        drho = np.interp(tt, *_profile(opp, c0, c1, ro)) - np.interp(tt, *_profile(margin, c0, c1, rm))
-        x = frame.axes[0]
-        dx = np.interp(tt, *_profile(opp, c0, c1, opp @ x)) - np.interp(tt, *_profile(margin, c0, c1, margin @ x))
-        k = w * g["close"]
-        moved = rotate(P, pivot, x, k * dphi)   # a positive turn lowers φ (the front goes down)
-        radial = moved - pivot
-        radial -= np.outer(radial @ x, x)
-        ln = np.linalg.norm(radial, axis=1, keepdims=True)
-        radial = np.divide(radial, ln, out=np.zeros_like(radial), where=ln > 0)
-        return (moved + (k * drho)[:, None] * radial + (k * dx)[:, None] * x - P) * (k > 0)[:, None]
+        chord = np.stack([np.interp(tt, *_profile(opp, c0, c1, opp[:, k]))
+                          - np.interp(tt, *_profile(margin, c0, c1, margin[:, k])) for k in range(3)], axis=1)
+        return (w * g["close"])[:, None] * chord
     w *= np.sqrt(np.sin(np.pi * np.clip(t, 0, 1)))
     moved = rotate(P, pivot, frame.axes[0], np.radians(g["angle_deg"]) * w)
     return (moved - P) * (w > 0)[:, None]     # exactly 0 outside the lid (no rounding noise)
