@@ -593,12 +593,8 @@ def test_exr_tiled(capsys, pkg):
 
 
 def test_every_level_of_detail_is_checked(capsys, pkg):
-    m = manifest(pkg)
+    m = _with_level_one(pkg)
     g = m["geometry"]
-    shutil.copy(pkg / g["lods"][0], pkg / "geometry" / "lod1.glb")
-    g["lods"].append("geometry/lod1.glb")
-    g["vertex_counts"].append(g["vertex_counts"][0])
-    g["triangle_counts"].append(g["triangle_counts"][0])
     save_manifest(pkg, m)
     rc, doc = run_check(capsys, pkg)
     assert rc == 0, doc["findings"]

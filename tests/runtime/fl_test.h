@@ -45,4 +45,21 @@ static inline int fl_test_ci(void)
     return c && *c && strcmp(c, "0") != 0;
 }
 
+#ifdef FACELIB_H
+/* A package of the test data by name; NULL (skipped, or failed in CI) when it is missing. */
+static inline fl_package *fl_test_load_package(const char *name)
+{
+    char dir[1024];
+    snprintf(dir, sizeof dir, "%s/%s", fl_test_data(), name);
+    fl_package *pkg = NULL;
+    fl_status st = fl_package_load(dir, &pkg);
+    if (st) {
+        if (fl_test_ci()) CHECK_STATUS(st, FL_OK);
+        else SKIP("%s: %s", dir, fl_last_error());
+        return NULL;
+    }
+    return pkg;
+}
+#endif
+
 #endif

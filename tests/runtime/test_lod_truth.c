@@ -5,22 +5,8 @@
  * the lower lip's motion across the slit). Every map at weight 1; errors relative to the
  * map's largest level-0 displacement. Bounds (issue 10): the median map's rel max ≤ 20%, no
  * map's rel RMS above 4% (level 2's per-map bound in package.json is twice level 1's). */
-#include "fl_test.h"
 #include "facelib.h"
-
-static fl_package *load(const char *name)
-{
-    char dir[1024];
-    snprintf(dir, sizeof dir, "%s/%s", fl_test_data(), name);
-    fl_package *pkg = NULL;
-    fl_status st = fl_package_load(dir, &pkg);
-    if (st) {
-        if (fl_test_ci()) CHECK_STATUS(st, FL_OK);
-        else SKIP("%s: %s", dir, fl_last_error());
-        return NULL;
-    }
-    return pkg;
-}
+#include "fl_test.h"
 
 /* The displaced positions of one level under one map at weight 1. */
 static float *displaced(const fl_package *pkg, const fl_mesh_view *m, int map)
@@ -28,16 +14,14 @@ static float *displaced(const fl_package *pkg, const fl_mesh_view *m, int map)
     int w, h;
     fl_package_map_size(pkg, &w, &h);
     size_t n = m->vertex_count;
-    float *edges = calloc(6 * n, sizeof(float)), *uvs = calloc(4 * n, sizeof(float));
-    float *frames = calloc(14 * n, sizeof(float)), *pos = calloc(3 * n, sizeof(float)), *nrm = calloc(3 * n, sizeof(float));
-    CHECK(edges && uvs && frames && pos && nrm);
-    if (edges && uvs && frames && pos && nrm) {
-        CHECK_STATUS(fl_displace_neighbours(m, edges, uvs, frames), FL_OK);
-        fl_displace_cpu(m, edges, uvs, frames, w, h, fl_package_map_pixels(pkg, map), pos, nrm);
+    float *pos = calloc(3 * n, sizeof(float)), *nrm = calloc(3 * n, sizeof(float));
+    fl_displace_rings rings = {0};
+    CHECK(pos && nrm);
+    if (pos && nrm) {
+        CHECK_STATUS(fl_displace_rings_build(m, &rings), FL_OK);
+        fl_displace_cpu(m, &rings, w, h, fl_package_map_pixels(pkg, map), pos, nrm);
     }
-    free(edges);
-    free(uvs);
-    free(frames);
+    fl_displace_rings_free(&rings);
     free(nrm);
     return pos;
 }
@@ -72,7 +56,7 @@ static int cmp_double(const void *a, const void *b)
 
 static void test_coarsest_level_against_truth(void)
 {
-    fl_package *pkg = load("demo.facepkg");
+    fl_package *pkg = fl_test_load_package("demo.facepkg");
     if (!pkg) return;
     int lods = fl_package_lod_count(pkg), maps = fl_package_map_count(pkg);
     CHECK_MSG(lods >= 3, "demo.facepkg has %d levels (baked with --lods 3)", lods);
