@@ -135,6 +135,11 @@ def test_ict_eyes_get_centres_and_sides(ict_dir):
         n_c = int((per_vertex == i).sum())
         n_s = int((vp == mesh.parts.index(entries[i]["part"].split(" ")[0])).sum())
         assert 0 < n_c < 0.7 * n_s, (n_c, n_s)
+    # the untextured iris mesh: a pupil at its centre, sclera past a human iris radius
+    for side in ("Left", "Right"):
+        names = {e["part"]: e for e in entries}
+        assert f"M_Iris{side} (pupil)" in names and f"M_Iris{side} (sclera)" in names
+        assert names[f"M_Iris{side} (pupil)"]["colour"][0] < 0.1 and names[f"M_Iris{side} (sclera)"]["colour"][0] > 0.8
 
 
 def test_parts_override_wins_and_typos_fail(demo_face_dir, tmp_path):

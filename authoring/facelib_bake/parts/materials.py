@@ -80,7 +80,8 @@ def model_materials(mesh) -> tuple[list[dict], np.ndarray] | None:
 def _cornea(mesh, entries, vp, per_vertex):
     """A sclera mesh that also covers the iris (ICT-FaceKit: the cornea is part of it) would
     hide the iris drawn opaque: its vertices in front of the iris disc (closer to the eye's
-    axis than the iris's radius) become a hidden 'cornea' entry."""
+    axis than the iris's radius) become a hidden 'cornea' entry; the iris mesh's outer ring
+    is coloured as sclera and its centre as the pupil."""
     for side in ("left", "right"):
         sclera = [i for i, e in enumerate(entries) if e.get("side") == side and "sclera" in e["part"].lower()]
         iris = [i for i, e in enumerate(entries) if e.get("side") == side and "iris" in e["part"].lower()]
@@ -98,6 +99,17 @@ def _cornea(mesh, entries, vp, per_vertex):
             entries.append({"part": f"{entries[sclera[0]]['part']} (cornea)", "material": "hidden",
                             "colour": [0.0, 0.0, 0.0]})
             per_vertex[front] = len(entries) - 1
+        # an untextured iris mesh covers more than the iris: past a human iris (0.49 of the
+        # eyeball's radius from the axis) it is sclera, inside 0.15 the pupil
+        r_eye = float(entries[sclera[0]].get("radius", 1.0))
+        on_iris = np.isin(vp, iris)
+        d = perp(Ps)
+        for name, mask, colour in (("sclera", on_iris & (d > 0.49 * r_eye), COLOUR["eye"]),
+                                   ("pupil", on_iris & (d < 0.15 * r_eye), (0.02, 0.02, 0.025))):
+            if mask.any():
+                e = {k: v for k, v in entries[iris[0]].items() if k != "colour"}
+                entries.append(dict(e, part=f"{entries[iris[0]]['part']} ({name})", colour=list(colour)))
+                per_vertex[mask] = len(entries) - 1
 
 
 def _side(name: str, P: np.ndarray, mid_x: float) -> str:
