@@ -10,7 +10,7 @@ mouth opening that
 - look like a face, in units of the eye spacing d (centre to centre): eyes of similar size
   (perimeters within a factor 1.7), each 0.2-0.8 d wide, level (height difference < 0.35 d);
   a mouth centred under them (< 0.35 d aside), 0.6-1.8 d below the eye line, 0.3-1.5 d wide;
-- sit at the top of the mesh along +Y (DESIGN.md §2: +Y up, +Z forward): the eye line less
+- sit at the top of the mesh along +Y (docs/DESIGN.md §2.3: +Y up, +Z forward): the eye line less
   than 4 d under the mesh's top, and the openings face forward (their mean surface normal has
   z > 0);
 - when the model's units are known, are a human face's size: d = 40-90 mm (mean ≈ 63 mm).

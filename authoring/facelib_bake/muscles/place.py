@@ -16,7 +16,7 @@ RIG_FORMAT = "facelib-muscles"
 
 
 # eye line to inner-lip centroid on ICT-FaceKit, in IOD: points with "unit": "face_height" scale
-# their offsets by this face's height instead of its eye spacing (FACS-MUSCLES.md numbers are in
+# their offsets by this face's height instead of its eye spacing (docs/FACS-MUSCLES.md numbers are in
 # ICT's IOD), so a wide-set or narrow face keeps its jaw joint where its depth says
 ICT_FACE_HEIGHT_IOD = 1.078
 
