@@ -255,18 +255,9 @@ static fl_status upload_color(fl_face *f)
     const uint8_t *rgba = NULL;
     static const uint8_t grey[4] = {200, 170, 150, 255};
     if (fl_package_texture(f->pkg, "color", &w, &h, &rgba) || !rgba) w = h = 1, rgba = grey;
-    flgl.GenTextures(1, &f->color_tex);
-    flgl.BindTexture(GL_TEXTURE_2D, f->color_tex);
-    flgl.PixelStorei(GL_UNPACK_ALIGNMENT, 1);
-    flgl.TexImage2D(GL_TEXTURE_2D, 0, GL_RGBA8, w, h, 0, GL_RGBA, GL_UNSIGNED_BYTE, rgba);
-    flgl.GenerateMipmap(GL_TEXTURE_2D);
-    flgl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_LINEAR_MIPMAP_LINEAR);
-    flgl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
-    flgl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
-    flgl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
-    flgl.BindTexture(GL_TEXTURE_2D, 0);
-    f->stats.gpu_bytes += (size_t)w * (size_t)h * 4 * 4 / 3, f->stats.textures++;   /* with mip levels */
-    return fl_gl_check("upload colour texture");
+    fl_status st = fl_gl_texture_rgba8_mipmapped(w, h, rgba, "upload colour texture", &f->color_tex);
+    if (!st) f->stats.gpu_bytes += (size_t)w * (size_t)h * 4 * 4 / 3, f->stats.textures++;   /* with mip levels */
+    return st;
 }
 
 fl_status fl_face_create(fl_package *pkg, const fl_face_options *opt, fl_face **out)

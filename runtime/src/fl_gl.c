@@ -185,3 +185,18 @@ fl_status fl_gl_cached(fl_gl_cached_program *p, const char *name, const char *ve
 {
     return fl_gl_cached_variant(p, name, vert_file, frag_file, NULL);   /* fl_shader.c: #include expanded */
 }
+
+fl_status fl_gl_texture_rgba8_mipmapped(int w, int h, const uint8_t *rgba, const char *what, GLuint *out)
+{
+    flgl.GenTextures(1, out);
+    flgl.BindTexture(GL_TEXTURE_2D, *out);
+    flgl.PixelStorei(GL_UNPACK_ALIGNMENT, 1);
+    flgl.TexImage2D(GL_TEXTURE_2D, 0, GL_RGBA8, w, h, 0, GL_RGBA, GL_UNSIGNED_BYTE, rgba);
+    flgl.GenerateMipmap(GL_TEXTURE_2D);
+    flgl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_LINEAR_MIPMAP_LINEAR);
+    flgl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+    flgl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+    flgl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
+    flgl.BindTexture(GL_TEXTURE_2D, 0);
+    return fl_gl_check(what);
+}

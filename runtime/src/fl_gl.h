@@ -122,6 +122,7 @@ fl_status fl_gl_program(const char *name, const char *vert_src, const char *frag
                         const char *const *feedback, int feedback_count, GLuint *out);
 fl_status fl_gl_texture_2d(GLenum ifmt, int w, int h, GLenum fmt, GLenum type, const void *data,
                            int linear, GLuint *out);
+fl_status fl_gl_texture_rgba8_mipmapped(int w, int h, const uint8_t *rgba, const char *what, GLuint *out); /* 8-bit picture, trilinear, clamp */
 fl_status fl_gl_fbo(GLuint color_tex, GLuint *out);     /* FBO with one colour attachment, checked complete */
 size_t fl_gl_format_bytes(GLenum ifmt);                 /* bytes per texel of an internal format */
 /* Read a float RGBA texture back (w×h×4 floats, row 0 = texel row 0) through a temporary FBO. */

@@ -21,18 +21,9 @@ static fl_status upload(fl_pass *p, const fl_package *pkg, const char *which, GL
     const uint8_t *rgba = NULL;
     *out = 0;
     if (fl_package_texture(pkg, which, &w, &h, &rgba) || !rgba) return FL_OK;   /* the package has none */
-    flgl.GenTextures(1, out);
-    flgl.BindTexture(GL_TEXTURE_2D, *out);
-    flgl.PixelStorei(GL_UNPACK_ALIGNMENT, 1);
-    flgl.TexImage2D(GL_TEXTURE_2D, 0, GL_RGBA8, w, h, 0, GL_RGBA, GL_UNSIGNED_BYTE, rgba);
-    flgl.GenerateMipmap(GL_TEXTURE_2D);
-    flgl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_LINEAR_MIPMAP_LINEAR);
-    flgl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
-    flgl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
-    flgl.TexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
-    flgl.BindTexture(GL_TEXTURE_2D, 0);
-    p->gpu_bytes += (size_t)w * (size_t)h * 4 * 4 / 3, p->textures++;   /* with mip levels */
-    return fl_gl_check(which);
+    fl_status st = fl_gl_texture_rgba8_mipmapped(w, h, rgba, which, out);
+    if (!st) p->gpu_bytes += (size_t)w * (size_t)h * 4 * 4 / 3, p->textures++;   /* with mip levels */
+    return st;
 }
 
 static fl_status init(fl_pass *p, fl_frame *fr)
