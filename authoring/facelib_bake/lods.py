@@ -262,16 +262,6 @@ def _decimate_group(mesh, deform_uv, fids, parts, vkey, locked, target_total):
     lock = np.zeros(len(welded), bool)
     lock[inv[locked[F.ravel()]]] = True
     wedge = deform_uv[F.ravel()]
-    # a UV layout mirrored inside one chart (Lee Perry-Smith's halves meet on the midline,
-    # wound opposite ways) folds where its orientation turns: a collapse across that line
-    # makes a triangle with corners on both halves, which folds in UV. The vertices where
-    # the orientation turns are locked, so every triangle stays on one half.
-    sa = np.sign(_wedge_area(wedge.reshape(-1, 3, 2)))
-    pos_v = np.zeros(len(welded), bool)
-    neg_v = np.zeros(len(welded), bool)
-    pos_v[Fw[sa > 0].ravel()] = True
-    neg_v[Fw[sa < 0].ravel()] = True
-    lock |= pos_v & neg_v
     local_part = np.searchsorted(parts, mesh.face_part[fids])
     n_locked_faces = int(lock[Fw].any(1).sum())
     # the texture-aware collapse never moves an open-border vertex: below ~3 triangles per
@@ -453,12 +443,6 @@ def _flip_folds(faces, uv, pos, want, bad, rounds: int = 3):
                 edge_face.update({(c, a): fi, (a, d): fi, (d, c): fi, (d, b): g, (b, c): g, (c, d): g})
                 break
     return faces
-
-
-def _wedge_area(tri):
-    """Twice the signed area of UV triangles given as (F, 3, 2) corners."""
-    return (tri[:, 1, 0] - tri[:, 0, 0]) * (tri[:, 2, 1] - tri[:, 0, 1]) - \
-        (tri[:, 1, 1] - tri[:, 0, 1]) * (tri[:, 2, 0] - tri[:, 0, 0])
 
 
 def _uv_area(uv, faces):
