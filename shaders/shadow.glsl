@@ -4,9 +4,10 @@
 uniform sampler2D u_shadow;    // RG32F: E[z], E[z²], light depth in [0, 1]
 uniform mat4 u_light_vp;       // model → light clip space
 uniform int u_shadow_on;       // 0: no shadow pass this frame (lit)
-uniform float u_vsm_min_var, u_vsm_bleed;
+uniform float u_vsm_min_var, u_vsm_bleed, u_vsm_bias;
 float fl_vsm_visibility(vec2 m, float t)
 {
+    t -= u_vsm_bias;   // a receiver within the bias of the mean is its own occluder (edges at grazing light)
     if (t <= m.x) return 1.0;
     float var = max(m.y - m.x * m.x, u_vsm_min_var);
     float d = t - m.x;

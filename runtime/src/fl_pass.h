@@ -120,6 +120,7 @@ void fl_pass_surface_uniforms(GLuint prog, const fl_frame *fr, int unit);
 void fl_pass_shadow_uniforms(GLuint prog, const fl_frame *fr, int unit);
 #define FL_VSM_MIN_VARIANCE 1e-6f   /* light depth is in [0, 1] over the face's bounds */
 #define FL_VSM_BLEED 0.3f           /* light-bleeding reduction: p_max below this is shadow */
+#define FL_VSM_BIAS 0.0015f         /* light depth (of the bounds' diameter): receivers this close to the mean are lit */
 void fl_pass_up(const fl_frame *fr, float up[3]);   /* the package's up axis */
 void fl_pass_unbind(int units);      /* unbind 2D texture units 0..units-1 and the program */
 

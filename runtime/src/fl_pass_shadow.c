@@ -16,6 +16,7 @@ typedef struct shadow_state {
 
 float fl_vsm_visibility(float m1, float m2, float t, float min_variance, float bleed)
 {
+    t -= FL_VSM_BIAS;   /* as shadow.glsl */
     if (t <= m1) return 1.0f;
     float var = m2 - m1 * m1;
     if (var < min_variance) var = min_variance;

@@ -290,6 +290,7 @@ void fl_pass_shadow_uniforms(GLuint prog, const fl_frame *fr, int unit)
     flgl.UniformMatrix4fv(flgl.GetUniformLocation(prog, "u_light_vp"), 1, GL_FALSE, fr->light_vp);
     flgl.Uniform1f(flgl.GetUniformLocation(prog, "u_vsm_min_var"), FL_VSM_MIN_VARIANCE);
     flgl.Uniform1f(flgl.GetUniformLocation(prog, "u_vsm_bleed"), FL_VSM_BLEED);
+    flgl.Uniform1f(flgl.GetUniformLocation(prog, "u_vsm_bias"), FL_VSM_BIAS);
 }
 
 void fl_pass_unbind(int units)
