@@ -4,8 +4,8 @@
  * at each vertex's deformation UV, back to model space through T, B = w·(N × T), N —
  * recomputed here in double from the package's own data; plus names, keys, LODs, the
  * simulation settling inside the face, pixel release and stats. */
-#include "fl_test.h"
 #include "facelib.h"
+#include "fl_test.h"
 
 /* The baker's measurement (docs/DESIGN.md §3.7), independently of fl_displace.c. */
 static double bilinear_premul(const float *px, int w, int h, double u, double v, int c)
@@ -42,19 +42,6 @@ static void reconstruct(const fl_package *pkg, const fl_mesh_view *m, const floa
     }
 }
 
-static fl_package *load(const char *name)
-{
-    char dir[1024];
-    snprintf(dir, sizeof dir, "%s/%s", fl_test_data(), name);
-    fl_package *pkg = NULL;
-    fl_status st = fl_package_load(dir, &pkg);
-    if (st) {
-        if (fl_test_ci()) CHECK_STATUS(st, FL_OK);
-        else SKIP("%s: %s", dir, fl_last_error());
-        return NULL;
-    }
-    return pkg;
-}
 
 /* A smile and an open jaw, by whatever names the package has (ARKit or _L/_R). */
 static const char *SPEC = "jawOpen=0.8,mouthSmileLeft=0.6,mouthSmile_R=0.6,eyeBlinkLeft=0.5";
@@ -127,7 +114,7 @@ static void expected_normals(const fl_mesh_view *m, const double *ref, int pool_
 
 static void check_displaced(const char *name)
 {
-    fl_package *pkg = load(name);
+    fl_package *pkg = fl_test_load_package(name);
     if (!pkg) return;
     fl_mesh_view m;
     CHECK_STATUS(fl_package_lod(pkg, 0, &m), FL_OK);
@@ -217,7 +204,7 @@ static void test_displaced_ict(void) { check_displaced("ict.facepkg"); }
 /* Names, keys, LODs, simulation, release of pixels, stats — on the default face. */
 static void test_face_object(void)
 {
-    fl_package *pkg = load("demo.facepkg");
+    fl_package *pkg = fl_test_load_package("demo.facepkg");
     if (!pkg) return;
     size_t before = fl_package_cpu_bytes(pkg);
     fl_face_options opt = {0};
@@ -285,7 +272,7 @@ static void test_face_object(void)
 /* The simulation inside the face (GL and CPU path agree) and settles to the held E. */
 static void test_face_sim(void)
 {
-    fl_package *pkg = load("demo.facepkg");
+    fl_package *pkg = fl_test_load_package("demo.facepkg");
     if (!pkg) return;
     int w, h;
     fl_package_map_size(pkg, &w, &h);
@@ -345,7 +332,7 @@ static void test_face_sim(void)
 enum { STEP_FRAMES = 12 };
 static void test_face_step(void)
 {
-    fl_package *pkg = load("demo.facepkg");
+    fl_package *pkg = fl_test_load_package("demo.facepkg");
     if (!pkg) return;
     int w, h;
     fl_package_map_size(pkg, &w, &h);
@@ -409,7 +396,7 @@ static void test_face_step(void)
 /* RGBA16F targets (opt.half): the same expression map as the float CPU path within half precision. */
 static void test_half_targets(void)
 {
-    fl_package *pkg = load("demo.facepkg");
+    fl_package *pkg = fl_test_load_package("demo.facepkg");
     if (!pkg) return;
     int w, h;
     fl_package_map_size(pkg, &w, &h);
@@ -457,7 +444,7 @@ int main(void)
         fl_gl_context_destroy(ctx);
     }
     /* No context current: a clear error, not a crash. */
-    fl_package *pkg = load("demo.facepkg");
+    fl_package *pkg = fl_test_load_package("demo.facepkg");
     if (pkg) {
         fl_face *f = NULL;
         CHECK_STATUS(fl_face_create(pkg, NULL, &f), FL_E_CONTEXT);

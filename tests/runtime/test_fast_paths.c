@@ -6,27 +6,14 @@
  *  - every stage gives the same bits on 1 and 2 threads (compose, interp, sim, displace,
  *    through the face object).
  * No GL needed except for the face-level check. Speed is the benchmark's business. */
-#include "fl_test.h"
 #include "facelib.h"
+#include "fl_test.h"
 #include "fl_threads.h"
 
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
-static fl_package *load(const char *name)
-{
-    char dir[1024];
-    snprintf(dir, sizeof dir, "%s/%s", fl_test_data(), name);
-    fl_package *pkg = NULL;
-    fl_status st = fl_package_load(dir, &pkg);
-    if (st) {
-        if (fl_test_ci()) CHECK_STATUS(st, FL_OK);
-        else SKIP("%s: %s", dir, fl_last_error());
-        return NULL;
-    }
-    return pkg;
-}
 
 /* the package's map pixels and regions, by map index (freed by the caller) */
 static void package_maps(const fl_package *pkg, const float ***maps, int **reg)
@@ -77,7 +64,7 @@ static void weights_for(int n, int seed, float *w)
 
 static void test_sparse_compose(const char *name)
 {
-    fl_package *pkg = load(name);
+    fl_package *pkg = fl_test_load_package(name);
     if (!pkg) return;
     int w, h, n = fl_package_map_count(pkg);
     fl_package_map_size(pkg, &w, &h);
@@ -139,7 +126,7 @@ static void test_sparse_compose(const char *name)
 /* The skin on one package's charts: grid step vs the reference; sleep and wake. */
 static void test_sim_grid(const char *name)
 {
-    fl_package *pkg = load(name);
+    fl_package *pkg = fl_test_load_package(name);
     if (!pkg) return;
     int w, h, n = fl_package_map_count(pkg);
     fl_package_map_size(pkg, &w, &h);
@@ -222,7 +209,7 @@ out:
 /* Through the face: the CPU path on 1 and 2 threads gives the same map and vertices. */
 static void test_face_threads(void)
 {
-    fl_package *pkg = load("demo.facepkg");
+    fl_package *pkg = fl_test_load_package("demo.facepkg");
     if (!pkg) return;
     fl_gl_context *ctx = NULL;
     if (fl_gl_context_create(FL_GL_OSMESA | FL_GL_EGL, 16, 16, &ctx)) {

@@ -5,24 +5,11 @@
  * - jaw: with jawOpen the lower teeth's matrix moves the chin's neutral vertices onto the
  *   face's own displaced vertices (GL transform feedback), the upper teeth stay;
  * - parts off draws no part; bad gaze angles are refused. */
-#include "fl_test.h"
 #include "facelib.h"
+#include "fl_test.h"
 
 #define PI 3.14159265358979
 
-static fl_package *load(const char *name)
-{
-    char dir[1024];
-    snprintf(dir, sizeof dir, "%s/%s", fl_test_data(), name);
-    fl_package *pkg = NULL;
-    fl_status st = fl_package_load(dir, &pkg);
-    if (st) {
-        if (fl_test_ci()) CHECK_STATUS(st, FL_OK);
-        else SKIP("%s: %s", dir, fl_last_error());
-        return NULL;
-    }
-    return pkg;
-}
 
 static int find_part(const fl_package *pkg, const char *name)
 {
@@ -276,7 +263,7 @@ static void test_parts_off_draws_none(void)
 
 int main(void)
 {
-    pkg = load("demo.facepkg");
+    pkg = fl_test_load_package("demo.facepkg");
     if (!pkg) return FL_TEST_REPORT();
     fl_status st = fl_gl_context_create(FL_GL_OSMESA, W, H, &ctx);
     CHECK_STATUS(st, FL_OK);
