@@ -163,6 +163,24 @@ fl_status fl_gl_quad_draw(void)
     return fl_gl_check("full-screen pass");
 }
 
+fl_status fl_gl_pass_begin(GLuint prog, GLuint out_tex, int w, int h, int units, const GLuint *tex,
+                           const char *const *names, GLuint *fbo)
+{
+    fl_status st = fl_gl_fbo(out_tex, fbo);
+    if (st) return st;
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, *fbo);
+    flgl.Viewport(0, 0, w, h);
+    flgl.Disable(GL_DEPTH_TEST);
+    flgl.Disable(GL_BLEND);
+    flgl.UseProgram(prog);
+    for (int i = 0; i < units; i++) {
+        flgl.ActiveTexture(GL_TEXTURE0 + (GLenum)i);
+        flgl.BindTexture(GL_TEXTURE_2D, tex[i]);
+        flgl.Uniform1i(flgl.GetUniformLocation(prog, names[i]), i);
+    }
+    return FL_OK;
+}
+
 fl_status fl_gl_pass_end(int units, GLuint fbo, fl_status st, const char *pass)
 {
     for (int i = units - 1; i >= 0; i--) {

@@ -144,6 +144,10 @@ fl_status fl_gl_quad_draw(void);
 void fl_gl_quad_release(void);
 /* End a texture-space pass: unbind 2D texture units 0..units-1, the program and the FBO,
  * delete the FBO; returns st if it failed, else the GL error state named after the pass. */
+/* A texture-space pass into out_tex (w x h): a framebuffer (*fbo, for fl_gl_pass_end), no depth
+ * test or blending, `prog` in use, and tex[i] bound to unit i as the sampler names[i]. */
+fl_status fl_gl_pass_begin(GLuint prog, GLuint out_tex, int w, int h, int units, const GLuint *tex,
+                           const char *const *names, GLuint *fbo);
 fl_status fl_gl_pass_end(int units, GLuint fbo, fl_status st, const char *pass);
 /* Embedded shader sources (generated from shaders/ at build time): NULL if unknown. */
 const char *fl_shader_source(const char *file);

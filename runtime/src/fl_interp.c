@@ -69,19 +69,9 @@ fl_status fl_interp_gl(int w, int h, const unsigned keys[4], const float c[4], u
 {
     fl_status st = fl_gl_cached(&prog, "interp", "quad.vert", "interp.frag");
     if (st) return st;
+    static const char *const names[4] = {"u_key0", "u_key1", "u_key2", "u_key3"};
     GLuint fbo = 0;
-    if ((st = fl_gl_fbo(out_tex, &fbo))) return st;
-    flgl.BindFramebuffer(GL_FRAMEBUFFER, fbo);
-    flgl.Viewport(0, 0, w, h);
-    flgl.Disable(GL_DEPTH_TEST);
-    flgl.Disable(GL_BLEND);
-    flgl.UseProgram(prog.id);
-    static const char *names[4] = {"u_key0", "u_key1", "u_key2", "u_key3"};
-    for (int i = 0; i < 4; i++) {
-        flgl.ActiveTexture(GL_TEXTURE0 + i);
-        flgl.BindTexture(GL_TEXTURE_2D, keys[i]);
-        flgl.Uniform1i(flgl.GetUniformLocation(prog.id, names[i]), i);
-    }
+    if ((st = fl_gl_pass_begin(prog.id, out_tex, w, h, 4, keys, names, &fbo))) return st;
     flgl.Uniform1fv(flgl.GetUniformLocation(prog.id, "u_c"), 4, c);
     st = fl_gl_quad_draw();
     return fl_gl_pass_end(4, fbo, st, "interp");

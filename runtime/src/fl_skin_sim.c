@@ -159,21 +159,11 @@ fl_status fl_sim_step_gl(int w, int h, const fl_sim_params *p, float h_dt, unsig
 {
     fl_status st = fl_gl_cached(&prog, "skin_sim", "quad.vert", "skin_sim.frag");
     if (st) return st;
-    GLuint fbo = 0;
-    if ((st = fl_gl_fbo(out_tex, &fbo))) return st;
     GLuint pr = prog.id;
-    flgl.BindFramebuffer(GL_FRAMEBUFFER, fbo);
-    flgl.Viewport(0, 0, w, h);
-    flgl.Disable(GL_DEPTH_TEST);
-    flgl.Disable(GL_BLEND);
-    flgl.UseProgram(pr);
     const GLuint tex[4] = {D_tex, Dp_tex, E_tex, chart_tex};
-    static const char *names[4] = {"u_D", "u_Dprev", "u_E", "u_chart"};
-    for (int i = 0; i < 4; i++) {
-        flgl.ActiveTexture(GL_TEXTURE0 + i);
-        flgl.BindTexture(GL_TEXTURE_2D, tex[i]);
-        flgl.Uniform1i(flgl.GetUniformLocation(pr, names[i]), i);
-    }
+    static const char *const names[4] = {"u_D", "u_Dprev", "u_E", "u_chart"};
+    GLuint fbo = 0;
+    if ((st = fl_gl_pass_begin(pr, out_tex, w, h, 4, tex, names, &fbo))) return st;
     const float k[3] = {p->k_struct, p->k_shear, p->k_flex};
     flgl.Uniform1fv(flgl.GetUniformLocation(pr, "u_k"), 3, k);
     float e_h, g_h;

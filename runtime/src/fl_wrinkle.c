@@ -46,21 +46,11 @@ fl_status fl_wrinkle_gl(int w, int h, unsigned chart_tex, unsigned D_tex, float 
 {
     fl_status st = fl_gl_cached(&prog, "wrinkle", "quad.vert", "wrinkle.frag");
     if (st) return st;
-    GLuint fbo = 0;
-    if ((st = fl_gl_fbo(s_tex, &fbo))) return st;
     GLuint pr = prog.id;
-    flgl.BindFramebuffer(GL_FRAMEBUFFER, fbo);
-    flgl.Viewport(0, 0, w, h);
-    flgl.Disable(GL_DEPTH_TEST);
-    flgl.Disable(GL_BLEND);
-    flgl.UseProgram(pr);
     const GLuint tex[2] = {D_tex, chart_tex};
-    static const char *names[2] = {"u_D", "u_chart"};
-    for (int i = 0; i < 2; i++) {
-        flgl.ActiveTexture(GL_TEXTURE0 + i);
-        flgl.BindTexture(GL_TEXTURE_2D, tex[i]);
-        flgl.Uniform1i(flgl.GetUniformLocation(pr, names[i]), i);
-    }
+    static const char *const names[2] = {"u_D", "u_chart"};
+    GLuint fbo = 0;
+    if ((st = fl_gl_pass_begin(pr, s_tex, w, h, 2, tex, names, &fbo))) return st;
     flgl.Uniform2i(flgl.GetUniformLocation(pr, "u_size"), w, h);
     flgl.Uniform1f(flgl.GetUniformLocation(pr, "u_inv_spacing"), inv_spacing);
     st = fl_gl_quad_draw();
