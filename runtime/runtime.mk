@@ -19,11 +19,10 @@ RT_PKGS     := osmesa egl glfw3 libcjson
 RT_WARN     := -std=c11 -Wall -Wextra -Werror
 # The pkg-config flags are read lazily (`=`, not `:=`): only when a recipe runs, which is after
 # the `deps` prerequisite has installed the packages, never while the Makefile is parsed (a
-# fresh machine would otherwise build its first run with empty flags). RT_PC caches each answer.
-RT_PC        = $(or $(RT_PC_$(1)),$(eval RT_PC_$(1) := $$(shell pkg-config $(2) $$(RT_PKGS)))$(RT_PC_$(1)))
-RT_CPPFLAGS  = -Iruntime/include -Iruntime/src -I/usr/include/OpenEXR $(call RT_PC,cflags,--cflags)
+# fresh machine would otherwise build its first run with empty flags).
+RT_CPPFLAGS  = -Iruntime/include -Iruntime/src -I/usr/include/OpenEXR $(shell pkg-config --cflags $(RT_PKGS))
 RT_CFLAGS   := $(RT_WARN) -O2 -g -fPIC -fvisibility=default -MMD -MP
-RT_LIBS      = $(call RT_PC,libs,--libs) -lOpenEXRCore-3_1 -lstb -lm
+RT_LIBS      = $(shell pkg-config --libs $(RT_PKGS)) -lOpenEXRCore-3_1 -lstb -lm
 # Every build product depends on the flags it was built with: $(RT_FLAGS) is rewritten (and so
 # everything below rebuilt) only when the compilers or the flags change.
 RT_FLAGS    := $(RT_BUILD)/flags.txt
