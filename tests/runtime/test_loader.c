@@ -288,15 +288,12 @@ static void out_of_memory(void)
         fflush(stdout);
         pid_t pid = fork();
         if (pid == 0) {
-            struct rlimit rl;
-            rl.rlim_cur = rl.rlim_max = (rlim_t)(vm_size_kb() + 1024L * mb) * 1024;
-            setrlimit(RLIMIT_AS, &rl);
-            fl_package *p = NULL;
-            fl_status st = fl_package_load(dir, &p);
-            fl_package_free(p);
-            if (st != FL_OK && st != FL_E_NOMEM)
-                fprintf(stderr, "limit +%d MB: %s\n", mb, fl_last_error());
-            _exit(st == FL_OK ? 0 : st == FL_E_NOMEM ? 1 : 2);
+            /* A fresh image: this process's heap still holds the freed pages of the
+               ICT and LPS loads above, which a limit over its VmSize would hand back. */
+            char mbs[16];
+            snprintf(mbs, sizeof mbs, "%d", mb);
+            execl("/proc/self/exe", "test_loader", "--oom-child", dir, mbs, (char *)NULL);
+            _exit(3);
         }
         int ws = 0;
         waitpid(pid, &ws, 0);
@@ -349,8 +346,31 @@ static void errors_per_thread(void)
     CHECK(a.ok && b.ok && c.ok);
 }
 
-int main(void)
+#ifndef FL_ASAN
+/* The child of out_of_memory, exec'd: load DIR under VmSize + MB megabytes of address space. */
+static int oom_child(const char *dir, int mb)
 {
+    struct rlimit rl;
+    rl.rlim_cur = rl.rlim_max = (rlim_t)(vm_size_kb() + 1024L * mb) * 1024;
+    setrlimit(RLIMIT_AS, &rl);
+    fl_package *p = NULL;
+    fl_status st = fl_package_load(dir, &p);
+    fl_package_free(p);
+    if (st != FL_OK && st != FL_E_NOMEM)
+        fprintf(stderr, "limit +%d MB: %s\n", mb, fl_last_error());
+    return st == FL_OK ? 0 : st == FL_E_NOMEM ? 1 : 2;
+}
+#endif
+
+int main(int argc, char **argv)
+{
+#ifndef FL_ASAN
+    if (argc == 4 && strcmp(argv[1], "--oom-child") == 0)
+        return oom_child(argv[2], atoi(argv[3]));
+#else
+    (void)argc;
+    (void)argv;
+#endif
     snprintf(synth, sizeof synth, "%s/synth/synthetic.facepkg", fl_test_data());
     snprintf(synth_half, sizeof synth_half, "%s/synth/synthetic-half.facepkg", fl_test_data());
     RUN(synthetic_float);
