@@ -76,7 +76,7 @@ $(RT_LIB_SO): $(RT_OBJ) $(RT_FLAGS)
 	@mkdir -p $(@D)
 	$(RT_CC) -shared -Wl,-soname,libfacelib.so -Wl,--no-undefined -o $@ $(RT_OBJ) $(RT_LIBS)
 
-$(RT_BUILD)/bin/%: runtime/tools/%.c $(RT_LIB_A) $(RT_FLAGS)
+$(RT_BUILD)/bin/%: runtime/tools/%.c $(wildcard runtime/tools/*.h) $(RT_LIB_A) $(RT_FLAGS)
 	@mkdir -p $(@D)
 	$(RT_CC) $(RT_CPPFLAGS) $(RT_WARN) -O2 -g $< -o $@ $(RT_LIB_A) $(RT_LIBS)
 
@@ -241,7 +241,8 @@ install-runtime: $(RT_LIB_A) $(RT_LIB_SO)
 
 # facelib-view opens a GLFW window under xvfb-run, renders scripted frames (an expression, the
 # jaw, a gaze, an orbit step), saves a screenshot and exits; the PNG must show a face (not
-# one flat colour). Skips without xvfb-run outside CI.
+# one flat colour). Skips without xvfb-run outside CI. Then --speak "Bob" (view_speak_check.py):
+# the frames of the open vowel and of the b's differ at the mouth.
 .PHONY: runtime-view-smoke
 runtime-view-smoke: runtime runtime-test-data
 	@if ! command -v xvfb-run >/dev/null; then \
@@ -254,4 +255,5 @@ runtime-view-smoke: runtime runtime-test-data
 	$(PY) -c "import sys; from PIL import Image; im = Image.open(sys.argv[1]).convert('RGB'); \
 	lo, hi = zip(*im.getextrema()); assert im.size == (160, 160) and max(hi) - min(lo) > 100, im.getextrema(); \
 	print('facelib-view smoke: 4 frames under xvfb-run, screenshot', im.size, 'colour range', im.getextrema())" \
-	    $(RT_BUILD)/view-smoke.png
+	    $(RT_BUILD)/view-smoke.png && \
+	$(PY) tests/runtime/view_speak_check.py $(RT_BUILD)/bin/facelib-view $(RT_DATA)/demo.facepkg $(BAKE) $(RT_BUILD)/view-speak

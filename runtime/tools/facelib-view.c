@@ -1,6 +1,7 @@
 /* facelib-view: an interactive window on a package (GLFW; works under `xvfb-run -a`).
  *
- *   facelib-view PACKAGE [--size WxH] [--quality 0..3] [--frames N] [--keys K1,K2,…] [--screenshot out.png]
+ *   facelib-view PACKAGE [--size WxH] [--quality 0..3] [--frames N] [--fps F] [--keys K1,K2,…] [--screenshot out.png]
+ *                        [--speak "text" [--voice V] [--rate WPM]]
  *
  * Mouse: left drag orbits, wheel zooms, right drag sets the gaze (or press g: the eyes follow
  * the pointer). Keys: 1–9 toggle the first nine expressions of the list (0 clears;
@@ -11,10 +12,16 @@
  * milliseconds; once a second they also go to stdout.
  * Scripted (tests): --frames N draws N frames and exits; --keys presses one key per frame
  * from frame 1 (names: 1–9, 0, j, q, s, i, b, p, g, c, x, left, right, up, down: the arrows
- * orbit by 10°; "gaze:Y:P" sets the gaze); --screenshot saves the last frame.
+ * orbit by 10°; "gaze:Y:P" sets the gaze); --screenshot saves the last frame (a name with %d,
+ * e.g. shot-%03d.png, saves every frame under its number). Scripted frame i is at t = i/F
+ * (--fps, default 30), never the wall clock.
  *
- * Hook for other drivers (issue 12's --speak): a `view_driver` gets every frame's time and
- * the face before the update and may set weights, keys or gaze; main() installs at most one.
+ * --speak "text" (view_speak.h): the sentence through `facelib-bake speak`, played on the face
+ * with its sound; type more sentences on stdin, r repeats. While it plays it drives the face
+ * (the expression keys take over again when it ends).
+ *
+ * Hook for drivers: a `view_driver` gets every frame's time and the face after the render
+ * options are set; it may play the face itself (view_frame.played) and set head pose and gaze.
  * Exit codes: 0 ok, 1 failure while rendering, 2 usage or unreadable package. */
 #define _POSIX_C_SOURCE 200809L
 #include "facelib.h"
@@ -27,9 +34,11 @@
 #include <string.h>
 #include <time.h>
 
+#include "view_speak.h"
+
 typedef struct view_driver {
     const char *name;
-    int (*frame)(void *user, fl_face *face, double t);   /* nonzero = stop */
+    fl_status (*frame)(void *user, fl_face *face, double t, view_frame *vf);
     void *user;
 } view_driver;
 
@@ -45,9 +54,19 @@ typedef struct viewer {
     double mx, my;                  /* pointer, for drags */
     int drag;                       /* 1 left (orbit), 2 right (gaze) */
     view_driver *driver;
+    speaker *speech;                /* --speak, or NULL */
+    double now;                     /* this frame's time */
 } viewer;
 
 static viewer V;
+static volatile sig_atomic_t stop_signal;   /* SIGINT/SIGTERM: leave the loop, clean up */
+
+static void on_signal(int sig) { stop_signal = sig; }
+
+static void speech_at_exit(void)   /* also when GLFW exits for a lost X server */
+{
+    if (V.speech) speak_close(V.speech), V.speech = NULL;
+}
 
 static double now_s(void)
 {
@@ -60,8 +79,19 @@ static int usage(const char *msg)
 {
     if (msg) fprintf(stderr, "facelib-view: %s\n", msg);
     fprintf(stderr, "usage: facelib-view PACKAGE [--size WxH] [--quality 0..3] [--frames N] [--keys K1,K2,...]\n"
-                    "       [--screenshot out.png]\n");
+                    "       [--fps F] [--screenshot out.png|out-%%03d.png] [--speak \"text\" [--voice V] [--rate WPM]]\n");
     return 2;
+}
+
+/* A --screenshot name: plain, or with one %d / %0Nd for the frame number. */
+static int shot_name_ok(const char *s)
+{
+    const char *p = strchr(s, '%');
+    if (!p) return 1;
+    p++;
+    if (*p == '0') p++;
+    while (*p >= '0' && *p <= '9') p++;
+    return *p == 'd' && !strchr(p, '%');
 }
 
 static void print_list(void)
@@ -115,6 +145,7 @@ static void press(const char *k)
     else if (!strcmp(k, "b")) V.skip ^= 1u << FL_STAGE_BLUR;
     else if (!strcmp(k, "p")) V.skip ^= 1u << FL_STAGE_PARTS;
     else if (!strcmp(k, "g")) V.follow = !V.follow;
+    else if (!strcmp(k, "r") && V.speech) speak_again(V.speech, V.now);
     else if (!strcmp(k, "c")) V.yaw = V.pitch = 0, V.dist = 1;
     else if (!strcmp(k, "left")) V.yaw -= 10;
     else if (!strcmp(k, "right")) V.yaw += 10;
@@ -177,21 +208,25 @@ static void on_scroll(GLFWwindow *win, double dx, double dy)
 /* ---- one frame ---------------------------------------------------------------------------- */
 static fl_status frame(double t, float dt)
 {
-    if (V.driver && V.driver->frame(V.driver->user, V.face, t)) glfwSetWindowShouldClose(glfwGetCurrentContext(), 1);
-    /* ease toward the wanted weights (a step would pop; 1/0.15 s time constant) */
-    float a = 1.0f - expf(-dt / 0.15f);
-    for (int i = 0; i < V.n; i++) V.weights[i] += a * (V.target[i] - V.weights[i]);
-    fl_status st = fl_face_set_weights(V.face, V.weights);
-    if (!st) st = fl_face_set_gaze(V.face, -1, V.gaze[0], V.gaze[1]);
     fl_render_options ro;
     fl_render_default_options(&ro);
     ro.quality = V.quality, ro.skip = V.skip;
-    if (!st) st = fl_face_set_render(V.face, &ro);
+    fl_status st = fl_face_set_render(V.face, &ro);
     fl_face_set_parts(V.face, !(V.skip & (1u << FL_STAGE_PARTS)));
-    if (!st) st = fl_face_update(V.face, dt);
+    view_frame vf = {.gaze = {V.gaze[0], V.gaze[1]}, .weights = V.weights};
+    V.now = t;
+    if (!st && V.driver) st = V.driver->frame(V.driver->user, V.face, t, &vf);
+    if (!st && !vf.played) {   /* ease toward the wanted weights (a step would pop; 1/0.15 s time constant) */
+        float a = 1.0f - expf(-dt / 0.15f);
+        for (int i = 0; i < V.n; i++) V.weights[i] += a * (V.target[i] - V.weights[i]);
+        st = fl_face_set_weights(V.face, V.weights);
+        if (!st) st = fl_face_update(V.face, dt);
+    }
+    if (!st) st = fl_face_set_gaze(V.face, -1, vf.gaze[0], vf.gaze[1]);
     if (st) return st;
     fl_view view;
     fl_view_orbit(V.pkg, V.w, V.h, V.yaw, V.pitch, V.dist, NULL, &view);
+    if (vf.played) fl_view_pose(V.pkg, vf.pose, &view);
     if ((st = fl_gl_context_bind_target(V.ctx))) return st;
     fl_gl_clear(0.18f, 0.19f, 0.21f);
     return fl_face_draw(V.face, &view);
@@ -220,8 +255,9 @@ static void title(double fps)
 
 int main(int argc, char **argv)
 {
-    const char *pkg_dir = NULL, *keys = NULL, *shot = NULL;
+    const char *pkg_dir = NULL, *keys = NULL, *shot = NULL, *speak = NULL, *voice = "en-us", *rate = "150";
     long frames = -1;
+    double fps = 30.0;
     V.w = 800, V.h = 800, V.dist = 1.0f, V.quality = 3;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
@@ -231,12 +267,19 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--frames")) { char *e; frames = strtol(v, &e, 10); if (*e || frames < 1) return usage("--frames needs N >= 1"); i++; }
         else if (!strcmp(a, "--keys")) keys = v, i++;
         else if (!strcmp(a, "--quality")) { char *e; V.quality = (int)strtol(v, &e, 10); if (*e || V.quality < 0 || V.quality > 3) return usage("--quality needs 0..3"); i++; }
-        else if (!strcmp(a, "--screenshot")) shot = v, i++;
+        else if (!strcmp(a, "--screenshot")) { if (!shot_name_ok(v)) return usage("--screenshot: one %d (or %0Nd) at most, no other %"); shot = v, i++; }
+        else if (!strcmp(a, "--fps")) { char *e; fps = strtod(v, &e); if (*e || !(fps >= 1 && fps <= 1000)) return usage("--fps needs 1..1000"); i++; }
+        else if (!strcmp(a, "--speak")) speak = v, i++;
+        else if (!strcmp(a, "--voice")) voice = v, i++;
+        else if (!strcmp(a, "--rate")) { char *e; long r = strtol(v, &e, 10); if (*e || r < 80 || r > 450) return usage("--rate needs 80..450 words per minute"); rate = v, i++; }
         else if (a[0] == '-') return usage("unknown option");
         else if (!pkg_dir) pkg_dir = a;
         else return usage("more than one package given");
     }
     if (!pkg_dir) return usage("no package given");
+    setvbuf(stdout, NULL, _IOLBF, 0);   /* the per-second lines reach a log as they happen */
+    struct sigaction sa = {.sa_handler = on_signal};
+    sigaction(SIGINT, &sa, NULL), sigaction(SIGTERM, &sa, NULL);
     fl_status st = fl_package_load(pkg_dir, &V.pkg);
     if (st) { fprintf(stderr, "facelib-view: %s\n", fl_last_error()); return 2; }
     int code = 0;
@@ -258,11 +301,23 @@ int main(int argc, char **argv)
     glfwSetScrollCallback(win, on_scroll);
     printf("%s: %s\n", fl_package_name(V.pkg), fl_gl_context_description(V.ctx));
     print_list();
+    static speaker sp;   /* static: speech_at_exit may run after main has returned */
+    sp.voice = voice, sp.rate = rate;
+    view_driver speech = {"speak", speak_frame, &sp};
+    if (speak) {
+        if (speak_open(&sp, V.pkg, pkg_dir, frames > 0)) { code = 1; goto done; }
+        V.speech = &sp, V.driver = &speech;
+        atexit(speech_at_exit);
+        speak_request(&sp, speak);
+        if (frames > 0) speak_poll(&sp, 0.0, 1);   /* scripted: the track starts at frame 0 */
+        if (sp.failed && frames > 0) { code = 1; goto done; }
+        if (frames < 0) printf("facelib-view: type a sentence and Enter here to speak it; r in the window repeats the last\n");
+    }
     /* the scripted keys, one per frame from frame 1 */
     char *script = keys ? strdup(keys) : NULL, *cursor = script;
     double t0 = now_s(), last = t0, shown = t0;
     long f = 0, since = 0;
-    while (!fl_gl_context_should_close(V.ctx) && (frames < 0 || f < frames)) {
+    while (!stop_signal && !fl_gl_context_should_close(V.ctx) && (frames < 0 || f < frames)) {
         if (cursor && *cursor && f >= 1) {
             char *comma = strchr(cursor, ',');
             if (comma) *comma = 0;
@@ -270,11 +325,15 @@ int main(int argc, char **argv)
             cursor = comma ? comma + 1 : cursor + strlen(cursor);
         }
         double t = now_s();
-        float dt = frames > 0 ? 1.0f / 30.0f : (float)fmin(0.1, t - last);   /* scripted runs: fixed steps */
+        float dt = frames > 0 ? (float)(1.0 / fps) : (float)fmin(0.1, t - last);   /* scripted runs: fixed steps */
         last = t;
-        if ((st = frame(t - t0, dt))) { fprintf(stderr, "facelib-view: %s\n", fl_last_error()); code = 1; break; }
+        if ((st = frame(frames > 0 ? (double)f / fps : t - t0, dt))) { fprintf(stderr, "facelib-view: %s\n", fl_last_error()); code = 1; break; }
         f++, since++;
-        if (shot && frames > 0 && f == frames && screenshot(shot)) code = 1;
+        if (shot && frames > 0 && strchr(shot, '%')) {   /* every frame, under its number */
+            char name[4200];
+            snprintf(name, sizeof name, shot, (int)(f - 1));   /* checked by shot_name_ok: one %d */
+            if (screenshot(name)) code = 1;
+        } else if (shot && frames > 0 && f == frames && screenshot(shot)) code = 1;
         if (now_s() - shown >= 1.0 || (frames > 0 && f == frames)) {
             title(since / fmax(now_s() - shown, 1e-3));
             shown = now_s(), since = 0;
@@ -283,6 +342,7 @@ int main(int argc, char **argv)
     }
     free(script);
 done:
+    speech_at_exit();
     free(V.on), free(V.target), free(V.weights);
     fl_face_destroy(V.face);
     fl_gl_context_destroy(V.ctx);
