@@ -4,6 +4,7 @@
 // deformation UV. The normal follows the displaced surface: every corner of the vertex's
 // ring of triangles (u_ring) is displaced the same way from the vertex table (u_verts), and N
 // turns by the rotation taking the ring's area-weighted normal at rest to the displaced one.
+// A model's own eyeballs then turn rigidly with the gaze (u_eye_turn).
 layout(location = 0) in vec3 a_pos;
 layout(location = 1) in vec3 a_nrm;
 layout(location = 2) in vec4 a_tan;
@@ -12,11 +13,14 @@ layout(location = 4) in vec2 a_duv;     // deformation UV, v up
 layout(location = 5) in float a_deform; // 1 = the maps move this vertex
 layout(location = 6) in vec2 a_ring;    // first ring entry, entry count (exact in float below 2^24)
 layout(location = 7) in vec4 a_tan0;    // the TEXCOORD_0 frame (normal maps), w = handedness
+layout(location = 8) in float a_eye;    // a model's own eyeball: 1 the subject's right, 2 left, 0 none
 uniform sampler2D u_map;
 uniform ivec2 u_size;
 uniform sampler2D u_verts;   // 4 texels per vertex: (P, deform), (duv, 0, 0), T (xyzw), (N, 0); rows of 1024
 uniform sampler2D u_ring;    // 1 texel per entry: corners (c, a, b), c = the vertex's own copy
 uniform mat4 u_mvp;
+uniform int u_eye_on;        // 1: turn the own eyeballs by u_eye_turn (fl_eye_turn.c is the CPU side)
+uniform mat4 u_eye_turn[2];  // right, left: the rigid gaze turn about each eyeball's centre
 out vec3 v_pos;     // model space, displaced
 out vec3 v_nrm;
 out vec2 v_uv;
@@ -74,6 +78,11 @@ void main()
             n1 += cross(displaced_vertex(c.y) - d0, displaced_vertex(c.z) - d0);
         }
         if (dot(n0, n0) > 0.0 && dot(n1, n1) > 0.0) nrm = normalize(rotate_like(N, normalize(n0), normalize(n1)));
+    }
+    if (u_eye_on == 1 && a_eye > 0.5) {
+        mat4 M = u_eye_turn[a_eye > 1.5 ? 1 : 0];
+        pos = (M * vec4(pos, 1.0)).xyz;
+        nrm = mat3(M) * nrm;
     }
     v_pos = pos;
     v_nrm = nrm;

@@ -170,6 +170,17 @@ fl_status fl_package_part_mesh(const fl_package *pkg, int i, fl_mesh_view *out);
 fl_status fl_package_jaw(const fl_package *pkg, fl_jaw *out);                       /* the fitted jaw; out->has = 0 if none */
 int fl_package_material_count(const fl_package *pkg);                               /* geometry.materials (0 = all skin) */
 fl_part_material fl_package_material(const fl_package *pkg, int i, int *side, float centre[3], float colour[3]); /* entry i (NULLs ok): eyes' side and centre, sRGB colour */
+/* A model's own eyeball (ICT-FaceKit's sclera and iris by material): the bake's sphere fit of
+ * its sclera and its rest gaze axis (geometry.materials' centre and axis). The gaze turns its
+ * vertices rigidly about the centre, in the frame z = axis, x = up × z (the package's up),
+ * y = z × x: yaw and pitch mean what they mean for a generated eye's part frame. */
+typedef struct fl_own_eye {
+    int has;                /* 0: the package has no own eyeball on this side */
+    float centre[3], radius;
+    float frame[9];         /* column-major x, y, z (z = the rest gaze axis), model space */
+} fl_own_eye;
+fl_status fl_package_own_eye(const fl_package *pkg, int side, fl_own_eye *out);     /* side 0 right, 1 left */
+void fl_own_eye_matrix(const fl_own_eye *eye, float yaw_deg, float pitch_deg, float out[16]); /* CPU reference of the turn */
 void fl_gaze_rotation(float yaw_deg, float pitch_deg, float out3x3[9]);             /* column-major R: R·(0,0,1) = the gaze direction */
 void fl_part_matrix(const fl_part_info *part, const fl_jaw *jaw, float jaw_weight, float yaw_deg, float pitch_deg,
                     float out[16]);                                                 /* CPU reference of a part's current matrix */
@@ -400,6 +411,10 @@ fl_status fl_face_set_gaze(fl_face *face, int eye /* -1 both, 0 right, 1 left */
 fl_status fl_face_look_at(fl_face *face, const float point[3]);      /* both eyes toward a model-space point */
 fl_status fl_face_part_matrix(fl_face *face, int part, float out[16]); /* part's matrix now (jaw weight and gaze applied) */
 void fl_face_set_parts(fl_face *face, int on);                       /* draw the parts (1) or not (0) */
+/* The lids follow the gaze (default on): looking up adds the package's eyeLookUp (else
+ * eyeWide, else a negative eyeBlink) per eye, looking down eyeLookDown (else eyeBlink), by
+ * documented gains (runtime/src/fl_gaze_lids.c), to the weights the face composes. */
+void fl_face_set_lids_follow_gaze(fl_face *face, int on);
 
 /* ==== Stats ============================================================================ */
 /* Every stage is timed with CPU clocks and (GL passes) GL timer queries; the CPU time of a

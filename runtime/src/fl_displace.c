@@ -296,6 +296,12 @@ static void set_map(GLuint pr, const fl_displace_gl *g)
     flgl.Uniform1i(flgl.GetUniformLocation(pr, "u_ring"), 3);
 }
 
+void fl_displace_gl_eye_turn(GLuint prog, const float *eye_turn)
+{
+    flgl.Uniform1i(flgl.GetUniformLocation(prog, "u_eye_on"), eye_turn != NULL);
+    if (eye_turn) flgl.UniformMatrix4fv(flgl.GetUniformLocation(prog, "u_eye_turn"), 2, GL_FALSE, eye_turn);
+}
+
 static void unbind_units(int n)
 {
     for (int u = n - 1; u >= 0; u--) {
@@ -333,6 +339,7 @@ fl_status fl_displace_gl_feedback(const fl_displace_gl *g, float *pos, float *nr
     flgl.BindBufferBase(GL_TRANSFORM_FEEDBACK_BUFFER, 0, buf);
     flgl.UseProgram(feedback_prog);
     set_map(feedback_prog, g);
+    fl_displace_gl_eye_turn(feedback_prog, g->eye_turn);
     static const float identity[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
     flgl.UniformMatrix4fv(flgl.GetUniformLocation(feedback_prog, "u_mvp"), 1, GL_FALSE, identity);
     flgl.Enable(GL_RASTERIZER_DISCARD);

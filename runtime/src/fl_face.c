@@ -4,6 +4,7 @@
 #include "fl_pass.h"
 #include "fl_threads.h"
 #include "fl_parts.h"
+#include "fl_gaze_lids.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -20,6 +21,7 @@ typedef struct face_lod {
     fl_displace_rings rings;         /* each vertex's ring of triangles (the displaced normal) */
     fl_draw_range *ranges;           /* a model's own parts: triangles grouped by material (NULL = all skin) */
     int range_count;
+    float *eye_side;                 /* own eyeballs: 1 right, 2 left, 0 not (fl_eye_turn.c); NULL = none */
 } face_lod;
 
 struct fl_face {
@@ -55,6 +57,8 @@ struct fl_face {
     struct fl_player *player;        /* track playback state (fl_track.c), NULL until fl_face_play */
     float texel_spacing;             /* model units per map texel (the wrinkle factor's scale) */
     fl_face_parts parts;             /* eyes, teeth, tongue, cavity (fl_parts.c) */
+    fl_gaze_lids lids;               /* the lid shapes the gaze adds (fl_gaze_lids.c) */
+    float *lid_weights;              /* the weights plus those, as composed */
 };
 
 static fl_status new_texture(fl_face *f, GLenum fmt, int w, int h, GLenum pfmt, const void *data, int linear, GLuint *out)
@@ -122,16 +126,18 @@ static fl_status upload_lod(fl_face *f, int i)
     float *ring = malloc((size_t)m.vertex_count * 8);
     if (!ring) return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory (lod %d)", i);
     for (uint32_t v = 0; v < m.vertex_count; v++) ring[2 * v] = (float)L->rings.first[v], ring[2 * v + 1] = (float)L->rings.count[v];
-    struct { const float *data; int comps; } attr[8] = {   /* locations 0–7 (displace.vert) */
+    if ((st = fl_eye_turn_sides(f->pkg, &m, &L->eye_side))) { free(ring); return st; }
+    struct { const float *data; int comps; } attr[9] = {   /* locations 0–8 (displace.vert) */
         {m.positions, 3}, {m.normals, 3}, {m.tangents, 4}, {m.uv0, 2}, {m.deform_uv, 2}, {m.deform, 1},
-        {ring, 2}, {m.tangents_uv0, 4}};
+        {ring, 2}, {m.tangents_uv0, 4}, {L->eye_side, 1}};
+    int n_attr = L->eye_side ? 9 : 8;   /* without own eyes a_eye reads 0 */
     size_t total = 0;
-    for (int a = 0; a < 8; a++) total += (size_t)attr[a].comps * m.vertex_count * sizeof(float);
+    for (int a = 0; a < n_attr; a++) total += (size_t)attr[a].comps * m.vertex_count * sizeof(float);
     flgl.GenVertexArrays(1, &L->vao);
     flgl.BindVertexArray(L->vao);
     L->vbo = new_buffer(f, GL_ARRAY_BUFFER, total, NULL, GL_STATIC_DRAW);
     size_t off = 0;
-    for (int a = 0; a < 8; a++) {
+    for (int a = 0; a < n_attr; a++) {
         size_t bytes = (size_t)attr[a].comps * m.vertex_count * sizeof(float);
         flgl.BufferSubData(GL_ARRAY_BUFFER, (GLintptr)off, (GLsizeiptr)bytes, attr[a].data);
         flgl.VertexAttribPointer((GLuint)a, attr[a].comps, GL_FLOAT, GL_FALSE, 0, (const void *)off);
@@ -282,12 +288,13 @@ fl_status fl_face_create(fl_package *pkg, const fl_face_options *opt, fl_face **
     f->target_fmt = f->opt.half ? GL_RGBA16F : GL_RGBA32F;
     f->displaced_lod = -1;
     f->weights = new_floats(f, (size_t)f->n + 1);
-    fl_status st = f->weights ? FL_OK : fl_fail(FL_E_NOMEM, "fl_face_create: out of memory");
+    f->lid_weights = new_floats(f, (size_t)f->n + 1);
+    fl_status st = f->weights && f->lid_weights ? FL_OK : fl_fail(FL_E_NOMEM, "fl_face_create: out of memory");
     for (int i = 0; i < f->lod_count && !st; i++) st = upload_lod(f, i);
     if (!st) st = setup_maps(f);
     if (!st) st = upload_color(f);
     if (!st) st = fl_render_create(pkg, f->color_tex, &f->render);
-    if (!st) fl_face_parts_init(&f->parts, pkg);
+    if (!st) fl_face_parts_init(&f->parts, pkg), fl_gaze_lids_init(&f->lids, pkg);
     if (st) {
         fl_face_destroy(f);
         return st;
@@ -359,13 +366,14 @@ void fl_face_destroy(fl_face *f)
         fl_render_destroy(f->render);
         fl_stats_release(&f->stats);
     }
-    for (int i = 0; i < f->lod_count; i++) fl_displace_rings_free(&f->lods[i].rings), free(f->lods[i].ranges);
+    for (int i = 0; i < f->lod_count; i++)
+        fl_displace_rings_free(&f->lods[i].rings), free(f->lods[i].ranges), free(f->lods[i].eye_side);
     for (int k = 0; k < f->key_count; k++) free(f->key_px[k]), free(f->key_w[k]);
     free(f->map_max);
     fl_threads_destroy(f->pool), fl_sparse_maps_free(f->sparse), fl_sim_grid_free(f->grid);
     for (int k = 0; k < 3; k++) free(f->Dbuf[k]);
     free(f->E), free(f->chart), free(f->disp_pos), free(f->disp_nrm);
-    free(f->layers), free(f->regions), free(f->map_px), free(f->weights);
+    free(f->layers), free(f->regions), free(f->map_px), free(f->weights), free(f->lid_weights);
     fl_player_free(f->player);
     free(f);
 }
@@ -458,6 +466,8 @@ fl_status fl_face_set_weight(fl_face *f, const char *name, float w)
 /* ---- stages ----------------------------------------------------------------------------- */
 static fl_status compose_into(fl_face *f, const float *weights, GLuint tex, float *px)
 {
+    if (fl_gaze_lids_apply(&f->lids, (const float(*)[2])f->parts.gaze, f->n, weights, f->lid_weights))
+        weights = f->lid_weights;
     fl_stats_begin(&f->stats, FL_STAGE_COMPOSE, !f->opt.cpu);
     fl_status st = FL_OK;
     if (f->opt.cpu) fl_compose_sparse(f->sparse, weights, f->pool, px);   /* = fl_compose_cpu, tiles only */
@@ -596,6 +606,8 @@ static fl_status displace_cpu(fl_face *f)
     face_lod *L = &f->lods[f->lod];
     fl_stats_begin(&f->stats, FL_STAGE_DISPLACE, 0);
     fl_displace_cpu_threads(&m, &L->rings, f->w, f->h, final_px(f), f->disp_pos, f->disp_nrm, f->pool);
+    float turn[32];
+    if (fl_face_parts_eye_turns(&f->parts, turn)) fl_eye_turn_cpu(L->nv, L->eye_side, turn, f->disp_pos, f->disp_nrm);
     size_t bytes = (size_t)L->nv * 3 * sizeof(float);
     flgl.BindBuffer(GL_ARRAY_BUFFER, L->vbo_cpu);
     flgl.BufferSubData(GL_ARRAY_BUFFER, 0, (GLsizeiptr)bytes, f->disp_pos);
@@ -682,6 +694,8 @@ fl_status fl_face_draw(fl_face *f, const fl_view *view)
     float mats[16 * FL_MAX_PARTS];
     fr.part_count = fl_face_parts_matrices(&f->parts, jaw_weight(f), mats);
     fr.part_matrices = mats;
+    float turn[32];
+    fr.eye_turn = L->eye_side && fl_face_parts_eye_turns(&f->parts, turn) ? turn : NULL;
     fr.ranges = L->ranges, fr.range_count = L->range_count;
     return fl_render_draw(f->render, &fr, &f->stats);   /* each pass times itself */
 }
@@ -704,14 +718,29 @@ static float jaw_weight(const fl_face *f)
     return w;
 }
 
+/* A new gaze moves the own eyeballs (the CPU path's vertex buffer is stale) and the lids
+ * (the held weights are composed again). */
+static fl_status gaze_moved(fl_face *f, const float was[2][2], fl_status st)
+{
+    if (!st && memcmp(was, f->parts.gaze, sizeof f->parts.gaze))
+        f->displaced_lod = -1, f->dirty |= fl_gaze_lids_active(&f->lids);
+    return st;
+}
+
 fl_status fl_face_set_gaze(fl_face *f, int eye, float yaw, float pitch)
 {
-    return f ? fl_face_parts_gaze(&f->parts, eye, yaw, pitch) : fl_fail(FL_E_ARGUMENT, "fl_face_set_gaze: NULL face");
+    if (!f) return fl_fail(FL_E_ARGUMENT, "fl_face_set_gaze: NULL face");
+    float was[2][2];
+    memcpy(was, f->parts.gaze, sizeof was);
+    return gaze_moved(f, was, fl_face_parts_gaze(&f->parts, eye, yaw, pitch));
 }
 
 fl_status fl_face_look_at(fl_face *f, const float p[3])
 {
-    return f && p ? fl_face_parts_look_at(&f->parts, p) : fl_fail(FL_E_ARGUMENT, "fl_face_look_at: NULL argument");
+    if (!f || !p) return fl_fail(FL_E_ARGUMENT, "fl_face_look_at: NULL argument");
+    float was[2][2];
+    memcpy(was, f->parts.gaze, sizeof was);
+    return gaze_moved(f, was, fl_face_parts_look_at(&f->parts, p));
 }
 
 fl_status fl_face_part_matrix(fl_face *f, int part, float out[16])
@@ -723,6 +752,11 @@ fl_status fl_face_part_matrix(fl_face *f, int part, float out[16])
 void fl_face_set_parts(fl_face *f, int on)
 {
     if (f) f->parts.off = !on;
+}
+
+void fl_face_set_lids_follow_gaze(fl_face *f, int on)
+{
+    if (f && f->lids.on != !!on) f->lids.on = !!on, f->dirty = 1;
 }
 
 fl_status fl_face_set_lod(fl_face *f, int lod)
@@ -764,8 +798,10 @@ fl_status fl_face_displaced(fl_face *f, float *pos, float *nrm)
         memcpy(nrm, f->disp_nrm, (size_t)L->nv * 12);
         return FL_OK;
     }
-    return fl_displace_gl_feedback(&(fl_displace_gl){L->vao, final_tex(f), L->verts_tex, L->ring_tex, L->nv, L->ni, f->w, f->h},
-                                   pos, nrm);
+    float turn[32];
+    const float *eyes = L->eye_side && fl_face_parts_eye_turns(&f->parts, turn) ? turn : NULL;
+    return fl_displace_gl_feedback(
+        &(fl_displace_gl){L->vao, final_tex(f), L->verts_tex, L->ring_tex, L->nv, L->ni, f->w, f->h, eyes}, pos, nrm);
 }
 
 void fl_face_stats(const fl_face *f, fl_stats *out)

@@ -181,7 +181,10 @@ typedef struct fl_displace_gl {
     GLuint vao, map_tex, verts_tex, ring_tex;   /* final map; vertex table and rings (fl_displace_gl_tables) */
     uint32_t vertex_count, index_count;
     int w, h;                                   /* map size */
+    const float *eye_turn;                      /* own eyeballs' turns (fl_eye_turn.c), NULL = none */
 } fl_displace_gl;
+/* displace.vert's eye-turn uniforms (u_eye_on, u_eye_turn) on the current program prog. */
+void fl_displace_gl_eye_turn(GLuint prog, const float *eye_turn);
 /* displace.vert's vertex table (P, deform, duv, T, N: 4 texels a vertex) and ring entries
  * (corners c, a, b) as RGBA32F textures 1024 texels wide. */
 fl_status fl_displace_gl_tables(const fl_mesh_view *m, const fl_displace_rings *r, GLuint *verts_tex, GLuint *ring_tex,

@@ -65,7 +65,10 @@ typedef struct fl_part {      /* manifest parts[i] with its geometry and texture
 typedef struct fl_model_material {  /* geometry.materials[i]: what _MATERIAL = i is */
     fl_part_material material;
     int side;                   /* eyes: 0 right, 1 left, -1 none */
-    float centre[3];            /* eyes: centre of rotation */
+    float centre[3];            /* eyes: centre of rotation (has_centre) */
+    float axis[3];              /* eyes: unit rest gaze direction (has_axis; else the package's forward) */
+    float radius;
+    int has_centre, has_axis;
     float colour[3];            /* sRGB albedo (the colour texture does not hold these parts) */
 } fl_model_material;
 
@@ -125,6 +128,17 @@ void fl_lod_clear(fl_lod *lod);
 fl_status fl_exr_read(const char *path, int w, int h, bool half, float **out_rgba);
 /* the same on the file's bytes in memory (path names it in messages; fuzz target) */
 fl_status fl_exr_decode(const uint8_t *data, size_t len, const char *path, int w, int h, bool half, float **out_rgba);
+
+/* fl_view.c: the unit vector of a manifest axis ("+Y", "-Z"; anything else +Z) */
+void fl_axis_vector(const char *s, float v[3]);
+
+/* fl_eye_turn.c: a model's own eyeballs turned by the gaze (the CPU path's vertices; the GL
+ * path does the same in displace.vert). side1: per vertex 0 = not an eye, 1 = the subject's
+ * right eyeball, 2 = the left (geometry.materials' side of its _MATERIAL entry, where the
+ * entry has a centre); *side1 = NULL when the level has no own eyes. turn: 2 column-major
+ * 4x4 (fl_own_eye_matrix of the right eye, then the left). */
+fl_status fl_eye_turn_sides(const fl_package *pkg, const fl_mesh_view *m, float **side1);
+void fl_eye_turn_cpu(uint32_t n, const float *side1, const float turn[32], float *pos, float *nrm);
 
 /* fl_part_load.c: read every part's glb and texture (after the manifest); free them */
 fl_status fl_parts_load(fl_package *p);

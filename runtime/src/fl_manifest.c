@@ -524,7 +524,7 @@ static fl_status parse_jaw(const chk *c, const cJSON *jaw, fl_package *p)
 /* geometry.materials: what each _MATERIAL value of lod0 is */
 static fl_status parse_materials(const chk *c, const cJSON *mats, fl_package *p)
 {
-    static const char *const keys[] = {"part", "material", "side", "centre", "radius", "colour", NULL};
+    static const char *const keys[] = {"part", "material", "side", "centre", "axis", "radius", "colour", NULL};
     static const char *const sides[] = {"right", "left", NULL};
     int n = cJSON_GetArraySize(mats);
     if (n > FL_MAX_MATERIALS)
@@ -555,10 +555,20 @@ static fl_status parse_materials(const chk *c, const cJSON *mats, fl_package *p)
             (v && (st = enum_of(c, v, "side", sides, &m->side)) != FL_OK) ||
             (st = vec3_of(c, e, where, "centre", false, m->centre)) != FL_OK ||
             (st = vec3_of(c, e, where, "colour", false, m->colour)) != FL_OK ||
-            (st = member(c, e, where, "radius", cJSON_Number, false, &v)) != FL_OK)
+            (st = member(c, e, where, "centre", cJSON_Array, false, &v)) != FL_OK)
             return st;
+        m->has_centre = v != NULL;
+        if ((st = vec3_of(c, e, where, "axis", false, m->axis)) != FL_OK ||
+            (st = member(c, e, where, "axis", cJSON_Array, false, &v)) != FL_OK)
+            return st;
+        m->has_axis = v != NULL;
+        float len = sqrtf(m->axis[0] * m->axis[0] + m->axis[1] * m->axis[1] + m->axis[2] * m->axis[2]);
+        if (m->has_axis && !(fabsf(len - 1.0f) < 1e-3f))
+            return fl_fail(FL_E_MANIFEST_VALUE, "%s: %s.axis must be a unit vector (length %g)", c->file, where, len);
+        if ((st = member(c, e, where, "radius", cJSON_Number, false, &v)) != FL_OK) return st;
         if (v && v->valuedouble < 0)
             return fl_fail(FL_E_MANIFEST_VALUE, "%s: %s.radius must be >= 0", c->file, where);
+        m->radius = v ? (float)v->valuedouble : 0.0f;
         for (int k = 0; k < 3; k++)
             if (!(m->colour[k] >= 0.0f && m->colour[k] <= 1.0f))
                 return fl_fail(FL_E_MANIFEST_VALUE, "%s: %s.colour must be 3 numbers in 0..1 (sRGB)", c->file, where);

@@ -43,6 +43,7 @@ typedef struct fl_frame {
     float bounds[6];            /* lod 0, model units, grown by the largest displacement */
     int map_w, map_h;
     GLuint color_tex;           /* the face's colour texture (sRGB values in RGBA8) */
+    struct parts_state *parts;  /* the parts pass's meshes (its init publishes them; NULL = none) */
     /* set per draw by the face */
     const fl_view *view;
     const fl_render_options *opt;
@@ -56,6 +57,7 @@ typedef struct fl_frame {
     GLint target_fbo, viewport[4];   /* the application's framebuffer and viewport */
     const fl_material *material;     /* per composition draw (default fl_material_skin) */
     const float *part_matrices;      /* issue 11: each part's current matrix (16 floats), NULL = parts off */
+    const float *eye_turn;           /* a model's own eyeballs: right, left turn (2 × 16), NULL = none */
     int part_count;
     const fl_draw_range *ranges;     /* issue 11: the composition draws these (NULL: all indices, fr->material) */
     int range_count;
@@ -131,6 +133,10 @@ extern const fl_pass_ops fl_pass_irradiance;  /* fl_pass_irradiance.c: texture-s
 extern const fl_pass_ops fl_pass_scatter;     /* fl_pass_scatter.c: six-Gaussian skin-profile blur (≥ 3) */
 extern const fl_pass_ops fl_pass_final;       /* fl_pass_final.c: composition into the application's target (always) */
 extern const fl_pass_ops fl_pass_parts;       /* fl_pass_parts.c: eyes, teeth, tongue, mouth cavity (always, when the package has parts) */
+
+/* Draw every visible part at fr->part_matrices with prog (built from parts.vert), whose
+ * u_mvp the caller set: the shadow pass's occluders. No-op when the parts are off. */
+fl_status fl_pass_parts_draw(const fl_frame *fr, GLuint prog);
 
 /* The composition of one draw with material m (issue 11: one call per part). */
 fl_status fl_pass_final_draw(fl_pass *p, const fl_frame *fr, const fl_material *m);

@@ -71,7 +71,31 @@ static fl_status parts_init(fl_pass *p, fl_frame *fr)
         fl_status st = upload(p, fr->pkg, i, &s->part[i]);
         if (st) return st;
     }
+    fr->parts = s->n > 0 ? s : NULL;   /* the shadow pass draws them too */
     return FL_OK;
+}
+
+/* Each visible part at its matrix (u_model); the program's other uniforms are the caller's. */
+static void draw_parts(const parts_state *s, const fl_frame *fr, GLuint pr, GLint loc_mat)
+{
+    GLint loc_model = flgl.GetUniformLocation(pr, "u_model");
+    for (int i = 0; i < s->n && i < fr->part_count; i++) {
+        const part_gl *g = &s->part[i];
+        if (g->material == FL_MAT_HIDDEN) continue;
+        flgl.UniformMatrix4fv(loc_model, 1, GL_FALSE, fr->part_matrices + 16 * i);
+        if (loc_mat >= 0) flgl.Uniform1i(loc_mat, (GLint)g->material), fl_pass_bind(pr, "u_tex", 0, g->tex);
+        flgl.BindVertexArray(g->vao);
+        flgl.DrawElements(GL_TRIANGLES, (GLsizei)g->index_count, GL_UNSIGNED_INT, 0);
+    }
+    flgl.BindVertexArray(0);
+}
+
+fl_status fl_pass_parts_draw(const fl_frame *fr, GLuint prog)
+{
+    if (!fr->parts || !fr->part_matrices || fr->part_count <= 0) return FL_OK;
+    flgl.UseProgram(prog);
+    draw_parts(fr->parts, fr, prog, -1);
+    return fl_gl_check("parts draw (shadow)");
 }
 
 static void parts_release(fl_pass *p)
@@ -121,19 +145,9 @@ static fl_status parts_run(fl_pass *p, fl_frame *fr)
     flgl.Uniform3f(flgl.GetUniformLocation(pr, "u_occ_n"), occ[0], occ[1], occ[2]);
     flgl.Uniform2f(flgl.GetUniformLocation(pr, "u_occ"), occ[3], occ[4]);
     flgl.Uniform1f(flgl.GetUniformLocation(pr, "u_exposure"), fr->opt->exposure);
-    GLint loc_model = flgl.GetUniformLocation(pr, "u_model"), loc_mat = flgl.GetUniformLocation(pr, "u_material");
     flgl.Enable(GL_DEPTH_TEST);
     flgl.DepthFunc(GL_LESS);
-    for (int i = 0; i < s->n && i < fr->part_count; i++) {
-        part_gl *g = &s->part[i];
-        if (g->material == FL_MAT_HIDDEN) continue;
-        flgl.UniformMatrix4fv(loc_model, 1, GL_FALSE, fr->part_matrices + 16 * i);
-        flgl.Uniform1i(loc_mat, (GLint)g->material);
-        fl_pass_bind(pr, "u_tex", 0, g->tex);
-        flgl.BindVertexArray(g->vao);
-        flgl.DrawElements(GL_TRIANGLES, (GLsizei)g->index_count, GL_UNSIGNED_INT, 0);
-    }
-    flgl.BindVertexArray(0);
+    draw_parts(s, fr, pr, flgl.GetUniformLocation(pr, "u_material"));
     fl_pass_unbind(2);
     return fl_gl_check("parts draw");
 }

@@ -2,7 +2,9 @@
  * displaced face is drawn with an orthographic projection along the light, fitted to its
  * bounds, into RG32F moments (depth, depth²); a separable Gaussian blurs them; shadow.glsl
  * reads them with the Chebyshev bound and light-bleeding reduction (fl_vsm_visibility here
- * is the CPU reference). The face shadows itself: nose on cheek, brow on eyelid. */
+ * is the CPU reference). The face shadows itself: nose on cheek, brow on eyelid; the parts
+ * (eyes, teeth, tongue, mouth cavity) are drawn into it too, so the mouth's roof and lips
+ * darken the teeth and tongue inside. */
 #include "fl_pass.h"
 
 #include <math.h>
@@ -11,7 +13,7 @@
 typedef struct shadow_state {
     int size;
     GLuint moments, tmp, depth_rb, fbo_draw, fbo_tmp, fbo_back;
-    fl_gl_cached_program depth[2], blur;
+    fl_gl_cached_program depth[2], blur, part_depth;
 } shadow_state;
 
 float fl_vsm_visibility(float m1, float m2, float t, float min_variance, float bleed)
@@ -104,6 +106,7 @@ static fl_status shadow_run(fl_pass *p, fl_frame *fr)
     GLuint prog = 0;
     fl_status st = fl_pass_face_program(fr, s->depth, "vsm depth", "vsm_depth.frag", NULL, &prog);
     if (!st) st = fl_gl_cached(&s->blur, "vsm blur", "quad.vert", "vsm_blur.frag");
+    if (!st && fr->parts) st = fl_gl_cached(&s->part_depth, "vsm depth (parts)", "parts.vert", "vsm_depth.frag");
     if (st) return st;
     flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo_draw);
     flgl.Viewport(0, 0, s->size, s->size);
@@ -113,6 +116,11 @@ static fl_status shadow_run(fl_pass *p, fl_frame *fr)
     flgl.Enable(GL_DEPTH_TEST);
     flgl.DepthFunc(GL_LESS);
     st = fl_pass_draw_face(fr, prog, fr->light_vp);
+    if (!st && fr->parts) {
+        flgl.UseProgram(s->part_depth.id);
+        flgl.UniformMatrix4fv(flgl.GetUniformLocation(s->part_depth.id, "u_mvp"), 1, GL_FALSE, fr->light_vp);
+        st = fl_pass_parts_draw(fr, s->part_depth.id);
+    }
     flgl.Disable(GL_DEPTH_TEST);
     float sigma = blur_sigma(s->size);
     int radius = (int)ceilf(2.5f * sigma);

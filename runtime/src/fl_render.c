@@ -119,7 +119,7 @@ fl_status fl_render_draw(fl_render *r, fl_frame *fr, fl_stats_acc *stats)
     f.verts_tex = fr->verts_tex, f.ring_tex = fr->ring_tex, f.chart_tex = fr->chart_tex;
     f.map_px = fr->map_px, f.chart_px = fr->chart_px, f.texel_spacing = fr->texel_spacing;
     f.material = fr->material ? fr->material : &fl_material_skin;
-    f.part_matrices = fr->part_matrices, f.part_count = fr->part_count;
+    f.part_matrices = fr->part_matrices, f.part_count = fr->part_count, f.eye_turn = fr->eye_turn;
     f.ranges = fr->ranges, f.range_count = fr->range_count, f.first_index = 0;
     f.opt = &r->opt;
     flgl.GetIntegerv(GL_DRAW_FRAMEBUFFER_BINDING, &f.target_fbo);
@@ -223,6 +223,7 @@ fl_status fl_pass_draw_face(const fl_frame *fr, GLuint prog, const float mvp[16]
         fl_pass_bind(prog, "u_verts", 14, fr->verts_tex);
         fl_pass_bind(prog, "u_ring", 13, fr->ring_tex);
         flgl.Uniform2i(flgl.GetUniformLocation(prog, "u_size"), fr->map_w, fr->map_h);
+        fl_displace_gl_eye_turn(prog, fr->eye_turn);
     }
     flgl.UniformMatrix4fv(flgl.GetUniformLocation(prog, "u_mvp"), 1, GL_FALSE, mvp);
     flgl.BindVertexArray(fr->vao);

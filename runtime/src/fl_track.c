@@ -537,13 +537,6 @@ fl_status fl_face_play(fl_face *face, const fl_track *tr, float t)
 }
 
 /* ---- head pose ---------------------------------------------------------------------------- */
-static void axis_of(const char *s, float v[3])
-{
-    v[0] = v[1] = v[2] = 0.0f;
-    if (!s || strlen(s) != 2) { v[2] = 1.0f; return; }
-    v[s[1] == 'X' ? 0 : s[1] == 'Y' ? 1 : 2] = s[0] == '-' ? -1.0f : 1.0f;
-}
-
 /* Rotation by `deg` about unit axis a (Rodrigues), row-major 3×3. */
 static void rotation(const float a[3], float deg, float r[9])
 {
@@ -564,8 +557,8 @@ void fl_view_pose(const fl_package *pkg, const float pose[3], fl_view *view)
 {
     if (!pkg || !pose || !view || pkg->lod_count < 1) return;
     float up[3], fwd[3], left[3];
-    axis_of(pkg->up, up);
-    axis_of(pkg->forward, fwd);
+    fl_axis_vector(pkg->up, up);
+    fl_axis_vector(pkg->forward, fwd);
     left[0] = up[1] * fwd[2] - up[2] * fwd[1], left[1] = up[2] * fwd[0] - up[0] * fwd[2], left[2] = up[0] * fwd[1] - up[1] * fwd[0];
     float ry[9], rx[9], rz[9], t[9], R[9];
     rotation(up, pose[0], ry);

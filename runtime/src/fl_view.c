@@ -5,7 +5,7 @@
 #include <math.h>
 #include <string.h>
 
-static void axis(const char *s, float v[3])
+void fl_axis_vector(const char *s, float v[3])
 {
     v[0] = v[1] = v[2] = 0.0f;
     if (!s || strlen(s) != 2) { v[2] = 1.0f; return; }
@@ -33,8 +33,8 @@ void fl_view_orbit(const fl_package *pkg, int w, int h, float yaw_degrees, float
     float ext[3] = {b[3] - b[0], b[4] - b[1], b[5] - b[2]};
     float radius = 0.5f * sqrtf(ext[0] * ext[0] + ext[1] * ext[1] + ext[2] * ext[2]);
     float fwd[3], up[3], right[3];
-    axis(pkg->forward, fwd);
-    axis(pkg->up, up);
+    fl_axis_vector(pkg->forward, fwd);
+    fl_axis_vector(pkg->up, up);
     cross(fwd, up, right);   /* the face's own left, seen from the front: camera's right is −this */
     float yaw = yaw_degrees * 3.14159265f / 180.0f, pitch = pitch_degrees * 3.14159265f / 180.0f;
     float dir[3];

@@ -124,12 +124,25 @@ def test_ict_eyes_get_centres_and_sides(ict_dir):
     for name, c in (("M_ScleraLeft", cl), ("M_ScleraRight", cr)):
         P = mesh.positions[vp == mesh.parts.index(name)]
         box = 0.5 * (P.min(0) + P.max(0))
-        assert np.linalg.norm(c - box) < 0.05 and eyes[name]["radius"] == pytest.approx(0.5 * np.ptp(P[:, 1]), rel=0.05)
+        r, axis = eyes[name]["radius"], np.asarray(eyes[name]["axis"])
+        assert np.linalg.norm((c - box)[:2]) < 0.05 and r == pytest.approx(0.5 * np.ptp(P[:, 1]), rel=0.05)
+        # the centre of rotation: the ball outside the cornea's cap lies on the sphere (1.0% of r
+        # rms; fitted with the cornea it was 3.8%, the centre 0.09 cm forward), so the gaze turns
+        # the eye in its socket; the cornea stands proud of it in front
+        Q = P - c
+        d = np.linalg.norm(Q, axis=1) - r
+        back = Q @ axis < np.cos(np.radians(45)) * np.linalg.norm(Q, axis=1)
+        rms = np.sqrt(np.mean(d[back] ** 2)) / r
+        print(f"{name}: centre {np.round(c, 3)}, r {r:.3f}, axis {np.round(axis, 3)}, ball rms {100 * rms:.2f}% of r, "
+              f"cornea {d[~back].max():.3f} proud")
+        assert rms < 0.015 and d[~back].max() > 0.1 * r and c[2] < box[2] - 0.05
+        assert np.linalg.norm(axis) == pytest.approx(1.0) and axis[2] > 0.9      # forward, toed out a little
     assert cl[0] > 0 > cr[0] and eyes["M_IrisLeft"]["centre"] == eyes["M_ScleraLeft"]["centre"]
+    assert eyes["M_IrisLeft"]["axis"] == eyes["M_ScleraLeft"]["axis"]
     assert per_vertex.max() < len(entries)
     # the sclera's front (ICT's cornea, densely meshed) is hidden so the iris shows; its back stays
     cornea = [i for i, e in enumerate(entries) if e["part"].endswith("(cornea)")]
-    assert len(cornea) == 2
+    assert len(cornea) == 2 and all("centre" in entries[i] and "side" in entries[i] for i in cornea)  # turns with the ball
     vp = mesh.vertex_part()
     for i in cornea:
         n_c = int((per_vertex == i).sum())
@@ -140,6 +153,12 @@ def test_ict_eyes_get_centres_and_sides(ict_dir):
         names = {e["part"]: e for e in entries}
         assert f"M_Iris{side} (pupil)" in names and f"M_Iris{side} (sclera)" in names
         assert names[f"M_Iris{side} (pupil)"]["colour"][0] < 0.1 and names[f"M_Iris{side} (sclera)"]["colour"][0] > 0.8
+        # the rest axis points at the pupil (the iris mesh's own mean lies ~4° off it)
+        k = [i for i, e in enumerate(entries) if e["part"] == f"M_Iris{side} (pupil)"][0]
+        d = mesh.positions[per_vertex == k].mean(0) - np.asarray(names[f"M_Iris{side}"]["centre"])
+        off = np.degrees(np.arccos(d @ np.asarray(names[f"M_Iris{side}"]["axis"]) / np.linalg.norm(d)))
+        print(f"M_Iris{side}: pupil centroid {off:.3f} degrees off the rest axis")
+        assert off < 1.0
 
 
 def test_parts_override_wins_and_typos_fail(demo_face_dir, tmp_path):

@@ -60,6 +60,39 @@ static inline fl_package *fl_test_load_package(const char *name)
     }
     return pkg;
 }
+
+/* The default view magnified `zoom` times about model point c (as facelib-render --zoom
+ * --focus), the key light from well below the camera (the cornea's highlight falls off the
+ * pupil); px: where c lands, pixels, row 0 top. */
+static inline void fl_test_close_up(const fl_face *face, int w, int h, const float c[3], float zoom, fl_view *view,
+                                    double px[2])
+{
+    fl_face_view_default(face, w, h, 0.0f, view);
+    float q[4];
+    for (int r = 0; r < 4; r++) q[r] = view->mvp[r] * c[0] + view->mvp[4 + r] * c[1] + view->mvp[8 + r] * c[2] + view->mvp[12 + r];
+    float cx = q[0] / q[3], cy = q[1] / q[3];
+    float L[3] = {view->eye[0] - c[0], view->eye[1] - c[1] - 1.2f * fabsf(view->eye[2] - c[2]), view->eye[2] - c[2]};
+    float ll = sqrtf(L[0] * L[0] + L[1] * L[1] + L[2] * L[2]);
+    for (int k = 0; k < 3; k++) view->light[k] = L[k] / ll;
+    for (int col = 0; col < 4; col++) {
+        float *m = view->mvp + 4 * col;
+        m[0] = zoom * (m[0] - cx * m[3]), m[1] = zoom * (m[1] - cy * m[3]);
+    }
+    px[0] = 0.5 * w, px[1] = 0.5 * h;
+}
+
+/* Pixels of a w×h RGBA picture darker than `level` (each channel) within `radius` px of (x, y):
+ * a pupil. */
+static inline int fl_test_dark_pixels(const uint8_t *rgba, int w, int h, double x, double y, double radius, int level)
+{
+    int n = 0;
+    for (int j = 0; j < h; j++)
+        for (int i = 0; i < w; i++) {
+            const uint8_t *q = rgba + 4 * ((size_t)j * w + i);
+            n += hypot(i + 0.5 - x, j + 0.5 - y) < radius && q[0] < level && q[1] < level && q[2] < level;
+        }
+    return n;
+}
 #endif
 
 #endif

@@ -76,21 +76,12 @@ static void test_gaze_turns_the_iris_centre(void)
 /* Render a close-up of one eye and find the pupil: the darkest blob near the eye. */
 static void render_eye(int part, float zoom, uint8_t *rgba, fl_view *view)
 {
-    float M[16];
+    float M[16], centre[3];
+    double px[2];
     fl_face_part_matrix(face, part, M);
-    fl_face_view_default(face, W, H, 0.0f, view);
-    float c[4];
-    for (int r = 0; r < 4; r++) c[r] = view->mvp[r] * M[12] + view->mvp[4 + r] * M[13] + view->mvp[8 + r] * M[14] + view->mvp[12 + r];
-    float cx = c[0] / c[3], cy = c[1] / c[3];
-    /* key light from well below the camera: the cornea's highlight falls off the pupil's
-     * centre (it still clips the pupil's lower edge: the centroid sits ~3 px high) */
-    float L[3] = {view->eye[0] - M[12], view->eye[1] - M[13] - 1.2f * fabsf(view->eye[2] - M[14]), view->eye[2] - M[14]};
-    float ll = sqrtf(L[0] * L[0] + L[1] * L[1] + L[2] * L[2]);
-    for (int k = 0; k < 3; k++) view->light[k] = L[k] / ll;
-    for (int col = 0; col < 4; col++) {   /* magnify about the eye's centre (as facelib-render --zoom) */
-        float *m = view->mvp + 4 * col;
-        m[0] = zoom * (m[0] - cx * m[3]), m[1] = zoom * (m[1] - cy * m[3]);
-    }
+    memcpy(centre, M + 12, sizeof centre);
+    /* the highlight still clips the pupil's lower edge: the centroid sits ~3 px high */
+    fl_test_close_up(face, W, H, centre, zoom, view, px);
     fl_gl_context_bind_target(ctx);
     fl_gl_clear(0.5f, 0.5f, 0.5f);
     fl_face_draw(face, view);
@@ -162,6 +153,70 @@ static void test_rendered_pupil_follows_the_gaze(void)
     fl_face_set_render(face, &ro);
     fl_face_set_gaze(face, -1, 0, 0);
     free(rgba);
+}
+
+/* The pupil's visible pixels in an eye close-up at gaze (0, pitch): dark pixels within 0.6 of
+ * the eyeball's projected radius of where the CPU matrices put the iris centre. */
+static int pupil_pixels(int part, const double apex[3], float pitch, uint8_t *rgba)
+{
+    fl_face_set_gaze(face, -1, 0, pitch);
+    fl_view view;
+    render_eye(part, 5.0f, rgba, &view);
+    float M[16];
+    fl_face_part_matrix(face, part, M);
+    double a[3], clip[4];
+    apply(M, apex, a);
+    for (int r = 0; r < 4; r++) clip[r] = view.mvp[r] * a[0] + view.mvp[4 + r] * a[1] + view.mvp[8 + r] * a[2] + view.mvp[12 + r];
+    double rx = fabs(view.mvp[0] * M[0] / clip[3]) * 0.5 * W;
+    return fl_test_dark_pixels(rgba, W, H, (clip[0] / clip[3] * 0.5 + 0.5) * W, (0.5 - clip[1] / clip[3] * 0.5) * H, 0.6 * rx, 12);
+}
+
+/* Looking up the upper lid rises with the eye (the default face's eyeBlink extrapolated back),
+ * looking down it falls: the pupil stays in view at +20°, and the lid vertices move that way. */
+static void test_lids_follow_the_gaze(void)
+{
+    int i = find_part(pkg, "eye_left");
+    if (i < 0) return;
+    double apex[3];
+    apex_of(pkg, i, apex);
+    uint8_t *rgba = malloc((size_t)W * H * 4);
+    fl_render_options ro;
+    fl_render_default_options(&ro);
+    ro.quality = 0;
+    fl_face_set_render(face, &ro);
+    int rest = pupil_pixels(i, apex, 0, rgba), up_on = pupil_pixels(i, apex, 20, rgba);
+    fl_face_set_lids_follow_gaze(face, 0);
+    int up_off = pupil_pixels(i, apex, 20, rgba);
+    fl_face_set_lids_follow_gaze(face, 1);
+    printf("lids: pupil pixels at rest %d; looking up 20 degrees %d with the lids following (%.0f%%), %d without (%.0f%%)\n",
+           rest, up_on, 100.0 * up_on / rest, up_off, 100.0 * up_off / rest);
+    CHECK_MSG(up_on > 0.6 * rest && up_on > up_off, "looking up: %d of %d pupil pixels (%d without)", up_on, rest, up_off);
+    /* the lid vertices: up raises, down lowers what the gaze moves */
+    fl_mesh_view m;
+    fl_package_lod(pkg, 0, &m);
+    float *on = malloc((size_t)m.vertex_count * 12), *off = malloc((size_t)m.vertex_count * 12);
+    float *nrm = malloc((size_t)m.vertex_count * 12);
+    for (int s = -1; s <= 1; s += 2) {
+        fl_face_set_gaze(face, -1, 0, 20.0f * s);
+        fl_face_displaced(face, on, nrm);
+        fl_face_set_lids_follow_gaze(face, 0);
+        fl_face_displaced(face, off, nrm);
+        fl_face_set_lids_follow_gaze(face, 1);
+        double dy = 0, most = 0;
+        for (uint32_t v = 0; v < m.vertex_count; v++)
+            if (fabs(on[3 * v + 1] - off[3 * v + 1]) > fabs(most)) most = on[3 * v + 1] - off[3 * v + 1];
+        dy = most;
+        fl_part_info info;
+        fl_package_part_info(pkg, i, &info);
+        double r = sqrt(info.matrix[0] * info.matrix[0] + info.matrix[1] * info.matrix[1] + info.matrix[2] * info.matrix[2]);
+        printf("lids: looking %s 20 degrees moves a lid vertex by %+.3f in y (eyeball radius %.3f, r sin 20 = %.3f)\n",
+               s > 0 ? "up" : "down", dy, r, r * sin(20 * PI / 180));
+        CHECK_MSG(dy * s > 0.1 * r, "looking %s: the lid moved %g", s > 0 ? "up" : "down", dy);
+    }
+    fl_face_set_gaze(face, -1, 0, 0);
+    fl_render_default_options(&ro);
+    fl_face_set_render(face, &ro);
+    free(rgba), free(on), free(off), free(nrm);
 }
 
 static void invert_affine(const float m[16], double out[12])  /* rows of [A⁻¹ | −A⁻¹t] */
@@ -273,6 +328,7 @@ int main(void)
         CHECK(fl_package_part_count(pkg) >= 9);
         RUN(test_gaze_turns_the_iris_centre);
         RUN(test_rendered_pupil_follows_the_gaze);
+        RUN(test_lids_follow_the_gaze);
         RUN(test_lower_teeth_follow_the_jaw_map);
         RUN(test_parts_off_draws_none);
     }

@@ -3,8 +3,8 @@
 Each part (usemtl material / glTF material) gets one FaceLib material kind from its name;
 the face glb then carries `_MATERIAL` (the index into `geometry.materials`) per vertex so
 the runtime shades each with its own material instead of skin everywhere. Eyes found this
-way also get a centre (least-squares sphere through the part's vertices) and a side, so the
-runtime can turn them with the gaze.
+way also get a side, a centre of rotation and a rest axis, so the runtime turns them with the
+gaze (eye_ball below).
 """
 from __future__ import annotations
 
@@ -47,6 +47,42 @@ def fit_sphere(P: np.ndarray) -> tuple[np.ndarray, float]:
     return c, float(np.sqrt(max(x[3] + c @ c, 0.0)))
 
 
+CORNEA_CAP_DEG = 45.0   # the cornea bulges out of the ball within this angle of the iris axis
+
+
+def eye_ball(sclera: np.ndarray, iris: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+    """-> (centre, radius, rest axis) of an eyeball: the sphere through its sclera outside the
+    cornea's cap (ICT-FaceKit's cornea stands 0.22 cm proud of the ball: fitted with it, the
+    centre sits 0.09 cm forward, and the eye turned about it would swing out of its socket),
+    refitted until the cap stops changing; the axis points from the centre to the pupil."""
+    c, r = fit_sphere(sclera)
+    keep = np.ones(len(sclera), bool)
+    for _ in range(5):
+        axis = pupil_axis(iris, c, r)
+        Q = sclera - c
+        new = Q @ axis < np.cos(np.radians(CORNEA_CAP_DEG)) * np.linalg.norm(Q, axis=1)
+        if new.sum() < 10 or (new == keep).all():
+            break
+        keep = new
+        c, r = fit_sphere(sclera[keep])
+    return c, r, pupil_axis(iris, c, r)
+
+
+def pupil_axis(iris: np.ndarray, c: np.ndarray, r: float) -> np.ndarray:
+    """The direction from the centre to the pupil: the iris vertices within 0.3 r of the axis,
+    refitted from the iris's mean (ICT-FaceKit's iris mesh reaches further on the temple side:
+    its mean lies 3.9° off its pupil)."""
+    axis = iris.mean(0) - c
+    for _ in range(10):
+        axis /= np.linalg.norm(axis)
+        Q = iris - c
+        near = np.linalg.norm(Q - np.outer(Q @ axis, axis), axis=1) < 0.3 * r
+        if near.sum() < 3:
+            break
+        axis = Q[near].mean(0)
+    return axis / np.linalg.norm(axis)
+
+
 def model_materials(mesh) -> tuple[list[dict], np.ndarray] | None:
     """-> (materials entries, (N,) material index per render vertex), or None when every part
     is skin (nothing to tell apart: the manifest stays as before)."""
@@ -62,16 +98,15 @@ def model_materials(mesh) -> tuple[list[dict], np.ndarray] | None:
         if k == "eye":
             e["side"] = _side(p, mesh.positions[vp == i], mid_x)
         entries.append(e)
-    # one centre per side: the sphere through that side's sclera (the iris and cornea bulge in
-    # front of it), or through all its eye parts when none is named sclera
+    # one eyeball per side: its sclera (or all its eye parts when none is named sclera)
     for side in ("left", "right"):
         ids = [i for i in eye_parts if entries[i]["side"] == side]
         fit = [i for i in ids if "sclera" in mesh.parts[i].lower()] or ids
+        iris = [i for i in ids if "iris" in mesh.parts[i].lower()] or ids
         if ids:
-            c, r = fit_sphere(mesh.positions[np.isin(vp, fit)])
+            c, r, axis = eye_ball(mesh.positions[np.isin(vp, fit)], mesh.positions[np.isin(vp, iris)])
             for i in ids:
-                entries[i]["centre"] = [float(x) for x in c]
-                entries[i]["radius"] = r
+                entries[i].update(centre=[float(x) for x in c], radius=r, axis=[float(x) for x in axis])
     per_vertex = np.maximum(vp, 0).astype(np.float64)
     _cornea(mesh, entries, vp, per_vertex)
     return entries, per_vertex
@@ -89,15 +124,15 @@ def _cornea(mesh, entries, vp, per_vertex):
             continue
         c = np.asarray(entries[sclera[0]]["centre"])
         Pi = mesh.positions[np.isin(vp, iris)] - c
-        axis = Pi.mean(0) / np.linalg.norm(Pi.mean(0))
+        axis = np.asarray(entries[sclera[0]]["axis"])
         perp = lambda Q: np.linalg.norm(Q - np.outer(Q @ axis, axis), axis=1)
         r_iris = float(np.quantile(perp(Pi), 0.98))      # the iris disc's radius about the axis
         sel = np.isin(vp, sclera)
         Ps = mesh.positions - c
         front = sel & (Ps @ axis > 0) & (perp(Ps) < r_iris)
         if front.any():
-            entries.append({"part": f"{entries[sclera[0]]['part']} (cornea)", "material": "hidden",
-                            "colour": [0.0, 0.0, 0.0]})
+            entries.append(dict(entries[sclera[0]], part=f"{entries[sclera[0]]['part']} (cornea)",
+                                material="hidden", colour=[0.0, 0.0, 0.0]))   # turns with the ball
             per_vertex[front] = len(entries) - 1
         # an untextured iris mesh covers more than the iris: past a human iris (0.49 of the
         # eyeball's radius from the axis) it is sclera, inside 0.15 the pupil
