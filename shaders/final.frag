@@ -18,7 +18,7 @@ uniform sampler2D u_color;
 uniform sampler2D u_scatter;   // texture space = deformation UV, rasterised at v_duv (FL_TEXSPACE)
 uniform sampler2D u_stretch;   // B = chart id, A = coverage of each texel
 uniform sampler2D u_irradiance;   // the scatter's input (texture space, unblurred)
-uniform int u_scatter_on, u_debug;
+// FL_SCATTER_ON (0/1) and FL_DEBUG (fl_debug_view) are compiled in (fl_pass_face_variant)
 uniform vec3 u_tint;
 uniform vec2 u_rough;
 uniform float u_lobe_mix, u_rho_s, u_f0, u_exposure;
@@ -66,7 +66,10 @@ void main()
     float vis = fl_shadow(v_pos);
     vec3 diffuse = albedo * fl_irradiance(n, vis);
     vec3 e_tex;
-    vec4 sc = u_scatter_on != 0 && !back ? fl_scatter_at(v_duv, e_tex) : vec4(0.0);
+    vec4 sc = vec4(0.0);
+#if FL_SCATTER_ON
+    if (!back) sc = fl_scatter_at(v_duv, e_tex);
+#endif
     if (sc.a > 0.0) {   // E·√a blurred, times √a; where the texels nearby are another surface
         // (a fold or a lid thinner than a texel) the direct light stands in
         vec3 e_here = fl_irradiance(n, vis) * sqrt(albedo);
@@ -78,9 +81,14 @@ void main()
         spec += u_light_rgb[i] * (i == 0 ? vis : 1.0) *
                 fl_skin_specular(n, u_light_dir[i], v, u_rough, u_lobe_mix, u_rho_s, u_f0);
     vec3 c = fl_to_srgb(fl_filmic((diffuse + spec) * u_exposure));
-    if (u_debug == 1) c = fl_wrinkle_debug(v_duv);
-    else if (u_debug == 2) c = fl_to_srgb(fl_filmic(sc.a > 0.0 ? sc.rgb : fl_irradiance(n, vis)));
-    else if (u_debug == 3) c = vec3(vis);
-    else if (u_debug == 4) c = n * 0.5 + 0.5;
+#if FL_DEBUG == 1
+    c = fl_wrinkle_debug(v_duv);
+#elif FL_DEBUG == 2
+    c = fl_to_srgb(fl_filmic(sc.a > 0.0 ? sc.rgb : fl_irradiance(n, vis)));
+#elif FL_DEBUG == 3
+    c = vec3(vis);
+#elif FL_DEBUG == 4
+    c = n * 0.5 + 0.5;
+#endif
     o_color = vec4(c, 1.0);
 }

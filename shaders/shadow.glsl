@@ -3,7 +3,10 @@
 // light-bleeding reduction remaps [u_vsm_bleed, 1] → [0, 1] (fl_vsm_visibility is the same in C).
 uniform sampler2D u_shadow;    // RG32F: E[z], E[z²], light depth in [0, 1]
 uniform mat4 u_light_vp;       // model → light clip space
+#ifndef FL_SHADOW_ON           // compiled in by the face passes (fl_pass_state_defines), a uniform for the rest
 uniform int u_shadow_on;       // 0: no shadow pass this frame (lit)
+#define FL_SHADOW_ON u_shadow_on
+#endif
 uniform float u_vsm_min_var, u_vsm_bleed, u_vsm_bias;
 float fl_vsm_visibility(vec2 m, float t)
 {
@@ -16,7 +19,7 @@ float fl_vsm_visibility(vec2 m, float t)
 }
 float fl_shadow(vec3 pos)
 {
-    if (u_shadow_on == 0) return 1.0;
+    if (FL_SHADOW_ON == 0) return 1.0;
     vec4 c = u_light_vp * vec4(pos, 1.0);
     vec3 s = c.xyz / c.w * 0.5 + 0.5;
     if (any(lessThan(s.xy, vec2(0.0))) || any(greaterThan(s.xy, vec2(1.0)))) return 1.0;

@@ -9,7 +9,10 @@
 uniform int u_quality;
 uniform sampler2D u_normal_map, u_wrinkle_compress, u_wrinkle_stretch, u_wrinkle_s;
 uniform float u_wrinkle_gain;
-uniform int u_surface_flags;   // 1 normal map, 2 compressed wrinkles, 4 stretched wrinkles, 8 s computed
+#ifndef FL_SURFACE_FLAGS       // 1 normal map, 2 compressed wrinkles, 4 stretched wrinkles, 8 s computed
+uniform int u_surface_flags;   // (compiled in by the face passes: fl_pass_state_defines)
+#define FL_SURFACE_FLAGS u_surface_flags
+#endif
 
 vec2 fl_tex_st(vec2 uv) { return vec2(uv.x, 1.0 - uv.y); }   // v up → texture t (row 0 on top)
 // the tangent-space normal ts in the frame (t made ⟂ n, B = w·(n × T), n)
@@ -23,18 +26,18 @@ vec3 fl_in_frame(vec3 n, vec3 t, float w, vec3 ts)
 }
 float fl_wrinkle_factor(vec2 duv)
 {
-    if ((u_surface_flags & 8) == 0) return 0.0;
+    if ((FL_SURFACE_FLAGS & 8) == 0) return 0.0;
     return clamp(u_wrinkle_gain * texture(u_wrinkle_s, fl_tex_st(duv)).r, -1.0, 1.0);
 }
 vec3 fl_surface_normal(vec3 n, vec3 t0, float w0, vec2 uv0, vec3 t, float w, vec2 duv)
 {
     n = normalize(n);
-    if ((u_surface_flags & 1) != 0) n = fl_in_frame(n, t0, w0, texture(u_normal_map, fl_tex_st(uv0)).xyz * 2.0 - 1.0);
-    if ((u_surface_flags & 6) != 0) {
+    if ((FL_SURFACE_FLAGS & 1) != 0) n = fl_in_frame(n, t0, w0, texture(u_normal_map, fl_tex_st(uv0)).xyz * 2.0 - 1.0);
+    if ((FL_SURFACE_FLAGS & 6) != 0) {
         float s = fl_wrinkle_factor(duv);
         vec3 m = vec3(0.0, 0.0, 1.0);
-        if (s > 0.0 && (u_surface_flags & 2) != 0) m = mix(m, texture(u_wrinkle_compress, fl_tex_st(duv)).xyz * 2.0 - 1.0, s);
-        if (s < 0.0 && (u_surface_flags & 4) != 0) m = mix(m, texture(u_wrinkle_stretch, fl_tex_st(duv)).xyz * 2.0 - 1.0, -s);
+        if (s > 0.0 && (FL_SURFACE_FLAGS & 2) != 0) m = mix(m, texture(u_wrinkle_compress, fl_tex_st(duv)).xyz * 2.0 - 1.0, s);
+        if (s < 0.0 && (FL_SURFACE_FLAGS & 4) != 0) m = mix(m, texture(u_wrinkle_stretch, fl_tex_st(duv)).xyz * 2.0 - 1.0, -s);
         n = fl_in_frame(n, t, w, normalize(m));
     }
     return n;

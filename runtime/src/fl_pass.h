@@ -110,6 +110,20 @@ fl_status fl_pass_draw_face(const fl_frame *fr, GLuint prog, const float mvp[16]
  * with defines (e.g. "FL_TEXSPACE": gl_Position at the deformation UV). Two cache slots. */
 fl_status fl_pass_face_program(const fl_frame *fr, fl_gl_cached_program slot[2], const char *name, const char *frag,
                                const char *defines, GLuint *out);
+/* The face program of a pass for one shading state. llvmpipe runs both sides of every branch
+ * for every fragment, so the state a draw shades with (shadow on, surface maps, scatter,
+ * debug view) is compiled in as #defines, not read from uniforms: one program per defines
+ * string and vertex path, the last FL_PASS_VARIANTS kept (the oldest deleted). */
+#define FL_PASS_VARIANTS 6
+typedef struct fl_pass_variants {
+    fl_gl_cached_program prog[FL_PASS_VARIANTS];
+    char defines[FL_PASS_VARIANTS][160];
+    int cpu[FL_PASS_VARIANTS], next;
+} fl_pass_variants;
+fl_status fl_pass_face_variant(const fl_frame *fr, fl_pass_variants *v, const char *name, const char *frag,
+                               const char *defines, GLuint *out);
+/* shadow.glsl's and skin_surface.glsl's state as defines (FL_SHADOW_ON, FL_SURFACE_FLAGS) after `head`. */
+void fl_pass_state_defines(const fl_frame *fr, const char *head, char *buf, size_t size);
 /* Bind tex on `unit` to sampler `name` of prog (no-op for an unknown uniform). */
 void fl_pass_bind(GLuint prog, const char *name, int unit, GLuint tex);
 

@@ -4,13 +4,19 @@
  * comes from fr->material (issue 11 draws each part with its own: fl_pass_final_draw). */
 #include "fl_pass.h"
 
-typedef struct final_state { fl_gl_cached_program prog[2]; } final_state;
+#include <stdio.h>
+
+typedef struct final_state { fl_pass_variants prog; } final_state;
 
 fl_status fl_pass_final_draw(fl_pass *p, const fl_frame *fr, const fl_material *m)
 {
     final_state *s = p->state;
     GLuint prog = 0;
-    fl_status st = fl_pass_face_program(fr, s->prog, "final", "final.frag", "FL_CHARTS", &prog);
+    int scatter = m->scatter && fr->scatter_tex;
+    char head[64], defines[160];
+    snprintf(head, sizeof head, "FL_CHARTS\nFL_SCATTER_ON %d\nFL_DEBUG %d", scatter, (int)fr->opt->debug);
+    fl_pass_state_defines(fr, head, defines, sizeof defines);
+    fl_status st = fl_pass_face_variant(fr, &s->prog, "final", "final.frag", defines, &prog);
     if (st) return st;
     flgl.BindFramebuffer(GL_FRAMEBUFFER, (GLuint)fr->target_fbo);
     flgl.Viewport(fr->viewport[0], fr->viewport[1], fr->viewport[2], fr->viewport[3]);
@@ -21,9 +27,6 @@ fl_status fl_pass_final_draw(fl_pass *p, const fl_frame *fr, const fl_material *
     fl_pass_bind(prog, "u_irradiance", 8, fr->irradiance_tex);
     fl_pass_shadow_uniforms(prog, fr, 2);
     fl_pass_lights(prog, fr);
-    int scatter = m->scatter && fr->scatter_tex;
-    flgl.Uniform1i(flgl.GetUniformLocation(prog, "u_scatter_on"), scatter);
-    flgl.Uniform1i(flgl.GetUniformLocation(prog, "u_debug"), (int)fr->opt->debug);
     fl_pass_surface_uniforms(prog, fr, 3);
     flgl.Uniform3f(flgl.GetUniformLocation(prog, "u_tint"), m->albedo_tint[0], m->albedo_tint[1], m->albedo_tint[2]);
     flgl.Uniform2f(flgl.GetUniformLocation(prog, "u_rough"), m->roughness[0], m->roughness[1]);

@@ -11,7 +11,7 @@ typedef struct irr_state {
     int size;
     GLuint irr, stretch, fbo;
     GLuint chart_vbo[FL_MAX_LODS];
-    fl_gl_cached_program prog[2];
+    fl_pass_variants prog;
 } irr_state;
 
 static uint32_t find(uint32_t *parent, uint32_t v)
@@ -101,7 +101,9 @@ static fl_status irr_run(fl_pass *p, fl_frame *fr)
     if (!s->irr || s->size != fr->opt->texture_size) st = build(p, fr);
     if (!st && !s->chart_vbo[fr->lod]) st = add_charts(p, fr);
     GLuint prog = 0;
-    if (!st) st = fl_pass_face_program(fr, s->prog, "irradiance", "irradiance.frag", "FL_TEXSPACE", &prog);
+    char defines[160];
+    fl_pass_state_defines(fr, "FL_TEXSPACE", defines, sizeof defines);
+    if (!st) st = fl_pass_face_variant(fr, &s->prog, "irradiance", "irradiance.frag", defines, &prog);
     if (st) return st;
     flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo);
     flgl.Viewport(0, 0, s->size, s->size);

@@ -215,6 +215,31 @@ fl_status fl_pass_face_program(const fl_frame *fr, fl_gl_cached_program slot[2],
     return st;
 }
 
+fl_status fl_pass_face_variant(const fl_frame *fr, fl_pass_variants *v, const char *name, const char *frag,
+                               const char *defines, GLuint *out)
+{
+    int c = fr->cpu_displaced ? 1 : 0, i = 0;
+    *out = 0;
+    if (strlen(defines) >= sizeof v->defines[0]) return fl_fail(FL_E_GL, "GL: %s: defines too long", name);
+    while (i < FL_PASS_VARIANTS && !(v->prog[i].id && v->cpu[i] == c && !strcmp(v->defines[i], defines))) i++;
+    if (i == FL_PASS_VARIANTS) {   /* a new state: replace the oldest */
+        i = v->next, v->next = (v->next + 1) % FL_PASS_VARIANTS;
+        if (v->prog[i].id && v->prog[i].epoch == fl_gl_epoch) flgl.DeleteProgram(v->prog[i].id);
+        v->prog[i].id = 0;
+        v->cpu[i] = c;
+        strcpy(v->defines[i], defines);
+    }
+    fl_status st = fl_gl_cached_variant(&v->prog[i], name, c ? "shade.vert" : "displace.vert", frag, defines);
+    if (st) v->prog[i].id = 0;
+    else *out = v->prog[i].id;
+    return st;
+}
+
+void fl_pass_state_defines(const fl_frame *fr, const char *head, char *buf, size_t size)
+{
+    snprintf(buf, size, "%s\nFL_SHADOW_ON %d\nFL_SURFACE_FLAGS %u", head, fr->shadow_tex ? 1 : 0, fr->surface_flags);
+}
+
 fl_status fl_pass_draw_face(const fl_frame *fr, GLuint prog, const float mvp[16])
 {
     flgl.UseProgram(prog);
