@@ -29,6 +29,28 @@ float fl_vsm_visibility(float m1, float m2, float t, float min_variance, float b
 
 /* Blur width: about 1/400 of the map per sigma, whatever its resolution. */
 static float blur_sigma(int size) { return (float)size / 400.0f; }
+#define FL_VSM_MAX_RADIUS 63   /* vsm_blur.frag's weight array (sigma 25 texels: an 8192² map) */
+
+/* The texels the face can cover in the light's view: the light-space box of the corners of its
+ * bounds (lod 0 grown by the largest displacement), grown by `margin` texels, clipped to the map
+ * (x0, y0, x1, y1 inclusive). The blur runs there only: no lookup reads outside it. */
+static void footprint(const fl_frame *fr, int size, int margin, int box[4])
+{
+    float lo[2] = {1e30f, 1e30f}, hi[2] = {-1e30f, -1e30f};
+    for (int c = 0; c < 8; c++) {
+        float p[3] = {fr->bounds[(c & 1) ? 3 : 0], fr->bounds[(c & 2) ? 4 : 1], fr->bounds[(c & 4) ? 5 : 2]};
+        for (int a = 0; a < 2; a++) {
+            float v = fr->light_vp[a] * p[0] + fr->light_vp[4 + a] * p[1] + fr->light_vp[8 + a] * p[2] + fr->light_vp[12 + a];
+            if (v < lo[a]) lo[a] = v;
+            if (v > hi[a]) hi[a] = v;
+        }
+    }
+    for (int a = 0; a < 2; a++) {
+        int l = (int)floorf((lo[a] * 0.5f + 0.5f) * (float)size) - margin, h = (int)ceilf((hi[a] * 0.5f + 0.5f) * (float)size) + margin;
+        box[a] = l < 0 ? 0 : l;
+        box[a + 2] = h > size - 1 ? size - 1 : h;
+    }
+}
 
 static void release(fl_pass *p)
 {
@@ -122,18 +144,31 @@ static fl_status shadow_run(fl_pass *p, fl_frame *fr)
         st = fl_pass_parts_draw(fr, s->part_depth.id);
     }
     flgl.Disable(GL_DEPTH_TEST);
-    float sigma = blur_sigma(s->size);
+    float sigma = blur_sigma(s->size), w[FL_VSM_MAX_RADIUS + 1], wsum = 0.0f;
     int radius = (int)ceilf(2.5f * sigma);
+    if (radius > FL_VSM_MAX_RADIUS) radius = FL_VSM_MAX_RADIUS;
+    for (int k = 0; k <= radius; k++) w[k] = expf(-0.5f * (float)(k * k) / (sigma * sigma)), wsum += (k ? 2.0f : 1.0f) * w[k];
+    for (int k = 0; k <= radius; k++) w[k] /= wsum;   /* the taps' weights, once per frame, not per texel */
+    /* Lookups land within a texel of the face's footprint (bilinear): the vertical pass blurs that
+     * (+ 2 texels), the horizontal one that grown by the vertical radius; the rest keeps the
+     * cleared moments (nothing in the way), which no lookup reads. */
+    int box[2][4];
+    footprint(fr, s->size, 2 + radius, box[0]);
+    footprint(fr, s->size, 2, box[1]);
+    box[0][0] = box[1][0], box[0][2] = box[1][2];   /* pass 0 runs along x: only its rows grow */
     const GLuint fbo[2] = {s->fbo_tmp, s->fbo_back}, src[2] = {s->moments, s->tmp};
+    flgl.Enable(GL_SCISSOR_TEST);
     for (int pass = 0; pass < 2 && !st; pass++) {
         flgl.BindFramebuffer(GL_FRAMEBUFFER, fbo[pass]);
+        flgl.Scissor(box[pass][0], box[pass][1], box[pass][2] - box[pass][0] + 1, box[pass][3] - box[pass][1] + 1);
         flgl.UseProgram(s->blur.id);
         fl_pass_bind(s->blur.id, "u_src", 0, src[pass]);
         flgl.Uniform2i(flgl.GetUniformLocation(s->blur.id, "u_dir"), pass == 0, pass == 1);
         flgl.Uniform1i(flgl.GetUniformLocation(s->blur.id, "u_radius"), radius);
-        flgl.Uniform1f(flgl.GetUniformLocation(s->blur.id, "u_sigma"), sigma);
+        flgl.Uniform1fv(flgl.GetUniformLocation(s->blur.id, "u_weight"), radius + 1, w);
         st = fl_gl_quad_draw();
     }
+    flgl.Disable(GL_SCISSOR_TEST);
     fl_pass_unbind(1);
     flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
     if (!st) fr->shadow_tex = s->moments;
