@@ -4,6 +4,7 @@
  * vertex buffer) and the GL pass (displace.vert: drawing, and transform feedback to read the
  * vertices back). */
 #include "fl_gl.h"
+#include "fl_displace_simd.h"
 #include "fl_threads.h"
 
 #include <math.h>
@@ -29,6 +30,10 @@ static int by_position(const void *a, const void *b)
 }
 
 #define FL_RING_WELD_DOT 0.9f   /* copies whose normals are within ~25° share a ring */
+
+static void ring_normal(const fl_displace_rings *r, uint32_t v, const float *pos, float *n);
+static float dot3(const float *a, const float *b);
+static void normalize3(float *a);
 
 fl_status fl_displace_rings_build(const fl_mesh_view *m, fl_displace_rings *out)
 {
@@ -75,6 +80,14 @@ fl_status fl_displace_rings_build(const fl_mesh_view *m, fl_displace_rings *out)
         }
     for (uint32_t v = 0; v < nv; v++) out->first[v] = gfirst[group[v]], out->count[v] = gcount[group[v]];
     out->vertex_count = (uint32_t)nv, out->entry_count = (uint32_t)total;
+    /* the rest normal of each ring, as normals_range computes it (the same bits), once */
+    if (!(out->rest_normal = malloc((nv ? nv : 1) * 3 * sizeof(float)))) goto nomem;
+    for (uint32_t v = 0; v < nv; v++) {
+        float *n = out->rest_normal + 3 * (size_t)v;
+        ring_normal(out, v, m->positions, n);
+        if (dot3(n, n) > 0.0f) normalize3(n);
+        else n[0] = n[1] = n[2] = 0.0f;
+    }
     goto done;
 nomem:
     fl_displace_rings_free(out);
@@ -87,7 +100,7 @@ done:
 void fl_displace_rings_free(fl_displace_rings *r)
 {
     if (!r) return;
-    free(r->first), free(r->count), free(r->tri);
+    free(r->first), free(r->count), free(r->tri), free(r->rest_normal);
     memset(r, 0, sizeof *r);
 }
 
@@ -160,19 +173,25 @@ static void ring_normal(const fl_displace_rings *r, uint32_t v, const float *pos
     }
 }
 
-/* Normals of vertices [v0, v1) from the displaced positions of all vertices. */
+/* Normals of vertices [v0, v1) from the displaced positions of all vertices. fast: the rest
+ * normals built with the rings and the displaced ring sums in AVX2 (the same bits). */
 static void normals_range(const fl_mesh_view *m, const fl_displace_rings *r, const float *pos, float *out_nrm,
-                          uint32_t v0, uint32_t v1)
+                          uint32_t v0, uint32_t v1, int fast)
 {
     for (uint32_t v = v0; v < v1; v++) {
         const float *N = m->normals + 3 * v;
         float *no = out_nrm + 3 * v, n0[3], n1[3];
         memcpy(no, N, 3 * sizeof(float));
         if (!(m->deform[v] > 0.5f)) continue;
-        ring_normal(r, v, m->positions, n0);
-        ring_normal(r, v, pos, n1);
+        if (fast) {
+            memcpy(n0, r->rest_normal + 3 * (size_t)v, sizeof n0);   /* unit, or 0 */
+            fl_displace_avx2_ring_normal(r, v, pos, n1);
+        } else {
+            ring_normal(r, v, m->positions, n0);
+            ring_normal(r, v, pos, n1);
+        }
         if (!(dot3(n0, n0) > 0.0f) || !(dot3(n1, n1) > 0.0f)) continue;
-        normalize3(n0);
+        if (!fast) normalize3(n0);
         normalize3(n1);
         /* Rotate N by the rotation taking n0 to n1 (Rodrigues, as in displace.vert). */
         float rr[3], vx[3], vn[3];
@@ -194,7 +213,7 @@ void fl_displace_cpu(const fl_mesh_view *m, const fl_displace_rings *r, int w, i
                      float *out_pos, float *out_nrm)
 {
     for (uint32_t v = 0; v < m->vertex_count; v++) displaced(m, w, h, map, v, out_pos + 3 * v);
-    normals_range(m, r, out_pos, out_nrm, 0, m->vertex_count);
+    normals_range(m, r, out_pos, out_nrm, 0, m->vertex_count, 0);
 }
 
 /* Threaded: positions over vertex chunks, then (every position known) normals over chunks. */
@@ -204,6 +223,7 @@ typedef struct displace_job {
     const float *map;
     int w, h;
     float *pos, *nrm;
+    int simd;   /* fl_displace_avx2_* first */
 } displace_job;
 
 enum { DISPLACE_CHUNK = 1024 };   /* vertices per task */
@@ -214,11 +234,13 @@ static void chunk_range(const displace_job *j, int c0, int c1, uint32_t *v0, uin
     if (*v1 > j->m->vertex_count) *v1 = j->m->vertex_count;
 }
 
+/* AVX2 where the CPU has it (fl_displace_avx2.c: the same bits), plain C for the rest */
 static void position_chunks(void *ctx, int c0, int c1)
 {
     const displace_job *j = ctx;
     uint32_t v0, v1;
     chunk_range(j, c0, c1, &v0, &v1);
+    if (j->simd) v0 = fl_displace_avx2_positions(j->m, j->w, j->h, j->map, v0, v1, j->pos);
     for (uint32_t v = v0; v < v1; v++) displaced(j->m, j->w, j->h, j->map, v, j->pos + 3 * v);
 }
 
@@ -227,13 +249,13 @@ static void normal_chunks(void *ctx, int c0, int c1)
     const displace_job *j = ctx;
     uint32_t v0, v1;
     chunk_range(j, c0, c1, &v0, &v1);
-    normals_range(j->m, j->r, j->pos, j->nrm, v0, v1);
+    normals_range(j->m, j->r, j->pos, j->nrm, v0, v1, j->simd && j->r->rest_normal);
 }
 
 void fl_displace_cpu_threads(const fl_mesh_view *m, const fl_displace_rings *r, int w, int h, const float *map,
                              float *out_pos, float *out_nrm, fl_threads *t)
 {
-    displace_job j = {m, r, map, w, h, out_pos, out_nrm};
+    displace_job j = {m, r, map, w, h, out_pos, out_nrm, fl_displace_avx2_usable()};
     int chunks = (int)((m->vertex_count + DISPLACE_CHUNK - 1) / DISPLACE_CHUNK);
     fl_threads_run(t, chunks, 2, position_chunks, &j);
     fl_threads_run(t, chunks, 2, normal_chunks, &j);

@@ -11,6 +11,8 @@
 #define FL_BENCH_SCENARIOS_H
 
 #include "facelib.h"
+#include "fl_displace_simd.h"   /* private: the kernel comparison names the CPU path's displacement kernel */
+#include "fl_threads.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -189,7 +191,32 @@ static double thread_ms(void)
     return (double)ts.tv_sec * 1e3 + (double)ts.tv_nsec * 1e-6;
 }
 
-static void kernels(FILE *o, fl_package *pkg, int reps)
+/* fl_displace_cpu (plain C) vs the CPU path's kernel (AVX2 where there) on one thread, per call */
+static void displace_kernels(FILE *o, fl_package *pkg, int lod, const float *map, int w, int h, int reps)
+{
+    fl_mesh_view m;
+    fl_displace_rings r;
+    if (fl_package_lod(pkg, lod, &m) || fl_displace_rings_build(&m, &r)) return;
+    size_t n3 = (size_t)m.vertex_count * 3;
+    float *p = malloc(n3 * 4), *n = malloc(n3 * 4);
+    double t[2] = {0};
+    for (int k = 0; k < reps; k++) {
+        double t0 = thread_ms();
+        fl_displace_cpu(&m, &r, w, h, map, p, n);
+        double t1 = thread_ms();
+        fl_displace_cpu_threads(&m, &r, w, h, map, p, n, NULL);
+        double t2 = thread_ms();
+        t[0] += (t1 - t0) / reps, t[1] += (t2 - t1) / reps;
+    }
+    fprintf(o, ", \"displace_c_ms\": %.4f, \"displace_fast_ms\": %.4f, \"displace_kernel\": \"%s\"", t[0], t[1],
+            fl_displace_avx2_usable() ? "avx2" : "c");
+    fprintf(stderr, "kernels: displace (lod %d, %u vertices) plain C %.3f ms, %s %.3f ms\n", lod, m.vertex_count, t[0],
+            fl_displace_avx2_usable() ? "AVX2" : "C", t[1]);
+    free(p), free(n);
+    fl_displace_rings_free(&r);
+}
+
+static void kernels(FILE *o, fl_package *pkg, int lod, int reps)
 {
     int w, h, n = fl_package_map_count(pkg);
     fl_package_map_size(pkg, &w, &h);
@@ -232,9 +259,11 @@ static void kernels(FILE *o, fl_package *pkg, int reps)
         fl_sparse_maps_counts(s, &mt, &ot);
         fprintf(o, ", \"kernels\": {\"compose_dense_ms\": %.4f, \"compose_sparse_ms\": %.4f, \"sim_substep_dense_ms\": %.4f, "
                 "\"sim_substep_tiles_ms\": %.4f, \"substeps_60hz\": %d, \"map_tiles\": %zu, \"map_tiles_dense\": %zu, "
-                "\"sparse_mb\": %.3f, \"sim_tiles\": %d, \"clock\": \"thread CPU time, 1 thread\"}", t[0], t[1], t[2], t[3],
+                "\"sparse_mb\": %.3f, \"sim_tiles\": %d, \"clock\": \"thread CPU time, 1 thread\"", t[0], t[1], t[2], t[3],
                 fl_sim_substeps(&p, 1.0f / 60), mt, (size_t)((w + 7) / 8) * (size_t)((h + 7) / 8) * (size_t)n,
                 fl_sparse_maps_bytes(s) / 1048576.0, fl_sim_grid_tiles(g));
+        displace_kernels(o, pkg, lod, E, w, h, reps * 4);
+        fprintf(o, "}");
         fprintf(stderr, "kernels: compose dense %.3f ms, sparse %.3f ms; sim sub-step dense %.3f ms, tiles %.3f ms\n", t[0], t[1],
                 t[2], t[3]);
     }
@@ -320,7 +349,7 @@ static int run_json(fl_package *pkg, fl_gl_context *ctx, const char *path, int f
         fprintf(o, "}, \"peer\": null");
     }
     free(shapes), free(rest);
-    if (!rc) kernels(o, pkg, 5);
+    if (!rc) kernels(o, pkg, lod, 5);
     fprintf(o, ", \"peak_rss_mb\": %.2f, \"package_cpu_mb\": %.3f}\n", peak_rss_mb(), fl_package_cpu_bytes(pkg) / 1048576.0);
     fclose(o);
     return rc;

@@ -3,11 +3,13 @@
  *    the sparse interpolation == fl_interp_cpu;
  *  - the tiled skin-sim step == fl_sim_step_cpu while awake; at rest tiles sleep (no work),
  *    a change of E wakes only the tiles around it, and the result stays with the reference;
+ *  - the CPU displacement (AVX2) == fl_displace_cpu bit for bit on every LOD;
  *  - every stage gives the same bits on 1 and 2 threads (compose, interp, sim, displace,
  *    through the face object).
  * No GL needed except for the face-level check. Speed is the benchmark's business. */
 #include "facelib.h"
 #include "fl_test.h"
+#include "fl_displace_simd.h"
 #include "fl_threads.h"
 
 #include <math.h>
@@ -48,6 +50,37 @@ static double max_abs(const float *a, size_t n)
     double m = 0;
     for (size_t i = 0; i < n; i++) m = fmax(m, fabs(a[i]));
     return m;
+}
+
+/* The CPU path's displacement (AVX2 where the CPU has it, threads) == fl_displace_cpu, the plain
+ * C reference, bit for bit, on each LOD of a real package under a composed map. */
+static void check_displace(const fl_package *pkg, const char *name, int w, int h, const float *map, fl_threads *two)
+{
+    for (int lod = 0; lod < fl_package_lod_count(pkg); lod++) {
+        fl_mesh_view m;
+        fl_displace_rings r;
+        if (fl_package_lod(pkg, lod, &m) || fl_displace_rings_build(&m, &r)) { CHECK(0); return; }
+        size_t n3 = (size_t)m.vertex_count * 3;
+        float *p0 = malloc(n3 * 4), *n0 = malloc(n3 * 4), *p1 = malloc(n3 * 4), *n1 = malloc(n3 * 4), *p2 = malloc(n3 * 4),
+              *n2 = malloc(n3 * 4);
+        fl_displace_cpu(&m, &r, w, h, map, p0, n0);
+        fl_displace_cpu_threads(&m, &r, w, h, map, p1, n1, NULL);
+        fl_displace_cpu_threads(&m, &r, w, h, map, p2, n2, two);
+        size_t dp1 = 0, dn1 = 0, dp2 = 0, dn2 = 0, moved = 0;
+        max_abs_diff(p0, p1, n3, &dp1), max_abs_diff(n0, n1, n3, &dn1);
+        max_abs_diff(p0, p2, n3, &dp2), max_abs_diff(n0, n2, n3, &dn2);
+        for (size_t i = 0; i < n3; i++) moved += p0[i] != m.positions[i];
+        printf("  %s lod %d (%u vertices, %s): displace vs reference %zu positions, %zu normals differ; 2 threads %zu, %zu "
+               "(%zu coordinates moved)\n", name, lod, m.vertex_count, fl_displace_avx2_usable() ? "AVX2" : "plain C", dp1, dn1,
+               dp2, dn2, moved);
+        CHECK(moved > 0);
+        CHECK_EQ_INT(dp1, 0);
+        CHECK_EQ_INT(dn1, 0);
+        CHECK_EQ_INT(dp2, 0);
+        CHECK_EQ_INT(dn2, 0);
+        free(p0), free(n0), free(p1), free(n1), free(p2), free(n2);
+        fl_displace_rings_free(&r);
+    }
 }
 
 /* weights: a few off, some negative, some above 1 */
@@ -97,6 +130,7 @@ static void test_sparse_compose(const char *name)
         CHECK(e <= 1e-6 * mx);   /* same operations in the same order: bit-equal on our compilers */
         CHECK_EQ_INT(differ2, 0);
     }
+    check_displace(pkg, name, w, h, dense, two);
     /* interpolation over the touched tiles == fl_interp_cpu (keys composed sparsely) */
     float *keys[4];
     for (int k = 0; k < 4; k++) {

@@ -1,0 +1,14 @@
+/* fl_displace_simd.h: the CPU displacement's AVX2 kernels (fl_displace_avx2.c), private to
+ * libfacelib, the same bits as fl_displace.c's plain C. Positions: vertices [v0, v1), returning
+ * where it stopped (v0 when AVX2 is not there); the C code does the rest. */
+#ifndef FL_DISPLACE_SIMD_H
+#define FL_DISPLACE_SIMD_H
+
+#include "facelib.h"
+
+int fl_displace_avx2_usable(void);   /* this CPU runs AVX2 (and the library was built for x86-64) */
+uint32_t fl_displace_avx2_positions(const fl_mesh_view *m, int w, int h, const float *map, uint32_t v0, uint32_t v1, float *pos);
+/* ring_normal of vertex v over the positions pos (one vertex: the caller loops) */
+void fl_displace_avx2_ring_normal(const fl_displace_rings *r, uint32_t v, const float *pos, float n[3]);
+
+#endif /* FL_DISPLACE_SIMD_H */
