@@ -24,8 +24,12 @@ venv: .venv/.stamp
 # C runtime: targets runtime, test-runtime, install-runtime live in runtime/runtime.mk.
 include runtime/runtime.mk
 
-test-python: deps venv
-	$(PY) -m pytest -q -p no:cacheprovider tests/authoring
+# The ICT-FaceKit and Lee Perry-Smith packages the runtime tests bake (runtime.mk) are the ones
+# the Python tests' fixtures take (same commands): each face is baked once per `make test`.
+PY_MADE := $(filter $(RT_DATA)/ict.facepkg/package.json $(RT_DATA)/lps.facepkg/package.json,$(RT_REAL_DATA))
+test-python: deps venv $(PY_MADE)
+	$(foreach p,$(PY_MADE),$(if $(findstring ict.,$(p)),FACELIB_TEST_ICT_PKG,FACELIB_TEST_LPS_PKG)=$(CURDIR)/$(dir $(p))) \
+	    $(PY) -m pytest -q -p no:cacheprovider tests/authoring
 
 test: deps all test-python test-runtime
 

@@ -57,6 +57,17 @@ def demo_package(demo_face_dir, tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def demo_package_128(demo_face_dir, tmp_path_factory) -> Path:
+    """The default face's blend shapes baked at 128², no options (read-only for tests)."""
+    from facelib_bake.cli import main
+
+    pkg = tmp_path_factory.mktemp("demo_pkg_128") / "demo.facepkg"
+    assert main(["bake", str(demo_face_dir / "neutral.obj"), "-b", str(demo_face_dir / "targets"),
+                 "--out", str(pkg), "--map-size", "128", "-q"]) == 0
+    return pkg
+
+
+@pytest.fixture(scope="session")
 def demo_muscle_package(demo_face_dir, tmp_path_factory) -> Path:
     """The default face with its blend shapes AND its placed muscles, baked at 128² (a
     mixed package, as `make demo` bakes it; read-only for tests)."""
@@ -72,12 +83,31 @@ def demo_muscle_package(demo_face_dir, tmp_path_factory) -> Path:
     return pkg
 
 
+def made_package(env: str) -> Path | None:
+    """A package `make test` baked already for the runtime tests with the same command a
+    fixture would run, named in the environment variable ENV (FACELIB_TEST_ICT_PKG,
+    FACELIB_TEST_LPS_PKG): taken once `check` passes on it, so a real face is baked once per
+    `make test`, not twice. None when ENV is unset (pytest run by hand bakes its own)."""
+    from facelib_bake.cli import main
+
+    made = os.environ.get(env)
+    if not made:
+        return None
+    pkg = Path(made)
+    assert (pkg / "package.json").is_file(), f"{env}={made} has no package.json"
+    assert main(["check", str(pkg)]) == 0, f"check failed on {pkg}"
+    return pkg
+
+
 @pytest.fixture(scope="session")
 def ict_pkg(ict_dir, tmp_path_factory):
     """ICT-FaceKit's 57 shapes baked at 512² (one bake per session, shared by test_bake_ict
-    and the talking-head tests)."""
+    and the talking-head tests; read-only for tests)."""
     from facelib_bake.cli import main
 
+    made = made_package("FACELIB_TEST_ICT_PKG")
+    if made:
+        return made
     out = tmp_path_factory.mktemp("ict") / "ict.facepkg"
     rc = main(["bake", str(ict_dir / "generic_neutral_mesh.obj"), "-b", str(ict_dir), "--out", str(out), "-q"])
     assert rc == 0

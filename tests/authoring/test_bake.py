@@ -15,19 +15,13 @@ from facelib_bake.raster import sample_bilinear
 
 
 @pytest.fixture(scope="session")
-def demo_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demo") / "face"
-    assert main(["demo-face", "--out", str(out)]) == 0
-    return out
+def demo_dir(demo_face_dir):
+    return demo_face_dir     # conftest.py: `facelib-bake demo-face` once per session
 
 
 @pytest.fixture(scope="session")
-def demo_pkg(demo_dir, tmp_path_factory):
-    pkg = tmp_path_factory.mktemp("pkg") / "demo.facepkg"
-    rc = main(["bake", str(demo_dir / "neutral.obj"), "-b", str(demo_dir / "targets"), "--out", str(pkg),
-               "--map-size", "128", "-q"])
-    assert rc == 0
-    return pkg
+def demo_pkg(demo_package_128):
+    return demo_package_128  # conftest.py: the blend shapes at 128²
 
 
 def tree_digest(root: Path) -> dict:

@@ -10,7 +10,6 @@ from pathlib import Path
 
 import pytest
 
-from facelib_bake.cli import main
 
 REPO = Path(__file__).resolve().parents[2]
 PREFIX = REPO / "build" / "gltf-validator"
@@ -45,12 +44,8 @@ def validator() -> Path:
     return PREFIX
 
 
-def test_baked_glb_passes_the_khronos_validator(validator, tmp_path):
-    demo = tmp_path / "face"
-    assert main(["demo-face", "--out", str(demo)]) == 0
-    pkg = tmp_path / "v.facepkg"
-    assert main(["bake", str(demo / "neutral.obj"), "-b", str(demo / "targets"), "--out", str(pkg),
-                 "--map-size", "128", "-q"]) == 0
+def test_baked_glb_passes_the_khronos_validator(validator, demo_package_128):
+    pkg = demo_package_128     # conftest.py: the default face's blend shapes at 128²
     r = subprocess.run(["node", "-e", SCRIPT, str(validator), str(pkg / "geometry" / "lod0.glb")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr

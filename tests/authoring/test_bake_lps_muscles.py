@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import made_package
 from facelib_bake.cli import main
 from facelib_bake.frames import fold_weld
 
@@ -17,6 +18,9 @@ LANDMARKS = REPO / "tests" / "data" / "lee-perry-smith.landmarks.json"
 
 @pytest.fixture(scope="session")
 def lps_muscle_pkg(lps_dir, tmp_path_factory):
+    made = made_package("FACELIB_TEST_LPS_PKG")      # the same bake, plus its colour and normal maps
+    if made:
+        return 0, made
     tmp = tmp_path_factory.mktemp("lps_muscles")
     glb = lps_dir / "LeePerrySmith.glb"
     rig = tmp / "lps-muscles.json"

@@ -96,10 +96,8 @@ def test_rotation_turns_front_down():
 
 # ---- the default face: automatic landmarks, placement, fields
 @pytest.fixture(scope="session")
-def demo_face(tmp_path_factory):
-    d = tmp_path_factory.mktemp("demo_face")
-    assert main(["demo-face", "--out", str(d)]) == 0
-    return d
+def demo_face(demo_face_dir):
+    return demo_face_dir     # conftest.py: `facelib-bake demo-face` once per session
 
 
 @pytest.fixture(scope="session")
