@@ -206,3 +206,32 @@ def test_open_cuts_lee_perry_smiths_sealed_mouth(lps_dir, tmp_path):
     assert len(m.positions) > n and len(m.faces) == len(src.faces)
     moved = np.linalg.norm(m.positions[:n] - src.positions, axis=1)
     assert (moved > 1e-6).sum() < 60 and moved.max() < 0.02 * W
+
+
+def test_open_eyes_cuts_lee_perry_smiths_sealed_lids(lps_dir, tmp_path):
+    from facelib_bake.cli import main
+    from facelib_bake.muscles.landmarks import read_landmarks
+    from pathlib import Path
+    src = load_mesh(lps_dir / "LeePerrySmith.glb", uv_convention="obj")
+    assert find_face_region(src).eyes == []                     # scanned with the lids shut
+    lm_file = Path(__file__).parents[1] / "data" / "lee-perry-smith.landmarks.json"
+    out = tmp_path / "lps_eyes.obj"
+    assert main(["open", str(lps_dir / "LeePerrySmith.glb"), "--uv-convention", "obj", "--landmarks", str(lm_file),
+                 "--eyes", "--no-mouth", "--out", str(out)]) == 0
+    m = load_mesh(out)
+    region = find_face_region(m)
+    assert len(region.eyes) == 2 and region.mouth is None       # the lids are real boundary loops, the mouth stays shut
+    lm = read_landmarks(lm_file, m)
+    for loop, (a, b) in zip(sorted(region.eyes, key=lambda e: m.positions[e][:, 0].mean()), ((36, 39), (42, 45))):
+        P = m.positions[loop]
+        W = np.linalg.norm(lm[b] - lm[a])
+        lo, hi = sorted((lm[a][0], lm[b][0]))
+        print(f"eye {a}-{b}: opening x {P[:, 0].min():.3f}..{P[:, 0].max():.3f}, corners {lo:.3f}..{hi:.3f}, "
+              f"height {np.ptp(P[:, 1]):.3f} (width {W:.3f})")
+        # corner to corner along the lid margin (the inner end runs 0.17 W past 42 on the left eye)
+        assert abs(P[:, 0].min() - lo) < 0.25 * W and abs(P[:, 0].max() - hi) < 0.25 * W
+        assert np.ptp(P[:, 1]) < 0.4 * W
+    n = len(src.positions)
+    moved = np.linalg.norm(m.positions[:n] - src.positions, axis=1)
+    assert len(m.positions) > n and len(m.faces) == len(src.faces)
+    assert (moved > 1e-6).sum() < 80 and moved.max() < 0.02 * np.linalg.norm(lm[45] - lm[36])
