@@ -235,3 +235,28 @@ def test_open_eyes_cuts_lee_perry_smiths_sealed_lids(lps_dir, tmp_path):
     moved = np.linalg.norm(m.positions[:n] - src.positions, axis=1)
     assert len(m.positions) > n and len(m.faces) == len(src.faces)
     assert (moved > 1e-6).sum() < 80 and moved.max() < 0.02 * np.linalg.norm(lm[45] - lm[36])
+
+
+def test_mouth_parts_fill_lee_perry_smiths_mouth_after_open(lps_dir):
+    """Lee Perry-Smith is a shell closed by a concave back, its mouth in the hollow: parity put
+    every tooth outside the head and they shrank 8 times (to 0.66); behind the face they are
+    kept at full size (the lower arch one 5% step: it touches the chin)."""
+    from pathlib import Path
+    from facelib_bake.mesh.open_lips import open_mesh
+    from facelib_bake.muscles.landmarks import read_landmarks
+    from facelib_bake.parts.place import ARCH_WIDTH, Skin, place_mouth_parts
+    lm_file = Path(__file__).parents[1] / "data" / "lee-perry-smith.landmarks.json"
+    src = load_mesh(lps_dir / "LeePerrySmith.glb", uv_convention="obj")
+    m, _ = open_mesh(src, read_landmarks(lm_file, src))
+    lm = read_landmarks(lm_file, m)
+    skin = Skin(m, list(m.parts))
+    parts, notes = place_mouth_parts(lm, skin)
+    W = np.linalg.norm(np.asarray(lm[54]) - np.asarray(lm[48]))
+    scale = {p["name"]: np.linalg.norm(p["matrix"][:3]) / (ARCH_WIDTH * W) for p in parts}
+    print("LPS mouth parts, scale of full size:", {k: round(v, 3) for k, v in scale.items()}, notes)
+    assert skin.shell and scale["teeth_upper"] == pytest.approx(1.0) and min(scale.values()) >= 0.9
+    for p in parts:   # and each is behind the face
+        from facelib_bake.parts.geometry import GENERATORS
+        from facelib_bake.parts.place import matrix_apply
+        P = matrix_apply(p["matrix"], GENERATORS[p["kind"]]().positions)
+        assert skin.outside(P).max() <= 0, p["name"]

@@ -10,8 +10,10 @@
   (62, 66). The arch (unit = its width at the molars) is 1.05 × the mouth width, the incisal
   edges sit on the lip line, the incisors' front 0.12 mouth widths behind the inner lips.
   Every part must lie inside the head: a vertex is outside when it is on the outer side of
-  the skin's nearest triangle; the mouth parts shrink about the incisors (and the
-  cavity about its rim) by 5% steps until none is (at most 8 steps; the report says).
+  the skin's nearest triangle (ray parity on a closed head; on a shell whose hollow holds
+  the mouth, Lee Perry-Smith, when it is not behind the face); the mouth parts shrink about
+  the incisors (and the cavity about its rim) by 5% steps until none is (at most 8 steps;
+  the report says).
 - Jaw: the jaw map (jawOpen, or a map carrying AU26/AU27) is fitted with a rigid rotation
   over the vertices it moves by more than half its largest displacement (Kabsch, trimmed to
   the 60% it explains best, three times: the falloff into the cheeks is not rigid), giving the
@@ -62,15 +64,41 @@ class Skin:
         closed.merge_vertices()
         self.closed = closed if closed.is_watertight else None
 
+        self.shell = False
+
     def outside(self, P: np.ndarray) -> np.ndarray:
         """(n,) signed distance to the skin, > 0 outside (ray parity on a closed head, else the
-        outer side of the nearest skin triangle)."""
+        outer side of the nearest skin triangle; behind the face on a shell, see use_shell)."""
         import trimesh
         q, d, tri = trimesh.proximity.closest_point(self.mesh, P)
+        if self.shell:
+            return np.where(self.behind_face(P), -d, d)
         if self.closed is not None:
             return np.where(self.closed.contains(P), -d, d)
         s = np.sign(np.sum((P - q) * self.mesh.face_normals[tri], axis=1))
         return s * d
+
+    def behind_face(self, P: np.ndarray) -> np.ndarray:
+        """(n,) a ray forward (+Z) from the point leaves through the skin: its last crossing
+        goes out (the triangle faces along the ray)."""
+        from trimesh.ray.ray_triangle import RayMeshIntersector
+        loc, ray, tri = RayMeshIntersector(self.mesh).intersects_location(P, np.tile([0.0, 0.0, 1.0], (len(P), 1)))
+        out = np.zeros(len(P), bool)
+        if len(ray):
+            last = {}
+            for k in np.argsort(loc[:, 2]):   # the furthest crossing along the ray wins
+                last[ray[k]] = tri[k]
+            r = np.fromiter(last.keys(), int)
+            out[r] = self.mesh.face_normals[np.fromiter(last.values(), int), 2] > 0
+        return out
+
+    def use_shell(self, P_inside: np.ndarray) -> bool:
+        """A scan closed by a concave back is a shell (Lee Perry-Smith: the mouth lies in its
+        hollow, so parity and the nearest triangle put every tooth outside): when points that
+        must be inside (just behind the lips) test outside, inside means behind the face."""
+        self.shell = False
+        self.shell = bool((self.outside(P_inside) > 0).all() and self.behind_face(P_inside).all())
+        return self.shell
 
 
 def place_eye(opening: np.ndarray, skin_P: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -162,6 +190,9 @@ def place_mouth_parts(lm: dict, skin: Skin) -> tuple[list[dict], list[str]]:
     lip_z = min(up[2], lo[2])
     front = np.array([0.5 * (rc[0] + lc[0]), lip_y, lip_z - TEETH_BEHIND_LIPS * W])
     notes, out = [], []
+    behind = front - np.array([0.0, 0.0, 0.05 * W])
+    if skin.use_shell(behind[None]):
+        notes.append("the head is a shell (the mouth lies in its hollow): the mouth parts are kept behind the face")
     # groups share one scale (a tooth row and its gums must stay together): kind -> offset
     # from the incisors' front in arch units; the group shrinks about that front
     groups = [
