@@ -8,12 +8,14 @@
 #include "fl_pass.h"
 
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 
 typedef struct shadow_state {
     int size;
     GLuint moments, tmp, depth_rb, fbo_draw, fbo_tmp, fbo_back;
     fl_gl_cached_program depth[2], blur, part_depth;
+    int blur_size;   /* the map size the blur program's taps were built for */
 } shadow_state;
 
 float fl_vsm_visibility(float m1, float m2, float t, float min_variance, float bleed)
@@ -29,7 +31,7 @@ float fl_vsm_visibility(float m1, float m2, float t, float min_variance, float b
 
 /* Blur width: about 1/400 of the map per sigma, whatever its resolution. */
 static float blur_sigma(int size) { return (float)size / 400.0f; }
-#define FL_VSM_MAX_RADIUS 63   /* vsm_blur.frag's weight array (sigma 25 texels: an 8192² map) */
+#define FL_VSM_MAX_RADIUS 63   /* taps each side (sigma 20 texels: an 8192² map needs 52) */
 
 /* The texels the face can cover in the light's view: the light-space box of the corners of its
  * bounds (lod 0 grown by the largest displacement), grown by `margin` texels, clipped to the map
@@ -115,6 +117,26 @@ void fl_shadow_light_matrix(const float bounds[6], const float light[3], const f
     out[15] = 1.0f;
 }
 
+/* The blur's program for this map size: radius and tap weights compiled in (a constant loop
+ * llvmpipe unrolls; weights printed exactly, %.9e), rebuilt when the size changes. */
+static fl_status blur_program(shadow_state *s, int *radius)
+{
+    float sigma = blur_sigma(s->size), w[FL_VSM_MAX_RADIUS + 1], wsum = 0.0f;
+    int r = (int)ceilf(2.5f * sigma);
+    if (r > FL_VSM_MAX_RADIUS) r = FL_VSM_MAX_RADIUS;
+    *radius = r;
+    if (s->blur.id && s->blur.epoch == fl_gl_epoch && s->blur_size == s->size) return FL_OK;
+    if (s->blur.id && s->blur.epoch == fl_gl_epoch) flgl.DeleteProgram(s->blur.id);
+    s->blur.id = 0;
+    for (int k = 0; k <= r; k++) w[k] = expf(-0.5f * (float)(k * k) / (sigma * sigma)), wsum += (k ? 2.0f : 1.0f) * w[k];
+    char defines[32 + 16 * (FL_VSM_MAX_RADIUS + 1)];
+    int n = snprintf(defines, sizeof defines, "FL_VSM_RADIUS %d\nFL_VSM_WEIGHTS ", r);
+    for (int k = 0; k <= r; k++) n += snprintf(defines + n, sizeof defines - (size_t)n, "%s%.9e", k ? ", " : "", w[k] / wsum);
+    fl_status st = fl_gl_cached_variant(&s->blur, "vsm blur", "quad.vert", "vsm_blur.frag", defines);
+    if (!st) s->blur_size = s->size;
+    return st;
+}
+
 static fl_status shadow_run(fl_pass *p, fl_frame *fr)
 {
     shadow_state *s = p->state;
@@ -127,7 +149,7 @@ static fl_status shadow_run(fl_pass *p, fl_frame *fr)
     fl_shadow_light_matrix(fr->bounds, fr->view->light, up, fr->light_vp);
     GLuint prog = 0;
     fl_status st = fl_pass_face_program(fr, s->depth, "vsm depth", "vsm_depth.frag", NULL, &prog);
-    if (!st) st = fl_gl_cached(&s->blur, "vsm blur", "quad.vert", "vsm_blur.frag");
+
     if (!st && fr->parts) st = fl_gl_cached(&s->part_depth, "vsm depth (parts)", "parts.vert", "vsm_depth.frag");
     if (st) return st;
     flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo_draw);
@@ -144,11 +166,8 @@ static fl_status shadow_run(fl_pass *p, fl_frame *fr)
         st = fl_pass_parts_draw(fr, s->part_depth.id);
     }
     flgl.Disable(GL_DEPTH_TEST);
-    float sigma = blur_sigma(s->size), w[FL_VSM_MAX_RADIUS + 1], wsum = 0.0f;
-    int radius = (int)ceilf(2.5f * sigma);
-    if (radius > FL_VSM_MAX_RADIUS) radius = FL_VSM_MAX_RADIUS;
-    for (int k = 0; k <= radius; k++) w[k] = expf(-0.5f * (float)(k * k) / (sigma * sigma)), wsum += (k ? 2.0f : 1.0f) * w[k];
-    for (int k = 0; k <= radius; k++) w[k] /= wsum;   /* the taps' weights, once per frame, not per texel */
+    int radius = 0;
+    if (!st) st = blur_program(s, &radius);
     /* Lookups land within a texel of the face's footprint (bilinear): the vertical pass blurs that
      * (+ 2 texels), the horizontal one that grown by the vertical radius; the rest keeps the
      * cleared moments (nothing in the way), which no lookup reads. */
@@ -164,8 +183,6 @@ static fl_status shadow_run(fl_pass *p, fl_frame *fr)
         flgl.UseProgram(s->blur.id);
         fl_pass_bind(s->blur.id, "u_src", 0, src[pass]);
         flgl.Uniform2i(flgl.GetUniformLocation(s->blur.id, "u_dir"), pass == 0, pass == 1);
-        flgl.Uniform1i(flgl.GetUniformLocation(s->blur.id, "u_radius"), radius);
-        flgl.Uniform1fv(flgl.GetUniformLocation(s->blur.id, "u_weight"), radius + 1, w);
         st = fl_gl_quad_draw();
     }
     flgl.Disable(GL_SCISSOR_TEST);
