@@ -88,20 +88,38 @@ static void render_eye(int part, float zoom, uint8_t *rgba, fl_view *view)
     fl_gl_context_read_rgba(ctx, rgba);
 }
 
-static void test_rendered_pupil_follows_the_gaze(void)
+/* The left eye's part, its iris centre (apex) and a picture for its close-ups, rendered at
+ * quality 0: no shadows (the lids' shadow on the ball would read as pupil); -1 if none. */
+static int eye_close_ups(double apex[3], uint8_t **rgba)
 {
     int i = find_part(pkg, "eye_left");
-    if (i < 0) return;
-    double apex[3];
+    if (i < 0) return -1;
     apex_of(pkg, i, apex);
-    uint8_t *rgba = malloc((size_t)W * H * 4);
-    /* quality 0: no shadows (the lids' shadow on the ball would read as pupil) */
+    *rgba = malloc((size_t)W * H * 4);
     fl_render_options ro;
     fl_render_default_options(&ro);
     ro.quality = 0;
     fl_face_set_render(face, &ro);
-    /* across only: the lids do not follow the gaze, and looking up the upper lid covers the
-     * pupil's top (the matrices' pitch is checked in test_gaze_turns_the_iris_centre) */
+    return i;
+}
+
+static void eye_close_ups_done(uint8_t *rgba)
+{
+    fl_render_options ro;
+    fl_render_default_options(&ro);
+    fl_face_set_render(face, &ro);
+    fl_face_set_gaze(face, -1, 0, 0);
+    free(rgba);
+}
+
+static void test_rendered_pupil_follows_the_gaze(void)
+{
+    double apex[3];
+    uint8_t *rgba;
+    int i = eye_close_ups(apex, &rgba);
+    if (i < 0) return;
+    /* across only (pitch moves the lids too: test_lids_follow_the_gaze; the matrices' pitch is
+     * checked in test_gaze_turns_the_iris_centre) */
     static const float gaze[][2] = {{0, 0}, {25, 0}, {-25, 0}};
     double worst = 0.0, rest_gl[2] = {0, 0}, rest_cpu[2] = {0, 0};
     for (size_t g = 0; g < sizeof gaze / sizeof gaze[0]; g++) {
@@ -149,10 +167,7 @@ static void test_rendered_pupil_follows_the_gaze(void)
         if (g == 2) CHECK(px < W / 2 - 10);
     }
     printf("gaze: rendered pupil motion vs the CPU apex's, worst %.0f%% at %dx%d (zoom 5)\n", 100 * worst, W, H);
-    fl_render_default_options(&ro);
-    fl_face_set_render(face, &ro);
-    fl_face_set_gaze(face, -1, 0, 0);
-    free(rgba);
+    eye_close_ups_done(rgba);
 }
 
 /* The pupil's visible pixels in an eye close-up at gaze (0, pitch): dark pixels within 0.6 of
@@ -175,15 +190,10 @@ static int pupil_pixels(int part, const double apex[3], float pitch, uint8_t *rg
  * looking down it falls: the pupil stays in view at +20°, and the lid vertices move that way. */
 static void test_lids_follow_the_gaze(void)
 {
-    int i = find_part(pkg, "eye_left");
-    if (i < 0) return;
     double apex[3];
-    apex_of(pkg, i, apex);
-    uint8_t *rgba = malloc((size_t)W * H * 4);
-    fl_render_options ro;
-    fl_render_default_options(&ro);
-    ro.quality = 0;
-    fl_face_set_render(face, &ro);
+    uint8_t *rgba;
+    int i = eye_close_ups(apex, &rgba);
+    if (i < 0) return;
     int rest = pupil_pixels(i, apex, 0, rgba), up_on = pupil_pixels(i, apex, 20, rgba);
     fl_face_set_lids_follow_gaze(face, 0);
     int up_off = pupil_pixels(i, apex, 20, rgba);
@@ -213,10 +223,8 @@ static void test_lids_follow_the_gaze(void)
                s > 0 ? "up" : "down", dy, r, r * sin(20 * PI / 180));
         CHECK_MSG(dy * s > 0.1 * r, "looking %s: the lid moved %g", s > 0 ? "up" : "down", dy);
     }
-    fl_face_set_gaze(face, -1, 0, 0);
-    fl_render_default_options(&ro);
-    fl_face_set_render(face, &ro);
-    free(rgba), free(on), free(off), free(nrm);
+    eye_close_ups_done(rgba);
+    free(on), free(off), free(nrm);
 }
 
 static void invert_affine(const float m[16], double out[12])  /* rows of [A⁻¹ | −A⁻¹t] */
