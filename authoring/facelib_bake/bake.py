@@ -285,6 +285,11 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             from .speech.visemes import library_for
             own = {e["name"] for e in expressions or []}
             vis, lost = library_for(map_entries, visemes)
+            from .speech.closure import close_bilabials
+            vis, note = close_bilabials(vis, names, D, mesh.positions, landmarks or {},
+                                        face_region.mouth if face_region is not None else None)
+            if note:
+                notes.append(note)
             exprs += [e for e in vis if e["name"] not in own]
             if lost:
                 notes.append(f"viseme library: no map for {', '.join(lost)} (those terms are left out)")

@@ -18,7 +18,8 @@
  *
  *   facelib-render PACKAGE --track track.json [--fps 30] --out talk.mp4 | --out frames/
  *                  [--audio speech.wav] [--simulate] [--frames A:B] [--probe-vertices I,J,… --probe-out F.csv]
- *                  (and --size, --backend, --lod, --half, --quality, --camera, --light; --texture-size N:
+ *                  (and --size, --backend, --lod, --half, --quality, --camera, --light, --parts, --zoom, --focus;
+ *                  --texture-size N:
  *                  irradiance and scatter texels per side, 256..1024, default the map size; --shadow-size N:
  *                  shadow map texels per side, default 1024)
  *
@@ -90,7 +91,23 @@ typedef struct track_job {
     const char *track, *audio, *probe, *probe_out;
     float fps;
     int simulate, first, last;   /* frames [first, last) (last = -1: to the end) */
+    int parts, has_focus;        /* --parts, --zoom/--focus as for one frame */
+    float zoom, focus[3];
 } track_job;
+
+/* --zoom/--focus: magnify about the focus in normalised device coordinates. */
+static void zoom_view(fl_view *view, float zoom, const float focus[3], int has_focus)
+{
+    if (!(zoom > 1.0f) && !has_focus) return;
+    float c[4];
+    for (int r = 0; r < 4; r++)
+        c[r] = view->mvp[r] * focus[0] + view->mvp[4 + r] * focus[1] + view->mvp[8 + r] * focus[2] + view->mvp[12 + r];
+    float cx = has_focus ? c[0] / c[3] : 0.0f, cy = has_focus ? c[1] / c[3] : 0.0f;
+    for (int col = 0; col < 4; col++) {
+        float *m = view->mvp + 4 * col;
+        m[0] = zoom * (m[0] - cx * m[3]), m[1] = zoom * (m[1] - cy * m[3]);
+    }
+}
 
 static double now_s(void)
 {
@@ -199,6 +216,7 @@ static int render_track(const char *pkg_dir, const track_job *job, const char *o
         code = fail(st, 1);
         goto done;
     }
+    fl_face_set_parts(face, job->parts);
     rgba = malloc((size_t)w * (size_t)h * 4);
     if (!rgba) { code = fail(FL_E_NOMEM, 1); goto done; }
     if (nprobe) {
@@ -237,6 +255,7 @@ static int render_track(const char *pkg_dir, const track_job *job, const char *o
             fl_view view = view0;
             fl_track_pose(track, t, pose, gaze);
             fl_view_pose(pkg, pose, &view);
+            zoom_view(&view, job->zoom, job->focus, job->has_focus);
             fl_face_set_gaze(face, -1, fmaxf(-60.0f, fminf(60.0f, gaze[0])), fmaxf(-60.0f, fminf(60.0f, gaze[1])));   /* the eyes (issue 11) */
             if ((st = fl_gl_context_bind_target(ctx))) { code = fail(st, 1); goto done; }
             fl_gl_clear(0.18f, 0.19f, 0.21f);
@@ -378,6 +397,8 @@ int main(int argc, char **argv)
         if (weights || expression || dump || sim_steps) return usage("--track does not go with --weights, --expression, --dump-map or --sim-steps");
         if (!out && !job.probe_out) return usage("--out is required");
         if (strcmp(backend, "osmesa") && strcmp(backend, "egl") && strcmp(backend, "cpu")) return usage("--backend must be osmesa, egl or cpu");
+        job.parts = parts, job.zoom = zoom, job.has_focus = has_focus;
+        memcpy(job.focus, focus, sizeof focus);
         return render_track(pkg_dir, &job, out ? out : "", backend, w, h, lod, half, &ro, yaw, pitch, dist, light);
     }
     if (!out) return usage("--out is required");
@@ -421,16 +442,7 @@ int main(int argc, char **argv)
     if (st) { code = fail(st, 1); goto done; }
     fl_view view;
     fl_view_orbit(pkg, w, h, yaw, pitch, dist, light, &view);
-    if (zoom > 1.0f || has_focus) {   /* magnify about the focus in normalised device coordinates */
-        float c[4];
-        for (int r = 0; r < 4; r++)
-            c[r] = view.mvp[r] * focus[0] + view.mvp[4 + r] * focus[1] + view.mvp[8 + r] * focus[2] + view.mvp[12 + r];
-        float cx = has_focus ? c[0] / c[3] : 0.0f, cy = has_focus ? c[1] / c[3] : 0.0f;
-        for (int col = 0; col < 4; col++) {
-            float *m = view.mvp + 4 * col;
-            m[0] = zoom * (m[0] - cx * m[3]), m[1] = zoom * (m[1] - cy * m[3]);
-        }
-    }
+    zoom_view(&view, zoom, focus, has_focus);
     if ((st = fl_gl_context_bind_target(ctx))) { code = fail(st, 1); goto done; }
     /* clear to a neutral backdrop; the face draws with depth testing */
     fl_gl_clear(0.18f, 0.19f, 0.21f);

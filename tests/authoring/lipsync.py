@@ -2,8 +2,9 @@
 
 `facelib-render PACKAGE --track T --probe-vertices … --probe-out F.csv` plays the track
 through libfacelib (fl_face_play, GL or CPU path) and writes the displaced LOD-0 positions
-of the probed vertices per frame. The lips are the inner-lip midpoints (iBUG 62 upper,
-66 lower) and the mouth corners (48, 54), each the package vertex nearest the landmark.
+of the probed vertices per frame. The lips are the inner lips (iBUG 61-63 upper over 67-65
+lower; 62/66 the midpoints) and the mouth corners (48, 54), each the package vertex nearest
+the landmark.
 Run as a script for the figures: python tests/authoring/lipsync.py PACKAGE LANDMARKS.json TEXT
 """
 from __future__ import annotations
@@ -19,7 +20,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
 RENDER = ROOT / "build/bin/facelib-render"
-LIPS = (62, 66, 48, 54)
+LIPS = (62, 66, 48, 54, 61, 63, 65, 67)
+PAIRS = ((61, 67), (62, 66), (63, 65))   # upper over lower inner lip, left to right
 BILABIAL = {"p", "b", "m"}
 OPEN_VOWELS = {"a", "A:", "aI", "aU", "0", "V", "A@", "aI@", "aU@"}
 ROUNDED = {"u:", "U", "oU", "O:", "O", "OI", "U@", "u"}
@@ -57,13 +59,15 @@ def probe(pkg: Path, track: Path, verts: dict[int, int], out_csv: Path, fps: flo
 def measure(times, pos, rest, phonemes, fps: float = 30.0) -> dict:
     """Per phoneme class: lip gap (|62 − 66|) and mouth width (|48 − 54|) at the frame nearest
     each phoneme's midpoint, against the rest face (gap_rel: 0 = rest, 1 = the widest
-    opening of the utterance); peak_rel: the widest gap of the frames inside the phoneme."""
+    opening of the utterance); peak_rel: the widest gap of the frames inside the phoneme;
+    vgap: the widest vertical (+Y) opening over the three inner-lip pairs (≤ 0: the lips meet)."""
     gap = np.linalg.norm(pos[62] - pos[66], axis=1)
     width = np.linalg.norm(pos[48] - pos[54], axis=1)
     gap0 = float(np.linalg.norm(rest[62] - rest[66]))
     width0 = float(np.linalg.norm(rest[48] - rest[54]))
     span = float(gap.max() - gap0)
-    out = {"rest_gap": gap0, "max_gap": float(gap.max()), "rest_width": width0, "bilabial": [], "open": [], "rounded": []}
+    vgap = np.max([pos[u][:, 1] - pos[l][:, 1] for u, l in PAIRS], axis=0)
+    out = {"rest_vgap": float(max(rest[u][1] - rest[l][1] for u, l in PAIRS)), "rest_gap": gap0, "max_gap": float(gap.max()), "rest_width": width0, "bilabial": [], "open": [], "rounded": []}
     for p in phonemes:
         mid = p["start"] + 0.5 * p["duration"]
         f = int(round(mid * fps))
@@ -76,7 +80,7 @@ def measure(times, pos, rest, phonemes, fps: float = 30.0) -> dict:
                "gap_rel": float((gap[f] - gap0) / span) if span > 0 else 0.0,
                "min_gap_rel_pm1": float((gap[lo:hi].min() - gap0) / span) if span > 0 else 0.0,
                "peak_rel": float((peak - gap0) / span) if span > 0 else 0.0,
-               "width_rel": float(width[f] / width0)}
+               "width_rel": float(width[f] / width0), "vgap": float(vgap[f])}
         if p["symbol"] in BILABIAL:
             out["bilabial"].append(row)
         elif p["symbol"] in OPEN_VOWELS:
@@ -84,6 +88,29 @@ def measure(times, pos, rest, phonemes, fps: float = 30.0) -> dict:
         elif p["symbol"] in ROUNDED:
             out["rounded"].append(row)
     return out
+
+
+def interior_pixels(pkg: Path, track: Path, focus, out: Path, fps: float = 30.0, size: int = 96, zoom: float = 5.0,
+                    quality: int = 0, frames: str | None = None) -> dict[int, int]:
+    """{frame: pixels of the mouth's inside seen}: the track rendered zoomed on `focus` (the
+    mouth) with the parts (teeth, gums, tongue, cavity) on and off; where the two differ, the
+    inside shows through the lips."""
+    env = dict(os.environ, MESA_SHADER_CACHE_DISABLE="true")
+    for parts in ("on", "off"):
+        (out / parts).mkdir(parents=True, exist_ok=True)
+        cmd = [str(RENDER), str(pkg), "--track", str(track), "--fps", str(fps), "--size", f"{size}x{size}",
+               "--quality", str(quality), "--zoom", str(zoom), "--focus", ",".join(f"{x:.6f}" for x in focus),
+               "--parts", parts, "--out", f"{out / parts}/"] + (["--frames", frames] if frames else [])
+        r = subprocess.run(cmd, capture_output=True, text=True, env=env)
+        assert r.returncode == 0, f"{' '.join(cmd)}\n{r.stderr}"
+    from PIL import Image
+
+    seen = {}
+    for f in sorted((out / "on").glob("frame-*.png")):
+        a = np.asarray(Image.open(f).convert("RGB"), dtype=int)
+        b = np.asarray(Image.open(out / "off" / f.name).convert("RGB"), dtype=int)
+        seen[int(f.stem.split("-")[1])] = int((np.abs(a - b).sum(axis=2) > 24).sum())
+    return seen
 
 
 def speak(pkg: Path, text: str, workdir: Path, **opts) -> tuple[Path, Path, list[dict]]:

@@ -105,3 +105,51 @@ def test_speak_errors(demo_muscle_package, tmp_path):
     bad.write_text(json.dumps({"visemes": {"aa": {"jaw": {}, "lips": {}}}}))
     assert main(["speak", str(demo_muscle_package), "hi", "--out", str(out), "--visemes", str(bad)]) == 2
     assert not out.exists()
+
+
+
+def _lips(gap, down, jaw=2.0, side=0.25):
+    """Inner lips 61-63 over 67-65, `gap` apart at the middle (side pairs `side` of the way
+    nearer); map "press" moves the upper lip down by `down` at the middle only, "jawOpen"
+    moves the lower lip down by `jaw` everywhere."""
+    pos = np.zeros((6, 3))
+    pos[:, 0] = [-1, 0, 1, -1, 0, 1]
+    pos[:3, 1] = [gap * (1 - side), gap, gap * (1 - side)]
+    D = np.zeros((2, 6, 3))
+    D[0, 1, 1] = -down
+    D[1, 3:, 1] = -jaw
+    lm = {k: pos[i] for i, k in enumerate((61, 62, 63, 67, 66, 65))}
+    return pos, D, lm
+
+
+def test_bilabial_closure_is_fitted_to_the_face():
+    from facelib_bake.speech.closure import J_MAX, close_bilabials, closure_fit
+
+    names = ["press", "jawOpen"]
+    pos, D, lm = _lips(0.6, 0.4)          # parted at rest; press closes only the middle: the jaw must rise
+    j, s, facts = closure_fit({}, {"press": 0.9}, "jawOpen", names, D, pos, lm)
+    assert facts["gap_before"] > 0.4 and -J_MAX <= j < 0 and facts["gap_after"] <= 1e-9
+    assert facts["overlap_after"] > -0.3                   # closed, not pressed through each other
+    pos2, D2, lm2 = _lips(0.1, 0.4, side=1.0)              # the library's weights already close: kept
+    assert closure_fit({}, {"press": 0.9}, "jawOpen", names, D2, pos2, lm2)[:2] == (0.0, 1.0)
+    pos3, D3, lm3 = _lips(3.0, 0.4)                        # too far apart: the jaw stops at J_MAX, still open
+    j3, _, f3 = closure_fit({}, {"press": 0.9}, "jawOpen", names, D3, pos3, lm3)
+    assert j3 == -J_MAX and f3["gap_after"] > 0
+    assert closure_fit({}, {"press": 0.9}, "jawOpen", names, D, pos, {})[:2] == (0.0, 1.0)   # no landmarks
+    exprs = [{"name": "viseme_PP", "weights": {"press": 0.9}}, {"name": "viseme_PP.jaw", "weights": {}},
+             {"name": "viseme_PP.lips", "weights": {"press": 0.9}}, {"name": "viseme_aa.jaw", "weights": {"jawOpen": 0.6}}]
+    out, note = close_bilabials(exprs, names, D, pos, lm)
+    got = {e["name"]: e["weights"] for e in out}
+    assert got["viseme_PP.jaw"]["jawOpen"] == pytest.approx(j, abs=1e-6) == got["viseme_PP"]["jawOpen"]
+    assert got["viseme_PP.lips"]["press"] == pytest.approx(0.9 * s, abs=1e-6) and "jawOpen" in note
+
+
+def test_closure_pairs_span_the_mouth_opening():
+    from facelib_bake.speech.closure import _loop_pairs
+
+    th = np.linspace(0, 2 * np.pi, 24, endpoint=False)          # an elliptic slit, corners at x = ±2
+    pos = np.c_[2 * np.cos(th), 0.3 * np.sin(th), np.zeros_like(th)]
+    pairs = _loop_pairs(pos, np.arange(24))
+    assert len(pairs) >= 8
+    for u, l in pairs:
+        assert pos[u, 1] > 0 > pos[l, 1] and abs(pos[u, 0] - pos[l, 0]) < 0.3 and abs(pos[u, 0]) <= 1.8

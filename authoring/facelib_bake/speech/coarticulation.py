@@ -22,11 +22,14 @@ import numpy as np
 from .visemes import phoneme_viseme
 
 # (alpha, theta_ant 1/s, theta_car 1/s) per viseme and articulator. Vowels lead the jaw;
-# labials and rounding lead the lips; rounded vowels spread far (small theta).
+# labials and rounding lead the lips; rounded vowels spread far (small theta). A bilabial's
+# jaw dominance is moderate: its closure is the lips' work (and the hold below); a face whose
+# PP raises the jaw past rest (speech/closure.py) would otherwise pull the vowels between two
+# closures nearly shut ("Bob": 0.30 of the widest opening at alpha 12, 0.56 at 4).
 _VOWELS = {"aa", "E", "ih", "oh", "ou"}
 LIPS = {"sil": (0.6, 10, 10), "PP": (25.0, 30, 35), "FF": (12.0, 30, 35), "CH": (2.0, 18, 20), "RR": (1.2, 15, 18),
         "SS": (0.6, 20, 25), "oh": (1.5, 7, 9), "ou": (2.0, 6, 8)}
-JAW = {"sil": (0.6, 10, 10), "PP": (12.0, 25, 30), "FF": (6.0, 25, 30)}
+JAW = {"sil": (0.6, 10, 10), "PP": (4.0, 25, 30), "FF": (6.0, 25, 30)}
 LIPS_DEFAULT_VOWEL, LIPS_DEFAULT_CONS = (1.0, 14, 16), (0.4, 20, 24)
 JAW_DEFAULT_VOWEL, JAW_DEFAULT_CONS = (1.0, 12, 14), (0.35, 22, 26)
 HARD = ("PP", "FF")   # visemes held exactly over their segment
