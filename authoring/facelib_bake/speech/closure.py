@@ -63,7 +63,7 @@ def closure_fit(jaw: dict, lips: dict, jaw_map: str | None, names: list[str], D:
     """(j, s, facts): the jaw raise and lip scale that close the inner lips; the gaps (model units)."""
     verts = _lip_vertices(positions, landmarks, loop)
     index = {n: i for i, n in enumerate(names)}
-    if verts is None or not any(n in index for n in lips):
+    if verts is None or not (any(n in index for n in lips) or jaw_map in index):
         return 0.0, 1.0, {}
 
     def gaps(weights):
@@ -103,8 +103,7 @@ def close_bilabials(exprs: list[dict], names: list[str], D: np.ndarray, position
     jaw_map = max(open_jaw, key=open_jaw.get) if open_jaw else None   # the map the open vowel drops the jaw with
     j, s, facts = closure_fit(jaw, lips, jaw_map, names, D, positions, landmarks, loop)
     if not facts:
-        return exprs, ("viseme PP: no inner-lip landmarks or no lip map; the lips' closure is not fitted"
-                       if lips else None)
+        return exprs, "viseme PP: no inner-lip landmarks, or no lip or jaw map; the lips' closure is not fitted"
     if j != 0.0 or s != 1.0:
         if j != 0.0:
             jaw[jaw_map] = round(jaw.get(jaw_map, 0.0) + j, 6)
