@@ -4,8 +4,11 @@
  *   project it (GL vs CPU);
  * - jaw: with jawOpen the lower teeth's matrix moves the chin's neutral vertices onto the
  *   face's own displaced vertices (GL transform feedback), the upper teeth stay;
- * - parts off draws no part; bad gaze angles are refused. */
+ * - parts off draws no part; bad gaze angles are refused;
+ * - the parts cast shadows: an eyeball moved in front of the brow shadows the skin where a ray
+ *   toward the key light meets it (the analytic sphere), nowhere else. */
 #include "facelib.h"
+#include "fl_internal.h"   /* test_parts_cast_shadows moves a part in the loaded package */
 #include "fl_test.h"
 
 #define PI 3.14159265358979
@@ -324,6 +327,75 @@ static void test_parts_off_draws_none(void)
     free(a), free(b);
 }
 
+/* The shadow debug view (the skin's key-light visibility, grey) at quality 2. */
+static void render_visibility(const fl_view *view, uint8_t *rgba)
+{
+    fl_render_options ro;
+    fl_render_default_options(&ro);
+    ro.quality = 2, ro.debug = FL_DEBUG_SHADOW;
+    fl_face_set_render(face, &ro);
+    fl_gl_context_bind_target(ctx);
+    fl_gl_clear(0.0f, 0.0f, 0.0f);
+    fl_face_draw(face, view);
+    fl_gl_context_read_rgba(ctx, rgba);
+}
+
+static void test_parts_cast_shadows(void)
+{
+    int i = find_part(pkg, "eye_left");
+    if (i < 0) return;
+    fl_part *q = &pkg->parts[i];
+    float keep[16];
+    memcpy(keep, q->matrix, sizeof keep);
+    double r = sqrt(q->matrix[0] * q->matrix[0] + q->matrix[1] * q->matrix[1] + q->matrix[2] * q->matrix[2]);
+    /* the ball 4 r in front of its socket and 2.5 r up, lit from the upper left: its shadow
+     * falls between the brows, clear of the ball's own picture */
+    q->matrix[13] += (float)(2.5 * r), q->matrix[14] += (float)(4.0 * r);
+    const double B[3] = {q->matrix[12], q->matrix[13], q->matrix[14]};
+    fl_view view;
+    fl_face_view_default(face, W, H, 0.0f, &view);
+    double L[3] = {1.2, 0.6, 1.0}, ll = sqrt(L[0] * L[0] + L[1] * L[1] + L[2] * L[2]);
+    for (int k = 0; k < 3; k++) L[k] /= ll, view.light[k] = (float)L[k];
+    uint8_t *on = malloc((size_t)W * H * 4), *off = malloc((size_t)W * H * 4);
+    render_visibility(&view, on);
+    fl_face_set_parts(face, 0);
+    render_visibility(&view, off);
+    fl_face_set_parts(face, 1);
+    memcpy(q->matrix, keep, sizeof keep);
+    fl_render_options ro;
+    fl_render_default_options(&ro);
+    fl_face_set_render(face, &ro);
+    /* each skin vertex facing the camera and the light, outside the ball's picture: in its
+     * shadow when the ray toward the light passes within 0.8 r of B, clear of it past 1.3 r */
+    fl_mesh_view m;
+    fl_package_lod(pkg, 0, &m);
+    float bc[4];
+    for (int k = 0; k < 4; k++) bc[k] = view.mvp[k] * B[0] + view.mvp[4 + k] * B[1] + view.mvp[8 + k] * B[2] + view.mvp[12 + k];
+    double bx = (bc[0] / bc[3] * 0.5 + 0.5) * W, by = (0.5 - bc[1] / bc[3] * 0.5) * H, br = fabs(view.mvp[0]) * r / bc[3] * 0.5 * W;
+    int n_in = 0, dark_in = 0, n_out = 0, same_out = 0;
+    for (uint32_t v = 0; v < m.vertex_count; v++) {
+        const float *p = m.positions + 3 * v, *nv = m.normals + 3 * v;
+        double d[3] = {B[0] - p[0], B[1] - p[1], B[2] - p[2]}, along = d[0] * L[0] + d[1] * L[1] + d[2] * L[2];
+        double e[3] = {view.eye[0] - p[0], view.eye[1] - p[1], view.eye[2] - p[2]};
+        double el = sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]);
+        if ((nv[0] * e[0] + nv[1] * e[1] + nv[2] * e[2]) < 0.5 * el || nv[0] * L[0] + nv[1] * L[1] + nv[2] * L[2] < 0.3) continue;
+        double miss = sqrt(fmax(d[0] * d[0] + d[1] * d[1] + d[2] * d[2] - along * along, 0.0));
+        float c[4];
+        for (int k = 0; k < 4; k++) c[k] = view.mvp[k] * p[0] + view.mvp[4 + k] * p[1] + view.mvp[8 + k] * p[2] + view.mvp[12 + k];
+        int x = (int)((c[0] / c[3] * 0.5 + 0.5) * W), y = (int)((0.5 - c[1] / c[3] * 0.5) * H);
+        if (x < 0 || y < 0 || x >= W || y >= H || hypot(x + 0.5 - bx, y + 0.5 - by) < br + 3) continue;
+        int a = on[4 * ((size_t)y * W + x)], b = off[4 * ((size_t)y * W + x)];
+        if (b < 200) continue;   /* the skin shadows this vertex itself (or it is hidden) */
+        if (along > 0 && miss < 0.8 * r) n_in++, dark_in += a < 0.5 * b;
+        else if (along < 0 || miss > 1.3 * r) n_out++, same_out += abs(a - b) <= 8;
+    }
+    printf("part shadows: %d of %d skin vertices in the moved eyeball's analytic shadow are darker than half their "
+           "parts-off visibility; %d of %d clear of it keep theirs (within 8/255)\n", dark_in, n_in, same_out, n_out);
+    CHECK_MSG(n_in >= 20 && dark_in >= 0.9 * n_in, "in the shadow: %d of %d dark", dark_in, n_in);
+    CHECK_MSG(n_out >= 200 && same_out >= 0.98 * n_out, "clear of it: %d of %d unchanged", same_out, n_out);
+    free(on), free(off);
+}
+
 int main(void)
 {
     pkg = fl_test_load_package("demo.facepkg");
@@ -339,6 +411,7 @@ int main(void)
         RUN(test_lids_follow_the_gaze);
         RUN(test_lower_teeth_follow_the_jaw_map);
         RUN(test_parts_off_draws_none);
+        RUN(test_parts_cast_shadows);
     }
     fl_face_destroy(face);
     fl_gl_context_destroy(ctx);
