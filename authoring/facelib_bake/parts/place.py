@@ -69,12 +69,19 @@ class Skin:
     def outside(self, P: np.ndarray) -> np.ndarray:
         """(n,) signed distance to the skin, > 0 outside (ray parity on a closed head, else the
         outer side of the nearest skin triangle; behind the face on a shell, see use_shell)."""
-        import trimesh
-        q, d, tri = trimesh.proximity.closest_point(self.mesh, P)
+        # libigl (AABB tree, winding number): trimesh's closest_point and ray-parity contains
+        # answer the same 20–30× slower, and the shrink loop asks a dozen times a bake
+        import igl
+        if not hasattr(self, "_igl"):
+            self._igl = [(np.ascontiguousarray(m.vertices, float), np.ascontiguousarray(m.faces, np.int64))
+                         for m in (self.mesh, self.closed) if m is not None]
+        P = np.ascontiguousarray(P, float)
+        sq, tri, q = igl.point_mesh_squared_distance(P, *self._igl[0])
+        d = np.sqrt(sq)
         if self.shell:
             return np.where(self.behind_face(P), -d, d)
         if self.closed is not None:
-            return np.where(self.closed.contains(P), -d, d)
+            return np.where(np.abs(igl.winding_number(*self._igl[1], P)) > 0.5, -d, d)
         s = np.sign(np.sum((P - q) * self.mesh.face_normals[tri], axis=1))
         return s * d
 
