@@ -235,6 +235,15 @@ def test_open_eyes_cuts_lee_perry_smiths_sealed_lids(lps_dir, tmp_path):
     moved = np.linalg.norm(m.positions[:n] - src.positions, axis=1)
     assert len(m.positions) > n and len(m.faces) == len(src.faces)
     assert (moved > 1e-6).sum() < 80 and moved.max() < 0.02 * np.linalg.norm(lm[45] - lm[36])
+    # the library's eyeball fills the pocket behind the slit: its front 0.24 r behind the
+    # opening (the pocket's walls pushed it 0.75 r back, out of sight)
+    from facelib_bake.parts.place import place_eye
+    skin = Skin(m, list(m.parts))
+    for loop in region.eyes:
+        c, r, _ = place_eye(m.positions[loop], skin.mesh.vertices, skin.mesh.vertex_normals)
+        sunk = (m.positions[loop][:, 2].mean() - c[2] - r) / r
+        print(f"eyeball r {r:.3f}: front {sunk:.2f} r behind its opening")
+        assert sunk < 0.3
 
 
 def test_mouth_parts_fill_lee_perry_smiths_mouth_after_open(lps_dir):

@@ -5,7 +5,8 @@
   width w. The eyeball's radius is 0.51·w, enough that its silhouette fills the opening to
   the corners, and its centre is pushed back until every skin vertex in front of it and
   within its silhouette lies at least 2% of the radius outside the ball: the lids never
-  cut into it at rest.
+  cut into it at rest. Skin facing the eye's axis deeper than 0.3 r behind the opening is the
+  wall of a pocket the ball fills (sealed lids cut open) and does not push it back.
 - Teeth, gums, tongue, cavity: from the mouth corners (48, 54) and the inner lip midpoints
   (62, 66). The arch (unit = its width at the molars) is 1.05 × the mouth width, the incisal
   edges sit on the lip line, the incisors' front 0.12 mouth widths behind the inner lips.
@@ -29,6 +30,7 @@ from .geometry import FOLLOWS, MATERIAL
 
 EYE_RADIUS = 0.51          # x opening width
 LID_CLEARANCE = 0.02       # x eyeball radius, skin to ball at rest
+POCKET_DEPTH = 0.3         # x eyeball radius: skin facing the eye's axis deeper than this is a pocket's wall
 ARCH_WIDTH = 1.05          # x mouth width
 TEETH_BEHIND_LIPS = 0.12   # x mouth width
 SHRINK_STEPS = 8
@@ -108,8 +110,11 @@ class Skin:
         return self.shell
 
 
-def place_eye(opening: np.ndarray, skin_P: np.ndarray) -> tuple[np.ndarray, float, float]:
-    """-> (centre, radius, width) of an eyeball for an opening given by its points."""
+def place_eye(opening: np.ndarray, skin_P: np.ndarray, skin_N: np.ndarray | None = None) -> tuple[np.ndarray, float, float]:
+    """-> (centre, radius, width) of an eyeball for an opening given by its points. With the
+    skin's normals, the walls of a pocket behind the lids (Lee Perry-Smith's sealed eyes, cut
+    open: skin facing the eye's axis, deeper than 0.3 r behind the opening) are left to the
+    ball to fill: they would push it 0.75 r back, out of sight behind the slit."""
     lo, hi = opening.min(0), opening.max(0)
     w = float(hi[0] - lo[0])
     if not w > 0:
@@ -118,6 +123,9 @@ def place_eye(opening: np.ndarray, skin_P: np.ndarray) -> tuple[np.ndarray, floa
     c = np.array([0.5 * (lo[0] + hi[0]), float(opening[:, 1].mean()), float(opening[:, 2].mean())])
     rho2 = (skin_P[:, 0] - c[0]) ** 2 + (skin_P[:, 1] - c[1]) ** 2
     near = (rho2 < r * r) & (skin_P[:, 2] > c[2] - r) & (np.abs(skin_P[:, 2] - c[2]) < 2 * r)
+    if skin_N is not None:
+        inward = (skin_N[:, 0] * (skin_P[:, 0] - c[0]) + skin_N[:, 1] * (skin_P[:, 1] - c[1])) < 0
+        near &= ~(inward & (skin_P[:, 2] < c[2] - POCKET_DEPTH * r))
     if near.any():
         lim = skin_P[near, 2] - np.sqrt(np.maximum(r * r * (1 + LID_CLEARANCE) ** 2 - rho2[near], 0.0))
         c[2] = min(c[2], float(lim.min()))
@@ -242,7 +250,7 @@ def place_parts(mesh, skin_parts, lm: dict, region, have: set[str]) -> tuple[lis
             else:
                 notes.append(f"no {name}: no eye opening and no landmarks {list(ids)}")
                 continue
-            c, r, w = place_eye(opening, skin_P)
+            c, r, w = place_eye(opening, skin_P, skin.mesh.vertex_normals)
             parts.append({"name": name, "kind": "eye", "matrix": _matrix(np.eye(3), r, c),
                           "opening": {"centre": [float(x) for x in opening.mean(0)], "width": w}})
     if "teeth" not in have:
