@@ -415,8 +415,8 @@ def lod_bound(level: int) -> dict:
 def _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D, size, precision, threshold, report_maps,
                     material=None):
     """geometry/lod0.glb (the measured mesh) and, with lods > 1, the coarser levels. `material`:
-    (N,) index into geometry.materials per mesh vertex, written to lod0 as _MATERIAL (coarser
-    levels draw as skin)."""
+    (N,) index into geometry.materials per mesh vertex, written to every level as _MATERIAL
+    (a coarser level's vertex takes its level-0 source's, Lod.pick)."""
     vm = duv.vmap
     T, B, N, wsign = fr
     uv0 = mesh.uv[vm] if mesh.uv is not None else duv.uv
@@ -453,6 +453,8 @@ def _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D, size, precisi
                     la["_TANGENT0"] = np.c_[_orthogonal_to(l0[0][lvm], lfr[2]), l0[3][lvm]]
             if not lduv.deform.all():
                 la["_DEFORM"] = lduv.deform.astype(np.float64)
+            if material is not None:
+                la["_MATERIAL"] = np.asarray(lod.pick(material), dtype=np.float64)[lvm]
             rel = f"geometry/lod{li}.glb"
             write_glb(w.path(rel), la, lduv.faces)
             files.append(rel)

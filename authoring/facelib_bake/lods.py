@@ -97,6 +97,14 @@ class Lod:
             return (corner * self.source_bary).sum(1)
         return (corner * self.source_bary[:, :, None]).sum(1)
 
+    def pick(self, labels: np.ndarray) -> np.ndarray:
+        """Per-vertex labels on the input mesh's render vertices (a material index) -> this
+        level's: the label of the level-0 corner its source point sits nearest to (labels are
+        not interpolated)."""
+        v = np.asarray(labels)
+        v = v if self.vmap0 is None else v[self.vmap0]
+        return v[np.asarray(self.faces0)[self.source_face, np.argmax(self.source_bary, axis=1)]]
+
     def truth(self, disp: np.ndarray) -> np.ndarray:
         """A source's displacement on the input mesh's render vertices (N_mesh, 3) -> its true
         displacement at this level's vertices: interpolated at the level-0 surface point it

@@ -75,6 +75,16 @@ def test_parts_kept_apart_and_borders_closed(skin, levels):
             assert all(tuple(p) in pb for p in np.round(touching, 9))
 
 
+def test_levels_carry_labels(skin, levels):
+    """Lod.pick: a level-0 label (the bake's _MATERIAL) reaches each coarser vertex from its
+    source point: the part it lies on, but for vertices on the seam between two parts."""
+    vp0 = skin[0].vertex_part()
+    for lod in levels[1:]:
+        agree = (lod.pick(vp0) == lod.mesh.vertex_part()).mean()
+        print(f"level of {lod.mesh.n_vertices} vertices: {100 * agree:.2f}% take their own part's label")
+        assert agree > 0.99
+
+
 def test_uvs_preserved(skin, levels):
     """Both UV sets come from the level-0 surface point each vertex sits on."""
     mesh, duv, _ = skin
