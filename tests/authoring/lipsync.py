@@ -6,6 +6,7 @@ of the probed vertices per frame. The lips are the inner lips (iBUG 61-63 upper 
 lower; 62/66 the midpoints) and the mouth corners (48, 54), each the package vertex nearest
 the landmark.
 Run as a script for the figures: python tests/authoring/lipsync.py PACKAGE LANDMARKS.json TEXT
+[--interior] (--interior: the mouth-inside pixels seen at each p/b/m and open vowel instead)
 """
 from __future__ import annotations
 
@@ -133,6 +134,13 @@ if __name__ == "__main__":
     pts = lm["landmarks"]["points"] if "landmarks" in lm else lm
     with tempfile.TemporaryDirectory() as d:
         track, _, phon = speak(pkg, text, Path(d))
+        if "--interior" in sys.argv[4:]:
+            seen = interior_pixels(pkg, track, (np.asarray(pts["48"]) + np.asarray(pts["54"])) / 2, Path(d), size=128)
+            at = lambda p: seen[min(len(seen) - 1, int(round((p["start"] + 0.5 * p["duration"]) * 30)))]
+            print(json.dumps({"of": "128x128, zoom 5 on the mouth",
+                              "bilabial": [[p["symbol"], round(p["start"], 3), at(p)] for p in phon if p["symbol"] in BILABIAL],
+                              "open": [[p["symbol"], round(p["start"], 3), at(p)] for p in phon if p["symbol"] in OPEN_VOWELS]}))
+            sys.exit(0)
         verts = package_vertices(pkg, {k: np.asarray(pts[str(k)]) for k in LIPS})
         t, pos = probe(pkg, track, verts, Path(d) / "probe.csv")
         print(json.dumps(measure(t, pos, rest_positions(pkg, verts), phon), indent=1))
