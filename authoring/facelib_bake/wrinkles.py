@@ -77,38 +77,56 @@ def strain(rgba: np.ndarray, spacing: float) -> np.ndarray:
     return e
 
 
+def _eigh2(e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """np.linalg.eigh of (..., 2, 2) symmetric matrices in closed form (ascending values, unit
+    vectors as columns; a vector's sign is free): the same answers ~10× faster on 512² maps."""
+    a, b, c = e[..., 0, 0], e[..., 0, 1], e[..., 1, 1]
+    mean, r = 0.5 * (a + c), np.hypot(0.5 * (a - c), b)
+    th = 0.5 * np.arctan2(2.0 * b, a - c)                   # the larger value's direction
+    cs, sn = np.cos(th), np.sin(th)
+    vals = np.stack([mean - r, mean + r], axis=-1)
+    vecs = np.empty(e.shape)
+    vecs[..., 0, 0], vecs[..., 1, 0] = -sn, cs              # column 0: the smaller value's
+    vecs[..., 0, 1], vecs[..., 1, 1] = cs, sn
+    return vals, vecs
+
+
 def _regions(weight: np.ndarray, direction: np.ndarray):
-    """Connected regions where weight > 0: (mask, unit main direction in (u, v), mean weight)."""
+    """Connected regions where weight > 0: (bounding box (slice, slice), the region's mask in
+    it, unit main direction in (u, v), mean weight). Each region is worked on its own box:
+    a full-map mask per region cost O(regions × texels) time and memory (ICT: ~2,700 regions)."""
     from scipy import ndimage
 
     lab, n = ndimage.label(weight > 0)
     out = []
-    for r in range(1, n + 1):
-        m = lab == r
+    for r, box in enumerate(ndimage.find_objects(lab), start=1):
+        m = lab[box] == r
         if m.sum() < MIN_TEXELS:
             continue
-        w = weight[m]
-        d = direction[m]
+        w = weight[box][m]
+        d = direction[box][m]
         tensor = np.einsum("i,ij,ik->jk", w, d, d)        # sign-free mean of the directions
         vals, vecs = np.linalg.eigh(tensor)
-        out.append((m, vecs[:, -1], float(w.mean())))
+        out.append((box, m, vecs[:, -1], float(w.mean())))
     return out
 
 
 def _grooves(shape, regions, scale: int, spacing_tex: float, depth: float, sharp: float, blur_tex: float) -> np.ndarray:
-    """Height field (shape = map × scale): per region (a mask at map resolution), grooves
-    whose height varies along its direction (so the lines run across it), faded in over a
-    soft copy of the region's mask; each region is worked on its own bounding box."""
+    """Height field (shape = map × scale): per region (its mask in its bounding box at map
+    resolution), grooves whose height varies along its direction (so the lines run across
+    it), faded in over a soft copy of the region's mask, worked on the box grown by the blur."""
     from scipy import ndimage
 
     height = np.zeros(shape)
     total = np.zeros(shape)
     pad = int(np.ceil(3 * blur_tex / scale)) + 1
-    for m, d, strength in regions:
-        ys, xs = np.nonzero(m)
-        y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, m.shape[0])
-        x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, m.shape[1])
-        sub = np.kron(m[y0:y1, x0:x1], np.ones((scale, scale))).astype(np.float64)
+    H, W = shape[0] // scale, shape[1] // scale
+    for (by, bx), m, d, strength in regions:
+        y0, y1 = max(by.start - pad, 0), min(by.stop + pad, H)
+        x0, x1 = max(bx.start - pad, 0), min(bx.stop + pad, W)
+        grown = np.zeros((y1 - y0, x1 - x0), bool)
+        grown[by.start - y0:by.stop - y0, bx.start - x0:bx.stop - x0] = m
+        sub = np.kron(grown, np.ones((scale, scale))).astype(np.float64)
         soft = ndimage.gaussian_filter(sub, blur_tex)
         soft = np.clip(soft / max(float(soft.max()), 1e-12), 0.0, 1.0)
         yy, xx = np.mgrid[y0 * scale:y1 * scale, x0 * scale:x1 * scale].astype(np.float64)
@@ -141,7 +159,7 @@ class WrinkleSynth:
     def add(self, rgba: np.ndarray) -> None:
         self.shape = rgba.shape[:2]
         e = strain(rgba.astype(np.float64), self.spacing)
-        vals, vecs = np.linalg.eigh(e)                  # ascending: [..., 0] the most compressive
+        vals, vecs = _eigh2(e)                          # ascending: [..., 0] the most compressive
         comp = np.where(-vals[..., 0] > MIN_STRAIN, -vals[..., 0], 0.0)
         stre = np.where(vals[..., 1] > MIN_STRAIN, vals[..., 1], 0.0)
         self.comp += _regions(comp, vecs[..., :, 0])
