@@ -194,7 +194,9 @@ def main() -> int:
                   f"({k['compose_dense_ms'] / k['compose_sparse_ms']:4.1f}x, {k['map_tiles'] / k['map_tiles_dense'] * 100:.0f}% of "
                   f"tiles, {k['sparse_mb']:.1f} MB); sim sub-step dense {k['sim_substep_dense_ms']:8.3f} tiles "
                   f"{k['sim_substep_tiles_ms']:7.3f} ({k['sim_substep_dense_ms'] / k['sim_substep_tiles_ms']:4.1f}x), "
-                  f"{k['substeps_60hz']} sub-steps at 60 Hz")
+                  f"{k['substeps_60hz']} sub-steps at 60 Hz"
+                  + (f"; displace plain C {k['displace_c_ms']:6.3f} {k['displace_kernel']} {k['displace_fast_ms']:6.3f} "
+                     f"({k['displace_c_ms'] / k['displace_fast_ms']:4.1f}x)" if "displace_c_ms" in k else ""))
     print("(live/peer, held/peer: compose+sim+displace and interp+sim+displace over the faster peer; process_time "
           "has a coarse tick on some systems; CPU MB: the face's own (the package pixels the bench keeps for its peer left out); RSS: the whole bench process; "
           f"JSON {out / 'levels.json'}, plot {out / 'levels.png'})")

@@ -5,6 +5,7 @@
 // ring of triangles (u_ring) is displaced the same way from the vertex table (u_verts), and N
 // turns by the rotation taking the ring's area-weighted normal at rest to the displaced one.
 // A model's own eyeballs then turn rigidly with the gaze (u_eye_turn).
+invariant gl_Position;   // the composition's depth pre-pass draws it with another fragment shader
 layout(location = 0) in vec3 a_pos;
 layout(location = 1) in vec3 a_nrm;
 layout(location = 2) in vec4 a_tan;

@@ -1,5 +1,6 @@
 #version 330 core
 // shade.vert: vertices already displaced on the CPU (the CPU path / no vertex texture fetch).
+invariant gl_Position;   // the composition's depth pre-pass draws it with another fragment shader
 layout(location = 0) in vec3 a_pos;
 layout(location = 1) in vec3 a_nrm;
 layout(location = 2) in vec4 a_tan;

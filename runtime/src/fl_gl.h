@@ -27,6 +27,7 @@
     X(void, BlendFuncSeparate, (GLenum sc, GLenum dc, GLenum sa, GLenum da))             \
     X(void, BlendEquationSeparate, (GLenum c, GLenum a))                                 \
     X(void, DepthFunc, (GLenum f))                                                       \
+    X(void, ColorMask, (GLboolean r, GLboolean g, GLboolean b, GLboolean a))             \
     X(void, Finish, (void))                                                              \
     X(void, PixelStorei, (GLenum pname, GLint param))                                    \
     X(void, ReadPixels, (GLint x, GLint y, GLsizei w, GLsizei h, GLenum f, GLenum t, void *p)) \

@@ -6,7 +6,7 @@
 
 #include <stdio.h>
 
-typedef struct final_state { fl_pass_variants prog; } final_state;
+typedef struct final_state { fl_pass_variants prog, depth; GLenum depth_func; } final_state;
 
 fl_status fl_pass_final_draw(fl_pass *p, const fl_frame *fr, const fl_material *m)
 {
@@ -37,23 +37,48 @@ fl_status fl_pass_final_draw(fl_pass *p, const fl_frame *fr, const fl_material *
     flgl.Uniform4f(flgl.GetUniformLocation(prog, "u_albedo_override"), m->albedo_override[0], m->albedo_override[1],
                    m->albedo_override[2], m->albedo_override[3]);
     flgl.Enable(GL_DEPTH_TEST);
-    flgl.DepthFunc(GL_LESS);
+    flgl.DepthFunc(s->depth_func ? s->depth_func : GL_LESS);
     st = fl_pass_draw_face(fr, prog, fr->view->mvp);
     fl_pass_unbind(3 + FL_SURFACE_UNITS + 2);   /* 0..8 */
     return st ? st : fl_gl_check("final composition");
 }
 
-static fl_status final_run(fl_pass *p, fl_frame *fr)
+/* depth_prog = 0: the composition of each range; else only its depth with that program */
+static fl_status draw_ranges(fl_pass *p, fl_frame *fr, GLuint depth_prog)
 {
-    if (!fr->ranges) return fl_pass_final_draw(p, fr, fr->material);
+    if (!fr->ranges) return depth_prog ? fl_pass_draw_face(fr, depth_prog, fr->view->mvp) : fl_pass_final_draw(p, fr, fr->material);
     /* a model's own parts (issue 11): one draw per material range */
     fl_frame sub = *fr;
     fl_status st = FL_OK;
     for (int i = 0; i < fr->range_count && !st; i++) {
         if (fr->ranges[i].hidden || !fr->ranges[i].count) continue;
         sub.first_index = fr->ranges[i].first, sub.index_count = fr->ranges[i].count;
-        st = fl_pass_final_draw(p, &sub, &fr->ranges[i].material);
+        st = depth_prog ? fl_pass_draw_face(&sub, depth_prog, fr->view->mvp) : fl_pass_final_draw(p, &sub, &fr->ranges[i].material);
     }
+    return st;
+}
+
+/* Depth first (a program with no shading, colour writes off), then the shading where the
+ * depth is the nearest: llvmpipe shades every fragment that passes the depth test when it is
+ * drawn, 1.8 per visible pixel on ICT at 512² without it. */
+static fl_status final_run(fl_pass *p, fl_frame *fr)
+{
+    final_state *s = p->state;
+    GLuint depth = 0;
+    fl_status st = fl_pass_face_variant(fr, &s->depth, "final depth", "depth_only.frag", "FL_CHARTS", &depth);
+    if (st) return st;
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, (GLuint)fr->target_fbo);
+    flgl.Viewport(fr->viewport[0], fr->viewport[1], fr->viewport[2], fr->viewport[3]);
+    flgl.Enable(GL_DEPTH_TEST);
+    flgl.DepthFunc(GL_LESS);
+    flgl.ColorMask(GL_FALSE, GL_FALSE, GL_FALSE, GL_FALSE);
+    st = draw_ranges(p, fr, depth);
+    flgl.ColorMask(GL_TRUE, GL_TRUE, GL_TRUE, GL_TRUE);
+    s->depth_func = GL_LEQUAL;
+    if (!st) st = draw_ranges(p, fr, 0);
+    s->depth_func = GL_LESS;
+    flgl.DepthFunc(GL_LESS);
+    flgl.UseProgram(0);
     return st;
 }
 
