@@ -26,10 +26,12 @@ include runtime/runtime.mk
 
 # The ICT-FaceKit and Lee Perry-Smith packages the runtime tests bake (runtime.mk) are the ones
 # the Python tests' fixtures take (same commands): each face is baked once per `make test`.
+# One pytest worker per core (pytest-xdist), each test file on one worker (module fixtures once).
+PYTEST_JOBS ?= auto
 PY_MADE := $(filter $(RT_DATA)/ict.facepkg/package.json $(RT_DATA)/lps.facepkg/package.json,$(RT_REAL_DATA))
 test-python: deps venv $(PY_MADE)
 	$(foreach p,$(PY_MADE),$(if $(findstring ict.,$(p)),FACELIB_TEST_ICT_PKG,FACELIB_TEST_LPS_PKG)=$(CURDIR)/$(dir $(p))) \
-	    $(PY) -m pytest -q -p no:cacheprovider tests/authoring
+	    $(PY) -m pytest -q -p no:cacheprovider -n $(PYTEST_JOBS) --dist loadfile tests/authoring
 
 test: deps all test-python test-runtime
 
