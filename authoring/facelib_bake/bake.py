@@ -33,7 +33,8 @@ CENTROID_BOUND = {"rel_rms": 0.025, "rel_max": 1.0}
 BETWEEN = 0.2               # weight of a centroid row in the texel fit, against a vertex row's 1 (raster.TexelFit)
 INTERIOR = 1.0              # weight of a free texel's pull to the linear interpolation
 OVERSHOOT = 3.5            # largest texel |RGB| allowed, x the largest vertex displacement (check warns past 4x)
-MAP_BATCH = 8               # maps solved together (right-hand sides of one factorisation)
+MAP_BATCH = 1               # maps solved together (SuperLU's solve per column is fastest at 3 columns: ICT 512²
+                            # 0.045 s a column, 0.084 at 24)
 NAME_RE = re.compile(r"[^A-Za-z0-9_.-]")
 
 

@@ -7,7 +7,9 @@ displacement maps, re-topologised targets), then hands them to `bake_package`
 from __future__ import annotations
 
 import json
+import re
 import sys
+import warnings
 from pathlib import Path
 
 import click
@@ -39,6 +41,12 @@ def _shape_files(items: tuple[str, ...], neutral: Path) -> list[Path]:
         else:
             raise FaceLibError(f"{p}: no such file or directory", "input.missing")
     return files
+
+
+# An OBJ `v` line's fields, and the lines a target's key leaves out (`v` lines, comments,
+# blank lines: bytes.strip's whitespace); MULTILINE so ^ is every line's start.
+_V_LINE = re.compile(rb"^v ([^\n]*)", re.M)
+_REST_DROP = re.compile(rb"^(?:v |#)[^\n]*(?:\n|\Z)|^[ \t\x0b\x0c]*(?:\n|\Z)", re.M)
 
 
 class _ObjTargets:
@@ -94,19 +102,24 @@ class _ObjTargets:
 
     @staticmethod
     def _split(text: bytes):
-        lines = text.splitlines()
-        v = [ln for ln in lines if ln.startswith(b"v ")]
-        rest = [ln for ln in lines if not ln.startswith(b"v ") and not ln.startswith(b"#") and ln.strip()]
-        return v, hash(b"\n".join(rest))
+        """(the `v` lines' fields, a key of every other line but comments and blank ones).
+        Regular expressions, not a Python loop over lines: 57 ICT targets hold 4.7 M lines."""
+        if b"\r" in text:                  # the line ends bytes.splitlines knows
+            text = text.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+        v = _V_LINE.findall(text)
+        rest = _REST_DROP.sub(b"", text)
+        return v, hash(rest.rstrip(b"\n"))
 
     @staticmethod
     def _v(text_or_lines) -> np.ndarray:
         v = text_or_lines if isinstance(text_or_lines, list) else _ObjTargets._split(text_or_lines)[0]
         if not v:
             return np.zeros((0, 3))
-        vals = np.array(b" ".join(ln[2:] for ln in v).split(), dtype=np.float64)
-        if len(vals) != 3 * len(v):     # extra columns (vertex colours): parse line by line
-            vals = np.array([ln.split()[1:4] for ln in v], dtype=np.float64).ravel()
+        with warnings.catch_warnings(record=True) as bad:    # numpy warns where a token is no number
+            warnings.simplefilter("always")
+            vals = np.fromstring(b" ".join(v), dtype=np.float64, sep=" ")
+        if bad or len(vals) != 3 * len(v):     # bad tokens, extra columns (vertex colours): line by line
+            vals = np.array([ln.split()[0:3] for ln in v], dtype=np.float64).ravel()
         return vals.reshape(-1, 3)
 
     @staticmethod

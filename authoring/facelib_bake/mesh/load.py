@@ -13,6 +13,7 @@ on import; `uv_convention="obj"` undoes that for files in the wild that ignore t
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -109,6 +110,7 @@ def load_mesh(path: str | os.PathLike, uv_convention: str = "auto") -> FaceMesh:
         geoms = _names_from_usemtl(p, geoms)
 
     positions, faces, uvs, face_part, parts, textures = [], [], [], [], [], {}
+    kd = _texture_paths(p)              # read once: one scan of the OBJ per part cost seconds
     has_uv = all(getattr(g.visual, "uv", None) is not None and len(g.visual.uv) == len(g.vertices) for _, g, _ in geoms)
     offset = 0
     for name, g, transform in geoms:
@@ -124,7 +126,7 @@ def load_mesh(path: str | os.PathLike, uv_convention: str = "auto") -> FaceMesh:
         if has_uv:
             uvs.append(np.asarray(g.visual.uv, dtype=np.float64))
         img = getattr(getattr(g.visual, "material", None), "image", None)
-        tex = _texture_path(p, name)
+        tex = kd.get(name)
         if tex:
             textures[name] = tex
         elif img is not None:
@@ -199,6 +201,23 @@ def obj_usemtl_groups(path: Path) -> list[tuple[str, int, np.ndarray]]:
     return out
 
 
+_USEMTL = re.compile(r"^usemtl.*$", re.M)
+_FACE = re.compile(r"^f ", re.M)
+
+
+def obj_usemtl_names(path: Path) -> set[str]:
+    """The `usemtl` names that faces follow: obj_usemtl_groups' names, without parsing faces."""
+    text = Path(path).read_text(errors="replace")
+    found = list(_USEMTL.finditer(text))
+    out = set()
+    for k, m in enumerate(found):
+        words = m.group(0).split(None, 1)
+        end = found[k + 1].start() if k + 1 < len(found) else len(text)
+        if len(words) > 1 and _FACE.search(text, m.end(), end):
+            out.add(words[1].strip())
+    return out
+
+
 def check_obj_materials(mesh: FaceMesh) -> list:
     """validate: an OBJ whose mtllib names a missing .mtl (its parts are then named from the
     `usemtl` lines; colour textures are lost)."""
@@ -223,6 +242,8 @@ def _names_from_usemtl(path: Path, geoms):
     is matched by its triangle count and bounding box, exactly (a part always keeps both)."""
     names = [g[0] for g in geoms]
     try:
+        if set(names) <= obj_usemtl_names(path):   # the .mtl was there (or nothing to name): no face parse
+            return geoms
         groups = obj_usemtl_groups(path)
     except (OSError, ValueError):
         return geoms
@@ -242,14 +263,16 @@ def _names_from_usemtl(path: Path, geoms):
     return out
 
 
-def _texture_path(mesh_path: Path, material: str) -> str | None:
-    """The map_Kd of `material` in the OBJ's .mtl files, if it names a file that exists."""
+def _texture_paths(mesh_path: Path) -> dict[str, str]:
+    """{material: its map_Kd} from the OBJ's .mtl files, where it names a file that exists
+    (the first such, in mtllib and file order)."""
+    out: dict[str, str] = {}
     if mesh_path.suffix.lower() != ".obj":
-        return None
+        return out
     try:
         text = mesh_path.read_text(errors="replace")
     except OSError:
-        return None
+        return out
     for line in text.splitlines():
         if line.startswith("mtllib"):
             mtl = mesh_path.parent / line.split(None, 1)[1].strip()
@@ -260,11 +283,11 @@ def _texture_path(mesh_path: Path, material: str) -> str | None:
                 ml = ml.strip()
                 if ml.startswith("newmtl"):
                     current = ml.split(None, 1)[1].strip()
-                elif ml.startswith("map_Kd") and current == material:
+                elif ml.startswith("map_Kd") and current is not None and current not in out:
                     f = mtl.parent / ml.split()[-1]
                     if f.is_file():
-                        return str(f)
-    return None
+                        out[current] = str(f)
+    return out
 
 
 def obj_positions(path: str | os.PathLike) -> np.ndarray:
