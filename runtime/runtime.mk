@@ -90,10 +90,19 @@ $(RT_BUILD)/tests/%: tests/runtime/%.c tests/runtime/fl_test.h $(RT_LIB_A) $(RT_
 	@mkdir -p $(@D)
 	$(RT_CC) $(RT_CPPFLAGS) $(RT_WARN) -O1 -g $< -o $@ $(RT_LIB_A) $(RT_LIBS)
 
-$(RT_BUILD)/asan-gl/%: tests/runtime/%.c tests/runtime/fl_test.h $(RT_SRC) $(RT_GEN) runtime/src/fl_internal.h \
+# The whole library built once with the sanitizers (objects in asan-obj/, their headers tracked
+# by -MMD like the library's), linked into each asan-gl test.
+RT_SAN_OBJ := $(patsubst runtime/src/%.c,$(RT_BUILD)/asan-obj/%.o,$(RT_SRC)) $(RT_BUILD)/asan-obj/fl_shaders.o
+$(RT_BUILD)/asan-obj/%.o: runtime/src/%.c $(RT_FLAGS)
+	@mkdir -p $(@D)
+	$(RT_SAN_CC) $(RT_CPPFLAGS) $(RT_WARN) -O1 -g $(RT_SAN) -MMD -MP -c $< -o $@
+$(RT_BUILD)/asan-obj/fl_shaders.o: $(RT_GEN) $(RT_FLAGS)
+	@mkdir -p $(@D)
+	$(RT_SAN_CC) $(RT_CPPFLAGS) $(RT_WARN) -O1 -g $(RT_SAN) -c $< -o $@
+$(RT_BUILD)/asan-gl/%: tests/runtime/%.c tests/runtime/fl_test.h $(RT_SAN_OBJ) runtime/src/fl_internal.h \
                        runtime/src/fl_gl.h runtime/include/facelib.h $(RT_FLAGS)
 	@mkdir -p $(@D)
-	$(RT_SAN_CC) $(RT_CPPFLAGS) $(RT_WARN) -O1 -g $(RT_SAN) $< $(RT_SRC) $(RT_GEN) -o $@ $(RT_LIBS)
+	$(RT_SAN_CC) $(RT_CPPFLAGS) $(RT_WARN) -O1 -g $(RT_SAN) $< $(RT_SAN_OBJ) -o $@ $(RT_LIBS)
 
 $(RT_BUILD)/asan/%: tests/runtime/%.c tests/runtime/fl_test.h $(RT_LOADER_SRC) runtime/src/fl_internal.h runtime/include/facelib.h $(RT_FLAGS)
 	@mkdir -p $(@D)
@@ -172,16 +181,15 @@ ifeq ($(wildcard $(RT_LPS)/LeePerrySmith.glb),)
 	@echo "note: $(RT_LPS) is missing; Lee Perry-Smith runtime tests skip"
 endif
 
-# Each test gets FL_TEST_DATA; a test skips a package that is absent only outside CI.
+# Each test gets FL_TEST_DATA; a test skips a package that is absent only outside CI. The tests
+# run RT_TEST_JOBS at a time (one per core), the slow sanitizer builds first; each one's output
+# is printed whole when it ends.
+RT_TEST_JOBS ?= $(shell nproc 2>/dev/null || echo 1)
 test-runtime: runtime runtime-test-data $(RT_TESTS) $(RT_SAN_TESTS) $(RT_GL_SAN_TESTS) runtime-install-check \
               runtime-fuzz-smoke runtime-schema-diff runtime-view-smoke
-	@fail=0; for t in $(RT_TESTS) $(RT_SAN_TESTS) $(RT_GL_SAN_TESTS); do \
-	    echo "== $$t"; \
-	    case $$t in */asan-gl/*) env="$(RT_GL_SAN_ENV)";; *) env=;; esac; \
-	    if ! env $$env FL_TEST_DATA=$(RT_DATA) MESA_SHADER_CACHE_DISABLE=true \
-	         ASAN_OPTIONS=detect_leaks=1:abort_on_error=0 UBSAN_OPTIONS=print_stacktrace=1 $$t; then \
-	        echo "FAILED: $$t"; fail=1; fi; \
-	done; exit $$fail
+	@FL_TEST_DATA=$(RT_DATA) MESA_SHADER_CACHE_DISABLE=true RT_GL_SAN_ENV="$(RT_GL_SAN_ENV)" \
+	    ASAN_OPTIONS=detect_leaks=1:abort_on_error=0 UBSAN_OPTIONS=print_stacktrace=1 \
+	    tests/runtime/run_tests.sh $(RT_TEST_JOBS) $(RT_BUILD)/test-logs $(RT_GL_SAN_TESTS) $(RT_SAN_TESTS) $(RT_TESTS)
 
 # The C rules against schemas/package.schema.json and expressions.schema.json (python-jsonschema).
 .PHONY: runtime-schema-diff
@@ -237,7 +245,7 @@ install-runtime: $(RT_LIB_A) $(RT_LIB_SO)
 	    'Requires.private: $(RT_PKGS)' 'Cflags: -I$${includedir}' 'Libs: -L$${libdir} -lfacelib' \
 	    'Libs.private: -lOpenEXRCore-3_1 -lstb -lm' > $(DESTDIR)$(PREFIX)/lib/pkgconfig/facelib.pc
 
--include $(wildcard $(RT_BUILD)/obj/*.d)
+-include $(wildcard $(RT_BUILD)/obj/*.d $(RT_BUILD)/asan-obj/*.d)
 
 # facelib-view opens a GLFW window under xvfb-run, renders scripted frames (an expression, the
 # jaw, a gaze, an orbit step), saves a screenshot and exits; the PNG must show a face (not
