@@ -13,7 +13,7 @@ from facelib_bake.mesh.face_region import find_face_region
 from facelib_bake.mesh.load import load_mesh
 from facelib_bake.parts import geometry as G
 from facelib_bake.parts.materials import kind_of, model_materials
-from facelib_bake.parts.place import EYES, Skin, eye_gap, fit_rotation, jaw_from_sources, matrix_apply, place_parts
+from facelib_bake.parts.place import EYES, Skin, eye_gap, fit_rotation, jaw_from_sources, jaw_pose, matrix_apply, place_parts
 
 EYE_CENTRE_TOL = 0.10      # eyeball centre to the opening's centre, x the opening's width (across and up)
 
@@ -39,12 +39,14 @@ def demo(demo_face_dir):
     mesh = load_mesh(demo_face_dir / "neutral.obj")
     region = find_face_region(mesh)
     lm = find_landmarks(mesh)
-    parts, notes = place_parts(mesh, mesh.parts, lm, region, set())
-    return mesh, region, lm, {p["name"]: p for p in parts}, notes
+    jaw_map = load_mesh(demo_face_dir / "targets" / "jawOpen.obj").positions - mesh.positions
+    jaw = jaw_from_sources(mesh, ["jawOpen"], [jaw_map], [{"arkit": "jawOpen", "source": "blendshape"}])
+    parts, notes = place_parts(mesh, mesh.parts, lm, region, set(), jaw, jaw_map)
+    return mesh, region, lm, {p["name"]: p for p in parts}, notes, jaw, jaw_map
 
 
 def test_eyes_sit_centred_in_the_openings_without_touching_the_lids(demo):
-    mesh, region, _, parts, _ = demo
+    mesh, region, _, parts, *_ = demo
     skin = mesh.positions[np.unique(mesh.faces[mesh.part_faces([mesh.parts[region.skin_part]])])]
     for name, loop in zip(EYES, region.eyes):          # region.eyes: (subject's right, left)
         P = mesh.positions[loop]
@@ -65,7 +67,7 @@ def test_eyes_sit_centred_in_the_openings_without_touching_the_lids(demo):
 
 
 def test_teeth_are_behind_the_lips_and_inside_the_head(demo):
-    mesh, region, lm, parts, notes = demo
+    mesh, region, lm, parts, notes, *_ = demo
     skin = Skin(mesh, [mesh.parts[region.skin_part]])
     lip_z = min(lm[62][2], lm[66][2])
     for kind in ("teeth_upper", "teeth_lower", "gums_upper", "gums_lower", "tongue", "mouth", "mouth_lower"):
@@ -79,6 +81,31 @@ def test_teeth_are_behind_the_lips_and_inside_the_head(demo):
     up = matrix_apply(parts["teeth_upper"]["matrix"], G.teeth(False).positions)
     assert abs(up[:, 1].min() - 0.5 * (lm[62][1] + lm[66][1])) < 0.1 * W
     assert not [n for n in notes if "still" in n], notes
+
+
+def test_mouth_parts_stay_inside_the_skin_as_the_jaw_opens(demo):
+    """The runtime moves the skin by w × the jaw map (a chord) and turns the lower parts by
+    w × the angle (an arc): half way the chin skin comes nearer the pivot than the rigid parts.
+    Checked at eighths of the jaw's range (placement checks quarters), vertices and triangle
+    centres: the default face's cavity floor poked 0.056 cm through the chin at 0.5 (a dark
+    line under the lower lip) before the placement checked the open jaw."""
+    mesh, region, _, parts, _, jaw, jaw_map = demo
+    rest = Skin(mesh, [mesh.parts[region.skin_part]])
+    for w in np.arange(1, 9) / 8:
+        skin = rest.moved(w * jaw_map)
+        R, t = jaw_pose(jaw, w)
+        worst = {}
+        for name, p in parts.items():
+            if p["kind"] == "eye":
+                continue
+            g = G.GENERATORS[p["kind"]]()
+            Q = matrix_apply(p["matrix"], g.positions)
+            Q = np.r_[Q, Q[g.faces].mean(1)]
+            if G.FOLLOWS[p["kind"]] == "jaw":
+                Q = Q @ R.T + t
+            worst[name] = float(skin.outside(Q).max())
+        print(f"jaw {w:.3f}: " + ", ".join(f"{k} {v:+.3f}" for k, v in worst.items()))
+        assert max(worst.values()) <= 0.0, (w, worst)
 
 
 def test_jaw_rotation_is_recovered_from_the_default_faces_jaw_map(demo_face_dir):

@@ -14,7 +14,13 @@
   the skin's nearest triangle (ray parity on a closed head; on a shell whose hollow holds
   the mouth, Lee Perry-Smith, when it is not behind the face); the mouth parts shrink about
   the incisors (and the cavity about its rim) by 5% steps until none is (at most 8 steps;
-  the report says).
+  the report says). With a jaw, each part must stay inside at jaw weights ¼, ½, ¾ and 1 too:
+  the runtime moves the skin by w × the jaw map (a straight chord) but turns the lower parts
+  by w × the angle (an arc), so half way the chin skin lies r·(1 − cos θ/2) nearer the pivot
+  than the rigid part (the default face: 0.07 cm at the cavity floor, which sat 0.013 cm
+  inside at rest and poked through the chin as a dark line at jawOpen 0.5). A part inside at
+  rest but not open steps back by 1% of the mouth width (at most 8 steps), its size kept:
+  shrinking it instead took 5 steps and left the lower arch 77% of the upper's width.
 - Jaw: the jaw map (jawOpen, or a map carrying AU26/AU27) is fitted with a rigid rotation
   over the vertices it moves by more than half its largest displacement (Kabsch, trimmed to
   the 60% it explains best, three times: the falloff into the cheeks is not rigid), giving the
@@ -34,6 +40,9 @@ POCKET_DEPTH = 0.3         # x eyeball radius: skin facing the eye's axis deeper
 ARCH_WIDTH = 1.05          # x mouth width
 TEETH_BEHIND_LIPS = 0.12   # x mouth width
 SHRINK_STEPS = 8
+JAW_CHECK = (0.25, 0.5, 0.75, 1.0)   # jaw weights the mouth parts must stay inside the skin at, besides rest
+JAW_BACK_STEP = 0.01       # x mouth width: a part inside at rest but not with the jaw open steps back
+BACK_STEPS = 8
 EYES = {"eye_right": range(36, 42), "eye_left": range(42, 48)}   # iBUG: 36-41 the subject's right eye
 
 
@@ -53,10 +62,12 @@ def matrix_apply(m: list[float], P: np.ndarray) -> np.ndarray:
 class Skin:
     """The skin surface for inside/outside tests: nearest triangle's side (outward normals)."""
 
-    def __init__(self, mesh, skin_parts):
+    def __init__(self, mesh, skin_parts, moved: np.ndarray | None = None):
         import trimesh
+        self._source = (mesh, skin_parts)
         f = mesh.part_faces(skin_parts)
-        self.mesh = trimesh.Trimesh(mesh.positions, mesh.faces[f], process=False)
+        P = mesh.positions if moved is None else mesh.positions + moved
+        self.mesh = trimesh.Trimesh(P, mesh.faces[f], process=False)
         # a closed scan or an open face: orient outward by the signed volume of the whole
         if self.mesh.volume < 0:
             self.mesh.invert()
@@ -68,6 +79,13 @@ class Skin:
 
         self.shell = False
 
+    def moved(self, D: np.ndarray) -> "Skin":
+        """The same skin with its vertices moved by D (per vertex of the mesh: a map's
+        displacement × weight), inside tested the same way (shell or not)."""
+        s = Skin(*self._source, moved=D)
+        s.shell = self.shell
+        return s
+
     def outside(self, P: np.ndarray) -> np.ndarray:
         """(n,) signed distance to the skin, > 0 outside (ray parity on a closed head, else the
         outer side of the nearest skin triangle; behind the face on a shell, see use_shell)."""
@@ -77,8 +95,10 @@ class Skin:
         if not hasattr(self, "_igl"):
             self._igl = [(np.ascontiguousarray(m.vertices, float), np.ascontiguousarray(m.faces, np.int64))
                          for m in (self.mesh, self.closed) if m is not None]
+            self._tree = igl.AABB()      # built once: the shrink loop asks a skin many times
+            self._tree.init(*self._igl[0])
         P = np.ascontiguousarray(P, float)
-        sq, tri, q = igl.point_mesh_squared_distance(P, *self._igl[0])
+        sq, tri, q = self._tree.squared_distance(*self._igl[0], P)
         d = np.sqrt(sq)
         if self.shell:
             return np.where(self.behind_face(P), -d, d)
@@ -193,8 +213,22 @@ def jaw_from_sources(mesh, names, D, metas) -> dict | None:
             "angle_deg": float(np.degrees(angle)), "fit_rel_rms": rms / float(mag.max())}
 
 
-def place_mouth_parts(lm: dict, skin: Skin) -> tuple[list[dict], list[str]]:
-    """Teeth, gums, tongue and cavity from the mouth landmarks; -> (parts, notes)."""
+def jaw_pose(jaw: dict, weight: float) -> tuple[np.ndarray, np.ndarray]:
+    """(R, t) of x -> R·x + t: the jaw turned by weight × its angle about its pivot, as the
+    runtime turns the parts that follow it (fl_part_matrix)."""
+    k = np.asarray(jaw["axis"], float)
+    a = np.radians(weight * float(jaw["angle_deg"]))
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    R = np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
+    c = np.asarray(jaw["pivot"], float)
+    return R, c - R @ c
+
+
+def place_mouth_parts(lm: dict, skin: Skin, jaw: dict | None = None,
+                      jaw_map: np.ndarray | None = None) -> tuple[list[dict], list[str]]:
+    """Teeth, gums, tongue and cavity from the mouth landmarks; -> (parts, notes). With the
+    jaw (its fit and its map's displacement per mesh vertex) every part stays inside the skin
+    at each weight of JAW_CHECK too, the skin moved by the map, the lower parts by the jaw."""
     from .geometry import GENERATORS
     need = [48, 54, 62, 66]
     if any(k not in lm for k in need):
@@ -208,6 +242,17 @@ def place_mouth_parts(lm: dict, skin: Skin) -> tuple[list[dict], list[str]]:
     behind = front - np.array([0.0, 0.0, 0.05 * W])
     if skin.use_shell(behind[None]):
         notes.append("the head is a shell (the mouth lies in its hollow): the mouth parts are kept behind the face")
+    # (skin, jaw pose) at each open weight the parts are tested at, besides rest
+    opened_poses = [] if jaw is None or jaw_map is None else \
+        [(skin.moved(w * jaw_map), jaw_pose(jaw, w)) for w in JAW_CHECK]
+
+    def outside(k, Q):
+        """-> (how far the part's vertex furthest outside is at rest, and at the open jaw; the
+        open jaw only asked once it is inside at rest: a shrink step needs no more)."""
+        d = [float(skin.outside(Q).max())]
+        for sk, (R, t) in opened_poses if d[0] <= 0 else ():
+            d.append(float(sk.outside(Q @ R.T + t if FOLLOWS[k] == "jaw" else Q).max()))
+        return d[0], max(d[1:], default=-np.inf)
     # groups share one scale (a tooth row and its gums must stay together): kind -> offset
     # from the incisors' front in arch units; the group shrinks about that front
     groups = [
@@ -220,23 +265,36 @@ def place_mouth_parts(lm: dict, skin: Skin) -> tuple[list[dict], list[str]]:
     for g in groups:
         P0 = {k: GENERATORS[k]().positions for k in g}
         s = ARCH_WIDTH * W
-        steps = 0
+        steps = back = 0
         while True:
-            ms = {k: _matrix(np.eye(3), s, front + np.asarray(off) * s) for k, off in g.items()}
-            worst = max(float(skin.outside(matrix_apply(ms[k], P0[k])).max()) for k in g)
-            if worst <= 0 or steps == SHRINK_STEPS:
+            t = front - np.array([0.0, 0.0, back * JAW_BACK_STEP * W])
+            ms = {k: _matrix(np.eye(3), s, t + np.asarray(off) * s) for k, off in g.items()}
+            d = [outside(k, matrix_apply(ms[k], P0[k])) for k in g]
+            at_rest, opened = max(x[0] for x in d), max(x[1] for x in d)
+            # outside at rest: shrink (as ever); inside at rest but not with the jaw open (the
+            # chin's chord cuts the part's arc): step back, the size kept
+            if at_rest > 0 and steps < SHRINK_STEPS:
+                s *= 0.95
+                steps += 1
+            elif at_rest <= 0 and opened > 0 and back < BACK_STEPS:
+                back += 1
+            else:
                 break
-            s *= 0.95
-            steps += 1
+        worst = max(at_rest, opened)
         if steps:
-            notes.append(f"{'+'.join(g)}: shrunk {steps}× by 5% to stay inside the head"
-                         + (f" (still {worst:.3g} outside)" if worst > 0 else ""))
+            notes.append(f"{'+'.join(g)}: shrunk {steps}× by 5% to stay inside the head")
+        if back:
+            notes.append(f"{'+'.join(g)}: moved {back * JAW_BACK_STEP * W:.3g} back to stay inside the skin with the jaw open")
+        if worst > 0:
+            notes.append(f"{'+'.join(g)}: still {worst:.3g} outside the skin" + (" with the jaw open" if at_rest <= 0 else ""))
         out += [{"name": k, "kind": k, "matrix": ms[k]} for k in g]
     return out, notes
 
 
-def place_parts(mesh, skin_parts, lm: dict, region, have: set[str]) -> tuple[list[dict], list[str]]:
-    """Every generated part the model lacks (`have`: materials of its own parts), placed."""
+def place_parts(mesh, skin_parts, lm: dict, region, have: set[str], jaw: dict | None = None,
+                jaw_map: np.ndarray | None = None) -> tuple[list[dict], list[str]]:
+    """Every generated part the model lacks (`have`: materials of its own parts), placed
+    (the mouth parts inside the skin over the jaw's range where the jaw and its map are given)."""
     skin = Skin(mesh, skin_parts)
     skin_P = skin.mesh.vertices
     parts, notes = [], []
@@ -254,7 +312,7 @@ def place_parts(mesh, skin_parts, lm: dict, region, have: set[str]) -> tuple[lis
             parts.append({"name": name, "kind": "eye", "matrix": _matrix(np.eye(3), r, c),
                           "opening": {"centre": [float(x) for x in opening.mean(0)], "width": w}})
     if "teeth" not in have:
-        mp, n = place_mouth_parts(lm, skin)
+        mp, n = place_mouth_parts(lm, skin, jaw, jaw_map)
         parts += mp
         notes += n
     for p in parts:

@@ -73,7 +73,8 @@ def bake_parts(w, mesh, skin_parts, names, D, metas, landmarks, region, mode="au
     report = {"own": sorted(have - {"skin", "hidden", "lashes"}), "notes": []}
     parts = []
     if mode != "off":
-        parts, notes = place_parts(mesh, skin_parts, landmarks or {}, region, have)
+        jaw_map = D[names.index(jaw["map"])] if jaw is not None else None
+        parts, notes = place_parts(mesh, skin_parts, landmarks or {}, region, have, jaw, jaw_map)
         report["notes"] += notes
     if override is not None:
         parts, jaw = apply_override(parts, jaw, override, override_path)
