@@ -44,9 +44,11 @@ def _shape_files(items: tuple[str, ...], neutral: Path) -> list[Path]:
 
 
 # An OBJ `v` line's fields, and the lines a target's key leaves out (`v` lines, comments,
-# blank lines: bytes.strip's whitespace); MULTILINE so ^ is every line's start.
-_V_LINE = re.compile(rb"^v ([^\n]*)", re.M)
-_REST_DROP = re.compile(rb"^(?:v |#)[^\n]*(?:\n|\Z)|^[ \t\x0b\x0c]*(?:\n|\Z)", re.M)
+# blank lines: bytes.strip's whitespace), each matched from the newline before it (the text
+# gets one in front): a literal first character lets the regex engine skip ahead, 5x faster
+# than ^ in MULTILINE mode.
+_V_LINE = re.compile(rb"\nv ([^\n]*)")
+_REST_DROP = re.compile(rb"\n(?:v [^\n]*|#[^\n]*|[ \t\x0b\x0c]*)(?=\n|\Z)")
 
 
 class _ObjTargets:
@@ -106,9 +108,8 @@ class _ObjTargets:
         Regular expressions, not a Python loop over lines: 57 ICT targets hold 4.7 M lines."""
         if b"\r" in text:                  # the line ends bytes.splitlines knows
             text = text.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
-        v = _V_LINE.findall(text)
-        rest = _REST_DROP.sub(b"", text)
-        return v, hash(rest.rstrip(b"\n"))
+        text = b"\n" + text
+        return _V_LINE.findall(text), hash(_REST_DROP.sub(b"", text))
 
     @staticmethod
     def _v(text_or_lines) -> np.ndarray:

@@ -52,17 +52,15 @@ def skin_part(mesh: FaceMesh) -> int:
 def boundary_loops(mesh: FaceMesh, faces: np.ndarray) -> list[np.ndarray]:
     """Boundary loops of the welded triangles `faces` (render-vertex ids, one per welded vertex)."""
     import igl
-    wf = mesh.weld[mesh.faces[faces]]
-    ids, local = np.unique(wf, return_inverse=True)
+    corners = mesh.faces[faces].ravel()
+    _, first, local = np.unique(mesh.weld[corners], return_index=True, return_inverse=True)
     local = local.reshape(-1, 3)
     try:
         loops = igl.boundary_loop_all(local.astype(np.int64))
     except Exception:   # libigl refuses some non-manifold input; then no loops are trusted
         return []
-    rep = {}
-    for r in mesh.faces[faces].ravel():
-        rep.setdefault(int(mesh.weld[r]), int(r))
-    return [np.array([rep[int(ids[i])] for i in L], dtype=np.int64) for L in loops if len(L) >= 3]
+    rep = corners[first].astype(np.int64)        # each welded vertex's first render vertex
+    return [rep[np.asarray(L, dtype=np.int64)] for L in loops if len(L) >= 3]
 
 
 def _plausible_pair(a: np.ndarray, b: np.ndarray, top: float) -> bool:
