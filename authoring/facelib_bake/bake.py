@@ -288,7 +288,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             vis, lost = library_for(map_entries, visemes)
             from .speech.closure import close_bilabials
             vis, note = close_bilabials(vis, names, D, mesh.positions, landmarks or {},
-                                        face_region.mouth if face_region is not None else None)
+                                        face_region.mouth if face_region is not None else None,
+                                        mesh.faces[mesh.part_faces(skin_parts)])
             if note:
                 notes.append(note)
             exprs += [e for e in vis if e["name"] not in own]
