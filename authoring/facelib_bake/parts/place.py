@@ -20,7 +20,9 @@
   than the rigid part (the default face: 0.07 cm at the cavity floor, which sat 0.013 cm
   inside at rest and poked through the chin as a dark line at jawOpen 0.5). A part inside at
   rest but not open steps back by 1% of the mouth width (at most 8 steps), its size kept:
-  shrinking it instead took 5 steps and left the lower arch 77% of the upper's width.
+  shrinking it instead took 5 steps and left the lower arch 77% of the upper's width. Where 8
+  steps do not clear it (a sealed mouth: the jaw stretches one sheet of skin through the
+  cavity) the part stays where rest put it and the report says how far out it goes.
 - Jaw: the jaw map (jawOpen, or a map carrying AU26/AU27) is fitted with a rigid rotation
   over the vertices it moves by more than half its largest displacement (Kabsch, trimmed to
   the 60% it explains best, three times: the falloff into the cheeks is not rigid), giving the
@@ -262,13 +264,16 @@ def place_mouth_parts(lm: dict, skin: Skin, jaw: dict | None = None,
         {"mouth": (0, 0.0, 0.03)},
         {"mouth_lower": (0, 0.0, 0.03)},
     ]
+    def matrices(g, s, back):
+        t = front - np.array([0.0, 0.0, back * JAW_BACK_STEP * W])
+        return {k: _matrix(np.eye(3), s, t + np.asarray(off) * s) for k, off in g.items()}
+
     for g in groups:
         P0 = {k: GENERATORS[k]().positions for k in g}
         s = ARCH_WIDTH * W
         steps = back = 0
         while True:
-            t = front - np.array([0.0, 0.0, back * JAW_BACK_STEP * W])
-            ms = {k: _matrix(np.eye(3), s, t + np.asarray(off) * s) for k, off in g.items()}
+            ms = matrices(g, s, back)
             d = [outside(k, matrix_apply(ms[k], P0[k])) for k in g]
             at_rest, opened = max(x[0] for x in d), max(x[1] for x in d)
             # outside at rest: shrink (as ever); inside at rest but not with the jaw open (the
@@ -280,6 +285,11 @@ def place_mouth_parts(lm: dict, skin: Skin, jaw: dict | None = None,
                 back += 1
             else:
                 break
+        if back == BACK_STEPS and opened > 0:
+            # stepping back did not clear it (a sealed mouth's sheet sweeps through): stay put
+            back = 0
+            ms = matrices(g, s, back)
+            opened = max(outside(k, matrix_apply(ms[k], P0[k]))[1] for k in g)
         worst = max(at_rest, opened)
         if steps:
             notes.append(f"{'+'.join(g)}: shrunk {steps}× by 5% to stay inside the head")
