@@ -22,7 +22,9 @@
   rest but not open steps back by 1% of the mouth width (at most 8 steps), its size kept:
   shrinking it instead took 5 steps and left the lower arch 77% of the upper's width. Where 8
   steps do not clear it (a sealed mouth: the jaw stretches one sheet of skin through the
-  cavity) the part stays where rest put it and the report says how far out it goes.
+  cavity) the part stays where rest put it and the report says how far out it goes. A shell
+  (Lee Perry-Smith) is tested at rest only: "behind the face" fails wherever the open mouth
+  shows a part, as it should.
 - Jaw: the jaw map (jawOpen, or a map carrying AU26/AU27) is fitted with a rigid rotation
   over the vertices it moves by more than half its largest displacement (Kabsch, trimmed to
   the 60% it explains best, three times: the falloff into the cheeks is not rigid), giving the
@@ -244,8 +246,10 @@ def place_mouth_parts(lm: dict, skin: Skin, jaw: dict | None = None,
     behind = front - np.array([0.0, 0.0, 0.05 * W])
     if skin.use_shell(behind[None]):
         notes.append("the head is a shell (the mouth lies in its hollow): the mouth parts are kept behind the face")
-    # (skin, jaw pose) at each open weight the parts are tested at, besides rest
-    opened_poses = [] if jaw is None or jaw_map is None else \
+    # (skin, jaw pose) at each open weight the parts are tested at, besides rest. Not on a
+    # shell: there inside means "behind the face", and an opening mouth shows the teeth by
+    # design (Lee Perry-Smith after `open`: every part 'outside' by 0.45-0.58 with the jaw open)
+    opened_poses = [] if jaw is None or jaw_map is None or skin.shell else \
         [(skin.moved(w * jaw_map), jaw_pose(jaw, w)) for w in JAW_CHECK]
 
     def outside(k, Q):
