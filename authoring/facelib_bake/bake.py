@@ -22,7 +22,7 @@ from .package.exr import DTYPES, write_map
 from .package.glb import write_glb
 from .package.schema import schema_errors
 from .package.write import PackageWriter
-from .raster import TexelFit, dilate, fit_domain, footprint_mask, sample_bilinear
+from .raster import TexelFit, bilinear_weights, dilate, fit_domain, footprint_mask
 from .textures import write_textures
 from .uv.deform_atlas import deformation_uv
 
@@ -51,12 +51,21 @@ def _progress(enabled: bool):
                     TimeElapsedColumn(), console=Console(stderr=True), disable=not enabled, transient=False)
 
 
+def _sample_rgb(img_rgba: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """sample_bilinear(A·RGB, uv) with A·RGB formed at the sampled texels only (the same
+    products and sums, not two full-map passes per map and measure)."""
+    H, W = img_rgba.shape[:2]
+    ids, w = bilinear_weights(uv, (W, H))
+    t = img_rgba.reshape(H * W, 4)[ids]
+    rgb = t[..., :3].astype(np.float64) * t[..., 3:4].astype(np.float64)
+    return (rgb * w[:, :, None]).sum(1)
+
+
 def measure(img_rgba: np.ndarray, duv_uv: np.ndarray, frames_v, disp: np.ndarray, moving: np.ndarray,
             covered: np.ndarray) -> dict:
     """Bake error of one stored map (H, W, 4) at the package vertices, in model units and
     relative to the largest displacement, over the moving vertices."""
-    rgb = img_rgba[:, :, :3].astype(np.float64) * img_rgba[:, :, 3:4].astype(np.float64)
-    got_t = sample_bilinear(rgb, duv_uv)
+    got_t = _sample_rgb(img_rgba, duv_uv)
     got = from_tangent(got_t, frames_v)
     got[~covered] = 0.0          # an uncovered vertex is not moved by the runtime
     err = np.linalg.norm(got - disp, axis=1)
@@ -80,25 +89,30 @@ def measure_between(img_rgba: np.ndarray, duv_uv: np.ndarray, faces: np.ndarray,
     dmax = float(np.linalg.norm(disp, axis=1).max()) if len(disp) else 0.0
     if not len(f) or dmax <= 0:
         return {"rms": 0.0, "max": 0.0, "rel_rms": 0.0, "rel_max": 0.0, "triangles": 0}
-    rgb = img_rgba[:, :, :3].astype(np.float64) * img_rgba[:, :, 3:4].astype(np.float64)
     want = to_tangent(disp, frames_v)[f].mean(1)
-    e = np.linalg.norm(sample_bilinear(rgb, duv_uv[f].mean(1)) - want, axis=1)
+    e = np.linalg.norm(_sample_rgb(img_rgba, duv_uv[f].mean(1)) - want, axis=1)
     rms, mx = float(np.sqrt(np.mean(e ** 2))), float(e.max())
     return {"rms": rms, "max": mx, "rel_rms": rms / dmax, "rel_max": mx / dmax, "triangles": int(len(f))}
 
 
 def _region(rgba: np.ndarray) -> list[int] | None:
-    nz = (rgba[:, :, 3] > 0) | (np.abs(rgba[:, :, :3]).max(2) > 0)
-    if not nz.any():
+    """[x0, y0, x1, y1] of the texels with A > 0 or RGB ≠ 0 (A is 0 or 1: any non-zero
+    channel; on float16/32 maps tested on the bits, ±0 alike: no float pass over the map)."""
+    bits = {2: np.uint16, 4: np.uint32}.get(rgba.dtype.itemsize)
+    if rgba.dtype.kind == "f" and bits is not None:
+        nz = ((rgba.view(bits) << 1) != 0).any(2)
+    else:
+        nz = (rgba[:, :, 3] > 0) | (np.abs(rgba[:, :, :3]).max(2) > 0)
+    rows, cols = np.flatnonzero(nz.any(1)), np.flatnonzero(nz.any(0))
+    if not len(rows):
         return None
-    ys, xs = np.nonzero(nz)
-    return [int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max())]
+    return [int(cols[0]), int(rows[0]), int(cols[-1]), int(rows[-1])]
 
 
-def _validation_findings(mesh, map_size, displacements=None) -> tuple[Findings, str | None]:
+def _validation_findings(mesh, map_size, displacements=None, region=None) -> tuple[Findings, str | None]:
     from .mesh.findings import validate_mesh
     try:
-        return validate_mesh(mesh, map_size=map_size, displacements=displacements), None
+        return validate_mesh(mesh, map_size=map_size, displacements=displacements, region=region), None
     except FaceLibError:
         raise
     except Exception as e:  # a checker bug must not lose the bake; say so in the report
@@ -161,7 +175,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
     findings = Findings(extra_findings or [])
     notes: list[str] = []
     if validate:
-        vf, note = _validation_findings(mesh, size[0], dict(zip(names, disp)))   # texel conflicts on real motion
+        vf, note = _validation_findings(mesh, size[0], dict(zip(names, disp)), face_region)   # texel conflicts on real motion
         findings.extend(vf)
         if note:
             notes.append(note)
@@ -242,7 +256,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                 err = measure(stored, duv.uv, fr, d, moving, dv)
                 cen = measure_between(stored, duv.uv, dfaces, fr, d, moving)
                 dmax = float(np.linalg.norm(d, axis=1).max())
-                region = _region(stored.astype(np.float32))
+                region = _region(stored)
                 rel = f"maps/{mname}.exr"
                 write_map(w.path(rel), stored, precision)
                 if synth is not None:

@@ -79,11 +79,12 @@ def _drop_bad_faces(mesh: FaceMesh) -> FaceMesh:
 
 
 def validate_mesh(mesh: FaceMesh, map_size: int | None = None,
-                  displacements: dict[str, np.ndarray] | None = None) -> Findings:
+                  displacements: dict[str, np.ndarray] | None = None, region=None) -> Findings:
     """Every check of the registry on `mesh`; `map_size` adds the texel-density check for
     deformation maps of that size (uv.texel_conflict). `displacements` {shape name: (N, 3)
     target − neutral per render vertex} lets that check measure which vertices move
-    differently instead of guessing it from the geometry."""
+    differently instead of guessing it from the geometry. `region`: find_face_region(mesh),
+    when the caller has it already (the bake: ~1 s on ICT)."""
     out = Findings()
     ctx = _Context(mesh, map_size, displacements)
     checks = _checks()
@@ -91,6 +92,8 @@ def validate_mesh(mesh: FaceMesh, map_size: int | None = None,
     # faces that remain without them.
     first = {c.name: c.run(mesh, ctx) for c in checks if c.name in ("nan", "uv_present")}
     clean = _drop_bad_faces(mesh)
+    if region is not None and clean is mesh:
+        ctx._region = region
     for c in checks:
         if c.name in first:
             out.extend(first[c.name])
