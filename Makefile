@@ -28,10 +28,12 @@ include runtime/runtime.mk
 # the Python tests' fixtures take (same commands): each face is baked once per `make test`.
 # One pytest worker per core (pytest-xdist), each test file on one worker (module fixtures once).
 PYTEST_JOBS ?= auto
-PY_MADE := $(filter $(RT_DATA)/ict.facepkg/package.json $(RT_DATA)/lps.facepkg/package.json,$(RT_REAL_DATA))
-test-python: deps venv $(PY_MADE)
-	$(foreach p,$(PY_MADE),$(if $(findstring ict.,$(p)),FACELIB_TEST_ICT_PKG,FACELIB_TEST_LPS_PKG)=$(CURDIR)/$(dir $(p))) \
-	    $(PY) -m pytest -q -p no:cacheprovider -n $(PYTEST_JOBS) --dist loadfile tests/authoring
+PY_ICT := $(filter $(RT_DATA)/ict.facepkg/package.json,$(RT_REAL_DATA))
+PY_LPS := $(filter $(RT_DATA)/lps.facepkg/package.json,$(RT_REAL_DATA))
+test-python: deps venv $(PY_ICT) $(PY_LPS)
+	$(if $(PY_ICT),FACELIB_TEST_ICT_PKG=$(CURDIR)/$(RT_DATA)/ict.facepkg) \
+	$(if $(PY_LPS),FACELIB_TEST_LPS_PKG=$(CURDIR)/$(RT_DATA)/lps.facepkg) \
+    $(PY) -m pytest -q -p no:cacheprovider -n $(PYTEST_JOBS) --dist loadfile tests/authoring
 
 test: deps all test-python test-runtime
 

@@ -7,22 +7,21 @@ set -u
 jobs=$1 logs=$2
 shift 2
 mkdir -p "$logs"
-rm -f "$logs"/*.log "$logs"/*.rc
+rm -f "$logs"/*.log
+log() { echo "$logs/$(echo "$1" | tr / _).log"; }
 run_one() {
-    local t=$1 name env=
-    name=$(echo "$t" | tr / _)
+    local t=$1 out env=
+    out=$(log "$t")
     case $t in */asan-gl/*) env=$RT_GL_SAN_ENV;; esac
-    env $env "$t" > "$LOGS/$name.log" 2>&1
-    echo $? > "$LOGS/$name.rc"
-    { echo "== $t"; cat "$LOGS/$name.log"; [ "$(cat "$LOGS/$name.rc")" = 0 ] || echo "FAILED: $t"; } | cat
+    { echo "== $t"; env $env "$t" 2>&1 || echo "FAILED: $t"; } > "$out"
+    cat "$out"
 }
-export -f run_one
-export LOGS=$logs
+export -f log run_one
+export logs
 printf '%s\n' "$@" | xargs -P "$jobs" -I{} bash -c 'run_one {}'
 fail=0
 for t in "$@"; do
-    name=$(echo "$t" | tr / _)
-    if [ "$(cat "$logs/$name.rc" 2>/dev/null)" != 0 ]; then echo "FAILED: $t (log: $logs/$name.log)"; fail=1; fi
+    if ! [ -f "$(log "$t")" ] || grep -qx "FAILED: $t" "$(log "$t")"; then echo "FAILED: $t (log: $(log "$t"))"; fail=1; fi
 done
 [ $fail = 0 ] && echo "all $# C test binaries passed"
 exit $fail

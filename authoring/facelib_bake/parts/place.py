@@ -76,11 +76,18 @@ class Skin:
         if self.mesh.volume < 0:
             self.mesh.invert()
         # a closed head (a scan: Lee Perry-Smith) is watertight once its UV-seam copies are
-        # merged: then inside is ray parity, which folds and inner surfaces cannot fool
+        # merged: then inside is the winding number, which folds and inner surfaces cannot fool
         closed = self.mesh.copy()
         closed.merge_vertices()
         self.closed = closed if closed.is_watertight else None
-
+        # libigl (an AABB tree built once, the winding number): trimesh's closest_point and
+        # ray-parity contains answer the same 20–30× slower, and placement asks many times
+        import igl
+        self._VF = (np.ascontiguousarray(self.mesh.vertices, float), np.ascontiguousarray(self.mesh.faces, np.int64))
+        self._tree = igl.AABB()
+        self._tree.init(*self._VF)
+        self._closed_VF = None if self.closed is None else (
+            np.ascontiguousarray(self.closed.vertices, float), np.ascontiguousarray(self.closed.faces, np.int64))
         self.shell = False
 
     def moved(self, D: np.ndarray) -> "Skin":
@@ -91,23 +98,16 @@ class Skin:
         return s
 
     def outside(self, P: np.ndarray) -> np.ndarray:
-        """(n,) signed distance to the skin, > 0 outside (ray parity on a closed head, else the
-        outer side of the nearest skin triangle; behind the face on a shell, see use_shell)."""
-        # libigl (AABB tree, winding number): trimesh's closest_point and ray-parity contains
-        # answer the same 20–30× slower, and the shrink loop asks a dozen times a bake
+        """(n,) signed distance to the skin, > 0 outside (the winding number on a closed head,
+        else the outer side of the nearest skin triangle; behind the face on a shell, see use_shell)."""
         import igl
-        if not hasattr(self, "_igl"):
-            self._igl = [(np.ascontiguousarray(m.vertices, float), np.ascontiguousarray(m.faces, np.int64))
-                         for m in (self.mesh, self.closed) if m is not None]
-            self._tree = igl.AABB()      # built once: the shrink loop asks a skin many times
-            self._tree.init(*self._igl[0])
         P = np.ascontiguousarray(P, float)
-        sq, tri, q = self._tree.squared_distance(*self._igl[0], P)
+        sq, tri, q = self._tree.squared_distance(*self._VF, P)
         d = np.sqrt(sq)
         if self.shell:
             return np.where(self.behind_face(P), -d, d)
-        if self.closed is not None:
-            return np.where(np.abs(igl.winding_number(*self._igl[1], P)) > 0.5, -d, d)
+        if self._closed_VF is not None:
+            return np.where(np.abs(igl.winding_number(*self._closed_VF, P)) > 0.5, -d, d)
         s = np.sign(np.sum((P - q) * self.mesh.face_normals[tri], axis=1))
         return s * d
 
