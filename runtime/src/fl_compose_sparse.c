@@ -1,10 +1,15 @@
 /* fl_compose_sparse.c: stage 1 on the CPU in time proportional to the texels that move.
- * Each map keeps only its 8×8-texel tiles that hold a texel with A ≠ 0 inside its region, as
- * RGBA half floats (lossless for half packages; float packages round to half, far below the
+ * Composition reads every stored texel of every map each frame, so its cost is the bytes it
+ * reads (issue 7: ~7.7 GB/s for one core here). Each map therefore keeps, per 8×8-texel tile
+ * of the output, only the texels with A ≠ 0 inside its region, packed (a 64-bit mask says
+ * which), as half floats, and only R, G, B: the bake writes A = 0 or 1, and A·RGB = RGB
+ * exactly where A = 1, so A is stored only for a tile where some A is neither (flagged).
+ * Half floats are lossless for half packages (float packages round to half, far below the
  * bake error). An index lists, per output tile, the map tiles that land on it (map order),
- * so a thread composes one output tile in a small accumulator and writes it once: no
- * memset of the whole map, no atomics, the same bits on any thread count. The arithmetic
- * and its order are fl_compose_cpu's (E.rgb += a·(A·RGB) per map, in map order; no FMA). */
+ * so a thread composes one output tile in an accumulator held in registers and writes it
+ * once: no memset of the whole map, no atomics, the same bits on any thread count. The
+ * arithmetic and its order are fl_compose_cpu's (E.rgb += a·(A·RGB) per map, in map order;
+ * no FMA), so the result is bit-equal to it. */
 #include "fl_internal.h"
 #include "fl_threads.h"
 
@@ -16,22 +21,21 @@
 #define FL_HAVE_X86 1
 #endif
 
-enum { T = 8, TT = T * T };   /* tile side and texels per tile */
-
-typedef struct entry {
-    int map;                  /* map index (its weight) */
-    uint32_t block;           /* index of the map's tile in `blocks` (TT × RGBA half) */
-    uint64_t cover;           /* bit i: texel i of the tile has A > 0 (E.a) */
-} entry;
+enum { T = 8, TT = T * T, CH = 16 };   /* tile side, texels per tile, texels per chunk (one 512-bit vector) */
+#define HAS_A 0x80000000u                 /* entry's map word: this tile stores A too */
+#define PAD 64                            /* halves after the data: a chunk's vector load may read past its texels */
 
 struct fl_sparse_maps {
     int w, h, n, tx, ty;      /* map size, map count, tiles across and down */
     int tiles;                /* output tiles some map touches (in `tile`) */
     int *tile;                /* their indices (ty·tx order) */
     int *first;               /* tiles + 1: entries of tile k are first[k]..first[k+1]−1 */
-    entry *entries;
-    uint16_t *blocks;         /* TT × 4 halves per stored map tile */
-    size_t block_count, entry_count;
+    size_t *data_at;          /* tiles: where tile k's entries' texels start in `data` */
+    uint64_t *nz;             /* per entry: bit i = texel i of the tile has A ≠ 0 (stored) */
+    uint32_t *mapf;           /* per entry: map index (its weight) | HAS_A */
+    uint16_t *data;           /* per entry, per chunk of 16 texels: its stored texels' R, then G, then B
+                                 (then A, after a leading 64-bit A > 0 mask, for HAS_A entries) */
+    size_t entry_count, data_count;
 };
 
 /* IEEE binary16 <-> binary32 (round to nearest even; half packages convert exactly). */
@@ -76,8 +80,15 @@ static float from_half(uint16_t h)
 void fl_sparse_maps_free(fl_sparse_maps *s)
 {
     if (!s) return;
-    free(s->tile), free(s->first), free(s->entries), free(s->blocks);
+    free(s->tile), free(s->first), free(s->data_at), free(s->nz), free(s->mapf), free(s->data);
     free(s);
+}
+
+/* halves an entry stores */
+static size_t entry_halves(uint64_t nz, uint32_t mapf)
+{
+    size_t k = (size_t)__builtin_popcountll(nz);
+    return mapf & HAS_A ? 4 + 4 * k : 3 * k;
 }
 
 fl_status fl_sparse_maps_build(int w, int h, int n, const float *const *maps, const int *regions, fl_sparse_maps **out)
@@ -108,34 +119,57 @@ fl_status fl_sparse_maps_build(int w, int h, int n, const float *const *maps, co
     for (size_t t = 0; t < ntiles; t++) s->tiles += count[t] > 0;
     s->tile = malloc(sizeof(int) * ((size_t)s->tiles + 1));
     s->first = malloc(sizeof(int) * ((size_t)s->tiles + 1));
-    s->entries = malloc(sizeof(entry) * (s->entry_count + 1));
-    s->blocks = calloc((s->entry_count + 1) * TT * 4, sizeof(uint16_t));
-    if (!s->tile || !s->first || !s->entries || !s->blocks) goto nomem;
-    /* Pass 2: copy each used tile (region-clipped, zeros elsewhere) as halves. */
-    size_t e = 0;
-    int k = 0;
-    for (size_t t = 0; t < ntiles; t++) {
-        if (!count[t]) continue;
-        s->tile[k] = (int)t, s->first[k] = (int)e, k++;
-        int bx = (int)(t % (size_t)s->tx) * T, by = (int)(t / (size_t)s->tx) * T;
-        for (int i = 0; i < n; i++) {
-            if (!used[t * (size_t)n + (size_t)i]) continue;
-            const int *r = regions + 4 * i;
-            entry *en = &s->entries[e];
-            en->map = i, en->block = (uint32_t)e, en->cover = 0;
-            uint16_t *b = s->blocks + e * TT * 4;
-            for (int j = 0; j < TT; j++) {
-                int x = bx + j % T, y = by + j / T;
-                if (x >= w || y >= h || x < r[0] || x > r[2] || y < r[1] || y > r[3]) continue;
-                const float *p = maps[i] + ((size_t)y * (size_t)w + (size_t)x) * 4;
-                for (int c = 0; c < 4; c++) b[4 * j + c] = to_half(p[c]);
-                if (p[3] > 0.0f) en->cover |= UINT64_C(1) << j;
+    s->data_at = malloc(sizeof(size_t) * ((size_t)s->tiles + 1));
+    s->nz = malloc(sizeof(uint64_t) * (s->entry_count + 1));
+    s->mapf = malloc(sizeof(uint32_t) * (s->entry_count + 1));
+    if (!s->tile || !s->first || !s->data_at || !s->nz || !s->mapf) goto nomem;
+    /* Pass 2: each entry's stored texels (A ≠ 0, region-clipped) and whether it needs A. */
+    for (int pass = 0; pass < 2; pass++) {
+        size_t e = 0, d = 0;
+        int k = 0;
+        for (size_t t = 0; t < ntiles; t++) {
+            if (!count[t]) continue;
+            s->tile[k] = (int)t, s->first[k] = (int)e, s->data_at[k] = d, k++;
+            int bx = (int)(t % (size_t)s->tx) * T, by = (int)(t / (size_t)s->tx) * T;
+            for (int i = 0; i < n; i++) {
+                if (!used[t * (size_t)n + (size_t)i]) continue;
+                const int *r = regions + 4 * i;
+                uint64_t nz = 0, cover = 0;
+                uint32_t mapf = (uint32_t)i;
+                const float *px[TT] = {0};
+                for (int j = 0; j < TT; j++) {
+                    int x = bx + j % T, y = by + j / T;
+                    if (x >= w || y >= h || x < r[0] || x > r[2] || y < r[1] || y > r[3]) continue;
+                    const float *p = maps[i] + ((size_t)y * (size_t)w + (size_t)x) * 4;
+                    if (p[3] == 0.0f) continue;
+                    px[j] = p, nz |= UINT64_C(1) << j;
+                    if (p[3] > 0.0f) cover |= UINT64_C(1) << j;
+                    if (p[3] != 1.0f) mapf |= HAS_A;
+                }
+                if (pass) {
+                    uint16_t *b = s->data + d;
+                    if (mapf & HAS_A) memcpy(b, &cover, 8), b += 4;
+                    for (int c = 0; c < TT / CH; c++) {
+                        int m = (int)__builtin_popcountll(nz >> (CH * c) & 0xffffu), q = 0;
+                        for (int j = CH * c; j < CH * (c + 1); j++) {
+                            if (!px[j]) continue;
+                            for (int ch = 0; ch < (mapf & HAS_A ? 4 : 3); ch++) b[ch * m + q] = to_half(px[j][ch]);
+                            q++;
+                        }
+                        b += (mapf & HAS_A ? 4 : 3) * m;
+                    }
+                }
+                s->nz[e] = nz, s->mapf[e] = mapf;
+                d += entry_halves(nz, mapf), e++;
             }
-            e++;
+        }
+        s->first[k] = (int)e, s->data_at[k] = d;
+        if (!pass) {
+            s->data_count = d;
+            s->data = calloc(d + PAD, sizeof(uint16_t));
+            if (!s->data) goto nomem;
         }
     }
-    s->first[k] = (int)e;
-    s->block_count = e;
     free(used), free(count);
     *out = s;
     return FL_OK;
@@ -148,96 +182,174 @@ nomem:
 size_t fl_sparse_maps_bytes(const fl_sparse_maps *s)
 {
     if (!s) return 0;
-    return sizeof *s + s->block_count * TT * 4 * sizeof(uint16_t) + (s->entry_count + 1) * sizeof(entry) +
-           2 * ((size_t)s->tiles + 1) * sizeof(int);
+    return sizeof *s + (s->data_count + PAD) * sizeof(uint16_t) + (s->entry_count + 1) * (sizeof(uint64_t) + sizeof(uint32_t)) +
+           ((size_t)s->tiles + 1) * (2 * sizeof(int) + sizeof(size_t));
 }
 
 void fl_sparse_maps_counts(const fl_sparse_maps *s, size_t *map_tiles, size_t *tiles)
 {
-    if (map_tiles) *map_tiles = s ? s->block_count : 0;
+    if (map_tiles) *map_tiles = s ? s->entry_count : 0;
     if (tiles) *tiles = s ? (size_t)s->tiles : 0;
 }
 
-/* acc[4·TT] += a·(A·RGBA) over one tile (acc's A lane is junk, E.a comes from the cover bits). */
-static void add_tile_c(float *acc, const uint16_t *b, float a)
+/* Where output tile k goes: E's texels (bx, by)…(bx + nx − 1, by + ny − 1). */
+static void tile_box(const fl_sparse_maps *s, int k, int *bx, int *by, int *nx, int *ny)
 {
-    for (int j = 0; j < TT; j++, b += 4, acc += 4) {
-        float A = from_half(b[3]);
-        acc[0] += a * (A * from_half(b[0]));
-        acc[1] += a * (A * from_half(b[1]));
-        acc[2] += a * (A * from_half(b[2]));
+    int t = s->tile[k];
+    *bx = (t % s->tx) * T, *by = (t / s->tx) * T;
+    *nx = s->w - *bx < T ? s->w - *bx : T, *ny = s->h - *by < T ? s->h - *by : T;
+}
+
+/* E's texels of one tile from the accumulator (acc[c][j]: channel c of texel j) and the A > 0 mask */
+static void write_tile(const fl_sparse_maps *s, int k, float acc[3][TT], uint64_t cover, float *out)
+{
+    int bx, by, nx, ny;
+    tile_box(s, k, &bx, &by, &nx, &ny);
+    for (int y = 0; y < ny; y++) {
+        float *d = out + ((size_t)(by + y) * (size_t)s->w + (size_t)bx) * 4;
+        for (int x = 0; x < nx; x++, d += 4) {
+            int j = y * T + x;
+            d[0] = acc[0][j], d[1] = acc[1][j], d[2] = acc[2][j];
+            d[3] = (cover >> j) & 1 ? 1.0f : 0.0f;
+        }
     }
+}
+
+/* Plain C: every stored texel, fl_compose_cpu's operations. */
+static void compose_tile_c(const fl_sparse_maps *s, const float *weights, int k, float *out)
+{
+    float acc[3][TT];
+    memset(acc, 0, sizeof acc);
+    uint64_t cov = 0;
+    const uint16_t *p = s->data + s->data_at[k];
+    for (int e = s->first[k]; e < s->first[k + 1]; e++) {
+        uint64_t nz = s->nz[e];
+        uint32_t mapf = s->mapf[e];
+        float a = weights[mapf & ~HAS_A];
+        if (a == 0.0f) {    /* fl_compose_cpu skips these maps: their A does not count */
+            p += entry_halves(nz, mapf);
+            continue;
+        }
+        int alpha = (mapf & HAS_A) != 0, nch = alpha ? 4 : 3;
+        uint64_t cover = nz;
+        if (alpha) memcpy(&cover, p, 8), p += 4;
+        cov |= cover;
+        for (int c = 0; c < TT / CH; c++) {
+            unsigned m = (unsigned)(nz >> (CH * c)) & 0xffffu;
+            int cnt = __builtin_popcount(m);
+            for (int q = 0; m; q++, m &= m - 1) {
+                int j = CH * c + __builtin_ctz(m);
+                float A = alpha ? from_half(p[3 * cnt + q]) : 1.0f;
+                for (int ch = 0; ch < 3; ch++) acc[ch][j] += a * (A * from_half(p[ch * cnt + q]));
+            }
+            p += nch * cnt;
+        }
+    }
+    write_tile(s, k, acc, cov, out);
 }
 
 #ifdef FL_HAVE_X86
-/* Two texels per 256-bit step; the same operations as add_tile_c (mul, mul, add: no FMA). */
-__attribute__((target("avx,f16c"))) static void add_tile_f16c(float *acc, const uint16_t *b, float a)
+/* AVX-512: the tile's accumulator is 12 registers (3 channels × 4 chunks of 16 texels); a
+ * chunk's packed texels are converted 16 at a time and expanded to their lanes by the mask. */
+#define AVX512 __attribute__((target("avx512f"), always_inline)) static inline
+
+AVX512 __m512 load_chunk(const uint16_t *p, __mmask16 m)
 {
-    __m256 va = _mm256_set1_ps(a);
-    for (int j = 0; j < TT; j += 2, b += 8, acc += 8) {
-        __m256 v = _mm256_cvtph_ps(_mm_loadu_si128((const __m128i *)b));
-        __m256 A = _mm256_permute_ps(v, 0xff);
-        _mm256_storeu_ps(acc, _mm256_add_ps(_mm256_loadu_ps(acc), _mm256_mul_ps(va, _mm256_mul_ps(A, v))));
-    }
+    return _mm512_maskz_expand_ps(m, _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)p)));
 }
 
-/* Four texels per 512-bit step: the same operations again. */
-__attribute__((target("avx512f"))) static void add_tile_avx512(float *acc, const uint16_t *b, float a)
+/* two rows of E (one chunk: texels 0–7 and 8–15) from the accumulator, RGBA interleaved by two-source permutes */
+AVX512 void store_chunk_rows(float *row0, float *row1, __m512 r, __m512 g, __m512 b, __m512 A)
 {
-    __m512 va = _mm512_set1_ps(a);
-    for (int j = 0; j < TT; j += 4, b += 16, acc += 16) {
-        __m512 v = _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)b));
-        __m512 A = _mm512_permute_ps(v, 0xff);
-        _mm512_storeu_ps(acc, _mm512_add_ps(_mm512_loadu_ps(acc), _mm512_mul_ps(va, _mm512_mul_ps(A, v))));
+    const __m512i lo = _mm512_set_epi32(23, 7, 22, 6, 21, 5, 20, 4, 19, 3, 18, 2, 17, 1, 16, 0);
+    const __m512i hi = _mm512_set_epi32(31, 15, 30, 14, 29, 13, 28, 12, 27, 11, 26, 10, 25, 9, 24, 8);
+    const __m512i q0 = _mm512_set_epi32(23, 22, 7, 6, 21, 20, 5, 4, 19, 18, 3, 2, 17, 16, 1, 0);
+    const __m512i q1 = _mm512_set_epi32(31, 30, 15, 14, 29, 28, 13, 12, 27, 26, 11, 10, 25, 24, 9, 8);
+    __m512 rg0 = _mm512_permutex2var_ps(r, lo, g), rg1 = _mm512_permutex2var_ps(r, hi, g);   /* r0 g0 r1 g1 … */
+    __m512 ba0 = _mm512_permutex2var_ps(b, lo, A), ba1 = _mm512_permutex2var_ps(b, hi, A);
+    _mm512_storeu_ps(row0, _mm512_permutex2var_ps(rg0, q0, ba0));        /* texels 0–3 */
+    _mm512_storeu_ps(row0 + 16, _mm512_permutex2var_ps(rg0, q1, ba0));   /* 4–7 */
+    _mm512_storeu_ps(row1, _mm512_permutex2var_ps(rg1, q0, ba1));        /* 8–11: the next row */
+    _mm512_storeu_ps(row1 + 16, _mm512_permutex2var_ps(rg1, q1, ba1));
+}
+
+/* one chunk of one entry: acc (3 channels) += a·(A·RGB) over the chunk's stored texels */
+AVX512 const uint16_t *add_chunk(const uint16_t *p, __mmask16 m, __m512 va, int alpha, __m512 *r, __m512 *g, __m512 *b)
+{
+    int cnt = __builtin_popcount(m);
+    __m512 R = load_chunk(p, m), G = load_chunk(p + cnt, m), B = load_chunk(p + 2 * cnt, m);
+    if (alpha) {
+        __m512 A = load_chunk(p + 3 * cnt, m);
+        R = _mm512_mul_ps(A, R), G = _mm512_mul_ps(A, G), B = _mm512_mul_ps(A, B);
+    }
+    *r = _mm512_mask_add_ps(*r, m, *r, _mm512_mul_ps(va, R));
+    *g = _mm512_mask_add_ps(*g, m, *g, _mm512_mul_ps(va, G));
+    *b = _mm512_mask_add_ps(*b, m, *b, _mm512_mul_ps(va, B));
+    return p + (alpha ? 4 : 3) * cnt;
+}
+
+__attribute__((target("avx512f"))) static void compose_tile_avx512(const fl_sparse_maps *s, const float *weights, int k,
+                                                                    float *out)
+{
+    /* the accumulator, named so that it stays in registers */
+    __m512 r0 = _mm512_setzero_ps(), g0 = r0, b0 = r0, r1 = r0, g1 = r0, b1 = r0, r2 = r0, g2 = r0, b2 = r0, r3 = r0,
+           g3 = r0, b3 = r0;
+    uint64_t cov = 0;
+    const uint16_t *p = s->data + s->data_at[k];
+    for (int e = s->first[k]; e < s->first[k + 1]; e++) {
+        uint64_t nz = s->nz[e];
+        uint32_t mapf = s->mapf[e];
+        float a = weights[mapf & ~HAS_A];
+        if (a == 0.0f) {    /* fl_compose_cpu skips these maps: their A does not count */
+            p += entry_halves(nz, mapf);
+            continue;
+        }
+        __m512 va = _mm512_set1_ps(a);
+        int alpha = (mapf & HAS_A) != 0;   /* else A = 1 wherever stored: a·(1·RGB) = a·RGB */
+        uint64_t cover = nz;
+        if (alpha) memcpy(&cover, p, 8), p += 4;
+        cov |= cover;
+        p = add_chunk(p, (__mmask16)nz, va, alpha, &r0, &g0, &b0);
+        p = add_chunk(p, (__mmask16)(nz >> 16), va, alpha, &r1, &g1, &b1);
+        p = add_chunk(p, (__mmask16)(nz >> 32), va, alpha, &r2, &g2, &b2);
+        p = add_chunk(p, (__mmask16)(nz >> 48), va, alpha, &r3, &g3, &b3);
+    }
+    __m512 acc[3][TT / CH] = {{r0, r1, r2, r3}, {g0, g1, g2, g3}, {b0, b1, b2, b3}};
+    int bx, by, nx, ny;
+    tile_box(s, k, &bx, &by, &nx, &ny);
+    if (nx < T || ny < T) {   /* a map edge cuts the tile */
+        float a[3][TT] __attribute__((aligned(64)));
+        for (int c = 0; c < TT / CH; c++)
+            for (int ch = 0; ch < 3; ch++) _mm512_store_ps(a[ch] + CH * c, acc[ch][c]);
+        write_tile(s, k, a, cov, out);
+        return;
+    }
+    for (int c = 0; c < TT / CH; c++) {
+        float *row0 = out + ((size_t)(by + 2 * c) * (size_t)s->w + (size_t)bx) * 4;
+        __m512 A = _mm512_maskz_mov_ps((__mmask16)(cov >> (CH * c)), _mm512_set1_ps(1.0f));
+        store_chunk_rows(row0, row0 + (size_t)s->w * 4, acc[0][c], acc[1][c], acc[2][c], A);
     }
 }
 #endif
 
-typedef void (*add_tile_fn)(float *, const uint16_t *, float);
+typedef void (*compose_tile_fn)(const fl_sparse_maps *, const float *, int, float *);
 
-static add_tile_fn pick_kernel(void)
+static compose_tile_fn pick_kernel(void)
 {
 #ifdef FL_HAVE_X86
     static int have = -1;
-    if (have < 0) {
-        __builtin_cpu_init();
-        /* every AVX2 CPU has F16C (clang's builtin does not name "f16c") */
-        have = __builtin_cpu_supports("avx512f") ? 2 : __builtin_cpu_supports("avx2") ? 1 : 0;
-    }
-    if (have == 2) return add_tile_avx512;
-    if (have) return add_tile_f16c;
+    if (have < 0) __builtin_cpu_init(), have = __builtin_cpu_supports("avx512f");
+    if (have) return compose_tile_avx512;
 #endif
-    return add_tile_c;
+    return compose_tile_c;
 }
 
-typedef struct job { const fl_sparse_maps *s; const float *weights; float *out; add_tile_fn add; } job;
+typedef struct job { const fl_sparse_maps *s; const float *weights; float *out; compose_tile_fn tile; } job;
 
 static void compose_tiles(void *ctx, int k0, int k1)
 {
     const job *jb = ctx;
-    const fl_sparse_maps *s = jb->s;
-    float acc[4 * TT] __attribute__((aligned(32)));
-    for (int k = k0; k < k1; k++) {
-        memset(acc, 0, sizeof acc);
-        uint64_t cover = 0;
-        for (int e = s->first[k]; e < s->first[k + 1]; e++) {
-            const entry *en = &s->entries[e];
-            float a = jb->weights[en->map];
-            if (a == 0.0f) continue;    /* fl_compose_cpu skips these maps: their A does not count */
-            jb->add(acc, s->blocks + (size_t)en->block * TT * 4, a);
-            cover |= en->cover;
-        }
-        int t = s->tile[k], bx = (t % s->tx) * T, by = (t / s->tx) * T;
-        int nx = s->w - bx < T ? s->w - bx : T, ny = s->h - by < T ? s->h - by : T;
-        for (int y = 0; y < ny; y++) {
-            float *d = jb->out + ((size_t)(by + y) * (size_t)s->w + (size_t)bx) * 4;
-            const float *a = acc + 4 * T * y;
-            for (int x = 0; x < nx; x++, d += 4, a += 4) {
-                d[0] = a[0], d[1] = a[1], d[2] = a[2];
-                d[3] = (cover >> (y * T + x)) & 1 ? 1.0f : 0.0f;
-            }
-        }
-    }
+    for (int k = k0; k < k1; k++) jb->tile(jb->s, jb->weights, k, jb->out);
 }
 
 void fl_compose_sparse(const fl_sparse_maps *s, const float *weights, fl_threads *threads, float *out_rgba)
@@ -247,6 +359,13 @@ void fl_compose_sparse(const fl_sparse_maps *s, const float *weights, fl_threads
     fl_threads_run(threads, s->tiles, 16, compose_tiles, &jb);
 }
 
+void fl_compose_sparse_plain(const fl_sparse_maps *s, const float *weights, float *out_rgba)
+{
+    if (!s || !weights || !out_rgba) return;
+    job jb = {s, weights, out_rgba, compose_tile_c};
+    compose_tiles(&jb, 0, s->tiles);
+}
+
 typedef struct interp_job { const fl_sparse_maps *s; const float *const *keys; const float *c; float *out; } interp_job;
 
 static void interp_tiles(void *ctx, int k0, int k1)
@@ -254,8 +373,8 @@ static void interp_tiles(void *ctx, int k0, int k1)
     const interp_job *jb = ctx;
     const fl_sparse_maps *s = jb->s;
     for (int k = k0; k < k1; k++) {
-        int t = s->tile[k], bx = (t % s->tx) * T, by = (t / s->tx) * T;
-        int nx = s->w - bx < T ? s->w - bx : T, ny = s->h - by < T ? s->h - by : T;
+        int bx, by, nx, ny;
+        tile_box(s, k, &bx, &by, &nx, &ny);
         for (int y = 0; y < ny; y++) {
             size_t off = ((size_t)(by + y) * (size_t)s->w + (size_t)bx) * 4;
             const float *const k4[4] = {jb->keys[0] + off, jb->keys[1] + off, jb->keys[2] + off, jb->keys[3] + off};

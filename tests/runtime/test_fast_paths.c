@@ -1,5 +1,6 @@
 /* test_fast_paths.c: the CPU path at real-time cost (issue 7) gives the references' results.
- *  - sparse compose (half-float tiles) == fl_compose_cpu on real packages' maps, and
+ *  - sparse compose (packed half-float texels, both kernels) == fl_compose_cpu bit for bit on
+ *    real packages' maps and on maps with A other than 0 / 1, and
  *    the sparse interpolation == fl_interp_cpu;
  *  - the tiled skin-sim step == fl_sim_step_cpu while awake; at rest tiles sleep (no work),
  *    a change of E wakes only the tiles around it, and the result stays with the reference;
@@ -109,7 +110,7 @@ static void test_sparse_compose(const char *name)
     fl_threads *two = NULL;
     CHECK_STATUS(fl_sparse_maps_build(w, h, n, maps, reg, &s), FL_OK);
     CHECK_STATUS(fl_threads_create(2, &two), FL_OK);
-    float *dense = malloc(nf * 4), *sp1 = calloc(nf, 4), *sp2 = calloc(nf, 4), *wt = calloc((size_t)n + 1, 4);
+    float *dense = malloc(nf * 4), *sp1 = calloc(nf, 4), *sp2 = calloc(nf, 4), *sp3 = calloc(nf, 4), *wt = calloc((size_t)n + 1, 4);
     size_t map_tiles = 0, tiles = 0;
     fl_sparse_maps_counts(s, &map_tiles, &tiles);
     size_t all = (size_t)((w + 7) / 8) * ((h + 7) / 8);
@@ -121,14 +122,17 @@ static void test_sparse_compose(const char *name)
         fl_compose_cpu(w, h, n, maps, reg, wt, dense);
         fl_compose_sparse(s, wt, NULL, sp1);   /* over the previous result: every touched tile is rewritten */
         fl_compose_sparse(s, wt, two, sp2);
-        size_t differ = 0, differ2 = 0;
+        fl_compose_sparse_plain(s, wt, sp3);
+        size_t differ = 0, differ2 = 0, differ3 = 0;
         double e = max_abs_diff(dense, sp1, nf, &differ), mx = max_abs(dense, nf);
         max_abs_diff(sp1, sp2, nf, &differ2);
-        printf("  %s weights %d: sparse vs dense max |diff| %.3g (max |E| %.3g), %zu floats differ; 2 threads: %zu differ\n",
-               name, seed, e, mx, differ, differ2);
+        max_abs_diff(dense, sp3, nf, &differ3);
+        printf("  %s weights %d: sparse vs dense max |diff| %.3g (max |E| %.3g), %zu floats differ; 2 threads: %zu differ; "
+               "plain C kernel: %zu differ\n", name, seed, e, mx, differ, differ2, differ3);
         CHECK(mx > 0);
-        CHECK(e <= 1e-6 * mx);   /* same operations in the same order: bit-equal on our compilers */
+        CHECK_EQ_INT(differ, 0);   /* same operations in the same order: bit-equal (no FMA) */
         CHECK_EQ_INT(differ2, 0);
+        CHECK_EQ_INT(differ3, 0);
     }
     check_displace(pkg, name, w, h, dense, two);
     /* interpolation over the touched tiles == fl_interp_cpu (keys composed sparsely) */
@@ -153,8 +157,45 @@ static void test_sparse_compose(const char *name)
     free(i1), free(i2);
     fl_threads_destroy(two);
     fl_sparse_maps_free(s);
-    free(dense), free(sp1), free(sp2), free(wt), free(maps), free(reg);
+    free(dense), free(sp1), free(sp2), free(sp3), free(wt), free(maps), free(reg);
     fl_package_free(pkg);
+}
+
+/* Maps a bake does not write (A neither 0 nor 1, negative A, regions that cut tiles, a map
+ * size that is not a multiple of the tile): the sparse kernels keep A for such tiles and must
+ * still give fl_compose_cpu's bits. */
+static void test_sparse_compose_alpha(void)
+{
+    enum { W = 45, H = 27, N = 3 };
+    float *maps[N];
+    const int reg[4 * N] = {0, 0, W - 1, H - 1, 3, 5, 30, 20, -4, 9, W + 3, H - 1};
+    for (int i = 0; i < N; i++) {
+        maps[i] = calloc((size_t)W * H * 4, sizeof(float));
+        for (int t = 0; t < W * H; t++) {
+            int r = (t * 7 + i * 13) % 11;
+            float *p = maps[i] + 4 * t;
+            p[0] = (float)(t % 17) * 0.375f - 2.0f, p[1] = (float)(t % 5) * 1.25f, p[2] = -(float)(t % 3) * 0.6875f;   /* exact in half */
+            p[3] = r < 4 ? 0.0f : r < 8 ? 1.0f : r < 10 ? 0.375f : -0.5f;
+            if (i == 1) p[3] = r < 5 ? 0.0f : 1.0f;   /* a map with A in {0, 1}: RGB only */
+        }
+    }
+    fl_sparse_maps *s = NULL;
+    CHECK_STATUS(fl_sparse_maps_build(W, H, N, (const float *const *)maps, reg, &s), FL_OK);
+    size_t nf = (size_t)W * H * 4, d1 = 1, d2 = 1;
+    float *dense = malloc(nf * 4), *sp1 = calloc(nf, 4), *sp2 = calloc(nf, 4);
+    const float wt[N] = {0.8f, -1.25f, 0.5f};
+    fl_compose_cpu(W, H, N, (const float *const *)maps, reg, wt, dense);
+    fl_compose_sparse(s, wt, NULL, sp1);
+    fl_compose_sparse_plain(s, wt, sp2);
+    max_abs_diff(dense, sp1, nf, &d1), max_abs_diff(dense, sp2, nf, &d2);
+    printf("  fractional/negative A, %dx%d: fast kernel %zu floats differ, plain C kernel %zu (max |E| %.3g)\n", W, H, d1, d2,
+           max_abs(dense, nf));
+    CHECK(max_abs(dense, nf) > 0);
+    CHECK_EQ_INT(d1, 0);
+    CHECK_EQ_INT(d2, 0);
+    fl_sparse_maps_free(s);
+    for (int i = 0; i < N; i++) free(maps[i]);
+    free(dense), free(sp1), free(sp2);
 }
 
 /* The skin on one package's charts: grid step vs the reference; sleep and wake. */
@@ -306,6 +347,7 @@ int main(void)
         test_sparse_compose(pkgs[i]);
         if (i < 2) test_sim_grid(pkgs[i]);   /* ICT's 512² reference sub-steps would cost ~10 s more: demo's atlas suffices */
     }
+    RUN(test_sparse_compose_alpha);
     RUN(test_face_threads);
     return FL_TEST_REPORT();
 }
