@@ -25,6 +25,7 @@ from .package.write import PackageWriter
 from .raster import TexelFit, bilinear_weights, dilate, fit_domain, footprint_mask
 from .textures import write_textures
 from .uv.deform_atlas import deformation_uv
+from .workers import Workers
 
 MOVE_THRESHOLD = 1e-6       # |d| above this (model units) = the vertex moves (ICT midline noise ~1e-12)
 ERROR_BOUND = {"rel_rms": 0.01, "rel_max": 0.25}   # issue 2's bounds; check fails a map above them
@@ -33,8 +34,6 @@ CENTROID_BOUND = {"rel_rms": 0.025, "rel_max": 1.0}
 BETWEEN = 0.2               # weight of a centroid row in the texel fit, against a vertex row's 1 (raster.TexelFit)
 INTERIOR = 1.0              # weight of a free texel's pull to the linear interpolation
 OVERSHOOT = 3.5            # largest texel |RGB| allowed, x the largest vertex displacement (check warns past 4x)
-MAP_BATCH = 1               # maps solved together (SuperLU's solve per column is fastest at 3 columns: ICT 512²
-                            # 0.045 s a column, 0.084 at 24)
 NAME_RE = re.compile(r"[^A-Za-z0-9_.-]")
 
 
@@ -51,14 +50,30 @@ def _progress(enabled: bool):
                     TimeElapsedColumn(), console=Console(stderr=True), disable=not enabled, transient=False)
 
 
+def _norm3(v: np.ndarray) -> np.ndarray:
+    """np.linalg.norm(v, axis=-1) of (..., 3) vectors: the same sums in the same order (bit
+    for bit), without numpy's slow reduction over a length-3 axis."""
+    s = v * v
+    return np.sqrt((s[..., 0] + s[..., 1]) + s[..., 2])
+
+
+def _mean3(v: np.ndarray) -> np.ndarray:
+    """v.mean(1) of (F, 3, ...) triangle corners, the same sums bit for bit (see _norm3)."""
+    return ((v[:, 0] + v[:, 1]) + v[:, 2]) / 3.0
+
+
 def _sample_rgb(img_rgba: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """sample_bilinear(A·RGB, uv) with A·RGB formed at the sampled texels only (the same
-    products and sums, not two full-map passes per map and measure)."""
+    products and sums, not two full-map passes per map and measure). Texels are gathered
+    as whole RGBA rows and the four corners summed in order, as .sum(1) does: the same
+    numbers, ~3x faster."""
     H, W = img_rgba.shape[:2]
     ids, w = bilinear_weights(uv, (W, H))
-    t = img_rgba.reshape(H * W, 4)[ids]
-    rgb = t[..., :3].astype(np.float64) * t[..., 3:4].astype(np.float64)
-    return (rgb * w[:, :, None]).sum(1)
+    flat = np.ascontiguousarray(img_rgba).reshape(H * W, 4)
+    rows = flat.view(np.dtype((np.void, 4 * flat.itemsize))).ravel()
+    t = rows[ids].view(flat.dtype).reshape(ids.shape + (4,)).astype(np.float64)
+    x = (t[..., :3] * t[..., 3:4]) * w[:, :, None]
+    return ((x[:, 0] + x[:, 1]) + x[:, 2]) + x[:, 3]
 
 
 def measure(img_rgba: np.ndarray, duv_uv: np.ndarray, frames_v, disp: np.ndarray, moving: np.ndarray,
@@ -68,8 +83,8 @@ def measure(img_rgba: np.ndarray, duv_uv: np.ndarray, frames_v, disp: np.ndarray
     got_t = _sample_rgb(img_rgba, duv_uv)
     got = from_tangent(got_t, frames_v)
     got[~covered] = 0.0          # an uncovered vertex is not moved by the runtime
-    err = np.linalg.norm(got - disp, axis=1)
-    dmax = float(np.linalg.norm(disp, axis=1).max()) if len(disp) else 0.0
+    err = _norm3(got - disp)
+    dmax = float(_norm3(disp).max()) if len(disp) else 0.0
     e = err[moving]
     rms = float(np.sqrt(np.mean(e ** 2))) if len(e) else 0.0
     mx = float(e.max()) if len(e) else 0.0
@@ -86,11 +101,11 @@ def measure_between(img_rgba: np.ndarray, duv_uv: np.ndarray, faces: np.ndarray,
     shape's largest displacement. The runtime's LODs, wrinkle derivatives and skin springs
     read the map there."""
     f = faces[moving[faces].any(1)]
-    dmax = float(np.linalg.norm(disp, axis=1).max()) if len(disp) else 0.0
+    dmax = float(_norm3(disp).max()) if len(disp) else 0.0
     if not len(f) or dmax <= 0:
         return {"rms": 0.0, "max": 0.0, "rel_rms": 0.0, "rel_max": 0.0, "triangles": 0}
-    want = to_tangent(disp, frames_v)[f].mean(1)
-    e = np.linalg.norm(_sample_rgb(img_rgba, duv_uv[f].mean(1)) - want, axis=1)
+    want = _mean3(to_tangent(disp, frames_v)[f])
+    e = _norm3(_sample_rgb(img_rgba, _mean3(duv_uv[f])) - want)
     rms, mx = float(np.sqrt(np.mean(e ** 2))), float(e.max())
     return {"rms": rms, "max": mx, "rel_rms": rms / dmax, "rel_max": mx / dmax, "triangles": int(len(f))}
 
@@ -173,15 +188,13 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                            f"{threshold:g} {units}); nothing to bake", "bake.nothing_moves")
 
     findings = Findings(extra_findings or [])
+    later = Findings()           # the bake's own findings, after the validation's
     notes: list[str] = []
-    if validate:
-        vf, note = _validation_findings(mesh, size[0], dict(zip(names, disp)), face_region)   # texel conflicts on real motion
-        findings.extend(vf)
-        if note:
-            notes.append(note)
-    timings["validate"] = time.perf_counter() - t_start
-
-    with _progress(progress) as bar:
+    timings["validate"] = 0.0
+    with Workers() as vw, _progress(progress) as bar:
+        # mesh validation (texel conflicts on real motion) runs beside the atlas and the fit
+        validation = vw.start(lambda: _timed(_validation_findings, mesh, size[0], dict(zip(names, disp)),
+                                             face_region), "validate") if validate else None
         t0 = time.perf_counter()
         task = bar.add_task("frames + deformation UVs", total=2)
         duv = deformation_uv(mesh, skin_parts, size, D, force_atlas=force_atlas)
@@ -220,11 +233,10 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
         timings["factorise"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
-        with PackageWriter(out) as w:
+        with PackageWriter(out) as w, Workers() as mw:
             task = bar.add_task("maps", total=len(names))
             map_entries, report_maps = [], []
             dt = DTYPES[precision]
-            solved: dict[int, np.ndarray] = {}
             synth = None
             if wrinkles == "auto":
                 from .wrinkles import WrinkleSynth, mm_per_unit, texel_spacing
@@ -233,55 +245,70 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                     notes.append(note)
                 synth = WrinkleSynth(texel_spacing(mesh.positions[vm], duv.faces, duv.uv, size), mpu)
             fr_d = tuple(a[dv] for a in fr)
-            for si, (mname, meta) in enumerate(zip(names, metas)):
+
+            def one_map(si):
+                """Fit, finish, measure and write map `si` (in a worker: the results travel back,
+                the map itself goes to its file); None when the source moves nothing."""
                 d = D[si][vm]
-                moving = np.linalg.norm(d, axis=1) > threshold
+                dnorm = _norm3(d)
+                moving = dnorm > threshold
                 if not moving.any():
-                    findings.add("bake.empty_map", "warning", f"source {mname} moves no vertex; no map written",
-                                 "drop the source, or check that the target differs from the neutral", count=1)
-                    bar.advance(task)
-                    continue
-                if si not in solved:
-                    # one triangular solve for several maps at once (3 columns each)
-                    batch = list(range(si, min(si + MAP_BATCH, len(names))))
-                    cols = np.concatenate([to_tangent(D[b][vm][dv], fr_d) for b in batch], axis=1)
-                    sol = fit.solve(cols)
-                    solved.clear()
-                    solved.update({b: sol[:, :, 3 * j:3 * j + 3] for j, b in enumerate(batch)})
+                    return None
                 img = np.zeros((size[1], size[0], 4))
-                img[:, :, :3] = solved.pop(si)
-                mag_d = np.linalg.norm(d[dv], axis=1)
+                img[:, :, :3] = fit.solve(to_tangent(d[dv], fr_d))
+                mag_d = dnorm[dv]
                 rgba = _finish_map(img, fit, duv_uv_d, mag_d > max(threshold, 1e-4 * mag_d.max()), mag_d.max())
                 stored = rgba.astype(dt)
-                err = measure(stored, duv.uv, fr, d, moving, dv)
-                cen = measure_between(stored, duv.uv, dfaces, fr, d, moving)
-                dmax = float(np.linalg.norm(d, axis=1).max())
-                region = _region(stored)
-                rel = f"maps/{mname}.exr"
-                write_map(w.path(rel), stored, precision)
+                res = {"err": measure(stored, duv.uv, fr, d, moving, dv),
+                       "cen": measure_between(stored, duv.uv, dfaces, fr, d, moving),
+                       "dmax": float(dnorm.max()), "region": _region(stored)}
+                write_map(w.path(f"maps/{names[si]}.exr"), stored, precision)
+                res["wrinkles"] = synth.regions(stored) if synth is not None else None
+                return res
+
+            results = [None] * len(names)
+            for si, res in mw.map(one_map, range(len(names)), "maps"):
+                results[si] = res
+                bar.advance(task)
+            for si, (mname, meta) in enumerate(zip(names, metas)):
+                res = results[si]
+                if res is None:
+                    later.add("bake.empty_map", "warning", f"source {mname} moves no vertex; no map written",
+                              "drop the source, or check that the target differs from the neutral", count=1)
+                    continue
+                err, cen, dmax = res["err"], res["cen"], res["dmax"]
                 if synth is not None:
-                    synth.add(stored)
-                entry = {"name": mname, "file": rel, "source": meta.get("source", "blendshape")}
+                    synth.add_regions(res["wrinkles"])
+                entry = {"name": mname, "file": f"maps/{mname}.exr", "source": meta.get("source", "blendshape")}
                 if meta.get("arkit"):
                     entry["arkit"] = meta["arkit"]
                 if meta.get("facs"):
                     entry["facs"] = list(meta["facs"])
                 be = {k: err[k] for k in ("rms", "max", "rel_rms", "rel_max", "vertices", "uncovered")}
-                entry.update(region=region, max_displacement=dmax, bake_error=be,
+                entry.update(region=res["region"], max_displacement=dmax, bake_error=be,
                              bake_error_bound=dict(ERROR_BOUND))
                 map_entries.append(entry)
                 report_maps.append({"name": mname, "bake_error": dict(be, units=units, worst_vertex=err["max_vertex"]),
                                     "centroid_error": dict(cen, units=units), "centroid_error_bound": dict(CENTROID_BOUND)})
                 if err["rel_rms"] > ERROR_BOUND["rel_rms"] or err["rel_max"] > ERROR_BOUND["rel_max"] or err["uncovered"]:
-                    findings.add("bake.error_above_bound", "error",
-                                 f"map {mname}: bake error rel RMS {err['rel_rms']:.4f}, rel max {err['rel_max']:.4f}, "
-                                 f"{err['uncovered']} moving vertices uncovered (bound {ERROR_BOUND})",
-                                 "raise --map-size, or give the deforming parts room in UV (an atlas opens slits)",
-                                 count=1, vertices=[int(vm[err['max_vertex']])] if err["max_vertex"] >= 0 else [])
-                bar.advance(task)
+                    later.add("bake.error_above_bound", "error",
+                              f"map {mname}: bake error rel RMS {err['rel_rms']:.4f}, rel max {err['rel_max']:.4f}, "
+                              f"{err['uncovered']} moving vertices uncovered (bound {ERROR_BOUND})",
+                              "raise --map-size, or give the deforming parts room in UV (an atlas opens slits)",
+                              count=1, vertices=[int(vm[err['max_vertex']])] if err["max_vertex"] >= 0 else [])
             timings["maps"] = time.perf_counter() - t0
+            # the validation's findings and note come first, as when it ran before the bake
+            if validation is not None:
+                (vf, note), timings["validate"] = validation.result()
+                findings.extend(vf)
+                if note:
+                    notes.insert(0, note)
+            findings.extend(later)
             if not map_entries:
                 raise FaceLibError("no source moves any vertex; nothing to bake", "bake.nothing_moves")
+            # the two wrinkle maps are drawn in workers while parts, geometry and textures are made
+            drawing = [mw.start(lambda k=k: _draw_wrinkles(w, synth, k), f"wrinkles-{k}")
+                       for k in ("compressed", "stretched")] if synth is not None else []
 
             t0 = time.perf_counter()
             from .parts.write import bake_parts
@@ -293,7 +320,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             timings["geometry"] = time.perf_counter() - t0
             textures = write_textures(w, mesh, skin_parts, notes, landmarks=landmarks, **(texture_maps or {}))
             if synth is not None:
-                textures.update(_write_wrinkles(w, synth, notes))
+                textures.update(_wrinkle_textures(synth, drawing, notes))
             exprs = [{"name": e["name"], "kind": "shape", "weights": {e["name"]: 1.0}} for e in map_entries]
             # The viseme library in this package's maps (ARKit names, FACS fallback); the
             # caller's own expressions of the same name win.
@@ -370,10 +397,11 @@ def _finish_map(img: np.ndarray, fit: TexelFit, uv_d: np.ndarray, moving_d: np.n
     rgb = img[:, :, :3].copy()
     # where neighbours that move differently share texels, least squares can push a texel far
     # past any vertex's displacement (17 cm on ICT jawOpen's 4.2): cap texels at OVERSHOOT x dmax
-    norm = np.linalg.norm(rgb, axis=2)
+    norm = _norm3(rgb)
     over = norm > OVERSHOOT * dmax
     rgb[over] *= (OVERSHOOT * dmax / norm[over])[:, None]
-    mag = np.abs(rgb).max(2)
+    a = np.abs(rgb)
+    mag = np.maximum(np.maximum(a[:, :, 0], a[:, :, 1]), a[:, :, 2])
     peak = float(mag.max()) if mag.size else 0.0
     keep = fit.domain & (mag > 1e-4 * peak)
     keep |= footprint_mask(uv_d[moving_d], fit.size)
@@ -387,18 +415,32 @@ def _finish_map(img: np.ndarray, fit: TexelFit, uv_d: np.ndarray, moving_d: np.n
     return out
 
 
-def _write_wrinkles(w, synth, notes: list[str]) -> dict:
-    """textures/wrinkle_{compress,stretch}.png synthesised from the maps (wrinkles.py)."""
+WRINKLE_FILES = {"compressed": "textures/wrinkle_compress.png", "stretched": "textures/wrinkle_stretch.png"}
+
+
+def _draw_wrinkles(w, synth, kind: str) -> None:
+    """Draw one synthesised wrinkle map (wrinkles.py) into its PNG."""
     from PIL import Image
 
-    comp, stre, summary = synth.finish()
-    Image.fromarray(comp).save(w.path("textures/wrinkle_compress.png"))
-    Image.fromarray(stre).save(w.path("textures/wrinkle_stretch.png"))
+    Image.fromarray(synth.draw(kind)).save(w.path(WRINKLE_FILES[kind]))
+
+
+def _wrinkle_textures(synth, drawing, notes: list[str]) -> dict:
+    """Wait for the wrinkle maps `drawing` (workers.Task per map); their manifest entries."""
+    for t in drawing:
+        t.result()
+    summary = synth.summary()
     notes.append(f"wrinkle maps synthesised from the deformation maps (--wrinkles auto): "
                  f"{summary['compressed_regions']} compressed and {summary['stretched_regions']} stretched regions, "
                  f"grooves {summary['spacing_mm']} mm apart and {summary['depth_mm']} mm deep, "
                  f"{summary['resolution'][0]}x{summary['resolution'][1]} on the deformation UV")
-    return {"wrinkle_compress": "textures/wrinkle_compress.png", "wrinkle_stretch": "textures/wrinkle_stretch.png"}
+    return {"wrinkle_compress": WRINKLE_FILES["compressed"], "wrinkle_stretch": WRINKLE_FILES["stretched"]}
+
+
+def _timed(fn, *args):
+    """(fn(*args), seconds it took): a worker's own time for report.json's timings."""
+    t0 = time.perf_counter()
+    return fn(*args), time.perf_counter() - t0
 
 
 def _orthogonal_to(T, N):

@@ -14,3 +14,6 @@ class FaceLibError(Exception):
         self.code = code
         if exit_code is not None:
             self.exit_code = exit_code
+
+    def __reduce__(self):   # travels whole from a bake worker (workers.py), code included
+        return (type(self), (str(self), self.code, self.exit_code))

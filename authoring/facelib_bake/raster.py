@@ -106,27 +106,47 @@ _NEIGH8 = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 def dilate(img: np.ndarray, mask: np.ndarray, iterations: int = 2):
     """Grow the defined region by `iterations` rings: each new texel takes the mean of its
     defined 8-neighbours, so bilinear sampling just past a chart border reads real values.
-    Returns (img, mask) as new arrays."""
-    from scipy.ndimage import correlate
+    Returns (img, mask) as new arrays.
 
-    img = np.array(img, dtype=np.float64, copy=True)
+    Only the ring's texels are worked out (gathered from channel planes padded by one empty
+    texel), summed from 0 in the 3×3 kernel's order as scipy.ndimage.correlate of the masked
+    image does: the same numbers as a full-image correlate per channel, at a fraction of its cost."""
+    img = np.asarray(img)
     squeeze = img.ndim == 2
     if squeeze:
         img = img[:, :, None]
-    mask = np.array(mask, dtype=bool, copy=True)
-    k = np.ones((3, 3))
-    k[1, 1] = 0.0
+    H, W, C = img.shape
+    W2 = W + 2
+    planes = np.zeros((C, H + 2, W2))
+    planes[:, 1:-1, 1:-1] = np.moveaxis(img, 2, 0)
+    pmask = np.zeros((H + 2, W2), bool)
+    pmask[1:-1, 1:-1] = mask
+    planes, flat_mask = planes.reshape(C, -1), pmask.ravel()
     for _ in range(int(iterations)):
-        m = mask.astype(np.float64)
-        cnt = correlate(m, k, mode="constant")
-        new = (~mask) & (cnt > 0.5)
-        if not new.any():
+        grown = pmask.copy()                        # 3×3 binary dilation, then the new texels
+        grown[1:] |= pmask[:-1]
+        grown[:-1] |= pmask[1:]
+        ring = grown.copy()
+        ring[:, 1:] |= grown[:, :-1]
+        ring[:, :-1] |= grown[:, 1:]
+        ring &= ~pmask
+        ring[[0, -1]] = False
+        ring[:, [0, -1]] = False
+        at = np.flatnonzero(ring)
+        if not len(at):
             break
-        for c in range(img.shape[2]):
-            acc = correlate(img[:, :, c] * m, k, mode="constant")
-            img[new, c] = acc[new] / cnt[new]
-        mask |= new
-    return (img[:, :, 0] if squeeze else img), mask
+        cnt = np.zeros(len(at))
+        acc = np.zeros((C, len(at)))
+        for dy, dx in _NEIGH8:
+            j = at + (dy * W2 + dx)
+            m = flat_mask[j]
+            cnt += m
+            acc += np.where(m, planes[:, j], 0.0)
+        planes[:, at] = acc / cnt
+        flat_mask[at] = True                        # pmask is its view
+    out = np.moveaxis(planes.reshape(C, H + 2, W2)[:, 1:-1, 1:-1], 0, 2)
+    mask = pmask[1:-1, 1:-1].copy()
+    return (out[:, :, 0].copy() if squeeze else out.copy()), mask
 
 
 def bilinear_weights(uv: np.ndarray, size):

@@ -44,19 +44,19 @@ def texel_spacing(positions: np.ndarray, faces: np.ndarray, uv: np.ndarray, size
 
 
 def _diff(a: np.ndarray, mask: np.ndarray, axis: int) -> np.ndarray:
-    """Central difference along axis (texels) inside mask; one-sided at its border; 0 alone."""
-    p = np.roll(a, -1, axis)
-    m = np.roll(a, 1, axis)
-    mp = np.roll(mask, -1, axis)
-    mm = np.roll(mask, 1, axis)
+    """Central difference along axis (texels) inside mask; one-sided at its border; 0 alone.
+    (Neighbours read from a copy padded by one empty texel: no wrap-around to mask off.)"""
+    pad = [(0, 0), (0, 0)]
+    pad[axis] = (1, 1)
+    ap, mpad = np.pad(a, pad), np.pad(mask, pad)
     n = a.shape[axis]
-    idx = np.arange(n)
-    edge_p = (idx == n - 1)
-    edge_m = (idx == 0)
-    shape = [1, 1]
-    shape[axis] = n
-    mp = mp & ~edge_p.reshape(shape)
-    mm = mm & ~edge_m.reshape(shape)
+
+    def shifted(x, k):           # x[i + k] along axis, for i in 0..n-1
+        sl = [slice(None), slice(None)]
+        sl[axis] = slice(1 + k, 1 + k + n)
+        return x[tuple(sl)]
+
+    p, m, mp, mm = shifted(ap, 1), shifted(ap, -1), shifted(mpad, 1), shifted(mpad, -1)
     out = np.where(mp & mm, (p - m) * 0.5, np.where(mp, p - a, np.where(mm, a - m, 0.0)))
     return np.where(mask, out, 0.0)
 
@@ -64,17 +64,22 @@ def _diff(a: np.ndarray, mask: np.ndarray, axis: int) -> np.ndarray:
 def strain(rgba: np.ndarray, spacing: float) -> np.ndarray:
     """(H, W, 2, 2) symmetric strain of a map's tangential displacement in (u, v), per unit
     length; the wrinkle factor of the runtime is s = −trace/2."""
-    d = rgba[:, :, :3] * rgba[:, :, 3:4]
-    mask = rgba[:, :, 3] > 0
-    dTdu = _diff(d[:, :, 0], mask, 1) / spacing
-    dBdu = _diff(d[:, :, 1], mask, 1) / spacing
-    dTdv = -_diff(d[:, :, 0], mask, 0) / spacing     # v grows upwards, rows downwards
-    dBdv = -_diff(d[:, :, 1], mask, 0) / spacing
-    e = np.empty(d.shape[:2] + (2, 2))
-    e[..., 0, 0] = dTdu
-    e[..., 1, 1] = dBdv
-    e[..., 0, 1] = e[..., 1, 0] = 0.5 * (dTdv + dBdu)
+    e = np.empty(rgba.shape[:2] + (2, 2))
+    e[..., 0, 0], e[..., 0, 1], e[..., 1, 1] = _strain_terms(rgba, spacing)
+    e[..., 1, 0] = e[..., 0, 1]
     return e
+
+
+def _strain_terms(rgba: np.ndarray, spacing: float):
+    """strain's (e_uu, e_uv, e_vv), each (H, W)."""
+    alpha = rgba[:, :, 3]
+    mask = alpha > 0
+    dT, dB = rgba[:, :, 0] * alpha, rgba[:, :, 1] * alpha    # the tangential displacement (A·RGB)
+    dTdu = _diff(dT, mask, 1) / spacing
+    dBdu = _diff(dB, mask, 1) / spacing
+    dTdv = -_diff(dT, mask, 0) / spacing     # v grows upwards, rows downwards
+    dBdv = -_diff(dB, mask, 0) / spacing
+    return dTdu, 0.5 * (dTdv + dBdu), dBdv
 
 
 def _eigh2(e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -156,26 +161,58 @@ class WrinkleSynth:
         self.spacing, self.mm_unit = spacing, mm_unit
         self.comp, self.stre, self.shape = [], [], None
 
-    def add(self, rgba: np.ndarray) -> None:
-        self.shape = rgba.shape[:2]
-        e = strain(rgba.astype(np.float64), self.spacing)
-        vals, vecs = _eigh2(e)                          # ascending: [..., 0] the most compressive
-        comp = np.where(-vals[..., 0] > MIN_STRAIN, -vals[..., 0], 0.0)
-        stre = np.where(vals[..., 1] > MIN_STRAIN, vals[..., 1], 0.0)
-        self.comp += _regions(comp, vecs[..., :, 0])
-        self.stre += _regions(stre, vecs[..., :, 1])
+    def regions(self, rgba: np.ndarray) -> tuple[tuple, list, list]:
+        """One map's (shape, compressed regions, stretched regions); `add_regions` collects
+        them (a bake worker computes them, the parent collects them in map order). The
+        eigenvalues are _eigh2's closed form; its direction is worked out only where a
+        region can be (the strain passes MIN_STRAIN), the same numbers there."""
+        a, b, c = _strain_terms(rgba.astype(np.float64), self.spacing)
+        mean, r = 0.5 * (a + c), np.hypot(0.5 * (a - c), b)
+        lo, hi = mean - r, mean + r                      # _eigh2's values, ascending
+        comp = np.where(-lo > MIN_STRAIN, -lo, 0.0)
+        stre = np.where(hi > MIN_STRAIN, hi, 0.0)
+        at = (comp > 0) | (stre > 0)
+        th = 0.5 * np.arctan2(2.0 * b[at], a[at] - c[at])
+        cs, sn = np.cos(th), np.sin(th)
+        vcomp, vstre = np.zeros(rgba.shape[:2] + (2,)), np.zeros(rgba.shape[:2] + (2,))
+        vcomp[at] = np.stack([-sn, cs], axis=1)          # _eigh2's column 0 (the smaller value's)
+        vstre[at] = np.stack([cs, sn], axis=1)           # and column 1
+        return rgba.shape[:2], _regions(comp, vcomp), _regions(stre, vstre)
 
-    def finish(self):
-        """-> (compressed RGB8, stretched RGB8, summary for the report)."""
-        h, w = self.shape
+    def add_regions(self, regions) -> None:
+        self.shape = regions[0]
+        self.comp += regions[1]
+        self.stre += regions[2]
+
+    def add(self, rgba: np.ndarray) -> None:
+        self.add_regions(self.regions(rgba))
+
+    def _layout(self):
+        """(scale, wrinkle-map texel in model units, groove spacing in its texels, depth)."""
         spacing_model = WRINKLE_SPACING_MM / self.mm_unit
         scale = int(np.clip(np.ceil(8.0 * self.spacing / spacing_model), 1, 4))   # wrinkle-map texels per map texel
         texel_model = self.spacing / scale
-        sp_tex = spacing_model / texel_model
-        depth = WRINKLE_DEPTH_MM / self.mm_unit
-        hc = _grooves((h * scale, w * scale), self.comp, scale, sp_tex, depth, 3.0, 1.5 * scale)
-        hs = _grooves((h * scale, w * scale), self.stre, scale, sp_tex / 3.0, depth * STRETCH_DEPTH, 1.0, 1.5 * scale)
-        summary = {"compressed_regions": len(self.comp), "stretched_regions": len(self.stre),
-                   "spacing_mm": WRINKLE_SPACING_MM, "depth_mm": WRINKLE_DEPTH_MM,
-                   "resolution": [w * scale, h * scale], "texel_spacing": self.spacing}
-        return _normal_map(hc, texel_model), _normal_map(hs, texel_model), summary
+        return scale, texel_model, spacing_model / texel_model, WRINKLE_DEPTH_MM / self.mm_unit
+
+    def draw(self, kind: str) -> np.ndarray:
+        """The 'compressed' or the 'stretched' RGB8 normal map (each on its own: the bake
+        draws them in two processes)."""
+        h, w = self.shape
+        scale, texel_model, sp_tex, depth = self._layout()
+        if kind == "compressed":
+            hgt = _grooves((h * scale, w * scale), self.comp, scale, sp_tex, depth, 3.0, 1.5 * scale)
+        else:
+            hgt = _grooves((h * scale, w * scale), self.stre, scale, sp_tex / 3.0, depth * STRETCH_DEPTH, 1.0,
+                           1.5 * scale)
+        return _normal_map(hgt, texel_model)
+
+    def summary(self) -> dict:
+        h, w = self.shape
+        scale = self._layout()[0]
+        return {"compressed_regions": len(self.comp), "stretched_regions": len(self.stre),
+                "spacing_mm": WRINKLE_SPACING_MM, "depth_mm": WRINKLE_DEPTH_MM,
+                "resolution": [w * scale, h * scale], "texel_spacing": self.spacing}
+
+    def finish(self):
+        """-> (compressed RGB8, stretched RGB8, summary for the report)."""
+        return self.draw("compressed"), self.draw("stretched"), self.summary()
