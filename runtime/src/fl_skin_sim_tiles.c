@@ -1,8 +1,14 @@
-/* fl_skin_sim_tiles.c: stage 3 on the CPU at real-time cost (issue 7). The same sub-step as
- * fl_sim_step_cpu — the same operations in the same order, so a stepped texel gets the same
- * bits — but only over the 8×8 tiles that hold chart texels, with the neighbour tests
- * (bounds, same chart) precomputed as a 12-bit mask per texel, four channels per vector
- * operation, tiles shared among threads, and tiles at rest asleep:
+/* fl_skin_sim_tiles.c: stage 3 on the CPU at real-time cost (issue 7). The sub-step of
+ * fl_sim_step_cpu, only over the 8×8 tiles that hold chart texels, with the neighbour tests
+ * (bounds, same chart) precomputed as masks, tiles shared among threads, and tiles at rest
+ * asleep. The plain C step (no AVX-512) has fl_sim_step_cpu's operations in its order: the
+ * same bits. The AVX-512 step (four texels × four channels per operation) writes the spring
+ * force through the deviation X = D − E, computed once per texel and sub-step:
+ *   F = Σ_j k_j·((D_q − D_i) − (E_q − E_i)) = Σ_j k_j·X_q − K_i·X_i,  K_i = Σ_j k_j (exact),
+ * one load and one fused multiply-add per spring instead of two loads and four operations;
+ * the rest of the sub-step keeps the reference's operations. Only F's rounding differs, and
+ * F enters scaled by h²/m (≈ 7e-5 at 120 Hz): a few float ulps of D (test_fast_paths states
+ * the bound). Tiles at rest:
  *   a tile whose texels all have |D − E| ≤ tol and |D − D_prev| ≤ tol after a sub-step, with
  *   all 8 neighbouring tiles at rest too, is snapped to D = D_prev = D_next = E and skipped
  *   until a neighbour wakes (springs reach 2 texels, less than a tile) or E changes under it
@@ -19,20 +25,26 @@
 #define FL_HAVE_AVX512 1
 #endif
 
-enum { T = 8 };
+enum { T = 8, GROUP = 32 };   /* tile side; tiles of one tile row stepped together, row by row */
 #define IN_CHART 0x8000u
 
 typedef float v4 __attribute__((vector_size(16)));
 
 struct fl_sim_grid {
-    int w, h, tx, ty;
+    int w, h, tx, ty, qw;     /* qw: quads (4 texels of a row, x % 4 = 0) per row */
     uint16_t *mask;           /* per texel: bit j = spring j joins a texel of the same chart; IN_CHART */
+    uint16_t *qmask;          /* per quad, 16: lane masks (4 per texel) of springs 0–11, then IN_CHART */
+    float *K;                 /* per texel: Σ k_j over its springs (for the k values of the last step) */
+    float K_for[3];           /* the k_struct, k_shear, k_flex K was summed for */
+    float *X;                 /* RGBA per texel: D − E of the sub-step (0 on sleeping tiles: D = E there) */
+    float *Xbuf;              /* X with two rows and two texels of zeros before and after: a quad's spring loads stay inside */
     int ntiles;               /* tiles holding chart texels */
     int *tile;                /* their indices (ty·tx order) */
     int *slot;                /* tx·ty: index into `tile`, or −1 */
     uint8_t *awake, *quiet;   /* per slot */
-    int *run;                 /* slots stepped this sub-step */
+    int *run;                 /* slots stepped this sub-step (in tile order) */
     int nrun;
+    int *rowfirst;            /* ty + 1: run[rowfirst[q] .. rowfirst[q + 1]) lie in tile row q */
 };
 
 static const int OFF[12][2] = {{1, 0}, {-1, 0}, {0, 1}, {0, -1}, {1, 1}, {-1, 1}, {1, -1}, {-1, -1},
@@ -41,7 +53,8 @@ static const int OFF[12][2] = {{1, 0}, {-1, 0}, {0, 1}, {0, -1}, {1, 1}, {-1, 1}
 void fl_sim_grid_free(fl_sim_grid *g)
 {
     if (!g) return;
-    free(g->mask), free(g->tile), free(g->slot), free(g->awake), free(g->quiet), free(g->run);
+    free(g->mask), free(g->qmask), free(g->K), free(g->Xbuf), free(g->tile), free(g->slot), free(g->awake), free(g->quiet),
+        free(g->run), free(g->rowfirst);
     free(g);
 }
 
@@ -51,14 +64,20 @@ fl_status fl_sim_grid_create(int w, int h, const float *chart, fl_sim_grid **out
     *out = NULL;
     fl_sim_grid *g = calloc(1, sizeof *g);
     if (!g) return fl_fail(FL_E_NOMEM, "fl_sim_grid_create: out of memory");
-    g->w = w, g->h = h, g->tx = (w + T - 1) / T, g->ty = (h + T - 1) / T;
+    g->w = w, g->h = h, g->tx = (w + T - 1) / T, g->ty = (h + T - 1) / T, g->qw = (w + 3) / 4;
     size_t texels = (size_t)w * (size_t)h, nt = (size_t)g->tx * (size_t)g->ty;
     g->mask = calloc(texels, sizeof *g->mask);
+    g->qmask = calloc((size_t)g->qw * (size_t)h * 16, sizeof *g->qmask);
+    g->K = calloc(texels, sizeof *g->K);
+    size_t border = 4 * (2 * (size_t)w + 2);
+    g->Xbuf = calloc(texels * 4 + 2 * border, sizeof *g->Xbuf);
+    g->X = g->Xbuf ? g->Xbuf + border : NULL;
     g->slot = malloc(nt * sizeof *g->slot);
     g->tile = malloc(nt * sizeof *g->tile);
     g->awake = calloc(nt, 1), g->quiet = calloc(nt, 1);
     g->run = malloc(nt * sizeof *g->run);
-    if (!g->mask || !g->slot || !g->tile || !g->awake || !g->quiet || !g->run) {
+    g->rowfirst = malloc(((size_t)g->ty + 1) * sizeof *g->rowfirst);
+    if (!g->mask || !g->qmask || !g->K || !g->X || !g->slot || !g->tile || !g->awake || !g->quiet || !g->run || !g->rowfirst) {
         fl_sim_grid_free(g);
         return fl_fail(FL_E_NOMEM, "fl_sim_grid_create: out of memory (%dx%d)", w, h);
     }
@@ -75,6 +94,9 @@ fl_status fl_sim_grid_create(int w, int h, const float *chart, fl_sim_grid **out
                 if (chart[(size_t)qy * (size_t)w + (size_t)qx] == id) m |= (uint16_t)(1u << j);
             }
             g->mask[i] = m;
+            uint16_t *qm = g->qmask + ((size_t)y * (size_t)g->qw + (size_t)(x / 4)) * 16;
+            for (int j = 0; j < 13; j++)
+                if (m >> (j < 12 ? j : 15) & 1) qm[j] |= (uint16_t)(0xfu << (4 * (x % 4)));
             size_t t = (size_t)(y / T) * (size_t)g->tx + (size_t)(x / T);
             if (g->slot[t] < 0) g->slot[t] = 0;   /* marked; numbered below in tile order */
         }
@@ -112,10 +134,11 @@ typedef struct job {
     const fl_sim_grid *g;
     const float *E, *D, *Dp;
     float *Dn;
-    float e, gamma, h2m, max_move, tol, k[3];
+    float e, gamma, h2m, max_move, max_move2, tol, k[3];   /* max_move2: max_move² · (1 − 2⁻¹⁶) */
     v4 kv[3];
     int wide;                 /* AVX-512 present: four texels per operation */
-    /* tiles going to sleep: snap D, D_prev, D_next to E */
+    float *X;                 /* the grid's D − E */
+    /* tiles going to sleep: snap D, D_prev, D_next to E (and X to 0) */
     float *snap[3];
     const int *snap_list;
 } job;
@@ -163,68 +186,113 @@ static inline float step_texel(const job *jb, const ptrdiff_t *qoff, const v4 *k
 }
 
 #ifdef FL_HAVE_AVX512
-/* Four texels (one row, x..x+3) per 512-bit operation: the same operations per channel as
- * step_texel, the per-texel spring masks as lane masks; a texel the clamp touches, or a
- * NaN, is redone by step_texel. */
-__attribute__((target("avx512f"))) static float step_quad(const job *jb, const ptrdiff_t *qoff, size_t i, float worst)
+/* Four texels (one row, x..x+3, x % 4 = 0) per 512-bit operation: the spring force through
+ * X = D − E (see the top), the rest as step_texel per channel; a texel the clamp touches, or
+ * a NaN, is redone by step_texel. Returns the lanes' running max of |D' − E| and |move|
+ * (rgb lanes of chart texels; the tile reduces it once). */
+__attribute__((target("avx512f"))) static __m512 step_quad(const job *jb, const ptrdiff_t *qoff, size_t i, int y, int x,
+                                                           __m512 worst, float *wscalar)
 {
-    const float *Ep = jb->E + 4 * i, *Dq = jb->D + 4 * i;
-    const uint16_t *mk = jb->g->mask + i;
-    __m512i lanes = _mm512_set_epi32(mk[3], mk[3], mk[3], mk[3], mk[2], mk[2], mk[2], mk[2], mk[1], mk[1], mk[1], mk[1],
-                                     mk[0], mk[0], mk[0], mk[0]);
-    __m512 Ei = _mm512_loadu_ps(Ep), Di = _mm512_loadu_ps(Dq), Dpi = _mm512_loadu_ps(jb->Dp + 4 * i);
-    __m512 F = _mm512_setzero_ps();
-    for (int j = 0; j < 12; j++) {
-        __mmask16 on = _mm512_test_epi32_mask(lanes, _mm512_set1_epi32(1 << j));
-        if (!on) continue;
-        __m512 d = _mm512_sub_ps(_mm512_sub_ps(_mm512_loadu_ps(Dq + qoff[j]), Di),
-                                 _mm512_sub_ps(_mm512_loadu_ps(Ep + qoff[j]), Ei));
-        F = _mm512_mask_add_ps(F, on, F, _mm512_mul_ps(_mm512_set1_ps(jb->k[j >> 2]), d));
-    }
+    const fl_sim_grid *g = jb->g;
+    const uint16_t *qm = g->qmask + ((size_t)y * (size_t)g->qw + (size_t)(x / 4)) * 16;
+    const float *Xp = jb->X + 4 * i;
+    __m512 Ei = _mm512_loadu_ps(jb->E + 4 * i), Di = _mm512_loadu_ps(jb->D + 4 * i), Dpi = _mm512_loadu_ps(jb->Dp + 4 * i);
+    const __m512i spread = _mm512_set_epi32(3, 3, 3, 3, 2, 2, 2, 2, 1, 1, 1, 1, 0, 0, 0, 0);
+    __m512 K = _mm512_permutexvar_ps(spread, _mm512_castps128_ps512(_mm_loadu_ps(g->K + i)));
+    __m512 F = _mm512_mul_ps(K, _mm512_sub_ps(_mm512_setzero_ps(), _mm512_loadu_ps(Xp)));   /* −K_i·X_i */
+    const __m512 k0 = _mm512_set1_ps(jb->k[0]), k1 = _mm512_set1_ps(jb->k[1]), k2 = _mm512_set1_ps(jb->k[2]);
+#pragma GCC unroll 12
+    for (int j = 0; j < 12; j++)
+        F = _mm512_mask3_fmadd_ps(j < 4 ? k0 : j < 8 ? k1 : k2, _mm512_loadu_ps(Xp + qoff[j]), F, (__mmask16)qm[j]);
     __m512 move = _mm512_mul_ps(_mm512_set1_ps(jb->gamma), _mm512_sub_ps(Di, Dpi));
     move = _mm512_add_ps(move, _mm512_mul_ps(_mm512_set1_ps(jb->e), _mm512_sub_ps(Ei, Di)));
     move = _mm512_add_ps(move, _mm512_mul_ps(_mm512_set1_ps(jb->h2m), F));
     __m512 sq = _mm512_mul_ps(move, move);   /* len2 = (m0² + m1²) + m2² in lane 0 of each texel */
     __m512 len2 = _mm512_add_ps(_mm512_add_ps(sq, _mm512_permute_ps(sq, 0x01)), _mm512_permute_ps(sq, 0x02));
-    __m512 len = _mm512_sqrt_ps(len2);
-    __mmask16 chart = _mm512_test_epi32_mask(lanes, _mm512_set1_epi32(IN_CHART));
-    __mmask16 redo = (_mm512_cmp_ps_mask(len, _mm512_set1_ps(jb->max_move), _CMP_GT_OQ) |
-                      _mm512_cmp_ps_mask(len, len, _CMP_UNORD_Q)) & chart & 0x1111;
+    __mmask16 chart = (__mmask16)qm[12];
+    /* len > max_move without the square root: len2 against max_move² a hair low, so a texel
+     * at the bound goes to step_texel, which decides as the reference does */
+    __mmask16 redo = (_mm512_cmp_ps_mask(len2, _mm512_set1_ps(jb->max_move2), _CMP_GT_OQ) |
+                      _mm512_cmp_ps_mask(len2, len2, _CMP_UNORD_Q)) & chart & 0x1111;
     __m512 o = _mm512_add_ps(Di, move);      /* scale = 1: move·1 = move */
     o = _mm512_mask_blend_ps((__mmask16)(~chart | 0x8888), o, Ei);   /* A = E.a; outside the charts D = E */
     _mm512_storeu_ps(jb->Dn + 4 * i, o);
     __mmask16 rgb = chart & 0x7777;
     __m512 a = _mm512_abs_ps(_mm512_sub_ps(o, Ei)), b = _mm512_abs_ps(move);
-    float wq = _mm512_mask_reduce_max_ps(rgb, _mm512_max_ps(a, b));
-    if (rgb && wq > worst) worst = wq;
+    worst = _mm512_mask_max_ps(worst, rgb, _mm512_max_ps(a, b), worst);   /* a NaN lane is redone below */
     for (int t = 0; t < 4; t++)
-        if (redo >> (4 * t) & 1) worst = step_texel(jb, qoff, jb->kv, i + (size_t)t, worst);
+        if (redo >> (4 * t) & 1) *wscalar = step_texel(jb, qoff, jb->kv, i + (size_t)t, *wscalar);
     return worst;
+}
+
+/* Run tiles r0..r1 (one tile row, rows by..by+ny−1), row by row; worst[r − r0] per tile */
+__attribute__((target("avx512f"))) static void step_group_avx512(const job *jb, const ptrdiff_t *qoff, int r0, int r1, int by,
+                                                                 int ny, float *worst)
+{
+    const fl_sim_grid *g = jb->g;
+    const int w = g->w;
+    __m512 wv[GROUP];
+    for (int r = r0; r < r1; r++) wv[r - r0] = _mm512_setzero_ps();
+    for (int y = by; y < by + ny; y++)
+        for (int r = r0; r < r1; r++) {
+            int bx = (g->tile[g->run[r]] % g->tx) * 8, nx = w - bx < 8 ? w - bx : 8, x = bx;
+            for (; x + 4 <= bx + nx; x += 4)
+                wv[r - r0] = step_quad(jb, qoff, (size_t)y * (size_t)w + (size_t)x, y, x, wv[r - r0], &worst[r - r0]);
+            for (; x < bx + nx; x++) worst[r - r0] = step_texel(jb, qoff, jb->kv, (size_t)y * (size_t)w + (size_t)x, worst[r - r0]);
+        }
+    for (int r = r0; r < r1; r++) {
+        float m = _mm512_reduce_max_ps(wv[r - r0]);
+        if (m > worst[r - r0]) worst[r - r0] = m;
+    }
+}
+
+/* X = D − E over the run tiles of tile rows q0..q1 (the springs read it across tile borders) */
+__attribute__((target("avx512f"))) static void deviation_rows(void *ctx, int q0, int q1)
+{
+    const job *jb = ctx;
+    const fl_sim_grid *g = jb->g;
+    for (int q = q0; q < q1; q++) {
+        int by = q * 8, ny = g->h - by < 8 ? g->h - by : 8;
+        for (int y = by; y < by + ny; y++)
+            for (int r = g->rowfirst[q]; r < g->rowfirst[q + 1]; r++) {
+                int bx = (g->tile[g->run[r]] % g->tx) * 8, nx = g->w - bx < 8 ? g->w - bx : 8;
+                size_t i = ((size_t)y * (size_t)g->w + (size_t)bx) * 4, n = (size_t)nx * 4, c = 0;
+                for (; c + 16 <= n; c += 16)
+                    _mm512_storeu_ps(jb->X + i + c, _mm512_sub_ps(_mm512_loadu_ps(jb->D + i + c), _mm512_loadu_ps(jb->E + i + c)));
+                for (; c < n; c++) jb->X[i + c] = jb->D[i + c] - jb->E[i + c];
+            }
+    }
 }
 #endif
 
-static void step_tiles(void *ctx, int r0, int r1)
+/* Stepping goes through a tile row texel row by texel row (its run tiles side by side), not
+ * tile by tile: an 8×8 tile's rows lie a map row apart in every buffer, so tile by tile each
+ * row was a new page for the prefetcher (the sub-step was waiting on memory). */
+static void step_rows(void *ctx, int q0, int q1)
 {
     const job *jb = ctx;
     const fl_sim_grid *g = jb->g;
     const int w = g->w;
     const ptrdiff_t qoff[12] = {4, -4, 4 * (ptrdiff_t)w, -4 * (ptrdiff_t)w, 4 + 4 * (ptrdiff_t)w, -4 + 4 * (ptrdiff_t)w,
                                 4 - 4 * (ptrdiff_t)w, -4 - 4 * (ptrdiff_t)w, 8, -8, 8 * (ptrdiff_t)w, -8 * (ptrdiff_t)w};
-    const v4 *kv = jb->kv;
-    for (int r = r0; r < r1; r++) {
-        int s = g->run[r], t = g->tile[s], bx = (t % g->tx) * T, by = (t / g->tx) * T;
-        int nx = w - bx < T ? w - bx : T, ny = g->h - by < T ? g->h - by : T;
-        float worst = 0.0f;
-        for (int y = by; y < by + ny; y++) {
-            int x = bx;
+    for (int q = q0; q < q1; q++)
+        for (int r0 = g->rowfirst[q]; r0 < g->rowfirst[q + 1]; r0 += GROUP) {
+            int r1 = r0 + GROUP < g->rowfirst[q + 1] ? r0 + GROUP : g->rowfirst[q + 1];
+            float worst[GROUP] = {0};
+            int by = q * T, ny = g->h - by < T ? g->h - by : T;
 #ifdef FL_HAVE_AVX512
-            if (jb->wide)
-                for (; x + 4 <= bx + nx; x += 4) worst = step_quad(jb, qoff, (size_t)y * (size_t)w + (size_t)x, worst);
+            if (jb->wide) {
+                step_group_avx512(jb, qoff, r0, r1, by, ny, worst);
+            } else
 #endif
-            for (; x < bx + nx; x++) worst = step_texel(jb, qoff, kv, (size_t)y * (size_t)w + (size_t)x, worst);
+            for (int y = by; y < by + ny; y++)
+                for (int r = r0; r < r1; r++) {
+                    int bx = (g->tile[g->run[r]] % g->tx) * T, nx = w - bx < T ? w - bx : T;
+                    for (int x = bx; x < bx + nx; x++)
+                        worst[r - r0] = step_texel(jb, qoff, jb->kv, (size_t)y * (size_t)w + (size_t)x, worst[r - r0]);
+                }
+            for (int r = r0; r < r1; r++) ((fl_sim_grid *)g)->quiet[g->run[r]] = worst[r - r0] <= jb->tol;
         }
-        ((fl_sim_grid *)g)->quiet[s] = worst <= jb->tol;
-    }
 }
 
 static void snap_tiles(void *ctx, int r0, int r1)
@@ -237,8 +305,20 @@ static void snap_tiles(void *ctx, int r0, int r1)
         for (int y = by; y < by + ny; y++) {
             size_t i = ((size_t)y * (size_t)g->w + (size_t)bx) * 4;
             for (int k = 0; k < 3; k++) memcpy(jb->snap[k] + i, jb->E + i, (size_t)nx * 16);
+            memset(jb->X + i, 0, (size_t)nx * 16);
         }
     }
+}
+
+int fl_sim_fast_step_exact(void)
+{
+#ifdef FL_HAVE_AVX512
+    static int avx512 = -1;
+    if (avx512 < 0) __builtin_cpu_init(), avx512 = __builtin_cpu_supports("avx512f");
+    return !avx512;
+#else
+    return 1;
+#endif
 }
 
 /* awake or next to an awake tile */
@@ -259,23 +339,36 @@ int fl_sim_grid_step(fl_sim_grid *g, const fl_sim_params *p, float h_dt, float t
                      float *Dp, float *Dn, fl_threads *threads)
 {
     if (!g || !p || !E || !D || !Dp || !Dn) return 0;
-    job jb = {.g = g, .E = E, .D = D, .Dp = Dp, .Dn = Dn, .tol = tol};
+    job jb = {.g = g, .E = E, .D = D, .Dp = Dp, .Dn = Dn, .tol = tol, .X = g->X};
     fl_sim_substep_coefficients(p, h_dt, &jb.e, &jb.gamma);
     jb.h2m = h_dt * h_dt / p->mass;
     jb.k[0] = p->k_struct, jb.k[1] = p->k_shear, jb.k[2] = p->k_flex;
     jb.max_move = p->max_move > 0.0f ? p->max_move : INFINITY;
+    jb.max_move2 = jb.max_move * jb.max_move * (1.0f - 1.0f / 65536.0f);
     for (int c = 0; c < 3; c++) jb.kv[c] = (v4){jb.k[c], jb.k[c], jb.k[c], jb.k[c]};
-#ifdef FL_HAVE_AVX512
-    static int avx512 = -1;
-    if (avx512 < 0) __builtin_cpu_init(), avx512 = __builtin_cpu_supports("avx512f");
-    jb.wide = avx512;
-#endif
+    jb.wide = !fl_sim_fast_step_exact();
     g->nrun = 0;
-    for (int s = 0; s < g->ntiles; s++) {
+    for (int s = 0, q = 0; s < g->ntiles; s++) {
         g->quiet[s] = 1;
-        if (near_awake(g, s)) g->run[g->nrun++] = s;
+        if (!near_awake(g, s)) continue;
+        for (; q <= g->tile[s] / g->tx; q++) g->rowfirst[q] = g->nrun;
+        g->run[g->nrun++] = s;
     }
-    fl_threads_run(threads, g->nrun, 4, step_tiles, &jb);
+    for (int q = g->nrun ? g->tile[g->run[g->nrun - 1]] / g->tx + 1 : 0; q <= g->ty; q++) g->rowfirst[q] = g->nrun;
+#ifdef FL_HAVE_AVX512
+    if (jb.wide) {
+        if (g->K_for[0] != jb.k[0] || g->K_for[1] != jb.k[1] || g->K_for[2] != jb.k[2]) {   /* K for these k */
+            for (size_t i = 0; i < (size_t)g->w * (size_t)g->h; i++) {
+                float K = 0.0f;
+                for (int j = 0; j < 12; j++) K += g->mask[i] >> j & 1 ? jb.k[j >> 2] : 0.0f;
+                g->K[i] = K;
+            }
+            memcpy(g->K_for, jb.k, sizeof jb.k);
+        }
+        fl_threads_run(threads, g->ty, 1, deviation_rows, &jb);
+    }
+#endif
+    fl_threads_run(threads, g->ty, 1, step_rows, &jb);
     /* A tile sleeps when it and every neighbour is at rest; the rest stay (or come) awake. */
     int nsnap = 0;
     for (int r = 0; r < g->nrun; r++) {

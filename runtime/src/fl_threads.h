@@ -15,6 +15,8 @@ void fl_threads_run(fl_threads *t, int n, int grain, fl_task_fn fn, void *ctx); 
 void fl_interp_sparse(const fl_sparse_maps *s, const float *const keys[4], const float c[4], fl_threads *t, float *out_rgba);
 /* fl_compose_sparse with its plain C kernel whatever the CPU has, on the caller (tests compare the kernels) */
 void fl_compose_sparse_plain(const fl_sparse_maps *s, const float *weights, float *out_rgba);
+/* 1: fl_sim_grid_step runs the plain C step (fl_sim_step_cpu's bits); 0: the AVX-512 step (its F rounds differently) */
+int fl_sim_fast_step_exact(void);
 /* fl_displace_cpu over vertex ranges */
 void fl_displace_cpu_threads(const fl_mesh_view *mesh, const fl_displace_rings *rings, int w, int h, const float *map_rgba,
                              float *out_pos, float *out_nrm, fl_threads *t);

@@ -231,7 +231,7 @@ static void test_sim_grid(const char *name)
     float hdt = 1.0f / 240.0f;
     int cur = 0, stepped_first = 0, stepped_last = -1, worst_bits = 0;
     size_t exact_bits = 0;
-    double worst_ref = 0;
+    double worst_ref = 0, worst_exact = 0;
     const int ref_steps = 60;   /* the dense reference is the slow part: compare over the first 60 */
     for (int s = 0; s < 300; s++) {
         int next = (cur + 1) % 3, prev = (cur + 2) % 3;
@@ -244,7 +244,7 @@ static void test_sim_grid(const char *name)
         if (s < ref_steps) {
             fl_sim_step_cpu(w, h, &p, hdt, chart, E, R[cur], R[prev], R[next]);
             fl_sim_grid_step(gz, &p, hdt, 0.0f, E, Z[cur], Z[prev], Z[next], two);   /* sleeps only exactly at rest */
-            max_abs_diff(Z[next], R[next], nf, &dz);   /* the same bits as the reference */
+            worst_exact = fmax(worst_exact, max_abs_diff(Z[next], R[next], nf, &dz));
             exact_bits += dz;
             worst_ref = fmax(worst_ref, max_abs_diff(G[next], R[next], nf, NULL));
         }
@@ -252,7 +252,16 @@ static void test_sim_grid(const char *name)
         stepped_last = a;
         cur = next;
     }
-    CHECK_MSG(exact_bits == 0, "tiled step (tol 0) vs fl_sim_step_cpu: %zu floats differed over 60 sub-steps", exact_bits);
+    /* The plain C step has the reference's operations: the same bits. The AVX-512 step writes
+     * the spring force through X = D − E (one FMA per spring): F rounds differently, and enters
+     * D scaled by h²/m. Measured: 1.5e-8 (synthetic), 3.6e-7 (demo, max |E| 1.1: ~3 float ulps)
+     * over 60 sub-steps; bound 2e-6 of max |E| (test_face holds GL vs CPU to 1e-3). */
+    double exact_bound = fl_sim_fast_step_exact() ? 0.0 : 2e-6 * mx;
+    printf("  %s sim, tol 0: max |grid - reference| %.3g over 60 sub-steps, %zu floats differ (bound %.3g, %s step)\n",
+           name, worst_exact, exact_bits, exact_bound, fl_sim_fast_step_exact() ? "plain C" : "AVX-512");
+    CHECK_MSG(worst_exact <= exact_bound, "tiled step (tol 0) vs fl_sim_step_cpu: max diff %.3g > %.3g", worst_exact,
+              exact_bound);
+    if (exact_bound == 0.0) CHECK_EQ_INT(exact_bits, 0);
     CHECK_MSG(!worst_bits, "1 and 2 threads differ");
     int tiles = fl_sim_grid_tiles(g);
     printf("  %s sim: %d chart tiles; stepped %d at the first sub-step, %d after 300 (asleep %d); "
