@@ -283,8 +283,8 @@ fl_status fl_sim_step_gl(int w, int h, const fl_sim_params *p, float h_dt, unsig
                          unsigned E_tex, unsigned D_tex, unsigned D_prev_tex, unsigned out_tex);
 
 /* 3b. The same sub-step on the CPU at real-time cost (issue 7): only 8×8 tiles holding chart
- *    texels, threaded, the same operations per texel as fl_sim_step_cpu (same bits where a
- *    tile is stepped), and tiles at rest asleep: after a sub-step a tile whose texels have
+ *    texels, threaded (plain C: fl_sim_step_cpu's bits where a tile is stepped; AVX-512: the
+ *    spring force through D − E, within a few float ulps), and tiles at rest asleep: after a sub-step a tile whose texels have
  *    |D − E| ≤ tol and moved ≤ tol, with its 8 neighbouring tiles at rest too, is set to
  *    D = D_prev = D_next = E and skipped until a neighbour wakes or E changes under it
  *    (call fl_sim_grid_wake after E changed). Buffers start equal (seeded with E); texels of
@@ -297,6 +297,7 @@ int fl_sim_grid_step(fl_sim_grid *g, const fl_sim_params *p, float h_dt, float t
                      float *D_prev, float *D_next, fl_threads *threads);   /* one sub-step; returns the tiles stepped */
 int fl_sim_grid_tiles(const fl_sim_grid *g);                          /* tiles holding chart texels */
 int fl_sim_grid_awake(const fl_sim_grid *g);                          /* of them, awake now */
+size_t fl_sim_grid_bytes(const fl_sim_grid *g);                       /* system memory it holds */
 
 /* 4. Displacement (paper §7; docs/DESIGN.md §4.4): p' = p + TBN·bilinear(D)(deformation UV) (B = w·(N × T)); static
  *    vertices (deform = 0) stay. The normal follows the displaced surface: N turns by the

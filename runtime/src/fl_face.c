@@ -231,7 +231,7 @@ static fl_status setup_maps(fl_face *f)
         fl_status st = fl_sparse_maps_build(f->w, f->h, f->n, f->map_px, f->regions, &f->sparse);
         if (!st) st = fl_sim_grid_create(f->w, f->h, f->chart, &f->grid);
         if (st) return st;
-        f->stats.cpu_bytes += fl_sparse_maps_bytes(f->sparse) + texels * sizeof(uint16_t);   /* + the grid's masks */
+        f->stats.cpu_bytes += fl_sparse_maps_bytes(f->sparse) + fl_sim_grid_bytes(f->grid);
         f->E = new_floats(f, texels * 4);
         for (int k = 0; k < 3; k++) f->Dbuf[k] = new_floats(f, texels * 4);
         if (!f->E || !f->Dbuf[0] || !f->Dbuf[1] || !f->Dbuf[2]) return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory");

@@ -108,6 +108,15 @@ fl_status fl_sim_grid_create(int w, int h, const float *chart, fl_sim_grid **out
 
 int fl_sim_grid_tiles(const fl_sim_grid *g) { return g ? g->ntiles : 0; }
 
+size_t fl_sim_grid_bytes(const fl_sim_grid *g)
+{
+    if (!g) return 0;
+    size_t texels = (size_t)g->w * (size_t)g->h, nt = (size_t)g->tx * (size_t)g->ty;
+    return sizeof *g + texels * (sizeof *g->mask + sizeof *g->K) + (size_t)g->qw * (size_t)g->h * 16 * sizeof *g->qmask +
+           (texels * 4 + 8 * (2 * (size_t)g->w + 2)) * sizeof *g->Xbuf + nt * (3 * sizeof(int) + 2) +
+           ((size_t)g->ty + 1) * sizeof(int);
+}
+
 int fl_sim_grid_awake(const fl_sim_grid *g)
 {
     int n = 0;
