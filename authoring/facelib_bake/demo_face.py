@@ -403,9 +403,9 @@ def _jaw_open(p, angle=np.radians(12.0)):
     # blend is sharp at the lips (the slit separates them) and soft over the cheeks
     side = _smoothstep(MOUTH_A - 0.2, 6.8, ax)
     y_line = MOUTH_Y + (HINGE[1] - 0.5 - MOUTH_Y) * side
-    # the band widens quickly past the corners: a narrow one folds the cheek into a crease
+    # the band widens around the corners: a narrow one folds the cheek into a crease
     # from each corner when the jaw closes past rest (viseme PP on a face parted at rest)
-    soft = 0.25 + 1.2 * _smoothstep(MOUTH_A - 0.2, MOUTH_A + 1.8, ax)
+    soft = 0.25 + 1.2 * _smoothstep(MOUTH_A - 0.6, MOUTH_A + 1.2, ax)
     w = _smoothstep(y_line + soft, y_line - soft, y)
     w *= _smoothstep(HINGE[2] - 1.0, HINGE[2] + 2.0, z)           # nothing behind the hinge
     w *= _smoothstep(-18.0, -11.0, y)                             # the throat stretches, the neck stays
