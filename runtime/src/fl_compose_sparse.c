@@ -36,6 +36,7 @@ struct fl_sparse_maps {
     uint16_t *data;           /* per entry, per chunk of 16 texels: its stored texels' R, then G, then B
                                  (then A, after a leading 64-bit A > 0 mask, for HAS_A entries) */
     size_t entry_count, data_count;
+    int32_t (*expand)[2][8];  /* 256: for an 8-bit mask, each lane's packed index, and the lane mask (AVX2 kernel) */
 };
 
 /* IEEE binary16 <-> binary32 (round to nearest even; half packages convert exactly). */
@@ -80,7 +81,7 @@ static float from_half(uint16_t h)
 void fl_sparse_maps_free(fl_sparse_maps *s)
 {
     if (!s) return;
-    free(s->tile), free(s->first), free(s->data_at), free(s->nz), free(s->mapf), free(s->data);
+    free(s->tile), free(s->first), free(s->data_at), free(s->nz), free(s->mapf), free(s->data), free(s->expand);
     free(s);
 }
 
@@ -122,7 +123,13 @@ fl_status fl_sparse_maps_build(int w, int h, int n, const float *const *maps, co
     s->data_at = malloc(sizeof(size_t) * ((size_t)s->tiles + 1));
     s->nz = malloc(sizeof(uint64_t) * (s->entry_count + 1));
     s->mapf = malloc(sizeof(uint32_t) * (s->entry_count + 1));
-    if (!s->tile || !s->first || !s->data_at || !s->nz || !s->mapf) goto nomem;
+    s->expand = malloc(256 * sizeof *s->expand);
+    if (!s->tile || !s->first || !s->data_at || !s->nz || !s->mapf || !s->expand) goto nomem;
+    for (int m = 0; m < 256; m++)
+        for (int l = 0, q = 0; l < 8; l++) {
+            int on = m >> l & 1;
+            s->expand[m][0][l] = on ? q++ : 0, s->expand[m][1][l] = on ? -1 : 0;
+        }
     /* Pass 2: each entry's stored texels (A ≠ 0, region-clipped) and whether it needs A. */
     for (int pass = 0; pass < 2; pass++) {
         size_t e = 0, d = 0;
@@ -182,7 +189,7 @@ nomem:
 size_t fl_sparse_maps_bytes(const fl_sparse_maps *s)
 {
     if (!s) return 0;
-    return sizeof *s + (s->data_count + PAD) * sizeof(uint16_t) + (s->entry_count + 1) * (sizeof(uint64_t) + sizeof(uint32_t)) +
+    return sizeof *s + 256 * sizeof *s->expand + (s->data_count + PAD) * sizeof(uint16_t) + (s->entry_count + 1) * (sizeof(uint64_t) + sizeof(uint32_t)) +
            ((size_t)s->tiles + 1) * (2 * sizeof(int) + sizeof(size_t));
 }
 
@@ -330,18 +337,84 @@ __attribute__((target("avx512f"))) static void compose_tile_avx512(const fl_spar
         store_chunk_rows(row0, row0 + (size_t)s->w * 4, acc[0][c], acc[1][c], acc[2][c], A);
     }
 }
+
+/* AVX2 + F16C (no expand instruction): 8 texels per step, a packed run converted and moved to
+ * its lanes by a permute from a table indexed by the 8-bit mask; the accumulator in memory. */
+__attribute__((target("avx2,f16c"))) static inline __m256 load8(const fl_sparse_maps *s, const uint16_t *p, unsigned m)
+{
+    return _mm256_permutevar8x32_ps(_mm256_cvtph_ps(_mm_loadu_si128((const __m128i *)p)),
+                                    _mm256_loadu_si256((const __m256i *)s->expand[m][0]));
+}
+
+__attribute__((target("avx2,f16c"))) static void compose_tile_avx2(const fl_sparse_maps *s, const float *weights, int k,
+                                                                  float *out)
+{
+    float acc[3][TT] __attribute__((aligned(32)));
+    memset(acc, 0, sizeof acc);
+    uint64_t cov = 0;
+    const uint16_t *p = s->data + s->data_at[k];
+    for (int e = s->first[k]; e < s->first[k + 1]; e++) {
+        uint64_t nz = s->nz[e];
+        uint32_t mapf = s->mapf[e];
+        float a = weights[mapf & ~HAS_A];
+        if (a == 0.0f) {    /* fl_compose_cpu skips these maps: their A does not count */
+            p += entry_halves(nz, mapf);
+            continue;
+        }
+        int alpha = (mapf & HAS_A) != 0;
+        uint64_t cover = nz;
+        if (alpha) memcpy(&cover, p, 8), p += 4;
+        cov |= cover;
+        __m256 va = _mm256_set1_ps(a);
+        for (int c = 0; c < TT / CH; c++) {
+            unsigned m = (unsigned)(nz >> (CH * c)) & 0xffffu, lo = m & 0xffu, hi = m >> 8;
+            int cnt = __builtin_popcount(m), nlo = __builtin_popcount(lo);
+            for (int half = 0; half < 2; half++) {
+                unsigned mh = half ? hi : lo;
+                if (!mh) continue;
+                const uint16_t *q = p + (half ? nlo : 0);
+                __m256 on = _mm256_castsi256_ps(_mm256_loadu_si256((const __m256i *)s->expand[mh][1]));
+                __m256 A = alpha ? load8(s, q + 3 * cnt, mh) : _mm256_setzero_ps();
+                for (int ch = 0; ch < 3; ch++) {
+                    float *d = acc[ch] + CH * c + 8 * half;
+                    __m256 v = load8(s, q + ch * cnt, mh), o = _mm256_load_ps(d);
+                    if (alpha) v = _mm256_mul_ps(A, v);
+                    _mm256_store_ps(d, _mm256_blendv_ps(o, _mm256_add_ps(o, _mm256_mul_ps(va, v)), on));
+                }
+            }
+            p += (alpha ? 4 : 3) * cnt;
+        }
+    }
+    write_tile(s, k, acc, cov, out);
+}
 #endif
 
 typedef void (*compose_tile_fn)(const fl_sparse_maps *, const float *, int, float *);
 
-static compose_tile_fn pick_kernel(void)
+/* kernel 0: plain C, 1: AVX2 + F16C, 2: AVX-512; NULL where the CPU lacks it */
+static compose_tile_fn kernel(int which)
 {
 #ifdef FL_HAVE_X86
     static int have = -1;
-    if (have < 0) __builtin_cpu_init(), have = __builtin_cpu_supports("avx512f");
-    if (have) return compose_tile_avx512;
+    if (have < 0) {
+        __builtin_cpu_init();
+        /* every AVX2 CPU has F16C (clang's builtin does not name "f16c") */
+        have = __builtin_cpu_supports("avx512f") ? 2 : __builtin_cpu_supports("avx2") ? 1 : 0;
+    }
+    if (which > have) return NULL;
+    if (which == 2) return compose_tile_avx512;
+    if (which == 1) return compose_tile_avx2;
+#else
+    if (which > 0) return NULL;
 #endif
     return compose_tile_c;
+}
+
+static compose_tile_fn pick_kernel(void)
+{
+    compose_tile_fn f = kernel(2);
+    if (!f) f = kernel(1);
+    return f ? f : kernel(0);
 }
 
 typedef struct job { const fl_sparse_maps *s; const float *weights; float *out; compose_tile_fn tile; } job;
@@ -359,11 +432,12 @@ void fl_compose_sparse(const fl_sparse_maps *s, const float *weights, fl_threads
     fl_threads_run(threads, s->tiles, 16, compose_tiles, &jb);
 }
 
-void fl_compose_sparse_plain(const fl_sparse_maps *s, const float *weights, float *out_rgba)
+int fl_compose_sparse_kernel(const fl_sparse_maps *s, const float *weights, float *out_rgba, int which)
 {
-    if (!s || !weights || !out_rgba) return;
-    job jb = {s, weights, out_rgba, compose_tile_c};
+    job jb = {s, weights, out_rgba, kernel(which)};
+    if (!s || !weights || !out_rgba || !jb.tile) return 0;
     compose_tiles(&jb, 0, s->tiles);
+    return 1;
 }
 
 typedef struct interp_job { const fl_sparse_maps *s; const float *const *keys; const float *c; float *out; } interp_job;

@@ -13,8 +13,9 @@ void fl_threads_run(fl_threads *t, int n, int grain, fl_task_fn fn, void *ctx); 
 /* The CPU stages' threaded variants (same bits as the plain references on any thread count). */
 /* fl_interp_cpu on the output tiles of s (every key is zero elsewhere: composed from s) */
 void fl_interp_sparse(const fl_sparse_maps *s, const float *const keys[4], const float c[4], fl_threads *t, float *out_rgba);
-/* fl_compose_sparse with its plain C kernel whatever the CPU has, on the caller (tests compare the kernels) */
-void fl_compose_sparse_plain(const fl_sparse_maps *s, const float *weights, float *out_rgba);
+/* fl_compose_sparse with one kernel (0 plain C, 1 AVX2 + F16C, 2 AVX-512), on the caller; 0 where the CPU
+ * lacks it (tests compare the kernels) */
+int fl_compose_sparse_kernel(const fl_sparse_maps *s, const float *weights, float *out_rgba, int which);
 /* 1: fl_sim_grid_step runs the plain C step (fl_sim_step_cpu's bits); 0: the AVX-512 step (its F rounds differently) */
 int fl_sim_fast_step_exact(void);
 /* fl_displace_cpu over vertex ranges */

@@ -96,6 +96,19 @@ static void weights_for(int n, int seed, float *w)
     if (!any && n > 0) w[seed % n] = 0.75f;
 }
 
+/* every compose kernel this CPU has against the reference result; returns how many ran */
+static int kernels_vs(const fl_sparse_maps *s, const float *wt, const float *dense, float *scratch, size_t nf, size_t differ[3])
+{
+    int ran = 0;
+    for (int k = 0; k < 3; k++) {
+        memset(scratch, 0, nf * sizeof(float));
+        differ[k] = 0;
+        if (fl_compose_sparse_kernel(s, wt, scratch, k)) max_abs_diff(dense, scratch, nf, &differ[k]), ran++;
+    }
+    CHECK(ran >= 1);
+    return ran;
+}
+
 static void test_sparse_compose(const char *name)
 {
     fl_package *pkg = fl_test_load_package(name);
@@ -122,17 +135,17 @@ static void test_sparse_compose(const char *name)
         fl_compose_cpu(w, h, n, maps, reg, wt, dense);
         fl_compose_sparse(s, wt, NULL, sp1);   /* over the previous result: every touched tile is rewritten */
         fl_compose_sparse(s, wt, two, sp2);
-        fl_compose_sparse_plain(s, wt, sp3);
-        size_t differ = 0, differ2 = 0, differ3 = 0;
+        size_t differ = 0, differ2 = 0, differ3[3] = {0};
         double e = max_abs_diff(dense, sp1, nf, &differ), mx = max_abs(dense, nf);
         max_abs_diff(sp1, sp2, nf, &differ2);
-        max_abs_diff(dense, sp3, nf, &differ3);
+        int ran = kernels_vs(s, wt, dense, sp3, nf, differ3);
         printf("  %s weights %d: sparse vs dense max |diff| %.3g (max |E| %.3g), %zu floats differ; 2 threads: %zu differ; "
-               "plain C kernel: %zu differ\n", name, seed, e, mx, differ, differ2, differ3);
+               "kernels C / AVX2 / AVX-512: %zu / %zu / %zu differ (ran: %d)\n", name, seed, e, mx, differ, differ2,
+               differ3[0], differ3[1], differ3[2], ran);
         CHECK(mx > 0);
         CHECK_EQ_INT(differ, 0);   /* same operations in the same order: bit-equal (no FMA) */
         CHECK_EQ_INT(differ2, 0);
-        CHECK_EQ_INT(differ3, 0);
+        for (int k = 0; k < 3; k++) CHECK_EQ_INT(differ3[k], 0);
     }
     check_displace(pkg, name, w, h, dense, two);
     /* interpolation over the touched tiles == fl_interp_cpu (keys composed sparsely) */
@@ -186,10 +199,12 @@ static void test_sparse_compose_alpha(void)
     const float wt[N] = {0.8f, -1.25f, 0.5f};
     fl_compose_cpu(W, H, N, (const float *const *)maps, reg, wt, dense);
     fl_compose_sparse(s, wt, NULL, sp1);
-    fl_compose_sparse_plain(s, wt, sp2);
-    max_abs_diff(dense, sp1, nf, &d1), max_abs_diff(dense, sp2, nf, &d2);
-    printf("  fractional/negative A, %dx%d: fast kernel %zu floats differ, plain C kernel %zu (max |E| %.3g)\n", W, H, d1, d2,
-           max_abs(dense, nf));
+    size_t dk[3] = {0};
+    kernels_vs(s, wt, dense, sp2, nf, dk);
+    max_abs_diff(dense, sp1, nf, &d1);
+    d2 = dk[0] + dk[1] + dk[2];
+    printf("  fractional/negative A, %dx%d: fast path %zu floats differ; kernels C / AVX2 / AVX-512 %zu / %zu / %zu (max |E| %.3g)\n",
+           W, H, d1, dk[0], dk[1], dk[2], max_abs(dense, nf));
     CHECK(max_abs(dense, nf) > 0);
     CHECK_EQ_INT(d1, 0);
     CHECK_EQ_INT(d2, 0);
