@@ -17,13 +17,13 @@ import numpy as np
 
 from .errors import FaceLibError
 from .findings import Findings
-from .frames import fold_weld, from_tangent, smooth_frames, smooth_normals, tangent_frames, to_tangent, vertex_normals
+from .frames import fold_weld, from_tangent, norm3, smooth_frames, smooth_normals, tangent_frames, to_tangent, vertex_normals
 from .package.exr import DTYPES, write_map
 from .package.glb import write_glb
 from .package.schema import schema_errors
 from .package.write import PackageWriter
 from .raster import TexelFit, bilinear_weights, dilate, fit_domain, footprint_mask
-from .textures import write_textures
+from .textures import default_albedo_png, names_no_colour_map, write_textures
 from .uv.deform_atlas import deformation_uv
 from .workers import Workers
 
@@ -50,15 +50,8 @@ def _progress(enabled: bool):
                     TimeElapsedColumn(), console=Console(stderr=True), disable=not enabled, transient=False)
 
 
-def _norm3(v: np.ndarray) -> np.ndarray:
-    """np.linalg.norm(v, axis=-1) of (..., 3) vectors: the same sums in the same order (bit
-    for bit), without numpy's slow reduction over a length-3 axis."""
-    s = v * v
-    return np.sqrt((s[..., 0] + s[..., 1]) + s[..., 2])
-
-
 def _mean3(v: np.ndarray) -> np.ndarray:
-    """v.mean(1) of (F, 3, ...) triangle corners, the same sums bit for bit (see _norm3)."""
+    """v.mean(1) of (F, 3, ...) triangle corners, the same sums bit for bit (see frames.norm3)."""
     return ((v[:, 0] + v[:, 1]) + v[:, 2]) / 3.0
 
 
@@ -83,8 +76,8 @@ def measure(img_rgba: np.ndarray, duv_uv: np.ndarray, frames_v, disp: np.ndarray
     got_t = _sample_rgb(img_rgba, duv_uv)
     got = from_tangent(got_t, frames_v)
     got[~covered] = 0.0          # an uncovered vertex is not moved by the runtime
-    err = _norm3(got - disp)
-    dmax = float(_norm3(disp).max()) if len(disp) else 0.0
+    err = norm3(got - disp)
+    dmax = float(norm3(disp).max()) if len(disp) else 0.0
     e = err[moving]
     rms = float(np.sqrt(np.mean(e ** 2))) if len(e) else 0.0
     mx = float(e.max()) if len(e) else 0.0
@@ -101,11 +94,11 @@ def measure_between(img_rgba: np.ndarray, duv_uv: np.ndarray, faces: np.ndarray,
     shape's largest displacement. The runtime's LODs, wrinkle derivatives and skin springs
     read the map there."""
     f = faces[moving[faces].any(1)]
-    dmax = float(_norm3(disp).max()) if len(disp) else 0.0
+    dmax = float(norm3(disp).max()) if len(disp) else 0.0
     if not len(f) or dmax <= 0:
         return {"rms": 0.0, "max": 0.0, "rel_rms": 0.0, "rel_max": 0.0, "triangles": 0}
     want = _mean3(to_tangent(disp, frames_v)[f])
-    e = _norm3(_sample_rgb(img_rgba, _mean3(duv_uv[f])) - want)
+    e = norm3(_sample_rgb(img_rgba, _mean3(duv_uv[f])) - want)
     rms, mx = float(np.sqrt(np.mean(e ** 2))), float(e.max())
     return {"rms": rms, "max": mx, "rel_rms": rms / dmax, "rel_max": mx / dmax, "triangles": int(len(f))}
 
@@ -195,6 +188,10 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
         # mesh validation (texel conflicts on real motion) runs beside the atlas and the fit
         validation = vw.start(lambda: _timed(_validation_findings, mesh, size[0], dict(zip(names, disp)),
                                              face_region), "validate") if validate else None
+        # and so is the default albedo, when the model names no colour map
+        tex = dict(texture_maps or {})
+        albedo = vw.start(lambda: default_albedo_png(mesh, skin_parts, landmarks), "albedo") \
+            if names_no_colour_map(mesh, skin_parts, tex.get("color")) else None
         t0 = time.perf_counter()
         task = bar.add_task("frames + deformation UVs", total=2)
         duv = deformation_uv(mesh, skin_parts, size, D, force_atlas=force_atlas)
@@ -250,7 +247,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                 """Fit, finish, measure and write map `si` (in a worker: the results travel back,
                 the map itself goes to its file); None when the source moves nothing."""
                 d = D[si][vm]
-                dnorm = _norm3(d)
+                dnorm = norm3(d)
                 moving = dnorm > threshold
                 if not moving.any():
                     return None
@@ -318,7 +315,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                                                                       size, precision, threshold, report_maps,
                                                                       material=pr["materials"][1] if pr["materials"] else None)
             timings["geometry"] = time.perf_counter() - t0
-            textures = write_textures(w, mesh, skin_parts, notes, landmarks=landmarks, **(texture_maps or {}))
+            textures = write_textures(w, mesh, skin_parts, notes, landmarks=landmarks, albedo=albedo, **tex)
             if synth is not None:
                 textures.update(_wrinkle_textures(synth, drawing, notes))
             exprs = [{"name": e["name"], "kind": "shape", "weights": {e["name"]: 1.0}} for e in map_entries]
@@ -397,7 +394,7 @@ def _finish_map(img: np.ndarray, fit: TexelFit, uv_d: np.ndarray, moving_d: np.n
     rgb = img[:, :, :3].copy()
     # where neighbours that move differently share texels, least squares can push a texel far
     # past any vertex's displacement (17 cm on ICT jawOpen's 4.2): cap texels at OVERSHOOT x dmax
-    norm = _norm3(rgb)
+    norm = norm3(rgb)
     over = norm > OVERSHOOT * dmax
     rgb[over] *= (OVERSHOOT * dmax / norm[over])[:, None]
     a = np.abs(rgb)

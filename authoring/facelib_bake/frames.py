@@ -13,6 +13,14 @@ import numpy as np
 EPS = 1e-12
 
 
+def norm3(v: np.ndarray) -> np.ndarray:
+    """np.linalg.norm(v, axis=-1) of (..., 3) vectors: the same sums in the same order (bit
+    for bit, tests/authoring/test_frames.py), without numpy's slow reduction over a
+    length-3 axis (~3x faster on the bake's per-map arrays)."""
+    s = v * v
+    return np.sqrt((s[..., 0] + s[..., 1]) + s[..., 2])
+
+
 def _normalize(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     n = np.linalg.norm(v, axis=-1)
     ok = n > EPS

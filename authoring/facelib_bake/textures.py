@@ -103,28 +103,49 @@ def check_normal_map(rgb: np.ndarray, where: str) -> None:
                            "texture.not_tangent_normal")
 
 
-def write_textures(w, mesh, skin_parts, notes: list[str], color=None, normal=None, normal_y: str = "up",
-                   landmarks: dict | None = None) -> dict:
-    """Write textures/color.png (always) and textures/normal.png (when the model has one);
-    returns the manifest's `textures` object."""
-    from PIL import Image
-
+def _sources(mesh, skin_parts, color=None):
+    """(embedded glb images, .mtl maps, the colour map's source or None)."""
     src_path = Path(mesh.source)
     embedded = _glb_images(src_path) if src_path.suffix.lower() in (".glb",) else {}
     mtl = _mtl_maps(src_path) if src_path.suffix.lower() == ".obj" else {}
+    return embedded, mtl, color or embedded.get("color") or _part_texture(mesh, skin_parts) or mtl.get("color")
+
+
+def names_no_colour_map(mesh, skin_parts, color=None) -> bool:
+    """True when the bake will paint the default albedo (no --color-map, none in the model)."""
+    return _sources(mesh, skin_parts, color)[2] is None
+
+
+def default_albedo_png(mesh, skin_parts, landmarks: dict | None = None) -> bytes:
+    """The default skin albedo (1024²) as PNG bytes: a plausible skin (issue 11: lips,
+    cheeks, brows from the landmarks), not flat pink. The bake paints it beside its maps."""
+    from PIL import Image
+
+    from .albedo import default_albedo
+    from .parts.materials import kind_of
+    skin = [p for p in mesh.parts if kind_of(p) == "skin"] or list(skin_parts)
+    buf = io.BytesIO()
+    Image.fromarray(default_albedo(mesh, skin, landmarks or {}, size=1024)).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def write_textures(w, mesh, skin_parts, notes: list[str], color=None, normal=None, normal_y: str = "up",
+                   landmarks: dict | None = None, albedo=None) -> dict:
+    """Write textures/color.png (always) and textures/normal.png (when the model has one);
+    returns the manifest's `textures` object. `albedo`: the default albedo being painted
+    already (anything with .result() -> default_albedo_png's bytes), used when no colour map is found."""
+    from PIL import Image
+
+    embedded, mtl, col_src = _sources(mesh, skin_parts, color)
     textures = {}
 
-    col_src = color or embedded.get("color") or _part_texture(mesh, skin_parts) or mtl.get("color")
     dst = w.path("textures/color.png")
     im = _found(col_src, color, "colour map", notes)
     if im is not None:
         im.save(dst)
         notes.append("textures/color.png from " + _describe(col_src, color, "baseColorTexture"))
-    else:   # issue 11: a plausible skin (lips, cheeks, brows from the landmarks), not flat pink
-        from .albedo import default_albedo
-        from .parts.materials import kind_of
-        skin = [p for p in mesh.parts if kind_of(p) == "skin"] or list(skin_parts)
-        Image.fromarray(default_albedo(mesh, skin, landmarks or {}, size=1024)).save(dst)
+    else:
+        dst.write_bytes(albedo.result() if albedo is not None else default_albedo_png(mesh, skin_parts, landmarks))
         notes.append("the mesh names no colour texture; textures/color.png is the default skin albedo (1024², "
                      + ("lips, cheeks and brows from the landmarks)" if landmarks else "no landmarks: tone only)"))
     textures["color"] = "textures/color.png"

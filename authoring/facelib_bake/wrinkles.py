@@ -131,10 +131,11 @@ def _grooves(shape, regions, scale: int, spacing_tex: float, depth: float, sharp
         x0, x1 = max(bx.start - pad, 0), min(bx.stop + pad, W)
         grown = np.zeros((y1 - y0, x1 - x0), bool)
         grown[by.start - y0:by.stop - y0, bx.start - x0:bx.stop - x0] = m
-        sub = np.kron(grown, np.ones((scale, scale))).astype(np.float64)
+        sub = np.repeat(np.repeat(grown, scale, axis=0), scale, axis=1).astype(np.float64)
         soft = ndimage.gaussian_filter(sub, blur_tex)
         soft = np.clip(soft / max(float(soft.max()), 1e-12), 0.0, 1.0)
-        yy, xx = np.mgrid[y0 * scale:y1 * scale, x0 * scale:x1 * scale].astype(np.float64)
+        yy = np.arange(y0 * scale, y1 * scale, dtype=np.float64)[:, None]
+        xx = np.arange(x0 * scale, x1 * scale, dtype=np.float64)[None, :]
         t = (xx * d[0] - yy * d[1]) / spacing_tex            # texel coordinates with v up
         groove = -np.maximum(np.cos(2 * np.pi * t), 0.0) ** sharp   # narrow furrows, flat between
         sl = (slice(y0 * scale, y1 * scale), slice(x0 * scale, x1 * scale))

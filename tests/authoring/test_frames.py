@@ -92,3 +92,12 @@ def test_welded_normals_agree_across_a_seam():
     weld = np.r_[np.arange(len(pos)), 14]
     n = vertex_normals(pos2, f2, weld)
     assert np.allclose(n[14], n[len(pos)])
+
+
+def test_norm3_is_numpys_norm_bit_for_bit():
+    """frames.norm3 replaces np.linalg.norm(v, axis=-1) in the bake (faster): the same bits."""
+    from facelib_bake.frames import norm3
+    rng = np.random.default_rng(3)
+    for shape in [(7, 3), (26000, 3), (64, 64, 3)]:
+        v = rng.normal(size=shape) * rng.random(shape) ** 4 * 10.0
+        assert np.array_equal(norm3(v), np.linalg.norm(v, axis=-1))

@@ -18,6 +18,7 @@ import numpy as np
 from ..bake import bake_package  # the core others plug into (re-exported here)
 from ..errors import EXIT_FINDINGS, EXIT_OK, FaceLibError
 from ..package.schema import read_json
+from ..workers import Workers
 
 MESH_SUFFIXES = {".obj", ".glb", ".gltf", ".ply", ".off", ".stl"}
 
@@ -232,25 +233,32 @@ def _kv(items, what):
     return out
 
 
-def load_blendshapes(items, mesh_path: Path, fm) -> list:
+def load_blendshapes(items, mesh_path: Path, fm, workers=None) -> list:
     """`--blendshapes` (OBJ/glb files, directories of them but the neutral) as bake sources:
-    (name, target − neutral per render vertex, meta). Also what `validate --blendshapes` reads."""
+    (name, target − neutral per render vertex, meta). Also what `validate --blendshapes` reads.
+    `workers` (workers.Workers): the files are read in its processes, the sources come back
+    in file order."""
     from ..mesh.load import load_target
 
-    sources = []
     files = _shape_files(tuple(items), mesh_path)
     fast = _ObjTargets(mesh_path, fm) if any(f.suffix.lower() == ".obj" for f in files) else None
-    for f in files:
+
+    def read(f):
         if f.suffix.lower() in (".glb", ".gltf"):
-            sources.extend(_glb_morph_targets(f, fm))
-            continue
+            return _glb_morph_targets(f, fm)
         d = fast.displacement(f) if fast is not None else None
         if d is not None:
-            sources.append((f.stem, d, {"source": "blendshape", "arkit": f.stem}))
-            continue
+            return [(f.stem, d, {"source": "blendshape", "arkit": f.stem})]
         t = load_target(f, fm)
-        sources.append((f.stem, t.positions - fm.positions, {"source": "blendshape", "arkit": f.stem}))
-    return sources
+        return [(f.stem, t.positions - fm.positions, {"source": "blendshape", "arkit": f.stem})]
+
+    if workers is None:
+        per_file = [read(f) for f in files]
+    else:
+        per_file = [None] * len(files)
+        for i, got in workers.map(read, files, "targets"):
+            per_file[i] = got
+    return [src for got in per_file for src in got]
 
 
 @click.command("bake")
@@ -302,11 +310,14 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
     err = Console(stderr=True)
     mesh_path = Path(mesh)
     fm = load_mesh(mesh_path, uv_convention=uv_convention)
-    with err.status("loading blend shapes", spinner="dots") if not quiet else _null():
-        sources = load_blendshapes(blendshapes, mesh_path, fm)
-    rig = None
+    rig = read_json(muscles_file, "muscle rig", "input.unreadable") if muscles_file else None
+    with Workers() as ws:
+        # the landmarks and openings the parts are placed by are found beside the blend-shape reading
+        found = ws.start(lambda: _part_landmarks(fm, rig, landmarks_file), "landmarks") if not no_parts else None
+        with err.status("loading blend shapes", spinner="dots") if not quiet else _null():
+            sources = load_blendshapes(blendshapes, mesh_path, fm, ws)
+        landmarks, region = found.result() if found is not None else ({}, None)
     if muscles_file:
-        rig = read_json(muscles_file, "muscle rig", "input.unreadable")
         from ..muscles.fields import muscle_sources
         sources.extend(muscle_sources(fm, rig))
     if vdm or retopo_target:
@@ -352,7 +363,6 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
         visemes = load_library(visemes_file)
     from ..parts.write import read_override
     override = read_override(parts_file) if parts_file else None
-    landmarks, region = _part_landmarks(fm, rig, landmarks_file) if not no_parts else ({}, None)
     try:
         summary = bake_package(fm, sources, out, map_size=map_size, precision=precision, name=name,
                                units=units, scale=scale, skin_parts=list(skin_material) or None,

@@ -231,18 +231,18 @@ def motion_activity(mesh, disp: np.ndarray | None) -> np.ndarray | None:
     displacement. A still vertex scores 0, an eyelid on a lid slit about 1."""
     if disp is None:
         return None
-    from ..frames import vertex_normals
+    from ..frames import norm3, vertex_normals
     f = mesh.faces
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
     nrm = vertex_normals(mesh.positions, f, mesh.weld)
     ang = np.arccos(np.clip((nrm[e[:, 0]] * nrm[e[:, 1]]).sum(1), -1.0, 1.0))
     act = np.zeros(len(e))
     for d in disp:
-        mag = np.linalg.norm(d, axis=1)
+        mag = norm3(d)
         peak = float(mag.max())
         if peak <= 1e-12:
             continue
-        a = (np.linalg.norm(d[e[:, 0]] - d[e[:, 1]], axis=1) + 0.5 * (mag[e[:, 0]] + mag[e[:, 1]]) * ang) / peak
+        a = (norm3(d[e[:, 0]] - d[e[:, 1]]) + 0.5 * (mag[e[:, 0]] + mag[e[:, 1]]) * ang) / peak
         np.maximum(act, a, out=act)
     out = np.zeros(mesh.n_vertices)
     np.maximum.at(out, e[:, 0], act)

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..errors import FaceLibError
 from ..findings import Finding
+from ..frames import norm3
 from ..mesh.load import FaceMesh
 
 EDGE_FACTOR = 3.0       # geodesic radius, in local edge lengths, that still counts as "neighbours"
@@ -70,10 +71,10 @@ def motion_difference(pairs: np.ndarray, disp: np.ndarray):
     worst = np.zeros(len(pairs))
     shape = np.full(len(pairs), -1, np.int64)
     for s in range(len(disp)):          # one shape at a time: S×P×3 at once can be large
-        peak = float(np.linalg.norm(disp[s], axis=1).max()) if disp.shape[1] else 0.0
+        peak = float(norm3(disp[s]).max()) if disp.shape[1] else 0.0
         if peak <= MOVE_EPS:
             continue
-        rel = np.linalg.norm(disp[s][pairs[:, 0]] - disp[s][pairs[:, 1]], axis=1) / peak
+        rel = norm3(disp[s][pairs[:, 0]] - disp[s][pairs[:, 1]]) / peak
         better = rel > worst
         worst[better], shape[better] = rel[better], s
     return worst, shape

@@ -175,7 +175,8 @@ def overlapping_pairs(mesh: FaceMesh, res: int = OVERLAP_RES, chunk: int = 2_000
     A, B = A / L, B / L
     C = (-(A * (a_[:, :, 0] - x0[:, None]) + B * (a_[:, :, 1] - y0[:, None]))).astype(np.float32)
     A, B = A.astype(np.float32), B.astype(np.float32)
-    keys, owners = [], []
+    edges = np.stack([A, B, C], axis=2)                    # (F, 3 edges, A B C): one gather per sample
+    pxs, pys, owners = [], [], []
     starts = np.concatenate([[0], np.cumsum(n)])
     i = 0
     while i < len(ok):
@@ -186,18 +187,31 @@ def overlapping_pairs(mesh: FaceMesh, res: int = OVERLAP_RES, chunk: int = 2_000
         k = np.arange(int(cnt.sum())) - np.repeat(starts[i:j] - starts[i], cnt)
         w = np.maximum(nx[f], 1)
         lx, ly = k % w, k // w
-        px, py = x0[f] + lx, y0[f] + ly
-        cx, cy = (lx + 0.5).astype(np.float32), (ly + 0.5).astype(np.float32)
-        inside = np.ones(len(f), dtype=bool)
+        # strictly inside: a sample on a shared edge counts for neither triangle; each edge
+        # is tested on the samples the earlier ones left (the same float32 sums)
         for e in range(3):
-            # strictly inside: a sample on a shared edge counts for neither triangle
-            inside &= A[f, e] * cx + B[f, e] * cy + C[f, e] > 1e-3
-        keys.append(px[inside] * (1 << 32) + py[inside])
-        owners.append(ok[f[inside]])
+            cx, cy = (lx + 0.5).astype(np.float32), (ly + 0.5).astype(np.float32)
+            abc = edges[f, e]
+            inside = abc[:, 0] * cx + abc[:, 1] * cy + abc[:, 2] > 1e-3
+            f, lx, ly = f[inside], lx[inside], ly[inside]
+        pxs.append(x0[f] + lx)
+        pys.append(y0[f] + ly)
+        owners.append(ok[f])
         i = j
-    keys = np.concatenate(keys) if keys else np.zeros(0, np.int64)
+    px = np.concatenate(pxs) if pxs else np.zeros(0, np.int64)
+    py = np.concatenate(pys) if pys else np.zeros(0, np.int64)
     owners = np.concatenate(owners) if owners else np.zeros(0, np.int64)
-    order = np.argsort(keys, kind="stable")
+    keys = px * (1 << 32) + py
+    # only texels two or more triangles cover matter: count the samples per texel on the
+    # grid first and sort just theirs (stably, in (x, y) = key order: the same arrays as
+    # sorting every sample)
+    if len(keys) and (int(np.ptp(px)) + 1) * (int(np.ptp(py)) + 1) <= 1 << 26:
+        grid = (px - px.min()) * (int(np.ptp(py)) + 1) + (py - py.min())
+        shared = np.bincount(grid)[grid] > 1
+        keys, owners, grid = keys[shared], owners[shared], grid[shared]
+        order = np.argsort(grid, kind="stable")
+    else:
+        order = np.argsort(keys, kind="stable")
     keys, owners = keys[order], owners[order]
     uniq, start, counts = np.unique(keys, return_index=True, return_counts=True)
     multi = counts > 1
