@@ -70,9 +70,14 @@
     X(void, UseProgram, (GLuint p))                                                      \
     X(GLint, GetUniformLocation, (GLuint p, const GLchar *name))                         \
     X(void, Uniform1i, (GLint loc, GLint v))                                             \
+    X(void, Uniform1ui, (GLint loc, GLuint v))                                           \
+    X(void, TexBuffer, (GLenum target, GLenum ifmt, GLuint buffer))                      \
+    X(void, DepthRange, (GLdouble n, GLdouble f))                                        \
+    X(void, DepthMask, (GLboolean flag))                                                 \
     X(void, Uniform1iv, (GLint loc, GLsizei n, const GLint *v))                          \
     X(void, Uniform1f, (GLint loc, GLfloat v))                                           \
     X(void, Uniform1fv, (GLint loc, GLsizei n, const GLfloat *v))                        \
+    X(void, Uniform4fv, (GLint loc, GLsizei n, const GLfloat *v))                        \
     X(void, Uniform2f, (GLint loc, GLfloat a, GLfloat b))                                \
     X(void, Uniform2i, (GLint loc, GLint a, GLint b))                                    \
     X(void, Uniform3f, (GLint loc, GLfloat a, GLfloat b, GLfloat c))                     \

@@ -51,6 +51,7 @@ typedef struct fl_frame {
     uint32_t index_count, vertex_count;
     int lod, cpu_displaced;     /* cpu_displaced: positions/normals in the VAO are already moved */
     GLuint verts_tex, ring_tex; /* displace.vert's vertex table and rings (fl_displace_gl_tables) */
+    GLuint displaced_vbo, ibo;  /* cpu_displaced: positions then normals (3 floats each); the indices */
     GLuint chart_tex;           /* R32F chart id per map texel (the skin springs' charts) */
     const float *map_px, *chart_px;   /* CPU path: the final map (RGBA) and the chart ids; else NULL */
     float texel_spacing;        /* model units per map texel (median over lod 0's edges) */
@@ -118,10 +119,13 @@ fl_status fl_pass_face_program(const fl_frame *fr, fl_gl_cached_program slot[2],
 typedef struct fl_pass_variants {
     fl_gl_cached_program prog[FL_PASS_VARIANTS];
     char defines[FL_PASS_VARIANTS][160];
-    int cpu[FL_PASS_VARIANTS], next;
+    int cpu[FL_PASS_VARIANTS], next;   /* cpu: the key (the face's vertex path) */
 } fl_pass_variants;
 fl_status fl_pass_face_variant(const fl_frame *fr, fl_pass_variants *v, const char *name, const char *frag,
                                const char *defines, GLuint *out);
+/* The same cache for any pair of shaders: one program per (key, defines). */
+fl_status fl_pass_program_variant(fl_pass_variants *v, int key, const char *name, const char *vert, const char *frag,
+                                  const char *defines, GLuint *out);
 /* shadow.glsl's and skin_surface.glsl's state as defines (FL_SHADOW_ON, FL_SURFACE_FLAGS) after `head`. */
 void fl_pass_state_defines(const fl_frame *fr, const char *head, char *buf, size_t size);
 /* Bind tex on `unit` to sampler `name` of prog (no-op for an unknown uniform). */
@@ -154,6 +158,11 @@ fl_status fl_pass_parts_draw(const fl_frame *fr, GLuint prog);
 
 /* The composition of one draw with material m (issue 11: one call per part). */
 fl_status fl_pass_final_draw(fl_pass *p, const fl_frame *fr, const fl_material *m);
+
+/* fl_pass_visible.c: the composition through a visibility buffer (fr->displaced_vbo set). */
+typedef struct fl_visible fl_visible;
+fl_status fl_visible_compose(fl_pass *p, fl_visible **v, fl_frame *fr);
+void fl_visible_release(fl_pass *p, fl_visible **v);
 
 /* fl_render.c: the list. */
 typedef struct fl_render fl_render;

@@ -6,7 +6,7 @@
 
 #include <stdio.h>
 
-typedef struct final_state { fl_pass_variants prog, depth; GLenum depth_func; } final_state;
+typedef struct final_state { fl_pass_variants prog, depth; GLenum depth_func; fl_visible *visible; } final_state;
 
 fl_status fl_pass_final_draw(fl_pass *p, const fl_frame *fr, const fl_material *m)
 {
@@ -64,6 +64,7 @@ static fl_status draw_ranges(fl_pass *p, fl_frame *fr, GLuint depth_prog)
 static fl_status final_run(fl_pass *p, fl_frame *fr)
 {
     final_state *s = p->state;
+    if (fr->displaced_vbo && fr->ibo) return fl_visible_compose(p, &s->visible, fr);
     GLuint depth = 0;
     fl_status st = fl_pass_face_variant(fr, &s->depth, "final depth", "depth_only.frag", "FL_CHARTS", &depth);
     if (st) return st;
@@ -101,7 +102,13 @@ void fl_part_composition_material(fl_part_material kind, const float colour[3], 
         m->specular = k[kind].spec, m->f0 = k[kind].f0;
 }
 
+static void final_release(fl_pass *p)
+{
+    final_state *s = p->state;
+    fl_visible_release(p, &s->visible);
+}
+
 const fl_pass_ops fl_pass_final = {
     .name = "final", .stage = FL_STAGE_DRAW, .min_quality = 0, .state_size = sizeof(final_state),
-    .run = final_run,
+    .run = final_run, .release = final_release,
 };

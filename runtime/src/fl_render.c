@@ -117,6 +117,7 @@ fl_status fl_render_draw(fl_render *r, fl_frame *fr, fl_stats_acc *stats)
     f.view = fr->view, f.vao = fr->vao, f.map_tex = fr->map_tex, f.index_count = fr->index_count;
     f.vertex_count = fr->vertex_count, f.lod = fr->lod, f.cpu_displaced = fr->cpu_displaced;
     f.verts_tex = fr->verts_tex, f.ring_tex = fr->ring_tex, f.chart_tex = fr->chart_tex;
+    f.displaced_vbo = fr->displaced_vbo, f.ibo = fr->ibo;
     f.map_px = fr->map_px, f.chart_px = fr->chart_px, f.texel_spacing = fr->texel_spacing;
     f.material = fr->material ? fr->material : &fl_material_skin;
     f.part_matrices = fr->part_matrices, f.part_count = fr->part_count, f.eye_turn = fr->eye_turn;
@@ -215,24 +216,31 @@ fl_status fl_pass_face_program(const fl_frame *fr, fl_gl_cached_program slot[2],
     return st;
 }
 
-fl_status fl_pass_face_variant(const fl_frame *fr, fl_pass_variants *v, const char *name, const char *frag,
-                               const char *defines, GLuint *out)
+fl_status fl_pass_program_variant(fl_pass_variants *v, int key, const char *name, const char *vert, const char *frag,
+                                  const char *defines, GLuint *out)
 {
-    int c = fr->cpu_displaced ? 1 : 0, i = 0;
+    int i = 0;
     *out = 0;
     if (strlen(defines) >= sizeof v->defines[0]) return fl_fail(FL_E_GL, "GL: %s: defines too long", name);
-    while (i < FL_PASS_VARIANTS && !(v->prog[i].id && v->cpu[i] == c && !strcmp(v->defines[i], defines))) i++;
+    while (i < FL_PASS_VARIANTS && !(v->prog[i].id && v->cpu[i] == key && !strcmp(v->defines[i], defines))) i++;
     if (i == FL_PASS_VARIANTS) {   /* a new state: replace the oldest */
         i = v->next, v->next = (v->next + 1) % FL_PASS_VARIANTS;
         if (v->prog[i].id && v->prog[i].epoch == fl_gl_epoch) flgl.DeleteProgram(v->prog[i].id);
         v->prog[i].id = 0;
-        v->cpu[i] = c;
+        v->cpu[i] = key;
         strcpy(v->defines[i], defines);
     }
-    fl_status st = fl_gl_cached_variant(&v->prog[i], name, c ? "shade.vert" : "displace.vert", frag, defines);
+    fl_status st = fl_gl_cached_variant(&v->prog[i], name, vert, frag, defines);
     if (st) v->prog[i].id = 0;
     else *out = v->prog[i].id;
     return st;
+}
+
+fl_status fl_pass_face_variant(const fl_frame *fr, fl_pass_variants *v, const char *name, const char *frag,
+                               const char *defines, GLuint *out)
+{
+    int c = fr->cpu_displaced ? 1 : 0;
+    return fl_pass_program_variant(v, c, name, c ? "shade.vert" : "displace.vert", frag, defines, out);
 }
 
 void fl_pass_state_defines(const fl_frame *fr, const char *head, char *buf, size_t size)

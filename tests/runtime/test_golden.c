@@ -14,6 +14,7 @@
 
 #define GOLDEN_DIR "tests/runtime/golden"
 #define GOLDEN_PSNR 40.0
+#define CPU_PATH_PSNR 80.0   /* the CPU path vs the GL path, same case (measured: identical or 95 dB) */
 enum { W = 128, H = 128 };
 
 typedef struct golden_case {
@@ -41,6 +42,47 @@ static double psnr(const uint8_t *a, const uint8_t *b, int n)
     return mse == 0 ? 1e9 : 10.0 * log10(255.0 * 255.0 / mse);
 }
 
+/* Render case g with face into px (W×H RGBA, row 0 on top). */
+static void render_case(fl_face *face, fl_gl_context *ctx, const golden_case *g, float *w, uint8_t *px)
+{
+    int n = fl_face_weight_count(face);
+    memset(w, 0, sizeof(float) * (size_t)n);
+    CHECK_STATUS(fl_face_parse_weights(face, g->weights, w), FL_OK);
+    CHECK_STATUS(fl_face_set_weights(face, w), FL_OK);
+    fl_render_options ro;
+    fl_render_default_options(&ro);
+    ro.quality = g->quality, ro.debug = g->debug, ro.shadow_size = 256, ro.texture_size = 256;
+    CHECK_STATUS(fl_face_set_render(face, &ro), FL_OK);
+    CHECK_STATUS(fl_face_update(face, 0.0f), FL_OK);
+    fl_view view;
+    fl_face_view_default(face, W, H, 15.0f, &view);
+    CHECK_STATUS(fl_gl_context_bind_target(ctx), FL_OK);
+    fl_gl_clear(0.18f, 0.19f, 0.21f);
+    CHECK_STATUS(fl_face_draw(face, &view), FL_OK);
+    CHECK_STATUS(fl_gl_context_read_rgba(ctx, px), FL_OK);
+}
+
+/* The CPU path composes through a visibility buffer (fl_pass_visible.c) and interpolates the
+ * triangles itself: every case as the GL path's forward composition drew it, to float rounding. */
+static void check_cpu_path(fl_package *pkg, fl_gl_context *ctx, float *w, uint8_t *const gl[], uint8_t *px)
+{
+    fl_face_options opt = {0};
+    opt.cpu = 1, opt.keep_pixels = 1;
+    fl_face *face = NULL;
+    CHECK_STATUS(fl_face_create(pkg, &opt, &face), FL_OK);
+    if (!face) return;
+    fl_face_set_parts(face, 0);
+    for (size_t c = 0; c < sizeof cases / sizeof cases[0]; c++) {
+        if (!gl[c]) continue;
+        render_case(face, ctx, &cases[c], w, px);
+        double p = psnr(px, gl[c], W * H * 4);
+        if (p >= 1e9) printf("  %-18s CPU path identical to GL\n", cases[c].name);
+        else printf("  %-18s CPU path vs GL: PSNR %.1f dB\n", cases[c].name, p);
+        CHECK_MSG(p >= CPU_PATH_PSNR, "%s: CPU path vs GL PSNR %.1f dB < %.0f", cases[c].name, p, CPU_PATH_PSNR);
+    }
+    fl_face_destroy(face);
+}
+
 static void test_golden(void)
 {
     char dir[1024];
@@ -55,29 +97,19 @@ static void test_golden(void)
     fl_gl_context *ctx = NULL;
     CHECK_STATUS(fl_gl_context_create(FL_GL_OSMESA, W, H, &ctx), FL_OK);
     fl_face *face = NULL;
-    CHECK_STATUS(fl_face_create(pkg, NULL, &face), FL_OK);
+    fl_face_options gl = {0};
+    gl.keep_pixels = 1;   /* for the CPU-path face after it */
+    CHECK_STATUS(fl_face_create(pkg, &gl, &face), FL_OK);
     fl_face_set_parts(face, 0);   /* the skin passes alone: the parts have their own test (test_parts.c) */
     if (!ctx || !face) goto done;
     int n = fl_face_weight_count(face);
     float *w = calloc((size_t)n + 1, sizeof(float));
-    uint8_t *px = malloc(W * H * 4), *kept[4] = {0};
-    for (size_t c = 0; c < sizeof cases / sizeof cases[0]; c++) {
+    enum { CASES = sizeof cases / sizeof cases[0] };
+    uint8_t *px = malloc(W * H * 4), *kept[CASES] = {0};
+    for (size_t c = 0; c < CASES; c++) {
         const golden_case *g = &cases[c];
-        memset(w, 0, sizeof(float) * (size_t)n);
-        CHECK_STATUS(fl_face_parse_weights(face, g->weights, w), FL_OK);
-        CHECK_STATUS(fl_face_set_weights(face, w), FL_OK);
-        fl_render_options ro;
-        fl_render_default_options(&ro);
-        ro.quality = g->quality, ro.debug = g->debug, ro.shadow_size = 256, ro.texture_size = 256;
-        CHECK_STATUS(fl_face_set_render(face, &ro), FL_OK);
-        CHECK_STATUS(fl_face_update(face, 0.0f), FL_OK);
-        fl_view view;
-        fl_face_view_default(face, W, H, 15.0f, &view);
-        CHECK_STATUS(fl_gl_context_bind_target(ctx), FL_OK);
-        fl_gl_clear(0.18f, 0.19f, 0.21f);
-        CHECK_STATUS(fl_face_draw(face, &view), FL_OK);
-        CHECK_STATUS(fl_gl_context_read_rgba(ctx, px), FL_OK);
-        if (c < 4 && (kept[c] = malloc(W * H * 4))) memcpy(kept[c], px, W * H * 4);
+        render_case(face, ctx, g, w, px);
+        if ((kept[c] = malloc(W * H * 4))) memcpy(kept[c], px, W * H * 4);
         char path[1200];
         snprintf(path, sizeof path, GOLDEN_DIR "/%s.png", g->name);
         if (update) {
@@ -103,7 +135,8 @@ static void test_golden(void)
         printf("  quality 2 vs 0 (shadows): %.1f dB; 3 vs 2 (scattering): %.1f dB\n", p20, p32);
         CHECK(p20 < 45.0 && p32 < 50.0);
     }
-    for (int k = 0; k < 4; k++) free(kept[k]);
+    if (!update) check_cpu_path(pkg, ctx, w, kept, px);
+    for (size_t k = 0; k < CASES; k++) free(kept[k]);
     free(w), free(px);
 done:
     fl_face_destroy(face);

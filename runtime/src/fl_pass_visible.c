@@ -1,0 +1,233 @@
+/* fl_pass_visible.c: the composition through a visibility buffer, for a face whose vertices
+ * the CPU displaced (fl_pass_final.c sends it here). Three draws:
+ *   1. the face into a visibility buffer: per pixel the nearest triangle and its material slot
+ *      (visible.frag: one integer, nothing interpolated) and its depth;
+ *   2. one pass over that buffer (final_visible.frag), depth-tested against it so only covered
+ *      pixels run: each fetches its triangle's three displaced vertices and static attributes,
+ *      rebuilds the point (perspective-correct barycentrics, the lookups' derivatives one pixel
+ *      along x and y) and shades it with fl_shade, as final.frag does per fragment;
+ *   3. colour and depth into the application's framebuffer where a surface is (visible_copy.frag).
+ * Why: llvmpipe runs the fragment shader on every 4×4 block a triangle touches, whole, and sets
+ * up every varying of every triangle; ICT's 52k triangles cover ~1.5 pixels each at 512², so
+ * forward shading paid for ~10 lanes and 19 varyings per covered pixel. The interpolation is
+ * ours: the pixels equal final.frag's or differ by float rounding (test_golden compares them). */
+#include "fl_pass.h"
+
+#include <stdio.h>
+#include <stdlib.h>
+
+#define SLOTS (FL_MAX_MATERIALS + 1)   /* material slots: one per index range (≤ FL_MAX_MATERIALS), or 0 */
+
+struct fl_visible {
+    int w, h;
+    GLuint id, depth, shaded, fbo_id, fbo_shade;   /* R32UI ids, 24-bit depth (as the application's), RGBA8 colour */
+    GLuint static_buf[FL_MAX_LODS];                /* per LOD: 4 RGBA32F texels per vertex (final_visible.frag) */
+    GLuint tbo_static, tbo_index, tbo_displaced;   /* buffer textures over those, the face's indices and vertices */
+    fl_pass_variants id_prog, shade_prog;
+    fl_gl_cached_program copy;
+};
+
+static void release_targets(fl_pass *p, fl_visible *v)
+{
+    GLuint f[2] = {v->fbo_id, v->fbo_shade};
+    flgl.DeleteFramebuffers(2, f);
+    v->fbo_id = v->fbo_shade = 0;
+    GLuint *t[3] = {&v->id, &v->depth, &v->shaded};
+    for (int i = 0; i < 3; i++)
+        if (*t[i]) flgl.DeleteTextures(1, t[i]), *t[i] = 0, p->textures--;
+    p->gpu_bytes -= (size_t)v->w * (size_t)v->h * 12;
+    v->w = v->h = 0;
+}
+
+void fl_visible_release(fl_pass *p, fl_visible **vp)
+{
+    fl_visible *v = *vp;
+    if (!v) return;
+    release_targets(p, v);
+    for (int i = 0; i < FL_MAX_LODS; i++)
+        if (v->static_buf[i]) flgl.DeleteBuffers(1, &v->static_buf[i]);
+    GLuint t[3] = {v->tbo_static, v->tbo_index, v->tbo_displaced};
+    flgl.DeleteTextures(3, t);
+    free(v);
+    *vp = NULL;
+}
+
+static fl_status fbo_of(GLuint color, GLuint depth, GLuint *out)
+{
+    flgl.GenFramebuffers(1, out);
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, *out);
+    flgl.FramebufferTexture2D(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, GL_TEXTURE_2D, color, 0);
+    flgl.FramebufferTexture2D(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, GL_TEXTURE_2D, depth, 0);
+    GLenum s = flgl.CheckFramebufferStatus(GL_FRAMEBUFFER);
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
+    if (s != GL_FRAMEBUFFER_COMPLETE) return fl_fail(FL_E_GL, "GL: visibility framebuffer incomplete (0x%04x)", s);
+    return fl_gl_check("visibility framebuffer");
+}
+
+static fl_status build_targets(fl_pass *p, fl_visible *v, int w, int h)
+{
+    release_targets(p, v);
+    fl_status st = fl_gl_texture_2d(GL_RGBA8, w, h, GL_RGBA, GL_UNSIGNED_BYTE, NULL, 0, &v->id);
+    if (!st) st = fl_gl_texture_2d(GL_DEPTH_COMPONENT24, w, h, GL_DEPTH_COMPONENT, GL_UNSIGNED_INT, NULL, 0, &v->depth);
+    if (!st) st = fl_gl_texture_2d(GL_RGBA8, w, h, GL_RGBA, GL_UNSIGNED_BYTE, NULL, 0, &v->shaded);
+    if (st) return st;
+    v->w = w, v->h = h;
+    p->gpu_bytes += (size_t)w * (size_t)h * 12, p->textures += 3;
+    st = fbo_of(v->id, v->depth, &v->fbo_id);
+    if (!st) st = fbo_of(v->shaded, v->depth, &v->fbo_shade);
+    return st;
+}
+
+/* This LOD's static attributes, 4 texels per vertex: (uv0, deformation uv), tangent, TEXCOORD_0
+ * tangent, (chart id, 0, 0, 0). */
+static fl_status build_static(fl_pass *p, fl_visible *v, const fl_frame *fr)
+{
+    fl_mesh_view m;
+    fl_status st = fl_package_lod(fr->pkg, fr->lod, &m);
+    if (st) return st;
+    size_t nv = m.vertex_count;
+    float *t = calloc(nv * 16 + 1, sizeof(float)), *chart = malloc(nv * sizeof(float) + 4);
+    if (!t || !chart) { free(t), free(chart); return fl_fail(FL_E_NOMEM, "composition: out of memory (vertex table)"); }
+    st = fl_chart_ids(m.vertex_count, m.indices, m.index_count, chart);
+    for (size_t i = 0; i < nv && !st; i++) {
+        float *o = t + 16 * i;
+        o[0] = m.uv0[2 * i], o[1] = m.uv0[2 * i + 1], o[2] = m.deform_uv[2 * i], o[3] = m.deform_uv[2 * i + 1];
+        for (int k = 0; k < 4; k++) o[4 + k] = m.tangents[4 * i + k], o[8 + k] = m.tangents_uv0 ? m.tangents_uv0[4 * i + k] : 0.0f;
+        o[12] = chart[i];
+    }
+    if (!st) {
+        flgl.GenBuffers(1, &v->static_buf[fr->lod]);
+        flgl.BindBuffer(GL_TEXTURE_BUFFER, v->static_buf[fr->lod]);
+        flgl.BufferData(GL_TEXTURE_BUFFER, (GLsizeiptr)(nv * 16 * sizeof(float)), t, GL_STATIC_DRAW);
+        flgl.BindBuffer(GL_TEXTURE_BUFFER, 0);
+        p->gpu_bytes += nv * 16 * sizeof(float);
+        st = fl_gl_check("composition: vertex table");
+    }
+    free(t), free(chart);
+    return st;
+}
+
+static void bind_buffer(GLuint prog, const char *name, int unit, GLuint tex, GLenum fmt, GLuint buf)
+{
+    flgl.ActiveTexture(GL_TEXTURE0 + (GLenum)unit);
+    flgl.BindTexture(GL_TEXTURE_BUFFER, tex);
+    flgl.TexBuffer(GL_TEXTURE_BUFFER, fmt, buf);
+    flgl.Uniform1i(flgl.GetUniformLocation(prog, name), unit);
+    flgl.ActiveTexture(GL_TEXTURE0);
+}
+
+/* final_visible.frag's material table: slot i = index range i (or fr->material alone) */
+static void material_table(GLuint prog, const fl_frame *fr)
+{
+    float t[12 * SLOTS] = {0};
+    int n = fr->ranges ? fr->range_count : 1;
+    for (int i = 0; i < n && i < SLOTS; i++) {
+        const fl_material *m = fr->ranges ? &fr->ranges[i].material : fr->material;
+        float *o = t + 12 * i;
+        o[0] = m->albedo_tint[0], o[1] = m->albedo_tint[1], o[2] = m->albedo_tint[2], o[3] = m->scatter ? m->f0 : -m->f0;
+        o[4] = m->roughness[0], o[5] = m->roughness[1], o[6] = m->lobe_mix, o[7] = m->specular;
+        for (int k = 0; k < 4; k++) o[8 + k] = m->albedo_override[k];
+    }
+    flgl.Uniform4fv(flgl.GetUniformLocation(prog, "u_mat"), 3 * (n < SLOTS ? n : SLOTS), t);
+}
+
+static fl_status draw_ids(const fl_frame *fr, GLuint prog)
+{
+    GLint base = flgl.GetUniformLocation(prog, "u_base");
+    if (!fr->ranges) {
+        flgl.Uniform1ui(base, 1u);
+        return fl_pass_draw_face(fr, prog, fr->view->mvp);
+    }
+    fl_frame sub = *fr;   /* a model's own parts (issue 11): one draw per material range */
+    fl_status st = FL_OK;
+    for (int i = 0; i < fr->range_count && i < SLOTS && !st; i++) {
+        if (fr->ranges[i].hidden || !fr->ranges[i].count) continue;
+        sub.first_index = fr->ranges[i].first, sub.index_count = fr->ranges[i].count;
+        flgl.UseProgram(prog);
+        flgl.Uniform1ui(base, fr->ranges[i].first / 3u * SLOTS + (unsigned)i + 1u);
+        st = fl_pass_draw_face(&sub, prog, fr->view->mvp);
+    }
+    return st;
+}
+
+fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
+{
+    if (!*vp && !(*vp = calloc(1, sizeof **vp))) return fl_fail(FL_E_NOMEM, "composition: out of memory");
+    fl_visible *v = *vp;
+    int w = fr->viewport[2], h = fr->viewport[3];
+    if (w < 1 || h < 1) return FL_OK;
+    fl_status st = FL_OK;
+    if (v->w != w || v->h != h) st = build_targets(p, v, w, h);
+    if (!st && !v->static_buf[fr->lod]) st = build_static(p, v, fr);
+    if (!st && !v->tbo_static) {
+        GLuint t[3];
+        flgl.GenTextures(3, t);
+        v->tbo_static = t[0], v->tbo_index = t[1], v->tbo_displaced = t[2];
+    }
+    char head[64], defines[160];
+    GLuint id_prog = 0, shade = 0;
+    snprintf(head, sizeof head, "FL_SLOTS %d", SLOTS);
+    if (!st) st = fl_pass_face_variant(fr, &v->id_prog, "visibility", "visible.frag", head, &id_prog);
+    snprintf(head, sizeof head, "FL_GRADS\nFL_SLOTS %d\nFL_SCATTER_ON %d\nFL_DEBUG %d", SLOTS, fr->scatter_tex ? 1 : 0,
+             (int)fr->opt->debug);
+    fl_pass_state_defines(fr, head, defines, sizeof defines);
+    if (!st) st = fl_pass_program_variant(&v->shade_prog, 0, "final (visibility)", "quad.vert", "final_visible.frag", defines, &shade);
+    if (!st) st = fl_gl_cached(&v->copy, "visibility copy", "quad.vert", "visible_copy.frag");
+    if (st) return st;
+    /* 1: ids and depth */
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, v->fbo_id);
+    flgl.Viewport(0, 0, w, h);
+    flgl.ClearColor(0.0f, 0.0f, 0.0f, 0.0f);
+    flgl.ClearDepth(1.0);
+    flgl.Clear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
+    flgl.Enable(GL_DEPTH_TEST);
+    flgl.DepthFunc(GL_LESS);
+    flgl.UseProgram(id_prog);
+    st = draw_ids(fr, id_prog);
+    if (st) return st;
+    /* 2: shade where the depth is nearer than the far plane (the quad at depth 1, read-only) */
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, v->fbo_shade);
+    flgl.DepthFunc(GL_GREATER);
+    flgl.DepthMask(GL_FALSE);
+    flgl.DepthRange(1.0, 1.0);
+    flgl.UseProgram(shade);
+    flgl.ActiveTexture(GL_TEXTURE0);
+    flgl.BindTexture(GL_TEXTURE_2D, v->id);
+    flgl.Uniform1i(flgl.GetUniformLocation(shade, "u_id"), 0);
+    bind_buffer(shade, "u_index", 1, v->tbo_index, GL_R32UI, fr->ibo);
+    bind_buffer(shade, "u_displaced", 2, v->tbo_displaced, GL_R32F, fr->displaced_vbo);
+    bind_buffer(shade, "u_static", 3, v->tbo_static, GL_RGBA32F, v->static_buf[fr->lod]);
+    fl_pass_bind(shade, "u_color", 4, fr->color_tex);
+    fl_pass_bind(shade, "u_scatter", 5, fr->scatter_tex);
+    fl_pass_bind(shade, "u_stretch", 6, fr->stretch_tex);
+    fl_pass_bind(shade, "u_irradiance", 7, fr->irradiance_tex);
+    fl_pass_shadow_uniforms(shade, fr, 8);
+    fl_pass_surface_uniforms(shade, fr, 9);
+    fl_pass_lights(shade, fr);
+    material_table(shade, fr);
+    flgl.Uniform1i(flgl.GetUniformLocation(shade, "u_vertices"), (GLint)fr->vertex_count);
+    flgl.UniformMatrix4fv(flgl.GetUniformLocation(shade, "u_mvp"), 1, GL_FALSE, fr->view->mvp);
+    flgl.Uniform2f(flgl.GetUniformLocation(shade, "u_size"), (float)w, (float)h);
+    flgl.Uniform1f(flgl.GetUniformLocation(shade, "u_exposure"), fr->opt->exposure);
+    st = fl_gl_quad_draw();
+    flgl.DepthRange(0.0, 1.0);
+    flgl.DepthMask(GL_TRUE);
+    flgl.DepthFunc(GL_LESS);
+    for (int u = 1; u <= 3; u++) {
+        flgl.ActiveTexture(GL_TEXTURE0 + (GLenum)u);
+        flgl.BindTexture(GL_TEXTURE_BUFFER, 0);
+    }
+    fl_pass_unbind(9 + FL_SURFACE_UNITS);
+    if (st) return st;
+    /* 3: into the application's framebuffer */
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, (GLuint)fr->target_fbo);
+    flgl.Viewport(fr->viewport[0], fr->viewport[1], w, h);
+    GLuint cp = v->copy.id;
+    flgl.UseProgram(cp);
+    fl_pass_bind(cp, "u_shaded", 0, v->shaded);
+    fl_pass_bind(cp, "u_depth", 1, v->depth);
+    flgl.Uniform2i(flgl.GetUniformLocation(cp, "u_origin"), fr->viewport[0], fr->viewport[1]);
+    st = fl_gl_quad_draw();
+    fl_pass_unbind(2);
+    return st ? st : fl_gl_check("composition (visibility)");
+}
