@@ -68,6 +68,7 @@ typedef struct fl_frame {
     float light_vp[16];         /* model → light clip space (column-major) */
     GLuint irradiance_tex;      /* texture space (deformation UV): RGB irradiance × shadow × √albedo, A coverage */
     GLuint stretch_tex;         /* texture space: mm per texel along u, v; B chart id; A coverage */
+    GLuint coverage_depth;      /* texture space, 24-bit depth: < 1 where the surface is (the blur's early-z mask) */
     GLuint scatter_tex;         /* texture space: irradiance blurred by the skin profile, premultiplied by A */
     int tex_w, tex_h;           /* size of the texture-space targets */
     /* the shading normal's inputs (skin_surface.glsl, issue 9 wt-9s): their passes fill them */

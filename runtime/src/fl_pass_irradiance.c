@@ -9,7 +9,7 @@
 
 typedef struct irr_state {
     int size;
-    GLuint irr, stretch, fbo;
+    GLuint irr, stretch, depth, fbo;   /* depth: 0.5 where a triangle covers the texel (fr->coverage_depth) */
     GLuint chart_vbo[FL_MAX_LODS];
     fl_pass_variants prog;
 } irr_state;
@@ -72,6 +72,7 @@ static void release_targets(fl_pass *p)
     if (s->fbo) flgl.DeleteFramebuffers(1, &s->fbo), s->fbo = 0;
     fl_pass_texture_free(p, GL_RGBA32F, s->size, s->size, &s->irr);
     fl_pass_texture_free(p, GL_RGBA32F, s->size, s->size, &s->stretch);
+    if (s->depth) flgl.DeleteTextures(1, &s->depth), s->depth = 0, p->gpu_bytes -= (size_t)s->size * (size_t)s->size * 4, p->textures--;
 }
 
 static void release(fl_pass *p)
@@ -90,8 +91,16 @@ static fl_status build(fl_pass *p, const fl_frame *fr)
     fl_status st = fl_pass_texture(p, GL_RGBA32F, s->size, s->size, 1, &s->irr);
     if (!st) st = fl_pass_texture(p, GL_RGBA32F, s->size, s->size, 0, &s->stretch);
     GLuint t[2] = {s->irr, s->stretch};
+    if (!st) st = fl_gl_texture_2d(GL_DEPTH_COMPONENT24, s->size, s->size, GL_DEPTH_COMPONENT, GL_UNSIGNED_INT, NULL, 0, &s->depth);
+    if (!st) p->gpu_bytes += (size_t)s->size * (size_t)s->size * 4, p->textures++;
     if (!st) st = fl_pass_fbo(t, 2, s->size, s->size, NULL, &s->fbo);
-    return st;
+    if (st) return st;
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo);
+    flgl.FramebufferTexture2D(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, GL_TEXTURE_2D, s->depth, 0);
+    GLenum c = flgl.CheckFramebufferStatus(GL_FRAMEBUFFER);
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
+    return c == GL_FRAMEBUFFER_COMPLETE ? fl_gl_check("irradiance pass targets")
+                                        : fl_fail(FL_E_GL, "GL: irradiance framebuffer incomplete (0x%04x)", c);
 }
 
 static fl_status irr_run(fl_pass *p, fl_frame *fr)
@@ -108,8 +117,10 @@ static fl_status irr_run(fl_pass *p, fl_frame *fr)
     flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo);
     flgl.Viewport(0, 0, s->size, s->size);
     flgl.ClearColor(0.0f, 0.0f, 0.0f, 0.0f);
-    flgl.Clear(GL_COLOR_BUFFER_BIT);
-    flgl.Disable(GL_DEPTH_TEST);
+    flgl.ClearDepth(1.0);
+    flgl.Clear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
+    flgl.Enable(GL_DEPTH_TEST);   /* every fragment passes (the last one drawn stays); the depth marks coverage */
+    flgl.DepthFunc(GL_ALWAYS);
     flgl.UseProgram(prog);
     fl_pass_bind(prog, "u_color", 0, fr->color_tex);
     fl_pass_shadow_uniforms(prog, fr, 1);
@@ -118,9 +129,11 @@ static fl_status irr_run(fl_pass *p, fl_frame *fr)
     flgl.Uniform1f(flgl.GetUniformLocation(prog, "u_mm_per_unit"), fr->mm_per_unit);
     static const float identity[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
     st = fl_pass_draw_face(fr, prog, identity);
+    flgl.DepthFunc(GL_LESS);
+    flgl.Disable(GL_DEPTH_TEST);
     fl_pass_unbind(2 + FL_SURFACE_UNITS);
     flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
-    if (!st) fr->irradiance_tex = s->irr, fr->stretch_tex = s->stretch, fr->tex_w = fr->tex_h = s->size;
+    if (!st) fr->irradiance_tex = s->irr, fr->stretch_tex = s->stretch, fr->coverage_depth = s->depth, fr->tex_w = fr->tex_h = s->size;
     return st ? st : fl_gl_check("irradiance pass");
 }
 

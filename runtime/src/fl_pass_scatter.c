@@ -78,6 +78,7 @@ typedef struct scatter_state {
     int size;
     GLuint tmp, g[2], acc[2];            /* tmp: after the horizontal step; g: each Gaussian; acc: the sum */
     GLuint fbo_tmp, fbo_v[2];            /* fbo_v[i]: g[i] + acc[i] */
+    GLuint coverage, attached;           /* the surface's depth mask (0: none), the one on the FBOs */
     fl_gl_cached_program prog;
 } scatter_state;
 
@@ -87,6 +88,7 @@ static void release(fl_pass *p)
     GLuint f[3] = {s->fbo_tmp, s->fbo_v[0], s->fbo_v[1]};
     flgl.DeleteFramebuffers(3, f);
     s->fbo_tmp = s->fbo_v[0] = s->fbo_v[1] = 0;
+    s->attached = 0;
     fl_pass_texture_free(p, GL_RGBA32F, s->size, s->size, &s->tmp);
     for (int i = 0; i < 2; i++) {
         fl_pass_texture_free(p, GL_RGBA32F, s->size, s->size, &s->g[i]);
@@ -118,9 +120,24 @@ fl_status fl_scatter_gl(fl_pass *p, GLuint irradiance, GLuint stretch, int size,
     if (!st) st = fl_gl_cached(&s->prog, "scatter blur", "quad.vert", "scatter_blur.frag");
     if (st) return st;
     GLuint pr = s->prog.id;
+    if (s->attached != s->coverage) {   /* the blur runs on covered texels only: llvmpipe skips the rest early */
+        GLuint f[3] = {s->fbo_tmp, s->fbo_v[0], s->fbo_v[1]};
+        for (int i = 0; i < 3; i++) {
+            flgl.BindFramebuffer(GL_FRAMEBUFFER, f[i]);
+            flgl.FramebufferTexture2D(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, GL_TEXTURE_2D, s->coverage, 0);
+        }
+        s->attached = s->coverage;
+    }
     flgl.UseProgram(pr);
     flgl.Viewport(0, 0, size, size);
-    flgl.Disable(GL_DEPTH_TEST);
+    if (s->coverage) {   /* the quad at depth 1 passes where the mask is nearer: the surface */
+        flgl.Enable(GL_DEPTH_TEST);
+        flgl.DepthFunc(GL_GREATER);
+        flgl.DepthMask(GL_FALSE);
+        flgl.DepthRange(1.0, 1.0);
+    } else {
+        flgl.Disable(GL_DEPTH_TEST);
+    }
     fl_pass_bind(pr, "u_stretch", 1, stretch);
     GLuint prev = irradiance;
     float done = 0.0f;
@@ -146,6 +163,10 @@ fl_status fl_scatter_gl(fl_pass *p, GLuint irradiance, GLuint stretch, int size,
         prev = s->g[c];
     }
     fl_pass_unbind(3);
+    flgl.DepthRange(0.0, 1.0);
+    flgl.DepthMask(GL_TRUE);
+    flgl.DepthFunc(GL_LESS);
+    flgl.Disable(GL_DEPTH_TEST);
     flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
     if (!st) *out = s->acc[1];   /* step 5 wrote acc[1] */
     return st ? st : fl_gl_check("scatter pass");
@@ -154,6 +175,7 @@ fl_status fl_scatter_gl(fl_pass *p, GLuint irradiance, GLuint stretch, int size,
 static fl_status scatter_run(fl_pass *p, fl_frame *fr)
 {
     if (!fr->irradiance_tex) return FL_OK;   /* the irradiance pass was skipped */
+    ((scatter_state *)p->state)->coverage = fr->coverage_depth;
     return fl_scatter_gl(p, fr->irradiance_tex, fr->stretch_tex, fr->tex_w, &fr->scatter_tex);
 }
 
