@@ -8,6 +8,9 @@
 #include "shadow.glsl"
 #include "skin_surface.glsl"
 #include "skin.glsl"
+#ifdef FL_VISIBLE   // the CPU path (fl_pass_visible.c): the texel's point from the texture-space visibility buffer
+#include "visible.glsl"
+#else
 in vec3 v_pos;
 in vec3 v_nrm;
 in vec2 v_uv;
@@ -15,14 +18,21 @@ in vec2 v_duv;
 in vec4 v_tan;
 in vec4 v_tan0;
 flat in float v_chart;
+#endif
 uniform sampler2D u_color;
 uniform float u_mm_per_unit;
 layout(location = 0) out vec4 o_irradiance;
 layout(location = 1) out vec4 o_stretch;
 void main()
 {
+#ifdef FL_VISIBLE
+    fl_visible_point();
+    vec3 dx = fl_dpos[0], dy = fl_dpos[1];
+#else
+    vec3 dx = dFdx(v_pos), dy = dFdy(v_pos);
+#endif
     vec3 n = fl_surface_normal(normalize(v_nrm), v_tan0.xyz, v_tan0.w, v_uv, v_tan.xyz, v_tan.w, v_duv);
-    vec3 albedo = fl_from_srgb(texture(u_color, vec2(v_uv.x, 1.0 - v_uv.y)).rgb);
+    vec3 albedo = fl_from_srgb(FL_UV0_TEX(u_color, v_uv).rgb);
     o_irradiance = vec4(fl_irradiance(n, fl_shadow(v_pos)) * sqrt(albedo), 1.0);
-    o_stretch = vec4(length(dFdx(v_pos)) * u_mm_per_unit, length(dFdy(v_pos)) * u_mm_per_unit, v_chart, 1.0);
+    o_stretch = vec4(length(dx) * u_mm_per_unit, length(dy) * u_mm_per_unit, v_chart, 1.0);
 }

@@ -163,6 +163,10 @@ fl_status fl_pass_final_draw(fl_pass *p, const fl_frame *fr, const fl_material *
 /* fl_pass_visible.c: the composition through a visibility buffer (fr->displaced_vbo set). */
 typedef struct fl_visible fl_visible;
 fl_status fl_visible_compose(fl_pass *p, fl_visible **v, fl_frame *fr);
+/* The irradiance pass's draw for such a face: prog (quad.vert + irradiance.frag under FL_VISIBLE,
+ * its uniforms set, its textures on units ≥ 4) over the covered texels of fbo (size²), whose
+ * depth attachment becomes the static coverage (*coverage). */
+fl_status fl_visible_irradiance(fl_pass *p, fl_visible **v, fl_frame *fr, GLuint prog, GLuint fbo, int size, GLuint *coverage);
 void fl_visible_release(fl_pass *p, fl_visible **v);
 
 /* fl_render.c: the list. */

@@ -5,13 +5,15 @@
  * so the blur never mixes two charts that lie side by side in the atlas. */
 #include "fl_pass.h"
 
+#include <stdio.h>
 #include <stdlib.h>
 
 typedef struct irr_state {
     int size;
     GLuint irr, stretch, depth, fbo;   /* depth: 0.5 where a triangle covers the texel (fr->coverage_depth) */
     GLuint chart_vbo[FL_MAX_LODS];
-    fl_pass_variants prog;
+    fl_pass_variants prog, vis_prog;
+    fl_visible *visible;   /* the CPU path's texture-space visibility buffer (fl_pass_visible.c) */
 } irr_state;
 
 static uint32_t find(uint32_t *parent, uint32_t v)
@@ -79,6 +81,7 @@ static void release(fl_pass *p)
 {
     irr_state *s = p->state;
     release_targets(p);
+    fl_visible_release(p, &s->visible);
     for (int i = 0; i < FL_MAX_LODS; i++)
         if (s->chart_vbo[i]) flgl.DeleteBuffers(1, &s->chart_vbo[i]), s->chart_vbo[i] = 0;
 }
@@ -103,6 +106,16 @@ static fl_status build(fl_pass *p, const fl_frame *fr)
                                         : fl_fail(FL_E_GL, "GL: irradiance framebuffer incomplete (0x%04x)", c);
 }
 
+/* the uniforms and textures (units 0–1 + FL_SURFACE_UNITS from `first`) of either program */
+static void irr_uniforms(GLuint prog, fl_frame *fr, int first)
+{
+    fl_pass_bind(prog, "u_color", first, fr->color_tex);
+    fl_pass_shadow_uniforms(prog, fr, first + 1);
+    fl_pass_lights(prog, fr);
+    fl_pass_surface_uniforms(prog, fr, first + 2);
+    flgl.Uniform1f(flgl.GetUniformLocation(prog, "u_mm_per_unit"), fr->mm_per_unit);
+}
+
 static fl_status irr_run(fl_pass *p, fl_frame *fr)
 {
     irr_state *s = p->state;
@@ -111,6 +124,20 @@ static fl_status irr_run(fl_pass *p, fl_frame *fr)
     if (!st && !s->chart_vbo[fr->lod]) st = add_charts(p, fr);
     GLuint prog = 0;
     char defines[160];
+    if (!st && fr->displaced_vbo && fr->ibo) {   /* the CPU path: each covered texel once, no triangles drawn */
+        char head[64];
+        snprintf(head, sizeof head, "FL_VISIBLE\nFL_TEXSPACE\nFL_GRADS\nFL_SLOTS %d", FL_MAX_MATERIALS + 1);
+        fl_pass_state_defines(fr, head, defines, sizeof defines);
+        st = fl_pass_program_variant(&s->vis_prog, 0, "irradiance (visibility)", "quad.vert", "irradiance.frag", defines, &prog);
+        if (st) return st;
+        flgl.UseProgram(prog);
+        irr_uniforms(prog, fr, 4);
+        st = fl_visible_irradiance(p, &s->visible, fr, prog, s->fbo, s->size, &fr->coverage_depth);
+        fl_pass_unbind(6 + FL_SURFACE_UNITS);
+        flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
+        if (!st) fr->irradiance_tex = s->irr, fr->stretch_tex = s->stretch, fr->tex_w = fr->tex_h = s->size;
+        return st ? st : fl_gl_check("irradiance pass");
+    }
     fl_pass_state_defines(fr, "FL_TEXSPACE", defines, sizeof defines);
     if (!st) st = fl_pass_face_variant(fr, &s->prog, "irradiance", "irradiance.frag", defines, &prog);
     if (st) return st;
@@ -122,11 +149,7 @@ static fl_status irr_run(fl_pass *p, fl_frame *fr)
     flgl.Enable(GL_DEPTH_TEST);   /* every fragment passes (the last one drawn stays); the depth marks coverage */
     flgl.DepthFunc(GL_ALWAYS);
     flgl.UseProgram(prog);
-    fl_pass_bind(prog, "u_color", 0, fr->color_tex);
-    fl_pass_shadow_uniforms(prog, fr, 1);
-    fl_pass_lights(prog, fr);
-    fl_pass_surface_uniforms(prog, fr, 2);
-    flgl.Uniform1f(flgl.GetUniformLocation(prog, "u_mm_per_unit"), fr->mm_per_unit);
+    irr_uniforms(prog, fr, 0);
     static const float identity[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
     st = fl_pass_draw_face(fr, prog, identity);
     flgl.DepthFunc(GL_LESS);

@@ -25,6 +25,10 @@ struct fl_visible {
     GLuint tbo_static, tbo_index, tbo_displaced;   /* buffer textures over those, the face's indices and vertices */
     fl_pass_variants id_prog, shade_prog;
     fl_gl_cached_program copy;
+    /* texture space (fl_visible_irradiance): the deformation UV's layout never changes, so its
+     * visibility buffer is drawn once per LOD and size; its depth marks the covered texels */
+    int uv_size, uv_lod;
+    GLuint uv_id, uv_depth, uv_fbo;
 };
 
 static void release_targets(fl_pass *p, fl_visible *v)
@@ -39,11 +43,22 @@ static void release_targets(fl_pass *p, fl_visible *v)
     v->w = v->h = 0;
 }
 
+static void release_uv(fl_pass *p, fl_visible *v)
+{
+    if (v->uv_fbo) flgl.DeleteFramebuffers(1, &v->uv_fbo);
+    GLuint *t[2] = {&v->uv_id, &v->uv_depth};
+    for (int i = 0; i < 2; i++)
+        if (*t[i]) flgl.DeleteTextures(1, t[i]), *t[i] = 0, p->textures--;
+    p->gpu_bytes -= (size_t)v->uv_size * (size_t)v->uv_size * 8;
+    v->uv_fbo = 0, v->uv_size = 0;
+}
+
 void fl_visible_release(fl_pass *p, fl_visible **vp)
 {
     fl_visible *v = *vp;
     if (!v) return;
     release_targets(p, v);
+    release_uv(p, v);
     for (int i = 0; i < FL_MAX_LODS; i++)
         if (v->static_buf[i]) flgl.DeleteBuffers(1, &v->static_buf[i]);
     GLuint t[3] = {v->tbo_static, v->tbo_index, v->tbo_displaced};
@@ -150,20 +165,61 @@ static fl_status draw_ids(const fl_frame *fr, GLuint prog)
     return st;
 }
 
-fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
+/* the state, this LOD's vertex table and the buffer textures, made on first use */
+static fl_status prepare(fl_pass *p, fl_visible **vp, const fl_frame *fr)
 {
-    if (!*vp && !(*vp = calloc(1, sizeof **vp))) return fl_fail(FL_E_NOMEM, "composition: out of memory");
+    if (!*vp && !(*vp = calloc(1, sizeof **vp))) return fl_fail(FL_E_NOMEM, "visibility: out of memory");
     fl_visible *v = *vp;
-    int w = fr->viewport[2], h = fr->viewport[3];
-    if (w < 1 || h < 1) return FL_OK;
-    fl_status st = FL_OK;
-    if (v->w != w || v->h != h) st = build_targets(p, v, w, h);
-    if (!st && !v->static_buf[fr->lod]) st = build_static(p, v, fr);
+    fl_status st = v->static_buf[fr->lod] ? FL_OK : build_static(p, v, fr);
     if (!st && !v->tbo_static) {
         GLuint t[3];
         flgl.GenTextures(3, t);
         v->tbo_static = t[0], v->tbo_index = t[1], v->tbo_displaced = t[2];
     }
+    return st;
+}
+
+/* visible.glsl's inputs on units 0–3: the visibility buffer `ids` (w × h) and the face's buffers */
+static void bind_point(GLuint prog, const fl_visible *v, const fl_frame *fr, GLuint ids, int w, int h)
+{
+    flgl.ActiveTexture(GL_TEXTURE0);
+    flgl.BindTexture(GL_TEXTURE_2D, ids);
+    flgl.Uniform1i(flgl.GetUniformLocation(prog, "u_id"), 0);
+    bind_buffer(prog, "u_index", 1, v->tbo_index, GL_R32UI, fr->ibo);
+    bind_buffer(prog, "u_displaced", 2, v->tbo_displaced, GL_R32F, fr->displaced_vbo);
+    bind_buffer(prog, "u_static", 3, v->tbo_static, GL_RGBA32F, v->static_buf[fr->lod]);
+    flgl.Uniform1i(flgl.GetUniformLocation(prog, "u_vertices"), (GLint)fr->vertex_count);
+    flgl.UniformMatrix4fv(flgl.GetUniformLocation(prog, "u_mvp"), 1, GL_FALSE, fr->view->mvp);
+    flgl.Uniform2f(flgl.GetUniformLocation(prog, "u_size"), (float)w, (float)h);
+}
+
+/* One quad over the covered pixels (the depth attached is < 1 there: the quad at depth 1 passes
+ * GL_GREATER, read-only; llvmpipe skips the other 2×4 groups before shading), then unbind. */
+static fl_status draw_covered(int units)
+{
+    flgl.Enable(GL_DEPTH_TEST);
+    flgl.DepthFunc(GL_GREATER);
+    flgl.DepthMask(GL_FALSE);
+    flgl.DepthRange(1.0, 1.0);
+    fl_status st = fl_gl_quad_draw();
+    flgl.DepthRange(0.0, 1.0);
+    flgl.DepthMask(GL_TRUE);
+    flgl.DepthFunc(GL_LESS);
+    for (int u = 1; u <= 3; u++) {
+        flgl.ActiveTexture(GL_TEXTURE0 + (GLenum)u);
+        flgl.BindTexture(GL_TEXTURE_BUFFER, 0);
+    }
+    fl_pass_unbind(units);
+    return st;
+}
+
+fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
+{
+    int w = fr->viewport[2], h = fr->viewport[3];
+    if (w < 1 || h < 1) return FL_OK;
+    fl_status st = prepare(p, vp, fr);
+    fl_visible *v = *vp;
+    if (!st && (v->w != w || v->h != h)) st = build_targets(p, v, w, h);
     char head[64], defines[160];
     GLuint id_prog = 0, shade = 0;
     snprintf(head, sizeof head, "FL_SLOTS %d", SLOTS);
@@ -185,18 +241,10 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
     flgl.UseProgram(id_prog);
     st = draw_ids(fr, id_prog);
     if (st) return st;
-    /* 2: shade where the depth is nearer than the far plane (the quad at depth 1, read-only) */
+    /* 2: shade the covered pixels */
     flgl.BindFramebuffer(GL_FRAMEBUFFER, v->fbo_shade);
-    flgl.DepthFunc(GL_GREATER);
-    flgl.DepthMask(GL_FALSE);
-    flgl.DepthRange(1.0, 1.0);
     flgl.UseProgram(shade);
-    flgl.ActiveTexture(GL_TEXTURE0);
-    flgl.BindTexture(GL_TEXTURE_2D, v->id);
-    flgl.Uniform1i(flgl.GetUniformLocation(shade, "u_id"), 0);
-    bind_buffer(shade, "u_index", 1, v->tbo_index, GL_R32UI, fr->ibo);
-    bind_buffer(shade, "u_displaced", 2, v->tbo_displaced, GL_R32F, fr->displaced_vbo);
-    bind_buffer(shade, "u_static", 3, v->tbo_static, GL_RGBA32F, v->static_buf[fr->lod]);
+    bind_point(shade, v, fr, v->id, w, h);
     fl_pass_bind(shade, "u_color", 4, fr->color_tex);
     fl_pass_bind(shade, "u_scatter", 5, fr->scatter_tex);
     fl_pass_bind(shade, "u_stretch", 6, fr->stretch_tex);
@@ -205,19 +253,8 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
     fl_pass_surface_uniforms(shade, fr, 9);
     fl_pass_lights(shade, fr);
     material_table(shade, fr);
-    flgl.Uniform1i(flgl.GetUniformLocation(shade, "u_vertices"), (GLint)fr->vertex_count);
-    flgl.UniformMatrix4fv(flgl.GetUniformLocation(shade, "u_mvp"), 1, GL_FALSE, fr->view->mvp);
-    flgl.Uniform2f(flgl.GetUniformLocation(shade, "u_size"), (float)w, (float)h);
     flgl.Uniform1f(flgl.GetUniformLocation(shade, "u_exposure"), fr->opt->exposure);
-    st = fl_gl_quad_draw();
-    flgl.DepthRange(0.0, 1.0);
-    flgl.DepthMask(GL_TRUE);
-    flgl.DepthFunc(GL_LESS);
-    for (int u = 1; u <= 3; u++) {
-        flgl.ActiveTexture(GL_TEXTURE0 + (GLenum)u);
-        flgl.BindTexture(GL_TEXTURE_BUFFER, 0);
-    }
-    fl_pass_unbind(9 + FL_SURFACE_UNITS);
+    st = draw_covered(9 + FL_SURFACE_UNITS);
     if (st) return st;
     /* 3: into the application's framebuffer */
     flgl.BindFramebuffer(GL_FRAMEBUFFER, (GLuint)fr->target_fbo);
@@ -230,4 +267,53 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
     st = fl_gl_quad_draw();
     fl_pass_unbind(2);
     return st ? st : fl_gl_check("composition (visibility)");
+}
+
+/* The texture-space visibility buffer for this LOD at size², drawn once (every triangle at its
+ * deformation UV, the last drawn staying, as the irradiance pass draws them). */
+static fl_status build_uv(fl_pass *p, fl_visible *v, const fl_frame *fr, int size)
+{
+    release_uv(p, v);
+    fl_status st = fl_gl_texture_2d(GL_RGBA8, size, size, GL_RGBA, GL_UNSIGNED_BYTE, NULL, 0, &v->uv_id);
+    if (!st) st = fl_gl_texture_2d(GL_DEPTH_COMPONENT24, size, size, GL_DEPTH_COMPONENT, GL_UNSIGNED_INT, NULL, 0, &v->uv_depth);
+    if (st) return st;
+    v->uv_size = size, v->uv_lod = fr->lod;
+    p->gpu_bytes += (size_t)size * (size_t)size * 8, p->textures += 2;
+    if ((st = fbo_of(v->uv_id, v->uv_depth, &v->uv_fbo))) return st;
+    char head[64];
+    GLuint prog = 0;
+    snprintf(head, sizeof head, "FL_SLOTS %d\nFL_TEXSPACE", SLOTS);
+    if ((st = fl_pass_face_variant(fr, &v->id_prog, "visibility (texture space)", "visible.frag", head, &prog))) return st;
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, v->uv_fbo);
+    flgl.Viewport(0, 0, size, size);
+    flgl.ClearColor(0.0f, 0.0f, 0.0f, 0.0f);
+    flgl.ClearDepth(1.0);
+    flgl.Clear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
+    flgl.Enable(GL_DEPTH_TEST);
+    flgl.DepthFunc(GL_ALWAYS);
+    flgl.UseProgram(prog);
+    flgl.Uniform1ui(flgl.GetUniformLocation(prog, "u_base"), 1u);
+    fl_frame all = *fr;
+    all.first_index = 0;
+    st = fl_pass_draw_face(&all, prog, fr->view->mvp);
+    flgl.DepthFunc(GL_LESS);
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
+    return st ? st : fl_gl_check("visibility (texture space)");
+}
+
+fl_status fl_visible_irradiance(fl_pass *p, fl_visible **vp, fl_frame *fr, GLuint prog, GLuint fbo, int size, GLuint *coverage)
+{
+    fl_status st = prepare(p, vp, fr);
+    fl_visible *v = *vp;
+    if (!st && (v->uv_size != size || v->uv_lod != fr->lod || !v->uv_fbo)) st = build_uv(p, v, fr, size);
+    if (st) return st;
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, fbo);
+    flgl.FramebufferTexture2D(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, GL_TEXTURE_2D, v->uv_depth, 0);
+    flgl.Viewport(0, 0, size, size);
+    flgl.ClearColor(0.0f, 0.0f, 0.0f, 0.0f);
+    flgl.Clear(GL_COLOR_BUFFER_BIT);
+    flgl.UseProgram(prog);
+    bind_point(prog, v, fr, v->uv_id, size, size);
+    *coverage = v->uv_depth;
+    return draw_covered(4);   /* the caller bound its textures from unit 4 */
 }
