@@ -197,24 +197,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
         duv = deformation_uv(mesh, skin_parts, size, D, force_atlas=force_atlas)
         bar.advance(task)
         vm = duv.vmap
-        if duv.attribute == "TEXCOORD_1" and frame_uv != "texcoord0":
-            # The frame follows the deformation atlas: the artist's UVs failed as deformation
-            # UVs, and their mirrored halves and seams would flip T between vertices that
-            # share texels in the atlas (a texel conflict in tangent space, 80% error on jawOpen).
-            fw = fold_weld(mesh.positions[vm], duv.faces, mesh.weld[vm])   # chart cuts along folds keep two frames
-            nrm = vertex_normals(mesh.positions[vm], duv.faces, fw)
-            if smooth_normal_iters:
-                nrm = smooth_normals(nrm, duv.faces, fw, smooth_normal_iters)
-            fr = tangent_frames(mesh.positions[vm], duv.faces, nrm, duv.uv, weld=fw)
-            if smooth_frame_iters:
-                fr = smooth_frames(fr, duv.faces, fw, smooth_frame_iters)
-            n_fold = int(len(np.unique(fw)) - len(np.unique(mesh.weld[vm])))
-            if n_fold:
-                notes.append(f"{n_fold} vertices lie on a chart cut along a fold (> 90°): each side keeps its own frame")
-            notes.append("tangent frames follow the deformation atlas (TEXCOORD_1): the artist's UVs cannot serve")
-        else:
-            frames = tangent_frames(mesh.positions, mesh.faces, None, mesh.uv, weld=mesh.weld)
-            fr = tuple(a[vm] for a in frames)
+        fr, fnotes = deformation_frames(mesh, duv, frame_uv, smooth_normal_iters, smooth_frame_iters)
+        notes.extend(fnotes)
         bar.advance(task)
         timings["frames_uv"] = time.perf_counter() - t0
         dv = duv.deform
@@ -384,6 +368,32 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             "timings_s": {k: round(v, 3) for k, v in timings.items()}, "map_errors": {m["name"]: m["bake_error"] for m in map_entries},
             "centroid_errors": {r["name"]: r["centroid_error"] for r in report_maps},
             "_findings": findings}
+
+
+def deformation_frames(mesh, duv, frame_uv: str = "auto", smooth_normal_iters: int = 2,
+                       smooth_frame_iters: int = 20) -> tuple[tuple, list[str]]:
+    """Tangent frames (T, B, N) at the package vertices `duv.vmap`, and notes for the report."""
+    notes: list[str] = []
+    vm = duv.vmap
+    if duv.attribute == "TEXCOORD_1" and frame_uv != "texcoord0":
+        # The frame follows the deformation atlas: the artist's UVs failed as deformation
+        # UVs, and their mirrored halves and seams would flip T between vertices that
+        # share texels in the atlas (a texel conflict in tangent space, 80% error on jawOpen).
+        fw = fold_weld(mesh.positions[vm], duv.faces, mesh.weld[vm])   # chart cuts along folds keep two frames
+        nrm = vertex_normals(mesh.positions[vm], duv.faces, fw)
+        if smooth_normal_iters:
+            nrm = smooth_normals(nrm, duv.faces, fw, smooth_normal_iters)
+        fr = tangent_frames(mesh.positions[vm], duv.faces, nrm, duv.uv, weld=fw)
+        if smooth_frame_iters:
+            fr = smooth_frames(fr, duv.faces, fw, smooth_frame_iters)
+        n_fold = int(len(np.unique(fw)) - len(np.unique(mesh.weld[vm])))
+        if n_fold:
+            notes.append(f"{n_fold} vertices lie on a chart cut along a fold (> 90°): each side keeps its own frame")
+        notes.append("tangent frames follow the deformation atlas (TEXCOORD_1): the artist's UVs cannot serve")
+    else:
+        frames = tangent_frames(mesh.positions, mesh.faces, None, mesh.uv, weld=mesh.weld)
+        fr = tuple(a[vm] for a in frames)
+    return fr, notes
 
 
 def _finish_map(img: np.ndarray, fit: TexelFit, uv_d: np.ndarray, moving_d: np.ndarray, dmax: float) -> np.ndarray:

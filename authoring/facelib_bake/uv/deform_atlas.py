@@ -31,7 +31,14 @@ import numpy as np
 
 from ..raster import bilinear_weights, coverage_count
 
-MOTION_RANGE = (0.15, 4.0)     # a chart's texel area, x its vertex-density share, follows its motion within this
+DENSITY_FLOOR = 0.25        # a chart's unit triangle is at least this x its median one (a sliver cannot blow it up)
+AREA_PER_TRIANGLE = 8.0     # ... and at least 1/this of its mean one (a fan cannot blow it up)
+MOTION_RANGE = (0.15, 4.0)  # a chart's texel area, x its vertex-density share, follows its motion within this
+# crowded patches: a triangle is cut out (with two rings) when its area is under 0.1 x the
+# median, that ratio raised by ACTIVE_GAIN x its activity over the atlas's median vertex's,
+# up to ACTIVE_RATIO x the median (the lips' outer rings, the lids)
+ACTIVE_GAIN = 0.5
+ACTIVE_RATIO = 1.0
 
 
 @dataclass
@@ -121,6 +128,8 @@ def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None 
     # so the per-chart density scale can enlarge them.
     big = int(np.argmax([len(fi) for fi in group_faces])) if group_faces else -1
     keep_big = layout != "xatlas" and big >= 0 and own_layout_ok(mesh, group_faces[big], size)
+    act = motion_activity(mesh, disp)
+    ref = float(np.median(act[np.unique(mesh.faces[np.concatenate(group_faces)])])) if act is not None else 0.0
     sub_faces, sub_names, kept, n_patches = [], [], [], 0
     for i, (name, fi) in enumerate(zip(groups, group_faces)):
         k = keep_big and i == big
@@ -130,7 +139,9 @@ def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None 
         else:
             area = 0.5 * np.linalg.norm(np.cross(mesh.positions[f[:, 1]] - mesh.positions[f[:, 0]],
                                                  mesh.positions[f[:, 2]] - mesh.positions[f[:, 0]]), axis=1)
-        subs = [s_ for s_ in _dense_patches(mesh, fi, area) if len(s_)]
+        subs = [s_ for s_ in _dense_patches(mesh, fi, area, act, ref) if len(s_)]
+        if k:   # each UV island of the artist's layout is scaled on its own (ICT: the face, the neck and scalp ring)
+            subs = [c for s_ in subs for c in _uv_islands(mesh, s_)]
         n_patches += len(subs) - 1
         sub_faces += subs
         sub_names += [name] * len(subs)
@@ -138,8 +149,6 @@ def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None 
     group_faces = sub_faces
     gen = [i for i, k in enumerate(kept) if not k]
     charts = [None] * len(group_faces)
-    act = motion_activity(mesh, disp)
-    ref = float(np.median(act[np.unique(mesh.faces[np.concatenate(group_faces)])])) if act is not None else 0.0
     for i, c in zip(gen, _density_charts(mesh, [group_faces[i] for i in gen], disp, act, ref) if gen else []):
         charts[i] = c
     for i in (i for i, k in enumerate(kept) if k):
@@ -196,16 +205,22 @@ def own_layout_ok(mesh, fi: np.ndarray, size) -> bool:
     return int((cnt > 1).sum()) <= 0.001 * max(1, int((cnt > 0).sum()))
 
 
-def _dense_patches(mesh, fi: np.ndarray, area: np.ndarray, ratio: float = 0.1, grow: int = 2) -> list[np.ndarray]:
+def _dense_patches(mesh, fi: np.ndarray, area: np.ndarray, activity: np.ndarray | None = None, ref: float = 0.0,
+                   ratio: float = 0.1, grow: int = 2) -> list[np.ndarray]:
     """Split faces `fi` into the main set and the patches where vertices crowd (triangles
-    whose `area`, UV or 3D, is under `ratio` of the median: eye corners, lid slits, grown
-    by `grow` rings): each patch is charted and scaled on its own.
+    whose `area`, UV or 3D, is under `ratio` of the median, that ratio raised by how much
+    more the triangle moves than the atlas's median vertex (`activity`, `ref`): eye corners,
+    lid slits, the corners of the mouth where the lip rings converge; grown by `grow`
+    rings): each patch is charted and scaled on its own, by its own motion.
     Returns [main faces, patch faces...] as indices into mesh.faces."""
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
 
     f = mesh.faces[fi]
-    dense = area < ratio * float(np.median(area))
+    lim = np.full(len(f), ratio)
+    if activity is not None and ref > 0:
+        lim = ratio * np.clip(ACTIVE_GAIN * activity[f].max(1) / ref, 1.0, ACTIVE_RATIO / ratio)
+    dense = area < lim * float(np.median(area))
     if not dense.any():
         return [fi]
     nv = mesh.n_vertices
@@ -221,6 +236,17 @@ def _dense_patches(mesh, fi: np.ndarray, area: np.ndarray, ratio: float = 0.1, g
     main = fi[~dense]
     patches = [fi[idx[lab == k]] for k in range(n)]
     return [main] + patches
+
+
+def _uv_islands(mesh, fi: np.ndarray) -> list[np.ndarray]:
+    """Faces `fi` split into the connected pieces of their UV triangles (shared UV vertices)."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    f = mesh.faces[fi]
+    inc = sp.csr_matrix((np.ones(f.size), (np.repeat(np.arange(len(f)), 3), f.ravel())), shape=(len(f), mesh.n_vertices))
+    n, lab = connected_components(inc @ inc.T, directed=False)
+    return [fi[lab == k] for k in range(n)] if n > 1 else [fi]
 
 
 def motion_activity(mesh, disp: np.ndarray | None) -> np.ndarray | None:
@@ -265,7 +291,11 @@ def _density_scale(uv, faces) -> float:
     (10th percentile of UV area, at least a quarter of the median so one sliver cannot
     blow a chart up) become one unit of area."""
     area = np.abs(_uv_area(uv, faces))
-    need = max(float(np.percentile(area, 10)), 0.25 * float(np.median(area)), 1e-18)
+    need = max(float(np.percentile(area, 10)), DENSITY_FLOOR * float(np.median(area)), 1e-18)
+    # ... but no more than AREA_PER_TRIANGLE units per triangle on average: a fan (ICT's
+    # iris discs: 40 vertices, tiny triangles at the pupil, huge ones at the rim) would
+    # otherwise take a tenth of the atlas for a few dozen vertices
+    need = max(need, float(area.sum()) / (AREA_PER_TRIANGLE * len(faces)))
     return (1.0 / need) ** 0.5
 
 
