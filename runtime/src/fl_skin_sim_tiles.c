@@ -208,11 +208,12 @@ __attribute__((target("avx512f"))) static __m512 step_quad(const job *jb, const 
     __m512 Ei = _mm512_loadu_ps(jb->E + 4 * i), Di = _mm512_loadu_ps(jb->D + 4 * i), Dpi = _mm512_loadu_ps(jb->Dp + 4 * i);
     const __m512i spread = _mm512_set_epi32(3, 3, 3, 3, 2, 2, 2, 2, 1, 1, 1, 1, 0, 0, 0, 0);
     __m512 K = _mm512_permutexvar_ps(spread, _mm512_castps128_ps512(_mm_loadu_ps(g->K + i)));
-    __m512 F = _mm512_mul_ps(K, _mm512_sub_ps(_mm512_setzero_ps(), _mm512_loadu_ps(Xp)));   /* −K_i·X_i */
+    __m512 F = _mm512_setzero_ps();
     const __m512 k0 = _mm512_set1_ps(jb->k[0]), k1 = _mm512_set1_ps(jb->k[1]), k2 = _mm512_set1_ps(jb->k[2]);
 #pragma GCC unroll 12
     for (int j = 0; j < 12; j++)
         F = _mm512_mask3_fmadd_ps(j < 4 ? k0 : j < 8 ? k1 : k2, _mm512_loadu_ps(Xp + qoff[j]), F, (__mmask16)qm[j]);
+    F = _mm512_fnmadd_ps(K, _mm512_loadu_ps(Xp), F);   /* − K_i·X_i */
     __m512 move = _mm512_mul_ps(_mm512_set1_ps(jb->gamma), _mm512_sub_ps(Di, Dpi));
     move = _mm512_add_ps(move, _mm512_mul_ps(_mm512_set1_ps(jb->e), _mm512_sub_ps(Ei, Di)));
     move = _mm512_add_ps(move, _mm512_mul_ps(_mm512_set1_ps(jb->h2m), F));
@@ -229,8 +230,9 @@ __attribute__((target("avx512f"))) static __m512 step_quad(const job *jb, const 
     __mmask16 rgb = chart & 0x7777;
     __m512 a = _mm512_abs_ps(_mm512_sub_ps(o, Ei)), b = _mm512_abs_ps(move);
     worst = _mm512_mask_max_ps(worst, rgb, _mm512_max_ps(a, b), worst);   /* a NaN lane is redone below */
-    for (int t = 0; t < 4; t++)
-        if (redo >> (4 * t) & 1) *wscalar = step_texel(jb, qoff, jb->kv, i + (size_t)t, *wscalar);
+    if (__builtin_expect(redo != 0, 0))
+        for (int t = 0; t < 4; t++)
+            if (redo >> (4 * t) & 1) *wscalar = step_texel(jb, qoff, jb->kv, i + (size_t)t, *wscalar);
     return worst;
 }
 
