@@ -413,8 +413,9 @@ def _finish_map(img: np.ndarray, fit: TexelFit, uv_d: np.ndarray, moving_d: np.n
     keep = fit.domain & (mag > 1e-4 * peak)
     keep |= footprint_mask(uv_d[moving_d], fit.size)
     rgb = np.where(keep[:, :, None], rgb, 0.0)
-    grown, gmask = dilate(rgb, keep, iterations=1)
-    ring = gmask & ~fit.domain            # only outside the fitted domain: inside, fitted values stand
+    # only outside the fitted domain: inside, fitted values stand
+    grown, gmask = dilate(rgb, keep, iterations=1, only=~fit.domain)
+    ring = gmask & ~keep
     out = np.zeros_like(img)
     out[:, :, :3] = np.where(keep[:, :, None], rgb, 0.0)
     out[ring, :3] = grown[ring]

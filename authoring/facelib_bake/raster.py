@@ -103,10 +103,11 @@ def coverage_count(uv: np.ndarray, faces: np.ndarray, size) -> np.ndarray:
 _NEIGH8 = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 
 
-def dilate(img: np.ndarray, mask: np.ndarray, iterations: int = 2):
+def dilate(img: np.ndarray, mask: np.ndarray, iterations: int = 2, only: np.ndarray | None = None):
     """Grow the defined region by `iterations` rings: each new texel takes the mean of its
     defined 8-neighbours, so bilinear sampling just past a chart border reads real values.
-    Returns (img, mask) as new arrays.
+    `only` (H, W) bool: grow into these texels alone (the bake's maps: outside the fitted
+    domain). Returns (img, mask) as new arrays.
 
     Only the ring's texels are worked out (gathered from channel planes padded by one empty
     texel), summed from 0 in the 3×3 kernel's order as scipy.ndimage.correlate of the masked
@@ -122,6 +123,8 @@ def dilate(img: np.ndarray, mask: np.ndarray, iterations: int = 2):
     pmask = np.zeros((H + 2, W2), bool)
     pmask[1:-1, 1:-1] = mask
     planes, flat_mask = planes.reshape(C, -1), pmask.ravel()
+    allowed = np.zeros((H + 2, W2), bool)
+    allowed[1:-1, 1:-1] = True if only is None else only
     for _ in range(int(iterations)):
         grown = pmask.copy()                        # 3×3 binary dilation, then the new texels
         grown[1:] |= pmask[:-1]
@@ -129,9 +132,7 @@ def dilate(img: np.ndarray, mask: np.ndarray, iterations: int = 2):
         ring = grown.copy()
         ring[:, 1:] |= grown[:, :-1]
         ring[:, :-1] |= grown[:, 1:]
-        ring &= ~pmask
-        ring[[0, -1]] = False
-        ring[:, [0, -1]] = False
+        ring &= ~pmask & allowed
         at = np.flatnonzero(ring)
         if not len(at):
             break
