@@ -184,14 +184,21 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
     later = Findings()           # the bake's own findings, after the validation's
     notes: list[str] = []
     timings["validate"] = 0.0
+    tex = dict(texture_maps or {})
+    paint = names_no_colour_map(mesh, skin_parts, tex.get("color"))
+
+    def beside():
+        """Mesh validation (texel conflicts on real motion), then the default albedo when the
+        model names no colour map: one worker beside the atlas and the fit (about as long as
+        they are; a third process would slow the atlas and fit, the longer path, by sharing
+        the two cores three ways)."""
+        return {"validation": _timed(_validation_findings, mesh, size[0], dict(zip(names, disp)), face_region)
+                if validate else None,
+                "albedo": default_albedo_png(mesh, skin_parts, landmarks) if paint else None}
+
     with Workers() as vw, _progress(progress) as bar:
-        # mesh validation (texel conflicts on real motion) runs beside the atlas and the fit
-        validation = vw.start(lambda: _timed(_validation_findings, mesh, size[0], dict(zip(names, disp)),
-                                             face_region), "validate") if validate else None
-        # and so is the default albedo, when the model names no colour map
-        tex = dict(texture_maps or {})
-        albedo = vw.start(lambda: default_albedo_png(mesh, skin_parts, landmarks), "albedo") \
-            if names_no_colour_map(mesh, skin_parts, tex.get("color")) else None
+        side = vw.start(beside, "validate+albedo")
+        albedo = _Field(side, "albedo") if paint else None
         t0 = time.perf_counter()
         task = bar.add_task("frames + deformation UVs", total=2)
         duv = deformation_uv(mesh, skin_parts, size, D, force_atlas=force_atlas)
@@ -279,8 +286,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                               count=1, vertices=[int(vm[err['max_vertex']])] if err["max_vertex"] >= 0 else [])
             timings["maps"] = time.perf_counter() - t0
             # the validation's findings and note come first, as when it ran before the bake
-            if validation is not None:
-                (vf, note), timings["validate"] = validation.result()
+            if validate:
+                (vf, note), timings["validate"] = side.result()["validation"]
                 findings.extend(vf)
                 if note:
                     notes.insert(0, note)
@@ -443,6 +450,16 @@ def _wrinkle_textures(synth, drawing, notes: list[str]) -> dict:
                  f"grooves {summary['spacing_mm']} mm apart and {summary['depth_mm']} mm deep, "
                  f"{summary['resolution'][0]}x{summary['resolution'][1]} on the deformation UV")
     return {"wrinkle_compress": WRINKLE_FILES["compressed"], "wrinkle_stretch": WRINKLE_FILES["stretched"]}
+
+
+class _Field:
+    """task.result()[key], when asked (write_textures takes the albedo this way)."""
+
+    def __init__(self, task, key):
+        self.task, self.key = task, key
+
+    def result(self):
+        return self.task.result()[self.key]
 
 
 def _timed(fn, *args):

@@ -34,12 +34,19 @@ def _bake(demo_dir, out, targets=("jawOpen", "eyeBlink_L", "mouthSmile_R")):
 
 
 def test_two_jobs_write_the_same_package_as_one(demo_face_dir, tmp_path, monkeypatch):
+    # the default face without its colour map: the bake paints the default albedo (in a worker)
+    face = tmp_path / "face"
+    shutil.copytree(demo_face_dir, face)
+    mtl = face / "neutral.mtl"
+    mtl.write_text("".join(ln for ln in mtl.read_text().splitlines(True) if not ln.startswith("map_Kd")))
     monkeypatch.setenv("FACELIB_BAKE_JOBS", "1")
-    rc = _bake(demo_face_dir, tmp_path / "one" / "x.facepkg")
+    rc = _bake(face, tmp_path / "one" / "x.facepkg")
     monkeypatch.setenv("FACELIB_BAKE_JOBS", "2")
-    assert _bake(demo_face_dir, tmp_path / "two" / "x.facepkg") == rc and rc in (0, 1)   # 1: 64² misses a bound
+    assert _bake(face, tmp_path / "two" / "x.facepkg") == rc and rc in (0, 1)   # 1: 64² misses a bound
     one, two = _digest(tmp_path / "one" / "x.facepkg"), _digest(tmp_path / "two" / "x.facepkg")
     assert any(k.startswith("maps/") for k in one) and "textures/wrinkle_compress.png" in one
+    notes = json.loads((tmp_path / "two" / "x.facepkg" / "report.json").read_text())["notes"]
+    assert any("default skin albedo" in n for n in notes)
     assert one == two
 
 

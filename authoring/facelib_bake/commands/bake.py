@@ -60,12 +60,8 @@ class _ObjTargets:
     vertices, lash roots on skin, that targets move apart). Anything else goes through the
     full loader (load_target)."""
 
-    def __init__(self, neutral_path: Path, mesh):
-        import shutil
-        import tempfile
-
-        from ..mesh.load import load_mesh
-
+    def __init__(self, neutral_path: Path, mesh, indexed=None):
+        """`indexed`: index_mesh(neutral_path) being loaded already (a workers.Task)."""
         self.ok = False
         if neutral_path.suffix.lower() != ".obj":
             return
@@ -77,6 +73,26 @@ class _ObjTargets:
         P = self._v(text)
         if len(P) == 0:
             return
+        im = indexed.result() if indexed is not None else self.index_mesh(neutral_path)
+        if im is None or im.faces.shape != mesh.faces.shape or not np.array_equal(im.faces, mesh.faces):
+            return
+        index = np.rint(im.positions[:, 0]).astype(np.int64)
+        if index.min() < 0 or index.max() >= len(P) or not np.array_equal(P[index], mesh.positions):
+            return
+        self.index, self.n_obj, self.neutral, self.ok = index, len(P), mesh.positions, True
+
+    @staticmethod
+    def index_mesh(neutral_path: Path):
+        """The neutral loaded with each `v` line holding its own index (None if it does not load)."""
+        import shutil
+        import tempfile
+
+        from ..mesh.load import load_mesh
+
+        try:
+            text = neutral_path.read_bytes()
+        except OSError:
+            return None
         lines, k = [], 0
         for ln in text.splitlines():
             if ln.startswith(b"v "):
@@ -93,15 +109,9 @@ class _ObjTargets:
             idx_path = Path(tmp) / neutral_path.name
             idx_path.write_bytes(b"\n".join(lines) + b"\n")
             try:
-                im = load_mesh(idx_path)
+                return load_mesh(idx_path)
             except FaceLibError:
-                return
-        if im.faces.shape != mesh.faces.shape or not np.array_equal(im.faces, mesh.faces):
-            return
-        index = np.rint(im.positions[:, 0]).astype(np.int64)
-        if index.min() < 0 or index.max() >= len(P) or not np.array_equal(P[index], mesh.positions):
-            return
-        self.index, self.n_obj, self.neutral, self.ok = index, len(P), mesh.positions, True
+                return None
 
     @staticmethod
     def _split(text: bytes):
@@ -233,15 +243,15 @@ def _kv(items, what):
     return out
 
 
-def load_blendshapes(items, mesh_path: Path, fm, workers=None) -> list:
+def load_blendshapes(items, mesh_path: Path, fm, workers=None, indexed=None) -> list:
     """`--blendshapes` (OBJ/glb files, directories of them but the neutral) as bake sources:
     (name, target − neutral per render vertex, meta). Also what `validate --blendshapes` reads.
     `workers` (workers.Workers): the files are read in its processes, the sources come back
-    in file order."""
+    in file order; `indexed`: _ObjTargets.index_mesh(mesh_path) being loaded already."""
     from ..mesh.load import load_target
 
     files = _shape_files(tuple(items), mesh_path)
-    fast = _ObjTargets(mesh_path, fm) if any(f.suffix.lower() == ".obj" for f in files) else None
+    fast = _ObjTargets(mesh_path, fm, indexed) if any(f.suffix.lower() == ".obj" for f in files) else None
 
     def read(f):
         if f.suffix.lower() in (".glb", ".gltf"):
@@ -309,13 +319,16 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
 
     err = Console(stderr=True)
     mesh_path = Path(mesh)
-    fm = load_mesh(mesh_path, uv_convention=uv_convention)
     rig = read_json(muscles_file, "muscle rig", "input.unreadable") if muscles_file else None
     with Workers() as ws:
-        # the landmarks and openings the parts are placed by are found beside the blend-shape reading
+        # which OBJ vertex each render vertex is (fast target reading) is loaded beside the neutral,
+        # and the landmarks and openings the parts are placed by are found beside the targets
+        indexed = ws.start(lambda: _ObjTargets.index_mesh(mesh_path), "index") \
+            if mesh_path.suffix.lower() == ".obj" and blendshapes else None
+        fm = load_mesh(mesh_path, uv_convention=uv_convention)
         found = ws.start(lambda: _part_landmarks(fm, rig, landmarks_file), "landmarks") if not no_parts else None
         with err.status("loading blend shapes", spinner="dots") if not quiet else _null():
-            sources = load_blendshapes(blendshapes, mesh_path, fm, ws)
+            sources = load_blendshapes(blendshapes, mesh_path, fm, ws, indexed)
         landmarks, region = found.result() if found is not None else ({}, None)
     if muscles_file:
         from ..muscles.fields import muscle_sources
