@@ -146,6 +146,19 @@ static void material_table(GLuint prog, const fl_frame *fr)
     flgl.Uniform4fv(flgl.GetUniformLocation(prog, "u_mat"), 3 * (n < SLOTS ? n : SLOTS), t);
 }
 
+/* A visibility buffer's draw: fbo (w × h) cleared to no surface, depth test `func`, prog in use. */
+static void begin_ids(GLuint fbo, int w, int h, GLenum func, GLuint prog)
+{
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, fbo);
+    flgl.Viewport(0, 0, w, h);
+    flgl.ClearColor(0.0f, 0.0f, 0.0f, 0.0f);
+    flgl.ClearDepth(1.0);
+    flgl.Clear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
+    flgl.Enable(GL_DEPTH_TEST);
+    flgl.DepthFunc(func);
+    flgl.UseProgram(prog);
+}
+
 static fl_status draw_ids(const fl_frame *fr, GLuint prog)
 {
     GLint base = flgl.GetUniformLocation(prog, "u_base");
@@ -231,14 +244,7 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
     if (!st) st = fl_gl_cached(&v->copy, "visibility copy", "quad.vert", "visible_copy.frag");
     if (st) return st;
     /* 1: ids and depth */
-    flgl.BindFramebuffer(GL_FRAMEBUFFER, v->fbo_id);
-    flgl.Viewport(0, 0, w, h);
-    flgl.ClearColor(0.0f, 0.0f, 0.0f, 0.0f);
-    flgl.ClearDepth(1.0);
-    flgl.Clear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
-    flgl.Enable(GL_DEPTH_TEST);
-    flgl.DepthFunc(GL_LESS);
-    flgl.UseProgram(id_prog);
+    begin_ids(v->fbo_id, w, h, GL_LESS, id_prog);
     st = draw_ids(fr, id_prog);
     if (st) return st;
     /* 2: shade the covered pixels */
@@ -284,14 +290,7 @@ static fl_status build_uv(fl_pass *p, fl_visible *v, const fl_frame *fr, int siz
     GLuint prog = 0;
     snprintf(head, sizeof head, "FL_SLOTS %d\nFL_TEXSPACE", SLOTS);
     if ((st = fl_pass_face_variant(fr, &v->id_prog, "visibility (texture space)", "visible.frag", head, &prog))) return st;
-    flgl.BindFramebuffer(GL_FRAMEBUFFER, v->uv_fbo);
-    flgl.Viewport(0, 0, size, size);
-    flgl.ClearColor(0.0f, 0.0f, 0.0f, 0.0f);
-    flgl.ClearDepth(1.0);
-    flgl.Clear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
-    flgl.Enable(GL_DEPTH_TEST);
-    flgl.DepthFunc(GL_ALWAYS);
-    flgl.UseProgram(prog);
+    begin_ids(v->uv_fbo, size, size, GL_ALWAYS, prog);
     flgl.Uniform1ui(flgl.GetUniformLocation(prog, "u_base"), 1u);
     fl_frame all = *fr;
     all.first_index = 0;
