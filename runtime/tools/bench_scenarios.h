@@ -54,12 +54,17 @@ static void live_weights(int n, int f, float *wt)
 /* ---- --json: scenarios apart, and the per-vertex peer ------------------------------------ */
 typedef struct scenario_result { fl_stats st; double frame_ms, frame_min_ms, frame_proc_ms; int frames; } scenario_result;
 
+/* --readback: each frame ends with its pixels read back (glReadPixels + row flip), the whole
+ * headless frame; else it ends when the last pass's GL timer query returns (fl_stats waits). */
+static uint8_t *bench_pixels;
+
 static fl_status frame(fl_face *face, fl_gl_context *ctx, const fl_view *view, float dt)
 {
     fl_status st = fl_face_update(face, dt);
     if (!st) st = fl_gl_context_bind_target(ctx);
     fl_gl_clear(0, 0, 0);
     if (!st) st = fl_face_draw(face, view);
+    if (!st && bench_pixels) st = fl_gl_context_read_rgba(ctx, bench_pixels);
     return st;
 }
 
@@ -289,9 +294,9 @@ static int run_json(fl_package *pkg, fl_gl_context *ctx, const char *path, int f
     int nthreads = fl_threads_count(probe);
     fl_threads_destroy(probe);
     fprintf(o, "{\"package\": \"%s\", \"lod\": %d, \"vertices\": %u, \"triangles\": %u, \"maps\": %d, \"map_size\": [%d, %d], "
-            "\"viewport\": [%d, %d], \"threads\": %d, \"quality\": %d, \"context\": \"%s\", \"paths\": {", fl_package_name(pkg), lod,
+            "\"viewport\": [%d, %d], \"threads\": %d, \"quality\": %d, \"readback\": %s, \"context\": \"%s\", \"paths\": {", fl_package_name(pkg), lod,
             m.vertex_count, m.index_count / 3, fl_package_map_count(pkg), mw, mh, w, h, nthreads, quality,
-            fl_gl_context_description(ctx));
+            bench_pixels ? "true" : "false", fl_gl_context_description(ctx));
     static const char *names[3] = {"live", "held", "rest"};
     int rc = 0;
     for (int cpu = 1; cpu >= (cpu_only ? 1 : 0) && !rc; cpu--) {

@@ -11,8 +11,9 @@
  * (--render-frames N frames each, 0 = skip). Absolute times only mean something on a GPU;
  * on llvmpipe compare ratios measured in one run.
  *
- *   --json FILE [--cpu-only] [--threads N] [--lod L] [--quality Q]: scenarios timed apart and the per-vertex
- *   peer, as JSON (bench_scenarios.h; issue 7's scripts/bench_levels.py). */
+ *   --json FILE [--cpu-only] [--threads N] [--lod L] [--quality Q] [--readback]: scenarios timed apart and the
+ *   per-vertex peer, as JSON (bench_scenarios.h; issue 7's scripts/bench_levels.py); --readback reads each
+ *   frame's pixels back inside its time. */
 #define _POSIX_C_SOURCE 200809L
 #include "facelib.h"
 #include "bench_scenarios.h"
@@ -124,7 +125,8 @@ static int render_levels(fl_package *pkg, fl_gl_context *ctx, int frames, int w,
 int main(int argc, char **argv)
 {
     const char *pkg_dir = NULL, *json = NULL;
-    int frames = 20, w = 256, h = 256, half = 0, backend = FL_GL_OSMESA, render_frames = 3, cpu_only = 0, threads = 0, lod = 0, quality = -1;
+    int frames = 20, w = 256, h = 256, half = 0, backend = FL_GL_OSMESA, render_frames = 3, cpu_only = 0, threads = 0, lod = 0, quality = -1,
+        readback = 0;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--frames") && i + 1 < argc) frames = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--size") && i + 1 < argc) { if (sscanf(argv[++i], "%dx%d", &w, &h) != 2) w = h = 0; }
@@ -136,12 +138,13 @@ int main(int argc, char **argv)
         else if (!strcmp(argv[i], "--threads") && i + 1 < argc) threads = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--lod") && i + 1 < argc) lod = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--quality") && i + 1 < argc) quality = atoi(argv[++i]);
+        else if (!strcmp(argv[i], "--readback")) readback = 1;
         else if (argv[i][0] != '-' && !pkg_dir) pkg_dir = argv[i];
         else { pkg_dir = NULL; break; }
     }
     if (!pkg_dir || frames < 1 || render_frames < 0 || threads < 0 || w < 1 || h < 1 || w > 8192 || h > 8192) {
         fprintf(stderr, "usage: facelib-bench PACKAGE [--frames N] [--size WxH] [--backend osmesa|egl] [--half] [--render-frames N]\n"
-                        "                     [--json FILE [--cpu-only] [--threads N] [--lod L (-1 = coarsest)] [--quality 0-3]]\n");
+                        "                     [--json FILE [--cpu-only] [--threads N] [--lod L (-1 = coarsest)] [--quality 0-3] [--readback]]\n");
         return 2;
     }
     fl_package *pkg = NULL;
@@ -154,7 +157,9 @@ int main(int argc, char **argv)
         return 1;
     }
     if (json) {
+        if (readback && !(bench_pixels = malloc((size_t)w * (size_t)h * 4))) { fprintf(stderr, "facelib-bench: out of memory\n"); return 1; }
         int rc = run_json(pkg, ctx, json, frames, w, h, half, threads, lod, cpu_only, quality);
+        free(bench_pixels);
         fl_gl_context_destroy(ctx);
         fl_package_free(pkg);
         return rc;
