@@ -544,6 +544,7 @@ def _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D, size, precisi
             vcounts.append(int(len(lvm)))
             tcounts.append(int(len(lduv.faces)))
             lod_reports.append({"file": rel, "vertices": int(len(lvm)), "triangles": int(len(lduv.faces)),
+                                "on_level0": round(float(lod.on_level0().mean()), 4),
                                 "notes": list(getattr(lod, "notes", []))})
             # the LOD's own error needs its vertices' true displacement: level 0's field at the
             # level-0 surface point each stands for (Lod.truth); relative to level 0's largest

@@ -18,13 +18,23 @@ selection: vertices of unselected faces cannot collapse). In an atlas (DeformUV)
 faces all sit on one empty texel; they are decimated with their artist UVs instead, so the
 moving/static border is an ordinary seam.
 
+Then each coarse vertex is moved onto a nearby level-0 vertex of its own chart and takes its
+UVs (`_snap_to_level0`): read there, the maps give exactly level 0's displacement in level 0's
+frame. Left between level-0 vertices (optimal placement), a vertex reads the map where it is
+only interpolated, through frames blended from corners that disagree on curved parts, at a
+UV point that may not be its nearest surface point: on ICT at 512² those three made level 1's
+median rel max 24% (level 0: 4.8%); snapped, 8.6%. A snap that folds a triangle is undone
+(about 8% of level 1's vertices, 15% of level 2's, mostly where the collapse merged two chart
+junctions); those vertices take their UVs from their truth point.
+
 A collapse can fold a UV triangle over. Folds are unfolded by flipping the edge to a
 neighbour where that is right-way round in UV and in 3D; what remains is retried with ~15%
 more triangles, and a piece that still folds is kept at the previous level (said in
 `Lod.notes`): no level has a UV problem that level 0 does not.
 
 Per level, `Lod.truth` gives a source's true displacement at the level's vertices (level 0's
-field at the nearest level-0 surface point on the vertex's own chart and side of every slit) and `carried_frames` level 0's tangent frames
+field at the nearest level-0 surface point on the vertex's own chart and side of every slit,
+one point for all copies of a seam vertex) and `carried_frames` level 0's tangent frames
 interpolated there: the maps hold displacements in those frames, and a coarse level's own
 geometric frames would turn the displacement (on ICT's skin that doubles the level's error).
 `level_error` measures one map on one level as the runtime reads it.
@@ -45,6 +55,8 @@ RATIO = 0.25          # each level ~ a quarter of the previous one's triangles (
 RETRIES = 3           # decimation attempts with ~15% more triangles while UV triangles fold
 BORDER_FACES = 3      # at least this many triangles per locked open-border vertex (else slivers)
 MIN_PART_FACES = 8    # parts smaller than this are copied unchanged into every level
+SNAP_ROUNDS = 3       # snap attempts per vertex (the next-nearest level-0 vertex after one folded a triangle)
+SNAP_RINGS = 2        # a coarse vertex moves onto a level-0 vertex this many triangle rings around its UV's face
 RINGS = 3             # a level's truth is looked for this many triangle rings around the point its UV names
 
 
@@ -71,22 +83,35 @@ class Lod:
         level-0 triangles within RINGS rings of the one its deformation UV names. Rings run
         over render vertices, so they stay on that chart and on that side of every slit (the
         lips and lids meet only at their corners): the nearest point over the whole mesh is,
-        near a slit, often the other lip, whose motion is not this vertex's."""
-        import scipy.sparse as sp
-
+        near a slit, often the other lip, whose motion is not this vertex's. The render
+        copies of one position of one part (a UV seam) stand for one point: the one found
+        from the copy whose UV names the point nearest to it (a collapse can drag the other
+        copies' UVs along the seam; that shows as their error, not as another truth)."""
         F0 = np.asarray(self.faces0, dtype=np.int64)
-        n, nf = self.mesh.n_vertices, len(F0)
-        inc = sp.csr_matrix((np.ones(F0.size, bool), (np.repeat(np.arange(nf), 3), F0.ravel())),
-                            shape=(nf, len(self.positions0)))
-        near = sp.csr_matrix((np.ones(n, bool), (np.arange(n), self.source_face)), shape=(n, nf))
-        for _ in range(RINGS):
-            near = (near @ inc) @ inc.T
-        rows, cand = near.nonzero()
-        f, b = _closest_among(self.positions0, F0, self.mesh.positions, rows, cand)
-        return f, b
+        V0 = self.positions0
+        P = self.mesh.positions
+        inc = _incidence(F0, len(V0))
+        at_uv = (V0[F0[self.source_face]] * self.source_bary[:, :, None]).sum(1)
+        part = self.mesh.vertex_part() if hasattr(self.mesh, "vertex_part") else np.zeros(len(P), dtype=np.int64)
+        # an atlas's static copy of a vertex on the moving/static border is not moved by the
+        # maps: it stands for its static side
+        moves = np.asarray(self.duv.deform, bool) if self.duv is not None else np.ones(len(P), bool)
+        _, gid = np.unique(np.c_[P, part, moves], axis=0, return_inverse=True)
+        gid = gid.reshape(-1)
+        order = np.lexsort((np.linalg.norm(at_uv - P, axis=1), gid))
+        anchor = order[np.r_[True, gid[order][1:] != gid[order][:-1]]]
+        f, b = _ring_nearest(F0, V0, inc, self.source_face[anchor], P[anchor], RINGS)
+        slot = np.zeros(int(gid.max()) + 1, dtype=np.int64)
+        slot[gid[anchor]] = np.arange(len(anchor))
+        return f[slot[gid]], b[slot[gid]]
 
     def __iter__(self):
         return iter((self.mesh, self.duv if self.duv is not None else self.deform_uv))
+
+    def on_level0(self) -> np.ndarray:
+        """(N,) bool: the vertex sits on a level-0 vertex, whose UVs it has (_snap_to_level0)."""
+        corner = np.asarray(self.faces0)[self.source_face, np.argmax(self.source_bary, axis=1)]
+        return (self.source_bary.max(1) > 1 - 1e-12) & (self.positions0[corner] == self.mesh.positions).all(1)
 
     def carry(self, values0: np.ndarray, faces0: np.ndarray | None = None) -> np.ndarray:
         """Per-vertex values of level 0 (N0, C) -> this level's vertices, interpolated."""
@@ -355,6 +380,7 @@ def _locate_piece(mesh0: FaceMesh, duv0: np.ndarray, pc: dict) -> dict:
     pc = dict(pc, source_face=f, source_bary=b)
     corner = duv0[mesh0.faces[f]]
     pc["duv"] = (corner * b[:, :, None]).sum(1)
+    pc = _snap_to_level0(mesh0, duv0, pc)
     s_new = _uv_area(pc["duv"], pc["faces"])
     # orientation of level 0 under each face: the level-0 face under its centroid (inside the
     # face, so overlapping mirrored sheets that share a rim, like ICT's irises, do not mix)
@@ -388,6 +414,248 @@ def _locate_piece(mesh0: FaceMesh, duv0: np.ndarray, pc: dict) -> dict:
     f0 = mesh0.faces[np.isin(mesh0.face_part, parts)]
     pc["new_flips"] = int(bad.sum()) + max(0, _against_chart(pc["duv"], pc["faces"]) - _against_chart(duv0, f0))
     return pc
+
+
+def _snap_to_level0(mesh0: FaceMesh, duv0: np.ndarray, pc: dict, rings: int = SNAP_RINGS) -> dict:
+    """Move each vertex of a piece onto a nearby level-0 vertex, taking that vertex's UVs and
+    making it its source point. A coarse vertex then reads the maps exactly where level 0's
+    vertex does, in level 0's frame, and its truth is that vertex's own displacement: optimal
+    placement leaves it between level-0 vertices, where the map is only interpolated, the
+    frames of curved parts (teeth, gums, lips) disagree, and the nearest surface point can
+    differ from the one its UV names (ICT level 1: each of the three as large as level 0's
+    whole bake error).
+
+    The render copies of one position (a UV seam, the face/back-of-head border) move together
+    to one level-0 position, no two positions to the same one. Candidates are the level-0
+    vertices within `rings` triangle rings of the point its best-placed copy's UV names (the
+    copy nearest its position: on a seam the collapse drags the other copies' UVs along the
+    seam, up to a centimetre on ICT's eye occlusion), so a vertex stays on its own chart and
+    side of every slit; each other copy takes that position's level-0 copy in its own chart
+    (the one most corners of its triangles lie in) nearest its UV. A snap that folds a
+    triangle in UV or 3D, or squeezes it to a sliver, is undone, and the vertex tries the
+    next-nearest level-0 vertex. What cannot snap (where the collapse merged two chart
+    junctions, no level-0 vertex has all its copies' charts) keeps its place but takes its
+    UVs from its truth point."""
+    import scipy.sparse as sp
+
+    P, n = pc["positions"], len(pc["positions"])
+    if not n:
+        return pc
+    F0 = np.asarray(mesh0.faces, dtype=np.int64)
+    nf, nv0 = len(F0), mesh0.n_vertices
+    f_src, b_src = pc["source_face"], pc["source_bary"]
+    # positions are identified exactly (a seam's copies, the face/back-of-head border share them)
+    _, pid0 = np.unique(mesh0.positions, axis=0, return_inverse=True)
+    _, gid = np.unique(P, axis=0, return_inverse=True)
+    pid0, gid = pid0.reshape(-1), gid.reshape(-1)
+    ng = int(gid.max()) + 1
+    at_uv = (mesh0.positions[F0[f_src]] * b_src[:, :, None]).sum(1)
+    off = np.linalg.norm(at_uv - P, axis=1)
+    order = np.lexsort((off, gid))
+    anchor = order[np.r_[True, gid[order][1:] != gid[order][:-1]]]        # one copy per position
+    inc = _incidence(F0, nv0)
+    near = sp.csr_matrix((np.ones(ng, bool), (gid[anchor], f_src[anchor])), shape=(ng, nf))
+    for _ in range(rings - 1):
+        near = (near @ inc) @ inc.T
+    g_c, r_c = (near @ inc).nonzero()                  # candidate level-0 render vertices per position
+    dist = np.linalg.norm(mesh0.positions[r_c] - P[anchor[g_c]], axis=1)
+    # level-0 render vertices by (position, chart), for the other copies of a position
+    by_pos: dict = {}
+    multi = np.bincount(gid, minlength=ng) > 1
+    need = set(np.unique(pid0[r_c[multi[g_c]]]).tolist())
+    chart0 = _charts(F0, nv0)
+    for r in np.flatnonzero(np.isin(pid0, list(need))) if need else []:
+        by_pos.setdefault((int(pid0[r]), int(chart0[r])), []).append(int(r))
+    # each copy's chart: the one most of its triangles' corners' UVs lie in (its own UV may
+    # have been dragged across a seam into another chart)
+    faces = pc["faces"]
+    own = chart0[F0[f_src, 0]]
+    ci = np.repeat(faces, 3, axis=1).ravel()               # corner c, paired with every corner of its face
+    cj = np.tile(faces, (1, 3)).ravel()
+    pairs, cnt = np.unique(np.c_[ci, own[cj]], axis=0, return_counts=True)
+    best = np.lexsort((-cnt, pairs[:, 0]))
+    first_row = best[np.r_[True, pairs[best, 0][1:] != pairs[best, 0][:-1]]]
+    chart_c = own.copy()
+    chart_c[pairs[first_row, 0]] = pairs[first_row, 1]
+    copies = {int(g): np.flatnonzero(gid == g) for g in np.flatnonzero(multi)}
+
+    def assign(done, taken, tried):
+        """Greedy, nearest pairs first, one to one: each position not done -> a level-0 render
+        vertex per copy (-1: none)."""
+        r_of = np.full(n, -1)
+        w_of = np.full(ng, -1)
+        taken = taken.copy()
+        for k in np.argsort(dist, kind="stable"):
+            g, r = int(g_c[k]), int(r_c[k])
+            w = int(pid0[r])
+            if done[g] or w_of[g] >= 0 or taken[w] or (g, w) in tried:
+                continue
+            a = int(anchor[g])
+            pick = {a: r}
+            if multi[g]:
+                for c in copies[g]:
+                    if c == a:
+                        continue
+                    pool = [x for x in by_pos.get((w, int(chart_c[c])), []) if x not in pick.values()]
+                    if not pool:
+                        break
+                    pick[int(c)] = pool[int(np.argmin(np.linalg.norm(duv0[pool] - pc["duv"][c], axis=1)))]
+                if len(pick) != len(copies[g]):
+                    continue
+            for c, x in pick.items():
+                r_of[c] = x
+            w_of[g], taken[w] = w, True
+        return r_of, w_of
+
+    vface = np.zeros(nv0, dtype=np.int64)
+    vface[F0.ravel()] = np.repeat(np.arange(nf), 3)
+    # the winding each triangle should have: level 0's under its corners where they agree
+    s_src = np.sign(_uv_area(duv0, F0[f_src[faces].ravel()])).reshape(-1, 3)
+    s_old = _uv_area(pc["duv"], faces)
+    want = np.where((s_src == s_src[:, :1]).all(1) & (s_src[:, 0] != 0), s_src[:, 0], np.sign(s_old))
+    pos, uv = P.copy(), pc["duv"].copy()
+    f, b = f_src.copy(), b_src.copy()
+    on = np.zeros(n, bool)
+    done = np.zeros(ng, bool)
+    taken = np.zeros(int(pid0.max()) + 1, bool)
+    tried: set = set()
+    # a snap undone for folding a triangle may still go to the next-nearest level-0 vertex
+    for _ in range(SNAP_ROUNDS):
+        r_of, w_of = assign(done, taken, tried)
+        prop = r_of >= 0
+        if not prop.any():
+            break
+        rr = np.maximum(r_of, 0)
+        ok = _accept(faces, pos, uv, mesh0.positions[rr], duv0[rr], prop, gid, want)
+        pos[ok], uv[ok] = mesh0.positions[rr[ok]], duv0[rr[ok]]
+        f[ok] = vface[r_of[ok]]
+        b[ok] = (F0[f[ok]] == r_of[ok][:, None]).astype(np.float64)
+        on |= ok
+        g_ok = np.unique(gid[ok])
+        done[g_ok], taken[w_of[g_ok]] = True, True
+        g_no = np.setdiff1d(np.unique(gid[prop]), g_ok)
+        tried.update(zip(g_no.tolist(), w_of[g_no].tolist()))
+    # what cannot snap keeps its place but reads the maps at its truth: the nearest level-0
+    # point near where its best-placed copy's UV lies, and for the other copies the point
+    # of their own chart nearest that one
+    rest = ~on
+    if rest.any():
+        a = anchor[np.unique(gid[rest])]
+        fa, ba = _ring_nearest(F0, mesh0.positions, inc, f_src[a], P[a], RINGS)
+        tp = np.zeros((ng, 3))
+        tp[gid[a]] = (mesh0.positions[F0[fa]] * ba[:, :, None]).sum(1)
+        f2, b2 = f.copy(), b.copy()
+        f2[a], b2[a] = fa, ba
+        others = np.flatnonzero(rest & ~np.isin(np.arange(n), a))
+        if len(others):
+            f2[others], b2[others] = _seam_side(mesh0.positions, duv0, F0, chart0, tp[gid[others]], chart_c[others],
+                                                _neighbour_uv(faces, uv)[others], f2[others], b2[others])
+        uv2 = (duv0[F0[f2]] * b2[:, :, None]).sum(1)
+        moved2 = rest & (f2 != f_src) | rest & (np.abs(b2 - b_src).max(1) > 0)
+        ok = _accept(faces, pos, uv, pos, uv2, moved2, gid, want)
+        f[ok], b[ok], uv[ok] = f2[ok], b2[ok], uv2[ok]
+    return dict(pc, positions=pos, duv=uv, source_face=f, source_bary=b, snapped=int(on.sum()))
+
+
+def _neighbour_uv(faces, uv):
+    """Mean UV of each vertex's neighbours (the other corners of its triangles)."""
+    acc = np.zeros_like(uv)
+    cnt = np.zeros(len(uv))
+    for k in range(3):
+        for j in (1, 2):
+            np.add.at(acc, faces[:, k], uv[faces[:, (k + j) % 3]])
+            np.add.at(cnt, faces[:, k], 1.0)
+    return acc / np.maximum(cnt, 1.0)[:, None]
+
+
+def _seam_side(V0, uv0, F0, chart0, points, charts, near_uv, f_old, b_old, k: int = 24):
+    """For seam copies: the level-0 point of their own chart at `points` (the position's truth
+    point); where the chart meets itself across a cut (two sides at the same 3D point), the
+    side whose UV lies nearest `near_uv` (the copy's neighbours). (face, bary) per point;
+    f_old/b_old where no triangle of the chart is near."""
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    k = min(k, len(F0))
+    _, cand = cKDTree(V0[F0].mean(1)).query(points, k=k)
+    cand = np.asarray(cand).reshape(len(points), -1)
+    rows, cols = np.nonzero(chart0[F0[cand, 0]] == charts[:, None])
+    f, b = f_old.copy(), b_old.copy()
+    if not len(rows):
+        return f, b
+    fc = cand[rows, cols]
+    tri = V0[F0[fc]]
+    c = trimesh.triangles.closest_point(tri, points[rows])
+    bc = np.clip(trimesh.triangles.points_to_barycentric(tri, c), 0.0, 1.0)
+    bc /= bc.sum(1, keepdims=True)
+    d3 = np.linalg.norm(c - points[rows], axis=1) / (float(np.ptp(V0, axis=0).max()) or 1.0)
+    duv = np.linalg.norm((uv0[F0[fc]] * bc[:, :, None]).sum(1) - near_uv[rows], axis=1)
+    order = np.lexsort((d3 + 1e-3 * duv, rows))
+    first = order[np.r_[True, rows[order][1:] != rows[order][:-1]]]
+    f[rows[first]], b[rows[first]] = fc[first], bc[first]
+    return f, b
+
+
+def _accept(faces, pos, uv, new_pos, new_uv, on, gid, want, rounds: int = 40):
+    """Which proposed moves (vertex -> new_pos / new_uv where `on`) to keep: none that folds a
+    triangle against `want` in UV, turns it over in 3D, or squeezes it to a tenth of its UV
+    or 3D area. Per bad triangle the corner that moves furthest is undone, every copy of its
+    position (`gid`) alike, until none is bad."""
+    on = on.copy()
+    s_old = _uv_area(uv, faces)
+    n_old = _normals(pos, faces)
+    a_old = np.linalg.norm(n_old, axis=1)
+    moved = np.where(on, np.linalg.norm(new_pos - pos, axis=1) + np.linalg.norm(new_uv - uv, axis=1), 0.0)
+    # a sliver: under a tenth of what it was and of a twentieth of the piece's typical triangle
+    tiny_uv = 0.05 * float(np.median(np.abs(s_old))) if len(s_old) else 0.0
+    tiny_3d = 0.05 * float(np.median(a_old)) if len(a_old) else 0.0
+    for _ in range(rounds):
+        p = np.where(on[:, None], new_pos, pos)
+        q = np.where(on[:, None], new_uv, uv)
+        s_new, n_new = _uv_area(q, faces), _normals(p, faces)
+        bad = ((np.sign(s_new) != want) | (np.abs(s_new) < np.minimum(0.1 * np.abs(s_old), tiny_uv))
+               | ((n_new * n_old).sum(1) <= 0.0)
+               | (np.linalg.norm(n_new, axis=1) < np.minimum(0.1 * a_old, tiny_3d))) & on[faces].any(1)
+        if not bad.any():
+            return on
+        fb = faces[bad]
+        worst = fb[np.arange(len(fb)), np.argmax(np.where(on[fb], moved[fb], -1.0), axis=1)]
+        on &= ~np.isin(gid, gid[worst])
+    return np.zeros_like(on)
+
+
+def _incidence(F0, nv):
+    """Face x vertex incidence (sparse, bool) of triangles F0 over nv vertices."""
+    import scipy.sparse as sp
+
+    return sp.csr_matrix((np.ones(F0.size, bool), (np.repeat(np.arange(len(F0)), 3), F0.ravel())), shape=(len(F0), nv))
+
+
+def _ring_nearest(F0, V0, inc, face, points, rings):
+    """(face, bary) of the nearest point to each point among the level-0 triangles within
+    `rings` rings of its `face` (inc: face x vertex incidence)."""
+    import scipy.sparse as sp
+
+    n = len(points)
+    near = sp.csr_matrix((np.ones(n, bool), (np.arange(n), face)), shape=(n, len(F0)))
+    for _ in range(rings):
+        near = (near @ inc) @ inc.T
+    rows, cand = near.nonzero()
+    return _closest_among(V0, F0, points, rows, cand)
+
+
+def _charts(faces, n):
+    """Chart id per vertex: triangles joined through shared (render) vertices."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    g = coo_matrix((np.ones(2 * len(faces), dtype=np.int8),
+                    (np.r_[faces[:, 0], faces[:, 1]], np.r_[faces[:, 1], faces[:, 2]])), shape=(n, n))
+    return connected_components(g, directed=False)[1]
+
+
+def _normals(pos, faces):
+    return np.cross(pos[faces[:, 1]] - pos[faces[:, 0]], pos[faces[:, 2]] - pos[faces[:, 0]])
 
 
 def _against_chart(uv, faces) -> int:

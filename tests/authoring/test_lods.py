@@ -102,6 +102,28 @@ def test_uvs_preserved(skin, levels):
         assert np.median(rel) < 2e-3 and np.percentile(rel, 95) < 0.02 and rel.max() < 0.1
 
 
+def test_levels_sit_on_level_zero_vertices(skin, levels):
+    """Most coarse vertices are moved onto a level-0 vertex (lods._snap_to_level0): they read
+    the maps where level 0 does and their truth is that vertex's own displacement; the copies
+    of one position on a UV seam all stand for one level-0 point."""
+    mesh, _, shapes = skin
+    disp = shapes["jawOpen"]
+    for lod in levels[1:]:
+        on = lod.on_level0()
+        corner = np.asarray(lod.faces0)[lod.source_face, np.argmax(lod.source_bary, axis=1)]
+        print(f"level of {lod.mesh.n_vertices} vertices: {100 * on.mean():.1f}% on a level-0 vertex")
+        assert on.mean() > 0.85
+        t = lod.truth(disp)
+        assert np.allclose(t[on], disp[corner[on]], rtol=0, atol=1e-9)
+        # one truth per position and part
+        key = np.c_[lod.mesh.positions, lod.mesh.vertex_part()]
+        _, g = np.unique(key, axis=0, return_inverse=True)
+        g = g.reshape(-1)
+        first = np.zeros(g.max() + 1, dtype=np.int64)
+        first[g] = np.arange(len(g))
+        assert np.array_equal(t, t[first[g]])
+
+
 def _uv_errors(mesh):
     return {(f.code, f.count) for f in validate_mesh(mesh) if f.code.startswith("uv.")}
 
@@ -150,7 +172,8 @@ def _median_rel_max(level_errors):
 def test_per_level_bake_error_bounded(skin, levels, level_errors):
     """Every shape within the baker's per-map bound of its level (level 0's doubled per level,
     what `check` gates), the median shape's rel max within what is measured today (level 1
-    ~18%, level 2 ~27% on this u/2 layout), level 0's frames carried over better than a
+    ~13%, level 2 ~31% on this u/2 layout; the copies of a seam vertex count against one
+    truth), level 0's frames carried over better than a
     coarse level's own, and the truth never above the level-0 field's largest displacement."""
     from facelib_bake.bake import lod_bound
 
@@ -164,15 +187,16 @@ def test_per_level_bake_error_bounded(skin, levels, level_errors):
                 assert e["rel_rms"] < o["rel_rms"], (name, li)
     med = _median_rel_max(level_errors)
     print("median rel max per level", np.round(med, 4))
-    assert med[0] <= 0.08 and med[1] <= 0.22 and med[2] <= 0.32, med
+    assert med[0] <= 0.08 and med[1] <= 0.15 and med[2] <= 0.33, med
     for disp in shapes.values():
         peak = np.linalg.norm(disp, axis=1).max()
         for lod in levels[1:]:
             assert np.linalg.norm(lod.truth(disp), axis=1).max() <= peak * (1 + 1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 10's LOD targets are not met yet: median rel max ~18% at level 1, "
-                                       "~27% at level 2 (targets 10%, 20%)")
+@pytest.mark.xfail(strict=True, reason="issue 10's LOD targets are not met on this artist u/2 layout: median rel "
+                                       "max ~13% at level 1, ~31% at level 2 (targets 10%, 20%; the ICT bake's own "
+                                       "atlas meets them, see note-10l)")
 def test_per_level_median_meets_issue_10_targets(level_errors):
     med = _median_rel_max(level_errors)
     assert med[1] <= 0.10 and med[2] <= 0.20, med
