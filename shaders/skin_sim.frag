@@ -4,7 +4,8 @@
 // Springs (4 structural, 4 shear, 4 flexion two texels apart) join texels of the same chart
 // only (chart id > 0, from the maps' coverage). Texels outside every chart follow E.
 // The move per sub-step is clamped to u_max_move (half a texel spacing), a safety net: the
-// runtime cuts frames finely enough that it stays idle. u_e, u_gamma are per this sub-step.
+// runtime cuts frames finely enough that it stays idle. u_e, u_gamma are per this sub-step:
+// the pull toward E integrated over it in closed form (fl_sim_substep_coefficients, issue 7).
 uniform sampler2D u_D, u_Dprev, u_E, u_chart;
 uniform ivec2 u_size;
 uniform float u_e, u_gamma, u_h2m, u_max_move;

@@ -247,11 +247,12 @@ fl_status fl_interp_gl(int w, int h, const unsigned keys[4], const float c[4], u
  *    D' = D + γ_h(D − D_prev) + e_h(E − D) + (h²/m)·F,  F_i = Σ_j k_j((D_j − D_i) − (E_j − E_i))
  *    over 4 structural, 4 shear and 4 flexion (2 texels apart) springs joining texels of
  *    the same chart (chart id > 0); texels outside every chart take E. D = E is the rest state.
- *    e and c are per reference sub-step of 1/rate s; a sub-step of h = r/rate uses
- *    e_h = e·r² (the pull is a spring, like F) and γ_h = (1 − c)^r, so the motion in time
- *    hardly depends on how finely a frame is cut (r = 1: §4.3's formula exactly).
- *    Sub-steps are for stability only (issue 7): fl_sim_substeps gives 2 at 60 Hz with the
- *    defaults (r = 2: the same envelope in time, the uniform mode 15% faster). Each move is
+ *    e and c are per reference sub-step of 1/rate s; a sub-step of h = r/rate > 1/rate
+ *    integrates the pull toward E in closed form (γ_h = (1 − c)^r, e_h = 1 + γ_h − (z1^r + z2^r),
+ *    z the roots of the reference's uniform mode: with E held, r reference sub-steps exactly);
+ *    finer sub-steps use e_h = e·r². r = 1: §4.3's formula exactly. The springs are explicit.
+ *    Sub-steps are for stability only (issue 7): fl_sim_substeps gives 1 at 60 Hz with the
+ *    defaults (r = 4). Each move is
  *    clamped to max_move, a safety net only (the face's default: twice the largest |E|
  *    weights in [0, 1] make); fl_sim_substeps_for, kept for callers that want a tight clamp
  *    idle, cuts a frame finely enough that the expected move stays under it.

@@ -22,22 +22,45 @@ void fl_sim_default_params(fl_sim_params *p)
     p->max_substeps = 32;
 }
 
-/* e and c are given per reference sub-step of 1/rate s. A shorter sub-step h (r = h·rate < 1)
- * keeps the same motion in time: the pull is a spring (∝ h², like the grid's springs) and the
- * velocity loss compounds, γ_h = (1 − c)^r; at r = 1 this is docs/DESIGN.md §4.3's formula. */
+/* e and c are given per reference sub-step of 1/rate s. A sub-step of h = r/rate integrates
+ * the per-texel pull toward E in closed form (issue 7): with E held, r reference sub-steps
+ * of the uniform mode, x' = (1 + γ − e)·x − γ·x_prev with roots z1, z2, give exactly
+ *   x(t + h) = (z1^r + z2^r)·x(t) − (z1·z2)^r·x(t − h),
+ * which is the same two-term sub-step with γ_h = γ^r and e_h = 1 + γ_h − (z1^r + z2^r). So the
+ * GL shader, the plain C and the SIMD steps keep their form (and two buffers of history), and
+ * only the springs stay explicit: a 60 Hz frame is one stable sub-step where e·r² was not. */
 void fl_sim_substep_coefficients(const fl_sim_params *p, float h, float *e_h, float *gamma_h)
 {
-    /* Any r: a sub-step longer than the reference one is the same spring and the same
-     * velocity loss over its time; fl_sim_substeps keeps it stable (issue 7). */
     float r = p->rate > 0.0f ? h * p->rate : 1.0f;
-    *e_h = p->elasticity * r * r;
-    *gamma_h = r == 1.0f ? 1.0f - p->damping : powf(1.0f - p->damping, r);
+    double g = 1.0 - (double)p->damping, b = 1.0 + g - (double)p->elasticity, disc = b * b - 4.0 * g;
+    if (r == 1.0f) {   /* §4.3's formula exactly */
+        *e_h = p->elasticity;
+        *gamma_h = 1.0f - p->damping;
+    } else if (r < 1.0f || (disc >= 0.0 && b < 0.0)) {
+        /* finer than the reference (fl_sim_substeps_for: no fraction of a step to match), or
+         * negative real roots (e > 1 + γ + 2√γ, outside the documented range): the pull as a spring */
+        *e_h = p->elasticity * r * r;
+        *gamma_h = powf(1.0f - p->damping, r);
+    } else {
+        double sum;   /* z1^r + z2^r */
+        if (disc < 0.0) {   /* z = ρ·e^{±iθ}: 2ρ^r·cos(rθ) */
+            double rho = sqrt(g), c = b / (2.0 * rho);
+            sum = 2.0 * pow(rho, r) * cos(r * acos(c < -1.0 ? -1.0 : c > 1.0 ? 1.0 : c));
+        } else {   /* two real roots in [0, 1) */
+            double s = sqrt(disc), z2 = (b - s) / 2.0;
+            sum = pow((b + s) / 2.0, r) + pow(z2 > 0.0 ? z2 : 0.0, r);
+        }
+        double P = pow(g, r);
+        *e_h = (float)(1.0 + P - sum);
+        *gamma_h = (float)P;
+    }
 }
 
 static int stable(const fl_sim_params *p, float dt, int n)
 {
     /* a = e_h + (h²/m)·λ ≤ 1.5·(1 + γ_h) for the largest eigenvalue λ of the stiffness-weighted
-     * spring Laplacian, λmax ≤ 2 × (sum over one texel's 12 springs). */
+     * spring Laplacian, λmax ≤ 2 × (sum over one texel's 12 springs): x' = (1 + γ_h − a)·x − γ_h·x_prev
+     * is stable for a < 2·(1 + γ_h) (and e_h > 0: (1 − z1^r)(1 − z2^r) > 0). */
     float h = dt / (float)n, e_h, g_h;
     fl_sim_substep_coefficients(p, h, &e_h, &g_h);
     float lmax = 2.0f * 4.0f * (p->k_struct + p->k_shear + p->k_flex);
@@ -48,9 +71,9 @@ int fl_sim_substeps(const fl_sim_params *p, float dt)
 {
     int n = p->min_substeps > 0 ? p->min_substeps : 1;
     if (!(dt > 0.0f)) return n;
-    /* For stability only (issue 7): at 60 Hz with the defaults 2 sub-steps (r = 2), where
-     * h ≤ 1/rate took 4. The error's envelope per second is the same, (1 − c)^(rate·t/2);
-     * the uniform mode's frequency comes out 15% higher (126 rad/s against 110). */
+    /* For stability only (issue 7): at 60 Hz with the defaults 1 sub-step (r = 4: e_h 1.50 +
+     * springs 0.08 ≤ 1.86), where h ≤ 1/rate took 4 and e·r² took 2. With E held the uniform
+     * mode is the reference's exactly (envelope and frequency); the springs are explicit. */
     while (n < 4096 && !stable(p, dt, n)) n++;
     return n;
 }

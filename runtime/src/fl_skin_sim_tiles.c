@@ -7,7 +7,7 @@
  *   F = Σ_j k_j·((D_q − D_i) − (E_q − E_i)) = Σ_j k_j·X_q − K_i·X_i,  K_i = Σ_j k_j (exact),
  * one load and one fused multiply-add per spring instead of two loads and four operations;
  * the rest of the sub-step keeps the reference's operations. Only F's rounding differs, and
- * F enters scaled by h²/m (≈ 7e-5 at 120 Hz): a few float ulps of D (test_fast_paths states
+ * F enters scaled by h²/m (≈ 3e-4 at 60 Hz, one sub-step): a few float ulps of D (test_fast_paths states
  * the bound). Tiles at rest:
  *   a tile whose texels all have |D − E| ≤ tol and |D − D_prev| ≤ tol after a sub-step, with
  *   all 8 neighbouring tiles at rest too, is snapped to D = D_prev = D_next = E and skipped

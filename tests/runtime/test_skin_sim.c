@@ -4,6 +4,7 @@
  * with NaN and never with growing energy. Springs never act across a chart border. */
 #include "fl_test.h"
 #include "facelib.h"
+#include "fl_internal.h"   /* fl_sim_substep_coefficients */
 
 enum { W = 14, H = 10 };
 #define TEX (W * H)
@@ -165,9 +166,13 @@ static void step_change(int cut)
                   e, c, grid_k[k], grid_dt[d], grid_m[mi], r.energy_grew, r.settled_at);
         CHECK_MSG(r.peak <= 0.5 * 1.0001, "e=%g c=%g: deviation %g above the step", e, c, r.peak);
         if (r.peak > worst_peak) worst_peak = r.peak;
-        /* Underdamped (complex roots of the uniform mode): the centre must overshoot. */
-        float g = 1.0f - c;
-        if ((1 + g - e) * (1 + g - e) < 4 * g * 0.8f && grid_k[k] == 0.0f && cut == 1) {
+        /* Underdamped as the frames see it (complex roots of the sub-step's own uniform mode,
+         * an envelope of at least 0.2 per sub-step): the centre must overshoot. A sub-step of
+         * many reference steps samples the reference's oscillation (issue 7: exactly), so at
+         * 10 Hz it may fall between frames. */
+        float eh, g;
+        fl_sim_substep_coefficients(&p, h, &eh, &g);
+        if ((1 + g - eh) * (1 + g - eh) < 4 * g * 0.8f && g >= 0.04f && grid_k[k] == 0.0f && cut == 1) {
             expected++;
             CHECK_MSG(r.overshoot > 0.01, "e=%g c=%g dt=%g m=%g: no overshoot", e, c, grid_dt[d], grid_m[mi]);
         }
@@ -223,14 +228,14 @@ static void test_clamp_idle(void)
 static void test_rate(void)
 {
     fl_sim_params p = params(0.2f, 0.3f, 20.0f, 1.0f);
-    CHECK(fl_sim_substeps(&p, 1.0f / 60) == 2);          /* stability only (issue 7): r = 2, not h ≤ 1/240 s */
+    CHECK(fl_sim_substeps(&p, 1.0f / 60) == 1);          /* stability only (issue 7): r = 4, the pull in closed form */
     p.rate = 0.0f;
     CHECK(fl_sim_substeps(&p, 1.0f / 60) == 1);          /* per sub-step as given: stability alone */
     p.rate = 240.0f;
     /* Uniform field (no spring acts): a held error decays like the scalar recurrence, at
      * r = 1 and at r = 1/4 to the same time within the cut's discretisation. */
     double x[2];
-    double x2 = 0;   /* and at r = 2: what fl_sim_substeps picks at 60 Hz */
+    double x2 = 0;   /* and at r = 4: what fl_sim_substeps picks at 60 Hz */
     for (int cut = 1; cut <= 4; cut *= 4) {
         fl_sim_params q = p;
         q.min_substeps = 4 * cut;
@@ -254,10 +259,34 @@ static void test_rate(void)
         x2 = max_dev(D, E);
     }
     double env = 0.1 * fl_sim_decay(&p, 20.0f / 60);
-    printf("  uniform error 0.1 after 20 frames: %.3g (r = 1), %.3g (r = 1/4), %.3g (r = 2); envelope bound %.3g\n", x[0],
+    printf("  uniform error 0.1 after 20 frames: %.3g (r = 1), %.3g (r = 1/4), %.3g (r = 4); envelope bound %.3g\n", x[0],
            x[1], x2, env);
     CHECK(x[0] <= 2.0 * env && x[1] <= 2.0 * env && x2 <= 2.0 * env);
     CHECK(x[0] < 0.1 && x[1] < 0.1);
+    /* The closed form: from the reference's own states 4 steps apart, one r = 4 sub-step per
+     * frame follows the reference (r = 1) exactly in the uniform mode, overdamped too. */
+    for (int pc = 0; pc < 3; pc++) {
+        fl_sim_params q = params(pc == 1 ? 0.05f : 0.2f, pc == 0 ? 0.3f : pc == 1 ? 0.02f : 0.9f, 20.0f, 1.0f);
+        q.max_move = 0.0f;   /* no clamp: the first frame moves more than 0.05 */
+        double ref[84], worst = 0, peak = 0;
+        float a = 0.1f, b = 0.1f;   /* x_{n−1}, x_n of the reference */
+        for (int s = 0; s < 84; s++) {
+            float e1 = q.elasticity, g1 = 1.0f - q.damping, nx = b + g1 * (b - a) + e1 * (0.0f - b);
+            ref[s] = b, a = b, b = nx;
+        }
+        for (int i = 0; i < 4 * TEX; i++) E[i] = i % 4 == 3 ? 1.0f : 0.0f, D0[i] = i % 4 == 3 ? 1.0f : (float)ref[0],
+                                          D1[i] = i % 4 == 3 ? 1.0f : (float)ref[4];
+        float *D = D1, *Dp = D0, *Dn = D2;
+        CHECK_EQ_INT(fl_sim_substeps(&q, 1.0f / 60), 1);
+        for (int f = 2; f <= 20; f++) {
+            fl_sim_step_cpu(W, H, &q, 1.0f / 60, chart, E, D, Dp, Dn);
+            float *t = Dp; Dp = D; D = Dn; Dn = t;
+            worst = fmax(worst, fabs(D[0] - ref[4 * f])), peak = fmax(peak, fabs(ref[4 * f]));
+        }
+        printf("  e=%g c=%g: one sub-step per 60 Hz frame against 4 reference sub-steps: max diff %.3g over 19 frames "
+               "(|x| up to %.3g)\n", q.elasticity, q.damping, worst, peak);
+        CHECK(worst <= 1e-6 * 0.1);
+    }
 }
 
 /* Springs stay inside their chart: a bump on chart 1 never moves chart 2. */
