@@ -574,7 +574,7 @@ static fl_status simulate(fl_face *f, float dt)
     f->E_changed = 0;
     /* A jump in time (a paused application, a seek) is simulated as one long frame at most. */
     if (dt > FL_SIM_MAX_FRAME) dt = FL_SIM_MAX_FRAME;
-    /* Sub-steps for stability and the reference rate only (4 at 60 Hz with the defaults). */
+    /* Sub-steps for stability only (1 at 60 Hz with the defaults: the pull is integrated in closed form). */
     int n = fl_sim_substeps(&f->opt.sim, dt);
     float h = dt > 0.0f ? dt / (float)n : 0.0f;
     if (h <= 0.0f) return st;
