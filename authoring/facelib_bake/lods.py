@@ -56,7 +56,7 @@ RETRIES = 3           # decimation attempts with ~15% more triangles while UV tr
 BORDER_FACES = 3      # at least this many triangles per locked open-border vertex (else slivers)
 MIN_PART_FACES = 8    # parts smaller than this are copied unchanged into every level
 SNAP_ROUNDS = 3       # snap attempts per vertex (the next-nearest level-0 vertex after one folded a triangle)
-SNAP_RINGS = 2        # a coarse vertex moves onto a level-0 vertex this many triangle rings around its UV's face
+SNAP_RINGS = 3        # a coarse vertex moves onto a level-0 vertex this many triangle rings around its UV's face
 RINGS = 3             # a level's truth is looked for this many triangle rings around the point its UV names
 
 

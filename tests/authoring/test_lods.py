@@ -172,7 +172,7 @@ def _median_rel_max(level_errors):
 def test_per_level_bake_error_bounded(skin, levels, level_errors):
     """Every shape within the baker's per-map bound of its level (level 0's doubled per level,
     what `check` gates), the median shape's rel max within what is measured today (level 1
-    ~13%, level 2 ~31% on this u/2 layout; the copies of a seam vertex count against one
+    ~13%, level 2 ~5% on this u/2 layout; the copies of a seam vertex count against one
     truth), level 0's frames carried over better than a
     coarse level's own, and the truth never above the level-0 field's largest displacement."""
     from facelib_bake.bake import lod_bound
@@ -187,16 +187,15 @@ def test_per_level_bake_error_bounded(skin, levels, level_errors):
                 assert e["rel_rms"] < o["rel_rms"], (name, li)
     med = _median_rel_max(level_errors)
     print("median rel max per level", np.round(med, 4))
-    assert med[0] <= 0.08 and med[1] <= 0.15 and med[2] <= 0.33, med
+    assert med[0] <= 0.08 and med[1] <= 0.15 and med[2] <= 0.08, med
     for disp in shapes.values():
         peak = np.linalg.norm(disp, axis=1).max()
         for lod in levels[1:]:
             assert np.linalg.norm(lod.truth(disp), axis=1).max() <= peak * (1 + 1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 10's LOD targets are not met on this artist u/2 layout: median rel "
-                                       "max ~13% at level 1, ~31% at level 2 (targets 10%, 20%; the ICT bake's own "
-                                       "atlas meets them, see note-10l)")
+@pytest.mark.xfail(strict=True, reason="issue 10's level-1 target is not met on this artist u/2 layout: median "
+                                       "rel max ~13% at level 1 (target 10%); level 2 ~5% meets its 20%")
 def test_per_level_median_meets_issue_10_targets(level_errors):
     med = _median_rel_max(level_errors)
     assert med[1] <= 0.10 and med[2] <= 0.20, med
