@@ -43,15 +43,6 @@ def load(data: Path, cache: Path):
     return mesh, sources
 
 
-def charts_of(faces: np.ndarray, n: int) -> np.ndarray:
-    """(n,) chart label of every vertex: connected components of the UV triangles."""
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
-    g = sp.csr_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
-    return connected_components(g, directed=False)[1]
-
-
 def colour(x: np.ndarray) -> np.ndarray:
     """0..1 -> black, red, yellow (uint8 RGB)."""
     x = np.clip(x, 0, 1)[:, None]
@@ -125,7 +116,7 @@ def main() -> int:
     print(f"atlas {t_atlas:.1f} s; {len(vm)} package vertices, {int(dv.sum())} deforming, "
           f"domain {int(domain.sum())} texels of {size[0] * size[1]}")
 
-    chart = charts_of(duv.faces, len(vm))
+    chart = _charts(duv.faces, len(vm))
     # bilinear footprints (vertices and centroids) of two different charts must never share a texel
     fp_ids = np.concatenate([bilinear_weights(uv_d, size)[0], bilinear_weights(uv_d[fit_faces].mean(1), size)[0]])
     fp_chart = np.concatenate([chart[dv], chart[dv][fit_faces[:, 0]]])
@@ -137,7 +128,7 @@ def main() -> int:
           f"texels in the footprints of two charts: {shared}")
     part = np.asarray(mesh.parts)[vpart[vm]]
     weld = mesh.weld[vm]
-    ids, w = bilinear_weights(duv.uv, size)
+    ids, _ = bilinear_weights(duv.uv, size)
     # welded vertices per texel of each vertex's footprint
     tex_of = ids[dv].ravel()
     who = np.repeat(np.flatnonzero(dv), 4)
@@ -171,7 +162,6 @@ def main() -> int:
           f"{100 * rel[rows[0]].max():.2f}% ({rows[0]}), worst rel RMS {100 * rms[wr]:.3f}% ({wr}); centroids worst "
           f"rel RMS {100 * cen[wc]['rel_rms']:.2f}% ({wc}), worst rel max {100 * cen[wm]['rel_max']:.1f}% ({wm})")
     print(f"\n{'map':18s} relRMS  relMax  median over maps rel max {100 * np.median([rel[k].max() for k in names]):.1f}%")
-    # texel spacing per chart, for the slit-distance column
     for nm in rows[:12]:
         e = rel[nm]
         d = D[names.index(nm)][vm]

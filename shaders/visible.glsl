@@ -71,7 +71,6 @@ void fl_visible_point()
     vec2 row = vec2(q0.x, q.y), col = vec2(q.x, q0.y);   // dFdx along this quad row, dFdy along this column
     vec3 r0 = fl_bary(row, s, iw), r1 = fl_bary(row + vec2(1.0, 0.0), s, iw);
     vec3 c0 = fl_bary(col, s, iw), c1 = fl_bary(col + vec2(0.0, 1.0), s, iw);
-    fl_dpos[0] = vec3(0.0), fl_dpos[1] = vec3(0.0);
     vec3 p0 = vec3(0.0), p1 = vec3(0.0), p2 = vec3(0.0), p3 = vec3(0.0);
     for (int k = 0; k < 3; k++) p0 += r0[k] * P[k], p1 += r1[k] * P[k], p2 += c0[k] * P[k], p3 += c1[k] * P[k];
     fl_dpos[0] = p1 - p0, fl_dpos[1] = p3 - p2;

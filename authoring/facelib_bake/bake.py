@@ -23,7 +23,7 @@ from .package.glb import write_glb
 from .package.schema import schema_errors
 from .package.write import PackageWriter
 from .raster import TexelFit, bilinear_weights, dilate, fit_domain, footprint_mask
-from .textures import default_albedo_png, names_no_colour_map, write_textures
+from .textures import default_albedo_png, texture_sources, write_textures
 from .uv.deform_atlas import deformation_uv
 from .workers import Workers
 
@@ -185,7 +185,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
     notes: list[str] = []
     timings["validate"] = 0.0
     tex = dict(texture_maps or {})
-    paint = names_no_colour_map(mesh, skin_parts, tex.get("color"))
+    tex_src = texture_sources(mesh, skin_parts, tex.get("color"))
+    paint = tex_src[2] is None        # no --color-map, none in the model: the default albedo
 
     def beside():
         """Mesh validation (texel conflicts on real motion), then the default albedo when the
@@ -306,7 +307,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                                                                       size, precision, threshold, report_maps,
                                                                       material=pr["materials"][1] if pr["materials"] else None)
             timings["geometry"] = time.perf_counter() - t0
-            textures = write_textures(w, mesh, skin_parts, notes, landmarks=landmarks, albedo=albedo, **tex)
+            textures = write_textures(w, mesh, skin_parts, notes, landmarks=landmarks, albedo=albedo, sources=tex_src,
+                                      **tex)
             if synth is not None:
                 textures.update(_wrinkle_textures(synth, drawing, notes))
             exprs = [{"name": e["name"], "kind": "shape", "weights": {e["name"]: 1.0}} for e in map_entries]

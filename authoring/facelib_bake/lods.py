@@ -185,8 +185,24 @@ def make_lods(mesh: FaceMesh, deform_uv, n: int, ratio: float = RATIO) -> list[L
     return lods
 
 
+class _Level0:
+    """What the snap asks of level 0, built once per bake (not per piece, level and retry):
+    faces, an id per exact position (a seam's copies and the face/back-of-head border share
+    one), vertex-face incidence, chart per vertex, one face using each vertex."""
+
+    def __init__(self, mesh0: FaceMesh):
+        self.faces = np.asarray(mesh0.faces, dtype=np.int64)
+        nv0 = mesh0.n_vertices
+        self.pid = np.unique(mesh0.positions, axis=0, return_inverse=True)[1].reshape(-1)
+        self.inc = _incidence(self.faces, nv0)
+        self.chart = _charts(self.faces, nv0)
+        self.vface = np.zeros(nv0, dtype=np.int64)
+        self.vface[self.faces.ravel()] = np.repeat(np.arange(len(self.faces)), 3)
+
+
 def _make_levels(mesh: FaceMesh, deform_uv: np.ndarray, n: int, ratio: float) -> list[Lod]:
     lods = [Lod(mesh, deform_uv, *_identity_source(mesh))]
+    l0 = _Level0(mesh)
     for level in range(1, n):
         prev = lods[-1]
         groups, vkey, locked = _groups(prev.mesh)
@@ -195,12 +211,12 @@ def _make_levels(mesh: FaceMesh, deform_uv: np.ndarray, n: int, ratio: float) ->
             fids = np.nonzero(np.isin(prev.mesh.face_part, parts))[0]
             target = int(round(np.isin(mesh.face_part, parts).sum() * ratio ** level))
             if len(fids) < MIN_PART_FACES or target < 4 or target >= len(fids):
-                pieces.append(_locate_piece(mesh, deform_uv, _copy_group(prev.mesh, prev.deform_uv, fids)))
+                pieces.append(_locate_piece(mesh, deform_uv, _copy_group(prev.mesh, prev.deform_uv, fids), l0))
                 continue
             # the collapse can fold a UV triangle over; ask for a little less until none is new
             for attempt in range(RETRIES + 1):
                 pc = _locate_piece(mesh, deform_uv, _decimate_group(
-                    prev.mesh, prev.deform_uv, fids, parts, vkey, locked, target))
+                    prev.mesh, prev.deform_uv, fids, parts, vkey, locked, target), l0)
                 if pc["new_flips"] == 0:
                     break
                 target = int(target * 1.15) + 1
@@ -208,7 +224,7 @@ def _make_levels(mesh: FaceMesh, deform_uv: np.ndarray, n: int, ratio: float) ->
                 names = ", ".join(mesh.parts[p] for p in parts)
                 notes.append(f"level {level}: {names} kept at level {level - 1}'s {len(fids)} triangles "
                              f"(decimating it folded {pc['new_flips']} UV triangles)")
-                pc = _locate_piece(mesh, deform_uv, _copy_group(prev.mesh, prev.deform_uv, fids))
+                pc = _locate_piece(mesh, deform_uv, _copy_group(prev.mesh, prev.deform_uv, fids), l0)
             pieces.append(pc)
         lods.append(_assemble(mesh, pieces))
         lods[-1].notes = notes
@@ -363,7 +379,7 @@ def _write_obj(path, V, F, wedge_uv, lock, local_part, n_parts):
             np.savetxt(fh, np.stack([F[sel] + 1, t[sel]], axis=2).reshape(-1, 6), fmt="f %d/%d %d/%d %d/%d")
 
 
-def _locate_piece(mesh0: FaceMesh, duv0: np.ndarray, pc: dict) -> dict:
+def _locate_piece(mesh0: FaceMesh, duv0: np.ndarray, pc: dict, l0: "_Level0") -> dict:
     """Find each vertex of a decimated piece on level 0 (within its part), take both UV sets
     from there (the collapse's own wedge UVs can leave a chart at its border: optimal
     placement trades UV for position error), and count UV triangles folded the other way
@@ -380,7 +396,7 @@ def _locate_piece(mesh0: FaceMesh, duv0: np.ndarray, pc: dict) -> dict:
     pc = dict(pc, source_face=f, source_bary=b)
     corner = duv0[mesh0.faces[f]]
     pc["duv"] = (corner * b[:, :, None]).sum(1)
-    pc = _snap_to_level0(mesh0, duv0, pc)
+    pc = _snap_to_level0(mesh0, duv0, pc, l0)
     s_new = _uv_area(pc["duv"], pc["faces"])
     # orientation of level 0 under each face: the level-0 face under its centroid (inside the
     # face, so overlapping mirrored sheets that share a rim, like ICT's irises, do not mix)
@@ -416,7 +432,7 @@ def _locate_piece(mesh0: FaceMesh, duv0: np.ndarray, pc: dict) -> dict:
     return pc
 
 
-def _snap_to_level0(mesh0: FaceMesh, duv0: np.ndarray, pc: dict, rings: int = SNAP_RINGS) -> dict:
+def _snap_to_level0(mesh0: FaceMesh, duv0: np.ndarray, pc: dict, l0: "_Level0", rings: int = SNAP_RINGS) -> dict:
     """Move each vertex of a piece onto a nearby level-0 vertex, taking that vertex's UVs and
     making it its source point. A coarse vertex then reads the maps exactly where level 0's
     vertex does, in level 0's frame, and its truth is that vertex's own displacement: optimal
@@ -441,19 +457,16 @@ def _snap_to_level0(mesh0: FaceMesh, duv0: np.ndarray, pc: dict, rings: int = SN
     P, n = pc["positions"], len(pc["positions"])
     if not n:
         return pc
-    F0 = np.asarray(mesh0.faces, dtype=np.int64)
-    nf, nv0 = len(F0), mesh0.n_vertices
+    F0, pid0, inc, chart0, vface = l0.faces, l0.pid, l0.inc, l0.chart, l0.vface
+    nf = len(F0)
     f_src, b_src = pc["source_face"], pc["source_bary"]
-    # positions are identified exactly (a seam's copies, the face/back-of-head border share them)
-    _, pid0 = np.unique(mesh0.positions, axis=0, return_inverse=True)
     _, gid = np.unique(P, axis=0, return_inverse=True)
-    pid0, gid = pid0.reshape(-1), gid.reshape(-1)
+    gid = gid.reshape(-1)
     ng = int(gid.max()) + 1
     at_uv = (mesh0.positions[F0[f_src]] * b_src[:, :, None]).sum(1)
     off = np.linalg.norm(at_uv - P, axis=1)
     order = np.lexsort((off, gid))
     anchor = order[np.r_[True, gid[order][1:] != gid[order][:-1]]]        # one copy per position
-    inc = _incidence(F0, nv0)
     near = sp.csr_matrix((np.ones(ng, bool), (gid[anchor], f_src[anchor])), shape=(ng, nf))
     for _ in range(rings - 1):
         near = (near @ inc) @ inc.T
@@ -463,7 +476,6 @@ def _snap_to_level0(mesh0: FaceMesh, duv0: np.ndarray, pc: dict, rings: int = SN
     by_pos: dict = {}
     multi = np.bincount(gid, minlength=ng) > 1
     need = set(np.unique(pid0[r_c[multi[g_c]]]).tolist())
-    chart0 = _charts(F0, nv0)
     for r in np.flatnonzero(np.isin(pid0, list(need))) if need else []:
         by_pos.setdefault((int(pid0[r]), int(chart0[r])), []).append(int(r))
     # each copy's chart: the one most of its triangles' corners' UVs lie in (its own UV may
@@ -477,7 +489,8 @@ def _snap_to_level0(mesh0: FaceMesh, duv0: np.ndarray, pc: dict, rings: int = SN
     first_row = best[np.r_[True, pairs[best, 0][1:] != pairs[best, 0][:-1]]]
     chart_c = own.copy()
     chart_c[pairs[first_row, 0]] = pairs[first_row, 1]
-    copies = {int(g): np.flatnonzero(gid == g) for g in np.flatnonzero(multi)}
+    by_gid = np.argsort(gid, kind="stable")
+    copies = dict(zip(range(ng), np.split(by_gid, np.cumsum(np.bincount(gid, minlength=ng))[:-1])))
 
     def assign(done, taken, tried):
         """Greedy, nearest pairs first, one to one: each position not done -> a level-0 render
@@ -507,8 +520,6 @@ def _snap_to_level0(mesh0: FaceMesh, duv0: np.ndarray, pc: dict, rings: int = SN
             w_of[g], taken[w] = w, True
         return r_of, w_of
 
-    vface = np.zeros(nv0, dtype=np.int64)
-    vface[F0.ravel()] = np.repeat(np.arange(nf), 3)
     # the winding each triangle should have: level 0's under its corners where they agree
     s_src = np.sign(_uv_area(duv0, F0[f_src[faces].ravel()])).reshape(-1, 3)
     s_old = _uv_area(pc["duv"], faces)
@@ -554,7 +565,7 @@ def _snap_to_level0(mesh0: FaceMesh, duv0: np.ndarray, pc: dict, rings: int = SN
         moved2 = rest & (f2 != f_src) | rest & (np.abs(b2 - b_src).max(1) > 0)
         ok = _accept(faces, pos, uv, pos, uv2, moved2, gid, want)
         f[ok], b[ok], uv[ok] = f2[ok], b2[ok], uv2[ok]
-    return dict(pc, positions=pos, duv=uv, source_face=f, source_bary=b, snapped=int(on.sum()))
+    return dict(pc, positions=pos, duv=uv, source_face=f, source_bary=b)
 
 
 def _neighbour_uv(faces, uv):
@@ -661,17 +672,11 @@ def _normals(pos, faces):
 def _against_chart(uv, faces) -> int:
     """Faces wound against their UV chart (faces joined through shared vertices), as
     `validate` counts uv.flipped (uv/overlap.py)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     from .uv.overlap import ZERO_AREA
 
     if not len(faces):
         return 0
-    n = int(faces.max()) + 1
-    g = coo_matrix((np.ones(2 * len(faces), dtype=np.int8),
-                    (np.r_[faces[:, 0], faces[:, 1]], np.r_[faces[:, 1], faces[:, 2]])), shape=(n, n))
-    chart = connected_components(g, directed=False)[1][faces[:, 0]]
+    chart = _charts(faces, int(faces.max()) + 1)[faces[:, 0]]
     area = 0.5 * _uv_area(uv, faces)
     sign = np.sign(np.bincount(chart, weights=area))[chart]
     return int(((np.abs(area) >= ZERO_AREA) & (np.sign(area) != sign) & (sign != 0)).sum())

@@ -103,17 +103,13 @@ def check_normal_map(rgb: np.ndarray, where: str) -> None:
                            "texture.not_tangent_normal")
 
 
-def _sources(mesh, skin_parts, color=None):
-    """(embedded glb images, .mtl maps, the colour map's source or None)."""
+def texture_sources(mesh, skin_parts, color=None):
+    """(embedded glb images, .mtl maps, the colour map's source or None: the bake paints the
+    default albedo). Reads the model's file once; the bake hands the answer to write_textures."""
     src_path = Path(mesh.source)
     embedded = _glb_images(src_path) if src_path.suffix.lower() in (".glb",) else {}
     mtl = _mtl_maps(src_path) if src_path.suffix.lower() == ".obj" else {}
     return embedded, mtl, color or embedded.get("color") or _part_texture(mesh, skin_parts) or mtl.get("color")
-
-
-def names_no_colour_map(mesh, skin_parts, color=None) -> bool:
-    """True when the bake will paint the default albedo (no --color-map, none in the model)."""
-    return _sources(mesh, skin_parts, color)[2] is None
 
 
 def default_albedo_png(mesh, skin_parts, landmarks: dict | None = None) -> bytes:
@@ -130,13 +126,14 @@ def default_albedo_png(mesh, skin_parts, landmarks: dict | None = None) -> bytes
 
 
 def write_textures(w, mesh, skin_parts, notes: list[str], color=None, normal=None, normal_y: str = "up",
-                   landmarks: dict | None = None, albedo=None) -> dict:
+                   landmarks: dict | None = None, albedo=None, sources=None) -> dict:
     """Write textures/color.png (always) and textures/normal.png (when the model has one);
     returns the manifest's `textures` object. `albedo`: the default albedo being painted
-    already (anything with .result() -> default_albedo_png's bytes), used when no colour map is found."""
+    already (anything with .result() -> default_albedo_png's bytes), used when no colour map is found;
+    `sources`: texture_sources' answer when the caller has it."""
     from PIL import Image
 
-    embedded, mtl, col_src = _sources(mesh, skin_parts, color)
+    embedded, mtl, col_src = sources or texture_sources(mesh, skin_parts, color)
     textures = {}
 
     dst = w.path("textures/color.png")

@@ -82,20 +82,6 @@ def _strain_terms(rgba: np.ndarray, spacing: float):
     return dTdu, 0.5 * (dTdv + dBdu), dBdv
 
 
-def _eigh2(e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """np.linalg.eigh of (..., 2, 2) symmetric matrices in closed form (ascending values, unit
-    vectors as columns; a vector's sign is free): the same answers ~10× faster on 512² maps."""
-    a, b, c = e[..., 0, 0], e[..., 0, 1], e[..., 1, 1]
-    mean, r = 0.5 * (a + c), np.hypot(0.5 * (a - c), b)
-    th = 0.5 * np.arctan2(2.0 * b, a - c)                   # the larger value's direction
-    cs, sn = np.cos(th), np.sin(th)
-    vals = np.stack([mean - r, mean + r], axis=-1)
-    vecs = np.empty(e.shape)
-    vecs[..., 0, 0], vecs[..., 1, 0] = -sn, cs              # column 0: the smaller value's
-    vecs[..., 0, 1], vecs[..., 1, 1] = cs, sn
-    return vals, vecs
-
-
 def _regions(weight: np.ndarray, direction: np.ndarray):
     """Connected regions where weight > 0: (bounding box (slice, slice), the region's mask in
     it, unit main direction in (u, v), mean weight). Each region is worked on its own box:
@@ -164,20 +150,21 @@ class WrinkleSynth:
 
     def regions(self, rgba: np.ndarray) -> tuple[tuple, list, list]:
         """One map's (shape, compressed regions, stretched regions); `add_regions` collects
-        them (a bake worker computes them, the parent collects them in map order). The
-        eigenvalues are _eigh2's closed form; its direction is worked out only where a
-        region can be (the strain passes MIN_STRAIN), the same numbers there."""
+        them (a bake worker computes them, the parent collects them in map order). The 2×2
+        strain's eigenvalues in closed form (np.linalg.eigh's answers, ~10× faster on 512²
+        maps); its direction is worked out only where a region can be (the strain passes
+        MIN_STRAIN)."""
         a, b, c = _strain_terms(rgba.astype(np.float64), self.spacing)
         mean, r = 0.5 * (a + c), np.hypot(0.5 * (a - c), b)
-        lo, hi = mean - r, mean + r                      # _eigh2's values, ascending
+        lo, hi = mean - r, mean + r                      # ascending
         comp = np.where(-lo > MIN_STRAIN, -lo, 0.0)
         stre = np.where(hi > MIN_STRAIN, hi, 0.0)
         at = (comp > 0) | (stre > 0)
-        th = 0.5 * np.arctan2(2.0 * b[at], a[at] - c[at])
+        th = 0.5 * np.arctan2(2.0 * b[at], a[at] - c[at])          # the larger value's direction
         cs, sn = np.cos(th), np.sin(th)
         vcomp, vstre = np.zeros(rgba.shape[:2] + (2,)), np.zeros(rgba.shape[:2] + (2,))
-        vcomp[at] = np.stack([-sn, cs], axis=1)          # _eigh2's column 0 (the smaller value's)
-        vstre[at] = np.stack([cs, sn], axis=1)           # and column 1
+        vcomp[at] = np.stack([-sn, cs], axis=1)          # the smaller value's (a vector's sign is free)
+        vstre[at] = np.stack([cs, sn], axis=1)           # the larger value's
         return rgba.shape[:2], _regions(comp, vcomp), _regions(stre, vstre)
 
     def add_regions(self, regions) -> None:

@@ -223,19 +223,22 @@ static void write_tile(const fl_sparse_maps *s, int k, float acc[3][TT], uint64_
 }
 
 /* Entry e of a tile: its weight, or 0 with p moved past its texels (fl_compose_cpu skips a map
- * of weight 0: its A does not count). Else p moves past the A > 0 mask of a HAS_A entry. */
+ * of weight 0: its A does not count). Else *nz is its stored texels, its A > 0 mask joins *cov
+ * and p moves past that mask of a HAS_A entry. */
 static inline float entry_begin(const fl_sparse_maps *s, int e, const float *weights, const uint16_t **p, int *alpha,
-                                uint64_t *cover)
+                                uint64_t *nz, uint64_t *cov)
 {
-    uint64_t nz = s->nz[e];
     uint32_t mapf = s->mapf[e];
     float a = weights[mapf & ~HAS_A];
+    *nz = s->nz[e];
     if (a == 0.0f) {
-        *p += entry_halves(nz, mapf);
+        *p += entry_halves(*nz, mapf);
         return 0.0f;
     }
-    *alpha = (mapf & HAS_A) != 0, *cover = nz;
-    if (*alpha) memcpy(cover, *p, 8), *p += 4;
+    *alpha = (mapf & HAS_A) != 0;
+    uint64_t cover = *nz;
+    if (*alpha) memcpy(&cover, *p, 8), *p += 4;
+    *cov |= cover;
     return a;
 }
 
@@ -248,11 +251,10 @@ static void compose_tile_c(const fl_sparse_maps *s, const float *weights, int k,
     const uint16_t *p = s->data + s->data_at[k];
     for (int e = s->first[k]; e < s->first[k + 1]; e++) {
         int alpha = 0;
-        uint64_t nz = s->nz[e], cover = 0;
-        float a = entry_begin(s, e, weights, &p, &alpha, &cover);
+        uint64_t nz;
+        float a = entry_begin(s, e, weights, &p, &alpha, &nz, &cov);
         if (a == 0.0f) continue;
         int nch = alpha ? 4 : 3;
-        cov |= cover;
         for (int c = 0; c < TT / CH; c++) {
             unsigned m = (unsigned)(nz >> (CH * c)) & 0xffffu;
             int cnt = __builtin_popcount(m);
@@ -317,11 +319,10 @@ __attribute__((target("avx512f"))) static void compose_tile_avx512(const fl_spar
     const uint16_t *p = s->data + s->data_at[k];
     for (int e = s->first[k]; e < s->first[k + 1]; e++) {
         int alpha = 0;   /* else A = 1 wherever stored: a·(1·RGB) = a·RGB */
-        uint64_t nz = s->nz[e], cover = 0;
-        float a = entry_begin(s, e, weights, &p, &alpha, &cover);
+        uint64_t nz;
+        float a = entry_begin(s, e, weights, &p, &alpha, &nz, &cov);
         if (a == 0.0f) continue;
         __m512 va = _mm512_set1_ps(a);
-        cov |= cover;
         p = add_chunk(p, (__mmask16)nz, va, alpha, &r0, &g0, &b0);
         p = add_chunk(p, (__mmask16)(nz >> 16), va, alpha, &r1, &g1, &b1);
         p = add_chunk(p, (__mmask16)(nz >> 32), va, alpha, &r2, &g2, &b2);
@@ -361,10 +362,9 @@ __attribute__((target("avx2,f16c"))) static void compose_tile_avx2(const fl_spar
     const uint16_t *p = s->data + s->data_at[k];
     for (int e = s->first[k]; e < s->first[k + 1]; e++) {
         int alpha = 0;
-        uint64_t nz = s->nz[e], cover = 0;
-        float a = entry_begin(s, e, weights, &p, &alpha, &cover);
+        uint64_t nz;
+        float a = entry_begin(s, e, weights, &p, &alpha, &nz, &cov);
         if (a == 0.0f) continue;
-        cov |= cover;
         __m256 va = _mm256_set1_ps(a);
         for (int c = 0; c < TT / CH; c++) {
             unsigned m = (unsigned)(nz >> (CH * c)) & 0xffffu, lo = m & 0xffu, hi = m >> 8;

@@ -137,6 +137,9 @@ void fl_pass_lights(GLuint prog, const fl_frame *fr);
 /* skin_surface.glsl's uniforms from fr (u_normal_map, u_wrinkle_*, u_surface_flags), units from `unit` on (4). */
 void fl_pass_surface_uniforms(GLuint prog, const fl_frame *fr, int unit);
 #define FL_SURFACE_UNITS 4
+/* material slots of the visibility buffer (fl_pass_visible.c): one per index range (≤ FL_MAX_MATERIALS), or 0;
+ * its ids encode triangle · FL_VISIBLE_SLOTS + slot, so writer and readers must agree */
+#define FL_VISIBLE_SLOTS (FL_MAX_MATERIALS + 1)
 /* shadow.glsl's uniforms: the moments on `unit`, or u_shadow_on = 0 when no shadow ran. */
 void fl_pass_shadow_uniforms(GLuint prog, const fl_frame *fr, int unit);
 #define FL_VSM_MIN_VARIANCE 1e-6f   /* light depth is in [0, 1] over the face's bounds */

@@ -126,7 +126,7 @@ static fl_status irr_run(fl_pass *p, fl_frame *fr)
     char defines[160];
     if (!st && fr->displaced_vbo && fr->ibo) {   /* the CPU path: each covered texel once, no triangles drawn */
         char head[64];
-        snprintf(head, sizeof head, "FL_VISIBLE\nFL_TEXSPACE\nFL_GRADS\nFL_SLOTS %d", FL_MAX_MATERIALS + 1);
+        snprintf(head, sizeof head, "FL_VISIBLE\nFL_TEXSPACE\nFL_GRADS\nFL_SLOTS %d", FL_VISIBLE_SLOTS);
         fl_pass_state_defines(fr, head, defines, sizeof defines);
         st = fl_pass_program_variant(&s->vis_prog, 0, "irradiance (visibility)", "quad.vert", "irradiance.frag", defines, &prog);
         if (st) return st;

@@ -129,9 +129,12 @@ static fl_status blur_program(shadow_state *s, int *radius)
     if (s->blur.id && s->blur.epoch == fl_gl_epoch) flgl.DeleteProgram(s->blur.id);
     s->blur.id = 0;
     for (int k = 0; k <= r; k++) w[k] = expf(-0.5f * (float)(k * k) / (sigma * sigma)), wsum += (k ? 2.0f : 1.0f) * w[k];
-    char defines[32 + 16 * (FL_VSM_MAX_RADIUS + 1)];
-    int n = snprintf(defines, sizeof defines, "FL_VSM_RADIUS %d\nFL_VSM_WEIGHTS ", r);
-    for (int k = 0; k <= r; k++) n += snprintf(defines + n, sizeof defines - (size_t)n, "%s%.9e", k ? ", " : "", w[k] / wsum);
+    /* each tap: ", " and "%.9e" (at most 15 characters for a weight in (0, 1]) */
+    char defines[48 + 18 * (FL_VSM_MAX_RADIUS + 1)];
+    size_t n = (size_t)snprintf(defines, sizeof defines, "FL_VSM_RADIUS %d\nFL_VSM_WEIGHTS ", r);
+    for (int k = 0; k <= r && n < sizeof defines; k++)
+        n += (size_t)snprintf(defines + n, sizeof defines - n, "%s%.9e", k ? ", " : "", w[k] / wsum);
+    if (n >= sizeof defines) return fl_fail(FL_E_GL, "vsm blur: %d taps do not fit the shader's defines", r + 1);
     fl_status st = fl_gl_cached_variant(&s->blur, "vsm blur", "quad.vert", "vsm_blur.frag", defines);
     if (!st) s->blur_size = s->size;
     return st;

@@ -16,11 +16,11 @@
 #include <stdio.h>
 #include <stdlib.h>
 
-#define SLOTS (FL_MAX_MATERIALS + 1)   /* material slots: one per index range (≤ FL_MAX_MATERIALS), or 0 */
+#define SLOTS FL_VISIBLE_SLOTS
 
 struct fl_visible {
     int w, h;
-    GLuint id, depth, shaded, fbo_id, fbo_shade;   /* R32UI ids, 24-bit depth (as the application's), RGBA8 colour */
+    GLuint id, depth, shaded, fbo_id, fbo_shade;   /* RGBA8 ids, 24-bit depth (as the application's), RGBA8 colour */
     GLuint static_buf[FL_MAX_LODS];                /* per LOD: 4 RGBA32F texels per vertex (final_visible.frag) */
     GLuint tbo_static, tbo_index, tbo_displaced;   /* buffer textures over those, the face's indices and vertices */
     fl_pass_variants id_prog, shade_prog;

@@ -106,11 +106,16 @@ def load_mesh(path: str | os.PathLike, uv_convention: str = "auto") -> FaceMesh:
     geoms = [g for g in geoms if len(g[1].faces) > 0]
     if not geoms:
         raise FaceLibError(f"{p}: holds no faces", "input.not_a_mesh")
-    if p.suffix.lower() == ".obj":
-        geoms = _names_from_usemtl(p, geoms)
+    text = None
+    if p.suffix.lower() == ".obj":   # the OBJ's text, read once for its usemtl names and its .mtl maps
+        try:
+            text = p.read_text(errors="replace")
+        except OSError:
+            text = None
+        geoms = _names_from_usemtl(p, geoms, text)
 
     positions, faces, uvs, face_part, parts, textures = [], [], [], [], [], {}
-    kd = _texture_paths(p)              # read once: one scan of the OBJ per part cost seconds
+    kd = _texture_paths(p, text)        # once: one scan of the OBJ per part cost seconds
     has_uv = all(getattr(g.visual, "uv", None) is not None and len(g.visual.uv) == len(g.vertices) for _, g, _ in geoms)
     offset = 0
     for name, g, transform in geoms:
@@ -205,9 +210,10 @@ _USEMTL = re.compile(r"^usemtl.*$", re.M)
 _FACE = re.compile(r"^f ", re.M)
 
 
-def obj_usemtl_names(path: Path) -> set[str]:
-    """The `usemtl` names that faces follow: obj_usemtl_groups' names, without parsing faces."""
-    text = Path(path).read_text(errors="replace")
+def obj_usemtl_names(path: Path, text: str | None = None) -> set[str]:
+    """The `usemtl` names that faces follow: obj_usemtl_groups' names, without parsing faces
+    (`text`: the OBJ's, when the caller has read it)."""
+    text = Path(path).read_text(errors="replace") if text is None else text
     found = list(_USEMTL.finditer(text))
     out = set()
     for k, m in enumerate(found):
@@ -236,13 +242,13 @@ def check_obj_materials(mesh: FaceMesh) -> list:
                     file=missing[0])]
 
 
-def _names_from_usemtl(path: Path, geoms):
+def _names_from_usemtl(path: Path, geoms, text: str | None = None):
     """trimesh names an OBJ's groups material_0, material_1, ... when their .mtl is missing;
     the `usemtl` lines still say what each group is (M_Teeth, M_GumsTongue ...). Each group
     is matched by its triangle count and bounding box, exactly (a part always keeps both)."""
     names = [g[0] for g in geoms]
     try:
-        if set(names) <= obj_usemtl_names(path):   # the .mtl was there (or nothing to name): no face parse
+        if set(names) <= obj_usemtl_names(path, text):   # the .mtl was there (or nothing to name): no face parse
             return geoms
         groups = obj_usemtl_groups(path)
     except (OSError, ValueError):
@@ -263,15 +269,11 @@ def _names_from_usemtl(path: Path, geoms):
     return out
 
 
-def _texture_paths(mesh_path: Path) -> dict[str, str]:
+def _texture_paths(mesh_path: Path, text: str | None) -> dict[str, str]:
     """{material: its map_Kd} from the OBJ's .mtl files, where it names a file that exists
-    (the first such, in mtllib and file order)."""
+    (the first such, in mtllib and file order); `text`: the OBJ's (None: not an OBJ, or unreadable)."""
     out: dict[str, str] = {}
-    if mesh_path.suffix.lower() != ".obj":
-        return out
-    try:
-        text = mesh_path.read_text(errors="replace")
-    except OSError:
+    if text is None:
         return out
     for line in text.splitlines():
         if line.startswith("mtllib"):

@@ -138,17 +138,16 @@ def close_bilabials(exprs: list[dict], names: list[str], D: np.ndarray, position
     j, s, facts = closure_fit(jaw, lips, jaw_map, names, D, positions, landmarks, loop, faces)
     if not facts:
         return exprs, "viseme PP: no inner-lip landmarks, or no lip or jaw map; the lips' closure is not fitted"
-    if j != 0.0 or s != 1.0:
-        if j != 0.0:
-            jaw[jaw_map] = round(jaw.get(jaw_map, 0.0) + j, 6)
-        scaled = {k: round(w * s, 6) for k, w in lips.items()}
-        whole = dict(jaw)
-        for k, w in scaled.items():
-            whole[k] = round(whole.get(k, 0.0) + w, 6)
-        by["viseme_PP.jaw"]["weights"], by["viseme_PP.lips"]["weights"], by["viseme_PP"]["weights"] = jaw, scaled, whole
     if j == 0.0 and s == 1.0:
         return exprs, (f"viseme PP: the library's weights close the inner lips (vertical gap {facts['rest_gap']:.4f} "
                        f"at rest, {facts['gap_before']:.4f} at PP, model units; {facts['pairs']} lip pairs)")
+    if j != 0.0:
+        jaw[jaw_map] = round(jaw.get(jaw_map, 0.0) + j, 6)
+    scaled = {k: round(w * s, 6) for k, w in lips.items()}
+    whole = dict(jaw)
+    for k, w in scaled.items():
+        whole[k] = round(whole.get(k, 0.0) + w, 6)
+    by["viseme_PP.jaw"]["weights"], by["viseme_PP.lips"]["weights"], by["viseme_PP"]["weights"] = jaw, scaled, whole
     return exprs, (f"viseme PP fitted so the inner lips meet: {jaw_map} {j:+.3f}, lips ×{s:.3f} (vertical gap "
                    f"{facts['rest_gap']:.4f} at rest, {facts['gap_before']:.4f} with the library's weights, "
                    f"{facts['gap_after']:.4f} fitted, model units; {facts['pairs']} lip pairs)")
