@@ -312,6 +312,8 @@ typedef struct fl_displace_rings {
     uint32_t *first, *count;        /* per vertex: its ring's entries [first, first + count) */
     uint32_t *tri;                  /* 3 per entry: a ring triangle's corners, the vertex's own copy first, winding kept */
     float *rest_normal;             /* per vertex: its ring's unit normal at rest (0, 0, 0: degenerate), built once */
+    uint32_t *group, group_count;   /* per vertex: its ring's index (copies that share a ring share it) */
+    float *ring_sum;                /* 4 per ring: the CPU path's scratch for the displaced ring sums */
 } fl_displace_rings;
 fl_status fl_displace_rings_build(const fl_mesh_view *mesh, fl_displace_rings *out);
 void fl_displace_rings_free(fl_displace_rings *r);

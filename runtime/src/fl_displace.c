@@ -80,6 +80,8 @@ fl_status fl_displace_rings_build(const fl_mesh_view *m, fl_displace_rings *out)
         }
     for (uint32_t v = 0; v < nv; v++) out->first[v] = gfirst[group[v]], out->count[v] = gcount[group[v]];
     out->vertex_count = (uint32_t)nv, out->entry_count = (uint32_t)total;
+    out->group = group, out->group_count = groups, group = NULL;
+    if (!(out->ring_sum = malloc((groups ? groups : 1) * 4 * sizeof(float)))) goto nomem;
     /* the rest normal of each ring, as normals_range computes it (the same bits), once */
     if (!(out->rest_normal = malloc((nv ? nv : 1) * 3 * sizeof(float)))) goto nomem;
     for (uint32_t v = 0; v < nv; v++) {
@@ -100,7 +102,7 @@ done:
 void fl_displace_rings_free(fl_displace_rings *r)
 {
     if (!r) return;
-    free(r->first), free(r->count), free(r->tri), free(r->rest_normal);
+    free(r->first), free(r->count), free(r->tri), free(r->rest_normal), free(r->group), free(r->ring_sum);
     memset(r, 0, sizeof *r);
 }
 
@@ -173,25 +175,26 @@ static void ring_normal(const fl_displace_rings *r, uint32_t v, const float *pos
     }
 }
 
-/* Normals of vertices [v0, v1) from the displaced positions of all vertices. fast: the rest
- * normals built with the rings and the displaced ring sums in AVX2 (the same bits). */
-static void normals_range(const fl_mesh_view *m, const fl_displace_rings *r, const float *pos, float *out_nrm,
-                          uint32_t v0, uint32_t v1, int fast)
+/* Normals of vertices [v0, v1) from the displaced positions of all vertices. sums: the
+ * displaced ring sums per ring (ring_sums) and the rest normals built with the rings, else
+ * both summed here (the reference); the same bits either way. */
+static void normals_range(const fl_mesh_view *m, const fl_displace_rings *r, const float *pos, const float *sums,
+                          float *out_nrm, uint32_t v0, uint32_t v1)
 {
     for (uint32_t v = v0; v < v1; v++) {
         const float *N = m->normals + 3 * v;
         float *no = out_nrm + 3 * v, n0[3], n1[3];
         memcpy(no, N, 3 * sizeof(float));
         if (!(m->deform[v] > 0.5f)) continue;
-        if (fast) {
+        if (sums) {
             memcpy(n0, r->rest_normal + 3 * (size_t)v, sizeof n0);   /* unit, or 0 */
-            fl_displace_avx2_ring_normal(r, v, pos, n1);
+            memcpy(n1, sums + 4 * (size_t)r->group[v], sizeof n1);
         } else {
             ring_normal(r, v, m->positions, n0);
             ring_normal(r, v, pos, n1);
         }
         if (!(dot3(n0, n0) > 0.0f) || !(dot3(n1, n1) > 0.0f)) continue;
-        if (!fast) normalize3(n0);
+        if (!sums) normalize3(n0);
         normalize3(n1);
         /* Rotate N by the rotation taking n0 to n1 (Rodrigues, as in displace.vert). */
         float rr[3], vx[3], vn[3];
@@ -213,17 +216,20 @@ void fl_displace_cpu(const fl_mesh_view *m, const fl_displace_rings *r, int w, i
                      float *out_pos, float *out_nrm)
 {
     for (uint32_t v = 0; v < m->vertex_count; v++) displaced(m, w, h, map, v, out_pos + 3 * v);
-    normals_range(m, r, out_pos, out_nrm, 0, m->vertex_count, 0);
+    normals_range(m, r, out_pos, NULL, out_nrm, 0, m->vertex_count);
 }
 
-/* Threaded: positions over vertex chunks, then (every position known) normals over chunks. */
+/* Threaded: positions over vertex chunks; with AVX2, the displaced ring sums in triangle order
+ * (each triangle's three corner products once, not once per ring it is in: a ring's entries
+ * are its triangles in index order, so every ring sums the same terms in the same order as
+ * ring_normal), split by ring ranges; then (every position known) normals over chunks. */
 typedef struct displace_job {
     const fl_mesh_view *m;
     const fl_displace_rings *r;
     const float *map;
     int w, h;
     float *pos, *nrm;
-    int simd;   /* fl_displace_avx2_* first */
+    int simd, parts;   /* fl_displace_avx2_* first; ring ranges of the ring sums */
 } displace_job;
 
 enum { DISPLACE_CHUNK = 1024 };   /* vertices per task */
@@ -244,20 +250,34 @@ static void position_chunks(void *ctx, int c0, int c1)
     for (uint32_t v = v0; v < v1; v++) displaced(j->m, j->w, j->h, j->map, v, j->pos + 3 * v);
 }
 
+/* rings [g0, g1) of part p: each part reads every triangle and sums the corners of its rings */
+static void sum_parts(void *ctx, int p0, int p1)
+{
+    const displace_job *j = ctx;
+    uint32_t G = j->r->group_count;
+    for (int p = p0; p < p1; p++)
+        fl_displace_avx2_ring_sums(j->m, j->r, j->pos, (uint32_t)((uint64_t)G * (uint64_t)p / (uint64_t)j->parts),
+                                   (uint32_t)((uint64_t)G * (uint64_t)(p + 1) / (uint64_t)j->parts), j->r->ring_sum);
+}
+
 static void normal_chunks(void *ctx, int c0, int c1)
 {
     const displace_job *j = ctx;
     uint32_t v0, v1;
     chunk_range(j, c0, c1, &v0, &v1);
-    normals_range(j->m, j->r, j->pos, j->nrm, v0, v1, j->simd && j->r->rest_normal);
+    const float *sums = j->simd ? j->r->ring_sum : NULL;
+    if (sums) v0 = fl_displace_avx2_normals(j->m, j->r, sums, v0, v1, j->nrm);
+    normals_range(j->m, j->r, j->pos, sums, j->nrm, v0, v1);
 }
 
 void fl_displace_cpu_threads(const fl_mesh_view *m, const fl_displace_rings *r, int w, int h, const float *map,
                              float *out_pos, float *out_nrm, fl_threads *t)
 {
-    displace_job j = {m, r, map, w, h, out_pos, out_nrm, fl_displace_avx2_usable()};
+    displace_job j = {m, r, map, w, h, out_pos, out_nrm, fl_displace_avx2_usable() && r->ring_sum && r->rest_normal,
+                      fl_threads_count(t)};
     int chunks = (int)((m->vertex_count + DISPLACE_CHUNK - 1) / DISPLACE_CHUNK);
     fl_threads_run(t, chunks, 2, position_chunks, &j);
+    if (j.simd) fl_threads_run(t, j.parts, 1, sum_parts, &j);
     fl_threads_run(t, chunks, 2, normal_chunks, &j);
 }
 

@@ -61,20 +61,100 @@ AVX2 uint32_t fl_displace_avx2_positions(const fl_mesh_view *m, int w, int h, co
     return v1;
 }
 
-/* ring_normal (fl_displace.c) of one vertex, its x, y, z in one register: per ring triangle
- * two edges and their cross product by shuffles, summed in the ring's order. */
-AVX2 void fl_displace_avx2_ring_normal(const fl_displace_rings *r, uint32_t v, const float *pos, float n[3])
+/* The displaced ring sums of rings [g0, g1): Σ over each ring's triangles, in triangle order,
+ * of (p_a − p_c) × (p_b − p_c) at its corner c (ring_normal's terms and order). A triangle's
+ * three positions are loaded once for its three corners. */
+AVX2 void fl_displace_avx2_ring_sums(const fl_mesh_view *m, const fl_displace_rings *r, const float *pos, uint32_t g0,
+                                     uint32_t g1, float *sums)
 {
-    __m128 sum = _mm_setzero_ps();
-    const uint32_t *t = r->tri + 3 * (size_t)r->first[v], *end = t + 3 * (size_t)r->count[v];
-    for (; t < end; t += 3) {
-        __m128 pc = load_xyz(pos + 3 * (size_t)t[0]);
-        __m128 a = _mm_sub_ps(load_xyz(pos + 3 * (size_t)t[1]), pc), b = _mm_sub_ps(load_xyz(pos + 3 * (size_t)t[2]), pc);
-        sum = _mm_add_ps(sum, cross_xyz(a, b));
+    for (uint32_t g = g0; g < g1; g++) _mm_storeu_ps(sums + 4 * (size_t)g, _mm_setzero_ps());
+    const uint32_t *f = m->indices, *end = f + m->index_count / 3 * 3, *group = r->group;
+    const uint32_t span = g1 - g0;
+    for (; f < end; f += 3) {
+        uint32_t a = group[f[0]] - g0, b = group[f[1]] - g0, c = group[f[2]] - g0;   /* < span: a ring of this part */
+        if (a >= span && b >= span && c >= span) continue;
+        __m128 p0 = load_xyz(pos + 3 * (size_t)f[0]), p1 = load_xyz(pos + 3 * (size_t)f[1]), p2 = load_xyz(pos + 3 * (size_t)f[2]);
+        float *s;
+        if (a < span) s = sums + 4 * ((size_t)a + g0), _mm_storeu_ps(s, _mm_add_ps(_mm_loadu_ps(s), cross_xyz(_mm_sub_ps(p1, p0), _mm_sub_ps(p2, p0))));
+        if (b < span) s = sums + 4 * ((size_t)b + g0), _mm_storeu_ps(s, _mm_add_ps(_mm_loadu_ps(s), cross_xyz(_mm_sub_ps(p2, p1), _mm_sub_ps(p0, p1))));
+        if (c < span) s = sums + 4 * ((size_t)c + g0), _mm_storeu_ps(s, _mm_add_ps(_mm_loadu_ps(s), cross_xyz(_mm_sub_ps(p0, p2), _mm_sub_ps(p1, p2))));
     }
-    float o[4];
-    _mm_storeu_ps(o, sum);
-    n[0] = o[0], n[1] = o[1], n[2] = o[2];
+}
+
+/* 8 vertices' x, y, z (24 floats) to and from one register per coordinate */
+AVX2 static inline void load_soa8(const float *p, __m256 *x, __m256 *y, __m256 *z)
+{
+    __m256 m03 = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_loadu_ps(p)), _mm_loadu_ps(p + 12), 1);
+    __m256 m14 = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_loadu_ps(p + 4)), _mm_loadu_ps(p + 16), 1);
+    __m256 m25 = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_loadu_ps(p + 8)), _mm_loadu_ps(p + 20), 1);
+    __m256 xy = _mm256_shuffle_ps(m14, m25, _MM_SHUFFLE(2, 1, 3, 2)), yz = _mm256_shuffle_ps(m03, m14, _MM_SHUFFLE(1, 0, 2, 1));
+    *x = _mm256_shuffle_ps(m03, xy, _MM_SHUFFLE(2, 0, 3, 0));
+    *y = _mm256_shuffle_ps(yz, xy, _MM_SHUFFLE(3, 1, 2, 0));
+    *z = _mm256_shuffle_ps(yz, m25, _MM_SHUFFLE(3, 0, 3, 1));
+}
+
+AVX2 static inline void store_soa8(float *p, __m256 x, __m256 y, __m256 z)
+{
+    __m256 rxy = _mm256_shuffle_ps(x, y, _MM_SHUFFLE(2, 0, 2, 0)), ryz = _mm256_shuffle_ps(y, z, _MM_SHUFFLE(3, 1, 3, 1));
+    __m256 rzx = _mm256_shuffle_ps(z, x, _MM_SHUFFLE(3, 1, 2, 0));
+    __m256 r03 = _mm256_shuffle_ps(rxy, rzx, _MM_SHUFFLE(2, 0, 2, 0)), r14 = _mm256_shuffle_ps(ryz, rxy, _MM_SHUFFLE(3, 1, 2, 0));
+    __m256 r25 = _mm256_shuffle_ps(rzx, ryz, _MM_SHUFFLE(3, 1, 3, 1));
+    _mm_storeu_ps(p, _mm256_castps256_ps128(r03)), _mm_storeu_ps(p + 4, _mm256_castps256_ps128(r14));
+    _mm_storeu_ps(p + 8, _mm256_castps256_ps128(r25)), _mm_storeu_ps(p + 12, _mm256_extractf128_ps(r03, 1));
+    _mm_storeu_ps(p + 16, _mm256_extractf128_ps(r14, 1)), _mm_storeu_ps(p + 20, _mm256_extractf128_ps(r25, 1));
+}
+
+AVX2 static inline __m256 dot8(__m256 ax, __m256 ay, __m256 az, __m256 bx, __m256 by, __m256 bz)
+{
+    return _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(ax, bx), _mm256_mul_ps(ay, by)), _mm256_mul_ps(az, bz));
+}
+
+/* normals_range (fl_displace.c) with the ring sums, eight vertices per step, each lane one
+ * vertex: the same operations, the branches as blends. Returns where it stopped. */
+AVX2 uint32_t fl_displace_avx2_normals(const fl_mesh_view *m, const fl_displace_rings *r, const float *sums, uint32_t v0,
+                                       uint32_t v1, float *nrm)
+{
+    const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.0f), half = _mm256_set1_ps(0.5f), anti = _mm256_set1_ps(-0.999f);
+    uint32_t v = v0;
+    for (; v + 8 <= v1; v += 8) {
+        __m256 Nx, Ny, Nz, ax, ay, az;
+        load_soa8(m->normals + 3 * (size_t)v, &Nx, &Ny, &Nz);
+        load_soa8(r->rest_normal + 3 * (size_t)v, &ax, &ay, &az);   /* n0: unit, or 0 */
+        const uint32_t *g = r->group + v;
+        __m256 s0 = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_loadu_ps(sums + 4 * (size_t)g[0])), _mm_loadu_ps(sums + 4 * (size_t)g[4]), 1);
+        __m256 s1 = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_loadu_ps(sums + 4 * (size_t)g[1])), _mm_loadu_ps(sums + 4 * (size_t)g[5]), 1);
+        __m256 s2 = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_loadu_ps(sums + 4 * (size_t)g[2])), _mm_loadu_ps(sums + 4 * (size_t)g[6]), 1);
+        __m256 s3 = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_loadu_ps(sums + 4 * (size_t)g[3])), _mm_loadu_ps(sums + 4 * (size_t)g[7]), 1);
+        __m256 t0 = _mm256_unpacklo_ps(s0, s1), t1 = _mm256_unpackhi_ps(s0, s1), t2 = _mm256_unpacklo_ps(s2, s3), t3 = _mm256_unpackhi_ps(s2, s3);
+        __m256 bx = _mm256_shuffle_ps(t0, t2, 0x44), by = _mm256_shuffle_ps(t0, t2, 0xEE), bz = _mm256_shuffle_ps(t1, t3, 0x44);   /* n1 */
+        __m256 d1 = dot8(bx, by, bz, bx, by, bz);
+        __m256 ok = _mm256_and_ps(_mm256_cmp_ps(_mm256_loadu_ps(m->deform + v), half, _CMP_GT_OQ),
+                                  _mm256_and_ps(_mm256_cmp_ps(dot8(ax, ay, az, ax, ay, az), zero, _CMP_GT_OQ), _mm256_cmp_ps(d1, zero, _CMP_GT_OQ)));
+        if (_mm256_movemask_ps(ok)) {
+            __m256 l = _mm256_sqrt_ps(d1);   /* > 0 where ok */
+            bx = _mm256_div_ps(bx, l), by = _mm256_div_ps(by, l), bz = _mm256_div_ps(bz, l);
+            __m256 vx = _mm256_sub_ps(_mm256_mul_ps(ay, bz), _mm256_mul_ps(az, by));   /* n0 × n1 */
+            __m256 vy = _mm256_sub_ps(_mm256_mul_ps(az, bx), _mm256_mul_ps(ax, bz));
+            __m256 vz = _mm256_sub_ps(_mm256_mul_ps(ax, by), _mm256_mul_ps(ay, bx));
+            __m256 c = dot8(ax, ay, az, bx, by, bz);
+            __m256 k = _mm256_div_ps(dot8(vx, vy, vz, Nx, Ny, Nz), _mm256_add_ps(one, c));
+            __m256 nx = _mm256_sub_ps(_mm256_mul_ps(vy, Nz), _mm256_mul_ps(vz, Ny));   /* vx × N */
+            __m256 ny = _mm256_sub_ps(_mm256_mul_ps(vz, Nx), _mm256_mul_ps(vx, Nz));
+            __m256 nz = _mm256_sub_ps(_mm256_mul_ps(vx, Ny), _mm256_mul_ps(vy, Nx));
+            __m256 flip = _mm256_cmp_ps(c, anti, _CMP_LT_OQ);   /* c < −0.999: n1 */
+            __m256 rx = _mm256_blendv_ps(_mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(Nx, c), nx), _mm256_mul_ps(vx, k)), bx, flip);
+            __m256 ry = _mm256_blendv_ps(_mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(Ny, c), ny), _mm256_mul_ps(vy, k)), by, flip);
+            __m256 rz = _mm256_blendv_ps(_mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(Nz, c), nz), _mm256_mul_ps(vz, k)), bz, flip);
+            __m256 lr = _mm256_sqrt_ps(dot8(rx, ry, rz, rx, ry, rz));
+            __m256 pos = _mm256_and_ps(ok, _mm256_cmp_ps(lr, zero, _CMP_GT_OQ));   /* normalize3 divides only where l > 0 */
+            rx = _mm256_blendv_ps(rx, _mm256_div_ps(rx, lr), pos);
+            ry = _mm256_blendv_ps(ry, _mm256_div_ps(ry, lr), pos);
+            rz = _mm256_blendv_ps(rz, _mm256_div_ps(rz, lr), pos);
+            Nx = _mm256_blendv_ps(Nx, rx, ok), Ny = _mm256_blendv_ps(Ny, ry, ok), Nz = _mm256_blendv_ps(Nz, rz, ok);
+        }
+        store_soa8(nrm + 3 * (size_t)v, Nx, Ny, Nz);
+    }
+    return v;
 }
 
 #else
@@ -84,8 +164,13 @@ uint32_t fl_displace_avx2_positions(const fl_mesh_view *m, int w, int h, const f
     (void)m, (void)w, (void)h, (void)map, (void)v1, (void)pos;
     return v0;
 }
-void fl_displace_avx2_ring_normal(const fl_displace_rings *r, uint32_t v, const float *pos, float n[3])
+void fl_displace_avx2_ring_sums(const fl_mesh_view *m, const fl_displace_rings *r, const float *pos, uint32_t g0, uint32_t g1, float *sums)
 {
-    (void)r, (void)v, (void)pos, (void)n;   /* never called: fl_displace_avx2_usable() is 0 */
+    (void)m, (void)r, (void)pos, (void)g0, (void)g1, (void)sums;   /* never called: fl_displace_avx2_usable() is 0 */
+}
+uint32_t fl_displace_avx2_normals(const fl_mesh_view *m, const fl_displace_rings *r, const float *sums, uint32_t v0, uint32_t v1, float *nrm)
+{
+    (void)m, (void)r, (void)sums, (void)v1, (void)nrm;
+    return v0;
 }
 #endif

@@ -8,7 +8,11 @@
 
 int fl_displace_avx2_usable(void);   /* this CPU runs AVX2 (and the library was built for x86-64) */
 uint32_t fl_displace_avx2_positions(const fl_mesh_view *m, int w, int h, const float *map, uint32_t v0, uint32_t v1, float *pos);
-/* ring_normal of vertex v over the positions pos (one vertex: the caller loops) */
-void fl_displace_avx2_ring_normal(const fl_displace_rings *r, uint32_t v, const float *pos, float n[3]);
+/* the displaced ring sums (ring_normal of each ring over the positions pos) of rings [g0, g1), 4 floats each */
+void fl_displace_avx2_ring_sums(const fl_mesh_view *m, const fl_displace_rings *r, const float *pos, uint32_t g0, uint32_t g1,
+                                float *sums);
+/* normals of vertices [v0, v1) from those sums and the rest normals, returning where it stopped (the C code does the rest) */
+uint32_t fl_displace_avx2_normals(const fl_mesh_view *m, const fl_displace_rings *r, const float *sums, uint32_t v0, uint32_t v1,
+                                  float *nrm);
 
 #endif /* FL_DISPLACE_SIMD_H */

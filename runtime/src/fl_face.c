@@ -113,6 +113,12 @@ static uint32_t *material_ranges(const fl_package *pkg, const fl_mesh_view *m, f
     return out;
 }
 
+/* first, count, group and the rest normal per vertex, 3 corners per entry, a sum per ring */
+static size_t rings_bytes(const fl_displace_rings *r)
+{
+    return ((size_t)r->vertex_count * 6 + (size_t)r->entry_count * 3 + (size_t)r->group_count * 4) * 4;
+}
+
 /* One VBO holds each attribute in its own block; the CPU path's pos+normal live apart. */
 static fl_status upload_lod(fl_face *f, int i)
 {
@@ -122,7 +128,7 @@ static fl_status upload_lod(fl_face *f, int i)
     face_lod *L = &f->lods[i];
     L->nv = m.vertex_count, L->ni = m.index_count;
     if ((st = fl_displace_rings_build(&m, &L->rings))) return st;
-    f->stats.cpu_bytes += ((size_t)L->nv * 2 + (size_t)L->rings.entry_count * 3) * sizeof(uint32_t);
+    f->stats.cpu_bytes += rings_bytes(&L->rings);
     float *ring = malloc((size_t)m.vertex_count * 8);
     if (!ring) return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory (lod %d)", i);
     for (uint32_t v = 0; v < m.vertex_count; v++) ring[2 * v] = (float)L->rings.first[v], ring[2 * v + 1] = (float)L->rings.count[v];
@@ -333,7 +339,7 @@ fl_status fl_face_create(fl_package *pkg, const fl_face_options *opt, fl_face **
         free(f->chart), f->chart = NULL, f->stats.cpu_bytes -= texels * sizeof(float);
         for (int i = 0; i < f->lod_count; i++) {
             face_lod *L = &f->lods[i];
-            f->stats.cpu_bytes -= ((size_t)L->nv * 2 + (size_t)L->rings.entry_count * 3) * sizeof(uint32_t);
+            f->stats.cpu_bytes -= rings_bytes(&L->rings);
             fl_displace_rings_free(&L->rings);
         }
         if (!f->opt.keep_pixels) {
