@@ -88,6 +88,7 @@ def main() -> int:
     from facelib_bake.bake import (BETWEEN, INTERIOR, MOVE_THRESHOLD, _finish_map, _sample_rgb,
                                    deformation_frames, measure_between)
     from facelib_bake.frames import from_tangent, to_tangent
+    from facelib_bake.lods import _charts
     from facelib_bake.raster import TexelFit, bilinear_weights, fit_domain
     from facelib_bake.uv.deform_atlas import _uv_area as _uv_area_of
     from facelib_bake.uv.deform_atlas import deformation_uv

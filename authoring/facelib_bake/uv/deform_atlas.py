@@ -39,6 +39,7 @@ MOTION_RANGE = (0.15, 4.0)  # a chart's texel area, x its vertex-density share, 
 # up to ACTIVE_RATIO x the median (the lips' outer rings, the lids)
 ACTIVE_GAIN = 0.5
 ACTIVE_RATIO = 1.0
+TIGHTER = 1                 # texels less padding than asked, the charts then pulled apart where footprints meet
 
 
 @dataclass
@@ -351,8 +352,6 @@ def _pack_uv_charts(charts, size, padding, brute_force: bool = True):
     All groups go to xatlas as ONE UV mesh: with one mesh per group, xatlas's threads hand
     the charts to the packer in a varying order and the layout (and so the bake error:
     ICT jawForward 11%–34% rel max) changed from run to run; one mesh packs identically."""
-    import xatlas
-
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
 
@@ -374,9 +373,30 @@ def _pack_uv_charts(charts, size, padding, brute_force: bool = True):
         idxs.append(idx + voff[-1])
         voff.append(voff[-1] + n)
         foff.append(foff[-1] + len(idx))
+    all_uv = np.ascontiguousarray(np.concatenate(uvs), dtype=np.float32)
+    all_idx = np.ascontiguousarray(np.concatenate(idxs), dtype=np.uint32)
+    # xatlas's padding keeps whole texels between charts, more than bilinear footprints need:
+    # pack one texel tighter (~9% more of the atlas filled, ICT 256²), then pull apart the
+    # few charts whose footprints still meet; the padding asked for when that fails
+    for pad in ([padding - TIGHTER, padding] if padding > TIGHTER else [padding]):
+        ovm, oidx, ouv = _xatlas_pack(all_uv, all_idx, size, pad, brute_force)
+        if len(oidx) != foff[-1]:
+            raise RuntimeError(f"xatlas returned {len(oidx)} faces for {foff[-1]}")
+        if pad == padding or _pull_apart(ouv, oidx, size):
+            break
+    out = []
+    for i, (vm, idx, uv) in enumerate(charts):   # faces come back in input order: split by range
+        used, local = np.unique(oidx[foff[i]:foff[i + 1]], return_inverse=True)
+        out.append((vm[ovm[used] - voff[i]], local.reshape(-1, 3), ouv[used]))
+    return out
+
+
+def _xatlas_pack(uv, idx, size, padding, brute_force):
+    """One xatlas pack of the UV mesh (uv, idx) into one size atlas: (vmap, faces, uv)."""
+    import xatlas
+
     atlas = xatlas.Atlas()
-    atlas.add_uv_mesh(np.ascontiguousarray(np.concatenate(uvs), dtype=np.float32),
-                      np.ascontiguousarray(np.concatenate(idxs), dtype=np.uint32))
+    atlas.add_uv_mesh(uv, idx)
     pack = xatlas.PackOptions()
     pack.resolution = int(max(size))
     pack.padding = int(padding)
@@ -386,16 +406,57 @@ def _pack_uv_charts(charts, size, padding, brute_force: bool = True):
     if atlas.atlas_count != 1:
         raise RuntimeError(f"xatlas packed into {atlas.atlas_count} atlases")
     ovm, oidx, ouv = atlas[0]
-    ovm = np.asarray(ovm, dtype=np.int64)
-    oidx = np.asarray(oidx, dtype=np.int64).reshape(-1, 3)
-    ouv = np.asarray(ouv, dtype=np.float64)
-    if len(oidx) != foff[-1]:
-        raise RuntimeError(f"xatlas returned {len(oidx)} faces for {foff[-1]}")
-    out = []
-    for i, (vm, idx, uv) in enumerate(charts):   # faces come back in input order: split by range
-        used, local = np.unique(oidx[foff[i]:foff[i + 1]], return_inverse=True)
-        out.append((vm[ovm[used] - voff[i]], local.reshape(-1, 3), ouv[used]))
-    return out
+    return (np.asarray(ovm, dtype=np.int64), np.asarray(oidx, dtype=np.int64).reshape(-1, 3),
+            np.asarray(ouv, dtype=np.float64))
+
+
+def _pull_apart(uv, faces, size, step: float = 0.75, rounds: int = 40) -> bool:
+    """Move apart, in place, the charts (UV connectivity of `faces`) whose bilinear footprints
+    (at their vertices and triangle centroids: what the fit reads) share a texel: the smaller
+    chart there shrinks about its box's centre by `step` texels on each side, or, when tiny,
+    steps `step` texels away from the texel; repeat until no texel is shared. False when
+    `rounds` were not enough (uv is then unusable: pack again with more padding)."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    W, H = size
+    n = len(uv)
+    used = np.unique(faces)
+    g = sp.csr_matrix((np.ones(2 * len(faces)), (np.r_[faces[:, 0], faces[:, 1]], np.r_[faces[:, 1], faces[:, 2]])),
+                      shape=(n, n))
+    _, lab = connected_components(g, directed=False)
+    lab_f = lab[faces[:, 0]]
+    scale = np.array([W, H], float)
+    for _ in range(rounds):
+        ids = np.concatenate([bilinear_weights(uv[used], size)[0], bilinear_weights(uv[faces].mean(1), size)[0]])
+        who = np.repeat(np.r_[lab[used], lab_f], 4)
+        pairs = np.unique(np.stack([ids.ravel(), who], 1), axis=0)
+        count = np.bincount(pairs[:, 0], minlength=W * H)
+        meet = pairs[count[pairs[:, 0]] > 1]
+        if not len(meet):
+            return True
+        # of the charts on a shared texel the one with the smallest box gives way: it shrinks
+        # away from the others (a ring that shrank would close in on the charts xatlas put
+        # inside its hole); charts under 4 steps across all step away from the texel
+        lo = np.full((lab.max() + 1, 2), np.inf)
+        hi = np.full((lab.max() + 1, 2), -np.inf)
+        np.minimum.at(lo, lab, uv * scale)
+        np.maximum.at(hi, lab, uv * scale)
+        ext = (hi - lo).max(1)
+        meet = meet[np.lexsort((ext[meet[:, 1]], meet[:, 0]))]
+        first = np.r_[True, meet[1:, 0] != meet[:-1, 0]] | (ext[meet[:, 1]] <= 4 * step)   # tiny ones all step
+        for c in np.unique(meet[first, 1]):
+            v = np.flatnonzero(lab == c)
+            mid = 0.5 * (lo[c] + hi[c])
+            if ext[c] > 4 * step:
+                uv[v] = (mid + (uv[v] * scale - mid) * (1.0 - 2 * step / ext[c])) / scale
+            else:
+                t = meet[first & (meet[:, 1] == c), 0]
+                away = (mid - np.stack([t % W + 0.5, H - t // W - 0.5], 1)).mean(0)
+                mv = step * away / max(float(np.linalg.norm(away)), 1e-9)
+                mv -= np.minimum(lo[c] + mv, 0.0) + np.maximum(hi[c] + mv - scale, 0.0)   # stay on the atlas
+                uv[v] += mv / scale
+    return False
 
 
 def _atlas_groups(mesh, deform_parts, disp, threshold: float = 1e-6):
