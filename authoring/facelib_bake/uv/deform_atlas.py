@@ -424,22 +424,27 @@ def _pull_apart(uv, faces, size, step: float = 0.75, rounds: int = 40) -> bool:
     used = np.unique(faces)
     g = sp.csr_matrix((np.ones(2 * len(faces)), (np.r_[faces[:, 0], faces[:, 1]], np.r_[faces[:, 1], faces[:, 2]])),
                       shape=(n, n))
-    _, lab = connected_components(g, directed=False)
+    nc, lab = connected_components(g, directed=False)
     lab_f = lab[faces[:, 0]]
     scale = np.array([W, H], float)
     for _ in range(rounds):
         ids = np.concatenate([bilinear_weights(uv[used], size)[0], bilinear_weights(uv[faces].mean(1), size)[0]])
+        ids = ids.ravel()
         who = np.repeat(np.r_[lab[used], lab_f], 4)
-        pairs = np.unique(np.stack([ids.ravel(), who], 1), axis=0)
-        count = np.bincount(pairs[:, 0], minlength=W * H)
-        meet = pairs[count[pairs[:, 0]] > 1]
+        owner = np.empty(W * H, np.int64)
+        owner[ids] = who                           # any one chart per texel: shared where another differs
+        shared = np.zeros(W * H, bool)
+        shared[ids[who != owner[ids]]] = True
+        on = shared[ids]
+        key = np.unique(ids[on] * nc + who[on])    # (shared texel, chart) pairs
+        meet = np.stack([key // nc, key % nc], 1)
         if not len(meet):
             return True
         # of the charts on a shared texel the one with the smallest box gives way: it shrinks
         # away from the others (a ring that shrank would close in on the charts xatlas put
         # inside its hole); charts under 4 steps across all step away from the texel
-        lo = np.full((lab.max() + 1, 2), np.inf)
-        hi = np.full((lab.max() + 1, 2), -np.inf)
+        lo = np.full((nc, 2), np.inf)
+        hi = np.full((nc, 2), -np.inf)
         np.minimum.at(lo, lab, uv * scale)
         np.maximum.at(hi, lab, uv * scale)
         ext = (hi - lo).max(1)
