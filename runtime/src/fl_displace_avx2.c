@@ -63,7 +63,12 @@ AVX2 uint32_t fl_displace_avx2_positions(const fl_mesh_view *m, int w, int h, co
 
 /* The displaced ring sums of rings [g0, g1): Σ over each ring's triangles, in triangle order,
  * of (p_a − p_c) × (p_b − p_c) at its corner c (ring_normal's terms and order). A triangle's
- * three positions are loaded once for its three corners. */
+ * three corners share its edges e1 = p1 − p0, e2 = p2 − p0, e3 = p2 − p1: corner 0 is e1 × e2,
+ * corner 1 e3 × (−e1) = e1 × e3 and corner 2 (−e2) × (−e3) = e2 × e3, the same bits (negation
+ * is exact and rounding symmetric), so three subtractions and three shuffle pairs. */
+AVX2 static inline __m128 yzx(__m128 a) { return _mm_shuffle_ps(a, a, _MM_SHUFFLE(3, 0, 2, 1)); }
+AVX2 static inline __m128 zxy(__m128 a) { return _mm_shuffle_ps(a, a, _MM_SHUFFLE(3, 1, 0, 2)); }
+
 AVX2 void fl_displace_avx2_ring_sums(const fl_mesh_view *m, const fl_displace_rings *r, const float *pos, uint32_t g0,
                                      uint32_t g1, float *sums)
 {
@@ -74,10 +79,12 @@ AVX2 void fl_displace_avx2_ring_sums(const fl_mesh_view *m, const fl_displace_ri
         uint32_t a = group[f[0]] - g0, b = group[f[1]] - g0, c = group[f[2]] - g0;   /* < span: a ring of this part */
         if (a >= span && b >= span && c >= span) continue;
         __m128 p0 = load_xyz(pos + 3 * (size_t)f[0]), p1 = load_xyz(pos + 3 * (size_t)f[1]), p2 = load_xyz(pos + 3 * (size_t)f[2]);
-        float *s;
-        if (a < span) s = sums + 4 * ((size_t)a + g0), _mm_storeu_ps(s, _mm_add_ps(_mm_loadu_ps(s), cross_xyz(_mm_sub_ps(p1, p0), _mm_sub_ps(p2, p0))));
-        if (b < span) s = sums + 4 * ((size_t)b + g0), _mm_storeu_ps(s, _mm_add_ps(_mm_loadu_ps(s), cross_xyz(_mm_sub_ps(p2, p1), _mm_sub_ps(p0, p1))));
-        if (c < span) s = sums + 4 * ((size_t)c + g0), _mm_storeu_ps(s, _mm_add_ps(_mm_loadu_ps(s), cross_xyz(_mm_sub_ps(p0, p2), _mm_sub_ps(p1, p2))));
+        __m128 e1 = _mm_sub_ps(p1, p0), e2 = _mm_sub_ps(p2, p0), e3 = _mm_sub_ps(p2, p1);
+        __m128 e1a = yzx(e1), e1b = zxy(e1), e2a = yzx(e2), e2b = zxy(e2), e3a = yzx(e3), e3b = zxy(e3);
+        float *s;   /* x × y = x_yzx · y_zxy − x_zxy · y_yzx (cross_xyz) */
+        if (a < span) s = sums + 4 * ((size_t)a + g0), _mm_storeu_ps(s, _mm_add_ps(_mm_loadu_ps(s), _mm_sub_ps(_mm_mul_ps(e1a, e2b), _mm_mul_ps(e1b, e2a))));
+        if (b < span) s = sums + 4 * ((size_t)b + g0), _mm_storeu_ps(s, _mm_add_ps(_mm_loadu_ps(s), _mm_sub_ps(_mm_mul_ps(e1a, e3b), _mm_mul_ps(e1b, e3a))));
+        if (c < span) s = sums + 4 * ((size_t)c + g0), _mm_storeu_ps(s, _mm_add_ps(_mm_loadu_ps(s), _mm_sub_ps(_mm_mul_ps(e2a, e3b), _mm_mul_ps(e2b, e3a))));
     }
 }
 
