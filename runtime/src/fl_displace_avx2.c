@@ -31,11 +31,21 @@ AVX2 static inline __m128 cross_xyz(__m128 a, __m128 b)   /* cross3: x = a1·b2 
     return _mm_sub_ps(_mm_mul_ps(a_yzx, b_zxy), _mm_mul_ps(a_zxy, b_yzx));
 }
 
+enum { AHEAD = 16 };   /* vertices */
+
 AVX2 uint32_t fl_displace_avx2_positions(const fl_mesh_view *m, int w, int h, const float *map, uint32_t v0, uint32_t v1,
                                          float *pos)
 {
     const __m128 one = _mm_set1_ps(1.0f);
     for (uint32_t v = v0; v < v1; v++) {
+        if (v + AHEAD < v1) {   /* the map rows of a vertex further on: a vertex's texels are anywhere in the map */
+            const float *uv = m->deform_uv + 2 * (size_t)(v + AHEAD);
+            int ix = (int)(uv[0] * (float)w - 0.5f), iy = (int)((1.0f - uv[1]) * (float)h - 0.5f);
+            ix = ix < 0 ? 0 : ix >= w ? w - 1 : ix, iy = iy < 0 ? 0 : iy >= h ? h - 1 : iy;
+            const float *t = map + ((size_t)iy * (size_t)w + (size_t)ix) * 4;
+            _mm_prefetch((const char *)t, _MM_HINT_T0);
+            if (iy + 1 < h) _mm_prefetch((const char *)(t + (size_t)w * 4), _MM_HINT_T0);
+        }
         const float *P = m->positions + 3 * (size_t)v;
         float *po = pos + 3 * (size_t)v;
         if (!(m->deform[v] > 0.5f)) { po[0] = P[0], po[1] = P[1], po[2] = P[2]; continue; }
