@@ -36,8 +36,8 @@ struct fl_sparse_maps {
     uint16_t *data;           /* per entry, per chunk of 16 texels: its stored texels' R, then G, then B
                                  (then A, after a leading 64-bit A > 0 mask, for HAS_A entries) */
     size_t entry_count, data_count;
-    int32_t (*expand)[2][8];  /* 256: for an 8-bit mask, each lane's packed index, and the lane mask (AVX2 kernel) */
 };
+
 
 /* IEEE binary16 <-> binary32 (round to nearest even; half packages convert exactly). */
 static uint16_t to_half(float f)
@@ -81,7 +81,7 @@ static float from_half(uint16_t h)
 void fl_sparse_maps_free(fl_sparse_maps *s)
 {
     if (!s) return;
-    free(s->tile), free(s->first), free(s->data_at), free(s->nz), free(s->mapf), free(s->data), free(s->expand);
+    free(s->tile), free(s->first), free(s->data_at), free(s->nz), free(s->mapf), free(s->data);
     free(s);
 }
 
@@ -123,13 +123,7 @@ fl_status fl_sparse_maps_build(int w, int h, int n, const float *const *maps, co
     s->data_at = malloc(sizeof(size_t) * ((size_t)s->tiles + 1));
     s->nz = malloc(sizeof(uint64_t) * (s->entry_count + 1));
     s->mapf = malloc(sizeof(uint32_t) * (s->entry_count + 1));
-    s->expand = malloc(256 * sizeof *s->expand);
-    if (!s->tile || !s->first || !s->data_at || !s->nz || !s->mapf || !s->expand) goto nomem;
-    for (int m = 0; m < 256; m++)
-        for (int l = 0, q = 0; l < 8; l++) {
-            int on = m >> l & 1;
-            s->expand[m][0][l] = on ? q++ : 0, s->expand[m][1][l] = on ? -1 : 0;
-        }
+    if (!s->tile || !s->first || !s->data_at || !s->nz || !s->mapf) goto nomem;
     /* Pass 2: each entry's stored texels (A ≠ 0, region-clipped) and whether it needs A. */
     for (int pass = 0; pass < 2; pass++) {
         size_t e = 0, d = 0;
@@ -189,7 +183,7 @@ nomem:
 size_t fl_sparse_maps_bytes(const fl_sparse_maps *s)
 {
     if (!s) return 0;
-    return sizeof *s + 256 * sizeof *s->expand + (s->data_count + PAD) * sizeof(uint16_t) + (s->entry_count + 1) * (sizeof(uint64_t) + sizeof(uint32_t)) +
+    return sizeof *s + (s->data_count + PAD) * sizeof(uint16_t) + (s->entry_count + 1) * (sizeof(uint64_t) + sizeof(uint32_t)) +
            ((size_t)s->tiles + 1) * (2 * sizeof(int) + sizeof(size_t));
 }
 
@@ -345,12 +339,36 @@ __attribute__((target("avx512f"))) static void compose_tile_avx512(const fl_spar
     }
 }
 
+/* The AVX2 kernel's permutes, one table for every instance: for each 8-bit mask m, lane l's
+ * index among m's set bits (popcount of the bits below it) and its lane mask (−1 where set). */
+#define BITS8(x) (((x) & 1) + ((x) >> 1 & 1) + ((x) >> 2 & 1) + ((x) >> 3 & 1) + ((x) >> 4 & 1) + ((x) >> 5 & 1) + ((x) >> 6 & 1) + ((x) >> 7 & 1))
+#define PC(m, l) BITS8((m) & ((1 << (l)) - 1))
+#define ON(m, l) ((m) >> (l) & 1)
+#define LANES(m, f) {f(m, 0), f(m, 1), f(m, 2), f(m, 3), f(m, 4), f(m, 5), f(m, 6), f(m, 7)}
+#define IDX(m, l) (ON(m, l) ? PC(m, l) : 0)
+#define MSK(m, l) (ON(m, l) ? -1 : 0)
+#define ENTRY(m) {LANES(m, IDX), LANES(m, MSK)}
+#define E4(m) ENTRY(m), ENTRY(m + 1), ENTRY(m + 2), ENTRY(m + 3)
+#define E16(m) E4(m), E4(m + 4), E4(m + 8), E4(m + 12)
+#define E64(m) E16(m), E16(m + 16), E16(m + 32), E16(m + 48)
+static const int32_t expand_table[256][2][8] __attribute__((aligned(32))) = {E64(0), E64(64), E64(128), E64(192)};
+#undef PC
+#undef BITS8
+#undef ON
+#undef LANES
+#undef IDX
+#undef MSK
+#undef ENTRY
+#undef E4
+#undef E16
+#undef E64
+
 /* AVX2 + F16C (no expand instruction): 8 texels per step, a packed run converted and moved to
  * its lanes by a permute from a table indexed by the 8-bit mask; the accumulator in memory. */
-__attribute__((target("avx2,f16c"))) static inline __m256 load8(const fl_sparse_maps *s, const uint16_t *p, unsigned m)
+__attribute__((target("avx2,f16c"))) static inline __m256 load8(const uint16_t *p, unsigned m)
 {
     return _mm256_permutevar8x32_ps(_mm256_cvtph_ps(_mm_loadu_si128((const __m128i *)p)),
-                                    _mm256_loadu_si256((const __m256i *)s->expand[m][0]));
+                                    _mm256_load_si256((const __m256i *)expand_table[m][0]));
 }
 
 __attribute__((target("avx2,f16c"))) static void compose_tile_avx2(const fl_sparse_maps *s, const float *weights, int k,
@@ -373,11 +391,11 @@ __attribute__((target("avx2,f16c"))) static void compose_tile_avx2(const fl_spar
                 unsigned mh = half ? hi : lo;
                 if (!mh) continue;
                 const uint16_t *q = p + (half ? nlo : 0);
-                __m256 on = _mm256_castsi256_ps(_mm256_loadu_si256((const __m256i *)s->expand[mh][1]));
-                __m256 A = alpha ? load8(s, q + 3 * cnt, mh) : _mm256_setzero_ps();
+                __m256 on = _mm256_castsi256_ps(_mm256_load_si256((const __m256i *)expand_table[mh][1]));
+                __m256 A = alpha ? load8(q + 3 * cnt, mh) : _mm256_setzero_ps();
                 for (int ch = 0; ch < 3; ch++) {
                     float *d = acc[ch] + CH * c + 8 * half;
-                    __m256 v = load8(s, q + ch * cnt, mh), o = _mm256_load_ps(d);
+                    __m256 v = load8(q + ch * cnt, mh), o = _mm256_load_ps(d);
                     if (alpha) v = _mm256_mul_ps(A, v);
                     _mm256_store_ps(d, _mm256_blendv_ps(o, _mm256_add_ps(o, _mm256_mul_ps(va, v)), on));
                 }

@@ -32,6 +32,7 @@ typedef float v4 __attribute__((vector_size(16)));
 
 struct fl_sim_grid {
     int w, h, tx, ty, qw;     /* qw: quads (4 texels of a row, x % 4 = 0) per row */
+    int wide;                 /* the AVX-512 step runs (qmask, K, X exist only then) */
     uint16_t *mask;           /* per texel: bit j = spring j joins a texel of the same chart; IN_CHART */
     uint16_t *qmask;          /* per quad, 16: lane masks (4 per texel) of springs 0–11, then IN_CHART */
     float *K;                 /* per texel: Σ k_j over its springs (for the k values of the last step) */
@@ -50,6 +51,27 @@ struct fl_sim_grid {
 static const int OFF[12][2] = {{1, 0}, {-1, 0}, {0, 1}, {0, -1}, {1, 1}, {-1, 1}, {1, -1}, {-1, -1},
                                {2, 0}, {-2, 0}, {0, 2}, {0, -2}};
 
+/* Tile t's first texel column (*nx columns: 8, fewer at the map's right edge); tile row q's first
+ * texel row (*ny rows); both for a tile. */
+static int tile_x0(const fl_sim_grid *g, int t, int *nx)
+{
+    int bx = (t % g->tx) * T;
+    *nx = g->w - bx < T ? g->w - bx : T;
+    return bx;
+}
+
+static int row_y0(const fl_sim_grid *g, int q, int *ny)
+{
+    int by = q * T;
+    *ny = g->h - by < T ? g->h - by : T;
+    return by;
+}
+
+static void tile_extent(const fl_sim_grid *g, int t, int *bx, int *by, int *nx, int *ny)
+{
+    *bx = tile_x0(g, t, nx), *by = row_y0(g, t / g->tx, ny);
+}
+
 void fl_sim_grid_free(fl_sim_grid *g)
 {
     if (!g) return;
@@ -58,6 +80,9 @@ void fl_sim_grid_free(fl_sim_grid *g)
     free(g);
 }
 
+/* floats of zeros before and after X: two rows and two texels */
+static size_t xborder(const fl_sim_grid *g) { return 4 * (2 * (size_t)g->w + 2); }
+
 fl_status fl_sim_grid_create(int w, int h, const float *chart, fl_sim_grid **out)
 {
     if (!out || !chart || w < 1 || h < 1) return fl_fail(FL_E_ARGUMENT, "fl_sim_grid_create: bad arguments");
@@ -65,19 +90,22 @@ fl_status fl_sim_grid_create(int w, int h, const float *chart, fl_sim_grid **out
     fl_sim_grid *g = calloc(1, sizeof *g);
     if (!g) return fl_fail(FL_E_NOMEM, "fl_sim_grid_create: out of memory");
     g->w = w, g->h = h, g->tx = (w + T - 1) / T, g->ty = (h + T - 1) / T, g->qw = (w + 3) / 4;
+    g->wide = !fl_sim_fast_step_exact();
     size_t texels = (size_t)w * (size_t)h, nt = (size_t)g->tx * (size_t)g->ty;
     g->mask = calloc(texels, sizeof *g->mask);
-    g->qmask = calloc((size_t)g->qw * (size_t)h * 16, sizeof *g->qmask);
-    g->K = calloc(texels, sizeof *g->K);
-    size_t border = 4 * (2 * (size_t)w + 2);
-    g->Xbuf = calloc(texels * 4 + 2 * border, sizeof *g->Xbuf);
-    g->X = g->Xbuf ? g->Xbuf + border : NULL;
+    if (g->wide) {
+        g->qmask = calloc((size_t)g->qw * (size_t)h * 16, sizeof *g->qmask);
+        g->K = calloc(texels, sizeof *g->K);
+        g->Xbuf = calloc(texels * 4 + 2 * xborder(g), sizeof *g->Xbuf);
+        g->X = g->Xbuf ? g->Xbuf + xborder(g) : NULL;
+    }
     g->slot = malloc(nt * sizeof *g->slot);
     g->tile = malloc(nt * sizeof *g->tile);
     g->awake = calloc(nt, 1), g->quiet = calloc(nt, 1);
     g->run = malloc(nt * sizeof *g->run);
     g->rowfirst = malloc(((size_t)g->ty + 1) * sizeof *g->rowfirst);
-    if (!g->mask || !g->qmask || !g->K || !g->X || !g->slot || !g->tile || !g->awake || !g->quiet || !g->run || !g->rowfirst) {
+    if (!g->mask || (g->wide && (!g->qmask || !g->K || !g->X)) || !g->slot || !g->tile || !g->awake || !g->quiet || !g->run ||
+        !g->rowfirst) {
         fl_sim_grid_free(g);
         return fl_fail(FL_E_NOMEM, "fl_sim_grid_create: out of memory (%dx%d)", w, h);
     }
@@ -94,8 +122,8 @@ fl_status fl_sim_grid_create(int w, int h, const float *chart, fl_sim_grid **out
                 if (chart[(size_t)qy * (size_t)w + (size_t)qx] == id) m |= (uint16_t)(1u << j);
             }
             g->mask[i] = m;
-            uint16_t *qm = g->qmask + ((size_t)y * (size_t)g->qw + (size_t)(x / 4)) * 16;
-            for (int j = 0; j < 13; j++)
+            uint16_t *qm = g->wide ? g->qmask + ((size_t)y * (size_t)g->qw + (size_t)(x / 4)) * 16 : NULL;
+            for (int j = 0; qm && j < 13; j++)
                 if (m >> (j < 12 ? j : 15) & 1) qm[j] |= (uint16_t)(0xfu << (4 * (x % 4)));
             size_t t = (size_t)(y / T) * (size_t)g->tx + (size_t)(x / T);
             if (g->slot[t] < 0) g->slot[t] = 0;   /* marked; numbered below in tile order */
@@ -112,9 +140,10 @@ size_t fl_sim_grid_bytes(const fl_sim_grid *g)
 {
     if (!g) return 0;
     size_t texels = (size_t)g->w * (size_t)g->h, nt = (size_t)g->tx * (size_t)g->ty;
-    return sizeof *g + texels * (sizeof *g->mask + sizeof *g->K) + (size_t)g->qw * (size_t)g->h * 16 * sizeof *g->qmask +
-           (texels * 4 + 8 * (2 * (size_t)g->w + 2)) * sizeof *g->Xbuf + nt * (3 * sizeof(int) + 2) +
-           ((size_t)g->ty + 1) * sizeof(int);
+    size_t wide = g->wide ? texels * sizeof *g->K + (size_t)g->qw * (size_t)g->h * 16 * sizeof *g->qmask +
+                                (texels * 4 + 2 * xborder(g)) * sizeof *g->Xbuf
+                          : 0;
+    return sizeof *g + texels * sizeof *g->mask + wide + nt * (3 * sizeof(int) + 2) + ((size_t)g->ty + 1) * sizeof(int);
 }
 
 int fl_sim_grid_awake(const fl_sim_grid *g)
@@ -130,8 +159,8 @@ void fl_sim_grid_wake(fl_sim_grid *g, const float *E, const float *D)
     for (int s = 0; s < g->ntiles; s++) {
         if (g->awake[s]) continue;
         if (!E || !D) { g->awake[s] = 1; continue; }
-        int t = g->tile[s], bx = (t % g->tx) * T, by = (t / g->tx) * T;
-        int nx = g->w - bx < T ? g->w - bx : T, ny = g->h - by < T ? g->h - by : T;
+        int bx, by, nx, ny;
+        tile_extent(g, g->tile[s], &bx, &by, &nx, &ny);
         for (int y = 0; y < ny && !g->awake[s]; y++) {
             size_t i = ((size_t)(by + y) * (size_t)g->w + (size_t)bx) * 4;
             if (memcmp(E + i, D + i, (size_t)nx * 16)) g->awake[s] = 1;   /* asleep means D = E exactly */
@@ -246,7 +275,7 @@ __attribute__((target("avx512f"))) static void step_group_avx512(const job *jb, 
     for (int r = r0; r < r1; r++) wv[r - r0] = _mm512_setzero_ps();
     for (int y = by; y < by + ny; y++)
         for (int r = r0; r < r1; r++) {
-            int bx = (g->tile[g->run[r]] % g->tx) * 8, nx = w - bx < 8 ? w - bx : 8, x = bx;
+            int nx, bx = tile_x0(g, g->tile[g->run[r]], &nx), x = bx;
             for (; x + 4 <= bx + nx; x += 4)
                 wv[r - r0] = step_quad(jb, qoff, (size_t)y * (size_t)w + (size_t)x, y, x, wv[r - r0], &worst[r - r0]);
             for (; x < bx + nx; x++) worst[r - r0] = step_texel(jb, qoff, jb->kv, (size_t)y * (size_t)w + (size_t)x, worst[r - r0]);
@@ -263,10 +292,10 @@ __attribute__((target("avx512f"))) static void deviation_rows(void *ctx, int q0,
     const job *jb = ctx;
     const fl_sim_grid *g = jb->g;
     for (int q = q0; q < q1; q++) {
-        int by = q * 8, ny = g->h - by < 8 ? g->h - by : 8;
+        int ny, by = row_y0(g, q, &ny);
         for (int y = by; y < by + ny; y++)
             for (int r = g->rowfirst[q]; r < g->rowfirst[q + 1]; r++) {
-                int bx = (g->tile[g->run[r]] % g->tx) * 8, nx = g->w - bx < 8 ? g->w - bx : 8;
+                int nx, bx = tile_x0(g, g->tile[g->run[r]], &nx);
                 size_t i = ((size_t)y * (size_t)g->w + (size_t)bx) * 4, n = (size_t)nx * 4, c = 0;
                 for (; c + 16 <= n; c += 16)
                     _mm512_storeu_ps(jb->X + i + c, _mm512_sub_ps(_mm512_loadu_ps(jb->D + i + c), _mm512_loadu_ps(jb->E + i + c)));
@@ -290,7 +319,7 @@ static void step_rows(void *ctx, int q0, int q1)
         for (int r0 = g->rowfirst[q]; r0 < g->rowfirst[q + 1]; r0 += GROUP) {
             int r1 = r0 + GROUP < g->rowfirst[q + 1] ? r0 + GROUP : g->rowfirst[q + 1];
             float worst[GROUP] = {0};
-            int by = q * T, ny = g->h - by < T ? g->h - by : T;
+            int ny, by = row_y0(g, q, &ny);
 #ifdef FL_HAVE_AVX512
             if (jb->wide) {
                 step_group_avx512(jb, qoff, r0, r1, by, ny, worst);
@@ -298,7 +327,7 @@ static void step_rows(void *ctx, int q0, int q1)
 #endif
             for (int y = by; y < by + ny; y++)
                 for (int r = r0; r < r1; r++) {
-                    int bx = (g->tile[g->run[r]] % g->tx) * T, nx = w - bx < T ? w - bx : T;
+                    int nx, bx = tile_x0(g, g->tile[g->run[r]], &nx);
                     for (int x = bx; x < bx + nx; x++)
                         worst[r - r0] = step_texel(jb, qoff, jb->kv, (size_t)y * (size_t)w + (size_t)x, worst[r - r0]);
                 }
@@ -311,12 +340,12 @@ static void snap_tiles(void *ctx, int r0, int r1)
     const job *jb = ctx;
     const fl_sim_grid *g = jb->g;
     for (int r = r0; r < r1; r++) {
-        int t = g->tile[jb->snap_list[r]], bx = (t % g->tx) * T, by = (t / g->tx) * T;
-        int nx = g->w - bx < T ? g->w - bx : T, ny = g->h - by < T ? g->h - by : T;
+        int bx, by, nx, ny;
+        tile_extent(g, g->tile[jb->snap_list[r]], &bx, &by, &nx, &ny);
         for (int y = by; y < by + ny; y++) {
             size_t i = ((size_t)y * (size_t)g->w + (size_t)bx) * 4;
             for (int k = 0; k < 3; k++) memcpy(jb->snap[k] + i, jb->E + i, (size_t)nx * 16);
-            memset(jb->X + i, 0, (size_t)nx * 16);
+            if (jb->X) memset(jb->X + i, 0, (size_t)nx * 16);
         }
     }
 }
@@ -357,7 +386,7 @@ int fl_sim_grid_step(fl_sim_grid *g, const fl_sim_params *p, float h_dt, float t
     jb.max_move = p->max_move > 0.0f ? p->max_move : INFINITY;
     jb.max_move2 = jb.max_move * jb.max_move * (1.0f - 1.0f / 65536.0f);
     for (int c = 0; c < 3; c++) jb.kv[c] = (v4){jb.k[c], jb.k[c], jb.k[c], jb.k[c]};
-    jb.wide = !fl_sim_fast_step_exact();
+    jb.wide = g->wide;
     g->nrun = 0;
     for (int s = 0, q = 0; s < g->ntiles; s++) {
         g->quiet[s] = 1;
