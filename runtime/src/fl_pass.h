@@ -52,6 +52,8 @@ typedef struct fl_frame {
     int lod, cpu_displaced;     /* cpu_displaced: positions/normals in the VAO are already moved */
     GLuint verts_tex, ring_tex; /* displace.vert's vertex table and rings (fl_displace_gl_tables) */
     GLuint displaced_vbo, ibo;  /* cpu_displaced: positions then normals (3 floats each); the indices */
+    const float *displaced_px;  /* cpu_displaced: the positions in displaced_vbo, on the CPU (else NULL) */
+    fl_threads *pool;           /* the face's worker threads (NULL: the caller alone) */
     GLuint chart_tex;           /* R32F chart id per map texel (the skin springs' charts) */
     const float *map_px, *chart_px;   /* CPU path: the final map (RGBA) and the chart ids; else NULL */
     float texel_spacing;        /* model units per map texel (median over lod 0's edges) */
@@ -171,6 +173,21 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **v, fl_frame *fr);
  * depth attachment becomes the static coverage (*coverage). */
 fl_status fl_visible_irradiance(fl_pass *p, fl_visible **v, fl_frame *fr, GLuint prog, GLuint fbo, int size, GLuint *coverage);
 void fl_visible_release(fl_pass *p, fl_visible **v);
+/* fl_visible_raster.c: that visibility buffer (w × h) drawn on the CPU by llvmpipe's rules from
+ * fr->displaced_px and the draw's indices (the IBO's order). *drawn = 0: a vertex leaves the
+ * clip volume, the GL must draw it; else fl_raster_id_px / fl_raster_depth_px hold it (rows from
+ * the bottom; depth as GL_UNSIGNED_INT) and dirty[4] (x0, y0, x1, y1, inclusive) what changed
+ * since the last draw (or fl_raster_invalidate); fl_raster_box what this one covers (x0 > x1: nothing). */
+typedef struct fl_raster fl_raster;
+fl_status fl_raster_ids(fl_raster **r, const fl_frame *fr, const uint32_t *indices, int w, int h, int *drawn, int dirty[4]);
+const uint32_t *fl_raster_id_px(const fl_raster *r);
+const uint32_t *fl_raster_depth_px(const fl_raster *r);
+void fl_raster_box(const fl_raster *r, int box[4]);
+void fl_raster_invalidate(fl_raster *r);   /* the GL drew the buffer: the next draw uploads all of it */
+/* Tests: 0 = the GL draws the visibility buffer under llvmpipe too (as before fl_visible_raster.c), 1 = the
+ * default; returns how many buffers the CPU drew since the last call. */
+int fl_visible_set_cpu_raster(int on);
+void fl_raster_free(fl_raster **r);
 
 /* fl_render.c: the list. */
 typedef struct fl_render fl_render;

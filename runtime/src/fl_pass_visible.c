@@ -15,6 +15,7 @@
 
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 
 #define SLOTS FL_VISIBLE_SLOTS
 
@@ -29,6 +30,10 @@ struct fl_visible {
      * visibility buffer is drawn once per LOD and size; its depth marks the covered texels */
     int uv_size, uv_lod;
     GLuint uv_id, uv_depth, uv_fbo;
+    /* llvmpipe: the ids drawn on the CPU (fl_visible_raster.c) from the IBO's indices, read once per LOD */
+    int software;                        /* 0 not yet asked, 1 llvmpipe, -1 another GL */
+    fl_raster *raster;
+    uint32_t *indices[FL_MAX_LODS];
 };
 
 static void release_targets(fl_pass *p, fl_visible *v)
@@ -59,8 +64,11 @@ void fl_visible_release(fl_pass *p, fl_visible **vp)
     if (!v) return;
     release_targets(p, v);
     release_uv(p, v);
-    for (int i = 0; i < FL_MAX_LODS; i++)
+    fl_raster_free(&v->raster);
+    for (int i = 0; i < FL_MAX_LODS; i++) {
         if (v->static_buf[i]) flgl.DeleteBuffers(1, &v->static_buf[i]);
+        free(v->indices[i]);
+    }
     GLuint t[3] = {v->tbo_static, v->tbo_index, v->tbo_displaced};
     flgl.DeleteTextures(3, t);
     free(v);
@@ -226,6 +234,63 @@ static fl_status draw_covered(int units)
     return st;
 }
 
+static int cpu_raster = 1, cpu_drawn;
+int fl_visible_set_cpu_raster(int on)
+{
+    int n = cpu_drawn;
+    cpu_raster = on, cpu_drawn = 0;
+    return n;
+}
+
+/* Step 1 on the CPU where the GL is llvmpipe (fl_visible_raster.c): *drawn = 1 and box = the
+ * covered pixels when it could, with what changed uploaded into the id and depth textures. */
+static fl_status cpu_ids(fl_visible *v, const fl_frame *fr, int w, int h, int *drawn, int box[4])
+{
+    *drawn = 0;
+    if (!v->software) {
+        const char *r = (const char *)flgl.GetString(GL_RENDERER);
+        v->software = r && strstr(r, "llvmpipe") ? 1 : -1;
+    }
+    if (!cpu_raster || v->software < 0 || !fr->displaced_px || fr->lod < 0 || fr->lod >= FL_MAX_LODS) return FL_OK;
+    uint32_t **idx = &v->indices[fr->lod];
+    if (!*idx) {   /* the draw order: the IBO (triangles grouped by material) */
+        if (!(*idx = malloc((size_t)fr->index_count * 4 + 4))) return fl_fail(FL_E_NOMEM, "visibility: out of memory (indices)");
+        flgl.BindBuffer(GL_ARRAY_BUFFER, fr->ibo);
+        flgl.GetBufferSubData(GL_ARRAY_BUFFER, 0, (GLsizeiptr)fr->index_count * 4, *idx);
+        flgl.BindBuffer(GL_ARRAY_BUFFER, 0);
+        fl_status st = fl_gl_check("visibility: indices");
+        if (st) { free(*idx), *idx = NULL; return st; }
+    }
+    int dirty[4];
+    fl_status st = fl_raster_ids(&v->raster, fr, *idx, w, h, drawn, dirty);
+    if (!st && !*drawn) fl_raster_invalidate(v->raster);   /* the GL draws it this time */
+    if (st || !*drawn) return st;
+    fl_raster_box(v->raster, box);
+    cpu_drawn++;
+    if (dirty[0] > dirty[2]) return FL_OK;
+    size_t at = (size_t)dirty[1] * (size_t)w + (size_t)dirty[0];
+    int dw = dirty[2] - dirty[0] + 1, dh = dirty[3] - dirty[1] + 1;
+    flgl.PixelStorei(GL_UNPACK_ROW_LENGTH, w);
+    flgl.PixelStorei(GL_UNPACK_ALIGNMENT, 4);
+    flgl.ActiveTexture(GL_TEXTURE0);
+    flgl.BindTexture(GL_TEXTURE_2D, v->id);
+    flgl.TexSubImage2D(GL_TEXTURE_2D, 0, dirty[0], dirty[1], dw, dh, GL_RGBA, GL_UNSIGNED_BYTE, fl_raster_id_px(v->raster) + at);
+    flgl.BindTexture(GL_TEXTURE_2D, v->depth);
+    flgl.TexSubImage2D(GL_TEXTURE_2D, 0, dirty[0], dirty[1], dw, dh, GL_DEPTH_COMPONENT, GL_UNSIGNED_INT,
+                       fl_raster_depth_px(v->raster) + at);
+    flgl.BindTexture(GL_TEXTURE_2D, 0);
+    flgl.PixelStorei(GL_UNPACK_ROW_LENGTH, 0);
+    return fl_gl_check("visibility: upload");
+}
+
+/* Draws after this only where box is (the face's pixels; x0 > x1: no box), at origin (ox, oy). */
+static void scissor(const int box[4], int ox, int oy)
+{
+    if (box[0] > box[2]) { flgl.Disable(GL_SCISSOR_TEST); return; }
+    flgl.Enable(GL_SCISSOR_TEST);
+    flgl.Scissor(ox + box[0], oy + box[1], box[2] - box[0] + 1, box[3] - box[1] + 1);
+}
+
 fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
 {
     int w = fr->viewport[2], h = fr->viewport[3];
@@ -243,12 +308,21 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
     if (!st) st = fl_pass_program_variant(&v->shade_prog, 0, "final (visibility)", "quad.vert", "final_visible.frag", defines, &shade);
     if (!st) st = fl_gl_cached(&v->copy, "visibility copy", "quad.vert", "visible_copy.frag");
     if (st) return st;
-    /* 1: ids and depth */
-    begin_ids(v->fbo_id, w, h, GL_LESS, id_prog);
-    st = draw_ids(fr, id_prog);
-    if (st) return st;
+    /* 1: ids and depth (on the CPU under llvmpipe, then only the face's box is shaded and copied) */
+    int cpu = 0, box[4] = {1, 1, 0, 0};
+    if ((st = cpu_ids(v, fr, w, h, &cpu, box))) return st;
+    if (cpu && box[0] > box[2]) return FL_OK;   /* nothing of the face in view */
+    if (!cpu) {
+        begin_ids(v->fbo_id, w, h, GL_LESS, id_prog);
+        if ((st = draw_ids(fr, id_prog))) return st;
+    }
+    GLint scissor_on = 0, scissor_box[4];
+    flgl.GetIntegerv(GL_SCISSOR_TEST, &scissor_on);
+    flgl.GetIntegerv(GL_SCISSOR_BOX, scissor_box);
     /* 2: shade the covered pixels */
     flgl.BindFramebuffer(GL_FRAMEBUFFER, v->fbo_shade);
+    flgl.Viewport(0, 0, w, h);
+    if (cpu) scissor(box, 0, 0);
     flgl.UseProgram(shade);
     bind_point(shade, v, fr, v->id, w, h);
     fl_pass_bind(shade, "u_color", 4, fr->color_tex);
@@ -265,6 +339,8 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
     /* 3: into the application's framebuffer */
     flgl.BindFramebuffer(GL_FRAMEBUFFER, (GLuint)fr->target_fbo);
     flgl.Viewport(fr->viewport[0], fr->viewport[1], w, h);
+    if (cpu) scissor(box, fr->viewport[0], fr->viewport[1]);
+    else if (scissor_on) flgl.Enable(GL_SCISSOR_TEST);
     GLuint cp = v->copy.id;
     flgl.UseProgram(cp);
     fl_pass_bind(cp, "u_shaded", 0, v->shaded);
@@ -272,6 +348,9 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
     flgl.Uniform2i(flgl.GetUniformLocation(cp, "u_origin"), fr->viewport[0], fr->viewport[1]);
     st = fl_gl_quad_draw();
     fl_pass_unbind(2);
+    if (scissor_on) flgl.Enable(GL_SCISSOR_TEST);
+    else flgl.Disable(GL_SCISSOR_TEST);
+    flgl.Scissor(scissor_box[0], scissor_box[1], scissor_box[2], scissor_box[3]);
     return st ? st : fl_gl_check("composition (visibility)");
 }
 

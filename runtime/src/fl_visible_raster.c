@@ -1,0 +1,323 @@
+/* fl_visible_raster.c: the composition's visibility buffer (fl_pass_visible.c) drawn on the CPU,
+ * for a face the CPU displaced when the GL is llvmpipe. There visible.frag's draw costs ~40 ms at
+ * ICT Medium, 512²: 52k triangles of ~1.5 pixels each through a vertex shader, primitive ids,
+ * triangle setup and a fragment shader per 4×4 block, mostly on one thread. Here the same
+ * ids and depths come from a loop per triangle over its pixels, on the worker threads.
+ *
+ * The rules are llvmpipe's (Mesa lp_setup_tri.c, lp_rast_tri*.h, lp_state_setup.c), so the
+ * pixels are the ones its draw would give: window positions snapped to 1/256 pixel after
+ * subtracting the half-pixel centre, half-edge functions in integers with the fill convention
+ * of a framebuffer object (a pixel centre on a left edge, or on a horizontal edge running toward
+ * +x, is in), the bounding box rounded as it rounds it; depth from the float plane of the
+ * window z at the pixel centre, stored as 24-bit unorm (round to nearest), GL_LESS in draw order.
+ * A triangle across the viewport's sides is drawn whole, its pixels kept to the viewport (llvmpipe
+ * clips it into a fan first: the same pixels but where a clipped vertex's 1/256 snap moves an edge
+ * past a pixel centre). Where a vertex is behind the near or beyond the far plane, far outside the
+ * viewport or not finite, this declines and the GL draws the buffer as before. */
+#include "fl_pass.h"
+#include "fl_threads.h"
+
+#include <math.h>
+#include <stdatomic.h>
+#include <stdlib.h>
+#include <string.h>
+#ifdef __SSE2__
+#include <emmintrin.h>
+#endif
+
+typedef struct rvert {
+    int32_t x, y;    /* window position − ½, in 1/256 pixel (pixel centres at multiples of 256) */
+    float fx, fy, fz;   /* window position (z in [0, 1]) */
+} rvert;
+
+enum { BANDS = 16 };   /* rows in bands, each band written by one thread: the same pixels on any thread count */
+
+typedef struct tri_box { int16_t x0, y0, x1, y1; } tri_box;   /* pixels the triangle may cover (y0 > y1: none) */
+
+typedef struct job {
+    const float *pos, *mvp;
+    const uint32_t *idx;
+    rvert *v;
+    uint32_t nv, n;               /* vertices; triangles drawn, in draw order */
+    const uint32_t *tri, *id;     /* per triangle drawn: its index in idx / 3, its id */
+    tri_box *tb;
+    int w, h, rows;
+    uint32_t *out_id, *out_depth;
+    int box[BANDS][4];
+    atomic_int outside;
+} job;
+
+/* a·b + c rounded once, as llvmpipe's fused multiply-add (the double sum rounds the same but
+ * for rare double-rounding ties) */
+static inline float fused(float a, float b, float c) { return (float)((double)a * (double)b + (double)c); }
+
+/* x rounded to the nearest integer, ties to even (as cvtps2dq), |x| < 2³¹ */
+static inline int32_t round_even(float x)
+{
+    double t = (double)x + 6755399441055744.0;   /* 1.5 · 2⁵²: the sum's last bit is the integer's */
+    return (int32_t)(int64_t)(t - 6755399441055744.0);
+}
+
+/* as shade.vert and llvmpipe's vertex stage compute them: u_mvp · (p, 1) (sums in column order,
+ * no fused multiply-add), 1/w, then x·(1/w)·scale + translate fused */
+static void vertices(void *ctx, int b, int e)
+{
+    job *j = ctx;
+    const float *m = j->mvp;
+    float sx = 0.5f * (float)j->w, sy = 0.5f * (float)j->h;
+    int outside = 0;
+    for (int i = b; i < e; i++) {
+        const float *p = j->pos + 3 * (size_t)i;
+        float c[4];
+        for (int k = 0; k < 4; k++) c[k] = m[k] * p[0] + m[4 + k] * p[1] + m[8 + k] * p[2] + m[12 + k];
+        if (!(c[3] > 0.0f) || !(fabsf(c[2]) <= c[3])) {   /* llvmpipe would clip at the near or far plane */
+            outside = 1;
+            continue;
+        }
+        float iw = 1.0f / c[3];
+        rvert *o = &j->v[i];
+        o->fx = fused(c[0] * iw, sx, sx), o->fy = fused(c[1] * iw, sy, sy), o->fz = fused(c[2] * iw, 0.5f, 0.5f);
+        if (!(fabsf(o->fx) < 65536.0f) || !(fabsf(o->fy) < 65536.0f)) {   /* keeps the edge functions in 64 bits */
+            outside = 1;
+            continue;
+        }
+        o->x = round_even((o->fx - 0.5f) * 256.0f), o->y = round_even((o->fy - 0.5f) * 256.0f);
+    }
+    if (outside) atomic_store(&j->outside, 1);
+}
+
+static inline int32_t min3(int32_t a, int32_t b, int32_t c) { return a < b ? (a < c ? a : c) : (b < c ? b : c); }
+static inline int32_t max3(int32_t a, int32_t b, int32_t c) { return a > b ? (a > c ? a : c) : (b > c ? b : c); }
+
+/* triangle k's vertices, turned counter-clockwise as llvmpipe turns them (v1, v0, v2); 0 = no area */
+static int corners(const job *j, uint32_t k, const rvert *v[3])
+{
+    const uint32_t *i = j->idx + 3 * (size_t)j->tri[k];
+    const rvert *a = &j->v[i[0]], *b = &j->v[i[1]], *c = &j->v[i[2]];
+    int64_t area = (int64_t)(a->x - b->x) * (c->y - a->y) - (int64_t)(c->x - a->x) * (a->y - b->y);
+    if (area < 0) { const rvert *t = a; a = b, b = t; }
+    v[0] = a, v[1] = b, v[2] = c;
+    return area != 0;
+}
+
+/* each drawn triangle's pixel box, llvmpipe's rounding (x0 = ⌊min⌋, x1 = ⌊(max − 1)⌋ in 1/256), kept to the viewport */
+static void boxes(void *ctx, int b, int e)
+{
+    job *j = ctx;
+    for (int k = b; k < e; k++) {
+        const rvert *v[3];
+        tri_box *t = &j->tb[k];
+        t->y0 = 1, t->y1 = 0;
+        if (!corners(j, (uint32_t)k, v)) continue;
+        int x0 = min3(v[0]->x, v[1]->x, v[2]->x) >> 8, x1 = (max3(v[0]->x, v[1]->x, v[2]->x) - 1) >> 8;
+        int y0 = min3(v[0]->y, v[1]->y, v[2]->y) >> 8, y1 = (max3(v[0]->y, v[1]->y, v[2]->y) - 1) >> 8;
+        if (x0 < 0) x0 = 0;
+        if (y0 < 0) y0 = 0;
+        if (x1 > j->w - 1) x1 = j->w - 1;
+        if (y1 > j->h - 1) y1 = j->h - 1;
+        if (x0 > x1 || y0 > y1) continue;
+        t->x0 = (int16_t)x0, t->x1 = (int16_t)x1, t->y0 = (int16_t)y0, t->y1 = (int16_t)y1;
+    }
+}
+
+/* Bits n of a row, from its first pixel on: all three edge values (e at the first, falling by s
+ * per pixel) > 0. 32-bit: the caller keeps the triangle within 64 pixels. */
+static inline uint64_t row_mask(const int32_t e[3], const int32_t s[3], int n)
+{
+    uint64_t m = 0;
+#ifdef __SSE2__
+    __m128i E[3], S[3], zero = _mm_setzero_si128();
+    for (int i = 0; i < 3; i++)
+        E[i] = _mm_sub_epi32(_mm_set1_epi32(e[i]), _mm_setr_epi32(0, s[i], 2 * s[i], 3 * s[i])), S[i] = _mm_set1_epi32(4 * s[i]);
+    for (int g = 0; g < n; g += 4) {
+        __m128i in = _mm_and_si128(_mm_and_si128(_mm_cmpgt_epi32(E[0], zero), _mm_cmpgt_epi32(E[1], zero)), _mm_cmpgt_epi32(E[2], zero));
+        m |= (uint64_t)(unsigned)_mm_movemask_ps(_mm_castsi128_ps(in)) << g;
+        for (int i = 0; i < 3; i++) E[i] = _mm_sub_epi32(E[i], S[i]);
+    }
+#else
+    for (int x = 0; x < n; x++)
+        if (e[0] - s[0] * x > 0 && e[1] - s[1] * x > 0 && e[2] - s[2] * x > 0) m |= 1ull << x;
+#endif
+    return n < 64 ? m & ((1ull << n) - 1) : m;
+}
+
+/* drawn triangle k over its box's rows [r0, r1] */
+static void triangle(job *j, uint32_t k, int r0, int r1, int box[4])
+{
+    const rvert *v[3];
+    corners(j, k, v);
+    const tri_box *t = &j->tb[k];
+    int x0 = t->x0, x1 = t->x1;
+    int64_t cc[3], dx[3], dy[3];
+    for (int i = 0; i < 3; i++) {   /* half-edge functions (lp_setup_tri.c): a pixel is in where all are > 0 */
+        const rvert *p = v[i], *q = v[(i + 1) % 3];
+        dx[i] = p->y - q->y, dy[i] = p->x - q->x;   /* its dcdx, dcdy */
+        cc[i] = dx[i] * p->x - dy[i] * p->y;
+        if (dx[i] < 0 || (dx[i] == 0 && dy[i] > 0)) cc[i]++;   /* the fill convention of a framebuffer object */
+    }
+    /* depth: lp_state_setup.c's plane of z over the float positions, a0 at the pixel-centre origin */
+    const rvert *a = v[0], *b = v[1], *c = v[2];
+    float fdx01 = a->fx - b->fx, fdy01 = a->fy - b->fy, fdx20 = c->fx - a->fx, fdy20 = c->fy - a->fy;
+    float ooa = 1.0f / (fdx01 * fdy20 - fdy01 * fdx20);
+    float dz01 = a->fz - b->fz, dz20 = c->fz - a->fz;
+    float dzdx = dz01 * (fdy20 * ooa) - dz20 * (fdy01 * ooa), dzdy = (fdx01 * ooa) * dz20 - (fdx20 * ooa) * dz01;
+    float z0 = a->fz - (dzdx * (a->fx - 0.5f) + dzdy * (a->fy - 0.5f));
+    /* within 64 pixels every edge value in the box fits 32 bits (|dcdx| ≤ 2¹⁴, offsets ≤ 2¹⁴ + 256) */
+    int small = max3(a->x, b->x, c->x) - min3(a->x, b->x, c->x) < 64 * 256 && max3(a->y, b->y, c->y) - min3(a->y, b->y, c->y) < 64 * 256;
+    int32_t s32[3] = {(int32_t)(dx[0] * 256), (int32_t)(dx[1] * 256), (int32_t)(dx[2] * 256)};
+    uint32_t id = j->id[k];
+    for (int y = r0; y <= r1; y++) {
+        int64_t Y = (int64_t)y << 8;
+        uint32_t *id_row = j->out_id + (size_t)y * (size_t)j->w, *z_row = j->out_depth + (size_t)y * (size_t)j->w;
+        for (int xs = x0; xs <= x1; xs += 64) {   /* 64 pixels at a time */
+            int n = x1 - xs + 1 < 64 ? x1 - xs + 1 : 64;
+            int64_t X = (int64_t)xs << 8, e[3] = {cc[0] + dy[0] * Y - dx[0] * X, cc[1] + dy[1] * Y - dx[1] * X, cc[2] + dy[2] * Y - dx[2] * X};
+            uint64_t m = 0;
+            if (small) {
+                int32_t e32[3] = {(int32_t)e[0], (int32_t)e[1], (int32_t)e[2]};
+                m = row_mask(e32, s32, n);
+            } else {
+                for (int x = 0; x < n; x++)
+                    if (e[0] - dx[0] * 256 * x > 0 && e[1] - dx[1] * 256 * x > 0 && e[2] - dx[2] * 256 * x > 0) m |= 1ull << x;
+            }
+            for (; m; m &= m - 1) {
+                int x = xs + __builtin_ctzll(m);
+                float z = fused(dzdy, (float)y, fused(dzdx, (float)x, z0));
+                z = z > 0.0f ? (z < 1.0f ? z : 1.0f) : 0.0f;
+                uint32_t d = (uint32_t)round_even(z * 16777215.0f);
+                d = d << 8 | d >> 16;   /* as GL_UNSIGNED_INT (d / (2²⁴ − 1) = that / (2³² − 1) whichever way Mesa converts) */
+                if (d >= z_row[x]) continue;
+                z_row[x] = d, id_row[x] = id;
+                if (x < box[0]) box[0] = x;
+                if (y < box[1]) box[1] = y;
+                if (x > box[2]) box[2] = x;
+                if (y > box[3]) box[3] = y;
+            }
+        }
+    }
+}
+
+static void band(void *ctx, int b, int e)
+{
+    job *j = ctx;
+    for (int k = b; k < e; k++) {
+        int r0 = k * j->rows, r1 = r0 + j->rows - 1 < j->h - 1 ? r0 + j->rows - 1 : j->h - 1;
+        int *box = j->box[k];
+        box[0] = box[1] = 1 << 30, box[2] = box[3] = -1;
+        for (uint32_t t = 0; t < j->n; t++) {
+            const tri_box *q = &j->tb[t];
+            if (q->y1 < r0 || q->y0 > r1) continue;   /* also the empty ones (y0 > y1) */
+            triangle(j, t, q->y0 > r0 ? q->y0 : r0, q->y1 < r1 ? q->y1 : r1, box);
+        }
+    }
+}
+
+struct fl_raster {
+    int w, h;
+    uint32_t *id, *depth;   /* w × h, row 0 at the bottom (as the GL's); depth: 24-bit unorm << 8 */
+    int box[4];             /* what the last draw covered (x0 > x1: nothing) */
+    rvert *v;
+    uint32_t nv;
+    uint32_t *tri, *tid, nt;  /* the triangles drawn and their ids (room for nt) */
+    tri_box *tb;
+};
+
+void fl_raster_free(fl_raster **rp)
+{
+    fl_raster *r = *rp;
+    if (!r) return;
+    free(r->id), free(r->depth), free(r->v), free(r->tri), free(r->tb), free(r);
+    *rp = NULL;
+}
+
+static void clear_box(fl_raster *r, const int b[4])
+{
+    for (int y = b[1]; y <= b[3]; y++) {
+        size_t o = (size_t)y * (size_t)r->w + (size_t)b[0];
+        memset(r->id + o, 0, (size_t)(b[2] - b[0] + 1) * 4);
+        for (int x = 0; x <= b[2] - b[0]; x++) r->depth[o + (size_t)x] = 0xffffffffu;
+    }
+}
+
+fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indices, int w, int h, int *drawn, int dirty[4])
+{
+    *drawn = 0;
+    if (!*rp && !(*rp = calloc(1, sizeof **rp))) return fl_fail(FL_E_NOMEM, "visibility: out of memory");
+    fl_raster *r = *rp;
+    if (r->w != w || r->h != h) {
+        free(r->id), free(r->depth);
+        size_t n = (size_t)w * (size_t)h;
+        r->id = malloc(n * 4), r->depth = malloc(n * 4);
+        if (!r->id || !r->depth) { fl_raster_free(rp); return fl_fail(FL_E_NOMEM, "visibility: out of memory (%dx%d)", w, h); }
+        r->w = w, r->h = h;
+        int all[4] = {0, 0, w - 1, h - 1};
+        clear_box(r, all);
+        memcpy(r->box, all, sizeof all);   /* the whole texture is uploaded once */
+    }
+    if (r->nv < fr->vertex_count) {
+        free(r->v);
+        if (!(r->v = malloc((size_t)fr->vertex_count * sizeof *r->v))) { r->nv = 0; return fl_fail(FL_E_NOMEM, "visibility: out of memory"); }
+        r->nv = fr->vertex_count;
+    }
+    uint32_t n = 0;   /* the triangles in draw order: fl_pass_visible.c's draw_ids, one range per material slot */
+    for (int i = 0; fr->ranges && i < fr->range_count && i < FL_VISIBLE_SLOTS; i++)
+        if (!fr->ranges[i].hidden) n += fr->ranges[i].count / 3;
+    if (!fr->ranges) n = fr->index_count / 3;
+    if (r->nt < n) {
+        free(r->tri), free(r->tb);
+        r->tri = malloc((size_t)n * 2 * sizeof(uint32_t) + 8), r->tb = malloc((size_t)n * sizeof(tri_box) + 8);
+        r->nt = r->tri && r->tb ? n : 0;
+        if (!r->nt) return fl_fail(FL_E_NOMEM, "visibility: out of memory (%u triangles)", n);
+    }
+    r->tid = r->tri + r->nt;
+    n = 0;
+    if (!fr->ranges)
+        for (uint32_t t = fr->first_index / 3; t < (fr->first_index + fr->index_count) / 3; t++) r->tri[n] = t, r->tid[n++] = t * FL_VISIBLE_SLOTS + 1u;
+    for (int i = 0; fr->ranges && i < fr->range_count && i < FL_VISIBLE_SLOTS; i++) {
+        if (fr->ranges[i].hidden) continue;
+        for (uint32_t t = fr->ranges[i].first / 3, e = t + fr->ranges[i].count / 3; t < e; t++)
+            r->tri[n] = t, r->tid[n++] = t * FL_VISIBLE_SLOTS + (uint32_t)i + 1u;
+    }
+    job *j = calloc(1, sizeof *j);
+    if (!j) return fl_fail(FL_E_NOMEM, "visibility: out of memory");
+    j->pos = fr->displaced_px, j->mvp = fr->view->mvp, j->idx = indices, j->v = r->v, j->nv = fr->vertex_count;
+    j->n = n, j->tri = r->tri, j->id = r->tid, j->tb = r->tb;
+    j->w = w, j->h = h, j->rows = (h + BANDS - 1) / BANDS, j->out_id = r->id, j->out_depth = r->depth;
+    fl_threads_run(fr->pool, (int)j->nv, 4096, vertices, j);
+    if (atomic_load(&j->outside)) { free(j); return FL_OK; }
+    fl_threads_run(fr->pool, (int)n, 4096, boxes, j);
+    int prev[4];
+    memcpy(prev, r->box, sizeof prev);
+    if (prev[0] <= prev[2]) clear_box(r, prev);
+    fl_threads_run(fr->pool, BANDS, 1, band, j);
+    int *b = r->box;
+    b[0] = b[1] = 1 << 30, b[2] = b[3] = -1;
+    for (int k = 0; k < BANDS; k++) {
+        const int *q = j->box[k];
+        if (q[0] > q[2]) continue;
+        if (q[0] < b[0]) b[0] = q[0];
+        if (q[1] < b[1]) b[1] = q[1];
+        if (q[2] > b[2]) b[2] = q[2];
+        if (q[3] > b[3]) b[3] = q[3];
+    }
+    free(j);
+    /* what changed: the last box (cleared) and this one */
+    memcpy(dirty, b, 4 * sizeof(int));
+    if (prev[0] <= prev[2]) {
+        if (b[0] > b[2]) memcpy(dirty, prev, sizeof prev);
+        else for (int k = 0; k < 2; k++) {
+            if (prev[k] < dirty[k]) dirty[k] = prev[k];
+            if (prev[k + 2] > dirty[k + 2]) dirty[k + 2] = prev[k + 2];
+        }
+    }
+    *drawn = 1;
+    return FL_OK;
+}
+
+const uint32_t *fl_raster_id_px(const fl_raster *r) { return r->id; }
+const uint32_t *fl_raster_depth_px(const fl_raster *r) { return r->depth; }
+void fl_raster_box(const fl_raster *r, int box[4]) { memcpy(box, r->box, sizeof r->box); }
+void fl_raster_invalidate(fl_raster *r)
+{
+    if (r) r->box[0] = r->box[1] = 0, r->box[2] = r->w - 1, r->box[3] = r->h - 1;
+}
