@@ -458,7 +458,24 @@ int fl_compose_sparse_kernel(const fl_sparse_maps *s, const float *weights, floa
     return 1;
 }
 
-typedef struct interp_job { const fl_sparse_maps *s; const float *const *keys; const float *c; float *out; } interp_job;
+typedef struct interp_job { const fl_sparse_maps *s; const float *const *keys; const float *c; float *out; int wide; } interp_job;
+
+#ifdef FL_HAVE_X86
+/* fl_interp_cpu on one tile row (8 texels, 2 × 4 per register): RGB = ((c0·K0 + c1·K1) + c2·K2) + c3·K3
+ * as it sums (no FMA), A = the max of the keys' A (vmaxps picks as its ?: does) */
+__attribute__((target("avx512f"))) static void interp_row_avx512(const float *const k4[4], const float c[4], float *out)
+{
+    const __m512 c0 = _mm512_set1_ps(c[0]), c1 = _mm512_set1_ps(c[1]), c2 = _mm512_set1_ps(c[2]), c3 = _mm512_set1_ps(c[3]);
+    for (int q = 0; q < 32; q += 16) {
+        __m512 a = _mm512_loadu_ps(k4[0] + q), b = _mm512_loadu_ps(k4[1] + q), d = _mm512_loadu_ps(k4[2] + q),
+               e = _mm512_loadu_ps(k4[3] + q);
+        __m512 rgb = _mm512_add_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(c0, a), _mm512_mul_ps(c1, b)), _mm512_mul_ps(c2, d)),
+                                   _mm512_mul_ps(c3, e));
+        __m512 A = _mm512_max_ps(_mm512_max_ps(a, b), _mm512_max_ps(d, e));
+        _mm512_storeu_ps(out + q, _mm512_mask_blend_ps(0x8888, rgb, A));
+    }
+}
+#endif
 
 static void interp_tiles(void *ctx, int k0, int k1)
 {
@@ -470,6 +487,12 @@ static void interp_tiles(void *ctx, int k0, int k1)
         for (int y = 0; y < ny; y++) {
             size_t off = ((size_t)(by + y) * (size_t)s->w + (size_t)bx) * 4;
             const float *const k4[4] = {jb->keys[0] + off, jb->keys[1] + off, jb->keys[2] + off, jb->keys[3] + off};
+#ifdef FL_HAVE_X86
+            if (jb->wide && nx == T) {
+                interp_row_avx512(k4, jb->c, jb->out + off);
+                continue;
+            }
+#endif
             fl_interp_cpu((size_t)nx, k4, jb->c, jb->out + off);
         }
     }
@@ -478,6 +501,6 @@ static void interp_tiles(void *ctx, int k0, int k1)
 void fl_interp_sparse(const fl_sparse_maps *s, const float *const keys[4], const float c[4], fl_threads *t, float *out)
 {
     if (!s || !keys || !c || !out) return;
-    interp_job jb = {s, keys, c, out};
+    interp_job jb = {s, keys, c, out, kernel(2) != NULL};
     fl_threads_run(t, s->tiles, 16, interp_tiles, &jb);
 }
