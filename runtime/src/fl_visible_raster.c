@@ -33,6 +33,7 @@ typedef struct rvert {
 enum { BANDS = 16 };   /* rows in bands, each band written by one thread: the same pixels on any thread count */
 
 typedef struct tri_box { int16_t x0, y0, x1, y1; } tri_box;   /* pixels the triangle may cover (y0 > y1: none) */
+typedef struct tri_verts { rvert v[3]; } tri_verts;            /* its corners, counter-clockwise, side by side for the bands */
 
 typedef struct job {
     const float *pos, *mvp;
@@ -41,6 +42,7 @@ typedef struct job {
     uint32_t nv, n;               /* vertices; triangles drawn, in draw order */
     const uint32_t *tri, *id;     /* per triangle drawn: its index in idx / 3, its id */
     tri_box *tb;
+    tri_verts *tv;
     int w, h, rows;
     uint32_t *out_id, *out_depth;
     int box[BANDS][4];
@@ -109,6 +111,7 @@ static void boxes(void *ctx, int b, int e)
         tri_box *t = &j->tb[k];
         t->y0 = 1, t->y1 = 0;
         if (!corners(j, (uint32_t)k, v)) continue;
+        for (int i = 0; i < 3; i++) j->tv[k].v[i] = *v[i];
         int x0 = min3(v[0]->x, v[1]->x, v[2]->x) >> 8, x1 = (max3(v[0]->x, v[1]->x, v[2]->x) - 1) >> 8;
         int y0 = min3(v[0]->y, v[1]->y, v[2]->y) >> 8, y1 = (max3(v[0]->y, v[1]->y, v[2]->y) - 1) >> 8;
         if (x0 < 0) x0 = 0;
@@ -144,8 +147,7 @@ static inline uint64_t row_mask(const int32_t e[3], const int32_t s[3], int n)
 /* drawn triangle k over its box's rows [r0, r1] */
 static void triangle(job *j, uint32_t k, int r0, int r1, int box[4])
 {
-    const rvert *v[3];
-    corners(j, k, v);
+    const rvert *v[3] = {&j->tv[k].v[0], &j->tv[k].v[1], &j->tv[k].v[2]};
     const tri_box *t = &j->tb[k];
     int x0 = t->x0, x1 = t->x1;
     int64_t cc[3], dx[3], dy[3];
@@ -220,13 +222,14 @@ struct fl_raster {
     uint32_t nv;
     uint32_t *tri, *tid, nt;  /* the triangles drawn and their ids (room for nt) */
     tri_box *tb;
+    tri_verts *tv;
 };
 
 void fl_raster_free(fl_raster **rp)
 {
     fl_raster *r = *rp;
     if (!r) return;
-    free(r->id), free(r->depth), free(r->v), free(r->tri), free(r->tb), free(r);
+    free(r->id), free(r->depth), free(r->v), free(r->tri), free(r->tb), free(r->tv), free(r);
     *rp = NULL;
 }
 
@@ -264,9 +267,10 @@ fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indi
         if (!fr->ranges[i].hidden) n += fr->ranges[i].count / 3;
     if (!fr->ranges) n = fr->index_count / 3;
     if (r->nt < n) {
-        free(r->tri), free(r->tb);
+        free(r->tri), free(r->tb), free(r->tv);
         r->tri = malloc((size_t)n * 2 * sizeof(uint32_t) + 8), r->tb = malloc((size_t)n * sizeof(tri_box) + 8);
-        r->nt = r->tri && r->tb ? n : 0;
+        r->tv = malloc((size_t)n * sizeof(tri_verts) + 8);
+        r->nt = r->tri && r->tb && r->tv ? n : 0;
         if (!r->nt) return fl_fail(FL_E_NOMEM, "visibility: out of memory (%u triangles)", n);
     }
     r->tid = r->tri + r->nt;
@@ -281,7 +285,7 @@ fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indi
     job *j = calloc(1, sizeof *j);
     if (!j) return fl_fail(FL_E_NOMEM, "visibility: out of memory");
     j->pos = fr->displaced_px, j->mvp = fr->view->mvp, j->idx = indices, j->v = r->v, j->nv = fr->vertex_count;
-    j->n = n, j->tri = r->tri, j->id = r->tid, j->tb = r->tb;
+    j->n = n, j->tri = r->tri, j->id = r->tid, j->tb = r->tb, j->tv = r->tv;
     j->w = w, j->h = h, j->rows = (h + BANDS - 1) / BANDS, j->out_id = r->id, j->out_depth = r->depth;
     fl_threads_run(fr->pool, (int)j->nv, 4096, vertices, j);
     if (atomic_load(&j->outside)) { free(j); return FL_OK; }
