@@ -149,6 +149,12 @@ void fl_pass_shadow_uniforms(GLuint prog, const fl_frame *fr, int unit);
 #define FL_VSM_BIAS 0.0015f         /* light depth (of the bounds' diameter): receivers this close to the mean are lit */
 void fl_pass_up(const fl_frame *fr, float up[3]);   /* the package's up axis */
 void fl_pass_unbind(int units);      /* unbind 2D texture units 0..units-1 and the program */
+/* A full-target quad drawn between these runs only where the attached depth is < 1 (the covered
+ * pixels or texels: a visibility buffer's, the irradiance pass's coverage): the quad at depth 1
+ * passes GL_GREATER, read-only, and llvmpipe skips the other blocks before shading. End: GL_LESS,
+ * writes on, depth test off. */
+void fl_pass_covered_begin(void);
+void fl_pass_covered_end(void);
 
 /* The passes, in the order fl_render.c runs them. */
 extern const fl_pass_ops fl_pass_surface;     /* fl_pass_surface.c: normal map + wrinkle factor s (quality ≥ 1) */
@@ -161,9 +167,6 @@ extern const fl_pass_ops fl_pass_parts;       /* fl_pass_parts.c: eyes, teeth, t
 /* Draw every visible part at fr->part_matrices with prog (built from parts.vert), whose
  * u_mvp the caller set: the shadow pass's occluders. No-op when the parts are off. */
 fl_status fl_pass_parts_draw(const fl_frame *fr, GLuint prog);
-
-/* The composition of one draw with material m (issue 11: one call per part). */
-fl_status fl_pass_final_draw(fl_pass *p, const fl_frame *fr, const fl_material *m);
 
 /* fl_pass_visible.c: the composition through a visibility buffer (fr->displaced_vbo set). */
 typedef struct fl_visible fl_visible;

@@ -1,14 +1,15 @@
 /* fl_pass_final.c: the composition (final.frag) into the application's framebuffer: the
  * displaced face with skin diffuse (blurred irradiance when the scatter pass ran), two-lobe
  * specular, key/fill/rim + ambient, filmic tone mapping and sRGB. Always runs. The material
- * comes from fr->material (issue 11 draws each part with its own: fl_pass_final_draw). */
+ * comes from fr->material (issue 11 draws each part with its own: final_draw per range). */
 #include "fl_pass.h"
 
 #include <stdio.h>
 
-typedef struct final_state { fl_pass_variants prog, depth; GLenum depth_func; fl_visible *visible; } final_state;
+typedef struct final_state { fl_pass_variants prog, depth; fl_visible *visible; } final_state;
 
-fl_status fl_pass_final_draw(fl_pass *p, const fl_frame *fr, const fl_material *m)
+/* one draw of the composition with material m, depth-tested with `depth_func` (GL_LEQUAL after the pre-pass) */
+static fl_status final_draw(fl_pass *p, const fl_frame *fr, const fl_material *m, GLenum depth_func)
 {
     final_state *s = p->state;
     GLuint prog = 0;
@@ -37,23 +38,23 @@ fl_status fl_pass_final_draw(fl_pass *p, const fl_frame *fr, const fl_material *
     flgl.Uniform4f(flgl.GetUniformLocation(prog, "u_albedo_override"), m->albedo_override[0], m->albedo_override[1],
                    m->albedo_override[2], m->albedo_override[3]);
     flgl.Enable(GL_DEPTH_TEST);
-    flgl.DepthFunc(s->depth_func ? s->depth_func : GL_LESS);
+    flgl.DepthFunc(depth_func);
     st = fl_pass_draw_face(fr, prog, fr->view->mvp);
     fl_pass_unbind(3 + FL_SURFACE_UNITS + 2);   /* 0..8 */
     return st ? st : fl_gl_check("final composition");
 }
 
-/* depth_prog = 0: the composition of each range; else only its depth with that program */
+/* depth_prog = 0: the composition of each range (after the depth pre-pass: GL_LEQUAL); else only its depth with that program */
 static fl_status draw_ranges(fl_pass *p, fl_frame *fr, GLuint depth_prog)
 {
-    if (!fr->ranges) return depth_prog ? fl_pass_draw_face(fr, depth_prog, fr->view->mvp) : fl_pass_final_draw(p, fr, fr->material);
+    if (!fr->ranges) return depth_prog ? fl_pass_draw_face(fr, depth_prog, fr->view->mvp) : final_draw(p, fr, fr->material, GL_LEQUAL);
     /* a model's own parts (issue 11): one draw per material range */
     fl_frame sub = *fr;
     fl_status st = FL_OK;
     for (int i = 0; i < fr->range_count && !st; i++) {
         if (fr->ranges[i].hidden || !fr->ranges[i].count) continue;
         sub.first_index = fr->ranges[i].first, sub.index_count = fr->ranges[i].count;
-        st = depth_prog ? fl_pass_draw_face(&sub, depth_prog, fr->view->mvp) : fl_pass_final_draw(p, &sub, &fr->ranges[i].material);
+        st = depth_prog ? fl_pass_draw_face(&sub, depth_prog, fr->view->mvp) : final_draw(p, &sub, &fr->ranges[i].material, GL_LEQUAL);
     }
     return st;
 }
@@ -75,9 +76,7 @@ static fl_status final_run(fl_pass *p, fl_frame *fr)
     flgl.ColorMask(GL_FALSE, GL_FALSE, GL_FALSE, GL_FALSE);
     st = draw_ranges(p, fr, depth);
     flgl.ColorMask(GL_TRUE, GL_TRUE, GL_TRUE, GL_TRUE);
-    s->depth_func = GL_LEQUAL;
     if (!st) st = draw_ranges(p, fr, 0);
-    s->depth_func = GL_LESS;
     flgl.DepthFunc(GL_LESS);
     flgl.UseProgram(0);
     return st;

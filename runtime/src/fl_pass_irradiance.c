@@ -10,7 +10,7 @@
 
 typedef struct irr_state {
     int size;
-    GLuint irr, stretch, depth, fbo;   /* depth: 0.5 where a triangle covers the texel (fr->coverage_depth) */
+    GLuint irr, stretch, depth, fbo;   /* depth (GL path; the CPU path's is fl_visible's): < 1 where a triangle covers the texel (fr->coverage_depth) */
     GLuint chart_vbo[FL_MAX_LODS];
     fl_pass_variants prog, vis_prog;
     fl_visible *visible;   /* the CPU path's texture-space visibility buffer (fl_pass_visible.c) */
@@ -94,12 +94,13 @@ static fl_status build(fl_pass *p, const fl_frame *fr)
     fl_status st = fl_pass_texture(p, GL_RGBA32F, s->size, s->size, 1, &s->irr);
     if (!st) st = fl_pass_texture(p, GL_RGBA32F, s->size, s->size, 0, &s->stretch);
     GLuint t[2] = {s->irr, s->stretch};
-    if (!st) st = fl_gl_texture_2d(GL_DEPTH_COMPONENT24, s->size, s->size, GL_DEPTH_COMPONENT, GL_UNSIGNED_INT, NULL, 0, &s->depth);
-    if (!st) p->gpu_bytes += (size_t)s->size * (size_t)s->size * 4, p->textures++;
+    int own_depth = !(fr->displaced_vbo && fr->ibo);   /* the CPU path's coverage is the visibility buffer's depth */
+    if (!st && own_depth) st = fl_gl_texture_2d(GL_DEPTH_COMPONENT24, s->size, s->size, GL_DEPTH_COMPONENT, GL_UNSIGNED_INT, NULL, 0, &s->depth);
+    if (!st && own_depth) p->gpu_bytes += (size_t)s->size * (size_t)s->size * 4, p->textures++;
     if (!st) st = fl_pass_fbo(t, 2, s->size, s->size, NULL, &s->fbo);
     if (st) return st;
     flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo);
-    flgl.FramebufferTexture2D(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, GL_TEXTURE_2D, s->depth, 0);
+    if (own_depth) flgl.FramebufferTexture2D(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, GL_TEXTURE_2D, s->depth, 0);
     GLenum c = flgl.CheckFramebufferStatus(GL_FRAMEBUFFER);
     flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
     return c == GL_FRAMEBUFFER_COMPLETE ? fl_gl_check("irradiance pass targets")

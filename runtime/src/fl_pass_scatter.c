@@ -130,14 +130,8 @@ fl_status fl_scatter_gl(fl_pass *p, GLuint irradiance, GLuint stretch, int size,
     }
     flgl.UseProgram(pr);
     flgl.Viewport(0, 0, size, size);
-    if (s->coverage) {   /* the quad at depth 1 passes where the mask is nearer: the surface */
-        flgl.Enable(GL_DEPTH_TEST);
-        flgl.DepthFunc(GL_GREATER);
-        flgl.DepthMask(GL_FALSE);
-        flgl.DepthRange(1.0, 1.0);
-    } else {
-        flgl.Disable(GL_DEPTH_TEST);
-    }
+    if (s->coverage) fl_pass_covered_begin();   /* the surface's texels only */
+    else flgl.Disable(GL_DEPTH_TEST);
     fl_pass_bind(pr, "u_stretch", 1, stretch);
     GLuint prev = irradiance;
     float done = 0.0f;
@@ -163,10 +157,7 @@ fl_status fl_scatter_gl(fl_pass *p, GLuint irradiance, GLuint stretch, int size,
         prev = s->g[c];
     }
     fl_pass_unbind(3);
-    flgl.DepthRange(0.0, 1.0);
-    flgl.DepthMask(GL_TRUE);
-    flgl.DepthFunc(GL_LESS);
-    flgl.Disable(GL_DEPTH_TEST);
+    fl_pass_covered_end();
     flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
     if (!st) *out = s->acc[1];   /* step 5 wrote acc[1] */
     return st ? st : fl_gl_check("scatter pass");

@@ -214,18 +214,12 @@ static void bind_point(GLuint prog, const fl_visible *v, const fl_frame *fr, GLu
     flgl.Uniform2f(flgl.GetUniformLocation(prog, "u_size"), (float)w, (float)h);
 }
 
-/* One quad over the covered pixels (the depth attached is < 1 there: the quad at depth 1 passes
- * GL_GREATER, read-only; llvmpipe skips the other 2×4 groups before shading), then unbind. */
+/* One quad over the covered pixels (fl_pass_covered_begin), then unbind. */
 static fl_status draw_covered(int units)
 {
-    flgl.Enable(GL_DEPTH_TEST);
-    flgl.DepthFunc(GL_GREATER);
-    flgl.DepthMask(GL_FALSE);
-    flgl.DepthRange(1.0, 1.0);
+    fl_pass_covered_begin();
     fl_status st = fl_gl_quad_draw();
-    flgl.DepthRange(0.0, 1.0);
-    flgl.DepthMask(GL_TRUE);
-    flgl.DepthFunc(GL_LESS);
+    fl_pass_covered_end();
     for (int u = 1; u <= 3; u++) {
         flgl.ActiveTexture(GL_TEXTURE0 + (GLenum)u);
         flgl.BindTexture(GL_TEXTURE_BUFFER, 0);
@@ -342,6 +336,8 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
     if (cpu) scissor(box, fr->viewport[0], fr->viewport[1]);
     else if (scissor_on) flgl.Enable(GL_SCISSOR_TEST);
     GLuint cp = v->copy.id;
+    flgl.Enable(GL_DEPTH_TEST);   /* in front of what the application drew */
+    flgl.DepthFunc(GL_LESS);
     flgl.UseProgram(cp);
     fl_pass_bind(cp, "u_shaded", 0, v->shaded);
     fl_pass_bind(cp, "u_depth", 1, v->depth);

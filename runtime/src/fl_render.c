@@ -336,6 +336,22 @@ void fl_pass_unbind(int units)
     flgl.UseProgram(0);
 }
 
+void fl_pass_covered_begin(void)
+{
+    flgl.Enable(GL_DEPTH_TEST);
+    flgl.DepthFunc(GL_GREATER);
+    flgl.DepthMask(GL_FALSE);
+    flgl.DepthRange(1.0, 1.0);
+}
+
+void fl_pass_covered_end(void)
+{
+    flgl.DepthRange(0.0, 1.0);
+    flgl.DepthMask(GL_TRUE);
+    flgl.DepthFunc(GL_LESS);
+    flgl.Disable(GL_DEPTH_TEST);
+}
+
 void fl_pass_surface_uniforms(GLuint prog, const fl_frame *fr, int unit)
 {
     fl_pass_bind(prog, "u_normal_map", unit, fr->normal_tex);
