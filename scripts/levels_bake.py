@@ -86,7 +86,8 @@ def load_ict(data: Path):
 
     neutral_path = data / "generic_neutral_mesh.obj"
     mesh = load_mesh(neutral_path)
-    fast = _ObjTargets(neutral_path, mesh)
+    fast = _ObjTargets(neutral_path)
+    fast.bind(mesh)
     sources = []
     for f in _shape_files((str(data),), neutral_path):
         d = fast.displacement(f)

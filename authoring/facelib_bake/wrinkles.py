@@ -82,6 +82,39 @@ def _strain_terms(rgba: np.ndarray, spacing: float):
     return dTdu, 0.5 * (dTdv + dBdu), dBdv
 
 
+def _neighbours(mask: np.ndarray, idx: np.ndarray, step: int, has_p: np.ndarray, has_m: np.ndarray):
+    """(next, previous flat texel of each of `idx`, `step` apart; whether each is in the mask),
+    `has_p` / `has_m`: where the next / previous texel lies inside the map."""
+    n = len(mask)
+    ip, im = np.minimum(idx + step, n - 1), np.maximum(idx - step, 0)
+    return ip, im, has_p & mask[ip], has_m & mask[im]
+
+
+def _diff_at(a: np.ndarray, idx: np.ndarray, nb) -> np.ndarray:
+    """_diff at the flat texels `idx` of the mask (a flat, nb = _neighbours): the same sums."""
+    ip, im, mp, mm = nb
+    p, m, x = a[ip], a[im], a[idx]
+    return np.where(mp & mm, (p - m) * 0.5, np.where(mp, p - x, np.where(mm, x - m, 0.0)))
+
+
+def _strain_at(rgba: np.ndarray, spacing: float):
+    """_strain_terms' (e_uu, e_uv, e_vv) at the texels with A > 0 only, and their flat indices."""
+    H, W = rgba.shape[:2]
+    flat = rgba.reshape(H * W, 4)
+    alpha = flat[:, 3]
+    mask = alpha > 0
+    idx = np.flatnonzero(mask)
+    dT, dB = flat[:, 0] * alpha, flat[:, 1] * alpha
+    row, col = idx // W, idx % W
+    along_u = _neighbours(mask, idx, 1, col < W - 1, col > 0)
+    along_v = _neighbours(mask, idx, W, row < H - 1, row > 0)
+    dTdu = _diff_at(dT, idx, along_u) / spacing
+    dBdu = _diff_at(dB, idx, along_u) / spacing
+    dTdv = -_diff_at(dT, idx, along_v) / spacing     # v grows upwards, rows downwards
+    dBdv = -_diff_at(dB, idx, along_v) / spacing
+    return dTdu, 0.5 * (dTdv + dBdu), dBdv, idx
+
+
 def _regions(weight: np.ndarray, direction: np.ndarray):
     """Connected regions where weight > 0: (bounding box (slice, slice), the region's mask in
     it, unit main direction in (u, v), mean weight). Each region is worked on its own box:
@@ -89,11 +122,12 @@ def _regions(weight: np.ndarray, direction: np.ndarray):
     from scipy import ndimage
 
     lab, n = ndimage.label(weight > 0)
+    sizes = np.bincount(lab.ravel(), minlength=n + 1)       # small regions skipped before any work
     out = []
     for r, box in enumerate(ndimage.find_objects(lab), start=1):
-        m = lab[box] == r
-        if m.sum() < MIN_TEXELS:
+        if sizes[r] < MIN_TEXELS:
             continue
+        m = lab[box] == r
         w = weight[box][m]
         d = direction[box][m]
         tensor = np.einsum("i,ij,ik->jk", w, d, d)        # sign-free mean of the directions
@@ -150,22 +184,27 @@ class WrinkleSynth:
 
     def regions(self, rgba: np.ndarray) -> tuple[tuple, list, list]:
         """One map's (shape, compressed regions, stretched regions); `add_regions` collects
-        them (a bake worker computes them, the parent collects them in map order). The 2×2
-        strain's eigenvalues in closed form (np.linalg.eigh's answers, ~10× faster on 512²
-        maps); its direction is worked out only where a region can be (the strain passes
-        MIN_STRAIN)."""
-        a, b, c = _strain_terms(rgba.astype(np.float64), self.spacing)
+        them (a bake worker computes them, the parent collects them in map order). The strain
+        is worked out at the texels with A > 0 only (elsewhere it is 0 and no region can be:
+        the same numbers as _strain_terms over the whole map, a third of the work), its
+        eigenvalues in closed form (np.linalg.eigh's answers, ~10× faster) and its direction
+        only where a region can be (the strain passes MIN_STRAIN)."""
+        H, W = rgba.shape[:2]
+        a, b, c, idx = _strain_at(rgba.astype(np.float64), self.spacing)
         mean, r = 0.5 * (a + c), np.hypot(0.5 * (a - c), b)
         lo, hi = mean - r, mean + r                      # ascending
-        comp = np.where(-lo > MIN_STRAIN, -lo, 0.0)
-        stre = np.where(hi > MIN_STRAIN, hi, 0.0)
-        at = (comp > 0) | (stre > 0)
+        comp_m = np.where(-lo > MIN_STRAIN, -lo, 0.0)
+        stre_m = np.where(hi > MIN_STRAIN, hi, 0.0)
+        at = (comp_m > 0) | (stre_m > 0)
         th = 0.5 * np.arctan2(2.0 * b[at], a[at] - c[at])          # the larger value's direction
         cs, sn = np.cos(th), np.sin(th)
-        vcomp, vstre = np.zeros(rgba.shape[:2] + (2,)), np.zeros(rgba.shape[:2] + (2,))
-        vcomp[at] = np.stack([-sn, cs], axis=1)          # the smaller value's (a vector's sign is free)
-        vstre[at] = np.stack([cs, sn], axis=1)           # the larger value's
-        return rgba.shape[:2], _regions(comp, vcomp), _regions(stre, vstre)
+        comp, stre = np.zeros(H * W), np.zeros(H * W)
+        comp[idx], stre[idx] = comp_m, stre_m
+        vcomp, vstre = np.zeros((H * W, 2)), np.zeros((H * W, 2))
+        vcomp[idx[at]] = np.stack([-sn, cs], axis=1)     # the smaller value's (a vector's sign is free)
+        vstre[idx[at]] = np.stack([cs, sn], axis=1)      # the larger value's
+        return (rgba.shape[:2], _regions(comp.reshape(H, W), vcomp.reshape(H, W, 2)),
+                _regions(stre.reshape(H, W), vstre.reshape(H, W, 2)))
 
     def add_regions(self, regions) -> None:
         self.shape = regions[0]

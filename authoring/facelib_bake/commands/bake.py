@@ -50,36 +50,128 @@ def _shape_files(items: tuple[str, ...], neutral: Path) -> list[Path]:
 # than ^ in MULTILINE mode.
 _V_LINE = re.compile(rb"\nv ([^\n]*)")
 _REST_DROP = re.compile(rb"\n(?:v [^\n]*|#[^\n]*|[ \t\x0b\x0c]*)(?=\n|\Z)")
+# a face line's vertex indices: the first number of each `v`, `v/vt`, `v//vn`, `v/vt/vn` token
+_USEMTL_OR_F = re.compile(rb"\n(usemtl|f)[ \t]([^\n]*)")
+_F_TOKEN = re.compile(rb"[ \t](-?\d+)(?:/(-?\d*))?")
+_VT_LINE = re.compile(rb"\nvt ([^\n]*)")
+
+
+def _v_block(text: bytes) -> tuple[int, int] | None:
+    """[start, end) of the text's `v` lines when they are one run of lines (ICT-FaceKit's and
+    most exporters' layout), else None."""
+    i0 = 0 if text.startswith(b"v ") else text.find(b"\nv ") + 1
+    if i0 == 0 and not text.startswith(b"v "):
+        return None
+    i1 = text.find(b"\n", text.rfind(b"\nv ") + 1)
+    i1 = len(text) if i1 < 0 else i1
+    block = memoryview(text)[i0:i1]
+    if bytes(block).count(b"\n") != bytes(block).count(b"\nv "):
+        return None
+    return i0, i1
 
 
 class _ObjTargets:
     """Fast path for OBJ targets that repeat the neutral's every non-`v` line (same faces,
-    same UVs, same materials: ICT-FaceKit's 57 shapes): only their `v` lines are parsed.
-    Which OBJ vertex each render vertex is comes from loading, once, a copy of the neutral
-    whose `v` lines hold their own index (positions cannot tell it: ICT has 468 coincident
-    vertices, lash roots on skin, that targets move apart). Anything else goes through the
-    full loader (load_target)."""
+    same UVs, same materials: ICT-FaceKit's 57 shapes): only their `v` lines are parsed, and
+    of those only the lines whose text differs from the neutral's (the rest are the neutral's
+    numbers, bit for bit). Reading a target's positions (`positions`) needs no mesh, so it
+    can run while the neutral loads; `bind(mesh)` then says which OBJ vertex each render
+    vertex is: by position and part, where those tell them apart (ICT has 468 coincident
+    vertices, lash roots on skin, that targets move apart: they lie in different parts), else
+    by loading, once, a copy of the neutral whose `v` lines hold their own index. Anything
+    else goes through the full loader (load_target)."""
 
-    def __init__(self, neutral_path: Path, mesh, indexed=None):
-        """`indexed`: index_mesh(neutral_path) being loaded already (a workers.Task)."""
+    def __init__(self, neutral_path: Path):
         self.ok = False
+        self.path = neutral_path
         if neutral_path.suffix.lower() != ".obj":
             return
         try:
             text = neutral_path.read_bytes()
         except OSError:
             return
-        self.key = self._rest_hash(text)
-        P = self._v(text)
-        if len(P) == 0:
+        if b"\r" in text:                  # the line ends bytes.splitlines knows
+            text = text.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+        self.text = text
+        v, self.key = self._split(text)
+        self.P = self._v(v)
+        if len(self.P) == 0:
             return
-        im = indexed.result() if indexed is not None else self.index_mesh(neutral_path)
-        if im is None or im.faces.shape != mesh.faces.shape or not np.array_equal(im.faces, mesh.faces):
-            return
-        index = np.rint(im.positions[:, 0]).astype(np.int64)
-        if index.min() < 0 or index.max() >= len(P) or not np.array_equal(P[index], mesh.positions):
-            return
-        self.index, self.n_obj, self.neutral, self.ok = index, len(P), mesh.positions, True
+        self.block = _v_block(text)
+        if self.block is not None:
+            i0, i1 = self.block
+            self.head, self.tail = text[:i0], text[i1:]
+            self.lines = np.array(text[i0:i1].split(b"\n"))
+            if len(self.lines) != len(self.P):
+                self.block = None
+        self.ok = True
+
+    def bind(self, mesh, indexed=None) -> bool:
+        """Which OBJ vertex each of `mesh`'s render vertices is (False: no fast path).
+        `indexed`: index_mesh(path) being loaded already (a workers.Task), or None."""
+        if not self.ok:
+            return False
+        self.ok = False
+        index = self._index_by_part(mesh) if indexed is None else None
+        if index is None:
+            im = indexed.result() if indexed is not None else self.index_mesh(self.path)
+            if im is None or im.faces.shape != mesh.faces.shape or not np.array_equal(im.faces, mesh.faces):
+                return False
+            index = np.rint(im.positions[:, 0]).astype(np.int64)
+        if index.min() < 0 or index.max() >= len(self.P) or not np.array_equal(self.P[index], mesh.positions):
+            return False
+        self.index, self.neutral, self.ok = index, mesh.positions, True
+        return True
+
+    def _index_by_part(self, mesh) -> np.ndarray | None:
+        """The OBJ vertex of each render vertex, from its position, UV and part: the faces of
+        each `usemtl` group name the (`v`, `vt`) pairs that part's render vertices are; a
+        render vertex is the one pair of its part with its position and UV (None where two
+        `v` share all three, or the groups are not the mesh's parts)."""
+        part_of = {p: i for i, p in enumerate(mesh.parts)}
+        groups: dict[int, list[bytes]] = {}
+        cur = None
+        for kind, rest in _USEMTL_OR_F.findall(b"\n" + self.text):
+            if kind == b"usemtl":
+                cur = part_of.get(rest.strip().decode(errors="replace"))
+                if cur is None:
+                    return None
+            elif cur is None:
+                return None
+            else:
+                groups.setdefault(cur, []).append(rest)
+        if not groups:
+            return None
+        cols, part = [], []
+        for q, lines in groups.items():
+            tok = _F_TOKEN.findall(b" " + b" ".join(lines))
+            cols += tok
+            part.append(np.full(len(tok), q, dtype=np.int64))
+        tok = np.array(cols, dtype=bytes).reshape(-1, 2)
+        v, part = tok[:, 0].astype(np.int64) - 1, np.concatenate(part)
+        keys = [part]
+        if mesh.uv is not None:
+            vt_text = _VT_LINE.findall(b"\n" + self.text)
+            if (tok[:, 1] == b"").any() or not vt_text:
+                return None
+            t = tok[:, 1].astype(np.int64) - 1
+            VT = self._v(vt_text, 2)
+            if t.min() < 0 or t.max() >= len(VT):
+                return None
+            keys = [VT[t] + 0.0, part]
+        if v.min() < 0 or v.max() >= len(self.P):        # relative (negative) indices: the loader
+            return None
+        obj = np.c_[(self.P[v] + 0.0, *keys)]               # + 0.0: -0 and 0 the same bytes
+        ren = np.c_[(mesh.positions + 0.0, *([mesh.uv + 0.0] if mesh.uv is not None else []), mesh.vertex_part())]
+        rows = np.ascontiguousarray(np.r_[obj, ren]).view(np.dtype((np.void, 8 * obj.shape[1]))).ravel()
+        _, first, inv = np.unique(rows, return_index=True, return_inverse=True)
+        inv = inv.ravel()
+        of = np.full(len(first), -1, dtype=np.int64)
+        of[inv[:len(v)]] = v
+        if (of[inv[:len(v)]] != v).any():                   # two `v` with one key
+            return None
+        index = of[inv[len(v):]]
+        return None if (index < 0).any() else index
 
     @staticmethod
     def index_mesh(neutral_path: Path):
@@ -123,37 +215,66 @@ class _ObjTargets:
         return _V_LINE.findall(text), hash(_REST_DROP.sub(b"", text))
 
     @staticmethod
-    def _v(text_or_lines) -> np.ndarray:
+    def _v(text_or_lines, k: int = 3) -> np.ndarray:
+        """The first k numbers of each line (`v` lines' fields), as (lines, k)."""
         v = text_or_lines if isinstance(text_or_lines, list) else _ObjTargets._split(text_or_lines)[0]
         if not v:
-            return np.zeros((0, 3))
+            return np.zeros((0, k))
         with warnings.catch_warnings(record=True) as bad:    # numpy warns where a token is no number
             warnings.simplefilter("always")
             vals = np.fromstring(b" ".join(v), dtype=np.float64, sep=" ")
-        if bad or len(vals) != 3 * len(v):     # bad tokens, extra columns (vertex colours): line by line
-            vals = np.array([ln.split()[0:3] for ln in v], dtype=np.float64).ravel()
+        if bad or len(vals) != k * len(v):     # bad tokens, extra columns (vertex colours): line by line
+            vals = np.array([ln.split()[0:k] for ln in v], dtype=np.float64).ravel()
+        return vals.reshape(-1, k)
+
+    @classmethod
+    def _changed(cls, lines: list) -> np.ndarray:
+        """_v of whole `v` lines: one parse of their text with the `v`s blanked (no number
+        holds a v), line by line where that does not give 3 numbers a line."""
+        with warnings.catch_warnings(record=True) as bad:
+            warnings.simplefilter("always")
+            vals = np.fromstring(b" ".join(lines).replace(b"v ", b"  "), dtype=np.float64, sep=" ")
+        if bad or len(vals) != 3 * len(lines):
+            return cls._v([ln[2:] for ln in lines])
         return vals.reshape(-1, 3)
 
-    @staticmethod
-    def _rest_hash(text: bytes) -> int:
-        return _ObjTargets._split(text)[1]
-
-    def displacement(self, path: Path) -> np.ndarray | None:
-        """target − neutral per render vertex, or None when the fast path does not apply."""
+    def positions(self, path: Path) -> np.ndarray | None:
+        """The target's `v` positions in OBJ order, or None when the fast path does not apply
+        (no mesh needed: this can run before bind)."""
         if not self.ok or path.suffix.lower() != ".obj":
             return None
         try:
             text = path.read_bytes()
         except OSError:
             return None
-        v, key = self._split(text)
-        if key != self.key:
-            return None
+        if b"\r" in text:
+            text = text.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+        blk = _v_block(text) if self.block is not None else None
         try:
-            P = self._v(v)
+            if blk is not None and text[:blk[0]] == self.head and text[blk[1]:] == self.tail:
+                lines = np.array(text[blk[0]:blk[1]].split(b"\n"))
+                if len(lines) != len(self.lines):
+                    return None
+                changed = np.flatnonzero(lines != self.lines)
+                P = self.P.copy()
+                if len(changed):
+                    P[changed] = self._changed(lines[changed].tolist())
+            else:                          # comments or blank lines moved: the regex key decides
+                v, key = self._split(text)
+                if key != self.key:
+                    return None
+                P = self._v(v)
         except ValueError:
             return None
-        if len(P) != self.n_obj or not np.isfinite(P).all():
+        if len(P) != len(self.P) or not np.isfinite(P).all():
+            return None
+        return P
+
+    def displacement(self, path: Path, positions=None) -> np.ndarray | None:
+        """target − neutral per render vertex, or None when the fast path does not apply.
+        `positions`: self.positions(path), read already."""
+        P = self.positions(path) if positions is None else positions
+        if P is None or not self.ok:
             return None
         return P[self.index] - self.neutral
 
@@ -243,32 +364,60 @@ def _kv(items, what):
     return out
 
 
-def load_blendshapes(items, mesh_path: Path, fm, workers=None, indexed=None) -> list:
+def load_blendshapes(items, mesh_path: Path, fm, workers=None, early=None) -> list:
     """`--blendshapes` (OBJ/glb files, directories of them but the neutral) as bake sources:
     (name, target − neutral per render vertex, meta). Also what `validate --blendshapes` reads.
-    `workers` (workers.Workers): the files are read in its processes, the sources come back
-    in file order; `indexed`: _ObjTargets.index_mesh(mesh_path) being loaded already."""
+    `workers` (workers.Workers): the files the fast path does not read are read in its
+    processes, the sources come back in file order; `early`: read_early(...)'s result, the
+    OBJ targets' positions read while the neutral loaded."""
     from ..mesh.load import load_target
 
     files = _shape_files(tuple(items), mesh_path)
-    fast = _ObjTargets(mesh_path, fm, indexed) if any(f.suffix.lower() == ".obj" for f in files) else None
+    fast, got = early.result() if early is not None else (None, {})
+    if fast is None and any(f.suffix.lower() == ".obj" for f in files):
+        fast = _ObjTargets(mesh_path)
+    if fast is not None:
+        fast.bind(fm)
 
     def read(f):
         if f.suffix.lower() in (".glb", ".gltf"):
             return _glb_morph_targets(f, fm)
-        d = fast.displacement(f) if fast is not None else None
+        d = fast.displacement(f, got.get(f)) if fast is not None else None
         if d is not None:
             return [(f.stem, d, {"source": "blendshape", "arkit": f.stem})]
         t = load_target(f, fm)
         return [(f.stem, t.positions - fm.positions, {"source": "blendshape", "arkit": f.stem})]
 
+    per_file = [None] * len(files)
+    slow = []
+    for i, f in enumerate(files):
+        if fast is not None and fast.ok and got.get(f) is not None:
+            per_file[i] = read(f)      # positions read already: a subtraction
+        else:
+            slow.append(i)
     if workers is None:
-        per_file = [read(f) for f in files]
+        for i in slow:
+            per_file[i] = read(files[i])
     else:
-        per_file = [None] * len(files)
-        for i, got in workers.map(read, files, "targets"):
-            per_file[i] = got
-    return [src for got in per_file for src in got]
+        for k, got_k in workers.map(read, [files[i] for i in slow], "targets"):
+            per_file[slow[k]] = got_k
+    return [src for got_f in per_file for src in got_f]
+
+
+def read_early(items, mesh_path: Path):
+    """(_ObjTargets of the neutral, {file: its OBJ positions}) for the OBJ targets among
+    `items`, read without the neutral's mesh (so beside its loading); (None, {}) if none."""
+    if mesh_path.suffix.lower() != ".obj":
+        return None, {}
+    try:
+        files = [f for f in _shape_files(tuple(items), mesh_path) if f.suffix.lower() == ".obj"]
+    except FaceLibError:
+        return None, {}              # load_blendshapes says so
+    if not files:
+        return None, {}
+    fast = _ObjTargets(mesh_path)
+    got = {f: fast.positions(f) for f in files} if fast.ok else {}
+    return fast, {f: P for f, P in got.items() if P is not None}
 
 
 @click.command("bake")
@@ -321,14 +470,13 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
     mesh_path = Path(mesh)
     rig = read_json(muscles_file, "muscle rig", "input.unreadable") if muscles_file else None
     with Workers() as ws:
-        # which OBJ vertex each render vertex is (fast target reading) is loaded beside the neutral,
-        # and the landmarks and openings the parts are placed by are found beside the targets
-        indexed = ws.start(lambda: _ObjTargets.index_mesh(mesh_path), "index") \
-            if mesh_path.suffix.lower() == ".obj" and blendshapes else None
+        # OBJ targets' positions are read beside the neutral's loading, and the landmarks and
+        # openings the parts are placed by are found beside the rest of the targets
+        early = ws.start(lambda: read_early(blendshapes, mesh_path), "targets") if blendshapes else None
         fm = load_mesh(mesh_path, uv_convention=uv_convention)
         found = ws.start(lambda: _part_landmarks(fm, rig, landmarks_file), "landmarks") if not no_parts else None
         with err.status("loading blend shapes", spinner="dots") if not quiet else _null():
-            sources = load_blendshapes(blendshapes, mesh_path, fm, ws, indexed)
+            sources = load_blendshapes(blendshapes, mesh_path, fm, ws, early)
         landmarks, region = found.result() if found is not None else ({}, None)
     if muscles_file:
         from ..muscles.fields import muscle_sources

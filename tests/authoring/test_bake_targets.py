@@ -1,0 +1,95 @@
+"""The bake's fast OBJ target reading (commands/bake._ObjTargets) gives what the full loader
+gives, and falls back to it where its assumptions fail; wrinkles' strain at the A > 0 texels
+equals the whole-map one."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from facelib_bake.commands.bake import _ObjTargets, load_blendshapes, read_early
+from facelib_bake.mesh.load import load_mesh, load_target
+from facelib_bake.wrinkles import _strain_at, _strain_terms
+
+
+def _full(files, mesh):
+    return {Path(f).stem: load_target(f, mesh).positions - mesh.positions for f in files}
+
+
+def test_fast_targets_equal_the_loader(demo_face_dir, tmp_path):
+    neutral = demo_face_dir / "neutral.obj"
+    mesh = load_mesh(neutral)
+    # the default face's targets as ICT-FaceKit writes them: the neutral's every line but `v`
+    ntext = neutral.read_bytes()
+    i0, i1 = ntext.index(b"\nv ") + 1, ntext.index(b"\nvt ") + 1
+    (tmp_path / "t").mkdir()
+    targets = []
+    for f in sorted((demo_face_dir / "targets").glob("*.obj")):
+        v = b"".join(ln + b"\n" for ln in f.read_bytes().splitlines() if ln.startswith(b"v "))
+        targets.append(tmp_path / "t" / f.name)
+        targets[-1].write_bytes(ntext[:i0] + v + ntext[i1:])
+    fast = _ObjTargets(neutral)
+    assert fast.ok and fast.block is not None
+    index = fast._index_by_part(mesh)       # by position, UV and part: the index copy's answer
+    im = _ObjTargets.index_mesh(neutral)
+    assert index is not None and np.array_equal(index, np.rint(im.positions[:, 0]).astype(np.int64))
+    # variants: a comment moved into the header (the regex key decides), CRLF line ends,
+    # and a target whose faces differ (no fast path: the loader reads it)
+    text = targets[0].read_bytes()
+    (tmp_path / "commented.obj").write_bytes(b"# exported again\n\n" + text)
+    (tmp_path / "crlf.obj").write_bytes(text.replace(b"\n", b"\r\n"))
+    first_f = text.index(b"\nf ") + 1
+    line_end = text.index(b"\n", first_f)
+    a, b, c = text[first_f + 2:line_end].split()
+    (tmp_path / "rewound.obj").write_bytes(text[:first_f] + b"f " + b" ".join([a, c, b]) + text[line_end:])
+    variants = [tmp_path / "commented.obj", tmp_path / "crlf.obj"]
+    assert all(fast.positions(f) is not None for f in variants)
+    assert fast.positions(tmp_path / "rewound.obj") is None
+    files = targets + variants
+    early = read_early([str(f) for f in files], neutral)
+    assert set(early[1]) == set(files)
+    for src in (load_blendshapes([str(f) for f in files], neutral, mesh),
+                load_blendshapes([str(f) for f in files], neutral, mesh, early=_Done(early))):
+        want = _full(files, mesh)
+        assert [s[0] for s in src] == [f.stem for f in files]
+        for name, d, _ in src:
+            assert np.array_equal(d, want[name]), name
+
+
+def test_coincident_vertices_fall_back_to_the_index_copy(tmp_path):
+    """Two OBJ vertices with one position, UV and part: only the index copy tells them apart."""
+    head = b"mtllib m.mtl\n"
+    body = b"vt 0 0\nvt 1 0\nvt 0 1\nusemtl skin\nf 1/1 2/2 3/3\nf 4/1 3/3 2/2\nf 1/1 3/3 5/2\n"
+    (tmp_path / "m.mtl").write_bytes(b"newmtl skin\n")
+    v = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 0\nv -1 0 0\n"
+    (tmp_path / "n.obj").write_bytes(head + v + body)
+    (tmp_path / "t").mkdir()
+    (tmp_path / "t" / "s.obj").write_bytes(head + b"v 0 0 0.5\nv 1 0 0\nv 0 1 0\nv 0 0 -0.5\nv -1 0 0\n" + body)
+    mesh = load_mesh(tmp_path / "n.obj")
+    assert _ObjTargets(tmp_path / "n.obj")._index_by_part(mesh) is None
+    (name, d, _), = load_blendshapes([str(tmp_path / "t")], tmp_path / "n.obj", mesh)
+    assert np.array_equal(d, load_target(tmp_path / "t" / "s.obj", mesh).positions - mesh.positions)
+    assert sorted(d[:, 2]) == [-0.5, 0.0, 0.0, 0.0, 0.5]
+
+
+def test_strain_at_the_map_texels_equals_the_whole_map():
+    rng = np.random.default_rng(3)
+    rgba = rng.normal(size=(37, 41, 4))
+    rgba[:, :, 3] = (rng.random((37, 41)) > 0.4).astype(float)
+    rgba[0, :, 3] = rgba[:, -1, 3] = 1.0            # border texels with neighbours missing
+    a, b, c, idx = _strain_at(rgba, 0.7)
+    full = _strain_terms(rgba, 0.7)
+    assert np.array_equal(idx, np.flatnonzero(rgba[:, :, 3] > 0))
+    for got, want in zip((a, b, c), full):
+        assert np.array_equal(got, want.ravel()[idx])
+        assert not np.delete(want.ravel(), idx).any()
+
+
+class _Done:
+    """A finished workers.Task."""
+
+    def __init__(self, value):
+        self.value = value
+
+    def result(self):
+        return self.value
