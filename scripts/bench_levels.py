@@ -2,10 +2,11 @@
 """Benchmark (not a test): the paper's table 1 on ICT-FaceKit at four levels, beside the
 per-vertex peer measured in the same run on the same vertices.
 
-    .venv/bin/python scripts/bench_levels.py [--frames 60] [--threads 0] [--size 512x512] [--levels low medium high ultra]
+    .venv/bin/python scripts/bench_levels.py [--frames 60] [--threads 0] [--size 512x512] [--levels low medium high ultra] [--ultra-size N]
 
 Bakes (once, cached in build/levels/, scripts/levels_bake.py) Low (coarsest of 3 LODs, 128²),
-Medium (256²), High (512²) and Ultra (ICT split 1→9, ~470k triangles, 1024²); then per level
+Medium (256²), High (512²) and Ultra (ICT split 1→9, ~470k triangles, reading the maps of ICT's
+1024² bake: the texture-space path; --ultra-size 128 reads Low's); then per level
 runs build/bin/facelib-bench --json on the CPU path (drawing through OSMesa/llvmpipe) in
 three scenarios — live (60 Hz stream, every weight changes every frame), held (key
 expressions, interpolation only: the paper's case) and rest (a held expression, the skin
@@ -114,6 +115,8 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=0, help="CPU stages' threads (0 = all cores)")
     ap.add_argument("--size", default="512x512", help="viewport of the headless frame")
     ap.add_argument("--levels", nargs="+", default=list(LEVELS), choices=list(LEVELS))
+    ap.add_argument("--ultra-size", type=int, default=None,
+                    help="Ultra's map size (default 1024; 128 = Low's: the same maps under 45x the triangles)")
     ap.add_argument("--quality", type=int, default=0, choices=[0, 1, 2, 3],
                     help="render quality of the drawn frame (0: colour + normals, the frame the issue measured; 3: all passes)")
     ap.add_argument("--bench", default=str(REPO / "build" / "bin" / "facelib-bench"))
@@ -137,8 +140,7 @@ def main() -> int:
     if "low" in args.levels:   # Low's 128² maps under its finest LOD: the same texture-space work, 6x the triangles
         runs.insert(args.levels.index("low") + 1, ("low", 0))
     for name, lod in runs:
-        pkg = bake_level(name, out, data, cache)
-        size = LEVELS[name][0]
+        pkg, size = bake_level(name, out, data, cache, args.ultra_size)
         label = name if lod == LEVELS[name][2] else f"{name}@lod{lod}"
         js = out / f"{label}.bench.json"
         cmd = [args.bench, str(pkg), "--json", str(js), "--cpu-only", "--frames", str(args.frames), "--size", args.size,
@@ -157,7 +159,7 @@ def main() -> int:
                "peer_numpy_ms": np_ms, "peer_numpy_proc_ms": np_proc, "peak_rss_mb": b["peak_rss_mb"], "package_pixels_mb": b["package_cpu_mb"],
                "kernels": b.get("kernels"),
                "bake_error": bake_error(pkg)}
-        bj = out / f"ict-{name}.bake.json"
+        bj = pkg.with_name(pkg.name.removesuffix(".facepkg") + ".bake.json")
         if bj.is_file():
             row["bake_s"] = json.loads(bj.read_text())["bake_wall_s"]
         rows.append(row)
@@ -186,6 +188,24 @@ def main() -> int:
               f"{r[pc]:6.3f} {r[pn]:6.3f} | {live / peer:9.1f} {held / peer:9.1f} | "
               f"{r['live']['cpu_mb'] - r['package_pixels_mb']:6.1f} {r['live']['gpu_mb']:6.1f} {r['peak_rss_mb']:6.1f} | "
               f"{r['bake_error']['median_rel_rms'] * 100:10.2f}%")
+    # the paper's point: texture-space stages cost the same under any mesh reading the same maps
+    same = [(r, q) for r in rows for q in rows if r is not q and r["level"] == "low" and q["map_size"] == r["map_size"]]
+    if same:
+        print(f"\ntexture-space stages against Low at the same map size (ms per frame of "
+              f"{'process CPU time' if KEY.startswith('proc') else 'wall clock'}; ratio = level / Low):")
+        for r, q in same:
+            tex = {"live compose": ("live", "compose"), "held interp": ("held", "interp"), "live sim": ("live", "sim"),
+                   "held sim": ("held", "sim")}
+            parts = [f"{k} {ms(q, *v):.3f}/{ms(r, *v):.3f} = {ms(q, *v) / max(ms(r, *v), 1e-9):.2f}x" for k, v in tex.items()]
+            lt = ms(q, "live", "compose") + ms(q, "live", "sim")
+            lr = ms(r, "live", "compose") + ms(r, "live", "sim")
+            ht = ms(q, "held", "interp") + ms(q, "held", "sim")
+            hr = ms(r, "held", "interp") + ms(r, "held", "sim")
+            print(f"{q['level']:9s} ({q['triangles']} triangles) vs low ({r['triangles']}) at {r['map_size']}²: "
+                  + "; ".join(parts) + f"; live compose+sim {lt / max(lr, 1e-9):.2f}x, held interp+sim "
+                  f"{ht / max(hr, 1e-9):.2f}x")
+            q["texture_space_vs_low"] = {"live": lt / max(lr, 1e-9), "held": ht / max(hr, 1e-9)}
+        (out / "levels.json").write_text(json.dumps(rows, indent=1))
     print("\nkernels against their dense references (thread CPU time, 1 thread, per call):")
     for r in rows:
         k = r.get("kernels")
