@@ -43,7 +43,8 @@ typedef struct job {
     const uint32_t *tri, *id;     /* per triangle drawn: its index in idx / 3, its id */
     tri_box *tb;
     tri_verts *tv;
-    int w, h, rows;
+    const uint32_t *bin, *bin_at;   /* per band b, its triangles in draw order: bin[bin_at[b] .. bin_at[b + 1]) */
+    int w, h, rows, shift;          /* rows = 1 << shift per band */
     uint32_t *out_id, *out_depth;
     int box[BANDS][4];
     atomic_int outside;
@@ -206,9 +207,9 @@ static void band(void *ctx, int b, int e)
         int r0 = k * j->rows, r1 = r0 + j->rows - 1 < j->h - 1 ? r0 + j->rows - 1 : j->h - 1;
         int *box = j->box[k];
         box[0] = box[1] = 1 << 30, box[2] = box[3] = -1;
-        for (uint32_t t = 0; t < j->n; t++) {
+        for (uint32_t i = j->bin_at[k]; i < j->bin_at[k + 1]; i++) {
+            uint32_t t = j->bin[i];
             const tri_box *q = &j->tb[t];
-            if (q->y1 < r0 || q->y0 > r1) continue;   /* also the empty ones (y0 > y1) */
             triangle(j, t, q->y0 > r0 ? q->y0 : r0, q->y1 < r1 ? q->y1 : r1, box);
         }
     }
@@ -223,13 +224,14 @@ struct fl_raster {
     uint32_t *tri, *tid, nt;  /* the triangles drawn and their ids (room for nt) */
     tri_box *tb;
     tri_verts *tv;
+    uint32_t *bin, nbin;   /* the bands' triangle lists (room for nbin) */
 };
 
 void fl_raster_free(fl_raster **rp)
 {
     fl_raster *r = *rp;
     if (!r) return;
-    free(r->id), free(r->depth), free(r->v), free(r->tri), free(r->tb), free(r->tv), free(r);
+    free(r->id), free(r->depth), free(r->v), free(r->tri), free(r->tb), free(r->tv), free(r->bin), free(r);
     *rp = NULL;
 }
 
@@ -286,10 +288,27 @@ fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indi
     if (!j) return fl_fail(FL_E_NOMEM, "visibility: out of memory");
     j->pos = fr->displaced_px, j->mvp = fr->view->mvp, j->idx = indices, j->v = r->v, j->nv = fr->vertex_count;
     j->n = n, j->tri = r->tri, j->id = r->tid, j->tb = r->tb, j->tv = r->tv;
-    j->w = w, j->h = h, j->rows = (h + BANDS - 1) / BANDS, j->out_id = r->id, j->out_depth = r->depth;
+    j->w = w, j->h = h, j->shift = 0;
+    while ((j->shift < 30) && (BANDS << j->shift) < h) j->shift++;
+    j->rows = 1 << j->shift;
+    j->out_id = r->id, j->out_depth = r->depth;
     fl_threads_run(fr->pool, (int)j->nv, 4096, vertices, j);
     if (atomic_load(&j->outside)) { free(j); return FL_OK; }
     fl_threads_run(fr->pool, (int)n, 4096, boxes, j);
+    /* each triangle into the list of every band its box reaches, in draw order */
+    uint32_t at[BANDS + 1] = {0}, fill[BANDS];
+    for (uint32_t t = 0; t < n; t++)
+        for (int b = r->tb[t].y0 >> j->shift; r->tb[t].y0 <= r->tb[t].y1 && b <= r->tb[t].y1 >> j->shift; b++) at[b + 1]++;
+    for (int b = 0; b < BANDS; b++) at[b + 1] += at[b];
+    if (r->nbin < at[BANDS]) {
+        free(r->bin);
+        if (!(r->bin = malloc((size_t)at[BANDS] * 4 + 4))) { r->nbin = 0, free(j); return fl_fail(FL_E_NOMEM, "visibility: out of memory"); }
+        r->nbin = at[BANDS];
+    }
+    memcpy(fill, at, sizeof fill);
+    for (uint32_t t = 0; t < n; t++)
+        for (int b = r->tb[t].y0 >> j->shift; r->tb[t].y0 <= r->tb[t].y1 && b <= r->tb[t].y1 >> j->shift; b++) r->bin[fill[b]++] = t;
+    j->bin = r->bin, j->bin_at = at;
     int prev[4];
     memcpy(prev, r->box, sizeof prev);
     if (prev[0] <= prev[2]) clear_box(r, prev);
