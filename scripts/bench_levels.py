@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -123,6 +124,12 @@ def main() -> int:
     ap.add_argument("--clock", choices=["proc", "wall"], default="proc",
                     help="figures in the table and plot: process CPU time (default: the work, on a shared machine) or wall")
     args = ap.parse_args()
+    blas = str(args.threads) if args.threads > 0 else ""
+    if os.environ.get("OPENBLAS_NUM_THREADS", "") != blas and blas:
+        # numpy read its BLAS thread count at import: run again with the peer on as many threads as the
+        # CPU stages (with its default, OpenBLAS's idle workers spin on a busy machine and their time counts)
+        env = dict(os.environ, OPENBLAS_NUM_THREADS=blas, OMP_NUM_THREADS=blas, MKL_NUM_THREADS=blas)
+        os.execve(sys.executable, [sys.executable, *sys.argv], env)
     global KEY
     KEY = "proc_ms_per_frame" if args.clock == "proc" else "ms_per_frame"
     out = Path(args.out)
@@ -156,7 +163,7 @@ def main() -> int:
                "maps": b["maps"], "threads": b["threads"], "quality": b["quality"], "viewport": b["viewport"], "context": b["context"],
                "live": cpu["live"], "held": cpu["held"], "rest": cpu["rest"], "peer_c_ms": peer["c_loop_ms"],
                "peer_c_proc_ms": peer["c_loop_proc_ms"],
-               "peer_numpy_ms": np_ms, "peer_numpy_proc_ms": np_proc, "peak_rss_mb": b["peak_rss_mb"], "package_pixels_mb": b["package_cpu_mb"],
+               "peer_numpy_ms": np_ms, "peer_numpy_proc_ms": np_proc, "peer_numpy_blas_threads": blas or "default", "peak_rss_mb": b["peak_rss_mb"], "package_pixels_mb": b["package_cpu_mb"],
                "kernels": b.get("kernels"),
                "bake_error": bake_error(pkg)}
         bj = pkg.with_name(pkg.name.removesuffix(".facepkg") + ".bake.json")
@@ -172,9 +179,9 @@ def main() -> int:
     pn = "peer_numpy_proc_ms" if KEY.startswith("proc") else "peer_numpy_ms"
     print(f"\nICT-FaceKit levels, CPU path ({rows[0]['threads']} threads), draw: {rows[0]['context']}, "
           f"viewport {args.size}, render quality {args.quality}, {args.frames} frames per scenario; ms per frame of "
-          f"{'process CPU time' if KEY.startswith('proc') else 'wall clock'}")
+          f"{'process CPU time' if KEY.startswith('proc') else 'wall clock'}; numpy on {blas or 'its default'} BLAS thread(s)")
     print(f"{'level':9s} {'tris':>7s} {'map':>5s} | {'live: compose':>13s} {'sim':>6s} {'displ':>6s} {'draw':>6s} "
-          f"{'passes':>6s} {'frame':>7s} {'fps':>5s} | {'held: interp':>12s} {'sim':>6s} | {'rest: sim':>9s} | "
+          f"{'passes':>6s} {'frame':>7s} {'fps':>5s} | {'held: interp':>12s} {'sim':>6s} {'displ':>6s} | {'rest: sim':>9s} | "
           f"{'peer C':>6s} {'numpy':>6s} | {'live/peer':>9s} {'held/peer':>9s} | {'CPU MB':>6s} {'GPU MB':>6s} "
           f"{'RSS MB':>6s} | {'bake relRMS':>11s}")
     for r in rows:
@@ -184,7 +191,7 @@ def main() -> int:
         print(f"{r['level']:9s} {r['triangles']:7d} {r['map_size']:5d} | {ms(r, 'live', 'compose'):13.3f} "
               f"{ms(r, 'live', 'sim'):6.3f} {ms(r, 'live', 'displace'):6.3f} {ms(r, 'live', 'draw'):6.2f} "
               f"{passes(r, 'live'):6.2f} {frame(r, 'live'):7.2f} {1000.0 / frame(r, 'live'):5.1f} | "
-              f"{ms(r, 'held', 'interp'):12.3f} {ms(r, 'held', 'sim'):6.3f} | {ms(r, 'rest', 'sim'):9.3f} | "
+              f"{ms(r, 'held', 'interp'):12.3f} {ms(r, 'held', 'sim'):6.3f} {ms(r, 'held', 'displace'):6.3f} | {ms(r, 'rest', 'sim'):9.3f} | "
               f"{r[pc]:6.3f} {r[pn]:6.3f} | {live / peer:9.1f} {held / peer:9.1f} | "
               f"{r['live']['cpu_mb'] - r['package_pixels_mb']:6.1f} {r['live']['gpu_mb']:6.1f} {r['peak_rss_mb']:6.1f} | "
               f"{r['bake_error']['median_rel_rms'] * 100:10.2f}%")
