@@ -225,13 +225,18 @@ struct fl_raster {
     tri_box *tb;
     tri_verts *tv;
     uint32_t *bin, nbin;   /* the bands' triangle lists (room for nbin) */
+    /* what the last draw was drawn from: the same again (a held expression, the same view) is the same buffer */
+    int last_ok;
+    float *last_pos, last_mvp[16];
+    const uint32_t *last_idx;
+    uint32_t last_nv, last_n;
 };
 
 void fl_raster_free(fl_raster **rp)
 {
     fl_raster *r = *rp;
     if (!r) return;
-    free(r->id), free(r->depth), free(r->v), free(r->tri), free(r->tb), free(r->tv), free(r->bin), free(r);
+    free(r->id), free(r->depth), free(r->v), free(r->tri), free(r->tb), free(r->tv), free(r->bin), free(r->last_pos), free(r);
     *rp = NULL;
 }
 
@@ -254,7 +259,7 @@ fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indi
         size_t n = (size_t)w * (size_t)h;
         r->id = malloc(n * 4), r->depth = malloc(n * 4);
         if (!r->id || !r->depth) { fl_raster_free(rp); return fl_fail(FL_E_NOMEM, "visibility: out of memory (%dx%d)", w, h); }
-        r->w = w, r->h = h;
+        r->w = w, r->h = h, r->last_ok = 0;
         int all[4] = {0, 0, w - 1, h - 1};
         clear_box(r, all);
         memcpy(r->box, all, sizeof all);   /* the whole texture is uploaded once */
@@ -284,6 +289,14 @@ fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indi
         for (uint32_t t = fr->ranges[i].first / 3, e = t + fr->ranges[i].count / 3; t < e; t++)
             r->tri[n] = t, r->tid[n++] = t * FL_VISIBLE_SLOTS + (uint32_t)i + 1u;
     }
+    size_t pos_bytes = (size_t)fr->vertex_count * 3 * sizeof(float);
+    if (r->last_ok && r->last_idx == indices && r->last_n == n && r->last_nv == fr->vertex_count &&
+        !memcmp(r->last_mvp, fr->view->mvp, sizeof r->last_mvp) && !memcmp(r->last_pos, fr->displaced_px, pos_bytes)) {
+        dirty[0] = dirty[1] = 1, dirty[2] = dirty[3] = 0;   /* nothing moved: the textures hold it already */
+        *drawn = 1;
+        return FL_OK;
+    }
+    r->last_ok = 0;
     job *j = calloc(1, sizeof *j);
     if (!j) return fl_fail(FL_E_NOMEM, "visibility: out of memory");
     j->pos = fr->displaced_px, j->mvp = fr->view->mvp, j->idx = indices, j->v = r->v, j->nv = fr->vertex_count;
@@ -334,6 +347,11 @@ fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indi
         }
     }
     *drawn = 1;
+    float *keep = r->last_nv >= fr->vertex_count && r->last_pos ? r->last_pos : realloc(r->last_pos, pos_bytes + 4);
+    if (keep) {   /* without room the next draw simply draws again */
+        r->last_pos = keep, memcpy(keep, fr->displaced_px, pos_bytes), memcpy(r->last_mvp, fr->view->mvp, sizeof r->last_mvp);
+        r->last_idx = indices, r->last_n = n, r->last_nv = fr->vertex_count, r->last_ok = 1;
+    }
     return FL_OK;
 }
 
@@ -342,5 +360,5 @@ const uint32_t *fl_raster_depth_px(const fl_raster *r) { return r->depth; }
 void fl_raster_box(const fl_raster *r, int box[4]) { memcpy(box, r->box, sizeof r->box); }
 void fl_raster_invalidate(fl_raster *r)
 {
-    if (r) r->box[0] = r->box[1] = 0, r->box[2] = r->w - 1, r->box[3] = r->h - 1;
+    if (r) r->box[0] = r->box[1] = 0, r->box[2] = r->w - 1, r->box[3] = r->h - 1, r->last_ok = 0;
 }

@@ -86,17 +86,18 @@ static void check_cpu_path(fl_package *pkg, fl_gl_context *ctx, float *w, uint8_
 
 /* Under llvmpipe the CPU path draws its visibility buffer on the CPU (fl_visible_raster.c, by
  * llvmpipe's own rules): the same pictures as with the GL drawing it, parts on (their depth test
- * reads its depth), turned, near (the face across the viewport's sides) and with the jaw open. */
+ * reads its depth), turned, near (the face across the viewport's sides) and with the jaw open; drawn
+ * again with nothing moved, the buffer it keeps gives the same picture. */
 static void check_cpu_raster(fl_package *pkg, fl_gl_context *ctx, float *w, uint8_t *px)
 {
     fl_face_options opt = {0};
     opt.cpu = 1;
     fl_face *face = NULL;
     CHECK_STATUS(fl_face_create(pkg, &opt, &face), FL_OK);
-    uint8_t *ref = malloc(W * H * 4);
+    uint8_t *ref = malloc(W * H * 4), *again_px = malloc(W * H * 4);
     static const struct { float yaw, pitch, distance; const char *weights; } views[] = {
         {0.0f, 0.0f, 0.0f, ""}, {35.0f, 15.0f, 0.0f, "jawOpen=0.8"}, {-60.0f, -10.0f, 0.45f, "mouthSmile_L=1"}, {170.0f, 5.0f, 0.0f, ""}};
-    for (size_t i = 0; face && ref && i < sizeof views / sizeof views[0]; i++) {
+    for (size_t i = 0; face && ref && again_px && i < sizeof views / sizeof views[0]; i++) {
         int n = fl_face_weight_count(face);
         memset(w, 0, sizeof(float) * (size_t)n);
         CHECK_STATUS(fl_face_parse_weights(face, views[i].weights, w), FL_OK);
@@ -108,22 +109,23 @@ static void check_cpu_raster(fl_package *pkg, fl_gl_context *ctx, float *w, uint
         CHECK_STATUS(fl_face_update(face, 0.0f), FL_OK);
         fl_view view;
         fl_view_orbit(pkg, W, H, views[i].yaw, views[i].pitch, views[i].distance, NULL, &view);
-        int differ = 0, on_cpu = 0;
-        for (int pass = 0; pass < 2; pass++) {
-            fl_visible_set_cpu_raster(pass);
+        int differ = 0, again = 0, on_cpu = 0;
+        for (int pass = 0; pass < 3; pass++) {   /* GL, CPU, CPU again (nothing moved: the buffer kept) */
+            fl_visible_set_cpu_raster(pass > 0);
             CHECK_STATUS(fl_gl_context_bind_target(ctx), FL_OK);
             fl_gl_clear(0.18f, 0.19f, 0.21f);
             CHECK_STATUS(fl_face_draw(face, &view), FL_OK);
-            CHECK_STATUS(fl_gl_context_read_rgba(ctx, pass ? px : ref), FL_OK);
+            CHECK_STATUS(fl_gl_context_read_rgba(ctx, pass == 0 ? ref : pass == 1 ? px : again_px), FL_OK);
+            if (pass == 1) on_cpu = fl_visible_set_cpu_raster(1);
         }
-        on_cpu = fl_visible_set_cpu_raster(1);
         CHECK_MSG(on_cpu == 1, "view %zu: the CPU drew %d visibility buffers, not 1", i, on_cpu);
-        for (int k = 0; k < W * H; k++) differ += memcmp(px + 4 * k, ref + 4 * k, 3) != 0;
+        for (int k = 0; k < W * H; k++) differ += memcmp(px + 4 * k, ref + 4 * k, 3) != 0, again += memcmp(px + 4 * k, again_px + 4 * k, 3) != 0;
+        CHECK_MSG(again == 0, "view %zu: drawn again, %d pixels differ", i, again);
         printf("  view %zu (yaw %.0f, pitch %.0f%s): CPU-drawn visibility buffer vs GL-drawn: %d pixels differ\n", i,
                views[i].yaw, views[i].pitch, views[i].distance > 0 ? ", near" : "", differ);
         CHECK_MSG(differ == 0, "view %zu: %d pixels differ", i, differ);
     }
-    free(ref);
+    free(ref), free(again_px);
     fl_face_destroy(face);
 }
 
