@@ -33,7 +33,10 @@ ERROR_BOUND = {"rel_rms": 0.01, "rel_max": 0.25}   # issue 2's bounds; check fai
 CENTROID_BOUND = {"rel_rms": 0.025, "rel_max": 1.0}
 BETWEEN = 0.2               # weight of a centroid row in the texel fit, against a vertex row's 1 (raster.TexelFit)
 INTERIOR = 1.0              # weight of a free texel's pull to the linear interpolation
-OVERSHOOT = 3.5            # largest texel |RGB| allowed, x the largest vertex displacement (check warns past 4x)
+OVERSHOOT = 3.9            # largest texel |RGB| allowed, x the largest vertex displacement (check warns past 4x)
+# second texel fit when the first misses the bounds (_reweight)
+REWEIGHT_MEDIAN = 0.05      # issue 10: the median map's rel max at level 0
+REWEIGHT_GAIN, REWEIGHT_REF, REWEIGHT_CAP = 0.5, 0.02, 10.0
 NAME_RE = re.compile(r"[^A-Za-z0-9_.-]")
 
 
@@ -83,7 +86,8 @@ def measure(img_rgba: np.ndarray, duv_uv: np.ndarray, frames_v, disp: np.ndarray
     mx = float(e.max()) if len(e) else 0.0
     return {"rms": rms, "max": mx, "rel_rms": rms / dmax if dmax > 0 else 0.0,
             "rel_max": mx / dmax if dmax > 0 else 0.0, "vertices": int(moving.sum()),
-            "uncovered": int((moving & ~covered).sum()), "max_vertex": int(np.flatnonzero(moving)[np.argmax(e)]) if len(e) else -1}
+            "uncovered": int((moving & ~covered).sum()), "max_vertex": int(np.flatnonzero(moving)[np.argmax(e)]) if len(e) else -1,
+            "rel_vertex": np.where(moving, err, 0.0) / dmax if dmax > 0 else np.zeros(len(err))}
 
 
 def measure_between(img_rgba: np.ndarray, duv_uv: np.ndarray, faces: np.ndarray, frames_v, disp: np.ndarray,
@@ -135,7 +139,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                  threshold: float = MOVE_THRESHOLD, progress: bool = False, frame_uv: str = "auto", smooth_frame_iters: int = 20, smooth_normal_iters: int = 2, extra_findings: Findings | None = None,
                  validate: bool = True, visemes: dict | None = None, texture_maps: dict | None = None,
                  wrinkles: str = "auto", parts: str = "auto", parts_override: dict | None = None,
-                 landmarks: dict | None = None, face_region=None) -> dict:
+                 landmarks: dict | None = None, face_region=None, reweight: bool = True) -> dict:
     """Bake `sources` on `mesh` into the package directory `out` (atomically). Returns the
     summary (also what --json prints). Raises FaceLibError for input the user can fix."""
     t_start = time.perf_counter()
@@ -248,7 +252,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                 mag_d = dnorm[dv]
                 rgba = _finish_map(img, fit, duv_uv_d, mag_d > max(threshold, 1e-4 * mag_d.max()), mag_d.max())
                 stored = rgba.astype(dt)
-                res = {"err": measure(stored, duv.uv, fr, d, moving, dv),
+                err = measure(stored, duv.uv, fr, d, moving, dv)
+                res = {"err": err, "rel_vertex": err.pop("rel_vertex")[dv].astype(np.float32),
                        "cen": measure_between(stored, duv.uv, dfaces, fr, d, moving),
                        "dmax": float(dnorm.max()), "region": _region(stored)}
                 write_map(w.path(f"maps/{names[si]}.exr"), stored, precision)
@@ -259,6 +264,24 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             for si, res in mw.map(one_map, range(len(names)), "maps"):
                 results[si] = res
                 bar.advance(task)
+            wv = _reweight(results, ERROR_BOUND) if reweight else None
+            if wv is not None:
+                # the first fit misses the bounds (crowded footprints at a small map size): fit
+                # again with the worst vertices weighted up, one factorisation for every map
+                t1 = time.perf_counter()
+                fit = TexelFit(duv_uv_d, size, domain, smooth=smooth, faces=fit_faces, between=between,
+                               interior=INTERIOR if between > 0 else 0.0, vertex_weight=wv)
+                timings["factorise"] += time.perf_counter() - t1
+                first = results
+                results = [None] * len(names)
+                for si, res in mw.map(one_map, range(len(names)), "maps, reweighted"):
+                    results[si] = res
+                notes.append(f"texel fit reweighted: the first fit missed the bounds (median rel max "
+                             f"{100 * _median_rel_max(first):.2f}%); {int((wv > 2).sum())} vertices weighted up "
+                             f"(up to {wv.max():.3g}x), then {100 * _median_rel_max(results):.2f}%")
+            for r in results:
+                if r is not None:
+                    r.pop("rel_vertex", None)
             for si, (mname, meta) in enumerate(zip(names, metas)):
                 res = results[si]
                 if res is None:
@@ -377,6 +400,27 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             "timings_s": {k: round(v, 3) for k, v in timings.items()}, "map_errors": {m["name"]: m["bake_error"] for m in map_entries},
             "centroid_errors": {r["name"]: r["centroid_error"] for r in report_maps},
             "_findings": findings}
+
+
+def _median_rel_max(results) -> float:
+    return float(np.median([r["err"]["rel_max"] for r in results if r is not None]))
+
+
+def _reweight(results, bound) -> np.ndarray | None:
+    """Vertex weights for a second texel fit, or None when the first one meets issue 10's
+    level-0 bounds (every map within `bound`, the median map's rel max within 5%: then the
+    package is the first fit's). A vertex's weight grows with the square of its worst relative
+    error over the maps (REWEIGHT_GAIN x (error / REWEIGHT_REF)², at most REWEIGHT_CAP): one
+    weight for every map keeps one factorisation. Crowded footprints (ICT at 256²: the lid
+    and mouth corners) then share their error with neighbours that had room to spare."""
+    errs = [r["err"] for r in results if r is not None]
+    if not errs:
+        return None
+    if (all(e["rel_rms"] <= bound["rel_rms"] and e["rel_max"] <= bound["rel_max"] for e in errs)
+            and _median_rel_max(results) <= REWEIGHT_MEDIAN):
+        return None
+    worst = np.max(np.stack([r["rel_vertex"] for r in results if r is not None]), 0).astype(np.float64)
+    return np.minimum(1.0 + REWEIGHT_GAIN * (worst / REWEIGHT_REF) ** 2, REWEIGHT_CAP)
 
 
 def deformation_frames(mesh, duv, frame_uv: str = "auto", smooth_normal_iters: int = 2,

@@ -235,3 +235,20 @@ def test_gltf_morph_targets_as_blend_shapes(tmp_path):
     assert m["bake_error"]["rel_max"] < 0.05 and m["bake_error"]["uncovered"] == 0
     # one UV chart in [0, 1], nothing overlapping: TEXCOORD_0 serves as deformation UV
     assert man["geometry"]["deformation_uv"] == "TEXCOORD_0"
+
+
+def test_reweight_only_when_the_first_fit_misses_the_bounds():
+    """The second texel fit (bake._reweight) runs only when a map misses issue 2's bounds or
+    the median map's rel max is over 5%; its weights grow with each vertex's worst error."""
+    from facelib_bake.bake import ERROR_BOUND, REWEIGHT_CAP, _reweight
+
+    def res(rel_max, rel_rms, per_vertex):
+        return {"err": {"rel_max": rel_max, "rel_rms": rel_rms}, "rel_vertex": np.asarray(per_vertex, np.float32)}
+
+    fine = [res(0.02, 0.002, [0.0, 0.01, 0.02]), None, res(0.04, 0.003, [0.04, 0.0, 0.0])]
+    assert _reweight(fine, ERROR_BOUND) is None
+    over = [res(0.30, 0.002, [0.0, 0.30, 0.02]), res(0.04, 0.003, [0.04, 0.0, 0.0])]
+    w = _reweight(over, ERROR_BOUND)
+    assert w.shape == (3,) and w[1] == REWEIGHT_CAP and 1.0 < w[2] < w[0] < REWEIGHT_CAP
+    median_high = [res(0.08, 0.002, [0.08, 0.0, 0.0]), res(0.07, 0.002, [0.0, 0.07, 0.0])]
+    assert _reweight(median_high, ERROR_BOUND) is not None
