@@ -8,9 +8,8 @@
 // along the pixel's quad row, dFdy along its quad column (fl_dpos).
 uniform sampler2D u_id;
 uniform usamplerBuffer u_index;     // the face's index buffer
-uniform samplerBuffer u_displaced;  // R32F: the displaced positions (3 per vertex), then the normals
+uniform samplerBuffer u_displaced;  // RGBA32F, 2 per vertex: the displaced position, normal
 uniform samplerBuffer u_static;     // RGBA32F, 4 per vertex: (uv0, deformation uv), tangent, TEXCOORD_0 tangent, (chart)
-uniform int u_vertices;
 uniform mat4 u_mvp;                 // (not FL_TEXSPACE)
 uniform vec2 u_size;                // the visibility buffer's size (its viewport)
 // the point: as the face's vertex shaders output them
@@ -39,9 +38,8 @@ void fl_visible_point()
     vec2 s[3];
     vec3 iw;
     for (int k = 0; k < 3; k++) {
-        int i = 3 * vi[k], j = 3 * (u_vertices + vi[k]);
-        P[k] = vec3(texelFetch(u_displaced, i).r, texelFetch(u_displaced, i + 1).r, texelFetch(u_displaced, i + 2).r);
-        N[k] = vec3(texelFetch(u_displaced, j).r, texelFetch(u_displaced, j + 1).r, texelFetch(u_displaced, j + 2).r);
+        P[k] = texelFetch(u_displaced, 2 * vi[k]).xyz;
+        N[k] = texelFetch(u_displaced, 2 * vi[k] + 1).xyz;
         A[k] = texelFetch(u_static, 4 * vi[k]);
 #ifdef FL_TEXSPACE
         iw[k] = 1.0;

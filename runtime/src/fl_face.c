@@ -696,7 +696,7 @@ fl_status fl_face_draw(fl_face *f, const fl_view *view)
     fr.map_tex = final_tex(f), fr.cpu_displaced = f->opt.cpu;
     fr.verts_tex = L->verts_tex, fr.ring_tex = L->ring_tex, fr.chart_tex = f->chart_tex;
     fr.displaced_vbo = f->opt.cpu ? L->vbo_cpu : 0, fr.ibo = L->ibo;
-    fr.displaced_px = f->opt.cpu ? f->disp_pos : NULL, fr.pool = f->pool;
+    fr.displaced_px = f->opt.cpu ? f->disp_pos : NULL, fr.displaced_nrm = f->opt.cpu ? f->disp_nrm : NULL, fr.pool = f->pool;
     fr.map_px = f->opt.cpu ? final_px(f) : NULL, fr.chart_px = f->opt.cpu ? f->chart : NULL;
     fr.texel_spacing = f->texel_spacing;
     float mats[16 * FL_MAX_PARTS];

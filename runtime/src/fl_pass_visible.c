@@ -24,6 +24,9 @@ struct fl_visible {
     GLuint id, depth, shaded, fbo_id, fbo_shade;   /* RGBA8 ids, 24-bit depth (as the application's), RGBA8 colour */
     GLuint static_buf[FL_MAX_LODS];                /* per LOD: 4 RGBA32F texels per vertex (final_visible.frag) */
     GLuint tbo_static, tbo_index, tbo_displaced;   /* buffer textures over those, the face's indices and vertices */
+    GLuint packed_buf;                             /* the displaced vertices as 2 RGBA32F texels each: position, normal */
+    float *packed;
+    uint32_t packed_n;
     fl_pass_variants id_prog, shade_prog;
     fl_gl_cached_program copy;
     /* texture space (fl_visible_irradiance): the deformation UV's layout never changes, so its
@@ -69,6 +72,8 @@ void fl_visible_release(fl_pass *p, fl_visible **vp)
         if (v->static_buf[i]) flgl.DeleteBuffers(1, &v->static_buf[i]);
         free(v->indices[i]);
     }
+    if (v->packed_buf) flgl.DeleteBuffers(1, &v->packed_buf);
+    free(v->packed);
     GLuint t[3] = {v->tbo_static, v->tbo_index, v->tbo_displaced};
     flgl.DeleteTextures(3, t);
     free(v);
@@ -186,12 +191,38 @@ static fl_status draw_ids(const fl_frame *fr, GLuint prog)
     return st;
 }
 
+/* the displaced vertices repacked for visible.glsl: 2 fetches of a native format per vertex, not 6 */
+static fl_status pack_vertices(fl_pass *p, fl_visible *v, const fl_frame *fr)
+{
+    uint32_t n = fr->vertex_count;
+    if (!fr->displaced_px || !fr->displaced_nrm) return fl_fail(FL_E_ARGUMENT, "visibility: no CPU-displaced vertices");
+    if (v->packed_n < n) {
+        free(v->packed);
+        p->gpu_bytes -= (size_t)v->packed_n * 8 * sizeof(float);
+        if (!(v->packed = malloc((size_t)n * 8 * sizeof(float)))) { v->packed_n = 0; return fl_fail(FL_E_NOMEM, "visibility: out of memory"); }
+        v->packed_n = n, p->gpu_bytes += (size_t)n * 8 * sizeof(float);
+        if (!v->packed_buf) flgl.GenBuffers(1, &v->packed_buf);
+        flgl.BindBuffer(GL_TEXTURE_BUFFER, v->packed_buf);
+        flgl.BufferData(GL_TEXTURE_BUFFER, (GLsizeiptr)((size_t)n * 8 * sizeof(float)), NULL, GL_STREAM_DRAW);
+    }
+    for (uint32_t i = 0; i < n; i++) {
+        float *o = v->packed + 8 * (size_t)i;
+        const float *a = fr->displaced_px + 3 * (size_t)i, *q = fr->displaced_nrm + 3 * (size_t)i;
+        o[0] = a[0], o[1] = a[1], o[2] = a[2], o[3] = 1.0f, o[4] = q[0], o[5] = q[1], o[6] = q[2], o[7] = 0.0f;
+    }
+    flgl.BindBuffer(GL_TEXTURE_BUFFER, v->packed_buf);
+    flgl.BufferSubData(GL_TEXTURE_BUFFER, 0, (GLsizeiptr)((size_t)n * 8 * sizeof(float)), v->packed);
+    flgl.BindBuffer(GL_TEXTURE_BUFFER, 0);
+    return fl_gl_check("visibility: vertices");
+}
+
 /* the state, this LOD's vertex table and the buffer textures, made on first use */
 static fl_status prepare(fl_pass *p, fl_visible **vp, const fl_frame *fr)
 {
     if (!*vp && !(*vp = calloc(1, sizeof **vp))) return fl_fail(FL_E_NOMEM, "visibility: out of memory");
     fl_visible *v = *vp;
     fl_status st = v->static_buf[fr->lod] ? FL_OK : build_static(p, v, fr);
+    if (!st) st = pack_vertices(p, v, fr);
     if (!st && !v->tbo_static) {
         GLuint t[3];
         flgl.GenTextures(3, t);
@@ -207,9 +238,8 @@ static void bind_point(GLuint prog, const fl_visible *v, const fl_frame *fr, GLu
     flgl.BindTexture(GL_TEXTURE_2D, ids);
     flgl.Uniform1i(flgl.GetUniformLocation(prog, "u_id"), 0);
     bind_buffer(prog, "u_index", 1, v->tbo_index, GL_R32UI, fr->ibo);
-    bind_buffer(prog, "u_displaced", 2, v->tbo_displaced, GL_R32F, fr->displaced_vbo);
+    bind_buffer(prog, "u_displaced", 2, v->tbo_displaced, GL_RGBA32F, v->packed_buf);
     bind_buffer(prog, "u_static", 3, v->tbo_static, GL_RGBA32F, v->static_buf[fr->lod]);
-    flgl.Uniform1i(flgl.GetUniformLocation(prog, "u_vertices"), (GLint)fr->vertex_count);
     flgl.UniformMatrix4fv(flgl.GetUniformLocation(prog, "u_mvp"), 1, GL_FALSE, fr->view->mvp);
     flgl.Uniform2f(flgl.GetUniformLocation(prog, "u_size"), (float)w, (float)h);
 }
