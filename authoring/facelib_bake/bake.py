@@ -536,9 +536,11 @@ def uv0_frames(mesh, vm, N):
 
 
 def lod_bound(level: int) -> dict:
-    """Level `level`'s per-map bound: level 0's doubled per level (issue 10's targets for the
-    median map's rel max: 5% at level 0, 10% at 1, 20% at 2)."""
-    return {k: v * 2.0 ** level for k, v in ERROR_BOUND.items()}
+    """Level `level`'s per-map bound: level 0's. Every vertex of a coarser level is a level-0
+    vertex with its UVs and frame (lods.py), so the maps give each exactly what they give it on
+    level 0 and no level has a reason to be worse (CONTRACTS.md). (Until session 4 levels were
+    placed between level-0 vertices and got level 0's bound doubled per level.)"""
+    return dict(ERROR_BOUND)
 
 
 def _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D, size, precision, threshold, report_maps,
@@ -565,7 +567,7 @@ def _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D, size, precisi
     lod_reports = []
     if lods and lods > 1:
         from .lods import carried_frames, make_lods
-        levels = make_lods(mesh, duv, lods)
+        levels = make_lods(mesh, duv, lods, motion=D)
         from .package.exr import read_map
         maps = {m["name"]: read_map(w.dir / m["file"])[0] for m in map_entries}
         for li, lod in enumerate(levels[1:] if len(levels) == lods else levels, start=1):

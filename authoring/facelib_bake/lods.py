@@ -1,62 +1,46 @@
-"""Levels of detail: quadric edge collapse (pymeshlab) that keeps every level on the same maps.
+"""Levels of detail: half-edge collapse (lod_collapse.py) that keeps every level on the same maps.
 
 Every level samples the one set of deformation maps baked on level 0, so what must survive
-decimation is the deformation UV. Parts are decimated with the deformation UV as the wedge
-texture coordinate (pymeshlab's texture-aware quadric keeps UV seams and charts and never
-moves an open-border vertex, so eye and mouth holes and chart borders stay exact); then every
-new vertex is looked up on level 0 (its part's triangles, by deformation UV, 3D distance
-breaking ties where UVs overlap) and BOTH UV sets are interpolated there: the deformation UV
-(the collapse's own can leave a chart) and the artist's TEXCOORD_0. Each level is made from
-the one before.
+decimation is the deformation UV. A half-edge collapse only ever removes vertices: every
+vertex of every level is one of level 0's, with both its UV sets and its tangent frame, so the
+maps read there give exactly level 0's displacement and a level's bake error at each of its
+vertices is level 0's. (Optimal placement, pymeshlab's texture-aware quadric used until
+session 4, left vertices between level-0 vertices: the map only interpolated there, frames
+blended from corners that disagree, UV seams dragged; snapping them back onto level-0
+vertices failed where the collapse had merged two chart junctions: ICT level 1 median rel
+max 13.7%, 14 maps over their bound.) The collapse keeps UV seams, chart borders, part
+borders and open borders (eye and mouth holes, lip and lid slits) as curves it may only
+shorten along, never folds a UV triangle, and keeps every triangle in its part. Each level
+is made from the one before.
 
-Parts are kept apart: each triangle keeps its part (a material per part goes through the
-decimator and comes back as face colour). Parts that continue each other across a shared
-border *edge* (ICT's face and back of head) are decimated as one welded piece, so their border
-collapses the same on both sides and no crack opens; parts that only touch at points (lash
-roots, eye occlusion strips) are decimated apart with the touching vertices locked (a
-selection: vertices of unselected faces cannot collapse). In an atlas (DeformUV) the static
-faces all sit on one empty texel; they are decimated with their artist UVs instead, so the
-moving/static border is an ordinary seam.
-
-Then each coarse vertex is moved onto a nearby level-0 vertex of its own chart and takes its
-UVs (`_snap_to_level0`): read there, the maps give exactly level 0's displacement in level 0's
-frame. Left between level-0 vertices (optimal placement), a vertex reads the map where it is
-only interpolated, through frames blended from corners that disagree on curved parts, at a
-UV point that may not be its nearest surface point: on ICT at 512² those three made level 1's
-median rel max 24% (level 0: 4.8%); snapped, 8.6%. A snap that folds a triangle is undone
-(about 8% of level 1's vertices, 15% of level 2's, mostly where the collapse merged two chart
-junctions); those vertices take their UVs from their truth point.
-
-A collapse can fold a UV triangle over. Folds are unfolded by flipping the edge to a
-neighbour where that is right-way round in UV and in 3D; what remains is retried with ~15%
-more triangles, and a piece that still folds is kept at the previous level (said in
-`Lod.notes`): no level has a UV problem that level 0 does not.
+Parts are kept apart. Parts that continue each other across a shared border *edge* (ICT's
+face and back of head) are decimated as one welded piece, so their border collapses the same
+on both sides and no crack opens; parts that only touch at points (lash roots, eye occlusion
+strips) are decimated apart with the touching vertices locked. In an atlas (DeformUV) the
+static faces all sit on one empty texel; they are decimated with their artist UVs instead, so
+the moving/static border is an ordinary seam.
 
 Per level, `Lod.truth` gives a source's true displacement at the level's vertices (level 0's
 field at the nearest level-0 surface point on the vertex's own chart and side of every slit,
-one point for all copies of a seam vertex) and `carried_frames` level 0's tangent frames
-interpolated there: the maps hold displacements in those frames, and a coarse level's own
-geometric frames would turn the displacement (on ICT's skin that doubles the level's error).
+one point for all copies of a seam vertex: with the collapse, the vertex itself) and
+`carried_frames` level 0's tangent frames there: the maps hold displacements in those frames.
 `level_error` measures one map on one level as the runtime reads it.
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import FaceLibError
+from .lod_collapse import collapse
 from .mesh.load import FaceMesh
 
 RATIO = 0.25          # each level ~ a quarter of the previous one's triangles (the paper's dataset)
-RETRIES = 3           # decimation attempts with ~15% more triangles while UV triangles fold
-BORDER_FACES = 3      # at least this many triangles per locked open-border vertex (else slivers)
 MIN_PART_FACES = 8    # parts smaller than this are copied unchanged into every level
-SNAP_ROUNDS = 3       # snap attempts per vertex (the next-nearest level-0 vertex after one folded a triangle)
-SNAP_RINGS = 3        # a coarse vertex moves onto a level-0 vertex this many triangle rings around its UV's face
+POSES = 6             # sources whose deformed surface a level follows beside the neutral (make_lods(motion=))
+SHORT = 1.5           # a group left with more than this times the triangles asked is said in Lod.notes
 RINGS = 3             # a level's truth is looked for this many triangle rings around the point its UV names
 
 
@@ -109,7 +93,7 @@ class Lod:
         return iter((self.mesh, self.duv if self.duv is not None else self.deform_uv))
 
     def on_level0(self) -> np.ndarray:
-        """(N,) bool: the vertex sits on a level-0 vertex, whose UVs it has (_snap_to_level0)."""
+        """(N,) bool: the vertex sits on a level-0 vertex, whose UVs it has (all of them: half-edge collapse)."""
         corner = np.asarray(self.faces0)[self.source_face, np.argmax(self.source_bary, axis=1)]
         return (self.source_bary.max(1) > 1 - 1e-12) & (self.positions0[corner] == self.mesh.positions).all(1)
 
@@ -144,12 +128,14 @@ class Lod:
         return (d[self.faces0[f]] * b[:, :, None]).sum(1)
 
 
-def make_lods(mesh: FaceMesh, deform_uv, n: int, ratio: float = RATIO) -> list[Lod]:
+def make_lods(mesh: FaceMesh, deform_uv, n: int, ratio: float = RATIO, motion=None) -> list[Lod]:
     """Level 0 (the input itself) and n-1 decimated levels, each ~`ratio` of the previous.
 
     deform_uv: (N, 2) per render vertex, or a DeformUV (its own vertex list `vmap` into the
     mesh's render vertices, its faces in the mesh's face order); every level then comes with
-    a DeformUV over its own vertices and level 0 is the mesh re-indexed by `vmap`."""
+    a DeformUV over its own vertices and level 0 is the mesh re-indexed by `vmap`.
+    motion: (S, N, 3) the sources' displacements on the mesh's render vertices; the levels
+    then follow the face deformed by those that span most of it too (`principal_poses`)."""
     n = int(n)
     if n < 1:
         raise FaceLibError(f"--lods must be at least 1 (got {n})", "usage")
@@ -160,6 +146,8 @@ def make_lods(mesh: FaceMesh, deform_uv, n: int, ratio: float = RATIO) -> list[L
         mesh = replace(mesh, positions=mesh.positions[vm], faces=np.asarray(src.faces, dtype=np.int64),
                        uv=None if mesh.uv is None else mesh.uv[vm], weld=mesh.weld[vm])
         deform_uv = np.asarray(src.uv, dtype=np.float64)
+        if motion is not None:
+            motion = np.asarray(motion)[:, vm]
     deform_uv = np.asarray(deform_uv, dtype=np.float64)
     if deform_uv.shape != (mesh.n_vertices, 2) or not np.isfinite(deform_uv).all():
         raise FaceLibError("LODs need finite deformation UVs, one per render vertex", "lod.no_uv")
@@ -171,7 +159,8 @@ def make_lods(mesh: FaceMesh, deform_uv, n: int, ratio: float = RATIO) -> list[L
         static = ~np.asarray(src.deform, bool)
         dec_uv = deform_uv.copy()
         dec_uv[static] = mesh.uv[static] + [np.ceil(np.abs(mesh.uv).max()) + np.ceil(np.abs(deform_uv).max()) + 2.0, 0.0]
-    lods = _make_levels(mesh, dec_uv, n, ratio)
+    poses = None if motion is None or not len(motion) else principal_poses(motion)
+    lods = _make_levels(mesh, dec_uv, n, ratio, poses)
     for lod in lods:
         lod.faces0 = mesh.faces
         lod.positions0 = mesh.positions
@@ -185,50 +174,63 @@ def make_lods(mesh: FaceMesh, deform_uv, n: int, ratio: float = RATIO) -> list[L
     return lods
 
 
-class _Level0:
-    """What the snap asks of level 0, built once per bake (not per piece, level and retry):
-    faces, an id per exact position (a seam's copies and the face/back-of-head border share
-    one), vertex-face incidence, chart per vertex, one face using each vertex."""
+def principal_poses(motion, k: int = POSES) -> np.ndarray:
+    """(≤k, N, 3): the sources (S, N, 3) that span most of the motion, each scaled to the
+    largest source's peak (every map's error is relative to its own peak, so a blink counts
+    as much as the jaw): the largest first, then each time the one least explained by those
+    chosen (pivoted Gram-Schmidt), until k or nothing is left unexplained."""
+    D = np.asarray(motion, dtype=np.float64)
+    peak = np.linalg.norm(D, axis=2).max(1) if len(D) else np.zeros(0)
+    live = peak > 0
+    D = D[live] * (peak.max() / peak[live])[:, None, None] if live.any() else D[:0]
+    R = D.reshape(len(D), -1).copy()
+    energy0 = float((R ** 2).sum(1).max()) if len(R) else 0.0
+    chosen = []
+    for _ in range(min(k, len(R))):
+        res = (R ** 2).sum(1)
+        best = int(np.argmax(res))
+        if res[best] <= 1e-12 * energy0:
+            break
+        chosen.append(best)
+        q = R[best] / np.sqrt(res[best])
+        R -= np.outer(R @ q, q)
+    return D[chosen]
 
-    def __init__(self, mesh0: FaceMesh):
-        self.faces = np.asarray(mesh0.faces, dtype=np.int64)
-        nv0 = mesh0.n_vertices
-        self.pid = np.unique(mesh0.positions, axis=0, return_inverse=True)[1].reshape(-1)
-        self.inc = _incidence(self.faces, nv0)
-        self.chart = _charts(self.faces, nv0)
-        self.vface = np.zeros(nv0, dtype=np.int64)
-        self.vface[self.faces.ravel()] = np.repeat(np.arange(len(self.faces)), 3)
 
-
-def _make_levels(mesh: FaceMesh, deform_uv: np.ndarray, n: int, ratio: float) -> list[Lod]:
+def _make_levels(mesh: FaceMesh, deform_uv: np.ndarray, n: int, ratio: float, poses=None) -> list[Lod]:
     lods = [Lod(mesh, deform_uv, *_identity_source(mesh))]
-    l0 = _Level0(mesh)
     for level in range(1, n):
         prev = lods[-1]
+        r0 = mesh.faces[prev.source_face, np.argmax(prev.source_bary, axis=1)]     # prev's vertices on level 0
         groups, vkey, locked = _groups(prev.mesh)
         pieces, notes = [], []
         for parts in groups:
             fids = np.nonzero(np.isin(prev.mesh.face_part, parts))[0]
+            F = prev.mesh.faces[fids]
             target = int(round(np.isin(mesh.face_part, parts).sum() * ratio ** level))
-            if len(fids) < MIN_PART_FACES or target < 4 or target >= len(fids):
-                pieces.append(_locate_piece(mesh, deform_uv, _copy_group(prev.mesh, prev.deform_uv, fids), l0))
-                continue
-            # the collapse can fold a UV triangle over; ask for a little less until none is new
-            for attempt in range(RETRIES + 1):
-                pc = _locate_piece(mesh, deform_uv, _decimate_group(
-                    prev.mesh, prev.deform_uv, fids, parts, vkey, locked, target), l0)
-                if pc["new_flips"] == 0:
-                    break
-                target = int(target * 1.15) + 1
-            if pc["new_flips"]:
-                names = ", ".join(mesh.parts[p] for p in parts)
-                notes.append(f"level {level}: {names} kept at level {level - 1}'s {len(fids)} triangles "
-                             f"(decimating it folded {pc['new_flips']} UV triangles)")
-                pc = _locate_piece(mesh, deform_uv, _copy_group(prev.mesh, prev.deform_uv, fids), l0)
-            pieces.append(pc)
+            if len(fids) >= MIN_PART_FACES and 4 <= target < len(fids):
+                used, inv = np.unique(F.ravel(), return_inverse=True)
+                Fl, kept = collapse(prev.mesh.positions[used], inv.reshape(-1, 3), prev.deform_uv[used], vkey[used],
+                                    locked[used], target, prev.mesh.face_part[fids],
+                                    None if poses is None else poses[:, r0[used]])
+                fids, F = fids[kept], used[Fl]
+                if len(fids) > SHORT * target:
+                    names = ", ".join(mesh.parts[p] for p in parts)
+                    notes.append(f"level {level}: {names} stopped at {len(fids)} triangles (asked {target}): its "
+                                 "UV seams, borders and locked vertices allow no further collapse")
+            pieces.append(_piece(prev, fids, F))
         lods.append(_assemble(mesh, pieces))
         lods[-1].notes = notes
     return lods
+
+
+def _piece(prev: Lod, fids, F):
+    """The triangles `fids` of level `prev`, with corners F (over prev's vertices, a subset
+    of its own after a collapse): its vertices keep their level-0 source point."""
+    used, inv = np.unique(F.ravel(), return_inverse=True)
+    return dict(positions=prev.mesh.positions[used], vid=np.unique(prev.mesh.weld[used], return_inverse=True)[1],
+                faces=inv.reshape(-1, 3), duv=prev.deform_uv[used], face_part=prev.mesh.face_part[fids],
+                source_face=prev.source_face[used], source_bary=prev.source_bary[used])
 
 
 def _identity_source(mesh: FaceMesh):
@@ -293,348 +295,6 @@ def _groups(mesh: FaceMesh):
     return groups, vkey, multi[gid]
 
 
-def _copy_group(mesh, deform_uv, fids):
-    used, inv = np.unique(mesh.faces[fids].ravel(), return_inverse=True)
-    return dict(positions=mesh.positions[used], vid=np.unique(mesh.weld[used], return_inverse=True)[1],
-                faces=inv.reshape(-1, 3), duv=deform_uv[used], face_part=mesh.face_part[fids],
-                vpart=mesh.vertex_part()[used])
-
-
-def _decimate_group(mesh, deform_uv, fids, parts, vkey, locked, target_total):
-    import pymeshlab
-
-    F = mesh.faces[fids]
-    welded, inv = np.unique(vkey[F.ravel()], return_inverse=True)
-    Fw = inv.reshape(-1, 3)
-    V = np.zeros((len(welded), 3))
-    V[inv] = mesh.positions[F.ravel()]
-    lock = np.zeros(len(welded), bool)
-    lock[inv[locked[F.ravel()]]] = True
-    wedge = deform_uv[F.ravel()]
-    local_part = np.searchsorted(parts, mesh.face_part[fids])
-    n_locked_faces = int(lock[Fw].any(1).sum())
-    # the texture-aware collapse never moves an open-border vertex: below ~3 triangles per
-    # border vertex it could only reach the count with slivers, so stop there
-    e = np.sort(np.concatenate([Fw[:, [0, 1]], Fw[:, [1, 2]], Fw[:, [2, 0]]]), axis=1)
-    eu, ec = np.unique(e, axis=0, return_counts=True)
-    n_border = len(np.unique(eu[ec == 1]))
-    target = max(4, int(target_total), BORDER_FACES * n_border) - n_locked_faces
-    with tempfile.TemporaryDirectory(prefix="facelib-lod-") as td:
-        # pymeshlab's texture-aware collapse wants wedge UVs bound to a texture, which only its
-        # importers set up: hand the group over as an OBJ, one material per part (its Kd
-        # colour names the part and comes back as face colour); vertex colour marks locks.
-        path = os.path.join(td, "group.obj")
-        _write_obj(path, V, Fw, wedge, lock, local_part, len(parts))
-        ms = pymeshlab.MeshSet()
-        ms.load_new_mesh(path)
-        if ms.current_mesh().vertex_number() != len(V):
-            raise FaceLibError("LOD: pymeshlab changed the vertex list on import", "lod.decimate")
-        ms.compute_selection_by_condition_per_vertex(condselect="r < 128")
-        ms.compute_selection_transfer_vertex_to_face(inclusive=True)
-        try:
-            ms.meshing_decimation_quadric_edge_collapse_with_texture(
-                targetfacenum=target, preserveboundary=True,
-                preservenormal=True, planarquadric=False, optimalplacement=True,
-                selected=True)
-        except pymeshlab.PyMeshLabException as e:
-            names = ", ".join(mesh.parts[p] for p in parts)
-            raise FaceLibError(f"LOD: decimating {names} failed: {e}", "lod.decimate") from e
-        out = ms.current_mesh()
-        out.compact()
-        Vo = out.vertex_matrix().astype(np.float64)
-        Fo = out.face_matrix().astype(np.int64)
-        Wo = out.wedge_tex_coord_matrix().astype(np.float64).reshape(-1, 3, 2)
-        fc = np.floor(out.face_color_matrix()[:, :2] * 255.0 / 16.0).astype(int)
-        fpart = np.asarray(parts)[np.clip(fc[:, 0] + 16 * fc[:, 1], 0, len(parts) - 1)]
-    keep = (Fo[:, 0] != Fo[:, 1]) & (Fo[:, 1] != Fo[:, 2]) & (Fo[:, 0] != Fo[:, 2])
-    Fo, Wo, fpart = Fo[keep], Wo[keep], fpart[keep]
-    # render vertices: one per (vertex, part, deformation UV), as load_mesh makes them
-    cpart = np.repeat(fpart, 3)
-    key = np.column_stack([Fo.ravel(), cpart, np.round(Wo.reshape(-1, 2) * 2 ** 24)])
-    uniq, first, rinv = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    rinv = rinv.reshape(-1)
-    vid = uniq[:, 0].astype(np.int64)
-    weld = np.unique(uniq[:, :2], axis=0, return_inverse=True)[1].reshape(-1)
-    return dict(positions=Vo[vid], vid=weld, faces=rinv.reshape(-1, 3), duv=Wo.reshape(-1, 2)[first],
-                face_part=fpart.astype(np.int32), vpart=uniq[:, 1].astype(np.int32))
-
-
-def _write_obj(path, V, F, wedge_uv, lock, local_part, n_parts):
-    d = os.path.dirname(path)
-    from PIL import Image
-    Image.new("RGB", (4, 4)).save(os.path.join(d, "deform.png"))
-    with open(os.path.join(d, "group.mtl"), "w") as fh:
-        for k in range(n_parts):
-            r, g = (k % 16) * 16 + 8, (k // 16) * 16 + 8        # 16 levels per channel: survives 8-bit rounding
-            fh.write(f"newmtl p{k}\nKd {r / 255.0:.6f} {g / 255.0:.6f} 0\nmap_Kd deform.png\n")
-    c = lock.astype(np.float64)
-    with open(path, "w") as fh:
-        fh.write("mtllib group.mtl\n")
-        np.savetxt(fh, np.column_stack([V, c, c, c]), fmt="v %.17g %.17g %.17g %g %g %g")
-        np.savetxt(fh, wedge_uv, fmt="vt %.17g %.17g")
-        t = np.arange(len(wedge_uv)).reshape(-1, 3) + 1
-        for k in range(n_parts):
-            sel = local_part == k
-            fh.write(f"usemtl p{k}\n")
-            np.savetxt(fh, np.stack([F[sel] + 1, t[sel]], axis=2).reshape(-1, 6), fmt="f %d/%d %d/%d %d/%d")
-
-
-def _locate_piece(mesh0: FaceMesh, duv0: np.ndarray, pc: dict, l0: "_Level0") -> dict:
-    """Find each vertex of a decimated piece on level 0 (within its part), take both UV sets
-    from there (the collapse's own wedge UVs can leave a chart at its border: optimal
-    placement trades UV for position error), and count UV triangles folded the other way
-    than the level-0 surface under them."""
-    n = len(pc["positions"])
-    f = np.zeros(n, dtype=np.int64)
-    b = np.zeros((n, 3))
-    for pi in np.unique(pc["vpart"]):
-        sel = pc["vpart"] == pi
-        fids0 = np.nonzero(mesh0.face_part == pi)[0]
-        fi, bi = locate(pc["duv"][sel], pc["positions"][sel], duv0, mesh0.positions, mesh0.faces[fids0])
-        f[sel] = fids0[fi]
-        b[sel] = bi
-    pc = dict(pc, source_face=f, source_bary=b)
-    corner = duv0[mesh0.faces[f]]
-    pc["duv"] = (corner * b[:, :, None]).sum(1)
-    pc = _snap_to_level0(mesh0, duv0, pc, l0)
-    s_new = _uv_area(pc["duv"], pc["faces"])
-    # orientation of level 0 under each face: the level-0 face under its centroid (inside the
-    # face, so overlapping mirrored sheets that share a rim, like ICT's irises, do not mix)
-    fpart = pc["face_part"]
-    under = np.zeros(len(pc["faces"]), dtype=np.int64)
-    for pi in np.unique(fpart):
-        sel = fpart == pi
-        fids0 = np.nonzero(mesh0.face_part == pi)[0]
-        cf = pc["faces"][sel]
-        fi, _ = locate(pc["duv"][cf].mean(1), pc["positions"][cf].mean(1), duv0, mesh0.positions, mesh0.faces[fids0])
-        under[sel] = fids0[fi]
-    s_old = _uv_area(duv0, mesh0.faces[under])
-    # static faces sit on one texel (zero UV area) in an atlas: only faces over real UV area
-    # count; so do only faces over a level-0 region of one orientation (where level 0 is
-    # already mirrored or degenerate, as in Lee Perry-Smith's neck cap, validate reports it
-    # on level 0 too)
-    want = np.sign(s_old)
-    s_corner = np.sign(_uv_area(duv0, mesh0.faces[f[pc["faces"]].ravel()])).reshape(-1, 3)
-    want[(s_corner != want[:, None]).any(1)] = 0
-    # a sliver (UV area under a hundredth of the typical one) folded the other way is a zero-area
-    # triangle in effect: its vertices still read the right texels, it covers none
-    real = np.abs(s_new) > 1e-2 * (np.median(np.abs(s_new[want != 0])) if (want != 0).any() else 0.0)
-    bad = (np.sign(s_new) != want) & (want != 0) & real
-    if bad.any():
-        pc["faces"] = _flip_folds(pc["faces"], pc["duv"], pc["positions"], want, bad)
-        s_new = _uv_area(pc["duv"], pc["faces"])
-        bad = (np.sign(s_new) != want) & (want != 0) & real
-    # and validate's own rule (uv.flipped: against the net orientation of the UV chart): no
-    # more such faces than level 0 has in these parts
-    parts = np.unique(pc["face_part"])
-    f0 = mesh0.faces[np.isin(mesh0.face_part, parts)]
-    pc["new_flips"] = int(bad.sum()) + max(0, _against_chart(pc["duv"], pc["faces"]) - _against_chart(duv0, f0))
-    return pc
-
-
-def _snap_to_level0(mesh0: FaceMesh, duv0: np.ndarray, pc: dict, l0: "_Level0", rings: int = SNAP_RINGS) -> dict:
-    """Move each vertex of a piece onto a nearby level-0 vertex, taking that vertex's UVs and
-    making it its source point. A coarse vertex then reads the maps exactly where level 0's
-    vertex does, in level 0's frame, and its truth is that vertex's own displacement: optimal
-    placement leaves it between level-0 vertices, where the map is only interpolated, the
-    frames of curved parts (teeth, gums, lips) disagree, and the nearest surface point can
-    differ from the one its UV names (ICT level 1: each of the three as large as level 0's
-    whole bake error).
-
-    The render copies of one position (a UV seam, the face/back-of-head border) move together
-    to one level-0 position, no two positions to the same one. Candidates are the level-0
-    vertices within `rings` triangle rings of the point its best-placed copy's UV names (the
-    copy nearest its position: on a seam the collapse drags the other copies' UVs along the
-    seam, up to a centimetre on ICT's eye occlusion), so a vertex stays on its own chart and
-    side of every slit; each other copy takes that position's level-0 copy in its own chart
-    (the one most corners of its triangles lie in) nearest its UV. A snap that folds a
-    triangle in UV or 3D, or squeezes it to a sliver, is undone, and the vertex tries the
-    next-nearest level-0 vertex. What cannot snap (where the collapse merged two chart
-    junctions, no level-0 vertex has all its copies' charts) keeps its place but takes its
-    UVs from its truth point."""
-    import scipy.sparse as sp
-
-    P, n = pc["positions"], len(pc["positions"])
-    if not n:
-        return pc
-    F0, pid0, inc, chart0, vface = l0.faces, l0.pid, l0.inc, l0.chart, l0.vface
-    nf = len(F0)
-    f_src, b_src = pc["source_face"], pc["source_bary"]
-    _, gid = np.unique(P, axis=0, return_inverse=True)
-    gid = gid.reshape(-1)
-    ng = int(gid.max()) + 1
-    at_uv = (mesh0.positions[F0[f_src]] * b_src[:, :, None]).sum(1)
-    off = np.linalg.norm(at_uv - P, axis=1)
-    order = np.lexsort((off, gid))
-    anchor = order[np.r_[True, gid[order][1:] != gid[order][:-1]]]        # one copy per position
-    near = sp.csr_matrix((np.ones(ng, bool), (gid[anchor], f_src[anchor])), shape=(ng, nf))
-    for _ in range(rings - 1):
-        near = (near @ inc) @ inc.T
-    g_c, r_c = (near @ inc).nonzero()                  # candidate level-0 render vertices per position
-    dist = np.linalg.norm(mesh0.positions[r_c] - P[anchor[g_c]], axis=1)
-    # level-0 render vertices by (position, chart), for the other copies of a position
-    by_pos: dict = {}
-    multi = np.bincount(gid, minlength=ng) > 1
-    need = set(np.unique(pid0[r_c[multi[g_c]]]).tolist())
-    for r in np.flatnonzero(np.isin(pid0, list(need))) if need else []:
-        by_pos.setdefault((int(pid0[r]), int(chart0[r])), []).append(int(r))
-    # each copy's chart: the one most of its triangles' corners' UVs lie in (its own UV may
-    # have been dragged across a seam into another chart)
-    faces = pc["faces"]
-    own = chart0[F0[f_src, 0]]
-    ci = np.repeat(faces, 3, axis=1).ravel()               # corner c, paired with every corner of its face
-    cj = np.tile(faces, (1, 3)).ravel()
-    pairs, cnt = np.unique(np.c_[ci, own[cj]], axis=0, return_counts=True)
-    best = np.lexsort((-cnt, pairs[:, 0]))
-    first_row = best[np.r_[True, pairs[best, 0][1:] != pairs[best, 0][:-1]]]
-    chart_c = own.copy()
-    chart_c[pairs[first_row, 0]] = pairs[first_row, 1]
-    by_gid = np.argsort(gid, kind="stable")
-    copies = dict(zip(range(ng), np.split(by_gid, np.cumsum(np.bincount(gid, minlength=ng))[:-1])))
-
-    def assign(done, taken, tried):
-        """Greedy, nearest pairs first, one to one: each position not done -> a level-0 render
-        vertex per copy (-1: none)."""
-        r_of = np.full(n, -1)
-        w_of = np.full(ng, -1)
-        taken = taken.copy()
-        for k in np.argsort(dist, kind="stable"):
-            g, r = int(g_c[k]), int(r_c[k])
-            w = int(pid0[r])
-            if done[g] or w_of[g] >= 0 or taken[w] or (g, w) in tried:
-                continue
-            a = int(anchor[g])
-            pick = {a: r}
-            if multi[g]:
-                for c in copies[g]:
-                    if c == a:
-                        continue
-                    pool = [x for x in by_pos.get((w, int(chart_c[c])), []) if x not in pick.values()]
-                    if not pool:
-                        break
-                    pick[int(c)] = pool[int(np.argmin(np.linalg.norm(duv0[pool] - pc["duv"][c], axis=1)))]
-                if len(pick) != len(copies[g]):
-                    continue
-            for c, x in pick.items():
-                r_of[c] = x
-            w_of[g], taken[w] = w, True
-        return r_of, w_of
-
-    # the winding each triangle should have: level 0's under its corners where they agree
-    s_src = np.sign(_uv_area(duv0, F0[f_src[faces].ravel()])).reshape(-1, 3)
-    s_old = _uv_area(pc["duv"], faces)
-    want = np.where((s_src == s_src[:, :1]).all(1) & (s_src[:, 0] != 0), s_src[:, 0], np.sign(s_old))
-    pos, uv = P.copy(), pc["duv"].copy()
-    f, b = f_src.copy(), b_src.copy()
-    on = np.zeros(n, bool)
-    done = np.zeros(ng, bool)
-    taken = np.zeros(int(pid0.max()) + 1, bool)
-    tried: set = set()
-    # a snap undone for folding a triangle may still go to the next-nearest level-0 vertex
-    for _ in range(SNAP_ROUNDS):
-        r_of, w_of = assign(done, taken, tried)
-        prop = r_of >= 0
-        if not prop.any():
-            break
-        rr = np.maximum(r_of, 0)
-        ok = _accept(faces, pos, uv, mesh0.positions[rr], duv0[rr], prop, gid, want)
-        pos[ok], uv[ok] = mesh0.positions[rr[ok]], duv0[rr[ok]]
-        f[ok] = vface[r_of[ok]]
-        b[ok] = (F0[f[ok]] == r_of[ok][:, None]).astype(np.float64)
-        on |= ok
-        g_ok = np.unique(gid[ok])
-        done[g_ok], taken[w_of[g_ok]] = True, True
-        g_no = np.setdiff1d(np.unique(gid[prop]), g_ok)
-        tried.update(zip(g_no.tolist(), w_of[g_no].tolist()))
-    # what cannot snap keeps its place but reads the maps at its truth: the nearest level-0
-    # point near where its best-placed copy's UV lies, and for the other copies the point
-    # of their own chart nearest that one
-    rest = ~on
-    if rest.any():
-        a = anchor[np.unique(gid[rest])]
-        fa, ba = _ring_nearest(F0, mesh0.positions, inc, f_src[a], P[a], RINGS)
-        tp = np.zeros((ng, 3))
-        tp[gid[a]] = (mesh0.positions[F0[fa]] * ba[:, :, None]).sum(1)
-        f2, b2 = f.copy(), b.copy()
-        f2[a], b2[a] = fa, ba
-        others = np.flatnonzero(rest & ~np.isin(np.arange(n), a))
-        if len(others):
-            f2[others], b2[others] = _seam_side(mesh0.positions, duv0, F0, chart0, tp[gid[others]], chart_c[others],
-                                                _neighbour_uv(faces, uv)[others], f2[others], b2[others])
-        uv2 = (duv0[F0[f2]] * b2[:, :, None]).sum(1)
-        moved2 = rest & (f2 != f_src) | rest & (np.abs(b2 - b_src).max(1) > 0)
-        ok = _accept(faces, pos, uv, pos, uv2, moved2, gid, want)
-        f[ok], b[ok], uv[ok] = f2[ok], b2[ok], uv2[ok]
-    return dict(pc, positions=pos, duv=uv, source_face=f, source_bary=b)
-
-
-def _neighbour_uv(faces, uv):
-    """Mean UV of each vertex's neighbours (the other corners of its triangles)."""
-    acc = np.zeros_like(uv)
-    cnt = np.zeros(len(uv))
-    for k in range(3):
-        for j in (1, 2):
-            np.add.at(acc, faces[:, k], uv[faces[:, (k + j) % 3]])
-            np.add.at(cnt, faces[:, k], 1.0)
-    return acc / np.maximum(cnt, 1.0)[:, None]
-
-
-def _seam_side(V0, uv0, F0, chart0, points, charts, near_uv, f_old, b_old, k: int = 24):
-    """For seam copies: the level-0 point of their own chart at `points` (the position's truth
-    point); where the chart meets itself across a cut (two sides at the same 3D point), the
-    side whose UV lies nearest `near_uv` (the copy's neighbours). (face, bary) per point;
-    f_old/b_old where no triangle of the chart is near."""
-    import trimesh
-    from scipy.spatial import cKDTree
-
-    k = min(k, len(F0))
-    _, cand = cKDTree(V0[F0].mean(1)).query(points, k=k)
-    cand = np.asarray(cand).reshape(len(points), -1)
-    rows, cols = np.nonzero(chart0[F0[cand, 0]] == charts[:, None])
-    f, b = f_old.copy(), b_old.copy()
-    if not len(rows):
-        return f, b
-    fc = cand[rows, cols]
-    tri = V0[F0[fc]]
-    c = trimesh.triangles.closest_point(tri, points[rows])
-    bc = np.clip(trimesh.triangles.points_to_barycentric(tri, c), 0.0, 1.0)
-    bc /= bc.sum(1, keepdims=True)
-    d3 = np.linalg.norm(c - points[rows], axis=1) / (float(np.ptp(V0, axis=0).max()) or 1.0)
-    duv = np.linalg.norm((uv0[F0[fc]] * bc[:, :, None]).sum(1) - near_uv[rows], axis=1)
-    order = np.lexsort((d3 + 1e-3 * duv, rows))
-    first = order[np.r_[True, rows[order][1:] != rows[order][:-1]]]
-    f[rows[first]], b[rows[first]] = fc[first], bc[first]
-    return f, b
-
-
-def _accept(faces, pos, uv, new_pos, new_uv, on, gid, want, rounds: int = 40):
-    """Which proposed moves (vertex -> new_pos / new_uv where `on`) to keep: none that folds a
-    triangle against `want` in UV, turns it over in 3D, or squeezes it to a tenth of its UV
-    or 3D area. Per bad triangle the corner that moves furthest is undone, every copy of its
-    position (`gid`) alike, until none is bad."""
-    on = on.copy()
-    s_old = _uv_area(uv, faces)
-    n_old = _normals(pos, faces)
-    a_old = np.linalg.norm(n_old, axis=1)
-    moved = np.where(on, np.linalg.norm(new_pos - pos, axis=1) + np.linalg.norm(new_uv - uv, axis=1), 0.0)
-    # a sliver: under a tenth of what it was and of a twentieth of the piece's typical triangle
-    tiny_uv = 0.05 * float(np.median(np.abs(s_old))) if len(s_old) else 0.0
-    tiny_3d = 0.05 * float(np.median(a_old)) if len(a_old) else 0.0
-    for _ in range(rounds):
-        p = np.where(on[:, None], new_pos, pos)
-        q = np.where(on[:, None], new_uv, uv)
-        s_new, n_new = _uv_area(q, faces), _normals(p, faces)
-        bad = ((np.sign(s_new) != want) | (np.abs(s_new) < np.minimum(0.1 * np.abs(s_old), tiny_uv))
-               | ((n_new * n_old).sum(1) <= 0.0)
-               | (np.linalg.norm(n_new, axis=1) < np.minimum(0.1 * a_old, tiny_3d))) & on[faces].any(1)
-        if not bad.any():
-            return on
-        fb = faces[bad]
-        worst = fb[np.arange(len(fb)), np.argmax(np.where(on[fb], moved[fb], -1.0), axis=1)]
-        on &= ~np.isin(gid, gid[worst])
-    return np.zeros_like(on)
-
-
 def _incidence(F0, nv):
     """Face x vertex incidence (sparse, bool) of triangles F0 over nv vertices."""
     import scipy.sparse as sp
@@ -663,72 +323,6 @@ def _charts(faces, n):
     g = coo_matrix((np.ones(2 * len(faces), dtype=np.int8),
                     (np.r_[faces[:, 0], faces[:, 1]], np.r_[faces[:, 1], faces[:, 2]])), shape=(n, n))
     return connected_components(g, directed=False)[1]
-
-
-def _normals(pos, faces):
-    return np.cross(pos[faces[:, 1]] - pos[faces[:, 0]], pos[faces[:, 2]] - pos[faces[:, 0]])
-
-
-def _against_chart(uv, faces) -> int:
-    """Faces wound against their UV chart (faces joined through shared vertices), as
-    `validate` counts uv.flipped (uv/overlap.py)."""
-    from .uv.overlap import ZERO_AREA
-
-    if not len(faces):
-        return 0
-    chart = _charts(faces, int(faces.max()) + 1)[faces[:, 0]]
-    area = 0.5 * _uv_area(uv, faces)
-    sign = np.sign(np.bincount(chart, weights=area))[chart]
-    return int(((np.abs(area) >= ZERO_AREA) & (np.sign(area) != sign) & (sign != 0)).sum())
-
-
-def _flip_folds(faces, uv, pos, want, bad, rounds: int = 3):
-    """Unfold UV triangles the collapse turned over by flipping an edge to a neighbour: the
-    folds are slivers next to a well-shaped triangle, and the other diagonal of the pair is
-    usually right-way round in UV and in 3D."""
-    faces = faces.copy()
-    for _ in range(rounds):
-        todo = np.nonzero(bad)[0]
-        if not len(todo):
-            break
-        edge_face = {}
-        for fi, (a, b, c) in enumerate(faces):
-            edge_face[(a, b)] = fi
-            edge_face[(b, c)] = fi
-            edge_face[(c, a)] = fi
-        edges = set(edge_face)
-        for fi in todo:
-            f = faces[fi]
-            for k in range(3):
-                a, b, c = f[k], f[(k + 1) % 3], f[(k + 2) % 3]
-                g = edge_face.get((b, a))
-                if g is None or g == fi or bad[g] and g < fi:
-                    continue
-                d = [x for x in faces[g] if x != a and x != b]
-                if len(d) != 1 or (c, d[0]) in edges or (d[0], c) in edges:
-                    continue
-                d = d[0]
-                n1, n2 = np.array([c, a, d]), np.array([d, b, c])
-                s1, s2 = _uv_area(uv, n1[None])[0], _uv_area(uv, n2[None])[0]
-                w = want[fi] if want[fi] != 0 else want[g]
-                if np.sign(s1) != w or np.sign(s2) != w:
-                    continue
-                n_old = np.cross(pos[b] - pos[a], pos[c] - pos[a]) + np.cross(pos[a] - pos[b], pos[d] - pos[b])
-                if any(np.dot(np.cross(pos[q[1]] - pos[q[0]], pos[q[2]] - pos[q[0]]), n_old) <= 0 for q in (n1, n2)):
-                    continue
-                faces[fi], faces[g] = n1, n2
-                bad[fi] = bad[g] = False
-                for e in ((a, b), (b, a)):
-                    edges.discard(e)
-                edges.update({(c, a), (a, d), (d, c), (d, b), (b, c), (c, d)})
-                edge_face.update({(c, a): fi, (a, d): fi, (d, c): fi, (d, b): g, (b, c): g, (c, d): g})
-                break
-    return faces
-
-
-def _uv_area(uv, faces):
-    q = uv[faces]
-    return (q[:, 1, 0] - q[:, 0, 0]) * (q[:, 2, 1] - q[:, 0, 1]) - (q[:, 1, 1] - q[:, 0, 1]) * (q[:, 2, 0] - q[:, 0, 0])
 
 
 def _assemble(mesh: FaceMesh, pieces) -> Lod:

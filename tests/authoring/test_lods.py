@@ -34,8 +34,8 @@ def skin(ict_dir):
 
 @pytest.fixture(scope="session")
 def levels(skin):
-    mesh, duv, _ = skin
-    return make_lods(mesh, duv, 3)
+    mesh, duv, shapes = skin
+    return make_lods(mesh, duv, 3, motion=np.stack(list(shapes.values())))
 
 
 def test_level_zero_is_the_input(skin, levels):
@@ -103,18 +103,18 @@ def test_uvs_preserved(skin, levels):
 
 
 def test_levels_sit_on_level_zero_vertices(skin, levels):
-    """Most coarse vertices are moved onto a level-0 vertex (lods._snap_to_level0): they read
-    the maps where level 0 does and their truth is that vertex's own displacement; the copies
-    of one position on a UV seam all stand for one level-0 point."""
-    mesh, _, shapes = skin
+    """Every coarse vertex is a level-0 vertex (half-edge collapse, lod_collapse.py), with its
+    UVs: it reads the maps where level 0 does and its truth is that vertex's own displacement;
+    the copies of one position on a UV seam all stand for one level-0 point."""
+    mesh, duv, shapes = skin
     disp = shapes["jawOpen"]
     for lod in levels[1:]:
-        on = lod.on_level0()
+        assert lod.on_level0().all()
         corner = np.asarray(lod.faces0)[lod.source_face, np.argmax(lod.source_bary, axis=1)]
-        print(f"level of {lod.mesh.n_vertices} vertices: {100 * on.mean():.1f}% on a level-0 vertex")
-        assert on.mean() > 0.85
+        assert np.array_equal(lod.mesh.positions, mesh.positions[corner])
+        assert np.array_equal(lod.deform_uv, duv[corner]) and np.array_equal(lod.mesh.uv, mesh.uv[corner])
         t = lod.truth(disp)
-        assert np.allclose(t[on], disp[corner[on]], rtol=0, atol=1e-9)
+        assert np.allclose(t, disp[corner], rtol=0, atol=1e-9)
         # one truth per position and part
         key = np.c_[lod.mesh.positions, lod.mesh.vertex_part()]
         _, g = np.unique(key, axis=0, return_inverse=True)
@@ -122,6 +122,41 @@ def test_levels_sit_on_level_zero_vertices(skin, levels):
         first = np.zeros(g.max() + 1, dtype=np.int64)
         first[g] = np.arange(len(g))
         assert np.array_equal(t, t[first[g]])
+
+
+def test_levels_stay_near_the_surface(skin, levels):
+    """The collapse keeps the shape and the motion: level 0's vertices lie close to each coarser
+    surface, and each shape's true displacement at the coarse vertices, interpolated over the
+    coarse triangle where a level-0 vertex's deformation UV lies, gives that vertex its own
+    (what a level shows between its vertices with perfect maps) within 2% RMS of the shape's
+    largest at level 1, 4% at level 2 (measured 0.5-0.9% and 1.9-3.3%, as with pymeshlab's
+    optimal placement before)."""
+    import trimesh
+
+    from facelib_bake.lods import locate
+
+    mesh, duv, shapes = skin
+    scale = float(np.ptp(mesh.positions, axis=0).max())
+    vp0 = mesh.vertex_part()
+    for li, lod in enumerate(levels[1:], start=1):
+        m = lod.mesh
+        _, dist, _ = trimesh.proximity.closest_point(trimesh.Trimesh(m.positions, m.faces, process=False), mesh.positions)
+        rel = dist / scale
+        print(f"level {li}, {len(m.faces)} triangles: level-0 vertices off it by median {np.median(rel):.2e}, "
+              f"99th percentile {np.percentile(rel, 99):.2e}, worst {rel.max():.2e} of the mesh's size")
+        assert np.median(rel) < 1e-3 * 2 ** li and np.percentile(rel, 99) < 5e-3 * 2 ** li and rel.max() < 0.01 * 2 ** li
+        f, b = np.zeros(mesh.n_vertices, dtype=np.int64), np.zeros((mesh.n_vertices, 3))
+        for p in np.unique(vp0):
+            sel, fids = vp0 == p, np.flatnonzero(m.face_part == p)
+            fi, bi = locate(duv[sel], mesh.positions[sel], lod.deform_uv, m.positions, m.faces[fids])
+            f[sel], b[sel] = fids[fi], bi
+        for name, disp in shapes.items():
+            moving = np.linalg.norm(disp, axis=1) > 1e-6
+            got = (lod.truth(disp)[m.faces[f]] * b[:, :, None]).sum(1)
+            e = np.linalg.norm(got - disp, axis=1)[moving] / np.linalg.norm(disp, axis=1).max()
+            rms = float(np.sqrt((e ** 2).mean()))
+            print(f"   {name}: between the coarse vertices rel RMS {rms:.4f}")
+            assert rms <= 0.01 * 2 ** li, (name, li, rms)
 
 
 def _uv_errors(mesh):
@@ -171,10 +206,9 @@ def _median_rel_max(level_errors):
 
 def test_per_level_bake_error_bounded(skin, levels, level_errors):
     """Every shape within the baker's per-map bound of its level (level 0's doubled per level,
-    what `check` gates), the median shape's rel max within what is measured today (level 1
-    ~13%, level 2 ~5% on this u/2 layout; the copies of a seam vertex count against one
-    truth), level 0's frames carried over better than a
-    coarse level's own, and the truth never above the level-0 field's largest displacement."""
+    what `check` gates) and, since a coarse level's vertices are level-0 vertices, its worst
+    vertex no worse than level 0's; level 0's frames carried over better than a coarse
+    level's own, and the truth never above the level-0 field's largest displacement."""
     from facelib_bake.bake import lod_bound
 
     mesh, _, shapes = skin
@@ -185,17 +219,16 @@ def test_per_level_bake_error_bounded(skin, levels, level_errors):
             assert e["rel_rms"] <= bound["rel_rms"] and e["rel_max"] <= bound["rel_max"], (name, li, e)
             if li:
                 assert e["rel_rms"] < o["rel_rms"], (name, li)
+                assert e["rel_max"] <= errs[0][0]["rel_max"] + 1e-9, (name, li)
     med = _median_rel_max(level_errors)
     print("median rel max per level", np.round(med, 4))
-    assert med[0] <= 0.08 and med[1] <= 0.15 and med[2] <= 0.08, med
+    assert med[0] <= 0.08, med
     for disp in shapes.values():
         peak = np.linalg.norm(disp, axis=1).max()
         for lod in levels[1:]:
             assert np.linalg.norm(lod.truth(disp), axis=1).max() <= peak * (1 + 1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 10's level-1 target is not met on this artist u/2 layout: median "
-                                       "rel max ~13% at level 1 (target 10%); level 2 ~5% meets its 20%")
 def test_per_level_median_meets_issue_10_targets(level_errors):
     med = _median_rel_max(level_errors)
     assert med[1] <= 0.10 and med[2] <= 0.20, med
@@ -214,7 +247,8 @@ def test_bad_requests(skin):
 
 def test_bake_writes_levels_that_check(demo_face_dir, tmp_path):
     """`facelib-bake bake --lods 3` on the default face (deformation atlas, TEXCOORD_1): three
-    glb levels, each ~1/4 of the previous, every map's error measured on every level."""
+    glb levels, each ~1/4 of the previous, every map's error measured on every level and
+    gated by level 0's bound."""
     import json
 
     from facelib_bake.cli import main
@@ -234,16 +268,17 @@ def test_bake_writes_levels_that_check(demo_face_dir, tmp_path):
         assert sorted(errs) == [1, 2]
         for e in errs.values():
             assert e["uncovered"] == 0
-            assert e["rel_rms"] < 0.03 and e["rel_max"] < 0.2, (m["name"], e)
-    # package.json holds the same errors with their bounds (level 0's doubled per level): check gates them
+            # its vertices are level-0 vertices: its worst is no worse than level 0's
+            assert e["rel_rms"] < 0.01 and e["rel_max"] <= m["bake_error"]["rel_max"] + 1e-9, (m["name"], e)
+    # package.json holds the same errors with their bounds (level 0's): check gates them
     for m, r in zip(doc["maps"], report["maps"]):
         assert [le["lod"] for le in m["lod_errors"]] == [1, 2]
         for le, re in zip(m["lod_errors"], r["lod_errors"]):
             assert le["error"]["rel_max"] == re["rel_max"] and le["error"]["rel_rms"] == re["rel_rms"]
-            assert le["bound"] == {"rel_rms": 0.01 * 2 ** le["lod"], "rel_max": 0.25 * 2 ** le["lod"]}
+            assert le["bound"] == m["bake_error_bound"] == {"rel_rms": 0.01, "rel_max": 0.25}
     for li in (1, 2):
         med = np.median([next(e for e in m["lod_errors"] if e["lod"] == li)["rel_max"] for m in report["maps"]])
-        assert med <= 0.05 * 2 ** li, (li, med)
+        assert med <= np.median([m["bake_error"]["rel_max"] for m in report["maps"]]) + 1e-9, (li, med)
     assert main(["check", str(pkg)]) == 0
 
 
@@ -266,3 +301,23 @@ def test_truth_stays_on_its_side_of_a_slit():
     lod = Lod(SimpleNamespace(positions=q, n_vertices=1), np.zeros((1, 2)), np.array([4]), np.full((1, 3), 1 / 3),
               faces0=faces0, positions0=pos0)
     assert np.allclose(lod.truth(disp), [[0, 1.0, 0]])
+
+
+def test_principal_poses_span_the_motion():
+    """make_lods(motion=) follows the sources that span the motion, each at the largest one's
+    peak: the largest first, as many as there are independent ones (at most lods.POSES),
+    spanning all of them."""
+    from facelib_bake.lods import principal_poses
+
+    rng = np.random.default_rng(1)
+    shapes = rng.normal(size=(4, 50, 3))
+    shapes[2] *= 3.0
+    shapes[3] = 2.0 * shapes[0] - shapes[1]             # rank 3
+    poses = principal_poses(shapes)
+    peak = np.linalg.norm(shapes, axis=2).max(1)
+    assert poses.shape == (3, 50, 3) and np.allclose(np.linalg.norm(poses, axis=2).max(1), peak.max())
+    assert all(any(np.allclose(p, s * peak.max() / ps) for s, ps in zip(shapes, peak)) for p in poses)
+    basis = np.linalg.qr(poses.reshape(3, -1).T)[0]
+    flat = shapes.reshape(4, -1)
+    assert np.abs(flat - (flat @ basis) @ basis.T).max() < 1e-9
+    assert len(principal_poses(rng.normal(size=(10, 20, 3)))) == 6

@@ -3,8 +3,9 @@
  * same way, read at the level-0 surface point each coarse vertex stands for (the nearest
  * point of a level-0 triangle facing the same way, so a vertex on the upper lip never takes
  * the lower lip's motion across the slit). Every map at weight 1; errors relative to the
- * map's largest level-0 displacement. Bounds (issue 10): the median map's rel max ≤ 20%, no
- * map's rel RMS above 4% (level 2's per-map bound in package.json is twice level 1's). */
+ * map's largest level-0 displacement. Bounds: level 0's (CONTRACTS.md: a coarser level's
+ * vertices are level-0 vertices): no map's rel RMS above 1% or rel max above 25%, the median
+ * map's rel max ≤ 5% (issue 10). */
 #include "facelib.h"
 #include "fl_test.h"
 
@@ -128,14 +129,15 @@ static void test_coarsest_level_against_truth(void)
         double rms = sqrt(sum2 / moving) / peak;
         rel_max[measured++] = mx / peak;
         printf("  level %d, %s: %d vertices, rel RMS %.4f, rel max %.4f\n", lods - 1, info.name, moving, rms, mx / peak);
-        CHECK_MSG(rms <= 0.04, "%s: level %d rel RMS %.4f", info.name, lods - 1, rms);
+        CHECK_MSG(rms <= 0.01 && mx <= 0.25 * peak, "%s: level %d rel RMS %.4f, rel max %.4f", info.name, lods - 1,
+                  rms, mx / peak);
     }
     CHECK(measured == maps);
     if (measured) {
         qsort(rel_max, (size_t)measured, sizeof *rel_max, cmp_double);
         double median = measured % 2 ? rel_max[measured / 2] : 0.5 * (rel_max[measured / 2 - 1] + rel_max[measured / 2]);
         printf("  level %d: median rel max %.4f, worst %.4f over %d maps\n", lods - 1, median, rel_max[measured - 1], measured);
-        CHECK_MSG(median <= 0.20, "median rel max %.4f", median);
+        CHECK_MSG(median <= 0.05, "median rel max %.4f", median);
     }
     free(rel_max);
     free(face);
