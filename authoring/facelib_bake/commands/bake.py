@@ -123,44 +123,62 @@ class _ObjTargets:
         self.index, self.neutral, self.ok = index, mesh.positions, True
         return True
 
-    def _index_by_part(self, mesh) -> np.ndarray | None:
-        """The OBJ vertex of each render vertex, from its position, UV and part: the faces of
-        each `usemtl` group name the (`v`, `vt`) pairs that part's render vertices are; a
-        render vertex is the one pair of its part with its position and UV (None where two
-        `v` share all three, or the groups are not the mesh's parts)."""
-        part_of = {p: i for i, p in enumerate(mesh.parts)}
+    def uses(self):
+        """The (`v`, `vt`) pairs the faces use, per `usemtl` group: (v, vt or None, group id per
+        pair, group names, the `vt` coordinates or None), 0-based; None where the faces are not
+        all in named groups or use relative indices. Needs no mesh: read_early works it out
+        beside the neutral's loading."""
+        if hasattr(self, "_uses"):
+            return self._uses
+        self._uses = None
+        names: dict[bytes, int] = {}
         groups: dict[int, list[bytes]] = {}
         cur = None
         for kind, rest in _USEMTL_OR_F.findall(b"\n" + self.text):
             if kind == b"usemtl":
-                cur = part_of.get(rest.strip().decode(errors="replace"))
-                if cur is None:
-                    return None
+                cur = names.setdefault(rest.strip(), len(names))
             elif cur is None:
                 return None
             else:
                 groups.setdefault(cur, []).append(rest)
         if not groups:
             return None
-        cols, part = [], []
+        cols, group = [], []
         for q, lines in groups.items():
             tok = _F_TOKEN.findall(b" " + b" ".join(lines))
             cols += tok
-            part.append(np.full(len(tok), q, dtype=np.int64))
+            group.append(np.full(len(tok), q, dtype=np.int64))
         tok = np.array(cols, dtype=bytes).reshape(-1, 2)
-        v, part = tok[:, 0].astype(np.int64) - 1, np.concatenate(part)
-        keys = [part]
-        if mesh.uv is not None:
-            vt_text = _VT_LINE.findall(b"\n" + self.text)
-            if (tok[:, 1] == b"").any() or not vt_text:
-                return None
-            t = tok[:, 1].astype(np.int64) - 1
-            VT = self._v(vt_text, 2)
-            if t.min() < 0 or t.max() >= len(VT):
-                return None
-            keys = [VT[t] + 0.0, part]
+        v = tok[:, 0].astype(np.int64) - 1
         if v.min() < 0 or v.max() >= len(self.P):        # relative (negative) indices: the loader
             return None
+        t = VT = None
+        vt_text = _VT_LINE.findall(b"\n" + self.text)
+        if vt_text and not (tok[:, 1] == b"").any():
+            t, VT = tok[:, 1].astype(np.int64) - 1, self._v(vt_text, 2)
+            if t.min() < 0 or t.max() >= len(VT):
+                t = VT = None
+        self._uses = (v, t, np.concatenate(group), [n.decode(errors="replace") for n in names], VT)
+        return self._uses
+
+    def _index_by_part(self, mesh) -> np.ndarray | None:
+        """The OBJ vertex of each render vertex, from its position, UV and part: the faces of
+        each `usemtl` group name the (`v`, `vt`) pairs that part's render vertices are; a
+        render vertex is the one pair of its part with its position and UV (None where two
+        `v` share all three, or the groups are not the mesh's parts)."""
+        uses = self.uses()
+        if uses is None:
+            return None
+        v, t, group, names, VT = uses
+        part_of = {p: i for i, p in enumerate(mesh.parts)}
+        if any(n not in part_of for n in names):
+            return None
+        part = np.array([part_of[n] for n in names], dtype=np.int64)[group]
+        keys = [part]
+        if mesh.uv is not None:
+            if t is None:
+                return None
+            keys = [VT[t] + 0.0, part]
         obj = np.c_[(self.P[v] + 0.0, *keys)]               # + 0.0: -0 and 0 the same bytes
         ren = np.c_[(mesh.positions + 0.0, *([mesh.uv + 0.0] if mesh.uv is not None else []), mesh.vertex_part())]
         rows = np.ascontiguousarray(np.r_[obj, ren]).view(np.dtype((np.void, 8 * obj.shape[1]))).ravel()
@@ -417,6 +435,8 @@ def read_early(items, mesh_path: Path):
         return None, {}
     fast = _ObjTargets(mesh_path)
     got = {f: fast.positions(f) for f in files} if fast.ok else {}
+    if fast.ok:
+        fast.uses()                # the faces' side of bind(), here rather than after the loading
     return fast, {f: P for f, P in got.items() if P is not None}
 
 
