@@ -139,7 +139,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                  threshold: float = MOVE_THRESHOLD, progress: bool = False, frame_uv: str = "auto", smooth_frame_iters: int = 20, smooth_normal_iters: int = 2, extra_findings: Findings | None = None,
                  validate: bool = True, visemes: dict | None = None, texture_maps: dict | None = None,
                  wrinkles: str = "auto", parts: str = "auto", parts_override: dict | None = None,
-                 landmarks: dict | None = None, face_region=None, reweight: bool = True) -> dict:
+                 landmarks: dict | None = None, face_region=None, reweight: bool = True,
+                 find_landmarks=None) -> dict:
     """Bake `sources` on `mesh` into the package directory `out` (atomically). Returns the
     summary (also what --json prints). Raises FaceLibError for input the user can fix."""
     t_start = time.perf_counter()
@@ -193,13 +194,15 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
     paint = tex_src[2] is None        # no --color-map, none in the model: the default albedo
 
     def beside():
-        """Mesh validation (texel conflicts on real motion), then the default albedo when the
-        model names no colour map: one worker beside the atlas and the fit (about as long as
-        they are; a third process would slow the atlas and fit, the longer path, by sharing
-        the two cores three ways)."""
-        return {"validation": _timed(_validation_findings, mesh, size[0], dict(zip(names, disp)), face_region)
+        """The landmarks and openings (find_landmarks, when given), mesh validation (texel
+        conflicts on real motion), then the default albedo when the model names no colour map:
+        one worker beside the atlas and the fit (about as long as they are; a third process
+        would slow the atlas and fit, the longer path, by sharing the two cores three ways)."""
+        lm, region = find_landmarks() if find_landmarks is not None else (landmarks, face_region)
+        return {"landmarks": (lm, region) if find_landmarks is not None else None,
+                "validation": _timed(_validation_findings, mesh, size[0], dict(zip(names, disp)), region)
                 if validate else None,
-                "albedo": default_albedo_png(mesh, skin_parts, landmarks) if paint else None}
+                "albedo": default_albedo_png(mesh, skin_parts, lm) if paint else None}
 
     with Workers() as vw, _progress(progress) as bar:
         side = vw.start(beside, "validate+albedo")
@@ -309,6 +312,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                               "raise --map-size, or give the deforming parts room in UV (an atlas opens slits)",
                               count=1, vertices=[int(vm[err['max_vertex']])] if err["max_vertex"] >= 0 else [])
             timings["maps"] = time.perf_counter() - t0
+            if find_landmarks is not None:
+                landmarks, face_region = side.result()["landmarks"]
             # the validation's findings and note come first, as when it ran before the bake
             if validate:
                 (vf, note), timings["validate"] = side.result()["validation"]

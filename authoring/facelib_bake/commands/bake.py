@@ -490,14 +490,12 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
     mesh_path = Path(mesh)
     rig = read_json(muscles_file, "muscle rig", "input.unreadable") if muscles_file else None
     with Workers() as ws:
-        # OBJ targets' positions are read beside the neutral's loading, and the landmarks and
-        # openings the parts are placed by are found beside the rest of the targets
+        # OBJ targets' positions are read beside the neutral's loading (the landmarks and
+        # openings the parts are placed by are found in the bake's validation worker)
         early = ws.start(lambda: read_early(blendshapes, mesh_path), "targets") if blendshapes else None
         fm = load_mesh(mesh_path, uv_convention=uv_convention)
-        found = ws.start(lambda: _part_landmarks(fm, rig, landmarks_file), "landmarks") if not no_parts else None
         with err.status("loading blend shapes", spinner="dots") if not quiet else _null():
             sources = load_blendshapes(blendshapes, mesh_path, fm, ws, early)
-        landmarks, region = found.result() if found is not None else ({}, None)
     if muscles_file:
         from ..muscles.fields import muscle_sources
         sources.extend(muscle_sources(fm, rig))
@@ -544,6 +542,10 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
         visemes = load_library(visemes_file)
     from ..parts.write import read_override
     override = read_override(parts_file) if parts_file else None
+    given = None
+    if landmarks_file and not no_parts:     # read here: a bad file stops the bake before it starts
+        from ..muscles.landmarks import read_landmarks
+        given = read_landmarks(landmarks_file, fm)
     try:
         summary = bake_package(fm, sources, out, map_size=map_size, precision=precision, name=name,
                                units=units, scale=scale, skin_parts=list(skin_material) or None,
@@ -551,8 +553,8 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
                                progress=not quiet and not as_json, visemes=visemes,
                                texture_maps={"color": color_map, "normal": normal_map, "normal_y": normal_map_y},
                                wrinkles=wrinkles,
-                               parts="off" if no_parts else "auto", parts_override=override, landmarks=landmarks,
-                               face_region=region)
+                               parts="off" if no_parts else "auto", parts_override=override, landmarks={},
+                               find_landmarks=None if no_parts else (lambda: _part_landmarks(fm, rig, given)))
     except OSError as e:   # disk full, permissions: the writer has removed its temporary directory
         raise FaceLibError(f"{out}: cannot write the package ({e})", "output.unwritable") from e
     findings = summary.pop("_findings")
@@ -576,13 +578,13 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
     return EXIT_FINDINGS if findings.errors else EXIT_OK
 
 
-def _part_landmarks(fm, rig, landmarks_file):
-    """Landmarks and openings the parts are placed by: a file, the rig's, or found from the holes."""
+def _part_landmarks(fm, rig, given=None):
+    """Landmarks and openings the parts are placed by: `given` (read from --landmarks), the
+    rig's, or found from the holes."""
     from ..mesh.face_region import find_face_region
     region = find_face_region(fm)
-    if landmarks_file:
-        from ..muscles.landmarks import read_landmarks
-        return read_landmarks(landmarks_file, fm), region
+    if given is not None:
+        return given, region
     if rig is not None and rig.get("landmarks", {}).get("points"):
         return {int(k): np.asarray(v, float) for k, v in rig["landmarks"]["points"].items()}, region
     try:
