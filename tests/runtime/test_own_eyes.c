@@ -61,6 +61,28 @@ static void test_the_manifest_has_both_eyeballs(void)
     fl_package_own_eye(pkg, 1, &eye[1]);
 }
 
+static int is_own_eye(const fl_mesh_view *m, uint32_t v)
+{
+    int side = -1;
+    return m->material && fl_package_material(pkg, (int)m->material[v], &side, NULL, NULL) != FL_MAT_SKIN && side >= 0;
+}
+
+/* the largest change of an eyeball vertex's distance to its eye's centre, rest to pos */
+static double centre_distance_change(const fl_mesh_view *m, const float *pos)
+{
+    double worst = 0;
+    for (uint32_t v = 0; v < m->vertex_count; v++) {
+        int side = -1;
+        if (!is_own_eye(m, v)) continue;
+        fl_package_material(pkg, (int)m->material[v], &side, NULL, NULL);
+        const float *c = eye[side].centre;
+        double r0 = 0, r1 = 0;
+        for (int k = 0; k < 3; k++) r0 += pow(m->positions[3 * v + k] - c[k], 2), r1 += pow(pos[3 * v + k] - c[k], 2);
+        worst = fmax(worst, fabs(sqrt(r1) - sqrt(r0)));
+    }
+    return worst;
+}
+
 static void test_gaze_turns_the_own_iris(void)
 {
     static const float gaze[][2] = {{0, 0}, {25, 0}, {-30, 0}, {0, 20}, {0, -15}, {18, 12}};
@@ -88,25 +110,30 @@ static void test_gaze_turns_the_own_iris(void)
                           gaze[g][0], gaze[g][1], a[0], a[1], rest[e][0], rest[e][1]);
                 if (g == 0) CHECK_MSG(hypot(a[0], a[1]) < 1.5, "eye %d: iris %.3f,%.3f off its axis at rest", e, a[0], a[1]);
             }
-        for (uint32_t v = 0; v < m.vertex_count; v++) {
-            int side = -1;
-            if (!m.material || fl_package_material(pkg, (int)m.material[v], &side, NULL, NULL) == FL_MAT_SKIN || side < 0)
-                continue;
-            const float *c = eye[side].centre;
-            double r0 = 0, r1 = 0, dg = 0;
-            for (int k = 0; k < 3; k++) {
-                r0 += pow(m.positions[3 * v + k] - c[k], 2), r1 += pow(pos[3 * v + k] - c[k], 2);
-                dg = fmax(dg, fabs(gpos[3 * v + k] - pos[3 * v + k]));
-            }
-            worst_rigid = fmax(worst_rigid, fabs(sqrt(r1) - sqrt(r0)));
-            worst_gl = fmax(worst_gl, dg);
-        }
+        worst_rigid = fmax(worst_rigid, centre_distance_change(&m, pos));
+        for (uint32_t v = 0; v < m.vertex_count; v++)
+            if (is_own_eye(&m, v))
+                for (int k = 0; k < 3; k++) worst_gl = fmax(worst_gl, fabs(gpos[3 * v + k] - pos[3 * v + k]));
     }
+    /* the turn alone, lids held: no map moves an eyeball vertex, so the distance to the centre is
+     * kept to rounding */
+    double worst_held = 0;
+    fl_face_set_lids_follow_gaze(cpu_face, 0);
+    for (size_t g = 0; g < sizeof gaze / sizeof gaze[0]; g++) {
+        CHECK_STATUS(fl_face_set_gaze(cpu_face, -1, gaze[g][0], gaze[g][1]), FL_OK);
+        CHECK_STATUS(fl_face_displaced(cpu_face, pos, nrm), FL_OK);
+        worst_held = fmax(worst_held, centre_distance_change(&m, pos));
+    }
+    fl_face_set_lids_follow_gaze(cpu_face, 1);
     printf("own eyes: iris-centre turn error worst %.4f degrees over %d gazes x 2 eyes, CPU and GL (rest %.3f,%.3f / %.3f,%.3f); "
-           "distance to the centre kept to %.2e cm; GL vs CPU vertices %.2e cm (radius %.3f)\n", worst,
-           (int)(sizeof gaze / sizeof gaze[0]), rest[0][0], rest[0][1], rest[1][0], rest[1][1], worst_rigid, worst_gl,
-           eye[0].radius);
-    CHECK(worst_rigid < 1e-4 * eye[0].radius);
+           "distance to the centre kept to %.2e cm with the lids held, %.2e cm with the lids following; GL vs CPU "
+           "vertices %.2e cm (radius %.3f)\n", worst, (int)(sizeof gaze / sizeof gaze[0]), rest[0][0], rest[0][1],
+           rest[1][0], rest[1][1], worst_held, worst_rigid, worst_gl, eye[0].radius);
+    CHECK(worst_held < 1e-4 * eye[0].radius);
+    /* the lid shapes the gaze adds (eyeLook*) move no eyeball vertex in ICT's targets; their maps
+     * read at the iris are the fit's residual there (1.5e-4 cm at 512² since the tighter packing,
+     * 0.04% of those shapes' largest displacement), so the bound is the bake's, not rounding's */
+    CHECK(worst_rigid < 1e-3 * eye[0].radius);
     CHECK_MSG(worst_gl < 1e-4 * eye[0].radius, "GL vs CPU eye vertices differ by %g", worst_gl);
     /* a point straight ahead of the left eye: it looks back at rest, the right eye turns in */
     const float *c = eye[1].centre, *z = eye[1].frame + 6;
