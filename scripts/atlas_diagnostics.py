@@ -88,10 +88,9 @@ def main() -> int:
     from facelib_bake.bake import (BETWEEN, INTERIOR, MOVE_THRESHOLD, _finish_map, _sample_rgb,
                                    deformation_frames, measure_between)
     from facelib_bake.frames import from_tangent, to_tangent
-    from facelib_bake.lods import _charts
     from facelib_bake.raster import TexelFit, bilinear_weights, fit_domain
     from facelib_bake.uv.deform_atlas import _uv_area as _uv_area_of
-    from facelib_bake.uv.deform_atlas import deformation_uv
+    from facelib_bake.uv.deform_atlas import chart_ids, deformation_uv
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -117,7 +116,7 @@ def main() -> int:
     print(f"atlas {t_atlas:.1f} s; {len(vm)} package vertices, {int(dv.sum())} deforming, "
           f"domain {int(domain.sum())} texels of {size[0] * size[1]}")
 
-    chart = _charts(duv.faces, len(vm))
+    chart = chart_ids(duv.faces, len(vm))
     # bilinear footprints (vertices and centroids) of two different charts must never share a texel
     fp_ids = np.concatenate([bilinear_weights(uv_d, size)[0], bilinear_weights(uv_d[fit_faces].mean(1), size)[0]])
     fp_chart = np.concatenate([chart[dv], chart[dv][fit_faces[:, 0]]])

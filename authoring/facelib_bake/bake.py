@@ -223,8 +223,12 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
         dfaces = duv.faces[np.all(dv[duv.faces], axis=1)]
         fit_faces = (np.cumsum(dv) - 1)[dfaces]          # over the deforming vertices the fit sees
         domain = fit_domain(duv_uv_d, fit_faces, size)
-        fit = TexelFit(duv_uv_d, size, domain, smooth=smooth, faces=fit_faces, between=between,
-                       interior=INTERIOR if between > 0 else 0.0)
+
+        def new_fit(vertex_weight=None):
+            return TexelFit(duv_uv_d, size, domain, smooth=smooth, faces=fit_faces, between=between,
+                            interior=INTERIOR if between > 0 else 0.0, vertex_weight=vertex_weight)
+
+        fit = new_fit()
         bar.advance(task)
         timings["factorise"] = time.perf_counter() - t0
 
@@ -272,8 +276,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                 # the first fit misses the bounds (crowded footprints at a small map size): fit
                 # again with the worst vertices weighted up, one factorisation for every map
                 t1 = time.perf_counter()
-                fit = TexelFit(duv_uv_d, size, domain, smooth=smooth, faces=fit_faces, between=between,
-                               interior=INTERIOR if between > 0 else 0.0, vertex_weight=wv)
+                fit = new_fit(wv)
                 timings["factorise"] += time.perf_counter() - t1
                 first = results
                 results = [None] * len(names)

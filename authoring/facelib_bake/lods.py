@@ -315,16 +315,6 @@ def _ring_nearest(F0, V0, inc, face, points, rings):
     return _closest_among(V0, F0, points, rows, cand)
 
 
-def _charts(faces, n):
-    """Chart id per vertex: triangles joined through shared (render) vertices."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    g = coo_matrix((np.ones(2 * len(faces), dtype=np.int8),
-                    (np.r_[faces[:, 0], faces[:, 1]], np.r_[faces[:, 1], faces[:, 2]])), shape=(n, n))
-    return connected_components(g, directed=False)[1]
-
-
 def _assemble(mesh: FaceMesh, pieces) -> Lod:
     positions, faces, duv, face_part, weld, src_f, src_b = [], [], [], [], [], [], []
     v_off = w_off = 0

@@ -365,7 +365,6 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
     flgl.BindFramebuffer(GL_FRAMEBUFFER, (GLuint)fr->target_fbo);
     flgl.Viewport(fr->viewport[0], fr->viewport[1], w, h);
     if (cpu) scissor(box, fr->viewport[0], fr->viewport[1]);
-    else if (scissor_on) flgl.Enable(GL_SCISSOR_TEST);
     GLuint cp = v->copy.id;
     flgl.Enable(GL_DEPTH_TEST);   /* in front of what the application drew */
     flgl.DepthFunc(GL_LESS);

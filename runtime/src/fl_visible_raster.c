@@ -89,6 +89,15 @@ static void vertices(void *ctx, int b, int e)
     if (outside) atomic_store(&j->outside, 1);
 }
 
+/* box (x0, y0, x1, y1, inclusive; x0 > x1: empty) grown to hold [x0, x1] × [y0, y1] */
+static inline void grow_box(int box[4], int x0, int y0, int x1, int y1)
+{
+    if (x0 < box[0]) box[0] = x0;
+    if (y0 < box[1]) box[1] = y0;
+    if (x1 > box[2]) box[2] = x1;
+    if (y1 > box[3]) box[3] = y1;
+}
+
 static inline int32_t min3(int32_t a, int32_t b, int32_t c) { return a < b ? (a < c ? a : c) : (b < c ? b : c); }
 static inline int32_t max3(int32_t a, int32_t b, int32_t c) { return a > b ? (a > c ? a : c) : (b > c ? b : c); }
 
@@ -191,10 +200,7 @@ static void triangle(job *j, uint32_t k, int r0, int r1, int box[4])
                 d = d << 8 | d >> 16;   /* as GL_UNSIGNED_INT (d / (2²⁴ − 1) = that / (2³² − 1) whichever way Mesa converts) */
                 if (d >= z_row[x]) continue;
                 z_row[x] = d, id_row[x] = id;
-                if (x < box[0]) box[0] = x;
-                if (y < box[1]) box[1] = y;
-                if (x > box[2]) box[2] = x;
-                if (y > box[3]) box[3] = y;
+                grow_box(box, x, y, x, y);
             }
         }
     }
@@ -297,8 +303,7 @@ fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indi
         return FL_OK;
     }
     r->last_ok = 0;
-    job *j = calloc(1, sizeof *j);
-    if (!j) return fl_fail(FL_E_NOMEM, "visibility: out of memory");
+    job jb = {0}, *j = &jb;
     j->pos = fr->displaced_px, j->mvp = fr->view->mvp, j->idx = indices, j->v = r->v, j->nv = fr->vertex_count;
     j->n = n, j->tri = r->tri, j->id = r->tid, j->tb = r->tb, j->tv = r->tv;
     j->w = w, j->h = h, j->shift = 0;
@@ -306,7 +311,7 @@ fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indi
     j->rows = 1 << j->shift;
     j->out_id = r->id, j->out_depth = r->depth;
     fl_threads_run(fr->pool, (int)j->nv, 4096, vertices, j);
-    if (atomic_load(&j->outside)) { free(j); return FL_OK; }
+    if (atomic_load(&j->outside)) return FL_OK;
     fl_threads_run(fr->pool, (int)n, 4096, boxes, j);
     /* each triangle into the list of every band its box reaches, in draw order */
     uint32_t at[BANDS + 1] = {0}, fill[BANDS];
@@ -315,7 +320,7 @@ fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indi
     for (int b = 0; b < BANDS; b++) at[b + 1] += at[b];
     if (r->nbin < at[BANDS]) {
         free(r->bin);
-        if (!(r->bin = malloc((size_t)at[BANDS] * 4 + 4))) { r->nbin = 0, free(j); return fl_fail(FL_E_NOMEM, "visibility: out of memory"); }
+        if (!(r->bin = malloc((size_t)at[BANDS] * 4 + 4))) { r->nbin = 0; return fl_fail(FL_E_NOMEM, "visibility: out of memory"); }
         r->nbin = at[BANDS];
     }
     memcpy(fill, at, sizeof fill);
@@ -330,21 +335,13 @@ fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indi
     b[0] = b[1] = 1 << 30, b[2] = b[3] = -1;
     for (int k = 0; k < BANDS; k++) {
         const int *q = j->box[k];
-        if (q[0] > q[2]) continue;
-        if (q[0] < b[0]) b[0] = q[0];
-        if (q[1] < b[1]) b[1] = q[1];
-        if (q[2] > b[2]) b[2] = q[2];
-        if (q[3] > b[3]) b[3] = q[3];
+        if (q[0] <= q[2]) grow_box(b, q[0], q[1], q[2], q[3]);
     }
-    free(j);
     /* what changed: the last box (cleared) and this one */
     memcpy(dirty, b, 4 * sizeof(int));
     if (prev[0] <= prev[2]) {
         if (b[0] > b[2]) memcpy(dirty, prev, sizeof prev);
-        else for (int k = 0; k < 2; k++) {
-            if (prev[k] < dirty[k]) dirty[k] = prev[k];
-            if (prev[k + 2] > dirty[k + 2]) dirty[k + 2] = prev[k + 2];
-        }
+        else grow_box(dirty, prev[0], prev[1], prev[2], prev[3]);
     }
     *drawn = 1;
     float *keep = r->last_nv >= fr->vertex_count && r->last_pos ? r->last_pos : realloc(r->last_pos, pos_bytes + 4);

@@ -56,6 +56,11 @@ _F_TOKEN = re.compile(rb"[ \t](-?\d+)(?:/(-?\d*))?")
 _VT_LINE = re.compile(rb"\nvt ([^\n]*)")
 
 
+def _lf(text: bytes) -> bytes:
+    """Line ends made \\n (CRLF and CR, the ends bytes.splitlines knows)."""
+    return text.replace(b"\r\n", b"\n").replace(b"\r", b"\n") if b"\r" in text else text
+
+
 def _v_block(text: bytes) -> tuple[int, int] | None:
     """[start, end) of the text's `v` lines when they are one run of lines (ICT-FaceKit's and
     most exporters' layout), else None."""
@@ -90,9 +95,7 @@ class _ObjTargets:
             text = neutral_path.read_bytes()
         except OSError:
             return
-        if b"\r" in text:                  # the line ends bytes.splitlines knows
-            text = text.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
-        self.text = text
+        text = self.text = _lf(text)
         v, self.key = self._split(text)
         self.P = self._v(v)
         if len(self.P) == 0:
@@ -265,8 +268,7 @@ class _ObjTargets:
             text = path.read_bytes()
         except OSError:
             return None
-        if b"\r" in text:
-            text = text.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+        text = _lf(text)
         blk = _v_block(text) if self.block is not None else None
         try:
             if blk is not None and text[:blk[0]] == self.head and text[blk[1]:] == self.tail:

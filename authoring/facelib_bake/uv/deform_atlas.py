@@ -410,21 +410,26 @@ def _xatlas_pack(uv, idx, size, padding, brute_force):
             np.asarray(ouv, dtype=np.float64))
 
 
+def chart_ids(faces: np.ndarray, n: int) -> np.ndarray:
+    """Chart id per vertex of n: triangles joined through shared (render) vertices."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    g = coo_matrix((np.ones(2 * len(faces), dtype=np.int8),
+                    (np.r_[faces[:, 0], faces[:, 1]], np.r_[faces[:, 1], faces[:, 2]])), shape=(n, n))
+    return connected_components(g, directed=False)[1]
+
+
 def _pull_apart(uv, faces, size, step: float = 0.75, rounds: int = 40) -> bool:
     """Move apart, in place, the charts (UV connectivity of `faces`) whose bilinear footprints
     (at their vertices and triangle centroids: what the fit reads) share a texel: the smaller
     chart there shrinks about its box's centre by `step` texels on each side, or, when tiny,
     steps `step` texels away from the texel; repeat until no texel is shared. False when
     `rounds` were not enough (uv is then unusable: pack again with more padding)."""
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components
-
     W, H = size
-    n = len(uv)
     used = np.unique(faces)
-    g = sp.csr_matrix((np.ones(2 * len(faces)), (np.r_[faces[:, 0], faces[:, 1]], np.r_[faces[:, 1], faces[:, 2]])),
-                      shape=(n, n))
-    nc, lab = connected_components(g, directed=False)
+    lab = chart_ids(faces, len(uv))
+    nc = int(lab.max()) + 1 if len(lab) else 0
     lab_f = lab[faces[:, 0]]
     scale = np.array([W, H], float)
     for _ in range(rounds):
