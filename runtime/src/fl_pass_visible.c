@@ -275,8 +275,10 @@ static fl_status cpu_ids(fl_visible *v, const fl_frame *fr, int w, int h, int *d
         const char *r = (const char *)flgl.GetString(GL_RENDERER);
         v->software = r && strstr(r, "llvmpipe") ? 1 : -1;
     }
-    if (!cpu_raster || v->software < 0 || !fr->displaced_px || fr->lod < 0 || fr->lod >= FL_MAX_LODS || w > 16384 || h > 16384)
+    if (!cpu_raster || v->software < 0 || !fr->displaced_px || fr->lod < 0 || fr->lod >= FL_MAX_LODS || w > 16384 || h > 16384) {
+        fl_raster_invalidate(v->raster);   /* the GL draws the whole buffer: what the CPU kept is gone */
         return FL_OK;   /* (its boxes are 16-bit) */
+    }
     uint32_t **idx = &v->indices[fr->lod];
     if (!*idx) {   /* the draw order: the IBO (triangles grouped by material) */
         if (!(*idx = malloc((size_t)fr->index_count * 4 + 4))) return fl_fail(FL_E_NOMEM, "visibility: out of memory (indices)");

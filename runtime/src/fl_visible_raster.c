@@ -24,6 +24,10 @@
 #ifdef __SSE2__
 #include <emmintrin.h>
 #endif
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#include <immintrin.h>
+#define RASTER_AVX2 1
+#endif
 
 typedef struct rvert {
     int32_t x, y;    /* window position − ½, in 1/256 pixel (pixel centres at multiples of 256) */
@@ -48,6 +52,7 @@ typedef struct job {
     uint32_t *out_id, *out_depth;
     int box[BANDS][4];
     atomic_int outside;
+    int fast;                       /* triangle8() where it can (AVX2 + FMA, not fl_raster_set_scalar) */
 } job;
 
 /* a·b + c rounded once, as llvmpipe's fused multiply-add (the double sum rounds the same but
@@ -154,28 +159,43 @@ static inline uint64_t row_mask(const int32_t e[3], const int32_t s[3], int n)
     return n < 64 ? m & ((1ull << n) - 1) : m;
 }
 
-/* drawn triangle k over its box's rows [r0, r1] */
-static void triangle(job *j, uint32_t k, int r0, int r1, int box[4])
+/* a triangle's setup: its half-edge functions and depth plane */
+typedef struct tri_setup {
+    int64_t cc[3], dx[3], dy[3];   /* a pixel (x, y) is in where every cc + dy·y·256 − dx·x·256 > 0 */
+    float dzdx, dzdy, z0;          /* window z at the pixel centre (x, y): z0 + dzdx·x + dzdy·y, fused as llvmpipe */
+    int small;                     /* within 64 pixels each way: every edge value in the box fits 32 bits */
+} tri_setup;
+
+__attribute__((always_inline)) static inline void setup(const rvert *const v[3], tri_setup *q)
 {
-    const rvert *v[3] = {&j->tv[k].v[0], &j->tv[k].v[1], &j->tv[k].v[2]};
-    const tri_box *t = &j->tb[k];
-    int x0 = t->x0, x1 = t->x1;
-    int64_t cc[3], dx[3], dy[3];
     for (int i = 0; i < 3; i++) {   /* half-edge functions (lp_setup_tri.c): a pixel is in where all are > 0 */
-        const rvert *p = v[i], *q = v[(i + 1) % 3];
-        dx[i] = p->y - q->y, dy[i] = p->x - q->x;   /* its dcdx, dcdy */
-        cc[i] = dx[i] * p->x - dy[i] * p->y;
-        if (dx[i] < 0 || (dx[i] == 0 && dy[i] > 0)) cc[i]++;   /* the fill convention of a framebuffer object */
+        const rvert *p = v[i], *n = v[(i + 1) % 3];
+        q->dx[i] = p->y - n->y, q->dy[i] = p->x - n->x;   /* its dcdx, dcdy */
+        q->cc[i] = q->dx[i] * p->x - q->dy[i] * p->y;
+        if (q->dx[i] < 0 || (q->dx[i] == 0 && q->dy[i] > 0)) q->cc[i]++;   /* the fill convention of a framebuffer object */
     }
     /* depth: lp_state_setup.c's plane of z over the float positions, a0 at the pixel-centre origin */
     const rvert *a = v[0], *b = v[1], *c = v[2];
     float fdx01 = a->fx - b->fx, fdy01 = a->fy - b->fy, fdx20 = c->fx - a->fx, fdy20 = c->fy - a->fy;
     float ooa = 1.0f / (fdx01 * fdy20 - fdy01 * fdx20);
     float dz01 = a->fz - b->fz, dz20 = c->fz - a->fz;
-    float dzdx = dz01 * (fdy20 * ooa) - dz20 * (fdy01 * ooa), dzdy = (fdx01 * ooa) * dz20 - (fdx20 * ooa) * dz01;
-    float z0 = a->fz - (dzdx * (a->fx - 0.5f) + dzdy * (a->fy - 0.5f));
-    /* within 64 pixels every edge value in the box fits 32 bits (|dcdx| ≤ 2¹⁴, offsets ≤ 2¹⁴ + 256) */
-    int small = max3(a->x, b->x, c->x) - min3(a->x, b->x, c->x) < 64 * 256 && max3(a->y, b->y, c->y) - min3(a->y, b->y, c->y) < 64 * 256;
+    q->dzdx = dz01 * (fdy20 * ooa) - dz20 * (fdy01 * ooa), q->dzdy = (fdx01 * ooa) * dz20 - (fdx20 * ooa) * dz01;
+    q->z0 = a->fz - (q->dzdx * (a->fx - 0.5f) + q->dzdy * (a->fy - 0.5f));
+    /* (|dcdx| ≤ 2¹⁴, offsets ≤ 2¹⁴ + 256) */
+    q->small = max3(a->x, b->x, c->x) - min3(a->x, b->x, c->x) < 64 * 256 && max3(a->y, b->y, c->y) - min3(a->y, b->y, c->y) < 64 * 256;
+}
+
+/* drawn triangle k over its box's rows [r0, r1] */
+static void triangle(job *j, uint32_t k, int r0, int r1, int box[4])
+{
+    const rvert *v[3] = {&j->tv[k].v[0], &j->tv[k].v[1], &j->tv[k].v[2]};
+    const tri_box *t = &j->tb[k];
+    int x0 = t->x0, x1 = t->x1;
+    tri_setup q;
+    setup(v, &q);
+    const int64_t *cc = q.cc, *dx = q.dx, *dy = q.dy;
+    float dzdx = q.dzdx, dzdy = q.dzdy, z0 = q.z0;
+    int small = q.small;
     int32_t s32[3] = {(int32_t)(dx[0] * 256), (int32_t)(dx[1] * 256), (int32_t)(dx[2] * 256)};
     uint32_t id = j->id[k];
     for (int y = r0; y <= r1; y++) {
@@ -206,9 +226,59 @@ static void triangle(job *j, uint32_t k, int r0, int r1, int box[4])
     }
 }
 
+#ifdef RASTER_AVX2
+/* triangle() for a small triangle whose box is at most 8 pixels wide, a row of 8 lanes at a time
+ * (AVX2; FMA is what llvmpipe's depth interpolation compiles to, so the depths are the same).
+ * 0: not such a triangle, the caller draws it. */
+__attribute__((target("avx2,fma"))) static int triangle8(job *j, uint32_t k, int r0, int r1, int box[4])
+{
+    const tri_box *t = &j->tb[k];
+    int x0 = t->x0, n = t->x1 - t->x0 + 1;
+    if (n > 8) return 0;
+    const rvert *v[3] = {&j->tv[k].v[0], &j->tv[k].v[1], &j->tv[k].v[2]};
+    tri_setup q;
+    setup(v, &q);
+    if (!q.small) return 0;
+    const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7), zero = _mm256_setzero_si256();
+    const __m256i valid = _mm256_cmpgt_epi32(_mm256_set1_epi32(n), lane), sign = _mm256_set1_epi32((int)0x80000000u);
+    int64_t X = (int64_t)x0 << 8, Y = (int64_t)r0 << 8;
+    __m256i E[3], S[3];
+    for (int i = 0; i < 3; i++)
+        E[i] = _mm256_sub_epi32(_mm256_set1_epi32((int32_t)(q.cc[i] + q.dy[i] * Y - q.dx[i] * X)),
+                                _mm256_mullo_epi32(lane, _mm256_set1_epi32((int32_t)(q.dx[i] * 256)))),
+        S[i] = _mm256_set1_epi32((int32_t)(q.dy[i] * 256));
+    const __m256 zx = _mm256_fmadd_ps(_mm256_set1_ps(q.dzdx), _mm256_cvtepi32_ps(_mm256_add_epi32(lane, _mm256_set1_epi32(x0))),
+                                      _mm256_set1_ps(q.z0));
+    const __m256 dzdy = _mm256_set1_ps(q.dzdy), one = _mm256_set1_ps(1.0f), unorm = _mm256_set1_ps(16777215.0f);
+    const __m256i id = _mm256_set1_epi32((int)j->id[k]);
+    for (int y = r0; y <= r1; y++) {
+        __m256i in = _mm256_and_si256(_mm256_and_si256(_mm256_cmpgt_epi32(E[0], zero), _mm256_cmpgt_epi32(E[1], zero)),
+                                      _mm256_and_si256(_mm256_cmpgt_epi32(E[2], zero), valid));
+        for (int i = 0; i < 3; i++) E[i] = _mm256_add_epi32(E[i], S[i]);
+        if (_mm256_testz_si256(in, in)) continue;
+        __m256 z = _mm256_fmadd_ps(dzdy, _mm256_set1_ps((float)y), zx);
+        z = _mm256_min_ps(_mm256_max_ps(z, _mm256_setzero_ps()), one);   /* (NaN → 0, as triangle()'s clamp) */
+        __m256i d = _mm256_cvtps_epi32(_mm256_mul_ps(z, unorm));         /* round to nearest even */
+        d = _mm256_or_si256(_mm256_slli_epi32(d, 8), _mm256_srli_epi32(d, 16));
+        int *z_row = (int *)(j->out_depth + (size_t)y * (size_t)j->w + x0), *id_row = (int *)(j->out_id + (size_t)y * (size_t)j->w + x0);
+        __m256i cur = _mm256_maskload_epi32(z_row, in);   /* (lanes off the box are not read) */
+        __m256i win = _mm256_and_si256(in, _mm256_cmpgt_epi32(_mm256_xor_si256(cur, sign), _mm256_xor_si256(d, sign)));
+        unsigned bits = (unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(win));
+        if (!bits) continue;
+        _mm256_maskstore_epi32(z_row, win, d);
+        _mm256_maskstore_epi32(id_row, win, id);
+        grow_box(box, x0 + __builtin_ctz(bits), y, x0 + 31 - __builtin_clz(bits), y);
+    }
+    return 1;
+}
+#endif
+
 static void band(void *ctx, int b, int e)
 {
     job *j = ctx;
+#ifdef RASTER_AVX2
+    int fast = j->fast;
+#endif
     for (int k = b; k < e; k++) {
         int r0 = k * j->rows, r1 = r0 + j->rows - 1 < j->h - 1 ? r0 + j->rows - 1 : j->h - 1;
         int *box = j->box[k];
@@ -216,9 +286,21 @@ static void band(void *ctx, int b, int e)
         for (uint32_t i = j->bin_at[k]; i < j->bin_at[k + 1]; i++) {
             uint32_t t = j->bin[i];
             const tri_box *q = &j->tb[t];
-            triangle(j, t, q->y0 > r0 ? q->y0 : r0, q->y1 < r1 ? q->y1 : r1, box);
+            int y0 = q->y0 > r0 ? q->y0 : r0, y1 = q->y1 < r1 ? q->y1 : r1;
+#ifdef RASTER_AVX2
+            if (fast && triangle8(j, t, y0, y1, box)) continue;
+#endif
+            triangle(j, t, y0, y1, box);
         }
     }
+}
+
+static int raster_scalar;
+int fl_raster_set_scalar(int on)
+{
+    int was = raster_scalar;
+    raster_scalar = on;
+    return was;
 }
 
 struct fl_raster {
@@ -236,6 +318,7 @@ struct fl_raster {
     float *last_pos, last_mvp[16];
     const uint32_t *last_idx;
     uint32_t last_nv, last_n;
+    int last_scalar;
 };
 
 void fl_raster_free(fl_raster **rp)
@@ -296,7 +379,7 @@ fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indi
             r->tri[n] = t, r->tid[n++] = t * FL_VISIBLE_SLOTS + (uint32_t)i + 1u;
     }
     size_t pos_bytes = (size_t)fr->vertex_count * 3 * sizeof(float);
-    if (r->last_ok && r->last_idx == indices && r->last_n == n && r->last_nv == fr->vertex_count &&
+    if (r->last_ok && r->last_idx == indices && r->last_n == n && r->last_nv == fr->vertex_count && r->last_scalar == raster_scalar &&
         !memcmp(r->last_mvp, fr->view->mvp, sizeof r->last_mvp) && !memcmp(r->last_pos, fr->displaced_px, pos_bytes)) {
         dirty[0] = dirty[1] = 1, dirty[2] = dirty[3] = 0;   /* nothing moved: the textures hold it already */
         *drawn = 1;
@@ -310,6 +393,11 @@ fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indi
     while ((j->shift < 30) && (BANDS << j->shift) < h) j->shift++;
     j->rows = 1 << j->shift;
     j->out_id = r->id, j->out_depth = r->depth;
+#ifdef RASTER_AVX2
+    static int have = -1;
+    if (have < 0) __builtin_cpu_init(), have = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+    j->fast = have && !raster_scalar;
+#endif
     fl_threads_run(fr->pool, (int)j->nv, 4096, vertices, j);
     if (atomic_load(&j->outside)) return FL_OK;
     fl_threads_run(fr->pool, (int)n, 4096, boxes, j);
@@ -347,7 +435,7 @@ fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indi
     float *keep = r->last_nv >= fr->vertex_count && r->last_pos ? r->last_pos : realloc(r->last_pos, pos_bytes + 4);
     if (keep) {   /* without room the next draw simply draws again */
         r->last_pos = keep, memcpy(keep, fr->displaced_px, pos_bytes), memcpy(r->last_mvp, fr->view->mvp, sizeof r->last_mvp);
-        r->last_idx = indices, r->last_n = n, r->last_nv = fr->vertex_count, r->last_ok = 1;
+        r->last_idx = indices, r->last_n = n, r->last_nv = fr->vertex_count, r->last_scalar = raster_scalar, r->last_ok = 1;
     }
     return FL_OK;
 }
