@@ -822,7 +822,7 @@ void fl_face_stats(const fl_face *f, fl_stats *out)
     fl_stats_export(&f->stats, out);
     int t = 0;
     out->gpu_bytes += fl_render_gpu_bytes(f->render, &t), out->textures += t;
-    out->cpu_bytes += fl_package_cpu_bytes(f->pkg);
+    out->cpu_bytes += fl_package_cpu_bytes(f->pkg) + fl_render_cpu_bytes(f->render);
 }
 
 void fl_face_stats_reset(fl_face *f)

@@ -99,6 +99,7 @@ struct fl_pass {
     int enabled;                /* 0: never runs (e.g. the package lacks what it needs) */
     size_t gpu_bytes;           /* what it allocated: fl_pass_texture counts it */
     int textures;
+    size_t cpu_bytes;           /* its system-memory arrays (the visibility buffer's CPU raster, …) */
 };
 
 /* Helpers for passes. */
@@ -192,6 +193,7 @@ int fl_raster_set_scalar(int on);   /* tests: 1 = the plain C rows only (no AVX2
  * default; returns how many buffers the CPU drew since the last call. */
 int fl_visible_set_cpu_raster(int on);
 void fl_raster_free(fl_raster **r);
+size_t fl_raster_bytes(const fl_raster *r);   /* its arrays' system memory */
 
 /* fl_render.c: the list. */
 typedef struct fl_render fl_render;
@@ -201,6 +203,7 @@ fl_status fl_render_set_options(fl_render *r, const fl_render_options *o);
 /* Run the passes for one draw; fr's per-draw fields are set by the caller. */
 fl_status fl_render_draw(fl_render *r, fl_frame *fr, fl_stats_acc *stats);
 size_t fl_render_gpu_bytes(const fl_render *r, int *textures);
+size_t fl_render_cpu_bytes(const fl_render *r);   /* the passes' system memory (fl_face_stats adds it to cpu_bytes) */
 float fl_render_mm_per_unit(const fl_package *pkg);   /* manifest units → mm (mm_per_unit if recorded, 'unit' = 1) */
 
 /* CPU references (tests/runtime/test_passes.c compares the GL passes with them). */

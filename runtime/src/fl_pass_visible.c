@@ -37,7 +37,18 @@ struct fl_visible {
     int software;                        /* 0 not yet asked, 1 llvmpipe, -1 another GL */
     fl_raster *raster;
     uint32_t *indices[FL_MAX_LODS];
+    uint32_t index_count[FL_MAX_LODS];
+    size_t counted;   /* the system memory above, as in the pass's cpu_bytes */
 };
+
+/* the pass's cpu_bytes follow what v holds now: the raster, the IBO copies, the repacked vertices */
+static void account(fl_pass *p, fl_visible *v)
+{
+    size_t b = sizeof *v + fl_raster_bytes(v->raster) + (size_t)v->packed_n * 8 * sizeof(float);
+    for (int i = 0; i < FL_MAX_LODS; i++) b += (size_t)v->index_count[i] * 4;
+    p->cpu_bytes = p->cpu_bytes - v->counted + b;
+    v->counted = b;
+}
 
 static void release_targets(fl_pass *p, fl_visible *v)
 {
@@ -74,6 +85,7 @@ void fl_visible_release(fl_pass *p, fl_visible **vp)
     }
     if (v->packed_buf) flgl.DeleteBuffers(1, &v->packed_buf);
     free(v->packed);
+    p->cpu_bytes -= v->counted;
     GLuint t[3] = {v->tbo_static, v->tbo_index, v->tbo_displaced};
     flgl.DeleteTextures(3, t);
     free(v);
@@ -287,6 +299,7 @@ static fl_status cpu_ids(fl_visible *v, const fl_frame *fr, int w, int h, int *d
         flgl.BindBuffer(GL_ARRAY_BUFFER, 0);
         fl_status st = fl_gl_check("visibility: indices");
         if (st) { free(*idx), *idx = NULL; return st; }
+        v->index_count[fr->lod] = fr->index_count;
     }
     int dirty[4];
     fl_status st = fl_raster_ids(&v->raster, fr, *idx, w, h, drawn, dirty);
@@ -337,7 +350,9 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
     if (st) return st;
     /* 1: ids and depth (on the CPU under llvmpipe, then only the face's box is shaded and copied) */
     int cpu = 0, box[4] = {1, 1, 0, 0};
-    if ((st = cpu_ids(v, fr, w, h, &cpu, box))) return st;
+    st = cpu_ids(v, fr, w, h, &cpu, box);
+    account(p, v);
+    if (st) return st;
     if (cpu && box[0] > box[2]) return FL_OK;   /* nothing of the face in view */
     if (!cpu) {
         begin_ids(v->fbo_id, w, h, GL_LESS, id_prog);
@@ -421,5 +436,6 @@ fl_status fl_visible_irradiance(fl_pass *p, fl_visible **vp, fl_frame *fr, GLuin
     flgl.UseProgram(prog);
     bind_point(prog, v, fr, v->uv_id, size, size);
     *coverage = v->uv_depth;
+    account(p, v);
     return draw_covered(4);   /* the caller bound its textures from unit 4 */
 }

@@ -151,6 +151,13 @@ size_t fl_render_gpu_bytes(const fl_render *r, int *textures)
     return b;
 }
 
+size_t fl_render_cpu_bytes(const fl_render *r)
+{
+    size_t b = 0;
+    for (int i = 0; r && i < PASS_COUNT; i++) b += r->pass[i].cpu_bytes;
+    return b;
+}
+
 /* ---- helpers ---------------------------------------------------------------------------- */
 fl_status fl_pass_texture(fl_pass *p, GLenum ifmt, int w, int h, int linear, GLuint *out)
 {

@@ -440,6 +440,14 @@ fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indi
     return FL_OK;
 }
 
+size_t fl_raster_bytes(const fl_raster *r)
+{
+    if (!r) return 0;
+    return sizeof *r + (size_t)r->w * (size_t)r->h * 8 + (size_t)r->nv * sizeof *r->v +
+           (size_t)r->nt * (2 * sizeof(uint32_t) + sizeof(tri_box) + sizeof(tri_verts)) + (size_t)r->nbin * 4 +
+           (r->last_pos ? (size_t)r->last_nv * 3 * sizeof(float) : 0);
+}
+
 const uint32_t *fl_raster_id_px(const fl_raster *r) { return r->id; }
 const uint32_t *fl_raster_depth_px(const fl_raster *r) { return r->depth; }
 void fl_raster_box(const fl_raster *r, int box[4]) { memcpy(box, r->box, sizeof r->box); }

@@ -95,6 +95,8 @@ static void check_cpu_raster(fl_package *pkg, fl_gl_context *ctx, float *w, uint
     fl_face *face = NULL;
     CHECK_STATUS(fl_face_create(pkg, &opt, &face), FL_OK);
     uint8_t *ref = malloc(W * H * 4), *again_px = malloc(W * H * 4);
+    fl_stats before;
+    fl_face_stats(face, &before);
     static const struct { float yaw, pitch, distance; const char *weights; } views[] = {
         {0.0f, 0.0f, 0.0f, ""}, {35.0f, 15.0f, 0.0f, "jawOpen=0.8"}, {-60.0f, -10.0f, 0.45f, "mouthSmile_L=1"}, {170.0f, 5.0f, 0.0f, ""}};
     for (size_t i = 0; face && ref && again_px && i < sizeof views / sizeof views[0]; i++) {
@@ -131,6 +133,10 @@ static void check_cpu_raster(fl_package *pkg, fl_gl_context *ctx, float *w, uint
                views[i].yaw, views[i].pitch, views[i].distance > 0 ? ", near" : "", differ);
         CHECK_MSG(differ == 0, "view %zu: %d pixels differ", i, differ);
     }
+    fl_stats after;   /* the raster's buffers are the face's system memory too: ids + depth, per triangle, per vertex */
+    fl_face_stats(face, &after);
+    CHECK_MSG(after.cpu_bytes >= before.cpu_bytes + (size_t)W * H * 8, "cpu_bytes %zu -> %zu: the raster's buffers not counted",
+              before.cpu_bytes, after.cpu_bytes);
     free(ref), free(again_px);
     fl_face_destroy(face);
 }
