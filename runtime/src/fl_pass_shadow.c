@@ -9,6 +9,7 @@
 
 #include <math.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 typedef struct shadow_state {
@@ -16,6 +17,15 @@ typedef struct shadow_state {
     GLuint moments, tmp, depth_rb, fbo_draw, fbo_tmp, fbo_back;
     fl_gl_cached_program depth[2], blur, part_depth;
     int blur_size;   /* the map size the blur program's taps were built for */
+    /* the parts' boxes in their own space (lo xyz, hi xyz), found once */
+    int part_boxes;
+    float part_box[FL_MAX_PARTS][6];
+    /* what the map was last drawn from (the CPU path): the same again is the same map */
+    int kept;
+    float *kept_pos, kept_vp[16], kept_parts[16 * FL_MAX_PARTS];
+    uint32_t kept_nv, kept_first, kept_count, kept_room;
+    int kept_lod, kept_part_count, kept_size;
+    const void *kept_ranges;
 } shadow_state;
 
 float fl_vsm_visibility(float m1, float m2, float t, float min_variance, float bleed)
@@ -33,20 +43,65 @@ float fl_vsm_visibility(float m1, float m2, float t, float min_variance, float b
 static float blur_sigma(int size) { return (float)size / 400.0f; }
 #define FL_VSM_MAX_RADIUS 63   /* taps each side (sigma 20 texels: an 8192² map needs 52) */
 
+/* lo/hi grown to hold point p (model space) in the light's x, y */
+static inline void light_grow(const float *vp, const float p[3], float lo[2], float hi[2])
+{
+    for (int a = 0; a < 2; a++) {
+        float v = vp[a] * p[0] + vp[4 + a] * p[1] + vp[8 + a] * p[2] + vp[12 + a];
+        if (v < lo[a]) lo[a] = v;
+        if (v > hi[a]) hi[a] = v;
+    }
+}
+
+/* lo/hi grown by the 8 corners of box b (lo xyz, hi xyz), placed by the column-major matrix m (NULL: none) */
+static void light_grow_box(const float *vp, const float b[6], const float *m, float lo[2], float hi[2])
+{
+    for (int c = 0; c < 8; c++) {
+        float p[3] = {b[(c & 1) ? 3 : 0], b[(c & 2) ? 4 : 1], b[(c & 4) ? 5 : 2]}, q[3];
+        for (int k = 0; k < 3 && m; k++) q[k] = m[k] * p[0] + m[4 + k] * p[1] + m[8 + k] * p[2] + m[12 + k];
+        light_grow(vp, m ? q : p, lo, hi);
+    }
+}
+
+/* Where the CPU displaced the face: the light-space box of its vertices and of the parts drawn
+ * with it (their own boxes at their matrices), much tighter than the bounds' corners (ICT
+ * Medium at 1024²: 212k texels, not 665k). 0: not known here (the GL displaced it). */
+static int drawn_box(shadow_state *s, const fl_frame *fr, float lo[2], float hi[2])
+{
+    if (!fr->cpu_displaced || !fr->displaced_px || !fr->vertex_count) return 0;
+    lo[0] = lo[1] = 1e30f, hi[0] = hi[1] = -1e30f;
+    for (uint32_t i = 0; i < fr->vertex_count; i++) light_grow(fr->light_vp, fr->displaced_px + 3 * (size_t)i, lo, hi);
+    if (!fr->parts || !fr->part_matrices) return 1;
+    int n = fl_package_part_count(fr->pkg);
+    if (n > FL_MAX_PARTS) n = FL_MAX_PARTS;
+    if (!s->part_boxes) {
+        for (int i = 0; i < n; i++) {
+            fl_mesh_view m;
+            float *b = s->part_box[i];
+            b[0] = b[1] = b[2] = 1e30f, b[3] = b[4] = b[5] = -1e30f;
+            if (fl_package_part_mesh(fr->pkg, i, &m)) return 0;
+            for (size_t v = 0; v < m.vertex_count; v++)
+                for (int k = 0; k < 3; k++) {
+                    float x = m.positions[3 * v + (size_t)k];
+                    if (x < b[k]) b[k] = x;
+                    if (x > b[k + 3]) b[k + 3] = x;
+                }
+        }
+        s->part_boxes = 1;
+    }
+    for (int i = 0; i < n && i < fr->part_count; i++)
+        if (s->part_box[i][0] <= s->part_box[i][3]) light_grow_box(fr->light_vp, s->part_box[i], fr->part_matrices + 16 * i, lo, hi);
+    return 1;
+}
+
 /* The texels the face can cover in the light's view: the light-space box of the corners of its
- * bounds (lod 0 grown by the largest displacement), grown by `margin` texels, clipped to the map
- * (x0, y0, x1, y1 inclusive). The blur runs there only: no lookup reads outside it. */
-static void footprint(const fl_frame *fr, int size, int margin, int box[4])
+ * bounds (lod 0 grown by the largest displacement), or the tighter drawn_box, grown by `margin`
+ * texels, clipped to the map (x0, y0, x1, y1 inclusive). The blur runs there only: no lookup
+ * reads outside it. */
+static void footprint(shadow_state *s, const fl_frame *fr, int size, int margin, int box[4])
 {
     float lo[2] = {1e30f, 1e30f}, hi[2] = {-1e30f, -1e30f};
-    for (int c = 0; c < 8; c++) {
-        float p[3] = {fr->bounds[(c & 1) ? 3 : 0], fr->bounds[(c & 2) ? 4 : 1], fr->bounds[(c & 4) ? 5 : 2]};
-        for (int a = 0; a < 2; a++) {
-            float v = fr->light_vp[a] * p[0] + fr->light_vp[4 + a] * p[1] + fr->light_vp[8 + a] * p[2] + fr->light_vp[12 + a];
-            if (v < lo[a]) lo[a] = v;
-            if (v > hi[a]) hi[a] = v;
-        }
-    }
+    if (!drawn_box(s, fr, lo, hi)) light_grow_box(fr->light_vp, fr->bounds, NULL, lo, hi);
     for (int a = 0; a < 2; a++) {
         int l = (int)floorf((lo[a] * 0.5f + 0.5f) * (float)size) - margin, h = (int)ceilf((hi[a] * 0.5f + 0.5f) * (float)size) + margin;
         box[a] = l < 0 ? 0 : l;
@@ -57,6 +112,7 @@ static void footprint(const fl_frame *fr, int size, int margin, int box[4])
 static void release(fl_pass *p)
 {
     shadow_state *s = p->state;
+    s->kept = 0;
     GLuint f[3] = {s->fbo_draw, s->fbo_tmp, s->fbo_back};
     flgl.DeleteFramebuffers(3, f);
     if (s->depth_rb) flgl.DeleteRenderbuffers(1, &s->depth_rb);
@@ -140,6 +196,38 @@ static fl_status blur_program(shadow_state *s, int *radius)
     return st;
 }
 
+/* The map depends on the light, the displaced vertices, the draw's triangles and the parts'
+ * matrices: where the CPU displaced the face and none of them changed since the last draw, the
+ * map it holds is this one (a held face under a still light). */
+static int unchanged(const shadow_state *s, const fl_frame *fr)
+{
+    int np = fr->parts && fr->part_matrices ? fr->part_count : 0;
+    return s->kept && fr->cpu_displaced && fr->displaced_px && s->kept_size == s->size && s->kept_lod == fr->lod &&
+           s->kept_nv == fr->vertex_count && s->kept_first == fr->first_index && s->kept_count == fr->index_count &&
+           s->kept_ranges == (const void *)fr->ranges && s->kept_part_count == np && !memcmp(s->kept_vp, fr->light_vp, sizeof s->kept_vp) &&
+           (!np || !memcmp(s->kept_parts, fr->part_matrices, (size_t)np * 16 * sizeof(float))) &&
+           !memcmp(s->kept_pos, fr->displaced_px, (size_t)fr->vertex_count * 3 * sizeof(float));
+}
+
+static void keep(fl_pass *p, const fl_frame *fr)
+{
+    shadow_state *s = p->state;
+    int np = fr->parts && fr->part_matrices ? fr->part_count : 0;
+    s->kept = 0;
+    if (!fr->cpu_displaced || !fr->displaced_px || np > FL_MAX_PARTS) return;
+    if (s->kept_room < fr->vertex_count) {
+        float *q = realloc(s->kept_pos, (size_t)fr->vertex_count * 3 * sizeof(float));
+        if (!q) return;   /* without room the next draw simply draws again */
+        p->cpu_bytes += ((size_t)fr->vertex_count - s->kept_room) * 3 * sizeof(float);
+        s->kept_pos = q, s->kept_room = fr->vertex_count;
+    }
+    memcpy(s->kept_pos, fr->displaced_px, (size_t)fr->vertex_count * 3 * sizeof(float));
+    memcpy(s->kept_vp, fr->light_vp, sizeof s->kept_vp);
+    if (np) memcpy(s->kept_parts, fr->part_matrices, (size_t)np * 16 * sizeof(float));
+    s->kept_size = s->size, s->kept_lod = fr->lod, s->kept_nv = fr->vertex_count, s->kept_first = fr->first_index;
+    s->kept_count = fr->index_count, s->kept_ranges = fr->ranges, s->kept_part_count = np, s->kept = 1;
+}
+
 static fl_status shadow_run(fl_pass *p, fl_frame *fr)
 {
     shadow_state *s = p->state;
@@ -150,6 +238,11 @@ static fl_status shadow_run(fl_pass *p, fl_frame *fr)
     float up[3];
     fl_pass_up(fr, up);
     fl_shadow_light_matrix(fr->bounds, fr->view->light, up, fr->light_vp);
+    if (unchanged(s, fr)) {
+        fr->shadow_tex = s->moments;
+        return FL_OK;
+    }
+    s->kept = 0;
     GLuint prog = 0;
     fl_status st = fl_pass_face_program(fr, s->depth, "vsm depth", "vsm_depth.frag", NULL, &prog);
 
@@ -175,8 +268,8 @@ static fl_status shadow_run(fl_pass *p, fl_frame *fr)
      * (+ 2 texels), the horizontal one that grown by the vertical radius; the rest keeps the
      * cleared moments (nothing in the way), which no lookup reads. */
     int box[2][4];
-    footprint(fr, s->size, 2 + radius, box[0]);
-    footprint(fr, s->size, 2, box[1]);
+    footprint(s, fr, s->size, 2 + radius, box[0]);
+    footprint(s, fr, s->size, 2, box[1]);
     box[0][0] = box[1][0], box[0][2] = box[1][2];   /* pass 0 runs along x: only its rows grow */
     const GLuint fbo[2] = {s->fbo_tmp, s->fbo_back}, src[2] = {s->moments, s->tmp};
     flgl.Enable(GL_SCISSOR_TEST);
@@ -191,8 +284,9 @@ static fl_status shadow_run(fl_pass *p, fl_frame *fr)
     flgl.Disable(GL_SCISSOR_TEST);
     fl_pass_unbind(1);
     flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
-    if (!st) fr->shadow_tex = s->moments;
-    return st ? st : fl_gl_check("shadow pass");
+    if (!st) st = fl_gl_check("shadow pass");
+    if (!st) fr->shadow_tex = s->moments, keep(p, fr);
+    return st;
 }
 
 static fl_status shadow_init(fl_pass *p, fl_frame *fr)
@@ -201,7 +295,16 @@ static fl_status shadow_init(fl_pass *p, fl_frame *fr)
     return FL_OK;
 }
 
+static void shadow_release(fl_pass *p)
+{
+    shadow_state *s = p->state;
+    release(p);
+    free(s->kept_pos);
+    p->cpu_bytes -= (size_t)s->kept_room * 3 * sizeof(float);
+    s->kept_pos = NULL, s->kept_room = 0;
+}
+
 const fl_pass_ops fl_pass_shadow = {
     .name = "shadow", .stage = FL_STAGE_SHADOW, .min_quality = 2, .state_size = sizeof(shadow_state),
-    .init = shadow_init, .resize = resize, .run = shadow_run, .release = release,
+    .init = shadow_init, .resize = resize, .run = shadow_run, .release = shadow_release,
 };

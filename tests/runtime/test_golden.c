@@ -141,6 +141,52 @@ static void check_cpu_raster(fl_package *pkg, fl_gl_context *ctx, float *w, uint
     fl_face_destroy(face);
 }
 
+/* The shadow map is kept while the light, the displaced vertices and the parts stay (CPU path,
+ * fl_pass_shadow.c): drawn again unchanged, then with the light moved, the expression changed
+ * and the gaze turned (each changes the picture), each picture equals a new face's drawing of the same. */
+static void check_shadow_kept(fl_package *pkg, fl_gl_context *ctx, float *w, uint8_t *px)
+{
+    fl_face_options opt = {0};
+    opt.cpu = 1, opt.keep_pixels = 1;
+    fl_face *face = NULL, *fresh = NULL;
+    uint8_t *first = malloc(W * H * 4), *ref = malloc(W * H * 4);
+    static const char *const weights[] = {"jawOpen=0.6", "jawOpen=0.6", "jawOpen=0.6", "mouthSmile_L=1", "mouthSmile_L=1"};
+    fl_view view;
+    for (int step = 0; step < 5 && first && ref; step++) {
+        for (int k = 0; k < 2; k++) {   /* k = 0: the face drawn each step; 1: a new one */
+            fl_face **f = k ? &fresh : &face;
+            if (!*f) CHECK_STATUS(fl_face_create(pkg, &opt, f), FL_OK);
+            if (!*f) continue;
+            int n = fl_face_weight_count(*f);
+            memset(w, 0, sizeof(float) * (size_t)n);
+            CHECK_STATUS(fl_face_parse_weights(*f, weights[step], w), FL_OK);
+            CHECK_STATUS(fl_face_set_weights(*f, w), FL_OK);
+            CHECK_STATUS(fl_face_set_gaze(*f, -1, step == 4 ? 20.0f : 0.0f, 0.0f), FL_OK);
+            fl_render_options ro;
+            fl_render_default_options(&ro);
+            ro.quality = 2, ro.shadow_size = 256;
+            CHECK_STATUS(fl_face_set_render(*f, &ro), FL_OK);
+            CHECK_STATUS(fl_face_update(*f, 0.0f), FL_OK);
+            const float light[3] = {step >= 2 ? 0.6f : -0.5f, 0.6f, 0.6f};
+            fl_view_orbit(pkg, W, H, 10.0f, 5.0f, 0.0f, light, &view);
+            CHECK_STATUS(fl_gl_context_bind_target(ctx), FL_OK);
+            fl_gl_clear(0.18f, 0.19f, 0.21f);
+            CHECK_STATUS(fl_face_draw(*f, &view), FL_OK);
+            CHECK_STATUS(fl_gl_context_read_rgba(ctx, k ? ref : px), FL_OK);
+            if (k) fl_face_destroy(fresh), fresh = NULL;
+        }
+        int differ = 0, moved = 0;
+        for (int i = 0; i < W * H; i++) differ += memcmp(px + 4 * i, ref + 4 * i, 3) != 0, moved += memcmp(px + 4 * i, first + 4 * i, 3) != 0;
+        if (step == 0) moved = 0;
+        memcpy(first, px, W * H * 4);
+        printf("  shadow kept, step %d: %d pixels differ from a new face's (%d from the last step)\n", step, differ, moved);
+        CHECK_MSG(differ == 0, "shadow kept, step %d: %d pixels differ", step, differ);
+        CHECK_MSG(step < 2 || moved > 0, "shadow kept, step %d: the change did not change the picture", step);
+    }
+    free(first), free(ref);
+    fl_face_destroy(face);
+}
+
 static void test_golden(void)
 {
     char dir[1024];
@@ -194,7 +240,8 @@ static void test_golden(void)
         CHECK(p20 < 45.0 && p32 < 50.0);
     }
     if (!update) check_cpu_path(pkg, ctx, w, kept, px);
-    if (!update) check_cpu_raster(pkg, ctx, w, px);
+    if (!update) check_shadow_kept(pkg, ctx, w, px);
+    if (!update) check_cpu_raster(pkg, ctx, w, px);   /* (last: its face releases the package's pixels) */
     for (size_t k = 0; k < CASES; k++) free(kept[k]);
     free(w), free(px);
 done:
