@@ -94,7 +94,7 @@ static void test_vsm_box(void)
     memcpy(fr.bounds, bounds, sizeof bounds);
     fr.mm_per_unit = 1, fr.view = &view, fr.opt = &ro, fr.vao = sc.vao, fr.index_count = sc.ni, fr.cpu_displaced = 1;
     fr.material = &fl_material_skin;
-    fl_pass shadow = {&fl_pass_shadow, calloc(1, fl_pass_shadow.state_size), 1, 0, 0};
+    fl_pass shadow = {&fl_pass_shadow, calloc(1, fl_pass_shadow.state_size), 1, 0, 0, 0};
     CHECK_STATUS(fl_pass_shadow.run(&shadow, &fr), FL_OK);
     CHECK(fr.shadow_tex != 0);
     float *mom = malloc((size_t)S * S * 16);
@@ -139,7 +139,7 @@ static void test_vsm_box(void)
     const float mvp[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, -0.5f, 0, 0, 0, 0, 1};
     memcpy(view.mvp, mvp, sizeof mvp);
     fr.target_fbo = (GLint)fbo, fr.viewport[2] = fr.viewport[3] = W;
-    fl_pass fin = {&fl_pass_final, calloc(1, fl_pass_final.state_size), 1, 0, 0};
+    fl_pass fin = {&fl_pass_final, calloc(1, fl_pass_final.state_size), 1, 0, 0, 0};
     CHECK_STATUS(fl_pass_final.run(&fin, &fr), FL_OK);
     uint8_t *px = malloc(W * W * 4);
     flgl.BindFramebuffer(GL_FRAMEBUFFER, fbo);
@@ -247,7 +247,7 @@ static void test_profile_gl_vs_cpu(void)
     GLuint ti = 0, ts = 0, out = 0;
     CHECK_STATUS(fl_gl_texture_2d(GL_RGBA32F, N, N, GL_RGBA, GL_FLOAT, in, 0, &ti), FL_OK);
     CHECK_STATUS(fl_gl_texture_2d(GL_RGBA32F, N, N, GL_RGBA, GL_FLOAT, st, 0, &ts), FL_OK);
-    fl_pass p = {&fl_pass_scatter, calloc(1, fl_pass_scatter.state_size), 1, 0, 0};
+    fl_pass p = {&fl_pass_scatter, calloc(1, fl_pass_scatter.state_size), 1, 0, 0, 0};
     CHECK_STATUS(fl_scatter_gl(&p, ti, ts, N, &out), FL_OK);
     CHECK_STATUS(fl_gl_read_rgba32f(out, N, N, gl), FL_OK);
     double worst = 0, leak = 0, dark = 0;
