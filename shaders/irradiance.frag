@@ -1,8 +1,8 @@
 #version 330 core
 // irradiance.frag: the face drawn in texture space (FL_TEXSPACE: at the deformation UV).
 // Target 0: irradiance from every light (the key's shadowed) times √albedo, the part of the
-// albedo applied before scattering (d'Eon & Luebke; final.frag applies the other √). A = 1:
-// this texel is on the surface. Target 1: the stretch, mm on the surface per texel along u
+// albedo applied before scattering (d'Eon & Luebke; final.frag applies the other √). A: this
+// texel's chart (0, as cleared: off the surface), what scatter_blur.frag's taps test. Target 1: the stretch, mm on the surface per texel along u
 // and v (the blur's step), the chart id (the blur stays inside one chart) and coverage.
 #include "lights.glsl"
 #include "shadow.glsl"
@@ -33,6 +33,6 @@ void main()
 #endif
     vec3 n = fl_surface_normal(normalize(v_nrm), v_tan0.xyz, v_tan0.w, v_uv, v_tan.xyz, v_tan.w, v_duv);
     vec3 albedo = fl_from_srgb(FL_UV0_TEX(u_color, v_uv).rgb);
-    o_irradiance = vec4(fl_irradiance(n, fl_shadow(v_pos)) * sqrt(albedo), 1.0);
+    o_irradiance = vec4(fl_irradiance(n, fl_shadow(v_pos)) * sqrt(albedo), v_chart);
     o_stretch = vec4(length(dx) * u_mm_per_unit, length(dy) * u_mm_per_unit, v_chart, 1.0);
 }

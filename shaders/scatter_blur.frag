@@ -3,8 +3,10 @@
 // fl_scatter_blur_cpu is the same in C). The Gaussian's variance u_var is in mm²: its sigma
 // in texels comes from the stretch (mm per texel) at this texel. Taps stay inside this
 // texel's chart and on the surface; the weights are renormalised over those, so a chart
-// border neither darkens nor takes light from another chart. The vertical step also adds
-// u_weight × the result to the running sum (u_acc → target 1).
+// border neither darkens nor takes light from another chart. Which texels those are is in
+// u_src's A: the chart id on the surface, else 0 (irradiance.frag writes it, each step passes
+// it on; fl_pass_scatter.c clears its targets), so a tap is one fetch. The vertical step also
+// adds u_weight × the result to the running sum (u_acc → target 1).
 uniform sampler2D u_src, u_stretch, u_acc;
 uniform ivec2 u_dir;
 uniform float u_var;
@@ -28,14 +30,14 @@ void main()
     for (int k = -taps; k <= taps; k++) {
         ivec2 q = p + k * stride * u_dir;
         if (q.x < 0 || q.y < 0 || q.x >= size.x || q.y >= size.y) continue;
-        vec4 sq = texelFetch(u_stretch, q, 0);
-        if (sq.a < 0.5 || sq.b != st.b) continue;
+        vec4 c = texelFetch(u_src, q, 0);
+        if (c.a != st.b) continue;   // (st.b ≥ 1: off the surface never matches)
         float x = float(k * stride);
         float w = exp(-0.5 * x * x / (sigma * sigma));
-        sum += w * texelFetch(u_src, q, 0).rgb;
+        sum += w * c.rgb;
         wsum += w;
     }
     vec3 r = sum / wsum;
-    o_color = vec4(r, 1.0);
+    o_color = vec4(r, st.b);
     o_acc = vec4(prev.rgb + u_weight * r, 1.0);
 }

@@ -219,7 +219,9 @@ extern const float fl_skin_variance[6], fl_skin_weight[6][3];
 void fl_scatter_blur_cpu(int w, int h, const float *stretch, float var, const float *in, float *tmp, float *out);
 /* The whole profile: out = Σ_i w_i · G(v_i) * in, each G by successive blurs. */
 void fl_scatter_cpu(int w, int h, const float *stretch, const float *in, float *out);
-/* The GL side of fl_scatter_cpu on size×size RGBA32F textures (p: an fl_pass_scatter pass). */
+/* The GL side of fl_scatter_cpu on size×size RGBA32F textures (p: an fl_pass_scatter pass). The
+ * irradiance's A is the texel's chart id where it is on the surface, else 0 (as irradiance.frag
+ * writes it): each tap then needs the one fetch. */
 fl_status fl_scatter_gl(fl_pass *p, GLuint irradiance, GLuint stretch, int size, GLuint *out);
 /* Chart id per vertex (1..n): connected components of the triangles, split at UV seams. */
 fl_status fl_chart_ids(uint32_t nv, const uint32_t *idx, uint32_t ni, float *ids);

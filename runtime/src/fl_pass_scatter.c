@@ -109,7 +109,15 @@ static fl_status build(fl_pass *p, int size)
         if (!st) st = fl_pass_fbo(t, 2, size, size, NULL, &s->fbo_v[i]);
     }
     if (!st) st = fl_pass_fbo(&s->tmp, 1, size, size, NULL, &s->fbo_tmp);
-    return st;
+    /* cleared once: the blur writes covered texels only, and its taps read A = 0 as off the surface */
+    GLuint f[3] = {s->fbo_tmp, s->fbo_v[0], s->fbo_v[1]};
+    for (int i = 0; i < 3 && !st; i++) {
+        flgl.BindFramebuffer(GL_FRAMEBUFFER, f[i]);
+        flgl.ClearColor(0.0f, 0.0f, 0.0f, 0.0f);
+        flgl.Clear(GL_COLOR_BUFFER_BIT);
+    }
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
+    return st ? st : fl_gl_check("scatter targets");
 }
 
 fl_status fl_scatter_gl(fl_pass *p, GLuint irradiance, GLuint stretch, int size, GLuint *out)

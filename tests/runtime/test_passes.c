@@ -238,7 +238,7 @@ static void test_profile_gl_vs_cpu(void)
             float *s = st + 4 * (y * N + x), *c = in + 4 * (y * N + x);
             s[2] = x < N / 2 ? 1.0f : 2.0f;
             if (x >= 90 && x < 100 && y >= 20 && y < 40) s[3] = 0;   /* not on the surface */
-            c[3] = s[3];
+            c[3] = s[3] > 0.5f ? s[2] : 0.0f;   /* A: the chart on the surface (fl_scatter_gl) */
             float v = x < N / 2 ? 1.0f : 0.0f;
             if (x > 20 && x < 30 && y > 50 && y < 60) v = 4.0f;
             for (int k = 0; k < 3; k++) c[k] = s[3] > 0.5f ? v * (0.5f + 0.25f * (float)k) : 0.0f;
