@@ -3,7 +3,8 @@
  * (bounds, same chart) precomputed as masks, tiles shared among threads, and tiles at rest
  * asleep. The plain C step (no AVX-512) has fl_sim_step_cpu's operations in its order: the
  * same bits. The AVX-512 step (four texels × four channels per operation) writes the spring
- * force through the deviation X = D − E, computed once per texel and sub-step:
+ * force through the deviation X = D − E, computed once per texel and sub-step (per tile row, just
+ * before its rows are stepped, into a buffer of its 8 + 4 rows that stays in cache):
  *   F = Σ_j k_j·((D_q − D_i) − (E_q − E_i)) = Σ_j k_j·X_q − K_i·X_i,  K_i = Σ_j k_j (exact),
  * one load and one fused multiply-add per spring instead of two loads and four operations;
  * the rest of the sub-step keeps the reference's operations. Only F's rounding differs, and
@@ -37,8 +38,6 @@ struct fl_sim_grid {
     uint16_t *qmask;          /* per quad, 16: lane masks (4 per texel) of springs 0–11, then IN_CHART */
     float *K;                 /* per texel: Σ k_j over its springs (for the k values of the last step) */
     float K_for[3];           /* the k_struct, k_shear, k_flex K was summed for */
-    float *X;                 /* RGBA per texel: D − E of the sub-step (0 on sleeping tiles: D = E there) */
-    float *Xbuf;              /* X with two rows and two texels of zeros before and after: a quad's spring loads stay inside */
     int ntiles;               /* tiles holding chart texels */
     int *tile;                /* their indices (ty·tx order) */
     int *slot;                /* tx·ty: index into `tile`, or −1 */
@@ -75,13 +74,13 @@ static void tile_extent(const fl_sim_grid *g, int t, int *bx, int *by, int *nx, 
 void fl_sim_grid_free(fl_sim_grid *g)
 {
     if (!g) return;
-    free(g->mask), free(g->qmask), free(g->K), free(g->Xbuf), free(g->tile), free(g->slot), free(g->awake), free(g->quiet),
+    free(g->mask), free(g->qmask), free(g->K), free(g->tile), free(g->slot), free(g->awake), free(g->quiet),
         free(g->run), free(g->rowfirst);
     free(g);
 }
 
 /* floats of zeros before and after X: two rows and two texels */
-static size_t xborder(const fl_sim_grid *g) { return 4 * (2 * (size_t)g->w + 2); }
+enum { XROWS = T + 4, XPAD = 8 };   /* rows of a tile row's X (two more above and below); texels of margin at each end */
 
 fl_status fl_sim_grid_create(int w, int h, const float *chart, fl_sim_grid **out)
 {
@@ -96,15 +95,13 @@ fl_status fl_sim_grid_create(int w, int h, const float *chart, fl_sim_grid **out
     if (g->wide) {
         g->qmask = calloc((size_t)g->qw * (size_t)h * 16, sizeof *g->qmask);
         g->K = calloc(texels, sizeof *g->K);
-        g->Xbuf = calloc(texels * 4 + 2 * xborder(g), sizeof *g->Xbuf);
-        g->X = g->Xbuf ? g->Xbuf + xborder(g) : NULL;
     }
     g->slot = malloc(nt * sizeof *g->slot);
     g->tile = malloc(nt * sizeof *g->tile);
     g->awake = calloc(nt, 1), g->quiet = calloc(nt, 1);
     g->run = malloc(nt * sizeof *g->run);
     g->rowfirst = malloc(((size_t)g->ty + 1) * sizeof *g->rowfirst);
-    if (!g->mask || (g->wide && (!g->qmask || !g->K || !g->X)) || !g->slot || !g->tile || !g->awake || !g->quiet || !g->run ||
+    if (!g->mask || (g->wide && (!g->qmask || !g->K)) || !g->slot || !g->tile || !g->awake || !g->quiet || !g->run ||
         !g->rowfirst) {
         fl_sim_grid_free(g);
         return fl_fail(FL_E_NOMEM, "fl_sim_grid_create: out of memory (%dx%d)", w, h);
@@ -140,9 +137,7 @@ size_t fl_sim_grid_bytes(const fl_sim_grid *g)
 {
     if (!g) return 0;
     size_t texels = (size_t)g->w * (size_t)g->h, nt = (size_t)g->tx * (size_t)g->ty;
-    size_t wide = g->wide ? texels * sizeof *g->K + (size_t)g->qw * (size_t)g->h * 16 * sizeof *g->qmask +
-                                (texels * 4 + 2 * xborder(g)) * sizeof *g->Xbuf
-                          : 0;
+    size_t wide = g->wide ? texels * sizeof *g->K + (size_t)g->qw * (size_t)g->h * 16 * sizeof *g->qmask : 0;
     return sizeof *g + texels * sizeof *g->mask + wide + nt * (3 * sizeof(int) + 2) + ((size_t)g->ty + 1) * sizeof(int);
 }
 
@@ -175,8 +170,7 @@ typedef struct job {
     float e, gamma, h2m, max_move, max_move2, tol, k[3];   /* max_move2: max_move² · (1 − 2⁻¹⁶) */
     v4 kv[3];
     int wide;                 /* AVX-512 present: four texels per operation */
-    float *X;                 /* the grid's D − E */
-    /* tiles going to sleep: snap D, D_prev, D_next to E (and X to 0) */
+    /* tiles going to sleep: snap D, D_prev, D_next to E */
     float *snap[3];
     const int *snap_list;
 } job;
@@ -228,12 +222,11 @@ static inline float step_texel(const job *jb, const ptrdiff_t *qoff, const v4 *k
  * X = D − E (see the top), the rest as step_texel per channel; a texel the clamp touches, or
  * a NaN, is redone by step_texel. Returns the lanes' running max of |D' − E| and |move|
  * (rgb lanes of chart texels; the tile reduces it once). */
-__attribute__((target("avx512f"))) static __m512 step_quad(const job *jb, const ptrdiff_t *qoff, size_t i, int y, int x,
-                                                           __m512 worst, float *wscalar)
+__attribute__((target("avx512f"))) static __m512 step_quad(const job *jb, const ptrdiff_t *qoff, size_t i, const float *Xp,
+                                                           int y, int x, __m512 worst, float *wscalar)
 {
     const fl_sim_grid *g = jb->g;
     const uint16_t *qm = g->qmask + ((size_t)y * (size_t)g->qw + (size_t)(x / 4)) * 16;
-    const float *Xp = jb->X + 4 * i;
     __m512 Ei = _mm512_loadu_ps(jb->E + 4 * i), Di = _mm512_loadu_ps(jb->D + 4 * i), Dpi = _mm512_loadu_ps(jb->Dp + 4 * i);
     const __m512i spread = _mm512_set_epi32(3, 3, 3, 3, 2, 2, 2, 2, 1, 1, 1, 1, 0, 0, 0, 0);
     __m512 K = _mm512_permutexvar_ps(spread, _mm512_castps128_ps512(_mm_loadu_ps(g->K + i)));
@@ -265,42 +258,45 @@ __attribute__((target("avx512f"))) static __m512 step_quad(const job *jb, const 
     return worst;
 }
 
-/* Run tiles r0..r1 (one tile row, rows by..by+ny−1), row by row; worst[r − r0] per tile */
-__attribute__((target("avx512f"))) static void step_group_avx512(const job *jb, const ptrdiff_t *qoff, int r0, int r1, int by,
-                                                                 int ny, float *worst)
+/* X = D − E of rows by − 2 .. by + ny + 1 (those in the map), columns x0..x1 − 1, into Xl (XROWS
+ * rows of the map's width, row by − 2 first): what the springs of rows by..by + ny − 1 read */
+__attribute__((target("avx512f"))) static void deviation(const job *jb, int by, int ny, int x0, int x1, float *Xl)
 {
     const fl_sim_grid *g = jb->g;
-    const int w = g->w;
-    __m512 wv[GROUP];
-    for (int r = r0; r < r1; r++) wv[r - r0] = _mm512_setzero_ps();
-    for (int y = by; y < by + ny; y++)
-        for (int r = r0; r < r1; r++) {
-            int nx, bx = tile_x0(g, g->tile[g->run[r]], &nx), x = bx;
-            for (; x + 4 <= bx + nx; x += 4)
-                wv[r - r0] = step_quad(jb, qoff, (size_t)y * (size_t)w + (size_t)x, y, x, wv[r - r0], &worst[r - r0]);
-            for (; x < bx + nx; x++) worst[r - r0] = step_texel(jb, qoff, jb->kv, (size_t)y * (size_t)w + (size_t)x, worst[r - r0]);
-        }
-    for (int r = r0; r < r1; r++) {
-        float m = _mm512_reduce_max_ps(wv[r - r0]);
-        if (m > worst[r - r0]) worst[r - r0] = m;
+    for (int y = by - 2; y < by + ny + 2; y++) {
+        if (y < 0 || y >= g->h) continue;
+        size_t i = ((size_t)y * (size_t)g->w + (size_t)x0) * 4, n = (size_t)(x1 - x0) * 4, c = 0;
+        float *o = Xl + ((size_t)(y - by + 2) * (size_t)g->w + (size_t)x0) * 4;
+        for (; c + 16 <= n; c += 16) _mm512_storeu_ps(o + c, _mm512_sub_ps(_mm512_loadu_ps(jb->D + i + c), _mm512_loadu_ps(jb->E + i + c)));
+        for (; c < n; c++) o[c] = jb->D[i + c] - jb->E[i + c];
     }
 }
 
-/* X = D − E over the run tiles of tile rows q0..q1 (the springs read it across tile borders) */
-__attribute__((target("avx512f"))) static void deviation_rows(void *ctx, int q0, int q1)
+/* Run tiles r0..r1 (one tile row, rows by..by+ny−1), row by row; worst[r − r0] per tile. Xl:
+ * scratch for the rows' X (XROWS rows of the map's width, XPAD texels of margin before and after) */
+__attribute__((target("avx512f"))) static void step_group_avx512(const job *jb, const ptrdiff_t *qoff, int r0, int r1, int by,
+                                                                 int ny, float *worst, float *Xl)
 {
-    const job *jb = ctx;
     const fl_sim_grid *g = jb->g;
-    for (int q = q0; q < q1; q++) {
-        int ny, by = row_y0(g, q, &ny);
-        for (int y = by; y < by + ny; y++)
-            for (int r = g->rowfirst[q]; r < g->rowfirst[q + 1]; r++) {
-                int nx, bx = tile_x0(g, g->tile[g->run[r]], &nx);
-                size_t i = ((size_t)y * (size_t)g->w + (size_t)bx) * 4, n = (size_t)nx * 4, c = 0;
-                for (; c + 16 <= n; c += 16)
-                    _mm512_storeu_ps(jb->X + i + c, _mm512_sub_ps(_mm512_loadu_ps(jb->D + i + c), _mm512_loadu_ps(jb->E + i + c)));
-                for (; c < n; c++) jb->X[i + c] = jb->D[i + c] - jb->E[i + c];
-            }
+    const int w = g->w;
+    int nx0, nx1, x0 = tile_x0(g, g->tile[g->run[r0]], &nx0) - 2, x1 = tile_x0(g, g->tile[g->run[r1 - 1]], &nx1) + nx1 + 2;
+    deviation(jb, by, ny, x0 < 0 ? 0 : x0, x1 > w ? w : x1, Xl);
+    __m512 wv[GROUP];
+    int bxs[GROUP], nxs[GROUP];
+    for (int r = r0; r < r1; r++) wv[r - r0] = _mm512_setzero_ps(), bxs[r - r0] = tile_x0(g, g->tile[g->run[r]], &nxs[r - r0]);
+    for (int y = by; y < by + ny; y++) {
+        const float *Xrow = Xl + (size_t)(y - by + 2) * (size_t)w * 4;
+        for (int r = r0; r < r1; r++) {
+            int nx = nxs[r - r0], bx = bxs[r - r0], x = bx;
+            for (; x + 4 <= bx + nx; x += 4)
+                wv[r - r0] = step_quad(jb, qoff, (size_t)y * (size_t)w + (size_t)x, Xrow + 4 * (size_t)x, y, x, wv[r - r0],
+                                       &worst[r - r0]);
+            for (; x < bx + nx; x++) worst[r - r0] = step_texel(jb, qoff, jb->kv, (size_t)y * (size_t)w + (size_t)x, worst[r - r0]);
+        }
+    }
+    for (int r = r0; r < r1; r++) {
+        float m = _mm512_reduce_max_ps(wv[r - r0]);
+        if (m > worst[r - r0]) worst[r - r0] = m;
     }
 }
 #endif
@@ -315,14 +311,17 @@ static void step_rows(void *ctx, int q0, int q1)
     const int w = g->w;
     const ptrdiff_t qoff[12] = {4, -4, 4 * (ptrdiff_t)w, -4 * (ptrdiff_t)w, 4 + 4 * (ptrdiff_t)w, -4 + 4 * (ptrdiff_t)w,
                                 4 - 4 * (ptrdiff_t)w, -4 - 4 * (ptrdiff_t)w, 8, -8, 8 * (ptrdiff_t)w, -8 * (ptrdiff_t)w};
+    /* the AVX-512 step's X of one tile row (stays in cache between its rows); without the memory
+     * for it, these rows take the plain step (within the same bound of the reference) */
+    float *Xbuf = jb->wide ? malloc(((size_t)XROWS * (size_t)w + 2 * XPAD) * 4 * sizeof(float)) : NULL;
     for (int q = q0; q < q1; q++)
         for (int r0 = g->rowfirst[q]; r0 < g->rowfirst[q + 1]; r0 += GROUP) {
             int r1 = r0 + GROUP < g->rowfirst[q + 1] ? r0 + GROUP : g->rowfirst[q + 1];
             float worst[GROUP] = {0};
             int ny, by = row_y0(g, q, &ny);
 #ifdef FL_HAVE_AVX512
-            if (jb->wide) {
-                step_group_avx512(jb, qoff, r0, r1, by, ny, worst);
+            if (Xbuf) {
+                step_group_avx512(jb, qoff, r0, r1, by, ny, worst, Xbuf + 4 * XPAD);
             } else
 #endif
             for (int y = by; y < by + ny; y++)
@@ -333,6 +332,7 @@ static void step_rows(void *ctx, int q0, int q1)
                 }
             for (int r = r0; r < r1; r++) ((fl_sim_grid *)g)->quiet[g->run[r]] = worst[r - r0] <= jb->tol;
         }
+    free(Xbuf);
 }
 
 static void snap_tiles(void *ctx, int r0, int r1)
@@ -345,7 +345,6 @@ static void snap_tiles(void *ctx, int r0, int r1)
         for (int y = by; y < by + ny; y++) {
             size_t i = ((size_t)y * (size_t)g->w + (size_t)bx) * 4;
             for (int k = 0; k < 3; k++) memcpy(jb->snap[k] + i, jb->E + i, (size_t)nx * 16);
-            if (jb->X) memset(jb->X + i, 0, (size_t)nx * 16);
         }
     }
 }
@@ -379,7 +378,7 @@ int fl_sim_grid_step(fl_sim_grid *g, const fl_sim_params *p, float h_dt, float t
                      float *Dp, float *Dn, fl_threads *threads)
 {
     if (!g || !p || !E || !D || !Dp || !Dn) return 0;
-    job jb = {.g = g, .E = E, .D = D, .Dp = Dp, .Dn = Dn, .tol = tol, .X = g->X};
+    job jb = {.g = g, .E = E, .D = D, .Dp = Dp, .Dn = Dn, .tol = tol};
     fl_sim_substep_coefficients(p, h_dt, &jb.e, &jb.gamma);
     jb.h2m = h_dt * h_dt / p->mass;
     jb.k[0] = p->k_struct, jb.k[1] = p->k_shear, jb.k[2] = p->k_flex;
@@ -405,7 +404,6 @@ int fl_sim_grid_step(fl_sim_grid *g, const fl_sim_params *p, float h_dt, float t
             }
             memcpy(g->K_for, jb.k, sizeof jb.k);
         }
-        fl_threads_run(threads, g->ty, 1, deviation_rows, &jb);
     }
 #endif
     fl_threads_run(threads, g->ty, 1, step_rows, &jb);
