@@ -120,6 +120,8 @@ def main() -> int:
                     help="Ultra's map size (default 1024; 128 = Low's: the same maps under 45x the triangles)")
     ap.add_argument("--quality", type=int, default=0, choices=[0, 1, 2, 3],
                     help="render quality of the drawn frame (0: colour + normals, the frame the issue measured; 3: all passes)")
+    ap.add_argument("--quantised", action="store_true",
+                    help="the CPU path's maps quantised (fl_face_options.compose_quantised: fewer bytes, not fl_compose_cpu's bits)")
     ap.add_argument("--bench", default=str(REPO / "build" / "bin" / "facelib-bench"))
     ap.add_argument("--clock", choices=["proc", "wall"], default="proc",
                     help="figures in the table and plot: process CPU time (default: the work, on a shared machine) or wall")
@@ -151,7 +153,8 @@ def main() -> int:
         label = name if lod == LEVELS[name][2] else f"{name}@lod{lod}"
         js = out / f"{label}.bench.json"
         cmd = [args.bench, str(pkg), "--json", str(js), "--cpu-only", "--frames", str(args.frames), "--size", args.size,
-               "--lod", str(lod), "--threads", str(args.threads), "--quality", str(args.quality)]
+               "--lod", str(lod), "--threads", str(args.threads), "--quality", str(args.quality)] + \
+              (["--quantised"] if args.quantised else [])
         print("$", " ".join(cmd), file=sys.stderr)
         subprocess.run(cmd, check=True)
         b = json.loads(js.read_text())

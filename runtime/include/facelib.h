@@ -233,6 +233,15 @@ void fl_sparse_maps_free(fl_sparse_maps *s);
 size_t fl_sparse_maps_bytes(const fl_sparse_maps *s);               /* system memory it holds */
 void fl_sparse_maps_counts(const fl_sparse_maps *s, size_t *map_tiles, size_t *tiles); /* stored map tiles; output tiles touched */
 void fl_compose_sparse(const fl_sparse_maps *s, const float *weights, fl_threads *threads, float *out_rgba);
+/* 1c. Fewer bytes per frame: as fl_sparse_maps_build, but each map tile stores A·RGB per
+ *    channel as lo + s·q with q 8-bit (s = the tile's range / 255) where that keeps every
+ *    texel within tolerance[i] (model units) of A·RGB, else 16-bit. fl_compose_sparse then
+ *    gives fl_compose_cpu's E within Σ_i |a_i|·fl_sparse_maps_error(s, i) plus float rounding
+ *    (tests/runtime/test_fast_paths.c); the face's CPU path uses it where asked
+ *    (fl_face_options.compose_quantised). */
+fl_status fl_sparse_maps_build_quantised(int w, int h, int n, const float *const *maps, const int *regions,
+                                         const float *tolerance /* n, >= 0 */, fl_sparse_maps **out);
+float fl_sparse_maps_error(const fl_sparse_maps *s, int map);       /* worst |stored − A·RGB| of map i (0: exact halves) */
 
 /* 2. Key-frame interpolation (eq. 8; docs/DESIGN.md §4.2) between keys K1 (t1) and K2 (t2),
  *    with neighbours K0
@@ -313,7 +322,6 @@ typedef struct fl_displace_rings {
     uint32_t *tri;                  /* 3 per entry: a ring triangle's corners, the vertex's own copy first, winding kept */
     float *rest_normal;             /* per vertex: its ring's unit normal at rest (0, 0, 0: degenerate), built once */
     uint32_t *group, group_count;   /* per vertex: its ring's index (copies that share a ring share it) */
-    float *ring_sum;                /* 4 per ring: the CPU path's scratch for the displaced ring sums */
 } fl_displace_rings;
 fl_status fl_displace_rings_build(const fl_mesh_view *mesh, fl_displace_rings *out);
 void fl_displace_rings_free(fl_displace_rings *r);
@@ -346,7 +354,12 @@ typedef struct fl_face_options {
     fl_sim_params sim;      /* zero = fl_sim_default_params */
     int keep_pixels;        /* 1: keep the package's CPU pixel copies after upload */
     int threads;            /* CPU path: worker threads for compose, interp, sim, displace (0 = all cores) */
+    int compose_quantised;  /* CPU path: 1 = maps quantised within FL_COMPOSE_TOLERANCE of each map's
+                               max_displacement where the CPU has that kernel (AVX-512): fewer bytes per frame,
+                               positions off by up to ~0.06% of the peak and normals by up to ~2° (ICT); default
+                               0 = half floats, fl_compose_cpu's bits (docs/DESIGN.md §4.1) */
 } fl_face_options;
+#define FL_COMPOSE_TOLERANCE (1.0f / 2048)   /* share of a map's peak: half-float rounding at the peak */
 typedef struct fl_view {
     float mvp[16];          /* column-major model-view-projection */
     float eye[3];           /* camera position, model space */

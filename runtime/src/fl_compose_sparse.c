@@ -22,7 +22,11 @@
 #endif
 
 enum { T = 8, TT = T * T, CH = 16 };   /* tile side, texels per tile, texels per chunk (one 512-bit vector) */
-#define HAS_A 0x80000000u                 /* entry's map word: this tile stores A too */
+#define HAS_A 0x80000000u                 /* entry's map word: this tile stores A too (quantised: its A > 0 mask) */
+#define Q16 0x40000000u                   /* quantised entry's map word: 16-bit steps (8-bit would miss the tolerance) */
+#define QZERO 0x20000000u                 /* quantised entry's map word: |A·RGB| ≤ the tolerance: no values, 0 */
+#define MAPF_INDEX(f) ((f) & ~(HAS_A | Q16 | QZERO))
+#define QHEAD 12                          /* bytes of a quantised entry's steps and low ends (6 halves) */
 #define PAD 64                            /* halves after the data: a chunk's vector load may read past its texels */
 
 struct fl_sparse_maps {
@@ -36,6 +40,13 @@ struct fl_sparse_maps {
     uint16_t *data;           /* per entry, per chunk of 16 texels: its stored texels' R, then G, then B
                                  (then A, after a leading 64-bit A > 0 mask, for HAS_A entries) */
     size_t entry_count, data_count;
+    /* quantised layout (fl_sparse_maps_build_quantised; data_at then counts bytes of `data`):
+     * per entry 6 halves (step s and low end lo of R, G, B: the stored value is lo + s·q), the
+     * A > 0 mask where it is not nz (HAS_A), then per chunk the texels' q for R, G, B as bytes
+     * (Q16 entries: 16-bit). A·RGB is stored premultiplied: no A. A QZERO entry, whose every
+     * |A·RGB| is within the tolerance of 0, keeps only its A > 0 mask (if HAS_A). */
+    int quantised;
+    float *err;               /* per map: the worst |stored − A·RGB| over its texels and channels */
 };
 
 
@@ -81,7 +92,7 @@ static float from_half(uint16_t h)
 void fl_sparse_maps_free(fl_sparse_maps *s)
 {
     if (!s) return;
-    free(s->tile), free(s->first), free(s->data_at), free(s->nz), free(s->mapf), free(s->data);
+    free(s->tile), free(s->first), free(s->data_at), free(s->nz), free(s->mapf), free(s->data), free(s->err);
     free(s);
 }
 
@@ -92,7 +103,69 @@ static size_t entry_halves(uint64_t nz, uint32_t mapf)
     return mapf & HAS_A ? 4 + 4 * k : 3 * k;
 }
 
-fl_status fl_sparse_maps_build(int w, int h, int n, const float *const *maps, const int *regions, fl_sparse_maps **out)
+/* chunks of 16 texels that hold a stored texel */
+static inline int chunks_used(uint64_t nz)
+{
+    return ((nz & 0xffffu) != 0) + ((nz >> 16 & 0xffffu) != 0) + ((nz >> 32 & 0xffffu) != 0) + ((nz >> 48) != 0);
+}
+
+/* bytes a quantised entry stores */
+static size_t entry_bytes(uint64_t nz, uint32_t mapf)
+{
+    size_t k = (size_t)__builtin_popcountll(nz), mask = mapf & HAS_A ? 8 : 0;
+    (void)k;
+    return mapf & QZERO ? mask : QHEAD + mask + (size_t)chunks_used(nz) * 3 * CH * (mapf & Q16 ? 2 : 1);
+}
+
+/* the half at or below x (at or above: half_up), so that a range rounded to halves still holds x */
+static uint16_t half_down(float x)
+{
+    uint16_t h = to_half(x);
+    if (from_half(h) <= x) return h;
+    return h & 0x8000u ? (uint16_t)(h + 1) : h == 0 ? (uint16_t)0x8001u : (uint16_t)(h - 1);
+}
+static uint16_t half_up(float x) { return (uint16_t)(half_down(-x) ^ 0x8000u); }
+
+/* One map tile quantised: per channel the stored texels' A·RGB (v[j][c], j a set bit of nz)
+ * as lo + s·q, q < 2^bits, s and lo halves (head: s R, G, B, then lo). With q non-NULL, writes
+ * the q of each used chunk in full (16 R's, 16 G's, 16 B's; 0 at the texels not stored), so
+ * that the kernel needs no expand. Returns the worst |lo + s·q − v|. */
+static float quantise_entry(const float (*v)[3], uint64_t nz, int bits, uint16_t head[6], uint8_t *q)
+{
+    float top = (float)((1 << bits) - 1), worst = 0.0f, st[3], lo[3];
+    for (int c = 0; c < 3; c++) {
+        float l = INFINITY, hi = -INFINITY;
+        for (int j = 0; j < TT; j++)
+            if (nz >> j & 1) l = v[j][c] < l ? v[j][c] : l, hi = v[j][c] > hi ? v[j][c] : hi;
+        head[3 + c] = half_down(l), lo[c] = from_half(head[3 + c]);
+        head[c] = half_up((hi - lo[c]) / top), st[c] = from_half(head[c]);
+    }
+    for (int ch = 0; ch < TT / CH; ch++) {
+        if (!(nz >> (CH * ch) & 0xffffu)) continue;
+        for (int c = 0; c < 3; c++)
+            for (int i = 0; i < CH; i++) {
+                int j = CH * ch + i;
+                long n = 0;
+                if (nz >> j & 1) {
+                    const float x = v[j][c];
+                    n = st[c] > 0.0f ? lrintf((x - lo[c]) / st[c]) : 0;
+                    n = n < 0 ? 0 : n > (long)top ? (long)top : n;
+                    float e = fabsf(st[c] * (float)n + lo[c] - x);
+                    worst = e > worst ? e : worst;
+                }
+                if (q && bits == 8) q[c * CH + i] = (uint8_t)n;
+                if (q && bits == 16) {
+                    uint16_t n16 = (uint16_t)n;
+                    memcpy(q + 2 * (c * CH + i), &n16, 2);
+                }
+            }
+        if (q) q += 3 * CH * (bits / 8);
+    }
+    return worst;
+}
+
+static fl_status build(int w, int h, int n, const float *const *maps, const int *regions, const float *tolerance,
+                       fl_sparse_maps **out)
 {
     if (!out || w < 1 || h < 1 || n < 0 || (n > 0 && (!maps || !regions)))
         return fl_fail(FL_E_ARGUMENT, "fl_sparse_maps_build: bad arguments");
@@ -100,11 +173,14 @@ fl_status fl_sparse_maps_build(int w, int h, int n, const float *const *maps, co
     fl_sparse_maps *s = calloc(1, sizeof *s);
     if (!s) return fl_fail(FL_E_NOMEM, "fl_sparse_maps_build: out of memory");
     s->w = w, s->h = h, s->n = n, s->tx = (w + T - 1) / T, s->ty = (h + T - 1) / T;
+
     size_t ntiles = (size_t)s->tx * (size_t)s->ty;
     /* Pass 1: which (map, tile) pairs hold a texel with A ≠ 0 inside the map's region. */
     uint8_t *used = calloc(ntiles * (size_t)(n > 0 ? n : 1), 1);
     int *count = calloc(ntiles, sizeof *count);
-    if (!used || !count) goto nomem;
+    s->quantised = tolerance != NULL;
+    s->err = calloc((size_t)(n > 0 ? n : 1), sizeof(float));
+    if (!used || !count || !s->err) goto nomem;
     for (int i = 0; i < n; i++) {
         const int *r = regions + 4 * i;
         int x0 = r[0] < 0 ? 0 : r[0], y0 = r[1] < 0 ? 0 : r[1];
@@ -132,8 +208,11 @@ fl_status fl_sparse_maps_build(int w, int h, int n, const float *const *maps, co
             if (!count[t]) continue;
             s->tile[k] = (int)t, s->first[k] = (int)e, s->data_at[k] = d, k++;
             int bx = (int)(t % (size_t)s->tx) * T, by = (int)(t / (size_t)s->tx) * T;
-            for (int i = 0; i < n; i++) {
-                if (!used[t * (size_t)n + (size_t)i]) continue;
+            /* quantised: a tile's 8-bit entries first, then its 16-bit ones, then its QZERO ones
+             * (used[] = 1 + that class, once known), so that the kernel's branches predict */
+            for (int cls = 0, i = 0; cls < (s->quantised ? 3 : 1); i + 1 < n ? i++ : (i = 0, cls++)) {
+                uint8_t *u = used + t * (size_t)n + (size_t)i;
+                if (!*u || (*u > 1 && *u - 2 != cls)) continue;
                 const int *r = regions + 4 * i;
                 uint64_t nz = 0, cover = 0;
                 uint32_t mapf = (uint32_t)i;
@@ -146,6 +225,33 @@ fl_status fl_sparse_maps_build(int w, int h, int n, const float *const *maps, co
                     px[j] = p, nz |= UINT64_C(1) << j;
                     if (p[3] > 0.0f) cover |= UINT64_C(1) << j;
                     if (p[3] != 1.0f) mapf |= HAS_A;
+                }
+                if (s->quantised) {   /* A·RGB as 8-bit steps of the tile's range, 16-bit where that misses the tolerance */
+                    float v[TT][3] = {{0}}, most = 0.0f;
+                    uint16_t head[6];
+                    for (int j = 0; j < TT; j++)
+                        if (px[j])
+                            for (int c = 0; c < 3; c++) {
+                                v[j][c] = px[j][3] * px[j][c];   /* as fl_compose_cpu's A·RGB */
+                                most = fabsf(v[j][c]) > most ? fabsf(v[j][c]) : most;
+                            }
+                    uint8_t *b = pass ? (uint8_t *)s->data + d : NULL;
+                    mapf = (mapf & ~HAS_A) | (cover != nz ? HAS_A : 0);
+                    float qe = most;
+                    if (most > tolerance[i]) {   /* else: all 0 (QZERO), within the tolerance */
+                        qe = quantise_entry((const float (*)[3])v, nz, 8, head, NULL);
+                        if (qe > tolerance[i]) mapf |= Q16, qe = quantise_entry((const float (*)[3])v, nz, 16, head, NULL);
+                    } else mapf |= QZERO;
+                    int kind = mapf & QZERO ? 2 : mapf & Q16 ? 1 : 0;
+                    *u = (uint8_t)(2 + kind);
+                    if (kind != cls) continue;   /* emitted with its class */
+                    if (b && !(mapf & QZERO)) memcpy(b, head, QHEAD), b += QHEAD;
+                    if (b && (mapf & HAS_A)) memcpy(b, &cover, 8), b += 8;
+                    if (b && !(mapf & QZERO)) quantise_entry((const float (*)[3])v, nz, mapf & Q16 ? 16 : 8, head, b);
+                    if (qe > s->err[i]) s->err[i] = qe;
+                    s->nz[e] = nz, s->mapf[e] = mapf;
+                    d += entry_bytes(nz, mapf), e++;
+                    continue;
                 }
                 if (pass) {
                     uint16_t *b = s->data + d;
@@ -167,7 +273,7 @@ fl_status fl_sparse_maps_build(int w, int h, int n, const float *const *maps, co
         s->first[k] = (int)e, s->data_at[k] = d;
         if (!pass) {
             s->data_count = d;
-            s->data = calloc(d + PAD, sizeof(uint16_t));
+            s->data = calloc((s->quantised ? d / 2 + 1 : d) + PAD, sizeof(uint16_t));
             if (!s->data) goto nomem;
         }
     }
@@ -180,11 +286,48 @@ nomem:
     return fl_fail(FL_E_NOMEM, "fl_sparse_maps_build: out of memory (%d maps of %dx%d)", n, w, h);
 }
 
+fl_status fl_sparse_maps_build(int w, int h, int n, const float *const *maps, const int *regions, fl_sparse_maps **out)
+{
+    return build(w, h, n, maps, regions, NULL, out);
+}
+
+fl_status fl_sparse_maps_build_quantised(int w, int h, int n, const float *const *maps, const int *regions,
+                                         const float *tolerance, fl_sparse_maps **out)
+{
+    if (n > 0 && !tolerance) return fl_fail(FL_E_ARGUMENT, "fl_sparse_maps_build_quantised: no tolerances");
+    for (int i = 0; i < n; i++)
+        if (!(tolerance[i] >= 0.0f))
+            return fl_fail(FL_E_ARGUMENT, "fl_sparse_maps_build_quantised: map %d: tolerance %g (must be >= 0)", i, (double)tolerance[i]);
+    static const float none = 0.0f;
+    return build(w, h, n, maps, regions, n > 0 ? tolerance : &none, out);
+}
+
+fl_status fl_sparse_maps_for_face(const fl_package *pkg, int w, int h, int n, const float *const *maps, const int *regions,
+                                  int quantised, fl_sparse_maps **out)
+{
+    if (!quantised || n < 1 || !fl_compose_quantised_fast()) return fl_sparse_maps_build(w, h, n, maps, regions, out);
+    float *tol = malloc(sizeof(float) * (size_t)n);
+    if (!tol) return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory");
+    for (int i = 0; i < n; i++) {
+        fl_map_info info;
+        tol[i] = fl_package_map_info(pkg, i, &info) ? 0.0f : FL_COMPOSE_TOLERANCE * info.max_displacement;
+    }
+    fl_status st = fl_sparse_maps_build_quantised(w, h, n, maps, regions, tol, out);
+    free(tol);
+    return st;
+}
+
+float fl_sparse_maps_error(const fl_sparse_maps *s, int map)
+{
+    return s && map >= 0 && map < s->n ? s->err[map] : 0.0f;
+}
+
 size_t fl_sparse_maps_bytes(const fl_sparse_maps *s)
 {
     if (!s) return 0;
-    return sizeof *s + (s->data_count + PAD) * sizeof(uint16_t) + (s->entry_count + 1) * (sizeof(uint64_t) + sizeof(uint32_t)) +
-           ((size_t)s->tiles + 1) * (2 * sizeof(int) + sizeof(size_t));
+    size_t data = s->quantised ? s->data_count / 2 + 1 : s->data_count;
+    return sizeof *s + (data + PAD) * sizeof(uint16_t) + (s->entry_count + 1) * (sizeof(uint64_t) + sizeof(uint32_t)) +
+           ((size_t)s->tiles + 1) * (2 * sizeof(int) + sizeof(size_t)) + (size_t)(s->n > 0 ? s->n : 1) * sizeof(float);
 }
 
 void fl_sparse_maps_counts(const fl_sparse_maps *s, size_t *map_tiles, size_t *tiles)
@@ -263,6 +406,63 @@ static void compose_tile_c(const fl_sparse_maps *s, const float *weights, int k,
     write_tile(s, k, acc, cov, out);
 }
 
+/* Quantised entry e: its weight, else 0 (weight 0, or a QZERO entry: nothing to add) with p
+ * moved past it; its steps and low ends times the weight (as[3], ao[3]); its A > 0 mask joined
+ * to *cov (where the weight is not 0: fl_compose_cpu's A); p at its first chunk. */
+static inline float qentry_begin(const fl_sparse_maps *s, int e, const float *weights, const uint8_t **p,
+                                 const uint8_t **head, uint64_t *cov)
+{
+    uint32_t mapf = s->mapf[e];
+    float a = weights[MAPF_INDEX(mapf)];
+    if (a == 0.0f) {
+        *p += entry_bytes(s->nz[e], mapf);
+        return 0.0f;
+    }
+    *head = *p;
+    if (!(mapf & QZERO)) *p += QHEAD;
+    uint64_t cover = s->nz[e];
+    if (mapf & HAS_A) memcpy(&cover, *p, 8), *p += 8;
+    *cov |= cover;
+    return mapf & QZERO ? 0.0f : a;
+}
+
+/* Plain C, quantised layout: E.rgb += (a·s)·q + a·lo per stored texel, in map order. */
+static void compose_tile_q_c(const fl_sparse_maps *s, const float *weights, int k, float *out)
+{
+    float acc[3][TT];
+    memset(acc, 0, sizeof acc);
+    uint64_t cov = 0;
+    const uint8_t *p = (const uint8_t *)s->data + s->data_at[k];
+    for (int e = s->first[k]; e < s->first[k + 1]; e++) {
+        const uint8_t *hp;
+        float a = qentry_begin(s, e, weights, &p, &hp, &cov), as[3], ao[3];
+        if (a == 0.0f) continue;
+        uint16_t head[6];
+        memcpy(head, hp, QHEAD);
+        for (int c = 0; c < 3; c++) as[c] = a * from_half(head[c]), ao[c] = a * from_half(head[3 + c]);
+        int wide = (s->mapf[e] & Q16) != 0;
+        uint64_t nz = s->nz[e];
+        for (int c = 0; c < TT / CH; c++) {
+            unsigned m = (unsigned)(nz >> (CH * c)) & 0xffffu;
+            if (!m) continue;
+            for (; m; m &= m - 1) {
+                int i = __builtin_ctz(m);
+                for (int ch = 0; ch < 3; ch++) {
+                    unsigned v = p[ch * CH + i];
+                    if (wide) {
+                        uint16_t v16;
+                        memcpy(&v16, p + 2 * (ch * CH + i), 2);
+                        v = v16;
+                    }
+                    acc[ch][CH * c + i] += as[ch] * (float)v + ao[ch];
+                }
+            }
+            p += 3 * CH * (wide ? 2 : 1);
+        }
+    }
+    write_tile(s, k, acc, cov, out);
+}
+
 #ifdef FL_HAVE_X86
 /* AVX-512: the tile's accumulator is 12 registers (3 channels × 4 chunks of 16 texels); a
  * chunk's packed texels are converted 16 at a time and expanded to their lanes by the mask. */
@@ -303,6 +503,25 @@ AVX512 const uint16_t *add_chunk(const uint16_t *p, __mmask16 m, __m512 va, int 
     return p + (alpha ? 4 : 3) * cnt;
 }
 
+/* E's texels of a tile from the 12-register accumulator */
+AVX512 void store_tile(const fl_sparse_maps *s, int k, __m512 acc[3][TT / CH], uint64_t cov, float *out)
+{
+    int bx, by, nx, ny;
+    tile_box(s, k, &bx, &by, &nx, &ny);
+    if (nx < T || ny < T) {   /* a map edge cuts the tile */
+        float a[3][TT] __attribute__((aligned(64)));
+        for (int c = 0; c < TT / CH; c++)
+            for (int ch = 0; ch < 3; ch++) _mm512_store_ps(a[ch] + CH * c, acc[ch][c]);
+        write_tile(s, k, a, cov, out);
+        return;
+    }
+    for (int c = 0; c < TT / CH; c++) {
+        float *row0 = out + ((size_t)(by + 2 * c) * (size_t)s->w + (size_t)bx) * 4;
+        __m512 A = _mm512_maskz_mov_ps((__mmask16)(cov >> (CH * c)), _mm512_set1_ps(1.0f));
+        store_chunk_rows(row0, row0 + (size_t)s->w * 4, acc[0][c], acc[1][c], acc[2][c], A);
+    }
+}
+
 __attribute__((target("avx512f"))) static void compose_tile_avx512(const fl_sparse_maps *s, const float *weights, int k,
                                                                     float *out)
 {
@@ -323,20 +542,61 @@ __attribute__((target("avx512f"))) static void compose_tile_avx512(const fl_spar
         p = add_chunk(p, (__mmask16)(nz >> 48), va, alpha, &r3, &g3, &b3);
     }
     __m512 acc[3][TT / CH] = {{r0, r1, r2, r3}, {g0, g1, g2, g3}, {b0, b1, b2, b3}};
-    int bx, by, nx, ny;
-    tile_box(s, k, &bx, &by, &nx, &ny);
-    if (nx < T || ny < T) {   /* a map edge cuts the tile */
-        float a[3][TT] __attribute__((aligned(64)));
-        for (int c = 0; c < TT / CH; c++)
-            for (int ch = 0; ch < 3; ch++) _mm512_store_ps(a[ch] + CH * c, acc[ch][c]);
-        write_tile(s, k, a, cov, out);
-        return;
+    store_tile(s, k, acc, cov, out);
+}
+
+/* Quantised layout: a chunk's q (16 bytes or 16 words, read past its texels: PAD) to floats */
+AVX512 __m512 qload(const uint8_t *p, int wide)
+{
+    __m512i v = wide ? _mm512_cvtepu16_epi32(_mm256_loadu_si256((const __m256i *)p))
+                     : _mm512_cvtepu8_epi32(_mm_loadu_si128((const __m128i *)p));
+    return _mm512_cvtepi32_ps(v);
+}
+
+/* one chunk of one quantised entry: acc += a·(lo + s·q) at its stored texels (m); p moves past
+ * the chunk if it is used (16 q per channel), and stays for an empty one (m = 0: nothing added) */
+AVX512 const uint8_t *add_qchunk(const uint8_t *p, __mmask16 m, int wide, const __m512 vs[3], const __m512 vo[3], __m512 *r,
+                                 __m512 *g, __m512 *b)
+{
+    const int step = CH << wide;
+    *r = _mm512_mask_add_ps(*r, m, *r, _mm512_fmadd_ps(vs[0], qload(p, wide), vo[0]));
+    *g = _mm512_mask_add_ps(*g, m, *g, _mm512_fmadd_ps(vs[1], qload(p + step, wide), vo[1]));
+    *b = _mm512_mask_add_ps(*b, m, *b, _mm512_fmadd_ps(vs[2], qload(p + 2 * step, wide), vo[2]));
+    return p + (m ? 3 * step : 0);
+}
+
+__attribute__((target("avx512f"))) static void compose_tile_q_avx512(const fl_sparse_maps *s, const float *weights, int k,
+                                                                      float *out)
+{
+    __m512 r0 = _mm512_setzero_ps(), g0 = r0, b0 = r0, r1 = r0, g1 = r0, b1 = r0, r2 = r0, g2 = r0, b2 = r0, r3 = r0,
+           g3 = r0, b3 = r0;
+    uint64_t cov = 0;
+    const uint8_t *p = (const uint8_t *)s->data + s->data_at[k];
+    for (int e = s->first[k]; e < s->first[k + 1]; e++) {
+        const uint8_t *hp;
+        float a = qentry_begin(s, e, weights, &p, &hp, &cov);
+        if (a == 0.0f) continue;
+        /* steps and low ends (halves, read past: PAD) times the weight, each to every lane */
+        __m512 hd = _mm512_mul_ps(_mm512_set1_ps(a), _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)hp)));
+        const __m512 vs[3] = {_mm512_permutexvar_ps(_mm512_set1_epi32(0), hd), _mm512_permutexvar_ps(_mm512_set1_epi32(1), hd),
+                              _mm512_permutexvar_ps(_mm512_set1_epi32(2), hd)};
+        const __m512 vo[3] = {_mm512_permutexvar_ps(_mm512_set1_epi32(3), hd), _mm512_permutexvar_ps(_mm512_set1_epi32(4), hd),
+                              _mm512_permutexvar_ps(_mm512_set1_epi32(5), hd)};
+        uint64_t nz = s->nz[e];
+        if (s->mapf[e] & Q16) {
+            p = add_qchunk(p, (__mmask16)nz, 1, vs, vo, &r0, &g0, &b0);
+            p = add_qchunk(p, (__mmask16)(nz >> 16), 1, vs, vo, &r1, &g1, &b1);
+            p = add_qchunk(p, (__mmask16)(nz >> 32), 1, vs, vo, &r2, &g2, &b2);
+            p = add_qchunk(p, (__mmask16)(nz >> 48), 1, vs, vo, &r3, &g3, &b3);
+        } else {
+            p = add_qchunk(p, (__mmask16)nz, 0, vs, vo, &r0, &g0, &b0);
+            p = add_qchunk(p, (__mmask16)(nz >> 16), 0, vs, vo, &r1, &g1, &b1);
+            p = add_qchunk(p, (__mmask16)(nz >> 32), 0, vs, vo, &r2, &g2, &b2);
+            p = add_qchunk(p, (__mmask16)(nz >> 48), 0, vs, vo, &r3, &g3, &b3);
+        }
     }
-    for (int c = 0; c < TT / CH; c++) {
-        float *row0 = out + ((size_t)(by + 2 * c) * (size_t)s->w + (size_t)bx) * 4;
-        __m512 A = _mm512_maskz_mov_ps((__mmask16)(cov >> (CH * c)), _mm512_set1_ps(1.0f));
-        store_chunk_rows(row0, row0 + (size_t)s->w * 4, acc[0][c], acc[1][c], acc[2][c], A);
-    }
+    __m512 acc[3][TT / CH] = {{r0, r1, r2, r3}, {g0, g1, g2, g3}, {b0, b1, b2, b3}};
+    store_tile(s, k, acc, cov, out);
 }
 
 /* The AVX2 kernel's permutes, one table for every instance: for each 8-bit mask m, lane l's
@@ -409,8 +669,9 @@ __attribute__((target("avx2,f16c"))) static void compose_tile_avx2(const fl_spar
 
 typedef void (*compose_tile_fn)(const fl_sparse_maps *, const float *, int, float *);
 
-/* kernel 0: plain C, 1: AVX2 + F16C, 2: AVX-512; NULL where the CPU lacks it */
-static compose_tile_fn kernel(int which)
+/* kernel 0: plain C, 1: AVX2 + F16C, 2: AVX-512; NULL where the CPU lacks it (or, for the
+ * quantised layout, where it has no such kernel: AVX2 has none) */
+static int have_simd(void)
 {
 #ifdef FL_HAVE_X86
     static int have = -1;
@@ -419,20 +680,38 @@ static compose_tile_fn kernel(int which)
         /* every AVX2 CPU has F16C (clang's builtin does not name "f16c") */
         have = __builtin_cpu_supports("avx512f") ? 2 : __builtin_cpu_supports("avx2") ? 1 : 0;
     }
-    if (which > have) return NULL;
+    return have;
+#else
+    return 0;
+#endif
+}
+
+static compose_tile_fn kernel(const fl_sparse_maps *s, int which)
+{
+    if (which > have_simd()) return NULL;
+    if (s->quantised) {
+#ifdef FL_HAVE_X86
+        if (which == 2) return compose_tile_q_avx512;
+#endif
+        return which == 0 ? compose_tile_q_c : NULL;
+    }
+#ifdef FL_HAVE_X86
     if (which == 2) return compose_tile_avx512;
     if (which == 1) return compose_tile_avx2;
-#else
-    if (which > 0) return NULL;
 #endif
     return compose_tile_c;
 }
 
-static compose_tile_fn pick_kernel(void)
+static compose_tile_fn pick_kernel(const fl_sparse_maps *s)
 {
-    compose_tile_fn f = kernel(2);
-    if (!f) f = kernel(1);
-    return f ? f : kernel(0);
+    compose_tile_fn f = kernel(s, 2);
+    if (!f) f = kernel(s, 1);
+    return f ? f : kernel(s, 0);
+}
+
+int fl_compose_quantised_fast(void)
+{
+    return have_simd() >= 2;
 }
 
 typedef struct job { const fl_sparse_maps *s; const float *weights; float *out; compose_tile_fn tile; } job;
@@ -446,14 +725,15 @@ static void compose_tiles(void *ctx, int k0, int k1)
 void fl_compose_sparse(const fl_sparse_maps *s, const float *weights, fl_threads *threads, float *out_rgba)
 {
     if (!s || !weights || !out_rgba) return;
-    job jb = {s, weights, out_rgba, pick_kernel()};
+    job jb = {s, weights, out_rgba, pick_kernel(s)};
     fl_threads_run(threads, s->tiles, 16, compose_tiles, &jb);
 }
 
 int fl_compose_sparse_kernel(const fl_sparse_maps *s, const float *weights, float *out_rgba, int which)
 {
-    job jb = {s, weights, out_rgba, kernel(which)};
-    if (!s || !weights || !out_rgba || !jb.tile) return 0;
+    if (!s || !weights || !out_rgba) return 0;
+    job jb = {s, weights, out_rgba, kernel(s, which)};
+    if (!jb.tile) return 0;
     compose_tiles(&jb, 0, s->tiles);
     return 1;
 }
@@ -501,6 +781,6 @@ static void interp_tiles(void *ctx, int k0, int k1)
 void fl_interp_sparse(const fl_sparse_maps *s, const float *const keys[4], const float c[4], fl_threads *t, float *out)
 {
     if (!s || !keys || !c || !out) return;
-    interp_job jb = {s, keys, c, out, kernel(2) != NULL};
+    interp_job jb = {s, keys, c, out, have_simd() >= 2};
     fl_threads_run(t, s->tiles, 16, interp_tiles, &jb);
 }

@@ -81,7 +81,6 @@ fl_status fl_displace_rings_build(const fl_mesh_view *m, fl_displace_rings *out)
     for (uint32_t v = 0; v < nv; v++) out->first[v] = gfirst[group[v]], out->count[v] = gcount[group[v]];
     out->vertex_count = (uint32_t)nv, out->entry_count = (uint32_t)total;
     out->group = group, out->group_count = groups, group = NULL;
-    if (!(out->ring_sum = malloc((groups ? groups : 1) * 4 * sizeof(float)))) goto nomem;
     /* the rest normal of each ring, as normals_range computes it (the same bits), once */
     if (!(out->rest_normal = malloc((nv ? nv : 1) * 3 * sizeof(float)))) goto nomem;
     for (uint32_t v = 0; v < nv; v++) {
@@ -102,7 +101,7 @@ done:
 void fl_displace_rings_free(fl_displace_rings *r)
 {
     if (!r) return;
-    free(r->first), free(r->count), free(r->tri), free(r->rest_normal), free(r->group), free(r->ring_sum);
+    free(r->first), free(r->count), free(r->tri), free(r->rest_normal), free(r->group);
     memset(r, 0, sizeof *r);
 }
 
@@ -230,6 +229,7 @@ typedef struct displace_job {
     int w, h;
     float *pos, *nrm;
     int simd, parts;   /* fl_displace_avx2_* first; ring ranges of the ring sums */
+    float *ring_sum;   /* the caller's scratch: 4 per ring */
 } displace_job;
 
 enum { DISPLACE_CHUNK = 1024 };   /* vertices per task */
@@ -257,7 +257,7 @@ static void sum_parts(void *ctx, int p0, int p1)
     uint32_t G = j->r->group_count;
     for (int p = p0; p < p1; p++)
         fl_displace_avx2_ring_sums(j->m, j->r, j->pos, (uint32_t)((uint64_t)G * (uint64_t)p / (uint64_t)j->parts),
-                                   (uint32_t)((uint64_t)G * (uint64_t)(p + 1) / (uint64_t)j->parts), j->r->ring_sum);
+                                   (uint32_t)((uint64_t)G * (uint64_t)(p + 1) / (uint64_t)j->parts), j->ring_sum);
 }
 
 static void normal_chunks(void *ctx, int c0, int c1)
@@ -265,16 +265,16 @@ static void normal_chunks(void *ctx, int c0, int c1)
     const displace_job *j = ctx;
     uint32_t v0, v1;
     chunk_range(j, c0, c1, &v0, &v1);
-    const float *sums = j->simd ? j->r->ring_sum : NULL;
+    const float *sums = j->simd ? j->ring_sum : NULL;
     if (sums) v0 = fl_displace_avx2_normals(j->m, j->r, sums, v0, v1, j->nrm);
     normals_range(j->m, j->r, j->pos, sums, j->nrm, v0, v1);
 }
 
 void fl_displace_cpu_threads(const fl_mesh_view *m, const fl_displace_rings *r, int w, int h, const float *map,
-                             float *out_pos, float *out_nrm, fl_threads *t)
+                             float *out_pos, float *out_nrm, float *ring_sum, fl_threads *t)
 {
-    displace_job j = {m, r, map, w, h, out_pos, out_nrm, fl_displace_avx2_usable() && r->ring_sum && r->rest_normal,
-                      fl_threads_count(t)};
+    displace_job j = {m, r, map, w, h, out_pos, out_nrm, fl_displace_avx2_usable() && ring_sum && r->rest_normal,
+                      fl_threads_count(t), ring_sum};
     int chunks = (int)((m->vertex_count + DISPLACE_CHUNK - 1) / DISPLACE_CHUNK);
     fl_threads_run(t, chunks, 2, position_chunks, &j);
     if (j.simd) fl_threads_run(t, j.parts, 1, sum_parts, &j);

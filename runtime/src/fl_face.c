@@ -34,7 +34,7 @@ struct fl_face {
     int *layers, *regions;
     /* CPU path */
     const float **map_px;
-    float *chart, *E, *Dbuf[3], *key_px[FL_FACE_MAX_KEYS], *disp_pos, *disp_nrm;
+    float *chart, *E, *Dbuf[3], *key_px[FL_FACE_MAX_KEYS], *disp_pos, *disp_nrm, *ring_sum;
     int sim_cur;                     /* index of D in sim_tex / Dbuf; D_prev = cur+2, next = cur+1 (mod 3) */
     int sim_live;                    /* D has been seeded from E */
     /* map_max: largest A·|RGB| of each map (sets the sim's safety clamp) */
@@ -113,10 +113,10 @@ static uint32_t *material_ranges(const fl_package *pkg, const fl_mesh_view *m, f
     return out;
 }
 
-/* first, count, group and the rest normal per vertex, 3 corners per entry, a sum per ring */
+/* first, count, group and the rest normal per vertex, 3 corners per entry */
 static size_t rings_bytes(const fl_displace_rings *r)
 {
-    return ((size_t)r->vertex_count * 6 + (size_t)r->entry_count * 3 + (size_t)r->group_count * 4) * 4;
+    return ((size_t)r->vertex_count * 6 + (size_t)r->entry_count * 3) * 4;
 }
 
 /* One VBO holds each attribute in its own block; the CPU path's pos+normal live apart. */
@@ -234,7 +234,7 @@ static fl_status setup_maps(fl_face *f)
     fl_sim_chart_ids(f->w, f->h, cov, f->chart);
     free(cov);
     if (f->opt.cpu) {
-        fl_status st = fl_sparse_maps_build(f->w, f->h, f->n, f->map_px, f->regions, &f->sparse);
+        fl_status st = fl_sparse_maps_for_face(f->pkg, f->w, f->h, f->n, f->map_px, f->regions, f->opt.compose_quantised, &f->sparse);
         if (!st) st = fl_sim_grid_create(f->w, f->h, f->chart, &f->grid);
         if (st) return st;
         f->stats.cpu_bytes += fl_sparse_maps_bytes(f->sparse) + fl_sim_grid_bytes(f->grid);
@@ -329,7 +329,8 @@ fl_status fl_face_create(fl_package *pkg, const fl_face_options *opt, fl_face **
         for (int i = 0; i < f->lod_count; i++) most = f->lods[i].nv > most ? f->lods[i].nv : most;
         f->disp_pos = new_floats(f, most * 3);
         f->disp_nrm = new_floats(f, most * 3);
-        if (!f->disp_pos || !f->disp_nrm) {
+        f->ring_sum = new_floats(f, most * 4);   /* the displacement's ring sums (a ring per vertex at most) */
+        if (!f->disp_pos || !f->disp_nrm || !f->ring_sum) {
             fl_face_destroy(f);
             return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory (vertex buffer)");
         }
@@ -378,7 +379,7 @@ void fl_face_destroy(fl_face *f)
     free(f->map_max);
     fl_threads_destroy(f->pool), fl_sparse_maps_free(f->sparse), fl_sim_grid_free(f->grid);
     for (int k = 0; k < 3; k++) free(f->Dbuf[k]);
-    free(f->E), free(f->chart), free(f->disp_pos), free(f->disp_nrm);
+    free(f->E), free(f->chart), free(f->disp_pos), free(f->disp_nrm), free(f->ring_sum);
     free(f->layers), free(f->regions), free(f->map_px), free(f->weights), free(f->lid_weights);
     fl_player_free(f->player);
     free(f);
@@ -611,7 +612,7 @@ static fl_status displace_cpu(fl_face *f)
     if (st) return st;
     face_lod *L = &f->lods[f->lod];
     fl_stats_begin(&f->stats, FL_STAGE_DISPLACE, 0);
-    fl_displace_cpu_threads(&m, &L->rings, f->w, f->h, final_px(f), f->disp_pos, f->disp_nrm, f->pool);
+    fl_displace_cpu_threads(&m, &L->rings, f->w, f->h, final_px(f), f->disp_pos, f->disp_nrm, f->ring_sum, f->pool);
     float turn[32];
     if (fl_face_parts_eye_turns(&f->parts, turn)) fl_eye_turn_cpu(L->nv, L->eye_side, turn, f->disp_pos, f->disp_nrm);
     size_t bytes = (size_t)L->nv * 3 * sizeof(float);

@@ -57,6 +57,7 @@ typedef struct scenario_result { fl_stats st; double frame_ms, frame_min_ms, fra
 /* --readback: each frame ends with its pixels read back (glReadPixels + row flip), the whole
  * headless frame; else it ends when the last pass's GL timer query returns (fl_stats waits). */
 static uint8_t *bench_pixels;
+static int bench_quantised;   /* --quantised: fl_face_options.compose_quantised on the CPU path */
 
 static fl_status frame(fl_face *face, fl_gl_context *ctx, const fl_view *view, float dt)
 {
@@ -203,13 +204,13 @@ static void displace_kernels(FILE *o, fl_package *pkg, int lod, const float *map
     fl_displace_rings r;
     if (fl_package_lod(pkg, lod, &m) || fl_displace_rings_build(&m, &r)) return;
     size_t n3 = (size_t)m.vertex_count * 3;
-    float *p = malloc(n3 * 4), *n = malloc(n3 * 4);
+    float *p = malloc(n3 * 4), *n = malloc(n3 * 4), *sums = malloc(((size_t)r.group_count + 1) * 16);
     double t[2] = {0};
     for (int k = 0; k < reps; k++) {
         double t0 = thread_ms();
         fl_displace_cpu(&m, &r, w, h, map, p, n);
         double t1 = thread_ms();
-        fl_displace_cpu_threads(&m, &r, w, h, map, p, n, NULL);
+        fl_displace_cpu_threads(&m, &r, w, h, map, p, n, sums, NULL);
         double t2 = thread_ms();
         t[0] += (t1 - t0) / reps, t[1] += (t2 - t1) / reps;
     }
@@ -217,7 +218,7 @@ static void displace_kernels(FILE *o, fl_package *pkg, int lod, const float *map
             fl_displace_avx2_usable() ? "avx2" : "c");
     fprintf(stderr, "kernels: displace (lod %d, %u vertices) plain C %.3f ms, %s %.3f ms\n", lod, m.vertex_count, t[0],
             fl_displace_avx2_usable() ? "AVX2" : "C", t[1]);
-    free(p), free(n);
+    free(p), free(n), free(sums);
     fl_displace_rings_free(&r);
 }
 
@@ -294,9 +295,9 @@ static int run_json(fl_package *pkg, fl_gl_context *ctx, const char *path, int f
     int nthreads = fl_threads_count(probe);
     fl_threads_destroy(probe);
     fprintf(o, "{\"package\": \"%s\", \"lod\": %d, \"vertices\": %u, \"triangles\": %u, \"maps\": %d, \"map_size\": [%d, %d], "
-            "\"viewport\": [%d, %d], \"threads\": %d, \"quality\": %d, \"readback\": %s, \"context\": \"%s\", \"paths\": {", fl_package_name(pkg), lod,
+            "\"viewport\": [%d, %d], \"threads\": %d, \"quality\": %d, \"readback\": %s, \"compose_quantised\": %s, \"context\": \"%s\", \"paths\": {", fl_package_name(pkg), lod,
             m.vertex_count, m.index_count / 3, fl_package_map_count(pkg), mw, mh, w, h, nthreads, quality,
-            bench_pixels ? "true" : "false", fl_gl_context_description(ctx));
+            bench_pixels ? "true" : "false", bench_quantised ? "true" : "false", fl_gl_context_description(ctx));
     static const char *names[3] = {"live", "held", "rest"};
     int rc = 0;
     for (int cpu = 1; cpu >= (cpu_only ? 1 : 0) && !rc; cpu--) {
@@ -304,6 +305,7 @@ static int run_json(fl_package *pkg, fl_gl_context *ctx, const char *path, int f
         for (int sc = 0; sc < 3 && !rc; sc++) {
             fl_face_options opt = {0};
             opt.cpu = cpu, opt.half = half, opt.simulate = 1, opt.keep_pixels = 1, opt.threads = threads;
+            opt.compose_quantised = bench_quantised;
             fl_face *face = NULL;
             fl_status st = fl_face_create(pkg, &opt, &face);
             if (!st) st = fl_face_set_lod(face, lod);

@@ -2,6 +2,8 @@
  *  - sparse compose (packed half-float texels, both kernels) == fl_compose_cpu bit for bit on
  *    real packages' maps and on maps with A other than 0 / 1, and
  *    the sparse interpolation == fl_interp_cpu;
+ *  - the quantised layout (the face's default) within its stated bound of fl_compose_cpu:
+ *    |ΔE| ≤ Σ_i |a_i|·err_i + float rounding, err_i ≤ the tolerance, A exact;
  *  - the tiled skin-sim step == fl_sim_step_cpu while awake; at rest tiles sleep (no work),
  *    a change of E wakes only the tiles around it, and the result stays with the reference;
  *  - the CPU displacement (AVX2) == fl_displace_cpu bit for bit on every LOD;
@@ -63,10 +65,10 @@ static void check_displace(const fl_package *pkg, const char *name, int w, int h
         if (fl_package_lod(pkg, lod, &m) || fl_displace_rings_build(&m, &r)) { CHECK(0); return; }
         size_t n3 = (size_t)m.vertex_count * 3;
         float *p0 = malloc(n3 * 4), *n0 = malloc(n3 * 4), *p1 = malloc(n3 * 4), *n1 = malloc(n3 * 4), *p2 = malloc(n3 * 4),
-              *n2 = malloc(n3 * 4);
+              *n2 = malloc(n3 * 4), *sums = malloc(((size_t)r.group_count + 1) * 16);
         fl_displace_cpu(&m, &r, w, h, map, p0, n0);
-        fl_displace_cpu_threads(&m, &r, w, h, map, p1, n1, NULL);
-        fl_displace_cpu_threads(&m, &r, w, h, map, p2, n2, two);
+        fl_displace_cpu_threads(&m, &r, w, h, map, p1, n1, sums, NULL);
+        fl_displace_cpu_threads(&m, &r, w, h, map, p2, n2, sums, two);
         size_t dp1 = 0, dn1 = 0, dp2 = 0, dn2 = 0, moved = 0;
         max_abs_diff(p0, p1, n3, &dp1), max_abs_diff(n0, n1, n3, &dn1);
         max_abs_diff(p0, p2, n3, &dp2), max_abs_diff(n0, n2, n3, &dn2);
@@ -79,7 +81,7 @@ static void check_displace(const fl_package *pkg, const char *name, int w, int h
         CHECK_EQ_INT(dn1, 0);
         CHECK_EQ_INT(dp2, 0);
         CHECK_EQ_INT(dn2, 0);
-        free(p0), free(n0), free(p1), free(n1), free(p2), free(n2);
+        free(p0), free(n0), free(p1), free(n1), free(p2), free(n2), free(sums);
         fl_displace_rings_free(&r);
     }
 }
@@ -174,6 +176,86 @@ static void test_sparse_compose(const char *name)
     fl_package_free(pkg);
 }
 
+/* Quantised maps: every map's worst texel error within its tolerance, and E within
+ * Σ_i |a_i|·err_i (+ the sums' float rounding) of fl_compose_cpu on every kernel and on 2
+ * threads, A bit-equal. Returns the share of the bound used (worst texel). */
+static double check_quantised(const char *what, int w, int h, int n, const float *const *maps, const int *reg,
+                              const float *tol, const float *wt, fl_threads *two)
+{
+    fl_sparse_maps *q = NULL;
+    CHECK_STATUS(fl_sparse_maps_build_quantised(w, h, n, maps, reg, tol, &q), FL_OK);
+    if (!q) return 0;
+    size_t nf = (size_t)w * h * 4, texels = (size_t)w * h;
+    double bound = 0, sum_av = 0;
+    for (int i = 0; i < n; i++) {
+        double most = 0;
+        for (size_t t = 0; t < texels; t++)
+            for (int c = 0; c < 3; c++) most = fmax(most, fabs((double)maps[i][4 * t + 3] * maps[i][4 * t + c]));
+        /* 8-bit within the tolerance, else 16-bit: within a 65535th of the tile's range (≤ 2·max|A·RGB|) */
+        float e = fl_sparse_maps_error(q, i);
+        double limit = fmax(tol[i], 2.0 * most / 65535.0 * (1.0 + 1e-3));
+        CHECK_MSG(e <= limit, "%s map %d: quantisation error %g > %g (tolerance %g)", what, i, (double)e, limit, (double)tol[i]);
+        bound += fabs(wt[i]) * e, sum_av += fabs(wt[i]) * most;
+    }
+    bound += 64.0 * sum_av / 16777216.0;   /* float rounding of both sums: ≤ n·2^-24 of Σ|a·v| each (n ≤ 64 here) */
+    float *dense = malloc(nf * 4), *out = calloc(nf, 4), *out2 = calloc(nf, 4);
+    fl_compose_cpu(w, h, n, maps, reg, wt, dense);
+    fl_compose_sparse(q, wt, two, out2);
+    double worst = 0;
+    int ran = 0;
+    for (int k = 0; k < 3; k++) {
+        memset(out, 0, nf * 4);
+        if (!fl_compose_sparse_kernel(q, wt, out, k)) continue;
+        ran++;
+        size_t a_differ = 0;
+        for (size_t t = 0; t < nf; t++) {
+            if (t % 4 == 3) { a_differ += out[t] != dense[t]; continue; }
+            worst = fmax(worst, fabs((double)out[t] - dense[t]) / bound);
+        }
+        CHECK_EQ_INT(a_differ, 0);
+    }
+    CHECK(ran >= 1);
+    size_t t_differ = 0;
+    max_abs_diff(out, out2, nf, &t_differ);   /* the last kernel is the one fl_compose_sparse picks: threads split tiles, same bits */
+    CHECK_EQ_INT(t_differ, 0);
+    printf("  %s quantised: %.2f MB, worst |ΔE| %.3g of its bound %.3g\n", what,
+           fl_sparse_maps_bytes(q) / 1048576.0, worst, bound);
+    CHECK_MSG(worst <= 1.0, "%s: quantised E off by %.3g x its bound", what, worst);
+    fl_sparse_maps_free(q);
+    free(dense), free(out), free(out2);
+    return worst;
+}
+
+static void test_quantised_compose(const char *name)
+{
+    fl_package *pkg = fl_test_load_package(name);
+    if (!pkg) return;
+    int w, h, n = fl_package_map_count(pkg);
+    fl_package_map_size(pkg, &w, &h);
+    const float **maps;
+    int *reg;
+    package_maps(pkg, &maps, &reg);
+    float *tol = calloc((size_t)n + 1, 4), *wt = calloc((size_t)n + 1, 4);
+    for (int i = 0; i < n; i++) {
+        fl_map_info info;
+        fl_package_map_info(pkg, i, &info);
+        tol[i] = FL_COMPOSE_TOLERANCE * info.max_displacement;
+    }
+    fl_threads *two = NULL;
+    CHECK_STATUS(fl_threads_create(2, &two), FL_OK);
+    for (int seed = 0; seed < 2; seed++) {
+        weights_for(n, seed, wt);
+        check_quantised(name, w, h, n, maps, reg, tol, wt, two);
+    }
+    fl_sparse_maps *q = NULL;
+    tol[0] = -1.0f;
+    CHECK_STATUS(fl_sparse_maps_build_quantised(w, h, n, maps, reg, tol, &q), FL_E_ARGUMENT);
+    CHECK(q == NULL);
+    fl_threads_destroy(two);
+    free(tol), free(wt), free(maps), free(reg);
+    fl_package_free(pkg);
+}
+
 /* Maps a bake does not write (A neither 0 nor 1, negative A, regions that cut tiles, a map
  * size that is not a multiple of the tile): the sparse kernels keep A for such tiles and must
  * still give fl_compose_cpu's bits. */
@@ -208,6 +290,8 @@ static void test_sparse_compose_alpha(void)
     CHECK(max_abs(dense, nf) > 0);
     CHECK_EQ_INT(d1, 0);
     CHECK_EQ_INT(d2, 0);
+    const float tol[N] = {0.01f, 0.0f, 0.05f};   /* 0: every tile 16-bit */
+    check_quantised("fractional/negative A", W, H, N, (const float *const *)maps, reg, tol, wt, NULL);
     fl_sparse_maps_free(s);
     for (int i = 0; i < N; i++) free(maps[i]);
     free(dense), free(sp1), free(sp2);
@@ -364,14 +448,67 @@ static void test_face_threads(void)
     fl_package_free(pkg);
 }
 
+/* The face's opt-in quantised maps (fl_face_options.compose_quantised): E within Σ|a_i|·tolerance_i
+ * of the exact face's (no simulation: the map is E), and quantised for real where the CPU has
+ * the kernel. */
+static void test_face_quantised(void)
+{
+    fl_package *pkg = fl_test_load_package("demo.facepkg");
+    if (!pkg) return;
+    fl_gl_context *ctx = NULL;
+    if (fl_gl_context_create(FL_GL_OSMESA | FL_GL_EGL, 16, 16, &ctx)) {
+        SKIP("no GL context: %s", fl_last_error());
+        fl_package_free(pkg);
+        return;
+    }
+    int w, h;
+    fl_package_map_size(pkg, &w, &h);
+    size_t nf = (size_t)w * h * 4;
+    fl_face_options ox = {0}, oq = {0};
+    ox.cpu = oq.cpu = 1, ox.keep_pixels = oq.keep_pixels = 1, oq.compose_quantised = 1;
+    fl_face *fx = NULL, *fq = NULL;
+    CHECK_STATUS(fl_face_create(pkg, &ox, &fx), FL_OK);
+    CHECK_STATUS(fl_face_create(pkg, &oq, &fq), FL_OK);
+    if (fx && fq) {
+        int n = fl_face_weight_count(fx);
+        float *wt = calloc((size_t)n + 1, 4), *a = malloc(nf * 4), *b = malloc(nf * 4);
+        double bound = 0;
+        for (int i = 0; i < n; i++) {
+            fl_map_info info;
+            fl_package_map_info(pkg, i, &info);
+            wt[i] = 0.4f + 0.15f * (float)i;
+            bound += fabs(wt[i]) * FL_COMPOSE_TOLERANCE * info.max_displacement * (1.0 + 1e-3) + fabs(wt[i]) * info.max_displacement * 4e-6;
+        }
+        CHECK_STATUS(fl_face_set_weights(fx, wt), FL_OK);
+        CHECK_STATUS(fl_face_set_weights(fq, wt), FL_OK);
+        CHECK_STATUS(fl_face_update(fx, 1.0f / 60), FL_OK);
+        CHECK_STATUS(fl_face_update(fq, 1.0f / 60), FL_OK);
+        CHECK_STATUS(fl_face_read_map(fx, a), FL_OK);
+        CHECK_STATUS(fl_face_read_map(fq, b), FL_OK);
+        size_t differ = 0;
+        double e = max_abs_diff(a, b, nf, &differ);
+        printf("  face, quantised vs exact maps: max |ΔE| %.3g (bound %.3g), %zu floats differ (quantised kernel: %s)\n", e, bound,
+               differ, fl_compose_quantised_fast() ? "yes" : "no, exact halves");
+        CHECK(max_abs(a, nf) > 0);
+        CHECK(e <= bound);
+        CHECK(fl_compose_quantised_fast() ? differ > 0 : differ == 0);
+        free(wt), free(a), free(b);
+    }
+    fl_face_destroy(fx), fl_face_destroy(fq);
+    fl_gl_context_destroy(ctx);
+    fl_package_free(pkg);
+}
+
 int main(void)
 {
     const char *pkgs[3] = {"synth/synthetic-half.facepkg", "demo.facepkg", "ict.facepkg"};
     for (int i = 0; i < 3; i++) {
         test_sparse_compose(pkgs[i]);
+        test_quantised_compose(pkgs[i]);
         if (i < 2) test_sim_grid(pkgs[i]);   /* ICT's 512² reference sub-steps would cost ~10 s more: demo's atlas suffices */
     }
     RUN(test_sparse_compose_alpha);
     RUN(test_face_threads);
+    RUN(test_face_quantised);
     return FL_TEST_REPORT();
 }
