@@ -17,7 +17,8 @@ layout(location = 7) in vec4 a_tan0;    // the TEXCOORD_0 frame (normal maps), w
 layout(location = 8) in float a_eye;    // a model's own eyeball: 1 the subject's right, 2 left, 0 none
 uniform sampler2D u_map;
 uniform ivec2 u_size;
-uniform sampler2D u_verts;   // 4 texels per vertex: (P, deform), (duv, 0, 0), T (xyzw), (N, 0); rows of 1024
+uniform sampler2D u_verts;   // 4 texels per vertex: (P, deform), (duv, 0, 0), T (xyzw), (N, 0) of the displacement
+                             // frame (_DTANGENT/_DNORMAL, else TANGENT/NORMAL); rows of 1024
 uniform sampler2D u_ring;    // 1 texel per entry: corners (c, a, b), c = the vertex's own copy
 uniform mat4 u_mvp;
 uniform int u_eye_on;        // 1: turn the own eyeballs by u_eye_turn (fl_eye_turn.c is the CPU side)
@@ -63,12 +64,10 @@ vec3 rotate_like(vec3 n, vec3 from, vec3 to)   // rotation taking unit `from` to
 }
 void main()
 {
-    vec3 T = a_tan.xyz, N = a_nrm;
-    vec3 B = a_tan.w * cross(N, T);
-    mat3 tbn = mat3(T, B, N);
+    vec3 N = a_nrm;   // the shading normal: it turns with the displaced ring
     vec3 pos = a_pos, nrm = N;
     if (a_deform > 0.5) {
-        pos = a_pos + tbn * sample_map(a_duv);
+        pos = displaced_vertex(gl_VertexID);   // in the displacement frame (the table's), not a_tan/a_nrm
         vec3 n0 = vec3(0.0), n1 = vec3(0.0);
         int first = int(a_ring.x), count = int(a_ring.y);
         for (int e = first; e < first + count; e++) {

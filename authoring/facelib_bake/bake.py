@@ -214,6 +214,10 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
         vm = duv.vmap
         fr, fnotes = deformation_frames(mesh, duv, frame_uv, smooth_normal_iters, smooth_frame_iters)
         notes.extend(fnotes)
+        dfr, n_model = displacement_frames(mesh, vm, fr)      # what the maps hold: fr, or the model axes
+        if n_model:
+            notes.append(f"{n_model} vertices of the mouth's rigid parts ({', '.join(RIGID_KINDS)}) hold their "
+                         "displacement in the model axes (_DNORMAL, _DTANGENT), not in their surface frame")
         bar.advance(task)
         timings["frames_uv"] = time.perf_counter() - t0
         dv = duv.deform
@@ -244,7 +248,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                 if note:
                     notes.append(note)
                 synth = WrinkleSynth(texel_spacing(mesh.positions[vm], duv.faces, duv.uv, size), mpu)
-            fr_d = tuple(a[dv] for a in fr)
+            fr_d = tuple(a[dv] for a in dfr)
 
             def one_map(si):
                 """Fit, finish, measure and write map `si` (in a worker: the results travel back,
@@ -259,9 +263,9 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                 mag_d = dnorm[dv]
                 rgba = _finish_map(img, fit, duv_uv_d, mag_d > max(threshold, 1e-4 * mag_d.max()), mag_d.max())
                 stored = rgba.astype(dt)
-                err = measure(stored, duv.uv, fr, d, moving, dv)
+                err = measure(stored, duv.uv, dfr, d, moving, dv)
                 res = {"err": err, "rel_vertex": err.pop("rel_vertex")[dv].astype(np.float32),
-                       "cen": measure_between(stored, duv.uv, dfaces, fr, d, moving),
+                       "cen": measure_between(stored, duv.uv, dfaces, dfr, d, moving),
                        "dmax": float(dnorm.max()), "region": _region(stored)}
                 write_map(w.path(f"maps/{names[si]}.exr"), stored, precision)
                 res["wrinkles"] = synth.regions(stored) if synth is not None else None
@@ -334,7 +338,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             from .parts.write import bake_parts
             pr = bake_parts(w, mesh, skin_parts, names, D, metas, landmarks, face_region, mode=parts,
                             override=parts_override)
-            lod_files, vcounts, tcounts, lod_reports = _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D,
+            lod_files, vcounts, tcounts, lod_reports = _write_geometry(w, mesh, duv, fr, dfr, lods, map_entries, names, D,
                                                                       size, precision, threshold, report_maps,
                                                                       material=pr["materials"][1] if pr["materials"] else None)
             timings["geometry"] = time.perf_counter() - t0
@@ -457,6 +461,29 @@ def deformation_frames(mesh, duv, frame_uv: str = "auto", smooth_normal_iters: i
     return fr, notes
 
 
+# parts.materials kinds that move rigidly (the jaw carries the lower teeth, gums and tongue; the
+# skull the upper): their maps hold displacement in the model axes (displacement_frames)
+RIGID_KINDS = ("teeth", "gums", "tongue")
+
+
+def displacement_frames(mesh, vm, fr) -> tuple[tuple, int]:
+    """The frames the maps hold displacement in, at the package vertices `vm`: the surface
+    frames `fr`, but the model axes (T = +X, B = +Y, N = +Z) on the mouth's rigid parts, and
+    how many vertices take those. A tooth, a gum ridge curves within a texel: at ICT 256²
+    vertices that share texels have surface frames up to 160° apart, so one rigid motion (the
+    same model-space displacement at all of them) asks one texel for opposite tangent-space
+    values (jawOpen: 51% error at a tooth). In one frame for the whole part it is one smooth
+    field. The runtime displaces in these (_DNORMAL, _DTANGENT) and shades with NORMAL."""
+    from .parts.materials import kind_of
+
+    rigid = np.isin([kind_of(p) for p in mesh.parts], RIGID_KINDS)[mesh.vertex_part()[vm]]
+    if not rigid.any():
+        return fr, 0
+    T, B, N, w = (np.array(a, dtype=np.float64) for a in fr)
+    T[rigid], B[rigid], N[rigid], w[rigid] = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), 1.0
+    return (T, B, N, w), int(rigid.sum())
+
+
 def _finish_map(img: np.ndarray, fit: TexelFit, uv_d: np.ndarray, moving_d: np.ndarray, dmax: float) -> np.ndarray:
     """Weight A = 1 where the field is defined for this map (texels the moving vertices read,
     and fitted texels above noise; a vertex moving less than 1e-4 of the largest displacement
@@ -551,15 +578,19 @@ def lod_bound(level: int) -> dict:
     return dict(ERROR_BOUND)
 
 
-def _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D, size, precision, threshold, report_maps,
+def _write_geometry(w, mesh, duv, fr, dfr, lods, map_entries, names, D, size, precision, threshold, report_maps,
                     material=None):
-    """geometry/lod0.glb (the measured mesh) and, with lods > 1, the coarser levels. `material`:
-    (N,) index into geometry.materials per mesh vertex, written to every level as _MATERIAL
-    (a coarser level's vertex takes its level-0 source's, Lod.pick)."""
+    """geometry/lod0.glb (the measured mesh) and, with lods > 1, the coarser levels. `fr`: the
+    shading frames (NORMAL, TANGENT), `dfr` the displacement frames (written as _DNORMAL,
+    _DTANGENT where they are not `fr`). `material`: (N,) index into geometry.materials per mesh
+    vertex, written to every level as _MATERIAL (a coarser level's vertex takes its level-0
+    source's, Lod.pick)."""
     vm = duv.vmap
     T, B, N, wsign = fr
     uv0 = mesh.uv[vm] if mesh.uv is not None else duv.uv
     attrs = {"POSITION": mesh.positions[vm], "NORMAL": N, "TANGENT": np.c_[T, wsign], "TEXCOORD_0": uv0}
+    if dfr is not fr:
+        attrs["_DNORMAL"], attrs["_DTANGENT"] = dfr[2], np.c_[dfr[0], dfr[3]]
     fr0 = None
     if duv.attribute == "TEXCOORD_1":
         attrs["TEXCOORD_1"] = duv.uv
@@ -583,8 +614,11 @@ def _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D, size, precisi
             # level 0's frames carried over: the maps hold displacements in them (lods.py)
             lvm = lduv.vmap
             lfr = tuple(a[lvm] for a in carried_frames(lod, fr))
+            ldfr = lfr if dfr is fr else tuple(a[lvm] for a in carried_frames(lod, dfr))
             la = {"POSITION": lmesh.positions[lvm], "NORMAL": lfr[2], "TANGENT": np.c_[lfr[0], lfr[3]],
                   "TEXCOORD_0": (lmesh.uv[lvm] if lmesh.uv is not None else lduv.uv)}
+            if dfr is not fr:
+                la["_DNORMAL"], la["_DTANGENT"] = ldfr[2], np.c_[ldfr[0], ldfr[3]]
             if duv.attribute == "TEXCOORD_1":
                 la["TEXCOORD_1"] = lduv.uv
                 if fr0 is not None:
@@ -609,7 +643,7 @@ def _write_geometry(w, mesh, duv, fr, lods, map_entries, names, D, size, precisi
                 si = names.index(m["name"])
                 d = lod.truth(D[si])[lvm]
                 moving = np.linalg.norm(d, axis=1) > threshold
-                e = measure(maps[m["name"]], lduv.uv, lfr, d, moving, lduv.deform)
+                e = measure(maps[m["name"]], lduv.uv, ldfr, d, moving, lduv.deform)
                 dmax = m["max_displacement"]
                 be = {k: e[k] for k in ("rms", "max", "vertices", "uncovered")}
                 be.update(rel_rms=e["rms"] / dmax if dmax > 0 else 0.0, rel_max=e["max"] / dmax if dmax > 0 else 0.0)

@@ -5,7 +5,7 @@ mesh that samples them, so a finer mesh over the same deformation UVs needs no n
 `refine_package` splits every triangle of a baked package's level 0 into 9 (edges in thirds,
 one centre point; the points of an edge shared by its two triangles), interpolates every
 vertex attribute linearly (positions, both UV sets; normals and tangents renormalised,
-tangents made ⟂ the normal again; _DEFORM only where every parent deforms; _MATERIAL from the
+tangents made ⟂ their normal again (_DTANGENT ⟂ _DNORMAL); _DEFORM only where every parent deforms; _MATERIAL from the
 nearest parent), copies the maps, textures and expressions byte for byte, and measures each
 map's bake error at the new vertices the way the bake does (bake.measure, bake.measure_between),
 against the truth interpolated the same way: the sources' displacement at the parents (the
@@ -22,9 +22,9 @@ import numpy as np
 from .errors import FaceLibError
 from .package.write import PackageWriter
 
-FRAME_ATTRS = ("TANGENT", "_TANGENT0")
+FRAME_ATTRS = ("TANGENT", "_TANGENT0", "_DTANGENT")
 LINEAR_ATTRS = ("POSITION", "TEXCOORD_0", "TEXCOORD_1")
-KNOWN_ATTRS = set(FRAME_ATTRS + LINEAR_ATTRS + ("NORMAL", "_DEFORM", "_MATERIAL"))
+KNOWN_ATTRS = set(FRAME_ATTRS + LINEAR_ATTRS + ("NORMAL", "_DNORMAL", "_DEFORM", "_MATERIAL"))
 
 
 def subdivide3(n_vertices: int, faces: np.ndarray):
@@ -100,9 +100,11 @@ def refine_attributes(attrs: dict, faces: np.ndarray) -> tuple[dict, np.ndarray,
     out = {k: S @ attrs[k] for k in LINEAR_ATTRS if k in attrs}
     N = _unit(S @ attrs["NORMAL"], attrs["NORMAL"][nearest])
     out["NORMAL"] = N
+    if "_DNORMAL" in attrs:
+        out["_DNORMAL"] = _unit(S @ attrs["_DNORMAL"], attrs["_DNORMAL"][nearest])
     for k in FRAME_ATTRS:
         if k in attrs:
-            T = _orthogonal_to(S @ attrs[k][:, :3], N)
+            T = _orthogonal_to(S @ attrs[k][:, :3], out["_DNORMAL"] if k == "_DTANGENT" else N)
             w = np.sign(S @ attrs[k][:, 3])
             w = np.where(w == 0, attrs[k][nearest, 3], w)
             out[k] = np.c_[T, w]
@@ -166,7 +168,7 @@ def refine_package(base: str | Path, out: str | Path, mesh, sources, name: str |
     from .bake import CENTROID_BOUND, ERROR_BOUND, MOVE_THRESHOLD, clean_name, measure, measure_between
     from .frames import norm3
     from .package.exr import read_map
-    from .package.glb import read_glb
+    from .package.glb import displacement_frame, read_glb
     from .package.schema import read_json, schema_errors
 
     base, out = Path(base), Path(out)
@@ -177,9 +179,8 @@ def refine_package(base: str | Path, out: str | Path, mesh, sources, name: str |
     vm, alt = package_vertices(attrs, mesh, geo.get("materials"))
     fine, fine_faces, S = refine_attributes(attrs, faces)
     duv = fine["TEXCOORD_1" if geo["deformation_uv"] == "TEXCOORD_1" else "TEXCOORD_0"]
-    N = fine["NORMAL"]
-    T, w = fine["TANGENT"][:, :3], fine["TANGENT"][:, 3]
-    frames = (T, w[:, None] * np.cross(N, T), N)
+    frames = displacement_frame(fine)
+    N = frames[2]
     covered = fine["_DEFORM"] > 0.5 if "_DEFORM" in fine else np.ones(len(N), bool)
     by_name = {clean_name(n): d for n, d, _ in sources}
     units = manifest.get("units", "unit")

@@ -113,6 +113,9 @@ typedef struct fl_mesh_view {       /* one level of detail, arrays owned by the 
     const float *tangents_uv0;                   /* 4 per vertex: the TEXCOORD_0 frame normal maps use (_TANGENT0
                                                     in atlas packages, else = tangents) */
     const float *material;                       /* 1 float per vertex: index into geometry.materials, or NULL */
+    const float *disp_normals, *disp_tangents;   /* 3 and 4 per vertex: the frame the maps displace in (_DNORMAL,
+                                                    _DTANGENT: rigid parts in the model axes), else = normals, tangents;
+                                                    NULL in a view filled by hand = normals, tangents */
 } fl_mesh_view;
 
 fl_status fl_package_load(const char *dir, fl_package **out);   /* read and check a whole package directory */

@@ -150,10 +150,11 @@ static void sample_map(const float *map, int w, int h, const float *uv, float ou
     bilinear(map, w, h, px, py, out);
 }
 
-/* p + TBN·D(uv) for a deforming vertex, p for a static one (displace.vert: displaced()). */
+/* p + TBN·D(uv) for a deforming vertex, p for a static one (displace.vert: displaced_vertex()),
+ * TBN the displacement frame. */
 static void displaced(const fl_mesh_view *m, int w, int h, const float *map, uint32_t v, float *po)
 {
-    const float *P = m->positions + 3 * v, *N = m->normals + 3 * v, *T = m->tangents + 4 * v;
+    const float *P = m->positions + 3 * v, *N = fl_disp_normal(m, v), *T = fl_disp_tangent(m, v);
     memcpy(po, P, 3 * sizeof(float));
     if (!(m->deform[v] > 0.5f)) return;
     float B[3], d[3];
@@ -310,8 +311,8 @@ fl_status fl_displace_gl_tables(const fl_mesh_view *m, const fl_displace_rings *
         float *o = vt + 16 * v;
         memcpy(o, m->positions + 3 * v, 12), o[3] = m->deform[v];
         memcpy(o + 4, m->deform_uv + 2 * v, 8);
-        memcpy(o + 8, m->tangents + 4 * v, 16);
-        memcpy(o + 12, m->normals + 3 * v, 12);
+        memcpy(o + 8, fl_disp_tangent(m, v), 16);   /* the displacement frame */
+        memcpy(o + 12, fl_disp_normal(m, v), 12);
     }
     for (size_t e = 0; e < ne; e++)
         for (int k = 0; k < 3; k++) rt[4 * e + k] = (float)r->tri[3 * e + k];

@@ -49,7 +49,7 @@ AVX2 uint32_t fl_displace_avx2_positions(const fl_mesh_view *m, int w, int h, co
         const float *P = m->positions + 3 * (size_t)v;
         float *po = pos + 3 * (size_t)v;
         if (!(m->deform[v] > 0.5f)) { po[0] = P[0], po[1] = P[1], po[2] = P[2]; continue; }
-        const float *uv = m->deform_uv + 2 * (size_t)v, *T = m->tangents + 4 * (size_t)v;
+        const float *uv = m->deform_uv + 2 * (size_t)v, *T = fl_disp_tangent(m, v);
         float px = uv[0] * (float)w - 0.5f, py = (1.0f - uv[1]) * (float)h - 0.5f;
         float fx = floorf(px), fy = floorf(py);
         int ix = (int)fx, iy = (int)fy;
@@ -61,7 +61,7 @@ AVX2 uint32_t fl_displace_avx2_positions(const fl_mesh_view *m, int w, int h, co
         __m128 a = _mm_add_ps(_mm_mul_ps(_mm_loadu_ps(r0 + 4 * x0), omtx), _mm_mul_ps(_mm_loadu_ps(r0 + 4 * x1), tx));
         __m128 b = _mm_add_ps(_mm_mul_ps(_mm_loadu_ps(r1 + 4 * x0), omtx), _mm_mul_ps(_mm_loadu_ps(r1 + 4 * x1), tx));
         __m128 d = _mm_add_ps(_mm_mul_ps(a, omty), _mm_mul_ps(b, ty));
-        __m128 Tv = _mm_loadu_ps(T), N = load_xyz(m->normals + 3 * (size_t)v), B = cross_xyz(N, Tv);
+        __m128 Tv = _mm_loadu_ps(T), N = load_xyz(fl_disp_normal(m, v)), B = cross_xyz(N, Tv);
         __m128 d0 = _mm_shuffle_ps(d, d, 0x00), d1 = _mm_shuffle_ps(d, d, 0x55), d2 = _mm_shuffle_ps(d, d, 0xAA);
         __m128 s = _mm_add_ps(_mm_add_ps(_mm_mul_ps(Tv, d0), _mm_mul_ps(_mm_mul_ps(_mm_set1_ps(T[3]), B), d1)), _mm_mul_ps(N, d2));
         float o[4];

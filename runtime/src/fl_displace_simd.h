@@ -6,6 +6,17 @@
 
 #include "facelib.h"
 
+/* The frame the maps displace vertex v in (facelib.h: disp_normals / disp_tangents, NULL = the
+ * shading frame's arrays) */
+static inline const float *fl_disp_normal(const fl_mesh_view *m, size_t v)
+{
+    return (m->disp_normals ? m->disp_normals : m->normals) + 3 * v;
+}
+static inline const float *fl_disp_tangent(const fl_mesh_view *m, size_t v)
+{
+    return (m->disp_tangents ? m->disp_tangents : m->tangents) + 4 * v;
+}
+
 int fl_displace_avx2_usable(void);   /* this CPU runs AVX2 (and the library was built for x86-64) */
 uint32_t fl_displace_avx2_positions(const fl_mesh_view *m, int w, int h, const float *map, uint32_t v0, uint32_t v1, float *pos);
 /* the displaced ring sums (ring_normal of each ring over the positions pos) of rings [g0, g1), 4 floats each */

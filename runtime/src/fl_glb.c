@@ -162,6 +162,7 @@ void fl_lod_clear(fl_lod *lod)
 {
     free(lod->positions); free(lod->normals); free(lod->tangents); free(lod->uv0); free(lod->uv1);
     free(lod->deform); free(lod->indices); free(lod->tangents0); free(lod->material);
+    free(lod->dnormals); free(lod->dtangents);
     char *file = lod->file;
     memset(lod, 0, sizeof *lod);
     lod->file = file;
@@ -172,7 +173,7 @@ static fl_status parse_json(const glb *gin, const cJSON *root, fl_lod *lod)
     static const char *const top_keys[] = {"asset", "scene", "scenes", "nodes", "meshes", "accessors",
                                            "bufferViews", "buffers", "materials", NULL};
     static const char *const attr_keys[] = {"POSITION", "NORMAL", "TANGENT", "TEXCOORD_0", "TEXCOORD_1",
-                                            "_DEFORM", "_TANGENT0", "_MATERIAL", NULL};
+                                            "_DEFORM", "_TANGENT0", "_MATERIAL", "_DNORMAL", "_DTANGENT", NULL};
     static const char *const prim_keys[] = {"attributes", "indices", "mode", "material", NULL};
     glb g = *gin;
     fl_status st;
@@ -264,6 +265,15 @@ static fl_status parse_json(const glb *gin, const cJSON *root, fl_lod *lod)
     if (cJSON_GetObjectItemCaseSensitive(attrs, "_TANGENT0") &&
         (st = float_attr(&g, attrs, "_TANGENT0", "VEC4", 4, nv, false, &lod->tangents0, NULL)) != FL_OK)
         return st;
+    /* _DNORMAL + _DTANGENT: the frame the maps displace in, where it is not NORMAL, TANGENT */
+    bool has_dn = cJSON_GetObjectItemCaseSensitive(attrs, "_DNORMAL") != NULL,
+         has_dt = cJSON_GetObjectItemCaseSensitive(attrs, "_DTANGENT") != NULL;
+    if (has_dn != has_dt)
+        return fl_fail(FL_E_GLB_JSON, "%s: %s without %s (the displacement frame needs both)", g.what,
+                       has_dn ? "_DNORMAL" : "_DTANGENT", has_dn ? "_DTANGENT" : "_DNORMAL");
+    if (has_dn && ((st = float_attr(&g, attrs, "_DNORMAL", "VEC3", 3, nv, false, &lod->dnormals, NULL)) != FL_OK ||
+                   (st = float_attr(&g, attrs, "_DTANGENT", "VEC4", 4, nv, false, &lod->dtangents, NULL)) != FL_OK))
+        return st;
     if (cJSON_GetObjectItemCaseSensitive(attrs, "_DEFORM")) {
         if ((st = float_attr(&g, attrs, "_DEFORM", "SCALAR", 1, nv, false, &lod->deform, NULL)) != FL_OK)
             return st;
@@ -292,6 +302,14 @@ static fl_status parse_json(const glb *gin, const cJSON *root, fl_lod *lod)
                            g.what, i, sqrtf(nn), sqrtf(tt), nt);
         if (t[3] != 1.0f && t[3] != -1.0f)
             return fl_fail(FL_E_GLB_VALUE, "%s: TANGENT.w of vertex %u is %g, must be +1 or -1", g.what, i, t[3]);
+        if (lod->dnormals) {
+            const float *dn = lod->dnormals + 3 * i, *dt = lod->dtangents + 4 * i;
+            float a = dn[0] * dn[0] + dn[1] * dn[1] + dn[2] * dn[2], b = dt[0] * dt[0] + dt[1] * dt[1] + dt[2] * dt[2];
+            float c = dn[0] * dt[0] + dn[1] * dt[1] + dn[2] * dt[2];
+            if (fabsf(a - 1) > tol || fabsf(b - 1) > tol || fabsf(c) > tol || (dt[3] != 1.0f && dt[3] != -1.0f))
+                return fl_fail(FL_E_GLB_VALUE, "%s: _DNORMAL/_DTANGENT of vertex %u: |N| = %g, |T| = %g, N.T = %g, w = %g "
+                               "(unit and orthogonal, w = ±1 wanted)", g.what, i, sqrtf(a), sqrtf(b), c, dt[3]);
+        }
         const float *t0 = lod->tangents0 ? lod->tangents0 + 4 * i : NULL;
         if (t0) {
             float t0t0 = t0[0] * t0[0] + t0[1] * t0[1] + t0[2] * t0[2], nt0 = n[0] * t0[0] + n[1] * t0[1] + n[2] * t0[2];

@@ -18,6 +18,8 @@ typedef struct fl_lod {
     float *normals;             /* 3 per vertex, unit */
     float *tangents;            /* 4 per vertex: xyz unit ⟂ N, w = ±1; B = w·(N × T) */
     float *tangents0;           /* _TANGENT0: the TEXCOORD_0 frame when TANGENT follows the atlas; else NULL */
+    float *dnormals, *dtangents; /* _DNORMAL, _DTANGENT: the frame the maps displace in where it is not NORMAL,
+                                    TANGENT (rigid parts in the model axes); else NULL */
     float *uv0;                 /* 2 per vertex, v up (converted from glTF's v_gltf = 1 − v) */
     float *uv1;                 /* 2 per vertex, v up, or NULL when the glb has no TEXCOORD_1 */
     float *deform_uv;           /* alias of uv0 or uv1 (geometry.deformation_uv); not freed */

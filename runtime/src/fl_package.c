@@ -366,7 +366,8 @@ fl_status fl_package_lod(const fl_package *p, int lod, fl_mesh_view *out)
     const fl_lod *l = &p->lods[lod];
     *out = (fl_mesh_view){l->vertex_count, l->index_count, l->positions, l->normals, l->tangents,
                           l->uv0, l->uv1, l->deform_uv, l->deform, l->indices,
-                          l->tangents0 ? l->tangents0 : l->tangents, l->material};
+                          l->tangents0 ? l->tangents0 : l->tangents, l->material,
+                          l->dnormals ? l->dnormals : l->normals, l->dtangents ? l->dtangents : l->tangents};
     return FL_OK;
 }
 

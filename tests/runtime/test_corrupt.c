@@ -470,6 +470,18 @@ static void g_node_scale(cJSON *r)
 static void g_bad_max(cJSON *r) { cJSON_ReplaceItemInArray(cJSON_GetObjectItem(pos_acc(r), "max"), 1, cJSON_CreateNumber(1e3)); }
 static void g_morph(cJSON *r) { cJSON_AddArrayToObject(prim(r), "targets"); }
 static void g_dup_key(cJSON *r) { cJSON_AddNumberToObject(r, "accessors", 0); }
+/* the displacement frame: _DNORMAL needs _DTANGENT; both unit and orthogonal (here _DNORMAL reads the positions) */
+static cJSON *attr_of(cJSON *r, const char *name) { return cJSON_GetObjectItem(cJSON_GetObjectItem(prim(r), "attributes"), name); }
+static void g_dnormal_alone(cJSON *r)
+{
+    cJSON_AddNumberToObject(cJSON_GetObjectItem(prim(r), "attributes"), "_DNORMAL", attr_of(r, "NORMAL")->valuedouble);
+}
+static void g_dframe_not_unit(cJSON *r)
+{
+    cJSON *a = cJSON_GetObjectItem(prim(r), "attributes");
+    cJSON_AddNumberToObject(a, "_DNORMAL", attr_of(r, "POSITION")->valuedouble);
+    cJSON_AddNumberToObject(a, "_DTANGENT", attr_of(r, "TANGENT")->valuedouble);
+}
 
 static void glb_json_cases(void)
 {
@@ -483,6 +495,7 @@ static void glb_json_cases(void)
         {"glb_no_uv1", g_no_uv1, FL_E_LOD_MISMATCH},          {"glb_duplicate_key", g_dup_key, FL_E_GLB_JSON},
         {"glb_20M_vertices", g_huge_count, FL_E_GLB_TOO_LARGE}, {"glb_node_scale", g_node_scale, FL_E_GLB_UNSUPPORTED},
         {"glb_bad_max", g_bad_max, FL_E_GLB_VALUE},            {"glb_morph_targets", g_morph, FL_E_GLB_UNSUPPORTED},
+        {"glb_dnormal_alone", g_dnormal_alone, FL_E_GLB_JSON}, {"glb_dframe_not_unit", g_dframe_not_unit, FL_E_GLB_VALUE},
     };
     for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
         const char *dir = fresh(cases[i].name);

@@ -1,7 +1,8 @@
 /* test_face.c: the face object on real packages (the default face, ICT-FaceKit), under
  * OSMesa and EGL: displaced vertices from the GL pass (transform feedback) and from the CPU
  * path equal the baker's reconstruction of the same expression — Σ a_i·bilinear(A_i·RGB_i)
- * at each vertex's deformation UV, back to model space through T, B = w·(N × T), N —
+ * at each vertex's deformation UV, back to model space through T, B = w·(N × T), N of the
+ * displacement frame (_DNORMAL/_DTANGENT where the package has them) —
  * recomputed here in double from the package's own data; plus names, keys, LODs, the
  * simulation settling inside the face, pixel release and stats. */
 #include "facelib.h"
@@ -28,7 +29,7 @@ static void reconstruct(const fl_package *pkg, const fl_mesh_view *m, const floa
     int w, h, n = fl_package_map_count(pkg);
     fl_package_map_size(pkg, &w, &h);
     for (uint32_t v = 0; v < m->vertex_count; v++) {
-        const float *P = m->positions + 3 * v, *N = m->normals + 3 * v, *T = m->tangents + 4 * v;
+        const float *P = m->positions + 3 * v, *N = m->disp_normals + 3 * v, *T = m->disp_tangents + 4 * v;
         double d[3] = {0, 0, 0};
         if (m->deform[v] > 0.5f)
             for (int i = 0; i < n; i++)

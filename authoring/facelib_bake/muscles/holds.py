@@ -70,17 +70,16 @@ def _truth(ict: Path, mesh, shapes) -> dict[str, np.ndarray]:
 
 def package_displacements(pkg: Path, positions: np.ndarray) -> dict[str, np.ndarray]:
     """Map name -> model-space displacement at each of `positions` (the mesh's render vertices),
-    read back from the package: glb lod0 tangent frames and deformation UVs, EXR texels
+    read back from the package: glb lod0 displacement frames and deformation UVs, EXR texels
     (bilinear, weighted by alpha), taken at the glb vertex at the same position."""
     from ..frames import from_tangent
     from ..package.exr import read_map
-    from ..package.glb import read_glb
+    from ..package.glb import displacement_frame, read_glb
     from ..raster import sample_bilinear
     man = json.loads((pkg / "package.json").read_text())
     attrs, _, _ = read_glb(pkg / man["geometry"]["lods"][0])
     duv = attrs[man["geometry"]["deformation_uv"]]
-    N, T = attrs["NORMAL"], attrs["TANGENT"][:, :3]
-    B = attrs["TANGENT"][:, 3:4] * np.cross(N, T)
+    T, B, N = displacement_frame(attrs)
     near = cKDTree(attrs["POSITION"]).query(positions)[1]
     out = {}
     for e in man["maps"]:

@@ -363,11 +363,18 @@ class _Checker:
             if not np.isfinite(a).all():
                 self.add("glb.nan", "error", f"level of detail {lod}: {name} holds NaN or Inf",
                          "re-bake; every attribute must be finite", file=rel, count=int((~np.isfinite(a)).any(axis=-1).sum()) if a.ndim > 1 else int((~np.isfinite(a)).sum()))
-        keys = [k for k in ("TANGENT", "_TANGENT0") if k in attrs]   # _TANGENT0: the TEXCOORD_0 frame of atlas packages
-        if "NORMAL" in attrs and keys and all(np.isfinite(attrs[k]).all() for k in ["NORMAL", *keys]):
-            nrm, bad, which = attrs["NORMAL"], np.zeros(len(attrs["NORMAL"]), bool), []
+        keys = [k for k in ("TANGENT", "_TANGENT0", "_DTANGENT") if k in attrs]   # _TANGENT0: the TEXCOORD_0 frame of atlas packages
+        if ("_DNORMAL" in attrs) != ("_DTANGENT" in attrs):
+            self.add("glb.frame", "error", f"level of detail {lod}: _DNORMAL and _DTANGENT come together (the displacement frame)",
+                     "re-bake: the baker writes both or neither", file=rel)
+            keys = [k for k in keys if k != "_DTANGENT"]
+        if "NORMAL" in attrs and keys and all(np.isfinite(attrs[k]).all() for k in ["NORMAL", *keys, *(["_DNORMAL"] if "_DNORMAL" in attrs else [])]):
+            bad, which = np.zeros(len(attrs["NORMAL"]), bool), []
             for tkey in keys:
-                tan = attrs[tkey]
+                tan, nrm = attrs[tkey], attrs["_DNORMAL" if tkey == "_DTANGENT" else "NORMAL"]
+                if nrm.ndim != 2 or nrm.shape[1] != 3:
+                    self.add("glb.frame", "error", f"level of detail {lod}: _DNORMAL is not VEC3", "re-bake", file=rel)
+                    continue
                 if tan.ndim != 2 or tan.shape[1] != 4:
                     self.add("glb.frame", "error", f"level of detail {lod}: {tkey} is not VEC4", "re-bake", file=rel)
                     continue

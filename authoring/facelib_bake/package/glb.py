@@ -170,3 +170,12 @@ def read_glb(path: str | os.PathLike):
     if len(idx) % 3 or (len(idx) and idx.max() >= n):
         raise _bad(path, "indices out of range")
     return attrs, idx.reshape(-1, 3), doc
+
+
+def displacement_frame(attrs: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(T, B, N) the maps' displacement is read in at each vertex of a level (read_glb's
+    attributes): _DTANGENT and _DNORMAL where the package has them (rigid parts displaced in
+    the model axes, docs/CONTRACTS.md), else TANGENT and NORMAL. B = w·(N × T)."""
+    tan, nrm = (attrs["_DTANGENT"], attrs["_DNORMAL"]) if "_DNORMAL" in attrs else (attrs["TANGENT"], attrs["NORMAL"])
+    T = tan[:, :3]
+    return T, tan[:, 3:4] * np.cross(nrm, T), nrm
