@@ -86,7 +86,7 @@ def main() -> int:
     args = ap.parse_args()
 
     from facelib_bake.bake import (BETWEEN, INTERIOR, MOVE_THRESHOLD, _finish_map, _sample_rgb,
-                                   deformation_frames, measure_between)
+                                   deformation_frames, displacement_frames, measure_between)
     from facelib_bake.frames import from_tangent, to_tangent
     from facelib_bake.raster import TexelFit, bilinear_weights, fit_domain
     from facelib_bake.uv.deform_atlas import _uv_area as _uv_area_of
@@ -110,9 +110,10 @@ def main() -> int:
     uv_d = duv.uv[dv]
     dfaces = duv.faces[np.all(dv[duv.faces], axis=1)]
     fit_faces = (np.cumsum(dv) - 1)[dfaces]
-    domain = fit_domain(uv_d, fit_faces, size)
+    domain, charts = fit_domain(uv_d, fit_faces, size, charts=True)
+    fr, _ = displacement_frames(mesh, vm, fr)
     fr_d = tuple(a[dv] for a in fr)
-    fit = TexelFit(uv_d, size, domain, faces=fit_faces, between=BETWEEN, interior=INTERIOR)
+    fit = TexelFit(uv_d, size, domain, labels=charts, faces=fit_faces, between=BETWEEN, interior=INTERIOR)
     print(f"atlas {t_atlas:.1f} s; {len(vm)} package vertices, {int(dv.sum())} deforming, "
           f"domain {int(domain.sum())} texels of {size[0] * size[1]}")
 

@@ -226,10 +226,12 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
         duv_uv_d = duv.uv[dv]
         dfaces = duv.faces[np.all(dv[duv.faces], axis=1)]
         fit_faces = (np.cumsum(dv) - 1)[dfaces]          # over the deforming vertices the fit sees
-        domain = fit_domain(duv_uv_d, fit_faces, size)
+        # the membrane stays inside each chart: where packing leaves charts side by side, it
+        # would pull one chart's values into its neighbour's texels (a lid's onto the iris)
+        domain, charts = fit_domain(duv_uv_d, fit_faces, size, charts=True)
 
         def new_fit(vertex_weight=None):
-            return TexelFit(duv_uv_d, size, domain, smooth=smooth, faces=fit_faces, between=between,
+            return TexelFit(duv_uv_d, size, domain, labels=charts, smooth=smooth, faces=fit_faces, between=between,
                             interior=INTERIOR if between > 0 else 0.0, vertex_weight=vertex_weight)
 
         fit = new_fit()

@@ -309,15 +309,31 @@ def _interior_rows(uv, faces, size, free: np.ndarray, col: np.ndarray) -> sp.csr
     return sp.csr_matrix((b.ravel(), (np.repeat(col[t], 3), faces[f].ravel())), shape=(m, len(uv)))
 
 
-def fit_domain(uv: np.ndarray, faces: np.ndarray, size) -> np.ndarray:
+def fit_domain(uv: np.ndarray, faces: np.ndarray, size, charts: bool = False):
     """(H, W) bool: the texels a fit over these triangles can use: texel centres inside a UV
-    triangle, and the bilinear footprints of the vertices and of the triangles' centroids."""
+    triangle, and the bilinear footprints of the vertices and of the triangles' centroids.
+    With `charts`, also (H, W) int: the UV chart (connected triangles) each of those texels
+    belongs to, for TexelFit's `labels` (-1 outside; a vertex's footprint wins over a
+    centroid's, a centroid's over a triangle's inside)."""
     faces = np.asarray(faces, dtype=np.int64)
-    _, tri, _ = rasterize(uv, faces, np.zeros((len(uv), 1)), size)
+    _, tri, fid = rasterize(uv, faces, np.zeros((len(uv), 1)), size)
     dom = tri | footprint_mask(uv, size)
     if len(faces):
         dom |= footprint_mask(np.asarray(uv)[faces].mean(1), size)
-    return dom
+    if not charts:
+        return dom
+    from .uv.deform_atlas import chart_ids      # (deform_atlas imports this module)
+
+    lab_v = chart_ids(faces, len(uv))
+    lab = np.full(size[0] * size[1], -1, dtype=np.int64)
+    inside = fid.ravel() >= 0
+    if len(faces):
+        lab[inside] = lab_v[faces[fid.ravel()[inside], 0]]
+        cids, _ = bilinear_weights(np.asarray(uv)[faces].mean(1), size)
+        lab[cids.ravel()] = np.repeat(lab_v[faces[:, 0]], 4)
+    vids, _ = bilinear_weights(uv, size)
+    lab[vids.ravel()] = np.repeat(lab_v, 4)
+    return dom, lab.reshape(size[1], size[0])
 
 
 def fit_texels(uv: np.ndarray, values: np.ndarray, size, domain: np.ndarray | None = None,
