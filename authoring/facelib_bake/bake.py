@@ -214,9 +214,9 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
         vm = duv.vmap
         fr, fnotes = deformation_frames(mesh, duv, frame_uv, smooth_normal_iters, smooth_frame_iters)
         notes.extend(fnotes)
-        dfr, n_model = displacement_frames(mesh, vm, fr)      # what the maps hold: fr, or the model axes
-        if n_model:
-            notes.append(f"{n_model} vertices of the mouth's rigid parts ({', '.join(RIGID_KINDS)}) hold their "
+        dfr, rigid = displacement_frames(mesh, vm, fr)      # what the maps hold: fr, or the model axes
+        if rigid.any():
+            notes.append(f"{int(rigid.sum())} vertices of the mouth's rigid parts ({', '.join(RIGID_KINDS)}) hold their "
                          "displacement in the model axes (_DNORMAL, _DTANGENT), not in their surface frame")
         bar.advance(task)
         timings["frames_uv"] = time.perf_counter() - t0
@@ -249,7 +249,10 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                 mpu, note = mm_per_unit(units, float(np.ptp(mesh.positions[vm], axis=0).max()))
                 if note:
                     notes.append(note)
-                synth = WrinkleSynth(texel_spacing(mesh.positions[vm], duv.faces, duv.uv, size), mpu)
+                # no wrinkles on the rigid parts (their maps hold a rigid motion in the model axes)
+                rf = duv.faces[rigid[duv.faces].all(1)]
+                rigid_tex = fit_domain(duv.uv[rigid], (np.cumsum(rigid) - 1)[rf], size) if rigid.any() else None
+                synth = WrinkleSynth(texel_spacing(mesh.positions[vm], duv.faces, duv.uv, size), mpu, skip=rigid_tex)
             fr_d = tuple(a[dv] for a in dfr)
 
             def one_map(si):
@@ -468,10 +471,10 @@ def deformation_frames(mesh, duv, frame_uv: str = "auto", smooth_normal_iters: i
 RIGID_KINDS = ("teeth", "gums", "tongue")
 
 
-def displacement_frames(mesh, vm, fr) -> tuple[tuple, int]:
+def displacement_frames(mesh, vm, fr) -> tuple[tuple, np.ndarray]:
     """The frames the maps hold displacement in, at the package vertices `vm`: the surface
-    frames `fr`, but the model axes (T = +X, B = +Y, N = +Z) on the mouth's rigid parts, and
-    how many vertices take those. A tooth, a gum ridge curves within a texel: at ICT 256²
+    frames `fr` (the same tuple when nothing is rigid), but the model axes (T = +X, B = +Y,
+    N = +Z) on the mouth's rigid parts; and which vertices those are. A tooth, a gum ridge curves within a texel: at ICT 256²
     vertices that share texels have surface frames up to 160° apart, so one rigid motion (the
     same model-space displacement at all of them) asks one texel for opposite tangent-space
     values (jawOpen: 51% error at a tooth). In one frame for the whole part it is one smooth
@@ -480,10 +483,10 @@ def displacement_frames(mesh, vm, fr) -> tuple[tuple, int]:
 
     rigid = np.isin([kind_of(p) for p in mesh.parts], RIGID_KINDS)[mesh.vertex_part()[vm]]
     if not rigid.any():
-        return fr, 0
+        return fr, rigid
     T, B, N, w = (np.array(a, dtype=np.float64) for a in fr)
     T[rigid], B[rigid], N[rigid], w[rigid] = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), 1.0
-    return (T, B, N, w), int(rigid.sum())
+    return (T, B, N, w), rigid
 
 
 def _finish_map(img: np.ndarray, fit: TexelFit, uv_d: np.ndarray, moving_d: np.ndarray, dmax: float) -> np.ndarray:

@@ -178,8 +178,9 @@ class WrinkleSynth:
     """Collects each stored map's compressed and stretched regions (add), then draws the two
     wrinkle normal maps (finish) at a resolution where a wrinkle spans at least 8 texels."""
 
-    def __init__(self, spacing: float, mm_unit: float):
+    def __init__(self, spacing: float, mm_unit: float, skip: np.ndarray | None = None):
         self.spacing, self.mm_unit = spacing, mm_unit
+        self.skip = skip                 # (H, W) bool: texels that never wrinkle (teeth, gums: bake.RIGID_KINDS)
         self.comp, self.stre, self.shape = [], [], None
 
     def regions(self, rgba: np.ndarray) -> tuple[tuple, list, list]:
@@ -190,7 +191,10 @@ class WrinkleSynth:
         eigenvalues in closed form (np.linalg.eigh's answers, ~10× faster) and its direction
         only where a region can be (the strain passes MIN_STRAIN)."""
         H, W = rgba.shape[:2]
-        a, b, c, idx = _strain_at(rgba.astype(np.float64), self.spacing)
+        rgba = rgba.astype(np.float64)
+        if self.skip is not None:
+            rgba[self.skip, 3] = 0.0
+        a, b, c, idx = _strain_at(rgba, self.spacing)
         mean, r = 0.5 * (a + c), np.hypot(0.5 * (a - c), b)
         lo, hi = mean - r, mean + r                      # ascending
         comp_m = np.where(-lo > MIN_STRAIN, -lo, 0.0)

@@ -94,3 +94,20 @@ def test_refine_keeps_the_displacement_frame(baked):
     assert np.allclose(norm3(N), 1) and np.abs((T * N).sum(1)).max() < 1e-9
     axes = lambda a: np.isclose(a["_DNORMAL"], [0, 0, 1], atol=1e-12).all(1) & np.isclose(a["_DTANGENT"], [1, 0, 0, 1]).all(1)
     assert axes(fine).sum() > axes(attrs).sum() > 0       # the split tooth keeps the model axes
+
+
+def test_rigid_parts_get_no_wrinkles():
+    """The rigid parts' maps hold a rigid motion in the model axes, not skin strain: the wrinkle
+    synthesis skips their texels (WrinkleSynth(skip=))."""
+    from facelib_bake.wrinkles import WrinkleSynth
+
+    H = W = 48
+    rgba = np.zeros((H, W, 4), np.float32)
+    rgba[..., 0] = -0.1 * np.arange(W)[None, :] * 0.1          # squeezed along u, 10% strain
+    rgba[..., 3] = 1.0
+    skip = np.zeros((H, W), bool)
+    skip[:, W // 2:] = True
+    _, comp, _ = WrinkleSynth(0.1, 10.0).regions(rgba)
+    _, comp_skip, _ = WrinkleSynth(0.1, 10.0, skip=skip).regions(rgba)
+    assert len(comp) == 1 and len(comp_skip) == 1
+    assert comp[0][0][1].stop == W and comp_skip[0][0][1].stop <= W // 2     # the region ends where the skip starts

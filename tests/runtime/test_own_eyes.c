@@ -130,10 +130,11 @@ static void test_gaze_turns_the_own_iris(void)
            "vertices %.2e cm (radius %.3f)\n", worst, (int)(sizeof gaze / sizeof gaze[0]), rest[0][0], rest[0][1],
            rest[1][0], rest[1][1], worst_held, worst_rigid, worst_gl, eye[0].radius);
     CHECK(worst_held < 1e-4 * eye[0].radius);
-    /* the lid shapes the gaze adds (eyeLook*) move no eyeball vertex in ICT's targets; their maps
-     * read at the iris are the fit's residual there (1.5e-4 cm at 512² since the tighter packing,
-     * 0.04% of those shapes' largest displacement), so the bound is the bake's, not rounding's */
-    CHECK(worst_rigid < 1e-3 * eye[0].radius);
+    /* the lid shapes the gaze adds (eyeLook*) move no eyeball vertex in ICT's targets, and the
+     * texel fit's membrane stays inside each UV chart (raster.TexelFit labels): a lid's values no
+     * longer leak into the iris's texels next to it (1.5e-4 cm before, 1.9e-6 cm now), so the
+     * bound is rounding's again, as with the lids held */
+    CHECK(worst_rigid < 1e-4 * eye[0].radius);
     CHECK_MSG(worst_gl < 1e-4 * eye[0].radius, "GL vs CPU eye vertices differ by %g", worst_gl);
     /* a point straight ahead of the left eye: it looks back at rest, the right eye turns in */
     const float *c = eye[1].centre, *z = eye[1].frame + 6;
