@@ -35,7 +35,8 @@ struct fl_sim_grid {
     int w, h, tx, ty, qw;     /* qw: quads (4 texels of a row, x % 4 = 0) per row */
     int wide;                 /* the AVX-512 step runs (qmask, K, X exist only then) */
     uint16_t *mask;           /* per texel: bit j = spring j joins a texel of the same chart; IN_CHART */
-    uint16_t *qmask;          /* per quad, 16: lane masks (4 per texel) of springs 0–11, then IN_CHART */
+    uint16_t *qmask;          /* per quad, 16: lane masks (4 per texel) of springs 0–11, IN_CHART, then 1 where
+                                 all 13 are full (an interior quad: its springs need no masks) */
     float *K;                 /* per texel: Σ k_j over its springs (for the k values of the last step) */
     float K_for[3];           /* the k_struct, k_shear, k_flex K was summed for */
     int ntiles;               /* tiles holding chart texels */
@@ -125,6 +126,11 @@ fl_status fl_sim_grid_create(int w, int h, const float *chart, fl_sim_grid **out
             size_t t = (size_t)(y / T) * (size_t)g->tx + (size_t)(x / T);
             if (g->slot[t] < 0) g->slot[t] = 0;   /* marked; numbered below in tile order */
         }
+    for (size_t q = 0; g->wide && q < (size_t)g->qw * (size_t)h; q++) {
+        uint16_t *qm = g->qmask + q * 16, all = 0xffffu;
+        for (int j = 0; j < 13; j++) all &= qm[j];
+        qm[13] = all == 0xffffu;
+    }
     for (size_t t = 0; t < nt; t++)
         if (g->slot[t] >= 0) g->slot[t] = g->ntiles, g->tile[g->ntiles] = (int)t, g->awake[g->ntiles] = 1, g->ntiles++;
     *out = g;
@@ -232,9 +238,18 @@ __attribute__((target("avx512f"))) static __m512 step_quad(const job *jb, const 
     __m512 K = _mm512_permutexvar_ps(spread, _mm512_castps128_ps512(_mm_loadu_ps(g->K + i)));
     __m512 F = _mm512_setzero_ps();
     const __m512 k0 = _mm512_set1_ps(jb->k[0]), k1 = _mm512_set1_ps(jb->k[1]), k2 = _mm512_set1_ps(jb->k[2]);
+    /* the springs' X (OFF's order) from one row length: addresses in registers, not qoff's loads */
+    const ptrdiff_t row = 4 * (ptrdiff_t)g->w;
+    const float *const at[12] = {Xp + 4,       Xp - 4,       Xp + row, Xp - row, Xp + 4 + row,  Xp - 4 + row,
+                                 Xp + 4 - row, Xp - 4 - row, Xp + 8,   Xp - 8,   Xp + 2 * row, Xp - 2 * row};
+    if (qm[13]) {   /* every spring of the 4 texels joins: the masked sums with all lanes on */
 #pragma GCC unroll 12
-    for (int j = 0; j < 12; j++)
-        F = _mm512_mask3_fmadd_ps(j < 4 ? k0 : j < 8 ? k1 : k2, _mm512_loadu_ps(Xp + qoff[j]), F, (__mmask16)qm[j]);
+        for (int j = 0; j < 12; j++) F = _mm512_fmadd_ps(j < 4 ? k0 : j < 8 ? k1 : k2, _mm512_loadu_ps(at[j]), F);
+    } else {
+#pragma GCC unroll 12
+        for (int j = 0; j < 12; j++)
+            F = _mm512_mask3_fmadd_ps(j < 4 ? k0 : j < 8 ? k1 : k2, _mm512_loadu_ps(at[j]), F, (__mmask16)qm[j]);
+    }
     F = _mm512_fnmadd_ps(K, _mm512_loadu_ps(Xp), F);   /* − K_i·X_i */
     __m512 move = _mm512_mul_ps(_mm512_set1_ps(jb->gamma), _mm512_sub_ps(Di, Dpi));
     move = _mm512_add_ps(move, _mm512_mul_ps(_mm512_set1_ps(jb->e), _mm512_sub_ps(Ei, Di)));
