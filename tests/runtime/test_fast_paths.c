@@ -389,20 +389,29 @@ out:
     fl_package_free(pkg);
 }
 
-/* Through the face: the CPU path on 1 and 2 threads gives the same map and vertices. */
-static void test_face_threads(void)
+/* the demo package, a GL context for its faces and its maps' float count; NULL (skipped) without them */
+static fl_package *demo_with_context(fl_gl_context **ctx, size_t *nf)
 {
     fl_package *pkg = fl_test_load_package("demo.facepkg");
-    if (!pkg) return;
-    fl_gl_context *ctx = NULL;
-    if (fl_gl_context_create(FL_GL_OSMESA | FL_GL_EGL, 16, 16, &ctx)) {
+    if (!pkg) return NULL;
+    if (fl_gl_context_create(FL_GL_OSMESA | FL_GL_EGL, 16, 16, ctx)) {
         SKIP("no GL context: %s", fl_last_error());
         fl_package_free(pkg);
-        return;
+        return NULL;
     }
     int w, h;
     fl_package_map_size(pkg, &w, &h);
-    size_t nf = (size_t)w * h * 4;
+    *nf = (size_t)w * h * 4;
+    return pkg;
+}
+
+/* Through the face: the CPU path on 1 and 2 threads gives the same map and vertices. */
+static void test_face_threads(void)
+{
+    fl_gl_context *ctx = NULL;
+    size_t nf = 0;
+    fl_package *pkg = demo_with_context(&ctx, &nf);
+    if (!pkg) return;
     fl_mesh_view m;
     fl_package_lod(pkg, 0, &m);
     fl_face_options o1 = {0}, o2 = {0};
@@ -453,17 +462,10 @@ static void test_face_threads(void)
  * the kernel. */
 static void test_face_quantised(void)
 {
-    fl_package *pkg = fl_test_load_package("demo.facepkg");
-    if (!pkg) return;
     fl_gl_context *ctx = NULL;
-    if (fl_gl_context_create(FL_GL_OSMESA | FL_GL_EGL, 16, 16, &ctx)) {
-        SKIP("no GL context: %s", fl_last_error());
-        fl_package_free(pkg);
-        return;
-    }
-    int w, h;
-    fl_package_map_size(pkg, &w, &h);
-    size_t nf = (size_t)w * h * 4;
+    size_t nf = 0;
+    fl_package *pkg = demo_with_context(&ctx, &nf);
+    if (!pkg) return;
     fl_face_options ox = {0}, oq = {0};
     ox.cpu = oq.cpu = 1, ox.keep_pixels = oq.keep_pixels = 1, oq.compose_quantised = 1;
     fl_face *fx = NULL, *fq = NULL;
