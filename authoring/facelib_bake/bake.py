@@ -22,7 +22,7 @@ from .package.exr import DTYPES, write_map
 from .package.glb import write_glb
 from .package.schema import schema_errors
 from .package.write import PackageWriter
-from .raster import TexelFit, bilinear_weights, dilate, fit_domain, footprint_mask
+from .raster import TexelFit, bilinear_weights, dilate_ring, fit_domain, footprint_mask
 from .textures import default_albedo_png, texture_sources, write_textures
 from .uv.deform_atlas import deformation_uv
 from .workers import Workers
@@ -263,10 +263,9 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                 moving = dnorm > threshold
                 if not moving.any():
                     return None
-                img = np.zeros((size[1], size[0], 4))
-                img[:, :, :3] = fit.solve(to_tangent(d[dv], fr_d))
                 mag_d = dnorm[dv]
-                rgba = _finish_map(img, fit, duv_uv_d, mag_d > max(threshold, 1e-4 * mag_d.max()), mag_d.max())
+                rgba = _finish_map(fit.solve(to_tangent(d[dv], fr_d)), fit, duv_uv_d,
+                                   mag_d > max(threshold, 1e-4 * mag_d.max()), mag_d.max())
                 stored = rgba.astype(dt)
                 err = measure(stored, duv.uv, dfr, d, moving, dv)
                 res = {"err": err, "rel_vertex": err.pop("rel_vertex")[dv].astype(np.float32),
@@ -489,12 +488,12 @@ def displacement_frames(mesh, vm, fr) -> tuple[tuple, np.ndarray]:
     return (T, B, N, w), rigid
 
 
-def _finish_map(img: np.ndarray, fit: TexelFit, uv_d: np.ndarray, moving_d: np.ndarray, dmax: float) -> np.ndarray:
-    """Weight A = 1 where the field is defined for this map (texels the moving vertices read,
-    and fitted texels above noise; a vertex moving less than 1e-4 of the largest displacement
-    counts as still), RGB zero elsewhere; then one ring of dilation so
-    neighbourhood stages (skin springs, wrinkle derivatives) see values past the border."""
-    rgb = img[:, :, :3].copy()
+def _finish_map(rgb: np.ndarray, fit: TexelFit, uv_d: np.ndarray, moving_d: np.ndarray, dmax: float) -> np.ndarray:
+    """The fitted texels `rgb` (H, W, 3; changed in place) as the stored RGBA map: weight A = 1
+    where the field is defined for this map (texels the moving vertices read, and fitted
+    texels above noise; a vertex moving less than 1e-4 of the largest displacement counts as
+    still), RGB zero elsewhere; then one ring of dilation so neighbourhood stages (skin
+    springs, wrinkle derivatives) see values past the border."""
     # where neighbours that move differently share texels, least squares can push a texel far
     # past any vertex's displacement (17 cm on ICT jawOpen's 4.2): cap texels at OVERSHOOT x dmax
     norm = norm3(rgb)
@@ -505,14 +504,16 @@ def _finish_map(img: np.ndarray, fit: TexelFit, uv_d: np.ndarray, moving_d: np.n
     peak = float(mag.max()) if mag.size else 0.0
     keep = fit.domain & (mag > 1e-4 * peak)
     keep |= footprint_mask(uv_d[moving_d], fit.size)
-    rgb = np.where(keep[:, :, None], rgb, 0.0)
+    rgb[~keep] = 0.0
+    out = np.zeros(rgb.shape[:2] + (4,))
+    out[:, :, :3] = rgb
     # only outside the fitted domain: inside, fitted values stand
-    grown, gmask = dilate(rgb, keep, iterations=1, only=~fit.domain)
-    ring = gmask & ~keep
-    out = np.zeros_like(img)
-    out[:, :, :3] = np.where(keep[:, :, None], rgb, 0.0)
-    out[ring, :3] = grown[ring]
-    out[:, :, 3] = (keep | ring).astype(np.float64)
+    ring, grown = dilate_ring(rgb, keep, ~fit.domain)
+    flat = out.reshape(-1, 4)
+    flat[ring, :3] = grown
+    alpha = keep.ravel().astype(np.float64)
+    alpha[ring] = 1.0
+    out[:, :, 3] = alpha.reshape(keep.shape)
     return out
 
 

@@ -150,6 +150,32 @@ def dilate(img: np.ndarray, mask: np.ndarray, iterations: int = 2, only: np.ndar
     return (out[:, :, 0].copy() if squeeze else out.copy()), mask
 
 
+def dilate_ring(img: np.ndarray, mask: np.ndarray, only: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One ring of `dilate(img, mask, iterations=1, only=only)`, worked out at the ring alone:
+    (flat ids of the new texels, their (n, C) values), the same sums in the same order.
+    `img` (H, W, C) with zeros outside `mask` need not be copied into padded planes."""
+    H, W = mask.shape
+    grown = mask.copy()                             # 3×3 binary dilation
+    grown[1:] |= mask[:-1]
+    grown[:-1] |= mask[1:]
+    ring = grown.copy()
+    ring[:, 1:] |= grown[:, :-1]
+    ring[:, :-1] |= grown[:, 1:]
+    ring &= ~mask & only
+    at = np.flatnonzero(ring)
+    y, x = at // W, at % W
+    flat, fmask = img.reshape(H * W, -1), mask.ravel()
+    cnt = np.zeros(len(at))
+    acc = np.zeros((len(at), flat.shape[1]))
+    for dy, dx in _NEIGH8:
+        yy, xx = y + dy, x + dx
+        j = np.clip(yy, 0, H - 1) * W + np.clip(xx, 0, W - 1)
+        m = fmask[j] & (yy >= 0) & (yy < H) & (xx >= 0) & (xx < W)
+        cnt += m
+        acc += np.where(m[:, None], flat[j], 0.0)
+    return at, acc / cnt[:, None]
+
+
 def bilinear_weights(uv: np.ndarray, size):
     """GL_LINEAR + CLAMP_TO_EDGE footprint of each UV: (flat texel ids (N, 4), weights (N, 4)).
     Flat id = y·W + x."""

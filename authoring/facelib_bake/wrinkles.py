@@ -136,12 +136,28 @@ def _regions(weight: np.ndarray, direction: np.ndarray):
     return out
 
 
+def _soft_mask(m: np.ndarray, rows, cols, scale: int, blur: float) -> np.ndarray:
+    """ndimage.gaussian_filter(mask, blur) of the mask `m` placed at (rows[0], cols[0]) in an
+    empty (rows[1], cols[1]) box and upsampled `scale` times, the same numbers at less cost:
+    gaussian_filter smooths along axis 0 and then axis 1, and its first pass treats each
+    column alone, so it runs only on the mask's own columns, one of each `scale` identical
+    ones (the box's other columns are empty: exactly 0 after it)."""
+    from scipy import ndimage
+
+    y, h = rows
+    x, w = cols
+    col = np.zeros((h, m.shape[1]), bool)
+    col[y:y + m.shape[0]] = m
+    first = ndimage.gaussian_filter1d(np.repeat(col, scale, axis=0).astype(np.float64), blur, axis=0)
+    full = np.zeros((h * scale, w * scale))
+    full[:, x * scale:(x + m.shape[1]) * scale] = np.repeat(first, scale, axis=1)
+    return ndimage.gaussian_filter1d(full, blur, axis=1)
+
+
 def _grooves(shape, regions, scale: int, spacing_tex: float, depth: float, sharp: float, blur_tex: float) -> np.ndarray:
     """Height field (shape = map × scale): per region (its mask in its bounding box at map
     resolution), grooves whose height varies along its direction (so the lines run across
     it), faded in over a soft copy of the region's mask, worked on the box grown by the blur."""
-    from scipy import ndimage
-
     height = np.zeros(shape)
     total = np.zeros(shape)
     pad = int(np.ceil(3 * blur_tex / scale)) + 1
@@ -149,10 +165,7 @@ def _grooves(shape, regions, scale: int, spacing_tex: float, depth: float, sharp
     for (by, bx), m, d, strength in regions:
         y0, y1 = max(by.start - pad, 0), min(by.stop + pad, H)
         x0, x1 = max(bx.start - pad, 0), min(bx.stop + pad, W)
-        grown = np.zeros((y1 - y0, x1 - x0), bool)
-        grown[by.start - y0:by.stop - y0, bx.start - x0:bx.stop - x0] = m
-        sub = np.repeat(np.repeat(grown, scale, axis=0), scale, axis=1).astype(np.float64)
-        soft = ndimage.gaussian_filter(sub, blur_tex)
+        soft = _soft_mask(m, (by.start - y0, y1 - y0), (bx.start - x0, x1 - x0), scale, blur_tex)
         soft = np.clip(soft / max(float(soft.max()), 1e-12), 0.0, 1.0)
         yy = np.arange(y0 * scale, y1 * scale, dtype=np.float64)[:, None]
         xx = np.arange(x0 * scale, x1 * scale, dtype=np.float64)[None, :]

@@ -1,6 +1,7 @@
 """The bake's fast OBJ target reading (commands/bake._ObjTargets) gives what the full loader
 gives, and falls back to it where its assumptions fail; wrinkles' strain at the A > 0 texels
-equals the whole-map one."""
+equals the whole-map one; the bake's other shortcuts (the grooves' soft mask, the maps' ring
+of dilation, the overlap pairs' unique keys) give the numbers of what they replace, bit for bit."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,7 +10,9 @@ import numpy as np
 
 from facelib_bake.commands.bake import _ObjTargets, load_blendshapes, read_early
 from facelib_bake.mesh.load import load_mesh, load_target
-from facelib_bake.wrinkles import _strain_at, _strain_terms
+from facelib_bake.raster import dilate, dilate_ring
+from facelib_bake.uv.overlap import _unique_first
+from facelib_bake.wrinkles import _soft_mask, _strain_at, _strain_terms
 
 
 def _full(files, mesh):
@@ -93,3 +96,29 @@ class _Done:
 
     def result(self):
         return self.value
+
+
+def test_shortcuts_give_the_same_bits():
+    from scipy import ndimage
+
+    rng = np.random.default_rng(5)
+    for box in ((40, 31, 12, 9), (20, 26, 0, 3), (17, 15, 5, 0)):     # boxes at the map's edge too
+        h, w, y, x = box
+        m = rng.random((rng.integers(1, h - y), rng.integers(1, w - x))) > 0.5
+        grown = np.zeros((h, w), bool)
+        grown[y:y + m.shape[0], x:x + m.shape[1]] = m
+        for scale in (1, 2, 3):
+            sub = np.repeat(np.repeat(grown, scale, axis=0), scale, axis=1).astype(np.float64)
+            want = ndimage.gaussian_filter(sub, 1.5 * scale)
+            assert np.array_equal(_soft_mask(m, (y, h), (x, w), scale, 1.5 * scale), want)
+    for _ in range(10):
+        H, W = rng.integers(2, 40, 2)
+        keep, only = rng.random((H, W)) > 0.6, rng.random((H, W)) > 0.3
+        img = rng.normal(size=(H, W, 3)) * keep[:, :, None]
+        grown, gmask = dilate(img, keep, iterations=1, only=only)
+        at, val = dilate_ring(img, keep, only)
+        assert np.array_equal(at, np.flatnonzero(gmask & ~keep))
+        assert np.array_equal(val, grown.reshape(-1, 3)[at])
+    keys = rng.integers(0, 50, 1000)
+    for got, want in zip(_unique_first(keys, 50), np.unique(keys, return_index=True, return_counts=True)):
+        assert np.array_equal(got, want)

@@ -175,7 +175,7 @@ def overlapping_pairs(mesh: FaceMesh, res: int = OVERLAP_RES, chunk: int = 2_000
     A, B = A / L, B / L
     C = (-(A * (a_[:, :, 0] - x0[:, None]) + B * (a_[:, :, 1] - y0[:, None]))).astype(np.float32)
     A, B = A.astype(np.float32), B.astype(np.float32)
-    edges = np.stack([A, B, C], axis=2)                    # (F, 3 edges, A B C): one gather per sample
+    edges = [np.stack([A[:, e], B[:, e], C[:, e]], axis=1) for e in range(3)]   # (F, A B C) per edge: one gather
     pxs, pys, owners = [], [], []
     starts = np.concatenate([[0], np.cumsum(n)])
     i = 0
@@ -191,7 +191,7 @@ def overlapping_pairs(mesh: FaceMesh, res: int = OVERLAP_RES, chunk: int = 2_000
         # is tested on the samples the earlier ones left (the same float32 sums)
         for e in range(3):
             cx, cy = (lx + 0.5).astype(np.float32), (ly + 0.5).astype(np.float32)
-            abc = edges[f, e]
+            abc = edges[e][f]
             inside = abc[:, 0] * cx + abc[:, 1] * cy + abc[:, 2] > 1e-3
             f, lx, ly = f[inside], lx[inside], ly[inside]
         pxs.append(x0[f] + lx)
@@ -226,11 +226,23 @@ def overlapping_pairs(mesh: FaceMesh, res: int = OVERLAP_RES, chunk: int = 2_000
     pa, pb, pk = np.concatenate(pa), np.concatenate(pb), np.concatenate(pk)
     nf = np.int64(len(mesh.faces))
     pkey = np.minimum(pa, pb) * nf + np.maximum(pa, pb)
-    ukey, first, samples = np.unique(pkey, return_index=True, return_counts=True)
+    ukey, first, samples = _unique_first(pkey, nf * nf)
     upairs = np.stack([ukey // nf, ukey % nf], axis=1)
     k = pk[first]
     uvpos = np.stack([(k >> 32) + 0.5, (k & 0xFFFFFFFF) + 0.5], axis=1) / res
     return upairs, samples, uvpos
+
+
+def _unique_first(keys: np.ndarray, bound: int):
+    """np.unique(keys, return_index=True, return_counts=True) for keys in [0, bound): one
+    plain sort of key·n + position (a stable sort of 5.6 M keys on ICT cost twice as much)."""
+    n = len(keys)
+    if not n or int(bound) * n >= 1 << 62:
+        return np.unique(keys, return_index=True, return_counts=True)
+    s = np.sort(keys * np.int64(n) + np.arange(n, dtype=np.int64))
+    k, pos = s // n, s % n
+    start = np.r_[True, k[1:] != k[:-1]]
+    return k[start], pos[start], np.diff(np.r_[np.flatnonzero(start), n])
 
 
 def check_overlap(mesh: FaceMesh) -> list[Finding]:
