@@ -46,6 +46,14 @@ def _hits(uv: np.ndarray, faces: np.ndarray, size, eps: float = 1e-9):
     inside_img = (P[:, :, 0].max(1) >= -eps) & (P[:, :, 0].min(1) <= W - 1 + eps) & \
                  (P[:, :, 1].max(1) >= -eps) & (P[:, :, 1].min(1) <= H - 1 + eps)
     counts = np.where(inside_img, nx * ny, 0)
+    # each face's edge terms and denominator once (a candidate texel only gathers them)
+    a, b, cc = P[:, 0], P[:, 1], P[:, 2]
+    e0, e1 = b[:, 1] - cc[:, 1], cc[:, 0] - b[:, 0]
+    e2, e3 = cc[:, 1] - a[:, 1], a[:, 0] - cc[:, 0]
+    den = e0 * (a[:, 0] - cc[:, 0]) + e1 * (a[:, 1] - cc[:, 1])
+    okd = np.abs(den) > 1e-20
+    den = np.where(okd, den, 1.0)
+    terms = np.stack([e0, e1, e2, e3, cc[:, 0], cc[:, 1], den], axis=1)
     start, budget = 0, 4_000_000      # candidate texels per batch, to bound memory
     while start < len(faces):
         csum = np.cumsum(counts[start:])
@@ -56,17 +64,16 @@ def _hits(uv: np.ndarray, faces: np.ndarray, size, eps: float = 1e-9):
         if not len(f):
             continue
         k = np.arange(len(f)) - np.repeat(np.cumsum(c) - c, c)
-        tx = x0[f] + k % nx[f]
-        ty = y0[f] + k // nx[f]
-        a, b, cc = P[f, 0], P[f, 1], P[f, 2]
-        den = (b[:, 1] - cc[:, 1]) * (a[:, 0] - cc[:, 0]) + (cc[:, 0] - b[:, 0]) * (a[:, 1] - cc[:, 1])
-        okd = np.abs(den) > 1e-20
-        den = np.where(okd, den, 1.0)
-        l0 = ((b[:, 1] - cc[:, 1]) * (tx - cc[:, 0]) + (cc[:, 0] - b[:, 0]) * (ty - cc[:, 1])) / den
-        l1 = ((cc[:, 1] - a[:, 1]) * (tx - cc[:, 0]) + (a[:, 0] - cc[:, 0]) * (ty - cc[:, 1])) / den
+        dy_, dx_ = np.divmod(k, nx[f])
+        tx = x0[f] + dx_
+        ty = y0[f] + dy_
+        t = terms[f]
+        dx, dy = tx - t[:, 4], ty - t[:, 5]
+        l0 = (t[:, 0] * dx + t[:, 1] * dy) / t[:, 6]
+        l1 = (t[:, 2] * dx + t[:, 3] * dy) / t[:, 6]
         l2 = 1.0 - l0 - l1
         tol = -1e-7
-        hit = okd & (l0 >= tol) & (l1 >= tol) & (l2 >= tol)
+        hit = okd[f] & (l0 >= tol) & (l1 >= tol) & (l2 >= tol)
         yield f[hit], tx[hit], ty[hit], np.stack([l0[hit], l1[hit], l2[hit]], axis=1)
 
 
@@ -83,7 +90,8 @@ def rasterize(uv: np.ndarray, faces: np.ndarray, values: np.ndarray, size=(512, 
     face_id = np.full((H, W), -1, dtype=np.int64)
     faces = np.asarray(faces, dtype=np.int64)
     for f, tx, ty, lam in _hits(uv, faces, size):
-        val = (lam[:, :, None] * values[faces[f]]).sum(1)
+        x = lam[:, :, None] * values[faces[f]]
+        val = (x[:, 0] + x[:, 1]) + x[:, 2]              # .sum(1)'s sums, without its strided reduce
         srt = np.argsort(f, kind="stable")       # ascending: later faces overwrite earlier ones
         img[ty[srt], tx[srt]] = val[srt]
         face_id[ty[srt], tx[srt]] = f[srt]

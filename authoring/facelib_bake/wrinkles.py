@@ -123,17 +123,19 @@ def _regions(weight: np.ndarray, direction: np.ndarray):
 
     lab, n = ndimage.label(weight > 0)
     sizes = np.bincount(lab.ravel(), minlength=n + 1)       # small regions skipped before any work
-    out = []
+    found, tensors = [], []
     for r, box in enumerate(ndimage.find_objects(lab), start=1):
         if sizes[r] < MIN_TEXELS:
             continue
         m = lab[box] == r
         w = weight[box][m]
         d = direction[box][m]
-        tensor = np.einsum("i,ij,ik->jk", w, d, d)        # sign-free mean of the directions
-        vals, vecs = np.linalg.eigh(tensor)
-        out.append((box, m, vecs[:, -1], float(w.mean())))
-    return out
+        tensors.append(np.einsum("i,ij,ik->jk", w, d, d))   # sign-free mean of the directions
+        found.append((box, m, float(w.mean())))
+    if not found:
+        return []
+    vecs = np.linalg.eigh(np.stack(tensors))[1]              # one call: each matrix's own answer
+    return [(box, m, v[:, -1], mean) for (box, m, mean), v in zip(found, vecs)]
 
 
 def _soft_mask(m: np.ndarray, rows, cols, scale: int, blur: float) -> np.ndarray:

@@ -10,7 +10,7 @@ import numpy as np
 
 from facelib_bake.commands.bake import _ObjTargets, load_blendshapes, read_early
 from facelib_bake.mesh.load import load_mesh, load_target
-from facelib_bake.raster import dilate, dilate_ring
+from facelib_bake.raster import _hits, dilate, dilate_ring
 from facelib_bake.uv.overlap import _unique_first
 from facelib_bake.wrinkles import _soft_mask, _strain_at, _strain_terms
 
@@ -122,3 +122,13 @@ def test_shortcuts_give_the_same_bits():
     keys = rng.integers(0, 50, 1000)
     for got, want in zip(_unique_first(keys, 50), np.unique(keys, return_index=True, return_counts=True)):
         assert np.array_equal(got, want)
+    # the rasteriser's per-face terms: _hits' hits as worked out per candidate texel
+    uv = rng.random((60, 2))
+    faces = rng.integers(0, 60, (40, 3))
+    for f, tx, ty, lam in _hits(uv, faces, (37, 23)):
+        P = np.stack([uv[:, 0] * 37 - 0.5, (1 - uv[:, 1]) * 23 - 0.5], axis=1)[faces[f]]
+        a, b, c = P[:, 0], P[:, 1], P[:, 2]
+        den = (b[:, 1] - c[:, 1]) * (a[:, 0] - c[:, 0]) + (c[:, 0] - b[:, 0]) * (a[:, 1] - c[:, 1])
+        l0 = ((b[:, 1] - c[:, 1]) * (tx - c[:, 0]) + (c[:, 0] - b[:, 0]) * (ty - c[:, 1])) / den
+        l1 = ((c[:, 1] - a[:, 1]) * (tx - c[:, 0]) + (a[:, 0] - c[:, 0]) * (ty - c[:, 1])) / den
+        assert np.array_equal(lam, np.stack([l0, l1, 1.0 - l0 - l1], axis=1))
