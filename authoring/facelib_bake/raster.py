@@ -111,6 +111,17 @@ def coverage_count(uv: np.ndarray, faces: np.ndarray, size) -> np.ndarray:
 _NEIGH8 = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 
 
+def _ring(mask: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+    """The texels a 3×3 binary dilation of `mask` adds, within `allowed`."""
+    grown = mask.copy()
+    grown[1:] |= mask[:-1]
+    grown[:-1] |= mask[1:]
+    ring = grown.copy()
+    ring[:, 1:] |= grown[:, :-1]
+    ring[:, :-1] |= grown[:, 1:]
+    return ring & ~mask & allowed
+
+
 def dilate(img: np.ndarray, mask: np.ndarray, iterations: int = 2, only: np.ndarray | None = None):
     """Grow the defined region by `iterations` rings: each new texel takes the mean of its
     defined 8-neighbours, so bilinear sampling just past a chart border reads real values.
@@ -134,14 +145,7 @@ def dilate(img: np.ndarray, mask: np.ndarray, iterations: int = 2, only: np.ndar
     allowed = np.zeros((H + 2, W2), bool)
     allowed[1:-1, 1:-1] = True if only is None else only
     for _ in range(int(iterations)):
-        grown = pmask.copy()                        # 3×3 binary dilation, then the new texels
-        grown[1:] |= pmask[:-1]
-        grown[:-1] |= pmask[1:]
-        ring = grown.copy()
-        ring[:, 1:] |= grown[:, :-1]
-        ring[:, :-1] |= grown[:, 1:]
-        ring &= ~pmask & allowed
-        at = np.flatnonzero(ring)
+        at = np.flatnonzero(_ring(pmask, allowed))
         if not len(at):
             break
         cnt = np.zeros(len(at))
@@ -163,14 +167,7 @@ def dilate_ring(img: np.ndarray, mask: np.ndarray, only: np.ndarray) -> tuple[np
     (flat ids of the new texels, their (n, C) values), the same sums in the same order.
     `img` (H, W, C) with zeros outside `mask` need not be copied into padded planes."""
     H, W = mask.shape
-    grown = mask.copy()                             # 3×3 binary dilation
-    grown[1:] |= mask[:-1]
-    grown[:-1] |= mask[1:]
-    ring = grown.copy()
-    ring[:, 1:] |= grown[:, :-1]
-    ring[:, :-1] |= grown[:, 1:]
-    ring &= ~mask & only
-    at = np.flatnonzero(ring)
+    at = np.flatnonzero(_ring(mask, only))
     y, x = at // W, at % W
     flat, fmask = img.reshape(H * W, -1), mask.ravel()
     cnt = np.zeros(len(at))
