@@ -176,8 +176,10 @@ def collapse(positions, faces, uv, weld, locked, target: int, part=None, poses=N
         return s
 
     def error(q, w):
-        """Σ over the neutral and the poses of quadric q at positions w."""
-        return sum(_cost(q[10 * j:10 * j + 10], w[3 * j:3 * j + 3]) for j in range(n_q))
+        """Σ over the neutral and the poses of quadric q at positions w, each as a mean squared
+        distance (divided by the quadric's weight)."""
+        return sum(_cost(q[10 * j:10 * j + 10], w[3 * j:3 * j + 3]) / (q[10 * j] + q[10 * j + 4] + q[10 * j + 7])
+                   for j in range(n_q))
 
     own = [error(Ql[w], W[w]) for w in range(nw)]     # each vertex's quadric at itself
 
