@@ -8,8 +8,10 @@ vertices, where the map is only interpolated, through frames blended from corner
 disagree, at a UV point that is not quite the vertex's surface point: on ICT at 512² those
 made level 1's median rel max 14-24% against level 0's ~1%).
 
-Quadric error (Garland & Heckbert, area-weighted face planes) orders the collapses. What the
-maps were fitted on is kept:
+Quadric error (Garland & Heckbert, area-weighted face planes) orders the collapses, each
+quadric read as a mean squared distance (divided by its weight): the area-weighted sum made
+small dense triangles (lips, nostrils) cheap for the same distance, and ICT's level 2 chorded
+the lower lip's front (a 5.5 mm notch). What the maps were fitted on is kept:
 - UV seams and part borders: every render copy of u must share an edge with one copy of v,
   so a seam vertex moves only along its seam onto the next one, and where three charts meet
   (three copies) nothing moves;
