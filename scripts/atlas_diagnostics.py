@@ -111,7 +111,7 @@ def main() -> int:
     dfaces = duv.faces[np.all(dv[duv.faces], axis=1)]
     fit_faces = (np.cumsum(dv) - 1)[dfaces]
     domain, charts = fit_domain(uv_d, fit_faces, size, charts=True)
-    fr, _ = displacement_frames(mesh, vm, fr)
+    fr, _ = displacement_frames(mesh, duv, fr)
     fr_d = tuple(a[dv] for a in fr)
     fit = TexelFit(uv_d, size, domain, labels=charts, faces=fit_faces, between=BETWEEN, interior=INTERIOR)
     print(f"atlas {t_atlas:.1f} s; {len(vm)} package vertices, {int(dv.sum())} deforming, "

@@ -214,7 +214,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
         vm = duv.vmap
         fr, fnotes = deformation_frames(mesh, duv, frame_uv, smooth_normal_iters, smooth_frame_iters)
         notes.extend(fnotes)
-        dfr, rigid = displacement_frames(mesh, vm, fr)      # what the maps hold: fr, or the model axes
+        dfr, rigid = displacement_frames(mesh, duv, fr, frame_uv)   # what the maps hold
         if rigid.any():
             notes.append(f"{int(rigid.sum())} vertices of the mouth's rigid parts ({', '.join(RIGID_KINDS)}) hold their "
                          "displacement in the model axes (_DNORMAL, _DTANGENT), not in their surface frame")
@@ -439,6 +439,20 @@ def _reweight(results, bound) -> np.ndarray | None:
     return np.minimum(1.0 + REWEIGHT_GAIN * (worst / REWEIGHT_REF) ** 2, REWEIGHT_CAP)
 
 
+def _atlas_frames(mesh, duv, normal_iters: int, frame_iters: int):
+    """Frames following the TEXCOORD_1 atlas at the package vertices, normals smoothed
+    `normal_iters` times and T `frame_iters` times; and the fold-split weld they use."""
+    vm = duv.vmap
+    fw = fold_weld(mesh.positions[vm], duv.faces, mesh.weld[vm])   # chart cuts along folds keep two frames
+    nrm = vertex_normals(mesh.positions[vm], duv.faces, fw)
+    if normal_iters:
+        nrm = smooth_normals(nrm, duv.faces, fw, normal_iters)
+    fr = tangent_frames(mesh.positions[vm], duv.faces, nrm, duv.uv, weld=fw)
+    if frame_iters:
+        fr = smooth_frames(fr, duv.faces, fw, frame_iters)
+    return fr, fw
+
+
 def deformation_frames(mesh, duv, frame_uv: str = "auto", smooth_normal_iters: int = 2,
                        smooth_frame_iters: int = 20) -> tuple[tuple, list[str]]:
     """Tangent frames (T, B, N) at the package vertices `duv.vmap`, and notes for the report."""
@@ -448,13 +462,7 @@ def deformation_frames(mesh, duv, frame_uv: str = "auto", smooth_normal_iters: i
         # The frame follows the deformation atlas: the artist's UVs failed as deformation
         # UVs, and their mirrored halves and seams would flip T between vertices that
         # share texels in the atlas (a texel conflict in tangent space, 80% error on jawOpen).
-        fw = fold_weld(mesh.positions[vm], duv.faces, mesh.weld[vm])   # chart cuts along folds keep two frames
-        nrm = vertex_normals(mesh.positions[vm], duv.faces, fw)
-        if smooth_normal_iters:
-            nrm = smooth_normals(nrm, duv.faces, fw, smooth_normal_iters)
-        fr = tangent_frames(mesh.positions[vm], duv.faces, nrm, duv.uv, weld=fw)
-        if smooth_frame_iters:
-            fr = smooth_frames(fr, duv.faces, fw, smooth_frame_iters)
+        fr, fw = _atlas_frames(mesh, duv, smooth_normal_iters, smooth_frame_iters)
         n_fold = int(len(np.unique(fw)) - len(np.unique(mesh.weld[vm])))
         if n_fold:
             notes.append(f"{n_fold} vertices lie on a chart cut along a fold (> 90°): each side keeps its own frame")
@@ -468,22 +476,38 @@ def deformation_frames(mesh, duv, frame_uv: str = "auto", smooth_normal_iters: i
 # parts.materials kinds that move rigidly (the jaw carries the lower teeth, gums and tongue; the
 # skull the upper): their maps hold displacement in the model axes (displacement_frames)
 RIGID_KINDS = ("teeth", "gums", "tongue")
+# the displacement frames of an atlas package: normals smoothed 32 times, T 40 times (the
+# shading frame: 2 and 20), but on the eyes' own parts (kind eye: the iris's cone)
+DISP_SMOOTH = (32, 40)
+LIGHT_KINDS = ("eye",)
 
 
-def displacement_frames(mesh, vm, fr) -> tuple[tuple, np.ndarray]:
-    """The frames the maps hold displacement in, at the package vertices `vm`: the surface
-    frames `fr` (the same tuple when nothing is rigid), but the model axes (T = +X, B = +Y,
-    N = +Z) on the mouth's rigid parts; and which vertices those are. A tooth, a gum ridge curves within a texel: at ICT 256²
+def displacement_frames(mesh, duv, fr, frame_uv: str = "auto") -> tuple[tuple, np.ndarray]:
+    """The frames the maps hold displacement in, at the package vertices `duv.vmap`: in an
+    atlas package the surface frames smoothed further than the shading frames `fr`
+    (DISP_SMOOTH; `fr` itself on the eyes), else `fr`; the model axes (T = +X, B = +Y, N = +Z)
+    on the mouth's rigid parts; and which vertices those are. Where a lid margin, a lip corner
+    or a nostril curves within a texel, neighbours that share texels turn their frames apart
+    and one texel cannot hold both tangent-space values: smoother frames turn less between
+    them (ICT 256²: median rel max 5.05 -> 3.66%, worst 47 -> 9%). The shading normal keeps
+    its creases. A tooth, a gum ridge curves within a texel: at ICT 256²
     vertices that share texels have surface frames up to 160° apart, so one rigid motion (the
     same model-space displacement at all of them) asks one texel for opposite tangent-space
     values (jawOpen: 51% error at a tooth). In one frame for the whole part it is one smooth
     field. The runtime displaces in these (_DNORMAL, _DTANGENT) and shades with NORMAL."""
     from .parts.materials import kind_of
 
-    rigid = np.isin([kind_of(p) for p in mesh.parts], RIGID_KINDS)[mesh.vertex_part()[vm]]
+    vm = duv.vmap
+    kinds = np.array([kind_of(p) for p in mesh.parts] + ["skin"])[mesh.vertex_part()[vm]]
+    rigid = np.isin(kinds, RIGID_KINDS)
+    out = fr
+    if duv.attribute == "TEXCOORD_1" and frame_uv != "texcoord0" and DISP_SMOOTH:
+        smooth, _ = _atlas_frames(mesh, duv, *DISP_SMOOTH)
+        light = np.isin(kinds, LIGHT_KINDS)
+        out = tuple(np.where(light[:, None] if a.ndim == 2 else light, a, b) for a, b in zip(fr, smooth))
     if not rigid.any():
-        return fr, rigid
-    T, B, N, w = (np.array(a, dtype=np.float64) for a in fr)
+        return out, rigid
+    T, B, N, w = (np.array(a, dtype=np.float64) for a in out)
     T[rigid], B[rigid], N[rigid], w[rigid] = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), 1.0
     return (T, B, N, w), rigid
 

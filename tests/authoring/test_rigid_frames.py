@@ -37,7 +37,8 @@ def _sheet_and_tooth():
 @pytest.fixture(scope="module")
 def baked(tmp_path_factory):
     """The same jaw-like source (the tooth turned rigidly, the sheet bent) baked at 16² with the
-    tooth in the model axes and, for comparison, in its surface frames (RIGID_KINDS emptied)."""
+    tooth in the model axes and, for comparison, everything in its shading frame (RIGID_KINDS
+    and DISP_SMOOTH emptied: the package before the displacement frame)."""
     mesh, ns = _sheet_and_tooth()
     d = np.zeros_like(mesh.positions)
     d[:ns, 2] = 0.1 * np.sin(3 * mesh.positions[:ns, 0])
@@ -50,6 +51,8 @@ def baked(tmp_path_factory):
         pkg = tmp_path_factory.mktemp(label) / "t.facepkg"
         with pytest.MonkeyPatch.context() as mp:
             mp.setattr(bk, "RIGID_KINDS", kinds)
+            if not kinds:
+                mp.setattr(bk, "DISP_SMOOTH", ())
             out[label] = (pkg, bk.bake_package(mesh, [("jaw", d, {})], pkg, map_size=16, validate=False,
                                                parts="off", wrinkles="off"))
     return mesh, ns, d, out
@@ -61,10 +64,10 @@ def test_rigid_part_displaces_in_the_model_axes(baked):
     attrs, _, _ = read_glb(pkg / "geometry/lod0.glb")
     tooth = attrs["_MATERIAL"] == 1 if "_MATERIAL" in attrs else norm3(attrs["POSITION"] - [0.5, 0.5, -0.3]) < 0.06
     assert tooth.any() and (~tooth).any()
-    # the tooth: model axes; the skin: its shading frame; NORMAL stays the surface's for shading
+    # the tooth: model axes; the skin: its surface frame, smoothed further than the shading
+    # frame (bake.DISP_SMOOTH); NORMAL stays the surface's for shading
     assert np.allclose(attrs["_DNORMAL"][tooth], [0, 0, 1]) and np.allclose(attrs["_DTANGENT"][tooth], [1, 0, 0, 1])
-    assert np.allclose(attrs["_DNORMAL"][~tooth], attrs["NORMAL"][~tooth])
-    assert np.allclose(attrs["_DTANGENT"][~tooth], attrs["TANGENT"][~tooth])
+    assert (np.einsum("ij,ij->i", attrs["_DNORMAL"][~tooth], attrs["NORMAL"][~tooth]) > 0.7).all()
     assert np.abs(attrs["NORMAL"][tooth] @ [0, 0, 1]).min() < 0.5
     # read back as the runtime does (the displacement frame), against the source: the stored error
     rgba, _ = read_map(pkg / "maps/jaw.exr")
