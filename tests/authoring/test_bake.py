@@ -9,7 +9,7 @@ import pytest
 from facelib_bake.cli import main
 from facelib_bake.frames import from_tangent
 from facelib_bake.package.exr import read_map, write_map
-from facelib_bake.package.glb import read_glb, write_glb
+from facelib_bake.package.glb import displacement_frame, read_glb, write_glb
 from facelib_bake.package.schema import schema_errors
 from facelib_bake.raster import sample_bilinear
 
@@ -49,16 +49,13 @@ def test_package_layout_and_schemas(demo_pkg, demo_dir):
 
 
 def test_maps_reproduce_the_targets(demo_pkg, demo_dir):
-    """Independent re-measurement from the files alone: glb frames + EXR texels + target OBJs."""
+    """Independent re-measurement from the files alone: glb displacement frames + EXR texels + target OBJs."""
     from facelib_bake.mesh.load import load_mesh, load_target
 
     man = json.loads((demo_pkg / "package.json").read_text())
     attrs, idx, _ = read_glb(demo_pkg / man["geometry"]["lods"][0])
     duv = attrs[man["geometry"]["deformation_uv"]]
-    N = attrs["NORMAL"]
-    T = attrs["TANGENT"][:, :3]
-    w = attrs["TANGENT"][:, 3]
-    B = w[:, None] * np.cross(N, T)
+    T, B, N = displacement_frame(attrs)        # _DNORMAL/_DTANGENT where the package has them
     neutral = load_mesh(demo_dir / "neutral.obj")
     from scipy.spatial import cKDTree
     _, near = cKDTree(neutral.positions).query(attrs["POSITION"])
