@@ -40,6 +40,13 @@ MOTION_RANGE = (0.15, 4.0)  # a chart's texel area, x its vertex-density share, 
 ACTIVE_GAIN = 0.5
 ACTIVE_RATIO = 1.0
 TIGHTER = 1                 # texels less padding than asked, the charts then pulled apart where footprints meet
+RELOCATE_AFTER, RELOCATE_EXT = 10, 8.0   # _pull_apart: rounds before a chart this small (texels) that still meets moves
+# slits of the kept layout (_slit_gaps): room asked for, the largest growth, the fill assumed
+# to turn area into texels, the rings apart and the motion difference that make two vertices
+# a slit's sides; new charts whose motion changes faster than STEEP_NEW of the peak per texel
+# grow (at most STEEP_MAX x)
+SLIT_TEXELS, SLIT_MAX, SLIT_FILL, SLIT_RINGS, SLIT_MOTION = 3.0, 2.0, 0.55, 4, 0.25
+STEEP_NEW, STEEP_MAX = 0.3, 2.0
 
 
 @dataclass
@@ -131,7 +138,7 @@ def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None 
     keep_big = layout != "xatlas" and big >= 0 and own_layout_ok(mesh, group_faces[big], size)
     act = motion_activity(mesh, disp)
     ref = float(np.median(act[np.unique(mesh.faces[np.concatenate(group_faces)])])) if act is not None else 0.0
-    sub_faces, sub_names, kept, n_patches = [], [], [], 0
+    sub_faces, sub_names, kept, layout_main, n_patches = [], [], [], [], 0
     for i, (name, fi) in enumerate(zip(groups, group_faces)):
         k = keep_big and i == big
         f = mesh.faces[fi]
@@ -140,24 +147,73 @@ def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None 
         else:
             area = 0.5 * np.linalg.norm(np.cross(mesh.positions[f[:, 1]] - mesh.positions[f[:, 0]],
                                                  mesh.positions[f[:, 2]] - mesh.positions[f[:, 0]]), axis=1)
-        subs = [s_ for s_ in _dense_patches(mesh, fi, area, act, ref) if len(s_)]
+        subs = [(s_, j > 0) for j, s_ in enumerate(_dense_patches(mesh, fi, area, act, ref)) if len(s_)]
         if k:   # each UV island of the artist's layout is scaled on its own (ICT: the face, the neck and scalp ring)
-            subs = [c for s_ in subs for c in _uv_islands(mesh, s_)]
+            subs = [(c, p_) for s_, p_ in subs for c in _uv_islands(mesh, s_)]
         n_patches += len(subs) - 1
-        sub_faces += subs
+        sub_faces += [s_ for s_, _ in subs]
         sub_names += [name] * len(subs)
         kept += [k] * len(subs)
+        layout_main += [k and not p_ for _, p_ in subs]
     group_faces = sub_faces
     gen = [i for i, k in enumerate(kept) if not k]
     charts = [None] * len(group_faces)
     for i, c in zip(gen, _density_charts(mesh, [group_faces[i] for i in gen], disp, act, ref) if gen else []):
         charts[i] = c
     for i in (i for i, k in enumerate(kept) if k):
-        f = mesh.faces[group_faces[i]]
-        ids, local = np.unique(f, return_inverse=True)
-        uv = mesh.uv[ids] - np.floor(mesh.uv[f].reshape(-1, 2).min(0))
-        local = local.reshape(-1, 3)
-        charts[i] = (ids, local, uv * _density_scale(uv, local) * _motion_factor(ids, act, ref) ** 0.5)
+        charts[i] = _kept_chart(mesh, group_faces[i], act, ref)
+    n_slits = 0
+    if keep_big and disp is not None:
+        # slits of the kept layout (the artist draws a lid's fold and the lip rolls narrow):
+        # vertices that move differently, far apart on the mesh but under SLIT_TEXELS texels
+        # apart in the atlas, are cut out with their rings as charts of their own, scaled up
+        # until the slit has that room (xatlas charts open their slits by their 3D gap)
+        kidx = [i for i, k in enumerate(kept) if k]
+        peak = np.maximum(np.linalg.norm(disp, axis=2).max(1), 1e-30)
+
+        def texels_per_unit(cs):       # foreseen: a SLIT_FILL packing of these charts' area
+            return (SLIT_FILL * size[0] * size[1] / max(sum(float(np.abs(_uv_area(u, f_)).sum())
+                                                            for _, f_, u in cs), 1e-30)) ** 0.5
+        k = texels_per_unit(charts)
+        from ..bake import RIGID_KINDS
+        from ..parts.materials import kind_of
+        for i in [i for i in gen if kind_of(sub_names[i]) not in RIGID_KINDS]:
+            # a new chart whose motion is steep (the iris's pupil ring) grows as a whole; not
+            # on the rigid parts (their maps hold one rigid motion in the model axes; grown,
+            # ICT 256² jawForward went 12% -> 43-49% rel max at every layout tried)
+            vm_, idx_, uv_ = charts[i]
+            st = _steepness(vm_, idx_, uv_, disp, peak)
+            lab = chart_ids(idx_, len(vm_))
+            for c in np.unique(lab[st > STEEP_NEW * k]):
+                v = lab == c
+                mid = uv_[v].mean(0)
+                uv_[v] = mid + (uv_[v] - mid) * min(float(np.percentile(st[v], 90)) / (STEEP_NEW * k), STEEP_MAX)
+        k_at = texels_per_unit(charts)
+        new_faces_, new_charts = [], []
+        for i in [i for i in kidx if layout_main[i] and SLIT_TEXELS > 0]:   # the artist's layout, not its crowded patches
+            gap = _slit_gaps(*charts[i], disp, peak, k_at)
+            if not np.isfinite(gap).any():
+                continue
+            ids = charts[i][0]
+            sc = _chart_scale(mesh, charts[i])
+            f = mesh.faces[group_faces[i]]
+            cut = np.isin(f, ids[np.isfinite(gap)]).any(1)
+            pieces = [c for s_ in _dense_patches(mesh, group_faces[i], np.ones(len(f)), cut=cut, ratio=0.0)
+                      if len(s_) for c in _uv_islands(mesh, s_)]
+            for s_ in pieces:
+                g = gap[np.isin(ids, mesh.faces[s_])]
+                grow = min(SLIT_TEXELS / float(g.min()), SLIT_MAX) if np.isfinite(g).any() else 1.0
+                new_faces_.append(s_)
+                new_charts.append(_kept_chart(mesh, s_, act, ref, sc * grow))
+                n_slits += grow > 1.0
+            group_faces[i] = None
+        if new_faces_:
+            rest = [i for i in range(len(group_faces)) if group_faces[i] is not None]
+            n_patches += len(new_faces_) - (len(group_faces) - len(rest))
+            group_faces = [group_faces[i] for i in rest] + new_faces_
+            charts = [charts[i] for i in rest] + new_charts
+            sub_names = [sub_names[i] for i in rest] + [groups[big]] * len(new_faces_)
+            kept = [kept[i] for i in rest] + [True] * len(new_faces_)
     packed = _pack_uv_charts(charts, size, padding)
     vmap_parts, uv_parts, new_faces = [], [], mesh.faces.copy()
     offset = 0
@@ -181,7 +237,8 @@ def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None 
               f". The moving faces of the deforming parts ({', '.join(deform_parts)}) are packed into a TEXCOORD_1 atlas "
               f"(xatlas packing, padding {padding} texels; the artist's layout kept for "
               + (groups[big] if keep_big else "no part") + ", new xatlas charts for the others; "
-              f"{n_patches} crowded patches (eye corners, lid slits) cut out as charts of their own; every chart "
+              f"{n_patches} crowded patches (eye corners, lid slits) cut out as charts of their own, {n_slits} of them "
+              "around slits of the kept layout grown to give the slit room; every chart "
               "scaled to a common vertex density); the other faces are static (_DEFORM = 0); TEXCOORD_0 is kept "
               "for colour and normal maps")
     return DeformUV("TEXCOORD_1", vmap, new_faces, uv_all, deform, reason, problems)
@@ -207,12 +264,13 @@ def own_layout_ok(mesh, fi: np.ndarray, size) -> bool:
 
 
 def _dense_patches(mesh, fi: np.ndarray, area: np.ndarray, activity: np.ndarray | None = None, ref: float = 0.0,
-                   ratio: float = 0.1, grow: int = 2) -> list[np.ndarray]:
+                   ratio: float = 0.1, grow: int = 2, cut: np.ndarray | None = None) -> list[np.ndarray]:
     """Split faces `fi` into the main set and the patches where vertices crowd (triangles
     whose `area`, UV or 3D, is under `ratio` of the median, that ratio raised by how much
     more the triangle moves than the atlas's median vertex (`activity`, `ref`): eye corners,
     lid slits, the corners of the mouth where the lip rings converge; grown by `grow`
-    rings): each patch is charted and scaled on its own, by its own motion.
+    rings): each patch is charted and scaled on its own, by its own motion. `cut`: faces
+    (bool over `fi`) cut out besides (the kept layout's slits).
     Returns [main faces, patch faces...] as indices into mesh.faces."""
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
@@ -222,6 +280,8 @@ def _dense_patches(mesh, fi: np.ndarray, area: np.ndarray, activity: np.ndarray 
     if activity is not None and ref > 0:
         lim = ratio * np.clip(ACTIVE_GAIN * activity[f].max(1) / ref, 1.0, ACTIVE_RATIO / ratio)
     dense = area < lim * float(np.median(area))
+    if cut is not None:
+        dense |= cut
     if not dense.any():
         return [fi]
     nv = mesh.n_vertices
@@ -237,6 +297,74 @@ def _dense_patches(mesh, fi: np.ndarray, area: np.ndarray, activity: np.ndarray 
     main = fi[~dense]
     patches = [fi[idx[lab == k]] for k in range(n)]
     return [main] + patches
+
+
+def _kept_chart(mesh, fi: np.ndarray, act, ref: float, scale: float | None = None):
+    """(ids, faces, uv) of faces `fi` in the artist's layout, scaled to the common vertex
+    density times the motion factor, or by `scale`."""
+    f = mesh.faces[fi]
+    ids, local = np.unique(f, return_inverse=True)
+    uv = mesh.uv[ids] - np.floor(mesh.uv[f].reshape(-1, 2).min(0))
+    local = local.reshape(-1, 3)
+    if scale is None:
+        scale = _density_scale(uv, local) * _motion_factor(ids, act, ref) ** 0.5
+    return ids, local, uv * scale
+
+
+def _chart_scale(mesh, chart) -> float:
+    """The scale of a kept chart (ids, faces, uv) against the artist's UVs."""
+    ids, _, uv = chart
+    return float(np.ptp(uv, axis=0).max() / max(float(np.ptp(mesh.uv[ids], axis=0).max()), 1e-30))
+
+
+def _steepness(ids, local, uv, disp: np.ndarray, peak: np.ndarray) -> np.ndarray:
+    """(n,) per vertex of a chart group (ids, faces, uv): how steeply the motion changes
+    across the layout, the largest over its edges and the shapes of |d(a) - d(b)| / peak
+    over the edge's UV length (per unit of uv): a bilinear map follows a field that changes
+    by a fraction of the peak per texel, not a whole peak (the iris's pupil ring, a lid's
+    fold drawn narrow by the artist)."""
+    e = np.unique(np.sort(np.concatenate([local[:, [0, 1]], local[:, [1, 2]], local[:, [2, 0]]]), 1), axis=0)
+    dd = np.zeros(len(e))
+    for s0 in range(0, len(e), 8192):
+        q = ids[e[s0:s0 + 8192]]
+        dd[s0:s0 + 8192] = (np.linalg.norm(disp[:, q[:, 0]] - disp[:, q[:, 1]], axis=2) / peak[:, None]).max(0)
+    st = dd / np.maximum(np.linalg.norm(uv[e[:, 0]] - uv[e[:, 1]], axis=1), 1e-12)
+    out = np.zeros(len(ids))
+    np.maximum.at(out, e[:, 0], st)
+    np.maximum.at(out, e[:, 1], st)
+    return out
+
+
+def _slit_gaps(ids, local, uv, disp: np.ndarray, peak: np.ndarray, k: float) -> np.ndarray:
+    """(n,) per vertex of a kept chart (ids, faces, uv; uv x k in texels): the distance in
+    texels to the nearest vertex of the same chart under SLIT_TEXELS away that is more than
+    SLIT_RINGS edges away on the mesh and moves differently (by more than SLIT_MOTION of a
+    shape's largest displacement `peak`, in some shape): a slit's other side; inf if none."""
+    import scipy.sparse as sp
+    from scipy.spatial import cKDTree
+
+    n = len(ids)
+    gap = np.full(n, np.inf)
+    p = cKDTree(uv * k).query_pairs(SLIT_TEXELS, output_type="ndarray")
+    if not len(p):
+        return gap
+    e = np.r_[local[:, 0], local[:, 1], local[:, 2]], np.r_[local[:, 1], local[:, 2], local[:, 0]]
+    a = sp.csr_matrix((np.ones(len(e[0]), np.float32), e), shape=(n, n))
+    a = ((a + a.T + sp.identity(n, np.float32, format="csr")) > 0).astype(np.float32)
+    near = a
+    for _ in range(SLIT_RINGS - 1):
+        near = ((near @ a) > 0).astype(np.float32)
+    near = near.tocoo()
+    p = p[~np.isin(p[:, 0].astype(np.int64) * n + p[:, 1], near.row.astype(np.int64) * n + near.col)]
+    dd = np.zeros(len(p))
+    for s0 in range(0, len(p), 8192):
+        q = ids[p[s0:s0 + 8192]]
+        dd[s0:s0 + 8192] = (np.linalg.norm(disp[:, q[:, 0]] - disp[:, q[:, 1]], axis=2) / peak[:, None]).max(0)
+    p = p[dd > SLIT_MOTION]
+    dist = np.maximum(np.linalg.norm(uv[p[:, 0]] - uv[p[:, 1]], axis=1) * k, 1e-3)
+    np.minimum.at(gap, p[:, 0], dist)
+    np.minimum.at(gap, p[:, 1], dist)
+    return gap
 
 
 def _uv_islands(mesh, fi: np.ndarray) -> list[np.ndarray]:
@@ -432,7 +560,8 @@ def _pull_apart(uv, faces, size, step: float = 0.75, rounds: int = 40) -> bool:
     nc = int(lab.max()) + 1 if len(lab) else 0
     lab_f = lab[faces[:, 0]]
     scale = np.array([W, H], float)
-    for _ in range(rounds):
+    for r in range(rounds):
+        placed = np.zeros(0, np.int64)       # texels taken this round by relocated charts
         ids = np.concatenate([bilinear_weights(uv[used], size)[0], bilinear_weights(uv[faces].mean(1), size)[0]])
         ids = ids.ravel()
         who = np.repeat(np.r_[lab[used], lab_f], 4)
@@ -455,9 +584,23 @@ def _pull_apart(uv, faces, size, step: float = 0.75, rounds: int = 40) -> bool:
         ext = (hi - lo).max(1)
         meet = meet[np.lexsort((ext[meet[:, 1]], meet[:, 0]))]
         first = np.r_[True, meet[1:, 0] != meet[:-1, 0]] | (ext[meet[:, 1]] <= 4 * step)   # tiny ones all step
+        late = r >= RELOCATE_AFTER
         for c in np.unique(meet[first, 1]):
             v = np.flatnonzero(lab == c)
             mid = 0.5 * (lo[c] + hi[c])
+            if late and ext[c] <= RELOCATE_EXT:
+                # still meeting after RELOCATE_AFTER rounds (small charts bouncing between
+                # neighbours, or pinned to the atlas's edge): move it to free texels instead
+                mine = who == c
+                occ = np.zeros(W * H, bool)
+                occ[ids[~mine]] = True
+                occ[placed] = True
+                to = _free_spot(occ.reshape(H, W), lo[c], hi[c])
+                if to is not None:
+                    uv[v] += (to - lo[c]) / scale
+                    ids_c, _ = bilinear_weights(uv[v], size)
+                    placed = np.r_[placed, ids_c.ravel()]
+                    continue
             if ext[c] > 4 * step:
                 uv[v] = (mid + (uv[v] * scale - mid) * (1.0 - 2 * step / ext[c])) / scale
             else:
@@ -467,6 +610,27 @@ def _pull_apart(uv, faces, size, step: float = 0.75, rounds: int = 40) -> bool:
                 mv -= np.minimum(lo[c] + mv, 0.0) + np.maximum(hi[c] + mv - scale, 0.0)   # stay on the atlas
                 uv[v] += mv / scale
     return False
+
+
+def _free_spot(occ: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """Where to move a chart whose box (texel coords, v up) is lo..hi so that its bilinear
+    footprint reads only free texels: the new lo nearest the old one, or None when the atlas
+    has no such place. occ: (H, W) texels other footprints read, row 0 at the top."""
+    H, W = occ.shape
+    ext = hi - lo
+    bw, bh = int(np.ceil(ext[0] + 0.02)) + 2, int(np.ceil(ext[1] + 0.02)) + 2   # texels the footprint spans
+    if bw > W or bh > H:
+        return None
+    s = np.zeros((H + 1, W + 1), np.int64)
+    s[1:, 1:] = np.cumsum(np.cumsum(occ, 0), 1)
+    box = s[bh:, bw:] - s[:-bh, bw:] - s[bh:, :-bw] + s[:-bh, :-bw]   # occupied texels of the box at (row, col)
+    rows, cols = np.nonzero(box == 0)
+    if not len(rows):
+        return None
+    # footprint columns floor(x - 0.5) .. floor(x - 0.5) + 1: lo 0.51 into the box's first texel
+    x, y = cols + 0.51, H - (rows + bh) + 0.51
+    k = int(np.argmin((x - lo[0]) ** 2 + (y - lo[1]) ** 2))
+    return np.array([x[k], y[k]])
 
 
 def _atlas_groups(mesh, deform_parts, disp, threshold: float = 1e-6):
