@@ -47,6 +47,7 @@ RELOCATE_AFTER, RELOCATE_EXT = 10, 8.0   # _pull_apart: rounds before a chart th
 # grow (at most STEEP_MAX x)
 SLIT_TEXELS, SLIT_MAX, SLIT_FILL, SLIT_RINGS, SLIT_MOTION = 3.0, 2.0, 0.55, 4, 0.25
 STEEP_NEW, STEEP_MAX = 0.3, 2.0
+SLIT_MIN_SIZE = 128         # map size (texels) from which the slit and steep rules apply
 
 
 @dataclass
@@ -163,7 +164,9 @@ def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None 
     for i in (i for i, k in enumerate(kept) if k):
         charts[i] = _kept_chart(mesh, group_faces[i], act, ref)
     n_slits = 0
-    if keep_big and disp is not None:
+    # below SLIT_MIN_SIZE² the room a slit or a steep chart is given costs every other chart more
+    # than it gains (the default face at 64²: jawOpen 54% rel max with them, inside the 25% bound without)
+    if keep_big and disp is not None and min(size) >= SLIT_MIN_SIZE:
         # slits of the kept layout (the artist draws a lid's fold and the lip rolls narrow):
         # vertices that move differently, far apart on the mesh but under SLIT_TEXELS texels
         # apart in the atlas, are cut out with their rings as charts of their own, scaled up
