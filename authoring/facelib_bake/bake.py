@@ -22,6 +22,7 @@ from .package.exr import DTYPES, write_map
 from .package.glb import write_glb
 from .package.schema import schema_errors
 from .package.write import PackageWriter
+from .parts.materials import RIGID_KINDS, kind_of
 from .raster import TexelFit, bilinear_weights, dilate_ring, fit_domain, footprint_mask
 from .textures import default_albedo_png, texture_sources, write_textures
 from .uv.deform_atlas import deformation_uv
@@ -473,9 +474,6 @@ def deformation_frames(mesh, duv, frame_uv: str = "auto", smooth_normal_iters: i
     return fr, notes
 
 
-# parts.materials kinds that move rigidly (the jaw carries the lower teeth, gums and tongue; the
-# skull the upper): their maps hold displacement in the model axes (displacement_frames)
-RIGID_KINDS = ("teeth", "gums", "tongue")
 # the displacement frames of an atlas package: normals smoothed 32 times, T 40 times (the
 # shading frame: 2 and 20), but on the eyes' own parts (kind eye: the iris's cone)
 DISP_SMOOTH = (32, 40)
@@ -495,8 +493,6 @@ def displacement_frames(mesh, duv, fr, frame_uv: str = "auto") -> tuple[tuple, n
     same model-space displacement at all of them) asks one texel for opposite tangent-space
     values (jawOpen: 51% error at a tooth). In one frame for the whole part it is one smooth
     field. The runtime displaces in these (_DNORMAL, _DTANGENT) and shades with NORMAL."""
-    from .parts.materials import kind_of
-
     vm = duv.vmap
     kinds = np.array([kind_of(p) for p in mesh.parts] + ["skin"])[mesh.vertex_part()[vm]]
     rigid = np.isin(kinds, RIGID_KINDS)

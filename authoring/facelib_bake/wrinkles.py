@@ -195,7 +195,7 @@ class WrinkleSynth:
 
     def __init__(self, spacing: float, mm_unit: float, skip: np.ndarray | None = None):
         self.spacing, self.mm_unit = spacing, mm_unit
-        self.skip = skip                 # (H, W) bool: texels that never wrinkle (teeth, gums: bake.RIGID_KINDS)
+        self.skip = skip                 # (H, W) bool: texels that never wrinkle (teeth, gums: parts.materials.RIGID_KINDS)
         self.comp, self.stre, self.shape = [], [], None
 
     def regions(self, rgba: np.ndarray) -> tuple[tuple, list, list]:

@@ -28,6 +28,10 @@ COLOUR = {"skin": (0.80, 0.60, 0.50), "eye": (0.92, 0.90, 0.86), "teeth": (0.93,
           "gums": (0.80, 0.42, 0.44), "tongue": (0.78, 0.38, 0.40), "mouth": (0.16, 0.05, 0.05),
           "lashes": (0.10, 0.07, 0.06), "hidden": (0.0, 0.0, 0.0)}
 IRIS = (0.30, 0.20, 0.11)
+# kinds that move rigidly (the jaw carries the lower teeth, gums and tongue; the skull the
+# upper): the bake holds their maps in the model axes (bake.displacement_frames) and the atlas
+# does not grow their charts (uv/deform_atlas)
+RIGID_KINDS = ("teeth", "gums", "tongue")
 
 
 def kind_of(part: str) -> str:

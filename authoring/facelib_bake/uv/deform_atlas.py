@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..parts.materials import RIGID_KINDS, kind_of
 from ..raster import bilinear_weights, coverage_count
 
 DENSITY_FLOOR = 0.25        # a chart's unit triangle is at least this x its median one (a sliver cannot blow it up)
@@ -178,8 +179,6 @@ def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None 
             return (SLIT_FILL * size[0] * size[1] / max(sum(float(np.abs(_uv_area(u, f_)).sum())
                                                             for _, f_, u in cs), 1e-30)) ** 0.5
         k = texels_per_unit(charts)
-        from ..bake import RIGID_KINDS
-        from ..parts.materials import kind_of
         for i in [i for i in gen if kind_of(sub_names[i]) not in RIGID_KINDS]:
             # a new chart whose motion is steep (the iris's pupil ring) grows as a whole; not
             # on the rigid parts (their maps hold one rigid motion in the model axes; grown,
