@@ -27,6 +27,10 @@ struct fl_visible {
     GLuint packed_buf;                             /* the displaced vertices as 2 RGBA32F texels each: position, normal */
     float *packed;
     uint32_t packed_n;
+    /* where the shading and the copy run when the CPU drew the ids: per 16 rows of the covered box
+     * the box of the ids there (x0, y0, x1, y1), each drawn scissored; none: the whole box */
+    int (*rect)[4];
+    int rect_cap, rect_n;
     fl_pass_variants id_prog, shade_prog;
     fl_gl_cached_program copy;
     /* texture space (fl_visible_irradiance): the deformation UV's layout never changes, so its
@@ -44,7 +48,7 @@ struct fl_visible {
 /* the pass's cpu_bytes follow what v holds now: the raster, the IBO copies, the repacked vertices */
 static void account(fl_pass *p, fl_visible *v)
 {
-    size_t b = sizeof *v + fl_raster_bytes(v->raster) + (size_t)v->packed_n * 8 * sizeof(float);
+    size_t b = sizeof *v + fl_raster_bytes(v->raster) + (size_t)v->packed_n * 8 * sizeof(float) + (size_t)v->rect_cap * sizeof *v->rect;
     for (int i = 0; i < FL_MAX_LODS; i++) b += (size_t)v->index_count[i] * 4;
     p->cpu_bytes = p->cpu_bytes - v->counted + b;
     v->counted = b;
@@ -85,6 +89,7 @@ void fl_visible_release(fl_pass *p, fl_visible **vp)
     }
     if (v->packed_buf) flgl.DeleteBuffers(1, &v->packed_buf);
     free(v->packed);
+    free(v->rect);
     p->cpu_bytes -= v->counted;
     GLuint t[3] = {v->tbo_static, v->tbo_index, v->tbo_displaced};
     flgl.DeleteTextures(3, t);
@@ -256,11 +261,12 @@ static void bind_point(GLuint prog, const fl_visible *v, const fl_frame *fr, GLu
     flgl.Uniform2f(flgl.GetUniformLocation(prog, "u_size"), (float)w, (float)h);
 }
 
-/* One quad over the covered pixels (fl_pass_covered_begin), then unbind. */
-static fl_status draw_covered(int units)
+/* One quad over the covered pixels (fl_pass_covered_begin), or over v's boxes, then unbind. */
+static fl_status draw_rects(const fl_visible *v, int ox, int oy);
+static fl_status draw_covered(int units, const fl_visible *rects)
 {
     fl_pass_covered_begin();
-    fl_status st = fl_gl_quad_draw();
+    fl_status st = draw_rects(rects, 0, 0);
     fl_pass_covered_end();
     for (int u = 1; u <= 3; u++) {
         flgl.ActiveTexture(GL_TEXTURE0 + (GLenum)u);
@@ -323,6 +329,53 @@ static fl_status cpu_ids(fl_visible *v, const fl_frame *fr, int w, int h, int *d
     return fl_gl_check("visibility: upload");
 }
 
+/* The ids' boxes per 16 rows of box (rows of 4: llvmpipe's blocks are 4×4). On ICT Medium at
+ * 512² the face covers 81k pixels of its box's 124k and these 85k: the copy runs every pixel it is
+ * drawn over and the shading every 4×4 block, so both follow. (Narrower spans drawn as quads cost
+ * more: llvmpipe shades a block once per triangle that touches it, and each quad's diagonal
+ * crosses every block of its rows.) */
+static fl_status build_rects(fl_visible *v, const int box[4], int w)
+{
+    int groups = (box[3] >> 4) - (box[1] >> 4) + 1;
+    if (v->rect_cap < groups) {
+        void *n = realloc(v->rect, (size_t)groups * sizeof *v->rect);
+        if (!n) return fl_fail(FL_E_NOMEM, "visibility: out of memory (spans)");
+        v->rect = n, v->rect_cap = groups;
+    }
+    const uint32_t *id = fl_raster_id_px(v->raster);
+    v->rect_n = 0;
+    for (int g = box[1] >> 4; g <= box[3] >> 4; g++) {
+        int y0 = g * 16 > box[1] ? g * 16 : box[1], y1 = g * 16 + 15 < box[3] ? g * 16 + 15 : box[3];
+        int x0 = box[2] + 1, x1 = box[0] - 1;
+        for (int y = y0; y <= y1; y++) {   /* the columns outside what the rows above gave */
+            const uint32_t *row = id + (size_t)y * (size_t)w;
+            int a = box[0], b = box[2];
+            while (a < x0 && a <= box[2] && !row[a]) a++;
+            if (a < x0 && a <= box[2]) x0 = a;
+            while (b > x1 && b >= box[0] && !row[b]) b--;
+            if (b > x1 && b >= box[0]) x1 = b;
+        }
+        if (x0 > x1) continue;
+        int *o = v->rect[v->rect_n++];
+        o[0] = x0, o[1] = y0, o[2] = x1, o[3] = y1;
+    }
+    return FL_OK;
+}
+
+/* A pass over the viewport at (ox, oy): once, or scissored to each of v's boxes */
+static fl_status draw_rects(const fl_visible *v, int ox, int oy)
+{
+    fl_status st = FL_OK;
+    if (!v || !v->rect_n) return fl_gl_quad_draw();
+    for (int i = 0; i < v->rect_n && !st; i++) {
+        const int *r = v->rect[i];
+        flgl.Enable(GL_SCISSOR_TEST);
+        flgl.Scissor(ox + r[0], oy + r[1], r[2] - r[0] + 1, r[3] - r[1] + 1);
+        st = fl_gl_quad_draw();
+    }
+    return st;
+}
+
 /* Draws after this only where box is (the face's pixels; x0 > x1: no box), at origin (ox, oy). */
 static void scissor(const int box[4], int ox, int oy)
 {
@@ -348,7 +401,7 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
     if (!st) st = fl_pass_program_variant(&v->shade_prog, 0, "final (visibility)", "quad.vert", "final_visible.frag", defines, &shade);
     if (!st) st = fl_gl_cached(&v->copy, "visibility copy", "quad.vert", "visible_copy.frag");
     if (st) return st;
-    /* 1: ids and depth (on the CPU under llvmpipe, then only the face's box is shaded and copied) */
+    /* 1: ids and depth (on the CPU under llvmpipe, then only the ids' boxes per 16 rows are shaded and copied) */
     int cpu = 0, box[4] = {1, 1, 0, 0};
     st = cpu_ids(v, fr, w, h, &cpu, box);
     account(p, v);
@@ -358,6 +411,8 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
         begin_ids(v->fbo_id, w, h, GL_LESS, id_prog);
         if ((st = draw_ids(fr, id_prog))) return st;
     }
+    v->rect_n = 0;
+    if (cpu && (st = build_rects(v, box, w))) return st;
     GLint scissor_on = 0, scissor_box[4];
     flgl.GetIntegerv(GL_SCISSOR_TEST, &scissor_on);
     flgl.GetIntegerv(GL_SCISSOR_BOX, scissor_box);
@@ -376,7 +431,7 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
     fl_pass_lights(shade, fr);
     material_table(shade, fr);
     flgl.Uniform1f(flgl.GetUniformLocation(shade, "u_exposure"), fr->opt->exposure);
-    st = draw_covered(9 + FL_SURFACE_UNITS);
+    st = draw_covered(9 + FL_SURFACE_UNITS, v);
     if (st) return st;
     /* 3: into the application's framebuffer */
     flgl.BindFramebuffer(GL_FRAMEBUFFER, (GLuint)fr->target_fbo);
@@ -389,7 +444,7 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
     fl_pass_bind(cp, "u_shaded", 0, v->shaded);
     fl_pass_bind(cp, "u_depth", 1, v->depth);
     flgl.Uniform2i(flgl.GetUniformLocation(cp, "u_origin"), fr->viewport[0], fr->viewport[1]);
-    st = fl_gl_quad_draw();
+    st = draw_rects(v, fr->viewport[0], fr->viewport[1]);
     fl_pass_unbind(2);
     if (scissor_on) flgl.Enable(GL_SCISSOR_TEST);
     else flgl.Disable(GL_SCISSOR_TEST);
@@ -437,5 +492,5 @@ fl_status fl_visible_irradiance(fl_pass *p, fl_visible **vp, fl_frame *fr, GLuin
     bind_point(prog, v, fr, v->uv_id, size, size);
     *coverage = v->uv_depth;
     account(p, v);
-    return draw_covered(4);   /* the caller bound its textures from unit 4 */
+    return draw_covered(4, NULL);   /* the caller bound its textures from unit 4 */
 }
