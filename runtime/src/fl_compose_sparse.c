@@ -28,6 +28,7 @@ enum { T = 8, TT = T * T, CH = 16 };   /* tile side, texels per tile, texels per
 #define MAPF_INDEX(f) ((f) & ~(HAS_A | Q16 | QZERO))
 #define QHEAD 12                          /* bytes of a quantised entry's steps and low ends (6 halves) */
 #define PAD 64                            /* halves after the data: a chunk's vector load may read past its texels */
+#define AHEAD 2048                        /* bytes the AVX-512 kernels prefetch ahead of the chunk they read */
 
 struct fl_sparse_maps {
     int w, h, n, tx, ty;      /* map size, map count, tiles across and down */
@@ -488,10 +489,15 @@ AVX512 void store_chunk_rows(float *row0, float *row1, __m512 r, __m512 g, __m51
     _mm512_storeu_ps(row1 + 16, _mm512_permutex2var_ps(rg1, q1, ba1));
 }
 
-/* one chunk of one entry: acc (3 channels) += a·(A·RGB) over the chunk's stored texels */
+/* one chunk of one entry: acc (3 channels) += a·(A·RGB) over the chunk's stored texels.
+ * Composition reads its data once, in order, and waits on memory: the kernel holds too few
+ * entries in flight for the hardware to fetch far enough ahead, so each chunk asks for the line
+ * AHEAD bytes on (ICT 256²/512², one core: ~0.75–0.9× the time; a prefetch never faults, so
+ * the end of the data needs no care). */
 AVX512 const uint16_t *add_chunk(const uint16_t *p, __mmask16 m, __m512 va, int alpha, __m512 *r, __m512 *g, __m512 *b)
 {
     int cnt = __builtin_popcount(m);
+    _mm_prefetch((const char *)p + AHEAD, _MM_HINT_T0);
     __m512 R = load_chunk(p, m), G = load_chunk(p + cnt, m), B = load_chunk(p + 2 * cnt, m);
     if (alpha) {
         __m512 A = load_chunk(p + 3 * cnt, m);
@@ -559,6 +565,7 @@ AVX512 const uint8_t *add_qchunk(const uint8_t *p, __mmask16 m, int wide, const 
                                  __m512 *g, __m512 *b)
 {
     const int step = CH << wide;
+    _mm_prefetch((const char *)p + AHEAD, _MM_HINT_T0);   /* as add_chunk */
     *r = _mm512_mask_add_ps(*r, m, *r, _mm512_fmadd_ps(vs[0], qload(p, wide), vo[0]));
     *g = _mm512_mask_add_ps(*g, m, *g, _mm512_fmadd_ps(vs[1], qload(p + step, wide), vo[1]));
     *b = _mm512_mask_add_ps(*b, m, *b, _mm512_fmadd_ps(vs[2], qload(p + 2 * step, wide), vo[2]));
