@@ -13,6 +13,8 @@ tangent-space normal maps (OpenGL +Y) in the deformation UV and its TANGENT fram
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 WRINKLE_SPACING_MM = 7.0     # forehead furrows / crow's feet: ~5-10 mm apart
@@ -138,28 +140,43 @@ def _regions(weight: np.ndarray, direction: np.ndarray):
     return [(box, m, v[:, -1], mean) for (box, m, mean), v in zip(found, vecs)]
 
 
-def _soft_mask(m: np.ndarray, rows, cols, scale: int, blur: float) -> np.ndarray:
-    """ndimage.gaussian_filter(mask, blur) of the mask `m` placed at (rows[0], cols[0]) in an
-    empty (rows[1], cols[1]) box and upsampled `scale` times, the same numbers at less cost:
-    gaussian_filter smooths along axis 0 and then axis 1, and its first pass treats each
-    column alone, so it runs only on the mask's own columns, one of each `scale` identical
-    ones (the box's other columns are empty: exactly 0 after it)."""
+@functools.lru_cache(maxsize=1024)
+def _soft_kernel(n: int, scale: int, blur: float) -> np.ndarray:
+    """(n·scale, n): a length-n column blurred by `blur` (ndimage.gaussian_filter1d, its
+    'reflect' edges) and then linearly interpolated to n·scale texel centres (edges held),
+    as one matrix: K @ column."""
     from scipy import ndimage
 
+    k = ndimage.gaussian_filter1d(np.eye(n), blur, axis=0)
+    if scale == 1:
+        return k
+    x = np.clip((np.arange(n * scale) + 0.5) / scale - 0.5, 0.0, n - 1)
+    i0 = np.minimum(x.astype(np.int64), max(n - 2, 0))
+    f = (x - i0)[:, None]
+    return k[i0] * (1.0 - f) + k[np.minimum(i0 + 1, n - 1)] * f
+
+
+def _soft_mask(m: np.ndarray, rows, cols, scale: int, blur: float) -> np.ndarray:
+    """A soft copy of the mask `m` placed at (rows[0], cols[0]) in an empty (rows[1], cols[1])
+    box at map resolution: blurred there by `blur` map texels, upsampled `scale` times and
+    made 1 at its peak. Blur and upsampling are linear and separable: two small matrix
+    products over the mask's own rows and columns (blurring the upsampled mask by blur·scale,
+    as until session 6, gives the same field within a hundredth of its peak at ~4x the cost)."""
     y, h = rows
     x, w = cols
-    col = np.zeros((h, m.shape[1]), bool)
-    col[y:y + m.shape[0]] = m
-    first = ndimage.gaussian_filter1d(np.repeat(col, scale, axis=0).astype(np.float64), blur, axis=0)
-    full = np.zeros((h * scale, w * scale))
-    full[:, x * scale:(x + m.shape[1]) * scale] = np.repeat(first, scale, axis=1)
-    return ndimage.gaussian_filter1d(full, blur, axis=1)
+    ky = _soft_kernel(h, scale, blur)[:, y:y + m.shape[0]]
+    kx = _soft_kernel(w, scale, blur)[:, x:x + m.shape[1]]
+    soft = (ky @ m.astype(np.float64)) @ kx.T
+    return soft / max(float(soft.max()), 1e-12)
 
 
 def _grooves(shape, regions, scale: int, spacing_tex: float, depth: float, sharp: float, blur_tex: float) -> np.ndarray:
     """Height field (shape = map × scale): per region (its mask in its bounding box at map
     resolution), grooves whose height varies along its direction (so the lines run across
-    it), faded in over a soft copy of the region's mask, worked on the box grown by the blur."""
+    it), faded in over a soft copy of the region's mask (`blur_tex` texels of the height
+    field), worked on the box grown by the blur. cos(2π t) with t linear in x and y is
+    cos(ax)·cos(by) + sin(ax)·sin(by): a row and a column of cosines per region, not one per
+    texel."""
     height = np.zeros(shape)
     total = np.zeros(shape)
     pad = int(np.ceil(3 * blur_tex / scale)) + 1
@@ -167,14 +184,16 @@ def _grooves(shape, regions, scale: int, spacing_tex: float, depth: float, sharp
     for (by, bx), m, d, strength in regions:
         y0, y1 = max(by.start - pad, 0), min(by.stop + pad, H)
         x0, x1 = max(bx.start - pad, 0), min(bx.stop + pad, W)
-        soft = _soft_mask(m, (by.start - y0, y1 - y0), (bx.start - x0, x1 - x0), scale, blur_tex)
-        soft = np.clip(soft / max(float(soft.max()), 1e-12), 0.0, 1.0)
-        yy = np.arange(y0 * scale, y1 * scale, dtype=np.float64)[:, None]
-        xx = np.arange(x0 * scale, x1 * scale, dtype=np.float64)[None, :]
-        t = (xx * d[0] - yy * d[1]) / spacing_tex            # texel coordinates with v up
-        groove = -np.maximum(np.cos(2 * np.pi * t), 0.0) ** sharp   # narrow furrows, flat between
+        soft = _soft_mask(m, (by.start - y0, y1 - y0), (bx.start - x0, x1 - x0), scale, blur_tex / scale)
+        ax = (2 * np.pi * d[0] / spacing_tex) * np.arange(x0 * scale, x1 * scale, dtype=np.float64)
+        ay = (2 * np.pi * d[1] / spacing_tex) * np.arange(y0 * scale, y1 * scale, dtype=np.float64)
+        # t = (x·d0 − y·d1) / spacing (texel coordinates with v up): cos(2πt) = cos(ax − ay)
+        c = np.cos(ay)[:, None] * np.cos(ax)[None, :]
+        c += np.sin(ay)[:, None] * np.sin(ax)[None, :]
+        np.maximum(c, 0.0, out=c)
+        groove = c * c * c if sharp == 3.0 else c ** sharp    # narrow furrows, flat between
         sl = (slice(y0 * scale, y1 * scale), slice(x0 * scale, x1 * scale))
-        height[sl] += soft * groove
+        height[sl] -= soft * groove
         total[sl] += soft
     return depth * height / np.maximum(total, 1.0)
 

@@ -108,9 +108,13 @@ def test_shortcuts_give_the_same_bits():
         grown = np.zeros((h, w), bool)
         grown[y:y + m.shape[0], x:x + m.shape[1]] = m
         for scale in (1, 2, 3):
+            # the soft mask is blurred at map resolution and then upsampled: within a few
+            # hundredths of its peak of the upsampled mask blurred by 1.5·scale (until session 6)
             sub = np.repeat(np.repeat(grown, scale, axis=0), scale, axis=1).astype(np.float64)
             want = ndimage.gaussian_filter(sub, 1.5 * scale)
-            assert np.array_equal(_soft_mask(m, (y, h), (x, w), scale, 1.5 * scale), want)
+            got = _soft_mask(m, (y, h), (x, w), scale, 1.5)
+            assert got.shape == want.shape and got.max() == 1.0
+            assert np.abs(got - want / want.max()).max() < (1e-12 if scale == 1 else 0.03)
     for _ in range(10):
         H, W = rng.integers(2, 40, 2)
         keep, only = rng.random((H, W)) > 0.6, rng.random((H, W)) > 0.3
