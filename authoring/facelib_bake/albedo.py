@@ -77,12 +77,18 @@ def _eye_dist(L: dict) -> float:
     return float(np.ptp(np.array(list(L.values()))[:, 0])) * 0.5 or 1.0
 
 
+RASTER_SCALE = 2     # the vertex colours are rasterised at size / 2 and upsampled (linear)
+
+
 def default_albedo(mesh, parts: list[str], landmarks: dict, size: int = 1024, seed: int = 5) -> np.ndarray:
-    """(size, size, 3) uint8, row 0 = the top (v = 1)."""
-    from .raster import dilate, rasterize
+    """(size, size, 3) uint8, row 0 = the top (v = 1). The colour varies smoothly (linearly
+    between vertices, feathered features), so it is rasterised at half the size and upsampled
+    linearly (ICT: 0.6 s, not 2.8 s at full size); the mottling is drawn at full size."""
+    from .raster import dilate, rasterize, upsample
 
     col = vertex_colours(mesh.positions, None, landmarks)
-    img = np.tile(SKIN, (size, size, 1)).astype(np.float64)
+    k = RASTER_SCALE if size % RASTER_SCALE == 0 and size >= 64 * RASTER_SCALE else 1
+    img = np.tile(SKIN, (size // k, size // k, 1)).astype(np.float64)
     if mesh.uv is not None:
         f = mesh.part_faces(parts)
         F = mesh.faces[f]
@@ -90,10 +96,11 @@ def default_albedo(mesh, parts: list[str], landmarks: dict, size: int = 1024, se
         uv = mesh.uv[F].copy()                                   # (T, 3, 2)
         uv -= np.floor(uv.min(axis=1, keepdims=True))
         flat_uv, flat_f = uv.reshape(-1, 2), np.arange(3 * len(F)).reshape(-1, 3)
-        ras, mask, _ = rasterize(flat_uv, flat_f, col[F].reshape(-1, 3), (size, size))
+        ras, mask, _ = rasterize(flat_uv, flat_f, col[F].reshape(-1, 3), (size // k, size // k))
         if mask.any():
-            ras, mask2 = dilate(ras, mask, iterations=4)
+            ras, mask2 = dilate(ras, mask, iterations=4 // k)
             img = np.where(mask2[:, :, None], ras, img)
+    img = upsample(img, k)
     from .parts.geometry import _noise
     img *= (0.96 + 0.08 * _noise(size, size, size / 96, seed))[:, :, None]
     img *= (0.985 + 0.03 * _noise(size, size, size / 512, seed + 1))[:, :, None]

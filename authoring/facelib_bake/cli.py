@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
-import os
 import sys
 
 import click
@@ -28,10 +27,6 @@ COMMANDS = {
     "speak": "speak",
     "open": "open",
 }
-# commands whose parallelism is processes (workers.py: one per core): a BLAS thread pool in
-# each would only oversubscribe the cores (its idle threads spin: the wrinkle draw's small
-# matrix products cost 2-3x the CPU with OpenBLAS's default threads on a 2-core box)
-PROCESS_PARALLEL = {"bake"}
 
 
 class LazyGroup(click.Group):
@@ -43,8 +38,6 @@ class LazyGroup(click.Group):
         mod = COMMANDS.get(name)
         if mod is None or importlib.util.find_spec(f"facelib_bake.commands.{mod}") is None:
             return None
-        if name in PROCESS_PARALLEL:     # read when BLAS loads: before numpy is first imported
-            os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
         return importlib.import_module(f"facelib_bake.commands.{mod}").cli
 
 

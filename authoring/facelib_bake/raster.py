@@ -122,6 +122,19 @@ def _ring(mask: np.ndarray, allowed: np.ndarray) -> np.ndarray:
     return ring & ~mask & allowed
 
 
+def upsample(img: np.ndarray, scale: int) -> np.ndarray:
+    """img (H, W, ...) linearly interpolated to (H·scale, W·scale) texel centres, edges held."""
+    if scale == 1:
+        return img
+    for axis in (0, 1):
+        n = img.shape[axis]
+        x = np.clip((np.arange(n * scale) + 0.5) / scale - 0.5, 0.0, n - 1)
+        i0 = np.minimum(x.astype(np.int64), max(n - 2, 0))
+        f = (x - i0).reshape((-1,) + (1,) * (img.ndim - 1 - axis))
+        img = np.take(img, i0, axis) * (1.0 - f) + np.take(img, np.minimum(i0 + 1, n - 1), axis) * f
+    return img
+
+
 def dilate(img: np.ndarray, mask: np.ndarray, iterations: int = 2, only: np.ndarray | None = None):
     """Grow the defined region by `iterations` rings: each new texel takes the mean of its
     defined 8-neighbours, so bilinear sampling just past a chart border reads real values.
@@ -299,11 +312,19 @@ class TexelFit:
                 M = M + interior * sp.diags(sel.astype(np.float64))
                 G = G + interior * R
         self._G = sp.csr_matrix(G)
+        # M is block diagonal: texels couple only within a chart (the membrane stops at chart
+        # borders, footprints rarely straddle two). Its connected pieces, gathered into blocks
+        # of at least FIT_BLOCK unknowns, are factorised each on its own: the factors fill the
+        # same, but factorising and solving the blocks costs ~20% less than the whole
+        # (ICT 512²: 547 pieces, 50 blocks); a block with no right-hand side solves to zero.
         # M is symmetric positive definite: a symmetric ordering of A+Aᵀ without pivoting
-        # fills L+U ~40% less than the default COLAMD (ICT 512²: 6.8 M entries, not 11.9 M),
-        # and every solve is that much faster.
-        self._lu = spla.splu(sp.csc_matrix(M), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                             options={"SymmetricMode": True})
+        # fills L+U ~40% less than the default COLAMD (ICT 512²: 6.8 M entries, not 11.9 M).
+        M = sp.csr_matrix(M)
+        self._blocks = []
+        for ids in _fit_blocks(M, FIT_BLOCK):
+            sub = sp.csc_matrix(M[ids][:, ids])
+            self._blocks.append((ids, spla.splu(sub, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                                                options={"SymmetricMode": True})))
 
     def solve(self, values: np.ndarray) -> np.ndarray:
         """values (N, C) at the fit's UVs -> img (H, W, C), zero outside the domain."""
@@ -313,10 +334,39 @@ class TexelFit:
         if squeeze:
             values = values[:, None]
         rhs = np.asarray(self._G @ values)
+        x = np.zeros_like(rhs)
+        for ids, lu in self._blocks:
+            b = rhs[ids]
+            if b.any():
+                x[ids] = lu.solve(np.asfortranarray(b)).reshape(len(ids), -1)
         out = np.zeros((H * W, values.shape[1]))
-        out[self.dom_ids] = self._lu.solve(np.asfortranarray(rhs)).reshape(len(self.dom_ids), -1)
+        out[self.dom_ids] = x
         out = out.reshape(H, W, -1)
         return out[:, :, 0] if squeeze else out
+
+
+FIT_BLOCK = 2000      # unknowns per factorised block of TexelFit (pieces gathered in atlas order)
+
+
+def _fit_blocks(M: sp.csr_matrix, least: int) -> list[np.ndarray]:
+    """The unknowns of M split by its connected pieces, pieces gathered (in the order of their
+    first unknown: raster order of the atlas) into blocks of at least `least` unknowns."""
+    from scipy.sparse.csgraph import connected_components
+
+    n, lab = connected_components(M, directed=False)
+    first = np.full(n, len(lab))
+    np.minimum.at(first, lab, np.arange(len(lab)))
+    sizes = np.bincount(lab, minlength=n)
+    block = np.empty(n, dtype=np.int64)
+    b = acc = 0
+    for c in np.argsort(first):
+        block[c] = b
+        acc += sizes[c]
+        if acc >= least:
+            b, acc = b + 1, 0
+    of = block[lab]
+    order = np.argsort(of, kind="stable")
+    return np.split(order, np.cumsum(np.bincount(of))[:-1])
 
 
 def _interior_rows(uv, faces, size, free: np.ndarray, col: np.ndarray) -> sp.csr_matrix:
