@@ -124,19 +124,26 @@ def _regions(weight: np.ndarray, direction: np.ndarray):
     from scipy import ndimage
 
     lab, n = ndimage.label(weight > 0)
-    sizes = np.bincount(lab.ravel(), minlength=n + 1)       # small regions skipped before any work
-    found, tensors = [], []
-    for r, box in enumerate(ndimage.find_objects(lab), start=1):
-        if sizes[r] < MIN_TEXELS:
-            continue
-        m = lab[box] == r
-        w = weight[box][m]
-        d = direction[box][m]
-        tensors.append(np.einsum("i,ij,ik->jk", w, d, d))   # sign-free mean of the directions
-        found.append((box, m, float(w.mean())))
-    if not found:
+    flat = lab.ravel()
+    sizes = np.bincount(flat, minlength=n + 1)             # small regions skipped before any work
+    keep = np.flatnonzero(sizes >= MIN_TEXELS)
+    keep = keep[keep > 0]
+    if not len(keep):
         return []
-    vecs = np.linalg.eigh(np.stack(tensors))[1]              # one call: each matrix's own answer
+    # each region's weight sum and direction tensor Σ w·d·dᵀ (sign-free mean of the directions)
+    # summed per label over the map at once, not gathered region by region
+    at = np.flatnonzero(flat)
+    r, w = flat[at], weight.ravel()[at]
+    du, dv = direction.reshape(-1, 2)[at].T
+    wu = w * du
+    t = np.empty((len(keep), 2, 2))
+    t[:, 0, 0] = np.bincount(r, wu * du, minlength=n + 1)[keep]
+    t[:, 0, 1] = t[:, 1, 0] = np.bincount(r, wu * dv, minlength=n + 1)[keep]
+    t[:, 1, 1] = np.bincount(r, w * dv * dv, minlength=n + 1)[keep]
+    means = np.bincount(r, w, minlength=n + 1)[keep] / sizes[keep]
+    boxes = ndimage.find_objects(lab)
+    found = [(boxes[k - 1], lab[boxes[k - 1]] == k, float(mw)) for k, mw in zip(keep, means)]
+    vecs = np.linalg.eigh(t)[1]                              # one call: each matrix's own answer
     return [(box, m, v[:, -1], mean) for (box, m, mean), v in zip(found, vecs)]
 
 
