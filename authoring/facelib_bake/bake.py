@@ -209,17 +209,22 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
         side = vw.start(beside, "validate+albedo")
         albedo = _Field(side, "albedo") if paint else None
         t0 = time.perf_counter()
-        task = bar.add_task("frames + deformation UVs", total=2)
+        ftask = bar.add_task("frames + deformation UVs", total=2)
         duv = deformation_uv(mesh, skin_parts, size, D, force_atlas=force_atlas)
-        bar.advance(task)
+        bar.advance(ftask)
         vm = duv.vmap
-        fr, fnotes = deformation_frames(mesh, duv, frame_uv, smooth_normal_iters, smooth_frame_iters)
-        notes.extend(fnotes)
-        dfr, rigid = displacement_frames(mesh, duv, fr, frame_uv)   # what the maps hold
-        if rigid.any():
-            notes.append(f"{int(rigid.sum())} vertices of the mouth's rigid parts ({', '.join(RIGID_KINDS)}) hold their "
-                         "displacement in the model axes (_DNORMAL, _DTANGENT), not in their surface frame")
-        bar.advance(task)
+
+        def frames():
+            """The shading frames and what the maps hold (displacement_frames; None where they
+            are the shading frames: _write_geometry tells them apart by identity, which the
+            trip back from a worker would not keep)."""
+            fr, fnotes = deformation_frames(mesh, duv, frame_uv, smooth_normal_iters, smooth_frame_iters)
+            dfr, rigid = displacement_frames(mesh, duv, fr, frame_uv)
+            return fr, fnotes, (None if dfr is fr else dfr), rigid
+
+        # the frames in a worker beside the texel fit (the fit needs only the atlas): on two
+        # cores the fit and the validation worker would otherwise leave one idle at the end
+        framing = vw.start(frames, "frames")
         timings["frames_uv"] = time.perf_counter() - t0
         dv = duv.deform
         t0 = time.perf_counter()
@@ -238,6 +243,13 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
         fit = new_fit()
         bar.advance(task)
         timings["factorise"] = time.perf_counter() - t0
+        fr, fnotes, dfr, rigid = framing.result()
+        dfr = fr if dfr is None else dfr
+        notes.extend(fnotes)
+        if rigid.any():
+            notes.append(f"{int(rigid.sum())} vertices of the mouth's rigid parts ({', '.join(RIGID_KINDS)}) hold their "
+                         "displacement in the model axes (_DNORMAL, _DTANGENT), not in their surface frame")
+        bar.advance(ftask)
 
         t0 = time.perf_counter()
         with PackageWriter(out) as w, Workers() as mw:
