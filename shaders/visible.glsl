@@ -8,7 +8,7 @@
 // along the pixel's quad row, dFdy along its quad column (fl_dpos).
 uniform sampler2D u_id;
 uniform usamplerBuffer u_index;     // the face's index buffer
-uniform samplerBuffer u_displaced;  // RGBA32F, 2 per vertex: the displaced position, normal
+uniform samplerBuffer u_displaced;  // RGBA32F, 2 per vertex: (the displaced position, u0), (its normal, v0)
 uniform samplerBuffer u_static;     // RGBA32F, 4 per vertex: (uv0, deformation uv), tangent, TEXCOORD_0 tangent, (chart)
 uniform mat4 u_mvp;                 // (not FL_TEXSPACE)
 uniform vec2 u_size;                // the visibility buffer's size (its viewport)
@@ -34,13 +34,13 @@ void fl_visible_point()
     fl_slot = int(id % uint(FL_SLOTS));
     ivec3 vi = ivec3(texelFetch(u_index, 3 * tri).r, texelFetch(u_index, 3 * tri + 1).r, texelFetch(u_index, 3 * tri + 2).r);
     vec3 P[3], N[3];
-    vec4 A[3];
+    vec4 A[3];   // (TEXCOORD_0 from the displaced texels, deformation uv from the static one: read only where used)
     vec2 s[3];
     vec3 iw;
     for (int k = 0; k < 3; k++) {
-        P[k] = texelFetch(u_displaced, 2 * vi[k]).xyz;
-        N[k] = texelFetch(u_displaced, 2 * vi[k] + 1).xyz;
-        A[k] = texelFetch(u_static, 4 * vi[k]);
+        vec4 pu = texelFetch(u_displaced, 2 * vi[k]), nv = texelFetch(u_displaced, 2 * vi[k] + 1);
+        P[k] = pu.xyz, N[k] = nv.xyz;
+        A[k] = vec4(pu.w, nv.w, texelFetch(u_static, 4 * vi[k]).zw);
 #ifdef FL_TEXSPACE
         iw[k] = 1.0;
         s[k] = A[k].zw * u_size;

@@ -24,7 +24,7 @@ struct fl_visible {
     GLuint id, depth, shaded, fbo_id, fbo_shade;   /* RGBA8 ids, 24-bit depth (as the application's), RGBA8 colour */
     GLuint static_buf[FL_MAX_LODS];                /* per LOD: 4 RGBA32F texels per vertex (final_visible.frag) */
     GLuint tbo_static, tbo_index, tbo_displaced;   /* buffer textures over those, the face's indices and vertices */
-    GLuint packed_buf;                             /* the displaced vertices as 2 RGBA32F texels each: position, normal */
+    GLuint packed_buf;                             /* the displaced vertices as 2 RGBA32F texels each: (position, u0), (normal, v0) */
     float *packed;
     uint32_t packed_n;
     /* where the shading and the copy run when the CPU drew the ids: per 16 rows of the covered box
@@ -208,11 +208,17 @@ static fl_status draw_ids(const fl_frame *fr, GLuint prog)
     return st;
 }
 
-/* the displaced vertices repacked for visible.glsl: 2 fetches of a native format per vertex, not 6 */
+/* the displaced vertices repacked for visible.glsl: 2 fetches of a native format per vertex, not 6,
+ * with TEXCOORD_0 in their 4th components (the colour's lookup then needs no static texel: at
+ * quality 0 nothing else reads one) */
 static fl_status pack_vertices(fl_pass *p, fl_visible *v, const fl_frame *fr)
 {
     uint32_t n = fr->vertex_count;
+    fl_mesh_view m;
     if (!fr->displaced_px || !fr->displaced_nrm) return fl_fail(FL_E_ARGUMENT, "visibility: no CPU-displaced vertices");
+    fl_status st = fl_package_lod(fr->pkg, fr->lod, &m);
+    if (st) return st;
+    if (m.vertex_count != n) return fl_fail(FL_E_ARGUMENT, "visibility: %u displaced vertices for a level of %u", n, m.vertex_count);
     if (v->packed_n < n) {
         free(v->packed);
         p->gpu_bytes -= (size_t)v->packed_n * 8 * sizeof(float);
@@ -225,7 +231,7 @@ static fl_status pack_vertices(fl_pass *p, fl_visible *v, const fl_frame *fr)
     for (uint32_t i = 0; i < n; i++) {
         float *o = v->packed + 8 * (size_t)i;
         const float *a = fr->displaced_px + 3 * (size_t)i, *q = fr->displaced_nrm + 3 * (size_t)i;
-        o[0] = a[0], o[1] = a[1], o[2] = a[2], o[3] = 1.0f, o[4] = q[0], o[5] = q[1], o[6] = q[2], o[7] = 0.0f;
+        o[0] = a[0], o[1] = a[1], o[2] = a[2], o[3] = m.uv0[2 * i], o[4] = q[0], o[5] = q[1], o[6] = q[2], o[7] = m.uv0[2 * i + 1];
     }
     flgl.BindBuffer(GL_TEXTURE_BUFFER, v->packed_buf);
     flgl.BufferSubData(GL_TEXTURE_BUFFER, 0, (GLsizeiptr)((size_t)n * 8 * sizeof(float)), v->packed);
