@@ -22,10 +22,11 @@ from .package.exr import DTYPES, write_map
 from .package.glb import write_glb
 from .package.schema import schema_errors
 from .package.write import PackageWriter
-from .parts.materials import RIGID_KINDS, kind_of
+from .parts.materials import RIGID_KINDS
+from .parts.rigid import has_loose_pieces, named_rigid, rigid_vertices
 from .raster import TexelFit, bilinear_weights, dilate_ring, fit_domain, footprint_mask
 from .textures import default_albedo_png, texture_sources, write_textures
-from .uv.deform_atlas import deformation_uv
+from .uv.deform_atlas import chart_ids, deformation_uv
 from .workers import Workers
 
 MOVE_THRESHOLD = 1e-6       # |d| above this (model units) = the vertex moves (ICT midline noise ~1e-12)
@@ -194,12 +195,21 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
     tex_src = texture_sources(mesh, skin_parts, tex.get("color"))
     paint = tex_src[2] is None        # no --color-map, none in the model: the default albedo
 
+    # the mouth's rigid parts (model-axis frames): by name, else the pieces behind the lips,
+    # which need the landmarks before the maps (found here then, not in the worker beside)
+    rigid_v, rigid_how, found = named_rigid(mesh), "names", None
+    if not rigid_v.any() and has_loose_pieces(mesh):
+        if find_landmarks is not None:
+            found = find_landmarks()
+        rigid_v, rigid_how = rigid_vertices(mesh, found[0] if found is not None else landmarks)
+
     def beside():
         """The landmarks and openings (find_landmarks, when given), mesh validation (texel
         conflicts on real motion), then the default albedo when the model names no colour map:
         one worker beside the atlas and the fit (about as long as they are; a third process
         would slow the atlas and fit, the longer path, by sharing the two cores three ways)."""
-        lm, region = find_landmarks() if find_landmarks is not None else (landmarks, face_region)
+        lm, region = found if found is not None else (find_landmarks() if find_landmarks is not None
+                                                      else (landmarks, face_region))
         return {"landmarks": (lm, region) if find_landmarks is not None else None,
                 "validation": _timed(_validation_findings, mesh, size[0], dict(zip(names, disp)), region)
                 if validate else None,
@@ -219,7 +229,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             are the shading frames: _write_geometry tells them apart by identity, which the
             trip back from a worker would not keep)."""
             fr, fnotes = deformation_frames(mesh, duv, frame_uv, smooth_normal_iters, smooth_frame_iters)
-            dfr, rigid = displacement_frames(mesh, duv, fr, frame_uv)
+            dfr, rigid = displacement_frames(mesh, duv, fr, frame_uv, rigid=rigid_v)
             return fr, fnotes, (None if dfr is fr else dfr), rigid
 
         # the frames in a worker beside the texel fit (the fit needs only the atlas): on two
@@ -247,8 +257,9 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
         dfr = fr if dfr is None else dfr
         notes.extend(fnotes)
         if rigid.any():
-            notes.append(f"{int(rigid.sum())} vertices of the mouth's rigid parts ({', '.join(RIGID_KINDS)}) hold their "
-                         "displacement in the model axes (_DNORMAL, _DTANGENT), not in their surface frame")
+            how = "named" if rigid_how == "names" else "found as the pieces behind the lips"
+            notes.append(f"{int(rigid.sum())} vertices of the mouth's rigid parts ({', '.join(RIGID_KINDS)}; {how}) "
+                         "hold their displacement in the model axes (_DNORMAL, _DTANGENT), not in their surface frame")
         bar.advance(ftask)
 
         t0 = time.perf_counter()
@@ -452,17 +463,21 @@ def _reweight(results, bound) -> np.ndarray | None:
     return np.minimum(1.0 + REWEIGHT_GAIN * (worst / REWEIGHT_REF) ** 2, REWEIGHT_CAP)
 
 
-def _atlas_frames(mesh, duv, normal_iters: int, frame_iters: int):
+def _atlas_frames(mesh, duv, normal_iters: int, frame_iters: int, per_chart: bool = False):
     """Frames following the TEXCOORD_1 atlas at the package vertices, normals smoothed
-    `normal_iters` times and T `frame_iters` times; and the fold-split weld they use."""
+    `normal_iters` times and T `frame_iters` times; and the fold-split weld they use. With
+    `per_chart`, T is smoothed within each chart only (the normals still across charts)."""
     vm = duv.vmap
     fw = fold_weld(mesh.positions[vm], duv.faces, mesh.weld[vm])   # chart cuts along folds keep two frames
     nrm = vertex_normals(mesh.positions[vm], duv.faces, fw)
     if normal_iters:
         nrm = smooth_normals(nrm, duv.faces, fw, normal_iters)
-    fr = tangent_frames(mesh.positions[vm], duv.faces, nrm, duv.uv, weld=fw)
+    tw = fw
+    if per_chart:
+        tw = np.unique(np.c_[fw, chart_ids(duv.faces, len(vm))], axis=0, return_inverse=True)[1].ravel()
+    fr = tangent_frames(mesh.positions[vm], duv.faces, nrm, duv.uv, weld=tw)
     if frame_iters:
-        fr = smooth_frames(fr, duv.faces, fw, frame_iters)
+        fr = smooth_frames(fr, duv.faces, tw, frame_iters)
     return fr, fw
 
 
@@ -486,16 +501,15 @@ def deformation_frames(mesh, duv, frame_uv: str = "auto", smooth_normal_iters: i
     return fr, notes
 
 
-# the displacement frames of an atlas package: normals smoothed 32 times, T 40 times (the
-# shading frame: 2 and 20), but on the eyes' own parts (kind eye: the iris's cone)
+# the displacement frames of an atlas package: normals smoothed 32 times, T 40 times within
+# each chart (the shading frame: 2 and 20, across charts)
 DISP_SMOOTH = (32, 40)
-LIGHT_KINDS = ("eye",)
 
 
-def displacement_frames(mesh, duv, fr, frame_uv: str = "auto") -> tuple[tuple, np.ndarray]:
+def displacement_frames(mesh, duv, fr, frame_uv: str = "auto", rigid: np.ndarray | None = None) -> tuple[tuple, np.ndarray]:
     """The frames the maps hold displacement in, at the package vertices `duv.vmap`: in an
     atlas package the surface frames smoothed further than the shading frames `fr`
-    (DISP_SMOOTH; `fr` itself on the eyes), else `fr`; the model axes (T = +X, B = +Y, N = +Z)
+    (DISP_SMOOTH), else `fr`; the model axes (T = +X, B = +Y, N = +Z)
     on the mouth's rigid parts; and which vertices those are. Where a lid margin, a lip corner
     or a nostril curves within a texel, neighbours that share texels turn their frames apart
     and one texel cannot hold both tangent-space values: smoother frames turn less between
@@ -504,15 +518,19 @@ def displacement_frames(mesh, duv, fr, frame_uv: str = "auto") -> tuple[tuple, n
     vertices that share texels have surface frames up to 160° apart, so one rigid motion (the
     same model-space displacement at all of them) asks one texel for opposite tangent-space
     values (jawOpen: 51% error at a tooth). In one frame for the whole part it is one smooth
-    field. The runtime displaces in these (_DNORMAL, _DTANGENT) and shades with NORMAL."""
+    field. The runtime displaces in these (_DNORMAL, _DTANGENT) and shades with NORMAL.
+    `rigid` (per render vertex): the rigid parts when found otherwise (parts/rigid.py);
+    default by part name. T is smoothed within each chart: across a chart cut the charts' u
+    directions disagree, and smoothing over the cut turned T by up to 150° inside one
+    triangle (a point between its vertices then reads the map in a frame none of them has:
+    ICT 1024² refined 1→9, eyeLookIn 71% off with a perfect map). Within a chart the eyes
+    are smoothed too (smoothed across charts, the iris had been worse than its shading frame:
+    now ICT 256² PupilDilate rel RMS 0.85 -> 0.48%)."""
     vm = duv.vmap
-    kinds = np.array([kind_of(p) for p in mesh.parts] + ["skin"])[mesh.vertex_part()[vm]]
-    rigid = np.isin(kinds, RIGID_KINDS)
+    rigid = (named_rigid(mesh) if rigid is None else np.asarray(rigid, bool))[vm]
     out = fr
     if duv.attribute == "TEXCOORD_1" and frame_uv != "texcoord0" and DISP_SMOOTH:
-        smooth, _ = _atlas_frames(mesh, duv, *DISP_SMOOTH)
-        light = np.isin(kinds, LIGHT_KINDS)
-        out = tuple(np.where(light[:, None] if a.ndim == 2 else light, a, b) for a, b in zip(fr, smooth))
+        out, _ = _atlas_frames(mesh, duv, *DISP_SMOOTH, per_chart=True)
     if not rigid.any():
         return out, rigid
     T, B, N, w = (np.array(a, dtype=np.float64) for a in out)

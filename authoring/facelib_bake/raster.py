@@ -390,9 +390,28 @@ def _interior_rows(uv, faces, size, free: np.ndarray, col: np.ndarray) -> sp.csr
     return sp.csr_matrix((b.ravel(), (np.repeat(col[t], 3), faces[f].ravel())), shape=(m, len(uv)))
 
 
+def edge_points(uv: np.ndarray, faces: np.ndarray, size, step: float = 0.25) -> tuple[np.ndarray, np.ndarray]:
+    """Points along every triangle edge at most `step` texels apart (ends excluded), and the
+    triangle each lies on."""
+    uv = np.asarray(uv, dtype=np.float64)
+    if not len(faces):
+        return np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
+    a = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
+    b = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
+    tri = np.tile(np.arange(len(faces)), 3)
+    px = (uv[b] - uv[a]) * np.asarray(size, dtype=np.float64)
+    n = np.ceil(np.abs(px).max(1) / step).astype(np.int64)     # pieces per edge
+    cnt = np.maximum(n - 1, 0)
+    e = np.repeat(np.arange(len(a)), cnt)
+    k = np.arange(len(e)) - np.repeat(np.cumsum(cnt) - cnt, cnt) + 1
+    t = (k / n[e])[:, None]
+    return uv[a[e]] * (1 - t) + uv[b[e]] * t, tri[e]
+
+
 def fit_domain(uv: np.ndarray, faces: np.ndarray, size, charts: bool = False):
     """(H, W) bool: the texels a fit over these triangles can use: texel centres inside a UV
-    triangle, and the bilinear footprints of the vertices and of the triangles' centroids.
+    triangle, and the bilinear footprints of the vertices, of the triangles' centroids and of
+    points along their edges.
     With `charts`, also (H, W) int: the UV chart (connected triangles) each of those texels
     belongs to, for TexelFit's `labels` (-1 outside; a vertex's footprint wins over a
     centroid's, a centroid's over a triangle's inside)."""
@@ -401,12 +420,22 @@ def fit_domain(uv: np.ndarray, faces: np.ndarray, size, charts: bool = False):
     dom = tri | footprint_mask(uv, size)
     if len(faces):
         dom |= footprint_mask(np.asarray(uv)[faces].mean(1), size)
+    # what a point between vertices reads: the footprints along every edge (a sliver thinner
+    # than a texel covers no texel centre, and its edges' midpoints read texels no vertex or
+    # centroid footprint holds: weight 0 there, ICT 1024² refined 1→9: jawOpen 87% at a gum)
+    pts, eid = edge_points(uv, faces, size)
+    along = footprint_mask(pts, size) & ~dom
+    dom |= along
     if not charts:
         return dom
     from .uv.deform_atlas import chart_ids      # (deform_atlas imports this module)
 
     lab_v = chart_ids(faces, len(uv))
     lab = np.full(size[0] * size[1], -1, dtype=np.int64)
+    if along.any():            # the edges' own texels: their chart, where no other claims them
+        ids, _ = bilinear_weights(pts, size)
+        new = along.ravel()[ids]
+        lab[ids[new]] = lab_v[faces[eid, 0]][np.nonzero(new)[0]]
     inside = fid.ravel() >= 0
     if len(faces):
         lab[inside] = lab_v[faces[fid.ravel()[inside], 0]]

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import facelib_bake.bake as bk
+import facelib_bake.parts.rigid as rigid_parts
 from facelib_bake.frames import from_tangent, norm3
 from facelib_bake.mesh.load import FaceMesh
 from facelib_bake.package.check import check_package
@@ -51,6 +52,7 @@ def baked(tmp_path_factory):
         pkg = tmp_path_factory.mktemp(label) / "t.facepkg"
         with pytest.MonkeyPatch.context() as mp:
             mp.setattr(bk, "RIGID_KINDS", kinds)
+            mp.setattr(rigid_parts, "RIGID_KINDS", kinds)
             if not kinds:
                 mp.setattr(bk, "DISP_SMOOTH", ())
             out[label] = (pkg, bk.bake_package(mesh, [("jaw", d, {})], pkg, map_size=16, validate=False,
@@ -114,3 +116,42 @@ def test_rigid_parts_get_no_wrinkles():
     _, comp_skip, _ = WrinkleSynth(0.1, 10.0, skip=skip).regions(rgba)
     assert len(comp) == 1 and len(comp_skip) == 1
     assert comp[0][0][1].stop == W and comp_skip[0][0][1].stop <= W // 2     # the region ends where the skip starts
+
+
+def test_unnamed_teeth_found_behind_the_lips(tmp_path):
+    """A mesh that names no part (an OBJ without usemtl lines): the tooth is found as the small
+    piece behind the lips (parts/rigid.py, the muscles' test) and displaces in the model axes;
+    without landmarks nothing is found and it keeps its surface frame."""
+    import trimesh
+
+    n = 25
+    g = np.linspace(0, 1, n)
+    X, Y = np.meshgrid(g, g)
+    idx = np.arange(n * n).reshape(n, n)
+    F = np.r_[np.c_[idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel()],
+              np.c_[idx[:-1, :-1].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()]]
+    sph = trimesh.creation.icosphere(subdivisions=2, radius=0.05)
+    P = np.r_[np.c_[X.ravel(), Y.ravel(), np.zeros(n * n)], sph.vertices + [0.5, 0.45, -0.1]]
+    uv = np.r_[np.c_[0.05 + 0.55 * X.ravel(), 0.05 + 0.55 * Y.ravel()], 0.75 + sph.vertices[:, :2]]
+    F = np.r_[F, sph.faces + n * n]
+    mesh = FaceMesh(P, F, uv, np.zeros(len(F), np.int32), ["material_0"], np.arange(len(P), dtype=np.int64))
+    d = np.zeros_like(P)
+    d[: n * n, 2] = 0.05 * np.sin(3 * P[: n * n, 0])
+    d[n * n:, 1] = -0.05                               # the tooth drops with the jaw
+    # eyes (36-47) 0.3 apart, the mouth (48-67) under them, the tooth's centre 0.1 behind it
+    lm = {i: np.array([0.35, 0.75, 0.0]) for i in range(36, 42)}
+    lm |= {i: np.array([0.65, 0.75, 0.0]) for i in range(42, 48)}
+    lm |= {i: np.array([0.5, 0.45, 0.0]) for i in range(48, 68)}
+    tooth = None
+    for given in (lm, None):
+        pkg = tmp_path / f"t{given is None}.facepkg"
+        s = bk.bake_package(mesh, [("jaw", d, {})], pkg, map_size=32, validate=False, parts="off",
+                            wrinkles="off", landmarks=given)
+        attrs, _, _ = read_glb(pkg / "geometry/lod0.glb")
+        tooth = attrs["POSITION"][:, 2] < -0.01
+        axes = np.isclose(attrs["_DNORMAL"], [0, 0, 1]).all(1) & np.isclose(attrs["_DTANGENT"], [1, 0, 0, 1]).all(1)
+        if given is not None:
+            assert tooth.sum() > 100 and axes[tooth].all() and not axes[~tooth].any()
+            assert any("found as the pieces behind the lips" in x for x in s["notes"])
+        else:
+            assert not axes[tooth].all()
