@@ -122,11 +122,12 @@ def _ring(mask: np.ndarray, allowed: np.ndarray) -> np.ndarray:
     return ring & ~mask & allowed
 
 
-def upsample(img: np.ndarray, scale: int) -> np.ndarray:
-    """img (H, W, ...) linearly interpolated to (H·scale, W·scale) texel centres, edges held."""
+def upsample(img: np.ndarray, scale: int, axes=(0, 1)) -> np.ndarray:
+    """img (H, W, ...) linearly interpolated to (H·scale, W·scale) texel centres, edges held
+    (along `axes` only, when given)."""
     if scale == 1:
         return img
-    for axis in (0, 1):
+    for axis in axes:
         n = img.shape[axis]
         x = np.clip((np.arange(n * scale) + 0.5) / scale - 0.5, 0.0, n - 1)
         i0 = np.minimum(x.astype(np.int64), max(n - 2, 0))

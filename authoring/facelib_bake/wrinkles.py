@@ -154,13 +154,9 @@ def _soft_kernel(n: int, scale: int, blur: float) -> np.ndarray:
     as one matrix: K @ column."""
     from scipy import ndimage
 
-    k = ndimage.gaussian_filter1d(np.eye(n), blur, axis=0)
-    if scale == 1:
-        return k
-    x = np.clip((np.arange(n * scale) + 0.5) / scale - 0.5, 0.0, n - 1)
-    i0 = np.minimum(x.astype(np.int64), max(n - 2, 0))
-    f = (x - i0)[:, None]
-    return k[i0] * (1.0 - f) + k[np.minimum(i0 + 1, n - 1)] * f
+    from .raster import upsample
+
+    return upsample(ndimage.gaussian_filter1d(np.eye(n), blur, axis=0), scale, axes=(0,))
 
 
 def _soft_mask(m: np.ndarray, rows, cols, scale: int, blur: float) -> np.ndarray:
