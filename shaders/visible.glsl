@@ -7,7 +7,7 @@
 // first pixel (fl_grad_uv0, fl_grad_duv: skin_surface.glsl under FL_GRADS); dFdx of the position
 // along the pixel's quad row, dFdy along its quad column (fl_dpos).
 uniform sampler2D u_id;
-uniform usamplerBuffer u_index;     // the face's index buffer
+uniform usamplerBuffer u_tri;       // RGBA32UI, 1 per triangle of the index buffer: its three indices
 uniform samplerBuffer u_displaced;  // RGBA32F, 2 per vertex: (the displaced position, u0), (its normal, v0)
 uniform samplerBuffer u_static;     // RGBA32F, 4 per vertex: (uv0, deformation uv), tangent, TEXCOORD_0 tangent, (chart)
 uniform mat4 u_mvp;                 // (not FL_TEXSPACE)
@@ -32,7 +32,7 @@ void fl_visible_point()
     uint id = (bytes.r | (bytes.g << 8) | (bytes.b << 16) | (bytes.a << 24)) - 1u;
     int tri = int(id / uint(FL_SLOTS));
     fl_slot = int(id % uint(FL_SLOTS));
-    ivec3 vi = ivec3(texelFetch(u_index, 3 * tri).r, texelFetch(u_index, 3 * tri + 1).r, texelFetch(u_index, 3 * tri + 2).r);
+    ivec3 vi = ivec3(texelFetch(u_tri, tri).xyz);
     vec3 P[3], N[3];
     vec4 A[3];   // (TEXCOORD_0 from the displaced texels, deformation uv from the static one: read only where used)
     vec2 s[3];

@@ -23,6 +23,7 @@ struct fl_visible {
     int w, h;
     GLuint id, depth, shaded, fbo_id, fbo_shade;   /* RGBA8 ids, 24-bit depth (as the application's), RGBA8 colour */
     GLuint static_buf[FL_MAX_LODS];                /* per LOD: 4 RGBA32F texels per vertex (final_visible.frag) */
+    GLuint tri_buf[FL_MAX_LODS];                   /* per LOD: the IBO's triangles as one RGBA32UI texel each (i0, i1, i2, 0) */
     GLuint tbo_static, tbo_index, tbo_displaced;   /* buffer textures over those, the face's indices and vertices */
     GLuint packed_buf;                             /* the displaced vertices as 2 RGBA32F texels each: (position, u0), (normal, v0) */
     float *packed;
@@ -85,6 +86,7 @@ void fl_visible_release(fl_pass *p, fl_visible **vp)
     fl_raster_free(&v->raster);
     for (int i = 0; i < FL_MAX_LODS; i++) {
         if (v->static_buf[i]) flgl.DeleteBuffers(1, &v->static_buf[i]);
+        if (v->tri_buf[i]) flgl.DeleteBuffers(1, &v->tri_buf[i]);
         free(v->indices[i]);
     }
     if (v->packed_buf) flgl.DeleteBuffers(1, &v->packed_buf);
@@ -150,6 +152,25 @@ static fl_status build_static(fl_pass *p, fl_visible *v, const fl_frame *fr)
     }
     free(t), free(chart);
     return st;
+}
+
+/* This LOD's triangles, one texel each: visible.glsl fetches a triangle's three indices at once */
+static fl_status build_triangles(fl_pass *p, fl_visible *v, const fl_frame *fr)
+{
+    size_t nt = fr->index_count / 3;
+    uint32_t *idx = malloc(nt * 12 + 4), *t = malloc(nt * 16 + 4);
+    if (!idx || !t) { free(idx), free(t); return fl_fail(FL_E_NOMEM, "composition: out of memory (triangle table)"); }
+    flgl.BindBuffer(GL_ARRAY_BUFFER, fr->ibo);   /* the draw order: the IBO (triangles grouped by material) */
+    flgl.GetBufferSubData(GL_ARRAY_BUFFER, 0, (GLsizeiptr)(nt * 12), idx);
+    flgl.BindBuffer(GL_ARRAY_BUFFER, 0);
+    for (size_t i = 0; i < nt; i++) t[4 * i] = idx[3 * i], t[4 * i + 1] = idx[3 * i + 1], t[4 * i + 2] = idx[3 * i + 2], t[4 * i + 3] = 0;
+    flgl.GenBuffers(1, &v->tri_buf[fr->lod]);
+    flgl.BindBuffer(GL_TEXTURE_BUFFER, v->tri_buf[fr->lod]);
+    flgl.BufferData(GL_TEXTURE_BUFFER, (GLsizeiptr)(nt * 16), t, GL_STATIC_DRAW);
+    flgl.BindBuffer(GL_TEXTURE_BUFFER, 0);
+    p->gpu_bytes += nt * 16;
+    free(idx), free(t);
+    return fl_gl_check("composition: triangle table");
 }
 
 static void bind_buffer(GLuint prog, const char *name, int unit, GLuint tex, GLenum fmt, GLuint buf)
@@ -245,6 +266,7 @@ static fl_status prepare(fl_pass *p, fl_visible **vp, const fl_frame *fr)
     if (!*vp && !(*vp = calloc(1, sizeof **vp))) return fl_fail(FL_E_NOMEM, "visibility: out of memory");
     fl_visible *v = *vp;
     fl_status st = v->static_buf[fr->lod] ? FL_OK : build_static(p, v, fr);
+    if (!st && !v->tri_buf[fr->lod]) st = build_triangles(p, v, fr);
     if (!st) st = pack_vertices(p, v, fr);
     if (!st && !v->tbo_static) {
         GLuint t[3];
@@ -260,7 +282,7 @@ static void bind_point(GLuint prog, const fl_visible *v, const fl_frame *fr, GLu
     flgl.ActiveTexture(GL_TEXTURE0);
     flgl.BindTexture(GL_TEXTURE_2D, ids);
     flgl.Uniform1i(flgl.GetUniformLocation(prog, "u_id"), 0);
-    bind_buffer(prog, "u_index", 1, v->tbo_index, GL_R32UI, fr->ibo);
+    bind_buffer(prog, "u_tri", 1, v->tbo_index, GL_RGBA32UI, v->tri_buf[fr->lod]);
     bind_buffer(prog, "u_displaced", 2, v->tbo_displaced, GL_RGBA32F, v->packed_buf);
     bind_buffer(prog, "u_static", 3, v->tbo_static, GL_RGBA32F, v->static_buf[fr->lod]);
     flgl.UniformMatrix4fv(flgl.GetUniformLocation(prog, "u_mvp"), 1, GL_FALSE, fr->view->mvp);
