@@ -22,7 +22,7 @@ from .package.exr import DTYPES, write_map
 from .package.glb import write_glb
 from .package.schema import schema_errors
 from .package.write import PackageWriter
-from .parts.materials import RIGID_KINDS
+from .parts.materials import RIGID_KINDS, kind_of
 from .parts.rigid import has_loose_pieces, named_rigid, rigid_vertices
 from .raster import TexelFit, bilinear_weights, dilate_ring, fit_domain, footprint_mask
 from .textures import default_albedo_png, texture_sources, write_textures
@@ -258,8 +258,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
         notes.extend(fnotes)
         if rigid.any():
             how = "named" if rigid_how == "names" else "found as the pieces behind the lips"
-            notes.append(f"{int(rigid.sum())} vertices of the mouth's rigid parts ({', '.join(RIGID_KINDS)}; {how}) "
-                         "hold their displacement in the model axes (_DNORMAL, _DTANGENT), not in their surface frame")
+            notes.append(f"{int(rigid.sum())} vertices of the mouth's rigid parts ({', '.join(RIGID_KINDS)}; {how}) and "
+                         "the eyes hold their displacement in the model axes (_DNORMAL, _DTANGENT), not in their surface frame")
         bar.advance(ftask)
 
         t0 = time.perf_counter()
@@ -504,14 +504,18 @@ def deformation_frames(mesh, duv, frame_uv: str = "auto", smooth_normal_iters: i
 # the displacement frames of an atlas package: normals smoothed 32 times, T 40 times within
 # each chart (the shading frame: 2 and 20, across charts)
 DISP_SMOOTH = (32, 40)
+# displaced in the model axes besides the mouth's rigid parts: the eyes (a pupil's dilation
+# and a turn of the ball are smooth fields in the model axes; in the iris cone's frames, which
+# turn around the pupil, they are not)
+AXIS_KINDS = ("eye",)
 
 
 def displacement_frames(mesh, duv, fr, frame_uv: str = "auto", rigid: np.ndarray | None = None) -> tuple[tuple, np.ndarray]:
     """The frames the maps hold displacement in, at the package vertices `duv.vmap`: in an
     atlas package the surface frames smoothed further than the shading frames `fr`
-    (DISP_SMOOTH), else `fr`; the model axes (T = +X, B = +Y, N = +Z)
-    on the mouth's rigid parts; and which vertices those are. Where a lid margin, a lip corner
-    or a nostril curves within a texel, neighbours that share texels turn their frames apart
+    (DISP_SMOOTH), else `fr`; the model axes (T = +X, B = +Y, N = +Z) on the mouth's rigid
+    parts and the eyes (AXIS_KINDS; ICT 256² PupilDilate rel RMS 0.48 -> 0.40%, centroid RMS
+    1.5 -> 1.1%); and which vertices those are. Where a lid margin, a lip corner or a nostril curves within a texel, neighbours that share texels turn their frames apart
     and one texel cannot hold both tangent-space values: smoother frames turn less between
     them (ICT 256²: median rel max 5.05 -> 3.66%, worst 47 -> 9%). The shading normal keeps
     its creases. A tooth, a gum ridge curves within a texel: at ICT 256²
@@ -528,6 +532,7 @@ def displacement_frames(mesh, duv, fr, frame_uv: str = "auto", rigid: np.ndarray
     now ICT 256² PupilDilate rel RMS 0.85 -> 0.48%)."""
     vm = duv.vmap
     rigid = (named_rigid(mesh) if rigid is None else np.asarray(rigid, bool))[vm]
+    rigid = rigid | np.isin(np.array([kind_of(p) for p in mesh.parts] + ["skin"])[mesh.vertex_part()[vm]], AXIS_KINDS)
     out = fr
     if duv.attribute == "TEXCOORD_1" and frame_uv != "texcoord0" and DISP_SMOOTH:
         out, _ = _atlas_frames(mesh, duv, *DISP_SMOOTH, per_chart=True)
