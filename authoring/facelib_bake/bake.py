@@ -39,6 +39,9 @@ OVERSHOOT = 3.9            # largest texel |RGB| allowed, x the largest vertex d
 # second texel fit when the first misses the bounds (_reweight)
 REWEIGHT_MEDIAN = 0.05      # issue 10: the median map's rel max at level 0
 REWEIGHT_GAIN, REWEIGHT_REF, REWEIGHT_CAP = 0.5, 0.02, 10.0
+# second atlas layout when the first fit misses the bounds (_atlas_need): the charts of vertices
+# over RELAYOUT_MAX x the rel max bound (or RELAYOUT_RMS x the rel RMS bound in a map over it) grow
+RELAYOUT_MAX, RELAYOUT_RMS, RELAYOUT_GROW = 0.5, 3.0, 1.5
 NAME_RE = re.compile(r"[^A-Za-z0-9_.-]")
 
 
@@ -141,7 +144,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                  threshold: float = MOVE_THRESHOLD, progress: bool = False, frame_uv: str = "auto", smooth_frame_iters: int = 20, smooth_normal_iters: int = 2, extra_findings: Findings | None = None,
                  validate: bool = True, visemes: dict | None = None, texture_maps: dict | None = None,
                  wrinkles: str = "auto", parts: str = "auto", parts_override: dict | None = None,
-                 landmarks: dict | None = None, face_region=None, reweight: bool = True,
+                 landmarks: dict | None = None, face_region=None, reweight: bool = True, relayout: bool = True,
                  find_landmarks=None) -> dict:
     """Bake `sources` on `mesh` into the package directory `out` (atomically). Returns the
     summary (also what --json prints). Raises FaceLibError for input the user can fix."""
@@ -220,31 +223,41 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
         albedo = _Field(side, "albedo") if paint else None
         t0 = time.perf_counter()
         ftask = bar.add_task("frames + deformation UVs", total=2)
-        duv = deformation_uv(mesh, skin_parts, size, D, force_atlas=force_atlas)
+
+        def lay_out(need=None):
+            """The deformation UVs, the fit's domain over them and, in a worker beside the texel
+            fit (the fit needs only the atlas: on two cores the fit and the validation worker would
+            otherwise leave one idle at the end), their frames (a second time with `need`: the
+            charts of a first bake's worst vertices grown)."""
+            duv = deformation_uv(mesh, skin_parts, size, D, force_atlas=force_atlas, need=need)
+
+            def frames():
+                """The shading frames and what the maps hold (displacement_frames; None where they
+                are the shading frames: _write_geometry tells them apart by identity, which the
+                trip back from a worker would not keep)."""
+                fr, fnotes = deformation_frames(mesh, duv, frame_uv, smooth_normal_iters, smooth_frame_iters)
+                dfr, rigid = displacement_frames(mesh, duv, fr, frame_uv, rigid=rigid_v)
+                return fr, fnotes, (None if dfr is fr else dfr), rigid
+
+            framing = vw.start(frames, "frames")
+            dv = duv.deform
+            duv_uv_d = duv.uv[dv]
+            dfaces = duv.faces[np.all(dv[duv.faces], axis=1)]
+            fit_faces = (np.cumsum(dv) - 1)[dfaces]          # over the deforming vertices the fit sees
+            # the membrane stays inside each chart: where packing leaves charts side by side, it
+            # would pull one chart's values into its neighbour's texels (a lid's onto the iris)
+            domain, charts = fit_domain(duv_uv_d, fit_faces, size, charts=True)
+            return duv, duv.vmap, framing, dv, duv_uv_d, dfaces, fit_faces, domain, charts
+
+        def framed(framing):
+            fr, fnotes, dfr, rigid = framing.result()
+            return fr, fnotes, (fr if dfr is None else dfr), rigid
+
+        duv, vm, framing, dv, duv_uv_d, dfaces, fit_faces, domain, charts = lay_out()
         bar.advance(ftask)
-        vm = duv.vmap
-
-        def frames():
-            """The shading frames and what the maps hold (displacement_frames; None where they
-            are the shading frames: _write_geometry tells them apart by identity, which the
-            trip back from a worker would not keep)."""
-            fr, fnotes = deformation_frames(mesh, duv, frame_uv, smooth_normal_iters, smooth_frame_iters)
-            dfr, rigid = displacement_frames(mesh, duv, fr, frame_uv, rigid=rigid_v)
-            return fr, fnotes, (None if dfr is fr else dfr), rigid
-
-        # the frames in a worker beside the texel fit (the fit needs only the atlas): on two
-        # cores the fit and the validation worker would otherwise leave one idle at the end
-        framing = vw.start(frames, "frames")
         timings["frames_uv"] = time.perf_counter() - t0
-        dv = duv.deform
         t0 = time.perf_counter()
         task = bar.add_task("texel fit (factorise)", total=1)
-        duv_uv_d = duv.uv[dv]
-        dfaces = duv.faces[np.all(dv[duv.faces], axis=1)]
-        fit_faces = (np.cumsum(dv) - 1)[dfaces]          # over the deforming vertices the fit sees
-        # the membrane stays inside each chart: where packing leaves charts side by side, it
-        # would pull one chart's values into its neighbour's texels (a lid's onto the iris)
-        domain, charts = fit_domain(duv_uv_d, fit_faces, size, charts=True)
 
         def new_fit(vertex_weight=None):
             return TexelFit(duv_uv_d, size, domain, labels=charts, smooth=smooth, faces=fit_faces, between=between,
@@ -253,8 +266,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
         fit = new_fit()
         bar.advance(task)
         timings["factorise"] = time.perf_counter() - t0
-        fr, fnotes, dfr, rigid = framing.result()
-        dfr = fr if dfr is None else dfr
+        fr, fnotes, dfr, rigid = framed(framing)
         notes.extend(fnotes)
         if rigid.any():
             how = "named" if rigid_how == "names" else "found as the pieces behind the lips"
@@ -267,16 +279,21 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             task = bar.add_task("maps", total=len(names))
             map_entries, report_maps = [], []
             dt = DTYPES[precision]
-            synth = None
             if wrinkles == "auto":
                 from .wrinkles import WrinkleSynth, mm_per_unit, texel_spacing
                 mpu, note = mm_per_unit(units, float(np.ptp(mesh.positions[vm], axis=0).max()))
                 if note:
                     notes.append(note)
+
+            def new_synth():
+                if wrinkles != "auto":
+                    return None
                 # no wrinkles on the rigid parts (their maps hold a rigid motion in the model axes)
                 rf = duv.faces[rigid[duv.faces].all(1)]
                 rigid_tex = fit_domain(duv.uv[rigid], (np.cumsum(rigid) - 1)[rf], size) if rigid.any() else None
-                synth = WrinkleSynth(texel_spacing(mesh.positions[vm], duv.faces, duv.uv, size), mpu, skip=rigid_tex)
+                return WrinkleSynth(texel_spacing(mesh.positions[vm], duv.faces, duv.uv, size), mpu, skip=rigid_tex)
+
+            synth = new_synth()
             fr_d = tuple(a[dv] for a in dfr)
 
             def one_map(si):
@@ -303,6 +320,39 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             for si, res in mw.map(one_map, range(len(names)), "maps"):
                 results[si] = res
                 bar.advance(task)
+            need = _atlas_need(results, vm[dv], N, ERROR_BOUND) if relayout and duv.attribute == "TEXCOORD_1" else None
+            if need is not None:
+                # the first fit misses the bounds: a second layout, the charts of its worst
+                # vertices grown (the share of texels a map size gives each chart is a lottery
+                # of the packing: ICT at 240² and 248² missed, 256² and 264² met)
+                t1 = time.perf_counter()
+                first, first_state = results, (duv, vm, fr, fnotes, dfr, rigid, dv, duv_uv_d, dfaces, fit_faces,
+                                               domain, charts, fit, synth, fr_d)
+                duv, vm, framing, dv, duv_uv_d, dfaces, fit_faces, domain, charts = lay_out(need)
+                grown = duv.grown     # 0: no chart could grow (the worst vertices lie on the face's main island)
+                if grown:
+                    fit = new_fit()
+                    fr, fnotes, dfr, rigid = framed(framing)
+                    synth, fr_d = new_synth(), tuple(a[dv] for a in dfr)
+                    results = [None] * len(names)
+                    for si, res in mw.map(one_map, range(len(names)), "maps, second layout"):
+                        results[si] = res
+                timings["relayout"] = time.perf_counter() - t1
+                second = grown and _bound_excess(results, ERROR_BOUND) < _bound_excess(first, ERROR_BOUND)
+                notes.append(f"second atlas layout: the first missed the bounds (median rel max "
+                             f"{100 * _median_rel_max(first):.2f}%, worst {100 * _worst_rel_max(first):.1f}%); "
+                             f"{grown} charts of {int((need > 1).sum())} vertices grown" + (
+                                 f", then {100 * _median_rel_max(results):.2f}%, worst {100 * _worst_rel_max(results):.1f}%"
+                                 if grown else "") + (": kept" if second else ": the first kept"))
+                if second:
+                    notes[:] = [n for n in notes if n not in first_state[3]] + fnotes
+                else:
+                    (duv, vm, fr, fnotes, dfr, rigid, dv, duv_uv_d, dfaces, fit_faces, domain, charts, fit, synth,
+                     fr_d) = first_state
+                    results = first
+                    if grown and not reweight:   # the maps on disk are the second layout's: solve the first's again
+                        for si, res in mw.map(one_map, range(len(names)), "maps"):
+                            results[si] = res
             wv = _reweight(results, ERROR_BOUND) if reweight else None
             if wv is not None:
                 # the first fit misses the bounds (crowded footprints at a small map size): fit
@@ -446,6 +496,47 @@ def _median_rel_max(results) -> float:
     return float(np.median([r["err"]["rel_max"] for r in results if r is not None]))
 
 
+def _worst_rel_max(results) -> float:
+    return float(max(r["err"]["rel_max"] for r in results if r is not None))
+
+
+def _meets(results, bound) -> bool:
+    """Every map within `bound` and the median map's rel max within REWEIGHT_MEDIAN."""
+    errs = [r["err"] for r in results if r is not None]
+    return (all(e["rel_rms"] <= bound["rel_rms"] and e["rel_max"] <= bound["rel_max"] for e in errs)
+            and _median_rel_max(results) <= REWEIGHT_MEDIAN)
+
+
+def _bound_excess(results, bound) -> float:
+    """How far a bake is outside the bounds: the sum over maps of each error's excess over its
+    bound, relative to it, plus the median rel max's (0 when it meets them all)."""
+    errs = [r["err"] for r in results if r is not None]
+    return float(sum(max(0.0, e["rel_rms"] / bound["rel_rms"] - 1) + max(0.0, e["rel_max"] / bound["rel_max"] - 1)
+                     for e in errs) + max(0.0, _median_rel_max(results) / REWEIGHT_MEDIAN - 1))
+
+
+def _atlas_need(results, vm_d: np.ndarray, n: int, bound) -> np.ndarray | None:
+    """(n,) per render vertex, how much its atlas chart should grow for a second layout, or
+    None when the first bake meets the bounds (_meets). A vertex is needy where some map's
+    error there passes RELAYOUT_MAX of that map's rel max bound, or, in a map over its rel RMS
+    bound, RELAYOUT_RMS x that bound; its chart then grows by RELAYOUT_GROW."""
+    if not results or all(r is None for r in results) or _meets(results, bound):
+        return None
+    bad = np.zeros(len(vm_d), bool)
+    for r in results:
+        if r is None:
+            continue
+        rv = r["rel_vertex"]
+        bad |= rv > RELAYOUT_MAX * bound["rel_max"]
+        if r["err"]["rel_rms"] > bound["rel_rms"]:
+            bad |= rv > RELAYOUT_RMS * bound["rel_rms"]
+    if not bad.any():
+        return None
+    need = np.ones(n)
+    need[vm_d[bad]] = RELAYOUT_GROW
+    return need
+
+
 def _reweight(results, bound) -> np.ndarray | None:
     """Vertex weights for a second texel fit, or None when the first one meets issue 10's
     level-0 bounds (every map within `bound`, the median map's rel max within 5%: then the
@@ -454,10 +545,7 @@ def _reweight(results, bound) -> np.ndarray | None:
     weight for every map keeps one factorisation. Crowded footprints (ICT at 256²: the lid
     and mouth corners) then share their error with neighbours that had room to spare."""
     errs = [r["err"] for r in results if r is not None]
-    if not errs:
-        return None
-    if (all(e["rel_rms"] <= bound["rel_rms"] and e["rel_max"] <= bound["rel_max"] for e in errs)
-            and _median_rel_max(results) <= REWEIGHT_MEDIAN):
+    if not errs or _meets(results, bound):
         return None
     worst = np.max(np.stack([r["rel_vertex"] for r in results if r is not None]), 0).astype(np.float64)
     return np.minimum(1.0 + REWEIGHT_GAIN * (worst / REWEIGHT_REF) ** 2, REWEIGHT_CAP)

@@ -27,6 +27,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import os
+
 import numpy as np
 
 from ..parts.materials import RIGID_KINDS, kind_of
@@ -48,7 +50,12 @@ RELOCATE_AFTER, RELOCATE_EXT = 10, 8.0   # _pull_apart: rounds before a chart th
 # grow (at most STEEP_MAX x)
 SLIT_TEXELS, SLIT_MAX, SLIT_FILL, SLIT_RINGS, SLIT_MOTION = 3.0, 2.0, 0.55, 4, 0.25
 STEEP_NEW, STEEP_MAX = 0.3, 2.0
-SLIT_MIN_SIZE = 128         # map size (texels) from which the slit and steep rules apply
+STEEP_RIGID = False
+RIGID_MODEL_AXES = True
+GROW_BUDGET = 0.1           # the steep charts' growth, and the slits', add at most this share of the atlas's area
+# a second layout (need=): the charts a first bake's worst vertices lie on grow, pieces of at
+# most NEED_PART of the atlas's vertices, adding at most NEED_BUDGET of its area
+NEED_PART, NEED_BUDGET = 0.05, 0.15
 
 
 @dataclass
@@ -60,6 +67,7 @@ class DeformUV:
     deform: np.ndarray             # (M,) bool: the maps move this vertex
     reason: str                    # why this attribute, for report.json
     problems: list[str] = field(default_factory=list)
+    grown: int = 0                 # charts grown for `need` (deformation_uv)
 
 
 def _uv_area(uv, faces):
@@ -118,10 +126,13 @@ def artist_uv_problems(mesh, faces_idx: np.ndarray, size, disp: np.ndarray | Non
 
 
 def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None = None,
-                   force_atlas: bool = False, padding: int = 2, layout: str = "artist") -> DeformUV:
+                   force_atlas: bool = False, padding: int = 2, layout: str = "artist",
+                   need: np.ndarray | None = None) -> DeformUV:
     """Pick or build the deformation UVs for the faces of `deform_parts`.
 
-    disp: (S, N, 3) displacements of the shapes to bake (for the texel-conflict check)."""
+    disp: (S, N, 3) displacements of the shapes to bake (for the texel-conflict check).
+    need: (N,) per render vertex, how much larger (a scale >= 1) its chart should be: a first
+    bake's errors, for a second layout (an atlas only)."""
     dfaces = mesh.part_faces(deform_parts)
     deform_v = np.zeros(mesh.n_vertices, bool)
     deform_v[mesh.faces[dfaces].ravel()] = True
@@ -165,9 +176,7 @@ def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None 
     for i in (i for i, k in enumerate(kept) if k):
         charts[i] = _kept_chart(mesh, group_faces[i], act, ref)
     n_slits = 0
-    # below SLIT_MIN_SIZE² the room a slit or a steep chart is given costs every other chart more
-    # than it gains (the default face at 64²: jawOpen 54% rel max with them, inside the 25% bound without)
-    if keep_big and disp is not None and min(size) >= SLIT_MIN_SIZE:
+    if keep_big and disp is not None:
         # slits of the kept layout (the artist draws a lid's fold and the lip rolls narrow):
         # vertices that move differently, far apart on the mesh but under SLIT_TEXELS texels
         # apart in the atlas, are cut out with their rings as charts of their own, scaled up
@@ -179,19 +188,21 @@ def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None 
             return (SLIT_FILL * size[0] * size[1] / max(sum(float(np.abs(_uv_area(u, f_)).sum())
                                                             for _, f_, u in cs), 1e-30)) ** 0.5
         k = texels_per_unit(charts)
-        for i in [i for i in gen if kind_of(sub_names[i]) not in RIGID_KINDS]:
+        cands = []    # (group, vertex mask, area, growth) of every steep new chart
+        for i in [i for i in gen if STEEP_RIGID or kind_of(sub_names[i]) not in RIGID_KINDS]:
             # a new chart whose motion is steep (the iris's pupil ring) grows as a whole; not
             # on the rigid parts (their maps hold one rigid motion in the model axes; grown,
             # ICT 256² jawForward went 12% -> 43-49% rel max at every layout tried)
             vm_, idx_, uv_ = charts[i]
             st = _steepness(vm_, idx_, uv_, disp, peak)
             lab = chart_ids(idx_, len(vm_))
+            ar = _piece_areas(idx_, uv_, lab)
             for c in np.unique(lab[st > STEEP_NEW * k]):
                 v = lab == c
-                mid = uv_[v].mean(0)
-                uv_[v] = mid + (uv_[v] - mid) * min(float(np.percentile(st[v], 90)) / (STEEP_NEW * k), STEEP_MAX)
+                cands.append((i, v, ar[c], min(float(np.percentile(st[v], 90)) / (STEEP_NEW * k), STEEP_MAX)))
+        _grow_pieces(charts, cands, GROW_BUDGET)
         k_at = texels_per_unit(charts)
-        new_faces_, new_charts = [], []
+        new_faces_, new_charts, slit_cands, cut_from = [], [], [], []
         for i in [i for i in kidx if layout_main[i] and SLIT_TEXELS > 0]:   # the artist's layout, not its crowded patches
             gap = _slit_gaps(*charts[i], disp, peak, k_at)
             if not np.isfinite(gap).any():
@@ -206,9 +217,26 @@ def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None 
                 g = gap[np.isin(ids, mesh.faces[s_])]
                 grow = min(SLIT_TEXELS / float(g.min()), SLIT_MAX) if np.isfinite(g).any() else 1.0
                 new_faces_.append(s_)
-                new_charts.append(_kept_chart(mesh, s_, act, ref, sc * grow))
-                n_slits += grow > 1.0
-            group_faces[i] = None
+                new_charts.append(_kept_chart(mesh, s_, act, ref, sc))
+                if grow > 1.0:
+                    slit_cands.append((len(new_charts) - 1, slice(None), float(np.abs(_uv_area(
+                        new_charts[-1][2], new_charts[-1][1])).sum()), grow))
+            cut_from.append(i)
+        # the slits' room comes out of every other chart's: they are cut out only when the room
+        # they ask for is at most GROW_BUDGET of the atlas (the default face at 64²: its one slit
+        # piece asked for 43%; cut out, even ungrown, jawOpen went 5% -> 54% rel max)
+        others = [c for j, c in enumerate(charts) if j not in cut_from]
+        ask = sum(a_ * (g_ ** 2 - 1.0) for _, _, a_, g_ in slit_cands)
+        tot = sum(float(np.abs(_uv_area(u, f_)).sum()) for _, f_, u in others + new_charts)
+        if os.environ.get("FL_GROW_DEBUG"):
+            print(f"slits: {len(slit_cands)} pieces ask {ask / tot:.3f} of the atlas")
+        if ask > GROW_BUDGET * tot:
+            new_faces_ = []
+        else:
+            n_slits = _grow_pieces(others + new_charts, [(len(others) + j, v, a_, g_) for j, v, a_, g_ in slit_cands],
+                                   GROW_BUDGET)
+            for i in cut_from:
+                group_faces[i] = None
         if new_faces_:
             rest = [i for i in range(len(group_faces)) if group_faces[i] is not None]
             n_patches += len(new_faces_) - (len(group_faces) - len(rest))
@@ -216,6 +244,7 @@ def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None 
             charts = [charts[i] for i in rest] + new_charts
             sub_names = [sub_names[i] for i in rest] + [groups[big]] * len(new_faces_)
             kept = [kept[i] for i in rest] + [True] * len(new_faces_)
+    n_needy = _grow_pieces(charts, _needy_pieces(charts, need), NEED_BUDGET) if need is not None else 0
     packed = _pack_uv_charts(charts, size, padding)
     vmap_parts, uv_parts, new_faces = [], [], mesh.faces.copy()
     offset = 0
@@ -242,8 +271,63 @@ def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None 
               f"{n_patches} crowded patches (eye corners, lid slits) cut out as charts of their own, {n_slits} of them "
               "around slits of the kept layout grown to give the slit room; every chart "
               "scaled to a common vertex density); the other faces are static (_DEFORM = 0); TEXCOORD_0 is kept "
-              "for colour and normal maps")
-    return DeformUV("TEXCOORD_1", vmap, new_faces, uv_all, deform, reason, problems)
+              "for colour and normal maps" + (f"; a second layout: {n_needy} charts where the first bake's worst "
+                                              "vertices lay grown" if need is not None else ""))
+    return DeformUV("TEXCOORD_1", vmap, new_faces, uv_all, deform, reason, problems, n_needy)
+
+
+def _piece_areas(idx: np.ndarray, uv: np.ndarray, lab: np.ndarray) -> np.ndarray:
+    """UV area of each piece `lab` (chart_ids) of the triangles idx over uv."""
+    return np.bincount(lab[idx[:, 0]], np.abs(_uv_area(uv, idx)), minlength=int(lab.max()) + 1 if len(lab) else 0)
+
+
+def _grow_pieces(charts, cands, budget: float) -> int:
+    """Scale, in place, pieces of `charts` about their centre: cands = [(chart, vertex mask,
+    UV area, growth)]; every growth shrinks alike (_within_budget) until the pieces add at most
+    `budget` x the charts' whole area. Returns how many pieces grew."""
+    if not cands:
+        return 0
+    tot = sum(float(np.abs(_uv_area(u, f_)).sum()) for _, f_, u in charts)
+    t = _within_budget(np.array([c[2] for c in cands]), np.array([c[3] for c in cands]), budget * tot)
+    if os.environ.get("FL_GROW_DEBUG"):
+        a, g = np.array([c[2] for c in cands]), np.array([c[3] for c in cands])
+        print(f"grow: {len(cands)} pieces, area {a.sum() / tot:.3f}, asks {(a * (g ** 2 - 1)).sum() / tot:.3f}, t {t:.2f}")
+    for i, v, _, g in cands:
+        uv_ = charts[i][2]
+        mid = uv_[v].mean(0)
+        uv_[v] = mid + (uv_[v] - mid) * g ** t
+    return len(cands)
+
+
+def _needy_pieces(charts, need: np.ndarray) -> list:
+    """Growth candidates (_grow_pieces) from `need` (per render vertex, a scale >= 1 asked by
+    a first bake's errors): every piece (UV connectivity) of at most NEED_PART of the atlas's
+    vertices grows by its vertices' largest need; larger ones (the face's main island) stay."""
+    total = sum(len(vm) for vm, _, _ in charts)
+    out = []
+    for i, (vm, idx, uv) in enumerate(charts):
+        lab = chart_ids(idx, len(vm))
+        ar = _piece_areas(idx, uv, lab)
+        g = need[vm]
+        for c in np.unique(lab[g > 1.0]):
+            v = lab == c
+            if v.sum() <= NEED_PART * total:
+                out.append((i, v, ar[c], float(g[v].max())))
+    return out
+
+
+def _within_budget(area: np.ndarray, grow: np.ndarray, budget: float) -> float:
+    """The exponent t in [0, 1] such that growing charts of UV `area` by `grow` ** t (a scale)
+    adds at most `budget` of area: every growth shrinks alike (in log scale) until it fits."""
+    def extra(t):
+        return float((area * (grow ** (2 * t) - 1.0)).sum())
+    if extra(1.0) <= budget:
+        return 1.0
+    lo, hi = 0.0, 1.0
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if extra(mid) <= budget else (lo, mid)
+    return lo
 
 
 def own_layout_ok(mesh, fi: np.ndarray, size) -> bool:
@@ -385,7 +469,9 @@ def motion_activity(mesh, disp: np.ndarray | None) -> np.ndarray | None:
     edges and over the shapes, |d_s(a) - d_s(b)| plus |d_s| times the angle between the two
     normals (the maps hold tangent-space displacements, so a rigid motion over a curved part,
     teeth moved by the jaw, still varies in the map), relative to the shape's largest
-    displacement. A still vertex scores 0, an eyelid on a lid slit about 1."""
+    displacement. A still vertex scores 0, an eyelid on a lid slit about 1. The rigid parts
+    (teeth, gums, tongue) hold their maps in the model axes (bake.displacement_frames), so their
+    curvature adds nothing there (with it ICT's teeth took a quarter of the atlas)."""
     if disp is None:
         return None
     from ..frames import norm3, vertex_normals
@@ -393,6 +479,9 @@ def motion_activity(mesh, disp: np.ndarray | None) -> np.ndarray | None:
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
     nrm = vertex_normals(mesh.positions, f, mesh.weld)
     ang = np.arccos(np.clip((nrm[e[:, 0]] * nrm[e[:, 1]]).sum(1), -1.0, 1.0))
+    if RIGID_MODEL_AXES:
+        rigid = np.array([kind_of(p) in RIGID_KINDS for p in mesh.parts] + [False])[mesh.vertex_part()]
+        ang[rigid[e[:, 0]] & rigid[e[:, 1]]] = 0.0
     act = np.zeros(len(e))
     for d in disp:
         mag = norm3(d)
