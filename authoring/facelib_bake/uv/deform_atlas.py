@@ -50,8 +50,6 @@ RELOCATE_AFTER, RELOCATE_EXT = 10, 8.0   # _pull_apart: rounds before a chart th
 # grow (at most STEEP_MAX x)
 SLIT_TEXELS, SLIT_MAX, SLIT_FILL, SLIT_RINGS, SLIT_MOTION = 3.0, 2.0, 0.55, 4, 0.25
 STEEP_NEW, STEEP_MAX = 0.3, 2.0
-STEEP_RIGID = False
-RIGID_MODEL_AXES = True
 GROW_BUDGET = 0.1           # the steep charts' growth, and the slits', add at most this share of the atlas's area
 # a second layout (need=): the charts a first bake's worst vertices lie on grow, pieces of at
 # most NEED_PART of the atlas's vertices, adding at most NEED_BUDGET of its area
@@ -189,10 +187,11 @@ def deformation_uv(mesh, deform_parts: list[str], size, disp: np.ndarray | None 
                                                             for _, f_, u in cs), 1e-30)) ** 0.5
         k = texels_per_unit(charts)
         cands = []    # (group, vertex mask, area, growth) of every steep new chart
-        for i in [i for i in gen if STEEP_RIGID or kind_of(sub_names[i]) not in RIGID_KINDS]:
+        for i in [i for i in gen if kind_of(sub_names[i]) not in RIGID_KINDS]:
             # a new chart whose motion is steep (the iris's pupil ring) grows as a whole; not
             # on the rigid parts (their maps hold one rigid motion in the model axes; grown,
-            # ICT 256² jawForward went 12% -> 43-49% rel max at every layout tried)
+            # ICT 256² jawForward went 12% -> 43-49% rel max at every layout tried, and 21% -> 50%
+            # with the rigid parts' own activity)
             vm_, idx_, uv_ = charts[i]
             st = _steepness(vm_, idx_, uv_, disp, peak)
             lab = chart_ids(idx_, len(vm_))
@@ -479,9 +478,8 @@ def motion_activity(mesh, disp: np.ndarray | None) -> np.ndarray | None:
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
     nrm = vertex_normals(mesh.positions, f, mesh.weld)
     ang = np.arccos(np.clip((nrm[e[:, 0]] * nrm[e[:, 1]]).sum(1), -1.0, 1.0))
-    if RIGID_MODEL_AXES:
-        rigid = np.array([kind_of(p) in RIGID_KINDS for p in mesh.parts] + [False])[mesh.vertex_part()]
-        ang[rigid[e[:, 0]] & rigid[e[:, 1]]] = 0.0
+    rigid = np.array([kind_of(p) in RIGID_KINDS for p in mesh.parts] + [False])[mesh.vertex_part()]
+    ang[rigid[e[:, 0]] & rigid[e[:, 1]]] = 0.0
     act = np.zeros(len(e))
     for d in disp:
         mag = norm3(d)
