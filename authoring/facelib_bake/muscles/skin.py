@@ -211,17 +211,23 @@ def build_skin(mesh: FaceMesh, landmark_points: np.ndarray, skin_parts: list[str
 LOOSE_PIECE = 0.35  # pieces below this fraction of the skin's size are not skin (eyeballs, teeth, gums and tongue)
 
 
-def pieces_behind_lips(P, pk, F, mouth, frame) -> tuple[np.ndarray, np.ndarray]:
-    """For a mesh that does not name its teeth: ((W,) True on the teeth and tongue, (W,) True on
-    other loose pieces). Loose pieces are connected pieces (by position) much smaller than the
-    largest (the skin); teeth and tongue are those whose centre lies behind the lips, within the
-    mouth's width and height, no larger than a mouth. Loose pieces elsewhere (eyeballs) stay put."""
+def position_pieces(pk, F) -> np.ndarray:
+    """(W,) the connected piece of each vertex, vertices joined by their position key `pk`
+    (np.unique's inverse over the positions) and by the faces F."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     n = int(pk.max()) + 1
     e = np.concatenate([pk[F[:, [0, 1]]], pk[F[:, [1, 2]]], pk[F[:, [2, 0]]]])
     _, cp = connected_components(coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)), directed=False)
-    cw = cp[pk]
+    return cp[pk]
+
+
+def pieces_behind_lips(P, pk, F, mouth, frame) -> tuple[np.ndarray, np.ndarray]:
+    """For a mesh that does not name its teeth: ((W,) True on the teeth and tongue, (W,) True on
+    other loose pieces). Loose pieces are connected pieces (by position) much smaller than the
+    largest (the skin); teeth and tongue are those whose centre lies behind the lips, within the
+    mouth's width and height, no larger than a mouth. Loose pieces elsewhere (eyeballs) stay put."""
+    cw = position_pieces(pk, F)
     sizes = np.bincount(cw)
     main = int(np.argmax(sizes))
     q = frame.to_frame(P)

@@ -23,16 +23,11 @@ def named_rigid(mesh) -> np.ndarray:
 
 def _pieces(mesh) -> tuple[np.ndarray, np.ndarray]:
     """(position key per render vertex, connected piece per render vertex), joined by position."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
+    from ..muscles.skin import position_pieces
 
     _, pk = np.unique(mesh.positions, axis=0, return_inverse=True)
     pk = pk.ravel()
-    F = pk[np.asarray(mesh.faces, dtype=np.int64)]
-    n = int(pk.max()) + 1 if len(pk) else 0
-    e = np.r_[F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]
-    _, cp = connected_components(coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)), directed=False)
-    return pk, cp[pk]
+    return pk, position_pieces(pk, np.asarray(mesh.faces, dtype=np.int64))
 
 
 def has_loose_pieces(mesh) -> bool:
