@@ -491,13 +491,15 @@ AVX512 void store_chunk_rows(float *row0, float *row1, __m512 r, __m512 g, __m51
 
 /* one chunk of one entry: acc (3 channels) += a·(A·RGB) over the chunk's stored texels.
  * Composition reads its data once, in order, and waits on memory: the kernel holds too few
- * entries in flight for the hardware to fetch far enough ahead, so each chunk asks for the line
- * AHEAD bytes on (ICT 256²/512², one core: ~0.75–0.9× the time; a prefetch never faults, so
- * the end of the data needs no care). */
+ * entries in flight for the hardware to fetch far enough ahead, so each chunk asks for the
+ * lines AHEAD bytes on (ICT 256²/512², one core: ~0.75–0.9× the time; a prefetch never faults,
+ * so the end of the data needs no care). Two lines: a full chunk's R, G, B are 96 bytes, so one
+ * line per chunk left every third line to the hardware (session 7: ~0.93–0.97× again). */
 AVX512 const uint16_t *add_chunk(const uint16_t *p, __mmask16 m, __m512 va, int alpha, __m512 *r, __m512 *g, __m512 *b)
 {
     int cnt = __builtin_popcount(m);
     _mm_prefetch((const char *)p + AHEAD, _MM_HINT_T0);
+    _mm_prefetch((const char *)p + AHEAD + 64, _MM_HINT_T0);
     __m512 R = load_chunk(p, m), G = load_chunk(p + cnt, m), B = load_chunk(p + 2 * cnt, m);
     if (alpha) {
         __m512 A = load_chunk(p + 3 * cnt, m);
