@@ -222,7 +222,10 @@ def main() -> int:
         if k:
             print(f"{r['level']:9s} {r['map_size']:5d}: compose dense {k['compose_dense_ms']:8.3f} sparse {k['compose_sparse_ms']:7.3f} "
                   f"({k['compose_dense_ms'] / k['compose_sparse_ms']:4.1f}x, {k['map_tiles'] / k['map_tiles_dense'] * 100:.0f}% of "
-                  f"tiles, {k['sparse_mb']:.1f} MB); sim sub-step dense {k['sim_substep_dense_ms']:8.3f} tiles "
+                  f"tiles, {k['sparse_mb']:.1f} MB"
+                  + (f", its bytes read alone {k['compose_sparse_read_ms']:.3f}; {k['pool_threads']} threads wall median "
+                     f"{k['compose_sparse_pool_ms']:.3f} best {k['compose_sparse_pool_min_ms']:.3f}" if "compose_sparse_read_ms" in k else "")
+                  + f"); sim sub-step dense {k['sim_substep_dense_ms']:8.3f} tiles "
                   f"{k['sim_substep_tiles_ms']:7.3f} ({k['sim_substep_dense_ms'] / k['sim_substep_tiles_ms']:4.1f}x), "
                   f"{k['substeps_60hz']} sub-steps at 60 Hz"
                   + (f"; displace plain C {k['displace_c_ms']:6.3f} {k['displace_kernel']} {k['displace_fast_ms']:6.3f} "

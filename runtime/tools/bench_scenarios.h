@@ -197,6 +197,52 @@ static double thread_ms(void)
     return (double)ts.tv_sec * 1e3 + (double)ts.tv_nsec * 1e-6;
 }
 
+static double wall_ms(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec * 1e3 + (double)ts.tv_nsec * 1e-6;
+}
+
+static int cmp_double(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return x < y ? -1 : x > y;
+}
+
+/* The sparse compose's floor on one core: the time to read its bytes once, in order (2 KB
+ * prefetched ahead, as the kernel does) and do nothing with them, after 64 MB of other reads
+ * (as the frame's other stages leave the cache), thread CPU, median. Composition cannot beat it
+ * without storing fewer bytes (docs/DESIGN.md §4.1). */
+static volatile uint64_t read_sink;
+
+static double read_floor_ms(size_t bytes, int reps)
+{
+    size_t n = bytes / 8 + 8, nj = (size_t)8 << 20;
+    uint64_t *buf = malloc(n * 8), *junk = malloc(nj * 8), sum = 0;
+    double *t = calloc((size_t)reps, sizeof *t), med = 0;
+    if (buf && junk && t) {
+        for (size_t i = 0; i < n; i++) buf[i] = i * 0x9e3779b97f4a7c15ull;
+        for (size_t i = 0; i < nj; i++) junk[i] = i;
+        for (int r = 0; r < reps; r++) {
+            for (size_t i = 0; i < nj; i += 8) sum += junk[i];   /* one read per line: no write-backs */
+            uint64_t a0 = 0, a1 = 0, a2 = 0, a3 = 0;
+            double t0 = thread_ms();
+            for (size_t i = 0; i + 8 <= n; i += 8) {
+                __builtin_prefetch(buf + i + 256);
+                a0 += buf[i] + buf[i + 4], a1 += buf[i + 1] + buf[i + 5], a2 += buf[i + 2] + buf[i + 6], a3 += buf[i + 3] + buf[i + 7];
+            }
+            t[r] = thread_ms() - t0;
+            sum += a0 ^ a1 ^ a2 ^ a3;
+        }
+        qsort(t, (size_t)reps, sizeof *t, cmp_double);
+        med = t[reps / 2];
+        read_sink = sum;   /* so the loads stay */
+    }
+    free(buf), free(junk), free(t);
+    return med;
+}
+
 /* fl_displace_cpu (plain C) vs the CPU path's kernel (AVX2 where there) on one thread, per call */
 static void displace_kernels(FILE *o, fl_package *pkg, int lod, const float *map, int w, int h, int reps)
 {
@@ -222,7 +268,7 @@ static void displace_kernels(FILE *o, fl_package *pkg, int lod, const float *map
     fl_displace_rings_free(&r);
 }
 
-static void kernels(FILE *o, fl_package *pkg, int lod, int reps)
+static void kernels(FILE *o, fl_package *pkg, int lod, int reps, int threads)
 {
     int w, h, n = fl_package_map_count(pkg);
     fl_package_map_size(pkg, &w, &h);
@@ -261,6 +307,21 @@ static void kernels(FILE *o, fl_package *pkg, int lod, int reps)
             double t4 = thread_ms();
             t[0] += (t1 - t0) / reps, t[1] += (t2 - t1) / reps, t[2] += (t3 - t2) / reps, t[3] += (t4 - t3) / reps;
         }
+        /* the same compose on the bench's thread pool, wall time (both cores by default: the
+         * issue's thread option), median and best of 4·reps calls */
+        fl_threads *pool = NULL;
+        fl_threads_create(threads, &pool);
+        int tw_n = 4 * reps, nthreads = fl_threads_count(pool);
+        double *tw = calloc((size_t)tw_n, sizeof *tw);
+        for (int r = 0; tw && r < tw_n; r++) {
+            live_weights(n, r, wt);
+            double t0 = wall_ms();
+            fl_compose_sparse(s, wt, pool, E);
+            tw[r] = wall_ms() - t0;
+        }
+        if (tw) qsort(tw, (size_t)tw_n, sizeof *tw, cmp_double);
+        fl_threads_destroy(pool);
+        double floor_ms = read_floor_ms(fl_sparse_maps_bytes(s), 4 * reps);
         size_t mt = 0, ot = 0;
         fl_sparse_maps_counts(s, &mt, &ot);
         fprintf(o, ", \"kernels\": {\"compose_dense_ms\": %.4f, \"compose_sparse_ms\": %.4f, \"sim_substep_dense_ms\": %.4f, "
@@ -268,10 +329,13 @@ static void kernels(FILE *o, fl_package *pkg, int lod, int reps)
                 "\"sparse_mb\": %.3f, \"sim_tiles\": %d, \"clock\": \"thread CPU time, 1 thread\"", t[0], t[1], t[2], t[3],
                 fl_sim_substeps(&p, 1.0f / 60), mt, (size_t)((w + 7) / 8) * (size_t)((h + 7) / 8) * (size_t)n,
                 fl_sparse_maps_bytes(s) / 1048576.0, fl_sim_grid_tiles(g));
+        fprintf(o, ", \"compose_sparse_read_ms\": %.4f, \"compose_sparse_pool_ms\": %.4f, \"compose_sparse_pool_min_ms\": %.4f, "
+                "\"pool_threads\": %d, \"pool_clock\": \"wall\"", floor_ms, tw ? tw[tw_n / 2] : 0.0, tw ? tw[0] : 0.0, nthreads);
+        free(tw);
         displace_kernels(o, pkg, lod, E, w, h, reps * 4);
         fprintf(o, "}");
-        fprintf(stderr, "kernels: compose dense %.3f ms, sparse %.3f ms; sim sub-step dense %.3f ms, tiles %.3f ms\n", t[0], t[1],
-                t[2], t[3]);
+        fprintf(stderr, "kernels: compose dense %.3f ms, sparse %.3f ms (its bytes read alone %.3f ms); sim sub-step dense %.3f ms, "
+                "tiles %.3f ms\n", t[0], t[1], floor_ms, t[2], t[3]);
     }
     fl_sparse_maps_free(s);
     fl_sim_grid_free(g);
@@ -356,7 +420,7 @@ static int run_json(fl_package *pkg, fl_gl_context *ctx, const char *path, int f
         fprintf(o, "}, \"peer\": null");
     }
     free(shapes), free(rest);
-    if (!rc) kernels(o, pkg, lod, 5);
+    if (!rc) kernels(o, pkg, lod, 5, threads);
     fprintf(o, ", \"peak_rss_mb\": %.2f, \"package_cpu_mb\": %.3f}\n", peak_rss_mb(), fl_package_cpu_bytes(pkg) / 1048576.0);
     fclose(o);
     return rc;
