@@ -63,13 +63,13 @@ def _mean3(v: np.ndarray) -> np.ndarray:
     return ((v[:, 0] + v[:, 1]) + v[:, 2]) / 3.0
 
 
-def _sample_rgb(img_rgba: np.ndarray, uv: np.ndarray) -> np.ndarray:
+def _sample_rgb(img_rgba: np.ndarray, uv: np.ndarray, footprint=None) -> np.ndarray:
     """sample_bilinear(A·RGB, uv) with A·RGB formed at the sampled texels only (the same
     products and sums, not two full-map passes per map and measure). Texels are gathered
     as whole RGBA rows and the four corners summed in order, as .sum(1) does: the same
-    numbers, ~3x faster."""
+    numbers, ~3x faster. `footprint`: bilinear_weights(uv) when the caller has it already."""
     H, W = img_rgba.shape[:2]
-    ids, w = bilinear_weights(uv, (W, H))
+    ids, w = bilinear_weights(uv, (W, H)) if footprint is None else footprint
     flat = np.ascontiguousarray(img_rgba).reshape(H * W, 4)
     rows = flat.view(np.dtype((np.void, 4 * flat.itemsize))).ravel()
     t = rows[ids].view(flat.dtype).reshape(ids.shape + (4,)).astype(np.float64)
@@ -78,10 +78,11 @@ def _sample_rgb(img_rgba: np.ndarray, uv: np.ndarray) -> np.ndarray:
 
 
 def measure(img_rgba: np.ndarray, duv_uv: np.ndarray, frames_v, disp: np.ndarray, moving: np.ndarray,
-            covered: np.ndarray) -> dict:
+            covered: np.ndarray, footprint=None) -> dict:
     """Bake error of one stored map (H, W, 4) at the package vertices, in model units and
-    relative to the largest displacement, over the moving vertices."""
-    got_t = _sample_rgb(img_rgba, duv_uv)
+    relative to the largest displacement, over the moving vertices (`footprint`: the
+    bilinear_weights of duv_uv, the same for every map of a bake)."""
+    got_t = _sample_rgb(img_rgba, duv_uv, footprint)
     got = from_tangent(got_t, frames_v)
     got[~covered] = 0.0          # an uncovered vertex is not moved by the runtime
     err = norm3(got - disp)
@@ -96,18 +97,20 @@ def measure(img_rgba: np.ndarray, duv_uv: np.ndarray, frames_v, disp: np.ndarray
 
 
 def measure_between(img_rgba: np.ndarray, duv_uv: np.ndarray, faces: np.ndarray, frames_v, disp: np.ndarray,
-                    moving: np.ndarray) -> dict:
+                    moving: np.ndarray, footprint=None) -> dict:
     """The map between vertices: at the UV centroid of every triangle with a moving corner,
     the bilinear sample of A·RGB against the mean of its corners' own tangent-space
     displacements (what linear interpolation between the vertices gives), relative to the
     shape's largest displacement. The runtime's LODs, wrinkle derivatives and skin springs
-    read the map there."""
-    f = faces[moving[faces].any(1)]
+    read the map there. `footprint`: the bilinear_weights of every face's UV centroid."""
+    sel = moving[faces].any(1)
+    f = faces[sel]
     dmax = float(norm3(disp).max()) if len(disp) else 0.0
     if not len(f) or dmax <= 0:
         return {"rms": 0.0, "max": 0.0, "rel_rms": 0.0, "rel_max": 0.0, "triangles": 0}
     want = _mean3(to_tangent(disp, frames_v)[f])
-    e = norm3(_sample_rgb(img_rgba, _mean3(duv_uv[f])) - want)
+    fp = None if footprint is None else (footprint[0][sel], footprint[1][sel])
+    e = norm3(_sample_rgb(img_rgba, None if fp is not None else _mean3(duv_uv[f]), fp) - want)
     rms, mx = float(np.sqrt(np.mean(e ** 2))), float(e.max())
     return {"rms": rms, "max": mx, "rel_rms": rms / dmax, "rel_max": mx / dmax, "triangles": int(len(f))}
 
@@ -224,7 +227,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
         t0 = time.perf_counter()
         ftask = bar.add_task("frames + deformation UVs", total=2)
 
-        def lay_out(need=None):
+        def lay_out(need=None) -> _Layout:
             """The deformation UVs, the fit's domain over them and, in a worker beside the texel
             fit (the fit needs only the atlas: on two cores the fit and the validation worker would
             otherwise leave one idle at the end), their frames (a second time with `need`: the
@@ -239,38 +242,48 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                 dfr, rigid = displacement_frames(mesh, duv, fr, frame_uv, rigid=rigid_v)
                 return fr, fnotes, (None if dfr is fr else dfr), rigid
 
-            framing = vw.start(frames, "frames")
-            dv = duv.deform
-            duv_uv_d = duv.uv[dv]
-            dfaces = duv.faces[np.all(dv[duv.faces], axis=1)]
-            fit_faces = (np.cumsum(dv) - 1)[dfaces]          # over the deforming vertices the fit sees
+            lay = _Layout(duv, vw.start(frames, "frames"), size)
             # the membrane stays inside each chart: where packing leaves charts side by side, it
             # would pull one chart's values into its neighbour's texels (a lid's onto the iris)
-            domain, charts = fit_domain(duv_uv_d, fit_faces, size, charts=True)
-            return duv, duv.vmap, framing, dv, duv_uv_d, dfaces, fit_faces, domain, charts
+            lay.domain, lay.charts = fit_domain(lay.duv_uv_d, lay.fit_faces, size, charts=True)
+            return lay
 
-        def framed(framing):
-            fr, fnotes, dfr, rigid = framing.result()
-            return fr, fnotes, (fr if dfr is None else dfr), rigid
+        def framed(lay: _Layout) -> None:
+            """The frames from their worker; the wrinkle synthesis and the per-map inputs on them."""
+            lay.fr, lay.fnotes, dfr, lay.rigid = lay.framing.result()
+            lay.dfr = lay.fr if dfr is None else dfr
+            lay.fr_d = tuple(a[lay.dv] for a in lay.dfr)
+            lay.synth = new_synth(lay)
 
-        duv, vm, framing, dv, duv_uv_d, dfaces, fit_faces, domain, charts = lay_out()
+        def new_fit(lay: _Layout, vertex_weight=None) -> TexelFit:
+            return TexelFit(lay.duv_uv_d, size, lay.domain, labels=lay.charts, smooth=smooth, faces=lay.fit_faces,
+                            between=between, interior=INTERIOR if between > 0 else 0.0, vertex_weight=vertex_weight)
+
+        def new_synth(lay: _Layout):
+            if wrinkles != "auto":
+                return None
+            # no wrinkles on the rigid parts (their maps hold a rigid motion in the model axes)
+            duv, rigid = lay.duv, lay.rigid
+            rf = duv.faces[rigid[duv.faces].all(1)]
+            rigid_tex = fit_domain(duv.uv[rigid], (np.cumsum(rigid) - 1)[rf], size) if rigid.any() else None
+            return WrinkleSynth(texel_spacing(mesh.positions[lay.vm], duv.faces, duv.uv, size), mpu, skip=rigid_tex)
+
+        lay = lay_out()
         bar.advance(ftask)
         timings["frames_uv"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         task = bar.add_task("texel fit (factorise)", total=1)
-
-        def new_fit(vertex_weight=None):
-            return TexelFit(duv_uv_d, size, domain, labels=charts, smooth=smooth, faces=fit_faces, between=between,
-                            interior=INTERIOR if between > 0 else 0.0, vertex_weight=vertex_weight)
-
-        fit = new_fit()
+        lay.fit = new_fit(lay)
         bar.advance(task)
         timings["factorise"] = time.perf_counter() - t0
-        fr, fnotes, dfr, rigid = framed(framing)
-        notes.extend(fnotes)
-        if rigid.any():
+        if wrinkles == "auto":
+            from .wrinkles import WrinkleSynth, mm_per_unit, texel_spacing
+            mpu, note = mm_per_unit(units, float(np.ptp(mesh.positions[lay.vm], axis=0).max()))
+        framed(lay)
+        notes.extend(lay.fnotes)
+        if lay.rigid.any():
             how = "named" if rigid_how == "names" else "found as the pieces behind the lips"
-            notes.append(f"{int(rigid.sum())} vertices of the mouth's rigid parts ({', '.join(RIGID_KINDS)}; {how}) and "
+            notes.append(f"{int(lay.rigid.sum())} vertices of the mouth's rigid parts ({', '.join(RIGID_KINDS)}; {how}) and "
                          "the eyes hold their displacement in the model axes (_DNORMAL, _DTANGENT), not in their surface frame")
         bar.advance(ftask)
 
@@ -279,64 +292,54 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             task = bar.add_task("maps", total=len(names))
             map_entries, report_maps = [], []
             dt = DTYPES[precision]
-            if wrinkles == "auto":
-                from .wrinkles import WrinkleSynth, mm_per_unit, texel_spacing
-                mpu, note = mm_per_unit(units, float(np.ptp(mesh.positions[vm], axis=0).max()))
-                if note:
-                    notes.append(note)
-
-            def new_synth():
-                if wrinkles != "auto":
-                    return None
-                # no wrinkles on the rigid parts (their maps hold a rigid motion in the model axes)
-                rf = duv.faces[rigid[duv.faces].all(1)]
-                rigid_tex = fit_domain(duv.uv[rigid], (np.cumsum(rigid) - 1)[rf], size) if rigid.any() else None
-                return WrinkleSynth(texel_spacing(mesh.positions[vm], duv.faces, duv.uv, size), mpu, skip=rigid_tex)
-
-            synth = new_synth()
-            fr_d = tuple(a[dv] for a in dfr)
+            if wrinkles == "auto" and note:
+                notes.append(note)
 
             def one_map(si):
-                """Fit, finish, measure and write map `si` (in a worker: the results travel back,
-                the map itself goes to its file); None when the source moves nothing."""
-                d = D[si][vm]
+                """Fit, finish, measure and write map `si` on the layout `lay` (in a worker: the
+                results travel back, the map itself goes to its file); None when the source moves
+                nothing."""
+                d = D[si][lay.vm]
                 dnorm = norm3(d)
                 moving = dnorm > threshold
                 if not moving.any():
                     return None
+                dv = lay.dv
                 mag_d = dnorm[dv]
-                rgba = _finish_map(fit.solve(to_tangent(d[dv], fr_d)), fit, duv_uv_d,
-                                   mag_d > max(threshold, 1e-4 * mag_d.max()), mag_d.max())
+                rgba = _finish_map(lay.fit.solve(to_tangent(d[dv], lay.fr_d)), lay.fit, lay.duv_uv_d,
+                                   mag_d > max(threshold, 1e-4 * mag_d.max()), mag_d.max(), lay.fp_d)
                 stored = rgba.astype(dt)
-                err = measure(stored, duv.uv, dfr, d, moving, dv)
+                err = measure(stored, lay.duv.uv, lay.dfr, d, moving, dv, lay.fp)
                 res = {"err": err, "rel_vertex": err.pop("rel_vertex")[dv].astype(np.float32),
-                       "cen": measure_between(stored, duv.uv, dfaces, dfr, d, moving),
+                       "cen": measure_between(stored, lay.duv.uv, lay.dfaces, lay.dfr, d, moving, lay.fp_cen),
                        "dmax": float(dnorm.max()), "region": _region(stored)}
                 write_map(w.path(f"maps/{names[si]}.exr"), stored, precision)
-                res["wrinkles"] = synth.regions(stored) if synth is not None else None
+                res["wrinkles"] = lay.synth.regions(stored) if lay.synth is not None else None
                 return res
 
-            results = [None] * len(names)
-            for si, res in mw.map(one_map, range(len(names)), "maps"):
-                results[si] = res
-                bar.advance(task)
-            need = _atlas_need(results, vm[dv], N, ERROR_BOUND) if relayout and duv.attribute == "TEXCOORD_1" else None
+            def all_maps(label, advance=False):
+                out_ = [None] * len(names)
+                for si, res in mw.map(one_map, range(len(names)), label):
+                    out_[si] = res
+                    if advance:
+                        bar.advance(task)
+                return out_
+
+            results = all_maps("maps", advance=True)
+            need = _atlas_need(results, lay.vm[lay.dv], N, ERROR_BOUND) \
+                if relayout and lay.duv.attribute == "TEXCOORD_1" else None
             if need is not None:
                 # the first fit misses the bounds: a second layout, the charts of its worst
                 # vertices grown (the share of texels a map size gives each chart is a lottery
                 # of the packing: ICT at 240² and 248² missed, 256² and 264² met)
                 t1 = time.perf_counter()
-                first, first_state = results, (duv, vm, fr, fnotes, dfr, rigid, dv, duv_uv_d, dfaces, fit_faces,
-                                               domain, charts, fit, synth, fr_d)
-                duv, vm, framing, dv, duv_uv_d, dfaces, fit_faces, domain, charts = lay_out(need)
-                grown = duv.grown     # 0: no chart could grow (the worst vertices lie on the face's main island)
+                first, first_lay = results, lay
+                lay = lay_out(need)
+                grown = lay.duv.grown     # 0: no chart could grow (the worst vertices lie on the face's main island)
                 if grown:
-                    fit = new_fit()
-                    fr, fnotes, dfr, rigid = framed(framing)
-                    synth, fr_d = new_synth(), tuple(a[dv] for a in dfr)
-                    results = [None] * len(names)
-                    for si, res in mw.map(one_map, range(len(names)), "maps, second layout"):
-                        results[si] = res
+                    lay.fit = new_fit(lay)
+                    framed(lay)
+                    results = all_maps("maps, second layout")
                 timings["relayout"] = time.perf_counter() - t1
                 second = grown and _bound_excess(results, ERROR_BOUND) < _bound_excess(first, ERROR_BOUND)
                 notes.append(f"second atlas layout: the first missed the bounds (median rel max "
@@ -345,28 +348,24 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                                  f", then {100 * _median_rel_max(results):.2f}%, worst {100 * _worst_rel_max(results):.1f}%"
                                  if grown else "") + (": kept" if second else ": the first kept"))
                 if second:
-                    notes[:] = [n for n in notes if n not in first_state[3]] + fnotes
+                    notes[:] = [n for n in notes if n not in first_lay.fnotes] + lay.fnotes
                 else:
-                    (duv, vm, fr, fnotes, dfr, rigid, dv, duv_uv_d, dfaces, fit_faces, domain, charts, fit, synth,
-                     fr_d) = first_state
-                    results = first
+                    lay, results = first_lay, first
                     if grown and not reweight:   # the maps on disk are the second layout's: solve the first's again
-                        for si, res in mw.map(one_map, range(len(names)), "maps"):
-                            results[si] = res
+                        results = all_maps("maps")
             wv = _reweight(results, ERROR_BOUND) if reweight else None
             if wv is not None:
                 # the first fit misses the bounds (crowded footprints at a small map size): fit
                 # again with the worst vertices weighted up, one factorisation for every map
                 t1 = time.perf_counter()
-                fit = new_fit(wv)
+                lay.fit = new_fit(lay, wv)
                 timings["factorise"] += time.perf_counter() - t1
                 first = results
-                results = [None] * len(names)
-                for si, res in mw.map(one_map, range(len(names)), "maps, reweighted"):
-                    results[si] = res
+                results = all_maps("maps, reweighted")
                 notes.append(f"texel fit reweighted: the first fit missed the bounds (median rel max "
                              f"{100 * _median_rel_max(first):.2f}%); {int((wv > 2).sum())} vertices weighted up "
                              f"(up to {wv.max():.3g}x), then {100 * _median_rel_max(results):.2f}%")
+            duv, vm, fr, dfr, synth = lay.duv, lay.vm, lay.fr, lay.dfr, lay.synth
             for r in results:
                 if r is not None:
                     r.pop("rel_vertex", None)
@@ -490,6 +489,26 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             "timings_s": {k: round(v, 3) for k, v in timings.items()}, "map_errors": {m["name"]: m["bake_error"] for m in map_entries},
             "centroid_errors": {r["name"]: r["centroid_error"] for r in report_maps},
             "_findings": findings}
+
+
+class _Layout:
+    """One deformation layout and what the maps are fitted and measured with on it:
+    bake_package keeps the first while it tries a second. Set later: domain, charts (fit_domain),
+    fit (TexelFit), and from the frames worker fr, fnotes, dfr, rigid, fr_d, synth."""
+
+    def __init__(self, duv, framing, size):
+        self.duv, self.framing = duv, framing
+        self.vm = duv.vmap
+        self.dv = dv = duv.deform
+        self.duv_uv_d = duv.uv[dv]
+        self.dfaces = duv.faces[np.all(dv[duv.faces], axis=1)]
+        self.fit_faces = (np.cumsum(dv) - 1)[self.dfaces]          # over the deforming vertices the fit sees
+        # the bilinear footprints every map is finished and measured with (measure, measure_between)
+        self.fp = bilinear_weights(duv.uv, size)
+        self.fp_cen = bilinear_weights(_mean3(duv.uv[self.dfaces]), size)
+        self.fp_d = bilinear_weights(self.duv_uv_d, size)[0]
+        self.domain = self.charts = self.fit = None
+        self.fr = self.fnotes = self.dfr = self.rigid = self.fr_d = self.synth = None
 
 
 def _median_rel_max(results) -> float:
@@ -631,12 +650,14 @@ def displacement_frames(mesh, duv, fr, frame_uv: str = "auto", rigid: np.ndarray
     return (T, B, N, w), rigid
 
 
-def _finish_map(rgb: np.ndarray, fit: TexelFit, uv_d: np.ndarray, moving_d: np.ndarray, dmax: float) -> np.ndarray:
+def _finish_map(rgb: np.ndarray, fit: TexelFit, uv_d: np.ndarray, moving_d: np.ndarray, dmax: float,
+                ids_d: np.ndarray | None = None) -> np.ndarray:
     """The fitted texels `rgb` (H, W, 3; changed in place) as the stored RGBA map: weight A = 1
     where the field is defined for this map (texels the moving vertices read, and fitted
     texels above noise; a vertex moving less than 1e-4 of the largest displacement counts as
     still), RGB zero elsewhere; then one ring of dilation so neighbourhood stages (skin
-    springs, wrinkle derivatives) see values past the border."""
+    springs, wrinkle derivatives) see values past the border. `ids_d`: the bilinear footprints'
+    texels of uv_d (bilinear_weights(uv_d)[0]), the same for every map of a bake."""
     # where neighbours that move differently share texels, least squares can push a texel far
     # past any vertex's displacement (17 cm on ICT jawOpen's 4.2): cap texels at OVERSHOOT x dmax
     norm = norm3(rgb)
@@ -646,7 +667,10 @@ def _finish_map(rgb: np.ndarray, fit: TexelFit, uv_d: np.ndarray, moving_d: np.n
     mag = np.maximum(np.maximum(a[:, :, 0], a[:, :, 1]), a[:, :, 2])
     peak = float(mag.max()) if mag.size else 0.0
     keep = fit.domain & (mag > 1e-4 * peak)
-    keep |= footprint_mask(uv_d[moving_d], fit.size)
+    if ids_d is None:
+        keep |= footprint_mask(uv_d[moving_d], fit.size)
+    else:
+        keep.ravel()[ids_d[moving_d].ravel()] = True
     rgb[~keep] = 0.0
     out = np.zeros(rgb.shape[:2] + (4,))
     out[:, :, :3] = rgb

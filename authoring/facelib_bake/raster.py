@@ -312,7 +312,7 @@ class TexelFit:
                 sel = np.asarray(R.sum(1)).ravel() > 0
                 M = M + interior * sp.diags(sel.astype(np.float64))
                 G = G + interior * R
-        self._G = sp.csr_matrix(G)
+        G = sp.csr_matrix(G)
         # M is block diagonal: texels couple only within a chart (the membrane stops at chart
         # borders, footprints rarely straddle two). Its connected pieces, gathered into blocks
         # of at least FIT_BLOCK unknowns, are factorised each on its own: the factors fill the
@@ -320,12 +320,21 @@ class TexelFit:
         # (ICT 512²: 547 pieces, 50 blocks); a block with no right-hand side solves to zero.
         # M is symmetric positive definite: a symmetric ordering of A+Aᵀ without pivoting
         # fills L+U ~40% less than the default COLAMD (ICT 512²: 6.8 M entries, not 11.9 M).
+        # The unknowns are kept in block order (G's rows and the texel ids permuted alike), so
+        # that each block's right-hand side and solution are one slice, not gathered per map.
         M = sp.csr_matrix(M)
         self._blocks = []
-        for ids in _fit_blocks(M, FIT_BLOCK):
+        blocks = _fit_blocks(M, FIT_BLOCK)
+        at = 0
+        for ids in blocks:
             sub = sp.csc_matrix(M[ids][:, ids])
-            self._blocks.append((ids, spla.splu(sub, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                                                options={"SymmetricMode": True})))
+            self._blocks.append((slice(at, at + len(ids)), spla.splu(sub, permc_spec="MMD_AT_PLUS_A",
+                                                                     diag_pivot_thresh=0.0,
+                                                                     options={"SymmetricMode": True})))
+            at += len(ids)
+        order = np.concatenate(blocks) if blocks else np.zeros(0, np.int64)
+        self._G = G[order]
+        self._ids = dom_ids[order]
 
     def solve(self, values: np.ndarray) -> np.ndarray:
         """values (N, C) at the fit's UVs -> img (H, W, C), zero outside the domain."""
@@ -336,12 +345,12 @@ class TexelFit:
             values = values[:, None]
         rhs = np.asarray(self._G @ values)
         x = np.zeros_like(rhs)
-        for ids, lu in self._blocks:
-            b = rhs[ids]
+        for at, lu in self._blocks:
+            b = rhs[at]
             if b.any():
-                x[ids] = lu.solve(np.asfortranarray(b)).reshape(len(ids), -1)
+                x[at] = lu.solve(np.asfortranarray(b)).reshape(len(b), -1)
         out = np.zeros((H * W, values.shape[1]))
-        out[self.dom_ids] = x
+        out[self._ids] = x
         out = out.reshape(H, W, -1)
         return out[:, :, 0] if squeeze else out
 

@@ -476,6 +476,10 @@ def motion_activity(mesh, disp: np.ndarray | None) -> np.ndarray | None:
     from ..frames import norm3, vertex_normals
     f = mesh.faces
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    # each undirected edge once (two faces share it): its terms are symmetric in a and b, bit for bit
+    e = np.sort(e, axis=1)
+    key = np.unique(e[:, 0] * np.int64(mesh.n_vertices) + e[:, 1])
+    e = np.stack([key // mesh.n_vertices, key % mesh.n_vertices], axis=1)
     nrm = vertex_normals(mesh.positions, f, mesh.weld)
     ang = np.arccos(np.clip((nrm[e[:, 0]] * nrm[e[:, 1]]).sum(1), -1.0, 1.0))
     rigid = np.array([kind_of(p) in RIGID_KINDS for p in mesh.parts] + [False])[mesh.vertex_part()]
