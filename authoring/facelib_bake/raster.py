@@ -427,15 +427,22 @@ def fit_domain(uv: np.ndarray, faces: np.ndarray, size, charts: bool = False):
     centroid's, a centroid's over a triangle's inside)."""
     faces = np.asarray(faces, dtype=np.int64)
     _, tri, fid = rasterize(uv, faces, np.zeros((len(uv), 1)), size)
-    dom = tri | footprint_mask(uv, size)
-    if len(faces):
-        dom |= footprint_mask(np.asarray(uv)[faces].mean(1), size)
+    # each point set's footprints once: the domain and the labels both need them
+    vids = bilinear_weights(uv, size)[0].ravel()
+    cids = bilinear_weights(np.asarray(uv)[faces].mean(1), size)[0].ravel() if len(faces) else vids[:0]
+    dom = tri
+    flat = dom.ravel()
+    flat[vids] = True
+    flat[cids] = True
     # what a point between vertices reads: the footprints along every edge (a sliver thinner
     # than a texel covers no texel centre, and its edges' midpoints read texels no vertex or
     # centroid footprint holds: weight 0 there, ICT 1024² refined 1→9: jawOpen 87% at a gum)
     pts, eid = edge_points(uv, faces, size)
-    along = footprint_mask(pts, size) & ~dom
-    dom |= along
+    ids = bilinear_weights(pts, size)[0]
+    along = np.zeros(size[0] * size[1], bool)
+    along[ids.ravel()] = True
+    along &= ~flat
+    flat |= along
     if not charts:
         return dom
     from .uv.deform_atlas import chart_ids      # (deform_atlas imports this module)
@@ -443,16 +450,13 @@ def fit_domain(uv: np.ndarray, faces: np.ndarray, size, charts: bool = False):
     lab_v = chart_ids(faces, len(uv))
     lab = np.full(size[0] * size[1], -1, dtype=np.int64)
     if along.any():            # the edges' own texels: their chart, where no other claims them
-        ids, _ = bilinear_weights(pts, size)
-        new = along.ravel()[ids]
+        new = along[ids]
         lab[ids[new]] = lab_v[faces[eid, 0]][np.nonzero(new)[0]]
     inside = fid.ravel() >= 0
     if len(faces):
         lab[inside] = lab_v[faces[fid.ravel()[inside], 0]]
-        cids, _ = bilinear_weights(np.asarray(uv)[faces].mean(1), size)
-        lab[cids.ravel()] = np.repeat(lab_v[faces[:, 0]], 4)
-    vids, _ = bilinear_weights(uv, size)
-    lab[vids.ravel()] = np.repeat(lab_v, 4)
+        lab[cids] = np.repeat(lab_v[faces[:, 0]], 4)
+    lab[vids] = np.repeat(lab_v, 4)
     return dom, lab.reshape(size[1], size[0])
 
 
