@@ -201,6 +201,10 @@ int fl_gl_context_backend(const fl_gl_context *ctx);             /* FL_GL_OSMESA
 const char *fl_gl_context_description(const fl_gl_context *ctx); /* "EGL surfaceless: llvmpipe (…), GL 4.5 (Core Profile) Mesa 22.3.6" */
 fl_status fl_gl_context_bind_target(fl_gl_context *ctx);         /* bind its offscreen target (window for GLFW) and viewport */
 fl_status fl_gl_context_read_rgba(fl_gl_context *ctx, uint8_t *rgba); /* w×h×4 bytes of the target, row 0 top */
+/* Pipelined readback, one frame late: starts copying the target into a pixel buffer (the GL finishes
+ * the frame meanwhile) and returns in rgba the frame the previous call started, *got = 1 (0: none
+ * yet). A fl_gl_context_read_rgba in between drops the read in flight. */
+fl_status fl_gl_context_read_rgba_late(fl_gl_context *ctx, uint8_t *rgba, int *got);
 void fl_gl_context_swap(fl_gl_context *ctx);                     /* GLFW: present and poll events; others: nothing */
 int fl_gl_context_should_close(fl_gl_context *ctx);              /* GLFW: the window was closed */
 void fl_gl_clear(float r, float g, float b);                      /* clear colour (to r,g,b) and depth of the bound framebuffer */

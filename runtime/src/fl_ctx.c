@@ -79,6 +79,7 @@ void fl_gl_context_destroy(fl_gl_context *c)
         if (c->target_fbo) flgl.DeleteFramebuffers(1, &c->target_fbo);
         if (c->target_color) flgl.DeleteTextures(1, &c->target_color);
         if (c->target_depth) flgl.DeleteRenderbuffers(1, &c->target_depth);
+        if (c->read_pbo[0]) flgl.DeleteBuffers(2, c->read_pbo);
     }
     if (c->backend == FL_GL_GLFW) fl_ctx_glfw_destroy(c);
     else if (c->backend == FL_GL_EGL) fl_ctx_egl_destroy(c);
@@ -102,6 +103,7 @@ fl_status fl_gl_context_bind_target(fl_gl_context *c)
 fl_status fl_gl_context_read_rgba(fl_gl_context *c, uint8_t *rgba)
 {
     if (!c || !rgba) return fl_fail(FL_E_ARGUMENT, "fl_gl_context_read_rgba: NULL argument");
+    c->read_pending = 0;
     flgl.BindFramebuffer(GL_FRAMEBUFFER, c->target_fbo);
     flgl.PixelStorei(GL_PACK_ALIGNMENT, 1);
     flgl.ReadPixels(0, 0, c->w, c->h, GL_RGBA, GL_UNSIGNED_BYTE, rgba);
@@ -119,6 +121,37 @@ fl_status fl_gl_context_read_rgba(fl_gl_context *c, uint8_t *rgba)
     }
     free(tmp);
     return FL_OK;
+}
+
+fl_status fl_gl_context_read_rgba_late(fl_gl_context *c, uint8_t *rgba, int *got)
+{
+    if (got) *got = 0;
+    if (!c || !rgba || !got) return fl_fail(FL_E_ARGUMENT, "fl_gl_context_read_rgba_late: NULL argument");
+    size_t row = (size_t)c->w * 4, bytes = row * (size_t)c->h;
+    if (!c->read_pbo[0]) {
+        flgl.GenBuffers(2, c->read_pbo);
+        for (int i = 0; i < 2; i++) {
+            flgl.BindBuffer(GL_PIXEL_PACK_BUFFER, c->read_pbo[i]);
+            flgl.BufferData(GL_PIXEL_PACK_BUFFER, (GLsizeiptr)bytes, NULL, GL_STREAM_READ);
+        }
+    }
+    int i = c->read_next;
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, c->target_fbo);
+    flgl.PixelStorei(GL_PACK_ALIGNMENT, 1);
+    flgl.BindBuffer(GL_PIXEL_PACK_BUFFER, c->read_pbo[i]);
+    flgl.ReadPixels(0, 0, c->w, c->h, GL_RGBA, GL_UNSIGNED_BYTE, NULL);
+    flgl.Flush();   /* the GL starts on it now */
+    fl_status st = fl_gl_check("read pixels (pixel buffer)");
+    if (!st && c->read_pending) {   /* the other buffer: the previous frame, most likely finished */
+        flgl.BindBuffer(GL_PIXEL_PACK_BUFFER, c->read_pbo[1 - i]);
+        const uint8_t *px = flgl.MapBufferRange(GL_PIXEL_PACK_BUFFER, 0, (GLsizeiptr)bytes, GL_MAP_READ_BIT);
+        if (!px) st = fl_gl_check("map pixel buffer"), st = st ? st : fl_fail(FL_E_GL, "GL: cannot map the pixel buffer");
+        for (int y = 0; px && y < c->h; y++) memcpy(rgba + (size_t)y * row, px + (size_t)(c->h - 1 - y) * row, row);   /* top row first */
+        if (px) flgl.UnmapBuffer(GL_PIXEL_PACK_BUFFER), *got = 1;
+    }
+    flgl.BindBuffer(GL_PIXEL_PACK_BUFFER, 0);
+    c->read_next = 1 - i, c->read_pending = !st;
+    return st ? st : fl_gl_check("read pixels (pixel buffer)");
 }
 
 void fl_gl_context_swap(fl_gl_context *c)

@@ -820,7 +820,7 @@ void fl_face_stats(const fl_face *f, fl_stats *out)
         memset(out, 0, sizeof *out);
         return;
     }
-    fl_stats_export(&f->stats, out);
+    fl_stats_export((fl_stats_acc *)&f->stats, out);   /* (reads the GL's timer results still in flight) */
     int t = 0;
     out->gpu_bytes += fl_render_gpu_bytes(f->render, &t), out->textures += t;
     out->cpu_bytes += fl_package_cpu_bytes(f->pkg) + fl_render_cpu_bytes(f->render);

@@ -104,7 +104,12 @@
     X(void, DeleteQueries, (GLsizei n, const GLuint *q))                                 \
     X(void, BeginQuery, (GLenum target, GLuint q))                                       \
     X(void, EndQuery, (GLenum target))                                                   \
-    X(void, GetQueryObjectui64v, (GLuint q, GLenum pname, GLuint64 *v))
+    X(void, GetQueryObjectui64v, (GLuint q, GLenum pname, GLuint64 *v))                 \
+    X(void, GetQueryObjectiv, (GLuint q, GLenum pname, GLint *v))                        \
+    X(void, Flush, (void))                                                               \
+    X(void *, MapBufferRange, (GLenum target, GLintptr off, GLsizeiptr n, GLbitfield access)) \
+    X(GLboolean, UnmapBuffer, (GLenum target))                                           \
+    X(void, GetFramebufferAttachmentParameteriv, (GLenum target, GLenum att, GLenum pname, GLint *v))
 
 typedef struct fl_gl_table {
 #define FL_GL_MEMBER(ret, name, args) ret(APIENTRY *name) args;
@@ -168,6 +173,8 @@ struct fl_gl_context {
     void *display;              /* EGLDisplay */
     uint8_t *osmesa_buffer;     /* OSMesa's own colour buffer (we draw into FBOs anyway) */
     GLuint target_fbo, target_color, target_depth;   /* offscreen w×h RGBA8 + depth */
+    GLuint read_pbo[2];         /* fl_gl_context_read_rgba_late's pixel buffers */
+    int read_next, read_pending;   /* the buffer the next read starts in; whether the other holds one */
     char description[256];      /* "OSMesa: llvmpipe (LLVM 15, 256 bits), GL 4.5" */
 };
 fl_status fl_ctx_osmesa_create(fl_gl_context *c);
@@ -204,9 +211,17 @@ typedef struct fl_stage_acc {
     double cpu_sum, cpu_min, cpu_max, gpu_sum, gpu_min, gpu_max;   /* ms */
     double proc_sum;                /* process CPU time, ms (issue 7: honest on a shared machine) */
 } fl_stage_acc;
+/* A GL stage's timer query is read when its result is there (polled at the stage's next begin,
+ * waited for only when FL_STATS_LAG are in flight or the stats are exported), so no pass waits
+ * for the GL: the CPU's next frame runs while the GL finishes this one (issue 7). */
+enum { FL_STATS_LAG = 3 };
 typedef struct fl_stats_acc {
     fl_stage_acc stage[FL_STAGE_COUNT];
-    GLuint query[FL_STAGE_COUNT];   /* one GL_TIME_ELAPSED query per stage (0 = none yet) */
+    GLuint query[FL_STAGE_COUNT][FL_STATS_LAG];   /* GL_TIME_ELAPSED queries per stage (0 = none yet) */
+    double query_begun[FL_STAGE_COUNT][FL_STATS_LAG];   /* CPU clock at the query's begin, ms */
+    long query_seq[FL_STAGE_COUNT][FL_STATS_LAG];   /* > 0: ended, result not read yet (order of ending) */
+    long seq;
+    int running_query;              /* the running stage's query slot */
     double started;                 /* CPU clock at fl_stats_begin, ms */
     double started_proc;            /* process CPU time then, ms */
     int running, running_gl;        /* stage being timed, whether it has a GL query open */
@@ -215,7 +230,7 @@ typedef struct fl_stats_acc {
 } fl_stats_acc;
 void fl_stats_init(fl_stats_acc *a);
 void fl_stats_begin(fl_stats_acc *a, fl_stage s, int gl);   /* gl: also a timer query */
-void fl_stats_end(fl_stats_acc *a);                        /* waits for the query result */
+void fl_stats_end(fl_stats_acc *a);                        /* ends the query; its result is read later */
 void fl_stats_release(fl_stats_acc *a);                    /* delete the queries */
-void fl_stats_export(const fl_stats_acc *a, fl_stats *out);
+void fl_stats_export(fl_stats_acc *a, fl_stats *out);      /* waits for the results still in flight */
 double fl_clock_ms(void);

@@ -19,13 +19,19 @@
 
 #define SLOTS FL_VISIBLE_SLOTS
 
+/* What the CPU writes for the GL each frame (the ids and depths it drew, the displaced vertices) is
+ * double-buffered: the next frame writes the other copy while the GL may still read this one, so
+ * the CPU's next frame never waits for the GL's (llvmpipe waits on a write to anything in flight). */
 struct fl_visible {
     int w, h;
-    GLuint id, depth, shaded, fbo_id, fbo_shade;   /* RGBA8 ids, 24-bit depth (as the application's), RGBA8 colour */
+    GLuint id[2], depth[2], shaded, fbo_id[2], fbo_shade[2];   /* RGBA8 ids, 24-bit depth (as the application's), RGBA8 colour */
+    int slot;                                      /* the id/depth copy the last draw used */
+    int pending[2][4];                             /* per copy: the box changed since it was last written (x0 > x1: none) */
     GLuint static_buf[FL_MAX_LODS];                /* per LOD: 4 RGBA32F texels per vertex (final_visible.frag) */
     GLuint tri_buf[FL_MAX_LODS];                   /* per LOD: the IBO's triangles as one RGBA32UI texel each (i0, i1, i2, 0) */
-    GLuint tbo_static, tbo_index, tbo_displaced;   /* buffer textures over those, the face's indices and vertices */
-    GLuint packed_buf;                             /* the displaced vertices as 2 RGBA32F texels each: (position, u0), (normal, v0) */
+    GLuint tbo_static, tbo_index, tbo_displaced[2];   /* buffer textures over those, the face's indices and vertices */
+    GLuint packed_buf[2];                          /* the displaced vertices as 2 RGBA32F texels each: (position, u0), (normal, v0) */
+    int packed_slot, packed_lod;                   /* the copy written last (= packed), its LOD + 1 */
     float *packed;
     uint32_t packed_n;
     /* where the shading and the copy run when the CPU drew the ids: per 16 rows of the covered box
@@ -57,13 +63,13 @@ static void account(fl_pass *p, fl_visible *v)
 
 static void release_targets(fl_pass *p, fl_visible *v)
 {
-    GLuint f[2] = {v->fbo_id, v->fbo_shade};
-    flgl.DeleteFramebuffers(2, f);
-    v->fbo_id = v->fbo_shade = 0;
-    GLuint *t[3] = {&v->id, &v->depth, &v->shaded};
-    for (int i = 0; i < 3; i++)
+    GLuint f[4] = {v->fbo_id[0], v->fbo_id[1], v->fbo_shade[0], v->fbo_shade[1]};
+    flgl.DeleteFramebuffers(4, f);
+    memset(v->fbo_id, 0, sizeof v->fbo_id), memset(v->fbo_shade, 0, sizeof v->fbo_shade);
+    GLuint *t[5] = {&v->id[0], &v->depth[0], &v->id[1], &v->depth[1], &v->shaded};
+    for (int i = 0; i < 5; i++)
         if (*t[i]) flgl.DeleteTextures(1, t[i]), *t[i] = 0, p->textures--;
-    p->gpu_bytes -= (size_t)v->w * (size_t)v->h * 12;
+    p->gpu_bytes -= (size_t)v->w * (size_t)v->h * 20;
     v->w = v->h = 0;
 }
 
@@ -89,12 +95,12 @@ void fl_visible_release(fl_pass *p, fl_visible **vp)
         if (v->tri_buf[i]) flgl.DeleteBuffers(1, &v->tri_buf[i]);
         free(v->indices[i]);
     }
-    if (v->packed_buf) flgl.DeleteBuffers(1, &v->packed_buf);
+    if (v->packed_buf[0]) flgl.DeleteBuffers(2, v->packed_buf);
     free(v->packed);
     free(v->rect);
     p->cpu_bytes -= v->counted;
-    GLuint t[3] = {v->tbo_static, v->tbo_index, v->tbo_displaced};
-    flgl.DeleteTextures(3, t);
+    GLuint t[4] = {v->tbo_static, v->tbo_index, v->tbo_displaced[0], v->tbo_displaced[1]};
+    flgl.DeleteTextures(4, t);
     free(v);
     *vp = NULL;
 }
@@ -114,14 +120,19 @@ static fl_status fbo_of(GLuint color, GLuint depth, GLuint *out)
 static fl_status build_targets(fl_pass *p, fl_visible *v, int w, int h)
 {
     release_targets(p, v);
-    fl_status st = fl_gl_texture_2d(GL_RGBA8, w, h, GL_RGBA, GL_UNSIGNED_BYTE, NULL, 0, &v->id);
-    if (!st) st = fl_gl_texture_2d(GL_DEPTH_COMPONENT24, w, h, GL_DEPTH_COMPONENT, GL_UNSIGNED_INT, NULL, 0, &v->depth);
-    if (!st) st = fl_gl_texture_2d(GL_RGBA8, w, h, GL_RGBA, GL_UNSIGNED_BYTE, NULL, 0, &v->shaded);
+    fl_status st = fl_gl_texture_2d(GL_RGBA8, w, h, GL_RGBA, GL_UNSIGNED_BYTE, NULL, 0, &v->shaded);
+    for (int i = 0; i < 2 && !st; i++) {
+        st = fl_gl_texture_2d(GL_RGBA8, w, h, GL_RGBA, GL_UNSIGNED_BYTE, NULL, 0, &v->id[i]);
+        if (!st) st = fl_gl_texture_2d(GL_DEPTH_COMPONENT24, w, h, GL_DEPTH_COMPONENT, GL_UNSIGNED_INT, NULL, 0, &v->depth[i]);
+    }
     if (st) return st;
     v->w = w, v->h = h;
-    p->gpu_bytes += (size_t)w * (size_t)h * 12, p->textures += 3;
-    st = fbo_of(v->id, v->depth, &v->fbo_id);
-    if (!st) st = fbo_of(v->shaded, v->depth, &v->fbo_shade);
+    p->gpu_bytes += (size_t)w * (size_t)h * 20, p->textures += 5;
+    for (int i = 0; i < 2; i++) {   /* (the CPU's ids are written whole into each copy first) */
+        v->pending[i][0] = v->pending[i][1] = 0, v->pending[i][2] = w - 1, v->pending[i][3] = h - 1;
+        if (!st) st = fbo_of(v->id[i], v->depth[i], &v->fbo_id[i]);
+        if (!st) st = fbo_of(v->shaded, v->depth[i], &v->fbo_shade[i]);
+    }
     return st;
 }
 
@@ -240,21 +251,30 @@ static fl_status pack_vertices(fl_pass *p, fl_visible *v, const fl_frame *fr)
     fl_status st = fl_package_lod(fr->pkg, fr->lod, &m);
     if (st) return st;
     if (m.vertex_count != n) return fl_fail(FL_E_ARGUMENT, "visibility: %u displaced vertices for a level of %u", n, m.vertex_count);
+    int moved = v->packed_lod != fr->lod + 1;   /* whether any vertex differs from the copy written last */
     if (v->packed_n < n) {
         free(v->packed);
-        p->gpu_bytes -= (size_t)v->packed_n * 8 * sizeof(float);
+        p->gpu_bytes -= (size_t)v->packed_n * 16 * sizeof(float);
         if (!(v->packed = malloc((size_t)n * 8 * sizeof(float)))) { v->packed_n = 0; return fl_fail(FL_E_NOMEM, "visibility: out of memory"); }
-        v->packed_n = n, p->gpu_bytes += (size_t)n * 8 * sizeof(float);
-        if (!v->packed_buf) flgl.GenBuffers(1, &v->packed_buf);
-        flgl.BindBuffer(GL_TEXTURE_BUFFER, v->packed_buf);
-        flgl.BufferData(GL_TEXTURE_BUFFER, (GLsizeiptr)((size_t)n * 8 * sizeof(float)), NULL, GL_STREAM_DRAW);
+        v->packed_n = n, p->gpu_bytes += (size_t)n * 16 * sizeof(float);
+        if (!v->packed_buf[0]) flgl.GenBuffers(2, v->packed_buf);
+        for (int k = 0; k < 2; k++) {
+            flgl.BindBuffer(GL_TEXTURE_BUFFER, v->packed_buf[k]);
+            flgl.BufferData(GL_TEXTURE_BUFFER, (GLsizeiptr)((size_t)n * 8 * sizeof(float)), NULL, GL_STREAM_DRAW);
+        }
+        moved = 1;
     }
     for (uint32_t i = 0; i < n; i++) {
         float *o = v->packed + 8 * (size_t)i;
         const float *a = fr->displaced_px + 3 * (size_t)i, *q = fr->displaced_nrm + 3 * (size_t)i;
+        if (!moved && !memcmp(o, a, 12) && !memcmp(o + 4, q, 12)) continue;
+        moved = 1;
         o[0] = a[0], o[1] = a[1], o[2] = a[2], o[3] = m.uv0[2 * i], o[4] = q[0], o[5] = q[1], o[6] = q[2], o[7] = m.uv0[2 * i + 1];
     }
-    flgl.BindBuffer(GL_TEXTURE_BUFFER, v->packed_buf);
+    v->packed_lod = fr->lod + 1;
+    if (!moved) return FL_OK;   /* (held still, or the second pass of a frame: the copy written last holds them) */
+    v->packed_slot ^= 1;
+    flgl.BindBuffer(GL_TEXTURE_BUFFER, v->packed_buf[v->packed_slot]);
     flgl.BufferSubData(GL_TEXTURE_BUFFER, 0, (GLsizeiptr)((size_t)n * 8 * sizeof(float)), v->packed);
     flgl.BindBuffer(GL_TEXTURE_BUFFER, 0);
     return fl_gl_check("visibility: vertices");
@@ -269,9 +289,9 @@ static fl_status prepare(fl_pass *p, fl_visible **vp, const fl_frame *fr)
     if (!st && !v->tri_buf[fr->lod]) st = build_triangles(p, v, fr);
     if (!st) st = pack_vertices(p, v, fr);
     if (!st && !v->tbo_static) {
-        GLuint t[3];
-        flgl.GenTextures(3, t);
-        v->tbo_static = t[0], v->tbo_index = t[1], v->tbo_displaced = t[2];
+        GLuint t[4];
+        flgl.GenTextures(4, t);
+        v->tbo_static = t[0], v->tbo_index = t[1], v->tbo_displaced[0] = t[2], v->tbo_displaced[1] = t[3];
     }
     return st;
 }
@@ -283,25 +303,33 @@ static void bind_point(GLuint prog, const fl_visible *v, const fl_frame *fr, GLu
     flgl.BindTexture(GL_TEXTURE_2D, ids);
     flgl.Uniform1i(flgl.GetUniformLocation(prog, "u_id"), 0);
     bind_buffer(prog, "u_tri", 1, v->tbo_index, GL_RGBA32UI, v->tri_buf[fr->lod]);
-    bind_buffer(prog, "u_displaced", 2, v->tbo_displaced, GL_RGBA32F, v->packed_buf);
+    bind_buffer(prog, "u_displaced", 2, v->tbo_displaced[v->packed_slot], GL_RGBA32F, v->packed_buf[v->packed_slot]);
     bind_buffer(prog, "u_static", 3, v->tbo_static, GL_RGBA32F, v->static_buf[fr->lod]);
     flgl.UniformMatrix4fv(flgl.GetUniformLocation(prog, "u_mvp"), 1, GL_FALSE, fr->view->mvp);
     flgl.Uniform2f(flgl.GetUniformLocation(prog, "u_size"), (float)w, (float)h);
 }
 
-/* One quad over the covered pixels (fl_pass_covered_begin), or over v's boxes, then unbind. */
+/* One quad over the covered pixels (fl_pass_covered_begin, or the caller's depth test: !covered),
+ * or over v's boxes, then unbind. */
 static fl_status draw_rects(const fl_visible *v, int ox, int oy);
-static fl_status draw_covered(int units, const fl_visible *rects)
+static fl_status draw_covered(int units, const fl_visible *rects, int covered)
 {
-    fl_pass_covered_begin();
+    if (covered) fl_pass_covered_begin();
     fl_status st = draw_rects(rects, 0, 0);
-    fl_pass_covered_end();
+    if (covered) fl_pass_covered_end();
     for (int u = 1; u <= 3; u++) {
         flgl.ActiveTexture(GL_TEXTURE0 + (GLenum)u);
         flgl.BindTexture(GL_TEXTURE_BUFFER, 0);
     }
     fl_pass_unbind(units);
     return st;
+}
+
+/* q grows to hold box b (both x0, y0, x1, y1) */
+static void grow_box(int q[4], const int b[4])
+{
+    q[0] = b[0] < q[0] ? b[0] : q[0], q[1] = b[1] < q[1] ? b[1] : q[1];
+    q[2] = b[2] > q[2] ? b[2] : q[2], q[3] = b[3] > q[3] ? b[3] : q[3];
 }
 
 static int cpu_raster = 1, cpu_drawn;
@@ -341,17 +369,26 @@ static fl_status cpu_ids(fl_visible *v, const fl_frame *fr, int w, int h, int *d
     if (st || !*drawn) return st;
     fl_raster_box(v->raster, box);
     cpu_drawn++;
-    if (dirty[0] > dirty[2]) return FL_OK;
-    size_t at = (size_t)dirty[1] * (size_t)w + (size_t)dirty[0];
-    int dw = dirty[2] - dirty[0] + 1, dh = dirty[3] - dirty[1] + 1;
+    for (int i = 0; i < 2 && dirty[0] <= dirty[2]; i++) {
+        int *q = v->pending[i];
+        if (q[0] > q[2]) memcpy(q, dirty, sizeof v->pending[i]);
+        else grow_box(q, dirty);
+    }
+    const int *d = v->pending[v->slot];
+    if (d[0] > d[2]) return FL_OK;   /* the copy drawn last holds these ids */
+    v->slot ^= 1;                     /* (the other one may still be read by the GL) */
+    d = v->pending[v->slot];
+    size_t at = (size_t)d[1] * (size_t)w + (size_t)d[0];
+    int dw = d[2] - d[0] + 1, dh = d[3] - d[1] + 1;
     flgl.PixelStorei(GL_UNPACK_ROW_LENGTH, w);
     flgl.PixelStorei(GL_UNPACK_ALIGNMENT, 4);
     flgl.ActiveTexture(GL_TEXTURE0);
-    flgl.BindTexture(GL_TEXTURE_2D, v->id);
-    flgl.TexSubImage2D(GL_TEXTURE_2D, 0, dirty[0], dirty[1], dw, dh, GL_RGBA, GL_UNSIGNED_BYTE, fl_raster_id_px(v->raster) + at);
-    flgl.BindTexture(GL_TEXTURE_2D, v->depth);
-    flgl.TexSubImage2D(GL_TEXTURE_2D, 0, dirty[0], dirty[1], dw, dh, GL_DEPTH_COMPONENT, GL_UNSIGNED_INT,
+    flgl.BindTexture(GL_TEXTURE_2D, v->id[v->slot]);
+    flgl.TexSubImage2D(GL_TEXTURE_2D, 0, d[0], d[1], dw, dh, GL_RGBA, GL_UNSIGNED_BYTE, fl_raster_id_px(v->raster) + at);
+    flgl.BindTexture(GL_TEXTURE_2D, v->depth[v->slot]);
+    flgl.TexSubImage2D(GL_TEXTURE_2D, 0, d[0], d[1], dw, dh, GL_DEPTH_COMPONENT, GL_UNSIGNED_INT,
                        fl_raster_depth_px(v->raster) + at);
+    v->pending[v->slot][0] = 1, v->pending[v->slot][2] = 0;
     flgl.BindTexture(GL_TEXTURE_2D, 0);
     flgl.PixelStorei(GL_UNPACK_ROW_LENGTH, 0);
     return fl_gl_check("visibility: upload");
@@ -412,6 +449,24 @@ static void scissor(const int box[4], int ox, int oy)
     flgl.Scissor(ox + box[0], oy + box[1], box[2] - box[0] + 1, box[3] - box[1] + 1);
 }
 
+/* Whether the shading may go straight into the application's framebuffer (FL_DIRECT): its colour
+ * is 8-bit unorm, as the shaded texture the copy reads, it has a depth buffer (which rejects the
+ * pixels without a surface, at depth 1), and the viewport is at its corner (the 2×2 quads the
+ * derivatives follow are the same), so the pixels are the copy's. */
+static int direct_target(const fl_frame *fr)
+{
+    GLint att = GL_NONE, type = 0, red = 0, enc = 0, depth = GL_NONE;
+    if (!fr->target_fbo || fr->viewport[0] || fr->viewport[1]) return 0;
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, (GLuint)fr->target_fbo);
+    flgl.GetIntegerv(GL_DRAW_BUFFER0, &att);
+    flgl.GetFramebufferAttachmentParameteriv(GL_DRAW_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, GL_FRAMEBUFFER_ATTACHMENT_OBJECT_TYPE, &depth);
+    if (att != GL_COLOR_ATTACHMENT0 || depth == GL_NONE) return 0;
+    flgl.GetFramebufferAttachmentParameteriv(GL_DRAW_FRAMEBUFFER, (GLenum)att, GL_FRAMEBUFFER_ATTACHMENT_COMPONENT_TYPE, &type);
+    flgl.GetFramebufferAttachmentParameteriv(GL_DRAW_FRAMEBUFFER, (GLenum)att, GL_FRAMEBUFFER_ATTACHMENT_RED_SIZE, &red);
+    flgl.GetFramebufferAttachmentParameteriv(GL_DRAW_FRAMEBUFFER, (GLenum)att, GL_FRAMEBUFFER_ATTACHMENT_COLOR_ENCODING, &enc);
+    return type == GL_UNSIGNED_NORMALIZED && red == 8 && enc == GL_LINEAR;
+}
+
 fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
 {
     int w = fr->viewport[2], h = fr->viewport[3];
@@ -419,15 +474,6 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
     fl_status st = prepare(p, vp, fr);
     fl_visible *v = *vp;
     if (!st && (v->w != w || v->h != h)) st = build_targets(p, v, w, h);
-    char head[64], defines[160];
-    GLuint id_prog = 0, shade = 0;
-    snprintf(head, sizeof head, "FL_SLOTS %d", SLOTS);
-    if (!st) st = fl_pass_face_variant(fr, &v->id_prog, "visibility", "visible.frag", head, &id_prog);
-    snprintf(head, sizeof head, "FL_GRADS\nFL_SLOTS %d\nFL_SCATTER_ON %d\nFL_DEBUG %d", SLOTS, fr->scatter_tex ? 1 : 0,
-             (int)fr->opt->debug);
-    fl_pass_state_defines(fr, head, defines, sizeof defines);
-    if (!st) st = fl_pass_program_variant(&v->shade_prog, 0, "final (visibility)", "quad.vert", "final_visible.frag", defines, &shade);
-    if (!st) st = fl_gl_cached(&v->copy, "visibility copy", "quad.vert", "visible_copy.frag");
     if (st) return st;
     /* 1: ids and depth (on the CPU under llvmpipe, then only the ids' boxes per 16 rows are shaded and copied) */
     int cpu = 0, box[4] = {1, 1, 0, 0};
@@ -435,8 +481,22 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
     account(p, v);
     if (st) return st;
     if (cpu && box[0] > box[2]) return FL_OK;   /* nothing of the face in view */
+    /* Where the CPU drew the ids, the shading goes straight into the application's framebuffer
+     * when its format allows: no copy pass, and no pass that samples what the one before drew
+     * (llvmpipe waits for that draw to finish, so the CPU could not run ahead). */
+    int direct = cpu && direct_target(fr);
+    char head[96], defines[192];
+    GLuint id_prog = 0, shade = 0;
+    snprintf(head, sizeof head, "FL_SLOTS %d", SLOTS);
+    if (!cpu) st = fl_pass_face_variant(fr, &v->id_prog, "visibility", "visible.frag", head, &id_prog);
+    snprintf(head, sizeof head, "FL_GRADS\nFL_SLOTS %d\nFL_SCATTER_ON %d\nFL_DEBUG %d\nFL_DIRECT %d", SLOTS, fr->scatter_tex ? 1 : 0,
+             (int)fr->opt->debug, direct);
+    fl_pass_state_defines(fr, head, defines, sizeof defines);
+    if (!st) st = fl_pass_program_variant(&v->shade_prog, 0, "final (visibility)", "quad.vert", "final_visible.frag", defines, &shade);
+    if (!st && !direct) st = fl_gl_cached(&v->copy, "visibility copy", "quad.vert", "visible_copy.frag");
+    if (st) return st;
     if (!cpu) {
-        begin_ids(v->fbo_id, w, h, GL_LESS, id_prog);
+        begin_ids(v->fbo_id[v->slot], w, h, GL_LESS, id_prog);
         if ((st = draw_ids(fr, id_prog))) return st;
     }
     v->rect_n = 0;
@@ -445,11 +505,19 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
     flgl.GetIntegerv(GL_SCISSOR_TEST, &scissor_on);
     flgl.GetIntegerv(GL_SCISSOR_BOX, scissor_box);
     /* 2: shade the covered pixels */
-    flgl.BindFramebuffer(GL_FRAMEBUFFER, v->fbo_shade);
-    flgl.Viewport(0, 0, w, h);
-    if (cpu) scissor(box, 0, 0);
+    if (direct) {
+        flgl.BindFramebuffer(GL_FRAMEBUFFER, (GLuint)fr->target_fbo);
+        flgl.Viewport(0, 0, w, h);
+        flgl.Enable(GL_DEPTH_TEST);   /* in front of what the application drew */
+        flgl.DepthFunc(GL_LESS);
+        scissor(box, 0, 0);
+    } else {
+        flgl.BindFramebuffer(GL_FRAMEBUFFER, v->fbo_shade[v->slot]);
+        flgl.Viewport(0, 0, w, h);
+        if (cpu) scissor(box, 0, 0);
+    }
     flgl.UseProgram(shade);
-    bind_point(shade, v, fr, v->id, w, h);
+    bind_point(shade, v, fr, v->id[v->slot], w, h);
     fl_pass_bind(shade, "u_color", 4, fr->color_tex);
     fl_pass_bind(shade, "u_scatter", 5, fr->scatter_tex);
     fl_pass_bind(shade, "u_stretch", 6, fr->stretch_tex);
@@ -459,8 +527,16 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
     fl_pass_lights(shade, fr);
     material_table(shade, fr);
     flgl.Uniform1f(flgl.GetUniformLocation(shade, "u_exposure"), fr->opt->exposure);
-    st = draw_covered(9 + FL_SURFACE_UNITS, v);
-    if (st) return st;
+    if (direct) {
+        fl_pass_bind(shade, "u_depth", 9 + FL_SURFACE_UNITS, v->depth[v->slot]);
+        st = draw_covered(10 + FL_SURFACE_UNITS, v, 0);
+    } else st = draw_covered(9 + FL_SURFACE_UNITS, v, 1);
+    if (st || direct) {
+        if (scissor_on) flgl.Enable(GL_SCISSOR_TEST);
+        else flgl.Disable(GL_SCISSOR_TEST);
+        flgl.Scissor(scissor_box[0], scissor_box[1], scissor_box[2], scissor_box[3]);
+        return st ? st : fl_gl_check("composition (visibility, direct)");
+    }
     /* 3: into the application's framebuffer */
     flgl.BindFramebuffer(GL_FRAMEBUFFER, (GLuint)fr->target_fbo);
     flgl.Viewport(fr->viewport[0], fr->viewport[1], w, h);
@@ -470,7 +546,7 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
     flgl.DepthFunc(GL_LESS);
     flgl.UseProgram(cp);
     fl_pass_bind(cp, "u_shaded", 0, v->shaded);
-    fl_pass_bind(cp, "u_depth", 1, v->depth);
+    fl_pass_bind(cp, "u_depth", 1, v->depth[v->slot]);
     flgl.Uniform2i(flgl.GetUniformLocation(cp, "u_origin"), fr->viewport[0], fr->viewport[1]);
     st = draw_rects(v, fr->viewport[0], fr->viewport[1]);
     fl_pass_unbind(2);
@@ -520,5 +596,5 @@ fl_status fl_visible_irradiance(fl_pass *p, fl_visible **vp, fl_frame *fr, GLuin
     bind_point(prog, v, fr, v->uv_id, size, size);
     *coverage = v->uv_depth;
     account(p, v);
-    return draw_covered(4, NULL);   /* the caller bound its textures from unit 4 */
+    return draw_covered(4, NULL, 1);   /* the caller bound its textures from unit 4 */
 }

@@ -1,4 +1,4 @@
-/* fl_stats.c: per-stage timing (CPU clock always, GL_TIME_ELAPSED queries for GL passes)
+/* fl_stats.c: per-stage timing (CPU clock always, GL_TIME_ELAPSED queries for GL passes, read late)
  * and the face's memory accounting, as fl_face_stats reports them (paper §8). */
 #define _POSIX_C_SOURCE 200809L
 #include "fl_gl.h"
@@ -28,24 +28,12 @@ void fl_stats_init(fl_stats_acc *a)
 {
     size_t g = a->gpu_bytes, c = a->cpu_bytes;
     int t = a->textures, b = a->buffers;
-    GLuint q[FL_STAGE_COUNT];
+    GLuint q[FL_STAGE_COUNT][FL_STATS_LAG];
     memcpy(q, a->query, sizeof q);
-    memset(a, 0, sizeof *a);
+    memset(a, 0, sizeof *a);   /* (results in flight are dropped: their queries are reused) */
     memcpy(a->query, q, sizeof q);
     a->gpu_bytes = g, a->cpu_bytes = c, a->textures = t, a->buffers = b;   /* memory survives a reset */
     a->running = -1;
-}
-
-void fl_stats_begin(fl_stats_acc *a, fl_stage s, int gl)
-{
-    a->running = (int)s;
-    a->running_gl = gl && flgl.loaded;
-    if (a->running_gl) {
-        if (!a->query[s]) flgl.GenQueries(1, &a->query[s]);
-        flgl.BeginQuery(GL_TIME_ELAPSED, a->query[s]);
-    }
-    a->started = fl_clock_ms();
-    a->started_proc = proc_ms();
 }
 
 static void add(double v, long n, double *sum, double *mn, double *mx)
@@ -55,25 +43,68 @@ static void add(double v, long n, double *sum, double *mn, double *mx)
     if (n == 1 || v > *mx) *mx = v;
 }
 
+/* stage s's ended query read longest ago (-1: none) */
+static int oldest(const fl_stats_acc *a, int s)
+{
+    int k = -1;
+    for (int i = 0; i < FL_STATS_LAG; i++)
+        if (a->query_seq[s][i] && (k < 0 || a->query_seq[s][i] < a->query_seq[s][k])) k = i;
+    return k;
+}
+
+/* Read stage s's ended queries, oldest first: while their results are there, or (wait) up to `wait`. */
+static void collect(fl_stats_acc *a, int s, int wait)
+{
+    for (int k; (k = oldest(a, s)) >= 0;) {
+        if (wait > 0) wait--;
+        else {
+            GLint ready = 0;
+            flgl.GetQueryObjectiv(a->query[s][k], GL_QUERY_RESULT_AVAILABLE, &ready);
+            if (!ready) return;
+        }
+        GLuint64 ns = 0;
+        flgl.GetQueryObjectui64v(a->query[s][k], GL_QUERY_RESULT, &ns);
+        a->query_seq[s][k] = 0;
+        /* The GL's time cannot exceed the wall time from the query's begin to its result; a
+         * larger figure is a driver artefact (llvmpipe's first query reports ~2e12 ns). */
+        double gpu_ms = (double)ns * 1e-6, span = fl_clock_ms() - a->query_begun[s][k];
+        fl_stage_acc *st = &a->stage[s];
+        if (gpu_ms <= span * 1.05 + 0.05) {
+            st->gpu_count++;
+            add(gpu_ms, st->gpu_count, &st->gpu_sum, &st->gpu_min, &st->gpu_max);
+        }
+    }
+}
+
+void fl_stats_begin(fl_stats_acc *a, fl_stage s, int gl)
+{
+    a->running = (int)s;
+    a->running_gl = gl && flgl.loaded;
+    if (a->running_gl) {
+        int k = 0;
+        collect(a, s, 0);
+        while (k < FL_STATS_LAG && a->query_seq[s][k]) k++;
+        if (k == FL_STATS_LAG) collect(a, s, 1), k = 0;   /* all in flight: wait for the oldest */
+        while (a->query_seq[s][k]) k++;
+        if (!a->query[s][k]) flgl.GenQueries(1, &a->query[s][k]);
+        a->running_query = k;
+        a->query_begun[s][k] = fl_clock_ms();
+        flgl.BeginQuery(GL_TIME_ELAPSED, a->query[s][k]);
+    }
+    a->started = fl_clock_ms();
+    a->started_proc = proc_ms();
+}
+
 void fl_stats_end(fl_stats_acc *a)
 {
     if (a->running < 0) return;
     fl_stage_acc *s = &a->stage[a->running];
-    double gpu_ms = -1.0;
     if (a->running_gl) {
         flgl.EndQuery(GL_TIME_ELAPSED);
-        GLuint64 ns = 0;
-        flgl.GetQueryObjectui64v(a->query[a->running], GL_QUERY_RESULT, &ns);   /* waits for the GPU */
-        gpu_ms = (double)ns * 1e-6;
+        a->query_seq[a->running][a->running_query] = ++a->seq;
     }
     double wall = fl_clock_ms() - a->started;
     s->proc_sum += proc_ms() - a->started_proc;
-    /* We wait for the result inside the stage, so GPU time cannot exceed the wall time; a
-     * larger figure is a driver artefact (llvmpipe's first query reports ~2e12 ns). */
-    if (gpu_ms >= 0.0 && gpu_ms <= wall * 1.05 + 0.05) {
-        s->gpu_count++;
-        add(gpu_ms, s->gpu_count, &s->gpu_sum, &s->gpu_min, &s->gpu_max);
-    }
     s->count++;
     add(wall, s->count, &s->cpu_sum, &s->cpu_min, &s->cpu_max);
     a->running = -1;
@@ -82,12 +113,15 @@ void fl_stats_end(fl_stats_acc *a)
 void fl_stats_release(fl_stats_acc *a)
 {
     for (int i = 0; i < FL_STAGE_COUNT; i++)
-        if (a->query[i] && flgl.loaded) flgl.DeleteQueries(1, &a->query[i]);
+        for (int k = 0; k < FL_STATS_LAG; k++)
+            if (a->query[i][k] && flgl.loaded) flgl.DeleteQueries(1, &a->query[i][k]);
     memset(a->query, 0, sizeof a->query);
+    memset(a->query_seq, 0, sizeof a->query_seq);
 }
 
-void fl_stats_export(const fl_stats_acc *a, fl_stats *out)
+void fl_stats_export(fl_stats_acc *a, fl_stats *out)
 {
+    for (int i = 0; i < FL_STAGE_COUNT && flgl.loaded && a->running < 0; i++) collect(a, i, FL_STATS_LAG);
     memset(out, 0, sizeof *out);
     for (int i = 0; i < FL_STAGE_COUNT; i++) {
         const fl_stage_acc *s = &a->stage[i];

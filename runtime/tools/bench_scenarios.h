@@ -54,18 +54,24 @@ static void live_weights(int n, int f, float *wt)
 /* ---- --json: scenarios apart, and the per-vertex peer ------------------------------------ */
 typedef struct scenario_result { fl_stats st; double frame_ms, frame_min_ms, frame_proc_ms; int frames; } scenario_result;
 
-/* --readback: each frame ends with its pixels read back (glReadPixels + row flip), the whole
- * headless frame; else it ends when the last pass's GL timer query returns (fl_stats waits). */
+/* --readback: each frame's pixels come back (row 0 top), the whole headless frame: one frame late
+ * through a pixel buffer (fl_gl_context_read_rgba_late: frame f's CPU stages run while the GL
+ * finishes frame f − 1), the last frame of a scenario waited for inside its time; --readback-sync:
+ * each frame read and waited for at its end (glReadPixels). Without either a frame ends when its
+ * draw calls are issued (the GL may still be working: GL timer results are read late). */
 static uint8_t *bench_pixels;
+static int bench_sync_read;   /* --readback-sync */
 static int bench_quantised;   /* --quantised: fl_face_options.compose_quantised on the CPU path */
 
-static fl_status frame(fl_face *face, fl_gl_context *ctx, const fl_view *view, float dt)
+static fl_status frame(fl_face *face, fl_gl_context *ctx, const fl_view *view, float dt, int last)
 {
     fl_status st = fl_face_update(face, dt);
     if (!st) st = fl_gl_context_bind_target(ctx);
     fl_gl_clear(0, 0, 0);
     if (!st) st = fl_face_draw(face, view);
-    if (!st && bench_pixels) st = fl_gl_context_read_rgba(ctx, bench_pixels);
+    int got = 0;
+    if (!st && bench_pixels && !bench_sync_read) st = fl_gl_context_read_rgba_late(ctx, bench_pixels, &got);
+    if (!st && bench_pixels && (bench_sync_read || last)) st = fl_gl_context_read_rgba(ctx, bench_pixels);
     return st;
 }
 
@@ -97,7 +103,7 @@ static fl_status scenario(fl_face *face, fl_gl_context *ctx, const fl_view *view
             st = fl_face_set_weights(face, wt);
         }
         double t0 = now_ms(), p0 = proc_ms();
-        if (!st) st = frame(face, ctx, view, 1.0f / 60);
+        if (!st) st = frame(face, ctx, view, 1.0f / 60, f == frames - 1);
         double ms = now_ms() - t0;
         if (f >= 0) {
             r->frame_ms += ms / frames;
@@ -359,9 +365,9 @@ static int run_json(fl_package *pkg, fl_gl_context *ctx, const char *path, int f
     int nthreads = fl_threads_count(probe);
     fl_threads_destroy(probe);
     fprintf(o, "{\"package\": \"%s\", \"lod\": %d, \"vertices\": %u, \"triangles\": %u, \"maps\": %d, \"map_size\": [%d, %d], "
-            "\"viewport\": [%d, %d], \"threads\": %d, \"quality\": %d, \"readback\": %s, \"compose_quantised\": %s, \"context\": \"%s\", \"paths\": {", fl_package_name(pkg), lod,
+            "\"viewport\": [%d, %d], \"threads\": %d, \"quality\": %d, \"readback\": %s, \"readback_latency_frames\": %d, \"compose_quantised\": %s, \"context\": \"%s\", \"paths\": {", fl_package_name(pkg), lod,
             m.vertex_count, m.index_count / 3, fl_package_map_count(pkg), mw, mh, w, h, nthreads, quality,
-            bench_pixels ? "true" : "false", bench_quantised ? "true" : "false", fl_gl_context_description(ctx));
+            bench_pixels ? "true" : "false", bench_pixels && !bench_sync_read ? 1 : 0, bench_quantised ? "true" : "false", fl_gl_context_description(ctx));
     static const char *names[3] = {"live", "held", "rest"};
     int rc = 0;
     for (int cpu = 1; cpu >= (cpu_only ? 1 : 0) && !rc; cpu--) {

@@ -13,7 +13,8 @@
  *
  *   --json FILE [--cpu-only] [--threads N] [--lod L] [--quality Q] [--readback] [--quantised]: scenarios timed
  *   apart and the per-vertex peer, as JSON (bench_scenarios.h; issue 7's scripts/bench_levels.py); --readback
- *   reads each frame's pixels back inside its time; --quantised: the CPU path's maps quantised
+ *   reads each frame's pixels back inside the frames' time, one frame late (pixel buffers; --readback-sync:
+ *   each at its frame's end); --quantised: the CPU path's maps quantised
  *   (fl_face_options.compose_quantised). */
 #define _POSIX_C_SOURCE 200809L
 #include "facelib.h"
@@ -140,13 +141,14 @@ int main(int argc, char **argv)
         else if (!strcmp(argv[i], "--lod") && i + 1 < argc) lod = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--quality") && i + 1 < argc) quality = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--readback")) readback = 1;
+        else if (!strcmp(argv[i], "--readback-sync")) readback = 1, bench_sync_read = 1;
         else if (!strcmp(argv[i], "--quantised")) bench_quantised = 1;
         else if (argv[i][0] != '-' && !pkg_dir) pkg_dir = argv[i];
         else { pkg_dir = NULL; break; }
     }
     if (!pkg_dir || frames < 1 || render_frames < 0 || threads < 0 || w < 1 || h < 1 || w > 8192 || h > 8192) {
         fprintf(stderr, "usage: facelib-bench PACKAGE [--frames N] [--size WxH] [--backend osmesa|egl] [--half] [--render-frames N]\n"
-                        "                     [--json FILE [--cpu-only] [--threads N] [--lod L (-1 = coarsest)] [--quality 0-3] [--readback] [--quantised]]\n");
+                        "                     [--json FILE [--cpu-only] [--threads N] [--lod L (-1 = coarsest)] [--quality 0-3] [--readback | --readback-sync] [--quantised]]\n");
         return 2;
     }
     fl_package *pkg = NULL;
