@@ -64,6 +64,23 @@ static int usage(const char *msg)
 
 /* Write beside the destination and rename into place: never a half-written file. */
 static int tmp_name(char *buf, size_t n, const char *path) { return snprintf(buf, n, "%s.tmp%ld", path, (long)getpid()) >= (int)n; }
+static int write_atomic_png(const char *path, int w, int h, const uint8_t *rgba);
+
+/* Frame i's pixels to the video pipe or as DIR/frame-NNNNN.png (dir: NULL = none); 1 on failure, said. */
+static int put_frame(FILE *pipe_out, const char *dir, int w, int h, int i, const uint8_t *rgba)
+{
+    if (pipe_out && fwrite(rgba, (size_t)w * (size_t)h * 4, 1, pipe_out) != 1) {
+        fprintf(stderr, "\nfacelib-render: ffmpeg stopped reading (see its message above)\n");
+        return 1;
+    }
+    if (dir) {
+        char path[4300];
+        snprintf(path, sizeof path, "%sframe-%05d.png", dir, i);
+        if (write_atomic_png(path, w, h, rgba)) { fprintf(stderr, "facelib-render: cannot write %s\n", path); return 1; }
+    }
+    return 0;
+}
+
 static int write_atomic_png(const char *path, int w, int h, const uint8_t *rgba)
 {
     char tmp[4200];
@@ -259,13 +276,14 @@ static int render_track(const char *pkg_dir, const track_job *job, const char *o
             fl_face_set_gaze(face, -1, fmaxf(-60.0f, fminf(60.0f, gaze[0])), fmaxf(-60.0f, fminf(60.0f, gaze[1])));   /* the eyes (issue 11) */
             if ((st = fl_gl_context_bind_target(ctx))) { code = fail(st, 1); goto done; }
             fl_gl_clear(0.18f, 0.19f, 0.21f);
-            if ((st = fl_face_draw(face, &view)) || (st = fl_gl_context_read_rgba(ctx, rgba))) { code = fail(st, 1); goto done; }
-            if (video && fwrite(rgba, (size_t)w * (size_t)h * 4, 1, pipe_out) != 1) {
-                fprintf(stderr, "\nfacelib-render: ffmpeg stopped reading (see its message above)\n"); code = 1; goto done; }
-            if (frames_dir) {
-                char path[4300];
-                snprintf(path, sizeof path, "%sframe-%05d.png", out, i);
-                if (write_atomic_png(path, w, h, rgba)) { fprintf(stderr, "facelib-render: cannot write %s\n", path); code = 1; goto done; }
+            /* the pixels one frame late (this frame's CPU stages ran while the GL finished the last one);
+             * the last frame waited for */
+            int got = 0;
+            if ((st = fl_face_draw(face, &view)) || (st = fl_gl_context_read_rgba_late(ctx, rgba, &got))) { code = fail(st, 1); goto done; }
+            if (got && (code = put_frame(pipe_out, frames_dir ? out : NULL, w, h, i - 1, rgba))) goto done;
+            if (i == last - 1 && ((st = fl_gl_context_read_rgba(ctx, rgba)) || (code = put_frame(pipe_out, frames_dir ? out : NULL, w, h, i, rgba)))) {
+                code = st ? fail(st, 1) : code;
+                goto done;
             }
         }
         int done_n = i - first + 1, all = last - first;
@@ -296,9 +314,14 @@ static int render_track(const char *pkg_dir, const track_job *job, const char *o
     {   /* where a frame's time went */
         fl_stats fs;
         fl_face_stats(face, &fs);
-        fprintf(stderr, "per frame (ms, CPU clock incl. waiting for the GPU):");
-        for (int k = 0; k < FL_STAGE_COUNT; k++)
-            if (fs.stage[k].count) fprintf(stderr, " %s %.1f×%.2f", fs.stage[k].name, fs.stage[k].cpu_avg_ms, (double)fs.stage[k].count / (last - first));
+        fprintf(stderr, "per frame (ms, CPU clock; a GL pass's own time in brackets, from its timer):");
+        for (int k = 0; k < FL_STAGE_COUNT; k++) {
+            const fl_stage_stats *a = &fs.stage[k];
+            if (!a->count) continue;
+            fprintf(stderr, " %s %.1f", a->name, a->cpu_avg_ms);
+            if (a->gpu_avg_ms > 0) fprintf(stderr, " [%.1f]", a->gpu_avg_ms);
+            fprintf(stderr, "×%.2f", (double)a->count / (last - first));
+        }
         fprintf(stderr, "\n");
     }
     printf("%s: %d frames at %g fps (t = %.3f .. %.3f s) of %s, %s, %s backend, quality %d, %dx%d -> %s%s%s\n",
