@@ -25,7 +25,7 @@ from .package.write import PackageWriter
 from .parts.materials import RIGID_KINDS, kind_of
 from .parts.rigid import has_loose_pieces, named_rigid, rigid_vertices
 from .raster import TexelFit, bilinear_weights, dilate_ring, fit_domain, footprint_mask
-from .textures import default_albedo_png, texture_sources, write_textures
+from .textures import PNG_LEVEL, default_albedo_png, texture_sources, write_textures
 from .uv.deform_atlas import chart_ids, deformation_uv
 from .workers import Workers
 
@@ -652,7 +652,7 @@ def displacement_frames(mesh, duv, fr, frame_uv: str = "auto", rigid: np.ndarray
 
 def _finish_map(rgb: np.ndarray, fit: TexelFit, uv_d: np.ndarray, moving_d: np.ndarray, dmax: float,
                 ids_d: np.ndarray | None = None) -> np.ndarray:
-    """The fitted texels `rgb` (H, W, 3; changed in place) as the stored RGBA map: weight A = 1
+    """The fitted texels `rgb` (H, W, 3; capped in place) as the stored RGBA map: weight A = 1
     where the field is defined for this map (texels the moving vertices read, and fitted
     texels above noise; a vertex moving less than 1e-4 of the largest displacement counts as
     still), RGB zero elsewhere; then one ring of dilation so neighbourhood stages (skin
@@ -671,16 +671,14 @@ def _finish_map(rgb: np.ndarray, fit: TexelFit, uv_d: np.ndarray, moving_d: np.n
         keep |= footprint_mask(uv_d[moving_d], fit.size)
     else:
         keep.ravel()[ids_d[moving_d].ravel()] = True
-    rgb[~keep] = 0.0
     out = np.zeros(rgb.shape[:2] + (4,))
-    out[:, :, :3] = rgb
-    # only outside the fitted domain: inside, fitted values stand
+    np.copyto(out[:, :, :3], rgb, where=keep[:, :, None])
+    out[:, :, 3] = keep
+    # only outside the fitted domain: inside, fitted values stand (the ring reads kept texels only)
     ring, grown = dilate_ring(rgb, keep, ~fit.domain)
     flat = out.reshape(-1, 4)
     flat[ring, :3] = grown
-    alpha = keep.ravel().astype(np.float64)
-    alpha[ring] = 1.0
-    out[:, :, 3] = alpha.reshape(keep.shape)
+    flat[ring, 3] = 1.0
     return out
 
 
@@ -691,7 +689,7 @@ def _draw_wrinkles(w, synth, kind: str) -> None:
     """Draw one synthesised wrinkle map (wrinkles.py) into its PNG."""
     from PIL import Image
 
-    Image.fromarray(synth.draw(kind)).save(w.path(WRINKLE_FILES[kind]))
+    Image.fromarray(synth.draw(kind)).save(w.path(WRINKLE_FILES[kind]), compress_level=PNG_LEVEL)
 
 
 def _wrinkle_textures(synth, drawing, notes: list[str]) -> dict:

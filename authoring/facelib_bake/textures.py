@@ -18,6 +18,9 @@ import numpy as np
 from .errors import FaceLibError
 
 NEUTRAL_SKIN = (196, 152, 128)
+# zlib level of the PNGs the bake draws (default albedo, wrinkle maps): 3 writes a 1024² map
+# ~3x faster than PIL's default 6 for ~14% more bytes; the pixels are the same
+PNG_LEVEL = 3
 
 
 def _glb_images(path: Path) -> dict[str, bytes]:
@@ -121,7 +124,8 @@ def default_albedo_png(mesh, skin_parts, landmarks: dict | None = None) -> bytes
     from .parts.materials import kind_of
     skin = [p for p in mesh.parts if kind_of(p) == "skin"] or list(skin_parts)
     buf = io.BytesIO()
-    Image.fromarray(default_albedo(mesh, skin, landmarks or {}, size=1024)).save(buf, format="PNG")
+    img = Image.fromarray(default_albedo(mesh, skin, landmarks or {}, size=1024))
+    img.save(buf, format="PNG", compress_level=PNG_LEVEL)
     return buf.getvalue()
 
 
