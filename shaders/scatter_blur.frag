@@ -1,6 +1,6 @@
 #version 330 core
 // scatter_blur.frag: one direction of one Gaussian of the skin profile (fl_pass_scatter.c;
-// fl_scatter_blur_cpu is the same in C). The Gaussian's variance u_var is in mm²: its sigma
+// fl_scatter_cpu is the same in C). The Gaussian's variance u_var is in mm²: its sigma
 // in texels comes from the stretch (mm per texel) at this texel. Taps stay inside this
 // texel's chart and on the surface; the weights are renormalised over those, so a chart
 // border neither darkens nor takes light from another chart. Which texels those are is in

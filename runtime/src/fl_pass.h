@@ -213,12 +213,14 @@ float fl_vsm_visibility(float m1, float m2, float t, float min_variance, float b
 void fl_shadow_light_matrix(const float bounds[6], const float light[3], const float up_hint[3], float out[16]);
 /* The skin profile (d'Eon & Luebke): 6 Gaussians, variances in mm² and RGB weights. */
 extern const float fl_skin_variance[6], fl_skin_weight[6][3];
-/* One separable Gaussian blur of variance `var` mm² over a w×h RGBA image in place of what
- * fl_pass_scatter does per step: taps bilinear along u then v, spaced by the stretch (mm per
- * texel, RG), weighted by coverage (A) and equal chart id (stretch B). */
-void fl_scatter_blur_cpu(int w, int h, const float *stretch, float var, const float *in, float *tmp, float *out);
-/* The whole profile: out = Σ_i w_i · G(v_i) * in, each G by successive blurs. */
+/* The skin profile over a w×h RGBA image: out = Σ_i w_i · G(v_i) * in, each G by successive
+ * separable blurs (scatter_blur.frag's taps, spaced by the stretch: mm per texel, RG), on the
+ * texels whose A (the source's: the chart id on the surface, else 0) is this texel's chart
+ * (stretch B); texels with stretch A < 0.5 are off the surface (0). */
 void fl_scatter_cpu(int w, int h, const float *stretch, const float *in, float *out);
+/* The same on the worker threads (the covered texels of each step; the same bits on any count, NULL: the caller).
+ * The scatter pass runs it on the CPU path (fl_frame.cpu_displaced): cheaper than llvmpipe's 12 passes. */
+void fl_scatter_cpu_threads(int w, int h, const float *stretch, const float *in, float *out, fl_threads *pool);
 /* The GL side of fl_scatter_cpu on size×size RGBA32F textures (p: an fl_pass_scatter pass). The
  * irradiance's A is the texel's chart id where it is on the surface, else 0 (as irradiance.frag
  * writes it): each tap then needs the one fetch. */

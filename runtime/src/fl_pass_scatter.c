@@ -4,8 +4,10 @@
  * sum Σ w_i · G(v_i) ∗ E is built on the way. Steps are in mm on the surface (the stretch
  * map) and stay inside a chart (scatter_blur.frag). fl_scatter_cpu is the CPU reference. */
 #include "fl_pass.h"
+#include "fl_threads.h"
 
 #include <math.h>
+#include <stddef.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -15,62 +17,124 @@ const float fl_skin_weight[6][3] = {{0.233f, 0.455f, 0.649f}, {0.100f, 0.336f, 0
                                     {0.113f, 0.007f, 0.007f}, {0.358f, 0.004f, 0.0f}, {0.078f, 0.0f, 0.0f}};
 #define FL_SCATTER_TAPS 16   /* as in scatter_blur.frag */
 
-/* One direction (dx, dy) of one Gaussian, exactly as scatter_blur.frag. */
-static void blur_dir(int w, int h, const float *stretch, float var, int dx, int dy, const float *in, float *out)
+/* One 1-D blur step over the covered texels list[b, e): the taps of scatter_blur.frag, weights
+ * exp(-½(k·stride)²/σ²) by the recurrence w_k = w_{k-1}·a^(2k-1) (a = the weight at k = 1: one expf
+ * per texel, not one per tap), a tap's chart is the source's A (as the shader: the irradiance
+ * carries it, each step passes it on, the texels off the surface stay 0); where the nearest taps
+ * weigh < 1e-12 of the centre's (σ < 0.135 texel) the centre alone (they cannot move a float
+ * sum; no denormals). The vertical step also adds weight × the result into acc. */
+typedef float fl_v4 __attribute__((vector_size(16)));
+typedef struct scatter_texel { uint32_t i; uint16_t x, y; } scatter_texel;   /* a covered texel: index, column, row */
+typedef struct blur_job {
+    int w, h, dx;                 /* dx: 1 along x, 0 along y */
+    float sd;                     /* √variance in mm */
+    const scatter_texel *list;    /* the covered texels */
+    const float *stretch, *in;
+    float *out, *acc;             /* acc: NULL on the horizontal step */
+    const float *weight;          /* the Gaussian's RGB weight (acc) */
+    int first;                    /* acc starts here (= instead of +=) */
+} blur_job;
+
+static inline fl_v4 load4(const float *p) { fl_v4 v; memcpy(&v, p, sizeof v); return v; }
+static inline int ceil_pos(float x) { int i = (int)x; return i + ((float)i < x); }   /* ceilf for x ≥ 0 (no libm call) */
+
+/* taps k = 1..n on one side (step d between taps); wt, r carry the weight recurrence */
+static inline void side(const float *c, ptrdiff_t d, int n, float chart, float wt, float r, float a2, fl_v4 *sum, float *wsum)
 {
-    for (int y = 0; y < h; y++)
-        for (int x = 0; x < w; x++) {
-            const float *st = stretch + 4 * ((size_t)y * w + x);
-            float *o = out + 4 * ((size_t)y * w + x);
-            if (st[3] < 0.5f) { o[0] = o[1] = o[2] = o[3] = 0.0f; continue; }
-            float mm = dx ? st[0] : st[1];
-            float sigma = sqrtf(var) / (mm > 1e-6f ? mm : 1e-6f);
-            sigma = sigma < 1e-3f ? 1e-3f : sigma > 64.0f ? 64.0f : sigma;
-            int stride = (int)ceilf(3.0f * sigma / (float)FL_SCATTER_TAPS);
-            int taps = (int)ceilf(3.5f * sigma / (float)stride);   /* out to 3.5 σ */
-            if (taps > FL_SCATTER_TAPS) taps = FL_SCATTER_TAPS;
-            float sum[3] = {0, 0, 0}, wsum = 0.0f;
-            for (int k = -taps; k <= taps; k++) {
-                int qx = x + k * stride * dx, qy = y + k * stride * dy;
-                if (qx < 0 || qy < 0 || qx >= w || qy >= h) continue;
-                const float *sq = stretch + 4 * ((size_t)qy * w + qx);
-                if (sq[3] < 0.5f || sq[2] != st[2]) continue;
-                float xx = (float)(k * stride), wt = expf(-0.5f * xx * xx / (sigma * sigma));
-                const float *c = in + 4 * ((size_t)qy * w + qx);
-                for (int i = 0; i < 3; i++) sum[i] += wt * c[i];
-                wsum += wt;
-            }
-            for (int i = 0; i < 3; i++) o[i] = sum[i] / wsum;
-            o[3] = 1.0f;
-        }
+    for (int k = 1; k <= n; k++) {
+        wt *= r, r *= a2;
+        const float *q = c + k * d;
+        float m = q[3] == chart ? wt : 0.0f;
+        *sum += m * load4(q), *wsum += m;
+    }
 }
 
-void fl_scatter_blur_cpu(int w, int h, const float *stretch, float var, const float *in, float *tmp, float *out)
+static void blur_texels(void *ctx, int b, int e)
 {
-    blur_dir(w, h, stretch, var, 1, 0, in, tmp);
-    blur_dir(w, h, stretch, var, 0, 1, tmp, out);
+    const blur_job *j = ctx;
+    const int n = j->dx ? j->w : j->h;
+    const ptrdiff_t step = j->dx ? 4 : 4 * (ptrdiff_t)j->w;
+    const float sd = j->sd;
+    for (int t = b; t < e; t++) {
+        const scatter_texel tx = j->list[t];
+        const size_t i = 4 * (size_t)tx.i;
+        const float *st = j->stretch + i, *c = j->in + i;
+        float mm = j->dx ? st[0] : st[1];
+        float sigma = sd / (mm > 1e-6f ? mm : 1e-6f);
+        sigma = sigma < 1e-3f ? 1e-3f : sigma > 64.0f ? 64.0f : sigma;
+        int stride = ceil_pos(3.0f * sigma / (float)FL_SCATTER_TAPS);
+        int taps = ceil_pos(3.5f * sigma / (float)stride);   /* out to 3.5 σ */
+        if (taps > FL_SCATTER_TAPS) taps = FL_SCATTER_TAPS;
+        const float chart = st[2], sf = (float)stride, ex = 0.5f * sf * sf / (sigma * sigma);
+        float m0 = c[3] == chart ? 1.0f : 0.0f, wsum = m0;
+        fl_v4 sum = m0 * load4(c);
+        if (ex < 27.6f) {   /* else the nearest taps weigh < 1e-12 of the centre's */
+            const float a = expf(-ex), a2 = a * a;
+            const int pos = j->dx ? tx.x : tx.y;
+            int lo = stride == 1 ? pos : pos / stride, hi = stride == 1 ? n - 1 - pos : (n - 1 - pos) / stride;
+            lo = lo < taps ? lo : taps, hi = hi < taps ? hi : taps;
+            const ptrdiff_t d = step * stride;
+            if (lo == taps && hi == taps) {   /* both sides in one loop */
+                float wt = 1.0f, r = a;
+                for (int k = 1; k <= taps; k++) {
+                    wt *= r, r *= a2;
+                    const float *p = c - k * d, *q = c + k * d;
+                    float mp = p[3] == chart ? wt : 0.0f, mq = q[3] == chart ? wt : 0.0f;
+                    sum += mp * load4(p) + mq * load4(q), wsum += mp + mq;
+                }
+            } else {
+                side(c, -d, lo, chart, 1.0f, a, a2, &sum, &wsum);
+                side(c, d, hi, chart, 1.0f, a, a2, &sum, &wsum);
+            }
+        }
+        float inv = wsum > 0.0f ? 1.0f / wsum : 0.0f, *o = j->out + i;
+        o[0] = sum[0] * inv, o[1] = sum[1] * inv, o[2] = sum[2] * inv, o[3] = chart;
+        if (!j->acc) continue;
+        float *ac = j->acc + i;
+        for (int k = 0; k < 3; k++) ac[k] = (j->first ? 0.0f : ac[k]) + j->weight[k] * o[k];
+        ac[3] = 1.0f;
+    }
+}
+
+/* The profile over w×h RGBA with caller scratch: g, tmp (w·h·4 floats; g may be in, whose texels off
+ * the surface are then set to 0), list (w·h). out: Σ w_i G_i, 0 off the surface, A 1 on it. */
+static void scatter_steps(int w, int h, const float *stretch, const float *in, float *g, float *tmp, float *out,
+                          scatter_texel *list, fl_threads *pool)
+{
+    int count = 0;
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++) {
+            size_t k = (size_t)y * w + x;
+            float *cl[3] = {tmp + 4 * k, out + 4 * k, g + 4 * k};
+            if (stretch[4 * k + 3] >= 0.5f) list[count++] = (scatter_texel){(uint32_t)k, (uint16_t)x, (uint16_t)y};
+            else for (int b = 0; b < 3; b++) cl[b][0] = cl[b][1] = cl[b][2] = cl[b][3] = 0.0f;
+        }
+    const float *prev = in;
+    float done = 0.0f;
+    for (int i = 0; i < 6; i++) {
+        float sd = sqrtf(fl_skin_variance[i] - done);
+        blur_job hj = {w, h, 1, sd, list, stretch, prev, tmp, NULL, NULL, 0};
+        fl_threads_run(pool, count, 512, blur_texels, &hj);
+        blur_job vj = {w, h, 0, sd, list, stretch, tmp, g, out, fl_skin_weight[i], i == 0};
+        fl_threads_run(pool, count, 512, blur_texels, &vj);
+        done = fl_skin_variance[i];
+        prev = g;
+    }
+}
+
+void fl_scatter_cpu_threads(int w, int h, const float *stretch, const float *in, float *out, fl_threads *pool)
+{
+    size_t n = (size_t)w * (size_t)h * 4;
+    float *g = malloc(n * sizeof(float)), *t = malloc(n * sizeof(float));
+    scatter_texel *list = malloc((size_t)w * (size_t)h * sizeof *list);
+    if (!g || !t || !list || w > 65536 || h > 65536) { free(g), free(t), free(list); memset(out, 0, n * sizeof(float)); return; }
+    scatter_steps(w, h, stretch, in, g, t, out, list, pool);
+    free(g), free(t), free(list);
 }
 
 void fl_scatter_cpu(int w, int h, const float *stretch, const float *in, float *out)
 {
-    size_t n = (size_t)w * (size_t)h * 4;
-    float *a = malloc(n * sizeof(float)), *b = malloc(n * sizeof(float)), *t = malloc(n * sizeof(float));
-    if (!a || !b || !t) { free(a), free(b), free(t); memset(out, 0, n * sizeof(float)); return; }
-    memset(out, 0, n * sizeof(float));
-    const float *prev = in;
-    float done = 0.0f;
-    for (int i = 0; i < 6; i++) {
-        float *g = i % 2 ? b : a;
-        fl_scatter_blur_cpu(w, h, stretch, fl_skin_variance[i] - done, prev, t, g);
-        done = fl_skin_variance[i];
-        for (size_t k = 0; k < n; k += 4) {
-            if (stretch[k + 3] < 0.5f) continue;
-            for (int c = 0; c < 3; c++) out[k + c] += fl_skin_weight[i][c] * g[k + c];
-            out[k + 3] = 1.0f;
-        }
-        prev = g;
-    }
-    free(a), free(b), free(t);
+    fl_scatter_cpu_threads(w, h, stretch, in, out, NULL);
 }
 
 /* ---- GL pass ---------------------------------------------------------------------------- */
@@ -80,11 +144,29 @@ typedef struct scatter_state {
     GLuint fbo_tmp, fbo_v[2];            /* fbo_v[i]: g[i] + acc[i] */
     GLuint coverage, attached;           /* the surface's depth mask (0: none), the one on the FBOs */
     fl_gl_cached_program prog;
+    /* the CPU path: irradiance + stretch read back, blurred by scatter_steps, the sum uploaded */
+    GLuint cpu_tex, read_fbo, read_from[2];
+    int cpu_size;
+    float *cpu_buf;                      /* irradiance (then each Gaussian), stretch, tmp, sum: 4 × size² RGBA */
+    scatter_texel *cpu_list;             /* the covered texels (size²) */
 } scatter_state;
+
+static void release_cpu(fl_pass *p)
+{
+    scatter_state *s = p->state;
+    if (s->read_fbo) flgl.DeleteFramebuffers(1, &s->read_fbo), s->read_fbo = 0;
+    s->read_from[0] = s->read_from[1] = 0;
+    fl_pass_texture_free(p, GL_RGBA32F, s->cpu_size, s->cpu_size, &s->cpu_tex);
+    if (s->cpu_buf) p->cpu_bytes -= (size_t)s->cpu_size * (size_t)s->cpu_size * 16 * sizeof(float);
+    if (s->cpu_list) p->cpu_bytes -= (size_t)s->cpu_size * (size_t)s->cpu_size * sizeof(scatter_texel);
+    free(s->cpu_buf), s->cpu_buf = NULL, s->cpu_size = 0;
+    free(s->cpu_list), s->cpu_list = NULL;
+}
 
 static void release(fl_pass *p)
 {
     scatter_state *s = p->state;
+    release_cpu(p);
     GLuint f[3] = {s->fbo_tmp, s->fbo_v[0], s->fbo_v[1]};
     flgl.DeleteFramebuffers(3, f);
     s->fbo_tmp = s->fbo_v[0] = s->fbo_v[1] = 0;
@@ -171,9 +253,57 @@ fl_status fl_scatter_gl(fl_pass *p, GLuint irradiance, GLuint stretch, int size,
     return st ? st : fl_gl_check("scatter pass");
 }
 
+/* The CPU path: llvmpipe runs each of the 12 blur steps as a full-target pass of a fragment
+ * shader with a dynamic loop of texel fetches (~90 ms process CPU at ICT Medium, 256²); the same
+ * taps in C on the worker threads cost a fraction, plus 2 read-backs and 1 upload. */
+static fl_status scatter_cpu_run(fl_pass *p, fl_frame *fr)
+{
+    scatter_state *s = p->state;
+    int size = fr->tex_w;
+    size_t n = (size_t)size * (size_t)size * 4;
+    fl_status st = FL_OK;
+    if (s->cpu_size != size || !s->cpu_buf) {
+        release_cpu(p);
+        s->cpu_buf = malloc(4 * n * sizeof(float)), s->cpu_list = malloc(n / 4 * sizeof(scatter_texel));
+        if (!s->cpu_buf || !s->cpu_list || size > 65536) {
+            free(s->cpu_buf), free(s->cpu_list), s->cpu_buf = NULL, s->cpu_list = NULL;
+            return fl_fail(FL_E_NOMEM, "scatter pass: out of memory (%d² CPU targets)", size);
+        }
+        s->cpu_size = size;
+        p->cpu_bytes += 4 * n * sizeof(float) + n / 4 * sizeof(scatter_texel);
+        st = fl_pass_texture(p, GL_RGBA32F, size, size, 1, &s->cpu_tex);
+    }
+    if (!st && (!s->read_fbo || s->read_from[0] != fr->irradiance_tex || s->read_from[1] != fr->stretch_tex)) {
+        if (s->read_fbo) flgl.DeleteFramebuffers(1, &s->read_fbo), s->read_fbo = 0;
+        GLuint t[2] = {fr->irradiance_tex, fr->stretch_tex};
+        st = fl_pass_fbo(t, 2, size, size, NULL, &s->read_fbo);
+        if (!st) s->read_from[0] = t[0], s->read_from[1] = t[1];
+    }
+    if (st) return st;
+    float *irr = s->cpu_buf, *stretch = irr + n, *tmp = stretch + n, *sum = tmp + n;
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, s->read_fbo);
+    flgl.PixelStorei(GL_PACK_ALIGNMENT, 4);
+    flgl.ReadBuffer(GL_COLOR_ATTACHMENT0);
+    flgl.ReadPixels(0, 0, size, size, GL_RGBA, GL_FLOAT, irr);
+    flgl.ReadBuffer(GL_COLOR_ATTACHMENT1);
+    flgl.ReadPixels(0, 0, size, size, GL_RGBA, GL_FLOAT, stretch);
+    flgl.ReadBuffer(GL_COLOR_ATTACHMENT0);
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
+    st = fl_gl_check("scatter pass: read back");
+    if (st) return st;
+    scatter_steps(size, size, stretch, irr, irr, tmp, sum, s->cpu_list, fr->pool);
+    flgl.BindTexture(GL_TEXTURE_2D, s->cpu_tex);
+    flgl.PixelStorei(GL_UNPACK_ALIGNMENT, 4);
+    flgl.TexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, size, size, GL_RGBA, GL_FLOAT, sum);
+    flgl.BindTexture(GL_TEXTURE_2D, 0);
+    fr->scatter_tex = s->cpu_tex;
+    return fl_gl_check("scatter pass: upload");
+}
+
 static fl_status scatter_run(fl_pass *p, fl_frame *fr)
 {
     if (!fr->irradiance_tex) return FL_OK;   /* the irradiance pass was skipped */
+    if (fr->cpu_displaced && fr->displaced_vbo && fr->ibo) return scatter_cpu_run(p, fr);
     ((scatter_state *)p->state)->coverage = fr->coverage_depth;
     return fl_scatter_gl(p, fr->irradiance_tex, fr->stretch_tex, fr->tex_w, &fr->scatter_tex);
 }
