@@ -101,6 +101,9 @@ void fl_stats_end(fl_stats_acc *a)
     fl_stage_acc *s = &a->stage[a->running];
     if (a->running_gl) {
         flgl.EndQuery(GL_TIME_ELAPSED);
+        /* submitted now (no wait): the GL starts on the stage, and its timer ends with the stage,
+         * not when a later stage's draw makes the driver submit (llvmpipe holds work until then) */
+        flgl.Flush();
         a->query_seq[a->running][a->running_query] = ++a->seq;
     }
     double wall = fl_clock_ms() - a->started;
