@@ -147,7 +147,9 @@ typedef struct scatter_state {
     /* the CPU path: irradiance + stretch read back, blurred by scatter_steps, the sum uploaded */
     GLuint cpu_tex, read_fbo, read_from[2];
     int cpu_size;
-    float *cpu_buf;                      /* irradiance (then each Gaussian), stretch, tmp, sum: 4 × size² RGBA */
+    float *cpu_buf;                      /* irradiance (then each Gaussian), stretch, tmp, sum, the last input (irradiance,
+                                          * stretch): 6 × size² RGBA */
+    int cpu_kept;                        /* cpu_tex holds the sum of that last input */
     scatter_texel *cpu_list;             /* the covered texels (size²) */
 } scatter_state;
 
@@ -157,7 +159,8 @@ static void release_cpu(fl_pass *p)
     if (s->read_fbo) flgl.DeleteFramebuffers(1, &s->read_fbo), s->read_fbo = 0;
     s->read_from[0] = s->read_from[1] = 0;
     fl_pass_texture_free(p, GL_RGBA32F, s->cpu_size, s->cpu_size, &s->cpu_tex);
-    if (s->cpu_buf) p->cpu_bytes -= (size_t)s->cpu_size * (size_t)s->cpu_size * 16 * sizeof(float);
+    if (s->cpu_buf) p->cpu_bytes -= (size_t)s->cpu_size * (size_t)s->cpu_size * 24 * sizeof(float);
+    s->cpu_kept = 0;
     if (s->cpu_list) p->cpu_bytes -= (size_t)s->cpu_size * (size_t)s->cpu_size * sizeof(scatter_texel);
     free(s->cpu_buf), s->cpu_buf = NULL, s->cpu_size = 0;
     free(s->cpu_list), s->cpu_list = NULL;
@@ -264,13 +267,13 @@ static fl_status scatter_cpu_run(fl_pass *p, fl_frame *fr)
     fl_status st = FL_OK;
     if (s->cpu_size != size || !s->cpu_buf) {
         release_cpu(p);
-        s->cpu_buf = malloc(4 * n * sizeof(float)), s->cpu_list = malloc(n / 4 * sizeof(scatter_texel));
+        s->cpu_buf = malloc(6 * n * sizeof(float)), s->cpu_list = malloc(n / 4 * sizeof(scatter_texel));
         if (!s->cpu_buf || !s->cpu_list || size > 65536) {
             free(s->cpu_buf), free(s->cpu_list), s->cpu_buf = NULL, s->cpu_list = NULL;
             return fl_fail(FL_E_NOMEM, "scatter pass: out of memory (%d² CPU targets)", size);
         }
         s->cpu_size = size;
-        p->cpu_bytes += 4 * n * sizeof(float) + n / 4 * sizeof(scatter_texel);
+        p->cpu_bytes += 6 * n * sizeof(float) + n / 4 * sizeof(scatter_texel);
         st = fl_pass_texture(p, GL_RGBA32F, size, size, 1, &s->cpu_tex);
     }
     if (!st && (!s->read_fbo || s->read_from[0] != fr->irradiance_tex || s->read_from[1] != fr->stretch_tex)) {
@@ -280,7 +283,7 @@ static fl_status scatter_cpu_run(fl_pass *p, fl_frame *fr)
         if (!st) s->read_from[0] = t[0], s->read_from[1] = t[1];
     }
     if (st) return st;
-    float *irr = s->cpu_buf, *stretch = irr + n, *tmp = stretch + n, *sum = tmp + n;
+    float *irr = s->cpu_buf, *stretch = irr + n, *tmp = stretch + n, *sum = tmp + n, *last = sum + n;
     flgl.BindFramebuffer(GL_FRAMEBUFFER, s->read_fbo);
     flgl.PixelStorei(GL_PACK_ALIGNMENT, 4);
     flgl.ReadBuffer(GL_COLOR_ATTACHMENT0);
@@ -291,13 +294,19 @@ static fl_status scatter_cpu_run(fl_pass *p, fl_frame *fr)
     flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
     st = fl_gl_check("scatter pass: read back");
     if (st) return st;
+    fr->scatter_tex = s->cpu_tex;
+    /* the same irradiance and stretch as last time (a held face under a still light): the same sum */
+    if (s->cpu_kept && !memcmp(last, irr, 2 * n * sizeof(float))) return FL_OK;
+    memcpy(last, irr, 2 * n * sizeof(float));
+    s->cpu_kept = 0;
     scatter_steps(size, size, stretch, irr, irr, tmp, sum, s->cpu_list, fr->pool);
     flgl.BindTexture(GL_TEXTURE_2D, s->cpu_tex);
     flgl.PixelStorei(GL_UNPACK_ALIGNMENT, 4);
     flgl.TexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, size, size, GL_RGBA, GL_FLOAT, sum);
     flgl.BindTexture(GL_TEXTURE_2D, 0);
-    fr->scatter_tex = s->cpu_tex;
-    return fl_gl_check("scatter pass: upload");
+    st = fl_gl_check("scatter pass: upload");
+    s->cpu_kept = !st;
+    return st;
 }
 
 static fl_status scatter_run(fl_pass *p, fl_frame *fr)

@@ -6,6 +6,7 @@
  * (eyes, teeth, tongue, mouth cavity) are drawn into it too, so the mouth's roof and lips
  * darken the teeth and tongue inside. */
 #include "fl_pass.h"
+#include "fl_threads.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -26,6 +27,9 @@ typedef struct shadow_state {
     uint32_t kept_nv, kept_first, kept_count, kept_room;
     int kept_lod, kept_part_count, kept_size;
     const void *kept_ranges;
+    /* the CPU path's blur: the moments read back, after the horizontal step, after the vertical */
+    float *cpu_buf;
+    size_t cpu_room;   /* floats */
 } shadow_state;
 
 float fl_vsm_visibility(float m1, float m2, float t, float min_variance, float bleed)
@@ -175,25 +179,110 @@ void fl_shadow_light_matrix(const float bounds[6], const float light[3], const f
 
 /* The blur's program for this map size: radius and tap weights compiled in (a constant loop
  * llvmpipe unrolls; weights printed exactly, %.9e), rebuilt when the size changes. */
-static fl_status blur_program(shadow_state *s, int *radius)
+/* The blur's taps for a map of `size`: radius r, w[k] for |k| ≤ r, normalised over the 2r + 1 */
+static int blur_weights(int size, float w[FL_VSM_MAX_RADIUS + 1])
 {
-    float sigma = blur_sigma(s->size), w[FL_VSM_MAX_RADIUS + 1], wsum = 0.0f;
+    float sigma = blur_sigma(size), wsum = 0.0f;
     int r = (int)ceilf(2.5f * sigma);
     if (r > FL_VSM_MAX_RADIUS) r = FL_VSM_MAX_RADIUS;
+    for (int k = 0; k <= r; k++) w[k] = expf(-0.5f * (float)(k * k) / (sigma * sigma)), wsum += (k ? 2.0f : 1.0f) * w[k];
+    for (int k = 0; k <= r; k++) w[k] /= wsum;
+    return r;
+}
+
+static fl_status blur_program(shadow_state *s, int *radius)
+{
+    float w[FL_VSM_MAX_RADIUS + 1];
+    int r = blur_weights(s->size, w);
     *radius = r;
     if (s->blur.id && s->blur.epoch == fl_gl_epoch && s->blur_size == s->size) return FL_OK;
     if (s->blur.id && s->blur.epoch == fl_gl_epoch) flgl.DeleteProgram(s->blur.id);
     s->blur.id = 0;
-    for (int k = 0; k <= r; k++) w[k] = expf(-0.5f * (float)(k * k) / (sigma * sigma)), wsum += (k ? 2.0f : 1.0f) * w[k];
     /* each tap: ", " and "%.9e" (at most 15 characters for a weight in (0, 1]) */
     char defines[48 + 18 * (FL_VSM_MAX_RADIUS + 1)];
     size_t n = (size_t)snprintf(defines, sizeof defines, "FL_VSM_RADIUS %d\nFL_VSM_WEIGHTS ", r);
     for (int k = 0; k <= r && n < sizeof defines; k++)
-        n += (size_t)snprintf(defines + n, sizeof defines - n, "%s%.9e", k ? ", " : "", w[k] / wsum);
+        n += (size_t)snprintf(defines + n, sizeof defines - n, "%s%.9e", k ? ", " : "", w[k]);
     if (n >= sizeof defines) return fl_fail(FL_E_GL, "vsm blur: %d taps do not fit the shader's defines", r + 1);
     fl_status st = fl_gl_cached_variant(&s->blur, "vsm blur", "quad.vert", "vsm_blur.frag", defines);
     if (!st) s->blur_size = s->size;
     return st;
+}
+
+/* ---- the CPU path's blur: the same taps in C (vsm_blur.frag's sums, in its order) --------------- */
+typedef struct vsm_job {
+    int size, r, x0, x1;          /* the map; radius; the columns blurred */
+    const float *w;               /* w[|k|] */
+    const float *src;             /* rows of (x1 - x0 + 1 + 2r) RG texels: columns x0 - r .. x1 + r, edge-clamped */
+    float *dst;                   /* rows of (x1 - x0 + 1) RG texels */
+    int src_y0, dst_y0;           /* the map rows of src's and dst's first rows */
+    int vertical;
+} vsm_job;
+
+static void vsm_rows(void *ctx, int b, int e)
+{
+    const vsm_job *j = ctx;
+    const int n = 2 * (j->x1 - j->x0 + 1), pitch = j->vertical ? n : n + 4 * j->r, r = j->r;
+    for (int row = b; row < e; row++) {
+        float *o = j->dst + (size_t)row * n;
+        if (!j->vertical) {   /* along x: src row `row`, shifted by the taps */
+            const float *in = j->src + (size_t)row * pitch + 2 * r;
+            for (int i = 0; i < n; i++) {
+                float sum = 0.0f;
+                for (int k = -r; k <= r; k++) sum += j->w[k < 0 ? -k : k] * in[i + 2 * k];
+                o[i] = sum;
+            }
+            continue;
+        }
+        int y = j->dst_y0 + row;   /* along y: src rows y + k, clamped to the map */
+        for (int i = 0; i < n; i++) o[i] = 0.0f;
+        for (int k = -r; k <= r; k++) {
+            int q = y + k < 0 ? 0 : y + k > j->size - 1 ? j->size - 1 : y + k;
+            const float *in = j->src + (size_t)(q - j->src_y0) * pitch, wk = j->w[k < 0 ? -k : k];
+            for (int i = 0; i < n; i++) o[i] += wk * in[i];
+        }
+    }
+}
+
+/* box[0]: the horizontal step's texels, box[1] the vertical's (as the GL blur): the drawn moments of
+ * box[0] ± r columns read back, blurred in C on the face's threads, box[1] written into the map. */
+static fl_status blur_cpu(fl_pass *p, fl_frame *fr, int r, const float *w, int box[2][4])
+{
+    shadow_state *s = p->state;
+    const int x0 = box[1][0], x1 = box[1][2], cols = x1 - x0 + 1, hy0 = box[0][1], hrows = box[0][3] - box[0][1] + 1;
+    const int vy0 = box[1][1], vrows = box[1][3] - box[1][1] + 1, rx0 = x0 - r < 0 ? 0 : x0 - r;
+    const int rx1 = x1 + r > s->size - 1 ? s->size - 1 : x1 + r, rcols = rx1 - rx0 + 1, pcols = cols + 2 * r;
+    if (cols <= 0 || hrows <= 0 || vrows <= 0) return FL_OK;
+    size_t need = 2 * ((size_t)rcols * hrows + (size_t)pcols * hrows + (size_t)cols * hrows + (size_t)cols * vrows);
+    if (need > s->cpu_room) {
+        float *b = realloc(s->cpu_buf, need * sizeof(float));
+        if (!b) return fl_fail(FL_E_NOMEM, "shadow pass: out of memory (%zu floats for the blur)", need);
+        p->cpu_bytes += (need - s->cpu_room) * sizeof(float);
+        s->cpu_buf = b, s->cpu_room = need;
+    }
+    float *rd = s->cpu_buf, *pad = rd + 2 * (size_t)rcols * hrows, *tmp = pad + 2 * (size_t)pcols * hrows, *out = tmp + 2 * (size_t)cols * hrows;
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo_draw);
+    flgl.ReadBuffer(GL_COLOR_ATTACHMENT0);
+    flgl.PixelStorei(GL_PACK_ALIGNMENT, 4);
+    flgl.ReadPixels(rx0, hy0, rcols, hrows, GL_RG, GL_FLOAT, rd);
+    fl_status st = fl_gl_check("shadow pass: read back");
+    if (st) return st;
+    for (int y = 0; y < hrows; y++)   /* columns x0 - r .. x1 + r, clamped to the map's edge (texelFetch's clamp) */
+        for (int c = 0; c < pcols; c++) {
+            int x = x0 - r + c;
+            x = x < 0 ? 0 : x > s->size - 1 ? s->size - 1 : x;
+            const float *q = rd + 2 * ((size_t)y * rcols + (size_t)(x - rx0));
+            pad[2 * ((size_t)y * pcols + c)] = q[0], pad[2 * ((size_t)y * pcols + c) + 1] = q[1];
+        }
+    vsm_job h = {s->size, r, x0, x1, w, pad, tmp, hy0, hy0, 0};
+    fl_threads_run(fr->pool, hrows, 8, vsm_rows, &h);
+    vsm_job v = {s->size, r, x0, x1, w, tmp, out, hy0, vy0, 1};
+    fl_threads_run(fr->pool, vrows, 8, vsm_rows, &v);
+    flgl.BindTexture(GL_TEXTURE_2D, s->moments);
+    flgl.PixelStorei(GL_UNPACK_ALIGNMENT, 4);
+    flgl.TexSubImage2D(GL_TEXTURE_2D, 0, x0, vy0, cols, vrows, GL_RG, GL_FLOAT, out);
+    flgl.BindTexture(GL_TEXTURE_2D, 0);
+    return fl_gl_check("shadow pass: CPU blur");
 }
 
 /* The map depends on the light, the displaced vertices, the draw's triangles and the parts'
@@ -272,6 +361,13 @@ static fl_status shadow_run(fl_pass *p, fl_frame *fr)
     footprint(s, fr, s->size, 2, box[1]);
     box[0][0] = box[1][0], box[0][2] = box[1][2];   /* pass 0 runs along x: only its rows grow */
     const GLuint fbo[2] = {s->fbo_tmp, s->fbo_back}, src[2] = {s->moments, s->tmp};
+    if (!st && fr->cpu_displaced && fr->displaced_px) {   /* the CPU path: llvmpipe's 2 passes cost ~40 ms at 1024² */
+        float w[FL_VSM_MAX_RADIUS + 1];
+        st = blur_cpu(p, fr, blur_weights(s->size, w), w, box);
+        flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
+        if (!st) fr->shadow_tex = s->moments, keep(p, fr);
+        return st;
+    }
     flgl.Enable(GL_SCISSOR_TEST);
     for (int pass = 0; pass < 2 && !st; pass++) {
         flgl.BindFramebuffer(GL_FRAMEBUFFER, fbo[pass]);
@@ -299,8 +395,9 @@ static void shadow_release(fl_pass *p)
 {
     shadow_state *s = p->state;
     release(p);
-    free(s->kept_pos);
-    p->cpu_bytes -= (size_t)s->kept_room * 3 * sizeof(float);
+    free(s->kept_pos), free(s->cpu_buf);
+    p->cpu_bytes -= (size_t)s->kept_room * 3 * sizeof(float) + s->cpu_room * sizeof(float);
+    s->cpu_buf = NULL, s->cpu_room = 0;
     s->kept_pos = NULL, s->kept_room = 0;
 }
 

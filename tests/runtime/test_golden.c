@@ -141,9 +141,10 @@ static void check_cpu_raster(fl_package *pkg, fl_gl_context *ctx, float *w, uint
     fl_face_destroy(face);
 }
 
-/* The shadow map is kept while the light, the displaced vertices and the parts stay (CPU path,
- * fl_pass_shadow.c): drawn again unchanged, then with the light moved, the expression changed
- * and the gaze turned (each changes the picture), each picture equals a new face's drawing of the same. */
+/* The shadow map is kept while the light, the displaced vertices and the parts stay, and the
+ * scatter's sum while its irradiance and stretch do (CPU path, fl_pass_shadow.c, fl_pass_scatter.c):
+ * drawn again unchanged, then with the light moved, the expression changed and the gaze turned
+ * (each changes the picture), each picture equals a new face's drawing of the same. */
 static void check_shadow_kept(fl_package *pkg, fl_gl_context *ctx, float *w, uint8_t *px)
 {
     fl_face_options opt = {0};
@@ -164,7 +165,7 @@ static void check_shadow_kept(fl_package *pkg, fl_gl_context *ctx, float *w, uin
             CHECK_STATUS(fl_face_set_gaze(*f, -1, step == 4 ? 20.0f : 0.0f, 0.0f), FL_OK);
             fl_render_options ro;
             fl_render_default_options(&ro);
-            ro.quality = 2, ro.shadow_size = 256;
+            ro.quality = 3, ro.shadow_size = 256;   /* the shadow map and the scatter's sum both kept */
             CHECK_STATUS(fl_face_set_render(*f, &ro), FL_OK);
             CHECK_STATUS(fl_face_update(*f, 0.0f), FL_OK);
             const float light[3] = {step >= 2 ? 0.6f : -0.5f, 0.6f, 0.6f};
@@ -179,7 +180,7 @@ static void check_shadow_kept(fl_package *pkg, fl_gl_context *ctx, float *w, uin
         for (int i = 0; i < W * H; i++) differ += memcmp(px + 4 * i, ref + 4 * i, 3) != 0, moved += memcmp(px + 4 * i, first + 4 * i, 3) != 0;
         if (step == 0) moved = 0;
         memcpy(first, px, W * H * 4);
-        printf("  shadow kept, step %d: %d pixels differ from a new face's (%d from the last step)\n", step, differ, moved);
+        printf("  shadow + scatter kept, step %d: %d pixels differ from a new face's (%d from the last step)\n", step, differ, moved);
         CHECK_MSG(differ == 0, "shadow kept, step %d: %d pixels differ", step, differ);
         CHECK_MSG(step < 2 || moved > 0, "shadow kept, step %d: the change did not change the picture", step);
     }
