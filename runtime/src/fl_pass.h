@@ -219,8 +219,14 @@ extern const float fl_skin_variance[6], fl_skin_weight[6][3];
  * (stretch B); texels with stretch A < 0.5 are off the surface (0). */
 void fl_scatter_cpu(int w, int h, const float *stretch, const float *in, float *out);
 /* The same on the worker threads (the covered texels of each step; the same bits on any count, NULL: the caller).
- * The scatter pass runs it on the CPU path (fl_frame.cpu_displaced): cheaper than llvmpipe's 12 passes. */
+ * The scatter pass runs it where fl_pass_cpu_blurs(): cheaper than llvmpipe's 12 passes. */
 void fl_scatter_cpu_threads(int w, int h, const float *stretch, const float *in, float *out, fl_threads *pool);
+/* 1: the scatter and VSM blurs run in C (read back, blurred, uploaded): the GL is llvmpipe, where
+ * they cost far more as fragment passes (a GPU does them faster than a read-back), and no test
+ * turned it off. fl_pass_set_cpu_blurs: tests, 0 = the GL's passes under llvmpipe too (returns
+ * the last setting). */
+int fl_pass_cpu_blurs(void);
+int fl_pass_set_cpu_blurs(int on);
 /* The GL side of fl_scatter_cpu on size×size RGBA32F textures (p: an fl_pass_scatter pass). The
  * irradiance's A is the texel's chart id where it is on the surface, else 0 (as irradiance.frag
  * writes it): each tap then needs the one fetch. */

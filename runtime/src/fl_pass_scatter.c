@@ -137,6 +137,21 @@ void fl_scatter_cpu(int w, int h, const float *stretch, const float *in, float *
     fl_scatter_cpu_threads(w, h, stretch, in, out, NULL);
 }
 
+/* ---- where the blurs run ----------------------------------------------------------------- */
+static int cpu_blurs = 1;   /* tests turn it off to run the GL passes under llvmpipe */
+int fl_pass_set_cpu_blurs(int on) { int was = cpu_blurs; cpu_blurs = on; return was; }
+
+int fl_pass_cpu_blurs(void)
+{
+    static unsigned epoch = 0;
+    static int software = 0;   /* of the context of that epoch: 1 llvmpipe, -1 another GL */
+    if (!software || epoch != fl_gl_epoch) {
+        const char *r = (const char *)flgl.GetString(GL_RENDERER);
+        software = r && strstr(r, "llvmpipe") ? 1 : -1, epoch = fl_gl_epoch;
+    }
+    return cpu_blurs && software > 0;
+}
+
 /* ---- GL pass ---------------------------------------------------------------------------- */
 typedef struct scatter_state {
     int size;
@@ -256,9 +271,9 @@ fl_status fl_scatter_gl(fl_pass *p, GLuint irradiance, GLuint stretch, int size,
     return st ? st : fl_gl_check("scatter pass");
 }
 
-/* The CPU path: llvmpipe runs each of the 12 blur steps as a full-target pass of a fragment
- * shader with a dynamic loop of texel fetches (~90 ms process CPU at ICT Medium, 256²); the same
- * taps in C on the worker threads cost a fraction, plus 2 read-backs and 1 upload. */
+/* Under llvmpipe: it runs each of the 12 blur steps as a full-target pass of a fragment shader
+ * with a dynamic loop of texel fetches (~90 ms process CPU at ICT Medium, 256²); the same taps in
+ * C on the worker threads cost a fraction, plus 2 read-backs and 1 upload. */
 static fl_status scatter_cpu_run(fl_pass *p, fl_frame *fr)
 {
     scatter_state *s = p->state;
@@ -312,7 +327,7 @@ static fl_status scatter_cpu_run(fl_pass *p, fl_frame *fr)
 static fl_status scatter_run(fl_pass *p, fl_frame *fr)
 {
     if (!fr->irradiance_tex) return FL_OK;   /* the irradiance pass was skipped */
-    if (fr->cpu_displaced && fr->displaced_vbo && fr->ibo) return scatter_cpu_run(p, fr);
+    if (fl_pass_cpu_blurs()) return scatter_cpu_run(p, fr);
     ((scatter_state *)p->state)->coverage = fr->coverage_depth;
     return fl_scatter_gl(p, fr->irradiance_tex, fr->stretch_tex, fr->tex_w, &fr->scatter_tex);
 }

@@ -361,7 +361,7 @@ static fl_status shadow_run(fl_pass *p, fl_frame *fr)
     footprint(s, fr, s->size, 2, box[1]);
     box[0][0] = box[1][0], box[0][2] = box[1][2];   /* pass 0 runs along x: only its rows grow */
     const GLuint fbo[2] = {s->fbo_tmp, s->fbo_back}, src[2] = {s->moments, s->tmp};
-    if (!st && fr->cpu_displaced && fr->displaced_px) {   /* the CPU path: llvmpipe's 2 passes cost ~40 ms at 1024² */
+    if (!st && fl_pass_cpu_blurs()) {   /* llvmpipe: its 2 passes cost ~40 ms process CPU at 1024² (ICT Medium) */
         float w[FL_VSM_MAX_RADIUS + 1];
         st = blur_cpu(p, fr, blur_weights(s->size, w), w, box);
         flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);

@@ -97,8 +97,18 @@ static void test_vsm_box(void)
     fl_pass shadow = {&fl_pass_shadow, calloc(1, fl_pass_shadow.state_size), 1, 0, 0, 0};
     CHECK_STATUS(fl_pass_shadow.run(&shadow, &fr), FL_OK);
     CHECK(fr.shadow_tex != 0);
-    float *mom = malloc((size_t)S * S * 16);
+    float *mom = malloc((size_t)S * S * 16), *mom_gl = malloc((size_t)S * S * 16);
     CHECK_STATUS(fl_gl_read_rgba32f(fr.shadow_tex, S, S, mom), FL_OK);
+    /* under llvmpipe the blur ran in C (fl_pass_cpu_blurs): the GL's two passes give the same moments */
+    int was = fl_pass_set_cpu_blurs(0);
+    CHECK_STATUS(fl_pass_shadow.run(&shadow, &fr), FL_OK);
+    fl_pass_set_cpu_blurs(was);
+    CHECK_STATUS(fl_gl_read_rgba32f(fr.shadow_tex, S, S, mom_gl), FL_OK);
+    double blur_d = 0;
+    for (int i = 0; i < S * S * 4; i++) blur_d = fmax(blur_d, fabs(mom[i] - mom_gl[i]));
+    printf("  VSM blur in C (%s) vs the GL's passes: max |d| %.2e over %dx%d\n", fl_pass_cpu_blurs() ? "on" : "off here", blur_d, S, S);
+    CHECK(blur_d < 1e-6);
+    free(mom_gl);
     /* Analytic: (x, y, 0) is shadowed iff x + 0.3·z ∈ [−.25, .25] for some z ∈ [.3, .5], |y| ≤ .25:
      * x ∈ [−0.40, 0.16]. Edge distance in plane units; a texel is 2.99/512 ≈ 0.0058. */
     int in_n = 0, in_bad = 0, out_n = 0, out_bad = 0, soft = 0;
