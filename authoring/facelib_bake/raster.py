@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 
 def _to_px(uv: np.ndarray, size) -> np.ndarray:
@@ -318,8 +317,9 @@ class TexelFit:
         # of at least FIT_BLOCK unknowns, are factorised each on its own: the factors fill the
         # same, but factorising and solving the blocks costs ~20% less than the whole
         # (ICT 512²: 547 pieces, 50 blocks); a block with no right-hand side solves to zero.
-        # M is symmetric positive definite: a symmetric ordering of A+Aᵀ without pivoting
-        # fills L+U ~40% less than the default COLAMD (ICT 512²: 6.8 M entries, not 11.9 M).
+        # M is symmetric positive definite: each block gets CHOLMOD's sparse Cholesky
+        # (cholespy), whose solves cost about a third of SuperLU's LU of the same block (ICT
+        # 512², 36 blocks: 0.04-0.05 s a map against 0.12-0.13 s; factorising costs the same).
         # The unknowns are kept in block order (G's rows and the texel ids permuted alike), so
         # that each block's right-hand side and solution are one slice, not gathered per map.
         M = sp.csr_matrix(M)
@@ -327,10 +327,7 @@ class TexelFit:
         blocks = _fit_blocks(M, FIT_BLOCK)
         at = 0
         for ids in blocks:
-            sub = sp.csc_matrix(M[ids][:, ids])
-            self._blocks.append((slice(at, at + len(ids)), spla.splu(sub, permc_spec="MMD_AT_PLUS_A",
-                                                                     diag_pivot_thresh=0.0,
-                                                                     options={"SymmetricMode": True})))
+            self._blocks.append((slice(at, at + len(ids)), _cholesky(sp.csc_matrix(M[ids][:, ids]))))
             at += len(ids)
         order = np.concatenate(blocks) if blocks else np.zeros(0, np.int64)
         self._G = G[order]
@@ -345,10 +342,10 @@ class TexelFit:
             values = values[:, None]
         rhs = np.asarray(self._G @ values)
         x = np.zeros_like(rhs)
-        for at, lu in self._blocks:
+        for at, chol in self._blocks:
             b = rhs[at]
             if b.any():
-                x[at] = lu.solve(np.asfortranarray(b)).reshape(len(b), -1)
+                chol.solve(b, x[at])          # b and x[at]: C-contiguous row slices
         out = np.zeros((H * W, values.shape[1]))
         out[self._ids] = x
         out = out.reshape(H, W, -1)
@@ -356,6 +353,15 @@ class TexelFit:
 
 
 FIT_BLOCK = 2000      # unknowns per factorised block of TexelFit (pieces gathered in atlas order)
+
+
+def _cholesky(M: sp.csc_matrix):
+    """CHOLMOD's Cholesky factorisation of the symmetric positive definite M (cholespy):
+    .solve(b, x) writes M⁻¹b into x, for b (n,) or (n, k)."""
+    from cholespy import CholeskySolverD, MatrixType
+
+    return CholeskySolverD(M.shape[0], M.indptr.astype(np.int32), M.indices.astype(np.int32),
+                           M.data.astype(np.float64), MatrixType.CSC)
 
 
 def _fit_blocks(M: sp.csr_matrix, least: int) -> list[np.ndarray]:
