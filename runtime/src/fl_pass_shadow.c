@@ -219,15 +219,25 @@ typedef struct vsm_job {
     int vertical;
 } vsm_job;
 
+typedef float vsm_v4 __attribute__((vector_size(16)));   /* 4 floats: 2 RG texels */
+static inline vsm_v4 ld4(const float *p) { vsm_v4 v; memcpy(&v, p, sizeof v); return v; }
+
+/* Each output float sums its 2r + 1 taps in the shader's order (k = −r..r), 4 at a time: the same
+ * bits as one at a time. */
 static void vsm_rows(void *ctx, int b, int e)
 {
     const vsm_job *j = ctx;
-    const int n = 2 * (j->x1 - j->x0 + 1), pitch = j->vertical ? n : n + 4 * j->r, r = j->r;
+    const int n = 2 * (j->x1 - j->x0 + 1), pitch = j->vertical ? n : n + 4 * j->r, r = j->r, n4 = n & ~3;
     for (int row = b; row < e; row++) {
         float *o = j->dst + (size_t)row * n;
         if (!j->vertical) {   /* along x: src row `row`, shifted by the taps */
             const float *in = j->src + (size_t)row * pitch + 2 * r;
-            for (int i = 0; i < n; i++) {
+            for (int i = 0; i < n4; i += 4) {
+                vsm_v4 sum = {0};
+                for (int k = -r; k <= r; k++) sum += j->w[k < 0 ? -k : k] * ld4(in + i + 2 * k);
+                memcpy(o + i, &sum, sizeof sum);
+            }
+            for (int i = n4; i < n; i++) {
                 float sum = 0.0f;
                 for (int k = -r; k <= r; k++) sum += j->w[k < 0 ? -k : k] * in[i + 2 * k];
                 o[i] = sum;
@@ -239,7 +249,11 @@ static void vsm_rows(void *ctx, int b, int e)
         for (int k = -r; k <= r; k++) {
             int q = y + k < 0 ? 0 : y + k > j->size - 1 ? j->size - 1 : y + k;
             const float *in = j->src + (size_t)(q - j->src_y0) * pitch, wk = j->w[k < 0 ? -k : k];
-            for (int i = 0; i < n; i++) o[i] += wk * in[i];
+            for (int i = 0; i < n4; i += 4) {
+                vsm_v4 v = ld4(o + i) + wk * ld4(in + i);
+                memcpy(o + i, &v, sizeof v);
+            }
+            for (int i = n4; i < n; i++) o[i] += wk * in[i];
         }
     }
 }
