@@ -11,8 +11,10 @@
 #define FL_WRINKLE_GAIN 8.0f   /* blend = clamp(gain·s): 12.5% compression shows the full wrinkle map */
 
 typedef struct surface_state {
-    GLuint normal_tex, compress_tex, stretch_tex, s_tex;
-    float *s_cpu;               /* CPU path: s before upload */
+    GLuint normal_tex, compress_tex, stretch_tex, s_tex[2];
+    int s_cur;                  /* the s texture written last */
+    float *s_cpu;               /* CPU path: s before upload (into the other s texture than last frame's, which the
+                                 * GL may still be reading: a write into it would wait for that frame) */
 } surface_state;
 
 static fl_status upload(fl_pass *p, const fl_package *pkg, const char *which, GLuint *out)
@@ -32,7 +34,7 @@ static fl_status init(fl_pass *p, fl_frame *fr)
     fl_status st = upload(p, fr->pkg, "normal", &s->normal_tex);
     if (!st) st = upload(p, fr->pkg, "wrinkle_compress", &s->compress_tex);
     if (!st) st = upload(p, fr->pkg, "wrinkle_stretch", &s->stretch_tex);
-    if (!st) st = fl_pass_texture(p, GL_R32F, fr->map_w, fr->map_h, 1, &s->s_tex);
+    if (!st) st = fl_pass_texture(p, GL_R32F, fr->map_w, fr->map_h, 1, &s->s_tex[0]);
     return st;
 }
 
@@ -47,15 +49,17 @@ static fl_status run(fl_pass *p, fl_frame *fr)
             size_t n = (size_t)fr->map_w * (size_t)fr->map_h;
             if (!s->s_cpu && !(s->s_cpu = malloc(n * sizeof(float))))
                 return fl_fail(FL_E_NOMEM, "surface pass: out of memory (wrinkle factor)");
+            if (!s->s_tex[1] && (st = fl_pass_texture(p, GL_R32F, fr->map_w, fr->map_h, 1, &s->s_tex[1]))) return st;
             fl_wrinkle_cpu(fr->map_w, fr->map_h, fr->chart_px, fr->map_px, inv, s->s_cpu);
-            flgl.BindTexture(GL_TEXTURE_2D, s->s_tex);
+            s->s_cur ^= 1;
+            flgl.BindTexture(GL_TEXTURE_2D, s->s_tex[s->s_cur]);
             flgl.TexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, fr->map_w, fr->map_h, GL_RED, GL_FLOAT, s->s_cpu);
             flgl.BindTexture(GL_TEXTURE_2D, 0);
             st = fl_gl_check("upload wrinkle factor");
         } else {
-            st = fl_wrinkle_gl(fr->map_w, fr->map_h, fr->chart_tex, fr->map_tex, inv, s->s_tex);
+            st = fl_wrinkle_gl(fr->map_w, fr->map_h, fr->chart_tex, fr->map_tex, inv, s->s_tex[s->s_cur]);
         }
-        fr->wrinkle_s_tex = s->s_tex;
+        fr->wrinkle_s_tex = s->s_tex[s->s_cur];
         fr->surface_flags |= 8u;
     }
     fr->normal_tex = s->normal_tex;
@@ -70,7 +74,7 @@ static void release(fl_pass *p)
     surface_state *s = p->state;
     GLuint t[3] = {s->normal_tex, s->compress_tex, s->stretch_tex};
     flgl.DeleteTextures(3, t);
-    flgl.DeleteTextures(1, &s->s_tex);
+    flgl.DeleteTextures(2, s->s_tex);
     free(s->s_cpu);
     memset(s, 0, sizeof *s);
 }
