@@ -267,27 +267,30 @@ static fl_status blur_cpu(fl_pass *p, fl_frame *fr, int r, const float *w, int b
     const int vy0 = box[1][1], vrows = box[1][3] - box[1][1] + 1, rx0 = x0 - r < 0 ? 0 : x0 - r;
     const int rx1 = x1 + r > s->size - 1 ? s->size - 1 : x1 + r, rcols = rx1 - rx0 + 1, pcols = cols + 2 * r;
     if (cols <= 0 || hrows <= 0 || vrows <= 0) return FL_OK;
-    size_t need = 2 * ((size_t)rcols * hrows + (size_t)pcols * hrows + (size_t)cols * hrows + (size_t)cols * vrows);
+    size_t need = 2 * ((size_t)pcols * hrows + (size_t)cols * hrows + (size_t)cols * vrows);
     if (need > s->cpu_room) {
         float *b = realloc(s->cpu_buf, need * sizeof(float));
         if (!b) return fl_fail(FL_E_NOMEM, "shadow pass: out of memory (%zu floats for the blur)", need);
         p->cpu_bytes += (need - s->cpu_room) * sizeof(float);
         s->cpu_buf = b, s->cpu_room = need;
     }
-    float *rd = s->cpu_buf, *pad = rd + 2 * (size_t)rcols * hrows, *tmp = pad + 2 * (size_t)pcols * hrows, *out = tmp + 2 * (size_t)cols * hrows;
+    float *pad = s->cpu_buf, *tmp = pad + 2 * (size_t)pcols * hrows, *out = tmp + 2 * (size_t)cols * hrows;
+    /* read straight into the rows of pad (columns x0 - r ..), then the columns past the map's edge
+     * take its edge texel (texelFetch's clamp) */
+    const int lead = rx0 - (x0 - r), trail = (x1 + r) - rx1;
     flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo_draw);
     flgl.ReadBuffer(GL_COLOR_ATTACHMENT0);
     flgl.PixelStorei(GL_PACK_ALIGNMENT, 4);
-    flgl.ReadPixels(rx0, hy0, rcols, hrows, GL_RG, GL_FLOAT, rd);
+    flgl.PixelStorei(GL_PACK_ROW_LENGTH, pcols);
+    flgl.ReadPixels(rx0, hy0, rcols, hrows, GL_RG, GL_FLOAT, pad + 2 * lead);
+    flgl.PixelStorei(GL_PACK_ROW_LENGTH, 0);
     fl_status st = fl_gl_check("shadow pass: read back");
     if (st) return st;
-    for (int y = 0; y < hrows; y++)   /* columns x0 - r .. x1 + r, clamped to the map's edge (texelFetch's clamp) */
-        for (int c = 0; c < pcols; c++) {
-            int x = x0 - r + c;
-            x = x < 0 ? 0 : x > s->size - 1 ? s->size - 1 : x;
-            const float *q = rd + 2 * ((size_t)y * rcols + (size_t)(x - rx0));
-            pad[2 * ((size_t)y * pcols + c)] = q[0], pad[2 * ((size_t)y * pcols + c) + 1] = q[1];
-        }
+    for (int y = 0; y < hrows && (lead || trail); y++) {
+        float *row = pad + 2 * (size_t)y * pcols;
+        for (int c = 0; c < lead; c++) row[2 * c] = row[2 * lead], row[2 * c + 1] = row[2 * lead + 1];
+        for (int c = pcols - trail; c < pcols; c++) row[2 * c] = row[2 * (pcols - trail - 1)], row[2 * c + 1] = row[2 * (pcols - trail - 1) + 1];
+    }
     vsm_job h = {s->size, r, x0, x1, w, pad, tmp, hy0, hy0, 0};
     fl_threads_run(fr->pool, hrows, 8, vsm_rows, &h);
     vsm_job v = {s->size, r, x0, x1, w, tmp, out, hy0, vy0, 1};
