@@ -5,7 +5,9 @@ elsewhere they skip with a message naming the folder.
 """
 from __future__ import annotations
 
+import fcntl
 import os
+import shutil
 from pathlib import Path
 
 import pytest
@@ -34,15 +36,36 @@ def lps_dir() -> Path:
     return _need(LPS)
 
 
-# --- the default face and a package baked from it (generated once per session) ---------
+# --- built once per run: pytest-xdist's workers share one copy ------------------------------
+def once_per_run(tmp_path_factory, name: str, build) -> Path:
+    """build(folder) run once per pytest run, not once per xdist worker (a session fixture is
+    per worker): the first worker to ask builds into a folder all workers share (the parent of
+    their base temps), under a lock; the others wait for it and take the same folder. Nothing
+    outlives the run. A build that raises leaves no marker: the next worker to ask builds
+    again (and fails the same way)."""
+    base = tmp_path_factory.getbasetemp()
+    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+    out, done = root / "once" / name, root / "once" / f"{name}.done"
+    out.parent.mkdir(exist_ok=True)
+    with open(root / "once" / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            shutil.rmtree(out, ignore_errors=True)
+            out.mkdir()
+            build(out)
+            done.touch()
+    return out
+
+
+# --- the default face and packages baked from it (once per run, see once_per_run) ---------
 @pytest.fixture(scope="session")
 def demo_face_dir(tmp_path_factory) -> Path:
     """`facelib-bake demo-face` output: neutral.obj, color.png, targets/NAME.obj."""
     from facelib_bake.cli import main
 
-    out = tmp_path_factory.mktemp("demo_face")
-    assert main(["demo-face", "--out", str(out)]) == 0
-    return out
+    def build(out):
+        assert main(["demo-face", "--out", str(out)]) == 0
+    return once_per_run(tmp_path_factory, "demo_face", build)
 
 
 @pytest.fixture(scope="session")
@@ -50,10 +73,10 @@ def demo_package(demo_face_dir, tmp_path_factory) -> Path:
     """The default face baked at 256² (read-only for tests: copy it before changing it)."""
     from facelib_bake.cli import main
 
-    pkg = tmp_path_factory.mktemp("demo_pkg") / "demo.facepkg"
-    assert main(["bake", str(demo_face_dir / "neutral.obj"), "--blendshapes", str(demo_face_dir / "targets"),
-                 "--out", str(pkg), "--map-size", "256", "--units", "cm", "-q"]) == 0
-    return pkg
+    def build(out):
+        assert main(["bake", str(demo_face_dir / "neutral.obj"), "--blendshapes", str(demo_face_dir / "targets"),
+                     "--out", str(out / "demo.facepkg"), "--map-size", "256", "--units", "cm", "-q"]) == 0
+    return once_per_run(tmp_path_factory, "demo_pkg", build) / "demo.facepkg"
 
 
 @pytest.fixture(scope="session")
@@ -61,10 +84,10 @@ def demo_package_128(demo_face_dir, tmp_path_factory) -> Path:
     """The default face's blend shapes baked at 128², no options (read-only for tests)."""
     from facelib_bake.cli import main
 
-    pkg = tmp_path_factory.mktemp("demo_pkg_128") / "demo.facepkg"
-    assert main(["bake", str(demo_face_dir / "neutral.obj"), "-b", str(demo_face_dir / "targets"),
-                 "--out", str(pkg), "--map-size", "128", "-q"]) == 0
-    return pkg
+    def build(out):
+        assert main(["bake", str(demo_face_dir / "neutral.obj"), "-b", str(demo_face_dir / "targets"),
+                     "--out", str(out / "demo.facepkg"), "--map-size", "128", "-q"]) == 0
+    return once_per_run(tmp_path_factory, "demo_pkg_128", build) / "demo.facepkg"
 
 
 @pytest.fixture(scope="session")
@@ -73,14 +96,14 @@ def demo_muscle_package(demo_face_dir, tmp_path_factory) -> Path:
     mixed package, as `make demo` bakes it; read-only for tests)."""
     from facelib_bake.cli import main
 
-    root = tmp_path_factory.mktemp("demo_mixed")
-    rig = root / "muscles.json"
-    assert main(["muscles", str(demo_face_dir / "neutral.obj"), "--out", str(rig)]) == 0
-    pkg = root / "demo.facepkg"
-    assert main(["bake", str(demo_face_dir / "neutral.obj"), "--blendshapes", str(demo_face_dir / "targets"),
-                 "--muscles", str(rig), "--out", str(pkg), "--map-size", "128", "--units", "cm", "-q"]) in (0, 1)
-    assert (pkg / "package.json").exists()
-    return pkg
+    def build(root):
+        rig = root / "muscles.json"
+        assert main(["muscles", str(demo_face_dir / "neutral.obj"), "--out", str(rig)]) == 0
+        pkg = root / "demo.facepkg"
+        assert main(["bake", str(demo_face_dir / "neutral.obj"), "--blendshapes", str(demo_face_dir / "targets"),
+                     "--muscles", str(rig), "--out", str(pkg), "--map-size", "128", "--units", "cm", "-q"]) in (0, 1)
+        assert (pkg / "package.json").exists()
+    return once_per_run(tmp_path_factory, "demo_mixed", build) / "demo.facepkg"
 
 
 def made_package(env: str) -> Path | None:
@@ -101,14 +124,17 @@ def made_package(env: str) -> Path | None:
 
 @pytest.fixture(scope="session")
 def ict_pkg(ict_dir, tmp_path_factory):
-    """ICT-FaceKit's 57 shapes baked at 512² (one bake per session, shared by test_bake_ict
-    and the talking-head tests; read-only for tests)."""
+    """ICT-FaceKit's 57 shapes baked at 512² (one bake per run, shared by test_bake_ict and
+    the talking-head tests; read-only for tests)."""
     from facelib_bake.cli import main
 
-    made = made_package("FACELIB_TEST_ICT_PKG")
-    if made:
-        return made
-    out = tmp_path_factory.mktemp("ict") / "ict.facepkg"
-    rc = main(["bake", str(ict_dir / "generic_neutral_mesh.obj"), "-b", str(ict_dir), "--out", str(out), "-q"])
-    assert rc == 0
-    return out
+    made = os.environ.get("FACELIB_TEST_ICT_PKG")
+
+    def build(out):
+        if made:
+            made_package("FACELIB_TEST_ICT_PKG")      # checked once per run
+        else:
+            assert main(["bake", str(ict_dir / "generic_neutral_mesh.obj"), "-b", str(ict_dir),
+                         "--out", str(out / "ict.facepkg"), "-q"]) == 0
+    out = once_per_run(tmp_path_factory, "ict_pkg", build)
+    return Path(made) if made else out / "ict.facepkg"
