@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -61,11 +62,24 @@ def write_variant(ict: Path, v: Variant | None, out: Path, with_mtl: bool = Fals
     return dst
 
 
+@lru_cache(maxsize=None)
+def _ict_positions(path: str, mtime_ns: int) -> np.ndarray:
+    """An ICT OBJ's `v` lines, read once per process (every face measured takes ICT's deltas:
+    the same ~40 target files for the neutral and each variant); keyed by mtime too."""
+    P = obj_positions(path)
+    P.flags.writeable = False
+    return P
+
+
+def _ict_obj(path: Path) -> np.ndarray:
+    return _ict_positions(str(path), path.stat().st_mtime_ns)
+
+
 def _truth(ict: Path, mesh, shapes) -> dict[str, np.ndarray]:
     """shape -> ICT's delta per render vertex of `mesh` (a variant keeps ICT's vertex order)."""
-    base = obj_positions(ict / "generic_neutral_mesh.obj")
+    base = _ict_obj(ict / "generic_neutral_mesh.obj")
     idx = cKDTree(obj_positions(mesh.source)).query(mesh.positions)[1]
-    return {s: (obj_positions(ict / f"{s}.obj") - base)[idx] for s in shapes}
+    return {s: (_ict_obj(ict / f"{s}.obj") - base)[idx] for s in shapes}
 
 
 def package_displacements(pkg: Path, positions: np.ndarray) -> dict[str, np.ndarray]:
