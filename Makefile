@@ -7,7 +7,7 @@ BUILD   := build
 PREFIX  ?= /usr/local
 export MESA_SHADER_CACHE_DISABLE := true
 
-.PHONY: all deps venv test test-python demo install clean
+.PHONY: all deps venv test test-steps test-python demo install clean
 all: venv runtime
 
 deps:
@@ -30,12 +30,20 @@ include runtime/runtime.mk
 PYTEST_JOBS ?= auto
 PY_ICT := $(filter $(RT_DATA)/ict.facepkg/package.json,$(RT_REAL_DATA))
 PY_LPS := $(filter $(RT_DATA)/lps.facepkg/package.json,$(RT_REAL_DATA))
-test-python: deps venv $(PY_ICT) $(PY_LPS)
+# (runtime: test_talking_head renders with build/bin/facelib-render, test_names and
+# test_track_contract load build/lib/libfacelib.so.)
+test-python: deps venv runtime $(PY_ICT) $(PY_LPS)
 	$(if $(PY_ICT),FACELIB_TEST_ICT_PKG=$(CURDIR)/$(RT_DATA)/ict.facepkg) \
 	$(if $(PY_LPS),FACELIB_TEST_LPS_PKG=$(CURDIR)/$(RT_DATA)/lps.facepkg) \
     $(PY) -m pytest -q -p no:cacheprovider -n $(PYTEST_JOBS) --dist loadfile tests/authoring
 
-test: deps all test-python test-runtime
+# `make test` runs its steps TEST_JOBS at a time (one per core): the C library, the test and
+# sanitizer builds, the bakes and the C tests go beside the venv install and pytest instead of
+# after them; each step's output is printed whole when it ends (--output-sync).
+TEST_JOBS ?= $(shell nproc 2>/dev/null || echo 1)
+test: deps
+	@$(MAKE) --no-print-directory -j$(TEST_JOBS) --output-sync=target test-steps
+test-steps: deps all test-python test-runtime
 
 demo: deps all
 	./scripts/demo.sh
