@@ -26,7 +26,8 @@ include runtime/runtime.mk
 
 # The ICT-FaceKit and Lee Perry-Smith packages the runtime tests bake (runtime.mk) are the ones
 # the Python tests' fixtures take (same commands): each face is baked once per `make test`.
-# One pytest worker per core (pytest-xdist), each test file on one worker (module fixtures once).
+# One pytest worker per core (pytest-xdist), each test file on one worker (module fixtures once),
+# the files in conftest.HEAVY_FIRST's order.
 PYTEST_JOBS ?= auto
 PY_ICT := $(filter $(RT_DATA)/ict.facepkg/package.json,$(RT_REAL_DATA))
 PY_LPS := $(filter $(RT_DATA)/lps.facepkg/package.json,$(RT_REAL_DATA))
@@ -35,7 +36,7 @@ PY_LPS := $(filter $(RT_DATA)/lps.facepkg/package.json,$(RT_REAL_DATA))
 test-python: deps venv runtime $(PY_ICT) $(PY_LPS)
 	$(if $(PY_ICT),FACELIB_TEST_ICT_PKG=$(CURDIR)/$(RT_DATA)/ict.facepkg) \
 	$(if $(PY_LPS),FACELIB_TEST_LPS_PKG=$(CURDIR)/$(RT_DATA)/lps.facepkg) \
-    $(PY) -m pytest -q -p no:cacheprovider -n $(PYTEST_JOBS) --dist loadfile tests/authoring
+    $(PY) -m pytest -q -p no:cacheprovider -n $(PYTEST_JOBS) --dist loadfile --no-loadscope-reorder tests/authoring
 
 # `make test` runs its steps TEST_JOBS at a time (one per core): the C library, the test and
 # sanitizer builds, the bakes and the C tests go beside the venv install and pytest instead of

@@ -36,6 +36,23 @@ def lps_dir() -> Path:
     return _need(LPS)
 
 
+# --- the order the xdist workers take the files in ---------------------------------------
+# Heaviest first (pytest --durations summed per file, fresh clone of 94095de): `make test`
+# runs `--dist loadfile --no-loadscope-reorder`, so each worker takes the next file in this
+# order and the run does not end on one worker alone with a heavy file (xdist's own order is
+# by test count: test_install's 3 tests, 6% of the time, came last). Files not named keep their
+# order after these. Only the order changes, never what runs.
+HEAVY_FIRST = ["test_muscles_faces.py", "test_lods.py", "test_talking_head.py", "test_install.py", "test_bake.py",
+               "test_bake_workers.py", "test_sources.py", "test_parts.py", "test_preview.py", "test_muscles_real.py",
+               "test_check.py", "test_muscles.py", "test_speech.py", "test_names.py", "test_validate_real.py",
+               "test_bake_targets.py", "test_rigid_frames.py", "test_validate.py", "test_validate_motion_real.py"]
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(HEAVY_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))     # stable: files stay whole
+
+
 # --- built once per run: pytest-xdist's workers share one copy ------------------------------
 def once_per_run(tmp_path_factory, name: str, build) -> Path:
     """build(folder) run once per pytest run, not once per xdist worker (a session fixture is
