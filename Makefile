@@ -7,7 +7,7 @@ BUILD   := build
 PREFIX  ?= /usr/local
 export MESA_SHADER_CACHE_DISABLE := true
 
-.PHONY: all deps venv test test-steps test-python demo install clean
+.PHONY: all deps venv test test-builds test-steps test-python demo install clean
 all: venv runtime
 
 deps:
@@ -38,13 +38,17 @@ test-python: deps venv runtime $(PY_ICT) $(PY_LPS)
 	$(if $(PY_LPS),FACELIB_TEST_LPS_PKG=$(CURDIR)/$(RT_DATA)/lps.facepkg) \
     $(PY) -m pytest -q -p no:cacheprovider -n $(PYTEST_JOBS) --dist loadfile --no-loadscope-reorder tests/authoring
 
-# `make test` runs its steps TEST_JOBS at a time (one per core): the C library, the test and
-# sanitizer builds, the bakes and the C tests go beside the venv install and pytest instead of
-# after them; each step's output is printed whole when it ends (--output-sync).
+# `make test` runs TEST_JOBS steps at a time (one per core), in two rounds: first the venv
+# install beside every C build (library, tests, sanitizer and fuzz builds), then the bakes,
+# pytest and the C tests side by side. (One round would start the bakes pytest waits for only
+# after the C builds queued before them.) Each step's output is printed whole when it ends.
 TEST_JOBS ?= $(shell nproc 2>/dev/null || echo 1)
 test: deps
+	@$(MAKE) --no-print-directory -j$(TEST_JOBS) --output-sync=target test-builds
 	@$(MAKE) --no-print-directory -j$(TEST_JOBS) --output-sync=target test-steps
-test-steps: deps all test-python test-runtime
+test-builds: venv runtime $(RT_TESTS) $(RT_SAN_TESTS) $(RT_GL_SAN_TESTS) $(RT_FUZZ) \
+             $(RT_BUILD)/tests/manifest_check $(RT_BUILD)/tests/expressions_check
+test-steps: test-python test-runtime
 
 demo: deps all
 	./scripts/demo.sh
