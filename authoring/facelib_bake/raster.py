@@ -436,8 +436,8 @@ def fit_domain(uv: np.ndarray, faces: np.ndarray, size, charts: bool = False):
     # each point set's footprints once: the domain and the labels both need them
     vids = bilinear_weights(uv, size)[0].ravel()
     cids = bilinear_weights(np.asarray(uv)[faces].mean(1), size)[0].ravel() if len(faces) else vids[:0]
-    dom = tri
-    flat = dom.ravel()
+    dom = np.ascontiguousarray(tri)
+    flat = dom.reshape(-1)         # a view: writes through flat are writes to dom
     flat[vids] = True
     flat[cids] = True
     # what a point between vertices reads: the footprints along every edge (a sliver thinner
