@@ -153,7 +153,11 @@ def main() -> int:
         label = name if lod == LEVELS[name][2] else f"{name}@lod{lod}"
         js = out / f"{label}.bench.json"
         cmd = [args.bench, str(pkg), "--json", str(js), "--cpu-only", "--frames", str(args.frames), "--size", args.size,
-               "--lod", str(lod), "--threads", str(args.threads), "--quality", str(args.quality)] + \
+               "--lod", str(lod), "--threads", str(args.threads), "--quality", str(args.quality),
+               # each frame ends with its pixels read back, so llvmpipe's threads finish it inside
+               # the frame: with frames overlapping (facelib-bench's default) the next frame's
+               # stages would count llvmpipe's CPU as theirs (process CPU time)
+               "--readback-sync"] + \
               (["--quantised"] if args.quantised else [])
         print("$", " ".join(cmd), file=sys.stderr)
         subprocess.run(cmd, check=True)
