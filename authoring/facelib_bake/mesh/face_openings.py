@@ -60,15 +60,10 @@ class FaceNotFound(FaceLibError):
 
 def _pieces(mesh: FaceMesh) -> np.ndarray:
     """(N,) connected piece of each render vertex, joining parts where they share positions."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
+    from ..muscles.skin import position_pieces
+
     _, key = np.unique(mesh.positions, axis=0, return_inverse=True)
-    key = key.ravel()
-    F = key[mesh.faces]
-    n = int(key.max()) + 1
-    e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    _, comp = connected_components(coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)), directed=False)
-    return comp[key]
+    return position_pieces(key.ravel(), np.asarray(mesh.faces, dtype=np.int64))
 
 
 def _vertex_normals(mesh: FaceMesh) -> np.ndarray:

@@ -21,13 +21,17 @@ def named_rigid(mesh) -> np.ndarray:
     return np.isin(kinds, RIGID_KINDS)
 
 
-def _pieces(mesh) -> tuple[np.ndarray, np.ndarray]:
-    """(position key per render vertex, connected piece per render vertex), joined by position."""
+def _position_keys(mesh) -> np.ndarray:
+    """(N,) one key per distinct position: render vertices split at UV seams share theirs."""
+    _, pk = np.unique(mesh.positions, axis=0, return_inverse=True)
+    return pk.ravel()
+
+
+def _pieces(mesh) -> np.ndarray:
+    """(N,) connected piece per render vertex, joined by position."""
     from ..muscles.skin import position_pieces
 
-    _, pk = np.unique(mesh.positions, axis=0, return_inverse=True)
-    pk = pk.ravel()
-    return pk, position_pieces(pk, np.asarray(mesh.faces, dtype=np.int64))
+    return position_pieces(_position_keys(mesh), np.asarray(mesh.faces, dtype=np.int64))
 
 
 def has_loose_pieces(mesh) -> bool:
@@ -37,7 +41,7 @@ def has_loose_pieces(mesh) -> bool:
 
     if not len(mesh.faces):
         return False
-    _, piece = _pieces(mesh)
+    piece = _pieces(mesh)
     sizes = np.bincount(piece)
     sizes = sizes[sizes > 0]
     return bool((sizes < LOOSE_PIECE * sizes.max()).any())
@@ -59,7 +63,6 @@ def rigid_vertices(mesh, landmarks: dict | None = None) -> tuple[np.ndarray, str
         frame = fit_frame(landmarks)
     except FaceLibError:          # no eyes or no mouth among the landmarks: nothing to place by
         return rigid, ""
-    pk, _ = _pieces(mesh)
-    inner, _ = pieces_behind_lips(mesh.positions, pk, np.asarray(mesh.faces, dtype=np.int64),
+    inner, _ = pieces_behind_lips(mesh.positions, _position_keys(mesh), np.asarray(mesh.faces, dtype=np.int64),
                                   mouth_centre(landmarks), frame)
     return inner, "pieces behind the lips" if inner.any() else ""
