@@ -43,33 +43,15 @@ class WorkerError(RuntimeError):
     """A child died or raised something that could not travel back."""
 
 
-# the loaded OpenBLAS builds' thread setters (numpy's and scipy's wheels prefix theirs)
-_BLAS_SETTERS = ("openblas_set_num_threads", "scipy_openblas_set_num_threads", "scipy_openblas_set_num_threads64_",
-                 "openblas_set_num_threads64_")
-
-
 def one_blas_thread() -> None:
-    """Set every OpenBLAS this process has loaded to one thread. A bake worker is one core's
-    work: OpenBLAS's own threads would only oversubscribe the cores, and its idle threads spin
-    (the wrinkle draw's small matrix products cost 2-3x the CPU with its default threads on a
-    2-core box). What OPENBLAS_NUM_THREADS=1 does at start, done after numpy has loaded."""
-    import ctypes
+    """Set every BLAS this process has loaded to one thread (threadpoolctl: numpy's and scipy's
+    OpenBLAS builds alike). A bake worker is one core's work: OpenBLAS's own threads would only
+    oversubscribe the cores, and its idle threads spin (the wrinkle draw's small matrix products
+    cost 2-3x the CPU with its default threads on a 2-core box). What OPENBLAS_NUM_THREADS=1 does
+    at start, done after numpy has loaded; the limit stays for the process's life."""
+    from threadpoolctl import threadpool_limits
 
-    try:
-        with open("/proc/self/maps") as f:       # Linux; elsewhere the default stays
-            paths = {ln.split()[-1] for ln in f if "openblas" in ln.lower() and ".so" in ln}
-    except OSError:
-        return
-    for p in sorted(paths):
-        try:
-            lib = ctypes.CDLL(p)                   # already loaded: the same library
-        except OSError:
-            continue
-        for name in _BLAS_SETTERS:
-            setter = getattr(lib, name, None)
-            if setter is not None:
-                setter(1)
-                break
+    threadpool_limits(limits=1, user_api="blas")
 
 
 def _child(fn, conn):

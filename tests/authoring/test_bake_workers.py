@@ -109,3 +109,15 @@ def test_workers_map_and_task_results():
     with workers.Workers(1) as ws:            # one job: in the caller, same answers
         assert dict(ws.map(lambda i: -i, range(3))) == {0: 0, 1: -1, 2: -2}
         assert ws.start(lambda: 7).result() == 7
+
+
+def test_a_worker_runs_its_blas_on_one_thread():
+    import numpy  # noqa: F401 - its OpenBLAS is what the child must limit
+    from threadpoolctl import threadpool_info
+
+    def blas_threads():
+        return sorted({i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"})
+
+    with workers.Workers(2) as ws:
+        got = ws.start(blas_threads, "blas").result()
+    assert got == [1], f"a bake worker's BLAS threads: {got}"
