@@ -93,6 +93,9 @@ $(RT_BUILD)/tests/%: tests/runtime/%.c tests/runtime/fl_test.h $(RT_LIB_A) $(RT_
 # The whole library built once with the sanitizers (objects in asan-obj/, their headers tracked
 # by -MMD like the library's), linked into each asan-gl test.
 RT_SAN_OBJ := $(patsubst runtime/src/%.c,$(RT_BUILD)/asan-obj/%.o,$(RT_SRC)) $(RT_BUILD)/asan-obj/fl_shaders.o
+# Named only as a pattern rule's prerequisites, make would take them for intermediate files and
+# delete them when it ends: `make test`'s second round would then compile them all again.
+.SECONDARY: $(RT_SAN_OBJ)
 $(RT_BUILD)/asan-obj/%.o: runtime/src/%.c $(RT_FLAGS)
 	@mkdir -p $(@D)
 	$(RT_SAN_CC) $(RT_CPPFLAGS) $(RT_WARN) -O1 -g $(RT_SAN) -MMD -MP -c $< -o $@
