@@ -68,6 +68,7 @@ typedef struct fl_frame {
     /* outputs of earlier passes (0 when that pass did not run this frame) */
     GLuint shadow_tex;          /* RG32F moments (depth, depth²) from the key light, blurred */
     float light_vp[16];         /* model → light clip space (column-major) */
+    unsigned shadow_gen, irradiance_gen;   /* a new number each time the map / the irradiance is drawn (0: not known) */
     GLuint irradiance_tex;      /* texture space (deformation UV): RGB irradiance × shadow × √albedo, A coverage */
     GLuint stretch_tex;         /* texture space: mm per texel along u, v; B chart id; A coverage */
     GLuint coverage_depth;      /* texture space, 24-bit depth: < 1 where the surface is (the blur's early-z mask) */

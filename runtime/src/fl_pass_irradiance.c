@@ -7,6 +7,7 @@
 
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 
 typedef struct irr_state {
     int size;
@@ -14,6 +15,21 @@ typedef struct irr_state {
     GLuint chart_vbo[FL_MAX_LODS];
     fl_pass_variants prog, vis_prog;
     fl_visible *visible;   /* the CPU path's texture-space visibility buffer (fl_pass_visible.c) */
+    unsigned gen;          /* counts the irradiances drawn (fr->irradiance_gen) */
+    /* the CPU path: what the irradiance was last drawn from (the same again is the same irradiance) */
+    struct irr_inputs {
+        unsigned epoch, shadow_gen, surface_flags;
+        GLuint irr, shadow_tex, color_tex, normal_tex, compress_tex, stretch_tex;
+        int lod, size;
+        uint32_t nv;
+        fl_view view;
+        fl_render_options opt;
+        float light_vp[16], wrinkle_gain;
+    } in;
+    int kept;
+    GLuint kept_coverage;  /* the coverage (fr->coverage_depth) it published */
+    float *kept_px;        /* displaced positions, normals (6 per vertex), then the final map (wrinkle s is made from it) */
+    size_t kept_room;      /* floats */
 } irr_state;
 
 static uint32_t find(uint32_t *parent, uint32_t v)
@@ -81,6 +97,8 @@ static void release(fl_pass *p)
 {
     irr_state *s = p->state;
     release_targets(p);
+    free(s->kept_px), s->kept_px = NULL, s->kept = 0;
+    p->cpu_bytes -= s->kept_room * sizeof(float), s->kept_room = 0;
     fl_visible_release(p, &s->visible);
     for (int i = 0; i < FL_MAX_LODS; i++)
         if (s->chart_vbo[i]) flgl.DeleteBuffers(1, &s->chart_vbo[i]), s->chart_vbo[i] = 0;
@@ -117,6 +135,44 @@ static void irr_uniforms(GLuint prog, fl_frame *fr, int first)
     flgl.Uniform1f(flgl.GetUniformLocation(prog, "u_mm_per_unit"), fr->mm_per_unit);
 }
 
+/* The CPU path's irradiance is a function of the displaced vertices, the final map (the wrinkle
+ * factor), the view (the fill and rim lights follow the camera), the light and its shadow map, the
+ * options and the face's textures: where none changed since the last draw, the irradiance it
+ * holds is this one (a held face, a still camera and light). in: this frame's, filled here. */
+static int unchanged(irr_state *s, const fl_frame *fr, struct irr_inputs *in, size_t *floats)
+{
+    memset(in, 0, sizeof *in);   /* (memcmp'd whole: no stray padding) */
+    in->epoch = fl_gl_epoch, in->shadow_gen = fr->shadow_gen, in->surface_flags = fr->surface_flags;
+    in->irr = s->irr, in->shadow_tex = fr->shadow_tex, in->color_tex = fr->color_tex;
+    in->normal_tex = fr->normal_tex, in->compress_tex = fr->wrinkle_compress_tex, in->stretch_tex = fr->wrinkle_stretch_tex;
+    in->lod = fr->lod, in->size = s->size, in->nv = fr->vertex_count, in->view = *fr->view, in->opt = *fr->opt;
+    memcpy(in->light_vp, fr->light_vp, sizeof in->light_vp), in->wrinkle_gain = fr->wrinkle_gain;
+    size_t nv = 6 * (size_t)fr->vertex_count, nm = fr->map_px ? 4 * (size_t)fr->map_w * (size_t)fr->map_h : 0;
+    *floats = nv + nm;
+    if (!s->kept || (fr->shadow_tex && !fr->shadow_gen) || memcmp(&s->in, in, sizeof *in)) return 0;
+    const float *k = s->kept_px;
+    for (uint32_t i = 0; i < fr->vertex_count; i++, k += 6)
+        if (memcmp(k, fr->displaced_px + 3 * (size_t)i, 12) || memcmp(k + 3, fr->displaced_nrm + 3 * (size_t)i, 12)) return 0;
+    return !nm || !memcmp(k, fr->map_px, nm * sizeof(float));
+}
+
+static void keep(fl_pass *p, const fl_frame *fr, const struct irr_inputs *in, size_t floats)
+{
+    irr_state *s = p->state;
+    s->kept = 0;
+    if (s->kept_room < floats) {
+        float *q = realloc(s->kept_px, floats * sizeof(float));
+        if (!q) return;   /* without room the next frame simply draws again */
+        p->cpu_bytes += (floats - s->kept_room) * sizeof(float);
+        s->kept_px = q, s->kept_room = floats;
+    }
+    float *k = s->kept_px;
+    for (uint32_t i = 0; i < fr->vertex_count; i++, k += 6)
+        memcpy(k, fr->displaced_px + 3 * (size_t)i, 12), memcpy(k + 3, fr->displaced_nrm + 3 * (size_t)i, 12);
+    if (fr->map_px) memcpy(k, fr->map_px, 4 * (size_t)fr->map_w * (size_t)fr->map_h * sizeof(float));
+    s->in = *in, s->kept_coverage = fr->coverage_depth, s->kept = 1;
+}
+
 static fl_status irr_run(fl_pass *p, fl_frame *fr)
 {
     irr_state *s = p->state;
@@ -125,7 +181,15 @@ static fl_status irr_run(fl_pass *p, fl_frame *fr)
     if (!st && !s->chart_vbo[fr->lod]) st = add_charts(p, fr);
     GLuint prog = 0;
     char defines[160];
-    if (!st && fr->displaced_vbo && fr->ibo) {   /* the CPU path: each covered texel once, no triangles drawn */
+    if (!st && fr->displaced_vbo && fr->ibo && fr->displaced_px && fr->displaced_nrm) {   /* the CPU path: each covered texel once, no triangles drawn */
+        struct irr_inputs in;
+        size_t floats = 0;
+        if (unchanged(s, fr, &in, &floats)) {
+            fr->coverage_depth = s->kept_coverage;
+            fr->irradiance_tex = s->irr, fr->stretch_tex = s->stretch, fr->tex_w = fr->tex_h = s->size, fr->irradiance_gen = s->gen;
+            return FL_OK;
+        }
+        s->kept = 0;
         char head[64];
         snprintf(head, sizeof head, "FL_VISIBLE\nFL_TEXSPACE\nFL_GRADS\nFL_SLOTS %d", FL_VISIBLE_SLOTS);
         fl_pass_state_defines(fr, head, defines, sizeof defines);
@@ -136,8 +200,12 @@ static fl_status irr_run(fl_pass *p, fl_frame *fr)
         st = fl_visible_irradiance(p, &s->visible, fr, prog, s->fbo, s->size, &fr->coverage_depth);
         fl_pass_unbind(6 + FL_SURFACE_UNITS);
         flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
-        if (!st) fr->irradiance_tex = s->irr, fr->stretch_tex = s->stretch, fr->tex_w = fr->tex_h = s->size;
-        return st ? st : fl_gl_check("irradiance pass");
+        if (!st) st = fl_gl_check("irradiance pass");
+        if (st) return st;
+        fr->irradiance_tex = s->irr, fr->stretch_tex = s->stretch, fr->tex_w = fr->tex_h = s->size;
+        fr->irradiance_gen = s->gen = s->gen + 1 ? s->gen + 1 : 1;
+        keep(p, fr, &in, floats);
+        return FL_OK;
     }
     fl_pass_state_defines(fr, "FL_TEXSPACE", defines, sizeof defines);
     if (!st) st = fl_pass_face_variant(fr, &s->prog, "irradiance", "irradiance.frag", defines, &prog);
@@ -158,6 +226,7 @@ static fl_status irr_run(fl_pass *p, fl_frame *fr)
     fl_pass_unbind(2 + FL_SURFACE_UNITS);
     flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
     if (!st) fr->irradiance_tex = s->irr, fr->stretch_tex = s->stretch, fr->coverage_depth = s->depth, fr->tex_w = fr->tex_h = s->size;
+    if (!st) fr->irradiance_gen = s->gen = s->gen + 1 ? s->gen + 1 : 1;
     return st ? st : fl_gl_check("irradiance pass");
 }
 

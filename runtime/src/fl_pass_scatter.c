@@ -165,6 +165,7 @@ typedef struct scatter_state {
     float *cpu_buf;                      /* irradiance (then each Gaussian), stretch, tmp, sum, the last input (irradiance,
                                           * stretch): 6 × size² RGBA */
     int cpu_kept;                        /* cpu_tex holds the sum of that last input */
+    unsigned kept_gen;                   /* of the irradiance drawn then (fr->irradiance_gen; 0: not known) */
     scatter_texel *cpu_list;             /* the covered texels (size²) */
 } scatter_state;
 
@@ -298,6 +299,8 @@ static fl_status scatter_cpu_run(fl_pass *p, fl_frame *fr)
         if (!st) s->read_from[0] = t[0], s->read_from[1] = t[1];
     }
     if (st) return st;
+    fr->scatter_tex = s->cpu_tex;
+    if (s->cpu_kept && fr->irradiance_gen && fr->irradiance_gen == s->kept_gen) return FL_OK;   /* the irradiance pass kept its own */
     float *irr = s->cpu_buf, *stretch = irr + n, *tmp = stretch + n, *sum = tmp + n, *last = sum + n;
     flgl.BindFramebuffer(GL_FRAMEBUFFER, s->read_fbo);
     flgl.PixelStorei(GL_PACK_ALIGNMENT, 4);
@@ -309,9 +312,11 @@ static fl_status scatter_cpu_run(fl_pass *p, fl_frame *fr)
     flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
     st = fl_gl_check("scatter pass: read back");
     if (st) return st;
-    fr->scatter_tex = s->cpu_tex;
     /* the same irradiance and stretch as last time (a held face under a still light): the same sum */
-    if (s->cpu_kept && !memcmp(last, irr, 2 * n * sizeof(float))) return FL_OK;
+    if (s->cpu_kept && !memcmp(last, irr, 2 * n * sizeof(float))) {
+        s->kept_gen = fr->irradiance_gen;
+        return FL_OK;
+    }
     memcpy(last, irr, 2 * n * sizeof(float));
     s->cpu_kept = 0;
     scatter_steps(size, size, stretch, irr, irr, tmp, sum, s->cpu_list, fr->pool);
@@ -320,7 +325,7 @@ static fl_status scatter_cpu_run(fl_pass *p, fl_frame *fr)
     flgl.TexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, size, size, GL_RGBA, GL_FLOAT, sum);
     flgl.BindTexture(GL_TEXTURE_2D, 0);
     st = fl_gl_check("scatter pass: upload");
-    s->cpu_kept = !st;
+    s->cpu_kept = !st, s->kept_gen = fr->irradiance_gen;
     return st;
 }
 

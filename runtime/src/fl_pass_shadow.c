@@ -27,6 +27,7 @@ typedef struct shadow_state {
     uint32_t kept_nv, kept_first, kept_count, kept_room;
     int kept_lod, kept_part_count, kept_size;
     const void *kept_ranges;
+    unsigned gen;   /* counts the maps drawn (fr->shadow_gen) */
     /* the CPU path's blur: the moments read back, after the horizontal step, after the vertical */
     float *cpu_buf;
     size_t cpu_room;   /* floats */
@@ -345,10 +346,11 @@ static fl_status shadow_run(fl_pass *p, fl_frame *fr)
     fl_pass_up(fr, up);
     fl_shadow_light_matrix(fr->bounds, fr->view->light, up, fr->light_vp);
     if (unchanged(s, fr)) {
-        fr->shadow_tex = s->moments;
+        fr->shadow_tex = s->moments, fr->shadow_gen = s->gen;
         return FL_OK;
     }
     s->kept = 0;
+    fr->shadow_gen = s->gen = s->gen + 1 ? s->gen + 1 : 1;   /* (0 = not known) */
     GLuint prog = 0;
     fl_status st = fl_pass_face_program(fr, s->depth, "vsm depth", "vsm_depth.frag", NULL, &prog);
 

@@ -141,19 +141,21 @@ static void check_cpu_raster(fl_package *pkg, fl_gl_context *ctx, float *w, uint
     fl_face_destroy(face);
 }
 
-/* The shadow map is kept while the light, the displaced vertices and the parts stay, and the
- * scatter's sum while its irradiance and stretch do (CPU path, fl_pass_shadow.c, fl_pass_scatter.c):
- * drawn again unchanged, then with the light moved, the expression changed and the gaze turned
- * (each changes the picture), each picture equals a new face's drawing of the same. */
+/* The shadow map is kept while the light, the displaced vertices and the parts stay, the
+ * irradiance while those, the camera and the final map do, and the scatter's sum while its
+ * irradiance and stretch do (CPU path, fl_pass_shadow.c, fl_pass_irradiance.c, fl_pass_scatter.c):
+ * drawn again unchanged, then with the light moved, the expression changed, the gaze turned and
+ * the camera moved under the same light (only the irradiance and the picture change; each changes
+ * the picture), each picture equals a new face's drawing of the same. */
 static void check_shadow_kept(fl_package *pkg, fl_gl_context *ctx, float *w, uint8_t *px)
 {
     fl_face_options opt = {0};
     opt.cpu = 1, opt.keep_pixels = 1;
     fl_face *face = NULL, *fresh = NULL;
     uint8_t *first = malloc(W * H * 4), *ref = malloc(W * H * 4);
-    static const char *const weights[] = {"jawOpen=0.6", "jawOpen=0.6", "jawOpen=0.6", "mouthSmile_L=1", "mouthSmile_L=1"};
+    static const char *const weights[] = {"jawOpen=0.6", "jawOpen=0.6", "jawOpen=0.6", "mouthSmile_L=1", "mouthSmile_L=1", "mouthSmile_L=1"};
     fl_view view;
-    for (int step = 0; step < 5 && first && ref; step++) {
+    for (int step = 0; step < 6 && first && ref; step++) {
         for (int k = 0; k < 2; k++) {   /* k = 0: the face drawn each step; 1: a new one */
             fl_face **f = k ? &fresh : &face;
             if (!*f) CHECK_STATUS(fl_face_create(pkg, &opt, f), FL_OK);
@@ -162,7 +164,7 @@ static void check_shadow_kept(fl_package *pkg, fl_gl_context *ctx, float *w, uin
             memset(w, 0, sizeof(float) * (size_t)n);
             CHECK_STATUS(fl_face_parse_weights(*f, weights[step], w), FL_OK);
             CHECK_STATUS(fl_face_set_weights(*f, w), FL_OK);
-            CHECK_STATUS(fl_face_set_gaze(*f, -1, step == 4 ? 20.0f : 0.0f, 0.0f), FL_OK);
+            CHECK_STATUS(fl_face_set_gaze(*f, -1, step >= 4 ? 20.0f : 0.0f, 0.0f), FL_OK);
             fl_render_options ro;
             fl_render_default_options(&ro);
             ro.quality = 3, ro.shadow_size = 256;   /* the shadow map and the scatter's sum both kept */
@@ -170,6 +172,11 @@ static void check_shadow_kept(fl_package *pkg, fl_gl_context *ctx, float *w, uin
             CHECK_STATUS(fl_face_update(*f, 0.0f), FL_OK);
             const float light[3] = {step >= 2 ? 0.6f : -0.5f, 0.6f, 0.6f};
             fl_view_orbit(pkg, W, H, 10.0f, 5.0f, 0.0f, light, &view);
+            if (step == 5) {   /* the camera turned, the key light where it was in the face's space */
+                fl_view turned;
+                fl_view_orbit(pkg, W, H, 25.0f, 0.0f, 0.0f, light, &turned);
+                memcpy(turned.light, view.light, sizeof view.light), view = turned;
+            }
             CHECK_STATUS(fl_gl_context_bind_target(ctx), FL_OK);
             fl_gl_clear(0.18f, 0.19f, 0.21f);
             CHECK_STATUS(fl_face_draw(*f, &view), FL_OK);
@@ -180,7 +187,7 @@ static void check_shadow_kept(fl_package *pkg, fl_gl_context *ctx, float *w, uin
         for (int i = 0; i < W * H; i++) differ += memcmp(px + 4 * i, ref + 4 * i, 3) != 0, moved += memcmp(px + 4 * i, first + 4 * i, 3) != 0;
         if (step == 0) moved = 0;
         memcpy(first, px, W * H * 4);
-        printf("  shadow + scatter kept, step %d: %d pixels differ from a new face's (%d from the last step)\n", step, differ, moved);
+        printf("  shadow, irradiance + scatter kept, step %d: %d pixels differ from a new face's (%d from the last step)\n", step, differ, moved);
         CHECK_MSG(differ == 0, "shadow kept, step %d: %d pixels differ", step, differ);
         CHECK_MSG(step < 2 || moved > 0, "shadow kept, step %d: the change did not change the picture", step);
     }
