@@ -189,7 +189,7 @@ const uint32_t *fl_raster_id_px(const fl_raster *r);
 const uint32_t *fl_raster_depth_px(const fl_raster *r);
 void fl_raster_box(const fl_raster *r, int box[4]);
 void fl_raster_invalidate(fl_raster *r);   /* the GL drew the buffer: the next draw uploads all of it */
-int fl_raster_set_scalar(int on);   /* tests: 1 = the plain C rows only (no AVX2 path); returns the last setting */
+int fl_raster_set_scalar(int on);   /* tests: 1 = the plain C rows only (no SIMD), 2 = AVX2 rows (not AVX-512's); returns the last setting */
 /* Tests: 0 = the GL draws the visibility buffer under llvmpipe too (as before fl_visible_raster.c), 1 = the
  * default; returns how many buffers the CPU drew since the last call. */
 int fl_visible_set_cpu_raster(int on);

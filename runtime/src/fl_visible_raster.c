@@ -13,7 +13,11 @@
  * A triangle across the viewport's sides is drawn whole, its pixels kept to the viewport (llvmpipe
  * clips it into a fan first: the same pixels but where a clipped vertex's 1/256 snap moves an edge
  * past a pixel centre). Where a vertex is behind the near or beyond the far plane, far outside the
- * viewport or not finite, this declines and the GL draws the buffer as before. */
+ * viewport or not finite, this declines and the GL draws the buffer as before.
+ *
+ * Cost (ICT Medium, 512², 47k triangles drawn, boxes of ~4 × 4 pixels): a small triangle's setup
+ * (edges at its box's corner in 32 bits, the depth plane) is made once, 16 triangles at a time
+ * (AVX-512), into one cache line the bands read; its rows are 16 lanes without branches. */
 #include "fl_pass.h"
 #include "fl_threads.h"
 
@@ -38,6 +42,16 @@ enum { BANDS = 16 };   /* rows in bands, each band written by one thread: the sa
 
 typedef struct tri_box { int16_t x0, y0, x1, y1; } tri_box;   /* pixels the triangle may cover (y0 > y1: none) */
 typedef struct tri_verts { rvert v[3]; } tri_verts;            /* its corners, counter-clockwise, side by side for the bands */
+/* A small triangle's setup, made once (not once per band it reaches): its box at most 8 pixels wide
+ * and 64 tall, so every edge value in it fits 32 bits. Edge i at pixel (x0 + l, y0 + r) of its box
+ * is e[i] − l·sx[i] + r·sy[i] (in: all three > 0); window z there is z0 + dzdx·x + dzdy·y, fused. */
+typedef struct tri_fast {
+    int32_t e[3], sx[3], sy[3];
+    float dzdx, dzdy, z0;
+    int16_t x0, y0, x1, y1;   /* its box (as tri_box) */
+    uint32_t id, fast;        /* its id; 1: drawn from this (fast8/fast16), 0: by triangle() */
+} tri_fast;                   /* (64 bytes: one cache line the bands read per triangle) */
+_Static_assert(sizeof(tri_fast) == 64, "tri_fast: one cache line");
 
 typedef struct job {
     const float *pos, *mvp;
@@ -46,13 +60,14 @@ typedef struct job {
     uint32_t nv, n;               /* vertices; triangles drawn, in draw order */
     const uint32_t *tri, *id;     /* per triangle drawn: its index in idx / 3, its id */
     tri_box *tb;
-    tri_verts *tv;
+    tri_verts *tv;                /* (triangle()'s) */
+    tri_fast *tf;                 /* per triangle drawn (.fast = 0: its tv and triangle()) */
     const uint32_t *bin, *bin_at;   /* per band b, its triangles in draw order: bin[bin_at[b] .. bin_at[b + 1]) */
     int w, h, rows, shift;          /* rows = 1 << shift per band */
     uint32_t *out_id, *out_depth;
     int box[BANDS][4];
     atomic_int outside;
-    int fast;                       /* triangle8() where it can (AVX2 + FMA, not fl_raster_set_scalar) */
+    int fast;                       /* small triangles' rows: 16 by fast16(), 8 by fast8() (boxes up to that wide), 0 none (fl_raster_set_scalar) */
 } job;
 
 /* a·b + c rounded once, as llvmpipe's fused multiply-add (the double sum rounds the same but
@@ -117,27 +132,6 @@ static int corners(const job *j, uint32_t k, const rvert *v[3])
     return area != 0;
 }
 
-/* each drawn triangle's pixel box, llvmpipe's rounding (x0 = ⌊min⌋, x1 = ⌊(max − 1)⌋ in 1/256), kept to the viewport */
-static void boxes(void *ctx, int b, int e)
-{
-    job *j = ctx;
-    for (int k = b; k < e; k++) {
-        const rvert *v[3];
-        tri_box *t = &j->tb[k];
-        t->y0 = 1, t->y1 = 0;
-        if (!corners(j, (uint32_t)k, v)) continue;
-        for (int i = 0; i < 3; i++) j->tv[k].v[i] = *v[i];
-        int x0 = min3(v[0]->x, v[1]->x, v[2]->x) >> 8, x1 = (max3(v[0]->x, v[1]->x, v[2]->x) - 1) >> 8;
-        int y0 = min3(v[0]->y, v[1]->y, v[2]->y) >> 8, y1 = (max3(v[0]->y, v[1]->y, v[2]->y) - 1) >> 8;
-        if (x0 < 0) x0 = 0;
-        if (y0 < 0) y0 = 0;
-        if (x1 > j->w - 1) x1 = j->w - 1;
-        if (y1 > j->h - 1) y1 = j->h - 1;
-        if (x0 > x1 || y0 > y1) continue;
-        t->x0 = (int16_t)x0, t->x1 = (int16_t)x1, t->y0 = (int16_t)y0, t->y1 = (int16_t)y1;
-    }
-}
-
 /* Bits n of a row, from its first pixel on: all three edge values (e at the first, falling by s
  * per pixel) > 0. 32-bit: the caller keeps the triangle within 64 pixels. */
 static inline uint64_t row_mask(const int32_t e[3], const int32_t s[3], int n)
@@ -185,6 +179,139 @@ __attribute__((always_inline)) static inline void setup(const rvert *const v[3],
     q->small = max3(a->x, b->x, c->x) - min3(a->x, b->x, c->x) < 64 * 256 && max3(a->y, b->y, c->y) - min3(a->y, b->y, c->y) < 64 * 256;
 }
 
+/* each drawn triangle's pixel box, llvmpipe's rounding (x0 = ⌊min⌋, x1 = ⌊(max − 1)⌋ in 1/256), kept to the
+ * viewport; a small one's setup (fast8) or else its corners (triangle) */
+static void box_one(job *j, int k)
+{
+    {
+        const rvert *v[3];
+        tri_box *t = &j->tb[k];
+        t->y0 = 1, t->y1 = 0;
+        if (!corners(j, (uint32_t)k, v)) return;
+        int x0 = min3(v[0]->x, v[1]->x, v[2]->x) >> 8, x1 = (max3(v[0]->x, v[1]->x, v[2]->x) - 1) >> 8;
+        int y0 = min3(v[0]->y, v[1]->y, v[2]->y) >> 8, y1 = (max3(v[0]->y, v[1]->y, v[2]->y) - 1) >> 8;
+        if (x0 < 0) x0 = 0;
+        if (y0 < 0) y0 = 0;
+        if (x1 > j->w - 1) x1 = j->w - 1;
+        if (y1 > j->h - 1) y1 = j->h - 1;
+        if (x0 > x1 || y0 > y1) return;
+        t->x0 = (int16_t)x0, t->x1 = (int16_t)x1, t->y0 = (int16_t)y0, t->y1 = (int16_t)y1;
+        j->tf[k].fast = 0;
+        if (x1 - x0 < j->fast) {
+            tri_setup q;
+            setup(v, &q);
+            if (q.small) {
+                tri_fast *f = &j->tf[k];
+                int64_t X = (int64_t)x0 << 8, Y = (int64_t)y0 << 8;
+                for (int i = 0; i < 3; i++)
+                    f->e[i] = (int32_t)(q.cc[i] + q.dy[i] * Y - q.dx[i] * X), f->sx[i] = (int32_t)(q.dx[i] * 256), f->sy[i] = (int32_t)(q.dy[i] * 256);
+                f->dzdx = q.dzdx, f->dzdy = q.dzdy, f->z0 = q.z0;
+                f->x0 = t->x0, f->y0 = t->y0, f->x1 = t->x1, f->y1 = t->y1, f->id = j->id[k], f->fast = 1;
+                return;
+            }
+        }
+        for (int i = 0; i < 3; i++) j->tv[k].v[i] = *v[i];
+    }
+}
+
+#ifdef RASTER_AVX2
+/* box_one() for 16 triangles at a time (AVX-512F), where each is small: every product below then
+ * fits 32 bits (spans < 2¹⁴, offsets in the box < 2¹⁴ + 256), and the depth plane is setup()'s float
+ * arithmetic in the same order. The rest (large, or wider than 16 pixels) go through box_one(). */
+__attribute__((target("avx512f"))) static void boxes16(job *j, int b, int e)
+{
+    const __m512i lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    const int *vb = (const int *)j->v;
+    const __m512i lim = _mm512_set1_epi32(64 * 256), zero = _mm512_setzero_si512(), one = _mm512_set1_epi32(1);
+    const __m512i wmax = _mm512_set1_epi32(j->w - 1), hmax = _mm512_set1_epi32(j->h - 1), fifteen = _mm512_set1_epi32(15);
+    const __m512 half = _mm512_set1_ps(0.5f), fone = _mm512_set1_ps(1.0f);
+    int k = b;
+    for (; k + 16 <= e; k += 16) {
+        __m512i t3 = _mm512_mullo_epi32(_mm512_loadu_si512(j->tri + k), _mm512_set1_epi32(3));
+        __m512i vi[3], X[3], Y[3];
+        __m512 FX[3], FY[3], FZ[3];
+        for (int i = 0; i < 3; i++) {
+            vi[i] = _mm512_mullo_epi32(_mm512_i32gather_epi32(_mm512_add_epi32(t3, _mm512_set1_epi32(i)), (const int *)j->idx, 4), _mm512_set1_epi32(5));
+            X[i] = _mm512_i32gather_epi32(vi[i], vb, 4), Y[i] = _mm512_i32gather_epi32(vi[i], vb + 1, 4);
+            FX[i] = _mm512_i32gather_ps(vi[i], (const float *)(vb + 2), 4), FY[i] = _mm512_i32gather_ps(vi[i], (const float *)(vb + 3), 4);
+            FZ[i] = _mm512_i32gather_ps(vi[i], (const float *)(vb + 4), 4);
+        }
+        __m512i xmin = _mm512_min_epi32(_mm512_min_epi32(X[0], X[1]), X[2]), xmax = _mm512_max_epi32(_mm512_max_epi32(X[0], X[1]), X[2]);
+        __m512i ymin = _mm512_min_epi32(_mm512_min_epi32(Y[0], Y[1]), Y[2]), ymax = _mm512_max_epi32(_mm512_max_epi32(Y[0], Y[1]), Y[2]);
+        __mmask16 small = _mm512_cmplt_epi32_mask(_mm512_sub_epi32(xmax, xmin), lim) & _mm512_cmplt_epi32_mask(_mm512_sub_epi32(ymax, ymin), lim);
+        /* corners(): area of (a, b, c), a and b swapped where it is negative */
+        __m512i area = _mm512_sub_epi32(_mm512_mullo_epi32(_mm512_sub_epi32(X[0], X[1]), _mm512_sub_epi32(Y[2], Y[0])),
+                                        _mm512_mullo_epi32(_mm512_sub_epi32(X[2], X[0]), _mm512_sub_epi32(Y[0], Y[1])));
+        __mmask16 neg = _mm512_cmplt_epi32_mask(area, zero), flat = _mm512_cmpeq_epi32_mask(area, zero);
+        {
+            __m512i tx = X[0], ty = Y[0];
+            __m512 tfx = FX[0], tfy = FY[0], tfz = FZ[0];
+            X[0] = _mm512_mask_blend_epi32(neg, X[0], X[1]), X[1] = _mm512_mask_blend_epi32(neg, X[1], tx);
+            Y[0] = _mm512_mask_blend_epi32(neg, Y[0], Y[1]), Y[1] = _mm512_mask_blend_epi32(neg, Y[1], ty);
+            FX[0] = _mm512_mask_blend_ps(neg, FX[0], FX[1]), FX[1] = _mm512_mask_blend_ps(neg, FX[1], tfx);
+            FY[0] = _mm512_mask_blend_ps(neg, FY[0], FY[1]), FY[1] = _mm512_mask_blend_ps(neg, FY[1], tfy);
+            FZ[0] = _mm512_mask_blend_ps(neg, FZ[0], FZ[1]), FZ[1] = _mm512_mask_blend_ps(neg, FZ[1], tfz);
+        }
+        /* the box, kept to the viewport */
+        __m512i x0 = _mm512_max_epi32(_mm512_srai_epi32(xmin, 8), zero), x1 = _mm512_min_epi32(_mm512_srai_epi32(_mm512_sub_epi32(xmax, one), 8), wmax);
+        __m512i y0 = _mm512_max_epi32(_mm512_srai_epi32(ymin, 8), zero), y1 = _mm512_min_epi32(_mm512_srai_epi32(_mm512_sub_epi32(ymax, one), 8), hmax);
+        __mmask16 empty = flat | _mm512_cmpgt_epi32_mask(x0, x1) | _mm512_cmpgt_epi32_mask(y0, y1);
+        __mmask16 fast = small & ~empty & _mm512_cmple_epi32_mask(_mm512_sub_epi32(x1, x0), fifteen);
+        /* edges at the box's corner (setup()'s, less the box's origin) */
+        __m512i X0 = _mm512_slli_epi32(x0, 8), Y0 = _mm512_slli_epi32(y0, 8);
+        int32_t ev[9][16] __attribute__((aligned(64)));
+        float zv[3][16] __attribute__((aligned(64)));
+        int32_t bv[4][16] __attribute__((aligned(64)));
+        for (int i = 0; i < 3; i++) {
+            int n = i == 2 ? 0 : i + 1;
+            __m512i dx = _mm512_sub_epi32(Y[i], Y[n]), dy = _mm512_sub_epi32(X[i], X[n]);
+            __m512i c = _mm512_sub_epi32(_mm512_mullo_epi32(dx, _mm512_sub_epi32(X[i], X0)), _mm512_mullo_epi32(dy, _mm512_sub_epi32(Y[i], Y0)));
+            __mmask16 fill = _mm512_cmplt_epi32_mask(dx, zero) | (_mm512_cmpeq_epi32_mask(dx, zero) & _mm512_cmpgt_epi32_mask(dy, zero));
+            _mm512_store_si512(ev[i], _mm512_mask_add_epi32(c, fill, c, one));
+            _mm512_store_si512(ev[3 + i], _mm512_slli_epi32(dx, 8));
+            _mm512_store_si512(ev[6 + i], _mm512_slli_epi32(dy, 8));
+        }
+        /* depth plane (lp_state_setup.c, as setup()) */
+        __m512 fdx01 = _mm512_sub_ps(FX[0], FX[1]), fdy01 = _mm512_sub_ps(FY[0], FY[1]);
+        __m512 fdx20 = _mm512_sub_ps(FX[2], FX[0]), fdy20 = _mm512_sub_ps(FY[2], FY[0]);
+        __m512 ooa = _mm512_div_ps(fone, _mm512_sub_ps(_mm512_mul_ps(fdx01, fdy20), _mm512_mul_ps(fdy01, fdx20)));
+        __m512 dz01 = _mm512_sub_ps(FZ[0], FZ[1]), dz20 = _mm512_sub_ps(FZ[2], FZ[0]);
+        __m512 dzdx = _mm512_sub_ps(_mm512_mul_ps(dz01, _mm512_mul_ps(fdy20, ooa)), _mm512_mul_ps(dz20, _mm512_mul_ps(fdy01, ooa)));
+        __m512 dzdy = _mm512_sub_ps(_mm512_mul_ps(_mm512_mul_ps(fdx01, ooa), dz20), _mm512_mul_ps(_mm512_mul_ps(fdx20, ooa), dz01));
+        __m512 z0 = _mm512_sub_ps(FZ[0], _mm512_add_ps(_mm512_mul_ps(dzdx, _mm512_sub_ps(FX[0], half)), _mm512_mul_ps(dzdy, _mm512_sub_ps(FY[0], half))));
+        _mm512_store_ps(zv[0], dzdx), _mm512_store_ps(zv[1], dzdy), _mm512_store_ps(zv[2], z0);
+        _mm512_store_si512(bv[0], x0), _mm512_store_si512(bv[1], y0), _mm512_store_si512(bv[2], x1), _mm512_store_si512(bv[3], y1);
+        for (int l = 0; l < 16; l++) {
+            int q = k + l;
+            if (!(fast >> l & 1)) {
+                box_one(j, q);
+                continue;
+            }
+            tri_box *t = &j->tb[q];
+            t->x0 = (int16_t)bv[0][l], t->y0 = (int16_t)bv[1][l], t->x1 = (int16_t)bv[2][l], t->y1 = (int16_t)bv[3][l];
+            tri_fast *f = &j->tf[q];
+            for (int i = 0; i < 3; i++) f->e[i] = ev[i][l], f->sx[i] = ev[3 + i][l], f->sy[i] = ev[6 + i][l];
+            f->dzdx = zv[0][l], f->dzdy = zv[1][l], f->z0 = zv[2][l];
+            f->x0 = t->x0, f->y0 = t->y0, f->x1 = t->x1, f->y1 = t->y1, f->id = j->id[q], f->fast = 1;
+        }
+        (void)lane;
+    }
+    for (; k < e; k++) box_one(j, k);
+}
+#endif
+
+static void boxes(void *ctx, int b, int e)
+{
+    job *j = ctx;
+#ifdef RASTER_AVX2
+    if (j->fast == 16) {
+        boxes16(j, b, e);
+        return;
+    }
+#endif
+    for (int k = b; k < e; k++) box_one(j, k);
+}
+
 /* drawn triangle k over its box's rows [r0, r1] */
 static void triangle(job *j, uint32_t k, int r0, int r1, int box[4])
 {
@@ -227,31 +354,27 @@ static void triangle(job *j, uint32_t k, int r0, int r1, int box[4])
 }
 
 #ifdef RASTER_AVX2
-/* triangle() for a small triangle whose box is at most 8 pixels wide, a row of 8 lanes at a time
- * (AVX2; FMA is what llvmpipe's depth interpolation compiles to, so the depths are the same).
- * 0: not such a triangle, the caller draws it. */
-__attribute__((target("avx2,fma"))) static int triangle8(job *j, uint32_t k, int r0, int r1, int box[4])
+/* triangle() for a small triangle (boxes() made its setup: .fast = 1), a row of 8 lanes at a time
+ * (AVX2; FMA is what llvmpipe's depth interpolation compiles to, so the depths are the same) */
+__attribute__((target("avx2,fma"))) static void fast8(job *j, uint32_t k, int r0, int r1, int box[4])
 {
-    const tri_box *t = &j->tb[k];
-    int x0 = t->x0, n = t->x1 - t->x0 + 1;
-    if (n > 8) return 0;
-    const rvert *v[3] = {&j->tv[k].v[0], &j->tv[k].v[1], &j->tv[k].v[2]};
-    tri_setup q;
-    setup(v, &q);
-    if (!q.small) return 0;
+    const tri_fast *f = &j->tf[k];
+    int x0 = f->x0, n = f->x1 - f->x0 + 1, dr = r0 - f->y0;
     const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7), zero = _mm256_setzero_si256();
     const __m256i valid = _mm256_cmpgt_epi32(_mm256_set1_epi32(n), lane), sign = _mm256_set1_epi32((int)0x80000000u);
-    int64_t X = (int64_t)x0 << 8, Y = (int64_t)r0 << 8;
     __m256i E[3], S[3];
     for (int i = 0; i < 3; i++)
-        E[i] = _mm256_sub_epi32(_mm256_set1_epi32((int32_t)(q.cc[i] + q.dy[i] * Y - q.dx[i] * X)),
-                                _mm256_mullo_epi32(lane, _mm256_set1_epi32((int32_t)(q.dx[i] * 256)))),
-        S[i] = _mm256_set1_epi32((int32_t)(q.dy[i] * 256));
-    const __m256 zx = _mm256_fmadd_ps(_mm256_set1_ps(q.dzdx), _mm256_cvtepi32_ps(_mm256_add_epi32(lane, _mm256_set1_epi32(x0))),
-                                      _mm256_set1_ps(q.z0));
-    const __m256 dzdy = _mm256_set1_ps(q.dzdy), one = _mm256_set1_ps(1.0f), unorm = _mm256_set1_ps(16777215.0f);
-    const __m256i id = _mm256_set1_epi32((int)j->id[k]);
-    for (int y = r0; y <= r1; y++) {
+        E[i] = _mm256_sub_epi32(_mm256_set1_epi32(f->e[i] + dr * f->sy[i]), _mm256_mullo_epi32(lane, _mm256_set1_epi32(f->sx[i]))),
+        S[i] = _mm256_set1_epi32(f->sy[i]);
+    const __m256 zx = _mm256_fmadd_ps(_mm256_set1_ps(f->dzdx), _mm256_cvtepi32_ps(_mm256_add_epi32(lane, _mm256_set1_epi32(x0))),
+                                      _mm256_set1_ps(f->z0));
+    const __m256 dzdy = _mm256_set1_ps(f->dzdy), one = _mm256_set1_ps(1.0f), unorm = _mm256_set1_ps(16777215.0f);
+    const __m256i id = _mm256_set1_epi32((int)f->id);
+    unsigned cols = 0;   /* the columns and rows this triangle won, for the box */
+    int wy0 = 1 << 30, wy1 = -1;
+    size_t w = (size_t)j->w;
+    int *z_row = (int *)(j->out_depth + (size_t)r0 * w + x0), *id_row = (int *)(j->out_id + (size_t)r0 * w + x0);
+    for (int y = r0; y <= r1; y++, z_row += w, id_row += w) {
         __m256i in = _mm256_and_si256(_mm256_and_si256(_mm256_cmpgt_epi32(E[0], zero), _mm256_cmpgt_epi32(E[1], zero)),
                                       _mm256_and_si256(_mm256_cmpgt_epi32(E[2], zero), valid));
         for (int i = 0; i < 3; i++) E[i] = _mm256_add_epi32(E[i], S[i]);
@@ -260,37 +383,79 @@ __attribute__((target("avx2,fma"))) static int triangle8(job *j, uint32_t k, int
         z = _mm256_min_ps(_mm256_max_ps(z, _mm256_setzero_ps()), one);   /* (NaN → 0, as triangle()'s clamp) */
         __m256i d = _mm256_cvtps_epi32(_mm256_mul_ps(z, unorm));         /* round to nearest even */
         d = _mm256_or_si256(_mm256_slli_epi32(d, 8), _mm256_srli_epi32(d, 16));
-        int *z_row = (int *)(j->out_depth + (size_t)y * (size_t)j->w + x0), *id_row = (int *)(j->out_id + (size_t)y * (size_t)j->w + x0);
         __m256i cur = _mm256_maskload_epi32(z_row, in);   /* (lanes off the box are not read) */
         __m256i win = _mm256_and_si256(in, _mm256_cmpgt_epi32(_mm256_xor_si256(cur, sign), _mm256_xor_si256(d, sign)));
         unsigned bits = (unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(win));
         if (!bits) continue;
         _mm256_maskstore_epi32(z_row, win, d);
         _mm256_maskstore_epi32(id_row, win, id);
-        grow_box(box, x0 + __builtin_ctz(bits), y, x0 + 31 - __builtin_clz(bits), y);
+        cols |= bits, wy1 = y;
+        if (wy0 > y) wy0 = y;
     }
-    return 1;
+    if (cols) grow_box(box, x0 + __builtin_ctz(cols), wy0, x0 + 31 - __builtin_clz(cols), wy1);
+}
+
+/* fast8() 16 lanes wide (AVX-512F), boxes up to 16 pixels wide; without branches in the rows (a
+ * masked load or store of no lanes does nothing), which mispredicted on ~1.5-pixel triangles */
+__attribute__((target("avx512f,fma"))) static void fast16(job *j, uint32_t k, int r0, int r1, int box[4])
+{
+    const tri_fast *f = &j->tf[k];
+    int x0 = f->x0, n = f->x1 - f->x0 + 1, dr = r0 - f->y0;
+    const __m512i lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15), zero = _mm512_setzero_si512();
+    const __mmask16 valid = (__mmask16)((1u << n) - 1u);
+    __m512i E0 = _mm512_sub_epi32(_mm512_set1_epi32(f->e[0] + dr * f->sy[0]), _mm512_mullo_epi32(lane, _mm512_set1_epi32(f->sx[0])));
+    __m512i E1 = _mm512_sub_epi32(_mm512_set1_epi32(f->e[1] + dr * f->sy[1]), _mm512_mullo_epi32(lane, _mm512_set1_epi32(f->sx[1])));
+    __m512i E2 = _mm512_sub_epi32(_mm512_set1_epi32(f->e[2] + dr * f->sy[2]), _mm512_mullo_epi32(lane, _mm512_set1_epi32(f->sx[2])));
+    const __m512i S0 = _mm512_set1_epi32(f->sy[0]), S1 = _mm512_set1_epi32(f->sy[1]), S2 = _mm512_set1_epi32(f->sy[2]);
+    const __m512 zx = _mm512_fmadd_ps(_mm512_set1_ps(f->dzdx), _mm512_cvtepi32_ps(_mm512_add_epi32(lane, _mm512_set1_epi32(x0))),
+                                      _mm512_set1_ps(f->z0));
+    const __m512 dzdy = _mm512_set1_ps(f->dzdy), one = _mm512_set1_ps(1.0f), unorm = _mm512_set1_ps(16777215.0f);
+    const __m512i id = _mm512_set1_epi32((int)f->id);
+    unsigned cols = 0;   /* the columns and rows this triangle won, for the box */
+    int wy0 = 1 << 30, wy1 = -1;
+    size_t w = (size_t)j->w;
+    int *z_row = (int *)(j->out_depth + (size_t)r0 * w + x0), *id_row = (int *)(j->out_id + (size_t)r0 * w + x0);
+    for (int y = r0; y <= r1; y++, z_row += w, id_row += w) {
+        __mmask16 in = _mm512_mask_cmpgt_epi32_mask(_mm512_mask_cmpgt_epi32_mask(_mm512_mask_cmpgt_epi32_mask(valid, E0, zero), E1, zero),
+                                                    E2, zero);
+        E0 = _mm512_add_epi32(E0, S0), E1 = _mm512_add_epi32(E1, S1), E2 = _mm512_add_epi32(E2, S2);
+        __m512 z = _mm512_fmadd_ps(dzdy, _mm512_set1_ps((float)y), zx);
+        z = _mm512_min_ps(_mm512_max_ps(z, _mm512_setzero_ps()), one);   /* (NaN → 0, as triangle()'s clamp) */
+        __m512i d = _mm512_cvtps_epi32(_mm512_mul_ps(z, unorm));         /* round to nearest even */
+        d = _mm512_or_si512(_mm512_slli_epi32(d, 8), _mm512_srli_epi32(d, 16));
+        __m512i cur = _mm512_maskz_loadu_epi32(in, z_row);   /* (lanes off the box are not read) */
+        __mmask16 win = _mm512_mask_cmpgt_epu32_mask(in, cur, d);
+        _mm512_mask_storeu_epi32(z_row, win, d);
+        _mm512_mask_storeu_epi32(id_row, win, id);
+        unsigned wb = (unsigned)win;
+        cols |= wb;
+        wy0 = wb && wy0 > y ? y : wy0, wy1 = wb ? y : wy1;
+    }
+    if (cols) grow_box(box, x0 + __builtin_ctz(cols), wy0, x0 + 31 - __builtin_clz(cols), wy1);
 }
 #endif
 
 static void band(void *ctx, int b, int e)
 {
     job *j = ctx;
-#ifdef RASTER_AVX2
-    int fast = j->fast;
-#endif
     for (int k = b; k < e; k++) {
         int r0 = k * j->rows, r1 = r0 + j->rows - 1 < j->h - 1 ? r0 + j->rows - 1 : j->h - 1;
         int *box = j->box[k];
         box[0] = box[1] = 1 << 30, box[2] = box[3] = -1;
-        for (uint32_t i = j->bin_at[k]; i < j->bin_at[k + 1]; i++) {
+        for (uint32_t i = j->bin_at[k], e1 = j->bin_at[k + 1]; i < e1; i++) {
             uint32_t t = j->bin[i];
-            const tri_box *q = &j->tb[t];
-            int y0 = q->y0 > r0 ? q->y0 : r0, y1 = q->y1 < r1 ? q->y1 : r1;
+            if (i + 8 < e1) __builtin_prefetch(&j->tf[j->bin[i + 8]]);
 #ifdef RASTER_AVX2
-            if (fast && triangle8(j, t, y0, y1, box)) continue;
+            const tri_fast *f = &j->tf[t];
+            if (f->fast) {
+                int y0 = f->y0 > r0 ? f->y0 : r0, y1 = f->y1 < r1 ? f->y1 : r1;
+                if (j->fast == 16) fast16(j, t, y0, y1, box);
+                else fast8(j, t, y0, y1, box);
+                continue;
+            }
 #endif
-            triangle(j, t, y0, y1, box);
+            const tri_box *q = &j->tb[t];
+            triangle(j, t, q->y0 > r0 ? q->y0 : r0, q->y1 < r1 ? q->y1 : r1, box);
         }
     }
 }
@@ -312,6 +477,7 @@ struct fl_raster {
     uint32_t *tri, *tid, nt;  /* the triangles drawn and their ids (room for nt) */
     tri_box *tb;
     tri_verts *tv;
+    tri_fast *tf;
     uint32_t *bin, nbin;   /* the bands' triangle lists (room for nbin) */
     /* what the last draw was drawn from: the same again (a held expression, the same view) is the same buffer */
     int last_ok;
@@ -325,7 +491,7 @@ void fl_raster_free(fl_raster **rp)
 {
     fl_raster *r = *rp;
     if (!r) return;
-    free(r->id), free(r->depth), free(r->v), free(r->tri), free(r->tb), free(r->tv), free(r->bin), free(r->last_pos), free(r);
+    free(r->id), free(r->depth), free(r->v), free(r->tri), free(r->tb), free(r->tv), free(r->tf), free(r->bin), free(r->last_pos), free(r);
     *rp = NULL;
 }
 
@@ -363,10 +529,10 @@ fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indi
         if (!fr->ranges[i].hidden) n += fr->ranges[i].count / 3;
     if (!fr->ranges) n = fr->index_count / 3;
     if (r->nt < n) {
-        free(r->tri), free(r->tb), free(r->tv);
+        free(r->tri), free(r->tb), free(r->tv), free(r->tf);
         r->tri = malloc((size_t)n * 2 * sizeof(uint32_t) + 8), r->tb = malloc((size_t)n * sizeof(tri_box) + 8);
-        r->tv = malloc((size_t)n * sizeof(tri_verts) + 8);
-        r->nt = r->tri && r->tb && r->tv ? n : 0;
+        r->tv = malloc((size_t)n * sizeof(tri_verts) + 8), r->tf = aligned_alloc(64, (size_t)n * sizeof(tri_fast) + 64);
+        r->nt = r->tri && r->tb && r->tv && r->tf ? n : 0;
         if (!r->nt) return fl_fail(FL_E_NOMEM, "visibility: out of memory (%u triangles)", n);
     }
     r->tid = r->tri + r->nt;
@@ -388,15 +554,19 @@ fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indi
     r->last_ok = 0;
     job jb = {0}, *j = &jb;
     j->pos = fr->displaced_px, j->mvp = fr->view->mvp, j->idx = indices, j->v = r->v, j->nv = fr->vertex_count;
-    j->n = n, j->tri = r->tri, j->id = r->tid, j->tb = r->tb, j->tv = r->tv;
+    j->n = n, j->tri = r->tri, j->id = r->tid, j->tb = r->tb, j->tv = r->tv, j->tf = r->tf;
     j->w = w, j->h = h, j->shift = 0;
     while ((j->shift < 30) && (BANDS << j->shift) < h) j->shift++;
     j->rows = 1 << j->shift;
     j->out_id = r->id, j->out_depth = r->depth;
 #ifdef RASTER_AVX2
-    static int have = -1;
-    if (have < 0) __builtin_cpu_init(), have = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-    j->fast = have && !raster_scalar;
+    static int have = -1;   /* the widest small-triangle rows this CPU has: 16 (AVX-512F), 8 (AVX2), 0 */
+    if (have < 0) {
+        __builtin_cpu_init();
+        int fma = __builtin_cpu_supports("fma");
+        have = fma && __builtin_cpu_supports("avx512f") ? 16 : fma && __builtin_cpu_supports("avx2") ? 8 : 0;
+    }
+    j->fast = raster_scalar == 1 ? 0 : raster_scalar == 2 && have > 8 ? 8 : have;
 #endif
     fl_threads_run(fr->pool, (int)j->nv, 4096, vertices, j);
     if (atomic_load(&j->outside)) return FL_OK;
@@ -444,7 +614,7 @@ size_t fl_raster_bytes(const fl_raster *r)
 {
     if (!r) return 0;
     return sizeof *r + (size_t)r->w * (size_t)r->h * 8 + (size_t)r->nv * sizeof *r->v +
-           (size_t)r->nt * (2 * sizeof(uint32_t) + sizeof(tri_box) + sizeof(tri_verts)) + (size_t)r->nbin * 4 +
+           (size_t)r->nt * (2 * sizeof(uint32_t) + sizeof(tri_box) + sizeof(tri_verts) + sizeof(tri_fast)) + (size_t)r->nbin * 4 +
            (r->last_pos ? (size_t)r->last_nv * 3 * sizeof(float) : 0);
 }
 

@@ -111,24 +111,26 @@ static void check_cpu_raster(fl_package *pkg, fl_gl_context *ctx, float *w, uint
         CHECK_STATUS(fl_face_update(face, 0.0f), FL_OK);
         fl_view view;
         fl_view_orbit(pkg, W, H, views[i].yaw, views[i].pitch, views[i].distance, NULL, &view);
-        int differ = 0, again = 0, plain = 0, on_cpu = 0;
-        /* GL, CPU, CPU again (nothing moved: the buffer kept), CPU with the plain C rows (no AVX2) */
-        for (int pass = 0; pass < 4; pass++) {
+        int differ = 0, again = 0, plain = 0, avx2 = 0, on_cpu = 0;
+        /* GL, CPU, CPU again (nothing moved: the buffer kept), CPU with the plain C rows (no SIMD),
+         * CPU with the AVX2 rows (where the widest are AVX-512's) */
+        for (int pass = 0; pass < 5; pass++) {
             fl_visible_set_cpu_raster(pass > 0);
-            fl_raster_set_scalar(pass == 3);
+            fl_raster_set_scalar(pass < 3 ? 0 : pass - 2);
             CHECK_STATUS(fl_gl_context_bind_target(ctx), FL_OK);
             fl_gl_clear(0.18f, 0.19f, 0.21f);
             CHECK_STATUS(fl_face_draw(face, &view), FL_OK);
             CHECK_STATUS(fl_gl_context_read_rgba(ctx, pass == 0 ? ref : pass == 1 ? px : again_px), FL_OK);
             if (pass == 1) on_cpu = fl_visible_set_cpu_raster(1);
             if (pass >= 2)
-                for (int k = 0; k < W * H; k++) *(pass == 2 ? &again : &plain) += memcmp(px + 4 * k, again_px + 4 * k, 3) != 0;
+                for (int k = 0; k < W * H; k++) *(pass == 2 ? &again : pass == 3 ? &plain : &avx2) += memcmp(px + 4 * k, again_px + 4 * k, 3) != 0;
         }
         fl_raster_set_scalar(0);
         CHECK_MSG(on_cpu == 1, "view %zu: the CPU drew %d visibility buffers, not 1", i, on_cpu);
         for (int k = 0; k < W * H; k++) differ += memcmp(px + 4 * k, ref + 4 * k, 3) != 0;
         CHECK_MSG(again == 0, "view %zu: drawn again, %d pixels differ", i, again);
-        CHECK_MSG(plain == 0, "view %zu: plain C rows vs AVX2, %d pixels differ", i, plain);
+        CHECK_MSG(plain == 0, "view %zu: plain C rows vs SIMD, %d pixels differ", i, plain);
+        CHECK_MSG(avx2 == 0, "view %zu: AVX2 rows vs the widest, %d pixels differ", i, avx2);
         printf("  view %zu (yaw %.0f, pitch %.0f%s): CPU-drawn visibility buffer vs GL-drawn: %d pixels differ\n", i,
                views[i].yaw, views[i].pitch, views[i].distance > 0 ? ", near" : "", differ);
         CHECK_MSG(differ == 0, "view %zu: %d pixels differ", i, differ);
