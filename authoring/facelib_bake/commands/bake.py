@@ -15,12 +15,19 @@ from pathlib import Path
 import click
 import numpy as np
 
-from ..bake import bake_package  # the core others plug into (re-exported here)
 from ..errors import EXIT_FINDINGS, EXIT_OK, FaceLibError
-from ..package.schema import read_json
 from ..workers import Workers
 
 MESH_SUFFIXES = {".obj", ".glb", ".gltf", ".ply", ".off", ".stl"}
+
+
+def __getattr__(name):
+    """bake_package, the core others plug into, re-exported here; imported only when asked
+    (cli starts reading the targets before the bake's own imports)."""
+    if name == "bake_package":
+        from ..bake import bake_package
+        return bake_package
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _units(mesh_path: Path) -> str:
@@ -485,16 +492,20 @@ def cli(mesh, blendshapes, out, map_size, precision, name, units, uv_convention,
         visemes_file, muscles_file, lods, vdm, vdm_axes, mask, retopo_target, atlas, color_map, normal_map, normal_map_y,
         wrinkles, parts_file, no_parts, landmarks_file, as_json, quiet):
     """Bake MESH and its blend shapes into a FaceLib package (maps/*.exr, geometry/*.glb, JSON)."""
-    from ..mesh.load import load_mesh
-    from rich.console import Console
-
-    err = Console(stderr=True)
     mesh_path = Path(mesh)
-    rig = read_json(muscles_file, "muscle rig", "input.unreadable") if muscles_file else None
     with Workers() as ws:
-        # OBJ targets' positions are read beside the neutral's loading (the landmarks and
-        # openings the parts are placed by are found in the bake's validation worker)
+        # OBJ targets' positions are read beside the bake's imports and the neutral's loading,
+        # so the worker starts first (the landmarks and openings the parts are placed by are
+        # found in the bake's validation worker)
         early = ws.start(lambda: read_early(blendshapes, mesh_path), "targets") if blendshapes else None
+        from rich.console import Console
+
+        from ..bake import bake_package
+        from ..mesh.load import load_mesh
+        from ..package.schema import read_json
+
+        err = Console(stderr=True)
+        rig = read_json(muscles_file, "muscle rig", "input.unreadable") if muscles_file else None
         fm = load_mesh(mesh_path, uv_convention=uv_convention)
         with err.status("loading blend shapes", spinner="dots") if not quiet else _null():
             sources = load_blendshapes(blendshapes, mesh_path, fm, ws, early)
