@@ -8,9 +8,9 @@
 // along the pixel's quad row, dFdy along its quad column (fl_dpos).
 uniform sampler2D u_id;
 uniform usamplerBuffer u_tri;       // RGBA32UI, 1 per triangle of the index buffer: its three indices
-uniform samplerBuffer u_displaced;  // RGBA32F, 2 per vertex: (the displaced position, u0), (its normal, v0)
+uniform samplerBuffer u_displaced;  // RGBA32F, 3 per vertex: (the displaced position, u0), (its normal, v0),
+                                    // (its window position at u_size under the view, 1/w, 0): fl_pass_visible.c pack_vertices
 uniform samplerBuffer u_static;     // RGBA32F, 4 per vertex: (uv0, deformation uv), tangent, TEXCOORD_0 tangent, (chart)
-uniform mat4 u_mvp;                 // (not FL_TEXSPACE)
 uniform vec2 u_size;                // the visibility buffer's size (its viewport)
 // the point: as the face's vertex shaders output them
 vec3 v_pos, v_nrm;
@@ -38,16 +38,16 @@ void fl_visible_point()
     vec2 s[3];
     vec3 iw;
     for (int k = 0; k < 3; k++) {
-        vec4 pu = texelFetch(u_displaced, 2 * vi[k]), nv = texelFetch(u_displaced, 2 * vi[k] + 1);
+        vec4 pu = texelFetch(u_displaced, 3 * vi[k]), nv = texelFetch(u_displaced, 3 * vi[k] + 1);
         P[k] = pu.xyz, N[k] = nv.xyz;
         A[k] = vec4(pu.w, nv.w, texelFetch(u_static, 4 * vi[k]).zw);
 #ifdef FL_TEXSPACE
         iw[k] = 1.0;
         s[k] = A[k].zw * u_size;
 #else
-        vec4 c = u_mvp * vec4(P[k], 1.0);
-        iw[k] = 1.0 / c.w;
-        s[k] = (c.xy * iw[k] * 0.5 + 0.5) * u_size;
+        vec4 w = texelFetch(u_displaced, 3 * vi[k] + 2);   // ((mvp · (P, 1)).xy · (1/w) · ½ + ½) · u_size, 1/w
+        iw[k] = w.z;
+        s[k] = w.xy;
 #endif
     }
     vec2 q = gl_FragCoord.xy, q0 = floor(q * 0.5) * 2.0 + 0.5;

@@ -30,8 +30,9 @@ struct fl_visible {
     GLuint static_buf[FL_MAX_LODS];                /* per LOD: 4 RGBA32F texels per vertex (final_visible.frag) */
     GLuint tri_buf[FL_MAX_LODS];                   /* per LOD: the IBO's triangles as one RGBA32UI texel each (i0, i1, i2, 0) */
     GLuint tbo_static, tbo_index, tbo_displaced[2];   /* buffer textures over those, the face's indices and vertices */
-    GLuint packed_buf[2];                          /* the displaced vertices as 2 RGBA32F texels each: (position, u0), (normal, v0) */
-    int packed_slot, packed_lod;                   /* the copy written last (= packed), its LOD + 1 */
+    GLuint packed_buf[2];                          /* the displaced vertices as 3 RGBA32F texels each (pack_vertices) */
+    int packed_slot, packed_lod;                   /* the copy written last (= packed), its LOD + 1, view and size */
+    float packed_mvp[16], packed_size[2];
     float *packed;
     uint32_t packed_n;
     /* where the shading and the copy run when the CPU drew the ids: per 16 rows of the covered box
@@ -55,7 +56,7 @@ struct fl_visible {
 /* the pass's cpu_bytes follow what v holds now: the raster, the IBO copies, the repacked vertices */
 static void account(fl_pass *p, fl_visible *v)
 {
-    size_t b = sizeof *v + fl_raster_bytes(v->raster) + (size_t)v->packed_n * 8 * sizeof(float) + (size_t)v->rect_cap * sizeof *v->rect;
+    size_t b = sizeof *v + fl_raster_bytes(v->raster) + (size_t)v->packed_n * 12 * sizeof(float) + (size_t)v->rect_cap * sizeof *v->rect;
     for (int i = 0; i < FL_MAX_LODS; i++) b += (size_t)v->index_count[i] * 4;
     p->cpu_bytes = p->cpu_bytes - v->counted + b;
     v->counted = b;
@@ -240,9 +241,13 @@ static fl_status draw_ids(const fl_frame *fr, GLuint prog)
     return st;
 }
 
-/* the displaced vertices repacked for visible.glsl: 2 fetches of a native format per vertex, not 6,
+/* the displaced vertices repacked for visible.glsl: 3 fetches of a native format per vertex, not 6,
  * with TEXCOORD_0 in their 4th components (the colour's lookup then needs no static texel: at
- * quality 0 nothing else reads one) */
+ * quality 0 nothing else reads one), and each one's window position and 1/w under this draw's view
+ * made here once, not again per pixel by every pixel of its triangles (~15% of llvmpipe's shading at
+ * ICT Medium, 512²): the shader's own arithmetic, u_mvp · (p, 1) in column order (as llvmpipe's, no
+ * fused multiply-add), 1/w, (x·(1/w)·½ + ½)·size, so the pixels are the same */
+enum { PACKED = 12 };   /* floats per vertex: (position, u0), (normal, v0), (window x, y, 1/w, 0) */
 static fl_status pack_vertices(fl_pass *p, fl_visible *v, const fl_frame *fr)
 {
     uint32_t n = fr->vertex_count;
@@ -251,31 +256,38 @@ static fl_status pack_vertices(fl_pass *p, fl_visible *v, const fl_frame *fr)
     fl_status st = fl_package_lod(fr->pkg, fr->lod, &m);
     if (st) return st;
     if (m.vertex_count != n) return fl_fail(FL_E_ARGUMENT, "visibility: %u displaced vertices for a level of %u", n, m.vertex_count);
-    int moved = v->packed_lod != fr->lod + 1;   /* whether any vertex differs from the copy written last */
+    const float *mvp = fr->view->mvp, size[2] = {(float)fr->viewport[2], (float)fr->viewport[3]};
+    /* whether any vertex differs from the copy written last */
+    int moved = v->packed_lod != fr->lod + 1 || memcmp(v->packed_mvp, mvp, sizeof v->packed_mvp) || memcmp(v->packed_size, size, sizeof size);
     if (v->packed_n < n) {
         free(v->packed);
-        p->gpu_bytes -= (size_t)v->packed_n * 16 * sizeof(float);
-        if (!(v->packed = malloc((size_t)n * 8 * sizeof(float)))) { v->packed_n = 0; return fl_fail(FL_E_NOMEM, "visibility: out of memory"); }
-        v->packed_n = n, p->gpu_bytes += (size_t)n * 16 * sizeof(float);
+        p->gpu_bytes -= (size_t)v->packed_n * 2 * PACKED * sizeof(float);
+        if (!(v->packed = malloc((size_t)n * PACKED * sizeof(float)))) { v->packed_n = 0; return fl_fail(FL_E_NOMEM, "visibility: out of memory"); }
+        v->packed_n = n, p->gpu_bytes += (size_t)n * 2 * PACKED * sizeof(float);
         if (!v->packed_buf[0]) flgl.GenBuffers(2, v->packed_buf);
         for (int k = 0; k < 2; k++) {
             flgl.BindBuffer(GL_TEXTURE_BUFFER, v->packed_buf[k]);
-            flgl.BufferData(GL_TEXTURE_BUFFER, (GLsizeiptr)((size_t)n * 8 * sizeof(float)), NULL, GL_STREAM_DRAW);
+            flgl.BufferData(GL_TEXTURE_BUFFER, (GLsizeiptr)((size_t)n * PACKED * sizeof(float)), NULL, GL_STREAM_DRAW);
         }
         moved = 1;
     }
     for (uint32_t i = 0; i < n; i++) {
-        float *o = v->packed + 8 * (size_t)i;
+        float *o = v->packed + PACKED * (size_t)i;
         const float *a = fr->displaced_px + 3 * (size_t)i, *q = fr->displaced_nrm + 3 * (size_t)i;
         if (!moved && !memcmp(o, a, 12) && !memcmp(o + 4, q, 12)) continue;
         moved = 1;
         o[0] = a[0], o[1] = a[1], o[2] = a[2], o[3] = m.uv0[2 * i], o[4] = q[0], o[5] = q[1], o[6] = q[2], o[7] = m.uv0[2 * i + 1];
+        float c[4];
+        for (int k = 0; k < 4; k++) c[k] = mvp[k] * a[0] + mvp[4 + k] * a[1] + mvp[8 + k] * a[2] + mvp[12 + k];
+        float iw = 1.0f / c[3];
+        o[8] = (c[0] * iw * 0.5f + 0.5f) * size[0], o[9] = (c[1] * iw * 0.5f + 0.5f) * size[1], o[10] = iw, o[11] = 0.0f;
     }
     v->packed_lod = fr->lod + 1;
+    memcpy(v->packed_mvp, mvp, sizeof v->packed_mvp), memcpy(v->packed_size, size, sizeof size);
     if (!moved) return FL_OK;   /* (held still, or the second pass of a frame: the copy written last holds them) */
     v->packed_slot ^= 1;
     flgl.BindBuffer(GL_TEXTURE_BUFFER, v->packed_buf[v->packed_slot]);
-    flgl.BufferSubData(GL_TEXTURE_BUFFER, 0, (GLsizeiptr)((size_t)n * 8 * sizeof(float)), v->packed);
+    flgl.BufferSubData(GL_TEXTURE_BUFFER, 0, (GLsizeiptr)((size_t)n * PACKED * sizeof(float)), v->packed);
     flgl.BindBuffer(GL_TEXTURE_BUFFER, 0);
     return fl_gl_check("visibility: vertices");
 }
@@ -305,7 +317,6 @@ static void bind_point(GLuint prog, const fl_visible *v, const fl_frame *fr, GLu
     bind_buffer(prog, "u_tri", 1, v->tbo_index, GL_RGBA32UI, v->tri_buf[fr->lod]);
     bind_buffer(prog, "u_displaced", 2, v->tbo_displaced[v->packed_slot], GL_RGBA32F, v->packed_buf[v->packed_slot]);
     bind_buffer(prog, "u_static", 3, v->tbo_static, GL_RGBA32F, v->static_buf[fr->lod]);
-    flgl.UniformMatrix4fv(flgl.GetUniformLocation(prog, "u_mvp"), 1, GL_FALSE, fr->view->mvp);
     flgl.Uniform2f(flgl.GetUniformLocation(prog, "u_size"), (float)w, (float)h);
 }
 
