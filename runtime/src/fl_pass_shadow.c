@@ -132,11 +132,19 @@ static fl_status build(fl_pass *p, fl_frame *fr)
     release(p);
     s->size = fr->opt->shadow_size;
     fl_status st = fl_pass_texture(p, GL_RG32F, s->size, s->size, 1, &s->moments);
-    if (!st) st = fl_pass_texture(p, GL_RG32F, s->size, s->size, 0, &s->tmp);
     if (!st) st = fl_pass_fbo(&s->moments, 1, s->size, s->size, &s->depth_rb, &s->fbo_draw);
-    if (!st) st = fl_pass_fbo(&s->tmp, 1, s->size, s->size, NULL, &s->fbo_tmp);
-    if (!st) st = fl_pass_fbo(&s->moments, 1, s->size, s->size, NULL, &s->fbo_back);
     if (!st) p->gpu_bytes += (size_t)s->size * (size_t)s->size * 4;   /* the depth renderbuffer */
+    return st;
+}
+
+/* The GL blur's targets (its horizontal step's result, the map as the vertical step's target),
+ * made at its first run: the CPU path's blur (llvmpipe) needs neither (8 MB at 1024²). */
+static fl_status build_gl_blur(fl_pass *p)
+{
+    shadow_state *s = p->state;
+    fl_status st = s->tmp ? FL_OK : fl_pass_texture(p, GL_RG32F, s->size, s->size, 0, &s->tmp);
+    if (!st && !s->fbo_tmp) st = fl_pass_fbo(&s->tmp, 1, s->size, s->size, NULL, &s->fbo_tmp);
+    if (!st) st = fl_pass_fbo(&s->moments, 1, s->size, s->size, NULL, &s->fbo_back);
     return st;
 }
 
@@ -379,7 +387,6 @@ static fl_status shadow_run(fl_pass *p, fl_frame *fr)
     footprint(s, fr, s->size, 2 + radius, box[0]);
     footprint(s, fr, s->size, 2, box[1]);
     box[0][0] = box[1][0], box[0][2] = box[1][2];   /* pass 0 runs along x: only its rows grow */
-    const GLuint fbo[2] = {s->fbo_tmp, s->fbo_back}, src[2] = {s->moments, s->tmp};
     if (!st && fl_pass_cpu_blurs()) {   /* llvmpipe: its 2 passes cost ~40 ms process CPU at 1024² (ICT Medium) */
         float w[FL_VSM_MAX_RADIUS + 1];
         st = blur_cpu(p, fr, blur_weights(s->size, w), w, box);
@@ -387,6 +394,8 @@ static fl_status shadow_run(fl_pass *p, fl_frame *fr)
         if (!st) fr->shadow_tex = s->moments, keep(p, fr);
         return st;
     }
+    if (!st && !s->fbo_back) st = build_gl_blur(p);
+    const GLuint fbo[2] = {s->fbo_tmp, s->fbo_back}, src[2] = {s->moments, s->tmp};
     flgl.Enable(GL_SCISSOR_TEST);
     for (int pass = 0; pass < 2 && !st; pass++) {
         flgl.BindFramebuffer(GL_FRAMEBUFFER, fbo[pass]);
