@@ -88,6 +88,42 @@ def test_strain_at_the_map_texels_equals_the_whole_map():
         assert not np.delete(want.ravel(), idx).any()
 
 
+
+def _uses_general(path):
+    o = _ObjTargets(path)
+    o._uses_runs = lambda: None
+    return o.uses()
+
+
+def test_face_runs_parse_equals_the_general_one(tmp_path):
+    """_ObjTargets.uses() reads `usemtl` runs of v/vt face lines in one number parse: the same
+    arrays as the token regex, a material used twice and an empty group included; any other
+    layout (v//vn, tabs, a face before the first usemtl, a 0 index) goes to the general parse."""
+    v = b"".join(b"v %d %d 0\n" % (i % 3, i // 3) for i in range(9))
+    vt = b"".join(b"vt %.2f %.2f\n" % (i % 3 / 2, i // 3 / 2) for i in range(9))
+    faces = {b"skin": b"f 1/1 2/2 5/5 4/4\nf 2/2 3/3 6/6\n", b"lips": b"f 5/5 6/6 9/9 8/8\n",
+             b"teeth": b"f 4/4 5/5 8/8\nf 8/8 7/7 4/4\n"}
+    def obj(*groups, head=b"# test\n"):
+        return head + v + vt + b"".join(b"usemtl " + g + b"\n" + faces.get(g, b"") for g in groups)
+    cases = {"plain": obj(b"skin", b"lips", b"teeth"),
+             "twice": obj(b"skin", b"lips", b"empty", b"skin", b"teeth") + b"\n\n"}
+    odd = {"vn": cases["plain"].replace(b"f 5/5 6/6", b"f 5//1 6//1"),
+           "tab": cases["plain"].replace(b"f 2/2 3/3", b"f\t2/2 3/3"),
+           "early_face": obj(b"skin", head=b"f 1/1 2/2 3/3\n"),
+           "zero": cases["plain"].replace(b"f 2/2 3/3", b"f 0/2 3/3")}
+    for name, t in {**cases, **odd}.items():
+        (tmp_path / f"{name}.obj").write_bytes(t)
+        got, want = _ObjTargets(tmp_path / f"{name}.obj")._uses_runs(), _uses_general(tmp_path / f"{name}.obj")
+        if name in odd:
+            assert got is None, name
+            continue
+        assert got is not None and want is not None, name
+        for a, b in zip(got, want):
+            if isinstance(a, np.ndarray):
+                assert a.dtype == b.dtype and np.array_equal(a, b), name
+            else:
+                assert a == b, name
+
 class _Done:
     """A finished workers.Task."""
 

@@ -7,6 +7,7 @@ displacement maps, re-topologised targets), then hands them to `bake_package`
 from __future__ import annotations
 
 import json
+import operator
 import re
 import sys
 import warnings
@@ -61,6 +62,9 @@ _REST_DROP = re.compile(rb"\n(?:v [^\n]*|#[^\n]*|[ \t\x0b\x0c]*)(?=\n|\Z)")
 _USEMTL_OR_F = re.compile(rb"\n(usemtl|f)[ \t]([^\n]*)")
 _F_TOKEN = re.compile(rb"[ \t](-?\d+)(?:/(-?\d*))?")
 _VT_LINE = re.compile(rb"\nvt ([^\n]*)")
+_USEMTL = re.compile(rb"\nusemtl[ \t]([^\n]*)")
+_F_LINE = re.compile(rb"\nf[ \t]")
+_DIGITS = b"0123456789"
 
 
 def _lf(text: bytes) -> bytes:
@@ -68,16 +72,16 @@ def _lf(text: bytes) -> bytes:
     return text.replace(b"\r\n", b"\n").replace(b"\r", b"\n") if b"\r" in text else text
 
 
-def _v_block(text: bytes) -> tuple[int, int] | None:
-    """[start, end) of the text's `v` lines when they are one run of lines (ICT-FaceKit's and
-    most exporters' layout), else None."""
-    i0 = 0 if text.startswith(b"v ") else text.find(b"\nv ") + 1
-    if i0 == 0 and not text.startswith(b"v "):
+def _v_block(text: bytes, kind: bytes = b"v ") -> tuple[int, int] | None:
+    """[start, end) of the text's `v` lines (`kind`: b"vt " for the UVs') when they are one run
+    of lines (ICT-FaceKit's and most exporters' layout), else None."""
+    nk = b"\n" + kind
+    i0 = 0 if text.startswith(kind) else text.find(nk) + 1
+    if i0 == 0 and not text.startswith(kind):
         return None
-    i1 = text.find(b"\n", text.rfind(b"\nv ") + 1)
+    i1 = text.find(b"\n", text.rfind(nk) + 1)
     i1 = len(text) if i1 < 0 else i1
-    block = memoryview(text)[i0:i1]
-    if bytes(block).count(b"\n") != bytes(block).count(b"\nv "):
+    if text.count(b"\n", i0, i1) != text.count(nk, i0, i1):
         return None
     return i0, i1
 
@@ -111,7 +115,7 @@ class _ObjTargets:
         if self.block is not None:
             i0, i1 = self.block
             self.head, self.tail = text[:i0], text[i1:]
-            self.lines = np.array(text[i0:i1].split(b"\n"))
+            self.lines = text[i0:i1].split(b"\n")
             if len(self.lines) != len(self.P):
                 self.block = None
         self.ok = True
@@ -140,7 +144,9 @@ class _ObjTargets:
         beside the neutral's loading."""
         if hasattr(self, "_uses"):
             return self._uses
-        self._uses = None
+        self._uses = self._uses_runs()
+        if self._uses is not None:
+            return self._uses
         names: dict[bytes, int] = {}
         groups: dict[int, list[bytes]] = {}
         cur = None
@@ -171,6 +177,65 @@ class _ObjTargets:
         self._uses = (v, t, np.concatenate(group), [n.decode(errors="replace") for n in names], VT)
         return self._uses
 
+    def _uses_runs(self):
+        """uses() where every `usemtl` is followed by a run of `f` lines of v/vt tokens alone
+        (ICT-FaceKit's layout): each run's numbers in one parse, the `vt` block likewise.
+        The same arrays as the general parse; None where the layout is any other."""
+        text = b"\n" + self.text
+        marks = list(_USEMTL.finditer(text))
+        if not marks or _F_LINE.search(text, 0, marks[0].start()):
+            return None
+        names: dict[bytes, int] = {}
+        runs: dict[int, list] = {}
+        for k, m in enumerate(marks):
+            end = marks[k + 1].start() if k + 1 < len(marks) else len(text)
+            run = text[m.end():end].rstrip(b"\n")    # its lines, each with its \n in front
+            q = names.setdefault(m.group(1).strip(), len(names))
+            if not run:
+                continue
+            if run.count(b"\n") != run.count(b"\nf ") or not run.startswith(b"\nf "):
+                return None
+            # every token v/vt, one space before each: without its digits the text is " /" per token
+            body = run.replace(b"\nf ", b" ")
+            n = body.count(b"/")
+            if (body.translate(None, _DIGITS) != b" /" * n or b" /" in body or b"/ " in body or b"//" in body
+                    or body.endswith(b"/")):
+                return None
+            pairs = np.fromstring(body.replace(b"/", b" "), dtype=np.int64, sep=" ")
+            if len(pairs) != 2 * n:
+                return None
+            runs.setdefault(q, []).append(pairs.reshape(-1, 2))
+        if not runs:
+            return None
+        vt_block = _v_block(self.text, b"vt ")
+        if vt_block is None:
+            return None
+        tok = np.concatenate([p for q in runs for p in runs[q]]) - 1
+        group = np.concatenate([np.full(sum(len(p) for p in runs[q]), q, dtype=np.int64) for q in runs])
+        v, t = tok[:, 0], tok[:, 1]
+        if v.min() < 0 or v.max() >= len(self.P):
+            return None
+        VT = self._v([ln[3:] for ln in self.text[vt_block[0]:vt_block[1]].split(b"\n")], 2)
+        if t.min() < 0 or t.max() >= len(VT):
+            t = VT = None
+        return (v, t, group, [n.decode(errors="replace") for n in names], VT)
+
+    def corners(self):
+        """uses()' (v, vt or None, group) face corners, each distinct one once (ICT: 105k
+        corners, 29k distinct): all _index_by_part needs of them, a quarter of the rows for
+        its sort. Like uses(), worked out beside the neutral's loading (read_early)."""
+        if not hasattr(self, "_corners"):
+            v, t, group = self.uses()[:3]
+            cols = [v, group] if t is None else [v, t, group]
+            span = [int(c.max()) + 1 for c in cols]
+            if np.prod(span, dtype=np.float64) < 2.0 ** 62:       # one int64 key per corner
+                key = np.ravel_multi_index(cols, span)
+                _, first = np.unique(key, return_index=True)
+            else:
+                _, first = np.unique(np.stack(cols, axis=1), axis=0, return_index=True)
+            self._corners = (v[first], None if t is None else t[first], group[first])
+        return self._corners
+
     def _index_by_part(self, mesh) -> np.ndarray | None:
         """The OBJ vertex of each render vertex, from its position, UV and part: the faces of
         each `usemtl` group name the (`v`, `vt`) pairs that part's render vertices are; a
@@ -179,7 +244,8 @@ class _ObjTargets:
         uses = self.uses()
         if uses is None:
             return None
-        v, t, group, names, VT = uses
+        _, _, _, names, VT = uses
+        v, t, group = self.corners()
         part_of = {p: i for i, p in enumerate(mesh.parts)}
         if any(n not in part_of for n in names):
             return None
@@ -266,6 +332,15 @@ class _ObjTargets:
             return cls._v([ln[2:] for ln in lines])
         return vals.reshape(-1, 3)
 
+    def _same_frame(self, text: bytes) -> bool:
+        """The text is the neutral's head, then a run of `v` lines, then the neutral's tail:
+        what _v_block finds in it, then compared, without searching the text for its `v`s."""
+        if self.block is None:
+            return False
+        i0, i1 = len(self.head), len(text) - len(self.tail)
+        return (i1 > i0 and text.startswith(self.head) and text.endswith(self.tail) and text.startswith(b"v ", i0)
+                and text.count(b"\n", i0, i1) == text.count(b"\nv ", i0, i1))
+
     def positions(self, path: Path) -> np.ndarray | None:
         """The target's `v` positions in OBJ order, or None when the fast path does not apply
         (no mesh needed: this can run before bind)."""
@@ -276,16 +351,15 @@ class _ObjTargets:
         except OSError:
             return None
         text = _lf(text)
-        blk = _v_block(text) if self.block is not None else None
         try:
-            if blk is not None and text[:blk[0]] == self.head and text[blk[1]:] == self.tail:
-                lines = np.array(text[blk[0]:blk[1]].split(b"\n"))
+            if self._same_frame(text):
+                lines = text[len(self.head):len(text) - len(self.tail)].split(b"\n")
                 if len(lines) != len(self.lines):
                     return None
-                changed = np.flatnonzero(lines != self.lines)
+                changed = np.flatnonzero(np.fromiter(map(operator.ne, lines, self.lines), bool, len(lines)))
                 P = self.P.copy()
                 if len(changed):
-                    P[changed] = self._changed(lines[changed].tolist())
+                    P[changed] = self._changed([lines[i] for i in changed])
             else:                          # comments or blank lines moved: the regex key decides
                 v, key = self._split(text)
                 if key != self.key:
@@ -444,8 +518,8 @@ def read_early(items, mesh_path: Path):
         return None, {}
     fast = _ObjTargets(mesh_path)
     got = {f: fast.positions(f) for f in files} if fast.ok else {}
-    if fast.ok:
-        fast.uses()                # the faces' side of bind(), here rather than after the loading
+    if fast.ok and fast.uses() is not None:
+        fast.corners()             # the faces' side of bind(), here rather than after the loading
     return fast, {f: P for f, P in got.items() if P is not None}
 
 

@@ -206,20 +206,21 @@ def obj_usemtl_groups(path: Path) -> list[tuple[str, int, np.ndarray]]:
     return out
 
 
-_USEMTL = re.compile(r"^usemtl.*$", re.M)
-_FACE = re.compile(r"^f ", re.M)
-
-
 def obj_usemtl_names(path: Path, text: str | None = None) -> set[str]:
     """The `usemtl` names that faces follow: obj_usemtl_groups' names, without parsing faces
     (`text`: the OBJ's, when the caller has read it)."""
     text = Path(path).read_text(errors="replace") if text is None else text
-    found = list(_USEMTL.finditer(text))
+    found, i = [], text.find("usemtl")          # the usemtl lines' [start, end), by searching for the word
+    while i >= 0:
+        if i == 0 or text[i - 1] == "\n":
+            j = text.find("\n", i)
+            found.append((i, len(text) if j < 0 else j))
+        i = text.find("usemtl", i + 6)
     out = set()
-    for k, m in enumerate(found):
-        words = m.group(0).split(None, 1)
-        end = found[k + 1].start() if k + 1 < len(found) else len(text)
-        if len(words) > 1 and _FACE.search(text, m.end(), end):
+    for k, (i, j) in enumerate(found):
+        words = text[i:j].split(None, 1)
+        end = found[k + 1][0] if k + 1 < len(found) else len(text)
+        if len(words) > 1 and text.find("\nf ", j, end) >= 0:
             out.add(words[1].strip())
     return out
 
@@ -269,26 +270,41 @@ def _names_from_usemtl(path: Path, geoms, text: str | None = None):
     return out
 
 
+# what str.splitlines ends a line at
+_LINE_BREAK = re.compile("[\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029]")
+
+
+def _mtllib_lines(text: str) -> list[str]:
+    """The lines of `text` (str.splitlines' lines) that start with `mtllib`, found by searching
+    for the word: a Python loop over an OBJ's 100k lines cost more than the rest of reading its materials."""
+    out, i = [], text.find("mtllib")
+    while i >= 0:
+        if i == 0 or _LINE_BREAK.match(text, i - 1):
+            end = _LINE_BREAK.search(text, i)
+            out.append(text[i:end.start() if end else len(text)])
+        i = text.find("mtllib", i + 6)
+    return out
+
+
 def _texture_paths(mesh_path: Path, text: str | None) -> dict[str, str]:
     """{material: its map_Kd} from the OBJ's .mtl files, where it names a file that exists
     (the first such, in mtllib and file order); `text`: the OBJ's (None: not an OBJ, or unreadable)."""
     out: dict[str, str] = {}
     if text is None:
         return out
-    for line in text.splitlines():
-        if line.startswith("mtllib"):
-            mtl = mesh_path.parent / line.split(None, 1)[1].strip()
-            if not mtl.is_file():
-                continue
-            current = None
-            for ml in mtl.read_text(errors="replace").splitlines():
-                ml = ml.strip()
-                if ml.startswith("newmtl"):
-                    current = ml.split(None, 1)[1].strip()
-                elif ml.startswith("map_Kd") and current is not None and current not in out:
-                    f = mtl.parent / ml.split()[-1]
-                    if f.is_file():
-                        out[current] = str(f)
+    for line in _mtllib_lines(text):
+        mtl = mesh_path.parent / line.split(None, 1)[1].strip()
+        if not mtl.is_file():
+            continue
+        current = None
+        for ml in mtl.read_text(errors="replace").splitlines():
+            ml = ml.strip()
+            if ml.startswith("newmtl"):
+                current = ml.split(None, 1)[1].strip()
+            elif ml.startswith("map_Kd") and current is not None and current not in out:
+                f = mtl.parent / ml.split()[-1]
+                if f.is_file():
+                    out[current] = str(f)
     return out
 
 
