@@ -123,6 +123,7 @@ static void blur_texels(void *ctx, int b, int e)
 
 static int scalar_only = 0;   /* tests: the plain C code alone */
 int fl_scatter_set_scalar(int on) { int was = scalar_only; scalar_only = on; return was; }
+int fl_blurs_scalar(void) { return scalar_only; }
 
 #ifdef SCATTER_AVX512
 #define AVX512 __attribute__((target("avx512f")))

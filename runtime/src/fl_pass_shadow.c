@@ -231,41 +231,88 @@ typedef struct vsm_job {
 typedef float vsm_v4 __attribute__((vector_size(16)));   /* 4 floats: 2 RG texels */
 static inline vsm_v4 ld4(const float *p) { vsm_v4 v; memcpy(&v, p, sizeof v); return v; }
 
-/* Each output float sums its 2r + 1 taps in the shader's order (k = −r..r), 4 at a time: the same
- * bits as one at a time. */
-static void vsm_rows(void *ctx, int b, int e)
+/* Each output float sums its 2r + 1 taps in the shader's order (k = −r..r), several at a time: the
+ * same bits as one at a time. Here floats [i0, n) of one row, 4 at a time, then one at a time. */
+static inline void vsm_row(const vsm_job *j, int row, int i0)
 {
-    const vsm_job *j = ctx;
-    const int n = 2 * (j->x1 - j->x0 + 1), pitch = j->vertical ? n : n + 4 * j->r, r = j->r, n4 = n & ~3;
-    for (int row = b; row < e; row++) {
-        float *o = j->dst + (size_t)row * n;
-        if (!j->vertical) {   /* along x: src row `row`, shifted by the taps */
-            const float *in = j->src + (size_t)row * pitch + 2 * r;
-            for (int i = 0; i < n4; i += 4) {
-                vsm_v4 sum = {0};
-                for (int k = -r; k <= r; k++) sum += j->w[k < 0 ? -k : k] * ld4(in + i + 2 * k);
-                memcpy(o + i, &sum, sizeof sum);
-            }
-            for (int i = n4; i < n; i++) {
-                float sum = 0.0f;
-                for (int k = -r; k <= r; k++) sum += j->w[k < 0 ? -k : k] * in[i + 2 * k];
-                o[i] = sum;
-            }
-            continue;
+    const int n = 2 * (j->x1 - j->x0 + 1), pitch = j->vertical ? n : n + 4 * j->r, r = j->r;
+    const int n4 = i0 + ((n - i0) & ~3);
+    float *o = j->dst + (size_t)row * n;
+    if (!j->vertical) {   /* along x: src row `row`, shifted by the taps */
+        const float *in = j->src + (size_t)row * pitch + 2 * r;
+        for (int i = i0; i < n4; i += 4) {
+            vsm_v4 sum = {0};
+            for (int k = -r; k <= r; k++) sum += j->w[k < 0 ? -k : k] * ld4(in + i + 2 * k);
+            memcpy(o + i, &sum, sizeof sum);
         }
-        int y = j->dst_y0 + row;   /* along y: src rows y + k, clamped to the map */
-        for (int i = 0; i < n; i++) o[i] = 0.0f;
-        for (int k = -r; k <= r; k++) {
-            int q = y + k < 0 ? 0 : y + k > j->size - 1 ? j->size - 1 : y + k;
-            const float *in = j->src + (size_t)(q - j->src_y0) * pitch, wk = j->w[k < 0 ? -k : k];
-            for (int i = 0; i < n4; i += 4) {
-                vsm_v4 v = ld4(o + i) + wk * ld4(in + i);
-                memcpy(o + i, &v, sizeof v);
-            }
-            for (int i = n4; i < n; i++) o[i] += wk * in[i];
+        for (int i = n4; i < n; i++) {
+            float sum = 0.0f;
+            for (int k = -r; k <= r; k++) sum += j->w[k < 0 ? -k : k] * in[i + 2 * k];
+            o[i] = sum;
         }
+        return;
+    }
+    int y = j->dst_y0 + row;   /* along y: src rows y + k, clamped to the map */
+    for (int i = i0; i < n; i++) o[i] = 0.0f;
+    for (int k = -r; k <= r; k++) {
+        int q = y + k < 0 ? 0 : y + k > j->size - 1 ? j->size - 1 : y + k;
+        const float *in = j->src + (size_t)(q - j->src_y0) * pitch, wk = j->w[k < 0 ? -k : k];
+        for (int i = i0; i < n4; i += 4) {
+            vsm_v4 v = ld4(o + i) + wk * ld4(in + i);
+            memcpy(o + i, &v, sizeof v);
+        }
+        for (int i = n4; i < n; i++) o[i] += wk * in[i];
     }
 }
+
+static void vsm_rows(void *ctx, int b, int e)
+{
+    for (int row = b; row < e; row++) vsm_row(ctx, row, 0);
+}
+
+#if defined(__x86_64__) && defined(__GNUC__)
+/* The same with 16 floats (8 RG texels) at a time where the CPU has AVX-512 (no fused
+ * multiply-adds: the library is built as ISO C, -ffp-contract=off) */
+typedef float vsm_v16 __attribute__((vector_size(64)));
+__attribute__((target("avx512f"))) static inline vsm_v16 ld16(const float *p) { vsm_v16 v; memcpy(&v, p, sizeof v); return v; }
+__attribute__((target("avx512f"))) static void vsm_rows_avx512(void *ctx, int b, int e)
+{
+    const vsm_job *j = ctx;
+    const int n = 2 * (j->x1 - j->x0 + 1), pitch = j->vertical ? n : n + 4 * j->r, r = j->r, n16 = n & ~15;
+    for (int row = b; row < e; row++) {
+        float *o = j->dst + (size_t)row * n;
+        if (!j->vertical) {
+            const float *in = j->src + (size_t)row * pitch + 2 * r;
+            for (int i = 0; i < n16; i += 16) {
+                vsm_v16 sum = {0};
+                for (int k = -r; k <= r; k++) sum += j->w[k < 0 ? -k : k] * ld16(in + i + 2 * k);
+                memcpy(o + i, &sum, sizeof sum);
+            }
+        } else {
+            int y = j->dst_y0 + row;
+            for (int i = 0; i < n16; i++) o[i] = 0.0f;
+            for (int k = -r; k <= r; k++) {
+                int q = y + k < 0 ? 0 : y + k > j->size - 1 ? j->size - 1 : y + k;
+                const float *in = j->src + (size_t)(q - j->src_y0) * pitch, wk = j->w[k < 0 ? -k : k];
+                for (int i = 0; i < n16; i += 16) {
+                    vsm_v16 v = ld16(o + i) + wk * ld16(in + i);
+                    memcpy(o + i, &v, sizeof v);
+                }
+            }
+        }
+        vsm_row(j, row, n16);
+    }
+}
+
+static fl_task_fn vsm_kernel(void)
+{
+    static int have = -1;
+    if (have < 0) __builtin_cpu_init(), have = __builtin_cpu_supports("avx512f") ? 1 : 0;
+    return have && !fl_blurs_scalar() ? vsm_rows_avx512 : vsm_rows;
+}
+#else
+static fl_task_fn vsm_kernel(void) { return vsm_rows; }
+#endif
 
 /* box[0]: the horizontal step's texels, box[1] the vertical's (as the GL blur): the drawn moments of
  * box[0] ± r columns read back, blurred in C on the face's threads, box[1] written into the map. */
@@ -301,9 +348,9 @@ static fl_status blur_cpu(fl_pass *p, fl_frame *fr, int r, const float *w, int b
         for (int c = pcols - trail; c < pcols; c++) row[2 * c] = row[2 * (pcols - trail - 1)], row[2 * c + 1] = row[2 * (pcols - trail - 1) + 1];
     }
     vsm_job h = {s->size, r, x0, x1, w, pad, tmp, hy0, hy0, 0};
-    fl_threads_run(fr->pool, hrows, 8, vsm_rows, &h);
+    fl_threads_run(fr->pool, hrows, 8, vsm_kernel(), &h);
     vsm_job v = {s->size, r, x0, x1, w, tmp, out, hy0, vy0, 1};
-    fl_threads_run(fr->pool, vrows, 8, vsm_rows, &v);
+    fl_threads_run(fr->pool, vrows, 8, vsm_kernel(), &v);
     flgl.BindTexture(GL_TEXTURE_2D, s->moments);
     flgl.PixelStorei(GL_UNPACK_ALIGNMENT, 4);
     flgl.TexSubImage2D(GL_TEXTURE_2D, 0, x0, vy0, cols, vrows, GL_RG, GL_FLOAT, out);

@@ -108,6 +108,15 @@ static void test_vsm_box(void)
     for (int i = 0; i < S * S * 4; i++) blur_d = fmax(blur_d, fabs(mom[i] - mom_gl[i]));
     printf("  VSM blur in C (%s) vs the GL's passes: max |d| %.2e over %dx%d\n", fl_pass_cpu_blurs() ? "on" : "off here", blur_d, S, S);
     CHECK(blur_d < 1e-6);
+    /* the C blur's AVX-512 rows (where the CPU has them) against its plain C rows: the same bits */
+    was = fl_scatter_set_scalar(1);
+    CHECK_STATUS(fl_pass_shadow.run(&shadow, &fr), FL_OK);
+    fl_scatter_set_scalar(was);
+    CHECK_STATUS(fl_gl_read_rgba32f(fr.shadow_tex, S, S, mom_gl), FL_OK);
+    int plain_differ = 0;
+    for (int i = 0; i < S * S * 4; i++) plain_differ += memcmp(&mom[i], &mom_gl[i], 4) != 0;
+    printf("  VSM blur in C, plain C rows vs the default: %d floats differ\n", plain_differ);
+    CHECK(plain_differ == 0);
     free(mom_gl);
     /* Analytic: (x, y, 0) is shadowed iff x + 0.3·z ∈ [−.25, .25] for some z ∈ [.3, .5], |y| ≤ .25:
      * x ∈ [−0.40, 0.16]. Edge distance in plane units; a texel is 2.99/512 ≈ 0.0058. */
