@@ -24,7 +24,7 @@
  * the CPU's next frame never waits for the GL's (llvmpipe waits on a write to anything in flight). */
 struct fl_visible {
     int w, h;
-    GLuint id[2], depth[2], shaded, fbo_id[2], fbo_shade[2];   /* RGBA8 ids, 24-bit depth (as the application's), RGBA8 colour */
+    GLuint id[2], depth[2], shaded, fbo_id[2], fbo_shade[2];   /* RGBA8 ids, 24-bit depth (+ 8 unused stencil bits), RGBA8 colour */
     int slot;                                      /* the id/depth copy the last draw used */
     int pending[2][4];                             /* per copy: the box changed since it was last written (x0 > x1: none) */
     GLuint static_buf[FL_MAX_LODS];                /* per LOD: 4 RGBA32F texels per vertex (final_visible.frag) */
@@ -124,7 +124,9 @@ static fl_status build_targets(fl_pass *p, fl_visible *v, int w, int h)
     fl_status st = fl_gl_texture_2d(GL_RGBA8, w, h, GL_RGBA, GL_UNSIGNED_BYTE, NULL, 0, &v->shaded);
     for (int i = 0; i < 2 && !st; i++) {
         st = fl_gl_texture_2d(GL_RGBA8, w, h, GL_RGBA, GL_UNSIGNED_BYTE, NULL, 0, &v->id[i]);
-        if (!st) st = fl_gl_texture_2d(GL_DEPTH_COMPONENT24, w, h, GL_DEPTH_COMPONENT, GL_UNSIGNED_INT, NULL, 0, &v->depth[i]);
+        /* 24-bit depth, as the application's: with stencil bits beside it its layout is the CPU's
+         * (depth in the top 24 bits), so the upload is a copy, not a conversion through floats */
+        if (!st) st = fl_gl_texture_2d(GL_DEPTH24_STENCIL8, w, h, GL_DEPTH_STENCIL, GL_UNSIGNED_INT_24_8, NULL, 0, &v->depth[i]);
     }
     if (st) return st;
     v->w = w, v->h = h;
@@ -397,7 +399,7 @@ static fl_status cpu_ids(fl_visible *v, const fl_frame *fr, int w, int h, int *d
     flgl.BindTexture(GL_TEXTURE_2D, v->id[v->slot]);
     flgl.TexSubImage2D(GL_TEXTURE_2D, 0, d[0], d[1], dw, dh, GL_RGBA, GL_UNSIGNED_BYTE, fl_raster_id_px(v->raster) + at);
     flgl.BindTexture(GL_TEXTURE_2D, v->depth[v->slot]);
-    flgl.TexSubImage2D(GL_TEXTURE_2D, 0, d[0], d[1], dw, dh, GL_DEPTH_COMPONENT, GL_UNSIGNED_INT,
+    flgl.TexSubImage2D(GL_TEXTURE_2D, 0, d[0], d[1], dw, dh, GL_DEPTH_STENCIL, GL_UNSIGNED_INT_24_8,   /* (stencil unused) */
                        fl_raster_depth_px(v->raster) + at);
     v->pending[v->slot][0] = 1, v->pending[v->slot][2] = 0;
     flgl.BindTexture(GL_TEXTURE_2D, 0);
