@@ -69,8 +69,9 @@ static inline void side(const float *c, ptrdiff_t d, int n, float chart, float w
     }
 }
 
-/* texel t of the list (the plain C code; the reference of blur_texels_avx512) */
-static inline void blur_one(const blur_job *j, int t)
+/* texel t of the list (the plain C code; the reference of blur_texels_avx512, which calls it for
+ * some texels: not inlined there, where a compiler that contracts a·b + c would fuse them) */
+__attribute__((noinline)) static void blur_one(const blur_job *j, int t)
 {
     const int n = j->dx ? j->w : j->h;
     const ptrdiff_t step = j->dx ? 4 : 4 * (ptrdiff_t)j->w;

@@ -232,8 +232,9 @@ typedef float vsm_v4 __attribute__((vector_size(16)));   /* 4 floats: 2 RG texel
 static inline vsm_v4 ld4(const float *p) { vsm_v4 v; memcpy(&v, p, sizeof v); return v; }
 
 /* Each output float sums its 2r + 1 taps in the shader's order (k = −r..r), several at a time: the
- * same bits as one at a time. Here floats [i0, n) of one row, 4 at a time, then one at a time. */
-static inline void vsm_row(const vsm_job *j, int row, int i0)
+ * same bits as one at a time. Here floats [i0, n) of one row, 4 at a time, then one at a time
+ * (not inlined into the AVX-512 rows, where a compiler that contracts a·b + c would fuse them). */
+__attribute__((noinline)) static void vsm_row(const vsm_job *j, int row, int i0)
 {
     const int n = 2 * (j->x1 - j->x0 + 1), pitch = j->vertical ? n : n + 4 * j->r, r = j->r;
     const int n4 = i0 + ((n - i0) & ~3);
@@ -271,10 +272,9 @@ static void vsm_rows(void *ctx, int b, int e)
 }
 
 #if defined(__x86_64__) && defined(__GNUC__)
-/* The same with 16 floats (8 RG texels) at a time where the CPU has AVX-512 (no fused
- * multiply-adds: the library is built as ISO C, -ffp-contract=off) */
-typedef float vsm_v16 __attribute__((vector_size(64)));
-__attribute__((target("avx512f"))) static inline vsm_v16 ld16(const float *p) { vsm_v16 v; memcpy(&v, p, sizeof v); return v; }
+/* The same with 16 floats (8 RG texels) at a time where the CPU has AVX-512: separate multiplies
+ * and adds (intrinsics: no compiler fuses them) */
+#include <immintrin.h>
 __attribute__((target("avx512f"))) static void vsm_rows_avx512(void *ctx, int b, int e)
 {
     const vsm_job *j = ctx;
@@ -284,9 +284,9 @@ __attribute__((target("avx512f"))) static void vsm_rows_avx512(void *ctx, int b,
         if (!j->vertical) {
             const float *in = j->src + (size_t)row * pitch + 2 * r;
             for (int i = 0; i < n16; i += 16) {
-                vsm_v16 sum = {0};
-                for (int k = -r; k <= r; k++) sum += j->w[k < 0 ? -k : k] * ld16(in + i + 2 * k);
-                memcpy(o + i, &sum, sizeof sum);
+                __m512 sum = _mm512_setzero_ps();
+                for (int k = -r; k <= r; k++) sum = _mm512_add_ps(sum, _mm512_mul_ps(_mm512_set1_ps(j->w[k < 0 ? -k : k]), _mm512_loadu_ps(in + i + 2 * k)));
+                _mm512_storeu_ps(o + i, sum);
             }
         } else {
             int y = j->dst_y0 + row;
@@ -294,10 +294,8 @@ __attribute__((target("avx512f"))) static void vsm_rows_avx512(void *ctx, int b,
             for (int k = -r; k <= r; k++) {
                 int q = y + k < 0 ? 0 : y + k > j->size - 1 ? j->size - 1 : y + k;
                 const float *in = j->src + (size_t)(q - j->src_y0) * pitch, wk = j->w[k < 0 ? -k : k];
-                for (int i = 0; i < n16; i += 16) {
-                    vsm_v16 v = ld16(o + i) + wk * ld16(in + i);
-                    memcpy(o + i, &v, sizeof v);
-                }
+                for (int i = 0; i < n16; i += 16)
+                    _mm512_storeu_ps(o + i, _mm512_add_ps(_mm512_loadu_ps(o + i), _mm512_mul_ps(_mm512_set1_ps(wk), _mm512_loadu_ps(in + i))));
             }
         }
         vsm_row(j, row, n16);
