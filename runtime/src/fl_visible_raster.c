@@ -109,6 +109,51 @@ static void vertices(void *ctx, int b, int e)
     if (outside) atomic_store(&j->outside, 1);
 }
 
+#ifdef RASTER_AVX2
+/* a·b + c in double, rounded to float once: fused() 8 lanes at a time */
+__attribute__((target("avx512f"), always_inline)) static inline __m512 fused16(__m512 a, __m512d b, __m512d c)
+{
+    __m256 lo = _mm512_cvtpd_ps(_mm512_add_pd(_mm512_mul_pd(_mm512_cvtps_pd(_mm512_castps512_ps256(a)), b), c));
+    __m256 hi = _mm512_cvtpd_ps(_mm512_add_pd(_mm512_mul_pd(_mm512_cvtps_pd(_mm256_castpd_ps(_mm512_extractf64x4_pd(_mm512_castps_pd(a), 1))), b), c));
+    return _mm512_castpd_ps(_mm512_insertf64x4(_mm512_castps_pd(_mm512_castps256_ps512(lo)), _mm256_castps_pd(hi), 1));
+}
+
+/* vertices() 16 at a time (AVX-512F): the same operations in the same order */
+__attribute__((target("avx512f"))) static void vertices16(void *ctx, int b, int e)
+{
+    job *j = ctx;
+    const float *m = j->mvp;
+    float sx = 0.5f * (float)j->w, sy = 0.5f * (float)j->h;
+    const __m512i three = _mm512_mullo_epi32(_mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15), _mm512_set1_epi32(3));
+    const __m512i five = _mm512_mullo_epi32(_mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15), _mm512_set1_epi32(5));
+    const __m512d dsx = _mm512_set1_pd(sx), dsy = _mm512_set1_pd(sy), dhalf = _mm512_set1_pd(0.5);
+    const __m512 zero = _mm512_setzero_ps(), lim = _mm512_set1_ps(65536.0f), half = _mm512_set1_ps(0.5f), sub = _mm512_set1_ps(256.0f);
+    __mmask16 bad = 0;
+    int i = b;
+    for (; i + 16 <= e; i += 16) {
+        const float *p = j->pos + 3 * (size_t)i;
+        __m512 px = _mm512_i32gather_ps(three, p, 4), py = _mm512_i32gather_ps(three, p + 1, 4), pz = _mm512_i32gather_ps(three, p + 2, 4);
+        __m512 c[4];
+        for (int k = 0; k < 4; k++)
+            c[k] = _mm512_add_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(_mm512_set1_ps(m[k]), px), _mm512_mul_ps(_mm512_set1_ps(m[4 + k]), py)),
+                                               _mm512_mul_ps(_mm512_set1_ps(m[8 + k]), pz)),
+                                 _mm512_set1_ps(m[12 + k]));
+        __mmask16 ok = _mm512_cmp_ps_mask(c[3], zero, _CMP_GT_OQ) & _mm512_cmp_ps_mask(_mm512_abs_ps(c[2]), c[3], _CMP_LE_OQ);
+        __m512 iw = _mm512_div_ps(_mm512_set1_ps(1.0f), c[3]);
+        __m512 fx = fused16(_mm512_mul_ps(c[0], iw), dsx, dsx), fy = fused16(_mm512_mul_ps(c[1], iw), dsy, dsy);
+        __m512 fz = fused16(_mm512_mul_ps(c[2], iw), dhalf, dhalf);
+        ok &= _mm512_cmp_ps_mask(_mm512_abs_ps(fx), lim, _CMP_LT_OQ) & _mm512_cmp_ps_mask(_mm512_abs_ps(fy), lim, _CMP_LT_OQ);
+        bad |= (__mmask16)~ok;
+        __m512i x = _mm512_cvtps_epi32(_mm512_mul_ps(_mm512_sub_ps(fx, half), sub)), y = _mm512_cvtps_epi32(_mm512_mul_ps(_mm512_sub_ps(fy, half), sub));
+        int *o = (int *)(j->v + i);   /* (rvert: x, y, fx, fy, fz) */
+        _mm512_i32scatter_epi32(o, five, x, 4), _mm512_i32scatter_epi32(o + 1, five, y, 4);
+        _mm512_i32scatter_ps(o + 2, five, fx, 4), _mm512_i32scatter_ps(o + 3, five, fy, 4), _mm512_i32scatter_ps(o + 4, five, fz, 4);
+    }
+    if (bad) atomic_store(&j->outside, 1);
+    if (i < e) vertices(ctx, i, e);
+}
+#endif
+
 /* box (x0, y0, x1, y1, inclusive; x0 > x1: empty) grown to hold [x0, x1] × [y0, y1] */
 static inline void grow_box(int box[4], int x0, int y0, int x1, int y1)
 {
@@ -568,7 +613,11 @@ fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indi
     }
     j->fast = raster_scalar == 1 ? 0 : raster_scalar == 2 && have > 8 ? 8 : have;
 #endif
+#ifdef RASTER_AVX2
+    fl_threads_run(fr->pool, (int)j->nv, 4096, j->fast == 16 ? vertices16 : vertices, j);
+#else
     fl_threads_run(fr->pool, (int)j->nv, 4096, vertices, j);
+#endif
     if (atomic_load(&j->outside)) return FL_OK;
     fl_threads_run(fr->pool, (int)n, 4096, boxes, j);
     /* each triangle into the list of every band its box reaches, in draw order */
