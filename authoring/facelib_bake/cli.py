@@ -48,7 +48,25 @@ def cli():
 
 
 def main(argv=None):
-    """Entry point: maps errors to exit codes, never shows a traceback."""
+    """Entry point: maps errors to exit codes, never shows a traceback. argv None: the process's
+    own command line (the `facelib-bake` script, python -m facelib_bake.cli), whose end follows."""
+    rc = _run(argv)
+    if argv is None:
+        _before_exit()
+    return rc
+
+
+def _before_exit() -> None:
+    """The process ends next: its objects are moved out of the garbage collector's sight
+    (gc.freeze, after one collection so pending finalizers run as before). The interpreter's
+    exit would otherwise collect every module's cycles, walking all the bake imported and made:
+    ~0.4 s of an ICT bake's wall; the OS takes the memory back either way."""
+    import gc
+    gc.collect()
+    gc.freeze()
+
+
+def _run(argv):
     try:
         rv = cli.main(args=argv, standalone_mode=False)
     except click.exceptions.Abort:
