@@ -545,7 +545,7 @@ static void clear_box(fl_raster *r, const int b[4])
     for (int y = b[1]; y <= b[3]; y++) {
         size_t o = (size_t)y * (size_t)r->w + (size_t)b[0];
         memset(r->id + o, 0, (size_t)(b[2] - b[0] + 1) * 4);
-        for (int x = 0; x <= b[2] - b[0]; x++) r->depth[o + (size_t)x] = 0xffffffffu;
+        memset(r->depth + o, 0xff, (size_t)(b[2] - b[0] + 1) * 4);   /* 0xffffffff: nothing drawn */
     }
 }
 
