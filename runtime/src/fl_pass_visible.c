@@ -13,6 +13,10 @@
  * ours: the pixels equal final.frag's or differ by float rounding (test_golden compares them). */
 #include "fl_pass.h"
 
+#ifdef __clang__   /* the float arithmetic as written (it must round as llvmpipe's): clang would fuse a·b + c where the target has FMA */
+#pragma STDC FP_CONTRACT OFF
+#endif
+
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>

@@ -21,6 +21,10 @@
 #include "fl_pass.h"
 #include "fl_threads.h"
 
+#ifdef __clang__   /* the float arithmetic as written (it must round as llvmpipe's): clang would fuse a·b + c where the target has FMA */
+#pragma STDC FP_CONTRACT OFF
+#endif
+
 #include <math.h>
 #include <stdatomic.h>
 #include <stdlib.h>
