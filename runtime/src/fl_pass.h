@@ -222,10 +222,9 @@ void fl_scatter_cpu(int w, int h, const float *stretch, const float *in, float *
 /* The same on the worker threads (the covered texels of each step; the same bits on any count, NULL: the caller).
  * The scatter pass runs it where fl_pass_cpu_blurs(): cheaper than llvmpipe's 12 passes. */
 void fl_scatter_cpu_threads(int w, int h, const float *stretch, const float *in, float *out, fl_threads *pool);
-/* Tests: 1 = the scatter's and the VSM blur's plain C code alone (no AVX-512 lanes, which give the
- * same bits); returns the last setting. fl_blurs_scalar: the setting. */
-int fl_scatter_set_scalar(int on);
-int fl_blurs_scalar(void);
+/* Tests: 1 = the VSM blur's plain C rows alone (fl_pass_shadow.c; its AVX-512 rows give the same
+ * bits); returns the last setting. */
+int fl_vsm_set_scalar(int on);
 /* 1: the scatter and VSM blurs run in C (read back, blurred, uploaded): the GL is llvmpipe, where
  * they cost far more as fragment passes (a GPU does them faster than a read-back), and no test
  * turned it off. fl_pass_set_cpu_blurs: tests, 0 = the GL's passes under llvmpipe too (returns

@@ -302,13 +302,17 @@ __attribute__((target("avx512f"))) static void vsm_rows_avx512(void *ctx, int b,
     }
 }
 
+static int vsm_scalar = 0;
+int fl_vsm_set_scalar(int on) { int was = vsm_scalar; vsm_scalar = on; return was; }
+
 static fl_task_fn vsm_kernel(void)
 {
     static int have = -1;
     if (have < 0) __builtin_cpu_init(), have = __builtin_cpu_supports("avx512f") ? 1 : 0;
-    return have && !fl_blurs_scalar() ? vsm_rows_avx512 : vsm_rows;
+    return have && !vsm_scalar ? vsm_rows_avx512 : vsm_rows;
 }
 #else
+int fl_vsm_set_scalar(int on) { (void)on; return 1; }
 static fl_task_fn vsm_kernel(void) { return vsm_rows; }
 #endif
 

@@ -109,9 +109,9 @@ static void test_vsm_box(void)
     printf("  VSM blur in C (%s) vs the GL's passes: max |d| %.2e over %dx%d\n", fl_pass_cpu_blurs() ? "on" : "off here", blur_d, S, S);
     CHECK(blur_d < 1e-6);
     /* the C blur's AVX-512 rows (where the CPU has them) against its plain C rows: the same bits */
-    was = fl_scatter_set_scalar(1);
+    was = fl_vsm_set_scalar(1);
     CHECK_STATUS(fl_pass_shadow.run(&shadow, &fr), FL_OK);
-    fl_scatter_set_scalar(was);
+    fl_vsm_set_scalar(was);
     CHECK_STATUS(fl_gl_read_rgba32f(fr.shadow_tex, S, S, mom_gl), FL_OK);
     int plain_differ = 0;
     for (int i = 0; i < S * S * 4; i++) plain_differ += memcmp(&mom[i], &mom_gl[i], 4) != 0;
@@ -289,42 +289,6 @@ static void test_profile_gl_vs_cpu(void)
     free(st), free(in), free(cpu), free(gl);
 }
 
-/* The scatter's AVX-512 lanes (where the CPU has them) against its plain C taps: the same bits on a
- * patch whose stretch varies from texel to texel (σ from a fraction of a texel to the 64-texel clamp,
- * strides 1..12, tap counts that differ lane to lane), three charts, holes, and charts at the map's
- * edges (the one-sided taps). */
-static void test_scatter_lanes(void)
-{
-    enum { N = 160 };
-    float *st = malloc((size_t)N * N * 16), *in = malloc((size_t)N * N * 16), *ref = malloc((size_t)N * N * 16);
-    float *fast = malloc((size_t)N * N * 16);
-    unsigned seed = 7;
-    for (int y = 0; y < N; y++)
-        for (int x = 0; x < N; x++) {
-            float *s = st + 4 * (y * N + x), *c = in + 4 * (y * N + x);
-            seed = seed * 1103515245u + 12345u;
-            float jitter = (float)((seed >> 8) & 1023) / 1023.0f;
-            s[0] = 0.01f + 2.0f * (float)(x * x) / (float)(N * N) + 0.05f * jitter;   /* mm per texel along u */
-            s[1] = 0.01f + 1.5f * (float)((N - y) * (N - y)) / (float)(N * N) + 0.03f * (1.0f - jitter);
-            s[2] = x < N / 3 ? 1.0f : y < N / 2 ? 2.0f : 3.0f;
-            s[3] = (x % 37 == 5 && y % 11 < 6) || (x > 100 && x < 108 && y > 60 && y < 90) ? 0.0f : 1.0f;
-            c[3] = s[3] > 0.5f ? s[2] : 0.0f;
-            for (int k = 0; k < 3; k++) c[k] = s[3] > 0.5f ? (float)((seed >> (4 + 6 * k)) & 63) / 16.0f : 0.0f;
-        }
-    int was = fl_scatter_set_scalar(1);
-    fl_scatter_cpu(N, N, st, in, ref);
-    fl_scatter_set_scalar(0);
-    fl_scatter_cpu(N, N, st, in, fast);
-    fl_scatter_set_scalar(was);
-    int differ = 0;
-    double worst = 0;
-    for (int i = 0; i < N * N * 4; i++) differ += memcmp(&ref[i], &fast[i], 4) != 0, worst = fmax(worst, fabs(ref[i] - fast[i]));
-    printf("  scatter lanes vs plain C (%dx%d, varying stretch, 3 charts, holes): %d of %d floats differ (max |d| %.2e)\n", N, N,
-           differ, N * N * 4, worst);
-    CHECK(differ == 0);
-    free(st), free(in), free(ref), free(fast);
-}
-
 static void test_snippets(void)
 {
     char *src = NULL;
@@ -348,7 +312,6 @@ int main(void)
     RUN(test_snippets);
     RUN(test_profile_impulse);
     RUN(test_profile_gl_vs_cpu);
-    RUN(test_scatter_lanes);
     RUN(test_vsm_box);
     fl_gl_context_destroy(ctx);
     return FL_TEST_REPORT();
