@@ -78,15 +78,17 @@ def _sample_rgb(img_rgba: np.ndarray, uv: np.ndarray, footprint=None) -> np.ndar
 
 
 def measure(img_rgba: np.ndarray, duv_uv: np.ndarray, frames_v, disp: np.ndarray, moving: np.ndarray,
-            covered: np.ndarray, footprint=None) -> dict:
+            covered: np.ndarray, footprint=None, dmax: float | None = None) -> dict:
     """Bake error of one stored map (H, W, 4) at the package vertices, in model units and
     relative to the largest displacement, over the moving vertices (`footprint`: the
-    bilinear_weights of duv_uv, the same for every map of a bake)."""
+    bilinear_weights of duv_uv, the same for every map of a bake; `dmax`: norm3(disp).max(),
+    when the caller has it)."""
     got_t = _sample_rgb(img_rgba, duv_uv, footprint)
     got = from_tangent(got_t, frames_v)
     got[~covered] = 0.0          # an uncovered vertex is not moved by the runtime
     err = norm3(got - disp)
-    dmax = float(norm3(disp).max()) if len(disp) else 0.0
+    if dmax is None:
+        dmax = float(norm3(disp).max()) if len(disp) else 0.0
     e = err[moving]
     rms = float(np.sqrt(np.mean(e ** 2))) if len(e) else 0.0
     mx = float(e.max()) if len(e) else 0.0
@@ -97,18 +99,20 @@ def measure(img_rgba: np.ndarray, duv_uv: np.ndarray, frames_v, disp: np.ndarray
 
 
 def measure_between(img_rgba: np.ndarray, duv_uv: np.ndarray, faces: np.ndarray, frames_v, disp: np.ndarray,
-                    moving: np.ndarray, footprint=None) -> dict:
+                    moving: np.ndarray, footprint=None, dmax: float | None = None, disp_t: np.ndarray | None = None) -> dict:
     """The map between vertices: at the UV centroid of every triangle with a moving corner,
     the bilinear sample of A·RGB against the mean of its corners' own tangent-space
     displacements (what linear interpolation between the vertices gives), relative to the
     shape's largest displacement. The runtime's LODs, wrinkle derivatives and skin springs
-    read the map there. `footprint`: the bilinear_weights of every face's UV centroid."""
+    read the map there. `footprint`: the bilinear_weights of every face's UV centroid;
+    `dmax`, `disp_t`: norm3(disp).max() and to_tangent(disp, frames_v), when the caller has them."""
     sel = moving[faces].any(1)
     f = faces[sel]
-    dmax = float(norm3(disp).max()) if len(disp) else 0.0
+    if dmax is None:
+        dmax = float(norm3(disp).max()) if len(disp) else 0.0
     if not len(f) or dmax <= 0:
         return {"rms": 0.0, "max": 0.0, "rel_rms": 0.0, "rel_max": 0.0, "triangles": 0}
-    want = _mean3(to_tangent(disp, frames_v)[f])
+    want = _mean3((to_tangent(disp, frames_v) if disp_t is None else disp_t)[f])
     fp = None if footprint is None else (footprint[0][sel], footprint[1][sel])
     e = norm3(_sample_rgb(img_rgba, None if fp is not None else _mean3(duv_uv[f]), fp) - want)
     rms, mx = float(np.sqrt(np.mean(e ** 2))), float(e.max())
@@ -123,6 +127,16 @@ def _region(rgba: np.ndarray) -> list[int] | None:
         nz = ((rgba.view(bits) << 1) != 0).any(2)
     else:
         nz = (rgba[:, :, 3] > 0) | (np.abs(rgba[:, :, :3]).max(2) > 0)
+    rows, cols = np.flatnonzero(nz.any(1)), np.flatnonzero(nz.any(0))
+    if not len(rows):
+        return None
+    return [int(cols[0]), int(rows[0]), int(cols[-1]), int(rows[-1])]
+
+
+def _region_alpha(rgba: np.ndarray) -> list[int] | None:
+    """_region of a _finish_map map (and of its stored copy): there RGB is set only where
+    A = 1, so the texels with A > 0 are the region (A alone read, not all four channels)."""
+    nz = rgba[:, :, 3] > 0
     rows, cols = np.flatnonzero(nz.any(1)), np.flatnonzero(nz.any(0))
     if not len(rows):
         return None
@@ -245,7 +259,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             lay = _Layout(duv, vw.start(frames, "frames"), size)
             # the membrane stays inside each chart: where packing leaves charts side by side, it
             # would pull one chart's values into its neighbour's texels (a lid's onto the iris)
-            lay.domain, lay.charts = fit_domain(lay.duv_uv_d, lay.fit_faces, size, charts=True)
+            lay.domain, lay.charts, lay.face_id = fit_domain(lay.duv_uv_d, lay.fit_faces, size, charts=True,
+                                                             face_ids=True)
             return lay
 
         def framed(lay: _Layout) -> None:
@@ -257,7 +272,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
 
         def new_fit(lay: _Layout, vertex_weight=None) -> TexelFit:
             return TexelFit(lay.duv_uv_d, size, lay.domain, labels=lay.charts, smooth=smooth, faces=lay.fit_faces,
-                            between=between, interior=INTERIOR if between > 0 else 0.0, vertex_weight=vertex_weight)
+                            between=between, interior=INTERIOR if between > 0 else 0.0, vertex_weight=vertex_weight,
+                            face_id=lay.face_id)
 
         def new_synth(lay: _Layout):
             if wrinkles != "auto":
@@ -306,13 +322,18 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                     return None
                 dv = lay.dv
                 mag_d = dnorm[dv]
-                rgba = _finish_map(lay.fit.solve(to_tangent(d[dv], lay.fr_d)), lay.fit, lay.duv_uv_d,
+                dmax = float(dnorm.max())
+                # the tangent-space displacement once: the fit's values are its deforming rows
+                # (fr_d is dfr at dv), measure_between's targets all of it
+                dt_all = to_tangent(d, lay.dfr)
+                rgba = _finish_map(lay.fit.solve(dt_all[dv]), lay.fit, lay.duv_uv_d,
                                    mag_d > max(threshold, 1e-4 * mag_d.max()), mag_d.max(), lay.fp_d)
                 stored = rgba.astype(dt)
-                err = measure(stored, lay.duv.uv, lay.dfr, d, moving, dv, lay.fp)
+                err = measure(stored, lay.duv.uv, lay.dfr, d, moving, dv, lay.fp, dmax=dmax)
                 res = {"err": err, "rel_vertex": err.pop("rel_vertex")[dv].astype(np.float32),
-                       "cen": measure_between(stored, lay.duv.uv, lay.dfaces, lay.dfr, d, moving, lay.fp_cen),
-                       "dmax": float(dnorm.max()), "region": _region(stored)}
+                       "cen": measure_between(stored, lay.duv.uv, lay.dfaces, lay.dfr, d, moving, lay.fp_cen,
+                                              dmax=dmax, disp_t=dt_all),
+                       "dmax": dmax, "region": _region_alpha(rgba)}
                 write_map(w.path(f"maps/{names[si]}.exr"), stored, precision)
                 res["wrinkles"] = lay.synth.regions(stored) if lay.synth is not None else None
                 return res
@@ -493,7 +514,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
 
 class _Layout:
     """One deformation layout and what the maps are fitted and measured with on it:
-    bake_package keeps the first while it tries a second. Set later: domain, charts (fit_domain),
+    bake_package keeps the first while it tries a second. Set later: domain, charts, face_id (fit_domain),
     fit (TexelFit), and from the frames worker fr, fnotes, dfr, rigid, fr_d, synth."""
 
     def __init__(self, duv, framing, size):
@@ -507,7 +528,7 @@ class _Layout:
         self.fp = bilinear_weights(duv.uv, size)
         self.fp_cen = bilinear_weights(_mean3(duv.uv[self.dfaces]), size)
         self.fp_d = bilinear_weights(self.duv_uv_d, size)[0]
-        self.domain = self.charts = self.fit = None
+        self.domain = self.charts = self.face_id = self.fit = None
         self.fr = self.fnotes = self.dfr = self.rigid = self.fr_d = self.synth = None
 
 

@@ -28,6 +28,32 @@ def texel_uv(x, y, size) -> np.ndarray:
     return np.stack([(np.asarray(x) + 0.5) / W, 1.0 - (np.asarray(y) + 0.5) / H], axis=-1)
 
 
+def _edge_terms(P: np.ndarray):
+    """Each face's edge terms and denominator (F, 7) from its pixel corners P (F, 3, 2), and
+    whether the denominator is usable: a candidate texel then only gathers them."""
+    a, b, cc = P[:, 0], P[:, 1], P[:, 2]
+    e0, e1 = b[:, 1] - cc[:, 1], cc[:, 0] - b[:, 0]
+    e2, e3 = cc[:, 1] - a[:, 1], a[:, 0] - cc[:, 0]
+    den = e0 * (a[:, 0] - cc[:, 0]) + e1 * (a[:, 1] - cc[:, 1])
+    okd = np.abs(den) > 1e-20
+    den = np.where(okd, den, 1.0)
+    return np.stack([e0, e1, e2, e3, cc[:, 0], cc[:, 1], den], axis=1), okd
+
+
+def _lambdas(t: np.ndarray, tx, ty):
+    """Barycentrics of texel centres (tx, ty) in the faces whose _edge_terms rows are t."""
+    dx, dy = tx - t[:, 4], ty - t[:, 5]
+    l0 = (t[:, 0] * dx + t[:, 1] * dy) / t[:, 6]
+    l1 = (t[:, 2] * dx + t[:, 3] * dy) / t[:, 6]
+    return l0, l1, 1.0 - l0 - l1
+
+
+def _barycentrics(uv, faces, size, f: np.ndarray, tx: np.ndarray, ty: np.ndarray) -> np.ndarray:
+    """(n, 3) barycentrics of texel centres (tx, ty) in faces f: _hits's numbers for those pairs."""
+    P = _to_px(np.asarray(uv, dtype=np.float64), size)[np.asarray(faces, dtype=np.int64)[f]]
+    return np.stack(_lambdas(_edge_terms(P)[0], tx, ty), axis=1)
+
+
 def _hits(uv: np.ndarray, faces: np.ndarray, size, eps: float = 1e-9):
     """Yield batches (face ids, texel x, texel y, barycentrics (n, 3)) of every texel centre
     inside (or on the edge of) a UV triangle."""
@@ -45,14 +71,7 @@ def _hits(uv: np.ndarray, faces: np.ndarray, size, eps: float = 1e-9):
     inside_img = (P[:, :, 0].max(1) >= -eps) & (P[:, :, 0].min(1) <= W - 1 + eps) & \
                  (P[:, :, 1].max(1) >= -eps) & (P[:, :, 1].min(1) <= H - 1 + eps)
     counts = np.where(inside_img, nx * ny, 0)
-    # each face's edge terms and denominator once (a candidate texel only gathers them)
-    a, b, cc = P[:, 0], P[:, 1], P[:, 2]
-    e0, e1 = b[:, 1] - cc[:, 1], cc[:, 0] - b[:, 0]
-    e2, e3 = cc[:, 1] - a[:, 1], a[:, 0] - cc[:, 0]
-    den = e0 * (a[:, 0] - cc[:, 0]) + e1 * (a[:, 1] - cc[:, 1])
-    okd = np.abs(den) > 1e-20
-    den = np.where(okd, den, 1.0)
-    terms = np.stack([e0, e1, e2, e3, cc[:, 0], cc[:, 1], den], axis=1)
+    terms, okd = _edge_terms(P)
     start, budget = 0, 4_000_000      # candidate texels per batch, to bound memory
     while start < len(faces):
         csum = np.cumsum(counts[start:])
@@ -66,11 +85,7 @@ def _hits(uv: np.ndarray, faces: np.ndarray, size, eps: float = 1e-9):
         dy_, dx_ = np.divmod(k, nx[f])
         tx = x0[f] + dx_
         ty = y0[f] + dy_
-        t = terms[f]
-        dx, dy = tx - t[:, 4], ty - t[:, 5]
-        l0 = (t[:, 0] * dx + t[:, 1] * dy) / t[:, 6]
-        l1 = (t[:, 2] * dx + t[:, 3] * dy) / t[:, 6]
-        l2 = 1.0 - l0 - l1
+        l0, l1, l2 = _lambdas(terms[f], tx, ty)
         tol = -1e-7
         hit = okd[f] & (l0 >= tol) & (l1 >= tol) & (l2 >= tol)
         yield f[hit], tx[hit], ty[hit], np.stack([l0[hit], l1[hit], l2[hit]], axis=1)
@@ -251,11 +266,14 @@ class TexelFit:
     that no vertex footprint touches (weight `interior`: those texels are free, so the
     linear interpolation costs no vertex accuracy; without it a membrane between point
     constraints sags like a tent, 45% off at an iris fan's centroid). The domain must then
-    hold the centroids' footprints (`fit_domain`). Factorised once; `solve` per map."""
+    hold the centroids' footprints (`fit_domain`). `face_id`: rasterize(uv, faces)'s face ids
+    (fit_domain(..., face_ids=True) has them: the interior rows then need no second raster).
+    Factorised once; `solve` per map."""
 
     def __init__(self, uv: np.ndarray, size, domain: np.ndarray, labels: np.ndarray | None = None,
                  smooth: float = 1e-3, ridge: float = 1e-9, vertex_weight: np.ndarray | None = None,
-                 faces: np.ndarray | None = None, between: float = 0.0, interior: float = 0.0):
+                 faces: np.ndarray | None = None, between: float = 0.0, interior: float = 0.0,
+                 face_id: np.ndarray | None = None):
         W, H = size
         self.size = (W, H)
         self.domain = np.asarray(domain, bool)
@@ -306,8 +324,10 @@ class TexelFit:
                 M = M + between ** 2 * (Ac.T @ Ac)
                 G = G + between ** 2 * (Ac.T @ third)
             if interior > 0:
-                free = self.domain.ravel() & ~footprint_mask(uv, size).ravel()
-                R = _interior_rows(uv, faces, size, free, col)
+                touched = np.zeros(W * H, bool)           # footprint_mask(uv, size), from A's footprints
+                touched[ids.ravel()] = True
+                free = self.domain.ravel() & ~touched
+                R = _interior_rows(uv, faces, size, free, col, face_id)
                 sel = np.asarray(R.sum(1)).ravel() > 0
                 M = M + interior * sp.diags(sel.astype(np.float64))
                 G = G + interior * R
@@ -332,6 +352,7 @@ class TexelFit:
         order = np.concatenate(blocks) if blocks else np.zeros(0, np.int64)
         self._G = G[order]
         self._ids = dom_ids[order]
+        self._flat = {}
 
     def solve(self, values: np.ndarray) -> np.ndarray:
         """values (N, C) at the fit's UVs -> img (H, W, C), zero outside the domain."""
@@ -346,9 +367,12 @@ class TexelFit:
             b = rhs[at]
             if b.any():
                 chol.solve(b, x[at])          # b and x[at]: C-contiguous row slices
-        out = np.zeros((H * W, values.shape[1]))
-        out[self._ids] = x
-        out = out.reshape(H, W, -1)
+        C = values.shape[1]
+        if C not in self._flat:       # each unknown's C channels in the flat map, once per fit
+            self._flat[C] = (self._ids[:, None] * C + np.arange(C)).ravel()
+        out = np.zeros(H * W * C)
+        out[self._flat[C]] = x.ravel()      # one flat scatter: ~2.5x faster than by rows
+        out = out.reshape(H, W, C)
         return out[:, :, 0] if squeeze else out
 
 
@@ -385,24 +409,34 @@ def _fit_blocks(M: sp.csr_matrix, least: int) -> list[np.ndarray]:
     return np.split(order, np.cumsum(np.bincount(of))[:-1])
 
 
-def _interior_rows(uv, faces, size, free: np.ndarray, col: np.ndarray) -> sp.csr_matrix:
+def _interior_rows(uv, faces, size, free: np.ndarray, col: np.ndarray, face_id: np.ndarray | None = None) -> sp.csr_matrix:
     """(domain texels, vertices) barycentric interpolation at the centres of the `free`
-    texels that a triangle covers (one triangle per texel, the last, as rasterize)."""
+    texels that a triangle covers (one triangle per texel, the last, as rasterize).
+    `face_id`: rasterize's face ids of these triangles, when the caller has them: the
+    barycentrics are then worked out at the free texels alone (_barycentrics: the same numbers)."""
     W, H = size
-    tl, fl, bl = [], [], []
-    for f, tx, ty, lam in _hits(uv, faces, size):
-        t = ty * W + tx
-        ok = free[t]
-        tl.append(t[ok])
-        fl.append(f[ok])
-        bl.append(lam[ok])
     m = int((col >= 0).sum())
-    if not tl or not sum(len(t) for t in tl):
+    if face_id is not None:
+        fid = np.asarray(face_id).ravel()
+        t = np.flatnonzero(free & (fid >= 0))
+        f = fid[t]
+        b = _barycentrics(uv, faces, size, f, t % W, t // W)
+    else:
+        tl, fl, bl = [], [], []
+        for f, tx, ty, lam in _hits(uv, faces, size):
+            t = ty * W + tx
+            ok = free[t]
+            tl.append(t[ok])
+            fl.append(f[ok])
+            bl.append(lam[ok])
+        if not tl or not sum(len(t) for t in tl):
+            return sp.csr_matrix((m, len(uv)))
+        t, f, b = np.concatenate(tl), np.concatenate(fl), np.concatenate(bl)
+        _, last = np.unique(t[::-1], return_index=True)
+        k = len(t) - 1 - last
+        t, f, b = t[k], f[k], b[k]
+    if not len(t):
         return sp.csr_matrix((m, len(uv)))
-    t, f, b = np.concatenate(tl), np.concatenate(fl), np.concatenate(bl)
-    _, last = np.unique(t[::-1], return_index=True)
-    k = len(t) - 1 - last
-    t, f, b = t[k], f[k], b[k]
     return sp.csr_matrix((b.ravel(), (np.repeat(col[t], 3), faces[f].ravel())), shape=(m, len(uv)))
 
 
@@ -424,13 +458,14 @@ def edge_points(uv: np.ndarray, faces: np.ndarray, size, step: float = 0.25) -> 
     return uv[a[e]] * (1 - t) + uv[b[e]] * t, tri[e]
 
 
-def fit_domain(uv: np.ndarray, faces: np.ndarray, size, charts: bool = False):
+def fit_domain(uv: np.ndarray, faces: np.ndarray, size, charts: bool = False, face_ids: bool = False):
     """(H, W) bool: the texels a fit over these triangles can use: texel centres inside a UV
     triangle, and the bilinear footprints of the vertices, of the triangles' centroids and of
     points along their edges.
     With `charts`, also (H, W) int: the UV chart (connected triangles) each of those texels
     belongs to, for TexelFit's `labels` (-1 outside; a vertex's footprint wins over a
-    centroid's, a centroid's over a triangle's inside)."""
+    centroid's, a centroid's over a triangle's inside). With `face_ids`, also rasterize's
+    (H, W) face ids (for TexelFit's `face_id`)."""
     faces = np.asarray(faces, dtype=np.int64)
     _, tri, fid = rasterize(uv, faces, np.zeros((len(uv), 1)), size)
     # each point set's footprints once: the domain and the labels both need them
@@ -450,7 +485,7 @@ def fit_domain(uv: np.ndarray, faces: np.ndarray, size, charts: bool = False):
     along &= ~flat
     flat |= along
     if not charts:
-        return dom
+        return (dom, fid) if face_ids else dom
     from .uv.deform_atlas import chart_ids      # (deform_atlas imports this module)
 
     lab_v = chart_ids(faces, len(uv))
@@ -463,7 +498,7 @@ def fit_domain(uv: np.ndarray, faces: np.ndarray, size, charts: bool = False):
         lab[inside] = lab_v[faces[fid.ravel()[inside], 0]]
         lab[cids] = np.repeat(lab_v[faces[:, 0]], 4)
     lab[vids] = np.repeat(lab_v, 4)
-    return dom, lab.reshape(size[1], size[0])
+    return (dom, lab.reshape(size[1], size[0])) + ((fid,) if face_ids else ())
 
 
 def fit_texels(uv: np.ndarray, values: np.ndarray, size, domain: np.ndarray | None = None,

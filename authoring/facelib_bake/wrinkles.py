@@ -99,11 +99,15 @@ def _diff_at(a: np.ndarray, idx: np.ndarray, nb) -> np.ndarray:
     return np.where(mp & mm, (p - m) * 0.5, np.where(mp, p - x, np.where(mm, x - m, 0.0)))
 
 
-def _strain_at(rgba: np.ndarray, spacing: float):
-    """_strain_terms' (e_uu, e_uv, e_vv) at the texels with A > 0 only, and their flat indices."""
+def _strain_at(rgba: np.ndarray, spacing: float, skip: np.ndarray | None = None):
+    """_strain_terms' (e_uu, e_uv, e_vv) at the texels with A > 0 only, and their flat indices.
+    `skip` (H, W) bool: texels taken as A = 0. Any float dtype: the products are formed in
+    float64 (a float16 map's values are exact there), only R, G and A are read."""
     H, W = rgba.shape[:2]
     flat = rgba.reshape(H * W, 4)
-    alpha = flat[:, 3]
+    alpha = flat[:, 3].astype(np.float64)
+    if skip is not None:
+        alpha[np.asarray(skip).ravel()] = 0.0
     mask = alpha > 0
     idx = np.flatnonzero(mask)
     dT, dB = flat[:, 0] * alpha, flat[:, 1] * alpha
@@ -121,20 +125,28 @@ def _regions(weight: np.ndarray, direction: np.ndarray):
     """Connected regions where weight > 0: (bounding box (slice, slice), the region's mask in
     it, unit main direction in (u, v), mean weight). Each region is worked on its own box:
     a full-map mask per region cost O(regions × texels) time and memory (ICT: ~2,700 regions)."""
+    at = np.flatnonzero(weight.ravel() > 0)
+    return _regions_at(weight.shape, at, weight.ravel()[at], *direction.reshape(-1, 2)[at].T)
+
+
+def _regions_at(shape, at: np.ndarray, w: np.ndarray, du: np.ndarray, dv: np.ndarray):
+    """_regions of the map `shape` whose weight is w > 0 at the ascending flat texels `at` (0
+    elsewhere), direction (du, dv) there: the same regions, sums in the same order, without
+    full-map weight and direction arrays."""
     from scipy import ndimage
 
-    lab, n = ndimage.label(weight > 0)
+    inside = np.zeros(shape[0] * shape[1], bool)
+    inside[at] = True
+    lab, n = ndimage.label(inside.reshape(shape))
     flat = lab.ravel()
-    sizes = np.bincount(flat, minlength=n + 1)             # small regions skipped before any work
+    r = flat[at]                                           # every texel of `at` is labelled
+    sizes = np.bincount(r, minlength=n + 1)                # small regions skipped before any work
     keep = np.flatnonzero(sizes >= MIN_TEXELS)
     keep = keep[keep > 0]
     if not len(keep):
         return []
     # each region's weight sum and direction tensor Σ w·d·dᵀ (sign-free mean of the directions)
     # summed per label over the map at once, not gathered region by region
-    at = np.flatnonzero(flat)
-    r, w = flat[at], weight.ravel()[at]
-    du, dv = direction.reshape(-1, 2)[at].T
     wu = w * du
     t = np.empty((len(keep), 2, 2))
     t[:, 0, 0] = np.bincount(r, wu * du, minlength=n + 1)[keep]
@@ -227,25 +239,20 @@ class WrinkleSynth:
         the same numbers as _strain_terms over the whole map, a third of the work), its
         eigenvalues in closed form (np.linalg.eigh's answers, ~10× faster) and its direction
         only where a region can be (the strain passes MIN_STRAIN)."""
-        H, W = rgba.shape[:2]
-        rgba = rgba.astype(np.float64)
-        if self.skip is not None:
-            rgba[self.skip, 3] = 0.0
-        a, b, c, idx = _strain_at(rgba, self.spacing)
+        shape = rgba.shape[:2]
+        a, b, c, idx = _strain_at(rgba, self.spacing, self.skip)
         mean, r = 0.5 * (a + c), np.hypot(0.5 * (a - c), b)
         lo, hi = mean - r, mean + r                      # ascending
         comp_m = np.where(-lo > MIN_STRAIN, -lo, 0.0)
         stre_m = np.where(hi > MIN_STRAIN, hi, 0.0)
-        at = (comp_m > 0) | (stre_m > 0)
+        at = np.flatnonzero((comp_m > 0) | (stre_m > 0))
         th = 0.5 * np.arctan2(2.0 * b[at], a[at] - c[at])          # the larger value's direction
         cs, sn = np.cos(th), np.sin(th)
-        comp, stre = np.zeros(H * W), np.zeros(H * W)
-        comp[idx], stre[idx] = comp_m, stre_m
-        vcomp, vstre = np.zeros((H * W, 2)), np.zeros((H * W, 2))
-        vcomp[idx[at]] = np.stack([-sn, cs], axis=1)     # the smaller value's (a vector's sign is free)
-        vstre[idx[at]] = np.stack([cs, sn], axis=1)      # the larger value's
-        return (rgba.shape[:2], _regions(comp.reshape(H, W), vcomp.reshape(H, W, 2)),
-                _regions(stre.reshape(H, W), vstre.reshape(H, W, 2)))
+        # the regions from the texels that pass MIN_STRAIN (their flat ids ascending, as idx)
+        cm, sm = comp_m[at] > 0, stre_m[at] > 0
+        return (shape,
+                _regions_at(shape, idx[at[cm]], comp_m[at[cm]], -sn[cm], cs[cm]),   # the smaller value's direction (a vector's sign is free)
+                _regions_at(shape, idx[at[sm]], stre_m[at[sm]], cs[sm], sn[sm]))    # the larger value's
 
     def add_regions(self, regions) -> None:
         self.shape = regions[0]

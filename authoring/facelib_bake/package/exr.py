@@ -23,8 +23,11 @@ def write_map(path: str | os.PathLike, rgba: np.ndarray, precision: str = "half"
         raise ValueError(f"write_map: expected (H, W, 4), got {rgba.shape}")
     if not np.isfinite(rgba).all():
         raise FaceLibError(f"{path}: map holds NaN or Inf", "bake.nonfinite")
-    data = np.ascontiguousarray(rgba.astype(DTYPES[precision]))
-    if precision == "half" and not np.isfinite(data).all():
+    if rgba.dtype == DTYPES[precision]:      # stored already (the bake's maps): no copy, checked above
+        data = np.ascontiguousarray(rgba)
+    else:
+        data = np.ascontiguousarray(rgba.astype(DTYPES[precision]))
+    if precision == "half" and rgba.dtype != DTYPES[precision] and not np.isfinite(data).all():
         raise FaceLibError(f"{path}: values exceed the half range (max 65504); use --precision float",
                            "bake.half_overflow")
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}

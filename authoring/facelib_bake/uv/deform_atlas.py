@@ -439,8 +439,11 @@ def _slit_gaps(ids, local, uv, disp: np.ndarray, peak: np.ndarray, k: float) -> 
     near = a
     for _ in range(SLIT_RINGS - 1):
         near = ((near @ a) > 0).astype(np.float32)
-    near = near.tocoo()
-    p = p[~np.isin(p[:, 0].astype(np.int64) * n + p[:, 1], near.row.astype(np.int64) * n + near.col)]
+    # the pairs that are not within SLIT_RINGS edges: near's entries looked up per pair (a
+    # binary search in the pair's row), not a set test against all of near's entries
+    near = near.tocsr()
+    near.sort_indices()
+    p = p[np.asarray(near[p[:, 0], p[:, 1]]).ravel() == 0]
     dd = np.zeros(len(p))
     for s0 in range(0, len(p), 8192):
         q = ids[p[s0:s0 + 8192]]
@@ -485,13 +488,19 @@ def motion_activity(mesh, disp: np.ndarray | None) -> np.ndarray | None:
     rigid = np.array([kind_of(p) in RIGID_KINDS for p in mesh.parts] + [False])[mesh.vertex_part()]
     ang[rigid[e[:, 0]] & rigid[e[:, 1]]] = 0.0
     act = np.zeros(len(e))
+    e0, e1 = e[:, 0], e[:, 1]
     for d in disp:
         mag = norm3(d)
         peak = float(mag.max())
         if peak <= 1e-12:
             continue
-        a = (norm3(d[e[:, 0]] - d[e[:, 1]]) + 0.5 * (mag[e[:, 0]] + mag[e[:, 1]]) * ang) / peak
-        np.maximum(act, a, out=act)
+        # an edge whose two ends this shape leaves still scores exactly 0: only the others
+        # are worked out (most shapes move a small part of the head)
+        mv = (d != 0).any(1)
+        s = np.flatnonzero(mv[e0] | mv[e1])
+        a0, a1 = e0[s], e1[s]
+        a = (norm3(d[a0] - d[a1]) + 0.5 * (mag[a0] + mag[a1]) * ang[s]) / peak
+        act[s] = np.maximum(act[s], a)
     out = np.zeros(mesh.n_vertices)
     np.maximum.at(out, e[:, 0], act)
     np.maximum.at(out, e[:, 1], act)
