@@ -377,7 +377,9 @@ class _ObjTargets:
         P = self.positions(path) if positions is None else positions
         if P is None or not self.ok:
             return None
-        return P[self.index] - self.neutral
+        d = np.take(P, self.index, axis=0)           # one new array per target, subtracted in place
+        np.subtract(d, self.neutral, out=d)
+        return d
 
 
 def _glb_morph_targets(path: Path, mesh) -> list:
