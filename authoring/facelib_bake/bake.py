@@ -267,7 +267,6 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             """The frames from their worker; the wrinkle synthesis and the per-map inputs on them."""
             lay.fr, lay.fnotes, dfr, lay.rigid = lay.framing.result()
             lay.dfr = lay.fr if dfr is None else dfr
-            lay.fr_d = tuple(a[lay.dv] for a in lay.dfr)
             lay.synth = new_synth(lay)
 
         def new_fit(lay: _Layout, vertex_weight=None) -> TexelFit:
@@ -323,8 +322,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
                 dv = lay.dv
                 mag_d = dnorm[dv]
                 dmax = float(dnorm.max())
-                # the tangent-space displacement once: the fit's values are its deforming rows
-                # (fr_d is dfr at dv), measure_between's targets all of it
+                # the tangent-space displacement once: the fit's values are its deforming rows,
+                # measure_between's targets all of it
                 dt_all = to_tangent(d, lay.dfr)
                 rgba = _finish_map(lay.fit.solve(dt_all[dv]), lay.fit, lay.duv_uv_d,
                                    mag_d > max(threshold, 1e-4 * mag_d.max()), mag_d.max(), lay.fp_d)
@@ -515,7 +514,7 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
 class _Layout:
     """One deformation layout and what the maps are fitted and measured with on it:
     bake_package keeps the first while it tries a second. Set later: domain, charts, face_id (fit_domain),
-    fit (TexelFit), and from the frames worker fr, fnotes, dfr, rigid, fr_d, synth."""
+    fit (TexelFit), and from the frames worker fr, fnotes, dfr, rigid, synth."""
 
     def __init__(self, duv, framing, size):
         self.duv, self.framing = duv, framing
@@ -527,9 +526,9 @@ class _Layout:
         # the bilinear footprints every map is finished and measured with (measure, measure_between)
         self.fp = bilinear_weights(duv.uv, size)
         self.fp_cen = bilinear_weights(_mean3(duv.uv[self.dfaces]), size)
-        self.fp_d = bilinear_weights(self.duv_uv_d, size)[0]
+        self.fp_d = self.fp[0][dv]              # bilinear_weights(duv_uv_d)[0]: its rows, the same ids
         self.domain = self.charts = self.face_id = self.fit = None
-        self.fr = self.fnotes = self.dfr = self.rigid = self.fr_d = self.synth = None
+        self.fr = self.fnotes = self.dfr = self.rigid = self.synth = None
 
 
 def _median_rel_max(results) -> float:
