@@ -241,6 +241,8 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
         t0 = time.perf_counter()
         ftask = bar.add_task("frames + deformation UVs", total=2)
 
+        wr = {}        # the first layout's mm per unit: a second layout's wrinkles keep its scale
+
         def lay_out(need=None) -> _Layout:
             """The deformation UVs, the fit's domain over them and, in a worker beside the texel
             fit (the fit needs only the atlas: on two cores the fit and the validation worker would
@@ -251,10 +253,17 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
             def frames():
                 """The shading frames and what the maps hold (displacement_frames; None where they
                 are the shading frames: _write_geometry tells them apart by identity, which the
-                trip back from a worker would not keep)."""
+                trip back from a worker would not keep); the wrinkle synthesis on them (new_synth:
+                here, off the fit's path)."""
                 fr, fnotes = deformation_frames(mesh, duv, frame_uv, smooth_normal_iters, smooth_frame_iters)
                 dfr, rigid = displacement_frames(mesh, duv, fr, frame_uv, rigid=rigid_v)
-                return fr, fnotes, (None if dfr is fr else dfr), rigid
+                synth = None
+                if wrinkles == "auto":
+                    from .wrinkles import mm_per_unit
+                    mpu_ = wr["mpu"] if "mpu" in wr else mm_per_unit(units, float(np.ptp(mesh.positions[duv.vmap],
+                                                                                          axis=0).max()))[0]
+                    synth = new_synth(duv, rigid, mpu_)
+                return fr, fnotes, (None if dfr is fr else dfr), rigid, synth
 
             lay = _Layout(duv, vw.start(frames, "frames"), size)
             # the membrane stays inside each chart: where packing leaves charts side by side, it
@@ -265,23 +274,21 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
 
         def framed(lay: _Layout) -> None:
             """The frames from their worker; the wrinkle synthesis and the per-map inputs on them."""
-            lay.fr, lay.fnotes, dfr, lay.rigid = lay.framing.result()
+            lay.fr, lay.fnotes, dfr, lay.rigid, lay.synth = lay.framing.result()
             lay.dfr = lay.fr if dfr is None else dfr
-            lay.synth = new_synth(lay)
 
         def new_fit(lay: _Layout, vertex_weight=None) -> TexelFit:
             return TexelFit(lay.duv_uv_d, size, lay.domain, labels=lay.charts, smooth=smooth, faces=lay.fit_faces,
                             between=between, interior=INTERIOR if between > 0 else 0.0, vertex_weight=vertex_weight,
                             face_id=lay.face_id)
 
-        def new_synth(lay: _Layout):
-            if wrinkles != "auto":
-                return None
+        def new_synth(duv, rigid, mpu_):
+            from .wrinkles import WrinkleSynth, texel_spacing
+
             # no wrinkles on the rigid parts (their maps hold a rigid motion in the model axes)
-            duv, rigid = lay.duv, lay.rigid
             rf = duv.faces[rigid[duv.faces].all(1)]
             rigid_tex = fit_domain(duv.uv[rigid], (np.cumsum(rigid) - 1)[rf], size) if rigid.any() else None
-            return WrinkleSynth(texel_spacing(mesh.positions[lay.vm], duv.faces, duv.uv, size), mpu, skip=rigid_tex)
+            return WrinkleSynth(texel_spacing(mesh.positions[duv.vmap], duv.faces, duv.uv, size), mpu_, skip=rigid_tex)
 
         lay = lay_out()
         bar.advance(ftask)
@@ -292,8 +299,9 @@ def bake_package(mesh, sources, out, map_size=512, precision: str = "half", name
         bar.advance(task)
         timings["factorise"] = time.perf_counter() - t0
         if wrinkles == "auto":
-            from .wrinkles import WrinkleSynth, mm_per_unit, texel_spacing
+            from .wrinkles import mm_per_unit
             mpu, note = mm_per_unit(units, float(np.ptp(mesh.positions[lay.vm], axis=0).max()))
+            wr["mpu"] = mpu
         framed(lay)
         notes.extend(lay.fnotes)
         if lay.rigid.any():
