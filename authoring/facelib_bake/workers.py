@@ -149,18 +149,26 @@ class Workers:
         return Task(self, fn, name)
 
     def map(self, fn, items, name: str = "map"):
-        """Yield (index, fn(item)) for every item, in the order they finish; the items are
-        dealt round-robin to the processes (each child does every n-th)."""
+        """Yield (index, fn(item)) for every item, in the order they finish; each child takes
+        the next item not yet taken when it is done with its last (a shared counter), so the
+        children finish together however the items' costs vary (dealt round-robin, the ICT
+        maps left one core idle ~0.9 s at the end)."""
         items = list(items)
         if self.n <= 1 or len(items) <= 1:
             for i, it in enumerate(items):
                 yield i, fn(it)
             return
         k = min(self.n, len(items))
+        taken = self._ctx.Value("l", 0)       # the next item's index, shared by the forked children
 
         def share(r):
             def run(send):
-                for i in range(r, len(items), k):
+                while True:
+                    with taken.get_lock():
+                        i = taken.value
+                        taken.value = i + 1
+                    if i >= len(items):
+                        return
                     send((i, fn(items[i])))
             return run
 
