@@ -172,3 +172,26 @@ def test_shortcuts_give_the_same_bits():
         l0 = ((b[:, 1] - c[:, 1]) * (tx - c[:, 0]) + (c[:, 0] - b[:, 0]) * (ty - c[:, 1])) / den
         l1 = ((c[:, 1] - a[:, 1]) * (tx - c[:, 0]) + (a[:, 0] - c[:, 0]) * (ty - c[:, 1])) / den
         assert np.array_equal(lam, np.stack([l0, l1, 1.0 - l0 - l1], axis=1))
+
+
+def test_a_target_cut_short_is_named_with_its_vertex_count(demo_face_dir, tmp_path):
+    import pytest
+
+    from facelib_bake.errors import FaceLibError
+
+    neutral = demo_face_dir / "neutral.obj"
+    mesh = load_mesh(neutral)
+    lines = neutral.read_bytes().splitlines(keepends=True)
+    n_v = sum(ln.startswith(b"v ") for ln in lines)
+    keep, k = [], 0
+    for ln in lines:                        # the last 10 vertices cut off, the faces kept
+        if ln.startswith(b"v "):
+            k += 1
+            if k > n_v - 10:
+                continue
+        keep.append(ln)
+    cut = tmp_path / "jawOpen.obj"
+    cut.write_bytes(b"".join(keep))
+    with pytest.raises(FaceLibError) as e:
+        load_target(cut, mesh)
+    assert e.value.code == "target.topology" and f"{n_v - 10} `v` lines" in str(e.value), str(e.value)

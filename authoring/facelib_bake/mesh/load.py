@@ -321,7 +321,19 @@ def obj_positions(path: str | os.PathLike) -> np.ndarray:
 
 def load_target(path: str | os.PathLike, neutral: FaceMesh) -> FaceMesh:
     """Load a blend-shape target and check it has the neutral's topology."""
-    t = load_mesh(path, uv_convention=neutral.uv_convention)
+    try:
+        t = load_mesh(path, uv_convention=neutral.uv_convention)
+    except FaceLibError as e:
+        if isinstance(e.__cause__, IndexError) and Path(path).suffix.lower() == ".obj":
+            # trimesh's own words for faces that name vertices the file lacks: a target with
+            # vertices cut off (a truncated export) is the usual cause, so say that
+            with open(path, "rb") as f:
+                n_v = sum(1 for ln in f if ln.startswith(b"v "))
+            raise FaceLibError(
+                f"{path}: its faces name vertices it does not have ({n_v} `v` lines; {e.__cause__}): "
+                "a blend-shape target must hold every vertex of the neutral (a truncated export?)",
+                "target.topology") from e
+        raise
     if t.faces.shape != neutral.faces.shape or not np.array_equal(t.faces, neutral.faces):
         raise FaceLibError(
             f"{path}: topology differs from the neutral ({len(t.positions)} vertices / {len(t.faces)} faces "
