@@ -193,7 +193,15 @@ int fl_raster_set_scalar(int on);   /* tests: 1 = the plain C rows only (no SIMD
 /* Tests: 0 = the GL draws the visibility buffer under llvmpipe too (as before fl_visible_raster.c), 1 = the
  * default; returns how many buffers the CPU drew since the last call. */
 int fl_visible_set_cpu_raster(int on);
+/* The shadow pass's face (fl_pass_shadow.c): every triangle of the face's index range under the
+ * light's mvp into a size² buffer, as its GL draw into a DEPTH24 target would give (*drawn = 0: the
+ * GL must draw it); fl_raster_moments then writes vsm_depth.frag's RG moments of the raster's box
+ * (fl_raster_box), its rows side by side, as llvmpipe's draw gives them bit for bit. */
+fl_status fl_raster_depths(fl_raster **r, const fl_frame *fr, const float mvp[16], const uint32_t *indices, int size, int *drawn);
+void fl_raster_moments(const fl_raster *r, const uint32_t *indices, fl_threads *pool, float *out);
 void fl_raster_free(fl_raster **r);
+/* tests: 0 = the shadow pass's face drawn by the GL under llvmpipe too; returns the CPU's face draws since the last call */
+int fl_shadow_set_cpu_raster(int on);
 size_t fl_raster_bytes(const fl_raster *r);   /* its arrays' system memory */
 
 /* fl_render.c: the list. */

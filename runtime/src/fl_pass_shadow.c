@@ -4,7 +4,8 @@
  * reads them with the Chebyshev bound and light-bleeding reduction (fl_vsm_visibility here
  * is the CPU reference). The face shadows itself: nose on cheek, brow on eyelid; the parts
  * (eyes, teeth, tongue, mouth cavity) are drawn into it too, so the mouth's roof and lips
- * darken the teeth and tongue inside. */
+ * darken the teeth and tongue inside. Under llvmpipe, with the face displaced on the CPU, the
+ * face's part of the map comes from the CPU raster (cpu_face below); the parts stay the GL's. */
 #include "fl_pass.h"
 #include "fl_threads.h"
 
@@ -31,6 +32,14 @@ typedef struct shadow_state {
     /* the CPU path's blur: the moments read back, after the horizontal step, after the vertical */
     float *cpu_buf;
     size_t cpu_room;   /* floats */
+    /* the face's depths and moments on the CPU (llvmpipe): its raster, the draw order per LOD, the
+     * moments of the raster's box; the map's depth as a texture (the raster's layout) and its FBO */
+    fl_raster *raster;
+    size_t raster_bytes;
+    uint32_t *indices[FL_MAX_LODS], index_n[FL_MAX_LODS];
+    float *mom;
+    size_t mom_room;   /* floats */
+    GLuint depth_tex, fbo_cpu;
 } shadow_state;
 
 float fl_vsm_visibility(float m1, float m2, float t, float min_variance, float bleed)
@@ -118,6 +127,9 @@ static void release(fl_pass *p)
 {
     shadow_state *s = p->state;
     s->kept = 0;
+    if (s->fbo_cpu) flgl.DeleteFramebuffers(1, &s->fbo_cpu);
+    if (s->depth_tex) flgl.DeleteTextures(1, &s->depth_tex), p->gpu_bytes -= (size_t)s->size * (size_t)s->size * 4;
+    s->fbo_cpu = s->depth_tex = 0;
     GLuint f[3] = {s->fbo_draw, s->fbo_tmp, s->fbo_back};
     flgl.DeleteFramebuffers(3, f);
     if (s->depth_rb) flgl.DeleteRenderbuffers(1, &s->depth_rb);
@@ -392,6 +404,91 @@ static void keep(fl_pass *p, const fl_frame *fr)
     s->kept_count = fr->index_count, s->kept_ranges = fr->ranges, s->kept_part_count = np, s->kept = 1;
 }
 
+/* ---- the face drawn on the CPU (llvmpipe) ----------------------------------------------------
+ * llvmpipe's draw of the face into the map is ~60 ms of process CPU per live frame at ICT Medium,
+ * 1024²; fl_raster_depths gives the same depth buffer and fl_raster_moments the same moments, bit
+ * for bit (test_passes, test_golden compare them). Both are uploaded into the map and its depth,
+ * and the GL draws the parts on top, against those depths, as before. */
+static int cpu_raster = 1, cpu_drawn;
+int fl_shadow_set_cpu_raster(int on)
+{
+    int n = cpu_drawn;
+    cpu_raster = on, cpu_drawn = 0;
+    return n;
+}
+
+/* *done = 1: the face is in the map (fbo_cpu bound, cleared, the face's texels uploaded); 0: the GL draws it */
+static fl_status cpu_face(fl_pass *p, fl_frame *fr, int *done)
+{
+    shadow_state *s = p->state;
+    *done = 0;
+    if (!cpu_raster || !fl_pass_cpu_blurs() || !fr->cpu_displaced || !fr->displaced_px || !fr->ibo || fr->lod < 0 ||
+        fr->lod >= FL_MAX_LODS || s->size > 16384)
+        return FL_OK;   /* (the raster's boxes are 16-bit) */
+    uint32_t n = fr->first_index + fr->index_count, **idx = &s->indices[fr->lod];
+    if (s->index_n[fr->lod] != n) {   /* the draw order: the IBO, read once per LOD */
+        uint32_t *q = realloc(*idx, (size_t)n * 4 + 4);
+        if (!q) return fl_fail(FL_E_NOMEM, "shadow pass: out of memory (indices)");
+        p->cpu_bytes += ((size_t)n - s->index_n[fr->lod]) * 4;
+        *idx = q, s->index_n[fr->lod] = n;
+        flgl.BindBuffer(GL_ARRAY_BUFFER, fr->ibo);
+        flgl.GetBufferSubData(GL_ARRAY_BUFFER, 0, (GLsizeiptr)n * 4, q);
+        flgl.BindBuffer(GL_ARRAY_BUFFER, 0);
+        fl_status st = fl_gl_check("shadow pass: indices");
+        if (st) return st;
+    }
+    int drawn = 0, box[4];
+    fl_status st = fl_raster_depths(&s->raster, fr, fr->light_vp, *idx, s->size, &drawn);
+    size_t rb = fl_raster_bytes(s->raster);
+    p->cpu_bytes += rb - s->raster_bytes, s->raster_bytes = rb;
+    if (st || !drawn) return st;   /* (a vertex outside the light's volume: the GL draws it) */
+    if (!s->depth_tex) {   /* the map's depth as a texture the raster's depths upload into (24-bit, as the GL's) */
+        st = fl_gl_texture_2d(GL_DEPTH24_STENCIL8, s->size, s->size, GL_DEPTH_STENCIL, GL_UNSIGNED_INT_24_8, NULL, 0, &s->depth_tex);
+        if (st) return st;
+        p->gpu_bytes += (size_t)s->size * (size_t)s->size * 4;
+        st = fl_pass_fbo(&s->moments, 1, s->size, s->size, NULL, &s->fbo_cpu);
+        if (!st) {
+            flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo_cpu);
+            flgl.FramebufferTexture2D(GL_FRAMEBUFFER, GL_DEPTH_STENCIL_ATTACHMENT, GL_TEXTURE_2D, s->depth_tex, 0);
+            GLenum c = flgl.CheckFramebufferStatus(GL_FRAMEBUFFER);
+            flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
+            if (c != GL_FRAMEBUFFER_COMPLETE) st = fl_fail(FL_E_GL, "shadow pass: depth framebuffer incomplete (0x%04x)", c);
+        }
+        if (st) return st;
+    }
+    fl_raster_box(s->raster, box);
+    const int bw = box[2] - box[0] + 1, bh = box[3] - box[1] + 1;
+    if (bw > 0 && bh > 0) {
+        size_t need = 2 * (size_t)bw * (size_t)bh;
+        if (need > s->mom_room) {
+            float *q = realloc(s->mom, need * sizeof(float));
+            if (!q) return fl_fail(FL_E_NOMEM, "shadow pass: out of memory (%zu floats of moments)", need);
+            p->cpu_bytes += (need - s->mom_room) * sizeof(float);
+            s->mom = q, s->mom_room = need;
+        }
+        fl_raster_moments(s->raster, *idx, fr->pool, s->mom);
+    }
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo_cpu);
+    flgl.Viewport(0, 0, s->size, s->size);
+    flgl.ClearColor(1.0f, 1.0f, 0.0f, 0.0f);   /* as the GL draw's */
+    flgl.ClearDepth(1.0);
+    flgl.Clear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT | GL_STENCIL_BUFFER_BIT);
+    if (bw > 0 && bh > 0) {
+        flgl.PixelStorei(GL_UNPACK_ALIGNMENT, 4);
+        flgl.BindTexture(GL_TEXTURE_2D, s->moments);
+        flgl.TexSubImage2D(GL_TEXTURE_2D, 0, box[0], box[1], bw, bh, GL_RG, GL_FLOAT, s->mom);
+        flgl.PixelStorei(GL_UNPACK_ROW_LENGTH, s->size);
+        flgl.BindTexture(GL_TEXTURE_2D, s->depth_tex);
+        flgl.TexSubImage2D(GL_TEXTURE_2D, 0, box[0], box[1], bw, bh, GL_DEPTH_STENCIL, GL_UNSIGNED_INT_24_8,   /* (stencil unused) */
+                           fl_raster_depth_px(s->raster) + (size_t)box[1] * (size_t)s->size + (size_t)box[0]);
+        flgl.PixelStorei(GL_UNPACK_ROW_LENGTH, 0);
+        flgl.BindTexture(GL_TEXTURE_2D, 0);
+    }
+    st = fl_gl_check("shadow pass: CPU face");
+    if (!st) *done = 1, cpu_drawn++;
+    return st;
+}
+
 static fl_status shadow_run(fl_pass *p, fl_frame *fr)
 {
     shadow_state *s = p->state;
@@ -412,15 +509,19 @@ static fl_status shadow_run(fl_pass *p, fl_frame *fr)
     fl_status st = fl_pass_face_program(fr, s->depth, "vsm depth", "vsm_depth.frag", NULL, &prog);
 
     if (!st && fr->parts) st = fl_gl_cached(&s->part_depth, "vsm depth (parts)", "parts.vert", "vsm_depth.frag");
+    int on_cpu = 0;
+    if (!st) st = cpu_face(p, fr, &on_cpu);
     if (st) return st;
-    flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo_draw);
-    flgl.Viewport(0, 0, s->size, s->size);
-    flgl.ClearColor(1.0f, 1.0f, 0.0f, 0.0f);   /* nothing in the way: depth 1 */
-    flgl.ClearDepth(1.0);
-    flgl.Clear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
+    if (!on_cpu) {
+        flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo_draw);
+        flgl.Viewport(0, 0, s->size, s->size);
+        flgl.ClearColor(1.0f, 1.0f, 0.0f, 0.0f);   /* nothing in the way: depth 1 */
+        flgl.ClearDepth(1.0);
+        flgl.Clear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
+    }
     flgl.Enable(GL_DEPTH_TEST);
     flgl.DepthFunc(GL_LESS);
-    st = fl_pass_draw_face(fr, prog, fr->light_vp);
+    if (!on_cpu) st = fl_pass_draw_face(fr, prog, fr->light_vp);
     if (!st && fr->parts) {
         flgl.UseProgram(s->part_depth.id);
         flgl.UniformMatrix4fv(flgl.GetUniformLocation(s->part_depth.id, "u_mvp"), 1, GL_FALSE, fr->light_vp);
@@ -472,8 +573,11 @@ static void shadow_release(fl_pass *p)
 {
     shadow_state *s = p->state;
     release(p);
-    free(s->kept_pos), free(s->cpu_buf);
-    p->cpu_bytes -= (size_t)s->kept_room * 3 * sizeof(float) + s->cpu_room * sizeof(float);
+    free(s->kept_pos), free(s->cpu_buf), free(s->mom);
+    p->cpu_bytes -= (size_t)s->kept_room * 3 * sizeof(float) + s->cpu_room * sizeof(float) + s->mom_room * sizeof(float) + s->raster_bytes;
+    fl_raster_free(&s->raster);
+    for (int i = 0; i < FL_MAX_LODS; i++) p->cpu_bytes -= (size_t)s->index_n[i] * 4, free(s->indices[i]), s->indices[i] = NULL, s->index_n[i] = 0;
+    s->mom = NULL, s->mom_room = 0, s->raster_bytes = 0;
     s->cpu_buf = NULL, s->cpu_room = 0;
     s->kept_pos = NULL, s->kept_room = 0;
 }

@@ -553,8 +553,11 @@ static void clear_box(fl_raster *r, const int b[4])
     }
 }
 
-fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indices, int w, int h, int *drawn, int dirty[4])
+/* mvp: the draw's; all: every triangle of the face's index range (the shadow pass's draw), else the
+ * ranges' not hidden (the composition's) */
+static fl_status draw(fl_raster **rp, const fl_frame *fr, const float *mvp, int all, const uint32_t *indices, int w, int h, int *drawn, int dirty[4])
 {
+    const fl_draw_range *ranges = all ? NULL : fr->ranges;
     *drawn = 0;
     if (!*rp && !(*rp = calloc(1, sizeof **rp))) return fl_fail(FL_E_NOMEM, "visibility: out of memory");
     fl_raster *r = *rp;
@@ -574,9 +577,9 @@ fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indi
         r->nv = fr->vertex_count;
     }
     uint32_t n = 0;   /* the triangles in draw order: fl_pass_visible.c's draw_ids, one range per material slot */
-    for (int i = 0; fr->ranges && i < fr->range_count && i < FL_VISIBLE_SLOTS; i++)
-        if (!fr->ranges[i].hidden) n += fr->ranges[i].count / 3;
-    if (!fr->ranges) n = fr->index_count / 3;
+    for (int i = 0; ranges && i < fr->range_count && i < FL_VISIBLE_SLOTS; i++)
+        if (!ranges[i].hidden) n += ranges[i].count / 3;
+    if (!ranges) n = fr->index_count / 3;
     if (r->nt < n) {
         free(r->tri), free(r->tb), free(r->tv), free(r->tf);
         r->tri = malloc((size_t)n * 2 * sizeof(uint32_t) + 8), r->tb = malloc((size_t)n * sizeof(tri_box) + 8);
@@ -586,23 +589,23 @@ fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indi
     }
     r->tid = r->tri + r->nt;
     n = 0;
-    if (!fr->ranges)
+    if (!ranges)
         for (uint32_t t = fr->first_index / 3; t < (fr->first_index + fr->index_count) / 3; t++) r->tri[n] = t, r->tid[n++] = t * FL_VISIBLE_SLOTS + 1u;
-    for (int i = 0; fr->ranges && i < fr->range_count && i < FL_VISIBLE_SLOTS; i++) {
-        if (fr->ranges[i].hidden) continue;
-        for (uint32_t t = fr->ranges[i].first / 3, e = t + fr->ranges[i].count / 3; t < e; t++)
+    for (int i = 0; ranges && i < fr->range_count && i < FL_VISIBLE_SLOTS; i++) {
+        if (ranges[i].hidden) continue;
+        for (uint32_t t = ranges[i].first / 3, e = t + ranges[i].count / 3; t < e; t++)
             r->tri[n] = t, r->tid[n++] = t * FL_VISIBLE_SLOTS + (uint32_t)i + 1u;
     }
     size_t pos_bytes = (size_t)fr->vertex_count * 3 * sizeof(float);
     if (r->last_ok && r->last_idx == indices && r->last_n == n && r->last_nv == fr->vertex_count && r->last_scalar == raster_scalar &&
-        !memcmp(r->last_mvp, fr->view->mvp, sizeof r->last_mvp) && !memcmp(r->last_pos, fr->displaced_px, pos_bytes)) {
+        !memcmp(r->last_mvp, mvp, sizeof r->last_mvp) && !memcmp(r->last_pos, fr->displaced_px, pos_bytes)) {
         dirty[0] = dirty[1] = 1, dirty[2] = dirty[3] = 0;   /* nothing moved: the textures hold it already */
         *drawn = 1;
         return FL_OK;
     }
     r->last_ok = 0;
     job jb = {0}, *j = &jb;
-    j->pos = fr->displaced_px, j->mvp = fr->view->mvp, j->idx = indices, j->v = r->v, j->nv = fr->vertex_count;
+    j->pos = fr->displaced_px, j->mvp = mvp, j->idx = indices, j->v = r->v, j->nv = fr->vertex_count;
     j->n = n, j->tri = r->tri, j->id = r->tid, j->tb = r->tb, j->tv = r->tv, j->tf = r->tf;
     j->w = w, j->h = h, j->shift = 0;
     while ((j->shift < 30) && (BANDS << j->shift) < h) j->shift++;
@@ -657,10 +660,70 @@ fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indi
     *drawn = 1;
     float *keep = r->last_nv >= fr->vertex_count && r->last_pos ? r->last_pos : realloc(r->last_pos, pos_bytes + 4);
     if (keep) {   /* without room the next draw simply draws again */
-        r->last_pos = keep, memcpy(keep, fr->displaced_px, pos_bytes), memcpy(r->last_mvp, fr->view->mvp, sizeof r->last_mvp);
+        r->last_pos = keep, memcpy(keep, fr->displaced_px, pos_bytes), memcpy(r->last_mvp, mvp, sizeof r->last_mvp);
         r->last_idx = indices, r->last_n = n, r->last_nv = fr->vertex_count, r->last_scalar = raster_scalar, r->last_ok = 1;
     }
     return FL_OK;
+}
+
+fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indices, int w, int h, int *drawn, int dirty[4])
+{
+    return draw(rp, fr, fr->view->mvp, 0, indices, w, h, drawn, dirty);
+}
+
+fl_status fl_raster_depths(fl_raster **rp, const fl_frame *fr, const float mvp[16], const uint32_t *indices, int size, int *drawn)
+{
+    int dirty[4];
+    return draw(rp, fr, mvp, 1, indices, size, size, drawn, dirty);
+}
+
+/* ---- vsm_depth.frag's moments of the pixels drawn (the shadow pass's face on the CPU) ----------
+ * z = gl_FragCoord.z as the depth test's (the winning triangle's plane at the pixel centre, fused);
+ * dFdx/dFdy as llvmpipe's (fine: the difference across the pixel's own row / column of its 2×2
+ * quad, the quad's other pixels evaluated on the same triangle's plane, as its helper lanes);
+ * then z² + ¼(dx² + dy²), each operation rounded (no fusing). Nothing drawn: the clear (1, 1). */
+typedef struct moments_job {
+    const fl_raster *r;
+    const uint32_t *idx;
+    int box[4];
+    float *out;   /* rows of the box, RG */
+} moments_job;
+
+static inline float plane_z(const tri_setup *q, int x, int y) { return fused(q->dzdy, (float)y, fused(q->dzdx, (float)x, q->z0)); }
+
+static void moments_rows(void *ctx, int b, int e)
+{
+    const moments_job *j = ctx;
+    const fl_raster *r = j->r;
+    const int bw = j->box[2] - j->box[0] + 1;
+    for (int y = j->box[1] + b; y < j->box[1] + e; y++) {
+        float *o = j->out + 2 * (size_t)(y - j->box[1]) * (size_t)bw;
+        const uint32_t *id = r->id + (size_t)y * (size_t)r->w;
+        uint32_t last = 0;
+        tri_setup q = {0};
+        for (int x = j->box[0]; x <= j->box[2]; x++, o += 2) {
+            if (!id[x]) { o[0] = o[1] = 1.0f; continue; }
+            if (id[x] != last) {   /* the triangle's plane (runs of pixels share it) */
+                const uint32_t *i = j->idx + 3 * (size_t)((id[x] - 1u) / FL_VISIBLE_SLOTS);
+                const rvert *a = &r->v[i[0]], *bb = &r->v[i[1]], *c = &r->v[i[2]];
+                int64_t area = (int64_t)(a->x - bb->x) * (c->y - a->y) - (int64_t)(c->x - a->x) * (a->y - bb->y);
+                const rvert *v[3] = {area < 0 ? bb : a, area < 0 ? a : bb, c};   /* as corners() */
+                setup(v, &q);
+                last = id[x];
+            }
+            const int x0 = x & ~1, y0 = y & ~1;
+            const float z = plane_z(&q, x, y);
+            const float dx = plane_z(&q, x0 + 1, y) - plane_z(&q, x0, y), dy = plane_z(&q, x, y0 + 1) - plane_z(&q, x, y0);
+            o[0] = z, o[1] = z * z + 0.25f * (dx * dx + dy * dy);
+        }
+    }
+}
+
+void fl_raster_moments(const fl_raster *r, const uint32_t *indices, fl_threads *pool, float *out)
+{
+    moments_job j = {r, indices, {r->box[0], r->box[1], r->box[2], r->box[3]}, out};
+    if (j.box[0] > j.box[2]) return;
+    fl_threads_run(pool, j.box[3] - j.box[1] + 1, 8, moments_rows, &j);
 }
 
 size_t fl_raster_bytes(const fl_raster *r)
@@ -678,3 +741,4 @@ void fl_raster_invalidate(fl_raster *r)
 {
     if (r) r->box[0] = r->box[1] = 0, r->box[2] = r->w - 1, r->box[3] = r->h - 1, r->last_ok = 0;
 }
+

@@ -148,7 +148,9 @@ static void check_cpu_raster(fl_package *pkg, fl_gl_context *ctx, float *w, uint
  * irradiance and stretch do (CPU path, fl_pass_shadow.c, fl_pass_irradiance.c, fl_pass_scatter.c):
  * drawn again unchanged, then with the light moved, the expression changed, the gaze turned and
  * the camera moved under the same light (only the irradiance and the picture change; each changes
- * the picture), each picture equals a new face's drawing of the same. */
+ * the picture), each picture equals a new face's drawing of the same. The new face's shadow map has
+ * its face drawn by the GL (fl_shadow_set_cpu_raster(0)), the kept face's by the CPU raster where the
+ * GL is llvmpipe: the same pictures, the parts (teeth, eyes) drawn on the CPU's depths included. */
 static void check_shadow_kept(fl_package *pkg, fl_gl_context *ctx, float *w, uint8_t *px)
 {
     fl_face_options opt = {0};
@@ -157,8 +159,11 @@ static void check_shadow_kept(fl_package *pkg, fl_gl_context *ctx, float *w, uin
     uint8_t *first = malloc(W * H * 4), *ref = malloc(W * H * 4);
     static const char *const weights[] = {"jawOpen=0.6", "jawOpen=0.6", "jawOpen=0.6", "mouthSmile_L=1", "mouthSmile_L=1", "mouthSmile_L=1"};
     fl_view view;
+    int cpu_shadows = 0;
     for (int step = 0; step < 6 && first && ref; step++) {
         for (int k = 0; k < 2; k++) {   /* k = 0: the face drawn each step; 1: a new one */
+            int n_cpu = fl_shadow_set_cpu_raster(!k);
+            if (k) cpu_shadows += n_cpu;
             fl_face **f = k ? &fresh : &face;
             if (!*f) CHECK_STATUS(fl_face_create(pkg, &opt, f), FL_OK);
             if (!*f) continue;
@@ -193,6 +198,10 @@ static void check_shadow_kept(fl_package *pkg, fl_gl_context *ctx, float *w, uin
         CHECK_MSG(differ == 0, "shadow kept, step %d: %d pixels differ", step, differ);
         CHECK_MSG(step < 2 || moved > 0, "shadow kept, step %d: the change did not change the picture", step);
     }
+    fl_shadow_set_cpu_raster(1);
+    /* drawn at steps 0 (new), 2 (light), 3 (expression), 4 (gaze: the parts moved); kept at 1 and 5 */
+    printf("  shadow map's face drawn on the CPU %d times (GL-drawn for the new faces)\n", cpu_shadows);
+    CHECK_MSG(!fl_pass_cpu_blurs() || cpu_shadows == 4, "the CPU drew %d shadow maps, not 4", cpu_shadows);
     free(first), free(ref);
     fl_face_destroy(face);
 }

@@ -12,7 +12,7 @@
 #include <stdlib.h>
 
 /* ---- a static scene drawn through the passes ---------------------------------------------- */
-typedef struct scene { GLuint vao, vbo, ibo; uint32_t ni; } scene;
+typedef struct scene { GLuint vao, vbo, ibo; uint32_t ni, nv; float pos[28 * 3]; } scene;
 
 static void quad(float *pos, float *nrm, uint32_t *idx, uint32_t *nv, uint32_t *ni, const float c[3], const float du[3],
                  const float dv[3])
@@ -59,7 +59,8 @@ static void make_scene(scene *s)
     flgl.BindBuffer(GL_ELEMENT_ARRAY_BUFFER, s->ibo);
     flgl.BufferData(GL_ELEMENT_ARRAY_BUFFER, (GLsizeiptr)(ni * 4), idx, GL_STATIC_DRAW);
     flgl.BindVertexArray(0);
-    s->ni = ni;
+    s->ni = ni, s->nv = nv;
+    memcpy(s->pos, pos, sizeof pos);
 }
 
 static float bilinear_rg(const float *rgba, int w, int h, float u, float v, int ch)
@@ -117,7 +118,30 @@ static void test_vsm_box(void)
     for (int i = 0; i < S * S * 4; i++) plain_differ += memcmp(&mom[i], &mom_gl[i], 4) != 0;
     printf("  VSM blur in C, plain C rows vs the default: %d floats differ\n", plain_differ);
     CHECK(plain_differ == 0);
-    free(mom_gl);
+    /* the face's moments rastered on the CPU (llvmpipe: fl_raster_depths + fl_raster_moments, the
+     * vertices as the CPU displaced them) against the GL's draw: the same bits (both blurred in C) */
+    fl_frame fc = fr;
+    fl_view lit = view;   /* a light off both axes: every side slanted in x and y of the map */
+    const float l2[3] = {0.3f, 0.25f, 1.0f}, ll = sqrtf(l2[0] * l2[0] + l2[1] * l2[1] + l2[2] * l2[2]);
+    for (int k = 0; k < 3; k++) lit.light[k] = l2[k] / ll;
+    fc.view = &lit, fc.displaced_px = sc.pos, fc.vertex_count = sc.nv, fc.ibo = sc.ibo;
+    float *mom_cpu = malloc((size_t)S * S * 16);
+    int n_cpu[2] = {0, 0}, raster_differ = 0;
+    for (int k = 0; k < 2; k++) {   /* k = 0: CPU raster, 1: GL draw (new states: nothing kept) */
+        fl_pass sh = {&fl_pass_shadow, calloc(1, fl_pass_shadow.state_size), 1, 0, 0, 0};
+        fl_shadow_set_cpu_raster(!k);
+        CHECK_STATUS(fl_pass_shadow.run(&sh, &fc), FL_OK);
+        n_cpu[k] = fl_shadow_set_cpu_raster(1);
+        CHECK_STATUS(fl_gl_read_rgba32f(fc.shadow_tex, S, S, k ? mom_gl : mom_cpu), FL_OK);
+        fl_pass_shadow.release(&sh);
+        free(sh.state);
+    }
+    for (int i = 0; i < S * S * 4; i++) raster_differ += memcmp(&mom_cpu[i], &mom_gl[i], 4) != 0;
+    printf("  VSM face on the CPU raster (%d draws) vs the GL's draw: %d floats differ\n", n_cpu[0], raster_differ);
+    CHECK(!fl_pass_cpu_blurs() || n_cpu[0] == 1);
+    CHECK(n_cpu[1] == 0);
+    CHECK(raster_differ == 0);
+    free(mom_gl), free(mom_cpu);
     /* Analytic: (x, y, 0) is shadowed iff x + 0.3·z ∈ [−.25, .25] for some z ∈ [.3, .5], |y| ≤ .25:
      * x ∈ [−0.40, 0.16]. Edge distance in plane units; a texel is 2.99/512 ≈ 0.0058. */
     int in_n = 0, in_bad = 0, out_n = 0, out_bad = 0, soft = 0;
