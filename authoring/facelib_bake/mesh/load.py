@@ -206,16 +206,28 @@ def obj_usemtl_groups(path: Path) -> list[tuple[str, int, np.ndarray]]:
     return out
 
 
+# what str.splitlines ends a line at; what re's ^ and $ (re.M) take for one
+_LINE_BREAK = re.compile("[\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029]")
+_NEWLINE = re.compile("\n")
+
+
+def _word_lines(text: str, word: str, breaks: re.Pattern) -> list[tuple[int, int]]:
+    """[start, end) of each line of `text` (lines ended by `breaks`) that starts with `word`, found
+    by searching for the word: a Python loop over an OBJ's 100k lines costs more than the rest."""
+    out, i = [], text.find(word)
+    while i >= 0:
+        if i == 0 or breaks.match(text, i - 1):
+            end = breaks.search(text, i)
+            out.append((i, end.start() if end else len(text)))
+        i = text.find(word, i + len(word))
+    return out
+
+
 def obj_usemtl_names(path: Path, text: str | None = None) -> set[str]:
     """The `usemtl` names that faces follow: obj_usemtl_groups' names, without parsing faces
     (`text`: the OBJ's, when the caller has read it)."""
     text = Path(path).read_text(errors="replace") if text is None else text
-    found, i = [], text.find("usemtl")          # the usemtl lines' [start, end), by searching for the word
-    while i >= 0:
-        if i == 0 or text[i - 1] == "\n":
-            j = text.find("\n", i)
-            found.append((i, len(text) if j < 0 else j))
-        i = text.find("usemtl", i + 6)
+    found = _word_lines(text, "usemtl", _NEWLINE)
     out = set()
     for k, (i, j) in enumerate(found):
         words = text[i:j].split(None, 1)
@@ -270,20 +282,6 @@ def _names_from_usemtl(path: Path, geoms, text: str | None = None):
     return out
 
 
-# what str.splitlines ends a line at
-_LINE_BREAK = re.compile("[\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029]")
-
-
-def _mtllib_lines(text: str) -> list[str]:
-    """The lines of `text` (str.splitlines' lines) that start with `mtllib`, found by searching
-    for the word: a Python loop over an OBJ's 100k lines cost more than the rest of reading its materials."""
-    out, i = [], text.find("mtllib")
-    while i >= 0:
-        if i == 0 or _LINE_BREAK.match(text, i - 1):
-            end = _LINE_BREAK.search(text, i)
-            out.append(text[i:end.start() if end else len(text)])
-        i = text.find("mtllib", i + 6)
-    return out
 
 
 def _texture_paths(mesh_path: Path, text: str | None) -> dict[str, str]:
@@ -292,7 +290,8 @@ def _texture_paths(mesh_path: Path, text: str | None) -> dict[str, str]:
     out: dict[str, str] = {}
     if text is None:
         return out
-    for line in _mtllib_lines(text):
+    for i, j in _word_lines(text, "mtllib", _LINE_BREAK):
+        line = text[i:j]
         mtl = mesh_path.parent / line.split(None, 1)[1].strip()
         if not mtl.is_file():
             continue
