@@ -20,6 +20,7 @@ typedef struct face_lod {
     uint32_t nv, ni;
     fl_displace_rings rings;         /* each vertex's ring of triangles (the displaced normal) */
     fl_draw_range *ranges;           /* a model's own parts: triangles grouped by material (NULL = all skin) */
+    uint32_t *indices;               /* the IBO's contents, in its order (fl_frame.indices: the CPU rasters, tables) */
     int range_count;
     float *eye_side;                 /* own eyeballs: 1 right, 2 left, 0 not (fl_eye_turn.c); NULL = none */
 } face_lod;
@@ -164,8 +165,11 @@ static fl_status upload_lod(fl_face *f, int i)
     }
     uint32_t *sorted = m.material ? material_ranges(f->pkg, &m, &L->ranges, &L->range_count) : NULL;
     if (m.material && !sorted) return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory (lod %d materials)", i);
-    L->ibo = new_buffer(f, GL_ELEMENT_ARRAY_BUFFER, (size_t)m.index_count * 4, sorted ? sorted : m.indices, GL_STATIC_DRAW);
-    free(sorted);
+    L->indices = sorted ? sorted : malloc((size_t)m.index_count * 4 + 4);
+    if (!L->indices) return fl_fail(FL_E_NOMEM, "fl_face_create: out of memory (lod %d indices)", i);
+    if (!sorted) memcpy(L->indices, m.indices, (size_t)m.index_count * 4);
+    f->stats.cpu_bytes += (size_t)m.index_count * 4;
+    L->ibo = new_buffer(f, GL_ELEMENT_ARRAY_BUFFER, (size_t)m.index_count * 4, L->indices, GL_STATIC_DRAW);
     flgl.BindVertexArray(0);
     flgl.BindBuffer(GL_ARRAY_BUFFER, 0);
     flgl.BindBuffer(GL_ELEMENT_ARRAY_BUFFER, 0);
@@ -374,7 +378,7 @@ void fl_face_destroy(fl_face *f)
         fl_stats_release(&f->stats);
     }
     for (int i = 0; i < f->lod_count; i++)
-        fl_displace_rings_free(&f->lods[i].rings), free(f->lods[i].ranges), free(f->lods[i].eye_side);
+        fl_displace_rings_free(&f->lods[i].rings), free(f->lods[i].ranges), free(f->lods[i].indices), free(f->lods[i].eye_side);
     for (int k = 0; k < f->key_count; k++) free(f->key_px[k]), free(f->key_w[k]);
     free(f->map_max);
     fl_threads_destroy(f->pool), fl_sparse_maps_free(f->sparse), fl_sim_grid_free(f->grid);
@@ -696,7 +700,7 @@ fl_status fl_face_draw(fl_face *f, const fl_view *view)
     fr.view = view, fr.vao = L->vao, fr.index_count = L->ni, fr.vertex_count = L->nv, fr.lod = f->lod;
     fr.map_tex = final_tex(f), fr.cpu_displaced = f->opt.cpu;
     fr.verts_tex = L->verts_tex, fr.ring_tex = L->ring_tex, fr.chart_tex = f->chart_tex;
-    fr.displaced_vbo = f->opt.cpu ? L->vbo_cpu : 0, fr.ibo = L->ibo;
+    fr.displaced_vbo = f->opt.cpu ? L->vbo_cpu : 0, fr.ibo = L->ibo, fr.indices = L->indices;
     fr.displaced_px = f->opt.cpu ? f->disp_pos : NULL, fr.displaced_nrm = f->opt.cpu ? f->disp_nrm : NULL, fr.pool = f->pool;
     fr.map_px = f->opt.cpu ? final_px(f) : NULL, fr.chart_px = f->opt.cpu ? f->chart : NULL;
     fr.texel_spacing = f->texel_spacing;

@@ -52,6 +52,7 @@ typedef struct fl_frame {
     int lod, cpu_displaced;     /* cpu_displaced: positions/normals in the VAO are already moved */
     GLuint verts_tex, ring_tex; /* displace.vert's vertex table and rings (fl_displace_gl_tables) */
     GLuint displaced_vbo, ibo;  /* cpu_displaced: positions then normals (3 floats each); the indices */
+    const uint32_t *indices;    /* the IBO's contents on the CPU, in its order (triangles grouped by material) */
     const float *displaced_px, *displaced_nrm;   /* cpu_displaced: the positions and normals in displaced_vbo, on the CPU (else NULL) */
     fl_threads *pool;           /* the face's worker threads (NULL: the caller alone) */
     GLuint chart_tex;           /* R32F chart id per map texel (the skin springs' charts) */

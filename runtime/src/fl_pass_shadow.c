@@ -32,11 +32,10 @@ typedef struct shadow_state {
     /* the CPU path's blur: the moments read back, after the horizontal step, after the vertical */
     float *cpu_buf;
     size_t cpu_room;   /* floats */
-    /* the face's depths and moments on the CPU (llvmpipe): its raster, the draw order per LOD, the
+    /* the face's depths and moments on the CPU (llvmpipe): its raster, the
      * moments of the raster's box; the map's depth as a texture (the raster's layout) and its FBO */
     fl_raster *raster;
     size_t raster_bytes;
-    uint32_t *indices[FL_MAX_LODS], index_n[FL_MAX_LODS];
     float *mom;
     size_t mom_room;   /* floats */
     GLuint depth_tex, fbo_cpu;
@@ -422,23 +421,11 @@ static fl_status cpu_face(fl_pass *p, fl_frame *fr, int *done)
 {
     shadow_state *s = p->state;
     *done = 0;
-    if (!cpu_raster || !fl_pass_cpu_blurs() || !fr->cpu_displaced || !fr->displaced_px || !fr->ibo || fr->lod < 0 ||
+    if (!cpu_raster || !fl_pass_cpu_blurs() || !fr->cpu_displaced || !fr->displaced_px || !fr->indices || fr->lod < 0 ||
         fr->lod >= FL_MAX_LODS || s->size > 16384)
         return FL_OK;   /* (the raster's boxes are 16-bit) */
-    uint32_t n = fr->first_index + fr->index_count, **idx = &s->indices[fr->lod];
-    if (s->index_n[fr->lod] != n) {   /* the draw order: the IBO, read once per LOD */
-        uint32_t *q = realloc(*idx, (size_t)n * 4 + 4);
-        if (!q) return fl_fail(FL_E_NOMEM, "shadow pass: out of memory (indices)");
-        p->cpu_bytes += ((size_t)n - s->index_n[fr->lod]) * 4;
-        *idx = q, s->index_n[fr->lod] = n;
-        flgl.BindBuffer(GL_ARRAY_BUFFER, fr->ibo);
-        flgl.GetBufferSubData(GL_ARRAY_BUFFER, 0, (GLsizeiptr)n * 4, q);
-        flgl.BindBuffer(GL_ARRAY_BUFFER, 0);
-        fl_status st = fl_gl_check("shadow pass: indices");
-        if (st) return st;
-    }
     int drawn = 0, box[4];
-    fl_status st = fl_raster_depths(&s->raster, fr, fr->light_vp, *idx, s->size, &drawn);
+    fl_status st = fl_raster_depths(&s->raster, fr, fr->light_vp, fr->indices, s->size, &drawn);
     size_t rb = fl_raster_bytes(s->raster);
     p->cpu_bytes += rb - s->raster_bytes, s->raster_bytes = rb;
     if (st || !drawn) return st;   /* (a vertex outside the light's volume: the GL draws it) */
@@ -466,7 +453,7 @@ static fl_status cpu_face(fl_pass *p, fl_frame *fr, int *done)
             p->cpu_bytes += (need - s->mom_room) * sizeof(float);
             s->mom = q, s->mom_room = need;
         }
-        fl_raster_moments(s->raster, *idx, fr->pool, s->mom);
+        fl_raster_moments(s->raster, fr->indices, fr->pool, s->mom);
     }
     flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo_cpu);
     flgl.Viewport(0, 0, s->size, s->size);
@@ -576,7 +563,6 @@ static void shadow_release(fl_pass *p)
     free(s->kept_pos), free(s->cpu_buf), free(s->mom);
     p->cpu_bytes -= (size_t)s->kept_room * 3 * sizeof(float) + s->cpu_room * sizeof(float) + s->mom_room * sizeof(float) + s->raster_bytes;
     fl_raster_free(&s->raster);
-    for (int i = 0; i < FL_MAX_LODS; i++) p->cpu_bytes -= (size_t)s->index_n[i] * 4, free(s->indices[i]), s->indices[i] = NULL, s->index_n[i] = 0;
     s->mom = NULL, s->mom_room = 0, s->raster_bytes = 0;
     s->cpu_buf = NULL, s->cpu_room = 0;
     s->kept_pos = NULL, s->kept_room = 0;

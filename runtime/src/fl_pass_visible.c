@@ -49,19 +49,16 @@ struct fl_visible {
      * visibility buffer is drawn once per LOD and size; its depth marks the covered texels */
     int uv_size, uv_lod;
     GLuint uv_id, uv_depth, uv_fbo;
-    /* llvmpipe: the ids drawn on the CPU (fl_visible_raster.c) from the IBO's indices, read once per LOD */
+    /* llvmpipe: the ids drawn on the CPU (fl_visible_raster.c) from the IBO's indices (fr->indices) */
     int software;                        /* 0 not yet asked, 1 llvmpipe, -1 another GL */
     fl_raster *raster;
-    uint32_t *indices[FL_MAX_LODS];
-    uint32_t index_count[FL_MAX_LODS];
     size_t counted;   /* the system memory above, as in the pass's cpu_bytes */
 };
 
-/* the pass's cpu_bytes follow what v holds now: the raster, the IBO copies, the repacked vertices */
+/* the pass's cpu_bytes follow what v holds now: the raster, the repacked vertices */
 static void account(fl_pass *p, fl_visible *v)
 {
     size_t b = sizeof *v + fl_raster_bytes(v->raster) + (size_t)v->packed_n * 12 * sizeof(float) + (size_t)v->rect_cap * sizeof *v->rect;
-    for (int i = 0; i < FL_MAX_LODS; i++) b += (size_t)v->index_count[i] * 4;
     p->cpu_bytes = p->cpu_bytes - v->counted + b;
     v->counted = b;
 }
@@ -98,7 +95,6 @@ void fl_visible_release(fl_pass *p, fl_visible **vp)
     for (int i = 0; i < FL_MAX_LODS; i++) {
         if (v->static_buf[i]) flgl.DeleteBuffers(1, &v->static_buf[i]);
         if (v->tri_buf[i]) flgl.DeleteBuffers(1, &v->tri_buf[i]);
-        free(v->indices[i]);
     }
     if (v->packed_buf[0]) flgl.DeleteBuffers(2, v->packed_buf);
     free(v->packed);
@@ -176,18 +172,17 @@ static fl_status build_static(fl_pass *p, fl_visible *v, const fl_frame *fr)
 static fl_status build_triangles(fl_pass *p, fl_visible *v, const fl_frame *fr)
 {
     size_t nt = fr->index_count / 3;
-    uint32_t *idx = malloc(nt * 12 + 4), *t = malloc(nt * 16 + 4);
-    if (!idx || !t) { free(idx), free(t); return fl_fail(FL_E_NOMEM, "composition: out of memory (triangle table)"); }
-    flgl.BindBuffer(GL_ARRAY_BUFFER, fr->ibo);   /* the draw order: the IBO (triangles grouped by material) */
-    flgl.GetBufferSubData(GL_ARRAY_BUFFER, 0, (GLsizeiptr)(nt * 12), idx);
-    flgl.BindBuffer(GL_ARRAY_BUFFER, 0);
+    const uint32_t *idx = fr->indices;   /* the draw order: the IBO's (triangles grouped by material) */
+    if (!idx) return fl_fail(FL_E_ARGUMENT, "composition: the frame carries no indices");
+    uint32_t *t = malloc(nt * 16 + 4);
+    if (!t) return fl_fail(FL_E_NOMEM, "composition: out of memory (triangle table)");
     for (size_t i = 0; i < nt; i++) t[4 * i] = idx[3 * i], t[4 * i + 1] = idx[3 * i + 1], t[4 * i + 2] = idx[3 * i + 2], t[4 * i + 3] = 0;
     flgl.GenBuffers(1, &v->tri_buf[fr->lod]);
     flgl.BindBuffer(GL_TEXTURE_BUFFER, v->tri_buf[fr->lod]);
     flgl.BufferData(GL_TEXTURE_BUFFER, (GLsizeiptr)(nt * 16), t, GL_STATIC_DRAW);
     flgl.BindBuffer(GL_TEXTURE_BUFFER, 0);
     p->gpu_bytes += nt * 16;
-    free(idx), free(t);
+    free(t);
     return fl_gl_check("composition: triangle table");
 }
 
@@ -366,22 +361,12 @@ static fl_status cpu_ids(fl_visible *v, const fl_frame *fr, int w, int h, int *d
         const char *r = (const char *)flgl.GetString(GL_RENDERER);
         v->software = r && strstr(r, "llvmpipe") ? 1 : -1;
     }
-    if (!cpu_raster || v->software < 0 || !fr->displaced_px || fr->lod < 0 || fr->lod >= FL_MAX_LODS || w > 16384 || h > 16384) {
+    if (!cpu_raster || v->software < 0 || !fr->displaced_px || !fr->indices || fr->lod < 0 || fr->lod >= FL_MAX_LODS || w > 16384 || h > 16384) {
         fl_raster_invalidate(v->raster);   /* the GL draws the whole buffer: what the CPU kept is gone */
         return FL_OK;   /* (its boxes are 16-bit) */
     }
-    uint32_t **idx = &v->indices[fr->lod];
-    if (!*idx) {   /* the draw order: the IBO (triangles grouped by material) */
-        if (!(*idx = malloc((size_t)fr->index_count * 4 + 4))) return fl_fail(FL_E_NOMEM, "visibility: out of memory (indices)");
-        flgl.BindBuffer(GL_ARRAY_BUFFER, fr->ibo);
-        flgl.GetBufferSubData(GL_ARRAY_BUFFER, 0, (GLsizeiptr)fr->index_count * 4, *idx);
-        flgl.BindBuffer(GL_ARRAY_BUFFER, 0);
-        fl_status st = fl_gl_check("visibility: indices");
-        if (st) { free(*idx), *idx = NULL; return st; }
-        v->index_count[fr->lod] = fr->index_count;
-    }
     int dirty[4];
-    fl_status st = fl_raster_ids(&v->raster, fr, *idx, w, h, drawn, dirty);
+    fl_status st = fl_raster_ids(&v->raster, fr, fr->indices, w, h, drawn, dirty);
     if (!st && !*drawn) fl_raster_invalidate(v->raster);   /* the GL draws it this time */
     if (st || !*drawn) return st;
     fl_raster_box(v->raster, box);

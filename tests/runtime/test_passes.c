@@ -12,7 +12,7 @@
 #include <stdlib.h>
 
 /* ---- a static scene drawn through the passes ---------------------------------------------- */
-typedef struct scene { GLuint vao, vbo, ibo; uint32_t ni, nv; float pos[28 * 3]; } scene;
+typedef struct scene { GLuint vao, vbo, ibo; uint32_t ni, nv; float pos[28 * 3]; uint32_t idx[42]; } scene;
 
 static void quad(float *pos, float *nrm, uint32_t *idx, uint32_t *nv, uint32_t *ni, const float c[3], const float du[3],
                  const float dv[3])
@@ -60,7 +60,7 @@ static void make_scene(scene *s)
     flgl.BufferData(GL_ELEMENT_ARRAY_BUFFER, (GLsizeiptr)(ni * 4), idx, GL_STATIC_DRAW);
     flgl.BindVertexArray(0);
     s->ni = ni, s->nv = nv;
-    memcpy(s->pos, pos, sizeof pos);
+    memcpy(s->pos, pos, sizeof pos), memcpy(s->idx, idx, sizeof idx);
 }
 
 static float bilinear_rg(const float *rgba, int w, int h, float u, float v, int ch)
@@ -124,7 +124,7 @@ static void test_vsm_box(void)
     fl_view lit = view;   /* a light off both axes: every side slanted in x and y of the map */
     const float l2[3] = {0.3f, 0.25f, 1.0f}, ll = sqrtf(l2[0] * l2[0] + l2[1] * l2[1] + l2[2] * l2[2]);
     for (int k = 0; k < 3; k++) lit.light[k] = l2[k] / ll;
-    fc.view = &lit, fc.displaced_px = sc.pos, fc.vertex_count = sc.nv, fc.ibo = sc.ibo;
+    fc.view = &lit, fc.displaced_px = sc.pos, fc.vertex_count = sc.nv, fc.ibo = sc.ibo, fc.indices = sc.idx;
     float *mom_cpu = malloc((size_t)S * S * 16);
     int n_cpu[2] = {0, 0}, raster_differ = 0;
     for (int k = 0; k < 2; k++) {   /* k = 0: CPU raster, 1: GL draw (new states: nothing kept) */
