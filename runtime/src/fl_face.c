@@ -38,6 +38,7 @@ struct fl_face {
     float *chart, *E, *Dbuf[3], *key_px[FL_FACE_MAX_KEYS], *disp_pos, *disp_nrm, *ring_sum;
     int sim_cur;                     /* index of D in sim_tex / Dbuf; D_prev = cur+2, next = cur+1 (mod 3) */
     int sim_live;                    /* D has been seeded from E */
+    unsigned displaced_gen;          /* a new number per CPU displacement (fl_frame.displaced_gen) */
     /* map_max: largest A·|RGB| of each map (sets the sim's safety clamp) */
     float *map_max, *key_w[FL_FACE_MAX_KEYS], interp_c[4];
     float interp_t1;                 /* time of key K1 at the last interpolation */
@@ -52,7 +53,7 @@ struct fl_face {
     face_lod lods[FL_MAX_LODS];
     /* animation state */
     float *weights, key_t[FL_FACE_MAX_KEYS], time;
-    int key_count, dirty, displaced_lod;   /* displaced_lod: CPU vertex buffer is current for this lod */
+    int key_count, dirty, displaced_lod;   /* displaced_lod: CPU vertex buffer is current for this lod (-1: the map moved) */
     fl_stats_acc stats;
     fl_render *render;               /* the render passes (fl_pass.h) */
     struct fl_player *player;        /* track playback state (fl_track.c), NULL until fl_face_play */
@@ -577,7 +578,7 @@ static fl_status simulate(fl_face *f, float dt)
             else st = copy_map(f, f->E_tex, f->sim_tex[k]);
         }
         if (f->grid) fl_sim_grid_wake(f->grid, NULL, NULL);
-        f->sim_cur = 0;
+        f->sim_cur = 0, f->displaced_lod = -1;
         f->sim_live = 1;
     } else if (f->E_changed && f->grid) {
         fl_sim_grid_wake(f->grid, f->E, f->Dbuf[f->sim_cur]);   /* sleeping tiles hold D = E: wake where E moved */
@@ -594,7 +595,7 @@ static fl_status simulate(fl_face *f, float dt)
     for (int s = 0; s < n && !st; s++) {
         int cur = f->sim_cur, next = (cur + 1) % 3, prev = (cur + 2) % 3;
         if (f->opt.cpu)
-            fl_sim_grid_step(f->grid, &f->opt.sim, h, f->sim_tol, f->E, f->Dbuf[cur], f->Dbuf[prev], f->Dbuf[next], f->pool);
+            f->displaced_lod = fl_sim_grid_step(f->grid, &f->opt.sim, h, f->sim_tol, f->E, f->Dbuf[cur], f->Dbuf[prev], f->Dbuf[next], f->pool) ? -1 : f->displaced_lod;
         else
             st = fl_sim_step_gl(f->w, f->h, &f->opt.sim, h, f->chart_tex, f->E_tex, f->sim_tex[cur], f->sim_tex[prev],
                                 f->sim_tex[next]);
@@ -625,7 +626,7 @@ static fl_status displace_cpu(fl_face *f)
     flgl.BufferSubData(GL_ARRAY_BUFFER, (GLintptr)bytes, (GLsizeiptr)bytes, f->disp_nrm);
     flgl.BindBuffer(GL_ARRAY_BUFFER, 0);
     fl_stats_end(&f->stats);
-    f->displaced_lod = f->lod;
+    f->displaced_lod = f->lod, f->displaced_gen = f->displaced_gen + 1 ? f->displaced_gen + 1 : 1;
     return fl_gl_check("upload displaced vertices");
 }
 
@@ -647,11 +648,11 @@ static fl_status update(fl_face *f, float dt)
 {
     f->time += dt;
     fl_status st = FL_OK;
-    if (f->key_count > 0) st = interpolate(f);
-    else if (f->dirty) st = compose_into(f, f->weights, f->E_tex, f->E), f->E_changed = 1;
+    if (f->key_count > 0) st = interpolate(f), f->displaced_lod = -1;
+    else if (f->dirty) st = compose_into(f, f->weights, f->E_tex, f->E), f->E_changed = 1, f->displaced_lod = -1;
     f->dirty = 0;
-    if (!st && f->opt.simulate) st = simulate(f, dt);
-    if (!st && f->opt.cpu) st = displace_cpu(f);
+    if (!st && f->opt.simulate) st = simulate(f, dt);   /* (a step that moved D: displaced_lod = -1) */
+    if (!st && f->opt.cpu && f->displaced_lod != f->lod) st = displace_cpu(f);   /* the map held: the vertices did */
     return st;
 }
 
@@ -680,7 +681,7 @@ fl_status fl_face_advance_played(fl_face *f, float dt, const float *weights_now)
 fl_status fl_face_reset_sim(fl_face *f)
 {
     if (!f) return fl_fail(FL_E_ARGUMENT, "fl_face_reset_sim: NULL face");
-    f->sim_live = 0;
+    f->sim_live = 0, f->displaced_lod = -1;   /* the map is E until the next update */
     return FL_OK;
 }
 
@@ -702,6 +703,7 @@ fl_status fl_face_draw(fl_face *f, const fl_view *view)
     fr.verts_tex = L->verts_tex, fr.ring_tex = L->ring_tex, fr.chart_tex = f->chart_tex;
     fr.displaced_vbo = f->opt.cpu ? L->vbo_cpu : 0, fr.ibo = L->ibo, fr.indices = L->indices;
     fr.displaced_px = f->opt.cpu ? f->disp_pos : NULL, fr.displaced_nrm = f->opt.cpu ? f->disp_nrm : NULL, fr.pool = f->pool;
+    fr.displaced_gen = f->opt.cpu ? f->displaced_gen : 0;
     fr.map_px = f->opt.cpu ? final_px(f) : NULL, fr.chart_px = f->opt.cpu ? f->chart : NULL;
     fr.texel_spacing = f->texel_spacing;
     float mats[16 * FL_MAX_PARTS];

@@ -54,6 +54,7 @@ typedef struct fl_frame {
     GLuint displaced_vbo, ibo;  /* cpu_displaced: positions then normals (3 floats each); the indices */
     const uint32_t *indices;    /* the IBO's contents on the CPU, in its order (triangles grouped by material) */
     const float *displaced_px, *displaced_nrm;   /* cpu_displaced: the positions and normals in displaced_vbo, on the CPU (else NULL) */
+    unsigned displaced_gen;     /* cpu_displaced: a new number each time they (and so the final map) may have moved (0: not known) */
     fl_threads *pool;           /* the face's worker threads (NULL: the caller alone) */
     GLuint chart_tex;           /* R32F chart id per map texel (the skin springs' charts) */
     const float *map_px, *chart_px;   /* CPU path: the final map (RGBA) and the chart ids; else NULL */
@@ -194,6 +195,9 @@ int fl_raster_set_scalar(int on);   /* tests: 1 = the plain C rows only (no SIMD
 /* Tests: 0 = the GL draws the visibility buffer under llvmpipe too (as before fl_visible_raster.c), 1 = the
  * default; returns how many buffers the CPU drew since the last call. */
 int fl_visible_set_cpu_raster(int on);
+/* Tests: 0 = a face at rest is shaded again every draw (1, the default: its picture copied from the last
+ * shading with the same inputs); returns how many draws copied it since the last call. */
+int fl_visible_set_keep(int on);
 /* The shadow pass's face (fl_pass_shadow.c): every triangle of the face's index range under the
  * light's mvp into a size² buffer, as its GL draw into a DEPTH24 target would give (*drawn = 0: the
  * GL must draw it); fl_raster_moments then writes vsm_depth.frag's RG moments of the raster's box

@@ -1,8 +1,9 @@
 /* fl_pass_surface.c: the shading normal's inputs (skin_surface.glsl), quality ≥ 1. Uploads
  * the package's tangent-space normal map (TEXCOORD_0) and wrinkle maps (deformation UV) once,
  * and per draw computes the wrinkle factor s of the final map (stage 5, fl_wrinkle.c: the GL
- * pass, or its CPU reference on the CPU path) when wrinkle maps blend with it or the debug
- * view shows it; publishes them in fl_frame for the composition and the irradiance pass. */
+ * pass, or its CPU reference on the CPU path, kept there while the map is: fr->displaced_gen)
+ * when wrinkle maps blend with it or the debug view shows it; publishes them in fl_frame for
+ * the composition and the irradiance pass. */
 #include "fl_pass.h"
 
 #include <stdlib.h>
@@ -15,6 +16,7 @@ typedef struct surface_state {
     int s_cur;                  /* the s texture written last */
     float *s_cpu;               /* CPU path: s before upload (into the other s texture than last frame's, which the
                                  * GL may still be reading: a write into it would wait for that frame) */
+    unsigned s_gen;             /* CPU path: the final map's fr->displaced_gen that s_tex[s_cur] was made from */
 } surface_state;
 
 static fl_status upload(fl_pass *p, const fl_package *pkg, const char *which, GLuint *out)
@@ -45,7 +47,9 @@ static fl_status run(fl_pass *p, fl_frame *fr)
     fl_status st = FL_OK;
     if (wrinkles || fr->opt->debug == FL_DEBUG_WRINKLES) {
         float inv = fr->texel_spacing > 0.0f ? 1.0f / fr->texel_spacing : 0.0f;
-        if (fr->map_px && fr->chart_px) {   /* the CPU path: the reference, uploaded for the draw */
+        int cpu = fr->map_px && fr->chart_px;
+        int held = cpu && fr->displaced_gen && fr->displaced_gen == s->s_gen;   /* the map of the s uploaded last (a face at rest) */
+        if (cpu && !held) {   /* the CPU path: the reference, uploaded for the draw */
             size_t n = (size_t)fr->map_w * (size_t)fr->map_h;
             if (!s->s_cpu && !(s->s_cpu = malloc(n * sizeof(float))))
                 return fl_fail(FL_E_NOMEM, "surface pass: out of memory (wrinkle factor)");
@@ -56,7 +60,9 @@ static fl_status run(fl_pass *p, fl_frame *fr)
             flgl.TexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, fr->map_w, fr->map_h, GL_RED, GL_FLOAT, s->s_cpu);
             flgl.BindTexture(GL_TEXTURE_2D, 0);
             st = fl_gl_check("upload wrinkle factor");
-        } else {
+            s->s_gen = st ? 0 : fr->displaced_gen;
+        } else if (!cpu) {
+            s->s_gen = 0;
             st = fl_wrinkle_gl(fr->map_w, fr->map_h, fr->chart_tex, fr->map_tex, inv, s->s_tex[s->s_cur]);
         }
         fr->wrinkle_s_tex = s->s_tex[s->s_cur];

@@ -23,6 +23,19 @@
 
 #define SLOTS FL_VISIBLE_SLOTS
 
+/* Everything the shading of a CPU-drawn visibility buffer reads: equal to the last draw's, the
+ * picture is that draw's (memcmp'd whole: zeroed first). Texture contents by their passes'
+ * numbers: the displaced vertices and final map (the wrinkle factor is made from it), the shadow
+ * map, the irradiance (and so its scatter); the rest is the face's own, made once. */
+typedef struct shade_inputs {
+    unsigned epoch, displaced_gen, shadow_gen, irradiance_gen, surface_flags;
+    int w, h, lod, slot;
+    GLuint tex[9];
+    fl_render_options opt;
+    fl_view view;
+    float light_vp[16], wrinkle_gain, mat[12 * SLOTS];
+} shade_inputs;
+
 /* What the CPU writes for the GL each frame (the ids and depths it drew, the displaced vertices) is
  * double-buffered: the next frame writes the other copy while the GL may still read this one, so
  * the CPU's next frame never waits for the GL's (llvmpipe waits on a write to anything in flight). */
@@ -44,7 +57,11 @@ struct fl_visible {
     int (*rect)[4];
     int rect_cap, rect_n;
     fl_pass_variants id_prog, shade_prog;
-    fl_gl_cached_program copy;
+    fl_gl_cached_program copy, copy_depth;   /* copy_depth: into a target with a depth buffer (no discard) */
+    /* a face at rest: the second draw with the same inputs shades into `shaded` and copies it, the
+     * next ones only copy it (`kept`: it holds the picture of `last`) */
+    shade_inputs last;
+    int last_valid, kept, ids_moved;   /* ids_moved: the CPU drew other ids than the last draw's */
     /* texture space (fl_visible_irradiance): the deformation UV's layout never changes, so its
      * visibility buffer is drawn once per LOD and size; its depth marks the covered texels */
     int uv_size, uv_lod;
@@ -121,6 +138,7 @@ static fl_status fbo_of(GLuint color, GLuint depth, GLuint *out)
 static fl_status build_targets(fl_pass *p, fl_visible *v, int w, int h)
 {
     release_targets(p, v);
+    v->last_valid = v->kept = 0;
     fl_status st = fl_gl_texture_2d(GL_RGBA8, w, h, GL_RGBA, GL_UNSIGNED_BYTE, NULL, 0, &v->shaded);
     for (int i = 0; i < 2 && !st; i++) {
         st = fl_gl_texture_2d(GL_RGBA8, w, h, GL_RGBA, GL_UNSIGNED_BYTE, NULL, 0, &v->id[i]);
@@ -195,10 +213,9 @@ static void bind_buffer(GLuint prog, const char *name, int unit, GLuint tex, GLe
     flgl.ActiveTexture(GL_TEXTURE0);
 }
 
-/* final_visible.frag's material table: slot i = index range i (or fr->material alone) */
-static void material_table(GLuint prog, const fl_frame *fr)
+/* final_visible.frag's material table: slot i = index range i (or fr->material alone); t zeroed */
+static int material_rows(const fl_frame *fr, float t[12 * SLOTS])
 {
-    float t[12 * SLOTS] = {0};
     int n = fr->ranges ? fr->range_count : 1;
     for (int i = 0; i < n && i < SLOTS; i++) {
         const fl_material *m = fr->ranges ? &fr->ranges[i].material : fr->material;
@@ -207,6 +224,13 @@ static void material_table(GLuint prog, const fl_frame *fr)
         o[4] = m->roughness[0], o[5] = m->roughness[1], o[6] = m->lobe_mix, o[7] = m->specular;
         for (int k = 0; k < 4; k++) o[8 + k] = m->albedo_override[k];
     }
+    return n;
+}
+
+static void material_table(GLuint prog, const fl_frame *fr)
+{
+    float t[12 * SLOTS] = {0};
+    int n = material_rows(fr, t);
     flgl.Uniform4fv(flgl.GetUniformLocation(prog, "u_mat"), 3 * (n < SLOTS ? n : SLOTS), t);
 }
 
@@ -344,7 +368,14 @@ static void grow_box(int q[4], const int b[4])
     q[2] = b[2] > q[2] ? b[2] : q[2], q[3] = b[3] > q[3] ? b[3] : q[3];
 }
 
-static int cpu_raster = 1, cpu_drawn;
+static int cpu_raster = 1, cpu_drawn, keep_shading = 1, kept_draws;
+int fl_visible_set_keep(int on)
+{
+    int n = kept_draws;
+    keep_shading = on, kept_draws = 0;
+    return n;
+}
+
 int fl_visible_set_cpu_raster(int on)
 {
     int n = cpu_drawn;
@@ -367,6 +398,7 @@ static fl_status cpu_ids(fl_visible *v, const fl_frame *fr, int w, int h, int *d
     }
     int dirty[4];
     fl_status st = fl_raster_ids(&v->raster, fr, fr->indices, w, h, drawn, dirty);
+    v->ids_moved = dirty[0] <= dirty[2];
     if (!st && !*drawn) fl_raster_invalidate(v->raster);   /* the GL draws it this time */
     if (st || !*drawn) return st;
     fl_raster_box(v->raster, box);
@@ -469,44 +501,10 @@ static int direct_target(const fl_frame *fr)
     return type == GL_UNSIGNED_NORMALIZED && red == 8 && enc == GL_LINEAR;
 }
 
-fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
+/* Step 2: final_visible.frag (`prog`) over the covered pixels of v's boxes, straight into the
+ * application's framebuffer (direct) or into `shaded` */
+static fl_status shade_pixels(const fl_visible *v, const fl_frame *fr, GLuint shade, int direct, int cpu, const int box[4], int w, int h)
 {
-    int w = fr->viewport[2], h = fr->viewport[3];
-    if (w < 1 || h < 1) return FL_OK;
-    fl_status st = prepare(p, vp, fr);
-    fl_visible *v = *vp;
-    if (!st && (v->w != w || v->h != h)) st = build_targets(p, v, w, h);
-    if (st) return st;
-    /* 1: ids and depth (on the CPU under llvmpipe, then only the ids' boxes per 16 rows are shaded and copied) */
-    int cpu = 0, box[4] = {1, 1, 0, 0};
-    st = cpu_ids(v, fr, w, h, &cpu, box);
-    account(p, v);
-    if (st) return st;
-    if (cpu && box[0] > box[2]) return FL_OK;   /* nothing of the face in view */
-    /* Where the CPU drew the ids, the shading goes straight into the application's framebuffer
-     * when its format allows: no copy pass, and no pass that samples what the one before drew
-     * (llvmpipe waits for that draw to finish, so the CPU could not run ahead). */
-    int direct = cpu && direct_target(fr);
-    char head[96], defines[192];
-    GLuint id_prog = 0, shade = 0;
-    snprintf(head, sizeof head, "FL_SLOTS %d", SLOTS);
-    if (!cpu) st = fl_pass_face_variant(fr, &v->id_prog, "visibility", "visible.frag", head, &id_prog);
-    snprintf(head, sizeof head, "FL_GRADS\nFL_SLOTS %d\nFL_SCATTER_ON %d\nFL_DEBUG %d\nFL_DIRECT %d", SLOTS, fr->scatter_tex ? 1 : 0,
-             (int)fr->opt->debug, direct);
-    fl_pass_state_defines(fr, head, defines, sizeof defines);
-    if (!st) st = fl_pass_program_variant(&v->shade_prog, 0, "final (visibility)", "quad.vert", "final_visible.frag", defines, &shade);
-    if (!st && !direct) st = fl_gl_cached(&v->copy, "visibility copy", "quad.vert", "visible_copy.frag");
-    if (st) return st;
-    if (!cpu) {
-        begin_ids(v->fbo_id[v->slot], w, h, GL_LESS, id_prog);
-        if ((st = draw_ids(fr, id_prog))) return st;
-    }
-    v->rect_n = 0;
-    if (cpu && (st = build_rects(v, box, w))) return st;
-    GLint scissor_on = 0, scissor_box[4];
-    flgl.GetIntegerv(GL_SCISSOR_TEST, &scissor_on);
-    flgl.GetIntegerv(GL_SCISSOR_BOX, scissor_box);
-    /* 2: shade the covered pixels */
     if (direct) {
         flgl.BindFramebuffer(GL_FRAMEBUFFER, (GLuint)fr->target_fbo);
         flgl.Viewport(0, 0, w, h);
@@ -531,8 +529,77 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
     flgl.Uniform1f(flgl.GetUniformLocation(shade, "u_exposure"), fr->opt->exposure);
     if (direct) {
         fl_pass_bind(shade, "u_depth", 9 + FL_SURFACE_UNITS, v->depth[v->slot]);
-        st = draw_covered(10 + FL_SURFACE_UNITS, v, 0);
-    } else st = draw_covered(9 + FL_SURFACE_UNITS, v, 1);
+        return draw_covered(10 + FL_SURFACE_UNITS, v, 0);
+    }
+    return draw_covered(9 + FL_SURFACE_UNITS, v, 1);
+}
+
+/* The shading's inputs this draw (CPU-drawn ids): 0 where a texture's content has no number */
+static int shading_inputs(const fl_visible *v, const fl_frame *fr, int w, int h, shade_inputs *in)
+{
+    memset(in, 0, sizeof *in);
+    if (!fr->displaced_gen || (fr->shadow_tex && !fr->shadow_gen) || ((fr->irradiance_tex || fr->scatter_tex) && !fr->irradiance_gen))
+        return 0;
+    in->epoch = fl_gl_epoch, in->displaced_gen = fr->displaced_gen, in->shadow_gen = fr->shadow_gen;
+    in->irradiance_gen = fr->irradiance_gen, in->surface_flags = fr->surface_flags;
+    in->w = w, in->h = h, in->lod = fr->lod, in->slot = v->slot;
+    const GLuint t[9] = {fr->color_tex, fr->scatter_tex, fr->stretch_tex, fr->irradiance_tex, fr->shadow_tex, fr->normal_tex,
+                         fr->wrinkle_compress_tex, fr->wrinkle_stretch_tex, fr->wrinkle_s_tex};
+    memcpy(in->tex, t, sizeof t);
+    in->opt = *fr->opt, in->view = *fr->view;
+    memcpy(in->light_vp, fr->light_vp, sizeof in->light_vp);
+    in->wrinkle_gain = fr->wrinkle_gain;
+    material_rows(fr, in->mat);
+    return 1;
+}
+
+fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
+{
+    int w = fr->viewport[2], h = fr->viewport[3];
+    if (w < 1 || h < 1) return FL_OK;
+    fl_status st = prepare(p, vp, fr);
+    fl_visible *v = *vp;
+    if (!st && (v->w != w || v->h != h)) st = build_targets(p, v, w, h);
+    if (st) return st;
+    /* 1: ids and depth (on the CPU under llvmpipe, then only the ids' boxes per 16 rows are shaded and copied) */
+    int cpu = 0, box[4] = {1, 1, 0, 0};
+    st = cpu_ids(v, fr, w, h, &cpu, box);
+    account(p, v);
+    if (st) return st;
+    if (cpu && box[0] > box[2]) return FL_OK;   /* nothing of the face in view */
+    /* Where the CPU drew the ids, the shading goes straight into the application's framebuffer
+     * when its format allows: no copy pass, and no pass that samples what the one before drew
+     * (llvmpipe waits for that draw to finish, so the CPU could not run ahead). A face at rest (the
+     * inputs are the last draw's) is shaded into `shaded` once and then only copied. */
+    shade_inputs in;
+    int known = shading_inputs(v, fr, w, h, &in) && cpu && keep_shading;
+    int held = known && !v->ids_moved && v->last_valid && !memcmp(&in, &v->last, sizeof in);
+    if (!held) v->last = in, v->last_valid = known, v->kept = 0;
+    int reuse = held && v->kept, depth_target = cpu && direct_target(fr), direct = depth_target && !held;
+    char head[96], defines[192];
+    GLuint id_prog = 0, shade = 0;
+    snprintf(head, sizeof head, "FL_SLOTS %d", SLOTS);
+    if (!cpu) st = fl_pass_face_variant(fr, &v->id_prog, "visibility", "visible.frag", head, &id_prog);
+    snprintf(head, sizeof head, "FL_GRADS\nFL_SLOTS %d\nFL_SCATTER_ON %d\nFL_DEBUG %d\nFL_DIRECT %d", SLOTS, fr->scatter_tex ? 1 : 0,
+             (int)fr->opt->debug, direct);
+    fl_pass_state_defines(fr, head, defines, sizeof defines);
+    if (!st && !reuse) st = fl_pass_program_variant(&v->shade_prog, 0, "final (visibility)", "quad.vert", "final_visible.frag", defines, &shade);
+    if (!st && !direct && depth_target) st = fl_gl_cached_variant(&v->copy_depth, "visibility copy", "quad.vert", "visible_copy.frag", "FL_DEPTH_TARGET");
+    else if (!st && !direct) st = fl_gl_cached(&v->copy, "visibility copy", "quad.vert", "visible_copy.frag");
+    if (st) return st;
+    if (!cpu) {
+        begin_ids(v->fbo_id[v->slot], w, h, GL_LESS, id_prog);
+        if ((st = draw_ids(fr, id_prog))) return st;
+    }
+    if (!reuse) v->rect_n = 0;   /* (reused: the boxes of the same ids) */
+    if (cpu && !reuse && (st = build_rects(v, box, w))) return st;
+    GLint scissor_on = 0, scissor_box[4];
+    flgl.GetIntegerv(GL_SCISSOR_TEST, &scissor_on);
+    flgl.GetIntegerv(GL_SCISSOR_BOX, scissor_box);
+    /* 2: shade the covered pixels (reused: the picture is in `shaded`) */
+    if (!reuse) st = shade_pixels(v, fr, shade, direct, cpu, box, w, h);
+    else kept_draws++;
+    if (!st && held) v->kept = 1;
     if (st || direct) {
         if (scissor_on) flgl.Enable(GL_SCISSOR_TEST);
         else flgl.Disable(GL_SCISSOR_TEST);
@@ -543,7 +610,7 @@ fl_status fl_visible_compose(fl_pass *p, fl_visible **vp, fl_frame *fr)
     flgl.BindFramebuffer(GL_FRAMEBUFFER, (GLuint)fr->target_fbo);
     flgl.Viewport(fr->viewport[0], fr->viewport[1], w, h);
     if (cpu) scissor(box, fr->viewport[0], fr->viewport[1]);
-    GLuint cp = v->copy.id;
+    GLuint cp = depth_target ? v->copy_depth.id : v->copy.id;
     flgl.Enable(GL_DEPTH_TEST);   /* in front of what the application drew */
     flgl.DepthFunc(GL_LESS);
     flgl.UseProgram(cp);

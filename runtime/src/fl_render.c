@@ -118,6 +118,7 @@ fl_status fl_render_draw(fl_render *r, fl_frame *fr, fl_stats_acc *stats)
     f.vertex_count = fr->vertex_count, f.lod = fr->lod, f.cpu_displaced = fr->cpu_displaced;
     f.verts_tex = fr->verts_tex, f.ring_tex = fr->ring_tex, f.chart_tex = fr->chart_tex;
     f.displaced_vbo = fr->displaced_vbo, f.ibo = fr->ibo, f.indices = fr->indices, f.displaced_px = fr->displaced_px, f.displaced_nrm = fr->displaced_nrm, f.pool = fr->pool;
+    f.displaced_gen = fr->displaced_gen;
     f.map_px = fr->map_px, f.chart_px = fr->chart_px, f.texel_spacing = fr->texel_spacing;
     f.material = fr->material ? fr->material : &fl_material_skin;
     f.part_matrices = fr->part_matrices, f.part_count = fr->part_count, f.eye_turn = fr->eye_turn;

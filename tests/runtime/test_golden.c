@@ -206,6 +206,62 @@ static void check_shadow_kept(fl_package *pkg, fl_gl_context *ctx, float *w, uin
     fl_face_destroy(face);
 }
 
+/* A face at rest is shaded once and then its picture copied (fl_pass_visible.c), with its vertices
+ * and wrinkle factor kept (fl_face.c, fl_pass_surface.c): through time steps with the skin moving,
+ * draws at rest, a new light, camera and weight, each picture equals a face's shaded every draw
+ * (fl_visible_set_keep(0)), the moving skin changes it, and the draws at rest copied it. */
+static void check_rest_kept(fl_package *pkg, fl_gl_context *ctx, float *w, uint8_t *px)
+{
+    fl_face_options opt = {0};
+    opt.cpu = 1, opt.simulate = 1, opt.keep_pixels = 1;
+    fl_face *face[2] = {NULL, NULL};
+    uint8_t *ref = malloc(W * H * 4), *last = malloc(W * H * 4);
+    for (int k = 0; k < 2; k++) CHECK_STATUS(fl_face_create(pkg, &opt, &face[k]), FL_OK);
+    /* per frame: dt, a new expression, a new light, a new camera */
+    static const struct { float dt; const char *weights; int light, camera; } frames[] = {
+        {1.0f / 60, "", 0, 0}, {1.0f / 60, "jawOpen=0.8", 0, 0}, {1.0f / 60, NULL, 0, 0}, {0, NULL, 0, 0}, {0, NULL, 0, 0},
+        {0, NULL, 1, 0}, {0, NULL, 1, 0}, {0, NULL, 1, 0}, {0, NULL, 1, 1}, {0, NULL, 1, 1}, {0, NULL, 1, 1},
+        {0, "mouthSmile_L=1", 1, 1}, {0, NULL, 1, 1}, {1.0f / 60, NULL, 1, 1}};
+    int copied = 0;
+    fl_visible_set_keep(1);
+    for (size_t f = 0; f < sizeof frames / sizeof frames[0] && face[0] && face[1] && ref && last; f++) {
+        int differ = 0, moved = 0;
+        for (int k = 1; k >= 0; k--) {   /* k = 1: shaded every draw (the reference); 0: kept at rest */
+            copied += fl_visible_set_keep(!k);
+            if (frames[f].weights) {
+                int n = fl_face_weight_count(face[k]);
+                memset(w, 0, sizeof(float) * (size_t)n);
+                CHECK_STATUS(fl_face_parse_weights(face[k], frames[f].weights, w), FL_OK);
+                CHECK_STATUS(fl_face_set_weights(face[k], w), FL_OK);
+            }
+            fl_render_options ro;
+            fl_render_default_options(&ro);
+            ro.quality = 3, ro.shadow_size = 256;
+            CHECK_STATUS(fl_face_set_render(face[k], &ro), FL_OK);
+            CHECK_STATUS(fl_face_update(face[k], frames[f].dt), FL_OK);
+            const float light[3] = {frames[f].light ? 0.6f : -0.5f, 0.6f, 0.6f};
+            fl_view view;
+            fl_view_orbit(pkg, W, H, frames[f].camera ? 25.0f : 10.0f, 5.0f, 0.0f, light, &view);
+            CHECK_STATUS(fl_gl_context_bind_target(ctx), FL_OK);
+            fl_gl_clear(0.18f, 0.19f, 0.21f);
+            CHECK_STATUS(fl_face_draw(face[k], &view), FL_OK);
+            CHECK_STATUS(fl_gl_context_read_rgba(ctx, k ? ref : px), FL_OK);
+        }
+        for (int i = 0; i < W * H; i++) differ += memcmp(px + 4 * i, ref + 4 * i, 3) != 0, moved += memcmp(px + 4 * i, last + 4 * i, 3) != 0;
+        memcpy(last, px, W * H * 4);
+        printf("  rest kept, frame %zu: %d pixels differ from a face shaded every draw (%d from the last frame)\n", f, differ, moved);
+        CHECK_MSG(differ == 0, "rest kept, frame %zu: %d pixels differ", f, differ);
+        int changed = f > 0 && (frames[f].dt > 0 || frames[f].weights || frames[f].light != frames[f - 1].light || frames[f].camera != frames[f - 1].camera);
+        CHECK_MSG(!changed || moved > 0, "rest kept, frame %zu: the picture did not change", f);
+    }
+    copied += fl_visible_set_keep(1);
+    /* copied: frames 4, 7, 10 (the third draw of the same inputs) */
+    printf("  rest kept: %d draws copied the picture\n", copied);
+    CHECK_MSG(copied == 3, "rest kept: %d draws copied the picture, not 3", copied);
+    free(ref), free(last);
+    for (int k = 0; k < 2; k++) fl_face_destroy(face[k]);
+}
+
 static void test_golden(void)
 {
     char dir[1024];
@@ -260,6 +316,7 @@ static void test_golden(void)
     }
     if (!update) check_cpu_path(pkg, ctx, w, kept, px);
     if (!update) check_shadow_kept(pkg, ctx, w, px);
+    if (!update) check_rest_kept(pkg, ctx, w, px);
     if (!update) check_cpu_raster(pkg, ctx, w, px);   /* (last: its face releases the package's pixels) */
     for (size_t k = 0; k < CASES; k++) free(kept[k]);
     free(w), free(px);
