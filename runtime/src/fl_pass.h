@@ -71,6 +71,8 @@ typedef struct fl_frame {
     GLuint shadow_tex;          /* RG32F moments (depth, depth²) from the key light, blurred */
     float light_vp[16];         /* model → light clip space (column-major) */
     unsigned shadow_gen, irradiance_gen;   /* a new number each time the map / the irradiance is drawn (0: not known) */
+    const float *shadow_px;     /* CPU path (llvmpipe): the blurred moments of shadow_box (x0, y0, x1, y1 inclusive), its rows side by side, RG; NULL: not on the CPU */
+    int shadow_box[4];
     GLuint irradiance_tex;      /* texture space (deformation UV): RGB irradiance × shadow × √albedo, A coverage */
     GLuint stretch_tex;         /* texture space: mm per texel along u, v; B chart id; A coverage */
     GLuint coverage_depth;      /* texture space, 24-bit depth: < 1 where the surface is (the blur's early-z mask) */
@@ -198,12 +200,21 @@ int fl_visible_set_cpu_raster(int on);
 /* Tests: 0 = a face at rest is shaded again every draw (1, the default: its picture copied from the last
  * shading with the same inputs); returns how many draws copied it since the last call. */
 int fl_visible_set_keep(int on);
-/* The shadow pass's face (fl_pass_shadow.c): every triangle of the face's index range under the
- * light's mvp into a size² buffer, as its GL draw into a DEPTH24 target would give (*drawn = 0: the
- * GL must draw it); fl_raster_moments then writes vsm_depth.frag's RG moments of the raster's box
- * (fl_raster_box), its rows side by side, as llvmpipe's draw gives them bit for bit. */
-fl_status fl_raster_depths(fl_raster **r, const fl_frame *fr, const float mvp[16], const uint32_t *indices, int size, int *drawn);
-void fl_raster_moments(const fl_raster *r, const uint32_t *indices, fl_threads *pool, float *out);
+/* The shadow pass's face and parts (fl_pass_shadow.c): every triangle of the face's index range, then
+ * each part's (its vertices placed by its matrix, as parts.vert), under the light's mvp into a size²
+ * buffer, as the GL's draws of them into a DEPTH24 target would give (*drawn = 0: the GL must draw
+ * them); fl_raster_moments then writes vsm_depth.frag's RG moments of the texels of box (x0, y0, x1,
+ * y1 inclusive, in the buffer; rows `pitch` RG texels apart), as llvmpipe's draw gives them bit for bit. */
+typedef struct fl_raster_part {
+    const float *pos;       /* its vertices, part space */
+    uint32_t nv;
+    const uint32_t *idx;    /* its triangles */
+    uint32_t ni;
+    const float *model;     /* part → model space (parts.vert's u_model) */
+} fl_raster_part;
+fl_status fl_raster_depths(fl_raster **r, const fl_frame *fr, const float mvp[16], const uint32_t *indices, const fl_raster_part *parts,
+                           int np, int size, int *drawn);
+void fl_raster_moments(const fl_raster *r, const int box[4], size_t pitch, fl_threads *pool, float *out);
 void fl_raster_free(fl_raster **r);
 /* tests: 0 = the shadow pass's face drawn by the GL under llvmpipe too; returns the CPU's face draws since the last call */
 int fl_shadow_set_cpu_raster(int on);

@@ -5,7 +5,8 @@
  * is the CPU reference). The face shadows itself: nose on cheek, brow on eyelid; the parts
  * (eyes, teeth, tongue, mouth cavity) are drawn into it too, so the mouth's roof and lips
  * darken the teeth and tongue inside. Under llvmpipe, with the face displaced on the CPU, the
- * face's part of the map comes from the CPU raster (cpu_face below); the parts stay the GL's. */
+ * map comes from the CPU raster, face and parts, and is blurred in C (cpu_map below): the GL only
+ * receives the blurred map. */
 #include "fl_pass.h"
 #include "fl_threads.h"
 
@@ -16,7 +17,7 @@
 
 typedef struct shadow_state {
     int size;
-    GLuint moments, tmp, depth_rb, fbo_draw, fbo_tmp, fbo_back;
+    GLuint moments, tmp, depth_rb, fbo_map, fbo_draw, fbo_tmp, fbo_back;   /* fbo_map: the moments alone; fbo_draw: + depth_rb (the GL's draw) */
     fl_gl_cached_program depth[2], blur, part_depth;
     int blur_size;   /* the map size the blur program's taps were built for */
     /* the parts' boxes in their own space (lo xyz, hi xyz), found once */
@@ -29,16 +30,16 @@ typedef struct shadow_state {
     int kept_lod, kept_part_count, kept_size;
     const void *kept_ranges;
     unsigned gen;   /* counts the maps drawn (fr->shadow_gen) */
-    /* the CPU path's blur: the moments read back, after the horizontal step, after the vertical */
+    /* the CPU path's blur: the moments (rastered or read back), after the horizontal step, after the vertical */
     float *cpu_buf;
     size_t cpu_room;   /* floats */
-    /* the face's depths and moments on the CPU (llvmpipe): its raster, the
-     * moments of the raster's box; the map's depth as a texture (the raster's layout) and its FBO */
+    const float *out;  /* the blurred box in cpu_buf (fr->shadow_px), NULL: not there */
+    int out_box[4];
+    /* where the map may differ from the clear (1, 1): outside this box it is the clear (map_known = 0: not known) */
+    int map_box[4], map_known;
+    /* the face's and parts' depths on the CPU (llvmpipe) */
     fl_raster *raster;
     size_t raster_bytes;
-    float *mom;
-    size_t mom_room;   /* floats */
-    GLuint depth_tex, fbo_cpu;
 } shadow_state;
 
 float fl_vsm_visibility(float m1, float m2, float t, float min_variance, float bleed)
@@ -125,16 +126,13 @@ static void footprint(shadow_state *s, const fl_frame *fr, int size, int margin,
 static void release(fl_pass *p)
 {
     shadow_state *s = p->state;
-    s->kept = 0;
-    if (s->fbo_cpu) flgl.DeleteFramebuffers(1, &s->fbo_cpu);
-    if (s->depth_tex) flgl.DeleteTextures(1, &s->depth_tex), p->gpu_bytes -= (size_t)s->size * (size_t)s->size * 4;
-    s->fbo_cpu = s->depth_tex = 0;
-    GLuint f[3] = {s->fbo_draw, s->fbo_tmp, s->fbo_back};
-    flgl.DeleteFramebuffers(3, f);
-    if (s->depth_rb) flgl.DeleteRenderbuffers(1, &s->depth_rb);
+    s->kept = s->map_known = 0, s->out = NULL;
+    GLuint f[4] = {s->fbo_map, s->fbo_draw, s->fbo_tmp, s->fbo_back};
+    flgl.DeleteFramebuffers(4, f);
+    if (s->depth_rb) flgl.DeleteRenderbuffers(1, &s->depth_rb), p->gpu_bytes -= (size_t)s->size * (size_t)s->size * 4;
     fl_pass_texture_free(p, GL_RG32F, s->size, s->size, &s->moments);
     fl_pass_texture_free(p, GL_RG32F, s->size, s->size, &s->tmp);
-    s->fbo_draw = s->fbo_tmp = s->fbo_back = s->depth_rb = 0;
+    s->fbo_map = s->fbo_draw = s->fbo_tmp = s->fbo_back = s->depth_rb = 0;
 }
 
 static fl_status build(fl_pass *p, fl_frame *fr)
@@ -143,7 +141,17 @@ static fl_status build(fl_pass *p, fl_frame *fr)
     release(p);
     s->size = fr->opt->shadow_size;
     fl_status st = fl_pass_texture(p, GL_RG32F, s->size, s->size, 1, &s->moments);
-    if (!st) st = fl_pass_fbo(&s->moments, 1, s->size, s->size, &s->depth_rb, &s->fbo_draw);
+    if (!st) st = fl_pass_fbo(&s->moments, 1, s->size, s->size, NULL, &s->fbo_map);
+    return st;
+}
+
+/* The GL's draw target (the moments + a depth renderbuffer), made at its first draw: the CPU raster
+ * (llvmpipe) needs neither (4 MB at 1024²). */
+static fl_status build_gl_draw(fl_pass *p)
+{
+    shadow_state *s = p->state;
+    if (s->fbo_draw) return FL_OK;
+    fl_status st = fl_pass_fbo(&s->moments, 1, s->size, s->size, &s->depth_rb, &s->fbo_draw);
     if (!st) p->gpu_bytes += (size_t)s->size * (size_t)s->size * 4;   /* the depth renderbuffer */
     return st;
 }
@@ -163,7 +171,6 @@ static fl_status resize(fl_pass *p, fl_frame *fr)
 {
     shadow_state *s = p->state;
     if (s->size == fr->opt->shadow_size) return FL_OK;
-    if (s->depth_rb) p->gpu_bytes -= (size_t)s->size * (size_t)s->size * 4;
     return build(p, fr);
 }
 
@@ -327,14 +334,45 @@ int fl_vsm_set_scalar(int on) { (void)on; return 1; }
 static fl_task_fn vsm_kernel(void) { return vsm_rows; }
 #endif
 
-/* box[0]: the horizontal step's texels, box[1] the vertical's (as the GL blur): the drawn moments of
- * box[0] ± r columns read back, blurred in C on the face's threads, box[1] written into the map. */
-static fl_status blur_cpu(fl_pass *p, fl_frame *fr, int r, const float *w, int box[2][4])
+/* The blurred box b (out: its rows side by side) into the map; the rest of where the map last
+ * differed from the clear is cleared (scissored: only those texels), so the whole map is what the
+ * GL's clear + blur leaves. The upload goes first: it need not wait for the clears. */
+static void upload_map(shadow_state *s, const float *out, const int b[4])
+{
+    flgl.BindTexture(GL_TEXTURE_2D, s->moments);
+    flgl.PixelStorei(GL_UNPACK_ALIGNMENT, 4);
+    flgl.TexSubImage2D(GL_TEXTURE_2D, 0, b[0], b[1], b[2] - b[0] + 1, b[3] - b[1] + 1, GL_RG, GL_FLOAT, out);
+    flgl.BindTexture(GL_TEXTURE_2D, 0);
+    int u[4] = {0, 0, s->size - 1, s->size - 1};
+    if (s->map_known) memcpy(u, s->map_box, sizeof u);
+    if (u[0] <= u[2]) {
+        const int strip[4][4] = {{u[0], u[1], u[2], b[1] - 1}, {u[0], b[3] + 1, u[2], u[3]},   /* below, above b */
+                                 {u[0], b[1], b[0] - 1, b[3]}, {b[2] + 1, b[1], u[2], b[3]}};  /* left, right of b */
+        flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo_map);
+        flgl.ClearColor(1.0f, 1.0f, 0.0f, 0.0f);
+        flgl.Enable(GL_SCISSOR_TEST);
+        for (int i = 0; i < 4; i++) {
+            int x0 = strip[i][0] > u[0] ? strip[i][0] : u[0], y0 = strip[i][1] > u[1] ? strip[i][1] : u[1];
+            int x1 = strip[i][2] < u[2] ? strip[i][2] : u[2], y1 = strip[i][3] < u[3] ? strip[i][3] : u[3];
+            if (x0 > x1 || y0 > y1) continue;
+            flgl.Scissor(x0, y0, x1 - x0 + 1, y1 - y0 + 1);
+            flgl.Clear(GL_COLOR_BUFFER_BIT);
+        }
+        flgl.Disable(GL_SCISSOR_TEST);
+    }
+    memcpy(s->map_box, b, sizeof s->map_box), s->map_known = 1;
+}
+
+/* box[0]: the horizontal step's texels, box[1] the vertical's (as the GL blur): the moments of box[0]
+ * ± r columns from the CPU raster (rastered) or read back from the GL's draw, blurred in C on the
+ * face's threads, box[1] written into the map. */
+static fl_status blur_cpu(fl_pass *p, fl_frame *fr, int r, const float *w, int box[2][4], int rastered)
 {
     shadow_state *s = p->state;
     const int x0 = box[1][0], x1 = box[1][2], cols = x1 - x0 + 1, hy0 = box[0][1], hrows = box[0][3] - box[0][1] + 1;
     const int vy0 = box[1][1], vrows = box[1][3] - box[1][1] + 1, rx0 = x0 - r < 0 ? 0 : x0 - r;
     const int rx1 = x1 + r > s->size - 1 ? s->size - 1 : x1 + r, rcols = rx1 - rx0 + 1, pcols = cols + 2 * r;
+    s->out = NULL;
     if (cols <= 0 || hrows <= 0 || vrows <= 0) return FL_OK;
     size_t need = 2 * ((size_t)pcols * hrows + (size_t)cols * hrows + (size_t)cols * vrows);
     if (need > s->cpu_room) {
@@ -344,17 +382,22 @@ static fl_status blur_cpu(fl_pass *p, fl_frame *fr, int r, const float *w, int b
         s->cpu_buf = b, s->cpu_room = need;
     }
     float *pad = s->cpu_buf, *tmp = pad + 2 * (size_t)pcols * hrows, *out = tmp + 2 * (size_t)cols * hrows;
-    /* read straight into the rows of pad (columns x0 - r ..), then the columns past the map's edge
+    /* straight into the rows of pad (columns x0 - r ..), then the columns past the map's edge
      * take its edge texel (texelFetch's clamp) */
     const int lead = rx0 - (x0 - r), trail = (x1 + r) - rx1;
-    flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo_draw);
-    flgl.ReadBuffer(GL_COLOR_ATTACHMENT0);
-    flgl.PixelStorei(GL_PACK_ALIGNMENT, 4);
-    flgl.PixelStorei(GL_PACK_ROW_LENGTH, pcols);
-    flgl.ReadPixels(rx0, hy0, rcols, hrows, GL_RG, GL_FLOAT, pad + 2 * lead);
-    flgl.PixelStorei(GL_PACK_ROW_LENGTH, 0);
-    fl_status st = fl_gl_check("shadow pass: read back");
-    if (st) return st;
+    if (rastered) {
+        const int rb[4] = {rx0, hy0, rx1, hy0 + hrows - 1};
+        fl_raster_moments(s->raster, rb, (size_t)pcols, fr->pool, pad + 2 * lead);
+    } else {
+        flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo_map);
+        flgl.ReadBuffer(GL_COLOR_ATTACHMENT0);
+        flgl.PixelStorei(GL_PACK_ALIGNMENT, 4);
+        flgl.PixelStorei(GL_PACK_ROW_LENGTH, pcols);
+        flgl.ReadPixels(rx0, hy0, rcols, hrows, GL_RG, GL_FLOAT, pad + 2 * lead);
+        flgl.PixelStorei(GL_PACK_ROW_LENGTH, 0);
+        fl_status st = fl_gl_check("shadow pass: read back");
+        if (st) return st;
+    }
     for (int y = 0; y < hrows && (lead || trail); y++) {
         float *row = pad + 2 * (size_t)y * pcols;
         for (int c = 0; c < lead; c++) row[2 * c] = row[2 * lead], row[2 * c + 1] = row[2 * lead + 1];
@@ -364,10 +407,8 @@ static fl_status blur_cpu(fl_pass *p, fl_frame *fr, int r, const float *w, int b
     fl_threads_run(fr->pool, hrows, 8, vsm_kernel(), &h);
     vsm_job v = {s->size, r, x0, x1, w, tmp, out, hy0, vy0, 1};
     fl_threads_run(fr->pool, vrows, 8, vsm_kernel(), &v);
-    flgl.BindTexture(GL_TEXTURE_2D, s->moments);
-    flgl.PixelStorei(GL_UNPACK_ALIGNMENT, 4);
-    flgl.TexSubImage2D(GL_TEXTURE_2D, 0, x0, vy0, cols, vrows, GL_RG, GL_FLOAT, out);
-    flgl.BindTexture(GL_TEXTURE_2D, 0);
+    upload_map(s, out, box[1]);
+    s->out = out, memcpy(s->out_box, box[1], sizeof s->out_box);
     return fl_gl_check("shadow pass: CPU blur");
 }
 
@@ -403,11 +444,12 @@ static void keep(fl_pass *p, const fl_frame *fr)
     s->kept_count = fr->index_count, s->kept_ranges = fr->ranges, s->kept_part_count = np, s->kept = 1;
 }
 
-/* ---- the face drawn on the CPU (llvmpipe) ----------------------------------------------------
+/* ---- the map drawn on the CPU (llvmpipe) ------------------------------------------------------
  * llvmpipe's draw of the face into the map is ~60 ms of process CPU per live frame at ICT Medium,
- * 1024²; fl_raster_depths gives the same depth buffer and fl_raster_moments the same moments, bit
- * for bit (test_passes, test_golden compare them). Both are uploaded into the map and its depth,
- * and the GL draws the parts on top, against those depths, as before. */
+ * 1024², and its clear, the parts' draw and the read-back for the C blur ~10 more; fl_raster_depths
+ * gives the same depth buffer for the face and the parts (in the GL's draw order) and
+ * fl_raster_moments the same moments, bit for bit (test_passes, test_golden compare them), straight
+ * into the blur's rows. */
 static int cpu_raster = 1, cpu_drawn;
 int fl_shadow_set_cpu_raster(int on)
 {
@@ -416,63 +458,63 @@ int fl_shadow_set_cpu_raster(int on)
     return n;
 }
 
-/* *done = 1: the face is in the map (fbo_cpu bound, cleared, the face's texels uploaded); 0: the GL draws it */
-static fl_status cpu_face(fl_pass *p, fl_frame *fr, int *done)
+/* The parts the GL draws into the map (fl_pass_parts_draw: each not hidden, at its matrix), in its
+ * order; -1: one is not known */
+static int map_parts(const fl_frame *fr, fl_raster_part *out)
+{
+    if (!fr->parts || !fr->part_matrices || fr->part_count <= 0) return 0;
+    int n = fl_package_part_count(fr->pkg), k = 0;
+    for (int i = 0; i < n && i < fr->part_count; i++) {
+        fl_part_info info;
+        fl_mesh_view m;
+        if (i >= FL_MAX_PARTS || fl_package_part_info(fr->pkg, i, &info) || fl_package_part_mesh(fr->pkg, i, &m)) return -1;
+        if (info.material == FL_MAT_HIDDEN) continue;
+        out[k++] = (fl_raster_part){m.positions, (uint32_t)m.vertex_count, m.indices, (uint32_t)m.index_count, fr->part_matrices + 16 * i};
+    }
+    return k;
+}
+
+/* 1: the face and parts are in s->raster (fl_raster_moments reads them); 0: the GL draws the map */
+static fl_status cpu_map(fl_pass *p, fl_frame *fr, int *done)
 {
     shadow_state *s = p->state;
+    fl_raster_part parts[FL_MAX_PARTS];
     *done = 0;
-    if (!cpu_raster || !fl_pass_cpu_blurs() || !fr->cpu_displaced || !fr->displaced_px || !fr->indices || fr->lod < 0 ||
-        fr->lod >= FL_MAX_LODS || s->size > 16384)
+    if (!cpu_raster || !fl_pass_cpu_blurs() || !fr->cpu_displaced || !fr->displaced_px || !fr->indices || s->size > 16384)
         return FL_OK;   /* (the raster's boxes are 16-bit) */
-    int drawn = 0, box[4];
-    fl_status st = fl_raster_depths(&s->raster, fr, fr->light_vp, fr->indices, s->size, &drawn);
+    int np = map_parts(fr, parts), drawn = 0;
+    if (np < 0) return FL_OK;
+    fl_status st = fl_raster_depths(&s->raster, fr, fr->light_vp, fr->indices, parts, np, s->size, &drawn);
     size_t rb = fl_raster_bytes(s->raster);
     p->cpu_bytes += rb - s->raster_bytes, s->raster_bytes = rb;
-    if (st || !drawn) return st;   /* (a vertex outside the light's volume: the GL draws it) */
-    if (!s->depth_tex) {   /* the map's depth as a texture the raster's depths upload into (24-bit, as the GL's) */
-        st = fl_gl_texture_2d(GL_DEPTH24_STENCIL8, s->size, s->size, GL_DEPTH_STENCIL, GL_UNSIGNED_INT_24_8, NULL, 0, &s->depth_tex);
-        if (st) return st;
-        p->gpu_bytes += (size_t)s->size * (size_t)s->size * 4;
-        st = fl_pass_fbo(&s->moments, 1, s->size, s->size, NULL, &s->fbo_cpu);
-        if (!st) {
-            flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo_cpu);
-            flgl.FramebufferTexture2D(GL_FRAMEBUFFER, GL_DEPTH_STENCIL_ATTACHMENT, GL_TEXTURE_2D, s->depth_tex, 0);
-            GLenum c = flgl.CheckFramebufferStatus(GL_FRAMEBUFFER);
-            flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
-            if (c != GL_FRAMEBUFFER_COMPLETE) st = fl_fail(FL_E_GL, "shadow pass: depth framebuffer incomplete (0x%04x)", c);
-        }
-        if (st) return st;
-    }
-    fl_raster_box(s->raster, box);
-    const int bw = box[2] - box[0] + 1, bh = box[3] - box[1] + 1;
-    if (bw > 0 && bh > 0) {
-        size_t need = 2 * (size_t)bw * (size_t)bh;
-        if (need > s->mom_room) {
-            float *q = realloc(s->mom, need * sizeof(float));
-            if (!q) return fl_fail(FL_E_NOMEM, "shadow pass: out of memory (%zu floats of moments)", need);
-            p->cpu_bytes += (need - s->mom_room) * sizeof(float);
-            s->mom = q, s->mom_room = need;
-        }
-        fl_raster_moments(s->raster, fr->indices, fr->pool, s->mom);
-    }
-    flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo_cpu);
+    if (!st && drawn) *done = 1, cpu_drawn++;
+    return st;   /* (not drawn: a vertex outside the light's volume, the GL draws it) */
+}
+
+/* The GL's draw of the face and the parts into the map (depth-tested, cleared first) */
+static fl_status gl_map(fl_pass *p, fl_frame *fr)
+{
+    shadow_state *s = p->state;
+    GLuint prog = 0;
+    fl_status st = fl_pass_face_program(fr, s->depth, "vsm depth", "vsm_depth.frag", NULL, &prog);
+    if (!st && fr->parts) st = fl_gl_cached(&s->part_depth, "vsm depth (parts)", "parts.vert", "vsm_depth.frag");
+    if (!st) st = build_gl_draw(p);
+    if (st) return st;
+    flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo_draw);
     flgl.Viewport(0, 0, s->size, s->size);
-    flgl.ClearColor(1.0f, 1.0f, 0.0f, 0.0f);   /* as the GL draw's */
+    flgl.ClearColor(1.0f, 1.0f, 0.0f, 0.0f);   /* nothing in the way: depth 1 */
     flgl.ClearDepth(1.0);
-    flgl.Clear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT | GL_STENCIL_BUFFER_BIT);
-    if (bw > 0 && bh > 0) {
-        flgl.PixelStorei(GL_UNPACK_ALIGNMENT, 4);
-        flgl.BindTexture(GL_TEXTURE_2D, s->moments);
-        flgl.TexSubImage2D(GL_TEXTURE_2D, 0, box[0], box[1], bw, bh, GL_RG, GL_FLOAT, s->mom);
-        flgl.PixelStorei(GL_UNPACK_ROW_LENGTH, s->size);
-        flgl.BindTexture(GL_TEXTURE_2D, s->depth_tex);
-        flgl.TexSubImage2D(GL_TEXTURE_2D, 0, box[0], box[1], bw, bh, GL_DEPTH_STENCIL, GL_UNSIGNED_INT_24_8,   /* (stencil unused) */
-                           fl_raster_depth_px(s->raster) + (size_t)box[1] * (size_t)s->size + (size_t)box[0]);
-        flgl.PixelStorei(GL_UNPACK_ROW_LENGTH, 0);
-        flgl.BindTexture(GL_TEXTURE_2D, 0);
+    flgl.Clear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
+    s->map_known = 0;
+    flgl.Enable(GL_DEPTH_TEST);
+    flgl.DepthFunc(GL_LESS);
+    st = fl_pass_draw_face(fr, prog, fr->light_vp);
+    if (!st && fr->parts) {
+        flgl.UseProgram(s->part_depth.id);
+        flgl.UniformMatrix4fv(flgl.GetUniformLocation(s->part_depth.id, "u_mvp"), 1, GL_FALSE, fr->light_vp);
+        st = fl_pass_parts_draw(fr, s->part_depth.id);
     }
-    st = fl_gl_check("shadow pass: CPU face");
-    if (!st) *done = 1, cpu_drawn++;
+    flgl.Disable(GL_DEPTH_TEST);
     return st;
 }
 
@@ -486,37 +528,17 @@ static fl_status shadow_run(fl_pass *p, fl_frame *fr)
     float up[3];
     fl_pass_up(fr, up);
     fl_shadow_light_matrix(fr->bounds, fr->view->light, up, fr->light_vp);
+    fr->shadow_px = NULL;
     if (unchanged(s, fr)) {
         fr->shadow_tex = s->moments, fr->shadow_gen = s->gen;
+        fr->shadow_px = s->out;
+        memcpy(fr->shadow_box, s->out_box, sizeof fr->shadow_box);
         return FL_OK;
     }
-    s->kept = 0;
+    s->kept = 0, s->out = NULL;
     fr->shadow_gen = s->gen = s->gen + 1 ? s->gen + 1 : 1;   /* (0 = not known) */
-    GLuint prog = 0;
-    fl_status st = fl_pass_face_program(fr, s->depth, "vsm depth", "vsm_depth.frag", NULL, &prog);
-
-    if (!st && fr->parts) st = fl_gl_cached(&s->part_depth, "vsm depth (parts)", "parts.vert", "vsm_depth.frag");
-    int on_cpu = 0;
-    if (!st) st = cpu_face(p, fr, &on_cpu);
-    if (st) return st;
-    if (!on_cpu) {
-        flgl.BindFramebuffer(GL_FRAMEBUFFER, s->fbo_draw);
-        flgl.Viewport(0, 0, s->size, s->size);
-        flgl.ClearColor(1.0f, 1.0f, 0.0f, 0.0f);   /* nothing in the way: depth 1 */
-        flgl.ClearDepth(1.0);
-        flgl.Clear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
-    }
-    flgl.Enable(GL_DEPTH_TEST);
-    flgl.DepthFunc(GL_LESS);
-    if (!on_cpu) st = fl_pass_draw_face(fr, prog, fr->light_vp);
-    if (!st && fr->parts) {
-        flgl.UseProgram(s->part_depth.id);
-        flgl.UniformMatrix4fv(flgl.GetUniformLocation(s->part_depth.id, "u_mvp"), 1, GL_FALSE, fr->light_vp);
-        st = fl_pass_parts_draw(fr, s->part_depth.id);
-    }
-    flgl.Disable(GL_DEPTH_TEST);
-    int radius = 0;
-    if (!st) st = blur_program(s, &radius);
+    float w[FL_VSM_MAX_RADIUS + 1];
+    const int radius = blur_weights(s->size, w);
     /* Lookups land within a texel of the face's footprint (bilinear): the vertical pass blurs that
      * (+ 2 texels), the horizontal one that grown by the vertical radius; the rest keeps the
      * cleared moments (nothing in the way), which no lookup reads. */
@@ -524,13 +546,21 @@ static fl_status shadow_run(fl_pass *p, fl_frame *fr)
     footprint(s, fr, s->size, 2 + radius, box[0]);
     footprint(s, fr, s->size, 2, box[1]);
     box[0][0] = box[1][0], box[0][2] = box[1][2];   /* pass 0 runs along x: only its rows grow */
+    int on_cpu = 0;
+    fl_status st = cpu_map(p, fr, &on_cpu);
+    if (!st && !on_cpu) st = gl_map(p, fr);
     if (!st && fl_pass_cpu_blurs()) {   /* llvmpipe: its 2 passes cost ~40 ms process CPU at 1024² (ICT Medium) */
-        float w[FL_VSM_MAX_RADIUS + 1];
-        st = blur_cpu(p, fr, blur_weights(s->size, w), w, box);
+        st = blur_cpu(p, fr, radius, w, box, on_cpu);
         flgl.BindFramebuffer(GL_FRAMEBUFFER, 0);
-        if (!st) fr->shadow_tex = s->moments, keep(p, fr);
+        if (!st) {
+            fr->shadow_tex = s->moments, keep(p, fr);
+            fr->shadow_px = s->out;
+            memcpy(fr->shadow_box, s->out_box, sizeof fr->shadow_box);
+        }
         return st;
     }
+    int r_gl = 0;
+    if (!st) st = blur_program(s, &r_gl);
     if (!st && !s->fbo_back) st = build_gl_blur(p);
     const GLuint fbo[2] = {s->fbo_tmp, s->fbo_back}, src[2] = {s->moments, s->tmp};
     flgl.Enable(GL_SCISSOR_TEST);
@@ -560,10 +590,10 @@ static void shadow_release(fl_pass *p)
 {
     shadow_state *s = p->state;
     release(p);
-    free(s->kept_pos), free(s->cpu_buf), free(s->mom);
-    p->cpu_bytes -= (size_t)s->kept_room * 3 * sizeof(float) + s->cpu_room * sizeof(float) + s->mom_room * sizeof(float) + s->raster_bytes;
+    free(s->kept_pos), free(s->cpu_buf);
+    p->cpu_bytes -= (size_t)s->kept_room * 3 * sizeof(float) + s->cpu_room * sizeof(float) + s->raster_bytes;
     fl_raster_free(&s->raster);
-    s->mom = NULL, s->mom_room = 0, s->raster_bytes = 0;
+    s->raster_bytes = 0;
     s->cpu_buf = NULL, s->cpu_room = 0;
     s->kept_pos = NULL, s->kept_room = 0;
 }

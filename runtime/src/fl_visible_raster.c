@@ -27,6 +27,7 @@
 
 #include <math.h>
 #include <stdatomic.h>
+#include <stddef.h>
 #include <stdlib.h>
 #include <string.h>
 #ifdef __SSE2__
@@ -45,7 +46,7 @@ typedef struct rvert {
 enum { BANDS = 16 };   /* rows in bands, each band written by one thread: the same pixels on any thread count */
 
 typedef struct tri_box { int16_t x0, y0, x1, y1; } tri_box;   /* pixels the triangle may cover (y0 > y1: none) */
-typedef struct tri_verts { rvert v[3]; } tri_verts;            /* its corners, counter-clockwise, side by side for the bands */
+typedef struct tri_verts { rvert v[3]; uint32_t fast; } tri_verts;   /* its corners, counter-clockwise (.fast = 0: tri_fast's) */
 /* A small triangle's setup, made once (not once per band it reaches): its box at most 8 pixels wide
  * and 64 tall, so every edge value in it fits 32 bits. Edge i at pixel (x0 + l, y0 + r) of its box
  * is e[i] − l·sx[i] + r·sy[i] (in: all three > 0); window z there is z0 + dzdx·x + dzdy·y, fused. */
@@ -56,6 +57,9 @@ typedef struct tri_fast {
     uint32_t id, fast;        /* its id; 1: drawn from this (fast8/fast16), 0: by triangle() */
 } tri_fast;                   /* (64 bytes: one cache line the bands read per triangle) */
 _Static_assert(sizeof(tri_fast) == 64, "tri_fast: one cache line");
+/* per triangle drawn: its setup (.f.fast = 1) or its corners for triangle() (.f.fast = 0), in one line */
+typedef union tri_slot { tri_fast f; tri_verts t; } tri_slot;
+_Static_assert(sizeof(tri_slot) == 64 && offsetof(tri_verts, fast) == offsetof(tri_fast, fast), "tri_slot: one cache line");
 
 typedef struct job {
     const float *pos, *mvp;
@@ -64,8 +68,7 @@ typedef struct job {
     uint32_t nv, n;               /* vertices; triangles drawn, in draw order */
     const uint32_t *tri, *id;     /* per triangle drawn: its index in idx / 3, its id */
     tri_box *tb;
-    tri_verts *tv;                /* (triangle()'s) */
-    tri_fast *tf;                 /* per triangle drawn (.fast = 0: its tv and triangle()) */
+    tri_slot *tf;                 /* per triangle drawn */
     const uint32_t *bin, *bin_at;   /* per band b, its triangles in draw order: bin[bin_at[b] .. bin_at[b + 1]) */
     int w, h, rows, shift;          /* rows = 1 << shift per band */
     uint32_t *out_id, *out_depth;
@@ -245,12 +248,12 @@ static void box_one(job *j, int k)
         if (y1 > j->h - 1) y1 = j->h - 1;
         if (x0 > x1 || y0 > y1) return;
         t->x0 = (int16_t)x0, t->x1 = (int16_t)x1, t->y0 = (int16_t)y0, t->y1 = (int16_t)y1;
-        j->tf[k].fast = 0;
+        j->tf[k].f.fast = 0;
         if (x1 - x0 < j->fast) {
             tri_setup q;
             setup(v, &q);
             if (q.small) {
-                tri_fast *f = &j->tf[k];
+                tri_fast *f = &j->tf[k].f;
                 int64_t X = (int64_t)x0 << 8, Y = (int64_t)y0 << 8;
                 for (int i = 0; i < 3; i++)
                     f->e[i] = (int32_t)(q.cc[i] + q.dy[i] * Y - q.dx[i] * X), f->sx[i] = (int32_t)(q.dx[i] * 256), f->sy[i] = (int32_t)(q.dy[i] * 256);
@@ -259,7 +262,7 @@ static void box_one(job *j, int k)
                 return;
             }
         }
-        for (int i = 0; i < 3; i++) j->tv[k].v[i] = *v[i];
+        for (int i = 0; i < 3; i++) j->tf[k].t.v[i] = *v[i];
     }
 }
 
@@ -338,7 +341,7 @@ __attribute__((target("avx512f"))) static void boxes16(job *j, int b, int e)
             }
             tri_box *t = &j->tb[q];
             t->x0 = (int16_t)bv[0][l], t->y0 = (int16_t)bv[1][l], t->x1 = (int16_t)bv[2][l], t->y1 = (int16_t)bv[3][l];
-            tri_fast *f = &j->tf[q];
+            tri_fast *f = &j->tf[q].f;
             for (int i = 0; i < 3; i++) f->e[i] = ev[i][l], f->sx[i] = ev[3 + i][l], f->sy[i] = ev[6 + i][l];
             f->dzdx = zv[0][l], f->dzdy = zv[1][l], f->z0 = zv[2][l];
             f->x0 = t->x0, f->y0 = t->y0, f->x1 = t->x1, f->y1 = t->y1, f->id = j->id[q], f->fast = 1;
@@ -364,7 +367,7 @@ static void boxes(void *ctx, int b, int e)
 /* drawn triangle k over its box's rows [r0, r1] */
 static void triangle(job *j, uint32_t k, int r0, int r1, int box[4])
 {
-    const rvert *v[3] = {&j->tv[k].v[0], &j->tv[k].v[1], &j->tv[k].v[2]};
+    const rvert *v[3] = {&j->tf[k].t.v[0], &j->tf[k].t.v[1], &j->tf[k].t.v[2]};
     const tri_box *t = &j->tb[k];
     int x0 = t->x0, x1 = t->x1;
     tri_setup q;
@@ -407,7 +410,7 @@ static void triangle(job *j, uint32_t k, int r0, int r1, int box[4])
  * (AVX2; FMA is what llvmpipe's depth interpolation compiles to, so the depths are the same) */
 __attribute__((target("avx2,fma"))) static void fast8(job *j, uint32_t k, int r0, int r1, int box[4])
 {
-    const tri_fast *f = &j->tf[k];
+    const tri_fast *f = &j->tf[k].f;
     int x0 = f->x0, n = f->x1 - f->x0 + 1, dr = r0 - f->y0;
     const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7), zero = _mm256_setzero_si256();
     const __m256i valid = _mm256_cmpgt_epi32(_mm256_set1_epi32(n), lane), sign = _mm256_set1_epi32((int)0x80000000u);
@@ -448,7 +451,7 @@ __attribute__((target("avx2,fma"))) static void fast8(job *j, uint32_t k, int r0
  * masked load or store of no lanes does nothing), which mispredicted on ~1.5-pixel triangles */
 __attribute__((target("avx512f,fma"))) static void fast16(job *j, uint32_t k, int r0, int r1, int box[4])
 {
-    const tri_fast *f = &j->tf[k];
+    const tri_fast *f = &j->tf[k].f;
     int x0 = f->x0, n = f->x1 - f->x0 + 1, dr = r0 - f->y0;
     const __m512i lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15), zero = _mm512_setzero_si512();
     const __mmask16 valid = (__mmask16)((1u << n) - 1u);
@@ -495,7 +498,7 @@ static void band(void *ctx, int b, int e)
             uint32_t t = j->bin[i];
             if (i + 8 < e1) __builtin_prefetch(&j->tf[j->bin[i + 8]]);
 #ifdef RASTER_AVX2
-            const tri_fast *f = &j->tf[t];
+            const tri_fast *f = &j->tf[t].f;
             if (f->fast) {
                 int y0 = f->y0 > r0 ? f->y0 : r0, y1 = f->y1 < r1 ? f->y1 : r1;
                 if (j->fast == 16) fast16(j, t, y0, y1, box);
@@ -525,9 +528,12 @@ struct fl_raster {
     uint32_t nv;
     uint32_t *tri, *tid, nt;  /* the triangles drawn and their ids (room for nt) */
     tri_box *tb;
-    tri_verts *tv;
-    tri_fast *tf;
+    tri_slot *tf;
     uint32_t *bin, nbin;   /* the bands' triangle lists (room for nbin) */
+    const uint32_t *idx;     /* the last draw's indices (the ids' triangles) */
+    int ident;               /* 1: it drew triangle t of idx as its t-th (tf[t] is triangle t's) */
+    float *lpos;             /* the light view's vertices: the face's, then each part's placed by its matrix */
+    uint32_t *lidx, lpos_room, lidx_room;   /* its triangles: the face's index range, then the parts' (room in floats / indices) */
     /* what the last draw was drawn from: the same again (a held expression, the same view) is the same buffer */
     int last_ok;
     float *last_pos, last_mvp[16];
@@ -540,7 +546,7 @@ void fl_raster_free(fl_raster **rp)
 {
     fl_raster *r = *rp;
     if (!r) return;
-    free(r->id), free(r->depth), free(r->v), free(r->tri), free(r->tb), free(r->tv), free(r->tf), free(r->bin), free(r->last_pos), free(r);
+    free(r->id), free(r->depth), free(r->v), free(r->tri), free(r->tb), free(r->tf), free(r->bin), free(r->last_pos), free(r->lpos), free(r->lidx), free(r);
     *rp = NULL;
 }
 
@@ -553,60 +559,71 @@ static void clear_box(fl_raster *r, const int b[4])
     }
 }
 
-/* mvp: the draw's; all: every triangle of the face's index range (the shadow pass's draw), else the
- * ranges' not hidden (the composition's) */
-static fl_status draw(fl_raster **rp, const fl_frame *fr, const float *mvp, int all, const uint32_t *indices, int w, int h, int *drawn, int dirty[4])
+/* What a draw rasters: the triangles of idx in [first, first + count), or (ranges) the ranges'
+ * not hidden, one id slot each (the composition's), over nv vertices at pos. */
+typedef struct geom {
+    const float *pos;
+    uint32_t nv;
+    const uint32_t *idx;
+    uint32_t first, count;
+    const fl_draw_range *ranges;
+    int range_count;
+    fl_threads *pool;
+    int keep;   /* 1: remember the inputs (the same again is the same buffer) */
+} geom;
+
+static fl_status draw(fl_raster *r, const geom *g, const float *mvp, int w, int h, int *drawn, int dirty[4])
 {
-    const fl_draw_range *ranges = all ? NULL : fr->ranges;
+    const fl_draw_range *ranges = g->ranges;
+    const uint32_t *indices = g->idx;
     *drawn = 0;
-    if (!*rp && !(*rp = calloc(1, sizeof **rp))) return fl_fail(FL_E_NOMEM, "visibility: out of memory");
-    fl_raster *r = *rp;
     if (r->w != w || r->h != h) {
         free(r->id), free(r->depth);
         size_t n = (size_t)w * (size_t)h;
         r->id = malloc(n * 4), r->depth = malloc(n * 4);
-        if (!r->id || !r->depth) { fl_raster_free(rp); return fl_fail(FL_E_NOMEM, "visibility: out of memory (%dx%d)", w, h); }
+        if (!r->id || !r->depth) { free(r->id), free(r->depth), r->id = r->depth = NULL, r->w = r->h = 0; return fl_fail(FL_E_NOMEM, "visibility: out of memory (%dx%d)", w, h); }
         r->w = w, r->h = h, r->last_ok = 0;
         int all[4] = {0, 0, w - 1, h - 1};
         clear_box(r, all);
         memcpy(r->box, all, sizeof all);   /* the whole texture is uploaded once */
     }
-    if (r->nv < fr->vertex_count) {
+    if (r->nv < g->nv) {
         free(r->v);
-        if (!(r->v = malloc((size_t)fr->vertex_count * sizeof *r->v))) { r->nv = 0; return fl_fail(FL_E_NOMEM, "visibility: out of memory"); }
-        r->nv = fr->vertex_count;
+        if (!(r->v = malloc((size_t)g->nv * sizeof *r->v))) { r->nv = 0; return fl_fail(FL_E_NOMEM, "visibility: out of memory"); }
+        r->nv = g->nv;
     }
     uint32_t n = 0;   /* the triangles in draw order: fl_pass_visible.c's draw_ids, one range per material slot */
-    for (int i = 0; ranges && i < fr->range_count && i < FL_VISIBLE_SLOTS; i++)
+    for (int i = 0; ranges && i < g->range_count && i < FL_VISIBLE_SLOTS; i++)
         if (!ranges[i].hidden) n += ranges[i].count / 3;
-    if (!ranges) n = fr->index_count / 3;
+    if (!ranges) n = g->count / 3;
     if (r->nt < n) {
-        free(r->tri), free(r->tb), free(r->tv), free(r->tf);
+        free(r->tri), free(r->tb), free(r->tf);
         r->tri = malloc((size_t)n * 2 * sizeof(uint32_t) + 8), r->tb = malloc((size_t)n * sizeof(tri_box) + 8);
-        r->tv = malloc((size_t)n * sizeof(tri_verts) + 8), r->tf = aligned_alloc(64, (size_t)n * sizeof(tri_fast) + 64);
-        r->nt = r->tri && r->tb && r->tv && r->tf ? n : 0;
+        r->tf = aligned_alloc(64, (size_t)n * sizeof(tri_slot) + 64);
+        r->nt = r->tri && r->tb && r->tf ? n : 0;
         if (!r->nt) return fl_fail(FL_E_NOMEM, "visibility: out of memory (%u triangles)", n);
     }
     r->tid = r->tri + r->nt;
     n = 0;
     if (!ranges)
-        for (uint32_t t = fr->first_index / 3; t < (fr->first_index + fr->index_count) / 3; t++) r->tri[n] = t, r->tid[n++] = t * FL_VISIBLE_SLOTS + 1u;
-    for (int i = 0; ranges && i < fr->range_count && i < FL_VISIBLE_SLOTS; i++) {
+        for (uint32_t t = g->first / 3; t < (g->first + g->count) / 3; t++) r->tri[n] = t, r->tid[n++] = t * FL_VISIBLE_SLOTS + 1u;
+    for (int i = 0; ranges && i < g->range_count && i < FL_VISIBLE_SLOTS; i++) {
         if (ranges[i].hidden) continue;
         for (uint32_t t = ranges[i].first / 3, e = t + ranges[i].count / 3; t < e; t++)
             r->tri[n] = t, r->tid[n++] = t * FL_VISIBLE_SLOTS + (uint32_t)i + 1u;
     }
-    size_t pos_bytes = (size_t)fr->vertex_count * 3 * sizeof(float);
-    if (r->last_ok && r->last_idx == indices && r->last_n == n && r->last_nv == fr->vertex_count && r->last_scalar == raster_scalar &&
-        !memcmp(r->last_mvp, mvp, sizeof r->last_mvp) && !memcmp(r->last_pos, fr->displaced_px, pos_bytes)) {
+    size_t pos_bytes = (size_t)g->nv * 3 * sizeof(float);
+    r->idx = indices, r->ident = !ranges && g->first == 0;
+    if (r->last_ok && g->keep && r->last_idx == indices && r->last_n == n && r->last_nv == g->nv && r->last_scalar == raster_scalar &&
+        !memcmp(r->last_mvp, mvp, sizeof r->last_mvp) && !memcmp(r->last_pos, g->pos, pos_bytes)) {
         dirty[0] = dirty[1] = 1, dirty[2] = dirty[3] = 0;   /* nothing moved: the textures hold it already */
         *drawn = 1;
         return FL_OK;
     }
     r->last_ok = 0;
     job jb = {0}, *j = &jb;
-    j->pos = fr->displaced_px, j->mvp = mvp, j->idx = indices, j->v = r->v, j->nv = fr->vertex_count;
-    j->n = n, j->tri = r->tri, j->id = r->tid, j->tb = r->tb, j->tv = r->tv, j->tf = r->tf;
+    j->pos = g->pos, j->mvp = mvp, j->idx = indices, j->v = r->v, j->nv = g->nv;
+    j->n = n, j->tri = r->tri, j->id = r->tid, j->tb = r->tb, j->tf = r->tf;
     j->w = w, j->h = h, j->shift = 0;
     while ((j->shift < 30) && (BANDS << j->shift) < h) j->shift++;
     j->rows = 1 << j->shift;
@@ -621,12 +638,12 @@ static fl_status draw(fl_raster **rp, const fl_frame *fr, const float *mvp, int 
     j->fast = raster_scalar == 1 ? 0 : raster_scalar == 2 && have > 8 ? 8 : have;
 #endif
 #ifdef RASTER_AVX2
-    fl_threads_run(fr->pool, (int)j->nv, 4096, j->fast == 16 ? vertices16 : vertices, j);
+    fl_threads_run(g->pool, (int)j->nv, 4096, j->fast == 16 ? vertices16 : vertices, j);
 #else
-    fl_threads_run(fr->pool, (int)j->nv, 4096, vertices, j);
+    fl_threads_run(g->pool, (int)j->nv, 4096, vertices, j);
 #endif
     if (atomic_load(&j->outside)) return FL_OK;
-    fl_threads_run(fr->pool, (int)n, 4096, boxes, j);
+    fl_threads_run(g->pool, (int)n, 4096, boxes, j);
     /* each triangle into the list of every band its box reaches, in draw order */
     uint32_t at[BANDS + 1] = {0}, fill[BANDS];
     for (uint32_t t = 0; t < n; t++)
@@ -644,7 +661,7 @@ static fl_status draw(fl_raster **rp, const fl_frame *fr, const float *mvp, int 
     int prev[4];
     memcpy(prev, r->box, sizeof prev);
     if (prev[0] <= prev[2]) clear_box(r, prev);
-    fl_threads_run(fr->pool, BANDS, 1, band, j);
+    fl_threads_run(g->pool, BANDS, 1, band, j);
     int *b = r->box;
     b[0] = b[1] = 1 << 30, b[2] = b[3] = -1;
     for (int k = 0; k < BANDS; k++) {
@@ -658,35 +675,94 @@ static fl_status draw(fl_raster **rp, const fl_frame *fr, const float *mvp, int 
         else grow_box(dirty, prev[0], prev[1], prev[2], prev[3]);
     }
     *drawn = 1;
-    float *keep = r->last_nv >= fr->vertex_count && r->last_pos ? r->last_pos : realloc(r->last_pos, pos_bytes + 4);
+    float *keep = !g->keep ? NULL : r->last_nv >= g->nv && r->last_pos ? r->last_pos : realloc(r->last_pos, pos_bytes + 4);
     if (keep) {   /* without room the next draw simply draws again */
-        r->last_pos = keep, memcpy(keep, fr->displaced_px, pos_bytes), memcpy(r->last_mvp, mvp, sizeof r->last_mvp);
-        r->last_idx = indices, r->last_n = n, r->last_nv = fr->vertex_count, r->last_scalar = raster_scalar, r->last_ok = 1;
+        r->last_pos = keep, memcpy(keep, g->pos, pos_bytes), memcpy(r->last_mvp, mvp, sizeof r->last_mvp);
+        r->last_idx = indices, r->last_n = n, r->last_nv = g->nv, r->last_scalar = raster_scalar, r->last_ok = 1;
     }
     return FL_OK;
 }
 
+static fl_raster *raster_of(fl_raster **rp)
+{
+    if (!*rp) *rp = calloc(1, sizeof **rp);
+    if (!*rp) fl_fail(FL_E_NOMEM, "visibility: out of memory");
+    return *rp;
+}
+
 fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indices, int w, int h, int *drawn, int dirty[4])
 {
-    return draw(rp, fr, fr->view->mvp, 0, indices, w, h, drawn, dirty);
+    geom g = {fr->displaced_px, fr->vertex_count, indices, fr->first_index, fr->index_count, fr->ranges, fr->range_count, fr->pool, 1};
+    *drawn = 0;
+    return raster_of(rp) ? draw(*rp, &g, fr->view->mvp, w, h, drawn, dirty) : FL_E_NOMEM;
 }
 
-fl_status fl_raster_depths(fl_raster **rp, const fl_frame *fr, const float mvp[16], const uint32_t *indices, int size, int *drawn)
+/* The light view's geometry in r->lpos / r->lidx: the face's vertices and index range, then each part's
+ * vertices placed by its matrix as parts.vert places them (u_model · (p, 1), sums in column order;
+ * w stays 1, so u_mvp · that is the face's vertex formula) and its indices after the vertices before.
+ * 0: a matrix whose last row is not (0, 0, 0, 1) (w would not be 1: the GL draws the map). */
+static int light_geometry(fl_raster *r, const fl_frame *fr, const uint32_t *indices, const fl_raster_part *parts, int np,
+                          uint32_t *nv, uint32_t *ni)
+{
+    size_t v = fr->vertex_count, n = fr->index_count;
+    for (int i = 0; i < np; i++) {
+        const float *m = parts[i].model;
+        if (m[3] != 0.0f || m[7] != 0.0f || m[11] != 0.0f || m[15] != 1.0f) return 0;
+        v += parts[i].nv, n += parts[i].ni;
+    }
+    if (v > UINT32_MAX / 3 || n > UINT32_MAX / 2) return 0;
+    if (r->lpos_room < 3 * v) {
+        float *q = realloc(r->lpos, 3 * v * sizeof(float));
+        if (!q) return -1;
+        r->lpos = q, r->lpos_room = (uint32_t)(3 * v);
+    }
+    if (r->lidx_room < n) {
+        uint32_t *q = realloc(r->lidx, n * sizeof(uint32_t));
+        if (!q) return -1;
+        r->lidx = q, r->lidx_room = (uint32_t)n;
+    }
+    memcpy(r->lpos, fr->displaced_px, (size_t)fr->vertex_count * 3 * sizeof(float));
+    memcpy(r->lidx, indices + fr->first_index, (size_t)fr->index_count * sizeof(uint32_t));
+    v = fr->vertex_count, n = fr->index_count;
+    for (int i = 0; i < np; i++) {
+        const float *m = parts[i].model;
+        for (uint32_t k = 0; k < parts[i].nv; k++) {
+            const float *a = parts[i].pos + 3 * (size_t)k;
+            float *o = r->lpos + 3 * (v + k);
+            for (int c = 0; c < 3; c++) o[c] = m[c] * a[0] + m[4 + c] * a[1] + m[8 + c] * a[2] + m[12 + c];
+        }
+        for (uint32_t k = 0; k < parts[i].ni; k++) r->lidx[n + k] = parts[i].idx[k] + (uint32_t)v;
+        v += parts[i].nv, n += parts[i].ni;
+    }
+    *nv = (uint32_t)v, *ni = (uint32_t)n;
+    return 1;
+}
+
+fl_status fl_raster_depths(fl_raster **rp, const fl_frame *fr, const float mvp[16], const uint32_t *indices, const fl_raster_part *parts,
+                           int np, int size, int *drawn)
 {
     int dirty[4];
-    return draw(rp, fr, mvp, 1, indices, size, size, drawn, dirty);
+    uint32_t nv = 0, ni = 0;
+    *drawn = 0;
+    fl_raster *r = raster_of(rp);
+    if (!r) return FL_E_NOMEM;
+    int ok = light_geometry(r, fr, indices, parts, np, &nv, &ni);
+    if (ok < 0) return fl_fail(FL_E_NOMEM, "shadow raster: out of memory (%d parts)", np);
+    if (!ok) return FL_OK;
+    geom g = {r->lpos, nv, r->lidx, 0, ni, NULL, 0, fr->pool, 0};
+    return draw(r, &g, mvp, size, size, drawn, dirty);
 }
 
-/* ---- vsm_depth.frag's moments of the pixels drawn (the shadow pass's face on the CPU) ----------
+/* ---- vsm_depth.frag's moments of the pixels drawn (the shadow pass's face and parts on the CPU) --
  * z = gl_FragCoord.z as the depth test's (the winning triangle's plane at the pixel centre, fused);
  * dFdx/dFdy as llvmpipe's (fine: the difference across the pixel's own row / column of its 2×2
  * quad, the quad's other pixels evaluated on the same triangle's plane, as its helper lanes);
  * then z² + ¼(dx² + dy²), each operation rounded (no fusing). Nothing drawn: the clear (1, 1). */
 typedef struct moments_job {
     const fl_raster *r;
-    const uint32_t *idx;
     int box[4];
-    float *out;   /* rows of the box, RG */
+    size_t pitch;   /* RG texels per row of out */
+    float *out;     /* rows of the box, RG */
 } moments_job;
 
 static inline float plane_z(const tri_setup *q, int x, int y) { return fused(q->dzdy, (float)y, fused(q->dzdx, (float)x, q->z0)); }
@@ -695,20 +771,25 @@ static void moments_rows(void *ctx, int b, int e)
 {
     const moments_job *j = ctx;
     const fl_raster *r = j->r;
-    const int bw = j->box[2] - j->box[0] + 1;
     for (int y = j->box[1] + b; y < j->box[1] + e; y++) {
-        float *o = j->out + 2 * (size_t)(y - j->box[1]) * (size_t)bw;
+        float *o = j->out + 2 * (size_t)(y - j->box[1]) * j->pitch;
         const uint32_t *id = r->id + (size_t)y * (size_t)r->w;
         uint32_t last = 0;
         tri_setup q = {0};
         for (int x = j->box[0]; x <= j->box[2]; x++, o += 2) {
             if (!id[x]) { o[0] = o[1] = 1.0f; continue; }
             if (id[x] != last) {   /* the triangle's plane (runs of pixels share it) */
-                const uint32_t *i = j->idx + 3 * (size_t)((id[x] - 1u) / FL_VISIBLE_SLOTS);
-                const rvert *a = &r->v[i[0]], *bb = &r->v[i[1]], *c = &r->v[i[2]];
-                int64_t area = (int64_t)(a->x - bb->x) * (c->y - a->y) - (int64_t)(c->x - a->x) * (a->y - bb->y);
-                const rvert *v[3] = {area < 0 ? bb : a, area < 0 ? a : bb, c};   /* as corners() */
-                setup(v, &q);
+                uint32_t t = (id[x] - 1u) / FL_VISIBLE_SLOTS;
+                const tri_fast *f = &r->tf[t].f;
+                if (r->ident && f->fast) {   /* its setup, as the raster made it */
+                    q.dzdx = f->dzdx, q.dzdy = f->dzdy, q.z0 = f->z0;
+                } else {
+                    const uint32_t *i = r->idx + 3 * (size_t)t;
+                    const rvert *a = &r->v[i[0]], *bb = &r->v[i[1]], *c = &r->v[i[2]];
+                    int64_t area = (int64_t)(a->x - bb->x) * (c->y - a->y) - (int64_t)(c->x - a->x) * (a->y - bb->y);
+                    const rvert *v[3] = {area < 0 ? bb : a, area < 0 ? a : bb, c};   /* as corners() */
+                    setup(v, &q);
+                }
                 last = id[x];
             }
             const int x0 = x & ~1, y0 = y & ~1;
@@ -719,10 +800,10 @@ static void moments_rows(void *ctx, int b, int e)
     }
 }
 
-void fl_raster_moments(const fl_raster *r, const uint32_t *indices, fl_threads *pool, float *out)
+void fl_raster_moments(const fl_raster *r, const int box[4], size_t pitch, fl_threads *pool, float *out)
 {
-    moments_job j = {r, indices, {r->box[0], r->box[1], r->box[2], r->box[3]}, out};
-    if (j.box[0] > j.box[2]) return;
+    moments_job j = {r, {box[0], box[1], box[2], box[3]}, pitch, out};
+    if (j.box[0] > j.box[2] || j.box[1] > j.box[3]) return;
     fl_threads_run(pool, j.box[3] - j.box[1] + 1, 8, moments_rows, &j);
 }
 
@@ -730,8 +811,9 @@ size_t fl_raster_bytes(const fl_raster *r)
 {
     if (!r) return 0;
     return sizeof *r + (size_t)r->w * (size_t)r->h * 8 + (size_t)r->nv * sizeof *r->v +
-           (size_t)r->nt * (2 * sizeof(uint32_t) + sizeof(tri_box) + sizeof(tri_verts) + sizeof(tri_fast)) + (size_t)r->nbin * 4 +
-           (r->last_pos ? (size_t)r->last_nv * 3 * sizeof(float) : 0);
+           (size_t)r->nt * (2 * sizeof(uint32_t) + sizeof(tri_box) + sizeof(tri_slot)) + (size_t)r->nbin * 4 +
+           (r->last_pos ? (size_t)r->last_nv * 3 * sizeof(float) : 0) +
+           ((size_t)r->lpos_room + r->lidx_room) * 4;
 }
 
 const uint32_t *fl_raster_id_px(const fl_raster *r) { return r->id; }
