@@ -28,20 +28,29 @@ vec4 fl_scatter_at(vec2 uv, float chart, out vec3 e)
     vec2 t = p - floor(p);
     vec3 sum = vec3(0.0), esum = vec3(0.0);
     float wsum = 0.0;
-    for (int r = 0; r < 2; r++) {   // 2×2 bilinear, then the 4×4 around it if none is usable
-        int lo = r == 0 ? 0 : -1, hi = r == 0 ? 1 : 2;
-        for (int j = lo; j <= hi; j++)
-            for (int i = lo; i <= hi; i++) {
-                ivec2 q = clamp(i0 + ivec2(i, j), ivec2(0), size - 1);
-                vec4 s = texelFetch(u_stretch, q, 0);
-                if (s.a < 0.5 || s.b != chart) continue;
-                float w = r == 0 ? (i == 1 ? t.x : 1.0 - t.x) * (j == 1 ? t.y : 1.0 - t.y) + 1e-4 : 1.0;
-                sum += w * texelFetch(u_scatter, q, 0).rgb;
-                esum += w * texelFetch(u_irradiance, q, 0).rgb;
-                wsum += w;
-            }
-        if (wsum > 0.0) { e = esum / wsum; return vec4(sum / wsum, 1.0); }
+    for (int j = 0; j <= 1; j++)   // 2×2 bilinear
+        for (int i = 0; i <= 1; i++) {
+            ivec2 q = clamp(i0 + ivec2(i, j), ivec2(0), size - 1);
+            vec4 s = texelFetch(u_stretch, q, 0);
+            if (s.a < 0.5 || s.b != chart) continue;
+            float w = (i == 1 ? t.x : 1.0 - t.x) * (j == 1 ? t.y : 1.0 - t.y) + 1e-4;
+            sum += w * texelFetch(u_scatter, q, 0).rgb;
+            esum += w * texelFetch(u_irradiance, q, 0).rgb;
+            wsum += w;
+        }
+    // none usable: the 4×4 around it, equal weights, in a loop whose count is 0 where the 2×2 gave a
+    // value (llvmpipe leaves a loop once no pixel of its block is in it; both as one loop over two
+    // rings cost ~10% more of the composition's shading at quality 3, for the same pixels)
+    int taps = wsum > 0.0 ? 0 : 16;
+    for (int k = 0; k < taps; k++) {
+        ivec2 q = clamp(i0 + ivec2(k % 4 - 1, k / 4 - 1), ivec2(0), size - 1);
+        vec4 s = texelFetch(u_stretch, q, 0);
+        if (s.a < 0.5 || s.b != chart) continue;
+        sum += texelFetch(u_scatter, q, 0).rgb;
+        esum += texelFetch(u_irradiance, q, 0).rgb;
+        wsum += 1.0;
     }
+    if (wsum > 0.0) { e = esum / wsum; return vec4(sum / wsum, 1.0); }
     e = vec3(0.0);
     return vec4(0.0);
 }
