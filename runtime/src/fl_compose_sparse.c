@@ -10,12 +10,16 @@
  * once: no memset of the whole map, no atomics, the same bits on any thread count. The
  * arithmetic and its order are fl_compose_cpu's (E.rgb += a·(A·RGB) per map, in map order;
  * no FMA), so the result is bit-equal to it. */
+#define _DEFAULT_SOURCE /* madvise */
 #include "fl_internal.h"
 #include "fl_threads.h"
 
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
 #if defined(__x86_64__) && defined(__GNUC__)
 #include <immintrin.h>
 #define FL_HAVE_X86 1
@@ -28,7 +32,8 @@ enum { T = 8, TT = T * T, CH = 16 };   /* tile side, texels per tile, texels per
 #define MAPF_INDEX(f) ((f) & ~(HAS_A | Q16 | QZERO))
 #define QHEAD 12                          /* bytes of a quantised entry's steps and low ends (6 halves) */
 #define PAD 64                            /* halves after the data: a chunk's vector load may read past its texels */
-#define AHEAD 2048                        /* bytes the AVX-512 kernels prefetch ahead of the chunk they read */
+#define AHEAD 2048                        /* bytes the AVX-512 kernels prefetch ahead of what they read */
+#define AHEAD_LINES 6                     /* lines the halves kernel prefetches per entry: 64 texels' R, G, B */
 
 struct fl_sparse_maps {
     int w, h, n, tx, ty;      /* map size, map count, tiles across and down */
@@ -38,8 +43,8 @@ struct fl_sparse_maps {
     size_t *data_at;          /* tiles: where tile k's entries' texels start in `data` */
     uint64_t *nz;             /* per entry: bit i = texel i of the tile has A ≠ 0 (stored) */
     uint32_t *mapf;           /* per entry: map index (its weight) | HAS_A */
-    uint16_t *data;           /* per entry, per chunk of 16 texels: its stored texels' R, then G, then B
-                                 (then A, after a leading 64-bit A > 0 mask, for HAS_A entries) */
+    uint16_t *data;           /* per entry: its stored texels' R, then G, then B (then A, after a leading
+                                 64-bit A > 0 mask, for HAS_A entries), each in texel order */
     size_t entry_count, data_count;
     /* quantised layout (fl_sparse_maps_build_quantised; data_at then counts bytes of `data`):
      * per entry 6 halves (step s and low end lo of R, G, B: the stored value is lo + s·q), the
@@ -88,6 +93,25 @@ static float from_half(uint16_t h)
     float f;
     memcpy(&f, &x, 4);
     return f;
+}
+
+/* The stored texels, zeroed. Composition reads them all every frame, in order: on 2 MB pages
+ * (Linux transparent huge pages, asked for where the system leaves it to the program) a read
+ * of them needs 1/512 the page walks, and the frame's other stages evict the TLB (one core, 26 MB
+ * read alone: ~0.9× the time; ICT 512² compose ~0.98×). Advice only: else it is plain memory. */
+static void *data_alloc(size_t bytes)
+{
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    const size_t huge = (size_t)2 << 20;
+    if (bytes >= huge) {
+        void *p = aligned_alloc(huge, (bytes + huge - 1) / huge * huge);
+        if (p) {
+            madvise(p, (bytes + huge - 1) / huge * huge, MADV_HUGEPAGE);   /* before the first touch */
+            return memset(p, 0, bytes);
+        }
+    }
+#endif
+    return calloc(bytes, 1);
 }
 
 void fl_sparse_maps_free(fl_sparse_maps *s)
@@ -254,17 +278,14 @@ static fl_status build(int w, int h, int n, const float *const *maps, const int 
                     d += entry_bytes(nz, mapf), e++;
                     continue;
                 }
-                if (pass) {
+                if (pass) {   /* channel-major over the whole tile: a chunk's R, G, B sit at one offset of 3 runs */
                     uint16_t *b = s->data + d;
                     if (mapf & HAS_A) memcpy(b, &cover, 8), b += 4;
-                    for (int c = 0; c < TT / CH; c++) {
-                        int m = (int)__builtin_popcountll(nz >> (CH * c) & 0xffffu), q = 0;
-                        for (int j = CH * c; j < CH * (c + 1); j++) {
-                            if (!px[j]) continue;
-                            for (int ch = 0; ch < (mapf & HAS_A ? 4 : 3); ch++) b[ch * m + q] = to_half(px[j][ch]);
-                            q++;
-                        }
-                        b += (mapf & HAS_A ? 4 : 3) * m;
+                    int m = (int)__builtin_popcountll(nz), q = 0;
+                    for (int j = 0; j < TT; j++) {
+                        if (!px[j]) continue;
+                        for (int ch = 0; ch < (mapf & HAS_A ? 4 : 3); ch++) b[ch * m + q] = to_half(px[j][ch]);
+                        q++;
                     }
                 }
                 s->nz[e] = nz, s->mapf[e] = mapf;
@@ -274,7 +295,7 @@ static fl_status build(int w, int h, int n, const float *const *maps, const int 
         s->first[k] = (int)e, s->data_at[k] = d;
         if (!pass) {
             s->data_count = d;
-            s->data = calloc((s->quantised ? d / 2 + 1 : d) + PAD, sizeof(uint16_t));
+            s->data = data_alloc(((s->quantised ? d / 2 + 1 : d) + PAD) * sizeof(uint16_t));
             if (!s->data) goto nomem;
         }
     }
@@ -392,17 +413,13 @@ static void compose_tile_c(const fl_sparse_maps *s, const float *weights, int k,
         uint64_t nz;
         float a = entry_begin(s, e, weights, &p, &alpha, &nz, &cov);
         if (a == 0.0f) continue;
-        int nch = alpha ? 4 : 3;
-        for (int c = 0; c < TT / CH; c++) {
-            unsigned m = (unsigned)(nz >> (CH * c)) & 0xffffu;
-            int cnt = __builtin_popcount(m);
-            for (int q = 0; m; q++, m &= m - 1) {
-                int j = CH * c + __builtin_ctz(m);
-                float A = alpha ? from_half(p[3 * cnt + q]) : 1.0f;
-                for (int ch = 0; ch < 3; ch++) acc[ch][j] += a * (A * from_half(p[ch * cnt + q]));
-            }
-            p += nch * cnt;
+        int cnt = __builtin_popcountll(nz), q = 0;
+        for (uint64_t m = nz; m; q++, m &= m - 1) {
+            int j = __builtin_ctzll(m);
+            float A = alpha ? from_half(p[3 * cnt + q]) : 1.0f;
+            for (int ch = 0; ch < 3; ch++) acc[ch][j] += a * (A * from_half(p[ch * cnt + q]));
         }
+        p += (alpha ? 4 : 3) * cnt;
     }
     write_tile(s, k, acc, cov, out);
 }
@@ -489,26 +506,27 @@ AVX512 void store_chunk_rows(float *row0, float *row1, __m512 r, __m512 g, __m51
     _mm512_storeu_ps(row1 + 16, _mm512_permutex2var_ps(rg1, q1, ba1));
 }
 
-/* one chunk of one entry: acc (3 channels) += a·(A·RGB) over the chunk's stored texels.
- * Composition reads its data once, in order, and waits on memory: the kernel holds too few
- * entries in flight for the hardware to fetch far enough ahead, so each chunk asks for the
- * lines AHEAD bytes on (ICT 256²/512², one core: ~0.75–0.9× the time; a prefetch never faults,
- * so the end of the data needs no care). Two lines: a full chunk's R, G, B are 96 bytes, so one
- * line per chunk left every third line to the hardware (session 7: ~0.93–0.97× again). */
-AVX512 const uint16_t *add_chunk(const uint16_t *p, __mmask16 m, __m512 va, int alpha, __m512 *r, __m512 *g, __m512 *b)
+/* one chunk of one entry: acc (3 channels) += a·(A·RGB) over the chunk's stored texels, which
+ * sit at `at` in the entry's R, G, B (and A) runs (rgb: their starts; m: the chunk's mask). */
+AVX512 void add_chunk(const uint16_t *const rgb[4], int at, __mmask16 m, __m512 va, int alpha, __m512 *r, __m512 *g, __m512 *b)
 {
-    int cnt = __builtin_popcount(m);
-    _mm_prefetch((const char *)p + AHEAD, _MM_HINT_T0);
-    _mm_prefetch((const char *)p + AHEAD + 64, _MM_HINT_T0);
-    __m512 R = load_chunk(p, m), G = load_chunk(p + cnt, m), B = load_chunk(p + 2 * cnt, m);
+    __m512 R = load_chunk(rgb[0] + at, m), G = load_chunk(rgb[1] + at, m), B = load_chunk(rgb[2] + at, m);
     if (alpha) {
-        __m512 A = load_chunk(p + 3 * cnt, m);
+        __m512 A = load_chunk(rgb[3] + at, m);
         R = _mm512_mul_ps(A, R), G = _mm512_mul_ps(A, G), B = _mm512_mul_ps(A, B);
     }
     *r = _mm512_mask_add_ps(*r, m, *r, _mm512_mul_ps(va, R));
     *g = _mm512_mask_add_ps(*g, m, *g, _mm512_mul_ps(va, G));
     *b = _mm512_mask_add_ps(*b, m, *b, _mm512_mul_ps(va, B));
-    return p + (alpha ? 4 : 3) * cnt;
+}
+
+/* chunk c's mask (16 bits of nz) into a k register straight from memory: a kmov from a general
+ * register takes port 5, which the expands and conversions fill (gcc turns _load_mask16 into one) */
+AVX512 __mmask16 chunk_mask(const uint64_t *nz, int c)
+{
+    __mmask16 k;
+    __asm__("kmovw %1, %0" : "=k"(k) : "m"(((const uint16_t *)nz)[c]));
+    return k;
 }
 
 /* E's texels of a tile from the 12-register accumulator */
@@ -530,8 +548,39 @@ AVX512 void store_tile(const fl_sparse_maps *s, int k, __m512 acc[3][TT / CH], u
     }
 }
 
-__attribute__((target("avx512f"))) static void compose_tile_avx512(const fl_sparse_maps *s, const float *weights, int k,
-                                                                    float *out)
+/* One entry's 4 chunks (alpha: a constant, so that each case is its own straight code) */
+#define ADD_ENTRY(alpha)                                                                                 \
+    do {                                                                                                 \
+        add_chunk(rgb, 0, chunk_mask(nzp, 0), va, alpha, &r0, &g0, &b0);                                 \
+        add_chunk(rgb, (int)_mm_popcnt_u64(nz << 48), chunk_mask(nzp, 1), va, alpha, &r1, &g1, &b1);     \
+        add_chunk(rgb, (int)_mm_popcnt_u64(nz << 32), chunk_mask(nzp, 2), va, alpha, &r2, &g2, &b2);     \
+        add_chunk(rgb, (int)_mm_popcnt_u64(nz << 16), chunk_mask(nzp, 3), va, alpha, &r3, &g3, &b3);     \
+    } while (0)
+
+/* a whole tile stored (ICT 256²: 28% of the map tiles, 512²: 45%): no expands, no masks */
+AVX512 void add_full(const uint16_t *p, __m512 va, __m512 *r, __m512 *g, __m512 *b)
+{
+    *r = _mm512_add_ps(*r, _mm512_mul_ps(va, _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)p))));
+    *g = _mm512_add_ps(*g, _mm512_mul_ps(va, _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(p + TT)))));
+    *b = _mm512_add_ps(*b, _mm512_mul_ps(va, _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(p + 2 * TT)))));
+}
+#define ADD_FULL()                                                                                       \
+    do {                                                                                                 \
+        add_full(p, va, &r0, &g0, &b0), add_full(p + CH, va, &r1, &g1, &b1);                             \
+        add_full(p + 2 * CH, va, &r2, &g2, &b2), add_full(p + 3 * CH, va, &r3, &g3, &b3);                \
+    } while (0)
+
+/* Composition reads its data once, in order, and waits on memory: the kernel holds too few
+ * entries in flight for the hardware to fetch far enough ahead, so each entry asks for the
+ * lines AHEAD bytes on, as many as the largest entry stores (ICT 256²/512², one core: ~0.75–0.9×
+ * the time, session 7; a prefetch never faults, so the end of the data needs no care). Where
+ * the data is in the caches, the cost is port 5 (the expands, 2 µops each on Skylake-SP, and
+ * the conversions) and the instructions per chunk: an entry's R, G and B each in one run (a
+ * chunk's at one offset: the stored texels before it), its masks loaded to k registers, whole
+ * tiles without expands (ICT 256², data in L2: ~0.87× session 8's kernel; from DRAM ~0.95×, as
+ * it then waits on the bytes: the data's and E's, read for ownership before it is written). */
+__attribute__((target("avx512f,popcnt"))) static void compose_tile_avx512(const fl_sparse_maps *s, const float *weights,
+                                                                          int k, float *out)
 {
     /* the accumulator, named so that it stays in registers */
     __m512 r0 = _mm512_setzero_ps(), g0 = r0, b0 = r0, r1 = r0, g1 = r0, b1 = r0, r2 = r0, g2 = r0, b2 = r0, r3 = r0,
@@ -543,15 +592,21 @@ __attribute__((target("avx512f"))) static void compose_tile_avx512(const fl_spar
         uint64_t nz;
         float a = entry_begin(s, e, weights, &p, &alpha, &nz, &cov);
         if (a == 0.0f) continue;
+        int cnt = (int)_mm_popcnt_u64(nz);
+        const uint64_t *nzp = s->nz + e;
+        const uint16_t *const rgb[4] = {p, p + cnt, p + 2 * cnt, p + 3 * cnt};
+        for (int l = 0; l < AHEAD_LINES; l++) _mm_prefetch((const char *)p + AHEAD + 64 * l, _MM_HINT_T0);
         __m512 va = _mm512_set1_ps(a);
-        p = add_chunk(p, (__mmask16)nz, va, alpha, &r0, &g0, &b0);
-        p = add_chunk(p, (__mmask16)(nz >> 16), va, alpha, &r1, &g1, &b1);
-        p = add_chunk(p, (__mmask16)(nz >> 32), va, alpha, &r2, &g2, &b2);
-        p = add_chunk(p, (__mmask16)(nz >> 48), va, alpha, &r3, &g3, &b3);
+        if (alpha) ADD_ENTRY(1);
+        else if (nz == ~UINT64_C(0)) ADD_FULL();
+        else ADD_ENTRY(0);
+        p += (alpha ? 4 : 3) * cnt;
     }
     __m512 acc[3][TT / CH] = {{r0, r1, r2, r3}, {g0, g1, g2, g3}, {b0, b1, b2, b3}};
     store_tile(s, k, acc, cov, out);
 }
+#undef ADD_ENTRY
+#undef ADD_FULL
 
 /* Quantised layout: a chunk's q (16 bytes or 16 words, read past its texels: PAD) to floats */
 AVX512 __m512 qload(const uint8_t *p, int wide)
@@ -653,24 +708,22 @@ __attribute__((target("avx2,f16c"))) static void compose_tile_avx2(const fl_spar
         float a = entry_begin(s, e, weights, &p, &alpha, &nz, &cov);
         if (a == 0.0f) continue;
         __m256 va = _mm256_set1_ps(a);
-        for (int c = 0; c < TT / CH; c++) {
-            unsigned m = (unsigned)(nz >> (CH * c)) & 0xffffu, lo = m & 0xffu, hi = m >> 8;
-            int cnt = __builtin_popcount(m), nlo = __builtin_popcount(lo);
-            for (int half = 0; half < 2; half++) {
-                unsigned mh = half ? hi : lo;
-                if (!mh) continue;
-                const uint16_t *q = p + (half ? nlo : 0);
-                __m256 on = _mm256_castsi256_ps(_mm256_load_si256((const __m256i *)expand_table[mh][1]));
-                __m256 A = alpha ? load8(q + 3 * cnt, mh) : _mm256_setzero_ps();
-                for (int ch = 0; ch < 3; ch++) {
-                    float *d = acc[ch] + CH * c + 8 * half;
-                    __m256 v = load8(q + ch * cnt, mh), o = _mm256_load_ps(d);
-                    if (alpha) v = _mm256_mul_ps(A, v);
-                    _mm256_store_ps(d, _mm256_blendv_ps(o, _mm256_add_ps(o, _mm256_mul_ps(va, v)), on));
-                }
+        int cnt = __builtin_popcountll(nz), at = 0;   /* at: the stored texels before these 8 */
+        for (int e8 = 0; e8 < TT / 8; e8++) {
+            unsigned mh = (unsigned)(nz >> (8 * e8)) & 0xffu;
+            if (!mh) continue;
+            const uint16_t *q = p + at;
+            __m256 on = _mm256_castsi256_ps(_mm256_load_si256((const __m256i *)expand_table[mh][1]));
+            __m256 A = alpha ? load8(q + 3 * cnt, mh) : _mm256_setzero_ps();
+            for (int ch = 0; ch < 3; ch++) {
+                float *d = acc[ch] + 8 * e8;
+                __m256 v = load8(q + ch * cnt, mh), o = _mm256_load_ps(d);
+                if (alpha) v = _mm256_mul_ps(A, v);
+                _mm256_store_ps(d, _mm256_blendv_ps(o, _mm256_add_ps(o, _mm256_mul_ps(va, v)), on));
             }
-            p += (alpha ? 4 : 3) * cnt;
+            at += __builtin_popcount(mh);
         }
+        p += (alpha ? 4 : 3) * cnt;
     }
     write_tile(s, k, acc, cov, out);
 }
