@@ -215,6 +215,7 @@ typedef struct fl_raster_part {
 fl_status fl_raster_depths(fl_raster **r, const fl_frame *fr, const float mvp[16], const uint32_t *indices, const fl_raster_part *parts,
                            int np, int size, int *drawn);
 void fl_raster_moments(const fl_raster *r, const int box[4], size_t pitch, fl_threads *pool, float *out);
+int fl_raster_moments_set_scalar(int on);   /* tests: 1 = fl_raster_moments' plain C rows alone (not AVX-512's); returns the last setting */
 void fl_raster_free(fl_raster **r);
 /* tests: 0 = the shadow pass's face drawn by the GL under llvmpipe too; returns the CPU's face draws since the last call */
 int fl_shadow_set_cpu_raster(int on);

@@ -767,44 +767,123 @@ typedef struct moments_job {
 
 static inline float plane_z(const tri_setup *q, int x, int y) { return fused(q->dzdy, (float)y, fused(q->dzdx, (float)x, q->z0)); }
 
-static void moments_rows(void *ctx, int b, int e)
+/* triangle t's depth plane (its setup, as the raster made it, where it has one) */
+static void plane_of(const fl_raster *r, uint32_t t, tri_setup *q)
 {
-    const moments_job *j = ctx;
+    const tri_fast *f = &r->tf[t].f;
+    if (r->ident && f->fast) {
+        q->dzdx = f->dzdx, q->dzdy = f->dzdy, q->z0 = f->z0;
+        return;
+    }
+    const uint32_t *i = r->idx + 3 * (size_t)t;
+    const rvert *a = &r->v[i[0]], *bb = &r->v[i[1]], *c = &r->v[i[2]];
+    int64_t area = (int64_t)(a->x - bb->x) * (c->y - a->y) - (int64_t)(c->x - a->x) * (a->y - bb->y);
+    const rvert *v[3] = {area < 0 ? bb : a, area < 0 ? a : bb, c};   /* as corners() */
+    setup(v, q);
+}
+
+static inline void moment(const tri_setup *q, int x, int y, float o[2])
+{
+    const int x0 = x & ~1, y0 = y & ~1;
+    const float z = plane_z(q, x, y);
+    const float dx = plane_z(q, x0 + 1, y) - plane_z(q, x0, y), dy = plane_z(q, x, y0 + 1) - plane_z(q, x, y0);
+    o[0] = z, o[1] = z * z + 0.25f * (dx * dx + dy * dy);
+}
+
+/* rows [b, e) of the box from texel x on */
+static void moments_span(const moments_job *j, int b, int e, int x_from)
+{
     const fl_raster *r = j->r;
     for (int y = j->box[1] + b; y < j->box[1] + e; y++) {
-        float *o = j->out + 2 * (size_t)(y - j->box[1]) * j->pitch;
+        float *o = j->out + 2 * ((size_t)(y - j->box[1]) * j->pitch + (size_t)(x_from - j->box[0]));
         const uint32_t *id = r->id + (size_t)y * (size_t)r->w;
         uint32_t last = 0;
         tri_setup q = {0};
-        for (int x = j->box[0]; x <= j->box[2]; x++, o += 2) {
+        for (int x = x_from; x <= j->box[2]; x++, o += 2) {
             if (!id[x]) { o[0] = o[1] = 1.0f; continue; }
-            if (id[x] != last) {   /* the triangle's plane (runs of pixels share it) */
-                uint32_t t = (id[x] - 1u) / FL_VISIBLE_SLOTS;
-                const tri_fast *f = &r->tf[t].f;
-                if (r->ident && f->fast) {   /* its setup, as the raster made it */
-                    q.dzdx = f->dzdx, q.dzdy = f->dzdy, q.z0 = f->z0;
-                } else {
-                    const uint32_t *i = r->idx + 3 * (size_t)t;
-                    const rvert *a = &r->v[i[0]], *bb = &r->v[i[1]], *c = &r->v[i[2]];
-                    int64_t area = (int64_t)(a->x - bb->x) * (c->y - a->y) - (int64_t)(c->x - a->x) * (a->y - bb->y);
-                    const rvert *v[3] = {area < 0 ? bb : a, area < 0 ? a : bb, c};   /* as corners() */
-                    setup(v, &q);
-                }
-                last = id[x];
-            }
-            const int x0 = x & ~1, y0 = y & ~1;
-            const float z = plane_z(&q, x, y);
-            const float dx = plane_z(&q, x0 + 1, y) - plane_z(&q, x0, y), dy = plane_z(&q, x, y0 + 1) - plane_z(&q, x, y0);
-            o[0] = z, o[1] = z * z + 0.25f * (dx * dx + dy * dy);
+            if (id[x] != last) plane_of(r, (id[x] - 1u) / FL_VISIBLE_SLOTS, &q), last = id[x];   /* (runs of texels share it) */
+            moment(&q, x, y, o);
         }
     }
 }
+
+static void moments_rows(void *ctx, int b, int e) { moments_span(ctx, b, e, ((const moments_job *)ctx)->box[0]); }
+
+#ifdef RASTER_AVX2
+/* moments_rows() 16 texels at a time (AVX-512F): the plane from the raster's setup (gathered), the
+ * same operations (the fused ones as llvmpipe's FMA); texels on a triangle without one (large) by moment() */
+__attribute__((target("avx512f"))) static void moments_rows16(void *ctx, int b, int e)
+{
+    const moments_job *j = ctx;
+    const fl_raster *r = j->r;
+    const int *tf = (const int *)r->tf;
+    const __m512i lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15), zero = _mm512_setzero_si512();
+    const __m512i lo = _mm512_setr_epi32(0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
+    const __m512i hi = _mm512_setr_epi32(8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31);
+    const __m512d slots = _mm512_set1_pd((double)FL_VISIBLE_SLOTS);
+    const __m512 one = _mm512_set1_ps(1.0f), quarter = _mm512_set1_ps(0.25f);
+    for (int y = j->box[1] + b; y < j->box[1] + e; y++) {
+        float *o = j->out + 2 * (size_t)(y - j->box[1]) * j->pitch;
+        const uint32_t *id = r->id + (size_t)y * (size_t)r->w;
+        const __m512 Y = _mm512_set1_ps((float)y), Y0 = _mm512_set1_ps((float)(y & ~1)), Y1 = _mm512_set1_ps((float)((y & ~1) + 1));
+        uint32_t last = 0;
+        tri_setup q = {0};
+        for (int x = j->box[0]; x <= j->box[2]; x += 16, o += 32) {
+            int n = j->box[2] - x + 1 < 16 ? j->box[2] - x + 1 : 16;
+            __mmask16 valid = (__mmask16)((1u << n) - 1u);
+            __m512i ids = _mm512_maskz_loadu_epi32(valid, id + x);
+            __mmask16 on = _mm512_mask_cmpneq_epi32_mask(valid, ids, zero);
+            __m512 z = one, m2 = one;
+            if (on) {
+                __m512i a = _mm512_sub_epi32(ids, _mm512_set1_epi32(1));   /* t = (id − 1) / slots, exactly (in double) */
+                __m256i t_lo = _mm512_cvttpd_epi32(_mm512_div_pd(_mm512_cvtepi32_pd(_mm512_castsi512_si256(a)), slots));
+                __m256i t_hi = _mm512_cvttpd_epi32(_mm512_div_pd(_mm512_cvtepi32_pd(_mm512_extracti64x4_epi64(a, 1)), slots));
+                __m512i t16 = _mm512_slli_epi32(_mm512_inserti64x4(_mm512_castsi256_si512(t_lo), t_hi, 1), 4);   /* 16 ints per slot */
+                __m512i fast = _mm512_mask_i32gather_epi32(zero, on, _mm512_add_epi32(t16, _mm512_set1_epi32(15)), tf, 4);
+                __mmask16 slow = r->ident ? _mm512_mask_cmpeq_epi32_mask(on, fast, zero) : on;
+                __m512 dzdx = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), on, _mm512_add_epi32(t16, _mm512_set1_epi32(9)), tf, 4);
+                __m512 dzdy = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), on, _mm512_add_epi32(t16, _mm512_set1_epi32(10)), tf, 4);
+                __m512 z0 = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), on, _mm512_add_epi32(t16, _mm512_set1_epi32(11)), tf, 4);
+                __m512i xi = _mm512_add_epi32(_mm512_set1_epi32(x), lane), xe = _mm512_andnot_si512(_mm512_set1_epi32(1), xi);
+                __m512 X = _mm512_cvtepi32_ps(xi), X0 = _mm512_cvtepi32_ps(xe), X1 = _mm512_cvtepi32_ps(_mm512_add_epi32(xe, _mm512_set1_epi32(1)));
+                __m512 zx = _mm512_fmadd_ps(dzdx, X, z0);
+                __m512 zc = _mm512_fmadd_ps(dzdy, Y, zx);
+                __m512 dx = _mm512_sub_ps(_mm512_fmadd_ps(dzdy, Y, _mm512_fmadd_ps(dzdx, X1, z0)), _mm512_fmadd_ps(dzdy, Y, _mm512_fmadd_ps(dzdx, X0, z0)));
+                __m512 dy = _mm512_sub_ps(_mm512_fmadd_ps(dzdy, Y1, zx), _mm512_fmadd_ps(dzdy, Y0, zx));
+                __m512 s = _mm512_mul_ps(quarter, _mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)));
+                z = _mm512_mask_mov_ps(one, on, zc), m2 = _mm512_mask_mov_ps(one, on, _mm512_add_ps(_mm512_mul_ps(zc, zc), s));
+                if (slow) {   /* (written below, after the lanes' store) */
+                    _mm512_mask_storeu_ps(o, (__mmask16)(n >= 8 ? 0xffff : (1u << 2 * n) - 1u), _mm512_permutex2var_ps(z, lo, m2));
+                    if (n > 8) _mm512_mask_storeu_ps(o + 16, (__mmask16)((1u << 2 * (n - 8)) - 1u), _mm512_permutex2var_ps(z, hi, m2));
+                    for (unsigned m = slow; m; m &= m - 1) {   /* (a large triangle's runs share its plane) */
+                        int l = __builtin_ctz(m);
+                        if (id[x + l] != last) plane_of(r, (id[x + l] - 1u) / FL_VISIBLE_SLOTS, &q), last = id[x + l];
+                        moment(&q, x + l, y, o + 2 * l);
+                    }
+                    continue;
+                }
+            }
+            _mm512_mask_storeu_ps(o, (__mmask16)(n >= 8 ? 0xffff : (1u << 2 * n) - 1u), _mm512_permutex2var_ps(z, lo, m2));
+            if (n > 8) _mm512_mask_storeu_ps(o + 16, (__mmask16)((1u << 2 * (n - 8)) - 1u), _mm512_permutex2var_ps(z, hi, m2));
+        }
+    }
+}
+#endif
+
+static int moments_scalar;
+int fl_raster_moments_set_scalar(int on) { int was = moments_scalar; moments_scalar = on; return was; }
 
 void fl_raster_moments(const fl_raster *r, const int box[4], size_t pitch, fl_threads *pool, float *out)
 {
     moments_job j = {r, {box[0], box[1], box[2], box[3]}, pitch, out};
     if (j.box[0] > j.box[2] || j.box[1] > j.box[3]) return;
-    fl_threads_run(pool, j.box[3] - j.box[1] + 1, 8, moments_rows, &j);
+    fl_task_fn fn = moments_rows;
+#ifdef RASTER_AVX2
+    static int have = -1;
+    if (have < 0) __builtin_cpu_init(), have = __builtin_cpu_supports("avx512f") ? 1 : 0;
+    if (have && !moments_scalar) fn = moments_rows16;
+#endif
+    fl_threads_run(pool, j.box[3] - j.box[1] + 1, 8, fn, &j);
 }
 
 size_t fl_raster_bytes(const fl_raster *r)

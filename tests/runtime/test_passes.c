@@ -125,23 +125,27 @@ static void test_vsm_box(void)
     const float l2[3] = {0.3f, 0.25f, 1.0f}, ll = sqrtf(l2[0] * l2[0] + l2[1] * l2[1] + l2[2] * l2[2]);
     for (int k = 0; k < 3; k++) lit.light[k] = l2[k] / ll;
     fc.view = &lit, fc.displaced_px = sc.pos, fc.vertex_count = sc.nv, fc.ibo = sc.ibo, fc.indices = sc.idx;
-    float *mom_cpu = malloc((size_t)S * S * 16);
-    int n_cpu[2] = {0, 0}, raster_differ = 0;
-    for (int k = 0; k < 2; k++) {   /* k = 0: CPU raster, 1: GL draw (new states: nothing kept) */
+    float *mom_cpu = malloc((size_t)S * S * 16), *mom_plain = malloc((size_t)S * S * 16);
+    int n_cpu[3] = {0, 0, 0}, raster_differ = 0, plain_mom_differ = 0;
+    for (int k = 0; k < 3; k++) {   /* k = 0: CPU raster, 1: GL draw, 2: CPU raster, plain C moments (new states: nothing kept) */
         fl_pass sh = {&fl_pass_shadow, calloc(1, fl_pass_shadow.state_size), 1, 0, 0, 0};
-        fl_shadow_set_cpu_raster(!k);
+        fl_shadow_set_cpu_raster(k != 1);
+        int was_m = fl_raster_moments_set_scalar(k == 2);
         CHECK_STATUS(fl_pass_shadow.run(&sh, &fc), FL_OK);
+        fl_raster_moments_set_scalar(was_m);
         n_cpu[k] = fl_shadow_set_cpu_raster(1);
-        CHECK_STATUS(fl_gl_read_rgba32f(fc.shadow_tex, S, S, k ? mom_gl : mom_cpu), FL_OK);
+        CHECK_STATUS(fl_gl_read_rgba32f(fc.shadow_tex, S, S, k == 1 ? mom_gl : k ? mom_plain : mom_cpu), FL_OK);
         fl_pass_shadow.release(&sh);
         free(sh.state);
     }
-    for (int i = 0; i < S * S * 4; i++) raster_differ += memcmp(&mom_cpu[i], &mom_gl[i], 4) != 0;
-    printf("  VSM face on the CPU raster (%d draws) vs the GL's draw: %d floats differ\n", n_cpu[0], raster_differ);
-    CHECK(!fl_pass_cpu_blurs() || n_cpu[0] == 1);
+    for (int i = 0; i < S * S * 4; i++)
+        raster_differ += memcmp(&mom_cpu[i], &mom_gl[i], 4) != 0, plain_mom_differ += memcmp(&mom_plain[i], &mom_gl[i], 4) != 0;
+    printf("  VSM face on the CPU raster (%d draws) vs the GL's draw: %d floats differ (plain C moments: %d)\n", n_cpu[0], raster_differ,
+           plain_mom_differ);
+    CHECK(!fl_pass_cpu_blurs() || (n_cpu[0] == 1 && n_cpu[2] == 1));
     CHECK(n_cpu[1] == 0);
-    CHECK(raster_differ == 0);
-    free(mom_gl), free(mom_cpu);
+    CHECK(raster_differ == 0 && plain_mom_differ == 0);
+    free(mom_gl), free(mom_cpu), free(mom_plain);
     /* Analytic: (x, y, 0) is shadowed iff x + 0.3·z ∈ [−.25, .25] for some z ∈ [.3, .5], |y| ≤ .25:
      * x ∈ [−0.40, 0.16]. Edge distance in plane units; a texel is 2.99/512 ≈ 0.0058. */
     int in_n = 0, in_bad = 0, out_n = 0, out_bad = 0, soft = 0;
