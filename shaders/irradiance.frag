@@ -31,6 +31,19 @@ void main()
 #else
     vec3 dx = dFdx(v_pos), dy = dFdy(v_pos);
 #endif
+#ifdef FL_IRR_STATIC   // fl_pass_irradiance.c's C path: what never changes at a texel (its triangle, the textures' samples)
+    {
+    vec3 albedo = fl_from_srgb(FL_UV0_TEX(u_color, v_uv).rgb);
+#if FL_IRR_STATIC == 1
+    o_irradiance = vec4(sqrt(albedo), float(fl_tri + 1));
+    o_stretch = vec4(FL_UV0_TEX(u_normal_map, v_uv).xyz * 2.0 - 1.0, v_chart);
+#else
+    o_irradiance = vec4(FL_DUV_TEX(u_wrinkle_compress, v_duv).xyz * 2.0 - 1.0, 0.0);
+    o_stretch = vec4(FL_DUV_TEX(u_wrinkle_stretch, v_duv).xyz * 2.0 - 1.0, 0.0);
+#endif
+    return;
+    }
+#endif
     vec3 n = fl_surface_normal(normalize(v_nrm), v_tan0.xyz, v_tan0.w, v_uv, v_tan.xyz, v_tan.w, v_duv);
     vec3 albedo = fl_from_srgb(FL_UV0_TEX(u_color, v_uv).rgb);
     o_irradiance = vec4(fl_irradiance(n, fl_shadow(v_pos)) * sqrt(albedo), v_chart);

@@ -17,7 +17,7 @@ vec3 v_pos, v_nrm;
 vec2 v_uv, v_duv;
 vec4 v_tan, v_tan0;
 float v_chart;
-int fl_slot;
+int fl_slot, fl_tri;   // the material slot, the triangle (its index in u_tri)
 vec3 fl_dpos[2];
 float fl_cross2(vec2 a, vec2 b) { return a.x * b.y - a.y * b.x; }
 // perspective-correct barycentrics at window point q of the triangle s (window) with 1/w iw
@@ -31,6 +31,7 @@ void fl_visible_point()
     uvec4 bytes = uvec4(texelFetch(u_id, ivec2(gl_FragCoord.xy), 0) * 255.0 + 0.5);
     uint id = (bytes.r | (bytes.g << 8) | (bytes.b << 16) | (bytes.a << 24)) - 1u;
     int tri = int(id / uint(FL_SLOTS));
+    fl_tri = tri;
     fl_slot = int(id % uint(FL_SLOTS));
     ivec3 vi = ivec3(texelFetch(u_tri, tri).xyz);
     vec3 P[3], N[3];

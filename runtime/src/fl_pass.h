@@ -77,11 +77,13 @@ typedef struct fl_frame {
     GLuint stretch_tex;         /* texture space: mm per texel along u, v; B chart id; A coverage */
     GLuint coverage_depth;      /* texture space, 24-bit depth: < 1 where the surface is (the blur's early-z mask) */
     GLuint scatter_tex;         /* texture space: irradiance blurred by the skin profile, premultiplied by A */
+    const float *irradiance_px, *stretch_px;   /* the C irradiance's (tex_w × tex_h RGBA, as the textures hold them), else NULL */
     int tex_w, tex_h;           /* size of the texture-space targets */
     /* the shading normal's inputs (skin_surface.glsl, issue 9 wt-9s): their passes fill them */
     GLuint normal_tex;          /* tangent-space normal map on TEXCOORD_0 (OpenGL +Y), 0 = none */
     GLuint wrinkle_compress_tex, wrinkle_stretch_tex;   /* wrinkle normal maps (deformation UV) */
     GLuint wrinkle_s_tex;       /* R32F compression s per deformation-map texel, this frame */
+    const float *wrinkle_s_px;  /* the same on the CPU (map_w × map_h, row 0 = the texture's first row), else NULL */
     float wrinkle_gain;
     unsigned surface_flags;     /* which of the above are present (skin_surface.glsl decides) */
 } fl_frame;
@@ -142,6 +144,9 @@ void fl_pass_bind(GLuint prog, const char *name, int unit, GLuint tex);
 
 /* lights.glsl's uniforms (key = fr->view->light, fill and rim placed from the camera). */
 void fl_pass_lights(GLuint prog, const fl_frame *fr);
+/* their values (u_light_dir, u_light_rgb, u_sky, u_ground, u_up), for C that shades as lights.glsl */
+typedef struct fl_lights { float dir[9], rgb[9], sky[3], ground[3], up[3]; } fl_lights;
+void fl_pass_light_values(const fl_frame *fr, fl_lights *out);
 /* skin_surface.glsl's uniforms from fr (u_normal_map, u_wrinkle_*, u_surface_flags), units from `unit` on (4). */
 void fl_pass_surface_uniforms(GLuint prog, const fl_frame *fr, int unit);
 #define FL_SURFACE_UNITS 4
@@ -260,6 +265,30 @@ int fl_pass_set_cpu_blurs(int on);
  * irradiance's A is the texel's chart id where it is on the surface, else 0 (as irradiance.frag
  * writes it): each tap then needs the one fetch. */
 fl_status fl_scatter_gl(fl_pass *p, GLuint irradiance, GLuint stretch, int size, GLuint *out);
+/* The CPU path's irradiance in C (fl_irradiance_cpu.c, irradiance.frag's arithmetic): per covered
+ * texel of the texture-space visibility buffer, what never changes there (read back once from
+ * irradiance.frag under FL_IRR_STATIC), then per frame its point from the displaced vertices, the
+ * shading normal, the key's VSM visibility (fr->shadow_px) and the lights, into irr and stretch
+ * (size² RGBA each, the texels not listed left as they are). */
+typedef struct fl_irr_texel {
+    uint32_t texel, v[3];               /* y · size + x; its triangle's vertices */
+    float w[3], wx[3], wy[3];           /* their barycentric weights at the texel centre, per texel along x and y */
+    float tan[4], tan0[4], duv[2];      /* the interpolated TANGENT and TEXCOORD_0 frames, deformation UV */
+    float alb[3], chart;                /* √albedo; the provoking vertex's chart */
+    float nmap[3], wc[3], ws[3];        /* normal map, compressed and stretched wrinkle maps (×2 − 1) */
+} fl_irr_texel;
+/* the geometric part of t (v … duv) for texel `texel` of triangle tri of m, size² */
+void fl_irr_texel_place(fl_irr_texel *t, const fl_mesh_view *m, const uint32_t *indices, uint32_t tri, uint32_t texel, int size);
+void fl_irradiance_cpu(const fl_frame *fr, int size, const fl_irr_texel *t, int count, float *irr, float *stretch);
+/* tests: 0 = the irradiance pass draws with the GL (FL_VISIBLE) under llvmpipe too, 2 = C, then the GL's drawn
+ * too and compared (fl_irradiance_compared: the last comparison); returns the last setting */
+int fl_irradiance_set_cpu(int on);
+typedef struct fl_irr_compare {
+    int texels, other;                 /* covered texels; texels whose chart or coverage (A, stretch B) differ */
+    double irradiance, stretch;        /* max |C − GL| / max |GL| over RGB, over the stretch's RG */
+    double irradiance_mean;            /* mean |C − GL| / max |GL| over the covered texels' RGB */
+} fl_irr_compare;
+fl_irr_compare fl_irradiance_compared(void);
 /* Chart id per vertex (1..n): connected components of the triangles, split at UV seams. */
 fl_status fl_chart_ids(uint32_t nv, const uint32_t *idx, uint32_t ni, float *ids);
 

@@ -162,8 +162,9 @@ typedef struct scatter_state {
     /* the CPU path: irradiance + stretch read back, blurred by scatter_steps, the sum uploaded */
     GLuint cpu_tex, read_fbo, read_from[2];
     int cpu_size;
-    float *cpu_buf;                      /* irradiance (then each Gaussian), stretch, tmp, sum, the last input (irradiance,
-                                          * stretch): 6 × size² RGBA */
+    float *cpu_buf;                      /* irradiance (then each Gaussian), tmp, sum, then where read back: stretch, the last
+                                          * input (irradiance, stretch): 6 × size² RGBA, else 3 (fl_irradiance_cpu's arrays) */
+    size_t cpu_floats;
     int cpu_kept;                        /* cpu_tex holds the sum of that last input */
     unsigned kept_gen;                   /* of the irradiance drawn then (fr->irradiance_gen; 0: not known) */
     scatter_texel *cpu_list;             /* the covered texels (size²) */
@@ -175,10 +176,10 @@ static void release_cpu(fl_pass *p)
     if (s->read_fbo) flgl.DeleteFramebuffers(1, &s->read_fbo), s->read_fbo = 0;
     s->read_from[0] = s->read_from[1] = 0;
     fl_pass_texture_free(p, GL_RGBA32F, s->cpu_size, s->cpu_size, &s->cpu_tex);
-    if (s->cpu_buf) p->cpu_bytes -= (size_t)s->cpu_size * (size_t)s->cpu_size * 24 * sizeof(float);
+    if (s->cpu_buf) p->cpu_bytes -= s->cpu_floats * sizeof(float);
     s->cpu_kept = 0;
     if (s->cpu_list) p->cpu_bytes -= (size_t)s->cpu_size * (size_t)s->cpu_size * sizeof(scatter_texel);
-    free(s->cpu_buf), s->cpu_buf = NULL, s->cpu_size = 0;
+    free(s->cpu_buf), s->cpu_buf = NULL, s->cpu_size = 0, s->cpu_floats = 0;
     free(s->cpu_list), s->cpu_list = NULL;
 }
 
@@ -275,24 +276,37 @@ fl_status fl_scatter_gl(fl_pass *p, GLuint irradiance, GLuint stretch, int size,
 /* Under llvmpipe: it runs each of the 12 blur steps as a full-target pass of a fragment shader
  * with a dynamic loop of texel fetches (~90 ms process CPU at ICT Medium, 256²); the same taps in
  * C on the worker threads cost a fraction, plus 2 read-backs and 1 upload. */
+static fl_status upload_sum(scatter_state *s, fl_frame *fr, const float *sum)
+{
+    flgl.BindTexture(GL_TEXTURE_2D, s->cpu_tex);
+    flgl.PixelStorei(GL_UNPACK_ALIGNMENT, 4);
+    flgl.TexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, fr->tex_w, fr->tex_w, GL_RGBA, GL_FLOAT, sum);
+    flgl.BindTexture(GL_TEXTURE_2D, 0);
+    fl_status st = fl_gl_check("scatter pass: upload");
+    s->cpu_kept = !st, s->kept_gen = fr->irradiance_gen;
+    return st;
+}
+
 static fl_status scatter_cpu_run(fl_pass *p, fl_frame *fr)
 {
     scatter_state *s = p->state;
     int size = fr->tex_w;
     size_t n = (size_t)size * (size_t)size * 4;
     fl_status st = FL_OK;
-    if (s->cpu_size != size || !s->cpu_buf) {
+    const int in_c = fr->irradiance_px && fr->stretch_px;   /* computed in C (fl_irradiance_cpu): nothing to read back */
+    const size_t floats = (in_c ? 3 : 6) * n;
+    if (s->cpu_size != size || !s->cpu_buf || s->cpu_floats != floats) {
         release_cpu(p);
-        s->cpu_buf = malloc(6 * n * sizeof(float)), s->cpu_list = malloc(n / 4 * sizeof(scatter_texel));
+        s->cpu_buf = malloc(floats * sizeof(float)), s->cpu_list = malloc(n / 4 * sizeof(scatter_texel));
         if (!s->cpu_buf || !s->cpu_list || size > 65536) {
             free(s->cpu_buf), free(s->cpu_list), s->cpu_buf = NULL, s->cpu_list = NULL;
             return fl_fail(FL_E_NOMEM, "scatter pass: out of memory (%d² CPU targets)", size);
         }
-        s->cpu_size = size;
-        p->cpu_bytes += 6 * n * sizeof(float) + n / 4 * sizeof(scatter_texel);
+        s->cpu_size = size, s->cpu_floats = floats;
+        p->cpu_bytes += floats * sizeof(float) + n / 4 * sizeof(scatter_texel);
         st = fl_pass_texture(p, GL_RGBA32F, size, size, 1, &s->cpu_tex);
     }
-    if (!st && (!s->read_fbo || s->read_from[0] != fr->irradiance_tex || s->read_from[1] != fr->stretch_tex)) {
+    if (!st && !in_c && (!s->read_fbo || s->read_from[0] != fr->irradiance_tex || s->read_from[1] != fr->stretch_tex)) {
         if (s->read_fbo) flgl.DeleteFramebuffers(1, &s->read_fbo), s->read_fbo = 0;
         GLuint t[2] = {fr->irradiance_tex, fr->stretch_tex};
         st = fl_pass_fbo(t, 2, size, size, NULL, &s->read_fbo);
@@ -301,6 +315,12 @@ static fl_status scatter_cpu_run(fl_pass *p, fl_frame *fr)
     if (st) return st;
     fr->scatter_tex = s->cpu_tex;
     if (s->cpu_kept && fr->irradiance_gen && fr->irradiance_gen == s->kept_gen) return FL_OK;   /* the irradiance pass kept its own */
+    if (in_c) {   /* g, tmp, sum */
+        s->cpu_kept = 0;
+        float *g = s->cpu_buf;
+        scatter_steps(size, size, fr->stretch_px, fr->irradiance_px, g, g + n, g + 2 * n, s->cpu_list, fr->pool);
+        return upload_sum(s, fr, g + 2 * n);
+    }
     float *irr = s->cpu_buf, *stretch = irr + n, *tmp = stretch + n, *sum = tmp + n, *last = sum + n;
     flgl.BindFramebuffer(GL_FRAMEBUFFER, s->read_fbo);
     flgl.PixelStorei(GL_PACK_ALIGNMENT, 4);
@@ -320,13 +340,7 @@ static fl_status scatter_cpu_run(fl_pass *p, fl_frame *fr)
     memcpy(last, irr, 2 * n * sizeof(float));
     s->cpu_kept = 0;
     scatter_steps(size, size, stretch, irr, irr, tmp, sum, s->cpu_list, fr->pool);
-    flgl.BindTexture(GL_TEXTURE_2D, s->cpu_tex);
-    flgl.PixelStorei(GL_UNPACK_ALIGNMENT, 4);
-    flgl.TexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, size, size, GL_RGBA, GL_FLOAT, sum);
-    flgl.BindTexture(GL_TEXTURE_2D, 0);
-    st = fl_gl_check("scatter pass: upload");
-    s->cpu_kept = !st, s->kept_gen = fr->irradiance_gen;
-    return st;
+    return upload_sum(s, fr, sum);
 }
 
 static fl_status scatter_run(fl_pass *p, fl_frame *fr)

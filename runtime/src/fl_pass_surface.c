@@ -66,6 +66,7 @@ static fl_status run(fl_pass *p, fl_frame *fr)
             st = fl_wrinkle_gl(fr->map_w, fr->map_h, fr->chart_tex, fr->map_tex, inv, s->s_tex[s->s_cur]);
         }
         fr->wrinkle_s_tex = s->s_tex[s->s_cur];
+        fr->wrinkle_s_px = cpu ? s->s_cpu : NULL;   /* (held: the s computed last) */
         fr->surface_flags |= 8u;
     }
     fr->normal_tex = s->normal_tex;

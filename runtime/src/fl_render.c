@@ -294,10 +294,10 @@ void fl_pass_up(const fl_frame *fr, float up[3])
     up[i] = s && s[0] == '-' ? -1.0f : 1.0f;
 }
 
-void fl_pass_lights(GLuint prog, const fl_frame *fr)
+void fl_pass_light_values(const fl_frame *fr, fl_lights *o)
 {
     const fl_view *v = fr->view;
-    float up[3], c[3], cam[3], key[3];
+    float *up = o->up, c[3], cam[3], key[3];
     fl_pass_up(fr, up);
     for (int i = 0; i < 3; i++) c[i] = 0.5f * (fr->bounds[i] + fr->bounds[i + 3]), cam[i] = v->eye[i] - c[i], key[i] = v->light[i];
     norm3(cam), norm3(key);
@@ -312,17 +312,26 @@ void fl_pass_lights(GLuint prog, const fl_frame *fr)
     norm3(fill), norm3(rim);
     const float dir[9] = {key[0], key[1], key[2], fill[0], fill[1], fill[2], rim[0], rim[1], rim[2]};
     const float rgb[9] = {1.6f, 1.52f, 1.4f, 0.32f, 0.36f, 0.44f, 0.9f, 0.9f, 1.0f};
+    const float sky[3] = {0.18f, 0.19f, 0.22f}, ground[3] = {0.07f, 0.06f, 0.05f};
+    memcpy(o->dir, dir, sizeof dir), memcpy(o->rgb, rgb, sizeof rgb);
+    memcpy(o->sky, sky, sizeof sky), memcpy(o->ground, ground, sizeof ground);
+}
+
+void fl_pass_lights(GLuint prog, const fl_frame *fr)
+{
+    fl_lights l;
+    fl_pass_light_values(fr, &l);
     for (int i = 0; i < 3; i++) {
         char name[32];
         snprintf(name, sizeof name, "u_light_dir[%d]", i);
-        flgl.Uniform3f(flgl.GetUniformLocation(prog, name), dir[3 * i], dir[3 * i + 1], dir[3 * i + 2]);
+        flgl.Uniform3f(flgl.GetUniformLocation(prog, name), l.dir[3 * i], l.dir[3 * i + 1], l.dir[3 * i + 2]);
         snprintf(name, sizeof name, "u_light_rgb[%d]", i);
-        flgl.Uniform3f(flgl.GetUniformLocation(prog, name), rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]);
+        flgl.Uniform3f(flgl.GetUniformLocation(prog, name), l.rgb[3 * i], l.rgb[3 * i + 1], l.rgb[3 * i + 2]);
     }
-    flgl.Uniform3f(flgl.GetUniformLocation(prog, "u_sky"), 0.18f, 0.19f, 0.22f);
-    flgl.Uniform3f(flgl.GetUniformLocation(prog, "u_ground"), 0.07f, 0.06f, 0.05f);
-    flgl.Uniform3f(flgl.GetUniformLocation(prog, "u_up"), up[0], up[1], up[2]);
-    flgl.Uniform3f(flgl.GetUniformLocation(prog, "u_eye"), v->eye[0], v->eye[1], v->eye[2]);
+    flgl.Uniform3f(flgl.GetUniformLocation(prog, "u_sky"), l.sky[0], l.sky[1], l.sky[2]);
+    flgl.Uniform3f(flgl.GetUniformLocation(prog, "u_ground"), l.ground[0], l.ground[1], l.ground[2]);
+    flgl.Uniform3f(flgl.GetUniformLocation(prog, "u_up"), l.up[0], l.up[1], l.up[2]);
+    flgl.Uniform3f(flgl.GetUniformLocation(prog, "u_eye"), fr->view->eye[0], fr->view->eye[1], fr->view->eye[2]);
 }
 
 void fl_pass_shadow_uniforms(GLuint prog, const fl_frame *fr, int unit)

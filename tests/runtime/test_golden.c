@@ -16,6 +16,11 @@
 #define GOLDEN_DIR "tests/runtime/golden"
 #define GOLDEN_PSNR 40.0
 #define CPU_PATH_PSNR 80.0   /* the CPU path vs the GL path, same case (measured: identical or 95 dB) */
+/* the C irradiance vs llvmpipe's, of the largest value: float rounding, but in the shadow's penumbra
+ * the VSM variance m₂ − μ² cancels and amplifies it (ICT Medium: max 1.3-3.9e-3 there; this face 1.5e-5) */
+#define IRR_C_MAX 1e-2
+#define IRR_C_MEAN 1e-5
+#define IRR_C_STRETCH 1e-4   /* (ICT 2e-6, LPS 1.1e-5, this face 5.7e-6) */
 enum { W = 128, H = 128 };
 
 typedef struct golden_case {
@@ -81,6 +86,17 @@ static void check_cpu_path(fl_package *pkg, fl_gl_context *ctx, float *w, uint8_
         else printf("  %-18s CPU path vs GL: PSNR %.1f dB\n", cases[c].name, p);
         CHECK_MSG(p >= CPU_PATH_PSNR, "%s: CPU path vs GL PSNR %.1f dB < %.0f", cases[c].name, p, CPU_PATH_PSNR);
     }
+    /* under llvmpipe the CPU path's irradiance is computed in C (fl_irradiance_cpu.c): against the
+     * GL's draw of the same frame (light off the camera, jaw open: shadowed texels) */
+    int was = fl_irradiance_set_cpu(2);
+    render_case(face, ctx, &cases[4], w, px);
+    fl_irradiance_set_cpu(was);
+    fl_irr_compare c = fl_irradiance_compared();
+    printf("  irradiance in C vs GL: %d texels, |d| of the max: irradiance max %.2e mean %.2e, stretch max %.2e; %d charts differ\n",
+           c.texels, c.irradiance, c.irradiance_mean, c.stretch, c.other);
+    if (fl_pass_cpu_blurs())
+        CHECK_MSG(c.texels > 1000 && c.irradiance < IRR_C_MAX && c.irradiance_mean < IRR_C_MEAN && c.stretch < IRR_C_STRETCH && c.other == 0,
+                  "C irradiance: %d texels, %.2e, %.2e, %.2e, %d", c.texels, c.irradiance, c.irradiance_mean, c.stretch, c.other);
     fl_face_destroy(face);
 }
 
