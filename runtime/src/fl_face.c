@@ -54,6 +54,7 @@ struct fl_face {
     /* animation state */
     float *weights, key_t[FL_FACE_MAX_KEYS], time;
     int key_count, dirty, displaced_lod;   /* displaced_lod: CPU vertex buffer is current for this lod (-1: the map moved) */
+    int composed;                    /* E is the composition of `weights` (a track's E is not) */
     fl_stats_acc stats;
     fl_render *render;               /* the render passes (fl_pass.h) */
     struct fl_player *player;        /* track playback state (fl_track.c), NULL until fl_face_play */
@@ -449,6 +450,7 @@ fl_status fl_face_parse_weights(const fl_face *f, const char *spec, float *weigh
 fl_status fl_face_set_weights(fl_face *f, const float *weights)
 {
     if (!f || !weights) return fl_fail(FL_E_ARGUMENT, "fl_face_set_weights: NULL argument");
+    if (f->key_count || !f->composed || memcmp(f->weights, weights, sizeof(float) * (size_t)f->n)) f->dirty = 1;   /* (same: E is) */
     memcpy(f->weights, weights, sizeof(float) * (size_t)f->n);
     for (int k = 0; k < f->key_count; k++) {
         if (flgl.loaded && f->key_tex[k]) flgl.DeleteTextures(1, &f->key_tex[k]), f->stats.gpu_bytes -= (size_t)f->w * (size_t)f->h * fl_gl_format_bytes(f->target_fmt), f->stats.textures--;
@@ -457,7 +459,6 @@ fl_status fl_face_set_weights(fl_face *f, const float *weights)
         f->key_tex[k] = 0, f->key_px[k] = NULL, f->key_w[k] = NULL;
     }
     f->key_count = 0;
-    f->dirty = 1;
     return FL_OK;
 }
 
@@ -648,8 +649,8 @@ static fl_status update(fl_face *f, float dt)
 {
     f->time += dt;
     fl_status st = FL_OK;
-    if (f->key_count > 0) st = interpolate(f), f->displaced_lod = -1;
-    else if (f->dirty) st = compose_into(f, f->weights, f->E_tex, f->E), f->E_changed = 1, f->displaced_lod = -1;
+    if (f->key_count > 0) st = interpolate(f), f->displaced_lod = -1, f->composed = 0;
+    else if (f->dirty) st = compose_into(f, f->weights, f->E_tex, f->E), f->E_changed = 1, f->displaced_lod = -1, f->composed = !st;
     f->dirty = 0;
     if (!st && f->opt.simulate) st = simulate(f, dt);   /* (a step that moved D: displaced_lod = -1) */
     if (!st && f->opt.cpu && f->displaced_lod != f->lod) st = displace_cpu(f);   /* the map held: the vertices did */
@@ -671,7 +672,7 @@ fl_status fl_face_compose_key(fl_face *f, const float *weights, unsigned tex, fl
 fl_status fl_face_advance_played(fl_face *f, float dt, const float *weights_now)
 {
     fl_status st = fl_face_set_weights(f, weights_now);   /* drops keys; the weights drive the sim's sub-steps */
-    f->dirty = 0;                                         /* E is already written */
+    f->dirty = 0, f->composed = 0;                        /* E is already written */
     f->E_changed = 1;                                     /* sleeping skin tiles look where it moved */
     if (!st && f->opt.simulate) st = simulate(f, dt);
     if (!st && f->opt.cpu) st = displace_cpu(f);

@@ -224,7 +224,7 @@ static void check_shadow_kept(fl_package *pkg, fl_gl_context *ctx, float *w, uin
 
 /* A face at rest is shaded once and then its picture copied (fl_pass_visible.c), with its vertices
  * and wrinkle factor kept (fl_face.c, fl_pass_surface.c): through time steps with the skin moving,
- * draws at rest, a new light, camera and weight, each picture equals a face's shaded every draw
+ * draws at rest, a new light, camera and weight, the same weights set again, each picture equals a face's shaded every draw
  * (fl_visible_set_keep(0)), the moving skin changes it, and the draws at rest copied it. */
 static void check_rest_kept(fl_package *pkg, fl_gl_context *ctx, float *w, uint8_t *px)
 {
@@ -233,12 +233,13 @@ static void check_rest_kept(fl_package *pkg, fl_gl_context *ctx, float *w, uint8
     fl_face *face[2] = {NULL, NULL};
     uint8_t *ref = malloc(W * H * 4), *last = malloc(W * H * 4);
     for (int k = 0; k < 2; k++) CHECK_STATUS(fl_face_create(pkg, &opt, &face[k]), FL_OK);
-    /* per frame: dt, a new expression, a new light, a new camera */
+    /* per frame: dt, the expression set (the same again: nothing new), the light, the camera */
     static const struct { float dt; const char *weights; int light, camera; } frames[] = {
         {1.0f / 60, "", 0, 0}, {1.0f / 60, "jawOpen=0.8", 0, 0}, {1.0f / 60, NULL, 0, 0}, {0, NULL, 0, 0}, {0, NULL, 0, 0},
         {0, NULL, 1, 0}, {0, NULL, 1, 0}, {0, NULL, 1, 0}, {0, NULL, 1, 1}, {0, NULL, 1, 1}, {0, NULL, 1, 1},
-        {0, "mouthSmile_L=1", 1, 1}, {0, NULL, 1, 1}, {1.0f / 60, NULL, 1, 1}};
+        {0, "mouthSmile_L=1", 1, 1}, {0, "mouthSmile_L=1", 1, 1}, {0, "mouthSmile_L=1", 1, 1}, {1.0f / 60, NULL, 1, 1}};
     int copied = 0;
+    const char *held = "";
     fl_visible_set_keep(1);
     for (size_t f = 0; f < sizeof frames / sizeof frames[0] && face[0] && face[1] && ref && last; f++) {
         int differ = 0, moved = 0;
@@ -267,13 +268,15 @@ static void check_rest_kept(fl_package *pkg, fl_gl_context *ctx, float *w, uint8
         memcpy(last, px, W * H * 4);
         printf("  rest kept, frame %zu: %d pixels differ from a face shaded every draw (%d from the last frame)\n", f, differ, moved);
         CHECK_MSG(differ == 0, "rest kept, frame %zu: %d pixels differ", f, differ);
-        int changed = f > 0 && (frames[f].dt > 0 || frames[f].weights || frames[f].light != frames[f - 1].light || frames[f].camera != frames[f - 1].camera);
+        int changed = f > 0 && (frames[f].dt > 0 || (frames[f].weights && strcmp(frames[f].weights, held)) ||
+                                frames[f].light != frames[f - 1].light || frames[f].camera != frames[f - 1].camera);
+        if (frames[f].weights) held = frames[f].weights;
         CHECK_MSG(!changed || moved > 0, "rest kept, frame %zu: the picture did not change", f);
     }
     copied += fl_visible_set_keep(1);
-    /* copied: frames 4, 7, 10 (the third draw of the same inputs) */
+    /* copied: frames 4, 7, 10, 13 (the third draw of the same inputs) */
     printf("  rest kept: %d draws copied the picture\n", copied);
-    CHECK_MSG(copied == 3, "rest kept: %d draws copied the picture, not 3", copied);
+    CHECK_MSG(copied == 4, "rest kept: %d draws copied the picture, not 4", copied);
     free(ref), free(last);
     for (int k = 0; k < 2; k++) fl_face_destroy(face[k]);
 }
