@@ -44,6 +44,7 @@ typedef struct fl_frame {
     int map_w, map_h;
     GLuint color_tex;           /* the face's colour texture (sRGB values in RGBA8) */
     struct parts_state *parts;  /* the parts pass's meshes (its init publishes them; NULL = none) */
+    struct fl_raster_scratch *raster_scratch;   /* the CPU rasters' per-triangle arrays, shared (fl_visible_raster.c; NULL: each its own) */
     /* set per draw by the face */
     const fl_view *view;
     const fl_render_options *opt;
@@ -224,7 +225,13 @@ int fl_raster_moments_set_scalar(int on);   /* tests: 1 = fl_raster_moments' pla
 void fl_raster_free(fl_raster **r);
 /* tests: 0 = the shadow pass's face drawn by the GL under llvmpipe too; returns the CPU's face draws since the last call */
 int fl_shadow_set_cpu_raster(int on);
-size_t fl_raster_bytes(const fl_raster *r);   /* its arrays' system memory */
+size_t fl_raster_bytes(const fl_raster *r);   /* its arrays' system memory (a shared scratch not included) */
+/* The per-triangle scratch a face's rasters (the visibility's, the shadow's) share: they draw one after
+ * the other. fl_render owns it (fr->raster_scratch). */
+typedef struct fl_raster_scratch fl_raster_scratch;
+fl_raster_scratch *fl_raster_scratch_new(void);
+void fl_raster_scratch_free(fl_raster_scratch **s);
+size_t fl_raster_scratch_bytes(const fl_raster_scratch *s);
 
 /* fl_render.c: the list. */
 typedef struct fl_render fl_render;

@@ -63,6 +63,7 @@ fl_status fl_render_create(const fl_package *pkg, GLuint color_tex, fl_render **
     }
     for (int k = 0; k < 3; k++) b->bounds[k] -= grow, b->bounds[k + 3] += grow;
     b->color_tex = color_tex;
+    b->raster_scratch = fl_raster_scratch_new();   /* (NULL: each raster its own) */
     fl_render_default_options(&r->opt);
     resolve_sizes(b, &r->opt);
     r->built = r->opt;
@@ -93,6 +94,7 @@ void fl_render_destroy(fl_render *r)
         if (p->ops && p->ops->release && flgl.loaded) p->ops->release(p);
         free(p->state);
     }
+    fl_raster_scratch_free(&r->base.raster_scratch);
     free(r);
 }
 
@@ -156,7 +158,7 @@ size_t fl_render_cpu_bytes(const fl_render *r)
 {
     size_t b = 0;
     for (int i = 0; r && i < PASS_COUNT; i++) b += r->pass[i].cpu_bytes;
-    return b;
+    return b + (r ? fl_raster_scratch_bytes(r->base.raster_scratch) : 0);
 }
 
 /* ---- helpers ---------------------------------------------------------------------------- */

@@ -520,16 +520,38 @@ int fl_raster_set_scalar(int on)
     return was;
 }
 
+/* The per-triangle arrays a draw works in: nothing in them is read after it but the light view's
+ * setups, by fl_raster_moments right after. A raster's own, or one a face's rasters share (fr->raster_scratch). */
+struct fl_raster_scratch {
+    uint32_t *tri, *tid, nt;  /* the triangles drawn and their ids (room for nt) */
+    tri_box *tb;
+    tri_slot *tf;
+    uint32_t *bin, nbin;   /* the bands' triangle lists (room for nbin) */
+};
+
+fl_raster_scratch *fl_raster_scratch_new(void) { return calloc(1, sizeof(fl_raster_scratch)); }
+
+static void scratch_clear(fl_raster_scratch *sc) { free(sc->tri), free(sc->tb), free(sc->tf), free(sc->bin), memset(sc, 0, sizeof *sc); }
+
+void fl_raster_scratch_free(fl_raster_scratch **sp)
+{
+    if (*sp) scratch_clear(*sp), free(*sp);
+    *sp = NULL;
+}
+
+size_t fl_raster_scratch_bytes(const fl_raster_scratch *sc)
+{
+    return sc ? (size_t)sc->nt * (2 * sizeof(uint32_t) + sizeof(tri_box) + sizeof(tri_slot)) + (size_t)sc->nbin * 4 : 0;
+}
+
 struct fl_raster {
     int w, h;
     uint32_t *id, *depth;   /* w × h, row 0 at the bottom (as the GL's); depth: 24-bit unorm << 8 */
     int box[4];             /* what the last draw covered (x0 > x1: nothing) */
     rvert *v;
     uint32_t nv;
-    uint32_t *tri, *tid, nt;  /* the triangles drawn and their ids (room for nt) */
-    tri_box *tb;
-    tri_slot *tf;
-    uint32_t *bin, nbin;   /* the bands' triangle lists (room for nbin) */
+    fl_raster_scratch own;          /* (where the frame has no shared one) */
+    const fl_raster_scratch *used;  /* the last draw's */
     const uint32_t *idx;     /* the last draw's indices (the ids' triangles) */
     int ident;               /* 1: it drew triangle t of idx as its t-th (tf[t] is triangle t's) */
     float *lpos;             /* the light view's vertices: the face's, then each part's placed by its matrix */
@@ -546,7 +568,7 @@ void fl_raster_free(fl_raster **rp)
 {
     fl_raster *r = *rp;
     if (!r) return;
-    free(r->id), free(r->depth), free(r->v), free(r->tri), free(r->tb), free(r->tf), free(r->bin), free(r->last_pos), free(r->lpos), free(r->lidx), free(r);
+    free(r->id), free(r->depth), free(r->v), scratch_clear(&r->own), free(r->last_pos), free(r->lpos), free(r->lidx), free(r);
     *rp = NULL;
 }
 
@@ -570,6 +592,7 @@ typedef struct geom {
     int range_count;
     fl_threads *pool;
     int keep;   /* 1: remember the inputs (the same again is the same buffer) */
+    fl_raster_scratch *scratch;   /* NULL: the raster's own */
 } geom;
 
 static fl_status draw(fl_raster *r, const geom *g, const float *mvp, int w, int h, int *drawn, int dirty[4])
@@ -596,21 +619,23 @@ static fl_status draw(fl_raster *r, const geom *g, const float *mvp, int w, int 
     for (int i = 0; ranges && i < g->range_count && i < FL_VISIBLE_SLOTS; i++)
         if (!ranges[i].hidden) n += ranges[i].count / 3;
     if (!ranges) n = g->count / 3;
-    if (r->nt < n) {
-        free(r->tri), free(r->tb), free(r->tf);
-        r->tri = malloc((size_t)n * 2 * sizeof(uint32_t) + 8), r->tb = malloc((size_t)n * sizeof(tri_box) + 8);
-        r->tf = aligned_alloc(64, (size_t)n * sizeof(tri_slot) + 64);
-        r->nt = r->tri && r->tb && r->tf ? n : 0;
-        if (!r->nt) return fl_fail(FL_E_NOMEM, "visibility: out of memory (%u triangles)", n);
+    fl_raster_scratch *sc = g->scratch ? g->scratch : &r->own;
+    r->used = sc;
+    if (sc->nt < n) {
+        free(sc->tri), free(sc->tb), free(sc->tf);
+        sc->tri = malloc((size_t)n * 2 * sizeof(uint32_t) + 8), sc->tb = malloc((size_t)n * sizeof(tri_box) + 8);
+        sc->tf = aligned_alloc(64, (size_t)n * sizeof(tri_slot) + 64);
+        sc->nt = sc->tri && sc->tb && sc->tf ? n : 0;
+        if (!sc->nt) return fl_fail(FL_E_NOMEM, "visibility: out of memory (%u triangles)", n);
     }
-    r->tid = r->tri + r->nt;
+    sc->tid = sc->tri + sc->nt;
     n = 0;
     if (!ranges)
-        for (uint32_t t = g->first / 3; t < (g->first + g->count) / 3; t++) r->tri[n] = t, r->tid[n++] = t * FL_VISIBLE_SLOTS + 1u;
+        for (uint32_t t = g->first / 3; t < (g->first + g->count) / 3; t++) sc->tri[n] = t, sc->tid[n++] = t * FL_VISIBLE_SLOTS + 1u;
     for (int i = 0; ranges && i < g->range_count && i < FL_VISIBLE_SLOTS; i++) {
         if (ranges[i].hidden) continue;
         for (uint32_t t = ranges[i].first / 3, e = t + ranges[i].count / 3; t < e; t++)
-            r->tri[n] = t, r->tid[n++] = t * FL_VISIBLE_SLOTS + (uint32_t)i + 1u;
+            sc->tri[n] = t, sc->tid[n++] = t * FL_VISIBLE_SLOTS + (uint32_t)i + 1u;
     }
     size_t pos_bytes = (size_t)g->nv * 3 * sizeof(float);
     r->idx = indices, r->ident = !ranges && g->first == 0;
@@ -623,7 +648,7 @@ static fl_status draw(fl_raster *r, const geom *g, const float *mvp, int w, int 
     r->last_ok = 0;
     job jb = {0}, *j = &jb;
     j->pos = g->pos, j->mvp = mvp, j->idx = indices, j->v = r->v, j->nv = g->nv;
-    j->n = n, j->tri = r->tri, j->id = r->tid, j->tb = r->tb, j->tf = r->tf;
+    j->n = n, j->tri = sc->tri, j->id = sc->tid, j->tb = sc->tb, j->tf = sc->tf;
     j->w = w, j->h = h, j->shift = 0;
     while ((j->shift < 30) && (BANDS << j->shift) < h) j->shift++;
     j->rows = 1 << j->shift;
@@ -647,17 +672,17 @@ static fl_status draw(fl_raster *r, const geom *g, const float *mvp, int w, int 
     /* each triangle into the list of every band its box reaches, in draw order */
     uint32_t at[BANDS + 1] = {0}, fill[BANDS];
     for (uint32_t t = 0; t < n; t++)
-        for (int b = r->tb[t].y0 >> j->shift; r->tb[t].y0 <= r->tb[t].y1 && b <= r->tb[t].y1 >> j->shift; b++) at[b + 1]++;
+        for (int b = sc->tb[t].y0 >> j->shift; sc->tb[t].y0 <= sc->tb[t].y1 && b <= sc->tb[t].y1 >> j->shift; b++) at[b + 1]++;
     for (int b = 0; b < BANDS; b++) at[b + 1] += at[b];
-    if (r->nbin < at[BANDS]) {
-        free(r->bin);
-        if (!(r->bin = malloc((size_t)at[BANDS] * 4 + 4))) { r->nbin = 0; return fl_fail(FL_E_NOMEM, "visibility: out of memory"); }
-        r->nbin = at[BANDS];
+    if (sc->nbin < at[BANDS]) {
+        free(sc->bin);
+        if (!(sc->bin = malloc((size_t)at[BANDS] * 4 + 4))) { sc->nbin = 0; return fl_fail(FL_E_NOMEM, "visibility: out of memory"); }
+        sc->nbin = at[BANDS];
     }
     memcpy(fill, at, sizeof fill);
     for (uint32_t t = 0; t < n; t++)
-        for (int b = r->tb[t].y0 >> j->shift; r->tb[t].y0 <= r->tb[t].y1 && b <= r->tb[t].y1 >> j->shift; b++) r->bin[fill[b]++] = t;
-    j->bin = r->bin, j->bin_at = at;
+        for (int b = sc->tb[t].y0 >> j->shift; sc->tb[t].y0 <= sc->tb[t].y1 && b <= sc->tb[t].y1 >> j->shift; b++) sc->bin[fill[b]++] = t;
+    j->bin = sc->bin, j->bin_at = at;
     int prev[4];
     memcpy(prev, r->box, sizeof prev);
     if (prev[0] <= prev[2]) clear_box(r, prev);
@@ -692,7 +717,8 @@ static fl_raster *raster_of(fl_raster **rp)
 
 fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indices, int w, int h, int *drawn, int dirty[4])
 {
-    geom g = {fr->displaced_px, fr->vertex_count, indices, fr->first_index, fr->index_count, fr->ranges, fr->range_count, fr->pool, 1};
+    geom g = {fr->displaced_px, fr->vertex_count, indices, fr->first_index, fr->index_count, fr->ranges, fr->range_count, fr->pool, 1,
+              fr->raster_scratch};
     *drawn = 0;
     return raster_of(rp) ? draw(*rp, &g, fr->view->mvp, w, h, drawn, dirty) : FL_E_NOMEM;
 }
@@ -749,7 +775,7 @@ fl_status fl_raster_depths(fl_raster **rp, const fl_frame *fr, const float mvp[1
     int ok = light_geometry(r, fr, indices, parts, np, &nv, &ni);
     if (ok < 0) return fl_fail(FL_E_NOMEM, "shadow raster: out of memory (%d parts)", np);
     if (!ok) return FL_OK;
-    geom g = {r->lpos, nv, r->lidx, 0, ni, NULL, 0, fr->pool, 0};
+    geom g = {r->lpos, nv, r->lidx, 0, ni, NULL, 0, fr->pool, 0, fr->raster_scratch};
     return draw(r, &g, mvp, size, size, drawn, dirty);
 }
 
@@ -770,7 +796,7 @@ static inline float plane_z(const tri_setup *q, int x, int y) { return fused(q->
 /* triangle t's depth plane (its setup, as the raster made it, where it has one) */
 static void plane_of(const fl_raster *r, uint32_t t, tri_setup *q)
 {
-    const tri_fast *f = &r->tf[t].f;
+    const tri_fast *f = &r->used->tf[t].f;
     if (r->ident && f->fast) {
         q->dzdx = f->dzdx, q->dzdy = f->dzdy, q->z0 = f->z0;
         return;
@@ -816,7 +842,7 @@ __attribute__((target("avx512f"))) static void moments_rows16(void *ctx, int b, 
 {
     const moments_job *j = ctx;
     const fl_raster *r = j->r;
-    const int *tf = (const int *)r->tf;
+    const int *tf = (const int *)r->used->tf;
     const __m512i lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15), zero = _mm512_setzero_si512();
     const __m512i lo = _mm512_setr_epi32(0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
     const __m512i hi = _mm512_setr_epi32(8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31);
@@ -890,7 +916,7 @@ size_t fl_raster_bytes(const fl_raster *r)
 {
     if (!r) return 0;
     return sizeof *r + (size_t)r->w * (size_t)r->h * 8 + (size_t)r->nv * sizeof *r->v +
-           (size_t)r->nt * (2 * sizeof(uint32_t) + sizeof(tri_box) + sizeof(tri_slot)) + (size_t)r->nbin * 4 +
+           fl_raster_scratch_bytes(&r->own) +
            (r->last_pos ? (size_t)r->last_nv * 3 * sizeof(float) : 0) +
            ((size_t)r->lpos_room + r->lidx_room) * 4;
 }
