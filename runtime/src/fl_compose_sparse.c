@@ -103,12 +103,10 @@ static void *data_alloc(size_t bytes)
 {
 #if defined(__linux__) && defined(MADV_HUGEPAGE)
     const size_t huge = (size_t)2 << 20;
-    if (bytes >= huge) {
-        void *p = aligned_alloc(huge, (bytes + huge - 1) / huge * huge);
-        if (p) {
-            madvise(p, (bytes + huge - 1) / huge * huge, MADV_HUGEPAGE);   /* before the first touch */
-            return memset(p, 0, bytes);
-        }
+    void *p = NULL;
+    if (bytes >= huge && !posix_memalign(&p, huge, bytes)) {
+        madvise(p, bytes / huge * huge, MADV_HUGEPAGE);   /* before the first touch; the tail stays in small pages */
+        return memset(p, 0, bytes);
     }
 #endif
     return calloc(bytes, 1);
