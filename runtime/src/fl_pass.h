@@ -287,6 +287,7 @@ typedef struct fl_irr_texel {
 /* the geometric part of t (v … duv) for texel `texel` of triangle tri of m, size² */
 void fl_irr_texel_place(fl_irr_texel *t, const fl_mesh_view *m, const uint32_t *indices, uint32_t tri, uint32_t texel, int size);
 void fl_irradiance_cpu(const fl_frame *fr, int size, const fl_irr_texel *t, int count, float *irr, float *stretch);
+int fl_irradiance_set_plain(int on);   /* tests: 1 = its plain C loop, not the AVX2 lanes (returns the last setting) */
 /* tests: 0 = the irradiance pass draws with the GL (FL_VISIBLE) under llvmpipe too, 2 = C, then the GL's drawn
  * too and compared (fl_irradiance_compared: the last comparison); returns the last setting */
 int fl_irradiance_set_cpu(int on);

@@ -88,15 +88,17 @@ static void check_cpu_path(fl_package *pkg, fl_gl_context *ctx, float *w, uint8_
     }
     /* under llvmpipe the CPU path's irradiance is computed in C (fl_irradiance_cpu.c): against the
      * GL's draw of the same frame (light off the camera, jaw open: shadowed texels) */
-    int was = fl_irradiance_set_cpu(2);
-    render_case(face, ctx, &cases[4], w, px);
-    fl_irradiance_set_cpu(was);
-    fl_irr_compare c = fl_irradiance_compared();
-    printf("  irradiance in C vs GL: %d texels, |d| of the max: irradiance max %.2e mean %.2e, stretch max %.2e; %d charts differ\n",
-           c.texels, c.irradiance, c.irradiance_mean, c.stretch, c.other);
-    if (fl_pass_cpu_blurs())
-        CHECK_MSG(c.texels > 1000 && c.irradiance < IRR_C_MAX && c.irradiance_mean < IRR_C_MEAN && c.stretch < IRR_C_STRETCH && c.other == 0,
-                  "C irradiance: %d texels, %.2e, %.2e, %.2e, %d", c.texels, c.irradiance, c.irradiance_mean, c.stretch, c.other);
+    for (int plain = 0; plain < 2; plain++) {   /* its SIMD lanes (where the CPU has them), its plain C loop */
+        int was = fl_irradiance_set_cpu(2), was_plain = fl_irradiance_set_plain(plain);
+        render_case(face, ctx, &cases[4 + plain], w, px);   /* (another debug view: not the irradiance kept) */
+        fl_irradiance_set_cpu(was), fl_irradiance_set_plain(was_plain);
+        fl_irr_compare c = fl_irradiance_compared();
+        printf("  irradiance in C%s vs GL: %d texels, |d| of the max: irradiance max %.2e mean %.2e, stretch max %.2e; %d charts differ\n",
+               plain ? " (plain)" : "", c.texels, c.irradiance, c.irradiance_mean, c.stretch, c.other);
+        if (fl_pass_cpu_blurs())
+            CHECK_MSG(c.texels > 1000 && c.irradiance < IRR_C_MAX && c.irradiance_mean < IRR_C_MEAN && c.stretch < IRR_C_STRETCH && c.other == 0,
+                      "C irradiance: %d texels, %.2e, %.2e, %.2e, %d", c.texels, c.irradiance, c.irradiance_mean, c.stretch, c.other);
+    }
     fl_face_destroy(face);
 }
 
