@@ -19,7 +19,7 @@ typedef struct irr_state {
     unsigned gen;          /* counts the irradiances drawn (fr->irradiance_gen) */
     /* the CPU path: what the irradiance was last drawn from (the same again is the same irradiance) */
     struct irr_inputs {
-        unsigned epoch, shadow_gen, surface_flags;
+        unsigned epoch, shadow_gen, surface_flags, displaced_gen;
         GLuint irr, shadow_tex, color_tex, normal_tex, compress_tex, stretch_tex;
         int lod, size;
         uint32_t nv;
@@ -165,9 +165,11 @@ static int unchanged(irr_state *s, const fl_frame *fr, struct irr_inputs *in, si
     in->normal_tex = fr->normal_tex, in->compress_tex = fr->wrinkle_compress_tex, in->stretch_tex = fr->wrinkle_stretch_tex;
     in->lod = fr->lod, in->size = s->size, in->nv = fr->vertex_count, in->view = *fr->view, in->opt = *fr->opt;
     memcpy(in->light_vp, fr->light_vp, sizeof in->light_vp), in->wrinkle_gain = fr->wrinkle_gain;
+    in->displaced_gen = fr->displaced_gen;   /* known: the same number is the same vertices and final map, no copy kept */
     size_t nv = 6 * (size_t)fr->vertex_count, nm = fr->map_px ? 4 * (size_t)fr->map_w * (size_t)fr->map_h : 0;
-    *floats = nv + nm;
+    *floats = fr->displaced_gen ? 0 : nv + nm;
     if (!s->kept || (fr->shadow_tex && !fr->shadow_gen) || memcmp(&s->in, in, sizeof *in)) return 0;
+    if (fr->displaced_gen) return 1;
     const float *k = s->kept_px;
     for (uint32_t i = 0; i < fr->vertex_count; i++, k += 6)
         if (memcmp(k, fr->displaced_px + 3 * (size_t)i, 12) || memcmp(k + 3, fr->displaced_nrm + 3 * (size_t)i, 12)) return 0;
@@ -178,6 +180,10 @@ static void keep(fl_pass *p, const fl_frame *fr, const struct irr_inputs *in, si
 {
     irr_state *s = p->state;
     s->kept = 0;
+    if (!floats) {   /* fr->displaced_gen tells */
+        s->in = *in, s->kept_coverage = fr->coverage_depth, s->kept = 1;
+        return;
+    }
     if (s->kept_room < floats) {
         float *q = realloc(s->kept_px, floats * sizeof(float));
         if (!q) return;   /* without room the next frame simply draws again */
