@@ -73,6 +73,7 @@ typedef struct job {
     int w, h, rows, shift;          /* rows = 1 << shift per band */
     uint32_t *out_id, *out_depth;
     int box[BANDS][4];
+    int clear[4];                   /* the last draw's box: each band clears its rows of it first (x0 > x1: none) */
     atomic_int outside;
     int fast;                       /* small triangles' rows: 16 by fast16(), 8 by fast8() (boxes up to that wide), 0 none (fl_raster_set_scalar) */
 } job;
@@ -494,6 +495,10 @@ static void band(void *ctx, int b, int e)
         int r0 = k * j->rows, r1 = r0 + j->rows - 1 < j->h - 1 ? r0 + j->rows - 1 : j->h - 1;
         int *box = j->box[k];
         box[0] = box[1] = 1 << 30, box[2] = box[3] = -1;
+        for (int y = r0 > j->clear[1] ? r0 : j->clear[1]; j->clear[0] <= j->clear[2] && y <= r1 && y <= j->clear[3]; y++) {
+            size_t o = (size_t)y * (size_t)j->w + (size_t)j->clear[0], n = (size_t)(j->clear[2] - j->clear[0] + 1) * 4;
+            memset(j->out_id + o, 0, n), memset(j->out_depth + o, 0xff, n);   /* (0xffffffff: nothing drawn) */
+        }
         for (uint32_t i = j->bin_at[k], e1 = j->bin_at[k + 1]; i < e1; i++) {
             uint32_t t = j->bin[i];
             if (i + 8 < e1) __builtin_prefetch(&j->tf[j->bin[i + 8]]);
@@ -685,7 +690,7 @@ static fl_status draw(fl_raster *r, const geom *g, const float *mvp, int w, int 
     j->bin = sc->bin, j->bin_at = at;
     int prev[4];
     memcpy(prev, r->box, sizeof prev);
-    if (prev[0] <= prev[2]) clear_box(r, prev);
+    memcpy(j->clear, prev, sizeof prev);
     fl_threads_run(g->pool, BANDS, 1, band, j);
     int *b = r->box;
     b[0] = b[1] = 1 << 30, b[2] = b[3] = -1;
