@@ -117,7 +117,9 @@ $(RT_DATA)/synth/.stamp: tests/runtime/make_test_package.py | venv
 	$(PY) tests/runtime/make_test_package.py $(RT_DATA)/synth
 	@touch $@
 
-# Real packages from the baker; each is rebuilt only when missing (`make clean` to refresh).
+# Real packages from the baker; each is rebuilt when missing or when the baker's code or schemas
+# changed since (a checkout that pulled a new baker must not test the runtime on an old package).
+RT_BAKER_SRC := $(shell find authoring/facelib_bake -name '*.py' -o -name '*.json' 2>/dev/null)
 # demo.facepkg has 3 LODs (fl_face_set_lod is tested on it).
 # Until the baker has the commands, outside CI the rule says so and the tests skip the package.
 RT_HAVE_BAKE = for c in $(1); do $(BAKE) $$c --help >/dev/null 2>&1 || { \
@@ -127,13 +129,13 @@ RT_HAVE_BAKE = for c in $(1); do $(BAKE) $$c --help >/dev/null 2>&1 || { \
 RT_BAKE = $(BAKE) bake $(1) -q --out $(RT_DATA)/$(2).facepkg > $(RT_DATA)/$(2)-bake.log 2>&1 || { rc=$$?; \
     tail -3 $(RT_DATA)/$(2)-bake.log; test $$rc -eq 1 && test -f $(RT_DATA)/$(2).facepkg/package.json && \
     echo "note: facelib-bake reported findings for $(2).facepkg (exit 1), see $(RT_DATA)/$(2)-bake.log"; }
-$(RT_DATA)/demo.facepkg/package.json: | venv
+$(RT_DATA)/demo.facepkg/package.json: $(RT_BAKER_SRC) | venv
 	@mkdir -p $(RT_DATA)
 	@$(call RT_HAVE_BAKE,demo-face bake,demo.facepkg); set -ex; \
 	rm -rf $(RT_DATA)/demo-src $(RT_DATA)/demo.facepkg; \
 	$(BAKE) demo-face --out $(RT_DATA)/demo-src; \
 	$(call RT_BAKE,$(RT_DATA)/demo-src/neutral.obj -b $(RT_DATA)/demo-src/targets --lods 3,demo)
-$(RT_DATA)/ict.facepkg/package.json: | venv
+$(RT_DATA)/ict.facepkg/package.json: $(RT_BAKER_SRC) | venv
 	@mkdir -p $(RT_DATA)
 	@$(call RT_HAVE_BAKE,bake,ict.facepkg); set -ex; \
 	rm -rf $(RT_DATA)/ict.facepkg; \
@@ -143,7 +145,7 @@ $(RT_DATA)/ict.facepkg/package.json: | venv
 # tests/data) are what the baker bakes. Its UVs ignore the glTF convention (SOURCE.md). The
 # glb embeds no images: its colour and normal maps are the jpgs beside it.
 RT_LPS      := ../shared/data/lee-perry-smith
-$(RT_DATA)/lps.facepkg/package.json: | venv
+$(RT_DATA)/lps.facepkg/package.json: $(RT_BAKER_SRC) | venv
 	@mkdir -p $(RT_DATA)
 	@$(call RT_HAVE_BAKE,muscles bake,lps.facepkg); set -ex; \
 	rm -rf $(RT_DATA)/lps.facepkg; \
