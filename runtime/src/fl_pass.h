@@ -259,6 +259,7 @@ void fl_scatter_cpu(int w, int h, const float *stretch, const float *in, float *
 /* The same on the worker threads (the covered texels of each step; the same bits on any count, NULL: the caller).
  * The scatter pass runs it where fl_pass_cpu_blurs(): cheaper than llvmpipe's 12 passes. */
 void fl_scatter_cpu_threads(int w, int h, const float *stretch, const float *in, float *out, fl_threads *pool);
+int fl_scatter_set_plain(int on);   /* tests: 1 = its plain C loop, not the AVX-512 lanes (4 texels; the same bits); returns the last setting */
 /* Tests: 1 = the VSM blur's plain C rows alone (fl_pass_shadow.c; its AVX-512 rows give the same
  * bits); returns the last setting. */
 int fl_vsm_set_scalar(int on);

@@ -6,6 +6,9 @@
 #include "fl_pass.h"
 #include "fl_threads.h"
 
+#ifdef __clang__   /* the AVX-512 lanes give blur_one's bits: no fused a·b + c (gcc -std=c11: off already) */
+#pragma STDC FP_CONTRACT OFF
+#endif
 #include <math.h>
 #include <stddef.h>
 #include <stdlib.h>
@@ -38,6 +41,29 @@ typedef struct blur_job {
 static inline fl_v4 load4(const float *p) { fl_v4 v; memcpy(&v, p, sizeof v); return v; }
 static inline int ceil_pos(float x) { int i = (int)x; return i + ((float)i < x); }   /* ceilf for x ≥ 0 (no libm call) */
 
+/* a texel's Gaussian: its taps on each side (lo, hi ≤ taps; 0 where the centre alone), their stride, weight a at k = 1 */
+typedef struct texel_taps { float chart, a, a2; int stride, taps, lo, hi; } texel_taps;
+static inline __attribute__((always_inline)) texel_taps texel_setup(const blur_job *j, scatter_texel tx)
+{
+    const int n = j->dx ? j->w : j->h;
+    const float *st = j->stretch + 4 * (size_t)tx.i;
+    float mm = j->dx ? st[0] : st[1];
+    float sigma = j->sd / (mm > 1e-6f ? mm : 1e-6f);
+    sigma = sigma < 1e-3f ? 1e-3f : sigma > 64.0f ? 64.0f : sigma;
+    int stride = ceil_pos(3.0f * sigma / (float)FL_SCATTER_TAPS);
+    int taps = ceil_pos(3.5f * sigma / (float)stride);   /* out to 3.5 σ */
+    if (taps > FL_SCATTER_TAPS) taps = FL_SCATTER_TAPS;
+    const float sf = (float)stride, ex = 0.5f * sf * sf / (sigma * sigma);
+    texel_taps s = {st[2], 0.0f, 0.0f, stride, 0, 0, 0};
+    if (ex < 27.6f) {   /* else the nearest taps weigh < 1e-12 of the centre's */
+        s.a = expf(-ex), s.a2 = s.a * s.a, s.taps = taps;
+        const int pos = j->dx ? tx.x : tx.y;
+        int lo = stride == 1 ? pos : pos / stride, hi = stride == 1 ? n - 1 - pos : (n - 1 - pos) / stride;
+        s.lo = lo < taps ? lo : taps, s.hi = hi < taps ? hi : taps;
+    }
+    return s;
+}
+
 /* taps k = 1..n on one side (step d between taps); wt, r carry the weight recurrence */
 static inline void side(const float *c, ptrdiff_t d, int n, float chart, float wt, float r, float a2, fl_v4 *sum, float *wsum)
 {
@@ -49,52 +75,186 @@ static inline void side(const float *c, ptrdiff_t d, int n, float chart, float w
     }
 }
 
+static inline __attribute__((always_inline)) void blur_one(const blur_job *j, scatter_texel tx, texel_taps s)
+{
+    const size_t i = 4 * (size_t)tx.i;
+    const float *c = j->in + i, chart = s.chart, a = s.a, a2 = s.a2;
+    const ptrdiff_t d = (j->dx ? 4 : 4 * (ptrdiff_t)j->w) * s.stride;
+    float m0 = c[3] == chart ? 1.0f : 0.0f, wsum = m0;
+    fl_v4 sum = m0 * load4(c);
+    if (s.lo == s.taps && s.hi == s.taps) {   /* both sides in one loop */
+        float wt = 1.0f, r = a;
+        for (int k = 1; k <= s.taps; k++) {
+            wt *= r, r *= a2;
+            const float *p = c - k * d, *q = c + k * d;
+            float mp = p[3] == chart ? wt : 0.0f, mq = q[3] == chart ? wt : 0.0f;
+            sum += mp * load4(p) + mq * load4(q), wsum += mp + mq;
+        }
+    } else {
+        side(c, -d, s.lo, chart, 1.0f, a, a2, &sum, &wsum);
+        side(c, d, s.hi, chart, 1.0f, a, a2, &sum, &wsum);
+    }
+    float inv = wsum > 0.0f ? 1.0f / wsum : 0.0f, *o = j->out + i;
+    o[0] = sum[0] * inv, o[1] = sum[1] * inv, o[2] = sum[2] * inv, o[3] = chart;
+    if (!j->acc) return;
+    float *ac = j->acc + i;
+    for (int k = 0; k < 3; k++) ac[k] = (j->first ? 0.0f : ac[k]) + j->weight[k] * o[k];
+    ac[3] = 1.0f;
+}
+
 static void blur_texels(void *ctx, int b, int e)
 {
     const blur_job *j = ctx;
+    for (int t = b; t < e; t++) blur_one(j, j->list[t], texel_setup(j, j->list[t]));
+}
+
+static int scatter_plain = 0;
+int fl_scatter_set_plain(int on) { int was = scatter_plain; scatter_plain = on; return was; }
+
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+/* the setups of 16 texels list[t, t+16) (texel_setup's operations lane by lane: the same bits; pos / stride
+ * through floats is exact for pos < 2^16, stride ≤ 12), the one expf per texel scalar */
+typedef struct taps16 { float chart[16], a[16], a2[16]; int32_t stride[16], taps[16], lo[16], hi[16]; } taps16;
+__attribute__((target("avx512f"))) static void setup16(const blur_job *j, const scatter_texel *tx, taps16 *S)
+{
+    const __m512i e0 = _mm512_loadu_si512(tx), e1 = _mm512_loadu_si512(tx + 8);
+    const __m512i even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+    const __m512i idx = _mm512_permutex2var_epi32(e0, even, e1);
+    const __m512i xy = _mm512_permutex2var_epi32(e0, _mm512_add_epi32(even, _mm512_set1_epi32(1)), e1);
+    const __m512i pos = j->dx ? _mm512_and_si512(xy, _mm512_set1_epi32(0xffff)) : _mm512_srli_epi32(xy, 16);
+    const __m512i at = _mm512_slli_epi32(idx, 2);
+    const __m512 mm = _mm512_i32gather_ps(_mm512_add_epi32(at, _mm512_set1_epi32(j->dx ? 0 : 1)), j->stretch, 4);
+    _mm512_storeu_ps(S->chart, _mm512_i32gather_ps(_mm512_add_epi32(at, _mm512_set1_epi32(2)), j->stretch, 4));
+    const __m512 lim = _mm512_set1_ps(1e-6f), one = _mm512_set1_ps(1.0f);
+    __m512 sigma = _mm512_div_ps(_mm512_set1_ps(j->sd), _mm512_mask_mov_ps(lim, _mm512_cmp_ps_mask(mm, lim, _CMP_GT_OQ), mm));
+    sigma = _mm512_mask_mov_ps(sigma, _mm512_cmp_ps_mask(sigma, _mm512_set1_ps(64.0f), _CMP_GT_OQ), _mm512_set1_ps(64.0f));
+    sigma = _mm512_mask_mov_ps(sigma, _mm512_cmp_ps_mask(sigma, _mm512_set1_ps(1e-3f), _CMP_LT_OQ), _mm512_set1_ps(1e-3f));
+    __m512 x = _mm512_div_ps(_mm512_mul_ps(_mm512_set1_ps(3.0f), sigma), _mm512_set1_ps((float)FL_SCATTER_TAPS));
+    __m512i stride = _mm512_cvttps_epi32(x);
+    stride = _mm512_mask_add_epi32(stride, _mm512_cmp_ps_mask(_mm512_cvtepi32_ps(stride), x, _CMP_LT_OQ), stride, _mm512_set1_epi32(1));
+    const __m512 sf = _mm512_cvtepi32_ps(stride);
+    x = _mm512_div_ps(_mm512_mul_ps(_mm512_set1_ps(3.5f), sigma), sf);
+    __m512i taps = _mm512_cvttps_epi32(x);
+    taps = _mm512_mask_add_epi32(taps, _mm512_cmp_ps_mask(_mm512_cvtepi32_ps(taps), x, _CMP_LT_OQ), taps, _mm512_set1_epi32(1));
+    taps = _mm512_min_epi32(taps, _mm512_set1_epi32(FL_SCATTER_TAPS));
+    const __m512 ex = _mm512_div_ps(_mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(0.5f), sf), sf), _mm512_mul_ps(sigma, sigma));
+    const __mmask16 near = _mm512_cmp_ps_mask(ex, _mm512_set1_ps(27.6f), _CMP_LT_OQ);
     const int n = j->dx ? j->w : j->h;
-    const ptrdiff_t step = j->dx ? 4 : 4 * (ptrdiff_t)j->w;
-    const float sd = j->sd;
-    for (int t = b; t < e; t++) {
-        const scatter_texel tx = j->list[t];
-        const size_t i = 4 * (size_t)tx.i;
-        const float *st = j->stretch + i, *c = j->in + i;
-        float mm = j->dx ? st[0] : st[1];
-        float sigma = sd / (mm > 1e-6f ? mm : 1e-6f);
-        sigma = sigma < 1e-3f ? 1e-3f : sigma > 64.0f ? 64.0f : sigma;
-        int stride = ceil_pos(3.0f * sigma / (float)FL_SCATTER_TAPS);
-        int taps = ceil_pos(3.5f * sigma / (float)stride);   /* out to 3.5 σ */
-        if (taps > FL_SCATTER_TAPS) taps = FL_SCATTER_TAPS;
-        const float chart = st[2], sf = (float)stride, ex = 0.5f * sf * sf / (sigma * sigma);
-        float m0 = c[3] == chart ? 1.0f : 0.0f, wsum = m0;
-        fl_v4 sum = m0 * load4(c);
-        if (ex < 27.6f) {   /* else the nearest taps weigh < 1e-12 of the centre's */
-            const float a = expf(-ex), a2 = a * a;
-            const int pos = j->dx ? tx.x : tx.y;
-            int lo = stride == 1 ? pos : pos / stride, hi = stride == 1 ? n - 1 - pos : (n - 1 - pos) / stride;
-            lo = lo < taps ? lo : taps, hi = hi < taps ? hi : taps;
-            const ptrdiff_t d = step * stride;
-            if (lo == taps && hi == taps) {   /* both sides in one loop */
-                float wt = 1.0f, r = a;
-                for (int k = 1; k <= taps; k++) {
-                    wt *= r, r *= a2;
-                    const float *p = c - k * d, *q = c + k * d;
-                    float mp = p[3] == chart ? wt : 0.0f, mq = q[3] == chart ? wt : 0.0f;
-                    sum += mp * load4(p) + mq * load4(q), wsum += mp + mq;
-                }
-            } else {
-                side(c, -d, lo, chart, 1.0f, a, a2, &sum, &wsum);
-                side(c, d, hi, chart, 1.0f, a, a2, &sum, &wsum);
+    __m512i lo = _mm512_cvttps_epi32(_mm512_div_ps(_mm512_cvtepi32_ps(pos), sf));
+    __m512i hi = _mm512_cvttps_epi32(_mm512_div_ps(_mm512_cvtepi32_ps(_mm512_sub_epi32(_mm512_set1_epi32(n - 1), pos)), sf));
+    _mm512_storeu_si512(S->stride, stride);
+    _mm512_storeu_si512(S->taps, _mm512_maskz_mov_epi32(near, taps));
+    _mm512_storeu_si512(S->lo, _mm512_maskz_mov_epi32(near, _mm512_min_epi32(lo, taps)));
+    _mm512_storeu_si512(S->hi, _mm512_maskz_mov_epi32(near, _mm512_min_epi32(hi, taps)));
+    float e[16];
+    _mm512_storeu_ps(e, ex);
+    for (int l = 0; l < 16; l++) S->a[l] = near >> l & 1 ? expf(-e[l]) : 0.0f;
+    const __m512 av = _mm512_loadu_ps(S->a);
+    _mm512_storeu_ps(S->a2, _mm512_mul_ps(av, av));
+    (void)one;
+}
+
+static inline texel_taps taps_of(const taps16 *S, int l)
+{
+    return (texel_taps){S->chart[l], S->a[l], S->a2[l], S->stride[l], S->taps[l], S->lo[l], S->hi[l]};
+}
+
+/* 4 texels side by side in memory (consecutive in the list: i, i+1, i+2, i+3) with one stride: tap k of
+ * the 4 is one 64-byte load (c ∓ k·d), each lane its own chart, weights and tap counts (masks: a lane
+ * past its last tap adds nothing, a tap off its chart adds 0·tap as blur_one does). Per lane the same
+ * operations in the same order as blur_one (no contraction: the same bits). S's lanes l0..l0+3. */
+__attribute__((target("avx512f"))) static inline __m512 chart_weight(__m512 tap, __m512 chart, __m512 wt)
+{
+    __mmask16 eq = _mm512_cmp_ps_mask(_mm512_permute_ps(tap, 0xFF), chart, _CMP_EQ_OQ);   /* the tap's A == the lane's chart */
+    return _mm512_maskz_mov_ps(eq, wt);
+}
+
+__attribute__((target("avx512f"))) static void blur4(const blur_job *j, scatter_texel tx, const taps16 *S, int l0, int both)
+{
+    const size_t i = 4 * (size_t)tx.i;
+    const float *c = j->in + i;
+    const ptrdiff_t d = (j->dx ? 4 : 4 * (ptrdiff_t)j->w) * S->stride[l0];
+    const __m512i sp = _mm512_add_epi32(_mm512_set1_epi32(l0), _mm512_setr_epi32(0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3, 3, 3));
+    const __m512 chart = _mm512_permutexvar_ps(sp, _mm512_loadu_ps(S->chart));
+    const __m512 a = _mm512_permutexvar_ps(sp, _mm512_loadu_ps(S->a)), a2 = _mm512_permutexvar_ps(sp, _mm512_loadu_ps(S->a2));
+    const __m512i lo = _mm512_permutexvar_epi32(sp, _mm512_loadu_si512(S->lo)), hi = _mm512_permutexvar_epi32(sp, _mm512_loadu_si512(S->hi));
+    const __m512 cv = _mm512_loadu_ps(c);
+    __m512 m0 = chart_weight(cv, chart, _mm512_set1_ps(1.0f)), wsum = m0, sum = _mm512_mul_ps(m0, cv);
+    int nlo = 0, nhi = 0;
+    for (int l = l0; l < l0 + 4; l++) nlo = S->lo[l] > nlo ? S->lo[l] : nlo, nhi = S->hi[l] > nhi ? S->hi[l] : nhi;
+    if (both) {   /* every lane: lo = hi = taps */
+        __m512 wt = _mm512_set1_ps(1.0f), r = a;
+        for (int k = 1; k <= nlo; k++) {
+            __mmask16 on = _mm512_cmp_epi32_mask(_mm512_set1_epi32(k), lo, _MM_CMPINT_LE);
+            wt = _mm512_mask_mul_ps(wt, on, wt, r), r = _mm512_mask_mul_ps(r, on, r, a2);
+            __m512 p = _mm512_maskz_loadu_ps(on, c - k * d), q = _mm512_maskz_loadu_ps(on, c + k * d);
+            __m512 mp = chart_weight(p, chart, wt), mq = chart_weight(q, chart, wt);
+            sum = _mm512_mask_add_ps(sum, on, sum, _mm512_add_ps(_mm512_mul_ps(mp, p), _mm512_mul_ps(mq, q)));
+            wsum = _mm512_mask_add_ps(wsum, on, wsum, _mm512_add_ps(mp, mq));
+        }
+    } else {   /* left side, then right side */
+        for (int sd = 0; sd < 2; sd++) {
+            const __m512i n = sd ? hi : lo;
+            const ptrdiff_t dd = sd ? d : -d;
+            __m512 wt = _mm512_set1_ps(1.0f), r = a;
+            for (int k = 1, kn = sd ? nhi : nlo; k <= kn; k++) {
+                __mmask16 on = _mm512_cmp_epi32_mask(_mm512_set1_epi32(k), n, _MM_CMPINT_LE);
+                wt = _mm512_mask_mul_ps(wt, on, wt, r), r = _mm512_mask_mul_ps(r, on, r, a2);
+                __m512 q = _mm512_maskz_loadu_ps(on, c + k * dd), m = chart_weight(q, chart, wt);
+                sum = _mm512_mask_add_ps(sum, on, sum, _mm512_mul_ps(m, q));
+                wsum = _mm512_mask_add_ps(wsum, on, wsum, m);
             }
         }
-        float inv = wsum > 0.0f ? 1.0f / wsum : 0.0f, *o = j->out + i;
-        o[0] = sum[0] * inv, o[1] = sum[1] * inv, o[2] = sum[2] * inv, o[3] = chart;
-        if (!j->acc) continue;
-        float *ac = j->acc + i;
-        for (int k = 0; k < 3; k++) ac[k] = (j->first ? 0.0f : ac[k]) + j->weight[k] * o[k];
-        ac[3] = 1.0f;
     }
+    __m512 inv = _mm512_maskz_div_ps(_mm512_cmp_ps_mask(wsum, _mm512_setzero_ps(), _CMP_GT_OQ), _mm512_set1_ps(1.0f), wsum);
+    __m512 o = _mm512_mask_mov_ps(_mm512_mul_ps(sum, inv), 0x8888, chart);
+    _mm512_storeu_ps(j->out + i, o);
+    if (!j->acc) return;
+    float *ac = j->acc + i;
+    const float *w = j->weight;
+    __m512 wv = _mm512_setr_ps(w[0], w[1], w[2], 0, w[0], w[1], w[2], 0, w[0], w[1], w[2], 0, w[0], w[1], w[2], 0);
+    __m512 base = j->first ? _mm512_setzero_ps() : _mm512_loadu_ps(ac);
+    _mm512_storeu_ps(ac, _mm512_mask_mov_ps(_mm512_add_ps(base, _mm512_mul_ps(wv, o)), 0x8888, _mm512_set1_ps(1.0f)));
 }
+
+/* 16 texels' setups at once, then from each texel on: 4 side by side with one stride and one kind of loop
+ * (both sides / one side then the other) by blur4, else this one by blur_one; the last < 4 of the 16
+ * start the next 16 (and the list's last < 16 are blur_one's) */
+__attribute__((target("avx512f"))) static void blur_texels_avx512(void *ctx, int b, int e)
+{
+    const blur_job *j = ctx;
+    const scatter_texel *list = j->list;
+    int t = b;
+    while (t + 16 <= e) {
+        taps16 S;
+        setup16(j, list + t, &S);
+        int l = 0;
+        while (l + 4 <= 16) {
+            const scatter_texel *tx = list + t + l;
+            int ok = tx[3].i == tx[0].i + 3, both = 0, side = 0;   /* the list is increasing: 4 texels side by side */
+            for (int k = l; k < l + 4 && ok; k++) {
+                ok = S.stride[k] == S.stride[l];
+                if (S.lo[k] == S.taps[k] && S.hi[k] == S.taps[k]) both |= S.taps[k] > 0;
+                else side = 1;
+            }
+            if (ok && !(both && side)) blur4(j, tx[0], &S, l, !side), l += 4;
+            else blur_one(j, tx[0], taps_of(&S, l)), l++;
+        }
+        t += l;
+    }
+    for (; t < e; t++) blur_one(j, list[t], texel_setup(j, list[t]));
+}
+
+static fl_task_fn blur_kernel(void)
+{
+    static int have = -1;
+    if (have < 0) __builtin_cpu_init(), have = __builtin_cpu_supports("avx512f") ? 1 : 0;
+    return have && !scatter_plain ? blur_texels_avx512 : blur_texels;
+}
+#else
+static fl_task_fn blur_kernel(void) { return blur_texels; }
+#endif
 
 /* The profile over w×h RGBA with caller scratch: g, tmp (w·h·4 floats; g may be in, whose texels off
  * the surface are then set to 0), list (w·h). out: Σ w_i G_i, 0 off the surface, A 1 on it. */
@@ -114,9 +274,9 @@ static void scatter_steps(int w, int h, const float *stretch, const float *in, f
     for (int i = 0; i < 6; i++) {
         float sd = sqrtf(fl_skin_variance[i] - done);
         blur_job hj = {w, h, 1, sd, list, stretch, prev, tmp, NULL, NULL, 0};
-        fl_threads_run(pool, count, 512, blur_texels, &hj);
+        fl_threads_run(pool, count, 512, blur_kernel(), &hj);
         blur_job vj = {w, h, 0, sd, list, stretch, tmp, g, out, fl_skin_weight[i], i == 0};
-        fl_threads_run(pool, count, 512, blur_texels, &vj);
+        fl_threads_run(pool, count, 512, blur_kernel(), &vj);
         done = fl_skin_variance[i];
         prev = g;
     }

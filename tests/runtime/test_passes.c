@@ -291,6 +291,24 @@ static void test_profile_gl_vs_cpu(void)
             for (int k = 0; k < 3; k++) c[k] = s[3] > 0.5f ? v * (0.5f + 0.25f * (float)k) : 0.0f;
         }
     fl_scatter_cpu(N, N, st, in, cpu);
+    /* its AVX-512 lanes (where the CPU has them) against the plain loop: the same bits, also on a stretch
+     * that varies texel by texel (strides 1-4, taps cut by the borders, the centre alone) */
+    float *st2 = malloc((size_t)N * N * 16), *o[2] = {malloc((size_t)N * N * 16), malloc((size_t)N * N * 16)};
+    memcpy(st2, st, (size_t)N * N * 16);
+    for (int i = 0; i < N * N; i++) st2[4 * i] *= 0.1f + (float)(i * 7 % 13), st2[4 * i + 1] *= 0.1f + (float)(i * 5 % 11);
+    int bits_differ = 0;
+    for (int v = 0; v < 2; v++) {
+        const float *sv = v ? st2 : st;
+        int was = fl_scatter_set_plain(1);
+        fl_scatter_cpu(N, N, sv, in, o[0]);
+        fl_scatter_set_plain(was);
+        fl_scatter_cpu(N, N, sv, in, o[1]);
+        for (int i = 0; i < N * N * 4; i++) bits_differ += memcmp(o[0] + i, o[1] + i, 4) != 0;
+        if (!v) for (int i = 0; i < N * N * 4; i++) bits_differ += memcmp(o[0] + i, cpu + i, 4) != 0;
+    }
+    printf("  profile in C, plain loop vs the default (AVX-512 where there): %d floats differ\n", bits_differ);
+    CHECK(bits_differ == 0);
+    free(st2), free(o[0]), free(o[1]);
     GLuint ti = 0, ts = 0, out = 0;
     CHECK_STATUS(fl_gl_texture_2d(GL_RGBA32F, N, N, GL_RGBA, GL_FLOAT, in, 0, &ti), FL_OK);
     CHECK_STATUS(fl_gl_texture_2d(GL_RGBA32F, N, N, GL_RGBA, GL_FLOAT, st, 0, &ts), FL_OK);
