@@ -260,6 +260,8 @@ void fl_scatter_cpu(int w, int h, const float *stretch, const float *in, float *
  * The scatter pass runs it where fl_pass_cpu_blurs(): cheaper than llvmpipe's 12 passes. */
 void fl_scatter_cpu_threads(int w, int h, const float *stretch, const float *in, float *out, fl_threads *pool);
 int fl_scatter_set_plain(int on);   /* tests: 1 = its plain C loop, not the AVX-512 lanes (4 texels; the same bits); returns the last setting */
+int fl_scatter_set_avx2(int on);   /* tests: 1 = the AVX2 kernel even where AVX-512F is (not the plain loop's setting); returns the last */
+int fl_scatter_have_avx2(void);     /* 1 where the CPU runs the AVX2 kernel */
 /* Tests: 1 = the VSM blur's plain C rows alone (fl_pass_shadow.c; its AVX-512 rows give the same
  * bits); returns the last setting. */
 int fl_vsm_set_scalar(int on);

@@ -6,7 +6,7 @@
 #include "fl_pass.h"
 #include "fl_threads.h"
 
-#ifdef __clang__   /* the AVX-512 lanes give blur_one's bits: no fused a·b + c (gcc -std=c11: off already) */
+#ifdef __clang__   /* the AVX-512 / AVX2 lanes give blur_one's bits: no fused a·b + c (gcc -std=c11: off already) */
 #pragma STDC FP_CONTRACT OFF
 #endif
 #include <math.h>
@@ -110,6 +110,8 @@ static void blur_texels(void *ctx, int b, int e)
 
 static int scatter_plain = 0;
 int fl_scatter_set_plain(int on) { int was = scatter_plain; scatter_plain = on; return was; }
+static int scatter_avx2 = 0;
+int fl_scatter_set_avx2(int on) { int was = scatter_avx2; scatter_avx2 = on; return was; }
 
 #if defined(__x86_64__) && defined(__GNUC__)
 #include <immintrin.h>
@@ -246,14 +248,175 @@ __attribute__((target("avx512f"))) static void blur_texels_avx512(void *ctx, int
     for (; t < e; t++) blur_one(j, list[t], texel_setup(j, list[t]));
 }
 
+
+/* The AVX2 kernel (CPUs without AVX-512F: Zen 2/3, Intel client cores): setup8 = setup16 on 8 lanes, blur4x2 =
+ * blur4 with 2 texels per 256-bit register (4 texels in two registers). No FMA in its target: no contraction,
+ * the plain loop's bits. AVX2 masks are all-ones lanes: a tap's chart compare ANDs wt (-> +0 off it), a lane
+ * past its last tap keeps its sums (blend) and loads nothing (maskload: no read outside the target). */
+typedef struct taps8 { float chart[8], a[8], a2[8]; int32_t stride[8], taps[8], lo[8], hi[8]; } taps8;
+__attribute__((target("avx2"))) static void setup8(const blur_job *j, const scatter_texel *tx, taps8 *S)
+{
+    const __m256i pick = _mm256_setr_epi32(0, 2, 4, 6, 1, 3, 5, 7);   /* (i, xy) pairs -> i's low half, xy's high */
+    const __m256i e0 = _mm256_permutevar8x32_epi32(_mm256_loadu_si256((const __m256i *)tx), pick);
+    const __m256i e1 = _mm256_permutevar8x32_epi32(_mm256_loadu_si256((const __m256i *)(tx + 4)), pick);
+    const __m256i idx = _mm256_permute2x128_si256(e0, e1, 0x20), xy = _mm256_permute2x128_si256(e0, e1, 0x31);
+    const __m256i pos = j->dx ? _mm256_and_si256(xy, _mm256_set1_epi32(0xffff)) : _mm256_srli_epi32(xy, 16);
+    const __m256i at = _mm256_slli_epi32(idx, 2);
+    const __m256 mm = _mm256_i32gather_ps(j->stretch, _mm256_add_epi32(at, _mm256_set1_epi32(j->dx ? 0 : 1)), 4);
+    _mm256_storeu_ps(S->chart, _mm256_i32gather_ps(j->stretch, _mm256_add_epi32(at, _mm256_set1_epi32(2)), 4));
+    const __m256 lim = _mm256_set1_ps(1e-6f), big = _mm256_set1_ps(64.0f), small = _mm256_set1_ps(1e-3f);
+    __m256 sigma = _mm256_div_ps(_mm256_set1_ps(j->sd), _mm256_blendv_ps(lim, mm, _mm256_cmp_ps(mm, lim, _CMP_GT_OQ)));
+    sigma = _mm256_blendv_ps(sigma, big, _mm256_cmp_ps(sigma, big, _CMP_GT_OQ));
+    sigma = _mm256_blendv_ps(sigma, small, _mm256_cmp_ps(sigma, small, _CMP_LT_OQ));
+    __m256 x = _mm256_div_ps(_mm256_mul_ps(_mm256_set1_ps(3.0f), sigma), _mm256_set1_ps((float)FL_SCATTER_TAPS));
+    __m256i stride = _mm256_cvttps_epi32(x);   /* ceil_pos: + 1 where (float)i < x (the compare's all-ones = -1) */
+    stride = _mm256_sub_epi32(stride, _mm256_castps_si256(_mm256_cmp_ps(_mm256_cvtepi32_ps(stride), x, _CMP_LT_OQ)));
+    const __m256 sf = _mm256_cvtepi32_ps(stride);
+    x = _mm256_div_ps(_mm256_mul_ps(_mm256_set1_ps(3.5f), sigma), sf);
+    __m256i taps = _mm256_cvttps_epi32(x);
+    taps = _mm256_sub_epi32(taps, _mm256_castps_si256(_mm256_cmp_ps(_mm256_cvtepi32_ps(taps), x, _CMP_LT_OQ)));
+    taps = _mm256_min_epi32(taps, _mm256_set1_epi32(FL_SCATTER_TAPS));
+    const __m256 ex = _mm256_div_ps(_mm256_mul_ps(_mm256_mul_ps(_mm256_set1_ps(0.5f), sf), sf), _mm256_mul_ps(sigma, sigma));
+    const __m256i near = _mm256_castps_si256(_mm256_cmp_ps(ex, _mm256_set1_ps(27.6f), _CMP_LT_OQ));
+    const int n = j->dx ? j->w : j->h;
+    __m256i lo = _mm256_cvttps_epi32(_mm256_div_ps(_mm256_cvtepi32_ps(pos), sf));
+    __m256i hi = _mm256_cvttps_epi32(_mm256_div_ps(_mm256_cvtepi32_ps(_mm256_sub_epi32(_mm256_set1_epi32(n - 1), pos)), sf));
+    _mm256_storeu_si256((__m256i *)S->stride, stride);
+    _mm256_storeu_si256((__m256i *)S->taps, _mm256_and_si256(near, taps));
+    _mm256_storeu_si256((__m256i *)S->lo, _mm256_and_si256(near, _mm256_min_epi32(lo, taps)));
+    _mm256_storeu_si256((__m256i *)S->hi, _mm256_and_si256(near, _mm256_min_epi32(hi, taps)));
+    float e[8];
+    _mm256_storeu_ps(e, ex);
+    const int nm = _mm256_movemask_ps(_mm256_castsi256_ps(near));
+    for (int l = 0; l < 8; l++) S->a[l] = nm >> l & 1 ? expf(-e[l]) : 0.0f;
+    const __m256 av = _mm256_loadu_ps(S->a);
+    _mm256_storeu_ps(S->a2, _mm256_mul_ps(av, av));
+}
+
+static inline texel_taps taps8_of(const taps8 *S, int l)
+{
+    return (texel_taps){S->chart[l], S->a[l], S->a2[l], S->stride[l], S->taps[l], S->lo[l], S->hi[l]};
+}
+
+__attribute__((target("avx2"))) static inline __m256 chart_weight8(__m256 tap, __m256 chart, __m256 wt)
+{
+    return _mm256_and_ps(_mm256_cmp_ps(_mm256_permute_ps(tap, 0xFF), chart, _CMP_EQ_OQ), wt);   /* A == chart ? wt : +0 */
+}
+
+/* one register's 2 texels (S's lanes l, l+1: each 4 floats) over taps 1..n per lane; both: c - k·d and c + k·d */
+typedef struct lanes2 { __m256 chart, a, a2, sum, wsum; __m256i lo, hi; const float *c; } lanes2;
+__attribute__((target("avx2"))) static inline lanes2 lanes2_of(const taps8 *S, int l, const float *c)
+{
+    const __m256i sp = _mm256_add_epi32(_mm256_set1_epi32(l), _mm256_setr_epi32(0, 0, 0, 0, 1, 1, 1, 1));
+    lanes2 L;
+    L.chart = _mm256_permutevar8x32_ps(_mm256_loadu_ps(S->chart), sp);
+    L.a = _mm256_permutevar8x32_ps(_mm256_loadu_ps(S->a), sp), L.a2 = _mm256_permutevar8x32_ps(_mm256_loadu_ps(S->a2), sp);
+    L.lo = _mm256_permutevar8x32_epi32(_mm256_loadu_si256((const __m256i *)S->lo), sp);
+    L.hi = _mm256_permutevar8x32_epi32(_mm256_loadu_si256((const __m256i *)S->hi), sp);
+    L.c = c;
+    const __m256 cv = _mm256_loadu_ps(c);
+    L.wsum = chart_weight8(cv, L.chart, _mm256_set1_ps(1.0f)), L.sum = _mm256_mul_ps(L.wsum, cv);
+    return L;
+}
+
+__attribute__((target("avx2"))) static inline void lanes2_both(lanes2 *L, ptrdiff_t d, int nk)
+{
+    __m256 wt = _mm256_set1_ps(1.0f), r = L->a;
+    for (int k = 1; k <= nk; k++) {
+        const __m256i on = _mm256_cmpgt_epi32(L->lo, _mm256_set1_epi32(k - 1));
+        const __m256 onf = _mm256_castsi256_ps(on);
+        wt = _mm256_blendv_ps(wt, _mm256_mul_ps(wt, r), onf), r = _mm256_blendv_ps(r, _mm256_mul_ps(r, L->a2), onf);
+        const __m256 p = _mm256_maskload_ps(L->c - k * d, on), q = _mm256_maskload_ps(L->c + k * d, on);
+        const __m256 mp = chart_weight8(p, L->chart, wt), mq = chart_weight8(q, L->chart, wt);
+        L->sum = _mm256_blendv_ps(L->sum, _mm256_add_ps(L->sum, _mm256_add_ps(_mm256_mul_ps(mp, p), _mm256_mul_ps(mq, q))), onf);
+        L->wsum = _mm256_blendv_ps(L->wsum, _mm256_add_ps(L->wsum, _mm256_add_ps(mp, mq)), onf);
+    }
+}
+
+__attribute__((target("avx2"))) static inline void lanes2_side(lanes2 *L, ptrdiff_t d, __m256i n, int nk)
+{
+    __m256 wt = _mm256_set1_ps(1.0f), r = L->a;
+    for (int k = 1; k <= nk; k++) {
+        const __m256i on = _mm256_cmpgt_epi32(n, _mm256_set1_epi32(k - 1));
+        const __m256 onf = _mm256_castsi256_ps(on);
+        wt = _mm256_blendv_ps(wt, _mm256_mul_ps(wt, r), onf), r = _mm256_blendv_ps(r, _mm256_mul_ps(r, L->a2), onf);
+        const __m256 q = _mm256_maskload_ps(L->c + k * d, on), m = chart_weight8(q, L->chart, wt);
+        L->sum = _mm256_blendv_ps(L->sum, _mm256_add_ps(L->sum, _mm256_mul_ps(m, q)), onf);
+        L->wsum = _mm256_blendv_ps(L->wsum, _mm256_add_ps(L->wsum, m), onf);
+    }
+}
+
+__attribute__((target("avx2"))) static inline void lanes2_store(const blur_job *j, const lanes2 *L, size_t i)
+{
+    const __m256 pos = _mm256_cmp_ps(L->wsum, _mm256_setzero_ps(), _CMP_GT_OQ);
+    const __m256 inv = _mm256_and_ps(pos, _mm256_div_ps(_mm256_set1_ps(1.0f), L->wsum));   /* wsum > 0 ? 1/wsum : 0 */
+    const __m256 o = _mm256_blend_ps(_mm256_mul_ps(L->sum, inv), L->chart, 0x88);
+    _mm256_storeu_ps(j->out + i, o);
+    if (!j->acc) return;
+    float *ac = j->acc + i;
+    const float *w = j->weight;
+    const __m256 wv = _mm256_setr_ps(w[0], w[1], w[2], 0, w[0], w[1], w[2], 0);
+    const __m256 base = j->first ? _mm256_setzero_ps() : _mm256_loadu_ps(ac);
+    _mm256_storeu_ps(ac, _mm256_blend_ps(_mm256_add_ps(base, _mm256_mul_ps(wv, o)), _mm256_set1_ps(1.0f), 0x88));
+}
+
+/* blur4 on AVX2: texels i..i+3 (S's lanes l0..l0+3, one stride) as two registers of 2 */
+__attribute__((target("avx2"))) static void blur4x2(const blur_job *j, scatter_texel tx, const taps8 *S, int l0, int both)
+{
+    const size_t i = 4 * (size_t)tx.i;
+    const ptrdiff_t d = (j->dx ? 4 : 4 * (ptrdiff_t)j->w) * S->stride[l0];
+    lanes2 A = lanes2_of(S, l0, j->in + i), B = lanes2_of(S, l0 + 2, j->in + i + 8);
+    int nlo[2] = {0, 0}, nhi[2] = {0, 0};
+    for (int l = 0; l < 4; l++) {
+        nlo[l / 2] = S->lo[l0 + l] > nlo[l / 2] ? S->lo[l0 + l] : nlo[l / 2];
+        nhi[l / 2] = S->hi[l0 + l] > nhi[l / 2] ? S->hi[l0 + l] : nhi[l / 2];
+    }
+    if (both) lanes2_both(&A, d, nlo[0]), lanes2_both(&B, d, nlo[1]);   /* every lane: lo = hi = taps */
+    else {
+        lanes2_side(&A, -d, A.lo, nlo[0]), lanes2_side(&A, d, A.hi, nhi[0]);
+        lanes2_side(&B, -d, B.lo, nlo[1]), lanes2_side(&B, d, B.hi, nhi[1]);
+    }
+    lanes2_store(j, &A, i), lanes2_store(j, &B, i + 8);
+}
+
+/* blur_texels_avx512's walk with 8 setups at a time */
+__attribute__((target("avx2"))) static void blur_texels_avx2(void *ctx, int b, int e)
+{
+    const blur_job *j = ctx;
+    const scatter_texel *list = j->list;
+    int t = b;
+    while (t + 8 <= e) {
+        taps8 S;
+        setup8(j, list + t, &S);
+        int l = 0;
+        while (l + 4 <= 8) {
+            const scatter_texel *tx = list + t + l;
+            int ok = tx[3].i == tx[0].i + 3, both = 0, side = 0;
+            for (int k = l; k < l + 4 && ok; k++) {
+                ok = S.stride[k] == S.stride[l];
+                if (S.lo[k] == S.taps[k] && S.hi[k] == S.taps[k]) both |= S.taps[k] > 0;
+                else side = 1;
+            }
+            if (ok && !(both && side)) blur4x2(j, tx[0], &S, l, !side), l += 4;
+            else blur_one(j, tx[0], taps8_of(&S, l)), l++;
+        }
+        t += l;
+    }
+    for (; t < e; t++) blur_one(j, list[t], texel_setup(j, list[t]));
+}
+
+/* AVX-512F first, then AVX2, then the plain loop (scatter_avx2: tests run the AVX2 kernel on AVX-512 CPUs) */
 static fl_task_fn blur_kernel(void)
 {
     static int have = -1;
-    if (have < 0) __builtin_cpu_init(), have = __builtin_cpu_supports("avx512f") ? 1 : 0;
-    return have && !scatter_plain ? blur_texels_avx512 : blur_texels;
+    if (have < 0) __builtin_cpu_init(), have = __builtin_cpu_supports("avx512f") ? 2 : __builtin_cpu_supports("avx2") ? 1 : 0;
+    if (scatter_plain || !have) return blur_texels;
+    return have == 2 && !scatter_avx2 ? blur_texels_avx512 : blur_texels_avx2;
 }
+int fl_scatter_have_avx2(void) { __builtin_cpu_init(); return __builtin_cpu_supports("avx2") != 0; }
 #else
 static fl_task_fn blur_kernel(void) { return blur_texels; }
+int fl_scatter_have_avx2(void) { return 0; }
 #endif
 
 /* The profile over w×h RGBA with caller scratch: g, tmp (w·h·4 floats; g may be in, whose texels off

@@ -296,7 +296,7 @@ static void test_profile_gl_vs_cpu(void)
     float *st2 = malloc((size_t)N * N * 16), *o[2] = {malloc((size_t)N * N * 16), malloc((size_t)N * N * 16)};
     memcpy(st2, st, (size_t)N * N * 16);
     for (int i = 0; i < N * N; i++) st2[4 * i] *= 0.1f + (float)(i * 7 % 13), st2[4 * i + 1] *= 0.1f + (float)(i * 5 % 11);
-    int bits_differ = 0;
+    int bits_differ = 0, avx2_differ = 0;
     for (int v = 0; v < 2; v++) {
         const float *sv = v ? st2 : st;
         int was = fl_scatter_set_plain(1);
@@ -305,9 +305,18 @@ static void test_profile_gl_vs_cpu(void)
         fl_scatter_cpu(N, N, sv, in, o[1]);
         for (int i = 0; i < N * N * 4; i++) bits_differ += memcmp(o[0] + i, o[1] + i, 4) != 0;
         if (!v) for (int i = 0; i < N * N * 4; i++) bits_differ += memcmp(o[0] + i, cpu + i, 4) != 0;
+        if (fl_scatter_have_avx2()) {   /* the AVX2 kernel, forced where AVX-512F would run */
+            int was2 = fl_scatter_set_avx2(1);
+            fl_scatter_cpu(N, N, sv, in, o[1]);
+            fl_scatter_set_avx2(was2);
+            for (int i = 0; i < N * N * 4; i++) avx2_differ += memcmp(o[0] + i, o[1] + i, 4) != 0;
+        }
     }
     printf("  profile in C, plain loop vs the default (AVX-512 where there): %d floats differ\n", bits_differ);
+    printf("  profile in C, plain loop vs the AVX2 kernel%s: %d floats differ\n",
+           fl_scatter_have_avx2() ? "" : " (no AVX2 here: not run)", avx2_differ);
     CHECK(bits_differ == 0);
+    CHECK(avx2_differ == 0);
     free(st2), free(o[0]), free(o[1]);
     GLuint ti = 0, ts = 0, out = 0;
     CHECK_STATUS(fl_gl_texture_2d(GL_RGBA32F, N, N, GL_RGBA, GL_FLOAT, in, 0, &ti), FL_OK);
