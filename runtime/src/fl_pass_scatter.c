@@ -115,6 +115,20 @@ int fl_scatter_set_avx2(int on) { int was = scatter_avx2; scatter_avx2 = on; ret
 
 #if defined(__x86_64__) && defined(__GNUC__)
 #include <immintrin.h>
+/* texels tx[0..3] with setups stride, taps, lo, hi [0..3]: 1 = side by side (the list is increasing), one stride,
+ * both sides in one loop (lo = hi = taps; or the centre alone); 2 = the same but one side then the other; 0 = not */
+static inline int group4(const scatter_texel *tx, const int32_t *stride, const int32_t *taps, const int32_t *lo, const int32_t *hi)
+{
+    int both = 0, side = 0;
+    if (tx[3].i != tx[0].i + 3) return 0;
+    for (int k = 0; k < 4; k++) {
+        if (stride[k] != stride[0]) return 0;
+        if (lo[k] == taps[k] && hi[k] == taps[k]) both |= taps[k] > 0;
+        else side = 1;
+    }
+    return both && side ? 0 : side ? 2 : 1;
+}
+
 /* the setups of 16 texels list[t, t+16) (texel_setup's operations lane by lane: the same bits; pos / stride
  * through floats is exact for pos < 2^16, stride ≤ 12), the one expf per texel scalar */
 typedef struct taps16 { float chart[16], a[16], a2[16]; int32_t stride[16], taps[16], lo[16], hi[16]; } taps16;
@@ -234,13 +248,8 @@ __attribute__((target("avx512f"))) static void blur_texels_avx512(void *ctx, int
         int l = 0;
         while (l + 4 <= 16) {
             const scatter_texel *tx = list + t + l;
-            int ok = tx[3].i == tx[0].i + 3, both = 0, side = 0;   /* the list is increasing: 4 texels side by side */
-            for (int k = l; k < l + 4 && ok; k++) {
-                ok = S.stride[k] == S.stride[l];
-                if (S.lo[k] == S.taps[k] && S.hi[k] == S.taps[k]) both |= S.taps[k] > 0;
-                else side = 1;
-            }
-            if (ok && !(both && side)) blur4(j, tx[0], &S, l, !side), l += 4;
+            const int g = group4(tx, S.stride + l, S.taps + l, S.lo + l, S.hi + l);
+            if (g) blur4(j, tx[0], &S, l, g == 1), l += 4;
             else blur_one(j, tx[0], taps_of(&S, l)), l++;
         }
         t += l;
@@ -325,11 +334,11 @@ __attribute__((target("avx2"))) static inline void lanes2_both(lanes2 *L, ptrdif
     for (int k = 1; k <= nk; k++) {
         const __m256i on = _mm256_cmpgt_epi32(L->lo, _mm256_set1_epi32(k - 1));
         const __m256 onf = _mm256_castsi256_ps(on);
-        wt = _mm256_blendv_ps(wt, _mm256_mul_ps(wt, r), onf), r = _mm256_blendv_ps(r, _mm256_mul_ps(r, L->a2), onf);
+        r = _mm256_and_ps(r, onf), wt = _mm256_mul_ps(wt, r), r = _mm256_mul_ps(r, L->a2);   /* off: wt = r = +0 */
         const __m256 p = _mm256_maskload_ps(L->c - k * d, on), q = _mm256_maskload_ps(L->c + k * d, on);
         const __m256 mp = chart_weight8(p, L->chart, wt), mq = chart_weight8(q, L->chart, wt);
         L->sum = _mm256_blendv_ps(L->sum, _mm256_add_ps(L->sum, _mm256_add_ps(_mm256_mul_ps(mp, p), _mm256_mul_ps(mq, q))), onf);
-        L->wsum = _mm256_blendv_ps(L->wsum, _mm256_add_ps(L->wsum, _mm256_add_ps(mp, mq)), onf);
+        L->wsum = _mm256_add_ps(L->wsum, _mm256_add_ps(mp, mq));   /* off: + (+0): wsum ≥ +0 stays */
     }
 }
 
@@ -339,10 +348,10 @@ __attribute__((target("avx2"))) static inline void lanes2_side(lanes2 *L, ptrdif
     for (int k = 1; k <= nk; k++) {
         const __m256i on = _mm256_cmpgt_epi32(n, _mm256_set1_epi32(k - 1));
         const __m256 onf = _mm256_castsi256_ps(on);
-        wt = _mm256_blendv_ps(wt, _mm256_mul_ps(wt, r), onf), r = _mm256_blendv_ps(r, _mm256_mul_ps(r, L->a2), onf);
+        r = _mm256_and_ps(r, onf), wt = _mm256_mul_ps(wt, r), r = _mm256_mul_ps(r, L->a2);
         const __m256 q = _mm256_maskload_ps(L->c + k * d, on), m = chart_weight8(q, L->chart, wt);
         L->sum = _mm256_blendv_ps(L->sum, _mm256_add_ps(L->sum, _mm256_mul_ps(m, q)), onf);
-        L->wsum = _mm256_blendv_ps(L->wsum, _mm256_add_ps(L->wsum, m), onf);
+        L->wsum = _mm256_add_ps(L->wsum, m);
     }
 }
 
@@ -391,13 +400,8 @@ __attribute__((target("avx2"))) static void blur_texels_avx2(void *ctx, int b, i
         int l = 0;
         while (l + 4 <= 8) {
             const scatter_texel *tx = list + t + l;
-            int ok = tx[3].i == tx[0].i + 3, both = 0, side = 0;
-            for (int k = l; k < l + 4 && ok; k++) {
-                ok = S.stride[k] == S.stride[l];
-                if (S.lo[k] == S.taps[k] && S.hi[k] == S.taps[k]) both |= S.taps[k] > 0;
-                else side = 1;
-            }
-            if (ok && !(both && side)) blur4x2(j, tx[0], &S, l, !side), l += 4;
+            const int g = group4(tx, S.stride + l, S.taps + l, S.lo + l, S.hi + l);
+            if (g) blur4x2(j, tx[0], &S, l, g == 1), l += 4;
             else blur_one(j, tx[0], taps8_of(&S, l)), l++;
         }
         t += l;
