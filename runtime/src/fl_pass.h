@@ -208,7 +208,7 @@ int fl_visible_set_cpu_raster(int on);
 int fl_visible_set_keep(int on);
 /* The shadow pass's face and parts (fl_pass_shadow.c): every triangle of the face's index range, then
  * each part's (its vertices placed by its matrix, as parts.vert), under the light's mvp into a size²
- * buffer, as the GL's draws of them into a DEPTH24 target would give (*drawn = 0: the GL must draw
+ * viewport (its buffer only over the triangles' boxes: outside them nothing is drawn), as the GL's draws of them into a DEPTH24 target would give (*drawn = 0: the GL must draw
  * them); fl_raster_moments then writes vsm_depth.frag's RG moments of the texels of box (x0, y0, x1,
  * y1 inclusive, in the buffer; rows `pitch` RG texels apart), as llvmpipe's draw gives them bit for bit. */
 typedef struct fl_raster_part {

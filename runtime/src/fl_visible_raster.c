@@ -71,7 +71,9 @@ typedef struct job {
     tri_slot *tf;                 /* per triangle drawn */
     const uint32_t *bin, *bin_at;   /* per band b, its triangles in draw order: bin[bin_at[b] .. bin_at[b + 1]) */
     int w, h, rows, shift;          /* rows = 1 << shift per band */
-    uint32_t *out_id, *out_depth;
+    uint32_t *out_id, *out_depth;   /* pixel (x, y) at [(y − oy)·pitch + x − ox] */
+    int ox, oy;
+    size_t pitch;
     int box[BANDS][4];
     int clear[4];                   /* the last draw's box: each band clears its rows of it first (x0 > x1: none) */
     atomic_int outside;
@@ -380,7 +382,7 @@ static void triangle(job *j, uint32_t k, int r0, int r1, int box[4])
     uint32_t id = j->id[k];
     for (int y = r0; y <= r1; y++) {
         int64_t Y = (int64_t)y << 8;
-        uint32_t *id_row = j->out_id + (size_t)y * (size_t)j->w, *z_row = j->out_depth + (size_t)y * (size_t)j->w;
+        uint32_t *id_row = j->out_id + (size_t)(y - j->oy) * j->pitch, *z_row = j->out_depth + (size_t)(y - j->oy) * j->pitch;
         for (int xs = x0; xs <= x1; xs += 64) {   /* 64 pixels at a time */
             int n = x1 - xs + 1 < 64 ? x1 - xs + 1 : 64;
             int64_t X = (int64_t)xs << 8, e[3] = {cc[0] + dy[0] * Y - dx[0] * X, cc[1] + dy[1] * Y - dx[1] * X, cc[2] + dy[2] * Y - dx[2] * X};
@@ -398,8 +400,8 @@ static void triangle(job *j, uint32_t k, int r0, int r1, int box[4])
                 z = z > 0.0f ? (z < 1.0f ? z : 1.0f) : 0.0f;
                 uint32_t d = (uint32_t)round_even(z * 16777215.0f);
                 d = d << 8 | d >> 16;   /* as GL_UNSIGNED_INT (d / (2²⁴ − 1) = that / (2³² − 1) whichever way Mesa converts) */
-                if (d >= z_row[x]) continue;
-                z_row[x] = d, id_row[x] = id;
+                if (d >= z_row[x - j->ox]) continue;
+                z_row[x - j->ox] = d, id_row[x - j->ox] = id;
                 grow_box(box, x, y, x, y);
             }
         }
@@ -425,8 +427,8 @@ __attribute__((target("avx2,fma"))) static void fast8(job *j, uint32_t k, int r0
     const __m256i id = _mm256_set1_epi32((int)f->id);
     unsigned cols = 0;   /* the columns and rows this triangle won, for the box */
     int wy0 = 1 << 30, wy1 = -1;
-    size_t w = (size_t)j->w;
-    int *z_row = (int *)(j->out_depth + (size_t)r0 * w + x0), *id_row = (int *)(j->out_id + (size_t)r0 * w + x0);
+    size_t w = j->pitch, at = (size_t)(r0 - j->oy) * w + (size_t)(x0 - j->ox);
+    int *z_row = (int *)(j->out_depth + at), *id_row = (int *)(j->out_id + at);
     for (int y = r0; y <= r1; y++, z_row += w, id_row += w) {
         __m256i in = _mm256_and_si256(_mm256_and_si256(_mm256_cmpgt_epi32(E[0], zero), _mm256_cmpgt_epi32(E[1], zero)),
                                       _mm256_and_si256(_mm256_cmpgt_epi32(E[2], zero), valid));
@@ -466,8 +468,8 @@ __attribute__((target("avx512f,fma"))) static void fast16(job *j, uint32_t k, in
     const __m512i id = _mm512_set1_epi32((int)f->id);
     unsigned cols = 0;   /* the columns and rows this triangle won, for the box */
     int wy0 = 1 << 30, wy1 = -1;
-    size_t w = (size_t)j->w;
-    int *z_row = (int *)(j->out_depth + (size_t)r0 * w + x0), *id_row = (int *)(j->out_id + (size_t)r0 * w + x0);
+    size_t w = j->pitch, at = (size_t)(r0 - j->oy) * w + (size_t)(x0 - j->ox);
+    int *z_row = (int *)(j->out_depth + at), *id_row = (int *)(j->out_id + at);
     for (int y = r0; y <= r1; y++, z_row += w, id_row += w) {
         __mmask16 in = _mm512_mask_cmpgt_epi32_mask(_mm512_mask_cmpgt_epi32_mask(_mm512_mask_cmpgt_epi32_mask(valid, E0, zero), E1, zero),
                                                     E2, zero);
@@ -496,7 +498,7 @@ static void band(void *ctx, int b, int e)
         int *box = j->box[k];
         box[0] = box[1] = 1 << 30, box[2] = box[3] = -1;
         for (int y = r0 > j->clear[1] ? r0 : j->clear[1]; j->clear[0] <= j->clear[2] && y <= r1 && y <= j->clear[3]; y++) {
-            size_t o = (size_t)y * (size_t)j->w + (size_t)j->clear[0], n = (size_t)(j->clear[2] - j->clear[0] + 1) * 4;
+            size_t o = (size_t)(y - j->oy) * j->pitch + (size_t)(j->clear[0] - j->ox), n = (size_t)(j->clear[2] - j->clear[0] + 1) * 4;
             memset(j->out_id + o, 0, n), memset(j->out_depth + o, 0xff, n);   /* (0xffffffff: nothing drawn) */
         }
         for (uint32_t i = j->bin_at[k], e1 = j->bin_at[k + 1]; i < e1; i++) {
@@ -551,7 +553,10 @@ size_t fl_raster_scratch_bytes(const fl_raster_scratch *sc)
 
 struct fl_raster {
     int w, h;
-    uint32_t *id, *depth;   /* w × h, row 0 at the bottom (as the GL's); depth: 24-bit unorm << 8 */
+    uint32_t *id, *depth;   /* w × h, row 0 at the bottom (as the GL's); depth: 24-bit unorm << 8; windowed: pw × ph from (ox, oy) */
+    int windowed;           /* 1: id/depth hold only the last draw's window, the triangles' boxes (the light view: ~¼ of 1024²) */
+    int ox, oy, pw, ph;     /* that window (pw = w, ph = h, at 0, 0 where not windowed) */
+    size_t room;            /* pixels id and depth have room for */
     int box[4];             /* what the last draw covered (x0 > x1: nothing) */
     rvert *v;
     uint32_t nv;
@@ -598,6 +603,7 @@ typedef struct geom {
     fl_threads *pool;
     int keep;   /* 1: remember the inputs (the same again is the same buffer) */
     fl_raster_scratch *scratch;   /* NULL: the raster's own */
+    int windowed;   /* 1: the buffer only over the triangles' boxes (fl_raster_depths; nothing reads it but fl_raster_moments) */
 } geom;
 
 static fl_status draw(fl_raster *r, const geom *g, const float *mvp, int w, int h, int *drawn, int dirty[4])
@@ -605,12 +611,13 @@ static fl_status draw(fl_raster *r, const geom *g, const float *mvp, int w, int 
     const fl_draw_range *ranges = g->ranges;
     const uint32_t *indices = g->idx;
     *drawn = 0;
-    if (r->w != w || r->h != h) {
+    if (g->windowed) r->windowed = 1, r->w = w, r->h = h;   /* (its buffer is made below, the window's size) */
+    if (!g->windowed && (r->w != w || r->h != h)) {
         free(r->id), free(r->depth);
         size_t n = (size_t)w * (size_t)h;
         r->id = malloc(n * 4), r->depth = malloc(n * 4);
         if (!r->id || !r->depth) { free(r->id), free(r->depth), r->id = r->depth = NULL, r->w = r->h = 0; return fl_fail(FL_E_NOMEM, "visibility: out of memory (%dx%d)", w, h); }
-        r->w = w, r->h = h, r->last_ok = 0;
+        r->w = w, r->h = h, r->last_ok = 0, r->ox = r->oy = 0, r->pw = w, r->ph = h, r->room = n;
         int all[4] = {0, 0, w - 1, h - 1};
         clear_box(r, all);
         memcpy(r->box, all, sizeof all);   /* the whole texture is uploaded once */
@@ -657,7 +664,6 @@ static fl_status draw(fl_raster *r, const geom *g, const float *mvp, int w, int 
     j->w = w, j->h = h, j->shift = 0;
     while ((j->shift < 30) && (BANDS << j->shift) < h) j->shift++;
     j->rows = 1 << j->shift;
-    j->out_id = r->id, j->out_depth = r->depth;
 #ifdef RASTER_AVX2
     static int have = -1;   /* the widest small-triangle rows this CPU has: 16 (AVX-512F), 8 (AVX2), 0 */
     if (have < 0) {
@@ -676,8 +682,26 @@ static fl_status draw(fl_raster *r, const geom *g, const float *mvp, int w, int 
     fl_threads_run(g->pool, (int)n, 4096, boxes, j);
     /* each triangle into the list of every band its box reaches, in draw order */
     uint32_t at[BANDS + 1] = {0}, fill[BANDS];
-    for (uint32_t t = 0; t < n; t++)
-        for (int b = sc->tb[t].y0 >> j->shift; sc->tb[t].y0 <= sc->tb[t].y1 && b <= sc->tb[t].y1 >> j->shift; b++) at[b + 1]++;
+    int win[4] = {1 << 30, 1 << 30, -1, -1};   /* the union of the boxes */
+    for (uint32_t t = 0; t < n; t++) {
+        const tri_box *q = &sc->tb[t];
+        if (q->y0 > q->y1) continue;
+        for (int b = q->y0 >> j->shift; b <= q->y1 >> j->shift; b++) at[b + 1]++;
+        if (g->windowed) grow_box(win, q->x0, q->y0, q->x1, q->y1);
+    }
+    if (g->windowed) {   /* the buffer over that union alone, all of it cleared by the bands (its rows' pitch changes) */
+        if (win[0] > win[2]) win[0] = win[1] = 0, win[2] = win[3] = -1;
+        size_t need = (size_t)(win[2] - win[0] + 1) * (size_t)(win[3] - win[1] + 1);
+        if (r->room < need) {
+            free(r->id), free(r->depth);
+            r->id = malloc(need * 4), r->depth = malloc(need * 4);
+            r->room = r->id && r->depth ? need : 0;
+            if (!r->room) { free(r->id), free(r->depth), r->id = r->depth = NULL; return fl_fail(FL_E_NOMEM, "shadow raster: out of memory (%zu pixels)", need); }
+        }
+        r->ox = win[0], r->oy = win[1], r->pw = win[2] - win[0] + 1, r->ph = win[3] - win[1] + 1;
+        memcpy(r->box, win, sizeof win);   /* (the bands clear it: the last draw's pixels are at another pitch) */
+    }
+    j->out_id = r->id, j->out_depth = r->depth, j->ox = r->ox, j->oy = r->oy, j->pitch = (size_t)r->pw;
     for (int b = 0; b < BANDS; b++) at[b + 1] += at[b];
     if (sc->nbin < at[BANDS]) {
         free(sc->bin);
@@ -723,7 +747,7 @@ static fl_raster *raster_of(fl_raster **rp)
 fl_status fl_raster_ids(fl_raster **rp, const fl_frame *fr, const uint32_t *indices, int w, int h, int *drawn, int dirty[4])
 {
     geom g = {fr->displaced_px, fr->vertex_count, indices, fr->first_index, fr->index_count, fr->ranges, fr->range_count, fr->pool, 1,
-              fr->raster_scratch};
+              fr->raster_scratch, 0};
     *drawn = 0;
     return raster_of(rp) ? draw(*rp, &g, fr->view->mvp, w, h, drawn, dirty) : FL_E_NOMEM;
 }
@@ -780,7 +804,7 @@ fl_status fl_raster_depths(fl_raster **rp, const fl_frame *fr, const float mvp[1
     int ok = light_geometry(r, fr, indices, parts, np, &nv, &ni);
     if (ok < 0) return fl_fail(FL_E_NOMEM, "shadow raster: out of memory (%d parts)", np);
     if (!ok) return FL_OK;
-    geom g = {r->lpos, nv, r->lidx, 0, ni, NULL, 0, fr->pool, 0, fr->raster_scratch};
+    geom g = {r->lpos, nv, r->lidx, 0, ni, NULL, 0, fr->pool, 0, fr->raster_scratch, 1};
     return draw(r, &g, mvp, size, size, drawn, dirty);
 }
 
@@ -827,12 +851,14 @@ static void moments_span(const moments_job *j, int b, int e, int x_from)
     const fl_raster *r = j->r;
     for (int y = j->box[1] + b; y < j->box[1] + e; y++) {
         float *o = j->out + 2 * ((size_t)(y - j->box[1]) * j->pitch + (size_t)(x_from - j->box[0]));
-        const uint32_t *id = r->id + (size_t)y * (size_t)r->w;
+        const int row = y >= r->oy && y < r->oy + r->ph;   /* (outside the raster's window nothing was drawn) */
+        const uint32_t *id = row ? r->id + (size_t)(y - r->oy) * (size_t)r->pw : NULL;
         uint32_t last = 0;
         tri_setup q = {0};
         for (int x = x_from; x <= j->box[2]; x++, o += 2) {
-            if (!id[x]) { o[0] = o[1] = 1.0f; continue; }
-            if (id[x] != last) plane_of(r, (id[x] - 1u) / FL_VISIBLE_SLOTS, &q), last = id[x];   /* (runs of texels share it) */
+            uint32_t t = row && x >= r->ox && x < r->ox + r->pw ? id[x - r->ox] : 0;
+            if (!t) { o[0] = o[1] = 1.0f; continue; }
+            if (t != last) plane_of(r, (t - 1u) / FL_VISIBLE_SLOTS, &q), last = t;   /* (runs of texels share it) */
             moment(&q, x, y, o);
         }
     }
@@ -855,14 +881,18 @@ __attribute__((target("avx512f"))) static void moments_rows16(void *ctx, int b, 
     const __m512 one = _mm512_set1_ps(1.0f), quarter = _mm512_set1_ps(0.25f);
     for (int y = j->box[1] + b; y < j->box[1] + e; y++) {
         float *o = j->out + 2 * (size_t)(y - j->box[1]) * j->pitch;
-        const uint32_t *id = r->id + (size_t)y * (size_t)r->w;
+        const int row = y >= r->oy && y < r->oy + r->ph;   /* (outside the raster's window nothing was drawn) */
+        const uint32_t *id = row ? r->id + (size_t)(y - r->oy) * (size_t)r->pw : NULL;
         const __m512 Y = _mm512_set1_ps((float)y), Y0 = _mm512_set1_ps((float)(y & ~1)), Y1 = _mm512_set1_ps((float)((y & ~1) + 1));
         uint32_t last = 0;
         tri_setup q = {0};
         for (int x = j->box[0]; x <= j->box[2]; x += 16, o += 32) {
             int n = j->box[2] - x + 1 < 16 ? j->box[2] - x + 1 : 16;
             __mmask16 valid = (__mmask16)((1u << n) - 1u);
-            __m512i ids = _mm512_maskz_loadu_epi32(valid, id + x);
+            int l0 = r->ox - x, l1 = r->ox + r->pw - x;   /* the lanes in the window: [l0, l1) */
+            l0 = l0 < 0 ? 0 : l0, l1 = l1 > n ? n : l1;
+            __mmask16 inw = row && l0 < l1 ? (__mmask16)(((1u << l1) - 1u) & ~((1u << l0) - 1u)) : 0;
+            __m512i ids = inw ? _mm512_maskz_loadu_epi32(inw, id + (x - r->ox)) : zero;   /* (lanes off it are not read) */
             __mmask16 on = _mm512_mask_cmpneq_epi32_mask(valid, ids, zero);
             __m512 z = one, m2 = one;
             if (on) {
@@ -888,7 +918,8 @@ __attribute__((target("avx512f"))) static void moments_rows16(void *ctx, int b, 
                     if (n > 8) _mm512_mask_storeu_ps(o + 16, (__mmask16)((1u << 2 * (n - 8)) - 1u), _mm512_permutex2var_ps(z, hi, m2));
                     for (unsigned m = slow; m; m &= m - 1) {   /* (a large triangle's runs share its plane) */
                         int l = __builtin_ctz(m);
-                        if (id[x + l] != last) plane_of(r, (id[x + l] - 1u) / FL_VISIBLE_SLOTS, &q), last = id[x + l];
+                        uint32_t t = id[x + l - r->ox];
+                        if (t != last) plane_of(r, (t - 1u) / FL_VISIBLE_SLOTS, &q), last = t;
                         moment(&q, x + l, y, o + 2 * l);
                     }
                     continue;
@@ -920,7 +951,7 @@ void fl_raster_moments(const fl_raster *r, const int box[4], size_t pitch, fl_th
 size_t fl_raster_bytes(const fl_raster *r)
 {
     if (!r) return 0;
-    return sizeof *r + (size_t)r->w * (size_t)r->h * 8 + (size_t)r->nv * sizeof *r->v +
+    return sizeof *r + r->room * 8 + (size_t)r->nv * sizeof *r->v +
            fl_raster_scratch_bytes(&r->own) +
            (r->last_pos ? (size_t)r->last_nv * 3 * sizeof(float) : 0) +
            ((size_t)r->lpos_room + r->lidx_room) * 4;
