@@ -35,8 +35,6 @@ typedef struct irr_state {
     int c_count, c_ready;
     GLuint c_coverage;
     float *irr_px;         /* irradiance then stretch, size² RGBA each (0 off the surface) */
-    float *kept_px;        /* displaced positions, normals (6 per vertex), then the final map (wrinkle s is made from it) */
-    size_t kept_room;      /* floats */
 } irr_state;
 
 static uint32_t find(uint32_t *parent, uint32_t v)
@@ -114,8 +112,7 @@ static void release(fl_pass *p)
     irr_state *s = p->state;
     release_c(p);
     release_targets(p);
-    free(s->kept_px), s->kept_px = NULL, s->kept = 0;
-    p->cpu_bytes -= s->kept_room * sizeof(float), s->kept_room = 0;
+    s->kept = 0;
     fl_visible_release(p, &s->visible);
     for (int i = 0; i < FL_MAX_LODS; i++)
         if (s->chart_vbo[i]) flgl.DeleteBuffers(1, &s->chart_vbo[i]), s->chart_vbo[i] = 0;
@@ -153,11 +150,12 @@ static void irr_uniforms(GLuint prog, fl_frame *fr, int first)
     flgl.Uniform1f(flgl.GetUniformLocation(prog, "u_mm_per_unit"), fr->mm_per_unit);
 }
 
-/* The CPU path's irradiance is a function of the displaced vertices, the final map (the wrinkle
- * factor), the view (the fill and rim lights follow the camera), the light and its shadow map, the
- * options and the face's textures: where none changed since the last draw, the irradiance it
- * holds is this one (a held face, a still camera and light). in: this frame's, filled here. */
-static int unchanged(irr_state *s, const fl_frame *fr, struct irr_inputs *in, size_t *floats)
+/* The CPU path's irradiance is a function of the displaced vertices and the final map (the wrinkle
+ * factor), both named by fr->displaced_gen, the view (the fill and rim lights follow the camera), the
+ * light and its shadow map, the options and the face's textures: where none changed since the last
+ * draw, the irradiance it holds is this one (a held face, a still camera and light). in: this
+ * frame's, filled here. */
+static int unchanged(const irr_state *s, const fl_frame *fr, struct irr_inputs *in)
 {
     memset(in, 0, sizeof *in);   /* (memcmp'd whole: no stray padding) */
     in->epoch = fl_gl_epoch, in->shadow_gen = fr->shadow_gen, in->surface_flags = fr->surface_flags;
@@ -165,35 +163,13 @@ static int unchanged(irr_state *s, const fl_frame *fr, struct irr_inputs *in, si
     in->normal_tex = fr->normal_tex, in->compress_tex = fr->wrinkle_compress_tex, in->stretch_tex = fr->wrinkle_stretch_tex;
     in->lod = fr->lod, in->size = s->size, in->nv = fr->vertex_count, in->view = *fr->view, in->opt = *fr->opt;
     memcpy(in->light_vp, fr->light_vp, sizeof in->light_vp), in->wrinkle_gain = fr->wrinkle_gain;
-    in->displaced_gen = fr->displaced_gen;   /* known: the same number is the same vertices and final map, no copy kept */
-    size_t nv = 6 * (size_t)fr->vertex_count, nm = fr->map_px ? 4 * (size_t)fr->map_w * (size_t)fr->map_h : 0;
-    *floats = fr->displaced_gen ? 0 : nv + nm;
-    if (!s->kept || (fr->shadow_tex && !fr->shadow_gen) || memcmp(&s->in, in, sizeof *in)) return 0;
-    if (fr->displaced_gen) return 1;
-    const float *k = s->kept_px;
-    for (uint32_t i = 0; i < fr->vertex_count; i++, k += 6)
-        if (memcmp(k, fr->displaced_px + 3 * (size_t)i, 12) || memcmp(k + 3, fr->displaced_nrm + 3 * (size_t)i, 12)) return 0;
-    return !nm || !memcmp(k, fr->map_px, nm * sizeof(float));
+    in->displaced_gen = fr->displaced_gen;
+    return s->kept && fr->displaced_gen && (!fr->shadow_tex || fr->shadow_gen) && !memcmp(&s->in, in, sizeof *in);
 }
 
-static void keep(fl_pass *p, const fl_frame *fr, const struct irr_inputs *in, size_t floats)
+/* the irradiance just drawn is the one of `in` (0 generations: not known, drawn again next time) */
+static void keep(irr_state *s, const fl_frame *fr, const struct irr_inputs *in)
 {
-    irr_state *s = p->state;
-    s->kept = 0;
-    if (!floats) {   /* fr->displaced_gen tells */
-        s->in = *in, s->kept_coverage = fr->coverage_depth, s->kept = 1;
-        return;
-    }
-    if (s->kept_room < floats) {
-        float *q = realloc(s->kept_px, floats * sizeof(float));
-        if (!q) return;   /* without room the next frame simply draws again */
-        p->cpu_bytes += (floats - s->kept_room) * sizeof(float);
-        s->kept_px = q, s->kept_room = floats;
-    }
-    float *k = s->kept_px;
-    for (uint32_t i = 0; i < fr->vertex_count; i++, k += 6)
-        memcpy(k, fr->displaced_px + 3 * (size_t)i, 12), memcpy(k + 3, fr->displaced_nrm + 3 * (size_t)i, 12);
-    if (fr->map_px) memcpy(k, fr->map_px, 4 * (size_t)fr->map_w * (size_t)fr->map_h * sizeof(float));
     s->in = *in, s->kept_coverage = fr->coverage_depth, s->kept = 1;
 }
 
@@ -380,8 +356,7 @@ static fl_status irr_run(fl_pass *p, fl_frame *fr)
     char defines[160];
     if (!st && fr->displaced_vbo && fr->ibo && fr->displaced_px && fr->displaced_nrm) {   /* the CPU path: each covered texel once, no triangles drawn */
         struct irr_inputs in;
-        size_t floats = 0;
-        if (unchanged(s, fr, &in, &floats)) {
+        if (unchanged(s, fr, &in)) {
             fr->coverage_depth = s->kept_coverage;
             fr->irradiance_tex = s->irr, fr->stretch_tex = s->stretch, fr->tex_w = fr->tex_h = s->size, fr->irradiance_gen = s->gen;
             if (s->kept_c) fr->irradiance_px = s->irr_px, fr->stretch_px = s->irr_px + 4 * (size_t)s->size * (size_t)s->size;
@@ -394,14 +369,14 @@ static fl_status irr_run(fl_pass *p, fl_frame *fr)
             fr->irradiance_tex = s->irr, fr->stretch_tex = s->stretch, fr->tex_w = fr->tex_h = s->size;
             fr->irradiance_px = s->irr_px, fr->stretch_px = s->irr_px + 4 * (size_t)s->size * (size_t)s->size;
             fr->irradiance_gen = s->gen = s->gen + 1 ? s->gen + 1 : 1;
-            keep(p, fr, &in, floats);
-            s->kept_c = s->kept;
+            keep(s, fr, &in);
+            s->kept_c = 1;
             return FL_OK;
         }
         if ((st = draw_gl(p, fr))) return st;
         fr->irradiance_tex = s->irr, fr->stretch_tex = s->stretch, fr->tex_w = fr->tex_h = s->size;
         fr->irradiance_gen = s->gen = s->gen + 1 ? s->gen + 1 : 1;
-        keep(p, fr, &in, floats);
+        keep(s, fr, &in);
         return FL_OK;
     }
     fl_pass_state_defines(fr, "FL_TEXSPACE", defines, sizeof defines);

@@ -25,8 +25,9 @@ typedef struct shadow_state {
     float part_box[FL_MAX_PARTS][6];
     /* what the map was last drawn from (the CPU path): the same again is the same map */
     int kept;
-    float *kept_pos, kept_vp[16], kept_parts[16 * FL_MAX_PARTS];
-    uint32_t kept_nv, kept_first, kept_count, kept_room;
+    float kept_vp[16], kept_parts[16 * FL_MAX_PARTS];
+    unsigned kept_displaced;   /* fr->displaced_gen of the vertices drawn */
+    uint32_t kept_nv, kept_first, kept_count;
     int kept_lod, kept_part_count, kept_size;
     const void *kept_ranges;
     unsigned gen;   /* counts the maps drawn (fr->shadow_gen) */
@@ -412,17 +413,16 @@ static fl_status blur_cpu(fl_pass *p, fl_frame *fr, int r, const float *w, int b
     return fl_gl_check("shadow pass: CPU blur");
 }
 
-/* The map depends on the light, the displaced vertices, the draw's triangles and the parts'
- * matrices: where the CPU displaced the face and none of them changed since the last draw, the
- * map it holds is this one (a held face under a still light). */
+/* The map depends on the light, the displaced vertices (named by fr->displaced_gen), the draw's
+ * triangles and the parts' matrices: where the CPU displaced the face and none of them changed since
+ * the last draw, the map it holds is this one (a held face under a still light). */
 static int unchanged(const shadow_state *s, const fl_frame *fr)
 {
     int np = fr->parts && fr->part_matrices ? fr->part_count : 0;
-    return s->kept && fr->cpu_displaced && fr->displaced_px && s->kept_size == s->size && s->kept_lod == fr->lod &&
+    return s->kept && fr->cpu_displaced && fr->displaced_gen && s->kept_displaced == fr->displaced_gen && s->kept_size == s->size && s->kept_lod == fr->lod &&
            s->kept_nv == fr->vertex_count && s->kept_first == fr->first_index && s->kept_count == fr->index_count &&
            s->kept_ranges == (const void *)fr->ranges && s->kept_part_count == np && !memcmp(s->kept_vp, fr->light_vp, sizeof s->kept_vp) &&
-           (!np || !memcmp(s->kept_parts, fr->part_matrices, (size_t)np * 16 * sizeof(float))) &&
-           !memcmp(s->kept_pos, fr->displaced_px, (size_t)fr->vertex_count * 3 * sizeof(float));
+           (!np || !memcmp(s->kept_parts, fr->part_matrices, (size_t)np * 16 * sizeof(float)));
 }
 
 static void keep(fl_pass *p, const fl_frame *fr)
@@ -430,14 +430,8 @@ static void keep(fl_pass *p, const fl_frame *fr)
     shadow_state *s = p->state;
     int np = fr->parts && fr->part_matrices ? fr->part_count : 0;
     s->kept = 0;
-    if (!fr->cpu_displaced || !fr->displaced_px || np > FL_MAX_PARTS) return;
-    if (s->kept_room < fr->vertex_count) {
-        float *q = realloc(s->kept_pos, (size_t)fr->vertex_count * 3 * sizeof(float));
-        if (!q) return;   /* without room the next draw simply draws again */
-        p->cpu_bytes += ((size_t)fr->vertex_count - s->kept_room) * 3 * sizeof(float);
-        s->kept_pos = q, s->kept_room = fr->vertex_count;
-    }
-    memcpy(s->kept_pos, fr->displaced_px, (size_t)fr->vertex_count * 3 * sizeof(float));
+    if (!fr->cpu_displaced || !fr->displaced_gen || np > FL_MAX_PARTS) return;
+    s->kept_displaced = fr->displaced_gen;
     memcpy(s->kept_vp, fr->light_vp, sizeof s->kept_vp);
     if (np) memcpy(s->kept_parts, fr->part_matrices, (size_t)np * 16 * sizeof(float));
     s->kept_size = s->size, s->kept_lod = fr->lod, s->kept_nv = fr->vertex_count, s->kept_first = fr->first_index;
@@ -590,12 +584,11 @@ static void shadow_release(fl_pass *p)
 {
     shadow_state *s = p->state;
     release(p);
-    free(s->kept_pos), free(s->cpu_buf);
-    p->cpu_bytes -= (size_t)s->kept_room * 3 * sizeof(float) + s->cpu_room * sizeof(float) + s->raster_bytes;
+    free(s->cpu_buf);
+    p->cpu_bytes -= s->cpu_room * sizeof(float) + s->raster_bytes;
     fl_raster_free(&s->raster);
     s->raster_bytes = 0;
     s->cpu_buf = NULL, s->cpu_room = 0;
-    s->kept_pos = NULL, s->kept_room = 0;
 }
 
 const fl_pass_ops fl_pass_shadow = {
